@@ -1,0 +1,1 @@
+"""Pure analysis functions: xarray objects in, xarray objects out. No file formats here."""

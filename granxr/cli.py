@@ -1,0 +1,64 @@
+"""The ``granxr`` command line.
+
+Each area registers its own subcommands (``register(subparsers)`` in the
+modules listed in ``_COMMAND_MODULES``), so this file only wires them up.
+The command line is the one place that prints and sets an exit status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from granxr.errors import GranxrError
+
+# modules that define `register(subparsers)`; each adds its subcommands with
+# `set_defaults(func=handler)`, where handler(args) -> int exit status
+_COMMAND_MODULES = (
+    "granxr.io.cli",  # info, convert
+    "granxr.simulation.cli",  # run, sweep, ingest
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="granxr", description="LIGGGHTS DEM output as xarray Datasets, and LIGGGHTS runs."
+    )
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def _version() -> str:
+    from granxr import __version__
+
+    return f"granxr {__version__}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except GranxrError as exc:
+        print(f"granxr: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("granxr: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,182 @@
+"""Exceptions raised by granxr.
+
+Every error about bad input names the file and, where it applies, the frame
+and the line, so a user can open the file at the right place::
+
+    DumpFormatError: traj.dump frame 7 (line 90233): expected 19 values, found 17
+
+All classes subclass a built-in exception (``ValueError``, ``RuntimeError``,
+``OSError``) so generic handlers keep working.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "GranxrError",
+    "FormatError",
+    "DumpFormatError",
+    "VTKFormatError",
+    "STLFormatError",
+    "LocalFormatError",
+    "LogFormatError",
+    "IndexError_",
+    "SceneError",
+    "DeckValueError",
+    "SimulationError",
+    "SimulationTimeout",
+    "SweepError",
+    "ContactModelError",
+    "ExportError",
+]
+
+
+class GranxrError(Exception):
+    """Base class of every granxr exception."""
+
+
+class FormatError(GranxrError, ValueError):
+    """A file does not follow the format it claims to have.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong.
+    path : str, optional
+        The file.
+    frame : int, optional
+        Zero-based frame index within the file (or series).
+    line : int, optional
+        One-based line number in the (decompressed) text.
+
+    Examples
+    --------
+    >>> err = FormatError("expected 19 values, found 17", path="traj.dump", frame=7, line=90233)
+    >>> str(err)
+    'traj.dump frame 7 (line 90233): expected 19 values, found 17'
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: str | None = None,
+        frame: int | None = None,
+        line: int | None = None,
+    ) -> None:
+        self.message = message
+        self.path = None if path is None else str(path)
+        self.frame = frame
+        self.line = line
+        super().__init__(self._format())
+
+    def _format(self) -> str:
+        where = []
+        if self.path is not None:
+            where.append(self.path)
+        if self.frame is not None:
+            where.append(f"frame {self.frame}")
+        if self.line is not None:
+            where.append(f"(line {self.line})")
+        prefix = " ".join(where)
+        return f"{prefix}: {self.message}" if prefix else self.message
+
+    def __reduce__(self):  # picklable across dask processes
+        return (
+            _rebuild_format_error,
+            (type(self), self.message, self.path, self.frame, self.line),
+        )
+
+
+def _rebuild_format_error(cls, message, path, frame, line):
+    return cls(message, path=path, frame=frame, line=line)
+
+
+class DumpFormatError(FormatError):
+    """A LIGGGHTS/LAMMPS text or binary dump (``dump custom``, ``dump local``) is malformed."""
+
+
+class VTKFormatError(FormatError):
+    """A legacy or XML VTK file is malformed or of an unsupported kind."""
+
+
+class STLFormatError(FormatError):
+    """An STL file is malformed."""
+
+
+class LocalFormatError(DumpFormatError):
+    """A ``dump local`` contact file is malformed."""
+
+
+class LogFormatError(FormatError):
+    """A ``log.liggghts`` file is malformed."""
+
+
+class IndexError_(GranxrError, RuntimeError):
+    """A frame-index sidecar is unreadable or inconsistent (it is rebuilt, not trusted)."""
+
+
+class SceneError(GranxrError, ValueError):
+    """A simulation scene is invalid (checked on construction)."""
+
+
+class DeckValueError(SceneError):
+    """A value would be unsafe or invalid in a LIGGGHTS input deck."""
+
+
+class SimulationError(GranxrError, RuntimeError):
+    """LIGGGHTS exited with an error.
+
+    Attributes
+    ----------
+    returncode : int or None
+        The process exit code.
+    log_tail : str
+        The last lines of the LIGGGHTS output.
+    workdir : str or None
+        The run directory (kept, with its log).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        returncode: int | None = None,
+        log_tail: str = "",
+        workdir: str | None = None,
+    ) -> None:
+        self.returncode = returncode
+        self.log_tail = log_tail
+        self.workdir = workdir
+        text = message
+        if log_tail:
+            text += "\n--- last lines of the LIGGGHTS output ---\n" + log_tail
+        super().__init__(text)
+
+    def __reduce__(self):
+        return (
+            _rebuild_sim_error,
+            (type(self), self.args[0], self.returncode, self.log_tail, self.workdir),
+        )
+
+
+def _rebuild_sim_error(cls, text, returncode, log_tail, workdir):
+    err = cls.__new__(cls)
+    Exception.__init__(err, text)
+    err.returncode, err.log_tail, err.workdir = returncode, log_tail, workdir
+    return err
+
+
+class SimulationTimeout(SimulationError):
+    """LIGGGHTS ran past its timeout and was killed."""
+
+
+class SweepError(GranxrError, RuntimeError):
+    """Some runs of a parameter sweep failed (the others finished)."""
+
+
+class ContactModelError(GranxrError, ValueError):
+    """Invalid contact-model parameters."""
+
+
+class ExportError(GranxrError, ValueError):
+    """A Dataset cannot be written in the requested convention."""

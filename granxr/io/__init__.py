@@ -1,0 +1,1 @@
+"""File formats: parsing and indexing LIGGGHTS output, writing exports. No physics here."""

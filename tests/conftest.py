@@ -1,0 +1,38 @@
+"""Shared test fixtures and markers.
+
+Tests that need LIGGGHTS are marked ``liggghts``. They skip only when the
+binary is missing *and* the ``CI`` environment variable is unset; in CI a
+missing binary is a failure.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+DATA = Path(__file__).parent / "data"
+
+
+def liggghts_available() -> bool:
+    return shutil.which("liggghts") is not None
+
+
+def pytest_collection_modifyitems(config, items):
+    if liggghts_available():
+        return
+    if os.environ.get("CI"):
+        # in CI the binary must be there: let the tests run and fail loudly
+        return
+    skip = pytest.mark.skip(reason="LIGGGHTS is not installed (and CI is unset)")
+    for item in items:
+        if "liggghts" in item.keywords:
+            item.add_marker(skip)
+
+
+@pytest.fixture
+def data_dir() -> Path:
+    """Folder of the small real LIGGGHTS files kept with the tests."""
+    return DATA

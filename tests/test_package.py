@@ -1,0 +1,57 @@
+import subprocess
+import sys
+
+import pytest
+
+import granxr
+from granxr import errors
+
+
+def test_import_is_light():
+    # importing granxr must not pull in numba, matplotlib or the simulation stack
+    code = (
+        "import sys, granxr; "
+        "bad = [m for m in ('numba', 'matplotlib', 'granxr.simulation.run') if m in sys.modules]; "
+        "print(','.join(bad))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+def test_format_error_names_file_frame_line():
+    err = errors.DumpFormatError("expected 19 values, found 17", path="t.dump", frame=7, line=9)
+    assert str(err) == "t.dump frame 7 (line 9): expected 19 values, found 17"
+    assert isinstance(err, ValueError)
+
+
+def test_errors_pickle():
+    import pickle
+
+    err = errors.DumpFormatError("bad", path="a", frame=1, line=2)
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is errors.DumpFormatError and str(back) == str(err)
+    sim = errors.SimulationError("failed", returncode=3, log_tail="ERROR: x", workdir="w")
+    back = pickle.loads(pickle.dumps(sim))
+    assert back.returncode == 3 and back.log_tail == "ERROR: x" and "ERROR: x" in str(back)
+
+
+def test_options_validate_and_restore():
+    with granxr.set_options(progress=False):
+        assert granxr.get_options()["progress"] is False
+    assert granxr.get_options()["progress"] is True
+    with pytest.raises(ValueError, match="unknown option"):
+        with granxr.set_options(colour=True):
+            pass
+
+
+def test_unknown_attribute():
+    with pytest.raises(AttributeError):
+        granxr.does_not_exist  # noqa: B018
+
+
+def test_synthetic_trajectory_is_seeded():
+    a = granxr.testing.make_trajectory(20, 2, seed=3)
+    b = granxr.testing.make_trajectory(20, 2, seed=3)
+    c = granxr.testing.make_trajectory(20, 2, seed=4)
+    assert a.identical(b)
+    assert not a.identical(c)
