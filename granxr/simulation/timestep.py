@@ -1,0 +1,266 @@
+"""Time-step advice from the contact physics, not only from the Rayleigh time.
+
+The Rayleigh criterion is velocity-blind and LIGGGHTS' own Hertz check uses the particle mass
+instead of the reduced mass (1.32x too long for equal spheres). Here the Hertz (or Hooke)
+contact time is computed with the reduced mass and radius at the largest impact speed, and
+the number of steps per contact needed for a requested restitution accuracy comes from the
+measured work-precision relation of the chosen integrator (``benchmarks/bench_contact.py``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import warnings
+from collections.abc import Iterable
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from granxr.errors import ContactModelError
+from granxr.simulation.contact import _physics as phys
+
+__all__ = ["recommend_timestep", "TimestepAdvice", "steps_for_accuracy"]
+
+# Steps per contact N that give an RMS COR error of 1e-2 / 1e-3 / 1e-4 over random contact-onset
+# phases (e_in = 0.5, the hardest common case), measured by benchmarks/bench_contact.py.
+# "euler" (symplectic Euler) gives the same collision outcome as the LIGGGHTS scheme.
+_STEPS_TABLE: dict[tuple[str, str], tuple[float, float, float]] = {
+    ("hooke", "liggghts"): (36.0, 350.0, 3500.0),
+    ("hertz", "liggghts"): (17.0, 135.0, 1187.0),
+    ("hooke", "predicted"): (15.0, 60.0, 162.0),
+    ("hertz", "predicted"): (15.0, 63.0, 369.0),
+    ("hooke", "rk4"): (12.0, 60.0, 400.0),
+    ("hertz", "rk4"): (12.0, 60.0, 400.0),
+}
+_ACCURACIES = (1e-2, 1e-3, 1e-4)
+_INTEGRATOR_ALIASES = {
+    "liggghts": "liggghts",
+    "verlet": "liggghts",
+    "euler": "liggghts",
+    "predicted": "predicted",
+    "rk4": "rk4",
+}
+_MIN_STEPS = 5.0  # below 5 steps per contact energy gain (e > 1) is common whatever the accuracy
+
+
+class TimestepAdvice(NamedTuple):
+    """Result of :func:`recommend_timestep`: unpack as ``dt, report = ...``.
+
+    Attributes
+    ----------
+    dt : float
+        Recommended time step [s].
+    report : dict
+        ``contact_time`` [s] (shortest contact over all species pairs and walls, reduced mass,
+        at the largest impact speed), ``rayleigh_time`` [s] (shortest), ``steps_per_contact``
+        (N = contact_time / dt needed for ``accuracy``), ``fraction_rayleigh`` (dt / T_R),
+        ``max_overlap_ratio`` (elastic delta_max / R at that speed), ``impact_speed`` [m/s],
+        ``accuracy``, ``model``, ``integrator``, ``limiting_pair`` (indices into materials and
+        radii, or "wall").
+    """
+
+    dt: float
+    report: dict[str, Any]
+
+
+def steps_for_accuracy(
+    accuracy: float, *, model: str = "hertz", integrator: str = "liggghts"
+) -> float:
+    """Steps per contact needed for an RMS restitution error of ``accuracy``.
+
+    Interpolates the measured work-precision table log-log (power law between the 1e-2, 1e-3
+    and 1e-4 points, extrapolated with the end slope).
+
+    Parameters
+    ----------
+    accuracy : float
+        Target RMS error of the coefficient of restitution (absolute, e_in = 0.5).
+    model : {"hertz", "hooke"}
+    integrator : {"liggghts", "euler", "predicted", "rk4"}
+
+    Returns
+    -------
+    float
+        Steps per contact (at least 5).
+
+    Examples
+    --------
+    >>> round(steps_for_accuracy(1e-3, model="hertz"))
+    135
+    """
+    key = (_normal_kind(model), _integrator_kind(integrator))
+    if not accuracy > 0:
+        raise ContactModelError(f"accuracy must be > 0, got {accuracy!r}")
+    logs_a = np.log10(_ACCURACIES)[::-1]  # increasing
+    logs_n = np.log10(_STEPS_TABLE[key])[::-1]
+    la = math.log10(accuracy)
+    if la < logs_a[0]:
+        slope = (logs_n[1] - logs_n[0]) / (logs_a[1] - logs_a[0])
+        ln = logs_n[0] + slope * (la - logs_a[0])
+    elif la > logs_a[-1]:
+        slope = (logs_n[-1] - logs_n[-2]) / (logs_a[-1] - logs_a[-2])
+        ln = logs_n[-1] + slope * (la - logs_a[-1])
+    else:
+        ln = float(np.interp(la, logs_a, logs_n))
+    return max(_MIN_STEPS, 10.0**ln)
+
+
+def recommend_timestep(
+    materials: Any,
+    radii: float | Iterable[float],
+    v_max: float,
+    *,
+    accuracy: float = 1e-3,
+    model: str = "hertz",
+    integrator: str = "liggghts",
+) -> TimestepAdvice:
+    """Recommend a DEM time step from the contact time at the largest impact speed.
+
+    For every pair of (material, radius) species, and for each species against a wall of its
+    own material, the contact time is computed with the reduced mass and radius (Hertz: elastic
+    closed form at the impact speed; Hooke: LIGGGHTS' spring from the characteristic
+    velocity). The shortest one is divided by the steps per contact that the integrator needs
+    for an RMS restitution error of ``accuracy``.
+
+    Parameters
+    ----------
+    materials : Material or sequence of Material
+        Objects with ``youngs_modulus``, ``poisson_ratio``, ``density`` (and, for Hooke,
+        ``restitution`` and ``characteristic_velocity``), e.g. ``granxr.params.glass``.
+    radii : float or sequence of float
+        Particle radii [m]; every radius is combined with every material.
+    v_max : float
+        Largest particle speed [m/s]. Pair impacts are taken at a relative speed of
+        ``2 * v_max`` (as LIGGGHTS does), wall impacts at ``v_max``.
+    accuracy : float, default 1e-3
+        Target RMS error of the coefficient of restitution.
+    model : {"hertz", "hooke"}
+        Normal contact law (Thornton-Ning and JKR load like Hertz: use "hertz").
+    integrator : {"liggghts", "euler", "predicted", "rk4"}
+        Time integration scheme the step is for ("liggghts" is LIGGGHTS' velocity Verlet).
+
+    Returns
+    -------
+    TimestepAdvice
+        ``(dt, report)`` named tuple; see :class:`TimestepAdvice` for the report keys.
+
+    Warns
+    -----
+    UserWarning
+        When the elastic overlap at ``v_max`` exceeds 10 % of a radius (the model is then
+        outside its validity, and contacts may pass through at higher speeds).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> glass = SimpleNamespace(youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
+    ...                         restitution=0.5, characteristic_velocity=1.0)
+    >>> dt, report = recommend_timestep(glass, 1e-3, 0.5, accuracy=1e-2)
+    >>> round(report["steps_per_contact"])
+    17
+    >>> round(report["contact_time"] / 8.118081e-5, 5)  # Hertz t_c at 1 m/s relative speed
+    1.0
+    >>> dt == report["contact_time"] / report["steps_per_contact"]
+    True
+    """
+    mats = _as_list(materials)
+    rads = [float(r) for r in np.atleast_1d(np.asarray(radii, dtype=float)).ravel()]
+    if not mats or not rads:
+        raise ContactModelError("recommend_timestep needs at least one material and one radius")
+    if not (np.isfinite(v_max) and v_max > 0):
+        raise ContactModelError(f"v_max must be a positive speed, got {v_max!r}")
+    if any(r <= 0 for r in rads):
+        raise ContactModelError(f"radii must be positive, got {rads}")
+    kind = _normal_kind(model)
+    species = [
+        (im, ir, m, r) for (im, m), (ir, r) in itertools.product(enumerate(mats), enumerate(rads))
+    ]
+
+    best = None  # (t_c, delta_max / R, label)
+    for a, b in itertools.combinations_with_replacement(species, 2):
+        best = _shorter(best, _contact(a, b, 2.0 * v_max, kind), ((a[0], a[1]), (b[0], b[1])))
+    for a in species:
+        best = _shorter(best, _contact(a, None, v_max, kind), ((a[0], a[1]), "wall"))
+    t_c, overlap_ratio, label = best
+    t_r = min(
+        float(phys.rayleigh_time(r, m.density, m.youngs_modulus, m.poisson_ratio))
+        for _, _, m, r in species
+    )
+    n = steps_for_accuracy(accuracy, model=kind, integrator=integrator)
+    dt = t_c / n
+    if overlap_ratio > 0.1:
+        warnings.warn(
+            f"elastic overlap at v_max = {v_max} m/s reaches {overlap_ratio:.3g} of the radius "
+            "(> 0.1): the contact law is outside its range and particles may pass through",
+            UserWarning,
+            stacklevel=2,
+        )
+    report = {
+        "contact_time": t_c,
+        "rayleigh_time": t_r,
+        "steps_per_contact": n,
+        "fraction_rayleigh": dt / t_r,
+        "max_overlap_ratio": overlap_ratio,
+        "impact_speed": 2.0 * v_max if label[1] != "wall" else v_max,
+        "accuracy": accuracy,
+        "model": kind,
+        "integrator": _integrator_kind(integrator),
+        "limiting_pair": label,
+    }
+    return TimestepAdvice(dt, report)
+
+
+def _contact(a, b, speed, kind):
+    """Contact time and delta_max / R_min of species a against b (None: a wall of a's material)."""
+    _, _, mat_a, r_a = a
+    m_a = phys.sphere_mass(mat_a.density, r_a)
+    if b is None:
+        mat_b, r_star, m_star, r_min = mat_a, r_a, m_a, r_a
+    else:
+        _, _, mat_b, r_b = b
+        m_b = phys.sphere_mass(mat_b.density, r_b)
+        r_star, m_star, r_min = phys.reduced(r_a, r_b), phys.reduced(m_a, m_b), min(r_a, r_b)
+    e_star = phys.effective_modulus(
+        mat_a.youngs_modulus, mat_a.poisson_ratio, mat_b.youngs_modulus, mat_b.poisson_ratio
+    )
+    if kind == "hertz":
+        t_c = phys.hertz_contact_time(e_star, r_star, m_star, speed)
+        d_max = phys.hertz_max_overlap(e_star, r_star, m_star, speed)
+    else:
+        k = phys.hooke_stiffness(e_star, r_star, m_star, mat_a.characteristic_velocity)
+        gamma = phys.hooke_damping(k, m_star, mat_a.restitution)
+        t_c = float(phys.lsd_outcomes(k, gamma, m_star)["contact_time"])
+        d_max = speed * math.sqrt(m_star / k)  # elastic amplitude, an upper bound
+    return float(t_c), float(d_max / r_min)
+
+
+def _shorter(best, candidate, label):
+    t_c, ratio = candidate
+    if best is None or t_c < best[0]:
+        return (t_c, max(ratio, best[1]) if best else ratio, label)
+    return (best[0], max(ratio, best[1]), best[2])
+
+
+def _as_list(materials) -> list:
+    if hasattr(materials, "youngs_modulus"):
+        return [materials]
+    return list(materials)
+
+
+def _normal_kind(model: str) -> str:
+    name = str(model).lower()
+    if name in ("hertz", "hertzmindlin", "hertz_mindlin", "thorntonning", "thornton_ning", "jkr"):
+        return "hertz"
+    if name in ("hooke", "springdashpot", "spring_dashpot", "lsd"):
+        return "hooke"
+    raise ContactModelError(f"unknown model {model!r}; valid: 'hertz', 'hooke'")
+
+
+def _integrator_kind(integrator: str) -> str:
+    try:
+        return _INTEGRATOR_ALIASES[str(integrator).lower()]
+    except KeyError:
+        raise ContactModelError(
+            f"unknown integrator {integrator!r}; valid: {sorted(_INTEGRATOR_ALIASES)}"
+        ) from None
