@@ -1,0 +1,470 @@
+"""XML VTK reader (``.vtu .vtp .vtr .vts``, ``.pvtu .pvtp .pvtr``, ``.vtm``, ``.pvd``).
+
+Used through :func:`granxr.io.vtk.read_vtk`. Raw appended data is cut out of
+the file before the XML is parsed (ElementTree cannot hold binary bytes), and
+each DataArray is decoded on its own: ascii text, inline base64, or appended
+raw/base64, with an optional zlib/lzma block header (``UInt32``/``UInt64``).
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import lzma
+import os
+import xml.etree.ElementTree as ET
+import zlib
+
+import numpy as np
+
+from granxr.errors import VTKFormatError
+from granxr.io.vtk import (
+    VTK_LINE,
+    VTK_POLY_LINE,
+    VTK_POLY_VERTEX,
+    VTK_POLYGON,
+    VTK_QUAD,
+    VTK_TRIANGLE,
+    VTK_TRIANGLE_STRIP,
+    VTK_VERTEX,
+    VTKBlock,
+    VTKData,
+    concat_pieces,
+    parse_numbers,
+    warn_missing_piece,
+)
+
+__all__ = ["read_xml"]
+
+_TYPES = {
+    "Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
+    "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8",
+    "Char": "i1", "UChar": "u1",
+}
+_SERIAL = {
+    "UnstructuredGrid": "unstructured_grid",
+    "PolyData": "polydata",
+    "RectilinearGrid": "rectilinear_grid",
+    "StructuredGrid": "structured_grid",
+}
+_PARALLEL = {"P" + k: k for k in _SERIAL}
+_POLY_SETS = (("Verts", VTK_VERTEX, VTK_POLY_VERTEX), ("Lines", VTK_LINE, VTK_POLY_LINE),
+              ("Polys", None, None), ("Strips", VTK_TRIANGLE_STRIP, VTK_TRIANGLE_STRIP))
+
+
+class _Decoder:
+    """Decodes the DataArrays of one file (knows its byte order, header type, compressor)."""
+
+    def __init__(self, path: str, root: ET.Element, appended: bytes | None, appended_enc: str):
+        self.path = path
+        order = root.get("byte_order", "LittleEndian")
+        self.order = "<" if order == "LittleEndian" else ">"
+        header = root.get("header_type", "UInt32")
+        if header not in ("UInt32", "UInt64"):
+            raise self.fail(f"unsupported header_type {header!r}")
+        self.header = np.dtype(self.order + _TYPES[header])
+        self.compressor = root.get("compressor", "")
+        if self.compressor not in ("", "vtkZLibDataCompressor", "vtkLZMADataCompressor"):
+            raise self.fail(f"unsupported compressor {self.compressor!r} (zlib and lzma are)")
+        self.appended, self.appended_enc = appended, appended_enc
+
+    def fail(self, message: str) -> VTKFormatError:
+        return VTKFormatError(message, path=self.path)
+
+    def array(self, el: ET.Element, n_tuples: int | None = None) -> np.ndarray:
+        name = el.get("Name", "")
+        type_name = el.get("type", "")
+        if type_name not in _TYPES:
+            raise self.fail(f"DataArray {name!r}: unsupported type {type_name!r}")
+        dtype = np.dtype(self.order + _TYPES[type_name])
+        ncomp = int(el.get("NumberOfComponents", "1"))
+        fmt = el.get("format", "ascii")
+        what = f"DataArray {name!r}"
+        if fmt == "ascii":
+            values = parse_numbers(_text(el), dtype.newbyteorder("="), path=self.path, what=what)
+        elif fmt == "binary":
+            blob = self._b64_payload("".join(_text(el).split()), what)
+            values = self._frombytes(blob, dtype, what)
+        elif fmt == "appended":
+            values = self._frombytes(self._appended_payload(el, what), dtype, what)
+        else:
+            raise self.fail(f"{what}: unknown format {fmt!r}")
+        values = values.astype(dtype.newbyteorder("="), copy=False)
+        if ncomp > 1:
+            if values.size % ncomp:
+                raise self.fail(f"{what}: {values.size} values are not a multiple of "
+                                f"{ncomp} components")
+            values = values.reshape(-1, ncomp)
+        if n_tuples is not None and values.shape[0] != n_tuples:
+            raise self.fail(f"{what}: expected {n_tuples} tuples, found {values.shape[0]}")
+        return values
+
+    def _frombytes(self, blob: bytes, dtype: np.dtype, what: str) -> np.ndarray:
+        if len(blob) % dtype.itemsize:
+            raise self.fail(f"{what}: {len(blob)} bytes are not a whole number of "
+                            f"{dtype.itemsize}-byte values")
+        return np.frombuffer(blob, dtype)
+
+    # inline base64: VTK encodes the block header and the data separately
+    # (always when compressed); older writers encode them together. Both are read.
+    def _b64_payload(self, text: str, what: str) -> bytes:
+        hsize = self.header.itemsize
+        try:
+            if self.compressor:
+                first = base64.b64decode(text[: 4 * hsize], validate=True)
+                nblocks = int(np.frombuffer(first, self.header, count=1)[0])
+                hbytes = (3 + nblocks) * hsize
+            else:
+                hbytes = hsize
+            hchars = -(-hbytes // 3) * 4
+            if hbytes % 3 == 0 or text[hchars - 1 : hchars] == "=":
+                header = base64.b64decode(text[:hchars], validate=True)
+                body = base64.b64decode(text[hchars:], validate=True)
+            else:
+                whole = base64.b64decode(text, validate=True)
+                header, body = whole[:hbytes], whole[hbytes:]
+        except (binascii.Error, ValueError) as err:
+            raise self.fail(f"{what}: bad base64 data ({err})") from None
+        return self._unpack(header, body, what)
+
+    def _appended_payload(self, el: ET.Element, what: str) -> bytes:
+        if self.appended is None:
+            raise self.fail(f"{what}: format='appended' but the file has no <AppendedData>")
+        try:
+            offset = int(el.get("offset", "0"))
+        except ValueError:
+            raise self.fail(f"{what}: bad offset {el.get('offset')!r}") from None
+        hsize = self.header.itemsize
+        if self.appended_enc == "base64":
+            return self._appended_b64(offset, what)
+        raw = self.appended
+        if self.compressor:
+            nblocks = int(self._header_values(raw[offset : offset + hsize], what)[0])
+            hbytes = (3 + nblocks) * hsize
+            header = raw[offset : offset + hbytes]
+            sizes = self._header_values(header, what)
+            body = raw[offset + hbytes : offset + hbytes + int(sizes[3:].sum())]
+        else:
+            header = raw[offset : offset + hsize]
+            nbytes = int(self._header_values(header, what)[0])
+            body = raw[offset + hsize : offset + hsize + nbytes]
+        return self._unpack(header, body, what)
+
+    def _appended_b64(self, offset: int, what: str) -> bytes:
+        # appended base64: header and data are encoded separately, the data length
+        # follows from the header
+        text = self.appended[offset:].decode("ascii", "replace").lstrip()
+        hsize = self.header.itemsize
+        try:
+            if self.compressor:
+                first = base64.b64decode(text[: 4 * hsize], validate=True)
+                hbytes = (3 + int(np.frombuffer(first, self.header, count=1)[0])) * hsize
+            else:
+                hbytes = hsize
+            hchars = -(-hbytes // 3) * 4
+            header = base64.b64decode(text[:hchars], validate=True)[:hbytes]
+            sizes = self._header_values(header, what)
+            nbytes = int(sizes[3:].sum()) if self.compressor else int(sizes[0])
+            body = base64.b64decode(text[hchars : hchars + -(-nbytes // 3) * 4], validate=True)
+        except (binascii.Error, ValueError) as err:
+            raise self.fail(f"{what}: bad base64 data ({err})") from None
+        return self._unpack(header, body, what)
+
+    def _header_values(self, header: bytes, what: str) -> np.ndarray:
+        if len(header) < self.header.itemsize or len(header) % self.header.itemsize:
+            raise self.fail(f"{what}: truncated data header")
+        return np.frombuffer(header, self.header)
+
+    def _unpack(self, header: bytes, body: bytes, what: str) -> bytes:
+        values = self._header_values(header, what)
+        if not self.compressor:
+            nbytes = int(values[0])
+            if len(body) < nbytes:
+                raise self.fail(f"{what}: truncated data ({len(body)} of {nbytes} bytes)")
+            return body[:nbytes]
+        if values.size < 3:
+            raise self.fail(f"{what}: truncated compression header")
+        nblocks, block_size, last_size = (int(v) for v in values[:3])
+        csizes = values[3 : 3 + nblocks].astype(np.int64)
+        if csizes.size != nblocks:
+            raise self.fail(f"{what}: compression header lists {csizes.size} of {nblocks} blocks")
+        if int(csizes.sum()) > len(body):
+            raise self.fail(f"{what}: truncated compressed data ({len(body)} of "
+                            f"{int(csizes.sum())} bytes)")
+        decompress = zlib.decompress if self.compressor == "vtkZLibDataCompressor" else (
+            lzma.decompress)
+        parts, pos = [], 0
+        try:
+            for c in csizes:
+                parts.append(decompress(body[pos : pos + int(c)]))
+                pos += int(c)
+        except (zlib.error, lzma.LZMAError) as err:
+            raise self.fail(f"{what}: bad compressed data ({err})") from None
+        blob = b"".join(parts)
+        expected = 0 if nblocks == 0 else (nblocks - 1) * block_size + (last_size or block_size)
+        if len(blob) != expected:
+            raise self.fail(f"{what}: decompressed {len(blob)} bytes, header says {expected}")
+        return blob
+
+
+def _text(el: ET.Element) -> str:
+    # the data is the element's own text; InformationKey children come after it
+    return el.text or ""
+
+
+def _split_appended(raw: bytes, path: str) -> tuple[bytes, bytes | None, str]:
+    start = raw.find(b"<AppendedData")
+    if start < 0:
+        return raw, None, ""
+    tag_end = raw.find(b">", start)
+    if tag_end < 0:
+        raise VTKFormatError("truncated <AppendedData> element", path=path)
+    tag = raw[start : tag_end + 1].decode("latin-1")
+    encoding = "base64" if 'encoding="base64"' in tag else "raw"
+    underscore = raw.find(b"_", tag_end)
+    if underscore < 0:
+        raise VTKFormatError("<AppendedData> without the '_' marker", path=path)
+    end = raw.rfind(b"</AppendedData>")
+    if end < underscore:
+        raise VTKFormatError("truncated appended data (no </AppendedData>)", path=path)
+    payload = raw[underscore + 1 : end]
+    rest = raw[end + len(b"</AppendedData>") :]
+    return raw[:start] + b"<AppendedData/>" + rest, payload, encoding
+
+
+def read_xml(path: str, raw: bytes, *, read_blocks: bool = True) -> VTKData:
+    """Parse the bytes of an XML VTK file; see :func:`granxr.io.vtk.read_vtk`."""
+    xml_bytes, appended, encoding = _split_appended(raw, path)
+    try:
+        root = ET.fromstring(xml_bytes)
+    except ET.ParseError as err:
+        raise VTKFormatError(f"malformed XML ({err})", path=path) from None
+    if root.tag != "VTKFile":
+        raise VTKFormatError(f"root element is <{root.tag}>, not <VTKFile>", path=path)
+    ftype = root.get("type", "")
+    version = "xml " + root.get("version", "")
+    folder = os.path.dirname(path)
+    if ftype in _SERIAL:
+        dec = _Decoder(path, root, appended, encoding)
+        grid = root.find(ftype)
+        if grid is None:
+            raise VTKFormatError(f"no <{ftype}> element", path=path)
+        pieces = [_read_piece(dec, ftype, piece) for piece in grid.findall("Piece")]
+        if ftype == "RectilinearGrid" and len(pieces) > 1:
+            return _as_multiblock(path, pieces, version)
+        out = concat_pieces(path, _SERIAL[ftype], pieces) if pieces else VTKData(
+            kind=_SERIAL[ftype], path=path)
+        out.field_data = _field_data(dec, grid)
+        out.version = version
+        return out
+    if ftype in _PARALLEL:
+        return _read_parallel(path, root, ftype, folder, version)
+    if ftype == "vtkMultiBlockDataSet":
+        top = root.find("vtkMultiBlockDataSet")
+        if top is None:
+            raise VTKFormatError("no <vtkMultiBlockDataSet> element", path=path)
+        return VTKData(kind="multiblock", path=path, version=version,
+                       blocks=_read_blocks(path, top, folder, read_blocks))
+    if ftype == "Collection":
+        coll = root.find("Collection")
+        if coll is None:
+            raise VTKFormatError("no <Collection> element", path=path)
+        blocks = []
+        for k, ds in enumerate(coll.findall("DataSet")):
+            file = ds.get("file")
+            target = os.path.join(folder, file) if file else None
+            data = _read_child(path, target) if (read_blocks and target) else None
+            blocks.append(VTKBlock(name=file or "", index=k, path=target, data=data,
+                                   attrs=dict(ds.attrib)))
+        return VTKData(kind="collection", path=path, version=version, blocks=blocks)
+    raise VTKFormatError(f"unknown or unsupported VTK XML type {ftype!r}", path=path)
+
+
+def _read_child(master: str, target: str) -> VTKData:
+    from granxr.io.vtk import read_vtk
+
+    if not os.path.exists(target):
+        raise VTKFormatError(f"referenced file {target} does not exist", path=master)
+    return read_vtk(target)
+
+
+def _read_blocks(path: str, parent: ET.Element, folder: str, read: bool) -> list[VTKBlock]:
+    blocks = []
+    for k, child in enumerate(parent):
+        index = int(child.get("index", k))
+        name = child.get("name", "")
+        if child.tag == "Block":  # nested multiblock
+            sub = VTKData(kind="multiblock", path=path,
+                          blocks=_read_blocks(path, child, folder, read))
+            blocks.append(VTKBlock(name=name, index=index, data=sub, attrs=dict(child.attrib)))
+        elif child.tag in ("DataSet", "Piece"):
+            file = child.get("file")
+            target = os.path.join(folder, file) if file else None
+            data = _read_child(path, target) if (read and target) else None
+            blocks.append(VTKBlock(name=name, index=index, path=target, data=data,
+                                   attrs=dict(child.attrib)))
+    return blocks
+
+
+def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version: str) -> VTKData:
+    from granxr.io.vtk import read_vtk
+
+    grid = root.find(ftype)
+    if grid is None:
+        raise VTKFormatError(f"no <{ftype}> element", path=path)
+    serial = _PARALLEL[ftype]
+    pieces = []
+    for piece in grid.findall("Piece"):
+        source = piece.get("Source")
+        if not source:
+            raise VTKFormatError("<Piece> without Source", path=path)
+        target = os.path.join(folder, source)
+        if not os.path.exists(target):
+            warn_missing_piece(path, target)
+            continue
+        pieces.append(read_vtk(target))
+    if serial == "RectilinearGrid" and len(pieces) > 1:
+        return _as_multiblock(path, pieces, version)
+    if not pieces:  # every rank was empty: arrays as declared, with no values
+        out = VTKData(kind=_SERIAL[serial], path=path, version=version)
+        for section, dest in (("PPointData", out.point_data), ("PCellData", out.cell_data)):
+            el = grid.find(section)
+            for arr in [] if el is None else el.findall("PDataArray"):
+                dtype = np.dtype(_TYPES.get(arr.get("type", "Float64"), "f8"))
+                ncomp = int(arr.get("NumberOfComponents", "1"))
+                dest[arr.get("Name", "")] = np.zeros((0, ncomp) if ncomp > 1 else 0, dtype)
+        pts = grid.find("PPoints/PDataArray")
+        if pts is not None:
+            out.points = np.zeros((0, 3), np.dtype(_TYPES.get(pts.get("type", "Float32"), "f4")))
+        return out
+    out = concat_pieces(path, _SERIAL[serial], pieces)
+    out.version = version
+    return out
+
+
+def _as_multiblock(path: str, pieces: list[VTKData], version: str) -> VTKData:
+    blocks = [VTKBlock(name=f"piece{k}", index=k, path=p.path, data=p)
+              for k, p in enumerate(pieces)]
+    return VTKData(kind="multiblock", path=path, version=version, blocks=blocks)
+
+
+def _field_data(dec: _Decoder, grid: ET.Element) -> dict[str, np.ndarray]:
+    fd = grid.find("FieldData")
+    out = {}
+    if fd is not None:
+        for arr in fd.findall("DataArray"):
+            if arr.get("type") == "String":
+                continue
+            out[arr.get("Name", "")] = dec.array(arr)
+    return out
+
+
+def _arrays(dec: _Decoder, el: ET.Element | None, n: int) -> dict[str, np.ndarray]:
+    out = {}
+    if el is None:
+        return out
+    for arr in el.findall("DataArray"):
+        if arr.get("type") == "String":
+            continue
+        out[arr.get("Name", "")] = dec.array(arr, n)
+    return out
+
+
+def _cells(dec: _Decoder, el: ET.Element | None, n_cells: int, what: str):
+    if el is None or n_cells == 0:
+        return np.zeros(1, np.int64), np.zeros(0, np.int64)
+    named = {a.get("Name"): a for a in el.findall("DataArray")}
+    if "connectivity" not in named or "offsets" not in named:
+        raise dec.fail(f"<{what}> needs 'connectivity' and 'offsets' arrays")
+    conn = dec.array(named["connectivity"]).astype(np.int64, copy=False).ravel()
+    ends = dec.array(named["offsets"]).astype(np.int64, copy=False).ravel()
+    if ends.size != n_cells:
+        raise dec.fail(f"<{what}>: {ends.size} offsets for {n_cells} cells")
+    if np.any(np.diff(ends) < 0) or (ends.size and (ends[0] < 0 or ends[-1] != conn.size)):
+        raise dec.fail(f"<{what}>: offsets do not describe {conn.size} connectivity entries")
+    return np.concatenate([[0], ends]), conn
+
+
+def _int_attr(dec: _Decoder, el: ET.Element, name: str) -> int:
+    try:
+        return int(el.get(name, "0"))
+    except ValueError:
+        raise dec.fail(f"<Piece> has a bad {name}={el.get(name)!r}") from None
+
+
+def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
+    out = VTKData(kind=_SERIAL[ftype], path=dec.path)
+    if ftype == "RectilinearGrid":
+        try:
+            extent = [int(v) for v in piece.get("Extent", "").split()]
+        except ValueError:
+            extent = []
+        if len(extent) != 6:
+            raise dec.fail("<Piece> of a RectilinearGrid needs an Extent of 6 integers")
+        dims = tuple(extent[2 * i + 1] - extent[2 * i] + 1 for i in range(3))
+        arrays = piece.findall("Coordinates/DataArray")
+        if len(arrays) != 3:
+            raise dec.fail(f"<Coordinates> needs 3 DataArrays, found {len(arrays)}")
+        coords = tuple(dec.array(a, dims[i]).astype(np.float64).ravel() for i, a in
+                       enumerate(arrays))
+        out.coordinates, out.dimensions = coords, dims
+        gx, gy, gz = np.meshgrid(*coords, indexing="ij")
+        out.points = np.stack([g.ravel(order="F") for g in (gx, gy, gz)], axis=1)
+        n_points = out.n_points
+        n_cells = int(np.prod([max(d - 1, 1) for d in dims]))
+        out.point_data = _arrays(dec, piece.find("PointData"), n_points)
+        out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)
+        return out
+    n_points = _int_attr(dec, piece, "NumberOfPoints")
+    pts = piece.find("Points/DataArray")
+    if pts is not None:
+        points = dec.array(pts)
+        if points.ndim == 1:
+            points = points.reshape(-1, 3)
+        if points.shape != (n_points, 3):
+            raise dec.fail(f"Points: expected {n_points} x 3 values, found {points.shape}")
+        out.points = points
+    elif n_points:
+        raise dec.fail(f"<Piece> declares {n_points} points but has no <Points>")
+    if ftype == "UnstructuredGrid":
+        n_cells = _int_attr(dec, piece, "NumberOfCells")
+        cells = piece.find("Cells")
+        out.offsets, out.connectivity = _cells(dec, cells, n_cells, "Cells")
+        if n_cells:
+            types = [a for a in cells.findall("DataArray") if a.get("Name") == "types"]
+            if not types:
+                raise dec.fail("<Cells> needs a 'types' array")
+            out.cell_types = dec.array(types[0], n_cells).astype(np.uint8)
+    elif ftype == "PolyData":
+        offs, conns, kinds = [np.zeros(1, np.int64)], [], []
+        n_conn = 0
+        for tag, single, poly in _POLY_SETS:
+            count = _int_attr(dec, piece, "NumberOf" + tag)
+            offsets, conn = _cells(dec, piece.find(tag), count, tag)
+            sizes = np.diff(offsets)
+            if tag == "Polys":
+                kind = np.select([sizes == 3, sizes == 4], [VTK_TRIANGLE, VTK_QUAD], VTK_POLYGON)
+            else:
+                kind = np.where(sizes == (1 if tag == "Verts" else 2), single, poly)
+            offs.append(offsets[1:] + n_conn)
+            conns.append(conn)
+            kinds.append(kind.astype(np.uint8))
+            n_conn += conn.size
+        out.offsets = np.concatenate(offs)
+        out.connectivity = np.concatenate(conns)
+        out.cell_types = np.concatenate(kinds)
+        n_cells = out.n_cells
+    else:  # StructuredGrid
+        try:
+            extent = [int(v) for v in piece.get("Extent", "").split()]
+            out.dimensions = tuple(extent[2 * i + 1] - extent[2 * i] + 1 for i in range(3))
+        except (ValueError, IndexError):
+            raise dec.fail("<Piece> of a StructuredGrid needs an Extent of 6 integers") from None
+        n_points = out.n_points
+        n_cells = int(np.prod([max(d - 1, 1) for d in out.dimensions]))
+    if out.connectivity.size and (out.connectivity.min() < 0
+                                  or out.connectivity.max() >= out.n_points):
+        raise dec.fail(f"cell connectivity refers to points outside 0..{out.n_points - 1}")
+    out.point_data = _arrays(dec, piece.find("PointData"), n_points)
+    out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)
+    return out
