@@ -1,0 +1,352 @@
+"""Shared pieces of the exporters (AMBER NetCDF, H5MD, VTK): atomic writes,
+frame-block iteration over lazy Datasets, vector grouping and unit factors.
+
+Private: the public writers are :func:`granxr.io.amber.write_amber`,
+:func:`granxr.io.h5md.to_h5md` and :func:`granxr.io.vtk_write.to_vtk`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from granxr.errors import ExportError
+from granxr.options import progress_enabled
+
+INT_FILL = -2147483647
+_TMP_TAG = ".granxr-tmp-"
+
+# ----------------------------------------------------------------- atomic writes
+
+
+def _check_target(path: Path, overwrite: bool) -> None:
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike, overwrite: bool) -> Iterator[Path]:
+    """Yield a temporary path in the target's folder; move it to ``path`` on success.
+
+    On any exception (or a killed process) the target name is never touched:
+    the temporary file is removed (or, after a kill, left under a hidden
+    ``.name.granxr-tmp-*`` name).
+    """
+    path = Path(path)
+    _check_target(path, overwrite)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"folder {path.parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{_TMP_TAG}", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        _check_target(path, overwrite)  # someone may have created it meanwhile
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_folder(
+    folder: str | os.PathLike, overwrite: bool, replaceable: Sequence[str]
+) -> Iterator[Path]:
+    """Yield a temporary folder beside ``folder``; it becomes ``folder`` on success.
+
+    An existing empty folder is replaced. An existing non-empty folder is
+    replaced only with ``overwrite=True`` and only if every file in it ends
+    with one of ``replaceable`` (a previous export): other files are never
+    deleted.
+    """
+    folder = Path(folder)
+    parent = folder.parent if str(folder.parent) else Path(".")
+    if not parent.is_dir():
+        raise FileNotFoundError(f"folder {parent} does not exist")
+
+    def check() -> None:
+        if folder.exists():
+            if not folder.is_dir():
+                raise FileExistsError(f"{folder} exists and is not a folder")
+            content = list(folder.iterdir())
+            if content and not overwrite:
+                raise FileExistsError(f"{folder} is not empty; pass overwrite=True to replace it")
+            foreign = [p.name for p in content if not p.name.endswith(tuple(replaceable))]
+            if foreign:
+                raise ExportError(
+                    f"{folder} holds files that are not a VTK export "
+                    f"({', '.join(sorted(foreign)[:5])}); refusing to delete them"
+                )
+
+    check()
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}{_TMP_TAG}", dir=parent))
+    old = None
+    try:
+        yield tmp
+        check()
+        if folder.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.granxr-old-", dir=parent))
+            os.replace(folder, old / folder.name)
+        os.replace(tmp, folder)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        if old is not None:
+            shutil.rmtree(old)
+
+
+# ------------------------------------------------------------- input checking
+
+
+def require_particles(ds: xr.Dataset, path: str | os.PathLike) -> None:
+    """Raise :class:`ExportError` unless ``ds`` is a particles Dataset with positions."""
+    if not isinstance(ds, xr.Dataset):
+        raise ExportError(f"{path}: expected an xarray.Dataset, got {type(ds).__name__}")
+    missing = [c for c in ("x", "y", "z") if c not in ds.variables]
+    if missing:
+        raise ExportError(f"{path}: cannot export particles without positions (missing {missing})")
+    for name in ("frame", "particle"):
+        if name not in ds.dims:
+            raise ExportError(f"{path}: Dataset has no {name!r} dimension (dims: {dict(ds.sizes)})")
+    for c in ("x", "y", "z"):
+        if set(ds[c].dims) != {"frame", "particle"}:
+            raise ExportError(
+                f"{path}: {c!r} must have dims ('frame', 'particle'), not {ds[c].dims}"
+            )
+
+
+def per_particle_vars(ds: xr.Dataset) -> list[str]:
+    """Names of the numeric ``(frame, particle)`` variables, in Dataset order."""
+    names = []
+    for name, var in ds.data_vars.items():
+        if set(var.dims) == {"frame", "particle"} and var.dtype.kind in "fiub":
+            names.append(str(name))
+    return names
+
+
+# --------------------------------------------------------------- frame blocks
+
+
+def _frame_bounds(ds: xr.Dataset, names: Sequence[str], target_bytes: int) -> list[tuple[int, int]]:
+    n = ds.sizes["frame"]
+    for name in names:  # dask-backed: follow the frame chunks (one compute per chunk)
+        chunks = ds[name].variable.chunks
+        if chunks is not None:
+            sizes = chunks[ds[name].dims.index("frame")]
+            edges = np.concatenate([[0], np.cumsum(sizes)])
+            return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    per_frame = sum(ds[v].dtype.itemsize * ds[v].size // max(n, 1) for v in names) or 1
+    step = max(1, target_bytes // per_frame)
+    return [(a, min(a + step, n)) for a in range(0, n, step)]
+
+
+def iter_frame_blocks(
+    ds: xr.Dataset,
+    names: Sequence[str],
+    *,
+    progress: bool | None,
+    desc: str,
+    target_bytes: int = 64 << 20,
+) -> Iterator[tuple[int, xr.Dataset]]:
+    """Yield ``(first_frame, block)`` with the variables ``names`` loaded as numpy.
+
+    Lazy and dask-backed Datasets are read block by block (dask: one block per
+    frame chunk), so a whole trajectory is never held in memory.
+    """
+    from tqdm.auto import tqdm
+
+    sub = ds[list(names)]
+    bounds = _frame_bounds(ds, names, target_bytes)
+    with tqdm(
+        total=ds.sizes["frame"], desc=desc, unit="frame", disable=not progress_enabled(progress)
+    ) as bar:
+        for start, stop in bounds:
+            yield start, sub.isel(frame=slice(start, stop)).compute()
+            bar.update(stop - start)
+
+
+def presence(block: xr.Dataset) -> np.ndarray:
+    """Boolean ``(frame, particle)`` mask of the particles that exist (finite x)."""
+    return np.isfinite(block["x"].transpose("frame", "particle").values)
+
+
+def particle_ids(ds: xr.Dataset, block: xr.Dataset) -> np.ndarray:
+    """``(frame, particle)`` int64 ids: the ``id`` variable (``align="row"``) or the coordinate."""
+    if "id" in block.data_vars:
+        return np.asarray(block["id"].transpose("frame", "particle").values, dtype=np.int64)
+    ids = np.asarray(ds["particle"].values, dtype=np.int64)
+    return np.broadcast_to(ids, (block.sizes["frame"], ids.size))
+
+
+# ------------------------------------------------------------- vector grouping
+
+_BRACKET = re.compile(r"^(?P<base>.+)\[(?P<i>[123])\]$")
+
+
+def group_vectors(names: Sequence[str]) -> list[tuple[str, list[str]]]:
+    """Group per-particle columns into 3-vectors where all three components exist.
+
+    ``x y z`` -> ``""`` (positions), ``vx vy vz`` -> ``"v"``,
+    ``omegax ...`` -> ``"omega"``, ``c_f[1] c_f[2] c_f[3]`` -> ``"c_f"``;
+    every other name stays a scalar ``(name, [name])``.
+
+    Examples
+    --------
+    >>> group_vectors(["type", "x", "y", "z", "vx", "vy", "vz", "c_a[1]", "c_a[2]", "c_a[3]"])
+    ... # doctest: +NORMALIZE_WHITESPACE
+    [('type', ['type']), ('', ['x', 'y', 'z']), ('v', ['vx', 'vy', 'vz']),
+     ('c_a', ['c_a[1]', 'c_a[2]', 'c_a[3]'])]
+    """
+    present = set(names)
+    used: set[str] = set()
+    groups: list[tuple[str, list[str]]] = []
+    for name in names:
+        if name in used:
+            continue
+        comps = None
+        m = _BRACKET.match(name)
+        if m:
+            base = m["base"]
+            cand = [f"{base}[{i}]" for i in (1, 2, 3)]
+            if all(c in present for c in cand):
+                comps, prefix = cand, base
+        elif name[-1:] in "xyz":
+            prefix = name[:-1]
+            cand = [prefix + c for c in "xyz"]
+            if all(c in present for c in cand):
+                comps = cand
+        if comps is not None and not used.intersection(comps):
+            groups.append((prefix, comps))
+            used.update(comps)
+        else:
+            groups.append((name, [name]))
+            used.add(name)
+    return groups
+
+
+# -------------------------------------------------------------------- units
+# A small UDUNITS-style parser ("m s-1", "kg m2 s-1", "angstrom/picosecond"),
+# enough to move SI/micro/cgs/nano columns to the units other tools expect.
+
+_AVOGADRO = 6.02214076e23
+# symbol -> (factor to SI, (length, mass, time) exponents)
+_SYMBOLS: dict[str, tuple[float, tuple[int, int, int]]] = {
+    "1": (1.0, (0, 0, 0)),
+    "rad": (1.0, (0, 0, 0)),
+    "radian": (1.0, (0, 0, 0)),
+    "degree": (np.pi / 180, (0, 0, 0)),
+    "mol": (_AVOGADRO, (0, 0, 0)),
+    "mole": (_AVOGADRO, (0, 0, 0)),
+    "m": (1.0, (1, 0, 0)),
+    "cm": (1e-2, (1, 0, 0)),
+    "mm": (1e-3, (1, 0, 0)),
+    "um": (1e-6, (1, 0, 0)),
+    "µm": (1e-6, (1, 0, 0)),
+    "nm": (1e-9, (1, 0, 0)),
+    "angstrom": (1e-10, (1, 0, 0)),
+    "Angstrom": (1e-10, (1, 0, 0)),
+    "s": (1.0, (0, 0, 1)),
+    "ms": (1e-3, (0, 0, 1)),
+    "us": (1e-6, (0, 0, 1)),
+    "µs": (1e-6, (0, 0, 1)),
+    "ns": (1e-9, (0, 0, 1)),
+    "ps": (1e-12, (0, 0, 1)),
+    "picosecond": (1e-12, (0, 0, 1)),
+    "fs": (1e-15, (0, 0, 1)),
+    "kg": (1.0, (0, 1, 0)),
+    "g": (1e-3, (0, 1, 0)),
+    "mg": (1e-6, (0, 1, 0)),
+    "ug": (1e-9, (0, 1, 0)),
+    "ng": (1e-12, (0, 1, 0)),
+    "pg": (1e-15, (0, 1, 0)),
+    "fg": (1e-18, (0, 1, 0)),
+    "ag": (1e-21, (0, 1, 0)),
+    "N": (1.0, (1, 1, -2)),
+    "nN": (1e-9, (1, 1, -2)),
+    "pN": (1e-12, (1, 1, -2)),
+    "dyne": (1e-5, (1, 1, -2)),
+    "J": (1.0, (2, 1, -2)),
+    "erg": (1e-7, (2, 1, -2)),
+    "kcal": (4184.0, (2, 1, -2)),
+    "kilocalorie": (4184.0, (2, 1, -2)),
+    "kJ": (1000.0, (2, 1, -2)),
+    "Pa": (1.0, (-1, 1, -2)),
+}
+_TOKEN = re.compile(r"^(?P<sym>[^\d\-^]+)\^?(?P<exp>-?\d+)?$")
+
+
+def parse_units(units: str) -> tuple[float, tuple[int, int, int]]:
+    """Return ``(factor to SI, (L, M, T) exponents)`` of a unit string.
+
+    Examples
+    --------
+    >>> parse_units("m s-1")
+    (1.0, (1, 0, -1))
+    >>> parse_units("angstrom/picosecond")[1]
+    (1, 0, -1)
+    """
+    factor, dims = 1.0, np.zeros(3, dtype=int)
+    text = units.strip()
+    if not text:
+        raise ValueError("empty unit string")
+    parts = text.split("/")
+    for k, part in enumerate(parts):
+        sign = 1 if k == 0 else -1
+        for token in part.split():
+            m = _TOKEN.match(token)
+            if m is None or m["sym"] not in _SYMBOLS:
+                raise ValueError(f"unknown unit {token!r} in {units!r}")
+            f, d = _SYMBOLS[m["sym"]]
+            exp = sign * int(m["exp"] or 1)
+            factor *= f**exp
+            dims += exp * np.asarray(d)
+    return factor, tuple(int(v) for v in dims)
+
+
+def unit_factor(src: str, dst: str) -> float:
+    """Multiplier that converts values in ``src`` units to ``dst`` units.
+
+    Examples
+    --------
+    >>> round(unit_factor("m s-1", "angstrom/picosecond"), 12)
+    0.01
+    """
+    f_src, d_src = parse_units(src)
+    f_dst, d_dst = parse_units(dst)
+    if d_src != d_dst:
+        raise ValueError(f"cannot convert {src!r} to {dst!r}: different dimensions")
+    return f_src / f_dst
+
+
+def length_time_units(units: str | None, length: str, time: str) -> str | None:
+    """Target unit string of ``units`` in the given length/time units, or None when
+    ``units`` is not made of length and time only (mass, force... stay as they are).
+
+    Examples
+    --------
+    >>> length_time_units("m s-1", "angstrom", "picosecond")
+    'angstrom picosecond-1'
+    >>> length_time_units("kg", "angstrom", "picosecond") is None
+    True
+    """
+    if not units:
+        return None
+    try:
+        _, (el, em, et) = parse_units(units)
+    except ValueError:
+        return None
+    if em != 0 or (el == 0 and et == 0):
+        return None
+    parts = []
+    for sym, e in ((length, el), (time, et)):
+        if e:
+            parts.append(sym if e == 1 else f"{sym}{e}")
+    return " ".join(parts)

@@ -1,0 +1,307 @@
+"""Strict AMBER NetCDF trajectory writer, for OVITO, VMD, MDAnalysis and ASE.
+
+The file follows the AMBER trajectory convention 1.0 (NetCDF-3 64-bit
+offset, ``Conventions = "AMBER"``, Å / ps / degree), plus the extensions the
+LAMMPS ``dump netcdf`` style uses and OVITO reads (``cell_origin``, per-atom
+``id``, ``type``, ``radius`` and any other column as extra variables).
+
+Varying particle counts use the *compact* layout: the ``atom`` dimension is
+the largest frame; frame ``t`` holds its particles (sorted by id) in slots
+``0..n_t-1`` and the NetCDF default fill value after them, and ``natoms(frame)``
+stores ``n_t``. OVITO drops the trailing fill and sees ``n_t`` particles per
+frame; MDAnalysis, ASE and VMD see ``atom`` particles in every frame, the
+missing ones at the fill value (about 9.97e36 Å).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from granxr.errors import ExportError
+from granxr.io import _export as ex
+
+__all__ = ["write_amber"]
+
+# AMBER unit strings (MDAnalysis compares them literally)
+_LENGTH, _TIME = "angstrom", "picosecond"
+_FORCE_UNITS = "kilocalorie/mole/angstrom"
+# vector prefixes -> AMBER variable names (position "" is "coordinates")
+_VECTOR_NAMES = {"": "coordinates", "v": "velocities", "f": "forces", "i": "image"}
+_AMBER_UNITS = {(1, 0, 0): "angstrom", (1, 0, -1): "angstrom/picosecond", (0, 0, 1): "picosecond"}
+
+
+def _target_units(name: str, units: str | None) -> tuple[str | None, float]:
+    """AMBER units and conversion factor of a variable (``None`` units: unchanged)."""
+    if units is None:
+        return None, 1.0
+    if name == "forces":
+        try:
+            return _FORCE_UNITS, ex.unit_factor(units, "kcal mol-1 angstrom-1")
+        except ValueError:
+            pass
+    target = ex.length_time_units(units, _LENGTH, _TIME)
+    if target is None:
+        return units, 1.0
+    dims = ex.parse_units(units)[1]
+    target = _AMBER_UNITS.get(dims, target)
+    return target, ex.unit_factor(units, target)
+
+
+def _box_to_cell(lo: np.ndarray, hi: np.ndarray, tilt: np.ndarray | None):
+    """LAMMPS box (lo, hi, xy xz yz) -> AMBER cell lengths a b c and angles (degree)."""
+    lx, ly, lz = (hi - lo).T
+    if tilt is None:
+        n = lo.shape[0]
+        return np.stack([lx, ly, lz], axis=1), np.full((n, 3), 90.0)
+    xy, xz, yz = tilt.T
+    a = lx
+    b = np.sqrt(ly**2 + xy**2)
+    c = np.sqrt(lz**2 + xz**2 + yz**2)
+    alpha = np.degrees(np.arccos((xy * xz + ly * yz) / (b * c)))
+    beta = np.degrees(np.arccos(xz / c))
+    gamma = np.degrees(np.arccos(xy / b))
+    return np.stack([a, b, c], axis=1), np.stack([alpha, beta, gamma], axis=1)
+
+
+def _atom_counts(ds: xr.Dataset) -> np.ndarray:
+    if "natoms" in ds.coords or "natoms" in ds.data_vars:
+        return np.asarray(ds["natoms"].values, dtype=np.int64)
+    return np.asarray(ds["x"].notnull().sum("particle").values, dtype=np.int64)
+
+
+def write_amber(
+    ds: xr.Dataset,
+    path: str | os.PathLike,
+    *,
+    overwrite: bool = False,
+    float_type: str = "float32",
+    progress: bool | None = None,
+) -> Path:
+    """Write a particles Dataset as an AMBER NetCDF trajectory (OVITO, VMD, MDAnalysis).
+
+    NetCDF-3 64-bit offset with ``Conventions = "AMBER"``, ``ConventionVersion =
+    "1.0"``. ``coordinates`` are in Å, ``velocities`` in Å/ps, ``forces`` in
+    kcal/mol/Å, ``time`` in ps, ``cell_lengths`` in Å and ``cell_angles`` in
+    degree; ``cell_origin`` holds the box corner. Other per-particle columns are
+    extra variables named like the columns (3-vectors grouped: ``omegax
+    omegay omegaz`` -> ``omega``, ``ix iy iz`` -> ``image``); those whose units
+    are made of length and time only are converted to Å and ps, the others keep
+    their units. ``id``, ``natoms(frame)`` and ``timestep(frame)`` are always
+    written. Particles use the compact layout (see the module docstring) so a
+    varying count works in OVITO.
+
+    Lazy (dask) Datasets are written frame chunk by frame chunk. The file is
+    written to a temporary name in the same folder and renamed when complete.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particles Dataset (dims ``frame``, ``particle``; ``x``, ``y``, ``z`` required).
+    path : str or path-like
+        Output file (``.nc`` by convention).
+    overwrite : bool
+        Replace an existing file; otherwise :class:`FileExistsError`.
+    float_type : {"float32", "float64"}
+        Storage type of per-atom floats. AMBER specifies float32; float64 keeps
+        full precision and is read by the same tools.
+    progress : bool, optional
+        Show a progress bar (default: ``granxr.get_options()["progress"]``).
+
+    Returns
+    -------
+    pathlib.Path
+        The written file.
+
+    Raises
+    ------
+    ExportError
+        The Dataset has no positions, or its units cannot be converted.
+    FileExistsError
+        ``path`` exists and ``overwrite`` is false.
+
+    Examples
+    --------
+    >>> import tempfile, os, netCDF4
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=6, n_frames=3, seed=0, insert_over_time=True)
+    >>> out = write_amber(ds, os.path.join(tempfile.mkdtemp(), "traj.nc"), progress=False)
+    >>> with netCDF4.Dataset(out) as f:
+    ...     f.Conventions, f.data_model, f["coordinates"].units, f["natoms"][:].tolist()
+    ('AMBER', 'NETCDF3_64BIT_OFFSET', 'angstrom', [2, 4, 6])
+    """
+    import netCDF4
+
+    path = Path(path)
+    ex.require_particles(ds, path)
+    if float_type not in ("float32", "float64"):
+        raise ExportError(f"{path}: float_type must be 'float32' or 'float64', not {float_type!r}")
+    ftype = np.dtype(float_type)
+    ffill = netCDF4.default_fillvals["f4" if ftype == np.float32 else "f8"]
+    ifill = netCDF4.default_fillvals["i4"]
+
+    names = ex.per_particle_vars(ds)
+    groups = [(p, c) for p, c in ex.group_vectors(names) if p not in ("id",)]
+    counts = _atom_counts(ds)
+    n_frames = ds.sizes["frame"]
+    n_atom = max(int(counts.max()) if counts.size else 0, 1)
+
+    # plan: one output variable per group -> (name, components, dtype, fill, units, factor)
+    plan = []
+    for prefix, comps in groups:
+        name = _VECTOR_NAMES.get(prefix, prefix) if len(comps) == 3 else prefix
+        is_int = ds[comps[0]].dtype.kind in "iub"
+        units = ds[comps[0]].attrs.get("units")
+        target, factor = (None, 1.0) if is_int else _target_units(name, units)
+        if name == "coordinates" and target != _LENGTH:
+            raise ExportError(f"{path}: positions have units {units!r}, which are not a length")
+        long_name = ds[comps[0]].attrs.get("long_name")
+        if long_name and len(comps) == 3:
+            long_name = (
+                long_name.rsplit(" ", 1)[0] if long_name[-2:] in (" x", " y", " z") else long_name
+            )
+        plan.append(
+            (
+                name,
+                comps,
+                "i4" if is_int else ftype,
+                ifill if is_int else ffill,
+                target,
+                factor,
+                long_name,
+            )
+        )
+
+    with ex.atomic_file(path, overwrite) as tmp:
+        with netCDF4.Dataset(tmp, "w", format="NETCDF3_64BIT_OFFSET") as nc:
+            _write_header(nc, ds, n_atom)
+            out = {}
+            for name, comps, dtype, fill, units, _f, long_name in plan:
+                dims = ("frame", "atom", "spatial") if len(comps) == 3 else ("frame", "atom")
+                var = nc.createVariable(name, dtype, dims, fill_value=fill)
+                if units is not None:
+                    var.units = units
+                if long_name:
+                    var.long_name = long_name
+                out[name] = var
+            idvar = nc.createVariable("id", "i4", ("frame", "atom"), fill_value=ifill)
+            idvar.long_name = "LIGGGHTS atom id"
+            frame_vars = _create_frame_vars(nc, ds)
+
+            wanted = sorted({c for _n, comps, *_ in plan for c in comps} | ({"id"} & set(names)))
+            for start, block in ex.iter_frame_blocks(ds, wanted, progress=progress, desc="AMBER"):
+                _write_block(nc, ds, block, start, plan, n_atom, counts, path)
+            _fill_frame_vars(nc, ds, frame_vars, n_frames, counts)
+            if nc.dimensions["frame"].size != n_frames:  # empty trailing frames
+                raise ExportError(
+                    f"{path}: wrote {nc.dimensions['frame'].size} of {n_frames} frames"
+                )
+    return path
+
+
+def _write_header(nc, ds: xr.Dataset, n_atom: int) -> None:
+    from granxr import __version__
+
+    nc.Conventions = "AMBER"
+    nc.ConventionVersion = "1.0"
+    nc.program = "granxr"
+    nc.programVersion = __version__
+    nc.application = "granxr"
+    nc.title = str(ds.attrs.get("title", ds.attrs.get("source", "granxr particles")))
+    if "boundary" in ds.attrs:
+        nc.boundary = str(ds.attrs["boundary"])
+    nc.createDimension("frame", None)
+    nc.createDimension("atom", n_atom)
+    for dim in ("spatial", "cell_spatial", "cell_angular"):
+        nc.createDimension(dim, 3)
+    nc.createDimension("label", 5)
+    nc.createVariable("spatial", "S1", ("spatial",))[:] = np.array(list("xyz"), "S1")
+    nc.createVariable("cell_spatial", "S1", ("cell_spatial",))[:] = np.array(list("abc"), "S1")
+    labels = np.array([list(s.ljust(5)) for s in ("alpha", "beta", "gamma")], "S1")
+    nc.createVariable("cell_angular", "S1", ("cell_angular", "label"))[:] = labels
+
+
+def _create_frame_vars(nc, ds: xr.Dataset) -> dict:
+    made = {}
+    if "time" in ds.coords or "time" in ds.data_vars:
+        units = ds["time"].attrs.get("units", "s")
+        try:
+            factor = ex.unit_factor(units, _TIME)
+        except ValueError as err:
+            raise ExportError(f"time units {units!r} are not a time: {err}") from None
+        var = nc.createVariable("time", "f8", ("frame",))
+        var.units = _TIME
+        var.long_name = "simulation time"
+        made["time"] = (var, factor)
+    ts = nc.createVariable("timestep", "f8", ("frame",))
+    ts.long_name = "LIGGGHTS timestep"
+    made["timestep"] = (ts, 1.0)
+    na = nc.createVariable("natoms", "i4", ("frame",))
+    na.long_name = "number of particles in the frame (the first natoms atom slots)"
+    made["natoms"] = (na, 1.0)
+    if "box_lo" in ds.variables and "box_hi" in ds.variables:
+        units = ds["box_lo"].attrs.get("units", ds["x"].attrs.get("units", "m"))
+        factor = ex.unit_factor(units, _LENGTH)
+        for name, dims, unit in (
+            ("cell_origin", ("frame", "cell_spatial"), _LENGTH),
+            ("cell_lengths", ("frame", "cell_spatial"), _LENGTH),
+            ("cell_angles", ("frame", "cell_angular"), "degree"),
+        ):
+            var = nc.createVariable(name, "f8", dims)
+            var.units = unit
+            made[name] = (var, factor)
+    return made
+
+
+def _fill_frame_vars(nc, ds: xr.Dataset, made: dict, n_frames: int, counts: np.ndarray) -> None:
+    if n_frames == 0:
+        return
+    if "time" in made:
+        var, f = made["time"]
+        var[:] = np.asarray(ds["time"].values, dtype=float) * f
+    steps = ds["timestep"].values if "timestep" in ds.variables else np.arange(n_frames)
+    made["timestep"][0][:] = np.asarray(steps, dtype=float)
+    made["natoms"][0][:] = counts.astype(np.int32)
+    if "cell_origin" in made:
+        f = made["cell_origin"][1]
+        lo = np.asarray(ds["box_lo"].transpose("frame", "spatial").values, float)
+        hi = np.asarray(ds["box_hi"].transpose("frame", "spatial").values, float)
+        tilt = None
+        if "box_tilt" in ds.variables:
+            tilt = np.asarray(ds["box_tilt"].transpose("frame", ...).values, float)
+        lengths, angles = _box_to_cell(lo * f, hi * f, None if tilt is None else tilt * f)
+        made["cell_origin"][0][:] = lo * f
+        made["cell_lengths"][0][:] = lengths
+        made["cell_angles"][0][:] = angles
+
+
+def _write_block(nc, ds, block, start, plan, n_atom, counts, path) -> None:
+    present = ex.presence(block)
+    ids = ex.particle_ids(ds, block)
+    nb = present.shape[0]
+    # slot order per frame: present particles sorted by id
+    orders = []
+    for k in range(nb):
+        idx = np.flatnonzero(present[k])
+        idx = idx[np.argsort(ids[k, idx], kind="stable")]
+        if idx.size != counts[start + k]:
+            raise ExportError(
+                f"{path} frame {start + k}: natoms says {counts[start + k]} but "
+                f"{idx.size} particles have positions"
+            )
+        orders.append(idx)
+    sl = slice(start, start + nb)
+    id_out = np.full((nb, n_atom), nc["id"]._FillValue, dtype=np.int32)
+    for k, idx in enumerate(orders):
+        id_out[k, : idx.size] = ids[k, idx]
+    nc["id"][sl] = id_out
+    for name, comps, dtype, fill, _units, factor, _ln in plan:
+        values = np.stack([block[c].transpose("frame", "particle").values for c in comps], axis=-1)
+        out = np.full((nb, n_atom, len(comps)), fill, dtype=dtype)
+        for k, idx in enumerate(orders):
+            v = values[k, idx]
+            out[k, : idx.size] = v * factor if factor != 1.0 else v
+        nc[name][sl] = out if len(comps) == 3 else out[..., 0]
