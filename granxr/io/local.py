@@ -1,0 +1,732 @@
+"""Contacts from ``dump local`` and ``dump local/gran/vtk`` files.
+
+LIGGGHTS writes contact data of ``compute pair/gran/local`` (particle-particle)
+and ``compute wall/gran/local`` (particle-mesh) as ``dump local`` text whose
+columns are only named ``c_ID[k]``: the meaning of column ``k`` follows from
+the keywords of the compute, in a **fixed order whatever the keyword order**:
+
+==================== ==== ================================== ==============================
+keyword              cols pair/gran/local                    wall/gran/local
+==================== ==== ================================== ==============================
+``pos``              6    ``position_i``, ``position_j``     ``contact_point``, ``position_i``
+``vel``              6    ``velocity_i``, ``velocity_j``     ``velocity_wall``, ``velocity_i``
+``id``               3    ``i``, ``j``, ``periodic``         ``wall``, ``triangle``, ``i``
+``force``            3    ``force``                          ``force``
+``force_normal``     3    ``force_normal``                   ``force_normal``
+``force_tangential`` 3    ``force_tangential``               ``force_tangential``
+``torque``           3    ``torque``                         ``torque``
+``history``          H    ``history`` (3: tangential hist.)  ``history``
+``contactArea``      1    ``contact_area``                   ``contact_area``
+``delta``            1    ``overlap``                        ``overlap``
+==================== ==== ================================== ==============================
+
+:func:`open_contacts` turns them into the contacts Dataset (one row per
+contact per frame, dimension ``contact``).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import glob
+import os
+import re
+import shlex
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from granxr.errors import DumpFormatError, LocalFormatError
+from granxr.options import progress_enabled
+
+__all__ = ["open_contacts", "contact_layout", "DEFAULT_KEYWORDS"]
+
+DEFAULT_KEYWORDS = (
+    "pos", "vel", "id", "force", "force_normal", "force_tangential",
+    "torque", "history", "contactArea", "delta",
+)
+# (keyword, number of columns; None = history, whose length depends on the model)
+_GROUP_SIZE = {
+    "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3,
+    "force_tangential": 3, "torque": 3, "history": None, "contactArea": 1, "delta": 1,
+}
+# what each column of a group means: (variable, component or None)
+_VEC = ("x", "y", "z")
+_PAIR_NAMES = {
+    "pos": [("position_i", c) for c in _VEC] + [("position_j", c) for c in _VEC],
+    "vel": [("velocity_i", c) for c in _VEC] + [("velocity_j", c) for c in _VEC],
+    "id": [("i", None), ("j", None), ("periodic", None)],
+}
+_WALL_NAMES = {
+    "pos": [("contact_point", c) for c in _VEC] + [("position_i", c) for c in _VEC],
+    "vel": [("velocity_wall", c) for c in _VEC] + [("velocity_i", c) for c in _VEC],
+    "id": [("wall", None), ("triangle", None), ("i", None)],
+}
+_COMMON_NAMES = {
+    "force": [("force", c) for c in _VEC],
+    "force_normal": [("force_normal", c) for c in _VEC],
+    "force_tangential": [("force_tangential", c) for c in _VEC],
+    "torque": [("torque", c) for c in _VEC],
+    "contactArea": [("contact_area", None)],
+    "delta": [("overlap", None)],
+}
+_INT_VARS = ("i", "j", "wall", "triangle", "periodic", "index")
+
+_ATTRS = {
+    "i": ("1", "id of the first particle (i < j for pairs)"),
+    "j": ("1", "id of the second particle"),
+    "wall": ("1", "mesh index (order in fix wall/gran ... meshes)"),
+    "triangle": ("1", "triangle id in the mesh"),
+    "periodic": ("1", "1 if the contact crosses a periodic boundary"),
+    "position_i": ("m", "centre of particle i"),
+    "position_j": ("m", "centre of particle j"),
+    "contact_point": ("m", "contact point on the wall"),
+    "velocity_i": ("m s-1", "velocity of particle i"),
+    "velocity_j": ("m s-1", "velocity of particle j"),
+    "velocity_wall": ("m s-1", "wall velocity at the contact"),
+    "force": ("N", "contact force on particle i"),
+    "force_normal": ("N", "normal contact force on particle i"),
+    "force_tangential": ("N", "tangential contact force on particle i"),
+    "torque": ("N m", "contact torque on particle i"),
+    "history": ("1", "contact history values (tangential spring for tangential history)"),
+    "contact_area": ("m2", "contact area"),
+    "overlap": ("m", "overlap (delta); > 0 means touching"),
+    "distance": ("m", "centre-centre distance (particle centre to contact point for walls)"),
+    "normal": ("1", "unit vector from particle i towards j (towards the wall contact point)"),
+}
+
+
+# -- the compute layout ---------------------------------------------------------
+
+
+def contact_layout(
+    keywords: Sequence[str] | str | None = None,
+    *,
+    kind: str = "pair",
+    n_history: int = 3,
+) -> list[tuple[str, str | None]]:
+    """Meaning of each column of a ``pair/gran/local`` or ``wall/gran/local`` compute.
+
+    Parameters
+    ----------
+    keywords : sequence of str or str, optional
+        The compute keywords (``"pos id force"``); their order does not matter.
+        ``None`` means no keywords, which LIGGGHTS treats as all of them.
+    kind : {"pair", "wall"}
+        ``compute pair/gran/local`` or ``compute wall/gran/local``.
+    n_history : int
+        Number of history values (3 for ``tangential history``).
+
+    Returns
+    -------
+    list of (variable, component)
+        Column ``k`` (1-based in the dump, ``c_ID[k]``) is entry ``k - 1``;
+        ``component`` is ``"x"``/``"y"``/``"z"`` for vectors, an int index for
+        history values, else ``None``.
+
+    Examples
+    --------
+    >>> contact_layout("id force pos")[6:9]
+    [('i', None), ('j', None), ('periodic', None)]
+    >>> len(contact_layout()), len(contact_layout("pos vel id force", kind="wall"))
+    (32, 18)
+    """
+    if kind not in ("pair", "wall"):
+        raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
+    if keywords is None:
+        keywords = DEFAULT_KEYWORDS
+    elif isinstance(keywords, str):
+        keywords = keywords.split()
+    unknown = sorted(set(keywords) - set(_GROUP_SIZE))
+    if unknown:
+        raise ValueError(f"unknown gran/local keyword(s) {unknown}; known: {list(_GROUP_SIZE)}")
+    names = {**_COMMON_NAMES, **(_PAIR_NAMES if kind == "pair" else _WALL_NAMES)}
+    names["history"] = [("history", k) for k in range(n_history)]
+    layout: list[tuple[str, str | None]] = []
+    for keyword in DEFAULT_KEYWORDS:  # fixed order, whatever the keyword order
+        if keyword in keywords:
+            layout += names[keyword]
+    return layout
+
+
+def _n_history(keywords: Sequence[str], n_columns: int) -> int:
+    fixed = sum(_GROUP_SIZE[k] or 0 for k in keywords)
+    return max(n_columns - fixed, 0) if "history" in keywords else 0
+
+
+# -- the input deck -------------------------------------------------------------
+
+
+@dataclass
+class _Compute:
+    kind: str
+    keywords: tuple[str, ...] | None
+
+
+def _deck_commands(deck: str | os.PathLike) -> list[list[str]]:
+    text = Path(deck).read_text(encoding="utf-8", errors="replace")
+    text = re.sub(r"&[ \t]*\n", " ", text)  # continuation lines
+    commands = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            try:
+                commands.append(shlex.split(line))
+            except ValueError:
+                commands.append(line.split())
+    return commands
+
+
+def _computes_from_deck(deck) -> tuple[dict[str, _Compute], list[list[str]]]:
+    computes: dict[str, _Compute] = {}
+    dumps = []
+    for words in _deck_commands(deck):
+        if words[0] == "compute" and len(words) >= 4 and words[3] in (
+            "pair/gran/local", "wall/gran/local"
+        ):
+            kws = tuple(w for w in words[4:] if w in _GROUP_SIZE) or None
+            computes[words[1]] = _Compute(words[3].split("/")[0], kws)
+        elif words[0] == "dump" and len(words) >= 6 and words[3] in ("local", "local/gran/vtk"):
+            dumps.append(words)
+    return computes, dumps
+
+
+def _compute_for_file(deck, path: str, columns: Sequence[str] | None) -> _Compute | None:
+    """The compute a file was written from, found by its column names or its dump command."""
+    computes, dumps = _computes_from_deck(deck)
+    ids = {m.group(1) for c in columns or () if (m := re.match(r"c_(\w+)\[\d+\]$", c))}
+    if len(ids) == 1 and (cid := ids.pop()) in computes:
+        return computes[cid]
+    name = os.path.basename(path)
+    for words in dumps:
+        pattern = os.path.basename(words[4]).replace("%", "*")
+        if fnmatch.fnmatch(name, pattern):
+            cid = words[5] if words[3] == "local/gran/vtk" else None
+            if cid is None:
+                m = re.match(r"c_(\w+)\[\d+\]$", words[5])
+                cid = m.group(1) if m else None
+            if cid in computes:
+                return computes[cid]
+    if len(computes) == 1:
+        return next(iter(computes.values()))
+    return None
+
+
+# -- the text files ---------------------------------------------------------------
+
+
+@dataclass
+class _Frame:
+    path: str
+    index: int  # frame number within its file
+    timestep: int
+    columns: list[str]
+    values: np.ndarray  # (n_entries, n_columns) float64
+    box_lo: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    box_hi: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+
+
+def _read_local_text(path: str) -> list[_Frame]:
+    """Frames of a ``dump local`` text file, checked strictly.
+
+    Uses the shared dump-local parser of :mod:`granxr.io.dump` when it is
+    there; the small parser below is a stop-gap until then.
+    """
+    try:
+        import granxr.io.index  # noqa: F401  (the shared parser needs it)
+        from granxr.io.dump import read_local as shared
+    except ImportError:
+        return _parse_local_text(path)
+    try:
+        frames = shared(path)
+    except LocalFormatError:
+        raise
+    except DumpFormatError as err:  # same place, the contact-file error type
+        raise LocalFormatError(err.message, path=err.path, frame=err.frame, line=err.line) from err
+    return [
+        _Frame(
+            path=path,
+            index=k,
+            timestep=int(frame.timestep),
+            columns=list(frame.columns),
+            values=np.asarray(frame.values, dtype=np.float64),
+            box_lo=np.asarray(frame.box_lo, dtype=float),
+            box_hi=np.asarray(frame.box_hi, dtype=float),
+        )
+        for k, frame in enumerate(frames)
+    ]
+
+
+def _parse_local_text(path: str) -> list[_Frame]:
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    if b"\x00" in raw[:4096]:
+        raise LocalFormatError("binary or UTF-16 content, not a dump local text file", path=path)
+    lines = raw.decode("utf-8", errors="replace").splitlines()
+    if not any(line.strip() for line in lines):
+        raise LocalFormatError("empty file", path=path)
+    frames: list[_Frame] = []
+    pos = 0
+
+    def fail(msg, line):
+        raise LocalFormatError(msg, path=path, frame=len(frames), line=line + 1)
+
+    def expect(prefix, at):
+        if at >= len(lines):
+            fail(f"file ends before '{prefix}'", at)
+        if not lines[at].startswith(prefix):
+            fail(f"expected '{prefix}', found {lines[at][:40]!r}", at)
+
+    while pos < len(lines):
+        if not lines[pos].strip():
+            pos += 1
+            continue
+        start = pos
+        try:
+            expect("ITEM: TIMESTEP", pos)
+            timestep = int(lines[pos + 1])
+            expect("ITEM: NUMBER OF ENTRIES", pos + 2)
+            n = int(lines[pos + 3])
+        except (ValueError, IndexError):
+            fail("bad TIMESTEP / NUMBER OF ENTRIES header", min(pos + 3, len(lines) - 1))
+        if n < 0 or n > len(lines):
+            fail(f"NUMBER OF ENTRIES {n} does not fit in the file", pos + 3)
+        pos += 4
+        lo, hi = np.full(3, np.nan), np.full(3, np.nan)
+        if pos < len(lines) and lines[pos].startswith("ITEM: BOX BOUNDS"):
+            try:
+                bounds = np.array([lines[pos + 1 + d].split()[:2] for d in range(3)], dtype=float)
+            except (ValueError, IndexError):
+                fail("bad BOX BOUNDS lines", pos)
+            lo, hi = bounds[:, 0], bounds[:, 1]
+            pos += 4
+        expect("ITEM: ENTRIES", pos)
+        columns = lines[pos].split()[2:]
+        pos += 1
+        block = lines[pos : pos + n]
+        if len(block) < n:
+            if frames:
+                warnings.warn(
+                    f"{path}: last frame (line {start + 1}) is truncated and left out",
+                    UserWarning,
+                    stacklevel=4,
+                )
+                break
+            fail(f"expected {n} entries, the file ends after {len(block)}", len(lines) - 1)
+        try:
+            values = np.array(" ".join(block).split(), dtype=np.float64)
+        except ValueError:
+            bad = next(k for k, row in enumerate(block) if not _numeric(row))
+            fail("non-numeric value in an entry row", pos + bad)
+        if values.size != n * len(columns):
+            bad = next((k for k, row in enumerate(block) if len(row.split()) != len(columns)), 0)
+            found = len(block[bad].split()) if block else 0
+            fail(f"expected {len(columns)} values, found {found}", pos + bad)
+        values = values.reshape(n, len(columns))
+        if not np.isfinite(values).all():
+            bad = int(np.nonzero(~np.isfinite(values).all(axis=1))[0][0])
+            fail("non-finite value (nan/inf) in an entry row", pos + bad)
+        frames.append(_Frame(path, len(frames), timestep, columns, values, lo, hi))
+        pos += n
+    if not frames:
+        raise LocalFormatError("no complete frame", path=path)
+    return frames
+
+
+def _numeric(row: str) -> bool:
+    try:
+        [float(t) for t in row.split()]
+    except ValueError:
+        return False
+    return True
+
+
+# -- decoding ---------------------------------------------------------------------
+
+
+def _decode_columns(
+    frame: _Frame, layout: list[tuple[str, str | None]], *, prefix_ok: bool
+) -> dict[str, tuple[str | None, np.ndarray]]:
+    """Map the file's columns to (variable, component) through the compute layout."""
+    out = {}
+    for k, name in enumerate(frame.columns):
+        m = re.match(r"c_\w+\[(\d+)\]$", name)
+        if m:
+            idx = int(m.group(1)) - 1
+            if idx >= len(layout):
+                raise LocalFormatError(
+                    f"column {name} is past the {len(layout)} columns of the compute layout",
+                    path=frame.path,
+                    frame=frame.index,
+                )
+            var, comp = layout[idx]
+            out[(var, comp)] = frame.values[:, k]
+        elif prefix_ok:
+            out[(name, None)] = frame.values[:, k]
+    return out
+
+
+def _assemble(parts: dict, n: int) -> dict[str, np.ndarray]:
+    """Group component columns into (n,) or (n, 3)/(n, H) arrays."""
+    by_var: dict[str, dict] = {}
+    for (var, comp), column in parts.items():
+        by_var.setdefault(var, {})[comp] = column
+    out = {}
+    for var, comps in by_var.items():
+        if list(comps) == [None]:
+            out[var] = comps[None]
+        elif set(comps) <= set(_VEC):
+            out[var] = np.stack([comps.get(c, np.full(n, np.nan)) for c in _VEC], axis=1)
+        else:
+            out[var] = np.stack([comps[c] for c in sorted(comps)], axis=1)
+    return out
+
+
+def _frame_arrays(frame: _Frame, kind: str, keywords, n_columns_total: int | None):
+    layout_keywords = DEFAULT_KEYWORDS if keywords is None else tuple(keywords)
+    n_hist = 3
+    if n_columns_total is not None and "history" in layout_keywords:
+        n_hist = _n_history(layout_keywords, n_columns_total)
+    layout = contact_layout(layout_keywords, kind=kind, n_history=n_hist)
+    parts = _decode_columns(frame, layout, prefix_ok=True)
+    return _assemble(parts, frame.values.shape[0])
+
+
+def _vtk_frame_arrays(path: str, kind: str) -> tuple[int, dict]:
+    """Arrays of one ``dump local/gran/vtk`` file (LINES cells, CELL_DATA per contact)."""
+    from granxr.errors import VTKFormatError
+    from granxr.io.vtk import read_vtk
+
+    data = read_vtk(path)
+    if data.kind == "multiblock":
+        wanted = "local_gran_wgl" if kind == "wall" else "local_gran_pgl"
+        blocks = [b for b in data.blocks if b.name.startswith("local_gran")]
+        chosen = [b for b in blocks if b.name == wanted] or blocks[:1]
+        if not chosen or chosen[0].data is None:
+            return 0, {}
+        data = chosen[0].data
+    if data.kind != "polydata":
+        raise VTKFormatError(f"expected contact LINES in POLYDATA, found {data.kind}", path=path)
+    cd = data.cell_data
+    n = len(next(iter(cd.values()))) if cd else 0
+    out: dict[str, np.ndarray] = {}
+    if n:
+        conn, off = data.connectivity, data.offsets
+        lines = data.cell_types == 3 if data.cell_types.size else np.ones(n, bool)
+        starts = off[:-1][lines][:n]
+        if starts.size == n and data.points.shape[0]:
+            first = data.points[conn[starts]].astype(np.float64)
+            second = data.points[conn[starts + 1]].astype(np.float64)
+            if kind == "pair":
+                out["position_i"], out["position_j"] = first, second
+            else:
+                out["position_i"], out["contact_point"] = first, second
+    rename = {
+        "vel1": "velocity_i",
+        "vel2": "velocity_j" if kind == "pair" else "velocity_wall",
+        "delta": "overlap",
+    }
+    if kind == "pair":
+        rename.update(id1="i", id2="j")
+    else:
+        rename.update(id1="wall", id2="triangle")
+    for name, values in cd.items():
+        out[rename.get(name, name)] = np.asarray(values, dtype=np.float64)
+    if kind == "wall" and "i" not in out:
+        out["i"] = np.full(n, np.nan)  # LIGGGHTS does not write the particle id here
+    return n, out
+
+
+# -- public -----------------------------------------------------------------------
+
+
+def _expand(paths) -> list[str]:
+    if isinstance(paths, (str, os.PathLike)):
+        text = os.fspath(paths)
+        found = sorted(glob.glob(text)) if any(ch in text for ch in "*?[") else [text]
+        if not found:
+            raise FileNotFoundError(f"no file matches {text!r}")
+        return found
+    out = []
+    for p in paths:
+        out += _expand(p)
+    return out
+
+
+def _is_vtk(path: str) -> bool:
+    with open(path, "rb") as fh:
+        head = fh.read(256).lstrip()
+    return head.startswith(b"# vtk") or head.startswith(b"<?xml") or head.startswith(b"<VTKFile")
+
+
+def _step_from_name(path: str) -> int | None:
+    numbers = re.findall(r"(\d+)", os.path.basename(path))
+    return int(numbers[-1]) if numbers else None
+
+
+def open_contacts(
+    paths: str | os.PathLike | Sequence[str | os.PathLike],
+    *,
+    deck: str | os.PathLike | None = None,
+    keywords: Sequence[str] | str | None = None,
+    kind: str | None = None,
+    sort: bool = True,
+    progress: bool | None = None,
+) -> xr.Dataset:
+    """Open contact output (``dump local`` text or ``dump local/gran/vtk``) as a Dataset.
+
+    Parameters
+    ----------
+    paths : str, path-like or sequence
+        One file, a glob (``"post/pairs_*.vtk"``) or a list. Frames of all
+        files are put in timestep order.
+    deck : path-like, optional
+        The input deck: the keywords of the ``compute pair/gran/local`` or
+        ``wall/gran/local`` that wrote the file are read from it (found by the
+        ``c_ID[k]`` column names or by the ``dump`` command's file name).
+    keywords : str or sequence of str, optional
+        The compute keywords, when there is no deck (``"pos id force"``).
+        Default: all keywords (the 32-column layout of a plain compute).
+    kind : {"pair", "wall"}, optional
+        Particle-particle or particle-wall contacts. Default: from the deck;
+        else ``"wall"`` for a text file of exactly ``c_X[1]..c_X[18]`` (the
+        ``wall/gran/local pos vel id force`` layout), else ``"pair"``.
+    sort : bool
+        Sort the contacts of each frame by ``(i, j)`` (walls: ``(i, wall,
+        triangle)``). LIGGGHTS writes them in memory order.
+    progress : bool, optional
+        Progress bar over the files (default: the global option).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``contact`` (one row per contact per frame) with coordinates
+        ``frame(contact)`` (0-based frame index over all files) and
+        ``timestep(contact)``; ids ``i``, ``j`` (or ``wall``, ``triangle``)
+        as int64, each pair once with ``i < j`` (rows written the other way are
+        swapped: positions and velocities exchanged, forces negated, torque
+        moved to the other particle's lever arm, history negated);
+        ``distance``, ``normal(contact, spatial)`` (unit vector i → j, or
+        particle → wall contact point) when positions were written;
+        ``overlap`` (the ``delta`` keyword), ``force``, ``force_normal``,
+        ``force_tangential``, ``torque`` (on particle ``i``), ``contact_area``,
+        ``periodic``, ``history(contact, history)``, ``position_*``,
+        ``velocity_*``. Frame summaries on dimension ``step`` (the timestep of
+        each frame, empty frames included): ``ncontacts(step)``, and
+        ``box_lo``/``box_hi(step, spatial)`` for text files.
+
+    Raises
+    ------
+    granxr.errors.LocalFormatError
+        Malformed files, naming file, frame and line.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> row = "0 0 0 0.0049 0 0 " + "0 " * 6 + "8 3 0 " + "-1 0 0 " * 2 + "0 0 0 " * 3
+    >>> text = ("ITEM: TIMESTEP\\n5000\\nITEM: NUMBER OF ENTRIES\\n1\\n"
+    ...         "ITEM: BOX BOUNDS ff ff ff\\n0 1\\n0 1\\n0 1\\nITEM: ENTRIES "
+    ...         + " ".join(f"c_pgl[{k}]" for k in range(1, 33))
+    ...         + "\\n" + row + "1e-6 0.0001\\n")
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "pairs.local"
+    >>> _ = path.write_text(text)
+    >>> ds = open_contacts(path)
+    >>> int(ds.i[0]), int(ds.j[0]), float(ds.force[0, 0])  # seen from particle 3
+    (3, 8, 1.0)
+    >>> ds.normal.values[0].tolist()
+    [-1.0, 0.0, 0.0]
+    """
+    files = _expand(paths)
+    if kind is not None and kind not in ("pair", "wall"):
+        raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
+    show = progress_enabled(progress) and len(files) > 1
+    iterator = files
+    if show:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(files, desc="contacts", unit="file")
+
+    user_keywords = keywords.split() if isinstance(keywords, str) else keywords
+    records = []  # (timestep, file, frame-in-file, arrays, box_lo, box_hi, n, kind)
+    for path in iterator:
+        if _is_vtk(path):
+            comp = _compute_for_file(deck, path, None) if deck is not None else None
+            k = kind or (comp.kind if comp else "pair")
+            n, arrays = _vtk_frame_arrays(path, k)
+            step = _step_from_name(path)
+            if step is None:
+                raise LocalFormatError("no timestep in the VTK file name", path=path)
+            records.append((step, path, 0, arrays, None, None, n, k))
+            continue
+        frames = _read_local_text(path)
+        columns = frames[0].columns
+        k, kw = kind, user_keywords
+        if deck is not None:
+            comp = _compute_for_file(deck, path, columns)
+            if comp is not None:
+                k = k or comp.kind
+                kw = kw if kw is not None else comp.keywords
+        plain_wall = _is_plain_wall_layout(columns)
+        k = k or ("wall" if plain_wall else "pair")
+        if k == "wall" and kw is None and deck is None and plain_wall:
+            kw = ("pos", "vel", "id", "force")
+        for frame in frames:
+            arrays = _frame_arrays(frame, k, kw, _total_columns(frame.columns))
+            records.append(
+                (frame.timestep, path, frame.index, arrays, frame.box_lo, frame.box_hi,
+                 frame.values.shape[0], k)
+            )
+    return _build_dataset(records, files, sort=sort)
+
+
+def _is_plain_wall_layout(columns: Sequence[str]) -> bool:
+    ks = [int(m.group(1)) for c in columns if (m := re.match(r"c_\w+\[(\d+)\]$", c))]
+    return len(columns) == 18 and ks == list(range(1, 19))
+
+
+def _total_columns(columns: Sequence[str]) -> int | None:
+    ks = [int(m.group(1)) for c in columns if (m := re.match(r"c_\w+\[(\d+)\]$", c))]
+    return max(ks) if ks and sorted(ks) == list(range(1, max(ks) + 1)) else None
+
+
+def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
+    kinds = {r[7] for r in records}
+    if len(kinds) > 1:
+        raise ValueError(f"files mix pair and wall contacts: {files}")
+    kind = kinds.pop() if kinds else "pair"
+    records = sorted(records, key=lambda r: (r[0], r[1], r[2]))
+    steps = np.asarray([r[0] for r in records], dtype=np.int64)
+    if np.unique(steps).size != steps.size:
+        warnings.warn(
+            "several frames have the same timestep (restarts or overlapping files?); all are kept",
+            UserWarning,
+            stacklevel=3,
+        )
+    names: list[str] = []
+    for r in records:
+        names += [n for n in r[3] if n not in names]
+    wall = kind == "wall" or ("wall" in names and "j" not in names)
+
+    columns: dict[str, list[np.ndarray]] = {n: [] for n in names}
+    frame_of, step_of, counts = [], [], []
+    for f, r in enumerate(records):
+        arrays, n = r[3], r[6]
+        for name in names:
+            if name in arrays:
+                columns[name].append(arrays[name])
+            else:
+                like = next(v for rr in records for k2, v in rr[3].items() if k2 == name)
+                columns[name].append(np.full((n, *like.shape[1:]), np.nan))
+        frame_of.append(np.full(n, f, dtype=np.int64))
+        step_of.append(np.full(n, r[0], dtype=np.int64))
+        counts.append(n)
+    data = {n: np.concatenate(v) if v else np.empty(0) for n, v in columns.items()}
+    frame = np.concatenate(frame_of) if frame_of else np.empty(0, np.int64)
+    timestep = np.concatenate(step_of) if step_of else np.empty(0, np.int64)
+
+    if not wall and "i" in data and "j" in data:
+        _swap_to_i_less_j(data)
+    _derive_geometry(data, wall)
+
+    order = np.arange(frame.size)
+    key_names = ["i", "wall", "triangle"] if wall else ["i", "j"]
+    keys = [data[k] for k in key_names if k in data]
+    if sort and keys:
+        order = np.lexsort([*reversed(keys), frame])
+    if not wall and "i" in data and "j" in data:
+        order = _drop_duplicate_pairs(order, frame, data["i"], data["j"])
+
+    ds_vars = {}
+    for name, values in data.items():
+        values = values[order]
+        if name in _INT_VARS:
+            if np.isnan(values).any():
+                values = values  # ids not written (wall VTK): left as float NaN
+            else:
+                values = np.rint(values).astype(np.int64)
+        dims = ("contact",)
+        if values.ndim == 2:
+            dims = ("contact", "history_component" if name == "history" else "spatial")
+        units, long_name = _ATTRS.get(name, ("", name))
+        attrs = {"long_name": long_name}
+        if units:
+            attrs["units"] = units
+        ds_vars[name] = (dims, values, attrs)
+
+    coords = {
+        "frame": ("contact", frame[order]),
+        "timestep": ("contact", timestep[order]),
+        "step": ("step", steps),
+        "spatial": ("spatial", np.asarray(_VEC)),
+    }
+    ds_vars["ncontacts"] = (
+        "step", np.asarray(counts, dtype=np.int64), {"long_name": "contacts per frame"}
+    )
+    if any(r[4] is not None for r in records):
+        lo = np.stack([r[4] if r[4] is not None else np.full(3, np.nan) for r in records])
+        hi = np.stack([r[5] if r[5] is not None else np.full(3, np.nan) for r in records])
+        ds_vars["box_lo"] = (("step", "spatial"), lo, {"units": "m"})
+        ds_vars["box_hi"] = (("step", "spatial"), hi, {"units": "m"})
+    ds = xr.Dataset(ds_vars, coords=coords)
+    ds.attrs.update(
+        source=[str(p) for p in files] if len(files) > 1 else str(files[0]),
+        format="liggghts-local",
+        contact_kind="wall" if wall else "pair",
+    )
+    if isinstance(ds.attrs["source"], list):
+        ds.attrs["source"] = "\n".join(ds.attrs["source"])  # NetCDF-friendly
+    return ds
+
+
+def _swap_to_i_less_j(data: dict[str, np.ndarray]) -> None:
+    """Rewrite rows with i > j as seen from the other particle (in place)."""
+    swap = data["i"] > data["j"]
+    if not swap.any():
+        return
+    data["i"][swap], data["j"][swap] = data["j"][swap], data["i"][swap].copy()
+    for a, b in (("position_i", "position_j"), ("velocity_i", "velocity_j")):
+        if a in data and b in data:
+            data[a][swap], data[b][swap] = data[b][swap], data[a][swap].copy()
+    if "torque" in data and "force_tangential" in data and "position_i" in data:
+        # torque_i = c_i n x F_t with lever c_i = r_i - delta/2, and c_i + c_j = distance:
+        # the other particle's torque is torque_i * c_j / c_i (same direction).
+        old_i = data["position_j"][swap]  # already swapped back: the writer's particle i
+        old_j = data["position_i"][swap]
+        d = old_j - old_i
+        dist = np.linalg.norm(d, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            n = d / dist[:, None]
+            arm = np.cross(n, data["force_tangential"][swap])
+            c_i = np.einsum("ij,ij->i", data["torque"][swap], arm) / np.einsum("ij,ij->i", arm, arm)
+            scale = np.where(np.isfinite(c_i) & (c_i != 0), (dist - c_i) / c_i, 1.0)
+        data["torque"][swap] = data["torque"][swap] * scale[:, None]
+    for name in ("force", "force_normal", "force_tangential", "history"):
+        if name in data:
+            data[name][swap] = -data[name][swap]
+
+
+def _derive_geometry(data: dict[str, np.ndarray], wall: bool) -> None:
+    other = "contact_point" if wall else "position_j"
+    if "position_i" in data and other in data:
+        d = data[other] - data["position_i"]
+        dist = np.linalg.norm(d, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            data["normal"] = d / dist[:, None]
+        data["distance"] = dist
+
+
+def _drop_duplicate_pairs(order, frame, i, j) -> np.ndarray:
+    key = np.stack([frame[order], i[order], j[order]], axis=1)
+    _, first = np.unique(key, axis=0, return_index=True)
+    if first.size != order.size:
+        warnings.warn(
+            f"{order.size - first.size} contact rows repeat a pair of the same frame "
+            "(ghost pairs under MPI?); the first is kept",
+            UserWarning,
+            stacklevel=4,
+        )
+        return order[np.sort(first)]
+    return order
