@@ -109,7 +109,7 @@ import numpy as np
 
 from granxr.errors import VTKFormatError
 
-__all__ = ["VTKData", "VTKBlock", "read_vtk", "sniff_vtk", "VTK_VERTEX", "VTK_LINE",
+__all__ = ["VTKData", "VTKBlock", "read_vtk", "write_vtk", "sniff_vtk", "VTK_VERTEX", "VTK_LINE",
            "VTK_TRIANGLE", "VTK_POLYGON", "VTK_QUAD", "VTK_HEXAHEDRON"]
 
 VTK_VERTEX = 1
@@ -309,6 +309,85 @@ def read_vtk(path: str | os.PathLike, *, blocks: bool = True) -> VTKData:
     except (ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError) as err:
         # numbers that do not parse, counts that do not fit: one error type for the user
         raise VTKFormatError(f"malformed VTK data: {err}", path=path) from err
+
+
+def write_vtk(
+    path: str | os.PathLike,
+    data: VTKData,
+    *,
+    format: str = "legacy",
+    binary: bool = False,
+    compressor: str | None = None,
+    header_type: str = "UInt32",
+    appended: bool = False,
+    version: str = "5.1",
+) -> None:
+    """Write polydata, unstructured or rectilinear :class:`VTKData` (atomically).
+
+    Meant for round trips, fixtures and benchmark data; LIGGGHTS' own layouts are
+    covered: legacy 5.1 (``OFFSETS``/``CONNECTIVITY``) or classic (``version=
+    "4.2"``), ASCII or BINARY, with ``FIELD`` arrays; XML ascii, inline base64 or
+    raw appended, optionally zlib-compressed, with UInt32 or UInt64 headers.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file (written to a temporary file in the same folder, then renamed).
+    data : VTKData
+        What to write (``point_data``/``cell_data`` as FIELD/DataArrays).
+    format : {"legacy", "xml"}
+        Legacy ``.vtk`` or XML (``.vtp``/``.vtu``/``.vtr`` by ``data.kind``).
+    binary : bool
+        Legacy: BINARY instead of ASCII. XML: base64 or appended binary instead
+        of ascii.
+    compressor : {None, "zlib"}
+        XML binary only.
+    header_type : {"UInt32", "UInt64"}
+        XML binary block-header type.
+    appended : bool
+        XML: raw ``<AppendedData>`` instead of inline base64.
+    version : str
+        Legacy version line; ``"5.1"`` writes OFFSETS/CONNECTIVITY, anything
+        else the classic ``n size`` cell lists.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> d = VTKData(kind="polydata", path="", points=np.eye(3, dtype=np.float32),
+    ...             connectivity=np.arange(3), offsets=np.array([0, 3]),
+    ...             cell_types=np.array([VTK_TRIANGLE], np.uint8),
+    ...             cell_data={"wear": np.array([0.5])})
+    >>> p = os.path.join(tempfile.mkdtemp(), "tri.vtp")
+    >>> write_vtk(p, d, format="xml", binary=True, compressor="zlib")
+    >>> read_vtk(p).cell_data["wear"].tolist()
+    [0.5]
+    """
+    if format == "legacy":
+        from granxr.io.vtk_legacy import write_legacy
+
+        blob = write_legacy(data, binary=binary, version=version)
+    elif format == "xml":
+        from granxr.io.vtk_xml import write_xml
+
+        blob = write_xml(data, encoding="binary" if binary else "ascii",
+                         compressor=compressor if binary else None,
+                         header_type=header_type, appended=appended and binary)
+    else:
+        raise ValueError(f"format must be 'legacy' or 'xml', not {format!r}")
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 # -- helpers shared by the legacy and XML readers ------------------------------

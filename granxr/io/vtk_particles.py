@@ -1,0 +1,486 @@
+"""Particle trajectories from VTK series (``dump custom/vtk``, ``atom/vtk``, ``custom/vtm``).
+
+:func:`open_vtk_trajectory` gives the same Dataset model as the text dump
+reader (dims ``frame``, ``particle``; see ``granxr.testing.make_trajectory``).
+``granxr.open_trajectory`` hands VTK content here.
+
+What is undone from the VTK side
+--------------------------------
+* names: ``v`` -> ``vx vy vz``, ``i`` -> ``ix iy iz``, ``f`` -> ``fx fy fz``,
+  ``omega`` -> ``omegax omegay omegaz`` (likewise ``tq``, ``angmom``, ``mu``),
+  ``c_str[1-3]`` -> ``c_str[1] c_str[2] c_str[3]``; ``dump atom/vtk`` names
+  ``radii`` -> ``radius``, ``velocity_lin`` -> ``v*``, ``velocity_ang`` ->
+  ``omega*``, ``force`` -> ``f*``; any other k-component array ``a`` becomes
+  ``a[1] .. a[k]``. Positions come from the points as ``x y z``.
+* order: LIGGGHTS re-orders the fields (``id type mol`` is written
+  ``id mol type``). When the deck (``in.*`` in the folder of the files or up
+  to two folders above, or ``deck=``) has the ``dump ... custom/vtk`` command
+  that wrote the files, its column order is restored. Otherwise the order is
+  canonical: ``mol type element proc``, then ``x y z``, then the file order.
+* box: ``box_lo``/``box_hi`` from the ``boundingBox`` companion files
+  (``chute_5000.vtk`` -> ``chute_boundingBox_5000.vtk``, ``dump0.vtu`` ->
+  ``dumpboundingBox_0.vtr``, ``.pvtr``), or the ``Domain`` block of a
+  ``.vtm``. A triclinic box (one hexahedron) gives ``box_lo`` = the origin
+  corner, ``box_hi`` = origin + edge lengths and ``box_tilt`` (xy, xz, yz).
+  Without a box file the box is NaN.
+* ``timestep(frame)`` from the number in each file name (a ``.pvd``'s own
+  ``timestep`` is a frame index, so the vtm/vtu names are used); ``time``
+  when ``dt=`` is given or a ``log.liggghts`` is found beside the deck.
+
+Precision: VTK stores positions as float32; ``x y z`` stay **float32** (their
+``comment`` attribute says so) so nothing pretends to more digits than the
+file has. Other float fields are float64, integer fields keep an integer dtype
+with :data:`granxr.testing.INT_FILL` for absent particles.
+
+VTK series are read when opened (the ids of every frame are needed to align
+particles); with ``chunks=`` the variables are returned as dask arrays.
+
+Examples
+--------
+>>> import os, tempfile
+>>> import numpy as np
+>>> from granxr.io.vtk import VTKData, write_vtk
+>>> from granxr.io.vtk_particles import open_vtk_trajectory
+>>> folder = tempfile.mkdtemp()
+>>> for step, ids in [(1000, [2, 1]), (2000, [3, 1, 2])]:
+...     n = len(ids)
+...     pts = np.arange(3 * n, dtype=np.float32).reshape(n, 3)
+...     d = VTKData(kind="polydata", path="", points=pts,
+...                 connectivity=np.arange(n), offsets=np.arange(n + 1),
+...                 cell_types=np.ones(n, np.uint8),
+...                 point_data={"id": np.array(ids, np.int32), "v": np.ones((n, 3))})
+...     write_vtk(os.path.join(folder, f"run_{step}.vtk"), d)
+>>> ds = open_vtk_trajectory(os.path.join(folder, "run_*.vtk"))
+>>> ds.particle.values.tolist(), ds.timestep.values.tolist(), list(ds.data_vars)[:4]
+([1, 2, 3], [1000, 2000], ['x', 'y', 'z', 'vx'])
+>>> bool(np.isnan(ds.vx.sel(particle=3)[0]))
+True
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import glob
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+from granxr.conventions import INT_FILL, column_info, variable_attrs
+from granxr.errors import VTKFormatError
+from granxr.io.vtk import VTK_HEXAHEDRON, VTKData, read_vtk
+
+__all__ = ["open_vtk_trajectory", "vtk_to_columns", "expand_vtk_paths", "step_from_name"]
+
+_VECTORS = {
+    "v": "v", "f": "f", "omega": "omega", "i": "i", "tq": "tq", "angmom": "angmom", "mu": "mu",
+    "velocity_lin": "v", "velocity_ang": "omega", "force": "f", "torque": "tq",
+}
+_RENAMED = {"radii": "radius"}
+_RANGE = re.compile(r"^(.*)\[(\d+)-(\d+)\]$")
+_STEP = re.compile(r"(\d+)(?!.*\d)")
+_LEADING = ("mol", "type", "element", "proc")
+_BOX_EXTS = (".vtk", ".vtr", ".pvtr", ".vtu")
+
+
+@dataclass
+class _Frame:
+    path: str
+    step: int
+    ids: np.ndarray
+    columns: dict[str, np.ndarray]
+    box: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None
+
+
+def step_from_name(path: str) -> int | None:
+    """The timestep in a LIGGGHTS file name: its last integer (``None`` if none).
+
+    Examples
+    --------
+    >>> step_from_name("post/chute_005000.vtk"), step_from_name("dump.vtu")
+    (5000, None)
+    """
+    m = _STEP.search(os.path.basename(path))
+    return int(m.group(1)) if m else None
+
+
+def _natural_key(path: str):
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path)]
+
+
+def expand_vtk_paths(paths) -> list[str]:
+    """Glob string / path / list -> files sorted by step; ``boundingBox`` companions dropped.
+
+    Examples
+    --------
+    >>> expand_vtk_paths(["b_20.vtk", "b_3.vtk", "b_boundingBox_3.vtk"])
+    ['b_3.vtk', 'b_20.vtk']
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        text = os.fspath(paths)
+        items = sorted(glob.glob(text)) if glob.has_magic(text) else [text]
+        if not items:
+            raise FileNotFoundError(f"no files match {text!r}")
+    else:
+        items = []
+        for p in paths:
+            p = os.fspath(p)
+            items.extend(sorted(glob.glob(p)) if glob.has_magic(p) else [p])
+    items = [p for p in items if "boundingBox" not in os.path.basename(p)]
+    if not items:
+        raise FileNotFoundError(f"no particle VTK files in {paths!r}")
+    return sorted(items, key=lambda p: (step_from_name(p) is None, step_from_name(p) or 0,
+                                        _natural_key(p)))
+
+
+def vtk_to_columns(data: VTKData) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
+    """Split a particle VTKData into ids and dump-style columns (``x``, ``vx``, ``c_s[1]``...).
+
+    Returns
+    -------
+    ids : numpy.ndarray or None
+        int64 atom ids (``None`` when the file has no ``id`` array).
+    columns : dict
+        Column name -> 1-D array, in file order, positions first.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d = VTKData(kind="polydata", path="", points=np.zeros((2, 3), np.float32),
+    ...             point_data={"id": np.array([4, 5]), "c_str[1-3]": np.zeros((2, 3))})
+    >>> ids, cols = vtk_to_columns(d)
+    >>> ids.tolist(), list(cols)
+    ([4, 5], ['x', 'y', 'z', 'c_str[1]', 'c_str[2]', 'c_str[3]'])
+    """
+    cols: dict[str, np.ndarray] = {}
+    pts = data.points
+    for k, name in enumerate("xyz"):
+        cols[name] = pts[:, k] if pts.shape[0] else np.zeros(0, pts.dtype)
+    ids = None
+    for name, arr in data.point_data.items():
+        if name == "id":
+            ids = arr.astype(np.int64).ravel()
+            continue
+        if arr.ndim == 1:
+            cols[_RENAMED.get(name, name)] = arr
+            continue
+        k = arr.shape[1]
+        m = _RANGE.match(name)
+        if name in _VECTORS and k == 3:
+            names = [f"{_VECTORS[name]}{c}" for c in "xyz"]
+        elif m and int(m.group(3)) - int(m.group(2)) + 1 == k:
+            names = [f"{m.group(1)}[{j}]" for j in range(int(m.group(2)), int(m.group(3)) + 1)]
+        else:
+            names = [f"{name}[{j + 1}]" for j in range(k)]
+        for j, col in enumerate(names):
+            cols[col] = arr[:, j]
+    return ids, cols
+
+
+def _particle_part(data: VTKData) -> tuple[VTKData, VTKData | None]:
+    """The particles (and the domain box, if any) of a file or multiblock."""
+    if data.kind not in ("multiblock", "collection"):
+        return data, None
+    particles = domain = None
+    for b in data.blocks:
+        if b.data is None:
+            continue
+        if b.name == "Domain" or b.data.kind == "rectilinear_grid":
+            domain = domain or b.data
+        elif particles is None and (b.name == "Particles" or (
+                b.data.kind == "unstructured_grid" and "id" in b.data.point_data)):
+            particles = b.data
+    if particles is None:  # an empty frame (e.g. the step-0 vtm has no Particles block)
+        particles = VTKData(kind="unstructured_grid", path=data.path)
+    return particles, domain
+
+
+def _box_from(data: VTKData):
+    if data.kind == "rectilinear_grid" and data.coordinates is not None:
+        lo = np.array([c.min() for c in data.coordinates], float)
+        hi = np.array([c.max() for c in data.coordinates], float)
+        return lo, hi, None
+    if data.n_points >= 8 and data.n_cells and data.cell_types[0] == VTK_HEXAHEDRON:
+        corner = data.points[data.connectivity[data.offsets[0] : data.offsets[0] + 8]].astype(float)
+        a, b, c = corner[1] - corner[0], corner[3] - corner[0], corner[4] - corner[0]
+        lo = corner[0]
+        hi = lo + np.array([a[0], b[1], c[2]])
+        return lo, hi, np.array([b[0], c[0], c[1]])
+    raise VTKFormatError("not a bounding-box file (neither RECTILINEAR_GRID nor one hexahedron)",
+                         path=data.path)
+
+
+def _box_file(path: str) -> str | None:
+    folder, name = os.path.split(path)
+    m = _STEP.search(name)
+    if not m:
+        return None
+    prefix = name[: m.start()]
+    for ext in _BOX_EXTS:
+        candidate = os.path.join(folder, f"{prefix}boundingBox_{m.group(1)}{ext}")
+        if os.path.exists(candidate):
+            return candidate
+    return None
+
+
+def _read_frame(path: str, step: int | None) -> _Frame:
+    data = read_vtk(path)
+    particles, domain = _particle_part(data)
+    ids, cols = vtk_to_columns(particles)
+    if ids is None:
+        if particles.n_points:
+            raise VTKFormatError("no 'id' array: particles cannot be followed between frames "
+                                 "(dump the id column)", path=path)
+        ids = np.zeros(0, np.int64)
+    if np.unique(ids).size != ids.size:
+        raise VTKFormatError("duplicate particle ids in one frame", path=path)
+    box = None
+    if domain is not None:
+        box = _box_from(domain)
+    else:
+        box_path = _box_file(path)
+        if box_path is not None:
+            box = _box_from(read_vtk(box_path))
+    return _Frame(path, step if step is not None else -1, ids, cols, box)
+
+
+def _find_near(paths: Sequence[str], pattern: str) -> list[str]:
+    seen, found = set(), []
+    folder = os.path.dirname(os.path.abspath(paths[0]))
+    for _ in range(3):
+        for p in sorted(glob.glob(os.path.join(folder, pattern))):
+            if p not in seen and os.path.isfile(p):
+                seen.add(p)
+                found.append(p)
+        folder = os.path.dirname(folder)
+    return found
+
+
+def _deck_order(deck: str, files: Sequence[str]) -> tuple[list[str] | None, str | None]:
+    """Column order of the ``custom/vtk`` dump that wrote ``files`` (and the boundary)."""
+    try:
+        with open(deck, errors="replace") as f:
+            text = f.read()
+    except OSError:
+        return None, None
+    order = boundary = None
+    base = os.path.dirname(os.path.abspath(deck))
+    target = os.path.abspath(files[0])
+    for raw in text.splitlines():
+        tokens = raw.split("#", 1)[0].split()
+        if len(tokens) >= 4 and tokens[0] == "boundary":
+            boundary = " ".join(t if len(t) == 2 else t * 2 for t in tokens[1:4])
+        if len(tokens) >= 6 and tokens[0] == "dump" and tokens[3] in ("custom/vtk", "custom/vtm"):
+            pattern = os.path.join(base, tokens[5]).replace("%", "*")
+            if fnmatch.fnmatch(target, pattern) or fnmatch.fnmatch(
+                    target, os.path.splitext(pattern)[0] + ".*"):
+                args = tokens[6:]
+                if tokens[3] == "custom/vtm" and "particle_properties" in args:
+                    args = args[args.index("particle_properties") + 1:]
+                order = list(dict.fromkeys(a for a in args if a != "id"))
+    return order, boundary
+
+
+def _ordered(names: list[str], deck_order: list[str] | None) -> list[str]:
+    if deck_order:
+        known = [n for n in deck_order if n in names]
+        return known + [n for n in names if n not in known]
+    lead = [n for n in _LEADING if n in names]
+    pos = [n for n in "xyz" if n in names]
+    return lead + pos + [n for n in names if n not in lead and n not in pos]
+
+
+def open_vtk_trajectory(
+    paths,
+    *,
+    units: str = "si",
+    columns: Sequence[str] | None = None,
+    dt: float | None = None,
+    chunks: dict | int | str | None = None,
+    deck: str | os.PathLike | None = None,
+    progress: bool | None = None,
+) -> xr.Dataset:
+    """Open a series of particle VTK files as a particles Dataset.
+
+    Parameters
+    ----------
+    paths : str, path-like or list
+        A glob (``"post/chute_*.vtk"``), one file, or a list; legacy ``.vtk``,
+        XML ``.vtu/.vtp/.pvtu/.pvtp`` (also XML inside ``.vtk``), ``.vtm``
+        multiblocks (their ``Particles`` block) or one ``.pvd``. Frames are
+        sorted by the step in the file names; ``boundingBox`` files are used
+        for the box, not as frames.
+    units : {"si", "micro", "cgs", "nano"}
+        Unit system of the result (LIGGGHTS writes SI).
+    columns : sequence of str, optional
+        Keep only these variables (dump names, e.g. ``["x", "y", "z", "radius"]``).
+    dt : float, optional
+        Timestep size in seconds; gives ``time(frame)``. Default: from a
+        ``log.liggghts`` found next to the files or up to two folders above.
+    chunks : dict, int or str, optional
+        Return dask-backed variables with these chunks (e.g. ``{"frame": 1}``).
+    deck : str or path-like, optional
+        The input deck that wrote the files (to restore the dump column order
+        and ``boundary``); default: an ``in.*`` file found near the files.
+    progress : bool, optional
+        Show a progress bar while reading (default: the ``progress`` option).
+
+    Returns
+    -------
+    xarray.Dataset
+        dims ``frame``, ``particle`` (sorted union of ids), ``spatial``.
+
+    Raises
+    ------
+    granxr.errors.VTKFormatError
+        A file is malformed or has no particle ids.
+
+    Examples
+    --------
+    See the module docstring for a complete example:
+
+    >>> from granxr.io.vtk_particles import step_from_name
+    >>> step_from_name("post/stream_35000.vtk")
+    35000
+    """
+    from granxr.options import progress_enabled
+
+    files = expand_vtk_paths(paths)
+    entries: list[tuple[str, int | None]] = []
+    if len(files) == 1 and _is_collection(files[0]):
+        coll = read_vtk(files[0], blocks=False)
+        for k, b in enumerate(coll.blocks):
+            if b.path is None:
+                continue
+            step = step_from_name(b.path)
+            entries.append((b.path, step if step is not None else k))
+    else:
+        entries = [(p, step_from_name(p)) for p in files]
+
+    iterator = entries
+    if progress_enabled(progress) and len(entries) > 20:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(entries, desc="reading VTK frames", unit="frame")
+    frames = [_read_frame(p, s) for p, s in iterator]
+    for k, fr in enumerate(frames):
+        if fr.step < 0:
+            fr.step = k
+
+    decks = [os.fspath(deck)] if deck is not None else [
+        p for p in _find_near(files, "in.*") if not p.endswith((".orig", "~"))]
+    deck_order = boundary = None
+    for d in decks:
+        deck_order, boundary = _deck_order(d, [e[0] for e in entries])
+        if deck_order is not None:
+            break
+    if dt is None:
+        logs = _find_near(files, "log.liggghts")
+        if logs:
+            from granxr.io.log import timestep_from_log
+
+            dt = timestep_from_log(logs[0])
+
+    ds = _assemble(frames, deck_order, columns)
+    if dt is not None:
+        ds = ds.assign_coords(time=("frame", ds.timestep.values * float(dt),
+                                    {"units": "s", "long_name": "simulation time"}))
+    ds.attrs.update({
+        "source": ", ".join(dict.fromkeys(fr.path for fr in frames)),
+        "format": "vtk-" + ("xml" if read_vtk_flavour(frames[0].path) == "xml" else "legacy"),
+        "units_system": "si",
+        "boundary": boundary or "",
+        "Conventions": "CF-1.11",
+        "featureType": "trajectory",
+    })
+    if units != "si":
+        from granxr.units import to_units
+
+        ds = to_units(ds, units)
+    if chunks is not None:
+        ds = ds.chunk(chunks)
+    return ds
+
+
+def _is_collection(path: str) -> bool:
+    with open(path, "rb") as f:
+        head = f.read(1024)
+    return b'type="Collection"' in head
+
+
+def read_vtk_flavour(path: str) -> str:
+    from granxr.io.vtk import sniff_vtk
+
+    return sniff_vtk(path) or "legacy"
+
+
+def _assemble(frames: list[_Frame], deck_order, keep) -> xr.Dataset:
+    n_frames = len(frames)
+    union = np.unique(np.concatenate([fr.ids for fr in frames])) if frames else np.zeros(0, int)
+    names: list[str] = []
+    for fr in frames:
+        names.extend(n for n in fr.columns if n not in names)
+    names = _ordered(names, deck_order)
+    if keep is not None:
+        missing = [c for c in keep if c not in names]
+        if missing:
+            raise KeyError(f"columns {missing} are not in the VTK files (have {names})")
+        names = [n for n in names if n in keep]
+
+    rows = [np.searchsorted(union, fr.ids) for fr in frames]
+    data_vars = {}
+    for name in names:
+        sample = next(fr.columns[name] for fr in frames if name in fr.columns)
+        info = column_info(name)
+        if info.is_int or sample.dtype.kind in "iu":
+            dtype, fill = np.dtype(info.dtype if info.is_int else "int32"), INT_FILL
+        elif name in ("x", "y", "z") and sample.dtype == np.float32:
+            dtype, fill = np.dtype(np.float32), np.nan
+        else:
+            dtype, fill = np.dtype(np.float64), np.nan
+        values = np.full((n_frames, union.size), fill, dtype=dtype)
+        for k, fr in enumerate(frames):
+            if name in fr.columns:
+                values[k, rows[k]] = fr.columns[name]
+        attrs = variable_attrs(name)
+        if dtype.kind in "iu":
+            attrs["comment"] = f"absent particles hold the fill value {INT_FILL}"
+        elif dtype == np.float32:
+            attrs["comment"] = "single precision, as stored in the VTK file"
+        var = xr.Variable(("frame", "particle"), values, attrs)
+        if dtype.kind in "iu":
+            var.encoding["_FillValue"] = INT_FILL
+        data_vars[name] = var
+
+    lo = np.full((n_frames, 3), np.nan)
+    hi = np.full((n_frames, 3), np.nan)
+    tilt = None
+    for k, fr in enumerate(frames):
+        if fr.box is None:  # no companion file: the box stays NaN
+            continue
+        lo[k], hi[k] = fr.box[0], fr.box[1]
+        if fr.box[2] is not None:
+            tilt = np.zeros((n_frames, 3)) if tilt is None else tilt
+            tilt[k] = fr.box[2]
+    data_vars["box_lo"] = xr.Variable(("frame", "spatial"), lo,
+                                      {"units": "m", "long_name": "box lower bound"})
+    data_vars["box_hi"] = xr.Variable(("frame", "spatial"), hi,
+                                      {"units": "m", "long_name": "box upper bound"})
+    coords = {
+        "particle": ("particle", union.astype(np.int64),
+                     {"cf_role": "trajectory_id", "long_name": "LIGGGHTS atom id"}),
+        "frame": ("frame", np.arange(n_frames)),
+        "timestep": ("frame", np.array([fr.step for fr in frames], np.int64),
+                     {"long_name": "LIGGGHTS timestep"}),
+        "natoms": ("frame", np.array([fr.ids.size for fr in frames], np.int64),
+                   {"long_name": "atoms in frame"}),
+        "spatial": ("spatial", np.array(["x", "y", "z"])),
+    }
+    if tilt is not None:
+        data_vars["box_tilt"] = xr.Variable(("frame", "tilt"), tilt,
+                                            {"units": "m", "long_name": "box tilt factors"})
+        coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]))
+    return xr.Dataset(data_vars, coords=coords)
