@@ -136,6 +136,10 @@ def _dedupe(names: list[str], path, line: int) -> list[str]:
 
 
 def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    if b"\x00" in head:
+        raise LogFormatError("binary or UTF-16 content, not a text log", path=str(path))
     blocks: list[_Block] = []
     messages: list[tuple[int, str]] = []
     version = ""
@@ -143,6 +147,7 @@ def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
     block: _Block | None = None
     want_header = False
     in_breakdown = False
+    after_info = False
     all_lines = list(_lines(path))
     last_number = all_lines[-1][0] if all_lines else 0
 
@@ -196,7 +201,10 @@ def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
             block = None
             in_breakdown = True
             continue
-        if not stripped or line.startswith(_SKIP_PREFIXES):
+        if not stripped:
+            continue
+        if line.startswith(_SKIP_PREFIXES):
+            after_info = True
             continue
         if line.startswith("ERROR"):
             block = None  # the run stopped here
@@ -204,7 +212,15 @@ def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
         tokens = stripped.split()
         values = [_float(t) for t in tokens]
         if any(v is None for v in values):
-            continue  # text printed by a fix or compute between thermo rows
+            # a thermo row starts with a number; other text comes from fixes,
+            # or continues an INFO message ("  6000 particles (mass ...)")
+            if values[0] is None or after_info:
+                continue
+            bad = tokens[values.index(None)]
+            raise LogFormatError(
+                f"thermo row has a non-numeric value {bad!r}", path=str(path), line=number
+            )
+        after_info = False
         if len(values) != len(block.header):
             if number == last_number:
                 warnings.warn(
