@@ -1,0 +1,474 @@
+"""Scene → LIGGGHTS input deck (pure, deterministic text).
+
+The deck contains only what the scene uses: no mesh fixes without meshes, no
+cohesion or rolling-friction properties without those models, no
+``characteristicVelocity`` unless the model is ``hooke``, no contact compute without
+a contacts output. Every value is validated on the way in: numbers must be finite,
+IDs match ``[A-Za-z0-9_]+``, mesh paths must exist and are written quoted, and any
+string that could smuggle a command (``shell``, ``python``, ``include``, newlines,
+``#``, ``&``, ``$``, quotes) raises :class:`granxr.errors.DeckValueError`.
+
+Mixing rule for pair properties
+-------------------------------
+Each LIGGGHTS atom type has one material (species first, then wall materials). The
+``peratomtypepair`` matrices (restitution, friction, rolling friction, rolling
+damping, cohesion energy density) use the **arithmetic mean** of the two materials'
+values, ``p_ij = (p_i + p_j) / 2``, so the diagonal is each material's own value.
+Young's modulus and Poisson's ratio are ``peratomtype`` (LIGGGHTS combines them into
+the effective modulus itself); ``characteristicVelocity`` (Hooke only) is a single
+scalar: the largest of the materials' values.
+
+Seeds
+-----
+LIGGGHTS needs primes > 10000. :func:`derive_seeds` turns the scene's one ``seed``
+into as many distinct primes as the deck needs, always the same ones.
+
+Examples
+--------
+>>> from granxr.simulation.scene import example_scene
+>>> deck = example_scene().to_deck()
+>>> "pair_style gran model hertz tangential history" in deck
+True
+>>> "mesh/surface" in deck, "cohesionEnergyDensity" in deck
+(False, False)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import warnings
+from typing import Any
+
+from granxr.errors import DeckValueError
+from granxr.simulation.scene import (
+    Box,
+    Cylinder,
+    Scene,
+    check_identifier,
+    check_text,
+)
+
+__all__ = ["to_deck", "derive_seeds", "is_prime", "resolve_timestep", "output_files"]
+
+# columns of `compute pair/gran/local pos vel id force force_normal force_tangential
+# torque history contactArea delta`: fixed order, 32 with tangential history
+# (LIGGGHTS refuses `history` without a tangential history model: 29 columns then)
+_CONTACT_KEYWORDS = {
+    "history": "pos vel id force force_normal force_tangential torque history contactArea delta",
+    "no_history": "pos vel id force force_normal force_tangential torque contactArea delta",
+}
+_CONTACT_COLUMNS = {"history": 32, "no_history": 29}
+
+
+def is_prime(n: int) -> bool:
+    """Deterministic primality test for the seed range (trial division).
+
+    Examples
+    --------
+    >>> [is_prime(n) for n in (10007, 10009, 10011)]
+    [True, True, False]
+    """
+    if n < 2:
+        return False
+    if n % 2 == 0:
+        return n == 2
+    for d in range(3, math.isqrt(n) + 1, 2):
+        if n % d == 0:
+            return False
+    return True
+
+
+def derive_seeds(seed: int, n: int) -> list[int]:
+    """``n`` distinct primes in (10000, 2**31) derived from one ``seed``.
+
+    Examples
+    --------
+    >>> seeds = derive_seeds(1, 3)
+    >>> all(s > 10000 and is_prime(s) for s in seeds), len(set(seeds)), derive_seeds(1, 3) == seeds
+    (True, 3, True)
+    """
+    out: list[int] = []
+    k = 0
+    while len(out) < n:
+        digest = hashlib.sha256(f"granxr-seed:{seed}:{k}".encode()).digest()
+        candidate = 10007 + int.from_bytes(digest[:4], "little") % (2**30)
+        while not is_prime(candidate):
+            candidate += 1
+        if candidate not in out:
+            out.append(candidate)
+        k += 1
+    return out
+
+
+def _num(value: Any, what: str = "value") -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise DeckValueError(f"{what} must be a number, got {value!r}")
+    if isinstance(value, int):
+        return str(value)
+    if not math.isfinite(value):
+        raise DeckValueError(f"{what} must be finite, got {value!r}")
+    return repr(float(value))
+
+
+def _nums(values, what: str = "value") -> str:
+    return " ".join(_num(v, what) for v in values)
+
+
+def _path(path: str, what: str) -> str:
+    check_text(path, what)
+    if not os.path.isfile(path):
+        raise DeckValueError(f"{what} {path!r} does not exist")
+    return '"' + os.path.abspath(path) + '"'
+
+
+def _rayleigh_hertz_dt(scene: Scene, v_max: float) -> tuple[float, dict[str, float]]:
+    """Fallback estimate: 20 % of the Rayleigh time and 1/50 of the Hertz contact time
+    (reduced mass m* and radius R* of the smallest pair, at impact speed 2*v_max)."""
+    r_min = min(scene.radii())
+    t_r = math.inf
+    t_h = math.inf
+    mats = scene.type_materials()
+    for a in mats:
+        g = a.youngs_modulus / (2 * (1 + a.poisson_ratio))
+        t_r = min(t_r, math.pi * r_min * math.sqrt(a.density / g) / (0.1631 * a.poisson_ratio + 0.8766))
+        for b in mats:
+            m_a = 4 / 3 * math.pi * r_min**3 * a.density
+            m_b = 4 / 3 * math.pi * r_min**3 * b.density
+            m_star = m_a * m_b / (m_a + m_b)
+            r_star = r_min / 2
+            e_star = 1 / ((1 - a.poisson_ratio**2) / a.youngs_modulus
+                          + (1 - b.poisson_ratio**2) / b.youngs_modulus)  # fmt: skip
+            t_h = min(t_h, 2.87 * (m_star**2 / (r_star * e_star**2 * 2 * v_max)) ** 0.2)
+    dt = min(0.2 * t_r, t_h / 50)
+    return dt, {"rayleigh_time": t_r, "contact_time": t_h, "limit": min(0.3 * t_r, t_h / 10)}
+
+
+def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
+    """The time step the deck uses, and how it was found.
+
+    ``dt="auto"`` asks :func:`granxr.simulation.timestep.recommend_timestep` (or, if that
+    module is missing, the Rayleigh/Hertz estimate). A given ``dt`` is checked against
+    the same estimate and a ``UserWarning`` says when it is unsafe (more than 30 % of
+    the Rayleigh time or fewer than 10 steps per contact).
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> dt, info = resolve_timestep(example_scene())
+    >>> dt, info["source"]
+    (1e-05, 'given')
+    """
+    v_max = scene.estimated_v_max()
+    try:
+        from granxr.simulation.timestep import recommend_timestep
+    except ImportError:  # the contact-mechanics module is optional here
+        recommend_timestep = None
+    if scene.dt == "auto":
+        if recommend_timestep is not None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # its overlap warning is about v_max, not us
+                dt, report = recommend_timestep(
+                    scene.type_materials(), scene.radii(), v_max, model=scene.contact.model
+                )
+            return float(dt), {"source": "recommend_timestep", "v_max": v_max, **dict(report)}
+        dt, report = _rayleigh_hertz_dt(scene, v_max)
+        return dt, {"source": "rayleigh_hertz", "v_max": v_max, **report}
+    dt = float(scene.dt)
+    _, report = _rayleigh_hertz_dt(scene, v_max)
+    if dt > report["limit"]:
+        warnings.warn(
+            f"dt={dt:g} s is unsafe for this scene: the Rayleigh time is "
+            f"{report['rayleigh_time']:.3g} s and the Hertz contact time at v_max={v_max:.3g} m/s "
+            f"is {report['contact_time']:.3g} s (keep dt below {report['limit']:.3g} s)",
+            UserWarning,
+            stacklevel=3,
+        )
+    return dt, {"source": "given", "v_max": v_max, **report}
+
+
+def _region_cmd(rid: str, region: Box | Cylinder) -> str:
+    if isinstance(region, Box):
+        lo, hi = region.lo, region.hi
+        coords = " ".join(f"{_num(a)} {_num(b)}" for a, b in zip(lo, hi))
+        return f"region {rid} block {coords} units box"
+    c1, c2 = region.center
+    return (
+        f"region {rid} cylinder {region.axis} {_num(c1)} {_num(c2)} {_num(region.radius)} "
+        f"{_num(region.lo)} {_num(region.hi)} units box"
+    )
+
+
+def _pair_matrix(materials, attr: str) -> str:
+    n = len(materials)
+    values = [(getattr(a, attr) + getattr(b, attr)) / 2 for a in materials for b in materials]
+    return f"{n} {_nums(values, attr)}"
+
+
+def output_files(scene: Scene) -> dict[str, list[str]]:
+    """Relative paths (patterns with ``*``) each output kind writes, stage by stage.
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> output_files(example_scene())
+    {'particles': ['post/particles_fill.dump'], 'mesh': [], 'contacts': []}
+    """
+    files: dict[str, list[str]] = {"particles": [], "mesh": [], "contacts": []}
+    for name, stage in zip(scene.stage_names(), scene.stages):
+        for out in stage.outputs:
+            files[out.kind].append(_output_path(name, out))
+    return files
+
+
+def _output_path(stage: str, out) -> str:
+    if out.kind == "particles":
+        return f"post/particles_{stage}_*.vtk" if out.format == "vtk" else f"post/particles_{stage}.dump"
+    if out.kind == "mesh":
+        return f"post/mesh_{stage}_*.vtk"
+    return f"post/contacts_{stage}.local"
+
+
+def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
+    """Write the LIGGGHTS input deck of ``scene``.
+
+    Parameters
+    ----------
+    scene : Scene
+        The simulation.
+    output_prefix : str
+        Prepended to every output path (used by ``-partition`` sweeps, where all runs
+        share one working directory). Must be empty or a checked relative folder.
+
+    Returns
+    -------
+    str
+        The deck; the same scene always gives the same text.
+
+    Raises
+    ------
+    DeckValueError
+        If a value is unsafe or invalid (see the module docstring).
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> print(to_deck(example_scene()).splitlines()[0])
+    # granxr scene 'scene' (LIGGGHTS 3.8 input; generated, do not edit)
+    """
+    if output_prefix:
+        _check_prefix(output_prefix)
+    dt, _ = resolve_timestep(scene)
+    materials = scene.type_materials()
+    ntypes = len(materials)
+    contact = scene.contact
+    stage_names = scene.stage_names()
+    has_contacts = any(o.kind == "contacts" for st in scene.stages for o in st.outputs)
+    wall_meshes = [m for m in scene.meshes if m.wall]
+    check_identifier(scene.name, "scene name")
+
+    # seeds: one per particle template, one for the distribution, one for insertion
+    templates = []
+    for s_index, sp in enumerate(scene.species):
+        radii, weights = sp.radius.bins()
+        for k, (r, w) in enumerate(zip(radii, weights)):
+            templates.append((f"pts_{sp.name}_{k}", s_index + 1, sp, r, w))
+    seeds = derive_seeds(scene.seed, len(templates) + 2)
+
+    model = f"model {contact.model} tangential {contact.tangential}"
+    if contact.cohesion:
+        model += f" cohesion {contact.cohesion}"
+    if contact.rolling:
+        model += f" rolling_friction {contact.rolling}"
+
+    out: list[str] = [
+        f"# granxr scene {scene.name!r} (LIGGGHTS 3.8 input; generated, do not edit)",
+        "atom_style granular",
+        "atom_modify map array",
+        f"boundary {scene.boundary}",
+        "newton off",
+        "communicate single vel yes",
+        "units si",
+        "",
+        _region_cmd("domain", scene.domain),
+        f"create_box {ntypes} domain",
+        f"neighbor {_num(max(scene.radii()))} bin",
+        "neigh_modify delay 0",
+        "",
+        "# materials: one per atom type; pair values are arithmetic means",
+        "fix m_E all property/global youngsModulus peratomtype "
+        + _nums([m.youngs_modulus for m in materials]),
+        "fix m_nu all property/global poissonsRatio peratomtype "
+        + _nums([m.poisson_ratio for m in materials]),
+        "fix m_e all property/global coefficientRestitution peratomtypepair "
+        + _pair_matrix(materials, "restitution"),
+        "fix m_mu all property/global coefficientFriction peratomtypepair "
+        + _pair_matrix(materials, "friction"),
+    ]
+    if contact.model == "hooke":
+        vc = max(m.characteristic_velocity for m in materials)
+        out.append(f"fix m_vc all property/global characteristicVelocity scalar {_num(vc)}")
+    if contact.cohesion:
+        out.append(
+            "fix m_coh all property/global cohesionEnergyDensity peratomtypepair "
+            + _pair_matrix(materials, "cohesion_energy_density")
+        )
+    if contact.rolling:
+        out.append(
+            "fix m_mur all property/global coefficientRollingFriction peratomtypepair "
+            + _pair_matrix(materials, "rolling_friction")
+        )
+    if contact.rolling == "epsd2":
+        out.append(
+            "fix m_rd all property/global coefficientRollingViscousDamping peratomtypepair "
+            + _pair_matrix(materials, "rolling_damping")
+        )
+    out += [
+        "",
+        f"pair_style gran {model}" + (" limitForce on" if contact.limit_force else ""),
+        "pair_coeff * *",
+        f"timestep {_num(dt)}",
+    ]
+    g = math.sqrt(sum(c * c for c in scene.gravity))
+    if g > 0:
+        direction = _nums([c / g for c in scene.gravity])
+        out.append(f"fix gravity all gravity {_num(g)} vector {direction}")
+
+    if scene.walls:
+        out += ["", "# primitive walls"]
+        for i, wall in enumerate(scene.walls):
+            if wall.kind == "plane":
+                geometry = f"{wall.axis}plane {_num(wall.position)}"
+            else:
+                geometry = f"{wall.axis}cylinder {_num(wall.radius)} {_nums(wall.center)}"
+            out.append(
+                f"fix wall{i} all wall/gran {model} primitive "
+                f"type {scene.type_of(wall.material)} {geometry}"
+            )
+
+    if scene.meshes:
+        out += ["", "# STL meshes"]
+        for mesh in scene.meshes:
+            style = "mesh/surface/stress" if mesh.stress else "mesh/surface"
+            line = (
+                f"fix {check_identifier(mesh.name, 'mesh name')} all {style} "
+                f"file {_path(mesh.path, f'mesh {mesh.name!r} path')} "
+                f"type {scene.type_of(mesh.material)}"
+            )
+            if mesh.scale != 1.0:
+                line += f" scale {_num(mesh.scale)}"
+            if any(mesh.translate):
+                line += f" move {_nums(mesh.translate)}"
+            if mesh.rotate is not None:
+                line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
+            out.append(line)
+        if wall_meshes:
+            names = " ".join(m.name for m in wall_meshes)
+            out.append(
+                f"fix mesh_walls all wall/gran {model} mesh n_meshes {len(wall_meshes)} "
+                f"meshes {names}"
+            )
+        for mesh in wall_meshes:
+            motion = mesh.motion
+            if motion is None:
+                continue
+            if motion.kind == "linear":
+                spec = f"linear {_nums(motion.velocity)}"
+            elif motion.kind == "rotate":
+                spec = (
+                    f"rotate origin {_nums(motion.origin)} axis {_nums(motion.axis)} "
+                    f"period {_num(motion.period)}"
+                )
+            else:
+                spec = f"wiggle amplitude {_nums(motion.amplitude)} period {_num(motion.period)}"
+            out.append(f"fix move_{mesh.name} all move/mesh mesh {mesh.name} {spec}")
+
+    out += ["", "# particles"]
+    for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds):
+        out.append(
+            f"fix {tid} all particletemplate/sphere {seed} atom_type {atom_type} "
+            f"density constant {_num(sp.material.density)} radius constant {_num(r)}"
+        )
+    fraction_total = sum(sp.fraction for sp in scene.species)
+    pairs = " ".join(f"{tid} {_num(sp.fraction / fraction_total * w)}" for tid, _, sp, _, w in templates)
+    out.append(
+        f"fix pdd all particledistribution/discrete/numberbased {seeds[-2]} {len(templates)} {pairs}"
+    )
+    ins = scene.insertion
+    vel = f"vel constant {_nums(ins.velocity)}"
+    if ins.kind in ("pack", "rate"):
+        out.append(_region_cmd("insertion_region", ins.region))
+    if ins.kind == "pack":
+        amount = (
+            f"particles_in_region {ins.count}"
+            if ins.count is not None
+            else f"volumefraction_region {_num(ins.volume_fraction)}"
+        )
+        out.append(
+            f"fix ins all insert/pack seed {seeds[-1]} distributiontemplate pdd maxattempt 200 "
+            f"insert_every once overlapcheck yes all_in yes {vel} region insertion_region {amount}"
+        )
+    elif ins.kind == "rate":
+        every = f" insert_every {ins.insert_every}" if ins.insert_every else ""
+        out.append(
+            f"fix ins all insert/rate/region seed {seeds[-1]} distributiontemplate pdd "
+            f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
+            f"all_in yes {vel} region insertion_region"
+        )
+    else:
+        every = f" insert_every {ins.insert_every}" if ins.insert_every else ""
+        extrude = f" extrude_length {_num(ins.extrude_length)}" if ins.extrude_length else ""
+        out.append(
+            f"fix ins all insert/stream seed {seeds[-1]} distributiontemplate pdd "
+            f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
+            f"all_in no {vel} insertion_face {check_identifier(ins.face, 'face')}{extrude}"
+        )
+    out += [
+        "fix integrate all nve/sphere",
+        "",
+        "compute rke all erotate/sphere",
+        "thermo_style custom step atoms ke c_rke",
+        f"thermo {scene.thermo_every}",
+        "thermo_modify lost ignore norm no",
+    ]
+    if has_contacts:
+        # LIGGGHTS: pair/gran/local must exist before the first run, and only once
+        keywords = _CONTACT_KEYWORDS[contact.tangential]
+        out.append(f"compute contacts all pair/gran/local {keywords}")
+
+    last_insert = max((i for i, st in enumerate(scene.stages) if st.kind == "insert"), default=None)
+    for i, (name, stage) in enumerate(zip(stage_names, scene.stages)):
+        out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
+        dumps = []
+        for o in stage.outputs:
+            did = f"{o.kind}_{name}"
+            path = output_prefix + _output_path(name, o)
+            if o.kind == "particles":
+                style = "custom/vtk" if o.format == "vtk" else "custom"
+                out.append(f"dump {did} all {style} {o.every} {path} {' '.join(o.columns)}")
+                if o.format == "text":
+                    out.append(f"dump_modify {did} sort id")
+            elif o.kind == "mesh":
+                names = " ".join(m.name for m in wall_meshes)
+                out.append(f"dump {did} all mesh/vtk {o.every} {path} {' '.join(o.fields)} {names}")
+            else:
+                ncol = _CONTACT_COLUMNS[contact.tangential]
+                cols = " ".join(f"c_contacts[{k}]" for k in range(1, ncol + 1))
+                out.append(f"dump {did} all local {o.every} {path} {cols}")
+            dumps.append(did)
+        out.append(f"run {stage.steps}")
+        for did in dumps:
+            out.append(f"undump {did}")
+        if i == last_insert:
+            out.append("unfix ins")
+    return "\n".join(out) + "\n"
+
+
+def _check_prefix(prefix: str) -> None:
+    check_text(prefix, "output prefix")
+    parts = prefix.rstrip("/").split("/")
+    if prefix.startswith("/") or any(p in ("", ".", "..") for p in parts):
+        raise DeckValueError(f"output prefix {prefix!r} must be a plain relative folder")
+    for p in parts:
+        check_identifier(p.replace("-", "_").replace("=", "_").replace(".", "_"), "output prefix")

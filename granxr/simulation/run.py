@@ -1,0 +1,387 @@
+"""Run LIGGGHTS on a scene or a deck in a working directory.
+
+The solver runs in a subprocess whose working directory is an argument (granxr
+never changes its own), with unbuffered output (``stdbuf -o0 -e0``) so LIGGGHTS'
+error text survives an ``MPI_Abort``; ``mpirun -np n`` is used when ``nprocs > 1``.
+The screen output is kept in ``liggghts.out`` next to ``log.liggghts``. A timeout
+kills the whole process group with SIGKILL (LIGGGHTS ignores SIGTERM). A
+successful run leaves a small ``.granxr-run.json`` marker, which is how sweeps know
+a run is complete.
+
+Examples
+--------
+>>> import shutil, tempfile
+>>> from granxr.simulation.scene import example_scene
+>>> from granxr.simulation.run import run
+>>> if shutil.which("liggghts"):  # doctest: +SKIP
+...     result = run(example_scene(), tempfile.mkdtemp(), progress=False)
+...     int(result.log.Atoms[-1])
+50
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import glob
+import hashlib
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from granxr.errors import SimulationError, SimulationTimeout
+from granxr.options import progress_enabled
+from granxr.simulation.scene import Scene, write_atomic
+
+__all__ = ["run", "RunResult", "liggghts_command", "is_complete", "MARKER", "DECK", "LOG"]
+
+DECK = "in.granxr"
+LOG = "log.liggghts"
+SCREEN = "liggghts.out"
+MARKER = ".granxr-run.json"
+_TAIL_LINES = 25
+_RUN_CMD = re.compile(r"^\s*run\s+(\d+)", re.MULTILINE)
+
+
+def _mpi_env() -> dict[str, str]:
+    env = dict(os.environ)
+    # Open MPI refuses to run as root (containers, CI) without these
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    return env
+
+
+def liggghts_command(
+    deck: str, nprocs: int = 1, *, extra: tuple[str, ...] = (), log: str | None = LOG
+) -> list[str]:
+    """The argument list that runs LIGGGHTS on ``deck`` (relative to the run directory).
+
+    Raises
+    ------
+    SimulationError
+        If the ``liggghts`` executable (or ``mpirun`` for ``nprocs > 1``) is not found.
+
+    Examples
+    --------
+    >>> import shutil
+    >>> cmd = liggghts_command("in.granxr", 2) if shutil.which("liggghts") else ["mpirun"]
+    >>> cmd[0].endswith("mpirun")
+    True
+    """
+    exe = shutil.which("liggghts")
+    if exe is None:
+        raise SimulationError("LIGGGHTS is not installed (no 'liggghts' on PATH)")
+    cmd = [exe, "-in", deck, *(["-log", log] if log else []), *extra]
+    stdbuf = shutil.which("stdbuf")
+    if stdbuf:
+        cmd = [stdbuf, "-o0", "-e0", *cmd]
+    if nprocs > 1:
+        mpirun = shutil.which("mpirun")
+        if mpirun is None:
+            raise SimulationError("mpirun is not installed; use nprocs=1")
+        cmd = [mpirun, "-np", str(nprocs), "--oversubscribe", *cmd]
+    return cmd
+
+
+@dataclasses.dataclass
+class RunResult:
+    """What a finished run left behind.
+
+    Attributes
+    ----------
+    workdir : Path
+        The run directory.
+    deck : Path
+        The input deck that was run.
+    returncode : int
+        LIGGGHTS' exit status (0).
+    elapsed : float
+        Wall time (s).
+    outputs : dict
+        Output files by kind (``particles``, ``mesh``, ``contacts``), in stage order.
+    scene : Scene or None
+        The scene, when the run was made from one.
+    """
+
+    workdir: Path
+    deck: Path
+    returncode: int
+    elapsed: float
+    outputs: dict[str, list[Path]]
+    scene: Scene | None = None
+
+    @property
+    def log_path(self) -> Path:
+        return self.workdir / LOG
+
+    @property
+    def log(self):
+        """The thermo log as a Dataset (:func:`granxr.read_log`)."""
+        from granxr.io.log import read_log
+
+        return read_log(self.log_path)
+
+    @property
+    def files(self) -> list[Path]:
+        """Every output file, sorted."""
+        return sorted({p for paths in self.outputs.values() for p in paths})
+
+    def open(self):
+        """The run as a DataTree (``/particles``, ``/meshes/walls``, ``/contacts``).
+
+        Uses :func:`granxr.open_system` on the run's outputs.
+        """
+        import granxr
+
+        kwargs = system_inputs(self.outputs)
+        return granxr.open_system(**kwargs)
+
+
+def system_inputs(outputs: dict[str, list[Path]]) -> dict[str, Any]:
+    """``open_system`` keyword arguments for a run's output files."""
+    kwargs: dict[str, Any] = {}
+    particles = outputs.get("particles", [])
+    text = [str(p) for p in particles if p.suffix == ".dump"]
+    if text or particles:
+        kwargs["particles"] = text or [str(p) for p in particles]
+    if outputs.get("mesh"):
+        kwargs["meshes"] = {"walls": [str(p) for p in outputs["mesh"]]}
+    if outputs.get("contacts"):
+        kwargs["contacts"] = [str(p) for p in outputs["contacts"]]
+    return kwargs
+
+
+def _expand(workdir: Path, pattern: str) -> list[Path]:
+    if "*" not in pattern:
+        p = workdir / pattern
+        return [p] if p.exists() else []
+    # per-frame files: sort by the step number that replaced the *
+    prefix, suffix = pattern.split("*", 1)
+    found = []
+    for name in glob.glob(glob.escape(str(workdir / prefix)) + "*" + glob.escape(suffix)):
+        middle = name[len(str(workdir / prefix)) : len(name) - len(suffix)]
+        if middle.isdigit():
+            found.append((int(middle), Path(name)))
+    return [p for _, p in sorted(found)]
+
+
+def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
+    """The output files of a run in ``workdir``, by kind, in stage order."""
+    from granxr.simulation.deck import output_files
+
+    workdir = Path(workdir)
+    if scene is not None:
+        patterns = output_files(scene)
+    else:  # a raw deck: whatever is in post/
+        patterns = {"particles": [], "mesh": [], "contacts": []}
+        for p in sorted((workdir / "post").glob("*")):
+            kind = "contacts" if p.suffix == ".local" else "particles"
+            patterns[kind].append(str(p.relative_to(workdir)))
+    return {kind: [f for pat in pats for f in _expand(workdir, pat)] for kind, pats in patterns.items()}
+
+
+def _deck_text(scene_or_deck: Scene | str | os.PathLike) -> tuple[str, Scene | None]:
+    if isinstance(scene_or_deck, Scene):
+        return scene_or_deck.to_deck(), scene_or_deck
+    if isinstance(scene_or_deck, os.PathLike) or (
+        isinstance(scene_or_deck, str) and "\n" not in scene_or_deck
+    ):
+        path = Path(scene_or_deck)
+        if not path.is_file():
+            raise SimulationError(f"deck file {str(path)!r} does not exist")
+        return path.read_text(), None
+    if isinstance(scene_or_deck, str):
+        return scene_or_deck, None
+    raise TypeError(f"run() needs a Scene, deck text or deck path, got {type(scene_or_deck)}")
+
+
+def deck_digest(deck: str) -> str:
+    """SHA-256 of a deck's text (a run is complete only for the same deck)."""
+    return hashlib.sha256(deck.encode()).hexdigest()
+
+
+def is_complete(workdir: str | os.PathLike, deck: str | None = None) -> bool:
+    """True if ``workdir`` holds a successful run (of ``deck``, when given).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> is_complete(tempfile.mkdtemp())
+    False
+    """
+    marker = Path(workdir) / MARKER
+    try:
+        info = json.loads(marker.read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(info, dict) or info.get("status") != "ok":
+        return False
+    return deck is None or info.get("deck_sha256") == deck_digest(deck)
+
+
+def run(
+    scene_or_deck: Scene | str | os.PathLike,
+    workdir: str | os.PathLike,
+    *,
+    nprocs: int = 1,
+    timeout: float | None = None,
+    progress: bool | None = None,
+) -> RunResult:
+    """Run LIGGGHTS on a scene (or deck) in ``workdir``.
+
+    Parameters
+    ----------
+    scene_or_deck : Scene, str or path-like
+        A :class:`~granxr.simulation.scene.Scene`, the text of a deck, or the path of a
+        deck file. A scene's deck is written to ``workdir/in.granxr`` and the scene to
+        ``workdir/scene.toml``.
+    workdir : str or path-like
+        The run directory (created; LIGGGHTS runs there, granxr stays where it is).
+    nprocs : int
+        MPI processes (``mpirun -np nprocs`` when > 1).
+    timeout : float, optional
+        Seconds before LIGGGHTS (its whole process group) is killed with SIGKILL.
+    progress : bool, optional
+        Show a progress bar fed by the thermo steps (default: the global option).
+
+    Returns
+    -------
+    RunResult
+
+    Raises
+    ------
+    SimulationError
+        LIGGGHTS failed; carries ``returncode``, ``log_tail`` (its error text) and
+        ``workdir`` (kept, with the log).
+    SimulationTimeout
+        The run took longer than ``timeout`` and was killed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> result = run(example_scene(), tempfile.mkdtemp(), progress=False)  # doctest: +SKIP
+    >>> result.outputs["particles"][0].name  # doctest: +SKIP
+    'particles_fill.dump'
+    """
+    if isinstance(nprocs, bool) or not isinstance(nprocs, int) or nprocs < 1:
+        raise ValueError(f"nprocs must be a positive integer, got {nprocs!r}")
+    deck, scene = _deck_text(scene_or_deck)
+    workdir = Path(workdir).absolute()
+    (workdir / "post").mkdir(parents=True, exist_ok=True)
+    for stale in (MARKER, LOG, SCREEN):
+        (workdir / stale).unlink(missing_ok=True)
+    write_atomic(workdir / DECK, deck)
+    if scene is not None:
+        scene.save(workdir / "scene.toml")
+    total = scene.total_steps if scene is not None else sum(map(int, _RUN_CMD.findall(deck)))
+    cmd = liggghts_command(DECK, nprocs)
+
+    start = time.monotonic()
+    returncode, tail, error_lines = _execute(
+        cmd, workdir, timeout=timeout, total=total, progress=progress
+    )
+    elapsed = time.monotonic() - start
+    if returncode is None:
+        raise SimulationTimeout(
+            f"LIGGGHTS ran longer than {timeout} s in {workdir} and was killed",
+            returncode=-signal.SIGKILL,
+            log_tail=tail,
+            workdir=str(workdir),
+        )
+    if returncode != 0 or error_lines:
+        what = error_lines[0] if error_lines else f"exit status {returncode}"
+        raise SimulationError(
+            f"LIGGGHTS failed in {workdir}: {what}",
+            returncode=returncode,
+            log_tail=tail,
+            workdir=str(workdir),
+        )
+    info = {"status": "ok", "returncode": returncode, "elapsed": elapsed,
+            "nprocs": nprocs, "deck_sha256": deck_digest(deck)}  # fmt: skip
+    write_atomic(workdir / MARKER, json.dumps(info, indent=1))
+    return RunResult(
+        workdir=workdir,
+        deck=workdir / DECK,
+        returncode=returncode,
+        elapsed=elapsed,
+        outputs=find_outputs(workdir, scene),
+        scene=scene,
+    )
+
+
+def _execute(
+    cmd: list[str],
+    workdir: Path,
+    *,
+    timeout: float | None,
+    total: int,
+    progress: bool | None,
+    screen: str = SCREEN,
+) -> tuple[int | None, str, list[str]]:
+    """Run ``cmd``; return (returncode or None on timeout, output tail, ERROR lines)."""
+    from tqdm.auto import tqdm
+
+    tail: collections.deque[str] = collections.deque(maxlen=_TAIL_LINES)
+    errors: list[str] = []
+    bar = tqdm(total=total or None, unit="step", desc=workdir.name,
+               disable=not progress_enabled(progress), leave=False)  # fmt: skip
+    proc = subprocess.Popen(
+        cmd,
+        cwd=workdir,
+        env=_mpi_env(),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,  # its own process group, so a kill reaches mpirun's children
+    )
+
+    def pump() -> None:
+        in_thermo = False
+        with open(workdir / screen, "wb") as out:
+            for raw in proc.stdout:
+                out.write(raw)
+                line = raw.decode("utf-8", "replace").rstrip("\n")
+                tail.append(line)
+                if line.lstrip().startswith("ERROR") and len(errors) < 5:
+                    errors.append(line.strip())
+                tokens = line.split()
+                if not tokens:
+                    continue
+                if tokens[0] == "Step":
+                    in_thermo = True
+                elif line.startswith("Loop time"):
+                    in_thermo = False
+                elif in_thermo and tokens[0].isdigit() and total:
+                    bar.update(max(0, min(int(tokens[0]), total) - bar.n))
+
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
+    try:
+        returncode: int | None = proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        _kill(proc)
+        returncode = None
+    except BaseException:  # KeyboardInterrupt: never leave LIGGGHTS running
+        _kill(proc)
+        raise
+    finally:
+        reader.join(timeout=10)
+        proc.stdout.close()
+        bar.close()
+    return returncode, "\n".join(tail), errors
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait()
