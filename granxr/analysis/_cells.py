@@ -1,0 +1,184 @@
+"""Cell-list pair search kernels (plain numpy and numba).
+
+Both kernels take the same prepared grid (:func:`prepare_grid`) and return the
+same unsorted pairs; the numpy one is the test oracle and the fallback when
+numba is not installed. numba is imported only when a numba kernel is first used.
+
+How the grid works: particles are binned in *fractional* coordinates of the
+(possibly triclinic) box. Along dimension ``d`` a cell spans ``1 / n_d`` in
+fractional units, whose perpendicular width ``width_d / n_d`` is at least the
+cutoff, so two particles closer than the cutoff sit in the same or adjacent
+cells. A half stencil (the cell itself plus 13 of its 26 neighbours) visits
+every pair once; across periodic faces the neighbour cell wraps and the image
+shift is kept with it, so a stencil offset maps to one (cell, image) pair even
+when a dimension has only one or two cells.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Half stencil: (0,0,0) plus the 13 offsets lexicographically greater than it.
+HALF_STENCIL = np.array(
+    [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
+     if (dx, dy, dz) >= (0, 0, 0)],
+    dtype=np.int64,
+)
+
+
+@dataclass
+class Grid:
+    """A particle set binned into cells (all arrays in sorted-by-cell order)."""
+
+    points: np.ndarray  # (N, 3) wrapped Cartesian positions, sorted by cell
+    order: np.ndarray  # (N,) original row of each sorted point
+    start: np.ndarray  # (ncell + 1,) first sorted point of each cell
+    ncell: np.ndarray  # (3,) cells per dimension
+    periodic: np.ndarray  # (3,) bool
+    vectors: np.ndarray  # (3, 3) box edge vectors (rows)
+    cutoff: float
+
+
+def _layout(points, origin, vectors, periodic, cutoff, widths):
+    """Fractional coordinates (wrapped along periodic dims), their range and the cells per dim."""
+    n = len(points)
+    frac = (points - origin) @ np.linalg.inv(vectors)
+    ncell = np.ones(3, dtype=np.int64)
+    lo = np.zeros(3)
+    span = np.ones(3)
+    for d in range(3):
+        if periodic[d]:
+            f = frac[:, d] - np.floor(frac[:, d])
+            f[f >= 1.0] = 0.0  # -1e-17 wraps to 1.0 in floating point
+            frac[:, d] = f
+        elif n:
+            lo[d] = frac[:, d].min()
+            span[d] = max(frac[:, d].max() - lo[d], 0.0)
+    # keep the grid near N cells: a tiny cutoff must not allocate billions of empty cells
+    limit = max(27, 2 * n)
+    for d in range(3):
+        cells = np.floor(span[d] * widths[d] / cutoff) if cutoff > 0 else 1.0
+        ncell[d] = int(min(max(cells, 1.0), limit))
+    while np.prod(ncell) > limit:
+        ncell = np.maximum(1, ncell // 2)
+    span = np.where(span > 0, span, 1.0)
+    return frac, lo, span, ncell
+
+
+def prepare_grid(points: np.ndarray, origin, vectors, periodic, cutoff: float,
+                 widths: np.ndarray, *, use_numba: bool = False) -> Grid:
+    """Wrap, bin and sort points for the pair kernels (numpy, or a numba counting sort)."""
+    vectors = np.asarray(vectors, dtype=float)
+    periodic = np.asarray(periodic, dtype=bool)
+    frac, lo, span, ncell = _layout(points, origin, vectors, periodic, cutoff, widths)
+    if use_numba:
+        order, start, wrapped = _kernels()[2](frac, lo, span, ncell, np.asarray(origin, float),
+                                              vectors)
+        return Grid(wrapped, order, start, ncell, periodic, vectors, float(cutoff))
+    idx = np.clip(np.floor((frac - lo) / span * ncell).astype(np.int64), 0, ncell - 1)
+    cell = (idx[:, 0] * ncell[1] + idx[:, 1]) * ncell[2] + idx[:, 2]
+    order = np.argsort(cell, kind="stable")
+    counts = np.bincount(cell, minlength=int(np.prod(ncell)))
+    start = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=start[1:])
+    wrapped = origin + frac[order] @ vectors  # periodic dims now inside the box
+    return Grid(np.ascontiguousarray(wrapped), order.astype(np.int64), start, ncell,
+                periodic, vectors, float(cutoff))
+
+
+def expected_pairs(grid: Grid) -> int:
+    """Pair count expected for locally uniform density (sizes the output buffer)."""
+    counts = np.diff(grid.start).astype(float)
+    cell_volume = abs(np.linalg.det(grid.vectors)) / np.prod(grid.ncell)
+    return int((counts * (counts - 1)).sum() / cell_volume * (2.0 / 3.0) * np.pi * grid.cutoff**3)
+
+
+def _neighbour_cells(grid: Grid, offset: np.ndarray):
+    """For every cell: the neighbour cell at ``offset`` (-1 if none) and its image shift."""
+    nx, ny, nz = (int(v) for v in grid.ncell)
+    cx, cy, cz = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
+    coords = [cx.ravel() + offset[0], cy.ravel() + offset[1], cz.ravel() + offset[2]]
+    valid = np.ones(nx * ny * nz, dtype=bool)
+    shift = np.zeros((nx * ny * nz, 3), dtype=np.int64)
+    for d, size in enumerate((nx, ny, nz)):
+        if grid.periodic[d]:
+            shift[:, d] = np.floor_divide(coords[d], size)
+            coords[d] = np.mod(coords[d], size)
+        else:
+            valid &= (coords[d] >= 0) & (coords[d] < size)
+    target = (coords[0] * ny + coords[1]) * nz + coords[2]
+    return np.where(valid, target, -1), shift
+
+
+def numpy_pairs(grid: Grid):
+    """Pairs within the cutoff, vectorised numpy (the oracle).
+
+    Returns ``(i, j, dr)``: original rows with ``i < j`` and ``dr = x_j - x_i`` (image-shifted).
+    """
+    pts = grid.points
+    n = len(pts)
+    cell_of = np.repeat(np.arange(len(grid.start) - 1), np.diff(grid.start))
+    out_a, out_b, out_dr = [], [], []
+    cut2 = grid.cutoff * grid.cutoff
+    for offset in HALF_STENCIL:
+        target, shift = _neighbour_cells(grid, offset)
+        tcell = target[cell_of]
+        ok = tcell >= 0
+        a_idx = np.arange(n)[ok]
+        tcell = tcell[ok]
+        counts = grid.start[tcell + 1] - grid.start[tcell]
+        a = np.repeat(a_idx, counts)
+        first = np.repeat(grid.start[tcell], counts)
+        run_start = np.repeat(np.cumsum(counts) - counts, counts)
+        b = first + (np.arange(len(a)) - run_start)
+        if not offset.any():
+            keep = b > a
+            a, b = a[keep], b[keep]
+        image = (shift[cell_of[a]] @ grid.vectors) if grid.periodic.any() else 0.0
+        dr = pts[b] + image - pts[a]
+        close = np.einsum("ij,ij->i", dr, dr) < cut2
+        out_a.append(a[close])
+        out_b.append(b[close])
+        out_dr.append(dr[close])
+    a = grid.order[np.concatenate(out_a)]
+    b = grid.order[np.concatenate(out_b)]
+    dr = np.concatenate(out_dr).reshape(-1, 3)
+    swap = a > b
+    dr[swap] *= -1.0
+    return np.where(swap, b, a), np.where(swap, a, b), dr
+
+
+def numba_available() -> bool:
+    """True when numba can be imported."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _kernels():
+    from granxr.analysis import _cells_numba as k
+
+    return k.pair_kernel, k.gather_sorted, k.bin_points
+
+
+def numba_pairs(grid: Grid, *, sort: bool = True):
+    """Pairs within the cutoff from the compiled kernel: ``(i, j, distance, dr)``.
+
+    Same pairs as :func:`numpy_pairs`; sorted by ``(i, j)`` when ``sort``.
+    """
+    import numba
+
+    pair_kernel, gather_sorted, _ = _kernels()
+    nchunks = max(1, numba.get_num_threads())
+    cap = int(1.25 * expected_pairs(grid) / nchunks) + 256
+    args = (grid.points, grid.order, grid.start, grid.ncell, grid.periodic, grid.vectors,
+            grid.cutoff * grid.cutoff, HALF_STENCIL, nchunks)
+    i, j, dr, used = pair_kernel(*args, cap)
+    if used.max() > cap:  # estimate too low: rerun with the exact size
+        cap = int(used.max())
+        i, j, dr, used = pair_kernel(*args, cap)
+    return gather_sorted(i, j, dr, used, cap, len(grid.points), sort)

@@ -1,0 +1,163 @@
+"""Compiled (numba) cell-list kernels; imported only when first used.
+
+Same results as the plain numpy oracle in :mod:`granxr.analysis._cells`. Kept
+in a module of their own so the JIT cache (``cache=True``) is reused across
+processes.
+"""
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def scan_cell(c, points, order, start, ncell, periodic, vectors, cut2, stencil,
+              k, limit, out_i, out_j, out_dr):
+    # pairs of cell c with its half stencil, written from slot k while k < limit
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    p0, p1 = start[c], start[c + 1]
+    cx = c // (ny * nz)
+    cy = (c // nz) % ny
+    cz = c % nz
+    for s in range(stencil.shape[0]):
+        tx, ty, tz = cx + stencil[s, 0], cy + stencil[s, 1], cz + stencil[s, 2]
+        sx = 0
+        sy = 0
+        sz = 0
+        if periodic[0]:
+            sx = tx // nx
+            tx -= sx * nx
+        elif tx < 0 or tx >= nx:
+            continue
+        if periodic[1]:
+            sy = ty // ny
+            ty -= sy * ny
+        elif ty < 0 or ty >= ny:
+            continue
+        if periodic[2]:
+            sz = tz // nz
+            tz -= sz * nz
+        elif tz < 0 or tz >= nz:
+            continue
+        t = (tx * ny + ty) * nz + tz
+        q0, q1 = start[t], start[t + 1]
+        if q0 == q1:
+            continue
+        ix = sx * vectors[0, 0] + sy * vectors[1, 0] + sz * vectors[2, 0]
+        iy = sx * vectors[0, 1] + sy * vectors[1, 1] + sz * vectors[2, 1]
+        iz = sx * vectors[0, 2] + sy * vectors[1, 2] + sz * vectors[2, 2]
+        same = stencil[s, 0] == 0 and stencil[s, 1] == 0 and stencil[s, 2] == 0
+        for a in range(p0, p1):
+            ax = points[a, 0] - ix
+            ay = points[a, 1] - iy
+            az = points[a, 2] - iz
+            b_first = a + 1 if same else q0
+            for b in range(b_first, q1):
+                dx = points[b, 0] - ax
+                dy = points[b, 1] - ay
+                dz = points[b, 2] - az
+                if dx * dx + dy * dy + dz * dz < cut2:
+                    if k < limit:
+                        i = order[a]
+                        j = order[b]
+                        sign = 1.0
+                        if i > j:
+                            i, j, sign = j, i, -1.0
+                        out_i[k] = i
+                        out_j[k] = j
+                        out_dr[k, 0] = sign * dx
+                        out_dr[k, 1] = sign * dy
+                        out_dr[k, 2] = sign * dz
+                    k += 1
+    return k
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def pair_kernel(points, order, start, ncell, periodic, vectors, cut2, stencil,
+                nchunks, cap):
+    # one pass; chunk ch of the cells writes into its own slice [ch*cap, (ch+1)*cap)
+    ncells = ncell[0] * ncell[1] * ncell[2]
+    out_i = np.empty(nchunks * cap, dtype=np.int64)
+    out_j = np.empty(nchunks * cap, dtype=np.int64)
+    out_dr = np.empty((nchunks * cap, 3), dtype=np.float64)
+    used = np.zeros(nchunks, dtype=np.int64)
+    for ch in numba.prange(nchunks):
+        k = ch * cap
+        limit = k + cap
+        for c in range(ch * ncells // nchunks, (ch + 1) * ncells // nchunks):
+            if start[c + 1] > start[c]:
+                k = scan_cell(c, points, order, start, ncell, periodic, vectors, cut2,
+                              stencil, k, limit, out_i, out_j, out_dr)
+        used[ch] = k - ch * cap
+    return out_i, out_j, out_dr, used
+
+@numba.njit(cache=True, nogil=True)
+def bin_points(frac, lo, span, ncell, origin, vectors):
+    # counting sort of points by cell; returns order, cell starts, wrapped sorted points
+    n = frac.shape[0]
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    cell = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    for p in range(n):
+        idx = np.empty(3, dtype=np.int64)
+        for d in range(3):
+            v = int(np.floor((frac[p, d] - lo[d]) / span[d] * ncell[d]))
+            idx[d] = min(max(v, 0), ncell[d] - 1)
+        cell[p] = (idx[0] * ny + idx[1]) * nz + idx[2]
+        start[cell[p] + 1] += 1
+    for c in range(nx * ny * nz):
+        start[c + 1] += start[c]
+    slot = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    wrapped = np.empty((n, 3), dtype=np.float64)
+    for p in range(n):
+        q = slot[cell[p]]
+        slot[cell[p]] += 1
+        order[q] = p
+        for d in range(3):
+            wrapped[q, d] = (origin[d] + frac[p, 0] * vectors[0, d]
+                             + frac[p, 1] * vectors[1, d] + frac[p, 2] * vectors[2, d])
+    return order, start, wrapped
+
+@numba.njit(cache=True, nogil=True)
+def gather_sorted(i, j, dr, used, cap, n, sort):
+    # compact the chunk slices; optionally order by (i, j): counting sort on i,
+    # insertion sort on j inside each (short) run of equal i
+    total = used.sum()
+    src = np.empty(total, dtype=np.int64)
+    m = 0
+    for ch in range(len(used)):
+        for k in range(ch * cap, ch * cap + used[ch]):
+            src[m] = k
+            m += 1
+    if sort:
+        counts = np.zeros(n + 1, dtype=np.int64)
+        for k in src:
+            counts[i[k] + 1] += 1
+        for v in range(n):
+            counts[v + 1] += counts[v]
+        perm = np.empty(total, dtype=np.int64)
+        slot = counts[:-1].copy()
+        for k in src:
+            perm[slot[i[k]]] = k
+            slot[i[k]] += 1
+        for v in range(n):
+            for p in range(counts[v] + 1, counts[v + 1]):
+                item = perm[p]
+                q = p - 1
+                while q >= counts[v] and j[perm[q]] > j[item]:
+                    perm[q + 1] = perm[q]
+                    q -= 1
+                perm[q + 1] = item
+        src = perm
+    oi = np.empty(total, dtype=np.int64)
+    oj = np.empty(total, dtype=np.int64)
+    odr = np.empty((total, 3), dtype=np.float64)
+    dist = np.empty(total, dtype=np.float64)
+    for m in range(total):
+        k = src[m]
+        oi[m] = i[k]
+        oj[m] = j[k]
+        odr[m, 0] = dr[k, 0]
+        odr[m, 1] = dr[k, 1]
+        odr[m, 2] = dr[k, 2]
+        dist[m] = np.sqrt(dr[k, 0] ** 2 + dr[k, 1] ** 2 + dr[k, 2] ** 2)
+    return oi, oj, dist, odr

@@ -1,0 +1,186 @@
+"""find_pairs and the box geometry against an O(N^2) brute force."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from granxr.analysis import _cells
+from granxr.analysis.geometry import (
+    SimulationBox,
+    bounds_to_lohi,
+    box_matrix,
+    lohi_to_bounds,
+    periodic_flags,
+)
+from granxr.analysis.neighbors import find_pairs
+
+BACKENDS = ["numpy"] + (["numba"] if _cells.numba_available() else [])
+
+
+def brute_pairs(points, box, cutoff):
+    """Every (i, j, distance) with i < j closer than cutoff, over all 27 periodic images."""
+    n = len(points)
+    if box is None or not any(box.periodic):
+        images = np.zeros((1, 3))
+    else:
+        shifts = itertools.product(*[(-1, 0, 1) if p else (0,) for p in box.periodic])
+        images = np.array(list(shifts), dtype=float) @ box.vectors
+    out = {}
+    for a in range(n):
+        for b in range(a + 1, n):
+            d = np.linalg.norm(points[b] - points[a] + images, axis=1).min()
+            if d < cutoff:
+                out[(a, b)] = d
+    return out
+
+
+def as_dict(i, j, d):
+    return dict(zip(zip(i.tolist(), j.tolist(), strict=True), d.tolist(), strict=True))
+
+
+def random_case(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 250))
+    lengths = rng.uniform(0.6, 1.4, 3)
+    periodic = tuple(bool(p) for p in rng.random(3) < 0.6)
+    tilt = rng.uniform(-0.3, 0.3, 3) * lengths[[0, 0, 1]] if seed % 2 else None
+    box = SimulationBox.from_lohi(-lengths / 2, lengths / 2, tilt, periodic)
+    points = box.to_cartesian(rng.random((n, 3)))
+    # some points outside along periodic dims: the search must wrap them
+    points += rng.normal(0, 0.05, points.shape)
+    cutoff = float(rng.uniform(0.05, 0.45) * box.widths.min())
+    return points, box, cutoff
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("seed", range(12))
+def test_identical_to_brute_force(seed, backend):
+    points, box, cutoff = random_case(seed)
+    expected = brute_pairs(box.wrap(points), box, cutoff)
+    i, j, d = find_pairs(points, box, cutoff, backend=backend)
+    got = as_dict(i, j, d)
+    assert set(got) == set(expected)
+    assert np.allclose([got[k] for k in expected], list(expected.values()), rtol=1e-12)
+    assert np.all(i < j)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_free_space_and_sorted_output(backend):
+    rng = np.random.default_rng(3)
+    points = rng.random((400, 3))
+    i, j, d = find_pairs(points, None, 0.1, backend=backend)
+    assert set(as_dict(i, j, d)) == set(brute_pairs(points, None, 0.1))
+    key = i * len(points) + j
+    assert np.all(np.diff(key) > 0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_numpy_and_numba_agree_on_large_periodic_triclinic(backend):
+    rng = np.random.default_rng(11)
+    box = SimulationBox.from_lohi([0, 0, 0], [10, 8, 6], [2.0, -1.0, 1.5], "pp pp pp")
+    points = box.to_cartesian(rng.random((6000, 3)))
+    ref = find_pairs(points, box, 0.7, backend="numpy")
+    i, j, d, v = find_pairs(points, box, 0.7, backend=backend, return_vectors=True)
+    assert np.array_equal(i, ref[0]) and np.array_equal(j, ref[1])
+    assert np.allclose(d, ref[2])
+    # vectors are the minimum-image displacements x_j - x_i
+    assert np.allclose(v, box.minimum_image(points[j] - points[i]))
+    assert np.allclose(np.linalg.norm(v, axis=1), d)
+
+
+def test_small_periodic_box_one_cell_per_dimension():
+    # cutoff just under half the box: one or two cells per dim, every image counted once
+    rng = np.random.default_rng(5)
+    box = SimulationBox.from_lohi([0, 0, 0], [1, 1, 1], [0.3, 0.2, -0.1], "pp pp pp")
+    points = box.to_cartesian(rng.random((60, 3)))
+    cutoff = 0.49 * box.widths.min()
+    for backend in BACKENDS:
+        got = as_dict(*find_pairs(points, box, cutoff, backend=backend))
+        assert set(got) == set(brute_pairs(points, box, cutoff))
+
+
+def test_pairs_across_periodic_face():
+    box = SimulationBox.from_lohi([0, 0, 0], [1, 1, 1], periodic="pp ff ff")
+    pts = np.array([[0.02, 0.5, 0.5], [0.98, 0.5, 0.5], [0.5, 0.02, 0.5], [0.5, 0.98, 0.5]])
+    i, j, d, v = find_pairs(pts, box, 0.1, return_vectors=True)
+    assert (i.tolist(), j.tolist()) == ([0], [1])
+    assert np.allclose(d, 0.04) and np.allclose(v, [[-0.04, 0, 0]])
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_zero_and_one_point(n):
+    i, j, d = find_pairs(np.zeros((n, 3)), None, 1.0)
+    assert len(i) == len(j) == len(d) == 0
+
+
+def test_coincident_points_are_a_pair():
+    i, j, d = find_pairs(np.zeros((3, 3)), None, 0.1)
+    assert (i.tolist(), j.tolist(), d.tolist()) == ([0, 0, 1], [1, 2, 2], [0.0, 0.0, 0.0])
+
+
+def test_cutoff_is_strict():
+    pts = np.array([[0.0, 0, 0], [0.5, 0, 0]])
+    assert len(find_pairs(pts, None, 0.5)[0]) == 0
+    assert len(find_pairs(pts, None, np.nextafter(0.5, 1))[0]) == 1
+
+
+def test_bad_input_raises():
+    box = SimulationBox.from_lohi([0, 0, 0], [1, 1, 1], periodic="pp pp pp")
+    with pytest.raises(ValueError, match="half the periodic box width"):
+        find_pairs(np.zeros((2, 3)), box, 0.6)
+    with pytest.raises(ValueError, match="NaN"):
+        find_pairs(np.array([[0, 0, np.nan], [0, 0, 0]]), None, 0.1)
+    with pytest.raises(ValueError, match="shape"):
+        find_pairs(np.zeros((3, 2)), None, 0.1)
+    with pytest.raises(ValueError, match="cutoff"):
+        find_pairs(np.zeros((3, 3)), None, -1.0)
+
+
+def test_tiny_cutoff_does_not_allocate_huge_grid():
+    pts = np.random.default_rng(0).random((1000, 3)) * 1e3
+    grid = _cells.prepare_grid(pts, pts.min(0), np.diag(np.ptp(pts, 0)), [False] * 3, 1e-9,
+                               np.ptp(pts, 0))
+    assert np.prod(grid.ncell) <= 2 * len(pts)
+
+
+# ---- geometry ---------------------------------------------------------------
+
+def test_periodic_flags():
+    assert periodic_flags("pp pp fm") == (True, True, False)
+    assert periodic_flags(None) == (False, False, False)
+    with pytest.raises(ValueError, match="boundary"):
+        periodic_flags("pp pp")
+
+
+def test_bounds_round_trip_and_matrix():
+    lo, hi, tilt = np.array([0.0, -1, 2]), np.array([3.0, 1, 5]), np.array([0.5, -0.7, 0.25])
+    blo, bhi = lohi_to_bounds(lo, hi, tilt)
+    assert np.allclose(blo, [-0.7, -1.0, 2.0]) and np.allclose(bhi, [3.5, 1.25, 5.0])
+    assert np.allclose(bounds_to_lohi(blo, bhi, tilt), (lo, hi))
+    h = box_matrix(lo, hi, tilt)
+    assert np.allclose(h, [[3, 0, 0], [0.5, 2, 0], [-0.7, 0.25, 3]])
+
+
+def test_minimum_image_exact_for_skewed_box():
+    rng = np.random.default_rng(2)
+    box = SimulationBox.from_lohi([0, 0, 0], [1, 1, 1], [0.5, 0.5, -0.5], "pp pp pp")
+    dr = rng.normal(0, 1, (200, 3))
+    got = box.minimum_image(dr)
+    shifts = np.array(list(itertools.product(range(-7, 8), repeat=3))) @ box.vectors
+    best = np.linalg.norm(dr[:, None, :] + shifts[None], axis=2).min(axis=1)
+    assert np.allclose(np.linalg.norm(got, axis=1), best)
+    # still an image of the input: differs by a lattice vector
+    frac = box.to_fractional(got - dr + box.origin)
+    assert np.allclose(frac, np.round(frac))
+
+
+def test_wrap_puts_points_in_cell_along_periodic_dims_only():
+    box = SimulationBox.from_lohi([0, 0, 0], [2, 2, 2], [0.4, 0, 0], "pp ff pp")
+    pts = np.array([[5.3, 3.0, -0.5], [-1.0, -1.0, 4.5]])
+    frac = box.to_fractional(box.wrap(pts))
+    assert np.all((frac[:, [0, 2]] >= 0) & (frac[:, [0, 2]] < 1))
+    assert np.allclose(frac[:, 1], box.to_fractional(pts)[:, 1])
+    assert box.volume == pytest.approx(8.0)
