@@ -1,0 +1,527 @@
+"""One collision, or a batch of them broadcast over xarray dims, integrated step by step."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from granxr.errors import ContactModelError
+from granxr.options import progress_enabled
+from granxr.simulation.contact import integrators as integ
+from granxr.simulation.contact.models import ContactModel, MaterialValues
+
+__all__ = ["collide"]
+
+_RECORD_LIMIT = 64  # record time series by default for batches up to this size
+
+
+def collide(
+    model: ContactModel,
+    v0: Any,
+    *,
+    dt: Any = None,
+    steps_per_contact: Any = None,
+    integrator: str = "liggghts",
+    phase: Any = 0.0,
+    wall: bool = False,
+    angle: Any = 0.0,
+    spin: Any = 0.0,
+    gap: Any = None,
+    max_contact_times: float = 30.0,
+    record: bool | None = None,
+    progress: bool | None = None,
+) -> xr.Dataset:
+    """Integrate a two-body collision and return its time series and outcomes.
+
+    Particle i approaches particle j (or a wall) with relative speed ``v0`` at ``angle`` to
+    the contact normal, spinning at ``spin`` about the axis normal to the impact plane. Any
+    argument, and any number in the model (``Hertz(restitution=xr.DataArray(...))``), may be
+    an :class:`xarray.DataArray`: all are broadcast and the whole batch runs in one vectorised
+    integration, with outcomes on the broadcast dims.
+
+    Parameters
+    ----------
+    model : ContactModel
+        :class:`Hooke`, :class:`Hertz`, :class:`ThorntonNing` or :class:`JKR`.
+    v0 : float or DataArray
+        Relative approach speed [m/s].
+    dt : float or DataArray, optional
+        Time step [s]. Give either ``dt`` or ``steps_per_contact`` (default 50 steps).
+    steps_per_contact : float or DataArray, optional
+        N = t_c / dt, with t_c the model's reference contact time at the normal speed.
+    integrator : {"liggghts", "predicted", "euler", "rk4", "adaptive"}
+        ``"adaptive"`` is the event-located reference (head-on collisions, no time series).
+    phase : float or DataArray, default 0
+        Contact-onset phase in [0, 1): the first overlap is (1 - phase) v_n dt.
+    wall : bool, default False
+        Particle-wall instead of particle-particle.
+    angle : float or DataArray, default 0
+        Impact angle from the normal [rad].
+    spin : float or DataArray, default 0
+        Initial angular velocity of particle i [rad/s].
+    gap : float or DataArray, optional
+        Initial surface gap [m]; overrides ``phase`` (used to replay LIGGGHTS decks).
+    max_contact_times : float, default 30
+        Give up (and flag ``stuck``) after this many reference contact times.
+    record : bool, optional
+        Keep per-step time series (default: for batches of at most 64 collisions).
+    progress : bool, optional
+        Progress bar over the time steps of large batches.
+
+    Returns
+    -------
+    xarray.Dataset
+        Outcomes on the broadcast dims: ``restitution`` (normal), ``tangential_restitution``
+        (contact-point slip ratio, NaN without initial slip), ``contact_time`` [s]
+        (exact onset, interpolated end), ``contact_steps``, ``max_overlap`` [m],
+        ``max_force`` [N], ``energy_ratio`` (kinetic energy after/before), ``dt`` [s],
+        ``steps_per_contact``, ``force_evaluations`` (per contact), and the flags
+        ``energy_gain`` (e > 1), ``stuck`` (no separation), ``large_overlap``
+        (delta/R > 0.1), ``pass_through`` (centres crossed). With ``record``: per-step
+        ``time``, ``overlap``, ``normal_force``, ``tangential_force``, ``v_i``, ``v_j``
+        (centre-of-mass frame, on dim ``spatial``), ``omega_i``, ``kinetic_energy`` on dim
+        ``step``.
+
+    Warns
+    -----
+    UserWarning
+        When any collision gains energy, sticks, overlaps by more than 10 % of a radius or
+        passes through.
+
+    Examples
+    --------
+    >>> import xarray as xr
+    >>> from granxr.simulation.contact import Hertz
+    >>> m = Hertz(radius=1e-3, youngs_modulus=1e8, restitution=0.5, tangential=None)
+    >>> out = collide(m, 1.0, steps_per_contact=xr.DataArray([20, 2000], dims="N"))
+    >>> out.restitution.round(3).values.tolist()
+    [0.505, 0.5]
+    """
+    if integrator not in integ.INTEGRATORS:
+        raise ContactModelError(
+            f"unknown integrator {integrator!r}; valid: {list(integ.INTEGRATORS)}"
+        )
+    if dt is not None and steps_per_contact is not None:
+        raise ContactModelError("give dt or steps_per_contact, not both")
+    if dt is None and steps_per_contact is None:
+        steps_per_contact = 50.0
+    args = {
+        "v0": v0,
+        "dt": dt,
+        "steps_per_contact": steps_per_contact,
+        "phase": phase,
+        "angle": angle,
+        "spin": spin,
+        "gap": gap,
+    }
+    flat, model, template = _broadcast(model, args)
+    batch = 1 if template is None else int(np.prod(template.shape))
+    if integrator == "adaptive":
+        out = _adaptive(model, flat, wall, batch)
+        return _to_dataset(out, None, template, model, integrator, wall)
+    record = batch <= _RECORD_LIMIT if record is None else bool(record)
+    out, series = _run(model, flat, wall, integrator, batch, max_contact_times, record, progress)
+    _warn_flags(out)
+    return _to_dataset(out, series, template, model, integrator, wall)
+
+
+# ---------------------------------------------------------------------------- inputs
+def _broadcast(model: ContactModel, args: dict[str, Any]):
+    """Broadcast every DataArray among the arguments and the model's numbers; flatten."""
+    slots: dict[tuple, Any] = {}
+    for key, value in args.items():
+        slots[("arg", key)] = value
+    for which in ("material", "other"):
+        mat = getattr(model, which)
+        for f in dataclasses.fields(MaterialValues):
+            slots[(which, f.name)] = getattr(mat, f.name)
+    slots[("model", "radius")] = model.radius
+    slots[("model", "other_radius")] = model.other_radius
+    for key, value in model.extra.items():
+        slots[("extra", key)] = value
+    arrays = {k: v for k, v in slots.items() if isinstance(v, xr.DataArray)}
+    template = None
+    if arrays:
+        names = list(arrays)
+        bcast = xr.broadcast(*arrays.values())
+        template = xr.zeros_like(bcast[0], dtype=float)
+        for name, b in zip(names, bcast, strict=True):
+            slots[name] = np.asarray(b.values, dtype=float).ravel()
+    flat = {key: slots[("arg", key)] for key in args}
+    same = model.other is model.material
+    mat = {f.name: slots[("material", f.name)] for f in dataclasses.fields(MaterialValues)}
+    oth = {f.name: slots[("other", f.name)] for f in dataclasses.fields(MaterialValues)}
+    new = model.replace(
+        radius=slots[("model", "radius")],
+        other_radius=slots[("model", "other_radius")],
+        **{k: slots[("extra", k)] for k in model.extra},
+    )
+    new.material = MaterialValues(**mat)
+    new.other = new.material if same else MaterialValues(**oth)
+    return flat, new, template
+
+
+def _as_batch(value, batch):
+    a = np.asarray(value, dtype=float)
+    return np.broadcast_to(a, (batch,)).copy() if a.ndim == 0 else a
+
+
+# ---------------------------------------------------------------------------- stepping
+def _initial(model, flat, wall, batch):
+    v0 = _as_batch(flat["v0"], batch)
+    if np.any(~np.isfinite(v0) | (v0 <= 0)):
+        raise ContactModelError(f"v0 must be a positive speed, got {flat['v0']!r}")
+    angle = _as_batch(flat["angle"], batch)
+    v_n, v_t = v0 * np.cos(angle), v0 * np.sin(angle)
+    if np.any(v_n <= 0):
+        raise ContactModelError("angle must be below pi/2 (the bodies must approach)")
+    t_ref = _as_batch(model.contact_time(v_n, wall=wall), batch)
+    if flat["dt"] is not None:
+        dt = _as_batch(flat["dt"], batch)
+    else:
+        n = _as_batch(flat["steps_per_contact"], batch)
+        if np.any(~(n > 0)):
+            raise ContactModelError(
+                f"steps_per_contact must be > 0, got {flat['steps_per_contact']!r}"
+            )
+        dt = t_ref / n
+    if np.any(~(dt > 0)):
+        raise ContactModelError(f"dt must be > 0, got {flat['dt']!r}")
+    if flat["gap"] is not None:
+        gap = _as_batch(flat["gap"], batch)
+    else:
+        phase = _as_batch(flat["phase"], batch)
+        if np.any((phase < 0) | (phase >= 1)):
+            raise ContactModelError(f"phase must be in [0, 1), got {flat['phase']!r}")
+        gap = phase * v_n * dt
+    kernel = model.kernel(wall=wall)
+    c = kernel.constants
+    reach = _as_batch(c["R_i"] if wall else c["R_i"] + c["R_j"], batch)
+    x = np.zeros((batch, 3))
+    x[:, 0] = reach + gap
+    v = np.zeros((batch, 3))
+    v[:, 0], v[:, 1] = -v_n, v_t
+    w_i = np.zeros((batch, 3))
+    w_i[:, 2] = _as_batch(flat["spin"], batch)
+    w_j = np.zeros((batch, 3))
+    return (
+        kernel,
+        integ.State(x, v, w_i, w_j, kernel.new_history(batch)),
+        {"v0": v0, "v_n": v_n, "v_t": v_t, "dt": dt, "t_ref": t_ref, "gap": gap, "reach": reach},
+    )
+
+
+def _slip(state, c, wall, batch):
+    """Contact-point tangential slip along y (full radii), for the tangential restitution."""
+    r_i = _as_batch(c["R_i"], batch)
+    slip = state.v[:, 1] + r_i * state.w_i[:, 2]
+    if not wall:
+        slip = slip + _as_batch(c["R_j"], batch) * state.w_j[:, 2]
+    return slip
+
+
+def _kinetic(state, c, wall, batch):
+    ke = 0.5 * _as_batch(c["m_eff"], batch) * np.einsum("ij,ij->i", state.v, state.v)
+    ke = ke + 0.5 * _as_batch(c["I_i"], batch) * np.einsum("ij,ij->i", state.w_i, state.w_i)
+    if not wall:
+        ke = ke + 0.5 * _as_batch(c["I_j"], batch) * np.einsum("ij,ij->i", state.w_j, state.w_j)
+    return ke
+
+
+def _run(model, flat, wall, integrator, batch, max_contact_times, record, progress):
+    kernel, state, p = _initial(model, flat, wall, batch)
+    c = kernel.constants
+    system = integ.TwoBody(kernel)
+    slip0 = _slip(state, c, wall, batch)
+    ke0 = _kinetic(state, c, wall, batch)
+    if integrator != "rk4":
+        state = integ.prime(system, state)
+    n_max = np.ceil((p["gap"] / p["v_n"] + max_contact_times * p["t_ref"]) / p["dt"]) + 2
+    n_max = np.minimum(n_max, 10_000_000).astype(np.int64)
+
+    res = {
+        k: np.zeros(batch)
+        for k in (
+            "restitution",
+            "v_sep",
+            "slip_after",
+            "ke_after",
+            "max_overlap",
+            "max_force",
+            "t_end",
+        )
+    }
+    steps_in = np.zeros(batch, dtype=np.int64)
+    done = np.zeros(batch, dtype=bool)
+    stuck = np.zeros(batch, dtype=bool)
+    passed = np.zeros(batch, dtype=bool)
+    touched = np.zeros(batch, dtype=bool)
+    prev_delta = np.full(batch, -np.inf)
+    active = np.arange(batch)
+    series = [] if record else None
+    sub_sys, sub_state, dt_a = system, state, p["dt"]
+    reach = p["reach"]
+    masses = (_as_batch(c["m_i"], batch), _as_batch(c["m_j"], batch))
+
+    if record:
+        series.append(_snapshot(state, state.out, p, masses, wall, c, batch, 0))
+    bar = None
+    total = int(n_max.max())
+    if progress_enabled(progress) and batch * total > 5_000_000:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, desc="collide", unit="step")
+    k = 0
+    while active.size:
+        k += 1
+        sub_state = integ.step(sub_sys, sub_state, dt_a, integrator)
+        out = sub_state.out
+        delta = sub_state.delta
+        touch = out.touching
+        idx = active
+        live = ~done[idx]  # in recorded runs, finished collisions keep stepping
+        touched[idx] |= touch
+        steps_in[idx] += touch & live
+        res["max_overlap"][idx] = np.where(
+            live,
+            np.maximum(res["max_overlap"][idx], np.where(touch, delta, 0)),
+            res["max_overlap"][idx],
+        )
+        res["max_force"][idx] = np.where(
+            live, np.maximum(res["max_force"][idx], out.normal_force), res["max_force"][idx]
+        )
+        through = delta >= reach[idx]
+        ended = touched[idx] & ~touch & (delta <= 0)
+        first_free = ended & (prev_delta[idx] > 0)
+        # interpolate the delta = 0 crossing between the last two steps
+        t_k = k * dt_a
+        d_prev = prev_delta[idx]
+        frac = np.where(first_free, d_prev / np.where(first_free, d_prev - delta, 1.0), 0.0)
+        res["t_end"][idx] = np.where(first_free & live, t_k - dt_a + frac * dt_a, res["t_end"][idx])
+        prev_delta[idx] = delta
+        timeout = k >= n_max[idx]
+        finish = (ended | through | timeout) & live
+        if record:
+            series.append(_snapshot(sub_state, out, p, masses, wall, c, batch, k))
+        if finish.any():
+            f_idx = idx[finish]
+            sf = sub_state.subset(np.flatnonzero(finish))
+            res["restitution"][f_idx] = _normal_speed(sf, wall) / p["v_n"][f_idx]
+            res["slip_after"][f_idx] = _slip(sf, _sub_consts(c, f_idx), wall, f_idx.size)
+            res["ke_after"][f_idx] = _kinetic(sf, _sub_consts(c, f_idx), wall, f_idx.size)
+            stuck[f_idx] = timeout[finish] & ~ended[finish] & ~through[finish]
+            passed[f_idx] = through[finish]
+            done[f_idx] = True
+            if not record and not finish.all():  # drop finished collisions from the batch
+                sel = np.flatnonzero(~finish)
+                sub_state, sub_sys, dt_a = sub_state.subset(sel), sub_sys.subset(sel), dt_a[sel]
+            if not record:
+                active = idx[~finish]
+        if bar is not None:
+            bar.update(1)
+        if record and done.all():
+            break
+    if bar is not None:
+        bar.close()
+    t_on = p["gap"] / p["v_n"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta_t = np.where(slip0 != 0, -res["slip_after"] / np.where(slip0 != 0, slip0, 1.0), np.nan)
+    contact_time = np.where(done & ~stuck & ~passed, res["t_end"] - t_on, np.nan)
+    contact_time = np.where(np.isnan(contact_time), steps_in * p["dt"], contact_time)
+    evals = integ.INTEGRATORS[integrator]
+    outcome = {
+        "restitution": res["restitution"],
+        "tangential_restitution": beta_t,
+        "contact_time": contact_time,
+        "contact_steps": steps_in,
+        "max_overlap": res["max_overlap"],
+        "max_force": res["max_force"],
+        "energy_ratio": res["ke_after"] / ke0,
+        "dt": p["dt"],
+        "steps_per_contact": p["t_ref"] / p["dt"],
+        "force_evaluations": steps_in * evals,
+        "energy_gain": res["restitution"] > 1.0,
+        "stuck": stuck,
+        "large_overlap": res["max_overlap"] / _as_batch(c["R_i"], batch) > 0.1,
+        "pass_through": passed,
+    }
+    return outcome, series
+
+
+def _normal_speed(state, wall):
+    """Separation speed along the current normal (> 0 when separating)."""
+    if wall:
+        return state.v[:, 0]
+    dist = np.sqrt(np.einsum("ij,ij->i", state.x, state.x))
+    return np.einsum("ij,ij->i", state.v, state.x) / dist
+
+
+def _sub_consts(c, idx):
+    return {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim else v) for k, v in c.items()}
+
+
+def _snapshot(state, out, p, masses, wall, c, batch, k):
+    m_i, m_j = masses
+    if wall:
+        v_i, v_j = state.v, np.zeros_like(state.v)
+    else:  # centre-of-mass frame
+        v_i = (m_j / (m_i + m_j))[:, None] * state.v
+        v_j = -(m_i / (m_i + m_j))[:, None] * state.v
+    delta = state.delta if state.delta is not None else np.zeros(batch)
+    fn = out.normal_force if out is not None else np.zeros(batch)
+    ft = out.force[:, 1] if out is not None else np.zeros(batch)
+    return {
+        "time": k * p["dt"],
+        "overlap": delta,
+        "normal_force": fn,
+        "tangential_force": ft,
+        "v_i": v_i,
+        "v_j": v_j,
+        "omega_i": state.w_i[:, 2].copy(),
+        "kinetic_energy": _kinetic(state, c, wall, batch),
+    }
+
+
+# ------------------------------------------------------------------------ adaptive path
+def _adaptive(model, flat, wall, batch):
+    if np.any(np.asarray(flat["angle"]) != 0) or np.any(np.asarray(flat["spin"]) != 0):
+        raise ContactModelError("integrator='adaptive' solves head-on collisions (angle=spin=0)")
+    v0 = _as_batch(flat["v0"], batch)
+    base = model.replace(tangential=None, rolling=None)
+    fields = {}
+    for key in ("restitution", "contact_time", "max_overlap", "max_force", "nfev"):
+        fields[key] = np.zeros(batch)
+    for b in range(batch):
+        one = _pick(base, b)
+        res = integ.adaptive_normal_collision(one.kernel(wall=wall), float(v0[b]))
+        for key in fields:
+            fields[key][b] = res[key]
+    c = base.constants(wall=wall)
+    r_i = _as_batch(c["R_i"], batch)
+    e = fields["restitution"]
+    return {
+        "restitution": e,
+        "tangential_restitution": np.full(batch, np.nan),
+        "contact_time": fields["contact_time"],
+        "max_overlap": fields["max_overlap"],
+        "max_force": fields["max_force"],
+        "energy_ratio": e * e,
+        "force_evaluations": fields["nfev"],
+        "energy_gain": e > 1.0,
+        "stuck": np.isnan(e),
+        "large_overlap": fields["max_overlap"] / r_i > 0.1,
+        "pass_through": np.zeros(batch, dtype=bool),
+    }
+
+
+def _pick(model, b):
+    """The b-th collision of a flattened batch model, with scalar numbers."""
+
+    def one(v):
+        return float(v[b]) if isinstance(v, np.ndarray) and v.ndim else v
+
+    mat = MaterialValues(
+        **{f.name: one(getattr(model.material, f.name)) for f in dataclasses.fields(MaterialValues)}
+    )
+    same = model.other is model.material
+    oth = (
+        mat
+        if same
+        else MaterialValues(
+            **{
+                f.name: one(getattr(model.other, f.name))
+                for f in dataclasses.fields(MaterialValues)
+            }
+        )
+    )
+    new = model.replace(
+        radius=one(model.radius),
+        other_radius=one(model.other_radius),
+        **{k: one(v) for k, v in model.extra.items()},
+    )
+    new.material, new.other = mat, oth
+    return new
+
+
+# ---------------------------------------------------------------------------- output
+_ATTRS = {
+    "restitution": ("normal coefficient of restitution", "1"),
+    "tangential_restitution": ("tangential coefficient of restitution (contact-point slip)", "1"),
+    "contact_time": ("contact duration", "s"),
+    "contact_steps": ("time steps in contact", "1"),
+    "max_overlap": ("maximum overlap", "m"),
+    "max_force": ("maximum normal force", "N"),
+    "energy_ratio": ("kinetic energy after / before", "1"),
+    "dt": ("time step", "s"),
+    "steps_per_contact": ("reference contact time / dt", "1"),
+    "force_evaluations": ("force evaluations during the contact", "1"),
+    "energy_gain": ("flag: restitution > 1", "1"),
+    "stuck": ("flag: no separation within max_contact_times", "1"),
+    "large_overlap": ("flag: max overlap > 0.1 radius", "1"),
+    "pass_through": ("flag: the centres crossed", "1"),
+    "time": ("time", "s"),
+    "overlap": ("overlap", "m"),
+    "normal_force": ("normal force", "N"),
+    "tangential_force": ("tangential force on i along the impact plane", "N"),
+    "v_i": ("velocity of body i (centre-of-mass frame)", "m s-1"),
+    "v_j": ("velocity of body j (centre-of-mass frame)", "m s-1"),
+    "omega_i": ("angular velocity of body i", "rad s-1"),
+    "kinetic_energy": ("kinetic energy of the relative motion and spins", "J"),
+}
+
+
+def _to_dataset(out, series, template, model, integrator, wall):
+    dims = () if template is None else template.dims
+    shape = () if template is None else template.shape
+    data = {}
+    for key, value in out.items():
+        arr = np.asarray(value).reshape(shape)
+        data[key] = xr.DataArray(arr, dims=dims)
+    if series:
+        n_steps = len(series)
+        for key in series[0]:
+            stacked = np.stack([np.broadcast_to(s[key], series[0][key].shape) for s in series])
+            if stacked.ndim == 3:  # (step, batch, spatial)
+                arr = stacked.reshape((n_steps, *shape, 3))
+                data[key] = xr.DataArray(arr, dims=("step", *dims, "spatial"))
+            else:
+                data[key] = xr.DataArray(stacked.reshape((n_steps, *shape)), dims=("step", *dims))
+    ds = xr.Dataset(data)
+    if template is not None:
+        ds = ds.assign_coords(template.coords)
+    if series:
+        ds = ds.assign_coords(step=np.arange(len(series)), spatial=["x", "y", "z"])
+    for key, (long_name, units) in _ATTRS.items():
+        if key in ds:
+            ds[key].attrs.update(long_name=long_name, units=units)
+    ds.attrs.update(
+        model=repr(model),
+        integrator=integrator,
+        wall=int(wall),
+        features="+".join(model.kernel(wall=wall).features),
+    )
+    return ds
+
+
+def _warn_flags(out):
+    msgs = []
+    for key, text in (
+        ("energy_gain", "gained energy (e > 1)"),
+        ("stuck", "did not separate (sticking)"),
+        ("large_overlap", "overlapped by more than 10% of the radius"),
+        ("pass_through", "passed through (centres crossed)"),
+    ):
+        n = int(np.count_nonzero(out[key]))
+        if n:
+            msgs.append(f"{n} {text}")
+    if msgs:
+        total = np.size(out["restitution"])
+        warnings.warn(
+            f"collide: of {total} collisions, " + "; ".join(msgs) + " - use more steps per contact",
+            UserWarning,
+            stacklevel=3,
+        )

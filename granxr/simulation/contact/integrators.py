@@ -1,0 +1,393 @@
+"""Time integrators for two-body contacts, vectorised over a batch of collisions.
+
+* ``"liggghts"``: LIGGGHTS/LAMMPS ``fix nve/sphere`` velocity Verlet, forces (and the dashpot)
+  evaluated with x(n+1) and the half-step velocity v(n+1/2), reproduced step for step;
+* ``"predicted"``: the same single force evaluation, with the dashpot fed the predicted
+  velocity v(n+1/2) + dt/2 a(n) (second order for Hooke);
+* ``"euler"``: symplectic (semi-implicit) Euler, v += dt a(x, v); x += dt v;
+* ``"rk4"``: classical Runge-Kutta, four force evaluations per step (history as state);
+* ``"adaptive"``: event-located ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-12), the
+  ground truth for head-on collisions (see :func:`adaptive_normal_collision`).
+
+The relative coordinate is ``x = x_i - x_j`` (or the particle position above a wall at
+x = 0 with normal +x); the relative acceleration is F_i / m*.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from granxr.errors import ContactModelError
+
+__all__ = ["INTEGRATORS", "TwoBody", "State", "step", "integrate", "adaptive_normal_collision"]
+
+# name -> force evaluations per step
+INTEGRATORS = {"liggghts": 1, "predicted": 1, "euler": 1, "rk4": 4, "adaptive": None}
+
+
+@dataclass
+class State:
+    """Batch state: relative position/velocity (B, 3), spins (B, 3), contact history."""
+
+    x: np.ndarray
+    v: np.ndarray
+    w_i: np.ndarray
+    w_j: np.ndarray
+    hist: dict[str, np.ndarray] = field(default_factory=dict)
+    a: np.ndarray | None = None  # last relative acceleration (velocity Verlet)
+    al_i: np.ndarray | None = None
+    al_j: np.ndarray | None = None
+    out: Any = None  # last KernelOutput
+    delta: np.ndarray | None = None
+
+    def subset(self, idx) -> State:
+        def take(v):
+            return None if v is None else v[idx]
+
+        return State(
+            self.x[idx],
+            self.v[idx],
+            self.w_i[idx],
+            self.w_j[idx],
+            {k: v[idx] for k, v in self.hist.items()},
+            take(self.a),
+            take(self.al_i),
+            take(self.al_j),
+            None,
+            take(self.delta),
+        )
+
+
+class TwoBody:
+    """Two bodies joined by one contact kernel (particle-particle or particle-wall).
+
+    Parameters
+    ----------
+    kernel : ContactKernel
+    constants : dict
+        The kernel's effective constants (``m_eff``, ``I_i``, ``I_j``, ``R_i``, ``R_j``).
+    """
+
+    def __init__(self, kernel):
+        c = kernel.constants
+        self.kernel = kernel
+        self.wall = kernel.wall
+        self.m_eff = c["m_eff"]
+        self.I_i, self.I_j = c["I_i"], c["I_j"]
+        self.reach = c["R_i"] if self.wall else c["R_i"] + c["R_j"]
+        self.rotates = bool(kernel.tangential or kernel.rolling)
+
+    def subset(self, idx) -> TwoBody:
+        return TwoBody(self.kernel.subset(idx))
+
+    def geometry(self, x):
+        if self.wall:
+            n = np.zeros_like(x)
+            n[:, 0] = 1.0
+            return self.reach - x[:, 0], n
+        dist = np.sqrt(np.einsum("ij,ij->i", x, x))
+        return self.reach - dist, x / dist[:, None]
+
+    def evaluate(self, x, v, w_i, w_j, hist, dt):
+        """Accelerations (relative, spin i, spin j), kernel output, overlap."""
+        delta, n = self.geometry(x)
+        out = self.kernel(delta, n, v, w_i, w_j, hist, dt)
+        a = out.force / _col(self.m_eff)
+        if self.rotates and out.torque_i is not None:
+            al_i = out.torque_i / _col(self.I_i)
+            al_j = np.zeros_like(al_i) if self.wall else out.torque_j / _col(self.I_j)
+        else:
+            al_i = al_j = np.zeros_like(a)
+        return a, al_i, al_j, out, delta
+
+
+def prime(system: TwoBody, state: State) -> State:
+    """Evaluate forces at the initial state (LIGGGHTS ``setup``)."""
+    a, al_i, al_j, out, delta = system.evaluate(
+        state.x, state.v, state.w_i, state.w_j, state.hist, 0.0
+    )
+    return replace(
+        state, a=a, al_i=al_i, al_j=al_j, out=out, delta=delta, hist={**state.hist, **out.history}
+    )
+
+
+def _vv(system, s, dt, predicted):
+    h = 0.5 * dt
+    v_half = s.v + h * s.a
+    wi_half = s.w_i + h * s.al_i
+    wj_half = s.w_j + h * s.al_j
+    x = s.x + dt * v_half
+    if predicted:  # dashpot and history see v(n+1/2) + dt/2 a(n)
+        v_eval, wi_eval, wj_eval = v_half + h * s.a, wi_half + h * s.al_i, wj_half + h * s.al_j
+    else:
+        v_eval, wi_eval, wj_eval = v_half, wi_half, wj_half
+    a, al_i, al_j, out, delta = system.evaluate(x, v_eval, wi_eval, wj_eval, s.hist, dt)
+    return State(
+        x,
+        v_half + h * a,
+        wi_half + h * al_i,
+        wj_half + h * al_j,
+        {**s.hist, **out.history},
+        a,
+        al_i,
+        al_j,
+        out,
+        delta,
+    )
+
+
+def _euler(system, s, dt):
+    a, al_i, al_j, out, delta = system.evaluate(s.x, s.v, s.w_i, s.w_j, s.hist, dt)
+    v = s.v + dt * a
+    return State(
+        s.x + dt * v,
+        v,
+        s.w_i + dt * al_i,
+        s.w_j + dt * al_j,
+        {**s.hist, **out.history},
+        a,
+        al_i,
+        al_j,
+        out,
+        delta,
+    )
+
+
+_RATE_KEYS = ("xi", "m_roll")
+
+
+def _rk4(system, s, dt):
+    # history that has a rate (tangential spring, rolling spring) is integrated as state;
+    # max-type history (Thornton-Ning delta_max, JKR formed) is updated at the step ends.
+    def f(x, v, wi, wj, hist):
+        a, al_i, al_j, out, _ = system.evaluate(x, v, wi, wj, hist, 0.0)
+        return v, a, al_i, al_j, out
+
+    hist0 = dict(s.hist)
+    k1x, k1v, k1i, k1j, out1 = f(s.x, s.v, s.w_i, s.w_j, hist0)
+    hist0.update(out1.history)  # capped springs and updated maxima at the step start
+    keys = [k for k in _RATE_KEYS if k in out1.rates]
+
+    def stage(kx, kv, ki, kj, rates, c):
+        hist = dict(hist0)
+        for k in keys:
+            hist[k] = hist0[k] + c * dt * rates[k]
+        return (
+            s.x + c * dt * kx,
+            s.v + c * dt * kv,
+            s.w_i + c * dt * ki,
+            s.w_j + c * dt * kj,
+            hist,
+        )
+
+    k2 = f(*stage(k1x, k1v, k1i, k1j, out1.rates, 0.5))
+    k3 = f(*stage(*k2[:4], k2[4].rates, 0.5))
+    k4 = f(*stage(*k3[:4], k3[4].rates, 1.0))
+    w = dt / 6.0
+    x = s.x + w * (k1x + 2 * k2[0] + 2 * k3[0] + k4[0])
+    v = s.v + w * (k1v + 2 * k2[1] + 2 * k3[1] + k4[1])
+    wi = s.w_i + w * (k1i + 2 * k2[2] + 2 * k3[2] + k4[2])
+    wj = s.w_j + w * (k1j + 2 * k2[3] + 2 * k3[3] + k4[3])
+    hist = dict(hist0)
+    for k in keys:
+        hist[k] = hist0[k] + w * (
+            out1.rates[k] + 2 * k2[4].rates[k] + 2 * k3[4].rates[k] + k4[4].rates[k]
+        )
+    # diagnostics at the new state come from the next step's first stage; report stage 4
+    return State(x, v, wi, wj, hist, None, None, None, k4[4], system.geometry(x)[0])
+
+
+def step(system: TwoBody, state: State, dt, integrator: str = "liggghts") -> State:
+    """Advance a batch by one step of ``dt`` (scalar or per-collision array).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from granxr.simulation.contact import Hooke
+    >>> body = TwoBody(Hooke(k_n=1e4, gamma_n=0.0, tangential=None).kernel())
+    >>> s = prime(body, State(np.array([[2e-3, 0, 0]]), np.array([[-1.0, 0, 0]]),
+    ...                       np.zeros((1, 3)), np.zeros((1, 3))))
+    >>> s = step(body, s, 1e-6)
+    >>> float(s.x[0, 0])
+    0.001999
+    """
+    dt = _col(np.asarray(dt, dtype=float)) if np.ndim(dt) else float(dt)
+    if integrator == "liggghts":
+        return _vv(system, state, dt, predicted=False)
+    if integrator == "predicted":
+        return _vv(system, state, dt, predicted=True)
+    if integrator == "euler":
+        return _euler(system, state, dt)
+    if integrator == "rk4":
+        return _rk4(system, state, dt)
+    raise ContactModelError(
+        f"unknown integrator {integrator!r}; valid: {[k for k in INTEGRATORS if k != 'adaptive']}"
+    )
+
+
+def integrate(system: TwoBody, state: State, dt, n_steps: int, integrator: str = "liggghts"):
+    """Run ``n_steps`` steps; return the final state and per-step relative velocity (n+1, B, 3).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from granxr.simulation.contact import Hooke
+    >>> body = TwoBody(Hooke(k_n=1e4, gamma_n=0.0, tangential=None).kernel())
+    >>> s0 = State(np.array([[2e-3, 0, 0]]), np.array([[-1.0, 0, 0]]), np.zeros((1, 3)),
+    ...            np.zeros((1, 3)))
+    >>> s, v = integrate(body, s0, 1e-6, 3)
+    >>> v.shape
+    (4, 1, 3)
+    """
+    if integrator != "rk4":
+        state = prime(system, state)
+    vs = [state.v]
+    for _ in range(n_steps):
+        state = step(system, state, dt, integrator)
+        vs.append(state.v)
+    return state, np.stack(vs)
+
+
+def adaptive_normal_collision(
+    kernel,
+    v0: float,
+    *,
+    rtol: float = 1e-12,
+    atol_scale: float = 1e-14,
+    max_time: float | None = None,
+) -> dict[str, float]:
+    """Event-located adaptive solve of one head-on collision (the ground truth).
+
+    Solves m* d2(delta)/dt2 = -F_n(delta, d(delta)/dt) with DOP853 from first touch
+    (delta = 0, approach speed ``v0``) and stops at separation: delta = 0 (or the JKR
+    detachment overlap), or the force zero when limitForce holds the force at 0 from then on.
+    The Thornton-Ning load/unload switch is an event too, so no step straddles a kink.
+
+    Returns
+    -------
+    dict
+        ``restitution``, ``contact_time``, ``max_overlap``, ``max_force``, ``nfev``.
+
+    Examples
+    --------
+    >>> from granxr.simulation.contact import Hooke
+    >>> k = Hooke(radius=1e-3, youngs_modulus=1e8, restitution=0.5, tangential=None).kernel()
+    >>> round(adaptive_normal_collision(k, 1.0)["restitution"], 10)
+    0.5
+    """
+    from scipy.integrate import solve_ivp
+
+    if kernel.tangential or kernel.rolling:
+        raise ContactModelError(
+            "the adaptive reference solves head-on collisions: build the model with "
+            "tangential=None and rolling=None"
+        )
+    c = kernel.constants
+    if any(isinstance(v, np.ndarray) and v.ndim for v in c.values()):
+        raise ContactModelError("adaptive_normal_collision takes one collision (scalar constants)")
+    m_eff = float(c["m_eff"])
+    scale_d = v0 * math.sqrt(m_eff / max(float(c.get("k_n", 0.0) or 0.0), 1e-300))
+    if kernel.normal != "hooke":
+        k_h = 4.0 / 3.0 * float(c["E_eff"]) * math.sqrt(float(c["R_eff"]))
+        scale_d = (m_eff * v0 * v0 / k_h) ** 0.4
+    t_scale = scale_d / v0
+    t_end = max_time if max_time is not None else 200.0 * t_scale
+    hist = kernel.new_history(1)
+    if "formed" in hist:
+        hist["formed"][:] = True
+    nfev = 0
+    phase = {"unloading": False}
+    d_floor = float(c.get("delta_detach", 0.0)) if kernel.normal == "jkr" else 0.0
+
+    def force(d, ddot):
+        h = dict(hist)
+        if kernel.normal == "thornton_ning":
+            h["delta_max"] = np.array([phase["d_max"] if phase["unloading"] else max(d, 0.0)])
+        f, _, ctx = kernel.normal_force(np.array([d]), np.array([ddot]), h)
+        if kernel.normal == "jkr":  # formed for the whole solve (events stop at detachment)
+            return float(ctx["fn"][0])
+        return float(f[0])
+
+    def rhs(_t, y):
+        nonlocal nfev
+        nfev += 1
+        return [y[1], -force(y[0], y[1]) / m_eff]
+
+    events = []
+
+    def sep(_t, y):
+        return y[0] - d_floor
+
+    sep.terminal, sep.direction = True, -1
+    events.append(sep)
+    if kernel.limit_force or kernel.normal == "thornton_ning":
+
+        def fzero(_t, y):
+            return force(y[0], y[1]) if y[0] > d_floor else 1.0
+
+        fzero.terminal, fzero.direction = True, -1
+        events.append(fzero)
+    if kernel.normal == "thornton_ning":
+
+        def turn(_t, y):
+            return y[1]
+
+        turn.terminal, turn.direction = True, -1
+        events.append(turn)
+
+    y0, t0, d_max, f_max, t_sep, v_sep = [0.0, v0], 0.0, 0.0, 0.0, None, None
+    while t0 < t_end:
+        if kernel.normal == "thornton_ning" and not phase["unloading"]:
+            phase["d_max"] = 0.0
+        sol = solve_ivp(
+            rhs,
+            (t0, t_end),
+            y0,
+            method="DOP853",
+            rtol=rtol,
+            atol=[atol_scale * scale_d, atol_scale * v0],
+            events=events,
+            dense_output=True,
+            first_step=1e-6 * t_scale,
+        )
+        ts = np.linspace(sol.t[0], sol.t[-1], 400)
+        ds = sol.sol(ts)
+        d_max = max(d_max, float(ds[0].max()))
+        f_max = max(f_max, max(force(d, dd) for d, dd in zip(ds[0], ds[1], strict=True)))
+        fired = [i for i, te in enumerate(sol.t_events) if len(te)]
+        if not fired:
+            break
+        i = fired[0]
+        t0, y0 = float(sol.t_events[i][0]), list(sol.y_events[i][0])
+        if events[i] is sep or (
+            events[i].__name__ == "fzero"
+            and (kernel.limit_force or kernel.normal == "thornton_ning")
+        ):
+            t_sep, v_sep = t0, y0[1]
+            break
+        # Thornton-Ning: maximum overlap reached, continue on the unloading branch
+        phase["unloading"], phase["d_max"] = True, y0[0]
+        d_max = max(d_max, y0[0])
+    if t_sep is None:
+        return {
+            "restitution": float("nan"),
+            "contact_time": float("nan"),
+            "max_overlap": d_max,
+            "max_force": f_max,
+            "nfev": nfev,
+        }
+    return {
+        "restitution": -v_sep / v0,
+        "contact_time": t_sep,
+        "max_overlap": d_max,
+        "max_force": f_max,
+        "nfev": nfev,
+    }
+
+
+def _col(x):
+    return x[:, None] if isinstance(x, np.ndarray) and x.ndim == 1 else x
