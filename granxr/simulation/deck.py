@@ -36,6 +36,7 @@ True
 from __future__ import annotations
 
 import hashlib
+import re
 import math
 import os
 import warnings
@@ -471,4 +472,4 @@ def _check_prefix(prefix: str) -> None:
     if prefix.startswith("/") or any(p in ("", ".", "..") for p in parts):
         raise DeckValueError(f"output prefix {prefix!r} must be a plain relative folder")
     for p in parts:
-        check_identifier(p.replace("-", "_").replace("=", "_").replace(".", "_"), "output prefix")
+        check_identifier(re.sub(r"[-=.+]", "_", p), "output prefix")

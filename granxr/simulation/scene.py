@@ -939,12 +939,12 @@ def load_scene(path: str | os.PathLike) -> Scene:
 
 
 def example_scene(**changes: Any) -> Scene:
-    """A tiny valid scene (50 glass grains packed in a box, 1000 steps) for docs and tests.
+    """A tiny valid scene (50 soft glass grains poured on a floor, 3000 steps) for docs and tests.
 
     Examples
     --------
     >>> example_scene().total_steps
-    1000
+    3000
     """
     from granxr import params
 
@@ -954,7 +954,7 @@ def example_scene(**changes: Any) -> Scene:
         insertion=Insertion("pack", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.028)),
                             count=50),
         walls=(Wall("plane", "z", position=0.0),),
-        stages=(Stage("insert", 1000, outputs=(Output("particles", 250),), name="fill"),),
+        stages=(Stage("insert", 3000, outputs=(Output("particles", 500),), name="fill"),),
         dt=1e-5,
         seed=7,
         thermo_every=100,
