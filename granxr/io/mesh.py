@@ -1,0 +1,339 @@
+"""Wall meshes as xarray Datasets (``granxr.open_mesh``).
+
+Reads ``dump mesh/vtk`` and ``mesh/gran/VTK`` (legacy ``.vtk``, ``.vtp``,
+``.pvtp``), ``dump mesh/vtm`` (``.vtm``, or a ``.pvd`` of them; also the mesh
+blocks of ``custom/vtm``), ``dump mesh/stl`` series and STL input meshes into
+one Dataset:
+
+* dims ``frame``, ``cell`` (triangles), ``vertex`` (3), ``spatial`` (x, y, z);
+* ``points(frame, cell, vertex, spatial)``, or ``points(cell, vertex,
+  spatial)`` when the mesh does not move (every frame has the same
+  coordinates);
+* cell data as ``(frame, cell)`` or ``(frame, cell, spatial)`` for 3-vectors
+  (``normal_stress_average``, ``shear_stress_average``, ``stress``, ``wear``,
+  ``v``, ``meshid``, ``owner`` ...), point data (``output interpolate``) as
+  ``(frame, cell, vertex)``;
+* ``area`` and ``normal`` computed from the geometry in 3D (float64, from the
+  cross product of two edges; LIGGGHTS' own ``area`` array, when dumped, is
+  kept as ``liggghts_area``);
+* ``timestep(frame)`` from the step in the file names (a frame index for
+  files without one, e.g. an input STL); ``mesh(cell)`` names the block or
+  solid when several meshes are read together.
+
+Triangles are put back in STL order by ``meshid`` when it was dumped and is
+unique (MPI runs write triangles grouped by owner rank); without ``meshid``
+the file order is kept.
+
+Examples
+--------
+>>> import os, tempfile
+>>> import numpy as np
+>>> import granxr
+>>> from granxr.io.vtk import VTKData, write_vtk
+>>> folder = tempfile.mkdtemp()
+>>> tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 1]], np.float32)
+>>> for step in (100, 200):
+...     d = VTKData(kind="polydata", path="", points=tri, connectivity=np.arange(3),
+...                 offsets=np.array([0, 3]), cell_types=np.array([5], np.uint8),
+...                 cell_data={"normal_stress_average": np.array([step * 1.0])})
+...     write_vtk(os.path.join(folder, f"wall_{step}.vtk"), d)
+>>> mesh = granxr.open_mesh(os.path.join(folder, "wall_*.vtk"))
+>>> dict(mesh.sizes)
+{'frame': 2, 'cell': 1, 'vertex': 3, 'spatial': 3}
+>>> round(float(mesh.area[0]), 6)  # inclined triangle: sqrt(2) / 2
+0.707107
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import xarray as xr
+
+from granxr.errors import VTKFormatError
+from granxr.io.vtk import VTK_TRIANGLE, VTKData, read_vtk, sniff_vtk
+from granxr.io.vtk_particles import expand_vtk_paths, step_from_name
+
+__all__ = ["open_mesh", "triangle_geometry"]
+
+_UNITS = {
+    "normal_stress_average": ("Pa", "average normal stress on the element"),
+    "shear_stress_average": ("Pa", "average shear stress on the element"),
+    "stress": ("Pa", "stress components (force / area) on the element"),
+    "v": ("m s-1", "wall velocity of the element"),
+    "liggghts_area": ("m2", "element area as written by LIGGGHTS"),
+    "meshid": ("1", "triangle index in the STL file"),
+    "owner": ("1", "owning MPI rank"),
+    "wear": ("1", "accumulated wear (model units)"),
+    "active_edges": ("1", "active edges"),
+    "active_corners": ("1", "active corners"),
+    "nneighs": ("1", "number of neighbour elements"),
+}
+
+
+@dataclass
+class _MeshFrame:
+    path: str
+    step: int | None
+    triangles: np.ndarray  # (n, 3, 3)
+    cell_data: dict[str, np.ndarray] = field(default_factory=dict)  # (n,) / (n, k)
+    point_data: dict[str, np.ndarray] = field(default_factory=dict)  # (n, 3) / (n, 3, k)
+    mesh_names: np.ndarray | None = None  # (n,) block or solid name
+
+
+def triangle_geometry(points) -> tuple:
+    """Area and unit normal of triangles from their vertices, in 3D.
+
+    Parameters
+    ----------
+    points : array-like or xarray.DataArray
+        ``(..., 3 vertices, 3 coordinates)``; a DataArray needs dims
+        ``vertex`` and ``spatial``.
+
+    Returns
+    -------
+    area, normal
+        ``area`` of shape ``(...)``, ``normal`` of shape ``(..., 3)``
+        (right-hand rule over the vertex order; NaN for degenerate triangles).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a, n = triangle_geometry(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 1]], float))
+    >>> round(float(a), 6), np.round(n, 6).tolist()
+    (0.707107, [0.0, -0.707107, 0.707107])
+    """
+    if isinstance(points, xr.DataArray):
+        p = points.astype(np.float64)
+        e1 = p.isel(vertex=1) - p.isel(vertex=0)
+        e2 = p.isel(vertex=2) - p.isel(vertex=0)
+        cross = xr.cross(e1, e2, dim="spatial")
+        norm = np.sqrt((cross**2).sum("spatial"))
+        return 0.5 * norm, cross / norm.where(norm > 0)
+    p = np.asarray(points, dtype=np.float64)
+    cross = np.cross(p[..., 1, :] - p[..., 0, :], p[..., 2, :] - p[..., 0, :])
+    norm = np.linalg.norm(cross, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normal = cross / np.where(norm > 0, norm, np.nan)[..., None]
+    return 0.5 * norm, normal
+
+
+def _from_vtk(path: str, data: VTKData, step: int | None, block: str | None) -> _MeshFrame:
+    if data.kind in ("multiblock", "collection"):
+        parts, names = [], []
+        for b in data.blocks:
+            if b.data is None or (block is not None and b.name != block):
+                continue
+            if b.data.kind == "multiblock":
+                sub = _from_vtk(path, b.data, step, None)
+                parts.append(sub)
+                names.append(sub.mesh_names)
+                continue
+            if b.data.kind != "polydata" or not b.data.n_cells or not np.all(
+                    b.data.cell_types == VTK_TRIANGLE):
+                continue  # particles, contact lines, the domain box: not meshes
+            parts.append(_from_vtk(path, b.data, step, None))
+            names.append(np.full(b.data.n_cells, b.name, dtype=object))
+        if not parts:
+            wanted = f"a block named {block!r}" if block else "triangle mesh blocks"
+            raise VTKFormatError(f"no {wanted} (blocks: {[b.name for b in data.blocks]})",
+                                 path=path)
+        return _concat(path, step, parts, np.concatenate(names))
+    if data.n_cells and not np.all(data.cell_types == VTK_TRIANGLE):
+        bad = sorted(set(data.cell_types.tolist()) - {VTK_TRIANGLE})
+        raise VTKFormatError(f"a mesh must be triangles (VTK cell type 5); found types {bad}",
+                             path=path)
+    tri = data.cell_array() if data.n_cells else np.zeros((0, 3), np.int64)
+    frame = _MeshFrame(path, step, data.points[tri].astype(np.float64) if tri.size else
+                       np.zeros((0, 3, 3)))
+    frame.cell_data = dict(data.cell_data)
+    for name, arr in data.point_data.items():
+        frame.point_data[name] = arr[tri]
+    return frame
+
+
+def _concat(path: str, step, parts: list[_MeshFrame], names: np.ndarray) -> _MeshFrame:
+    out = _MeshFrame(path, step, np.concatenate([p.triangles for p in parts]))
+    for attr in ("cell_data", "point_data"):
+        keys = [k for k in getattr(parts[0], attr) if all(k in getattr(p, attr) for p in parts)]
+        for k in keys:
+            getattr(out, attr)[k] = np.concatenate([getattr(p, attr)[k] for p in parts])
+    out.mesh_names = names
+    return out
+
+
+def _read_frame(path: str, step: int | None, block: str | None) -> _MeshFrame:
+    if sniff_vtk(path) is None:
+        from granxr.io.stl import read_stl
+
+        stl = read_stl(path)
+        frame = _MeshFrame(path, step, stl.triangles)
+        if len(stl.solids) > 1:
+            frame.mesh_names = np.concatenate(
+                [np.full(b - a, name, dtype=object) for name, a, b in stl.solids])
+        return frame
+    return _from_vtk(path, read_vtk(path), step, block)
+
+
+def _stl_order(frame: _MeshFrame) -> None:
+    """Sort triangles by meshid (within each mesh) when it is there and unique."""
+    meshid = frame.cell_data.get("meshid")
+    if meshid is None or meshid.ndim != 1:
+        return
+    groups = frame.mesh_names if frame.mesh_names is not None else np.zeros(meshid.size)
+    keys = np.unique(groups.astype(str)) if frame.mesh_names is not None else [None]
+    for key in keys:
+        sel = np.ones(meshid.size, bool) if key is None else groups.astype(str) == key
+        if np.unique(meshid[sel]).size != sel.sum():
+            return  # ids repeat (several meshes merged): keep the file order
+    if frame.mesh_names is not None:
+        first = {k: i for i, k in enumerate(dict.fromkeys(frame.mesh_names.astype(str)))}
+        order = np.lexsort((meshid, [first[n] for n in frame.mesh_names.astype(str)]))
+    else:
+        order = np.argsort(meshid, kind="stable")
+    frame.triangles = frame.triangles[order]
+    frame.cell_data = {k: v[order] for k, v in frame.cell_data.items()}
+    frame.point_data = {k: v[order] for k, v in frame.point_data.items()}
+    if frame.mesh_names is not None:
+        frame.mesh_names = frame.mesh_names[order]
+
+
+def _entries(paths) -> list[tuple[str, int | None]]:
+    files = expand_vtk_paths(paths)
+    if len(files) == 1 and sniff_vtk(files[0]) == "xml":
+        with open(files[0], "rb") as f:
+            head = f.read(1024)
+        if b'type="Collection"' in head:
+            coll = read_vtk(files[0], blocks=False)
+            return [(b.path, step_from_name(b.path)) for b in coll.blocks if b.path]
+    return [(p, step_from_name(p)) for p in files]
+
+
+def open_mesh(
+    paths,
+    *,
+    block: str | None = None,
+    units: str = "si",
+    progress: bool | None = None,
+) -> xr.Dataset:
+    """Open a wall-mesh series (or one mesh file) as a mesh Dataset.
+
+    Parameters
+    ----------
+    paths : str, path-like or list
+        A glob (``"post/mesh_*.vtk"``), one file or a list: legacy or XML
+        VTK mesh dumps, ``.vtm``/``.pvd`` multiblocks, ``mesh/stl`` output
+        or STL input meshes. Files are sorted by the step in their names.
+    block : str, optional
+        For multiblock files: read only the block with this name (``"cad"``);
+        default: every triangle-mesh block, concatenated, with ``mesh(cell)``
+        telling them apart.
+    units : {"si", "micro", "cgs", "nano"}
+        Unit system of the result (LIGGGHTS writes SI).
+    progress : bool, optional
+        Progress bar for long series (default: the ``progress`` option).
+
+    Returns
+    -------
+    xarray.Dataset
+        See the module docstring for the variables and dims.
+
+    Raises
+    ------
+    granxr.errors.VTKFormatError, granxr.errors.STLFormatError
+        Malformed files, non-triangle cells, or frames whose triangle count differs.
+
+    Examples
+    --------
+    See the module docstring; for an STL input mesh:
+
+    >>> import os, tempfile, granxr
+    >>> p = os.path.join(tempfile.mkdtemp(), "plate.stl")
+    >>> with open(p, "w") as f:
+    ...     _ = f.write("solid s\\nfacet normal 0 0 1\\nouter loop\\nvertex 0 0 0\\n"
+    ...                 "vertex 2 0 0\\nvertex 0 2 0\\nendloop\\nendfacet\\nendsolid s\\n")
+    >>> granxr.open_mesh(p).area.values.tolist()
+    [2.0]
+    """
+    from granxr.options import progress_enabled
+
+    entries = _entries(paths)
+    iterator = entries
+    if progress_enabled(progress) and len(entries) > 20:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(entries, desc="reading mesh frames", unit="frame")
+    frames = [_read_frame(p, s, block) for p, s in iterator]
+    for fr in frames:
+        _stl_order(fr)
+    ds = _assemble(frames)
+    if units != "si":
+        from granxr.units import to_units
+
+        ds = to_units(ds, units)
+    return ds
+
+
+def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
+    n_cells = frames[0].triangles.shape[0]
+    for fr in frames:
+        if fr.triangles.shape[0] != n_cells:
+            raise VTKFormatError(f"{fr.triangles.shape[0]} triangles, but the first frame "
+                                 f"({frames[0].path}) has {n_cells}", path=fr.path)
+    pts = np.stack([fr.triangles for fr in frames])  # (frame, cell, vertex, spatial)
+    static = bool(np.all(pts == pts[:1]))
+    data_vars: dict[str, xr.Variable] = {}
+    geo_dims = ("cell",) if static else ("frame", "cell")
+    geo_pts = pts[0] if static else pts
+    area, normal = triangle_geometry(geo_pts)
+    data_vars["points"] = xr.Variable(geo_dims + ("vertex", "spatial"), geo_pts,
+                                      {"units": "m", "long_name": "triangle vertices"})
+    data_vars["area"] = xr.Variable(geo_dims, area,
+                                    {"units": "m2", "long_name": "triangle area (3D geometry)"})
+    data_vars["normal"] = xr.Variable(geo_dims + ("spatial",), normal,
+                                      {"units": "1", "long_name": "unit normal (right-hand rule)"})
+
+    def common(attr: str) -> list[str]:
+        names = list(getattr(frames[0], attr))
+        return [n for n in names if all(n in getattr(fr, attr) for fr in frames)]
+
+    for name in common("cell_data"):
+        stacked = np.stack([fr.cell_data[name] for fr in frames])
+        out_name = "liggghts_area" if name == "area" else name
+        dims = ("frame", "cell")
+        if stacked.ndim == 3:
+            dims += ("spatial",) if stacked.shape[2] == 3 else (f"{out_name}_component",)
+        units, long_name = _UNITS.get(out_name, (None, out_name))
+        attrs = {"long_name": long_name} | ({"units": units} if units else {})
+        data_vars[out_name] = xr.Variable(dims, stacked, attrs)
+    for name in common("point_data"):
+        stacked = np.stack([fr.point_data[name] for fr in frames])
+        dims = ("frame", "cell", "vertex")
+        if stacked.ndim == 4:
+            dims += ("spatial",) if stacked.shape[3] == 3 else (f"{name}_component",)
+        units, long_name = _UNITS.get(name, (None, name))
+        attrs = {"long_name": f"{long_name} (at vertices)"} | ({"units": units} if units else {})
+        data_vars[name if name not in data_vars else f"{name}_vertex"] = xr.Variable(
+            dims, stacked, attrs)
+
+    steps = [fr.step if fr.step is not None else k for k, fr in enumerate(frames)]
+    coords = {
+        "frame": ("frame", np.arange(len(frames))),
+        "timestep": ("frame", np.array(steps, np.int64), {"long_name": "LIGGGHTS timestep"}),
+        "cell": ("cell", np.arange(n_cells)),
+        "vertex": ("vertex", np.arange(3)),
+        "spatial": ("spatial", np.array(["x", "y", "z"])),
+    }
+    if frames[0].mesh_names is not None:
+        coords["mesh"] = ("cell", frames[0].mesh_names.astype(str),
+                          {"long_name": "mesh (block or solid) of the triangle"})
+    fmt = "stl" if frames[0].path.lower().endswith(".stl") else "vtk"
+    return xr.Dataset(data_vars, coords=coords, attrs={
+        "source": ", ".join(fr.path for fr in frames),
+        "format": fmt,
+        "units_system": "si",
+        "Conventions": "CF-1.11",
+        "mesh_motion": "static" if static else "moving",
+    })
