@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ from granxr.io.log import read_log, timestep_from_log
 
 HEADER = "Memory usage per processor = 4.5 Mbytes\n"
 LOOP = "Loop time of 0.5 on 1 procs for {n} steps with 10 atoms\n\nPair  time (%) = 0.1 (20)\n"
+
+DATA = Path(__file__).parent / "data"
 
 
 def _thermo_rows(path):
@@ -155,7 +158,6 @@ def _bad_logs(data_dir_path):
     return sorted(k for k, v in manifest["cases"].items() if v["kind"] == "log")
 
 
-from conftest import DATA  # noqa: E402
 
 
 @pytest.mark.parametrize("name", _bad_logs(DATA))

@@ -230,22 +230,24 @@ class _Frame:
 
 
 def _read_local_text(path: str) -> list[_Frame]:
-    """Frames of a ``dump local`` text file, checked strictly.
+    """Frames of a ``dump local`` text file, through the shared dump-local parser."""
+    from granxr.io.dump import read_local
 
-    Uses the shared dump-local parser of :mod:`granxr.io.dump` when it is
-    there; the small parser below is a stop-gap until then.
-    """
-    try:
-        import granxr.io.index  # noqa: F401  (the shared parser needs it)
-        from granxr.io.dump import read_local as shared
-    except ImportError:
-        return _parse_local_text(path)
-    try:
-        frames = shared(path)
-    except LocalFormatError:
-        raise
-    except DumpFormatError as err:  # same place, the contact-file error type
-        raise LocalFormatError(err.message, path=err.path, frame=err.frame, line=err.line) from err
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            frames = read_local(path)
+        except LocalFormatError:
+            raise
+        except DumpFormatError as err:  # same place, the contact-file error type
+            raise LocalFormatError(
+                err.message, path=err.path, frame=err.frame, line=err.line
+            ) from err
+    if not frames:
+        reasons = "; ".join(str(w.message) for w in caught)
+        raise LocalFormatError(f"no complete frame ({reasons or 'no frame'})", path=path)
+    for w in caught:  # e.g. a truncated last frame, left out
+        warnings.warn(w.message, w.category, stacklevel=3)
     return [
         _Frame(
             path=path,
@@ -258,90 +260,6 @@ def _read_local_text(path: str) -> list[_Frame]:
         )
         for k, frame in enumerate(frames)
     ]
-
-
-def _parse_local_text(path: str) -> list[_Frame]:
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    if b"\x00" in raw[:4096]:
-        raise LocalFormatError("binary or UTF-16 content, not a dump local text file", path=path)
-    lines = raw.decode("utf-8", errors="replace").splitlines()
-    if not any(line.strip() for line in lines):
-        raise LocalFormatError("empty file", path=path)
-    frames: list[_Frame] = []
-    pos = 0
-
-    def fail(msg, line):
-        raise LocalFormatError(msg, path=path, frame=len(frames), line=line + 1)
-
-    def expect(prefix, at):
-        if at >= len(lines):
-            fail(f"file ends before '{prefix}'", at)
-        if not lines[at].startswith(prefix):
-            fail(f"expected '{prefix}', found {lines[at][:40]!r}", at)
-
-    while pos < len(lines):
-        if not lines[pos].strip():
-            pos += 1
-            continue
-        start = pos
-        try:
-            expect("ITEM: TIMESTEP", pos)
-            timestep = int(lines[pos + 1])
-            expect("ITEM: NUMBER OF ENTRIES", pos + 2)
-            n = int(lines[pos + 3])
-        except (ValueError, IndexError):
-            fail("bad TIMESTEP / NUMBER OF ENTRIES header", min(pos + 3, len(lines) - 1))
-        if n < 0 or n > len(lines):
-            fail(f"NUMBER OF ENTRIES {n} does not fit in the file", pos + 3)
-        pos += 4
-        lo, hi = np.full(3, np.nan), np.full(3, np.nan)
-        if pos < len(lines) and lines[pos].startswith("ITEM: BOX BOUNDS"):
-            try:
-                bounds = np.array([lines[pos + 1 + d].split()[:2] for d in range(3)], dtype=float)
-            except (ValueError, IndexError):
-                fail("bad BOX BOUNDS lines", pos)
-            lo, hi = bounds[:, 0], bounds[:, 1]
-            pos += 4
-        expect("ITEM: ENTRIES", pos)
-        columns = lines[pos].split()[2:]
-        pos += 1
-        block = lines[pos : pos + n]
-        if len(block) < n:
-            if frames:
-                warnings.warn(
-                    f"{path}: last frame (line {start + 1}) is truncated and left out",
-                    UserWarning,
-                    stacklevel=4,
-                )
-                break
-            fail(f"expected {n} entries, the file ends after {len(block)}", len(lines) - 1)
-        try:
-            values = np.array(" ".join(block).split(), dtype=np.float64)
-        except ValueError:
-            bad = next(k for k, row in enumerate(block) if not _numeric(row))
-            fail("non-numeric value in an entry row", pos + bad)
-        if values.size != n * len(columns):
-            bad = next((k for k, row in enumerate(block) if len(row.split()) != len(columns)), 0)
-            found = len(block[bad].split()) if block else 0
-            fail(f"expected {len(columns)} values, found {found}", pos + bad)
-        values = values.reshape(n, len(columns))
-        if not np.isfinite(values).all():
-            bad = int(np.nonzero(~np.isfinite(values).all(axis=1))[0][0])
-            fail("non-finite value (nan/inf) in an entry row", pos + bad)
-        frames.append(_Frame(path, len(frames), timestep, columns, values, lo, hi))
-        pos += n
-    if not frames:
-        raise LocalFormatError("no complete frame", path=path)
-    return frames
-
-
-def _numeric(row: str) -> bool:
-    try:
-        [float(t) for t in row.split()]
-    except ValueError:
-        return False
-    return True
 
 
 # -- decoding ---------------------------------------------------------------------
