@@ -38,7 +38,7 @@ Examples
 ...                 cell_data={"normal_stress_average": np.array([step * 1.0])})
 ...     write_vtk(os.path.join(folder, f"wall_{step}.vtk"), d)
 >>> mesh = granxr.open_mesh(os.path.join(folder, "wall_*.vtk"))
->>> dict(mesh.sizes)
+>>> {d: mesh.sizes[d] for d in ("frame", "cell", "vertex", "spatial")}
 {'frame': 2, 'cell': 1, 'vertex': 3, 'spatial': 3}
 >>> round(float(mesh.area[0]), 6)  # inclined triangle: sqrt(2) / 2
 0.707107
