@@ -27,6 +27,8 @@ __all__ = [
     "SweepError",
     "ContactModelError",
     "ExportError",
+    "QueryError",
+    "ConcatError",
 ]
 
 
@@ -180,3 +182,11 @@ class ContactModelError(GranxrError, ValueError):
 
 class ExportError(GranxrError, ValueError):
     """A Dataset cannot be written in the requested convention."""
+
+
+class QueryError(GranxrError, ValueError):
+    """A selection query string is not a condition over the Dataset's variables."""
+
+
+class ConcatError(GranxrError, ValueError):
+    """Particle Datasets cannot be concatenated (variables, frames or ids do not fit)."""
