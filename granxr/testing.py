@@ -11,10 +11,17 @@ Examples
 >>> ds = make_trajectory(n_particles=50, n_frames=3, seed=1, insert_over_time=True)
 >>> [int(n) for n in ds.natoms]
 [17, 33, 50]
+
+Writers of synthetic LIGGGHTS files (:func:`write_dump`, :func:`write_dump_per_frame`,
+:func:`write_dump_per_proc`, :func:`write_bin_dump`, :func:`write_local_dump`)
+turn such a Dataset into the files LIGGGHTS would write, quirks included
+(unsorted rows whose order changes, trailing spaces, ``ITEM: LABEL``,
+``.gz``/``.bz2``, triclinic and periodic boxes, any column set).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -215,3 +222,225 @@ def make_trajectory(
             "featureType": "trajectory",
         },
     )
+
+
+# ----------------------------------------------------------------------------
+# synthetic files
+
+
+def _row_order(ds: xr.Dataset, frame: int, shuffle: bool, seed: int) -> np.ndarray | None:
+    if not shuffle:
+        return None
+    n = int(ds["natoms"].values[frame])
+    return np.random.default_rng([seed, frame]).permutation(n)
+
+
+def write_dump(
+    ds: xr.Dataset,
+    path,
+    *,
+    fmt: str = "%.17g",
+    shuffle: bool = False,
+    seed: int = 0,
+    label: str | None = None,
+    columns: Sequence[str] | None = None,
+) -> str:
+    """Write ``ds`` as one LIGGGHTS text dump (all frames in one file).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        E.g. from :func:`make_trajectory` (extra variables become extra columns).
+    path : path-like
+        Output; ``.gz`` / ``.bz2`` compress.
+    fmt : str
+        Float format (``"%g"`` is what LIGGGHTS writes).
+    shuffle : bool
+        Unsorted rows whose order changes per frame (LIGGGHTS' default).
+    seed : int
+        Seed of the row order.
+    label : str, optional
+        Add an ``ITEM: LABEL`` block.
+    columns : sequence of str, optional
+        Column order, duplicates allowed (``["id", "type", "type", "x"]``).
+
+    Returns
+    -------
+    str
+        The path written.
+
+    Examples
+    --------
+    >>> import tempfile, os, pathlib
+    >>> ds = make_trajectory(n_particles=3, n_frames=2, seed=0)
+    >>> p = write_dump(ds, os.path.join(tempfile.mkdtemp(), "d.dump.gz"), shuffle=True)
+    >>> p.endswith(".gz")
+    True
+    """
+    from granxr.io.dump_write import atomic_open, frame_rows
+
+    path = os.fspath(path)
+    with atomic_open(path, overwrite=True) as fh:
+        for k in range(ds.sizes["frame"]):
+            order = _row_order(ds, k, shuffle, seed)
+            for chunk in frame_rows(ds, k, fmt=fmt, order=order, label=label, columns=columns):
+                fh.write(chunk)
+    return path
+
+
+def write_dump_per_frame(
+    ds: xr.Dataset, pattern, *, pad: int = 0, fmt: str = "%.17g", shuffle: bool = False
+) -> list[str]:
+    """One file per frame: ``*`` in ``pattern`` becomes the (zero-padded) timestep.
+
+    Examples
+    --------
+    >>> import tempfile, os, pathlib
+    >>> ds = make_trajectory(n_particles=3, n_frames=2, seed=0)
+    >>> files = write_dump_per_frame(ds, os.path.join(tempfile.mkdtemp(), "dump.*.liggghts"), pad=6)
+    >>> [os.path.basename(f) for f in files]
+    ['dump.000000.liggghts', 'dump.001000.liggghts']
+    """
+    pattern = os.fspath(pattern)
+    if "*" not in pattern:
+        raise ValueError("pattern needs a '*' for the timestep")
+    files = []
+    for k in range(ds.sizes["frame"]):
+        step = int(ds["timestep"].values[k])
+        path = pattern.replace("*", f"{step:0{pad}d}")
+        write_dump(ds.isel(frame=[k]), path, fmt=fmt, shuffle=shuffle, seed=k)
+        files.append(path)
+    return files
+
+
+def write_dump_per_proc(
+    ds: xr.Dataset, pattern, *, n_procs: int = 2, fmt: str = "%.17g", empty_proc: bool = False
+) -> list[str]:
+    """One file per processor and frame (``%`` -> rank, ``*`` -> timestep), as LIGGGHTS does.
+
+    Particles go to ranks by their x position (a domain decomposition);
+    ``empty_proc=True`` adds a rank that owns no atoms (it still writes N=0).
+
+    Examples
+    --------
+    >>> import tempfile, os, pathlib
+    >>> ds = make_trajectory(n_particles=10, n_frames=1, seed=0)
+    >>> files = write_dump_per_proc(ds, os.path.join(tempfile.mkdtemp(), "dump.%.*.txt"))
+    >>> [os.path.basename(f) for f in files]
+    ['dump.0.0.txt', 'dump.1.0.txt']
+    """
+    pattern = os.fspath(pattern)
+    if "%" not in pattern:
+        raise ValueError("pattern needs a '%' for the processor rank")
+    files = []
+    lo = float(ds["box_lo"].values[0, 0])
+    hi = float(ds["box_hi"].values[0, 0])
+    cuts = np.linspace(lo, hi, n_procs + 1)
+    ranks = n_procs + (1 if empty_proc else 0)
+    for k in range(ds.sizes["frame"]):
+        frame = ds.isel(frame=[k])
+        x = np.asarray(frame["x"].values[0])
+        step = int(frame["timestep"].values[0])
+        owner = np.clip(np.searchsorted(cuts, x, side="right") - 1, 0, n_procs - 1)
+        for rank in range(ranks):
+            mask = (owner == rank) & ~np.isnan(x)
+            part = frame.where(xr.DataArray(mask[None, :], dims=("frame", "particle")))
+            for name, var in frame.data_vars.items():
+                if var.dtype.kind in "iu" and var.dims == ("frame", "particle"):
+                    part[name] = var.where(xr.DataArray(mask[None, :], dims=("frame", "particle")),
+                                           INT_FILL).astype(var.dtype)
+            for name in ("box_lo", "box_hi", "box_tilt"):
+                if name in frame:
+                    part[name] = frame[name]
+            part = part.assign_coords(natoms=("frame", [int(mask.sum())]))
+            path = pattern.replace("%", str(rank)).replace("*", str(step))
+            write_dump(part, path, fmt=fmt)
+            files.append(path)
+    return files
+
+
+def write_bin_dump(ds: xr.Dataset, path, *, columns: Sequence[str], n_chunks: int = 1) -> str:
+    """Write the old LAMMPS binary ``.bin`` layout (one chunk per simulated processor).
+
+    Examples
+    --------
+    >>> import tempfile, os, pathlib
+    >>> ds = make_trajectory(n_particles=5, n_frames=2, seed=0)
+    >>> p = write_bin_dump(ds, os.path.join(tempfile.mkdtemp(), "d.bin"), columns=["id", "x"])
+    >>> os.path.getsize(p)
+    368
+    """
+    import struct
+
+    from granxr.io.dump_write import atomic_open
+
+    codes = {"p": 0, "f": 1, "s": 2, "m": 3}
+    letters = ds.attrs.get("boundary", "pp pp pp").split()
+    bnd = [codes[c] for w in letters for c in w]
+    with atomic_open(path, overwrite=True, mode="wb") as fh:
+        for k in range(ds.sizes["frame"]):
+            frame = ds.isel(frame=k)
+            if "id" in ds.data_vars:
+                present = np.asarray(frame["id"].values) != INT_FILL
+                ids = np.asarray(frame["id"].values)[present]
+            else:
+                first = next(n for n in columns if n != "id")
+                values = np.asarray(frame[first].values)
+                present = ~np.isnan(values) if values.dtype.kind == "f" else values != INT_FILL
+                ids = np.asarray(frame["particle"].values)[present]
+            table = np.empty((len(ids), len(columns)))
+            for j, name in enumerate(columns):
+                table[:, j] = ids if name == "id" else np.asarray(frame[name].values)[present]
+            tilt = np.asarray(frame["box_tilt"].values) if "box_tilt" in ds else None
+            fh.write(struct.pack("<qqi6i", int(frame["timestep"]), len(ids), int(tilt is not None), *bnd))
+            box = np.stack([frame["box_lo"].values, frame["box_hi"].values], axis=1).astype("<f8")
+            fh.write(box.tobytes())
+            if tilt is not None:
+                fh.write(np.asarray(tilt, "<f8").tobytes())
+            fh.write(struct.pack("<ii", len(columns), n_chunks))
+            for part in np.array_split(table, n_chunks):
+                fh.write(struct.pack("<i", part.size))
+                fh.write(np.ascontiguousarray(part, "<f8").tobytes())
+    return os.fspath(path)
+
+
+def write_local_dump(
+    path,
+    *,
+    n_frames: int = 3,
+    seed: int = 0,
+    n_columns: int = 32,
+    compute: str = "pgl",
+    per_frame: int = 5,
+) -> str:
+    """Write a ``dump local`` file like ``compute pair/gran/local`` output (``c_pgl[1..32]``).
+
+    Frame k has ``per_frame * k`` entries (the first frame is empty, as at step 0).
+    Columns 13-14 hold particle ids (written as floats, like LIGGGHTS).
+
+    Examples
+    --------
+    >>> import tempfile, os, pathlib
+    >>> p = write_local_dump(os.path.join(tempfile.mkdtemp(), "pairs.local"), n_frames=2)
+    >>> pathlib.Path(p).read_text().splitlines()[3]
+    '0'
+    """
+    rng = np.random.default_rng(seed)
+    names = [f"c_{compute}[{k}]" for k in range(1, n_columns + 1)]
+    lines = []
+    for k in range(n_frames):
+        n = per_frame * k
+        lines += ["ITEM: TIMESTEP", str(5000 * k), "ITEM: NUMBER OF ENTRIES", str(n),
+                  "ITEM: BOX BOUNDS mm mm mm", "-0.05 0.05", "-0.05 0.05", "0 0.15",
+                  "ITEM: ENTRIES " + " ".join(names) + " "]
+        table = rng.normal(0.0, 1e-3, (n, n_columns))
+        if n_columns >= 14:
+            table[:, 12] = rng.integers(1, 500, n)
+            table[:, 13] = rng.integers(500, 1000, n)
+        for row in table:
+            lines.append(" ".join(f"{v:g}" for v in row) + " ")
+    from granxr.io.dump_write import atomic_open
+
+    with atomic_open(path, overwrite=True) as fh:
+        fh.write("\n".join(lines) + "\n")
+    return os.fspath(path)

@@ -1,0 +1,396 @@
+"""The xarray backend ``engine="liggghts"``: lazy particle Datasets from dumps.
+
+Three layers, as xarray recommends: a frame index (:mod:`granxr.io.index`),
+one lazy :class:`DumpColumnArray` per dump column (it holds only the index and
+a column name, so it pickles to dask workers), and
+:class:`LiggghtsBackendEntrypoint`, which xarray finds through the
+``xarray.backends`` entry point.
+
+Opening reads the frame index only. Reading a variable parses only the frames
+asked for and, the first time, only that column. When a second column of the
+same dump is read, the remaining columns of each frame are parsed in the same
+pass and kept in a bounded per-process cache (``CACHE_BYTES``), so loading a
+whole Dataset parses each frame about twice instead of once per column.
+
+Examples
+--------
+>>> import granxr, tempfile, os
+>>> import xarray as xr
+>>> ds0 = granxr.testing.make_trajectory(n_particles=5, n_frames=2, seed=0)
+>>> path = granxr.testing.write_dump(ds0, os.path.join(tempfile.mkdtemp(), "t.dump"))
+>>> ds = xr.open_dataset(path, engine="liggghts")
+>>> ds.sizes["frame"], ds.sizes["particle"]
+(2, 5)
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections import OrderedDict
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import xarray as xr
+from xarray.backends import BackendArray, BackendEntrypoint
+from xarray.core import indexing
+
+from granxr.conventions import INT_FILL, column_info, variable_attrs
+from granxr.io.index import SeriesIndex, index_series, read_series_frame
+
+__all__ = ["LiggghtsBackendEntrypoint", "DumpColumnArray", "open_dump_dataset", "CACHE_BYTES"]
+
+#: bytes of parsed frames kept per process (least recently used are dropped)
+CACHE_BYTES = 1 << 30
+
+_CACHE: OrderedDict = OrderedDict()
+_CACHE_SIZE = [0]
+_TOUCHED: dict[str, set] = {}
+_LOCK = threading.RLock()
+
+
+class _Source:
+    """Everything a worker needs to parse frames: index, alignment, columns, unit factors."""
+
+    def __init__(
+        self, series: SeriesIndex, align: str, names: list[str], factors: dict[str, float]
+    ):
+        self.series = series
+        self.align = align
+        self.names = names
+        self.factors = factors
+        self.n_particles = len(series.ids) if align == "id" else int(series.counts.max(initial=0))
+        self.key = f"{series.token}|{align}|{sorted(factors.items())}"
+
+    def dtype(self, name: str) -> np.dtype:
+        info = column_info(name)
+        return np.dtype(object) if info.dtype == "str" else np.dtype(info.dtype)
+
+    def fill(self, name: str):
+        return column_info(name).fill
+
+    def frame_column(self, frame: int, name: str) -> np.ndarray:
+        """Aligned values of one column in one frame (length ``n_particles``)."""
+        key = (self.key, frame)
+        with _LOCK:
+            entry = _CACHE.get(key)
+            if entry is not None and name in entry:
+                _CACHE.move_to_end(key)
+                return entry[name]
+            touched = _TOUCHED.setdefault(self.key, set())
+            touched.add(name)
+            if len(touched) > 1:  # several columns are being read: parse the rest too
+                want = [n for n in self.names if entry is None or n not in entry]
+                if name not in want:
+                    want.append(name)
+            else:
+                want = [name]
+        values = self._parse(frame, want)
+        with _LOCK:
+            entry = _CACHE.setdefault(key, {})
+            added = 0
+            for n, v in values.items():
+                if n not in entry:
+                    entry[n] = v
+                    added += v.nbytes
+            _CACHE_SIZE[0] += added
+            _CACHE.move_to_end(key)
+            while _CACHE_SIZE[0] > CACHE_BYTES and len(_CACHE) > 1:
+                _, old = _CACHE.popitem(last=False)
+                _CACHE_SIZE[0] -= sum(v.nbytes for v in old.values())
+        return values[name]
+
+    def _parse(self, frame: int, want: list[str]) -> dict[str, np.ndarray]:
+        need = list(want)
+        if self.align == "id" and "id" not in need:
+            need.append("id")
+        raw = read_series_frame(self.series, frame, need)
+        n = int(self.series.counts[frame])
+        if self.align == "id":
+            pos = np.searchsorted(self.series.ids, raw["id"].astype(np.int64))
+        else:
+            pos = slice(0, n)
+        out = {}
+        for name in want:
+            dtype = self.dtype(name)
+            full = np.full(self.n_particles, self.fill(name), dtype=dtype)
+            values = raw[name]
+            if dtype.kind in "iu":
+                values = values.astype(dtype)
+            elif dtype.kind == "f" and self.factors.get(name, 1.0) != 1.0:
+                values = values * self.factors[name]
+            full[pos] = values
+            out[name] = full
+        return out
+
+
+class DumpColumnArray(BackendArray):
+    """One dump column as a lazy ``(frame, particle)`` array (picklable; parses on access)."""
+
+    def __init__(self, source: _Source, name: str):
+        self.source = source
+        self.name = name
+        self.shape = (source.series.n_frames, source.n_particles)
+        self.dtype = source.dtype(name)
+
+    def __getitem__(self, key: indexing.ExplicitIndexer) -> np.ndarray:
+        return indexing.explicit_indexing_adapter(
+            key, self.shape, indexing.IndexingSupport.OUTER, self._raw_indexing_method
+        )
+
+    def _raw_indexing_method(self, key: tuple) -> np.ndarray:
+        fkey, pkey = key
+        frames = np.arange(self.shape[0])[fkey]
+        scalar = np.ndim(frames) == 0
+        rows = [self.source.frame_column(int(f), self.name)[pkey] for f in np.atleast_1d(frames)]
+        if scalar:
+            return np.asarray(rows[0])
+        if not rows:
+            probe = np.zeros(self.shape[1], self.dtype)[pkey]
+            return np.zeros((0, *np.shape(probe)), self.dtype)
+        return np.stack(rows)
+
+
+def _time_step_from_log(paths: Sequence[str]) -> float | None:
+    """The timestep size from a ``log.liggghts`` beside the dump (or one folder up)."""
+    try:
+        from granxr.io.log import timestep_from_log
+    except ImportError:
+        return None
+    folder = os.path.dirname(os.path.abspath(paths[0]))
+    for candidate in (folder, os.path.dirname(folder)):
+        for name in ("log.liggghts", "log.lammps"):
+            log = os.path.join(candidate, name)
+            if os.path.isfile(log):
+                try:
+                    dt = timestep_from_log(log)
+                except Exception:  # a log we cannot read just gives no time
+                    dt = None
+                if dt:
+                    return float(dt)
+    return None
+
+
+def open_dump_dataset(
+    paths,
+    *,
+    units: str = "si",
+    align: str = "id",
+    columns: Sequence[str] | None = None,
+    dt: float | None = None,
+    refresh_index: bool = False,
+    drop_variables: Iterable[str] | None = None,
+) -> xr.Dataset:
+    """Lazy particles Dataset of text or ``.bin`` dumps; see :func:`granxr.open_trajectory`.
+
+    Examples
+    --------
+    >>> import granxr, tempfile, os
+    >>> ds0 = granxr.testing.make_trajectory(n_particles=4, n_frames=2, seed=0)
+    >>> path = granxr.testing.write_dump(ds0, os.path.join(tempfile.mkdtemp(), "t.dump"))
+    >>> ds = open_dump_dataset(path, columns=["x", "radius"], dt=1e-5)
+    >>> sorted(ds.data_vars)
+    ['box_hi', 'box_lo', 'radius', 'x']
+    """
+    from granxr.io.binary import looks_binary
+    from granxr.io.index import expand_paths
+    from granxr.units import SYSTEMS, conversion
+
+    if align not in ("id", "row"):
+        raise ValueError(f"align must be 'id' or 'row', not {align!r}")
+    if units not in SYSTEMS:
+        raise ValueError(f"unknown unit system {units!r}; choose from {sorted(SYSTEMS)}")
+    files, _ = expand_paths(paths)
+    binary = looks_binary(files[0])
+    series = index_series(paths, refresh=refresh_index, binary_columns=columns if binary else None)
+    if series.kind != "ATOMS":
+        raise ValueError(
+            f"{files[0]} is a 'dump local' file (ENTRIES); read it with granxr.open_contacts "
+            "or granxr.io.dump.read_local"
+        )
+    available = list(dict.fromkeys(series.columns))
+    if align == "id" and "id" not in available:
+        raise ValueError(f"{files[0]} has no 'id' column: open it with align='row'")
+    if columns is None or binary:
+        names = [c for c in available if not (c == "id" and align == "id")]
+    else:
+        missing = [c for c in columns if c not in available]
+        if missing:
+            raise KeyError(
+                f"columns {missing} are not in {files[0]} (columns: {' '.join(available)})"
+            )
+        names = [c for c in dict.fromkeys(columns) if not (c == "id" and align == "id")]
+    drop = set(drop_variables or ())
+    names = [n for n in names if n not in drop]
+    if align == "row" and "id" not in names and "id" in available and "id" not in drop:
+        names.insert(0, "id")
+
+    factors, unit_strings = {}, {}
+    for name in names:
+        attrs = variable_attrs(name)
+        if "units" in attrs:
+            factors[name], unit_strings[name] = conversion(attrs["units"], units)
+    length_factor, length_units = conversion("m", units)
+    source = _Source(series, align, names, factors)
+
+    data_vars = {}
+    for name in names:
+        attrs = variable_attrs(name)
+        if name in unit_strings:
+            attrs["units"] = unit_strings[name]
+        array = indexing.LazilyIndexedArray(DumpColumnArray(source, name))
+        encoding = {"preferred_chunks": {"frame": 1}}
+        if column_info(name).is_int:
+            encoding["_FillValue"] = INT_FILL
+        data_vars[name] = xr.Variable(("frame", "particle"), array, attrs, encoding)
+    box_attrs = {"units": length_units}
+    data_vars["box_lo"] = xr.Variable(
+        ("frame", "spatial"),
+        series.box[:, :, 0] * length_factor,
+        {**box_attrs, "long_name": "box lower bound"},
+    )
+    data_vars["box_hi"] = xr.Variable(
+        ("frame", "spatial"),
+        series.box[:, :, 1] * length_factor,
+        {**box_attrs, "long_name": "box upper bound"},
+    )
+    n_frames = series.n_frames
+    if align == "id":
+        particle = series.ids.astype(np.int64)
+        particle_attrs = {"cf_role": "trajectory_id", "long_name": "LIGGGHTS atom id"}
+    else:
+        particle = np.arange(source.n_particles, dtype=np.int64)
+        particle_attrs = {"cf_role": "trajectory_id", "long_name": "row in frame"}
+    coords = {
+        "particle": ("particle", particle, particle_attrs),
+        "frame": ("frame", np.arange(n_frames)),
+        "timestep": (
+            "frame",
+            series.timesteps.astype(np.int64),
+            {"long_name": "LIGGGHTS timestep"},
+        ),
+        "natoms": ("frame", series.counts.astype(np.int64), {"long_name": "atoms in frame"}),
+        "spatial": ("spatial", np.array(["x", "y", "z"])),
+    }
+    if dt is None:
+        dt = _time_step_from_log(files)
+    if dt is not None:
+        time_factor, time_units = conversion("s", units)
+        coords["time"] = (
+            "frame",
+            series.timesteps * float(dt) * time_factor,
+            {"units": time_units, "long_name": "simulation time"},
+        )
+    if series.tilt is not None:
+        data_vars["box_tilt"] = xr.Variable(
+            ("frame", "tilt"),
+            series.tilt * length_factor,
+            {"units": length_units, "long_name": "box tilt factors"},
+        )
+        coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]))
+    attrs = {
+        "source": ", ".join(os.fspath(f) for f in files),
+        "format": "liggghts-bin" if binary else "liggghts-dump",
+        "units_system": units,
+        "boundary": series.boundary,
+        "Conventions": "CF-1.11",
+        "featureType": "trajectory",
+    }
+    if series.label:
+        attrs["label"] = series.label
+    return xr.Dataset(data_vars, coords=coords, attrs=attrs)
+
+
+def sniff(path: str | os.PathLike) -> str | None:
+    """Kind of a file from its first bytes: dump, bin, vtk, hdf5, netcdf or None.
+
+    Examples
+    --------
+    >>> import tempfile, os, pathlib
+    >>> p = os.path.join(tempfile.mkdtemp(), "any.name")
+    >>> _ = pathlib.Path(p).write_text("ITEM: TIMESTEP\\n0\\n")
+    >>> sniff(p)
+    'dump'
+    """
+    import bz2
+    import gzip
+
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(512)
+    except (OSError, TypeError):
+        return None
+    try:
+        if head[:2] == b"\x1f\x8b":
+            with gzip.open(path, "rb") as fh:
+                head = fh.read(512)
+        elif head[:3] == b"BZh":
+            with bz2.open(path, "rb") as fh:
+                head = fh.read(512)
+    except (OSError, EOFError, ValueError):
+        return (
+            "dump" if str(path).endswith((".gz", ".bz2")) else None
+        )  # corrupt: the reader says so
+    text = head.lstrip()
+    if text.startswith(b"ITEM:"):
+        return "dump"
+    if text.startswith(b"# vtk DataFile") or (b"<VTKFile" in head):
+        return "vtk"
+    if head.startswith(b"\x89HDF\r\n\x1a\n"):
+        return "hdf5"
+    if head[:3] == b"CDF":
+        return "netcdf"
+    from granxr.io.binary import looks_binary
+
+    if looks_binary(path):
+        return "bin"
+    return None
+
+
+class LiggghtsBackendEntrypoint(BackendEntrypoint):
+    """``xr.open_dataset(path, engine="liggghts")`` for LIGGGHTS text and binary dumps.
+
+    Extra keyword arguments: ``units``, ``align``, ``columns``, ``dt``,
+    ``refresh_index`` (as in :func:`granxr.open_trajectory`).
+    """
+
+    description = "LIGGGHTS/LAMMPS dump custom text (plain, gz, bz2) and .bin files, lazily"
+    url = "https://github.com/granxr/granxr"
+    open_dataset_parameters = (
+        "filename_or_obj",
+        "drop_variables",
+        "units",
+        "align",
+        "columns",
+        "dt",
+        "refresh_index",
+    )
+
+    def open_dataset(
+        self,
+        filename_or_obj,
+        *,
+        drop_variables=None,
+        units: str = "si",
+        align: str = "id",
+        columns=None,
+        dt=None,
+        refresh_index: bool = False,
+    ) -> xr.Dataset:
+        return open_dump_dataset(
+            filename_or_obj,
+            units=units,
+            align=align,
+            columns=columns,
+            dt=dt,
+            refresh_index=refresh_index,
+            drop_variables=drop_variables,
+        )
+
+    def guess_can_open(self, filename_or_obj) -> bool:
+        if not isinstance(filename_or_obj, (str, os.PathLike)):
+            return False
+        if not os.path.isfile(filename_or_obj):
+            return False
+        kind = sniff(filename_or_obj)
+        return kind == "dump" or (kind == "bin" and os.fspath(filename_or_obj).endswith(".bin"))

@@ -1,0 +1,184 @@
+"""One table of known LIGGGHTS per-atom columns: units, dtype, fill and long name.
+
+The table is data, not code: :data:`COLUMNS` maps a column name exactly as
+LIGGGHTS writes it (``x``, ``vx``, ``radius``, ``type``...) to a
+:class:`Column`. Columns that are not in the table (``c_ke``, ``f_avgv[1]``,
+``v_foo``...) pass through as float64 with no ``units`` attribute. Users may
+extend the table with :func:`register_column`.
+
+Units are UDUNITS strings in SI; :mod:`granxr.units` converts them.
+
+Examples
+--------
+>>> from granxr.conventions import column_info
+>>> column_info("vx").units, column_info("vx").dtype
+('m s-1', 'float64')
+>>> column_info("type").fill
+-2147483647
+>>> column_info("c_ke").units is None
+True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Column", "COLUMNS", "INT_FILL", "column_info", "register_column", "variable_attrs"]
+
+# CF/NetCDF default fill of 32-bit integers: marks absent particles in int variables.
+INT_FILL = -2147483647
+
+
+@dataclass(frozen=True)
+class Column:
+    """What granxr knows about one LIGGGHTS column.
+
+    Attributes
+    ----------
+    name : str
+        Column name as LIGGGHTS writes it.
+    units : str or None
+        UDUNITS string in SI (``"m"``, ``"m s-1"``, ``"1"``), None when unknown.
+    dtype : str
+        ``"float64"``, ``"int32"``, ``"int64"`` or ``"str"``.
+    long_name : str
+        Human-readable name (CF ``long_name``).
+    fill : int or float or str
+        Value for absent particles: NaN for floats, :data:`INT_FILL` for ints.
+    """
+
+    name: str
+    units: str | None
+    dtype: str
+    long_name: str
+
+    @property
+    def fill(self):
+        if self.dtype.startswith("int"):
+            return INT_FILL
+        if self.dtype == "str":
+            return ""
+        return float("nan")
+
+    @property
+    def is_int(self) -> bool:
+        return self.dtype.startswith("int")
+
+
+def _vector(prefix: str, units: str, what: str, dtype: str = "float64") -> list[Column]:
+    return [Column(f"{prefix}{c}", units, dtype, f"{what} {c}") for c in "xyz"]
+
+
+_TABLE: list[Column] = [
+    Column("id", "1", "int64", "LIGGGHTS atom id"),
+    Column("type", "1", "int32", "atom type"),
+    Column("mol", "1", "int32", "molecule id"),
+    Column("id_multisphere", "1", "int32", "multisphere body id"),
+    Column("proc", "1", "int32", "owning MPI rank"),
+    Column("element", None, "str", "element name"),
+    *_vector("", "m", "position"),
+    Column("xu", "m", "float64", "unwrapped position x"),
+    Column("yu", "m", "float64", "unwrapped position y"),
+    Column("zu", "m", "float64", "unwrapped position z"),
+    Column("xs", "1", "float64", "scaled position x"),
+    Column("ys", "1", "float64", "scaled position y"),
+    Column("zs", "1", "float64", "scaled position z"),
+    Column("xsu", "1", "float64", "scaled unwrapped position x"),
+    Column("ysu", "1", "float64", "scaled unwrapped position y"),
+    Column("zsu", "1", "float64", "scaled unwrapped position z"),
+    *_vector("i", "1", "image flag", "int32"),
+    *_vector("v", "m s-1", "velocity"),
+    *_vector("f", "N", "force"),
+    *_vector("omega", "rad s-1", "angular velocity"),
+    *_vector("angmom", "kg m2 s-1", "angular momentum"),
+    *_vector("tq", "N m", "torque"),
+    *_vector("mu", "A m2", "dipole moment"),
+    Column("radius", "m", "float64", "particle radius"),
+    Column("diameter", "m", "float64", "particle diameter"),
+    Column("mass", "kg", "float64", "particle mass"),
+    Column("density", "kg m-3", "float64", "particle density"),
+    Column("q", "C", "float64", "charge"),
+]
+
+#: name -> :class:`Column` for every known LIGGGHTS per-atom column.
+COLUMNS: dict[str, Column] = {c.name: c for c in _TABLE}
+
+
+def register_column(
+    name: str, units: str | None, dtype: str = "float64", long_name: str | None = None
+) -> Column:
+    """Add (or replace) a column in the table, e.g. for a deck's own ``c_`` compute.
+
+    Parameters
+    ----------
+    name : str
+        Column name as LIGGGHTS writes it.
+    units : str or None
+        UDUNITS string in SI.
+    dtype : {"float64", "int32", "int64", "str"}
+        Storage type.
+    long_name : str, optional
+        Defaults to the name.
+
+    Returns
+    -------
+    Column
+        The new entry.
+
+    Examples
+    --------
+    >>> col = register_column("c_ke", "J", long_name="kinetic energy per atom")
+    >>> column_info("c_ke").units
+    'J'
+    >>> _ = COLUMNS.pop("c_ke")
+    """
+    if dtype not in ("float64", "int32", "int64", "str"):
+        raise ValueError(f"dtype must be float64, int32, int64 or str, not {dtype!r}")
+    col = Column(name, units, dtype, long_name or name)
+    COLUMNS[name] = col
+    return col
+
+
+def column_info(name: str) -> Column:
+    """Return the table entry of a column; unknown names give a float column without units.
+
+    ``f_X[0]`` (LIGGGHTS' index-0 alias of a scalar fix property) is looked up as ``f_X``.
+
+    Parameters
+    ----------
+    name : str
+        Column name as written in the dump header.
+
+    Returns
+    -------
+    Column
+
+    Examples
+    --------
+    >>> column_info("f_avgv[1]")
+    Column(name='f_avgv[1]', units=None, dtype='float64', long_name='f_avgv[1]')
+    """
+    col = COLUMNS.get(name)
+    if col is None and name.endswith("[0]"):
+        base = COLUMNS.get(name[:-3])
+        if base is not None:
+            col = Column(name, base.units, base.dtype, base.long_name)
+    return col if col is not None else Column(name, None, "float64", name)
+
+
+def variable_attrs(name: str) -> dict[str, str]:
+    """CF attributes (``units``, ``long_name``, fill note) of a column's variable.
+
+    Examples
+    --------
+    >>> variable_attrs("x")
+    {'units': 'm', 'long_name': 'position x'}
+    """
+    col = column_info(name)
+    attrs = {}
+    if col.units is not None:
+        attrs["units"] = col.units
+    attrs["long_name"] = col.long_name
+    if col.is_int:
+        attrs["comment"] = f"absent particles hold the fill value {INT_FILL}"
+    return attrs

@@ -1,0 +1,623 @@
+"""LIGGGHTS/LAMMPS text dumps (``dump custom`` and ``dump local``): headers and rows.
+
+This module knows the text layout and nothing else. The frame index
+(:mod:`granxr.io.index`) finds where frames start; this module parses one
+frame header (:func:`parse_header`) and the rows of one frame
+(:func:`parse_rows`), converting only the columns asked for.
+
+Public functions
+----------------
+``read_frame(path, frame, *, columns=None) -> Frame``
+    One frame of a ``dump custom`` or ``dump local`` file, with its header.
+``read_local(path, *, columns=None, frames=None) -> list[LocalFrame]``
+    Every frame (or the chosen ``frames``) of a ``dump local`` file
+    (``ITEM: NUMBER OF ENTRIES`` / ``ITEM: ENTRIES c_pgl[1] ...``) as
+    ``LocalFrame(timestep, box_lo, box_hi, columns, values)`` where ``values``
+    is a 2-D float64 array, one row per entry, one column per name in
+    ``columns``. Uses the same cached frame index as particle dumps.
+``parse_rows(data, nrows, columns, wanted, *, path, frame, line) -> dict``
+    The row parser itself (numba kernel when numba is installed, a plain
+    NumPy/Python parser otherwise; both give the same numbers and errors).
+
+Examples
+--------
+>>> import granxr, tempfile, os
+>>> folder = tempfile.mkdtemp()
+>>> path = granxr.testing.write_local_dump(os.path.join(folder, "pairs.local"), n_frames=2, seed=0)
+>>> frames = read_local(path)
+>>> [f.values.shape[1] for f in frames]
+[32, 32]
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from granxr.conventions import column_info
+from granxr.errors import DumpFormatError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+__all__ = [
+    "Frame",
+    "FrameHeader",
+    "LocalFrame",
+    "parse_header",
+    "parse_rows",
+    "read_frame",
+    "read_local",
+    "line_number",
+]
+
+ITEM_TIMESTEP = b"ITEM: TIMESTEP"
+_BOUNDARY_LETTERS = set("pfsm")
+
+
+@dataclass(frozen=True)
+class FrameHeader:
+    """The header of one frame, as found in the file.
+
+    Attributes
+    ----------
+    timestep : int
+    count : int
+        ``NUMBER OF ATOMS`` (or ``NUMBER OF ENTRIES`` for ``dump local``).
+    kind : {"ATOMS", "ENTRIES"}
+    box : ndarray, shape (3, 2)
+        ``lo, hi`` per dimension (the true box; for triclinic boxes the
+        bounding-box lines are converted back the way LAMMPS does).
+    tilt : tuple of 3 floats or None
+        ``xy, xz, yz`` for triclinic boxes.
+    boundary : str
+        Boundary letters as written (``"pp pp fm"``).
+    columns : tuple of str
+        Column names exactly as written (duplicates kept).
+    label : str or None
+        The optional ``ITEM: LABEL`` text.
+    data_offset : int
+        Byte offset of the first row.
+    """
+
+    timestep: int
+    count: int
+    kind: str
+    box: np.ndarray
+    tilt: tuple[float, float, float] | None
+    boundary: str
+    columns: tuple[str, ...]
+    label: str | None
+    data_offset: int
+
+
+@dataclass
+class Frame:
+    """One parsed frame: header facts and the requested columns.
+
+    ``values`` maps a column name to a 1-D array with one value per row, in
+    file order.
+    """
+
+    timestep: int
+    count: int
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    tilt: tuple[float, float, float] | None
+    boundary: str
+    columns: tuple[str, ...]
+    values: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
+class LocalFrame:
+    """One frame of a ``dump local`` file.
+
+    Attributes
+    ----------
+    timestep : int
+    box_lo, box_hi : ndarray, shape (3,)
+    columns : tuple of str
+        Names of the columns of ``values`` (``c_pgl[1]`` ...).
+    values : ndarray, shape (n_entries, n_columns), float64
+    """
+
+    timestep: int
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    columns: tuple[str, ...]
+    values: np.ndarray
+
+
+def line_number(buf, offset: int) -> int:
+    """One-based line number of byte ``offset`` in ``buf`` (counted only when reporting)."""
+    view = np.frombuffer(buf, dtype=np.uint8, count=min(offset, len(buf)))
+    return int(np.count_nonzero(view == 10)) + 1
+
+
+def _readline(buf, pos: int, end: int) -> tuple[bytes, int]:
+    nl = buf.find(b"\n", pos, end)
+    if nl < 0:
+        return bytes(buf[pos:end]), end
+    return bytes(buf[pos:nl]), nl + 1
+
+
+class _Truncated(Exception):
+    """The header ends before it is complete (a run still writing)."""
+
+
+def parse_header(buf, pos: int, *, path: str, frame: int, end: int | None = None) -> FrameHeader:
+    """Parse the frame header that starts at ``pos`` (the ``ITEM: TIMESTEP`` line).
+
+    Parameters
+    ----------
+    buf : bytes, mmap or bytearray
+        Whole (decompressed) file content.
+    pos : int
+        Byte offset of ``ITEM: TIMESTEP``.
+    path : str
+        File name for error messages.
+    frame : int
+        Frame number for error messages.
+    end : int, optional
+        Stop looking at this offset (defaults to the end of ``buf``).
+
+    Returns
+    -------
+    FrameHeader
+
+    Raises
+    ------
+    DumpFormatError
+        The header is malformed; the message names file, frame and line.
+
+    Examples
+    --------
+    >>> text = (b"ITEM: TIMESTEP\\n5\\nITEM: NUMBER OF ATOMS\\n1\\nITEM: BOX BOUNDS pp pp fm\\n"
+    ...         b"0 1\\n0 1\\n0 2\\nITEM: ATOMS id x \\n1 0.5 \\n")
+    >>> h = parse_header(text, 0, path="t.dump", frame=0)
+    >>> h.timestep, h.count, h.boundary, h.columns
+    (5, 1, 'pp pp fm', ('id', 'x'))
+    """
+    end = len(buf) if end is None else end
+    start = pos
+
+    def fail(message: str, at: int) -> DumpFormatError:
+        return DumpFormatError(message, path=path, frame=frame, line=line_number(buf, at))
+
+    def next_line() -> tuple[bytes, int]:
+        nonlocal pos
+        if pos >= end:
+            raise _Truncated
+        at = pos
+        text, pos = _readline(buf, pos, end)
+        if pos >= end and not bytes(buf[pos - 1 : pos]) == b"\n":
+            raise _Truncated
+        return text.strip(), at
+
+    try:
+        text, at = next_line()
+        if text != ITEM_TIMESTEP:
+            raise fail(f"expected 'ITEM: TIMESTEP', found {text[:60]!r}", at)
+        text, at = next_line()
+        try:
+            timestep = int(text)
+        except ValueError:
+            raise fail(f"timestep is not an integer: {text[:60]!r}", at) from None
+        label = None
+        text, at = next_line()
+        # optional one-value blocks between TIMESTEP and NUMBER OF (LABEL, TIME, UNITS)
+        while text.startswith(b"ITEM:") and not text.startswith(b"ITEM: NUMBER OF"):
+            item = text[5:].strip()
+            if item not in (b"LABEL", b"TIME", b"UNITS"):
+                raise fail(f"unexpected {text[:60].decode(errors='replace')!r}", at)
+            value, _ = next_line()
+            if item == b"LABEL":
+                label = value.decode(errors="replace")
+            text, at = next_line()
+        if text == b"ITEM: NUMBER OF ATOMS":
+            kind = "ATOMS"
+        elif text == b"ITEM: NUMBER OF ENTRIES":
+            kind = "ENTRIES"
+        else:
+            raise fail(f"expected 'ITEM: NUMBER OF ATOMS', found {text[:60]!r}", at)
+        text, at = next_line()
+        try:
+            count = int(text)
+        except ValueError:
+            raise fail(f"number of {kind.lower()} is not an integer: {text[:60]!r}", at) from None
+        if count < 0:
+            raise fail(f"negative number of {kind.lower()}: {count}", at)
+        text, at = next_line()
+        if not text.startswith(b"ITEM: BOX BOUNDS"):
+            raise fail(f"expected 'ITEM: BOX BOUNDS', found {text[:60]!r}", at)
+        words = text[len(b"ITEM: BOX BOUNDS") :].split()
+        triclinic = words[:3] == [b"xy", b"xz", b"yz"]
+        letters = words[3:] if triclinic else words
+        letters = [w.decode(errors="replace") for w in letters]
+        if not letters:
+            letters = ["pp", "pp", "pp"]  # very old LAMMPS wrote no letters
+        if len(letters) != 3 or any(len(w) != 2 or set(w) - _BOUNDARY_LETTERS for w in letters):
+            raise fail(f"bad boundary letters in {text.decode(errors='replace')!r}", at)
+        bounds = np.empty((3, 3))
+        for d in range(3):
+            text, at = next_line()
+            parts = text.split()
+            want = 3 if triclinic else 2
+            if len(parts) != want:
+                raise fail(f"box line {d + 1} needs {want} numbers, found {len(parts)}", at)
+            try:
+                values = [float(p) for p in parts]
+            except ValueError:
+                raise fail(f"box line {d + 1} is not numeric: {text[:60]!r}", at) from None
+            if not all(math.isfinite(v) for v in values):
+                raise fail(f"box line {d + 1} has a non-finite value: {text[:60]!r}", at)
+            bounds[d, : len(values)] = values
+        tilt = None
+        box = bounds[:, :2].copy()
+        if triclinic:
+            xy, xz, yz = (float(bounds[0, 2]), float(bounds[1, 2]), float(bounds[2, 2]))
+            tilt = (xy, xz, yz)
+            # bounding box -> true box (LAMMPS read_dump convention)
+            box[0, 0] -= min(0.0, xy, xz, xy + xz)
+            box[0, 1] -= max(0.0, xy, xz, xy + xz)
+            box[1, 0] -= min(0.0, yz)
+            box[1, 1] -= max(0.0, yz)
+        text, at = next_line()
+        head = b"ITEM: " + kind.encode()
+        if not text.startswith(head):
+            raise fail(f"expected {head.decode()!r}, found {text[:60]!r}", at)
+        columns = tuple(w.decode(errors="replace") for w in text[len(head) :].split())
+        if not columns:
+            raise fail(f"'{head.decode()}' names no columns", at)
+    except _Truncated:
+        raise _Truncated(start) from None
+    return FrameHeader(
+        timestep=timestep,
+        count=count,
+        kind=kind,
+        box=box,
+        tilt=tilt,
+        boundary=" ".join(letters),
+        columns=columns,
+        label=label,
+        data_offset=pos,
+    )
+
+
+# ----------------------------------------------------------------------------
+# row parsing
+
+# status codes shared by the numba kernel and the reference parser
+OK, TOO_FEW_VALUES, TOO_MANY_VALUES, BAD_NUMBER, TOO_FEW_ROWS, TOO_MANY_ROWS = range(6)
+
+
+def _python_parse(buf: np.ndarray, nrows: int, colmap: np.ndarray, nout: int):
+    """Reference parser: plain Python/NumPy, exact (uses ``float()``).
+
+    Returns ``(status, row, col, found, out)`` like the numba kernel.
+    """
+    ncols = len(colmap)
+    out = np.empty((nrows, nout))
+    data = buf.tobytes()
+    row = 0
+    for raw in data.split(b"\n"):
+        tokens = raw.split()
+        if not tokens:
+            continue
+        if row >= nrows:
+            return TOO_MANY_ROWS, row, 0, 0, out
+        if len(tokens) < ncols:
+            return TOO_FEW_VALUES, row, len(tokens), len(tokens), out
+        if len(tokens) > ncols:
+            return TOO_MANY_VALUES, row, ncols, len(tokens), out
+        for col in range(ncols):
+            oc = colmap[col]
+            if oc < 0:
+                continue
+            value = _python_number(tokens[col])
+            if value is None:
+                return BAD_NUMBER, row, col, 0, out
+            out[row, oc] = value
+        row += 1
+    if row < nrows:
+        return TOO_FEW_ROWS, row, 0, 0, out
+    return OK, row, 0, 0, out
+
+
+def _python_number(token: bytes) -> float | None:
+    # the same grammar as the kernel: [+-]digits[.digits][(e|E)[+-]digits]; no nan/inf
+    text = token.decode("ascii", errors="replace")
+    body = text.lstrip("+-")
+    if not body or not (body[0].isdigit() or (body[0] == "." and body[1:2].isdigit())):
+        return None
+    if any(c not in "0123456789.eE+-" for c in body):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+_KERNEL = None
+
+
+def _kernel():
+    """The compiled numba row parser, or None when numba is not installed."""
+    global _KERNEL
+    if _KERNEL is None:
+        if os.environ.get("GRANXR_NO_NUMBA"):
+            _KERNEL = False
+        else:
+            try:
+                from granxr.io import _dump_numba
+            except ImportError:
+                _KERNEL = False
+            else:
+                _KERNEL = _dump_numba.parse_block
+    return _KERNEL or None
+
+
+def _describe(buf: np.ndarray, status: int, row: int, col: int, found: int, columns, nrows):
+    """Human message for a parser status, and the byte offset of the bad row."""
+    # locate the start of the row'th non-empty line
+    data = buf.tobytes()
+    offset, seen = 0, 0
+    for raw in data.split(b"\n"):
+        if raw.strip():
+            if seen == row:
+                break
+            seen += 1
+        offset += len(raw) + 1
+    line = data[offset : data.find(b"\n", offset) if data.find(b"\n", offset) >= 0 else None]
+    ncols = len(columns)
+    if status == TOO_FEW_VALUES:
+        msg = f"expected {ncols} values, found {len(line.split())}"
+    elif status == TOO_MANY_VALUES:
+        msg = f"expected {ncols} values, found {len(line.split())}"
+    elif status == BAD_NUMBER:
+        token = line.split()[col].decode(errors="replace") if col < len(line.split()) else "?"
+        lowered = token.lower().lstrip("+-")
+        if lowered.startswith(("nan", "inf")):
+            msg = f"non-finite value {token!r} in column {columns[col]!r}"
+        else:
+            msg = f"cannot read {token[:40]!r} as a number (column {columns[col]!r})"
+    elif status == TOO_FEW_ROWS:
+        msg = f"NUMBER OF ATOMS/ENTRIES is {nrows} but the frame has {row} rows"
+    else:
+        msg = f"NUMBER OF ATOMS/ENTRIES is {nrows} but the frame has more rows"
+    return msg, offset
+
+
+def parse_rows(
+    data,
+    nrows: int,
+    columns: Sequence[str],
+    wanted: Sequence[str],
+    *,
+    path: str = "<dump>",
+    frame: int | None = None,
+    line: int | None = None,
+    engine: str | None = None,
+) -> dict[str, np.ndarray]:
+    """Parse the rows of one frame, converting only the ``wanted`` columns.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The frame's rows (from the first row to the next ``ITEM: TIMESTEP``).
+    nrows : int
+        Rows announced by the header.
+    columns : sequence of str
+        All column names of the frame, in file order (duplicates allowed).
+    wanted : sequence of str
+        Names to convert; for duplicate names the first occurrence is used.
+    path, frame, line : optional
+        File name, frame number and line number of the first row, for errors.
+    engine : {"numba", "python"}, optional
+        Force a parser (default: numba when available).
+
+    Returns
+    -------
+    dict of str to ndarray
+        float64 arrays of length ``nrows`` (string columns: arrays of str).
+
+    Raises
+    ------
+    DumpFormatError
+        Wrong number of values in a row, a token that is not a finite number,
+        or a row count that disagrees with the header.
+
+    Examples
+    --------
+    >>> parse_rows(b"1 0.5 \\n2 0.25 \\n", 2, ["id", "x"], ["x"])["x"]
+    array([0.5 , 0.25])
+    >>> try:
+    ...     parse_rows(b"1 0.5\\n2\\n", 2, ["id", "x"], ["x"], path="t.dump", frame=0, line=10)
+    ... except DumpFormatError as err:
+    ...     print(err)
+    t.dump frame 0 (line 11): expected 2 values, found 1
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    columns = list(columns)
+    wanted = list(dict.fromkeys(wanted))
+    colmap = np.full(len(columns), -1, dtype=np.int64)
+    string_cols = []
+    for k, name in enumerate(wanted):
+        try:
+            j = columns.index(name)
+        except ValueError:
+            raise KeyError(f"column {name!r} is not in the dump ({' '.join(columns)})") from None
+        colmap[j] = k
+        if column_info(name).dtype == "str":
+            string_cols.append((k, j))
+    kernel_map = colmap.copy()
+    for _, j in string_cols:
+        kernel_map[j] = -1  # strings are validated as tokens, converted below
+    out = _run(buf, nrows, kernel_map, len(wanted), columns, path, frame, line, engine)
+    result = {name: np.ascontiguousarray(out[:, k]) for k, name in enumerate(wanted)}
+    if string_cols:
+        strings = _strings(buf, nrows, [j for _, j in string_cols])
+        for (k, _), values in zip(string_cols, strings, strict=True):
+            result[wanted[k]] = values
+    return result
+
+
+def _strings(buf: np.ndarray, nrows: int, cols: list[int]) -> list[np.ndarray]:
+    lines = [raw.split() for raw in buf.tobytes().split(b"\n") if raw.strip()]
+    return [np.array([ln[j].decode() for ln in lines[:nrows]], dtype=str) for j in cols]
+
+
+def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine):
+    kernel = None if engine == "python" else _kernel()
+    if engine == "numba" and kernel is None:
+        raise RuntimeError("numba is not installed")
+    if kernel is not None:
+        out = np.empty((nrows, nout))
+        status, row, col, found = kernel(buf, nrows, colmap, out)
+        if status == OK:
+            _fix_slow_tokens(buf, colmap, out)
+            return out
+    else:
+        status, row, col, found, out = _python_parse(buf, nrows, colmap, nout)
+        if status == OK:
+            return out
+    msg, offset = _describe(buf, status, row, col, found, columns, nrows)
+    where = None if line is None else line + line_number(buf, offset) - 1
+    raise DumpFormatError(msg, path=path, frame=frame, line=where)
+
+
+def _fix_slow_tokens(buf, colmap, out):
+    """Re-parse with ``float()`` the values the kernel flagged as not exactly representable.
+
+    The kernel's fast path is exact for up to 15 significant digits and
+    moderate exponents (LIGGGHTS writes 6); longer tokens (``%.17g``) are
+    marked with a NaN payload and parsed exactly here.
+    """
+    bad = np.isnan(out)
+    if not bad.any():
+        return
+    from granxr.io import _dump_numba
+
+    rows, outs = np.nonzero(bad)
+    inverse = np.full(out.shape[1], -1, dtype=np.int64)
+    for j, k in enumerate(colmap):
+        if k >= 0:
+            inverse[k] = j
+    starts, ends = _dump_numba.token_spans(
+        buf, rows.astype(np.int64), inverse[outs].astype(np.int64)
+    )
+    data = buf.tobytes()
+    out[rows, outs] = [
+        float(data[s:e]) for s, e in zip(starts.tolist(), ends.tolist(), strict=True)
+    ]
+
+
+# ----------------------------------------------------------------------------
+# high-level reading
+
+
+def read_frame(
+    path: str | os.PathLike, frame: int, *, columns: Sequence[str] | None = None
+) -> Frame:
+    """Read one frame of a text dump (``dump custom`` or ``dump local``).
+
+    Parameters
+    ----------
+    path : path-like
+        The dump file (plain, ``.gz`` or ``.bz2``).
+    frame : int
+        Zero-based frame number (negative counts from the end).
+    columns : sequence of str, optional
+        Columns to convert (default: all, duplicates read once).
+
+    Returns
+    -------
+    Frame
+
+    Examples
+    --------
+    >>> import granxr, tempfile, os
+    >>> ds = granxr.testing.make_trajectory(n_particles=5, n_frames=3, seed=0)
+    >>> path = granxr.testing.write_dump(ds, os.path.join(tempfile.mkdtemp(), "t.dump"))
+    >>> f = read_frame(path, 1, columns=["x"])
+    >>> f.timestep, f.count, sorted(f.values)
+    (1000, 5, ['x'])
+    """
+    from granxr.io.index import index_file, read_piece
+
+    index = index_file(path)
+    nframes = len(index.timesteps)
+    if not -nframes <= frame < nframes:
+        raise IndexError(f"frame {frame} out of range: {path} has {nframes} frames")
+    frame %= nframes
+    names = list(dict.fromkeys(index.columns)) if columns is None else list(columns)
+    values = read_piece(index, frame, names)
+    return Frame(
+        timestep=int(index.timesteps[frame]),
+        count=int(index.counts[frame]),
+        box_lo=index.box[frame, :, 0].copy(),
+        box_hi=index.box[frame, :, 1].copy(),
+        tilt=tuple(index.tilt[frame]) if index.triclinic else None,
+        boundary=index.boundary,
+        columns=index.columns,
+        values=values,
+    )
+
+
+def read_local(
+    path: str | os.PathLike,
+    *,
+    columns: Sequence[str] | None = None,
+    frames: Sequence[int] | None = None,
+) -> list[LocalFrame]:
+    """Read the frames of a ``dump local`` file (contacts, wall contacts, clump bodies).
+
+    Parameters
+    ----------
+    path : path-like
+        A ``dump local`` text file (``ITEM: NUMBER OF ENTRIES``).
+    columns : sequence of str, optional
+        Columns to convert, in the order wanted (default: all, as written).
+    frames : sequence of int, optional
+        Frame numbers to read (default: all).
+
+    Returns
+    -------
+    list of LocalFrame
+        ``values`` has shape ``(n_entries, len(columns))``; frames with no
+        entries give shape ``(0, len(columns))``.
+
+    Examples
+    --------
+    >>> import granxr, tempfile, os
+    >>> path = granxr.testing.write_local_dump(os.path.join(tempfile.mkdtemp(), "p.local"),
+    ...                                        n_frames=3, seed=1)
+    >>> [f.values.shape for f in read_local(path, columns=["c_pgl[13]", "c_pgl[14]"])]
+    [(0, 2), (5, 2), (10, 2)]
+    """
+    from granxr.io.index import index_file, read_piece
+
+    index = index_file(path)
+    names = list(dict.fromkeys(index.columns)) if columns is None else list(columns)
+    selected = range(len(index.timesteps)) if frames is None else frames
+    result = []
+    for k in selected:
+        values = read_piece(index, k, names)
+        table = np.empty((int(index.counts[k]), len(names)))
+        for j, name in enumerate(names):
+            table[:, j] = values[name]
+        result.append(
+            LocalFrame(
+                timestep=int(index.timesteps[k]),
+                box_lo=index.box[k, :, 0].copy(),
+                box_hi=index.box[k, :, 1].copy(),
+                columns=tuple(names),
+                values=table,
+            )
+        )
+    return result
