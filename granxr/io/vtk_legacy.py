@@ -426,7 +426,8 @@ def _block(arr: np.ndarray, binary: bool, per_line: int = 9) -> bytes:
         return flat.astype(flat.dtype.newbyteorder(">")).tobytes() + b"\n"
     if flat.size == 0:
         return b""
-    fmt = "%.9g" if flat.dtype.kind == "f" else "%d"
+    # shortest formats that round-trip exactly
+    fmt = ("%.9g" if flat.dtype.itemsize == 4 else "%.17g") if flat.dtype.kind == "f" else "%d"
     pad = (-flat.size) % per_line
     text = "\n".join(" ".join(fmt % v for v in row) for row in
                      np.array_split(flat, max(1, (flat.size + pad) // per_line)))
