@@ -332,7 +332,7 @@ def _execute(
     tail: collections.deque[str] = collections.deque(maxlen=_TAIL_LINES)
     errors: list[str] = []
     bar = tqdm(total=total or None, unit="step", desc=workdir.name,
-               disable=not progress_enabled(progress), leave=False)  # fmt: skip
+               disable=not progress_enabled(progress), mininterval=0.5)  # fmt: skip
     proc = subprocess.Popen(
         cmd,
         cwd=workdir,
@@ -379,9 +379,50 @@ def _execute(
     return returncode, "\n".join(tail), errors
 
 
+def _session_members(sid: int) -> list[int]:
+    """PIDs in session ``sid`` (Linux /proc): mpirun gives each rank its own process
+    group, so killing the group alone leaves the ranks running for a while."""
+    pids = []
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return pids
+    for entry in entries:
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", "rb") as f:
+                fields = f.read().rsplit(b")", 1)[1].split()
+        except OSError:
+            continue
+        if len(fields) > 3 and int(fields[3]) == sid:  # field 6 of stat: session id
+            pids.append(int(entry))
+    return pids
+
+
 def _kill(proc: subprocess.Popen) -> None:
+    """SIGKILL LIGGGHTS (it ignores SIGTERM): the process group and every session member."""
+    members = _session_members(proc.pid)
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+    for pid in members:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
     proc.wait()
+    # wait (briefly) until the ranks are really gone
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and any(_alive(p) for p in members if p != proc.pid):
+        time.sleep(0.02)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            state = f.read().rsplit(b")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != b"Z"
