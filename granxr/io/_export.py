@@ -127,7 +127,7 @@ def per_particle_vars(ds: xr.Dataset) -> list[str]:
     """Names of the numeric ``(frame, particle)`` variables, in Dataset order."""
     names = []
     for name, var in ds.data_vars.items():
-        if set(var.dims) == {"frame", "particle"} and var.dtype.kind in "fiub":
+        if set(var.dims) == {"frame", "particle"} and var.dtype.kind in "fiu":
             names.append(str(name))
     return names
 
@@ -273,6 +273,7 @@ _SYMBOLS: dict[str, tuple[float, tuple[int, int, int]]] = {
     "nN": (1e-9, (1, 1, -2)),
     "pN": (1e-12, (1, 1, -2)),
     "dyne": (1e-5, (1, 1, -2)),
+    "dyn": (1e-5, (1, 1, -2)),
     "J": (1.0, (2, 1, -2)),
     "erg": (1e-7, (2, 1, -2)),
     "kcal": (4184.0, (2, 1, -2)),
@@ -281,6 +282,11 @@ _SYMBOLS: dict[str, tuple[float, tuple[int, int, int]]] = {
     "Pa": (1.0, (-1, 1, -2)),
 }
 _TOKEN = re.compile(r"^(?P<sym>[^\d\-^]+)\^?(?P<exp>-?\d+)?$")
+
+
+def _clean(factor: float) -> float:
+    # drop binary noise (1e-9 / 1e-12 -> 1000.0000000000001) so round trips are exact
+    return float(f"{factor:.15g}")
 
 
 def parse_units(units: str) -> tuple[float, tuple[int, int, int]]:
@@ -314,16 +320,29 @@ def parse_units(units: str) -> tuple[float, tuple[int, int, int]]:
 def unit_factor(src: str, dst: str) -> float:
     """Multiplier that converts values in ``src`` units to ``dst`` units.
 
+    ``src`` is first brought to SI by :func:`granxr.units.conversion` (so every
+    spelling of the four unit systems works), then to ``dst`` with the small
+    table above, which also knows the units other tools want (Å, ps, kcal/mol).
+
     Examples
     --------
     >>> round(unit_factor("m s-1", "angstrom/picosecond"), 12)
     0.01
+    >>> unit_factor("um us-1", "m s-1")
+    1.0
     """
-    f_src, d_src = parse_units(src)
+    from granxr.units import conversion
+
+    try:
+        to_si, src_si = conversion(src, "si")
+    except ValueError:
+        to_si, src_si = 1.0, src
+    f_src, d_src = parse_units(src_si)
+    f_src *= to_si
     f_dst, d_dst = parse_units(dst)
     if d_src != d_dst:
         raise ValueError(f"cannot convert {src!r} to {dst!r}: different dimensions")
-    return f_src / f_dst
+    return _clean(f_src / f_dst)
 
 
 def length_time_units(units: str | None, length: str, time: str) -> str | None:
@@ -350,3 +369,38 @@ def length_time_units(units: str | None, length: str, time: str) -> str | None:
         if e:
             parts.append(sym if e == 1 else f"{sym}{e}")
     return " ".join(parts)
+
+
+_SI_NAMES = {(1, 1, -2): "N", (2, 1, -2): "J", (-1, 1, -2): "Pa"}
+
+
+def si_units(units: str, prefer: str | None = None) -> tuple[float, str]:
+    """``(factor, SI units string)`` of ``units``; ``prefer`` (e.g. the units a
+    variable had before an export) is used as the SI spelling when it matches.
+
+    Examples
+    --------
+    >>> si_units("nm ps-1")
+    (1000.0, 'm s-1')
+    >>> si_units("ps-1", prefer="rad s-1")
+    (1000000000000.0, 'rad s-1')
+    """
+    factor, dims = parse_units(units)
+    factor = _clean(factor)
+    if prefer is not None:
+        try:
+            f_p, d_p = parse_units(prefer)
+        except ValueError:
+            f_p, d_p = None, None
+        if d_p == dims and f_p == 1.0:
+            return factor, prefer
+    if factor == 1.0:
+        return 1.0, units
+    if dims in _SI_NAMES:
+        return factor, _SI_NAMES[dims]
+    parts = [
+        sym if e == 1 else f"{sym}{e}"
+        for sym, e in zip(("kg", "m", "s"), (dims[1], dims[0], dims[2]), strict=True)
+        if e
+    ]
+    return factor, " ".join(parts) or "1"
