@@ -1,0 +1,353 @@
+"""Structure analysis against known answers: lattices, ideal gases, exact cut-sphere volumes."""
+
+from __future__ import annotations
+
+import dask
+import numpy as np
+import pytest
+import xarray as xr
+
+from granxr import regions
+from granxr.analysis import structure
+from granxr.analysis.structure import (
+    angle_of_repose,
+    center_of_mass,
+    cubic_lattice,
+    density_profile,
+    packing_fraction,
+    radius_of_gyration,
+    rdf,
+)
+from granxr.testing import make_trajectory
+
+
+class _RaiseOnCompute:
+    """dask scheduler that fails the test if anything is computed."""
+
+    def __call__(self, dsk, keys, **kwargs):
+        raise AssertionError("dask computed something that should have stayed lazy")
+
+
+def raise_if_dask_computes():
+    return dask.config.set(scheduler=_RaiseOnCompute())
+
+
+def gas(n=1000, frames=3, boundary="pp pp pp", tilt=None, seed=1, box=(0, 1, 0, 1, 0, 1)):
+    """Uniform random points (an ideal gas) filling the (possibly triclinic) box."""
+    ds = make_trajectory(n_particles=n, n_frames=frames, seed=seed, box=box, boundary=boundary,
+                         tilt=tilt, columns=("x", "y", "z", "radius", "type"))
+    rng = np.random.default_rng(seed)
+    frac = rng.random((frames, n, 3))
+    lo = np.array(box[0::2])
+    h = np.diag(np.array(box[1::2]) - lo)
+    if tilt is not None:
+        h[1, 0], h[2, 0], h[2, 1] = tilt
+    pos = lo + frac @ h
+    for k, a in enumerate("xyz"):
+        ds[a] = (("frame", "particle"), pos[..., k], ds[a].attrs)
+    return ds
+
+
+# -- exact cut-sphere volumes ---------------------------------------------------------------
+
+SPHERE = 4.0 / 3.0 * np.pi
+
+
+@pytest.mark.parametrize(
+    ("lo", "hi", "fraction"),
+    [
+        ((0, -5, -5), (5, 5, 5), 1 / 2),  # half space through the centre
+        ((0, 0, -5), (5, 5, 5), 1 / 4),  # quarter
+        ((0, 0, 0), (5, 5, 5), 1 / 8),  # octant
+        ((-5, -5, -5), (5, 5, 5), 1.0),
+        ((2, 2, 2), (5, 5, 5), 0.0),
+    ],
+)
+def test_sphere_box_volume_symmetric_parts(lo, hi, fraction):
+    v = structure._sphere_box_volume(np.zeros((1, 3)), np.ones(1), np.array(lo, float),
+                                     np.array(hi, float))
+    assert v[0] == pytest.approx(fraction * SPHERE, rel=1e-13, abs=1e-15)
+
+
+@pytest.mark.parametrize("d", [0.0, 0.05, 0.3, 0.9, 0.99])
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_sphere_box_volume_caps(d, axis):
+    lo = np.full(3, -5.0)
+    lo[axis] = d
+    cap = np.pi * (1 - d) ** 2 * (3 - (1 - d)) / 3
+    v = structure._sphere_box_volume(np.zeros((1, 3)), np.ones(1), lo, np.full(3, 5.0))
+    assert v[0] == pytest.approx(cap, rel=1e-12)
+
+
+def test_sphere_box_volume_is_additive_over_sub_boxes():
+    """Exactness: the 8 sub-boxes of a box share every sphere's volume without loss."""
+    rng = np.random.default_rng(3)
+    centers = rng.uniform(-0.5, 1.5, (300, 3))
+    radius = rng.uniform(0.05, 0.6, 300)
+    lo, hi = np.zeros(3), np.ones(3)
+    cut = rng.uniform(0.2, 0.8, 3)
+    whole = structure._sphere_box_volume(centers, radius, lo, hi)
+    parts = np.zeros_like(whole)
+    for corner in np.ndindex(2, 2, 2):
+        sub_lo = np.where(corner, cut, lo)
+        sub_hi = np.where(corner, hi, cut)
+        parts += structure._sphere_box_volume(centers, radius, sub_lo, sub_hi)
+    np.testing.assert_allclose(parts, whole, rtol=1e-11, atol=1e-15)
+
+
+def test_sphere_box_volume_matches_monte_carlo():
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-1, 1, (1_000_000, 3))
+    pts = pts[np.einsum("ij,ij->i", pts, pts) < 1]
+    lo, hi = np.array([-0.3, -0.5, 0.2]), np.array([0.6, 0.45, 2.0])
+    inside = np.all((pts > lo) & (pts < hi), axis=1)
+    p = inside.mean()
+    exact = structure._sphere_box_volume(np.zeros((1, 3)), np.ones(1), lo, hi)[0]
+    assert exact / SPHERE == pytest.approx(p, abs=4 * np.sqrt(p * (1 - p) / len(pts)))
+
+
+def test_sphere_cylinder_and_sphere_sphere_closed_forms():
+    rc = 0.5  # cylinder through the centre of a unit sphere: sphere minus the two caps beyond
+    v = structure._sphere_cylinder_volume([0.0], [0.0], [1.0], rc, -5, 5)[0]
+    assert v == pytest.approx(SPHERE * (1 - (1 - rc**2) ** 1.5), rel=1e-13)
+    half = structure._sphere_cylinder_volume([0.0], [0.0], [1.0], 5.0, 0.0, 5.0)[0]
+    assert half == pytest.approx(SPHERE / 2, rel=1e-13)
+    # off-axis cylinder: split it in two by a plane and check additivity
+    a = structure._sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, -5, 0.0)[0]
+    b = structure._sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, 0.0, 5.0)[0]
+    c = structure._sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, -5, 5.0)[0]
+    assert a + b == pytest.approx(c, rel=1e-12)
+    lens = structure._sphere_sphere_volume(np.zeros((1, 3)), [1.0], [1.0, 0, 0], 1.0)[0]
+    assert lens == pytest.approx(5 * np.pi / 12, rel=1e-13)
+
+
+# -- packing fraction ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kind", "expected"),
+    [("sc", np.pi / 6), ("bcc", np.pi * np.sqrt(3) / 8), ("fcc", np.pi / (3 * np.sqrt(2)))],
+)
+def test_packing_fraction_of_lattices(kind, expected):
+    ds = cubic_lattice(kind, cells=3, spacing=1.0, n_frames=2)
+    np.testing.assert_allclose(packing_fraction(ds).values, expected, rtol=1e-12)
+
+
+def test_packing_fraction_regions_cut_spheres_exactly():
+    ds = cubic_lattice("fcc", cells=4, spacing=1.0)
+    target = np.pi / (3 * np.sqrt(2))
+    # a box of whole unit cells anywhere in a periodic lattice holds exactly the lattice fraction
+    box = regions.Box(lo=(0.3, 0.7, 0.1), hi=(2.3, 2.7, 3.1))
+    assert float(packing_fraction(ds, box)[0]) == pytest.approx(target, rel=1e-12)
+    # across the periodic face: images of spheres must be counted
+    box = regions.Box(lo=(-0.6, 0.0, 0.0), hi=(1.4, 2.0, 1.0))
+    assert float(packing_fraction(ds, box)[0]) == pytest.approx(target, rel=1e-12)
+    slab = regions.Slab("z", 1.37, 2.37)
+    assert float(packing_fraction(ds, slab)[0]) == pytest.approx(target, rel=1e-12)
+    slab = regions.Slab([0, -1, 0], -2.37, -1.37)  # same slab, normal pointing down
+    assert float(packing_fraction(ds, slab)[0]) == pytest.approx(target, rel=1e-12)
+
+
+def test_packing_fraction_cylinder_and_sphere_regions():
+    # one unit sphere: exact inside volumes over known region volumes
+    ds = cubic_lattice("sc", cells=1, spacing=10.0, radius=1.0, boundary="ff ff ff")
+    c = ds.x.values[0, 0], ds.y.values[0, 0], ds.z.values[0, 0]
+    cyl = regions.Cylinder.from_bounds("z", (c[0], c[1]), 0.5, c[2], c[2] + 3)
+    got = float(packing_fraction(ds, cyl)[0])
+    expected = SPHERE * (1 - 0.75**1.5) / 2 / (np.pi * 0.25 * 3)
+    assert got == pytest.approx(expected, rel=1e-12)
+    sph = regions.Sphere((c[0] + 1, c[1], c[2]), 1.0)
+    assert float(packing_fraction(ds, sph)[0]) == pytest.approx((5 / 12 * np.pi) / SPHERE,
+                                                                rel=1e-12)
+    with pytest.raises(TypeError, match="supports"):
+        packing_fraction(ds, regions.Plane((0, 0, 0), "z"))
+    with pytest.raises(ValueError, match="aligned"):
+        packing_fraction(ds, regions.Slab([1, 1, 0], 0, 1))
+    # an infinite cylinder through the whole (non-periodic) box holds the whole sphere's core
+    infinite = regions.Cylinder((c[0], 0.0, c[2]), 0.5, axis="y")
+    expected = SPHERE * (1 - 0.75**1.5) / (np.pi * 0.25 * 10.0)
+    assert float(packing_fraction(ds, infinite)[0]) == pytest.approx(expected, rel=1e-12)
+
+
+def test_packing_fraction_skips_absent_particles_and_is_lazy():
+    ds = make_trajectory(n_particles=60, n_frames=4, seed=2, insert_over_time=True)
+    eager = packing_fraction(ds)
+    for k in range(4):
+        f = ds.isel(frame=k)
+        ok = f.x.notnull().values
+        pos = np.stack([f.x.values[ok], f.y.values[ok], f.z.values[ok]], axis=1)
+        inside = structure._sphere_box_volume(pos, f.radius.values[ok], np.zeros(3),
+                                              np.full(3, 0.01)).sum()
+        assert float(eager[k]) == pytest.approx(inside / 1e-6, rel=1e-12)
+    assert np.all(eager.values[1:] > eager.values[0])
+    lazy_ds = ds.chunk({"frame": 2})
+    with raise_if_dask_computes():
+        lazy = packing_fraction(lazy_ds)
+    assert lazy.chunks is not None
+    np.testing.assert_allclose(lazy.compute().values, eager.values)
+
+
+# -- RDF ------------------------------------------------------------------------------------
+
+
+def _check_ideal(g, low_bin=4, tol=0.06):
+    mean = g.mean("frame").values[low_bin:]
+    assert np.all(np.abs(mean - 1) < tol), mean
+    assert abs(mean.mean() - 1) < 0.01
+
+
+@pytest.mark.parametrize("boundary", ["pp pp pp", "ff ff ff", "pp ff pp", "pp pp fm"])
+def test_rdf_of_ideal_gas_is_one(boundary):
+    ds = gas(boundary=boundary, box=(0, 1, 0, 2, -1, 0))
+    _check_ideal(rdf(ds, r_max=0.45, bins=9), low_bin=2)
+
+
+def test_rdf_of_ideal_gas_in_triclinic_box():
+    ds = gas(tilt=(0.3, 0.2, -0.25))
+    _check_ideal(rdf(ds, r_max=0.3, bins=6), low_bin=1)
+
+
+def test_rdf_without_edge_correction_would_be_low():
+    """The wall correction matters: the plain shell normalisation drops at large r."""
+    ds = gas(boundary="ff ff ff")
+    g = rdf(ds, r_max=0.45, bins=9).mean("frame")
+    edges = g.attrs["r_edges"]
+    n = ds.sizes["particle"]
+    plain = n * (n - 1) / 2 * 4 / 3 * np.pi * np.diff(edges**3)
+    corrected = n * (n - 1) / 2 * np.diff(structure._shell_integral(edges, [1.0, 1.0, 1.0]))
+    naive = g.values * corrected / plain
+    assert naive[-1] < 0.6 and abs(g.values[-1] - 1) < 0.05
+
+
+@pytest.mark.parametrize(
+    ("kind", "shells"),
+    [
+        ("sc", [(1.0, 6), (np.sqrt(2), 12), (np.sqrt(3), 8), (2.0, 6)]),
+        ("fcc", [(1 / np.sqrt(2), 12), (1.0, 6), (np.sqrt(1.5), 24), (np.sqrt(2), 12)]),
+        ("bcc", [(np.sqrt(3) / 2, 8), (1.0, 6), (np.sqrt(2), 12)]),
+    ],
+)
+def test_rdf_of_lattices_peaks_and_coordination(kind, shells):
+    ds = cubic_lattice(kind, cells=5, spacing=1.0)
+    r_max, bins = 2.205, 147  # bin width 0.015: no shell distance falls on a bin edge
+    g = rdf(ds, r_max=r_max, bins=bins).isel(frame=0)
+    edges = g.attrs["r_edges"]
+    n = ds.sizes["particle"]
+    per_particle = g.values * (n - 1) / 125.0 * np.diff(4 / 3 * np.pi * edges**3)
+    found = {}
+    for k in np.flatnonzero(per_particle > 1e-9):
+        found[round(float(g.r[k]), 1)] = found.get(round(float(g.r[k]), 1), 0) + per_particle[k]
+    for distance, count in shells:
+        k = int(distance / 0.015)
+        assert per_particle[k] == pytest.approx(count, rel=1e-9), (distance, found)
+    assert sum(per_particle[edges[:-1] <= shells[-1][0]]) == pytest.approx(
+        sum(c for _, c in shells), rel=1e-9)
+
+
+def test_partial_rdf_between_types():
+    ds = gas(n=1200, frames=3)
+    types = np.where(np.arange(1200) % 3 == 0, 1, 2)[None].repeat(3, 0)
+    ds["type"] = (("frame", "particle"), types)
+    _check_ideal(rdf(ds, r_max=0.3, bins=6, types=(1, 2)), low_bin=1, tol=0.08)
+    _check_ideal(rdf(ds, r_max=0.3, bins=6, types=(2, 2)), low_bin=1, tol=0.08)
+
+
+def test_rdf_lazy_and_with_absent_particles():
+    ds = make_trajectory(n_particles=300, n_frames=4, seed=4, boundary="pp pp pp",
+                         insert_over_time=True)
+    eager = rdf(ds, r_max=0.002, bins=8)
+    with raise_if_dask_computes():
+        lazy = rdf(ds.chunk({"frame": 1}), r_max=0.002, bins=8)
+    assert lazy.chunks is not None
+    np.testing.assert_allclose(lazy.compute().values, eager.values)
+    assert eager.dims == ("frame", "r") and "time" in eager.coords
+
+
+def test_rdf_rejects_bad_arguments():
+    ds = gas(n=50, frames=1)
+    with pytest.raises(ValueError, match="r_max"):
+        rdf(ds, r_max=-1)
+    with pytest.raises(ValueError, match="half the periodic"):
+        rdf(ds, r_max=0.9)
+
+
+# -- centre of mass, radius of gyration -------------------------------------------------------
+
+
+def test_center_of_mass_and_gyration_of_a_cube():
+    ds = cubic_lattice("sc", cells=2, spacing=2.0, boundary="ff ff ff")
+    np.testing.assert_allclose(center_of_mass(ds, weights=None).values[0], [1.5, 1.5, 1.5])
+    assert float(radius_of_gyration(ds, weights="volume")[0]) == pytest.approx(np.sqrt(3))
+    ds["mass"] = xr.ones_like(ds.x) * np.array([3.0, 1, 1, 1, 1, 1, 1, 1])
+    com = center_of_mass(ds).values[0]
+    # the heavy corner (first site, at 0.5) pulls the centre towards it
+    np.testing.assert_allclose(com, (6 * 0.5 + 4 * 2.5) / 10)
+
+
+def test_center_of_mass_unwraps_image_flags():
+    ds = cubic_lattice("sc", cells=1, spacing=1.0, boundary="pp pp pp").isel(
+        particle=[0, 0]).assign_coords(particle=[1, 2])
+    ds["x"] = (("frame", "particle"), [[0.95, 0.05]])
+    for a, img in (("ix", [0, 1]), ("iy", [0, 0]), ("iz", [0, 0])):
+        ds[a] = (("frame", "particle"), np.array([img], dtype=np.int32))
+    assert float(center_of_mass(ds, weights=None).sel(spatial="x")[0]) == pytest.approx(1.0)
+    assert float(center_of_mass(ds, weights=None, unwrap=False).sel(spatial="x")[0]) == (
+        pytest.approx(0.5))
+
+
+def test_center_of_mass_needs_mass_for_mass_weights():
+    ds = cubic_lattice("sc", cells=1)
+    with pytest.raises(KeyError, match="mass"):
+        center_of_mass(ds)
+
+
+# -- density profile --------------------------------------------------------------------------
+
+
+def test_density_profiles_of_a_lattice():
+    ds = cubic_lattice("sc", cells=4, spacing=0.5)
+    ds["mass"] = xr.full_like(ds.x, 2.0)
+    number = density_profile(ds, "x", bins=4)
+    np.testing.assert_allclose(number.values, 1 / 0.125)
+    mass = density_profile(ds, "x", bins=4, quantity="mass")
+    np.testing.assert_allclose(mass.values, 2 / 0.125)
+    vf = density_profile(ds, "y", bins=7, quantity="volume_fraction")
+    # exact slab split: the profile integrates to the packing fraction of the box
+    assert float((vf * np.diff(vf.attrs["bin_edges"])).sum() / 2.0) == pytest.approx(
+        np.pi / 6, rel=1e-12)
+    assert vf.dims == ("frame", "y_bin")
+
+
+def test_density_profile_lazy():
+    ds = make_trajectory(n_particles=100, n_frames=4, seed=0, insert_over_time=True)
+    eager = density_profile(ds, "z", bins=5, quantity="volume_fraction")
+    with raise_if_dask_computes():
+        lazy = density_profile(ds.chunk({"frame": 2}), "z", bins=5, range=(0, 0.01),
+                               quantity="volume_fraction")
+    np.testing.assert_allclose(lazy.compute().values, eager.values)
+
+
+# -- angle of repose --------------------------------------------------------------------------
+
+
+def _cone(angle, n=40000, seed=0, planar=False):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-1, 1, (n, 3)) * [1, 1, np.tan(np.radians(angle))]
+    dist = np.abs(p[:, 0]) if planar else np.hypot(p[:, 0], p[:, 1])
+    p = p[(p[:, 2] >= 0) & (p[:, 2] <= (1 - dist) * np.tan(np.radians(angle)))]
+    p = p + [0.3, -0.2, 0.0]
+    ds = xr.Dataset({a: (("frame", "particle"), p[None, :, k]) for k, a in enumerate("xyz")})
+    ds["radius"] = xr.full_like(ds.x, 0.002)
+    return ds
+
+
+@pytest.mark.parametrize("angle", [20.0, 32.0, 40.0])
+def test_angle_of_repose_of_cones(angle):
+    assert float(angle_of_repose(_cone(angle))[0]) == pytest.approx(angle, abs=1.0)
+
+
+def test_angle_of_repose_of_a_planar_heap():
+    got = float(angle_of_repose(_cone(28.0, planar=True), kind="planar", along="x")[0])
+    assert got == pytest.approx(28.0, abs=1.0)
+    with pytest.raises(ValueError, match="kind"):
+        angle_of_repose(_cone(28.0), kind="round")
