@@ -1,0 +1,120 @@
+"""``granxr info`` and ``granxr convert``: look at dumps and turn them into NetCDF.
+
+Examples
+--------
+>>> import argparse
+>>> parser = argparse.ArgumentParser(prog="granxr")
+>>> register(parser.add_subparsers(dest="command"))
+>>> parser.parse_args(["convert", "a.dump", "b.dump", "out.nc"]).files
+['a.dump', 'b.dump']
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+__all__ = ["register", "info_text"]
+
+
+def info_text(path) -> str:
+    """A short description of a dump (or dump series): frames, atoms, columns, box, timesteps.
+
+    Examples
+    --------
+    >>> import granxr, tempfile, os
+    >>> ds = granxr.testing.make_trajectory(n_particles=4, n_frames=2, seed=0, columns=["x"])
+    >>> p = granxr.testing.write_dump(ds, os.path.join(tempfile.mkdtemp(), "a.dump"))
+    >>> print(info_text(p).splitlines()[1])
+      frames: 2 (timesteps 0 .. 1000)
+    """
+    from granxr.io.index import index_series
+
+    series = index_series(path)
+    counts = series.counts
+    what = "entries" if series.kind == "ENTRIES" else "atoms"
+    lo = series.box[:, :, 0].min(axis=0)
+    hi = series.box[:, :, 1].max(axis=0)
+    changing = bool(np.ptp(series.box, axis=0).max() > 0) if series.n_frames else False
+    lines = [
+        f"{os.fspath(path)}" + (f" ({len(series.files)} files)" if len(series.files) > 1 else ""),
+        f"  frames: {series.n_frames} (timesteps {int(series.timesteps.min())} .. "
+        f"{int(series.timesteps.max())})",
+        f"  {what} per frame: min {int(counts.min())}, max {int(counts.max())}",
+    ]
+    if series.kind == "ATOMS" and len(series.ids):
+        lines.append(f"  particles (distinct ids): {len(series.ids)}")
+    lines += [
+        f"  columns ({len(series.columns)}): {' '.join(series.columns)}",
+        f"  box ({series.boundary}{', triclinic' if series.tilt is not None else ''}"
+        f"{', changes per frame' if changing else ''}): "
+        + "  ".join(f"{a:g} {b:g}" for a, b in zip(lo, hi, strict=True)),
+    ]
+    return "\n".join(lines)
+
+
+def _info(args: argparse.Namespace) -> int:
+    for path in args.files:
+        print(info_text(path))
+    return 0
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from granxr.io.netcdf import convert
+
+    out = args.out
+    files = args.files[0] if len(args.files) == 1 else args.files
+    progress = False if args.quiet else None
+    if args.vtk or out.endswith(".h5md") or args.convention == "amber":
+        import granxr
+
+        ds = granxr.open_trajectory(files, units=args.units, dt=args.dt)
+        if args.vtk:
+            from granxr.io.vtk_write import to_vtk
+
+            to_vtk(ds, args.vtk)
+        if out.endswith(".h5md"):
+            from granxr.io.h5md import to_h5md
+
+            to_h5md(ds, out)
+        elif args.convention == "amber":
+            from granxr.io.netcdf import to_netcdf
+
+            to_netcdf(ds, out, convention="amber")
+        else:
+            convert(files, out, units=args.units, dt=args.dt, progress=progress)
+    else:
+        convert(
+            files,
+            out,
+            units=args.units,
+            dt=args.dt,
+            progress=progress,
+            compression="zlib" if args.compress else None,
+        )
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``info`` and ``convert`` subcommands to the ``granxr`` parser."""
+    info = subparsers.add_parser("info", help="frames, atoms per frame, columns and box of dumps")
+    info.add_argument("files", nargs="+", metavar="FILE", help="dump file, glob or %%-pattern")
+    info.set_defaults(func=_info)
+
+    conv = subparsers.add_parser(
+        "convert",
+        help="convert dumps to NetCDF (CF or AMBER), H5MD (.h5md) and/or VTK",
+        description="Convert LIGGGHTS dumps frame by frame (CF NetCDF streams with constant "
+        "memory). The output suffix .h5md writes H5MD.",
+    )
+    conv.add_argument("files", nargs="+", metavar="FILE", help="dump files (one run)")
+    conv.add_argument("out", metavar="OUT", help="output file (.nc, or .h5md)")
+    conv.add_argument("--convention", choices=("cf", "amber"), default="cf")
+    conv.add_argument("--vtk", metavar="FOLDER", help="also write a .vtu per frame and a .pvd")
+    conv.add_argument("--units", choices=("si", "micro", "cgs", "nano"), default="si")
+    conv.add_argument("--dt", type=float, default=None, help="timestep size in seconds")
+    conv.add_argument("--compress", action="store_true", help="zlib-compress the NetCDF")
+    conv.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    conv.set_defaults(func=_convert)
