@@ -141,6 +141,10 @@ class RunResult:
         import granxr
 
         kwargs = system_inputs(self.outputs)
+        if self.log_path.exists():
+            kwargs["log"] = str(self.log_path)
+        if self.deck.exists():
+            kwargs["deck"] = str(self.deck)
         return granxr.open_system(**kwargs)
 
 
@@ -184,7 +188,9 @@ def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
         for p in sorted((workdir / "post").glob("*")):
             kind = "contacts" if p.suffix == ".local" else "particles"
             patterns[kind].append(str(p.relative_to(workdir)))
-    return {kind: [f for pat in pats for f in _expand(workdir, pat)] for kind, pats in patterns.items()}
+    return {
+        kind: [f for pat in pats for f in _expand(workdir, pat)] for kind, pats in patterns.items()
+    }
 
 
 def _deck_text(scene_or_deck: Scene | str | os.PathLike) -> tuple[str, Scene | None]:

@@ -1,0 +1,188 @@
+"""sweep(): parallel runs, failures that do not stop the others, resume, dask, -partition."""
+
+import os
+import shutil
+import signal
+import threading
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granxr.errors import SimulationError, SweepError
+from granxr.simulation.run import MARKER
+from granxr.simulation.scene import Mesh, example_scene
+from granxr.simulation.sweep import expand_parameters, merge_decks, run_name, safe_run_dir, sweep
+
+DATA = Path(__file__).parent / "data" / "sim"
+RESTITUTION = "species[0].material.restitution"
+
+
+def test_expand_grid_and_zip():
+    scene = example_scene()
+    grid = expand_parameters(scene, {RESTITUTION: [0.5, 0.9], "seed": [1, 2, 3]})
+    assert len(grid) == 6 and grid[0] == {RESTITUTION: 0.5, "seed": 1}
+    zipped = expand_parameters(scene, {RESTITUTION: [0.5, 0.9], "seed": [1, 2]}, mode="zip")
+    assert zipped == [{RESTITUTION: 0.5, "seed": 1}, {RESTITUTION: 0.9, "seed": 2}]
+    with pytest.raises(SweepError, match="equal length"):
+        expand_parameters(scene, {RESTITUTION: [0.5], "seed": [1, 2]}, mode="zip")
+    with pytest.raises(Exception, match="no field"):
+        expand_parameters(scene, {"species[0].material.colour": [1]})
+
+
+def test_run_names_cannot_escape_the_root(tmp_path):
+    root = tmp_path / "runs"
+    for bad in ("..", ".", "../x", "/etc", "a/b", ".hidden", "", "a\\b"):
+        with pytest.raises(SweepError):
+            safe_run_dir(root, bad)
+    # parameter values are sanitised into one plain component
+    name = run_name({"name": "../../etc/passwd"})
+    assert "/" not in name and safe_run_dir(root, name).parent == root.resolve()
+    assert run_name({"x": "/abs"}) == "x=_abs"
+    # a symbolic link planted where a run directory would go is refused
+    (tmp_path / "elsewhere").mkdir()
+    os.symlink(tmp_path / "elsewhere", root / "restitution=0.5")
+    with pytest.raises(SweepError, match="symbolic link"):
+        safe_run_dir(root, "restitution=0.5")
+    with pytest.raises(SweepError, match="symbolic link"):
+        sweep(example_scene(), {RESTITUTION: [0.5]}, root=root, progress=False)
+
+
+def test_merge_decks_for_partitions():
+    merged = merge_decks(["a 1 x\nrun 5\n", "a 2 x\nrun 5\n"])
+    assert merged.splitlines()[:2] == ["variable gx_0 world 1 2", "a ${gx_0} x"]
+    with pytest.raises(SweepError, match="structure"):
+        merge_decks(["a 1\n", "a 1\nb 2\n"])
+
+
+@pytest.mark.liggghts
+def test_sweep_four_restitutions_on_two_workers(tmp_path):
+    values = [0.3, 0.5, 0.7, 0.9]
+    start = time.monotonic()
+    tree = sweep(example_scene(), {RESTITUTION: values}, workers=2, root=tmp_path, progress=False)
+    ds = tree.ds
+    assert list(ds.status.values) == ["ok"] * 4
+    assert list(ds.restitution.values) == values
+    assert ds.sel(restitution=0.7).name.item() == "restitution=0.7"
+    final = tree["final"].ds
+    assert list(final.Atoms.values) == [50.0] * 4
+    ke = final.KinEng.values
+    assert len(set(np.round(ke, 12))) == 4  # restitution changed the dynamics
+    for v in values:
+        log = (tmp_path / f"restitution={v}" / "log.liggghts").read_text()
+        assert f"coefficientRestitution peratomtypepair 1 {v}" in log
+    first = time.monotonic() - start
+    # resume: nothing is rerun
+    again = sweep(example_scene(), {RESTITUTION: values}, root=tmp_path, progress=False)
+    assert list(again.ds.status.values) == ["cached"] * 4
+    assert np.array_equal(again["final"].ds.KinEng.values, ke)
+    assert first > 0
+
+
+def _kill_when_running(root: Path, run: str, after: float, done: threading.Event):
+    """SIGKILL the LIGGGHTS process of one run once it has run for ``after`` seconds."""
+    target = str(root / run)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not done.is_set():
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                if os.readlink(f"/proc/{entry}/cwd") != target:
+                    continue
+                if b"liggghts" not in Path(f"/proc/{entry}/cmdline").read_bytes():
+                    continue
+            except OSError:
+                continue
+            time.sleep(after)
+            try:
+                os.kill(int(entry), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            return
+        time.sleep(0.05)
+
+
+@pytest.mark.liggghts
+def test_failed_and_killed_runs_are_reported_and_resumed(tmp_path):
+    good = tmp_path / "good.stl"
+    bad = tmp_path / "bad.stl"
+    shutil.copy(DATA / "face.stl", good)
+    bad.write_text("solid broken\n  facet normal 0 0 1\n    outer loop\n      vertex 0 0\n")
+    # a small disc (the insertion face scaled to r = 4.5 mm at z = 22.5 mm) as a wall
+    scene = example_scene(meshes=(Mesh("disc", str(good), scale=0.3),))
+    params = {"meshes[0].path": [str(good), str(bad), str(good), str(good)],
+              "stages[0].steps": [3000, 3000, 4000, 2_000_000]}  # fmt: skip
+    root = tmp_path / "runs"
+    names = [run_name(c) for c in expand_parameters(scene, params, "zip")]
+    done = threading.Event()
+    killer = threading.Thread(target=_kill_when_running, args=(root, names[3], 1.0, done))
+    killer.start()
+    try:
+        with pytest.raises(ExceptionGroup) as info:
+            sweep(scene, params, mode="zip", workers=2, root=root, errors="raise", progress=False)
+    finally:
+        done.set()
+        killer.join()
+    group = info.value
+    assert len(group.exceptions) == 2
+    assert all(isinstance(e, SimulationError) for e in group.exceptions)
+    ds = group.result.ds
+    assert list(ds.status.values) == ["ok", "failed", "ok", "failed"]
+    assert "ERROR" in ds.error.values[1]
+    assert ds.returncode.values[3] == -signal.SIGKILL
+    by_dir = {e.workdir: e for e in group.exceptions}
+    assert "ERROR" in by_dir[str(root / names[1])].log_tail
+    for i in (1, 3):  # the failed runs keep their logs
+        assert (root / names[i] / "log.liggghts").exists()
+        assert not (root / names[i] / MARKER).exists()
+    stamps = {n: (root / n / MARKER).stat().st_mtime_ns for n in (names[0], names[2])}
+    # fix the broken mesh, resume: only the two failed runs run again (the long one
+    # is stopped by the timeout, which proves it was rerun)
+    shutil.copy(DATA / "face.stl", bad)
+    tree = sweep(scene, params, mode="zip", workers=2, root=root, timeout=3, progress=False)
+    assert list(tree.ds.status.values) == ["cached", "ok", "cached", "timeout"]
+    assert {n: (root / n / MARKER).stat().st_mtime_ns for n in stamps} == stamps
+
+
+@pytest.mark.liggghts
+def test_sweep_on_a_dask_local_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # cluster start-up chatter is not ours
+        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                           dashboard_address=None)  # fmt: skip
+        client = distributed.Client(cluster)
+    try:
+        tree = sweep(example_scene(), {RESTITUTION: [0.4, 0.8]}, client=client, root=tmp_path,
+                     progress=False)  # fmt: skip
+    finally:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            client.close()
+            cluster.close()
+    assert list(tree.ds.status.values) == ["ok", "ok"]
+    assert (tmp_path / "restitution=0.4" / MARKER).exists()
+    ke = tree["final"].ds.KinEng.values
+    assert ke[0] != ke[1]
+
+
+@pytest.mark.liggghts
+def test_sweep_as_one_partitioned_liggghts_job(tmp_path):
+    values = [0.3, 0.9]
+    tree = sweep(example_scene(), {RESTITUTION: values}, partition=True, root=tmp_path,
+                 progress=False)  # fmt: skip
+    assert list(tree.ds.status.values) == ["ok", "ok"]
+    assert (tmp_path / "in.granxr-partition").read_text().startswith("variable gx_0 world")
+    for v in values:
+        d = tmp_path / f"restitution={v}"
+        assert f"coefficientRestitution peratomtypepair 1 {v}\n" in (d / "log.liggghts").read_text()
+        assert (d / "post" / "particles_fill.dump").read_text().count("ITEM: TIMESTEP") == 7
+    # the partitioned runs equal serial runs of the same decks
+    serial = sweep(example_scene(), {RESTITUTION: values}, root=tmp_path / "serial", progress=False)
+    assert np.allclose(tree["final"].ds.KinEng.values, serial["final"].ds.KinEng.values, rtol=1e-6)
+    again = sweep(example_scene(), {RESTITUTION: values}, partition=True, root=tmp_path,
+                  progress=False)  # fmt: skip
+    assert list(again.ds.status.values) == ["cached", "cached"]
