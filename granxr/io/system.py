@@ -1,0 +1,324 @@
+"""A whole simulation as one ``xarray.DataTree`` (``granxr.open_system``).
+
+A LIGGGHTS run leaves particles, wall meshes, contacts and a log in separate
+files, written at different intervals. :func:`open_system` puts them in one
+tree::
+
+    /                 attrs only (so nothing is inherited by the parts)
+    /particles        the particles Dataset (granxr.open_trajectory)
+    /meshes/<name>    one mesh Dataset per wall (granxr.open_mesh)
+    /contacts         the contacts Dataset (granxr.open_contacts), or
+    /contacts/<name>  several (pair and wall contacts)
+    /log              the thermo Dataset (granxr.read_log)
+    /alignment        the union of the parts' timesteps and which part has each
+
+The parts keep their own frames: a frame that exists in one part only is kept,
+and marked. ``/alignment`` has ``present(timestep, part)`` and
+``complete(timestep)`` (every frame-bearing part has this step); every part gets
+a ``complete`` coordinate on its frame dimension (``frame`` for particles and
+meshes, ``step`` for contacts). The log, sampled every ``thermo`` steps, is not
+part of the alignment.
+
+:func:`to_netcdf` writes the tree as NetCDF-4 groups, atomically;
+``xr.open_datatree(path)`` reads it back identical.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["open_system", "to_netcdf", "at_timestep"]
+
+_Source = Any  # path, glob, list of paths, or an already opened xr.Dataset
+
+
+def _frame_dim(ds: xr.Dataset) -> str | None:
+    """The dimension of a part's frames, whose coordinate ``timestep`` gives the step."""
+    if "frame" in ds.dims and "timestep" in ds.coords and ds.timestep.dims == ("frame",):
+        return "frame"
+    if "step" in ds.dims and "contact" in ds.dims:  # contacts Dataset
+        return "step"
+    return None
+
+
+def _steps(ds: xr.Dataset) -> np.ndarray | None:
+    dim = _frame_dim(ds)
+    if dim == "frame":
+        return np.asarray(ds.timestep.values, dtype=np.int64)
+    if dim == "step":
+        return np.asarray(ds.step.values, dtype=np.int64)
+    return None
+
+
+def _open(kind: str, source: _Source, **kwargs) -> xr.Dataset:
+    if isinstance(source, xr.Dataset):
+        return source
+    if kind == "particles":
+        from granxr.io.trajectory import open_trajectory
+
+        return open_trajectory(source, **kwargs)
+    if kind == "mesh":
+        from granxr.io.mesh import open_mesh
+
+        return open_mesh(source, **kwargs)
+    if kind == "contacts":
+        from granxr.io.local import open_contacts
+
+        return open_contacts(source, **kwargs)
+    from granxr.io.log import read_log
+
+    return read_log(source)
+
+
+def _with_time(ds: xr.Dataset, dt: float | None) -> xr.Dataset:
+    """Add ``time`` beside ``timestep`` when the timestep size is known and time is missing."""
+    dim = _frame_dim(ds)
+    if dt is None or dim is None or "time" in ds.coords:
+        return ds
+    steps = _steps(ds)
+    return ds.assign_coords(time=(dim, steps * dt, {"units": "s", "long_name": "time"}))
+
+
+def open_system(
+    particles: _Source | None = None,
+    meshes: Mapping[str, _Source] | None = None,
+    contacts: _Source | Mapping[str, _Source] | None = None,
+    log: _Source | None = None,
+    *,
+    deck: str | os.PathLike | None = None,
+    dt: float | None = None,
+    progress: bool | None = None,
+) -> xr.DataTree:
+    """Open the particles, wall meshes, contacts and log of one run as a DataTree.
+
+    Parameters
+    ----------
+    particles : path, glob, list or xarray.Dataset, optional
+        Particle output, opened with :func:`granxr.open_trajectory`.
+    meshes : mapping of name to path, glob, list or Dataset, optional
+        Wall-mesh series, e.g. ``{"chute": "post/mesh_*.vtk"}``, each opened
+        with :func:`granxr.open_mesh`.
+    contacts : path, glob, list, Dataset, or a mapping of those, optional
+        Contact output, opened with :func:`granxr.open_contacts`. A mapping
+        (``{"pairs": ..., "walls": ...}``) gives ``/contacts/<name>``.
+    log : path or Dataset, optional
+        The ``log.liggghts``, read with :func:`granxr.read_log`. Its
+        timestep size fills ``time`` in the other parts unless ``dt`` is given.
+    deck : path, optional
+        The input deck, passed to :func:`granxr.open_contacts` (the compute
+        keywords).
+    dt : float, optional
+        Timestep size in seconds (default: from the log, when given).
+    progress : bool, optional
+        Progress bars while reading (default: the global option).
+
+    Returns
+    -------
+    xarray.DataTree
+        Groups ``/particles``, ``/meshes/<name>``, ``/contacts``, ``/log`` and
+        ``/alignment`` (see the module docstring).
+
+    Examples
+    --------
+    >>> import granxr
+    >>> parts = granxr.testing.make_trajectory(n_particles=5, n_frames=3, seed=0)
+    >>> parts.timestep.values.tolist()
+    [0, 1000, 2000]
+    >>> tree = open_system(particles=parts, meshes={"wall": parts.isel(frame=[1, 2])})
+    >>> tree["alignment"].complete.values.tolist()
+    [False, True, True]
+    >>> tree["alignment"].present.sel(part="meshes/wall").values.tolist()
+    [False, True, True]
+    """
+    if dt is None and log is not None and not isinstance(log, xr.Dataset):
+        from granxr.io.log import timestep_from_log
+
+        dt = timestep_from_log(log)
+
+    nodes: dict[str, xr.Dataset] = {}
+    if particles is not None:
+        kwargs = {} if dt is None or isinstance(particles, xr.Dataset) else {"dt": dt}
+        nodes["particles"] = _with_time(_open("particles", particles, **kwargs), dt)
+    for name, source in (meshes or {}).items():
+        _check_name(name)
+        kwargs = {} if isinstance(source, xr.Dataset) else {"progress": progress}
+        nodes[f"meshes/{name}"] = _with_time(_open("mesh", source, **kwargs), dt)
+    if contacts is not None:
+        kwargs = {"deck": deck, "progress": progress}
+        if isinstance(contacts, Mapping):
+            for name, source in contacts.items():
+                _check_name(name)
+                nodes[f"contacts/{name}"] = _with_time(_open("contacts", source, **kwargs), dt)
+        else:
+            nodes["contacts"] = _with_time(_open("contacts", contacts, **kwargs), dt)
+    if not nodes and log is None:
+        raise ValueError("open_system needs at least one of particles, meshes, contacts, log")
+
+    aligned = {path: ds for path, ds in nodes.items() if _steps(ds) is not None}
+    alignment = _alignment(aligned, dt)
+    complete = set(alignment.timestep.values[alignment.complete.values].tolist())
+    for path, ds in aligned.items():
+        dim = _frame_dim(ds)
+        mark = np.isin(_steps(ds), list(complete))
+        nodes[path] = ds.assign_coords(
+            complete=(dim, mark, {"long_name": "this timestep exists in every part"})
+        )
+    if log is not None:
+        nodes["log"] = _open("log", log)
+    nodes["alignment"] = alignment
+
+    root = xr.Dataset(attrs={"title": "LIGGGHTS run", "source": _sources(nodes)})
+    return xr.DataTree.from_dict({"/": root, **{f"/{k}": v for k, v in nodes.items()}})
+
+
+def _check_name(name: str) -> None:
+    if not name or "/" in name:
+        raise ValueError(f"invalid group name {name!r} (non-empty, no '/')")
+
+
+def _sources(nodes: Mapping[str, xr.Dataset]) -> str:
+    lines = []
+    for path, ds in nodes.items():
+        source = ds.attrs.get("source")
+        if source is not None:
+            text = "\n".join(map(str, source)) if isinstance(source, (list, tuple)) else str(source)
+            lines.append(f"{path}: {text}")
+    return "\n".join(lines)
+
+
+def _alignment(parts: Mapping[str, xr.Dataset], dt: float | None) -> xr.Dataset:
+    names = list(parts)
+    steps = {name: _steps(ds) for name, ds in parts.items()}
+    union = np.unique(np.concatenate([*steps.values(), np.empty(0, np.int64)])).astype(np.int64)
+    present = np.zeros((union.size, len(names)), dtype=bool)
+    for k, name in enumerate(names):
+        present[:, k] = np.isin(union, steps[name])
+    complete = present.all(axis=1) if names else np.zeros(union.size, bool)
+    coords = {"timestep": ("timestep", union), "part": ("part", np.asarray(names, dtype=str))}
+    if dt is not None:
+        coords["time"] = ("timestep", union * dt, {"units": "s"})
+    return xr.Dataset(
+        {
+            "present": (("timestep", "part"), present, {"long_name": "the part has this timestep"}),
+            "complete": ("timestep", complete, {"long_name": "every part has this timestep"}),
+        },
+        coords=coords,
+    )
+
+
+def at_timestep(tree: xr.DataTree, timestep: int) -> xr.DataTree:
+    """The parts of a system at one timestep (parts without it are left out).
+
+    Parameters
+    ----------
+    tree : xarray.DataTree
+        From :func:`open_system`.
+    timestep : int
+        The MD step.
+
+    Returns
+    -------
+    xarray.DataTree
+        Particles and meshes with that frame selected (``frame`` dropped),
+        contacts restricted to the contacts of that frame; the log and the
+        alignment are left out.
+
+    Examples
+    --------
+    >>> import granxr
+    >>> parts = granxr.testing.make_trajectory(n_particles=5, n_frames=3, seed=0)
+    >>> one = at_timestep(open_system(particles=parts), 1000)
+    >>> int(one["particles"].timestep)
+    1000
+    """
+    nodes = {}
+    for node in tree.subtree:
+        if node.is_root or node.path.startswith(("/log", "/alignment")):
+            continue
+        ds = node.to_dataset(inherit=False)
+        dim = _frame_dim(ds)
+        if dim is None:
+            continue
+        steps = _steps(ds)
+        hits = np.nonzero(steps == timestep)[0]
+        if hits.size == 0:
+            continue
+        if dim == "frame":
+            nodes[node.path] = ds.isel(frame=int(hits[0]))
+        else:
+            keep = ds.timestep.values == timestep
+            nodes[node.path] = ds.isel(contact=np.nonzero(keep)[0], step=hits)
+    return xr.DataTree.from_dict({"/": xr.Dataset(attrs=dict(tree.attrs)), **nodes})
+
+
+def to_netcdf(tree: xr.DataTree, path: str | os.PathLike, **kwargs: Any) -> Path:
+    """Write a system tree as NetCDF-4 groups, atomically.
+
+    The file is written next to ``path`` under a temporary name and moved into
+    place, so a reader never sees half a file and a failed write leaves any old
+    file untouched.
+
+    Parameters
+    ----------
+    tree : xarray.DataTree
+        From :func:`open_system` (or any DataTree).
+    path : path-like
+        The ``.nc`` file.
+    **kwargs
+        Passed to :meth:`xarray.DataTree.to_netcdf` (e.g. ``encoding``, keyed
+        by group path). The engine is ``netcdf4``.
+
+    Notes
+    -----
+    Integer variables that mark absent particles with a fill value (``type``,
+    ``ix`` ... of a particles Dataset) are written without a ``_FillValue``
+    attribute: readers would otherwise turn them into float64 with NaN. The
+    values (``-2147483647`` for absent particles) and the variable's
+    ``comment`` that names the fill are kept, so ``xr.open_datatree`` gives
+    back the same integer arrays.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
+    Examples
+    --------
+    >>> import os, tempfile, granxr, xarray as xr
+    >>> tree = open_system(particles=granxr.testing.make_trajectory(n_particles=4, n_frames=2))
+    >>> out = to_netcdf(tree, os.path.join(tempfile.mkdtemp(), "system.nc"))
+    >>> back = xr.open_datatree(out, engine=xr.backends.NetCDF4BackendEntrypoint)
+    >>> back.identical(tree)
+    True
+    >>> back.close()
+    """
+    target = Path(path)
+    kwargs.setdefault("engine", "netcdf4")
+    kwargs["encoding"] = _int_fill_encoding(tree, kwargs.get("encoding"))
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
+    os.close(fd)
+    try:
+        tree.to_netcdf(tmp, **kwargs)
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return target
+
+
+def _int_fill_encoding(tree: xr.DataTree, user: Mapping | None) -> dict:
+    encoding: dict[str, dict] = {k: dict(v) for k, v in (user or {}).items()}
+    for node in tree.subtree:
+        group = encoding.setdefault(node.path, {})
+        for name, var in node.to_dataset(inherit=False).variables.items():
+            if var.dtype.kind in "iu" and "_FillValue" in var.encoding:
+                group.setdefault(name, {}).setdefault("_FillValue", None)
+    return {k: v for k, v in encoding.items() if v}
