@@ -98,7 +98,8 @@ def read_vtk_cpp(path: Path):
     out = reader.GetOutput()
     points = vtk_to_numpy(out.GetPoints().GetData())
     pd = out.GetPointData()
-    arrays = {pd.GetArrayName(i): vtk_to_numpy(pd.GetArray(i)) for i in range(pd.GetNumberOfArrays())}
+    arrays = {pd.GetArrayName(i): vtk_to_numpy(pd.GetArray(i))
+              for i in range(pd.GetNumberOfArrays())}
     if points.shape[0] == 0 or "id" not in arrays:
         raise RuntimeError("VTK read no data")
     return points, arrays
