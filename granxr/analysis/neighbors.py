@@ -14,7 +14,7 @@ the set is large; the plain numpy kernel gives identical pairs.
 
 Dataset level
 -------------
-:func:`contacts` (the contacts Dataset of DESIGN §2.4), :func:`overlaps`,
+:func:`contacts` (the contacts Dataset: dim ``contact``), :func:`overlaps`,
 :func:`coordination` (``(frame, particle)``, lazy on dask),
 :func:`wall_contacts` (primitive planes).
 
@@ -32,14 +32,17 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
+import xarray as xr
 
 from granxr.analysis import _cells
-from granxr.analysis.geometry import SimulationBox
+from granxr.analysis.geometry import SimulationBox, periodic_flags
+from granxr.analysis.regions import Plane
 
-__all__ = ["find_pairs"]
+__all__ = ["find_pairs", "contacts", "overlaps", "coordination", "wall_contacts"]
 
 # Below this many points the numpy kernel is as fast and needs no JIT load.
 _NUMBA_MIN_POINTS = 4000
@@ -135,3 +138,419 @@ def find_pairs(
             i, j, dr = i[key], j[key], dr[key]
         distance = np.sqrt(np.einsum("ij,ij->i", dr, dr))
     return (i, j, distance, dr) if return_vectors else (i, j, distance)
+
+
+# ---------------------------------------------------------------------------
+# Dataset level
+# ---------------------------------------------------------------------------
+
+# Normal used for coincident centres (d = 0), where the direction is undefined.
+COINCIDENT_NORMAL = (0.0, 0.0, 1.0)
+
+
+def _is_dask(var: xr.DataArray) -> bool:
+    return var.chunks is not None
+
+
+def _search_cutoff(radius: np.ndarray | None, cutoff: float | None, skin: float) -> float:
+    if cutoff is not None:
+        return float(cutoff)
+    if radius is None or radius.size == 0:
+        return 0.0
+    return float(2.0 * np.max(radius) + skin)
+
+
+def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, backend):
+    """Contacts of one frame as plain arrays (row filters, pair search, overlap test)."""
+    pts = np.stack([np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)], axis=-1)
+    present = np.all(np.isfinite(pts), axis=1)
+    if radius is not None:
+        radius = np.asarray(radius, float)
+        present &= np.isfinite(radius)
+    rows = np.flatnonzero(present)
+    pts = pts[rows]
+    rad = radius[rows] if radius is not None else None
+    box = None
+    if lo is not None and hi is not None:
+        box = SimulationBox.from_lohi(np.asarray(lo, float), np.asarray(hi, float),
+                                      None if tilt is None else np.asarray(tilt, float),
+                                      periodic_flags(boundary))
+    search = _search_cutoff(rad, cutoff, skin)
+    a, b, dist, vec = find_pairs(pts, box, search, backend=backend, return_vectors=True)
+    overlap = None
+    if rad is not None:
+        overlap = rad[a] + rad[b] - dist
+        if cutoff is None:  # radius criterion: touching (within the skin)
+            keep = overlap > -skin
+            a, b, dist, vec, overlap = a[keep], b[keep], dist[keep], vec[keep], overlap[keep]
+    normal = np.empty_like(vec)
+    nonzero = dist > 0
+    normal[nonzero] = vec[nonzero] / dist[nonzero, None]
+    normal[~nonzero] = COINCIDENT_NORMAL
+    # a pair is periodic when its shortest image is not the plain difference of centres
+    direct = pts[b] - pts[a]
+    scale = max(float(np.abs(pts).max()) if len(pts) else 1.0, 1.0)
+    periodic = np.any(np.abs(vec - direct) > 1e-9 * scale, axis=1)
+    i_id, j_id = np.asarray(ids)[rows][a], np.asarray(ids)[rows][b]
+    swap = i_id > j_id  # ids need not be in row order (align="row")
+    if swap.any():
+        i_id, j_id = np.where(swap, j_id, i_id), np.where(swap, i_id, j_id)
+        normal[swap] *= -1.0
+        key = np.lexsort([j_id, i_id])
+        i_id, j_id, dist, normal, periodic = (v[key] for v in (i_id, j_id, dist, normal, periodic))
+        overlap = None if overlap is None else overlap[key]
+    return {"i": i_id.astype(np.int64), "j": j_id.astype(np.int64), "distance": dist,
+            "overlap": overlap, "normal": normal, "periodic": periodic.astype(np.int64)}
+
+
+def _frame_args(ds: xr.Dataset, k: int | None, need_radius: bool):
+    """Per-frame inputs of :func:`_frame_pairs` (numpy, or dask slices when chunked)."""
+
+    def get(name):
+        if name not in ds:
+            return None
+        var = ds[name] if k is None or "frame" not in ds[name].dims else ds[name].isel(frame=k)
+        return var.data if _is_dask(var) else var.values
+
+    ids = get("id") if "id" in ds and "particle" in ds["id"].dims else ds["particle"].values
+    radius = get("radius") if need_radius else None
+    return (get("x"), get("y"), get("z"), radius, ids, get("box_lo"), get("box_hi"),
+            get("box_tilt"))
+
+
+def _check_inputs(ds: xr.Dataset, cutoff: float | None, skin: float) -> bool:
+    missing = [c for c in ("x", "y", "z") if c not in ds]
+    if missing:
+        raise KeyError(f"neighbour search needs variables x, y, z; missing {missing}")
+    if cutoff is None and "radius" not in ds:
+        raise KeyError("contacts need a 'radius' variable, or an explicit cutoff=")
+    if not skin >= 0:
+        raise ValueError(f"skin must be >= 0, got {skin!r}")
+    return "radius" in ds
+
+
+def contacts(
+    ds: xr.Dataset,
+    *,
+    cutoff: float | None = None,
+    skin: float = 0.0,
+    backend: Literal["auto", "numba", "numpy"] = "auto",
+    progress: bool | None = None,
+) -> xr.Dataset:
+    """Particle pairs in contact, every frame: the contacts Dataset (see the docs' data model).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particles Dataset with ``x``, ``y``, ``z`` and (unless ``cutoff`` is
+        given) ``radius``; box and ``attrs["boundary"]`` give periodicity and
+        tilt. numpy- or dask-backed (dask: frames are searched as parallel
+        tasks on the current scheduler, e.g. a ``dask.distributed`` client).
+    cutoff : float, optional
+        Centre distance criterion: pairs with ``distance < cutoff``. Default:
+        pairs that touch, ``overlap = r_i + r_j - distance > 0``.
+    skin : float
+        With the radius criterion, also keep pairs with ``overlap > -skin``
+        (near contacts; ``skin=0`` keeps touching pairs only, so exactly
+        touching spheres with ``overlap == 0`` are *not* contacts).
+    backend : {'auto', 'numba', 'numpy'}
+        Pair-search kernel; see :func:`find_pairs`.
+    progress : bool, optional
+        Progress bar over frames (numpy-backed input; default: the global option).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``contact`` (each pair once per frame, ``i < j``, sorted by
+        frame then ``(i, j)``); coordinates ``frame(contact)`` and
+        ``timestep(contact)``; ``i``, ``j`` (particle ids), ``distance``,
+        ``overlap`` (when radii are known), ``normal(contact, spatial)`` (unit
+        vector from i to j over the shortest periodic image; ``(0, 0, 1)`` for
+        coincident centres), ``periodic`` (1 when the pair spans a periodic
+        face); ``ncontacts(step)`` per frame.
+
+    Examples
+    --------
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=300, n_frames=2, seed=0, boundary="pp pp ff")
+    >>> c = contacts(ds)
+    >>> c.sizes["contact"] == int(c.ncontacts.sum()), bool((c.overlap > 0).all())
+    (True, True)
+    >>> bool((c.i < c.j).all())
+    True
+    """
+    from tqdm.auto import tqdm
+
+    from granxr.options import progress_enabled
+
+    has_radius = _check_inputs(ds, cutoff, skin)
+    boundary = ds.attrs.get("boundary")
+    frames = list(range(ds.sizes["frame"])) if "frame" in ds.dims else [None]
+    args = [_frame_args(ds, k, has_radius) for k in frames]
+    lazy = any(_is_dask(ds[c]) for c in ("x", "y", "z"))
+    common = (boundary, cutoff, skin, backend)
+    if lazy:
+        import dask
+
+        tasks = [dask.delayed(_frame_pairs)(*a, *common) for a in args]
+        results = list(dask.compute(*tasks))
+    else:
+        results = [
+            _frame_pairs(*a, *common)
+            for a in tqdm(args, desc="contacts", unit="frame",
+                          disable=not progress_enabled(progress))
+        ]
+    return _assemble(ds, frames, results, has_radius, cutoff, skin)
+
+
+def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
+    counts = np.array([len(r["i"]) for r in results], dtype=np.int64)
+    frame_values = ds["frame"].values if "frame" in ds.coords else np.arange(len(frames))
+    if "frame" not in ds.dims:
+        frame_values = np.atleast_1d(frame_values if "frame" in ds.coords else 0)
+    steps = (np.atleast_1d(ds["timestep"].values) if "timestep" in ds.coords
+             else np.asarray(frame_values))
+
+    def cat(name, shape_tail=()):
+        parts = [r[name] for r in results]
+        if not parts:
+            return np.empty((0, *shape_tail))
+        return np.concatenate(parts)
+
+    length_units = ds["x"].attrs.get("units", "m")
+    data = {
+        "i": ("contact", cat("i").astype(np.int64),
+              {"long_name": "id of the first particle (i < j)"}),
+        "j": ("contact", cat("j").astype(np.int64), {"long_name": "id of the second particle"}),
+        "distance": ("contact", cat("distance"),
+                     {"units": length_units, "long_name": "centre distance (shortest image)"}),
+        "normal": (("contact", "spatial"), cat("normal", (3,)).reshape(-1, 3),
+                   {"units": "1", "long_name": "unit normal from i to j"}),
+        "periodic": ("contact", cat("periodic").astype(np.int64),
+                     {"units": "1", "long_name": "1 if the pair spans a periodic boundary"}),
+        "ncontacts": ("step", counts, {"long_name": "contacts per frame"}),
+    }
+    if has_radius:
+        data["overlap"] = ("contact", cat("overlap"),
+                           {"units": length_units, "long_name": "overlap r_i + r_j - distance"})
+    coords = {
+        "frame": ("contact", np.repeat(np.asarray(frame_values), counts)),
+        "timestep": ("contact", np.repeat(steps, counts)),
+        "step": ("step", steps),
+        "spatial": ("spatial", np.array(["x", "y", "z"])),
+    }
+    criterion = f"distance < {cutoff!r}" if cutoff is not None else f"overlap > {-skin!r}"
+    attrs = {"contact_kind": "pair", "criterion": criterion,
+             "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts"}
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def overlaps(ds: xr.Dataset, **kwargs) -> xr.DataArray:
+    """Overlap ``r_i + r_j - d`` of every touching pair (the seed's overlap histogram).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particles Dataset with radii.
+    **kwargs
+        Passed to :func:`contacts` (``skin``, ``backend``, ``progress``).
+
+    Returns
+    -------
+    xarray.DataArray
+        Dimension ``contact`` with coordinates ``frame``, ``timestep``, ``i``, ``j``.
+
+    Examples
+    --------
+    >>> from granxr.testing import make_trajectory
+    >>> ov = overlaps(make_trajectory(n_particles=200, n_frames=1, seed=3))
+    >>> ov.name, bool((ov > 0).all())
+    ('overlap', True)
+    """
+    if kwargs.get("cutoff") is not None:
+        raise TypeError("overlaps() uses the radius criterion; call contacts(cutoff=...) instead")
+    c = contacts(ds, **kwargs)
+    return c["overlap"].assign_coords(i=c["i"], j=c["j"])
+
+
+def _coordination_block(x, y, z, radius, lo, hi, tilt, *, ids, boundary, cutoff, skin, backend):
+    """Contacts per particle for a block of frames (leading axes) -> same shape, NaN if absent."""
+    shape = np.shape(x)
+    n = shape[-1]
+    nframes = int(np.prod(shape[:-1]))
+    flat = [None if v is None else np.asarray(v).reshape(nframes, np.shape(v)[-1])
+            for v in (x, y, z, radius, lo, hi, tilt)]
+    out = np.full((nframes, n), np.nan)
+    rows = np.arange(n)
+    for f in range(nframes):
+        xf, yf, zf, rf, lof, hif, tf = (None if v is None else v[f] for v in flat)
+        res = _frame_pairs(xf, yf, zf, rf, rows, lof, hif, tf, boundary, cutoff, skin, backend)
+        counts = np.bincount(res["i"], minlength=n) + np.bincount(res["j"], minlength=n)
+        present = np.isfinite(xf) & np.isfinite(yf) & np.isfinite(zf)
+        if rf is not None:
+            present &= np.isfinite(rf)
+        out[f] = np.where(present, counts, np.nan)
+    return out.reshape(shape)
+
+
+def coordination(
+    ds: xr.Dataset,
+    *,
+    cutoff: float | None = None,
+    skin: float = 0.0,
+    backend: Literal["auto", "numba", "numpy"] = "auto",
+) -> xr.DataArray:
+    """Number of contacts of each particle in each frame.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particles Dataset (numpy- or dask-backed).
+    cutoff, skin, backend
+        Contact criterion and kernel, as in :func:`contacts`.
+
+    Returns
+    -------
+    xarray.DataArray
+        ``(frame, particle)`` float: the count, NaN where the particle is
+        absent (so ``.mean("particle")`` is the mean coordination number).
+        Lazy on dask: one task per frame chunk.
+
+    Examples
+    --------
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=200, n_frames=2, seed=0)
+    >>> z = coordination(ds)
+    >>> z.dims, bool(z.sum() == 2 * contacts(ds).sizes["contact"])
+    (('frame', 'particle'), True)
+    """
+    has_radius = _check_inputs(ds, cutoff, skin)
+    names = ["x", "y", "z", "radius", "box_lo", "box_hi", "box_tilt"]
+    core = {"x": ["particle"], "y": ["particle"], "z": ["particle"], "radius": ["particle"],
+            "box_lo": ["spatial"], "box_hi": ["spatial"], "box_tilt": ["tilt"]}
+    use = [n for n in names if n in ds and (n != "radius" or has_radius)]
+
+    def block(*arrays):
+        given = dict(zip(use, arrays, strict=True))
+        return _coordination_block(
+            *(given.get(n) for n in names), ids=None, boundary=ds.attrs.get("boundary"),
+            cutoff=cutoff, skin=skin, backend=backend,
+        )
+
+    inputs = [ds[n] for n in use]
+    if any(_is_dask(v) for v in inputs):
+        inputs = [v.chunk({"particle": -1}) if "particle" in v.dims and _is_dask(v) else v
+                  for v in inputs]
+    out = xr.apply_ufunc(
+        block, *inputs,
+        input_core_dims=[core[n] for n in use],
+        output_core_dims=[["particle"]],
+        dask="parallelized",
+        output_dtypes=[np.float64],
+        dask_gufunc_kwargs={"allow_rechunk": False},
+    )
+    out = out.transpose(*ds["x"].dims).rename("coordination")
+    out.attrs = {"units": "1", "long_name": "contacts per particle"}
+    return out
+
+
+def wall_contacts(
+    ds: xr.Dataset,
+    walls: Plane | Sequence[Plane],
+    *,
+    skin: float = 0.0,
+) -> xr.Dataset:
+    """Contacts of particles with flat primitive walls (LIGGGHTS ``primitive ... plane``).
+
+    A particle touches a wall when its centre is closer to the plane than its
+    radius (walls are two-sided: either side touches).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particles Dataset with ``x``, ``y``, ``z``, ``radius``.
+    walls : granxr.regions.Plane or sequence of Plane
+        The wall planes; ``wall`` in the result is the index in this list.
+    skin : float
+        Also keep particles with ``overlap > -skin``.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``contact`` with coordinates ``frame``, ``timestep``; ``i``
+        (particle id), ``wall`` (index), ``triangle`` (-1: primitive walls have
+        none), ``distance`` (centre to plane), ``overlap = radius - distance``,
+        ``normal(contact, spatial)`` (unit vector particle → wall),
+        ``contact_point(contact, spatial)``; ``ncontacts(step)``. Computes
+        dask-backed input.
+
+    Examples
+    --------
+    >>> from granxr.regions import Plane
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=300, n_frames=1, seed=0)
+    >>> wc = wall_contacts(ds, [Plane([0, 0, 0], "z"), Plane([0, 0, 0.01], "z")])
+    >>> bool((wc.overlap > 0).all()), sorted(set(wc.wall.values.tolist()))
+    (True, [0, 1])
+    """
+    if isinstance(walls, Plane):
+        walls = [walls]
+    walls = list(walls)
+    if not walls or not all(isinstance(w, Plane) for w in walls):
+        raise TypeError("walls must be a granxr.regions.Plane or a sequence of them")
+    missing = [c for c in ("x", "y", "z", "radius") if c not in ds]
+    if missing:
+        raise KeyError(f"wall contacts need variables x, y, z, radius; missing {missing}")
+    single = "frame" not in ds["x"].dims
+    pick = ds[["x", "y", "z", "radius"]]
+    if single:
+        pick = pick.expand_dims("frame")
+    pos = np.stack([np.asarray(pick[c].values, float) for c in ("x", "y", "z")], axis=-1)
+    rad = np.asarray(pick["radius"].values, float)
+    ids = (np.asarray(pick["id"].values) if "id" in pick
+           else np.broadcast_to(ds["particle"].values, rad.shape))
+    rows = []
+    for w, plane in enumerate(walls):
+        signed = (pos - plane.point) @ plane.normal
+        with np.errstate(invalid="ignore"):
+            hit = np.isfinite(signed) & np.isfinite(rad) & (rad - np.abs(signed) > -skin)
+        f, p = np.nonzero(hit)
+        s = signed[f, p]
+        normal = np.where((s > 0)[:, None], -plane.normal, plane.normal)
+        rows.append((f, p, np.full(len(f), w), np.abs(s), rad[f, p] - np.abs(s), normal,
+                     pos[f, p] + normal * np.abs(s)[:, None]))
+    f, p, wall, dist, overlap, normal, point = (
+        np.concatenate(parts) for parts in zip(*rows, strict=True)
+    )
+    order = np.lexsort([wall, ids[f, p], f])
+    f, p, wall, dist, overlap, normal, point = (v[order] for v in
+                                                (f, p, wall, dist, overlap, normal, point))
+    frame_values = (np.atleast_1d(ds["frame"].values) if "frame" in ds.coords
+                    else np.arange(pos.shape[0]))
+    steps = (np.atleast_1d(ds["timestep"].values) if "timestep" in ds.coords
+             else frame_values)
+    units = ds["x"].attrs.get("units", "m")
+    return xr.Dataset(
+        {
+            "i": ("contact", ids[f, p].astype(np.int64), {"long_name": "particle id"}),
+            "wall": ("contact", wall.astype(np.int64), {"long_name": "index of the wall plane"}),
+            "triangle": ("contact", np.full(len(f), -1, np.int64),
+                         {"long_name": "triangle id (-1: primitive wall)"}),
+            "distance": ("contact", dist, {"units": units, "long_name": "centre to wall"}),
+            "overlap": ("contact", overlap, {"units": units, "long_name": "radius - distance"}),
+            "normal": (("contact", "spatial"), normal,
+                       {"units": "1", "long_name": "unit normal particle to wall"}),
+            "contact_point": (("contact", "spatial"), point,
+                              {"units": units, "long_name": "foot of the centre on the wall"}),
+            "ncontacts": ("step", np.bincount(f, minlength=pos.shape[0]).astype(np.int64),
+                          {"long_name": "contacts per frame"}),
+        },
+        coords={
+            "frame": ("contact", frame_values[f]),
+            "timestep": ("contact", steps[f]),
+            "step": ("step", steps),
+            "spatial": ("spatial", np.array(["x", "y", "z"])),
+        },
+        attrs={"contact_kind": "wall", "walls": "; ".join(map(repr, walls)),
+               "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts"},
+    )

@@ -1,0 +1,231 @@
+"""contacts / overlaps / coordination / wall_contacts on particle Datasets."""
+
+from __future__ import annotations
+
+import itertools
+
+import dask
+import numpy as np
+import pytest
+import xarray as xr
+
+import granxr  # noqa: F401  (registers .gran)
+from granxr.analysis.geometry import simulation_box
+from granxr.analysis.neighbors import contacts, coordination, overlaps, wall_contacts
+from granxr.regions import Plane
+from granxr.testing import make_trajectory
+
+
+class RaiseIfComputes:
+    """A dask scheduler that fails when anything is computed."""
+
+    def __call__(self, dsk, keys, **kwargs):
+        raise AssertionError("dask computed although the result should stay lazy")
+
+
+def brute_contacts(ds, frame, skin=0.0, cutoff=None):
+    """{(i_id, j_id): (distance, overlap)} by an O(N^2) search over all 27 images."""
+    one = ds.isel(frame=frame)
+    pts = np.stack([one[c].values for c in "xyz"], axis=1)
+    rad = one["radius"].values
+    ids = one["particle"].values
+    ok = np.all(np.isfinite(pts), axis=1)
+    pts, rad, ids = pts[ok], rad[ok], ids[ok]
+    box = simulation_box(ds, frame)
+    shifts = itertools.product(*[(-1, 0, 1) if p else (0,) for p in box.periodic])
+    images = np.array(list(shifts), float) @ box.vectors
+    out = {}
+    for a in range(len(pts)):
+        for b in range(a + 1, len(pts)):
+            d = np.linalg.norm(pts[b] - pts[a] + images, axis=1).min()
+            ov = rad[a] + rad[b] - d
+            if (cutoff is None and ov > -skin) or (cutoff is not None and d < cutoff):
+                out[(int(ids[a]), int(ids[b]))] = (d, ov)
+    return out
+
+
+def case(seed):
+    rng = np.random.default_rng(seed)
+    boundary = ["ff ff ff", "pp pp ff", "pp pp pp", "pp ff pp"][seed % 4]
+    tilt = tuple(rng.uniform(-2e-3, 2e-3, 3)) if seed % 3 == 0 else None
+    return make_trajectory(n_particles=int(rng.integers(150, 350)), n_frames=2, seed=seed,
+                           boundary=boundary, tilt=tilt, insert_over_time=seed % 2 == 1)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_contacts_match_brute_force(seed):
+    ds = case(seed)
+    skin = 5e-5 if seed % 5 == 0 else 0.0
+    c = contacts(ds, skin=skin, progress=False)
+    for f in range(ds.sizes["frame"]):
+        expected = brute_contacts(ds, f, skin=skin)
+        rows = c.where(c.frame == f, drop=True)
+        got = dict(zip(zip(rows.i.values.astype(int).tolist(), rows.j.values.astype(int).tolist(),
+                           strict=True),
+                       zip(rows.distance.values, rows.overlap.values, strict=True), strict=True))
+        assert set(got) == set(expected)
+        for key, (d, ov) in expected.items():
+            assert got[key][0] == pytest.approx(d, rel=1e-10)
+            assert got[key][1] == pytest.approx(ov, rel=1e-9, abs=1e-15)
+    assert int(c.ncontacts.sum()) == c.sizes["contact"]
+    assert np.allclose(np.linalg.norm(c.normal.values, axis=1), 1.0)
+
+
+def test_cutoff_criterion_and_layout():
+    ds = make_trajectory(n_particles=200, n_frames=1, seed=4, boundary="pp pp pp")
+    c = contacts(ds, cutoff=8e-4, progress=False)
+    assert set(zip(c.i.values.tolist(), c.j.values.tolist(), strict=True)) == set(
+        brute_contacts(ds, 0, cutoff=8e-4)
+    )
+    assert c.normal.dims == ("contact", "spatial")
+    assert c.frame.dims == ("contact",) and "timestep" in c.coords
+    assert c.attrs["contact_kind"] == "pair"
+    # periodic flag: the pairs whose plain centre difference is not the shortest image
+    pos = {int(p): np.array([ds[v].sel(particle=p).item(0) for v in "xyz"])
+           for p in np.unique(np.r_[c.i.values, c.j.values])}
+    plain = np.array([np.linalg.norm(pos[int(j)] - pos[int(i)])
+                      for i, j in zip(c.i.values, c.j.values, strict=True)])
+    assert np.array_equal(c.periodic.values == 1, ~np.isclose(plain, c.distance.values))
+
+
+def _pair_ds(positions, radii, boundary="ff ff ff"):
+    n = len(radii)
+    ds = make_trajectory(n_particles=n, n_frames=1, seed=0, boundary=boundary,
+                         columns=("x", "y", "z", "radius"), box=(-1, 2, -1, 2, -1, 2))
+    pos = np.asarray(positions, float).reshape(1, n, 3)
+    for k, c in enumerate("xyz"):
+        ds[c].values[:] = pos[..., k]
+    ds["radius"].values[:] = np.asarray(radii, float)[None]
+    return ds
+
+
+def test_exactly_touching_is_not_a_contact_without_skin():
+    ds = _pair_ds([[0, 0, 0], [1.0, 0, 0]], [0.5, 0.5])
+    assert contacts(ds, progress=False).sizes["contact"] == 0
+    c = contacts(ds, skin=1e-12, progress=False)
+    assert c.sizes["contact"] == 1 and c.overlap.item() == 0.0
+    assert c.normal.values.tolist() == [[1.0, 0.0, 0.0]]
+
+
+def test_coincident_centres_have_a_unit_normal():
+    ds = _pair_ds([[0.3, 0.3, 0.3]] * 3, [0.1, 0.2, 0.3])
+    c = contacts(ds, progress=False)
+    assert c.sizes["contact"] == 3
+    assert not np.isnan(c.normal.values).any()
+    assert np.allclose(c.normal.values, [[0, 0, 1]] * 3)
+    assert np.allclose(c.overlap.values, [0.3, 0.4, 0.5])
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_zero_and_one_particle(n):
+    ds = make_trajectory(n_particles=n, n_frames=2, seed=0)
+    c = contacts(ds, progress=False)
+    assert c.sizes["contact"] == 0 and c.ncontacts.values.tolist() == [0, 0]
+    z = coordination(ds)
+    assert z.shape == (2, n) and np.all(z.values == 0)
+
+
+def test_all_absent_frame():
+    ds = make_trajectory(n_particles=30, n_frames=2, seed=0)
+    ds["x"][0] = np.nan
+    c = contacts(ds, progress=False)
+    assert c.ncontacts.values[0] == 0
+    assert np.isnan(coordination(ds).values[0]).all()
+
+
+def test_ids_not_in_row_order_still_give_i_less_than_j():
+    ds = make_trajectory(n_particles=250, n_frames=1, seed=7)
+    ref = contacts(ds, progress=False)
+    flipped = ds.isel(particle=slice(None, None, -1))
+    c = contacts(flipped, progress=False)
+    assert np.array_equal(c.i.values, ref.i.values) and np.array_equal(c.j.values, ref.j.values)
+    assert np.allclose(c.normal.values, ref.normal.values)
+
+
+def test_overlaps_and_coordination_agree_with_contacts():
+    ds = make_trajectory(n_particles=300, n_frames=3, seed=2, boundary="pp pp ff",
+                         insert_over_time=True)
+    c = contacts(ds, progress=False)
+    ov = overlaps(ds, progress=False)
+    assert np.array_equal(ov.values, c.overlap.values) and "i" in ov.coords
+    z = coordination(ds)
+    assert z.dims == ("frame", "particle")
+    for f in range(3):
+        rows = c.where(c.frame == f, drop=True)
+        counts = np.bincount(np.r_[rows.i.values, rows.j.values].astype(int),
+                             minlength=int(ds.particle.max()) + 1)[ds.particle.values]
+        present = ds.x.isel(frame=f).notnull().values
+        assert np.array_equal(z.isel(frame=f).values[present], counts[present])
+        assert np.isnan(z.isel(frame=f).values[~present]).all()
+
+
+def test_accessor_delegates():
+    ds = make_trajectory(n_particles=150, n_frames=1, seed=1)
+    assert ds.gran.contacts(progress=False).identical(contacts(ds, progress=False))
+    assert ds.gran.coordination().identical(coordination(ds))
+
+
+def test_missing_radius_needs_cutoff():
+    ds = make_trajectory(n_particles=10, n_frames=1, columns=("x", "y", "z"))
+    with pytest.raises(KeyError, match="radius"):
+        contacts(ds)
+    assert contacts(ds, cutoff=1e-3, progress=False).sizes["contact"] >= 0
+    assert "overlap" not in contacts(ds, cutoff=1e-3, progress=False)
+
+
+# ---- dask --------------------------------------------------------------------
+
+def test_contacts_on_dask_equal_numpy():
+    ds = make_trajectory(n_particles=300, n_frames=4, seed=5, boundary="pp pp pp",
+                         tilt=(1e-3, 0, 5e-4))
+    ref = contacts(ds, progress=False)
+    got = contacts(ds.chunk({"frame": 1}))
+    xr.testing.assert_identical(got, ref)
+
+
+def test_coordination_is_lazy_on_dask():
+    ds = make_trajectory(n_particles=300, n_frames=4, seed=5, boundary="pp pp ff")
+    lazy_ds = ds.chunk({"frame": 2})
+    with dask.config.set(scheduler=RaiseIfComputes()):
+        z = coordination(lazy_ds)
+        assert z.chunks is not None
+    xr.testing.assert_identical(z.compute(), coordination(ds))
+
+
+def test_contacts_on_distributed_local_cluster():
+    distributed = pytest.importorskip("distributed")
+    ds = make_trajectory(n_particles=200, n_frames=4, seed=6, boundary="pp pp pp")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster):
+        got = contacts(ds.chunk({"frame": 1}))
+        z = coordination(ds.chunk({"frame": 2})).compute()
+    xr.testing.assert_identical(got, contacts(ds, progress=False))
+    xr.testing.assert_identical(z, coordination(ds))
+
+
+# ---- walls -------------------------------------------------------------------
+
+def test_wall_contacts_against_direct_computation():
+    ds = make_trajectory(n_particles=400, n_frames=2, seed=3)
+    walls = [Plane([0, 0, 0], "z"), Plane([0.01, 0, 0], [-1, 0, 0]),
+             Plane([0, 0, 5e-3], [0, 1, 1])]
+    wc = wall_contacts(ds, walls)
+    expected = set()
+    for f in range(2):
+        one = ds.isel(frame=f)
+        pts = np.stack([one[c].values for c in "xyz"], axis=1)
+        for w, plane in enumerate(walls):
+            d = np.abs((pts - plane.point) @ plane.normal)
+            for p in np.flatnonzero(one.radius.values - d > 0):
+                expected.add((f, int(one.particle[p]), w))
+    got = set(zip(wc.frame.values.tolist(), wc.i.values.tolist(), wc.wall.values.tolist(),
+                  strict=True))
+    assert got == expected
+    # the contact point lies on the wall plane, one distance away along the normal
+    for w, plane in enumerate(walls):
+        sel = wc.where(wc.wall == w, drop=True)
+        assert np.allclose((sel.contact_point.values - plane.point) @ plane.normal, 0, atol=1e-15)
+    assert np.all(wc.triangle.values == -1)
+    assert np.allclose(wc.overlap + wc.distance,
+                       ds.radius.isel(frame=0).sel(particle=wc.i).values)
