@@ -314,6 +314,7 @@ def sniff(path: str | os.PathLike) -> str | None:
     """
     import bz2
     import gzip
+    import zlib
 
     try:
         with open(path, "rb") as fh:
@@ -327,10 +328,8 @@ def sniff(path: str | os.PathLike) -> str | None:
         elif head[:3] == b"BZh":
             with bz2.open(path, "rb") as fh:
                 head = fh.read(512)
-    except (OSError, EOFError, ValueError):
-        return (
-            "dump" if str(path).endswith((".gz", ".bz2")) else None
-        )  # corrupt: the reader says so
+    except (OSError, EOFError, ValueError, zlib.error):
+        return "dump"  # a corrupt archive: the dump reader reports it with the file name
     text = head.lstrip()
     if text.startswith(b"ITEM:"):
         return "dump"

@@ -432,6 +432,8 @@ def index_file(
             index = _MEMORY.get(key)
         if index is None and get_options()["index_cache"]:
             index = _load(path, st)
+        if index is not None and binary_columns and tuple(binary_columns) != index.columns:
+            index = None  # a .bin indexed with other column names
     if index is None:
         from granxr.io import binary
 

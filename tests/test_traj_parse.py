@@ -1,0 +1,333 @@
+"""Text/binary dump quirks (liggghts-formats §4.1) and bad input, on synthetic files."""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import warnings
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import granxr
+from granxr.errors import DumpFormatError
+from granxr.io import dump
+from granxr.io.index import TruncatedFrameWarning, index_file
+from granxr.testing import (
+    INT_FILL,
+    make_trajectory,
+    write_bin_dump,
+    write_dump,
+    write_dump_per_frame,
+    write_dump_per_proc,
+    write_local_dump,
+)
+
+HEADER = (
+    "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS ff ff ff\n"
+    "0 1\n0 1\n0 1\nITEM: ATOMS {cols} \n"
+)
+
+
+def _text(frames, cols="id type x y z"):
+    out = []
+    for step, rows in frames:
+        out.append(HEADER.format(step=step, n=len(rows), cols=cols))
+        out.extend(r + " \n" for r in rows)
+    return "".join(out)
+
+
+def _write(tmp_path, text, name="t.dump"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# ---------------------------------------------------------------------------
+# the parser against its reference
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_numba_kernel_matches_python_reference(seed):
+    rng = np.random.default_rng(seed)
+    values = rng.normal(0, 10.0 ** rng.integers(-12, 12, (50, 6)), (50, 6))
+    values[0, 0] = -0.0
+    fmts = ["%g", "%.17g", "%.12e", "%.3f", "%d", "%+.5E"]
+    lines = []
+    for row in values:
+        lines.append(" ".join(f % v if f != "%d" else str(int(v)) for f, v in zip(fmts, row)) + " ")
+    data = ("\n".join(lines) + "\n").encode()
+    cols = [f"c{k}" for k in range(6)]
+    fast = dump.parse_rows(data, 50, cols, cols[::2], engine="numba")
+    slow = dump.parse_rows(data, 50, cols, cols[::2], engine="python")
+    for name in cols[::2]:
+        np.testing.assert_array_equal(fast[name], slow[name])
+        assert np.array_equal(np.signbit(fast[name]), np.signbit(slow[name]))
+    exact = [float(t) for t in data.split()[1::6]]  # %.17g column parsed by float()
+    np.testing.assert_array_equal(dump.parse_rows(data, 50, cols, ["c1"])["c1"], exact)
+
+
+# ---------------------------------------------------------------------------
+# §4.1 quirks
+
+
+def test_label_duplicates_and_compute_fix_variable_columns(tmp_path):
+    text = (
+        "ITEM: TIMESTEP\n1000\nITEM: LABEL\nmy run\nITEM: NUMBER OF ATOMS\n2\n"
+        "ITEM: BOX BOUNDS pp pp fm\n-0.5 0.1\n-0.2 0.2\n-0.4 0.15\n"
+        "ITEM: ATOMS id type type x c_str[1] f_avgv[2] f_Temp[0] v_e element \n"
+        "2 1 1 0.5 1e-3 -2 300 7 Glass \n1 2 2 0.25 2e-3 -3 301 8 Steel \n"
+    )
+    path = _write(tmp_path, text)
+    ds = granxr.open_trajectory(path)
+    assert list(ds.data_vars)[:7] == ["type", "x", "c_str[1]", "f_avgv[2]", "f_Temp[0]", "v_e",
+                                      "element"]
+    assert ds.attrs["label"] == "my run" and ds.attrs["boundary"] == "pp pp fm"
+    assert ds.type.dtype == np.int32 and ds.type.sel(particle=1).item() == 2
+    assert ds["f_avgv[2]"].sel(particle=2).item() == -2.0
+    assert ds["element"].sel(particle=[1, 2]).values.tolist() == [["Steel", "Glass"]]
+    assert "units" not in ds["c_str[1]"].attrs and ds.x.attrs["units"] == "m"
+    np.testing.assert_array_equal(ds.box_lo.values[0], [-0.5, -0.2, -0.4])
+
+
+@pytest.mark.parametrize("boundary", ["pp pp pp", "ff ff ff", "mm mm mm", "pp pp fm", "ss fs mp"])
+def test_boundary_letters(tmp_path, boundary):
+    ds = make_trajectory(5, 2, seed=1, boundary=boundary)
+    path = write_dump(ds, tmp_path / "b.dump")
+    back = granxr.open_trajectory(path)
+    assert back.attrs["boundary"] == boundary
+
+
+def test_triclinic_and_periodic(tmp_path):
+    ds = make_trajectory(8, 3, seed=2, boundary="pp pp ff", tilt=(0.002, -0.001, 0.0005))
+    path = write_dump(ds, tmp_path / "tri.dump")
+    with open(path) as fh:
+        assert fh.read().splitlines()[4] == "ITEM: BOX BOUNDS xy xz yz pp pp ff"
+    back = granxr.open_trajectory(path)
+    np.testing.assert_allclose(back.box_tilt.values, ds.box_tilt.values, rtol=0, atol=0)
+    np.testing.assert_allclose(back.box_lo.values, ds.box_lo.values, rtol=0, atol=1e-17)
+    np.testing.assert_allclose(back.box_hi.values, ds.box_hi.values, rtol=0, atol=1e-17)
+    assert back.box_tilt.dims == ("frame", "tilt")
+    np.testing.assert_array_equal(back.ix.values, ds.ix.values)
+    assert "box_tilt" not in granxr.open_trajectory(write_dump(make_trajectory(3, 1), tmp_path / "o"))
+
+
+def test_unsorted_rows_and_changing_n_including_zero_and_decrease(tmp_path):
+    text = _text([
+        (0, []),
+        (100, ["3 1 0.3 0 0", "1 1 0.1 0 0"]),
+        (200, ["2 2 0.2 0 0", "1 1 0.11 0 0", "3 1 0.33 0 0"]),
+        (300, ["3 1 0.333 0 0"]),
+    ])
+    ds = granxr.open_trajectory(_write(tmp_path, text))
+    assert ds.natoms.values.tolist() == [0, 2, 3, 1]
+    assert ds.particle.values.tolist() == [1, 2, 3]
+    np.testing.assert_array_equal(ds.x.sel(particle=3).values, [np.nan, 0.3, 0.33, 0.333])
+    assert ds.type.values[0].tolist() == [INT_FILL] * 3
+    assert ds.type.encoding["_FillValue"] == INT_FILL
+    row = granxr.open_trajectory(_write(tmp_path, text, "r.dump"), align="row")
+    assert row.sizes["particle"] == 3
+    assert row["id"].values[2].tolist() == [2, 1, 3] and row["id"].values[3, 1] == INT_FILL
+    assert row.x.values[3].tolist()[0] == 0.333 and np.isnan(row.x.values[3, 1])
+
+
+def test_shuffled_synthetic_matches_original(tmp_path):
+    ds = make_trajectory(40, 4, seed=3, insert_over_time=True, boundary="pp pp fm")
+    path = write_dump(ds, tmp_path / "s.dump", shuffle=True)
+    back = granxr.open_trajectory(path, dt=1e-5).load()
+    for name in ds.data_vars:
+        np.testing.assert_array_equal(back[name].values, ds[name].values)
+    np.testing.assert_array_equal(back.natoms.values, ds.natoms.values)
+
+
+@pytest.mark.parametrize("pad", [0, 6])
+def test_one_file_per_frame_natural_sort(tmp_path, pad):
+    ds = make_trajectory(6, 12, seed=4, steps_per_frame=500)
+    write_dump_per_frame(ds, tmp_path / "dump.*.liggghts", pad=pad)
+    back = granxr.open_trajectory(str(tmp_path / "dump.*.liggghts"))
+    assert back.timestep.values.tolist() == list(range(0, 6000, 500))  # 500 before 1000
+    np.testing.assert_array_equal(back.x.values, ds.x.values)
+
+
+def test_one_file_per_processor_merged(tmp_path):
+    ds = make_trajectory(30, 2, seed=5)
+    files = write_dump_per_proc(ds, tmp_path / "dump.%.*.txt", n_procs=2, empty_proc=True)
+    assert len(files) == 6  # 3 ranks (one owns nothing and still writes N=0) x 2 frames
+    back = granxr.open_trajectory(str(tmp_path / "dump.%.*.txt"))
+    assert back.sizes["frame"] == 2 and back.natoms.values.tolist() == [30, 30]
+    np.testing.assert_array_equal(back.y.values, ds.y.values)
+
+
+@pytest.mark.parametrize("suffix", [".gz", ".bz2"])
+def test_compressed_input(tmp_path, suffix):
+    ds = make_trajectory(10, 3, seed=6)
+    path = write_dump(ds, tmp_path / f"c.dump{suffix}", shuffle=True)
+    with open(path, "rb") as fh:
+        assert fh.read(2) in (b"\x1f\x8b", b"BZ")
+    back = granxr.open_trajectory(path)
+    np.testing.assert_array_equal(back.vz.values, ds.vz.values)
+    assert xr.open_dataset(path, engine="liggghts").sizes["frame"] == 3
+
+
+def test_binary_dump_with_columns_from_caller_or_deck(tmp_path, data_dir):
+    ds = make_trajectory(12, 3, seed=7, tilt=(0.001, 0, 0), boundary="pp ff mm")
+    cols = ["id", "type", "x", "y", "z", "radius"]
+    path = write_bin_dump(ds, tmp_path / "d.bin", columns=cols, n_chunks=2)
+    back = granxr.open_trajectory(path, columns=cols)
+    np.testing.assert_array_equal(back.z.values, ds.z.values)
+    np.testing.assert_array_equal(back.type.values, ds.type.values)
+    assert back.attrs["boundary"] == "pp ff mm" and "box_tilt" in back
+    fresh = write_bin_dump(ds, tmp_path / "e.bin", columns=cols)
+    with pytest.raises(DumpFormatError, match="column names"):
+        granxr.open_trajectory(fresh)
+    # the corpus .bin: names from the deck beside it (dump dbin ... id type x y z radius)
+    real = granxr.open_trajectory(data_dir / "traj/insert_stream/dump.stream.bin")
+    text = granxr.open_trajectory(data_dir / "traj/insert_stream/dump.stream")
+    assert real.timestep.values.tolist() == [50000, 100000]
+    assert real.natoms.values.tolist() == [600, 1200]
+    np.testing.assert_allclose(real.box_lo.values[1], [-1.0, -1.0, -4.583759], atol=1e-6)
+    last = text.isel(frame=-1)
+    np.testing.assert_allclose(real.x.isel(frame=1).values, last.x.values, rtol=1e-5, atol=1e-6)
+
+
+def test_local_dump_machinery(tmp_path, data_dir):
+    path = write_local_dump(tmp_path / "p.local", n_frames=3, seed=2)
+    frames = dump.read_local(path)
+    assert [f.values.shape for f in frames] == [(0, 32), (5, 32), (10, 32)]
+    assert frames[2].columns[12] == "c_pgl[13]" and frames[1].timestep == 5000
+    real = dump.read_local(data_dir / "traj/contactModels/pairs.local", columns=["c_pgl[13]",
+                                                                                "c_pgl[14]"])
+    assert [len(f.values) for f in real] == [0, 159, 750]  # MANIFEST: 0:0, 5000:159, 10000:750
+    ids = real[2].values
+    assert (ids == np.round(ids)).all() and ids.min() >= 1
+    with pytest.raises(ValueError, match="dump local"):
+        granxr.open_trajectory(path)
+
+
+def test_read_frame_projection(tmp_path):
+    ds = make_trajectory(5, 3, seed=8)
+    path = write_dump(ds, tmp_path / "f.dump")
+    frame = dump.read_frame(path, -1, columns=["radius"])
+    assert frame.timestep == 2000 and list(frame.values) == ["radius"]
+    np.testing.assert_array_equal(frame.values["radius"], ds.radius.values[-1])
+
+
+# ---------------------------------------------------------------------------
+# truncated last frame (a run still writing)
+
+
+def test_truncated_last_frame_warns_and_is_dropped(tmp_path):
+    ds = make_trajectory(20, 3, seed=9)
+    path = write_dump(ds, tmp_path / "live.dump", fmt="%g")
+    with open(path) as fh:
+        full = fh.read()
+    cut = full[: full.rfind("\n", 0, len(full) - 30)]  # mid-row of the last frame
+    (tmp_path / "live.dump").write_text(cut)
+    with pytest.warns(TruncatedFrameWarning, match="incomplete"):
+        live = granxr.open_trajectory(path)
+    assert live.sizes["frame"] == 2
+    (tmp_path / "live.dump").write_text(full)  # the run wrote the rest
+    assert granxr.open_trajectory(path).sizes["frame"] == 3
+    (tmp_path / "live.dump").write_text(full + "ITEM: TIMESTEP\n30")  # header still being written
+    with pytest.warns(TruncatedFrameWarning):
+        assert granxr.open_trajectory(path).sizes["frame"] == 3
+
+
+# ---------------------------------------------------------------------------
+# bad input -> DumpFormatError naming file, frame and line
+
+GOOD = ["1 1 0.1 0.2 0.3", "2 1 0.4 0.5 0.6"]
+
+
+@pytest.mark.parametrize(
+    ("rows", "line", "match"),
+    [
+        (["1 1 0.1 0.2", GOOD[1]], 21, "expected 5 values, found 4"),
+        ([GOOD[0], "2 1 0.4 0.5 0.6 0.7"], 22, "expected 5 values, found 6"),
+        ([GOOD[0], "2 1 nan 0.5 0.6"], 22, "non-finite value 'nan'"),
+        ([GOOD[0], "2 1 0.4 inf 0.6"], 22, "non-finite value 'inf'"),
+        ([GOOD[0], "2 1 0.4 0.5 x0.6"], 22, "cannot read 'x0.6'"),
+        ([GOOD[0], "2 1 0.4 0.5 0.6abc"], 22, "cannot read"),
+    ],
+)
+def test_bad_rows(tmp_path, rows, line, match):
+    text = _text([(0, GOOD), (10, rows)])
+    path = _write(tmp_path, text)
+    # row lengths are checked when the index is built, values when they are read
+    with pytest.raises(DumpFormatError, match=match) as info:
+        ds = granxr.open_trajectory(path)
+        ds.x.values, ds.y.values, ds.z.values  # noqa: B018
+    err = info.value
+    assert err.path == str(path) and err.frame == 1 and err.line == line
+
+
+def test_bad_row_count_detected_on_open(tmp_path):
+    text = _text([(0, GOOD), (10, GOOD)]).replace("NUMBER OF ATOMS\n2", "NUMBER OF ATOMS\n3", 1)
+    with pytest.raises(DumpFormatError, match="NUMBER OF ATOMS is 3 but the frame has 2 rows") as e:
+        granxr.open_trajectory(_write(tmp_path, text))
+    assert e.value.frame == 0 and e.value.line == 4
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", "empty file"),
+        ("hello world\n", "not a LIGGGHTS dump"),
+        ("junk\nITEM: TIMESTEP\n0\n", "unexpected text"),
+        ("ITEM: TIMESTEP\nabc\nITEM: NUMBER OF ATOMS\n0\n", "timestep is not an integer"),
+        (HEADER.format(step=0, n=0, cols="id x").replace("0 1\n0 1\n0 1", "0 1\n0\n0 1"),
+         "box line 2"),
+        (HEADER.format(step=0, n=0, cols="id x").replace("ff ff ff", "fx ff ff"), "boundary"),
+        (HEADER.format(step=0, n=0, cols="id x").replace("NUMBER OF ATOMS", "NUMBER OF CATS"),
+         "NUMBER OF ATOMS"),
+    ],
+)
+def test_bad_files(tmp_path, text, match):
+    path = _write(tmp_path, text)
+    with pytest.raises(DumpFormatError, match=match) as info:
+        granxr.open_trajectory(path)
+    assert str(path) in str(info.value)
+
+
+def test_header_only_file_is_an_error(tmp_path):
+    path = _write(tmp_path, "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n")
+    with pytest.raises(DumpFormatError, match="no complete"):
+        index_file(path)
+
+
+def test_garbage_ids_and_duplicates(tmp_path):
+    text = _text([(0, ["1 1 0 0 0", "1 1 0 0 0"])])
+    with pytest.raises(DumpFormatError, match="duplicate atom ids"):
+        granxr.open_trajectory(_write(tmp_path, text, "dup.dump"))
+    text = _text([(0, ["1 1 0 0 0", "two 1 0 0 0"])])
+    with pytest.raises(DumpFormatError, match="cannot read 'two'") as info:
+        granxr.open_trajectory(_write(tmp_path, text, "ids.dump"))
+    assert info.value.line == 11
+
+
+@pytest.mark.parametrize("kind", ["gz", "bz2"])
+def test_corrupt_compressed(tmp_path, kind):
+    data = _text([(0, GOOD)]).encode() * 50
+    packed = gzip.compress(data) if kind == "gz" else bz2.compress(data)
+    path = tmp_path / f"c.dump.{kind}"
+    path.write_bytes(packed[: len(packed) // 2] + b"\x00garbage" * 3)
+    with pytest.raises(DumpFormatError, match=f"corrupt {kind}"):
+        granxr.open_trajectory(path)
+
+
+def test_nothing_half_written_on_error(tmp_path):
+    ds = make_trajectory(3, 2, seed=0)
+    target = tmp_path / "out.nc"
+    bad = ds.assign(x=ds.x.astype(object))  # netCDF cannot store this
+    with pytest.raises(Exception):  # noqa: B017 - whatever the writer raises
+        granxr.io.netcdf.to_netcdf(bad, target)
+    assert not target.exists()
+    assert [p.name for p in tmp_path.iterdir()] == []
+
+
+def test_no_warning_on_clean_open(tmp_path):
+    path = write_dump(make_trajectory(4, 2, seed=1), tmp_path / "ok.dump")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        granxr.open_trajectory(path).load()
