@@ -123,6 +123,23 @@ def require_particles(ds: xr.Dataset, path: str | os.PathLike) -> None:
             )
 
 
+def units_of(ds: xr.Dataset, name: str) -> str | None:
+    """UDUNITS string of a variable: its ``units`` attribute, else the column's SI
+    units from :mod:`granxr.conventions` expressed in ``attrs["units_system"]``."""
+    units = ds[name].attrs.get("units")
+    if isinstance(units, str):
+        return units
+    from granxr.conventions import column_info
+    from granxr.units import SYSTEMS, conversion
+
+    known = {"box_lo": "m", "box_hi": "m", "box_tilt": "m", "time": "s"}
+    units = known.get(name) or column_info(name).units
+    system = ds.attrs.get("units_system", "si")
+    if units is None or system not in SYSTEMS:
+        return units
+    return conversion(units, system)[1]
+
+
 def per_particle_vars(ds: xr.Dataset) -> list[str]:
     """Names of the numeric ``(frame, particle)`` variables, in Dataset order."""
     names = []

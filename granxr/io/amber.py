@@ -154,7 +154,7 @@ def write_amber(
     for prefix, comps in groups:
         name = _VECTOR_NAMES.get(prefix, prefix) if len(comps) == 3 else prefix
         is_int = ds[comps[0]].dtype.kind in "iub"
-        units = ds[comps[0]].attrs.get("units")
+        units = ex.units_of(ds, comps[0])
         target, factor = (None, 1.0) if is_int else _target_units(name, units)
         if name == "coordinates" and target != _LENGTH:
             raise ExportError(f"{path}: positions have units {units!r}, which are not a length")
@@ -227,7 +227,7 @@ def _write_header(nc, ds: xr.Dataset, n_atom: int) -> None:
 def _create_frame_vars(nc, ds: xr.Dataset) -> dict:
     made = {}
     if "time" in ds.coords or "time" in ds.data_vars:
-        units = ds["time"].attrs.get("units", "s")
+        units = ex.units_of(ds, "time")
         try:
             factor = ex.unit_factor(units, _TIME)
         except ValueError as err:
@@ -243,7 +243,7 @@ def _create_frame_vars(nc, ds: xr.Dataset) -> dict:
     na.long_name = "number of particles in the frame (the first natoms atom slots)"
     made["natoms"] = (na, 1.0)
     if "box_lo" in ds.variables and "box_hi" in ds.variables:
-        units = ds["box_lo"].attrs.get("units", ds["x"].attrs.get("units", "m"))
+        units = ex.units_of(ds, "box_lo")
         factor = ex.unit_factor(units, _LENGTH)
         for name, dims, unit in (
             ("cell_origin", ("frame", "cell_spatial"), _LENGTH),

@@ -170,15 +170,19 @@ def to_h5md(
             raise ExportError(f"{path}: column name {element!r} cannot be an HDF5 name")
         var = ds[comps[0]]
         is_int = var.dtype.kind in "iub"
-        target, factor = (None, 1.0) if is_int else _target_units(var.attrs.get("units"), units)
+        src = ex.units_of(ds, comps[0]) if units else var.attrs.get("units")
+        target, factor = (None, 1.0) if is_int else _target_units(src, units)
         fill = var.encoding.get("_FillValue", ex.INT_FILL) if is_int else np.nan
         dtype = var.dtype if (is_int or factor == 1.0) else np.dtype("float64")
         plan.append((element, comps, dtype, fill, target, factor))
     time_units, time_factor = _target_units(
-        ds["time"].attrs.get("units", "s") if "time" in ds.variables else None, units
+        ex.units_of(ds, "time") if "time" in ds.variables else None, units
     )
     box_units, box_factor = _target_units(
-        ds["box_lo"].attrs.get("units") if "box_lo" in ds.variables else None, units
+        (ex.units_of(ds, "box_lo") if units else ds["box_lo"].attrs.get("units"))
+        if "box_lo" in ds.variables
+        else None,
+        units,
     )
 
     with ex.atomic_file(path, overwrite) as tmp:

@@ -1,0 +1,120 @@
+"""Every exporter writes atomically: a failure or a kill midway leaves nothing
+under the target name, and an existing target survives a failed overwrite."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import dask.array as dsa
+import numpy as np
+import pytest
+
+from granxr.io.amber import write_amber
+from granxr.io.h5md import to_h5md
+from granxr.io.vtk_write import to_vtk
+from granxr.testing import make_trajectory
+
+WRITERS = {
+    "amber": (write_amber, "t.nc"),
+    "h5md": (to_h5md, "t.h5md"),
+    "vtk": (to_vtk, "vtk"),
+}
+
+
+class Boom(RuntimeError):
+    pass
+
+
+def _failing(bad_frame: int):
+    """Trajectory whose x raises when frame ``bad_frame`` is computed."""
+    ds = make_trajectory(n_particles=40, n_frames=5, seed=2).chunk({"frame": 1})
+
+    def maybe_fail(block, block_info=None):
+        if block_info[0]["chunk-location"][0] == bad_frame:
+            raise Boom(f"frame {bad_frame}")
+        return block
+
+    x = dsa.map_blocks(maybe_fail, ds.x.data, meta=np.empty((0, 0)))
+    ds["x"] = (("frame", "particle"), x, ds.x.attrs)
+    return ds
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_failure_midway_leaves_no_file(tmp_path, kind):
+    writer, name = WRITERS[kind]
+    with pytest.raises(Boom):
+        writer(_failing(3), tmp_path / name, progress=False)
+    assert list(tmp_path.iterdir()) == []  # neither the target nor a temporary
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_failed_overwrite_keeps_the_old_export(tmp_path, kind):
+    writer, name = WRITERS[kind]
+    good = make_trajectory(n_particles=10, n_frames=2, seed=4)
+    writer(good, tmp_path / name, progress=False)
+    before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    with pytest.raises(Boom):
+        writer(_failing(2), tmp_path / name, progress=False, overwrite=True)
+    after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert after == before
+
+
+_KILLED_SCRIPT = textwrap.dedent(
+    """
+    import sys, time
+    import dask, dask.array as dsa, numpy as np
+    from granxr.testing import make_trajectory
+    from granxr.io.amber import write_amber
+    from granxr.io.h5md import to_h5md
+    from granxr.io.vtk_write import to_vtk
+
+    kind, target = sys.argv[1], sys.argv[2]
+    writer = {"amber": write_amber, "h5md": to_h5md, "vtk": to_vtk}[kind]
+    ds = make_trajectory(n_particles=40, n_frames=5, seed=2).chunk({"frame": 1})
+
+    def stall(block, block_info=None):
+        if block_info[0]["chunk-location"][0] == 3:
+            print("stalling", flush=True)
+            time.sleep(120)  # the parent kills us here, mid-write
+        return block
+
+    ds["x"] = (("frame", "particle"), dsa.map_blocks(stall, ds.x.data, meta=np.empty((0, 0))))
+    with dask.config.set(scheduler="synchronous"):
+        writer(ds, target, progress=False)
+    """
+)
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_killed_export_leaves_no_file(tmp_path, kind):
+    _, name = WRITERS[kind]
+    target = tmp_path / name
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _KILLED_SCRIPT, kind, str(target)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])},
+    )
+    try:
+        line = proc.stdout.readline()  # blocks until the writer is mid-way
+        assert line.strip() == "stalling", proc.stderr.read()
+        temporaries = list(tmp_path.glob(f".{name}.granxr-tmp-*"))
+        assert temporaries, "the writer should be writing to a temporary name"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+        proc.stdout.close()
+        proc.stderr.close()
+    assert not target.exists()
+    time.sleep(0.05)
+    assert not target.exists()
