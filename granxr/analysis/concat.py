@@ -25,7 +25,7 @@ chosen by ``ids``:
 In both cases a ``source(particle)`` coordinate records which input (0, 1,
 ...) each particle came from, and ``original_id(particle)`` its id before any
 offset, so nothing is lost. Frames must match (same number, and the same
-``timestep`` values where both have them); the box becomes the union of the
+``timestep`` values where both have them loaded); the box becomes the union of the
 boxes; ``natoms`` is summed.
 
 Examples
@@ -70,9 +70,10 @@ def _check_frames(objs: Sequence[xr.Dataset]) -> None:
                 f"input {k} has {ds.sizes['frame']} frames, input 0 has {first.sizes['frame']}; "
                 "select the same frames first (e.g. with .sel(frame=...))"
             )
-        if "timestep" in ds.coords and "timestep" in first.coords and not np.array_equal(
-            ds["timestep"].values, first["timestep"].values
-        ):
+        # compared only when loaded: checking dask-backed timesteps would compute them
+        both = [d["timestep"] for d in (first, ds) if "timestep" in d.coords]
+        if (len(both) == 2 and all(t.chunks is None for t in both)
+                and not np.array_equal(both[0].values, both[1].values)):
             raise ConcatError(f"input {k} has other timesteps than input 0")
 
 
