@@ -86,7 +86,7 @@ def _open_parts(sources: Mapping[str, Any]) -> list[tuple[str, Any, str | None]]
             return [str(value)]
         return [str(v) for v in value]
 
-    parts = []
+    parts: list[tuple[str, Any, str | None]] = []
     dt = None
     log = sources.get("log")
     if log is not None:
@@ -97,11 +97,11 @@ def _open_parts(sources: Mapping[str, Any]) -> list[tuple[str, Any, str | None]]
     if particles is not None:
         if not isinstance(particles, xr.Dataset):
             particles = granxr.open_trajectory(as_list(particles), dt=dt)
-        parts.append(("particles", particles, "frame"))
+        parts.append(("particles", _unique_frames(particles), "frame"))
     for name, mesh in dict(sources.get("meshes") or {}).items():
         if not isinstance(mesh, xr.Dataset):
             mesh = granxr.open_mesh(as_list(mesh))
-        parts.append((f"meshes/{name}", mesh, "frame"))
+        parts.append((f"meshes/{name}", _unique_frames(mesh), "frame"))
     contacts = sources.get("contacts")
     if contacts is not None:
         if not isinstance(contacts, xr.Dataset):
@@ -109,10 +109,43 @@ def _open_parts(sources: Mapping[str, Any]) -> list[tuple[str, Any, str | None]]
             contacts = granxr.open_contacts(
                 as_list(contacts), deck=None if deck is None else str(deck), progress=False
             )
-        parts.append(("contacts", contacts, "contact"))
+        parts.append(("contacts", _unique_contact_frames(contacts), "contact"))
     if log is not None:
         parts.append(("log", log_ds, None))
     return parts
+
+
+def _first_of_each(steps: np.ndarray) -> np.ndarray | None:
+    """Indices of the first occurrence of every step, or None if all are unique."""
+    _, first = np.unique(steps, return_index=True)
+    return None if len(first) == len(steps) else np.sort(first)
+
+
+def _unique_frames(ds):
+    """Drop repeated timesteps (each stage's output starts with the step the previous
+    stage's output ended with), keeping the first."""
+    if "timestep" not in ds.coords or "frame" not in ds.dims:
+        return ds
+    keep = _first_of_each(np.asarray(ds["timestep"].values))
+    if keep is None:
+        return ds
+    ds = ds.isel(frame=keep)
+    return ds.assign_coords(frame=np.arange(len(keep))) if "frame" in ds.coords else ds
+
+
+def _unique_contact_frames(ds):
+    """The same for contacts: rows of a repeated step's second frame are dropped."""
+    if "step" not in ds.dims or "frame" not in ds.coords:
+        return ds
+    keep = _first_of_each(np.asarray(ds["step"].values))
+    if keep is None:
+        return ds
+    frames = np.asarray(ds["frame"].values)
+    rows = np.flatnonzero(np.isin(frames, keep))
+    ds = ds.isel(step=keep, contact=rows)
+    renumber = np.full(int(frames.max(initial=0)) + 1, -1, dtype=np.int64)
+    renumber[keep] = np.arange(len(keep))
+    return ds.assign_coords(frame=("contact", renumber[np.asarray(ds["frame"].values)]))
 
 
 def ingest(

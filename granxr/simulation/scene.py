@@ -939,7 +939,7 @@ def load_scene(path: str | os.PathLike) -> Scene:
 
 
 def example_scene(**changes: Any) -> Scene:
-    """A tiny valid scene (50 soft glass grains poured on a floor, 3000 steps) for docs and tests.
+    """A tiny valid scene (50 soft glass grains poured into a box, 3000 steps) for docs and tests.
 
     Examples
     --------
@@ -953,7 +953,8 @@ def example_scene(**changes: Any) -> Scene:
         species=(Species("grain", params.glass.replace(youngs_modulus=5e6), Constant(0.001)),),
         insertion=Insertion("pack", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.028)),
                             count=50),
-        walls=(Wall("plane", "z", position=0.0),),
+        walls=(Wall("plane", "z", position=0.0),
+               *(Wall("plane", axis, position=p) for axis in "xy" for p in (-0.01, 0.01))),
         stages=(Stage("insert", 3000, outputs=(Output("particles", 500),), name="fill"),),
         dt=1e-5,
         seed=7,
