@@ -12,6 +12,7 @@ import base64
 import binascii
 import lzma
 import os
+import re
 import xml.etree.ElementTree as ET
 import zlib
 
@@ -81,9 +82,10 @@ class _Decoder:
         fmt = el.get("format", "ascii")
         what = f"DataArray {name!r}"
         if fmt == "ascii":
-            values = parse_numbers(_text(el), dtype.newbyteorder("="), path=self.path, what=what)
+            values = parse_numbers(self.text(el), dtype.newbyteorder("="), path=self.path,
+                                   what=what)
         elif fmt == "binary":
-            blob = self._b64_payload("".join(_text(el).split()), what)
+            blob = self._b64_payload(_no_spaces(self.text(el)), what)
             values = self._frombytes(blob, dtype, what)
         elif fmt == "appended":
             values = self._frombytes(self._appended_payload(el, what), dtype, what)
@@ -107,21 +109,29 @@ class _Decoder:
 
     # inline base64: VTK encodes the block header and the data separately
     # (always when compressed); older writers encode them together. Both are read.
-    def _b64_payload(self, text: str, what: str) -> bytes:
+    def text(self, el: ET.Element) -> bytes:
+        """The element's data: cut out of the file before parsing (see _cut_texts)."""
+        slot = el.get(_SLOT)
+        if slot is None:
+            return (el.text or "").encode()
+        start, end = self.slots[int(slot)]
+        return self.source[start:end]
+
+    def _b64_payload(self, text: bytes, what: str) -> bytes:
         hsize = self.header.itemsize
         try:
             if self.compressor:
-                first = base64.b64decode(text[: 4 * hsize], validate=True)
+                first = _b64(text[: 4 * hsize])
                 nblocks = int(np.frombuffer(first, self.header, count=1)[0])
                 hbytes = (3 + nblocks) * hsize
             else:
                 hbytes = hsize
             hchars = -(-hbytes // 3) * 4
-            if hbytes % 3 == 0 or text[hchars - 1 : hchars] == "=":
-                header = base64.b64decode(text[:hchars], validate=True)
-                body = base64.b64decode(text[hchars:], validate=True)
+            if hbytes % 3 == 0 or text[hchars - 1 : hchars] == b"=":
+                header = _b64(text[:hchars])
+                body = _b64(text[hchars:])
             else:
-                whole = base64.b64decode(text, validate=True)
+                whole = _b64(text)
                 header, body = whole[:hbytes], whole[hbytes:]
         except (binascii.Error, ValueError) as err:
             raise self.fail(f"{what}: bad base64 data ({err})") from None
@@ -153,19 +163,19 @@ class _Decoder:
     def _appended_b64(self, offset: int, what: str) -> bytes:
         # appended base64: header and data are encoded separately, the data length
         # follows from the header
-        text = self.appended[offset:].decode("ascii", "replace").lstrip()
+        text = self.appended[offset:].lstrip()
         hsize = self.header.itemsize
         try:
             if self.compressor:
-                first = base64.b64decode(text[: 4 * hsize], validate=True)
+                first = _b64(text[: 4 * hsize])
                 hbytes = (3 + int(np.frombuffer(first, self.header, count=1)[0])) * hsize
             else:
                 hbytes = hsize
             hchars = -(-hbytes // 3) * 4
-            header = base64.b64decode(text[:hchars], validate=True)[:hbytes]
+            header = _b64(text[:hchars])[:hbytes]
             sizes = self._header_values(header, what)
             nbytes = int(sizes[3:].sum()) if self.compressor else int(sizes[0])
-            body = base64.b64decode(text[hchars : hchars + -(-nbytes // 3) * 4], validate=True)
+            body = _b64(text[hchars : hchars + -(-nbytes // 3) * 4])
         except (binascii.Error, ValueError) as err:
             raise self.fail(f"{what}: bad base64 data ({err})") from None
         return self._unpack(header, body, what)
@@ -207,9 +217,42 @@ class _Decoder:
         return blob
 
 
-def _text(el: ET.Element) -> str:
-    # the data is the element's own text; InformationKey children come after it
-    return el.text or ""
+def _no_spaces(text: bytes) -> bytes:
+    text = text.strip()
+    if any(text.find(c) >= 0 for c in (b" ", b"\n", b"\r", b"\t")):  # memchr: cheap
+        text = text.translate(None, b" \t\r\n")
+    return text
+
+
+def _b64(text: bytes) -> bytes:
+    # strict C decoding: as fast as it gets, and rejects anything that is not base64
+    return binascii.a2b_base64(text, strict_mode=True)
+
+
+_SLOT = "granxr_slot"
+_DATA_ARRAY = re.compile(rb"<DataArray\b[^>]*>")
+
+
+def _cut_texts(xml: bytes) -> tuple[bytes, list[tuple[int, int]]]:
+    """Replace each DataArray's text by a slot number before parsing.
+
+    The XML parser would otherwise copy megabytes of numbers or base64 into
+    Python strings; the data is read straight from the file bytes instead.
+    """
+    parts, slots, pos = [], [], 0
+    for m in _DATA_ARRAY.finditer(xml):
+        tag = m.group(0)
+        if tag.endswith(b"/>"):
+            continue
+        end = xml.find(b"<", m.end())
+        if end < 0:
+            break  # malformed: the parser will say so
+        parts.append(xml[pos : m.start()])
+        parts.append(tag[:-1] + b' %s="%d">' % (_SLOT.encode(), len(slots)))
+        slots.append((m.end(), end))
+        pos = end
+    parts.append(xml[pos:])
+    return b"".join(parts), slots
 
 
 def _split_appended(raw: bytes, path: str) -> tuple[bytes, bytes | None, str]:
@@ -235,8 +278,9 @@ def _split_appended(raw: bytes, path: str) -> tuple[bytes, bytes | None, str]:
 def read_xml(path: str, raw: bytes, *, read_blocks: bool = True) -> VTKData:
     """Parse the bytes of an XML VTK file; see :func:`granxr.io.vtk.read_vtk`."""
     xml_bytes, appended, encoding = _split_appended(raw, path)
+    cut, slots = _cut_texts(xml_bytes)
     try:
-        root = ET.fromstring(xml_bytes)
+        root = ET.fromstring(cut)
     except ET.ParseError as err:
         raise VTKFormatError(f"malformed XML ({err})", path=path) from None
     if root.tag != "VTKFile":
@@ -246,6 +290,7 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True) -> VTKData:
     folder = os.path.dirname(path)
     if ftype in _SERIAL:
         dec = _Decoder(path, root, appended, encoding)
+        dec.source, dec.slots = xml_bytes, slots
         grid = root.find(ftype)
         if grid is None:
             raise VTKFormatError(f"no <{ftype}> element", path=path)
