@@ -87,7 +87,10 @@ def test_deck_has_only_what_the_scene_uses():
 
 def test_deck_with_every_feature():
     deck = hopper_scene().to_deck()
-    assert "pair_style gran model hooke tangential history cohesion sjkr rolling_friction epsd2 limitForce on" in deck
+    assert (
+        "pair_style gran model hooke tangential history cohesion sjkr rolling_friction epsd2 limitForce on"
+        in deck
+    )
     # limitForce is refused by LIGGGHTS on walls
     assert all("limitForce" not in line for line in deck.splitlines() if "wall/gran" in line)
     for present in ("characteristicVelocity scalar 0.1", "cohesionEnergyDensity peratomtypepair 3",
@@ -116,7 +119,9 @@ def test_pair_matrix_mixing_rule():
     soft = params.glass.replace(youngs_modulus=5e6)
     a = soft.replace(restitution=0.5, friction=0.2)
     b = soft.replace(restitution=0.9, friction=0.6)
-    scene = example_scene(species=(Species("a", a, Constant(0.001)), Species("b", b, Constant(0.001))))
+    scene = example_scene(
+        species=(Species("a", a, Constant(0.001)), Species("b", b, Constant(0.001)))
+    )
     deck = scene.to_deck()
     assert "coefficientRestitution peratomtypepair 2 0.5 0.7 0.7 0.9" in deck
     assert "coefficientFriction peratomtypepair 2 0.2 0.4 0.4 0.6" in deck
@@ -157,7 +162,10 @@ def test_dt_auto_and_unsafe_dt_warning():
     "make",
     [
         lambda: Species("grain\nshell rm -rf /", params.glass, Constant(0.001)),
-        lambda: Species("py_thon", params.glass, Constant(0.001)) and Species("python", params.glass, 0.001),
+        lambda: (
+            Species("py_thon", params.glass, Constant(0.001))
+            and Species("python", params.glass, 0.001)
+        ),
         lambda: Species("a b", params.glass, Constant(0.001)),
         lambda: Species("grain#", params.glass, Constant(0.001)),
         lambda: Mesh("m", "hopper.stl & shell ls"),
@@ -220,7 +228,9 @@ def test_toml_round_trip(tmp_path):
     # mesh paths in TOML are relative to the TOML file
     shutil.copy(DATA / "hopper.stl", tmp_path / "hopper.stl")
     shutil.copy(DATA / "face.stl", tmp_path / "face.stl")
-    moved = text.replace(str(DATA / "hopper.stl"), "hopper.stl").replace(str(DATA / "face.stl"), "face.stl")
+    moved = text.replace(str(DATA / "hopper.stl"), "hopper.stl").replace(
+        str(DATA / "face.stl"), "face.stl"
+    )
     (tmp_path / "moved.toml").write_text(moved)
     assert load_scene(tmp_path / "moved.toml").meshes[0].path == str(tmp_path / "hopper.stl")
     simple = example_scene(species=(Species("g", "glass", Constant(0.001)),))
@@ -236,7 +246,12 @@ def test_bad_toml_names_the_file(tmp_path):
     bad.write_text('name = "x"\n')
     with pytest.raises(SceneError, match="bad.toml"):
         load_scene(bad)
-    bad.write_text(example_scene().save(tmp_path / "ok.toml").read_text().replace('name = "grain"', 'name = "a;shell"'))
+    bad.write_text(
+        example_scene()
+        .save(tmp_path / "ok.toml")
+        .read_text()
+        .replace('name = "grain"', 'name = "a;shell"')
+    )
     with pytest.raises(DeckValueError, match="bad.toml"):
         load_scene(bad)
 
@@ -250,6 +265,13 @@ def test_deck_runs_in_liggghts_unchanged(tmp_path):
     assert (tmp_path / "hopper" / "in.granxr").read_text() == scene.to_deck()
     log = result.log
     assert int(log["step"][-1]) == 5000 and int(log["Atoms"][-1]) > 50
-    assert [p.name for p in result.outputs["particles"]][:2] == ["particles_fill.dump", "particles_flow_3000.vtk"]
-    assert [p.name for p in result.outputs["mesh"]] == ["mesh_flow_3000.vtk", "mesh_flow_4000.vtk", "mesh_flow_5000.vtk"]
+    assert [p.name for p in result.outputs["particles"]][:2] == [
+        "particles_fill.dump",
+        "particles_flow_3000.vtk",
+    ]
+    assert [p.name for p in result.outputs["mesh"]] == [
+        "mesh_flow_3000.vtk",
+        "mesh_flow_4000.vtk",
+        "mesh_flow_5000.vtk",
+    ]
     assert [p.name for p in result.outputs["contacts"]] == ["contacts_flow.local"]

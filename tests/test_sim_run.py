@@ -68,7 +68,11 @@ def test_failing_deck_raises_with_liggghts_error_text(tmp_path, nprocs):
 
 
 def test_unknown_command_error(tmp_path):
-    deck = example_scene().to_deck().replace("neigh_modify delay 0", "neigh_modify delay 0\nfrobnicate 1")
+    deck = (
+        example_scene()
+        .to_deck()
+        .replace("neigh_modify delay 0", "neigh_modify delay 0\nfrobnicate 1")
+    )
     with pytest.raises(SimulationError, match="Unknown command"):
         run(deck, tmp_path, progress=False)
 

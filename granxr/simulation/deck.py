@@ -36,9 +36,9 @@ True
 from __future__ import annotations
 
 import hashlib
-import re
 import math
 import os
+import re
 import warnings
 from typing import Any
 
@@ -133,7 +133,9 @@ def _rayleigh_hertz_dt(scene: Scene, v_max: float) -> tuple[float, dict[str, flo
     mats = scene.type_materials()
     for a in mats:
         g = a.youngs_modulus / (2 * (1 + a.poisson_ratio))
-        t_r = min(t_r, math.pi * r_min * math.sqrt(a.density / g) / (0.1631 * a.poisson_ratio + 0.8766))
+        t_r = min(
+            t_r, math.pi * r_min * math.sqrt(a.density / g) / (0.1631 * a.poisson_ratio + 0.8766)
+        )
         for b in mats:
             m_a = 4 / 3 * math.pi * r_min**3 * a.density
             m_b = 4 / 3 * math.pi * r_min**3 * b.density
@@ -225,7 +227,11 @@ def output_files(scene: Scene) -> dict[str, list[str]]:
 
 def _output_path(stage: str, out) -> str:
     if out.kind == "particles":
-        return f"post/particles_{stage}_*.vtk" if out.format == "vtk" else f"post/particles_{stage}.dump"
+        return (
+            f"post/particles_{stage}_*.vtk"
+            if out.format == "vtk"
+            else f"post/particles_{stage}.dump"
+        )
     if out.kind == "mesh":
         return f"post/mesh_{stage}_*.vtk"
     return f"post/contacts_{stage}.local"
@@ -392,7 +398,9 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
             f"density constant {_num(sp.material.density)} radius constant {_num(r)}"
         )
     fraction_total = sum(sp.fraction for sp in scene.species)
-    pairs = " ".join(f"{tid} {_num(sp.fraction / fraction_total * w)}" for tid, _, sp, _, w in templates)
+    pairs = " ".join(
+        f"{tid} {_num(sp.fraction / fraction_total * w)}" for tid, _, sp, _, w in templates
+    )
     out.append(
         f"fix pdd all particledistribution/discrete/numberbased {seeds[-2]} {len(templates)} {pairs}"
     )
