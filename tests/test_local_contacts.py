@@ -124,6 +124,21 @@ def test_vtk_contacts_match_the_text_dump(pairs):
     assert "history" not in vtk and "periodic" not in vtk  # not written by local/gran/vtk
 
 
+def test_custom_vtm_contact_blocks():
+    # dump custom/vtm ... local_gran pgl local_gran wgl (compute ... pos id force)
+    pairs = open_contacts(CONTACTS / "meshGran_10000.vtm")
+    assert pairs.step.values.tolist() == [10000] and pairs.sizes["contact"] == 23
+    assert pairs.i.dtype == np.int64 and bool((pairs.i < pairs.j).all())
+    assert {"force", "normal", "distance"} <= set(pairs.data_vars)
+    # spheres of radius 5 mm: the centres of touching pairs are < 10 mm apart
+    assert float(pairs.distance.max()) < 0.01
+    walls = open_contacts(CONTACTS / "meshGran_10000.vtm", kind="wall")
+    assert walls.attrs["contact_kind"] == "wall" and walls.sizes["contact"] == 15
+    assert walls.triangle.dtype == np.int64 and set(walls.wall.values.tolist()) == {0}
+    assert bool(walls.i.isnull().all())  # LIGGGHTS does not write the particle id here
+    assert float(walls.distance.max()) <= 0.005
+
+
 def test_wall_contacts():
     ds = open_contacts(CONTACTS / "wallcontacts.local")
     assert ds.attrs["contact_kind"] == "wall"
