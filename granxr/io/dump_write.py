@@ -65,13 +65,25 @@ def _present(ds: xr.Dataset, frame: int, names: Sequence[str]) -> np.ndarray:
     return present
 
 
+def _bound(value: float, shift: float) -> float:
+    """``value + shift``, nudged by a few ulps so that a reader's ``bound - shift`` is ``value``."""
+    bound = float(value) + shift
+    for _ in range(8):
+        back = bound - shift
+        if back == value:
+            break
+        bound = np.nextafter(bound, np.inf if back < value else -np.inf)
+    return float(bound)
+
+
 def _box_lines(lo, hi, tilt, fmt: str) -> list[str]:
     if tilt is None:
         return [f"{fmt % lo[d]} {fmt % hi[d]}" for d in range(3)]
     xy, xz, yz = (float(t) for t in tilt)
+    xmin, xmax = min(0.0, xy, xz, xy + xz), max(0.0, xy, xz, xy + xz)
     bounds = [
-        (lo[0] + min(0.0, xy, xz, xy + xz), hi[0] + max(0.0, xy, xz, xy + xz), xy),
-        (lo[1] + min(0.0, yz), hi[1] + max(0.0, yz), xz),
+        (_bound(lo[0], xmin), _bound(hi[0], xmax), xy),
+        (_bound(lo[1], min(0.0, yz)), _bound(hi[1], max(0.0, yz)), xz),
         (lo[2], hi[2], yz),
     ]
     return [" ".join(fmt % v for v in b) for b in bounds]
@@ -184,7 +196,8 @@ def to_dump(
         Output file.
     fmt : str
         printf format of floats (``"%.17g"``: exact round trip; ``"%g"``:
-        what LIGGGHTS writes).
+        what LIGGGHTS writes). For triclinic boxes LAMMPS stores the bounding
+        box, and the box bounds read back may differ in the last bit.
     overwrite : bool
         Replace an existing file.
     columns : sequence of str, optional

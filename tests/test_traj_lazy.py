@@ -1,0 +1,222 @@
+"""Laziness, pickling, dask schedulers, alignment and the frame-index cache."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import stat
+
+import dask
+import numpy as np
+import pytest
+import xarray as xr
+
+import granxr
+from granxr import backend
+from granxr.io import index as index_mod
+from granxr.testing import make_trajectory, write_dump
+
+
+@pytest.fixture
+def dump_path(tmp_path):
+    ds = make_trajectory(30, 6, seed=11, insert_over_time=True)
+    return write_dump(ds, tmp_path / "t.dump", shuffle=True), ds
+
+
+@pytest.fixture
+def parse_log(monkeypatch):
+    """Record every (file, frame, columns) the row parser is asked for."""
+    calls = []
+    real = index_mod.read_piece
+
+    def spy(index, frame, names):
+        calls.append((os.path.basename(index.path), frame, tuple(names)))
+        return real(index, frame, names)
+
+    monkeypatch.setattr(index_mod, "read_piece", spy)
+    backend._CACHE.clear()
+    backend._TOUCHED.clear()
+    return calls
+
+
+def test_open_parses_no_frame_and_access_parses_only_what_is_touched(dump_path, parse_log):
+    path, _ = dump_path
+    ds = granxr.open_trajectory(path)
+    assert parse_log == []  # only the index was read
+    ds.x.isel(frame=3).values
+    assert parse_log == [("t.dump", 3, ("x", "id"))]
+    ds.x.isel(frame=3).values  # cached
+    ds.x.isel(frame=[3, 4]).values
+    assert [c[1] for c in parse_log] == [3, 4]
+    assert all(c[2] == ("x", "id") for c in parse_log)
+
+
+def test_later_garbage_frames_are_not_parsed(tmp_path):
+    ds = make_trajectory(5, 3, seed=1)
+    path = write_dump(ds, tmp_path / "g.dump")
+    with open(path) as fh:
+        lines = fh.read().splitlines()
+    # corrupt the x values of the last frame (ids stay valid, so the index is fine)
+    start = len(lines) - 5
+    header = [ln for ln in lines if ln.startswith("ITEM: ATOMS")][0].split()[2:]
+    col = header.index("x")
+    for k in range(start, len(lines)):
+        parts = lines[k].split()
+        parts[col] = "garbage"
+        lines[k] = " ".join(parts) + " "
+    (tmp_path / "g.dump").write_text("\n".join(lines) + "\n")
+    opened = granxr.open_trajectory(path)
+    np.testing.assert_array_equal(opened.x.isel(frame=0).values, ds.x.values[0])
+    with pytest.raises(granxr.errors.DumpFormatError, match="garbage"):
+        opened.x.isel(frame=2).values  # noqa: B018
+
+
+def test_column_projection_parses_only_requested(dump_path, parse_log):
+    path, ds0 = dump_path
+    ds = granxr.open_trajectory(path, columns=["x", "radius"])
+    assert sorted(ds.data_vars) == ["box_hi", "box_lo", "radius", "x"]
+    ds.load()
+    parsed = {name for c in parse_log for name in c[2]}
+    assert parsed == {"x", "radius", "id"}
+    np.testing.assert_array_equal(ds.radius.values, ds0.radius.values)
+
+
+def test_full_load_parses_each_frame_at_most_twice(dump_path, parse_log):
+    path, ds0 = dump_path
+    ds = granxr.open_trajectory(path).load()
+    per_frame = np.bincount([c[1] for c in parse_log])
+    assert per_frame.max() <= 2
+    for name in ds0.data_vars:
+        np.testing.assert_array_equal(ds[name].values, ds0[name].values)
+
+
+def test_pickle_roundtrip_of_lazy_dataset(dump_path):
+    path, ds0 = dump_path
+    ds = granxr.open_trajectory(path)
+    back = pickle.loads(pickle.dumps(ds))
+    np.testing.assert_array_equal(back.vx.values, ds0.vx.values)
+
+
+@pytest.mark.parametrize("scheduler", ["threads", "processes", "synchronous"])
+def test_dask_schedulers(dump_path, scheduler):
+    path, ds0 = dump_path
+    ds = granxr.open_trajectory(path, chunks={"frame": 2})
+    assert ds.x.chunks[0] == (2, 2, 2)
+    assert ds.x.encoding["preferred_chunks"] == {"frame": 1}
+    with dask.config.set(scheduler=scheduler, num_workers=2):
+        mean = ds.z.mean("particle").compute()
+    np.testing.assert_allclose(mean.values, ds0.z.mean("particle").values)
+
+
+def test_dask_distributed_local_cluster(dump_path):
+    distributed = pytest.importorskip("distributed")
+    path, ds0 = dump_path
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster):
+        ds = xr.open_dataset(path, engine="liggghts", chunks={"frame": 3})
+        total = ds.vx.sum().compute()
+    np.testing.assert_allclose(float(total), float(ds0.vx.sum()))
+
+
+def test_engine_guess_and_drop_variables(dump_path):
+    path, _ = dump_path
+    ds = xr.open_dataset(path, drop_variables=["fx", "fy"])  # engine guessed from content
+    assert "fx" not in ds and "fz" in ds
+    assert backend.LiggghtsBackendEntrypoint().guess_can_open(path)
+    assert not backend.LiggghtsBackendEntrypoint().guess_can_open(__file__)
+
+
+def test_align_id_and_row(dump_path):
+    path, ds0 = dump_path
+    by_id = granxr.open_trajectory(path)
+    assert by_id.particle.attrs["cf_role"] == "trajectory_id"
+    np.testing.assert_array_equal(by_id.particle.values, np.arange(1, 31))
+    track = by_id.x.sel(particle=30)
+    assert np.isnan(track.values[:5]).all() and not np.isnan(track.values[5])
+    by_row = granxr.open_trajectory(path, align="row")
+    assert by_row.sizes["particle"] == 30 and "id" in by_row.data_vars
+    ids = by_row["id"].values[1]
+    assert sorted(ids[ids > 0].tolist()) == list(range(1, 11))
+    with pytest.raises(ValueError, match="align"):
+        granxr.open_trajectory(path, align="nope")
+
+
+def test_time_from_dt_and_from_log(tmp_path, data_dir):
+    ds = make_trajectory(3, 2, seed=0)
+    path = write_dump(ds, tmp_path / "t.dump")
+    assert "time" not in granxr.open_trajectory(path).coords
+    timed = granxr.open_trajectory(path, dt=2e-5)
+    np.testing.assert_allclose(timed.time.values, [0.0, 0.02])
+    assert timed.time.attrs["units"] == "s"
+    stream = granxr.open_trajectory(data_dir / "traj/insert_stream/dump.stream")
+    assert stream.time.values[0] == pytest.approx(5000 * 1e-5)  # timestep 0.00001 in the log
+
+
+# ---------------------------------------------------------------------------
+# sidecar index
+
+
+def test_sidecar_reused_invalidated_and_refreshed(tmp_path, monkeypatch):
+    ds = make_trajectory(5, 2, seed=3)
+    path = write_dump(ds, tmp_path / "s.dump")
+    side = index_mod.sidecar_path(path)
+    index_mod._MEMORY.clear()
+    scans = []
+    real = index_mod._scan
+    monkeypatch.setattr(index_mod, "_scan", lambda *a: scans.append(1) or real(*a))
+    granxr.open_trajectory(path)
+    assert os.path.exists(side) and len(scans) == 1
+    index_mod._MEMORY.clear()
+    granxr.open_trajectory(path)
+    assert len(scans) == 1  # from the sidecar
+    with np.load(side, allow_pickle=False) as npz:
+        assert "offsets" in npz.files
+    write_dump(make_trajectory(5, 3, seed=3), path)  # the file changes: size/mtime differ
+    index_mod._MEMORY.clear()
+    assert granxr.open_trajectory(path).sizes["frame"] == 3 and len(scans) == 2
+    granxr.open_trajectory(path, refresh_index=True)
+    assert len(scans) == 3
+    (tmp_path / os.path.basename(side)).write_bytes(b"not an npz")
+    index_mod._MEMORY.clear()
+    assert granxr.open_trajectory(path).sizes["frame"] == 3 and len(scans) == 4
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write to read-only folders")
+def test_read_only_folder_keeps_index_in_memory(tmp_path):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    path = write_dump(make_trajectory(4, 2, seed=0), folder / "r.dump")
+    folder.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    try:
+        ds = granxr.open_trajectory(path)
+        assert ds.sizes["frame"] == 2
+        assert not os.path.exists(index_mod.sidecar_path(path))
+    finally:
+        folder.chmod(stat.S_IRWXU)
+
+
+def test_save_failure_falls_back_to_memory(tmp_path, monkeypatch):
+    # what a read-only folder does (also when running as root): mkstemp fails
+    path = write_dump(make_trajectory(4, 2, seed=0), tmp_path / "m.dump")
+
+    def refuse(*args, **kwargs):
+        raise PermissionError("read-only")
+
+    monkeypatch.setattr(index_mod.tempfile, "mkstemp", refuse)
+    index_mod._MEMORY.clear()
+    ds = granxr.open_trajectory(path)
+    assert ds.sizes["frame"] == 2 and not os.path.exists(index_mod.sidecar_path(path))
+    assert granxr.open_trajectory(path).sizes["frame"] == 2  # in-memory index reused
+
+
+def test_concurrent_index_builders(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    path = write_dump(make_trajectory(50, 5, seed=1), tmp_path / "c.dump")
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(lambda _: index_mod.index_file(path, refresh=True).n_frames,
+                                range(8)))
+    assert results == [5] * 8
+    assert index_mod._load(path, os.stat(path)).n_frames == 5
+    leftovers = [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    assert leftovers == []
