@@ -298,3 +298,25 @@ def test_bad_xml_input_names_the_file(tmp_path, body, message):
 def test_missing_file_is_file_not_found(tmp_path):
     with pytest.raises(FileNotFoundError):
         read_vtk(tmp_path / "nope.vtk")
+
+
+# -- files written by the VTK library itself (VTK 9.7 writers, every encoding) ----------------
+
+VTK_WRITTEN = sorted((DATA / "written_by_vtk").iterdir())
+
+
+@pytest.mark.parametrize("path", VTK_WRITTEN, ids=lambda p: p.name)
+def test_files_written_by_the_vtk_library(path):
+    # 50 vertices; points = arange(150) / 7 as float32, id = 1..50, v = arange(150) / 3
+    data = read_vtk(path)
+    assert data.kind == "polydata" and data.n_points == 50 and data.n_cells == 50
+    points = (np.arange(150).reshape(50, 3) / 7).astype(np.float32)
+    v = np.arange(150.0).reshape(50, 3) / 3
+    np.testing.assert_array_equal(data.point_data["id"], np.arange(1, 51))
+    if "ascii" in path.name and path.suffix == ".vtk":  # legacy ASCII prints 6 digits
+        np.testing.assert_allclose(data.points, points, rtol=5e-6)
+        np.testing.assert_allclose(data.point_data["v"], v, rtol=5e-6)
+    else:
+        np.testing.assert_array_equal(data.points, points)
+        np.testing.assert_array_equal(data.point_data["v"], v)
+    assert (data.cell_types == 1).all()

@@ -161,8 +161,8 @@ class _Decoder:
         return self._unpack(header, body, what)
 
     def _appended_b64(self, offset: int, what: str) -> bytes:
-        # appended base64: header and data are encoded separately, the data length
-        # follows from the header
+        # appended base64: the header is encoded on its own or together with the
+        # data (VTK does both); the data length follows from the header
         text = self.appended[offset:].lstrip()
         hsize = self.header.itemsize
         try:
@@ -175,7 +175,11 @@ class _Decoder:
             header = _b64(text[:hchars])[:hbytes]
             sizes = self._header_values(header, what)
             nbytes = int(sizes[3:].sum()) if self.compressor else int(sizes[0])
-            body = _b64(text[hchars : hchars + -(-nbytes // 3) * 4])
+            if hbytes % 3 == 0 or text[hchars - 1 : hchars] == b"=":
+                body = _b64(text[hchars : hchars + -(-nbytes // 3) * 4])
+            else:
+                whole = _b64(text[: -(-(hbytes + nbytes) // 3) * 4])
+                body = whole[hbytes : hbytes + nbytes]
         except (binascii.Error, ValueError) as err:
             raise self.fail(f"{what}: bad base64 data ({err})") from None
         return self._unpack(header, body, what)
