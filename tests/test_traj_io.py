@@ -87,8 +87,10 @@ def test_to_dump_round_trip_exact(tmp_path, kwargs):
         np.testing.assert_allclose(back.box_hi.values, ds.box_hi.values, rtol=1e-15, atol=0)
         np.testing.assert_allclose(back.box_lo.values, ds.box_lo.values, rtol=1e-15, atol=1e-18)
         back = back.drop_vars(["box_lo", "box_hi"])
-        ds = ds.drop_vars(["box_lo", "box_hi"])
-    xr.testing.assert_identical(_strip(back), _strip(ds))
+        expected = ds.drop_vars(["box_lo", "box_hi"])
+    else:
+        expected = ds
+    xr.testing.assert_identical(_strip(back), _strip(expected))
     with pytest.raises(FileExistsError):
         ds.gran.to_dump(path)
     ds.gran.to_dump(path, overwrite=True)
