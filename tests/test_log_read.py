@@ -111,6 +111,18 @@ def test_warnings_and_info_lines(tmp_path):
     assert ds.message_line.values.tolist() == [8]
 
 
+def test_run_that_fails_in_setup(tmp_path):
+    text = (
+        "run 10\n" + HEADER + "Step Atoms\n0 1\n10 1\n" + LOOP.format(n=10)
+        + "run 10\n" + HEADER + "ERROR: Lost atoms: original 1 current 0 (thermo.cpp:389)\n"
+    )
+    log = tmp_path / "log.liggghts"
+    log.write_text(text)
+    ds = read_log(log)
+    assert ds.step.values.tolist() == [0, 10] and ds.sizes["run"] == 1
+    assert ds.message_text.values.tolist()[0].startswith("ERROR: Lost atoms")
+
+
 def test_columns_change_between_runs(tmp_path):
     text = (
         "run 1\n" + HEADER + "Step Atoms KinEng\n0 0 0\n1 5 0.5\n" + LOOP.format(n=1)

@@ -375,14 +375,9 @@ def _expand(paths) -> list[str]:
 
 
 def _is_vtk(path: str) -> bool:
-    with open(path, "rb") as fh:
-        head = fh.read(256).lstrip()
-    return head.startswith(b"# vtk") or head.startswith(b"<?xml") or head.startswith(b"<VTKFile")
+    from granxr.io.vtk import sniff_vtk  # content, not extension
 
-
-def _step_from_name(path: str) -> int | None:
-    numbers = re.findall(r"(\d+)", os.path.basename(path))
-    return int(numbers[-1]) if numbers else None
+    return sniff_vtk(path) is not None
 
 
 def open_contacts(
@@ -474,7 +469,9 @@ def open_contacts(
             comp = _compute_for_file(deck, path, None) if deck is not None else None
             k = kind or (comp.kind if comp else "pair")
             n, arrays = _vtk_frame_arrays(path, k)
-            step = _step_from_name(path)
+            from granxr.io.vtk_particles import step_from_name
+
+            step = step_from_name(path)
             if step is None:
                 raise LocalFormatError("no timestep in the VTK file name", path=path)
             records.append((step, path, 0, arrays, None, None, n, k))

@@ -168,6 +168,8 @@ def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
                 if not stripped or line.startswith(_SKIP_PREFIXES):
                     continue
                 want_header = False
+                if line.startswith("ERROR"):
+                    continue  # the run stopped during its setup
                 if stripped.startswith("-----"):
                     warnings.warn(
                         f"{path} (line {number}): thermo_style multi is not read; "
