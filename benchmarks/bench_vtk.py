@@ -134,6 +134,18 @@ def time_reader(fn, files: list[Path], repeat: int) -> float | str:
     return statistics.median(per_frame)
 
 
+def time_series(files: list[Path], repeat: int) -> float:
+    """The whole series into a particles Dataset (id alignment included), per frame."""
+    from granxr.io.vtk_particles import open_vtk_trajectory
+
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        open_vtk_trajectory([str(f) for f in files], progress=False)
+        times.append((time.perf_counter() - t0) / len(files))
+    return statistics.median(times)
+
+
 def check_same(files: dict[str, list[Path]]) -> None:
     """granxr and VTK must read the same numbers (else the timing means nothing)."""
     for paths in files.values():
@@ -154,6 +166,7 @@ def run(args) -> str:
     for flavour, paths in files.items():
         mb = statistics.mean(p.stat().st_size for p in paths) / 1e6
         results = {name: time_reader(fn, paths, args.repeat) for name, fn in READERS.items()}
+        results["granxr open_trajectory (Dataset)"] = time_series(paths, args.repeat)
         ref = results["vtk (C++)"]
         for name, value in results.items():
             if isinstance(value, str):
@@ -180,7 +193,8 @@ def run(args) -> str:
         f"{args.repeat} passes over the series (time per frame, read into numpy arrays); "
         f"measured while other jobs ran on the machine ({os.cpu_count()} cores, "
         f"Python {platform.python_version()}, VTK {vtk_version}, meshio {meshio_version}).",
-        "Ratio = time / VTK's C++ reader (lower is better).", "",
+        "Ratio = time / VTK's C++ reader (lower is better). The last row per file is the "
+        "whole series opened as a particles Dataset (ids aligned), per frame.", "",
         "```",
         f"python benchmarks/bench_vtk.py --particles {args.particles} --frames {args.frames} "
         f"--repeat {args.repeat}" + (" --update-readme" if args.update_readme else ""),
