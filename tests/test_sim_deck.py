@@ -275,3 +275,25 @@ def test_deck_runs_in_liggghts_unchanged(tmp_path):
         "mesh_flow_5000.vtk",
     ]
     assert [p.name for p in result.outputs["contacts"]] == ["contacts_flow.local"]
+
+
+def test_outputs_continue_across_stages():
+    out = Output("particles", 500)
+    scene = example_scene(stages=(
+        Stage("insert", 1000, outputs=(out,), name="a"),
+        Stage("settle", 1000, outputs=(Output("particles", 250), Output("contacts", 500)), name="b"),
+        Stage("run", 1000, outputs=(Output("particles", 250, columns=("id", "x", "y", "z")),),
+              name="c"),
+        Stage("run", 1000, name="d"),
+    ))  # fmt: skip
+    deck = scene.to_deck()
+    assert deck.count("dump particles_a all custom 500 post/particles_a.dump") == 1
+    assert "dump_modify particles_a every 250" in deck
+    assert "undump particles_a" in deck and "undump contacts_b" in deck
+    assert "dump particles_c all custom 250 post/particles_c.dump id x y z" in deck
+    assert deck.index("undump particles_a") < deck.index("dump particles_c")
+    assert "undump particles_c" in deck.split("# stage d")[1]
+    from granxr.simulation.deck import output_files
+
+    assert output_files(scene) == {"particles": ["post/particles_a.dump", "post/particles_c.dump"],
+                                   "mesh": [], "contacts": ["post/contacts_b.local"]}  # fmt: skip

@@ -43,7 +43,9 @@ def run_dir(tmp_path_factory):
 @pytest.mark.liggghts
 def test_ingest_a_run(run_dir, tmp_path):
     sources = run_sources(run_dir)
-    assert [p.name for p in sources["particles"]] == ["particles_fill.dump", "particles_settle.dump"]
+    # the settle stage continues the fill stage's dumps (one file each, no repeated step)
+    assert [p.name for p in sources["particles"]] == ["particles_fill.dump"]
+    assert [p.name for p in sources["contacts"]] == ["contacts_settle.local"]
     out = ingest(run_dir, tmp_path / "run.nc", progress=False)
     assert [p.name for p in tmp_path.iterdir()] == ["run.nc"]  # no temporary left behind
     tree = xr.open_datatree(out)
@@ -52,10 +54,7 @@ def test_ingest_a_run(run_dir, tmp_path):
 
     parts = tree["particles"].ds
     ref = granxr.open_trajectory([str(p) for p in sources["particles"]])
-    # step 3000 ends the fill output and starts the settle output: written once
-    assert list(ref.timestep.values).count(3000) == 2
-    ref = ref.isel(frame=[0, 1, 2, 3, *range(5, 11)])
-    assert parts.sizes["frame"] == 10 and parts.sizes["particle"] == ref.sizes["particle"]
+    assert parts.sizes == ref.sizes and parts.sizes["frame"] == 10
     assert list(parts.timestep.values) == list(range(0, 9001, 1000))
     assert "timestep" in parts.coords and "time" in parts.coords
     for name in ("x", "z", "vx", "radius", "mass"):
@@ -110,6 +109,15 @@ def test_ingest_refuses_to_overwrite_and_is_atomic(tmp_path):
     np.testing.assert_array_equal(back["x"].values, parts["x"].values)
     with pytest.raises(ExportError, match="does not exist"):
         ingest(tmp_path / "nope", tmp_path / "b.nc")
+
+
+def test_repeated_steps_are_written_once(tmp_path):
+    a = granxr.testing.make_trajectory(n_particles=10, n_frames=3, seed=1)
+    b = a.isel(frame=[2]).assign_coords(frame=[3])
+    both = xr.concat([a, b], dim="frame")  # step 2000 twice (a stage boundary)
+    back = xr.open_datatree(ingest({"particles": both}, tmp_path / "d.nc", progress=False))
+    parts = back["particles"].ds
+    assert list(parts.timestep.values) == [0, 1000, 2000] and list(parts.frame.values) == [0, 1, 2]
 
 
 def _fail_on_frame_3(block, block_info=None):

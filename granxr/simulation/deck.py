@@ -219,22 +219,20 @@ def output_files(scene: Scene) -> dict[str, list[str]]:
     {'particles': ['post/particles_fill.dump'], 'mesh': [], 'contacts': []}
     """
     files: dict[str, list[str]] = {"particles": [], "mesh": [], "contacts": []}
-    for name, stage in zip(scene.stage_names(), scene.stages):
-        for out in stage.outputs:
-            files[out.kind].append(_output_path(name, out))
+    for steps in _dump_plan(scene):
+        for kind, dump_id, o in steps:
+            if o is not None and not dump_id.startswith("="):
+                files[kind].append(_output_path(dump_id, o))
     return files
 
 
-def _output_path(stage: str, out) -> str:
-    if out.kind == "particles":
-        return (
-            f"post/particles_{stage}_*.vtk"
-            if out.format == "vtk"
-            else f"post/particles_{stage}.dump"
-        )
-    if out.kind == "mesh":
-        return f"post/mesh_{stage}_*.vtk"
-    return f"post/contacts_{stage}.local"
+def _output_path(dump_id: str, out) -> str:
+    # dump ids are "<kind>_<first stage>", e.g. post/particles_fill.dump
+    if out.kind == "particles" and out.format == "text":
+        return f"post/{dump_id}.dump"
+    if out.kind == "contacts":
+        return f"post/{dump_id}.local"
+    return f"post/{dump_id}_*.vtk"
 
 
 def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
@@ -447,31 +445,70 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
         out.append(f"compute contacts all pair/gran/local {keywords}")
 
     last_insert = max((i for i, st in enumerate(scene.stages) if st.kind == "insert"), default=None)
-    for i, (name, stage) in enumerate(zip(stage_names, scene.stages)):
+    for i, (name, stage) in enumerate(zip(stage_names, scene.stages, strict=True)):
         out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
-        dumps = []
-        for o in stage.outputs:
-            did = f"{o.kind}_{name}"
-            path = output_prefix + _output_path(name, o)
-            if o.kind == "particles":
-                style = "custom/vtk" if o.format == "vtk" else "custom"
-                out.append(f"dump {did} all {style} {o.every} {path} {' '.join(o.columns)}")
-                if o.format == "text":
-                    out.append(f"dump_modify {did} sort id")
-            elif o.kind == "mesh":
-                names = " ".join(m.name for m in wall_meshes)
-                out.append(f"dump {did} all mesh/vtk {o.every} {path} {' '.join(o.fields)} {names}")
+        for kind, dump_id, o in _dump_plan(scene)[i]:
+            if o is None:
+                out.append(f"undump {dump_id}")
+            elif dump_id.startswith("="):  # same output continues: maybe a new interval
+                out.append(f"dump_modify {dump_id[1:]} every {o.every}")
             else:
-                ncol = _CONTACT_COLUMNS[contact.tangential]
-                cols = " ".join(f"c_contacts[{k}]" for k in range(1, ncol + 1))
-                out.append(f"dump {did} all local {o.every} {path} {cols}")
-            dumps.append(did)
+                out += _dump_lines(dump_id, o, output_prefix + _output_path(dump_id, o),
+                                   wall_meshes, contact.tangential)  # fmt: skip
         out.append(f"run {stage.steps}")
-        for did in dumps:
-            out.append(f"undump {did}")
         if i == last_insert:
             out.append("unfix ins")
     return "\n".join(out) + "\n"
+
+
+def _signature(o) -> tuple:
+    return (o.kind, o.columns, o.format, o.fields) if o.kind == "particles" else (o.kind, o.fields)
+
+
+def _dump_plan(scene: Scene) -> list[list[tuple[str, str, Any]]]:
+    """Per stage, the dump commands before its ``run``: ``(kind, id, Output)`` to define,
+    ``(kind, "=id", Output)`` to continue (new interval), ``(kind, id, None)`` to undump.
+
+    An output that the next stage repeats (same columns/fields, any interval) stays one
+    dump in one file: LIGGGHTS then does not write the boundary step twice.
+    """
+    active: dict[str, tuple[str, tuple, int]] = {}
+    plan = []
+    for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
+        steps: list[tuple[str, str, Any]] = []
+        wanted = {o.kind: o for o in stage.outputs}
+        for kind in ("particles", "mesh", "contacts"):
+            o = wanted.get(kind)
+            current = active.get(kind)
+            if current is not None and (o is None or _signature(o) != current[1]):
+                steps.append((kind, current[0], None))
+                del active[kind]
+                current = None
+            if o is None:
+                continue
+            if current is None:
+                dump_id = f"{kind}_{name}"
+                steps.append((kind, dump_id, o))
+                active[kind] = (dump_id, _signature(o), o.every)
+            elif o.every != current[2]:
+                steps.append((kind, "=" + current[0], o))
+                active[kind] = (current[0], current[1], o.every)
+        plan.append(steps)
+    return plan
+
+
+def _dump_lines(dump_id: str, o, path: str, wall_meshes, tangential: str) -> list[str]:
+    if o.kind == "particles":
+        style = "custom/vtk" if o.format == "vtk" else "custom"
+        lines = [f"dump {dump_id} all {style} {o.every} {path} {' '.join(o.columns)}"]
+        if o.format == "text":
+            lines.append(f"dump_modify {dump_id} sort id")
+        return lines
+    if o.kind == "mesh":
+        names = " ".join(m.name for m in wall_meshes)
+        return [f"dump {dump_id} all mesh/vtk {o.every} {path} {' '.join(o.fields)} {names}"]
+    cols = " ".join(f"c_contacts[{k}]" for k in range(1, _CONTACT_COLUMNS[tangential] + 1))
+    return [f"dump {dump_id} all local {o.every} {path} {cols}"]
 
 
 def _check_prefix(prefix: str) -> None:

@@ -1,0 +1,187 @@
+"""``python -m granxr.demo --out demo-output``: the whole granxr loop in under a minute.
+
+It builds a small scene (soft grains poured into a box), runs it with LIGGGHTS,
+ingests the run into one NetCDF file and writes three plots: the overlap histogram of
+the last frame, the kinetic energy over time and a snapshot of the packing. Without
+LIGGGHTS it says so and analyses a real LIGGGHTS run bundled with granxr instead
+(the ``packing`` tutorial: 338 grains grown into a dense packing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["demo_scene", "main", "sample_files"]
+
+
+def demo_scene():
+    """The demo's scene: 400 soft glass grains poured into a 4 x 4 x 8 cm box.
+
+    Examples
+    --------
+    >>> demo_scene().insertion.count
+    400
+    """
+    from granxr import params
+    from granxr.simulation.scene import (
+        Box, Constant, Discrete, Insertion, Output, Scene, Species, Stage, Wall,
+    )  # fmt: skip
+
+    soft = params.glass.replace(youngs_modulus=5e6, restitution=0.5)
+    walls = [Wall("plane", "z", position=0.0)]
+    walls += [Wall("plane", axis, position=p) for axis in "xy" for p in (-0.02, 0.02)]
+    return Scene(
+        name="demo",
+        domain=Box((-0.02, -0.02, 0.0), (0.02, 0.02, 0.08)),
+        species=(
+            Species("fine", soft, Constant(0.0012), fraction=0.5),
+            Species("coarse", soft, Discrete((0.0016, 0.0018), (1, 1)), fraction=0.5),
+        ),
+        insertion=Insertion("pack", region=Box((-0.018, -0.018, 0.01), (0.018, 0.018, 0.078)),
+                            count=400, velocity=(0.0, 0.0, -0.2)),
+        walls=tuple(walls),
+        stages=(
+            Stage("insert", 15000, name="pour",
+                  outputs=(Output("particles", 1000), Output("contacts", 5000))),
+            Stage("settle", 15000, name="settle",
+                  outputs=(Output("particles", 1000), Output("contacts", 5000))),
+        ),
+        dt=1e-5,
+        seed=2019,
+        thermo_every=500,
+    )  # fmt: skip
+
+
+def sample_files() -> dict[str, Path]:
+    """The bundled real LIGGGHTS sample (dump, log and deck of the packing tutorial)."""
+    base = Path(str(resources.files("granxr") / "data" / "packing"))
+    return {"particles": base / "dump.packing", "log": base / "log.liggghts",
+            "deck": base / "in.packing"}  # fmt: skip
+
+
+def _overlaps(last):
+    """Overlaps of touching pairs in one frame: the analysis module, else a k-d tree."""
+    import numpy as np
+
+    try:
+        return np.asarray(last.gran.overlaps(progress=False).values)
+    except Exception:  # the analysis module is optional for the demo
+        from scipy.spatial import cKDTree
+
+        frame = last.isel(frame=-1)
+        present = np.isfinite(frame.x.values)
+        xyz = np.column_stack([frame[c].values[present] for c in "xyz"])
+        r = frame.radius.values[present]
+        pairs = cKDTree(xyz).query_pairs(2 * r.max(), output_type="ndarray")
+        d = np.linalg.norm(xyz[pairs[:, 0]] - xyz[pairs[:, 1]], axis=1)
+        overlap = r[pairs[:, 0]] + r[pairs[:, 1]] - d
+        return overlap[overlap > 0]
+
+
+def _kinetic_energy(particles, log):
+    """(time or step, energy, label): from the trajectory when it has velocities,
+    else the thermo ``KinEng`` of the log."""
+    import numpy as np
+
+    try:
+        ke = particles.gran.kinetic_energy()
+        if hasattr(ke, "data_vars"):  # a Dataset: translational, rotational, total
+            ke = ke["total"] if "total" in ke else ke["translational"]
+        if "particle" in ke.dims:
+            ke = ke.sum("particle")
+        x = particles["time"].values if "time" in particles.coords else particles.timestep.values
+        return x, np.asarray(ke.values), "trajectory (granxr)"
+    except Exception:  # no velocities in the dump (the bundled sample), or no analysis
+        x = log["time"].values if "time" in log.coords else log["step"].values
+        return x, log["KinEng"].values, "thermo KinEng (log)"
+
+
+def _plots(particles, log, out: Path) -> list[Path]:
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    written = []
+    last = particles.isel(frame=[-1])
+    overlaps = _overlaps(last)
+    radius = float(np.nanmean(last.radius.values))
+    fig = Figure(figsize=(5, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.hist(overlaps / radius * 100, bins=40, color="tab:blue")
+    ax.set_xlabel("overlap / mean radius (%)")
+    ax.set_ylabel("contacts")
+    ax.set_title(f"{len(overlaps)} contacts, step {int(last.timestep.values[-1])}")
+    written.append(out / "overlap_histogram.png")
+    fig.savefig(written[-1], dpi=120)
+
+    x, ke, label = _kinetic_energy(particles, log)
+    fig = Figure(figsize=(5, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    positive = ke > 0
+    ax.semilogy(x[positive], ke[positive], marker=".")
+    ax.set_xlabel("time (s)" if x.dtype.kind == "f" else "step")
+    ax.set_ylabel("kinetic energy (J)")
+    ax.set_title(label)
+    written.append(out / "kinetic_energy.png")
+    fig.savefig(written[-1], dpi=120)
+
+    frame = particles.isel(frame=-1)
+    keep = np.isfinite(frame.x.values)
+    fig = Figure(figsize=(6, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    sc = ax.scatter(frame.x.values[keep], frame.z.values[keep], c=frame.radius.values[keep] * 1e3,
+                    s=8, cmap="viridis")  # fmt: skip
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title(f"snapshot, step {int(frame.timestep.values)}")
+    fig.colorbar(sc, ax=ax, label="radius (mm)")
+    written.append(out / "snapshot.png")
+    fig.savefig(written[-1], dpi=120)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the demo (see the module docstring); returns the exit status."""
+    import xarray as xr
+
+    from granxr.simulation.ingest import ingest
+
+    parser = argparse.ArgumentParser(prog="python -m granxr.demo", description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default="demo-output", help="output folder")
+    parser.add_argument("--no-liggghts", action="store_true",
+                        help="analyse the bundled sample even if LIGGGHTS is installed")  # fmt: skip
+    args = parser.parse_args(argv)
+    out = Path(args.out).absolute()
+    out.mkdir(parents=True, exist_ok=True)
+    nc = out / "demo.nc"
+
+    if shutil.which("liggghts") and not args.no_liggghts:
+        from granxr.simulation.run import run
+
+        scene = demo_scene()
+        scene.save(out / "demo.toml")
+        print(f"running LIGGGHTS on a {scene.insertion.count}-grain scene ({scene.total_steps} steps)")
+        result = run(scene, out / "run", progress=True)
+        print(f"LIGGGHTS finished in {result.elapsed:.1f} s")
+        ingest(result.workdir, nc, overwrite=True)
+    else:
+        why = "--no-liggghts given" if args.no_liggghts else "LIGGGHTS is not installed (no liggghts on PATH)"
+        print(f"{why}: analysing the bundled real LIGGGHTS sample (packing tutorial) instead")
+        files = sample_files()
+        ingest({k: v for k, v in files.items()}, nc, overwrite=True)
+    tree = xr.open_datatree(nc)
+    particles, log = tree["particles"].to_dataset(), tree["log"].to_dataset()
+    plots = _plots(particles, log, out)
+    print(f"NetCDF (particles, contacts, log): {nc}")
+    for p in plots:
+        print(f"plot: {p}")
+    print(f"open it with: xarray.open_datatree({str(nc)!r})")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
