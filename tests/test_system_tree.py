@@ -64,6 +64,9 @@ def test_netcdf_round_trip_is_identical(chute, tmp_path):
     out = chute.gran.to_netcdf(tmp_path / "chute.nc")
     assert Path(out) == tmp_path / "chute.nc"
     assert [p.name for p in tmp_path.iterdir()] == ["chute.nc"]  # no temporary left
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "chute.nc").stat().st_mode & 0o777 == 0o666 & ~umask
     with xr.open_datatree(tmp_path / "chute.nc", engine=NETCDF4) as back:
         assert back.identical(chute)
         assert back["particles"].type.dtype == chute["particles"].type.dtype

@@ -306,12 +306,19 @@ def to_netcdf(tree: xr.DataTree, path: str | os.PathLike, **kwargs: Any) -> Path
     os.close(fd)
     try:
         tree.to_netcdf(tmp, **kwargs)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; give the usual mode
         os.replace(tmp, target)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return target
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _int_fill_encoding(tree: xr.DataTree, user: Mapping | None) -> dict:
