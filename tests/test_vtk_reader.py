@@ -320,3 +320,19 @@ def test_files_written_by_the_vtk_library(path):
         np.testing.assert_array_equal(data.points, points)
         np.testing.assert_array_equal(data.point_data["v"], v)
     assert (data.cell_types == 1).all()
+
+
+def test_every_copied_vtk_and_stl_file_opens():
+    from granxr.io.stl import read_stl
+
+    vtk_like = (".vtk", ".vtu", ".vtp", ".vtr", ".pvtu", ".pvtr", ".vtm", ".pvd")
+    files = [p for p in DATA.rglob("*") if p.suffix in vtk_like]
+    assert len(files) >= 40
+    for path in files:
+        data = read_vtk(path)
+        assert data.kind in ("polydata", "unstructured_grid", "rectilinear_grid", "multiblock",
+                             "collection"), path
+    stls = list(DATA.rglob("*.stl"))
+    assert len(stls) >= 5
+    for path in stls:
+        assert read_stl(path).triangles.shape[0] > 0, path
