@@ -61,7 +61,12 @@ def test_merge_decks_for_partitions():
 def test_sweep_four_restitutions_on_two_workers(tmp_path):
     values = [0.3, 0.5, 0.7, 0.9]
     start = time.monotonic()
-    tree = sweep(example_scene(), {RESTITUTION: values}, workers=2, root=tmp_path, progress=False)
+    def mean_height(result):
+        z = result.open()["particles"].ds.z.isel(frame=-1)
+        return {"mean_height": float(z.mean()), "runs_seen": 1}
+
+    tree = sweep(example_scene(), {RESTITUTION: values}, workers=2, root=tmp_path,
+                 analyze=mean_height, progress=False)  # fmt: skip
     ds = tree.ds
     assert list(ds.status.values) == ["ok"] * 4
     assert list(ds.restitution.values) == values
@@ -70,6 +75,9 @@ def test_sweep_four_restitutions_on_two_workers(tmp_path):
     assert list(final.Atoms.values) == [50.0] * 4
     ke = final.KinEng.values
     assert len(set(np.round(ke, 12))) == 4  # restitution changed the dynamics
+    heights = tree["final"].mean_height
+    assert 0.001 < float(heights.sel(restitution=0.7)) < 0.03
+    assert list(final.runs_seen.values) == [1.0] * 4
     for v in values:
         log = (tmp_path / f"restitution={v}" / "log.liggghts").read_text()
         assert f"coefficientRestitution peratomtypepair 1 {v}" in log

@@ -184,6 +184,7 @@ def sweep(
     partition: bool = False,
     timeout: float | None = None,
     errors: str = "report",
+    analyze: Any = None,
     progress: bool | None = None,
 ):
     """Run ``scene`` once per parameter set and gather the results.
@@ -214,6 +215,11 @@ def sweep(
         partition aborts the whole job (use local processes for fault isolation).
     timeout : float, optional
         Seconds per run (for ``partition``: for the whole job) before SIGKILL.
+    analyze : callable, optional
+        ``analyze(result) -> {name: number}`` called (in this process) for every successful
+        run with its :class:`~granxr.simulation.run.RunResult`; the numbers join the
+        ``final`` group, e.g. ``{"packing_fraction": ...}`` so that
+        ``tree["final"].packing_fraction.sel(restitution=0.7)`` works.
     errors : {"report", "raise"}
         Report failures in the result's ``status`` (default), or, after every run has
         finished, raise an ``ExceptionGroup`` of :class:`~granxr.errors.SimulationError`
@@ -227,7 +233,8 @@ def sweep(
         The root Dataset has a ``run`` dimension, the parameters as coordinates (indexed,
         so ``.sel(restitution=0.7)`` works) and ``name``, ``status`` (``ok``, ``cached``,
         ``failed``, ``timeout``), ``returncode``, ``error``, ``elapsed``, ``workdir``. The
-        ``final`` group holds each run's last thermo row (from ``log.liggghts``).
+        ``final`` group holds each run's last thermo row (from ``log.liggghts``) and
+        what ``analyze`` returned, on the same indexed ``run`` dimension.
 
     Examples
     --------
@@ -291,7 +298,11 @@ def sweep(
                     outcome[futs[fut]] = fut.result()
                     bar.update(1)
 
-    tree = _result_tree(combos, names, dirs, outcome)
+    extra = None
+    if analyze is not None:
+        extra = [_analyze(analyze, s, d) if o["status"] in ("ok", "cached") else {}
+                 for s, d, o in zip(scenes, dirs, outcome, strict=True)]  # fmt: skip
+    tree = _result_tree(combos, names, dirs, outcome, extra)
     failed = [(n, o) for n, o in zip(names, outcome) if o["status"] in ("failed", "timeout")]
     if failed and errors == "raise":
         excs = []
@@ -318,7 +329,19 @@ def _marker_elapsed(d: Path) -> float:
         return float("nan")
 
 
-def _result_tree(combos, names, dirs, outcome):
+def _analyze(analyze, scene: Scene, workdir: Path) -> dict[str, float]:
+    from granxr.simulation.run import DECK, RunResult, find_outputs
+
+    result = RunResult(workdir=workdir, deck=workdir / DECK, returncode=0,
+                       elapsed=_marker_elapsed(workdir), outputs=find_outputs(workdir, scene),
+                       scene=scene)  # fmt: skip
+    values = analyze(result)
+    if not isinstance(values, Mapping):
+        raise SweepError(f"analyze must return a mapping of numbers, got {type(values).__name__}")
+    return {str(k): float(v) for k, v in values.items()}
+
+
+def _result_tree(combos, names, dirs, outcome, extra=None):
     import numpy as np
     import xarray as xr
 
@@ -355,13 +378,13 @@ def _result_tree(combos, names, dirs, outcome):
     except (ValueError, TypeError):  # e.g. repeated values in zip mode: stay unindexed
         pass
     tree = xr.DataTree(ds)
-    final = _final_thermo(dirs, [o["status"] for o in outcome], ds)
+    final = _final_thermo(dirs, [o["status"] for o in outcome], extra)
     if final is not None:
         tree["final"] = xr.DataTree(final)
     return tree
 
 
-def _final_thermo(dirs, statuses, ds):
+def _final_thermo(dirs, statuses, extra):
     """Last thermo row of every successful run, on the ``run`` dimension (NaN elsewhere)."""
     import numpy as np
     import xarray as xr
@@ -385,6 +408,8 @@ def _final_thermo(dirs, statuses, ds):
             except (OSError, LogFormatError):
                 pass
         rows.append(row)
+    for row, more in zip(rows, extra or [{}] * len(rows), strict=True):
+        row.update(more)
     keys = sorted({k for r in rows for k in r})
     if not keys:
         return None
