@@ -14,6 +14,7 @@ from pathlib import Path
 import dask.array as dsa
 import numpy as np
 import pytest
+import xarray as xr
 
 from granxr.io.amber import write_amber
 from granxr.io.h5md import to_h5md
@@ -118,3 +119,16 @@ def test_killed_export_leaves_no_file(tmp_path, kind):
     assert not target.exists()
     time.sleep(0.05)
     assert not target.exists()
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_without_time_or_box(tmp_path, kind):
+    # no dt (no time coordinate) and no box: every writer still works
+    writer, name = WRITERS[kind]
+    ds = make_trajectory(n_particles=8, n_frames=2, seed=1, dt=None).drop_vars(["box_lo", "box_hi"])
+    out = writer(ds, tmp_path / name, progress=False)
+    assert out.exists()
+    if kind == "h5md":
+        from granxr.io.h5md import open_h5md
+
+        xr.testing.assert_identical(open_h5md(out), ds)

@@ -74,15 +74,15 @@ def _convert(args: argparse.Namespace) -> int:
         if args.vtk:
             from granxr.io.vtk_write import to_vtk
 
-            to_vtk(ds, args.vtk)
+            to_vtk(ds, args.vtk, progress=progress)
         if out.endswith(".h5md"):
             from granxr.io.h5md import to_h5md
 
-            to_h5md(ds, out)
+            to_h5md(ds, out, progress=progress)
         elif args.convention == "amber":
             from granxr.io.netcdf import to_netcdf
 
-            to_netcdf(ds, out, convention="amber")
+            to_netcdf(ds, out, convention="amber", progress=progress)
         else:
             convert(files, out, units=args.units, dt=args.dt, progress=progress)
     else:

@@ -207,7 +207,9 @@ def to_h5md(
                 _write_block(ds, block, start, plan, values)
             _write_box(pg, ds, step, time, box_factor, box_units)
             nat = f.create_group("observables/natoms")
-            nat["step"], nat["time"] = step, time
+            nat["step"] = step
+            if time is not None:
+                nat["time"] = time
             counts = ds["natoms"].values if "natoms" in ds.variables else None
             if counts is None:
                 counts = (values["id"][()] != _ID_FILL).sum(axis=1)
@@ -531,13 +533,14 @@ class _Reader:
         self._box(data_vars, coords)
         ds = xr.Dataset(data_vars, coords=coords)
         if meta is not None:
-            keep = [n for n in ds.variables if n in meta["variables"] or n not in ds.coords]
-            ds = ds[[n for n in keep if n not in ds.coords]].assign_coords(
-                {n: ds[n] for n in keep if n in ds.coords}
+            # the original variables, in the original order (extra coords dropped)
+            order = [n for n in meta["variables"] if n in ds.variables]
+            order += [n for n in ds.data_vars if n not in order]
+            ds = xr.Dataset(
+                {n: ds[n].variable for n in order if n in ds.data_vars},
+                coords={n: ds[n].variable for n in order if n in ds.coords},
+                attrs=dict(meta["attrs"]),
             )
-            order = [n for n in meta["variables"] if n in ds.data_vars]
-            ds = ds[order + [n for n in ds.data_vars if n not in order]]
-            ds.attrs = dict(meta["attrs"])
             converted = self.f[_META].attrs.get("units_conversion", "none")
             if self.system is None and converted != "none":
                 ds.attrs["units_system"] = converted
@@ -590,9 +593,10 @@ class _Reader:
 
     def _box(self, data_vars: dict, coords: dict) -> None:
         box = self.pg["box"]
-        coords["spatial"] = xr.Variable(
-            "spatial", np.array(["x", "y", "z"]), self._attrs("spatial", None)
-        )
+        if self.meta is None or "spatial" in self.meta["variables"]:
+            coords["spatial"] = xr.Variable(
+                "spatial", np.array(["x", "y", "z"]), self._attrs("spatial", None)
+            )
         if self.meta is not None:  # the exact arrays granxr wrote (in file units)
             meta = self.f[_META]
             for name in ("box_lo", "box_hi", "box_tilt"):

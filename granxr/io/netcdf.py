@@ -123,7 +123,7 @@ def to_netcdf(
     if convention == "amber":
         from granxr.io.amber import write_amber
 
-        return write_amber(ds, path, **kwargs)
+        return write_amber(ds, path, overwrite=overwrite, **kwargs)
     if convention != "cf":
         raise ValueError(f"convention must be 'cf' or 'amber', not {convention!r}")
     if kwargs:

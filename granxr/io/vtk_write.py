@@ -67,10 +67,10 @@ def _array(name: str | None, arr: np.ndarray, compress: bool, tuples: bool = Fal
     named = f' Name="{_xml_escape(name)}"' if name is not None else ""
     extra = f' NumberOfTuples="{arr.shape[0]}"' if tuples else ""
     comps = f' NumberOfComponents="{ncomp}"' if ncomp > 1 else ""  # scalars: VTK's default 1
+    flat = arr.reshape(arr.shape[0], ncomp) if arr.ndim > 1 else arr
     return (
         f'<DataArray type="{_VTK_TYPES[key]}"{named}{comps}{extra} '
-        f'format="binary">{_encode(arr.reshape(arr.shape[0], ncomp) if arr.ndim > 1 else arr, compress)}'
-        "</DataArray>\n"
+        f'format="binary">{_encode(flat, compress)}</DataArray>\n'
     )
 
 
@@ -157,7 +157,8 @@ def _box_vtr(lo, hi, time, step, compress) -> str:
         )
         + _field(time, step, compress)
         + f'<Piece Extent="{extent}">\n<Coordinates>\n{coords}</Coordinates>\n'
-        + "<PointData>\n</PointData>\n<CellData>\n</CellData>\n</Piece>\n</RectilinearGrid>\n</VTKFile>\n"
+        + "<PointData>\n</PointData>\n<CellData>\n</CellData>\n</Piece>\n"
+        + "</RectilinearGrid>\n</VTKFile>\n"
     )
 
 
@@ -186,7 +187,8 @@ def _pvd(entries: list[tuple[float, str]]) -> str:
         for t, f in entries
     )
     return (
-        '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
         f"<Collection>\n{rows}</Collection>\n</VTKFile>\n"
     )
 

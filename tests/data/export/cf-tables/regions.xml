@@ -1,0 +1,5 @@
+<?xml version="1.0"?>
+<standardized_region_list>
+  <version_number>1</version_number>
+  <date>2026-01-01</date>
+</standardized_region_list>
