@@ -169,3 +169,15 @@ def test_bad_mesh_series(tmp_path):
     write_vtk(tmp_path / "q.vtk", quad)
     with pytest.raises(VTKFormatError, match="triangles"):
         granxr.open_mesh(tmp_path / "q.vtk")
+
+
+def test_units_follow_the_dataset_unit_system():
+    si = granxr.open_mesh(DATA / "chute_wear/post/meshall_100000.vtk")
+    cgs = granxr.open_mesh(DATA / "chute_wear/post/meshall_100000.vtk", units="cgs")
+    assert cgs.attrs["units_system"] == "cgs"
+    np.testing.assert_allclose(cgs.area.values, si.area.values * 1e4)
+    force = cgs.gran.wall_force()
+    np.testing.assert_allclose(force.values, si.gran.wall_force().values * 1e5)  # N -> dyn
+    assert force.attrs["units"] != "N"
+    np.testing.assert_allclose(cgs.gran.mean_pressure().values,
+                               si.gran.mean_pressure().values * 10.0)  # Pa -> dyn cm-2

@@ -28,6 +28,16 @@ import xarray as xr
 __all__ = ["wall_force", "mean_pressure"]
 
 
+def _units(ds: xr.Dataset, si_units: str) -> str:
+    """Units string of a result in the Dataset's unit system (``attrs["units_system"]``)."""
+    system = ds.attrs.get("units_system", "si")
+    if system == "si":
+        return si_units
+    from granxr.units import conversion
+
+    return conversion(si_units, system)[1]
+
+
 def _cells(ds: xr.Dataset, mesh: str | None) -> xr.Dataset:
     if mesh is None:
         return ds
@@ -69,7 +79,8 @@ def wall_force(
     Returns
     -------
     xarray.DataArray
-        ``(frame, spatial)`` in N (dask stays lazy).
+        ``(frame, spatial)`` in N (or the force unit of the Dataset's unit
+        system); dask stays lazy.
 
     Examples
     --------
@@ -88,7 +99,7 @@ def wall_force(
         raise KeyError(f"the mesh has neither {stress!r} nor normal_stress_average + normal; "
                        "dump mesh/vtk with 'stresscomponents' or 'stress'")
     return force.rename("wall_force").assign_attrs(
-        units="N", long_name="force on the wall", comment=comment)
+        units=_units(ds, "N"), long_name="force on the wall", comment=comment)
 
 
 def mean_pressure(
@@ -116,7 +127,8 @@ def mean_pressure(
     Returns
     -------
     xarray.DataArray
-        ``(frame,)`` in Pa: ``sum(sigma_n * A) / sum(A)``.
+        ``(frame,)`` in Pa (or the Dataset's unit system):
+        ``sum(sigma_n * A) / sum(A)``.
 
     Examples
     --------
@@ -132,4 +144,4 @@ def mean_pressure(
         raise KeyError(f"the mesh has no {stress!r} (dump mesh/vtk with 'stress')")
     pressure = (sigma * a).sum("cell") / a.sum("cell")
     return pressure.rename("mean_pressure").assign_attrs(
-        units="Pa", long_name="area-weighted mean normal stress")
+        units=_units(ds, "Pa"), long_name="area-weighted mean normal stress")
