@@ -47,7 +47,8 @@ def test_chute_wear_log(data_dir):
     assert ds.KinEng.sel(step=95000).item() == pytest.approx(0.050875276)
     # run blocks: `run 1` then `run 100000 upto`
     assert ds.sizes["run"] == 2
-    assert ds.run.sel(step=0).item() == 0 and ds.run.sel(step=1).item() == 1
+    assert ds.block.sel(step=0).item() == 0 and ds.block.sel(step=1).item() == 1
+    assert ds.run.values.tolist() == [0, 1]
     assert ds.loop_time.values.tolist() == pytest.approx([0.0112322, 14.994])
     assert ds.loop_steps.values.tolist() == [1, 99999]
     assert ds.loop_atoms.values.tolist() == [13, 827]
@@ -61,7 +62,8 @@ def test_chute_wear_log(data_dir):
 
 def test_run_boundary_row_comes_from_later_run(data_dir):
     ds = read_log(data_dir / "contacts" / "log.newModels")
-    assert ds.run.sel(step=5000).item() == 1
+    assert ds.block.sel(step=5000).item() == 1
+    assert ds.loop_steps.sel(run=1).item() == 45000
     assert ds.first_step.values.tolist() == [0, 5000]
     assert ds.last_step.values.tolist() == [5000, 50000]
     assert ds.rke.sel(step=1000).item() == pytest.approx(2.899229e-05)

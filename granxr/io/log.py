@@ -6,9 +6,9 @@ thermo rows (with ``INFO:`` insertion messages between them) and a
 ``Loop time of ...`` line followed by the Pair/Neigh/Comm/Outpt/Other table.
 
 :func:`read_log` gives one Dataset whose rows are indexed by ``step`` (what
-``ds.sel(step=5000)`` and ``ds.KinEng.plot()`` want), with a ``run(step)``
-coordinate naming the run block of each row, and per-run variables on a ``run``
-dimension. :func:`timestep_from_log` only finds the timestep size.
+``ds.sel(step=5000)`` and ``ds.KinEng.plot()`` want), with a ``block(step)``
+coordinate giving the run block of each row, and per-run variables on a ``run``
+dimension (``run`` = block index). :func:`timestep_from_log` only finds the timestep size.
 """
 
 from __future__ import annotations
@@ -260,7 +260,8 @@ def read_log(path: str | os.PathLike) -> xr.Dataset:
           order. A run starts by printing the step the previous run ended on;
           that repeated row is kept once, from the later run (the state after
           the commands between the runs). Coordinates ``step`` (int64),
-          ``run(step)`` (block index) and, when the timestep size is known,
+          ``block(step)`` (index of the run block, the ``run`` coordinate of
+          the per-run variables) and, when the timestep size is known,
           ``time(step)`` in seconds (summed run by run, so a changed
           ``timestep`` between runs is honoured).
         - one variable per thermo column, named as in the header (``Atoms``,
@@ -355,7 +356,11 @@ def read_log(path: str | os.PathLike) -> xr.Dataset:
         values = column.astype(np.int64) if (integral and everywhere) else column
         data_vars[name] = ("step", values, {"long_name": f"thermo output {name}"})
 
-    coords = {"step": ("step", step), "run": ("step", run_index)}
+    coords = {
+        "step": ("step", step),
+        "block": ("step", run_index, {"long_name": "run block of the row (see dim run)"}),
+        "run": ("run", np.arange(len(blocks), dtype=np.int64)),
+    }
     dts = np.asarray([b.timestep for b in blocks])
     if step.size and np.all(np.isfinite(dts)):
         coords["time"] = ("step", _time(step, run_index, blocks), {"units": "s"})
