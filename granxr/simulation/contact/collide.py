@@ -218,9 +218,9 @@ def _initial(model, flat, wall, batch):
 def _slip(state, c, wall, batch):
     """Contact-point tangential slip along y (full radii), for the tangential restitution."""
     r_i = _as_batch(c["R_i"], batch)
-    slip = state.v[:, 1] + r_i * state.w_i[:, 2]
+    slip = state.v[:, 1] - r_i * state.w_i[:, 2]
     if not wall:
-        slip = slip + _as_batch(c["R_j"], batch) * state.w_j[:, 2]
+        slip = slip - _as_batch(c["R_j"], batch) * state.w_j[:, 2]
     return slip
 
 
@@ -264,14 +264,13 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
     active = np.arange(batch)
     series = [] if record else None
     sub_sys, sub_state, dt_a = system, state, p["dt"]
-    reach = p["reach"]
     masses = (_as_batch(c["m_i"], batch), _as_batch(c["m_j"], batch))
 
     if record:
         series.append(_snapshot(state, state.out, p, masses, wall, c, batch, 0))
     bar = None
     total = int(n_max.max())
-    if progress_enabled(progress) and batch * total > 5_000_000:
+    if progress_enabled(progress) and batch * total > 50_000_000:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=total, desc="collide", unit="step")
@@ -294,7 +293,7 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
         res["max_force"][idx] = np.where(
             live, np.maximum(res["max_force"][idx], out.normal_force), res["max_force"][idx]
         )
-        through = delta >= reach[idx]
+        through = sub_state.x[:, 0] <= 0.0  # centres crossed (x is along the initial normal)
         ended = touched[idx] & ~touch & (delta <= 0)
         first_free = ended & (prev_delta[idx] > 0)
         # interpolate the delta = 0 crossing between the last two steps

@@ -276,10 +276,11 @@ def adaptive_normal_collision(
     --------
     >>> from granxr.simulation.contact import Hooke
     >>> k = Hooke(radius=1e-3, youngs_modulus=1e8, restitution=0.5, tangential=None).kernel()
-    >>> round(adaptive_normal_collision(k, 1.0)["restitution"], 10)
+    >>> round(float(adaptive_normal_collision(k, 1.0)["restitution"]), 10)
     0.5
     """
     from scipy.integrate import solve_ivp
+    from scipy.optimize import minimize_scalar
 
     if kernel.tangential or kernel.rolling:
         raise ContactModelError(
@@ -290,59 +291,54 @@ def adaptive_normal_collision(
     if any(isinstance(v, np.ndarray) and v.ndim for v in c.values()):
         raise ContactModelError("adaptive_normal_collision takes one collision (scalar constants)")
     m_eff = float(c["m_eff"])
-    scale_d = v0 * math.sqrt(m_eff / max(float(c.get("k_n", 0.0) or 0.0), 1e-300))
-    if kernel.normal != "hooke":
+    if kernel.normal == "hooke":
+        scale_d = v0 * math.sqrt(m_eff / float(c["k_n"]))
+    else:
         k_h = 4.0 / 3.0 * float(c["E_eff"]) * math.sqrt(float(c["R_eff"]))
         scale_d = (m_eff * v0 * v0 / k_h) ** 0.4
     t_scale = scale_d / v0
     t_end = max_time if max_time is not None else 200.0 * t_scale
+    tn = kernel.normal == "thornton_ning"
+    d_floor = float(c["delta_detach"]) if kernel.normal == "jkr" else 0.0
     hist = kernel.new_history(1)
     if "formed" in hist:
-        hist["formed"][:] = True
-    nfev = 0
-    phase = {"unloading": False}
-    d_floor = float(c.get("delta_detach", 0.0)) if kernel.normal == "jkr" else 0.0
+        hist["formed"][:] = True  # formed at first touch; the solve stops at detachment
+    st = {"unloading": False, "d_max": 0.0, "nfev": 0}
+
+    def law(d, ddot, raw):
+        h = dict(hist)
+        if tn:
+            h["delta_max"] = np.array([st["d_max"] if st["unloading"] else max(d, 0.0)])
+        f, _, ctx = kernel.normal_force(np.array([d]), np.array([ddot]), h)
+        if raw:  # before limitForce: its zero crossing is where the limited force starts
+            return float(ctx["fn_raw"][0]), ctx
+        return float(f[0]), ctx
 
     def force(d, ddot):
-        h = dict(hist)
-        if kernel.normal == "thornton_ning":
-            h["delta_max"] = np.array([phase["d_max"] if phase["unloading"] else max(d, 0.0)])
-        f, _, ctx = kernel.normal_force(np.array([d]), np.array([ddot]), h)
-        if kernel.normal == "jkr":  # formed for the whole solve (events stop at detachment)
-            return float(ctx["fn"][0])
-        return float(f[0])
+        return law(d, ddot, False)[0]
 
     def rhs(_t, y):
-        nonlocal nfev
-        nfev += 1
+        st["nfev"] += 1
         return [y[1], -force(y[0], y[1]) / m_eff]
 
-    events = []
+    def event(fun, direction, terminal=True):
+        fun.direction, fun.terminal = direction, terminal
+        return fun
 
-    def sep(_t, y):
-        return y[0] - d_floor
-
-    sep.terminal, sep.direction = True, -1
-    events.append(sep)
-    if kernel.limit_force or kernel.normal == "thornton_ning":
-
-        def fzero(_t, y):
-            return force(y[0], y[1]) if y[0] > d_floor else 1.0
-
-        fzero.terminal, fzero.direction = True, -1
-        events.append(fzero)
-    if kernel.normal == "thornton_ning":
-
-        def turn(_t, y):
-            return y[1]
-
-        turn.terminal, turn.direction = True, -1
-        events.append(turn)
+    sep = event(lambda _t, y: y[0] - d_floor, -1)
+    peak = event(lambda _t, y: y[1], -1, terminal=tn)
+    fzero = event(lambda _t, y: law(y[0], y[1], True)[0], -1)
+    yield_pt = event(lambda _t, y: y[0] - float(c["delta_y"]), 1) if tn else None
 
     y0, t0, d_max, f_max, t_sep, v_sep = [0.0, v0], 0.0, 0.0, 0.0, None, None
     while t0 < t_end:
-        if kernel.normal == "thornton_ning" and not phase["unloading"]:
-            phase["d_max"] = 0.0
+        if tn and st["unloading"]:
+            d_p = float(law(st["d_max"], 0.0, False)[1]["hist"]["delta_plastic"][0])
+            events = [sep, event(lambda _t, y, d_p=d_p: y[0] - d_p, -1)]
+        elif tn:
+            events = [sep, peak] + ([yield_pt] if y0[0] < float(c["delta_y"]) else [])
+        else:
+            events = [sep, peak] + ([fzero] if kernel.limit_force else [])
         sol = solve_ivp(
             rhs,
             (t0, t_end),
@@ -354,39 +350,57 @@ def adaptive_normal_collision(
             dense_output=True,
             first_step=1e-6 * t_scale,
         )
-        ts = np.linspace(sol.t[0], sol.t[-1], 400)
-        ds = sol.sol(ts)
-        d_max = max(d_max, float(ds[0].max()))
-        f_max = max(f_max, max(force(d, dd) for d, dd in zip(ds[0], ds[1], strict=True)))
-        fired = [i for i, te in enumerate(sol.t_events) if len(te)]
+        f_max = max(f_max, _max_force(sol, force, minimize_scalar))
+        d_max = max(d_max, float(np.max(sol.y[0])))
+        for te, ye in zip(sol.t_events[1:2], sol.y_events[1:2], strict=True):
+            if len(te) and events[1] is peak:
+                d_max = max(d_max, float(ye[0][0]))
+        fired = [i for i, te in enumerate(sol.t_events) if len(te) and events[i].terminal]
         if not fired:
             break
-        i = fired[0]
+        i = min(fired, key=lambda k: sol.t_events[k][0])
         t0, y0 = float(sol.t_events[i][0]), list(sol.y_events[i][0])
-        if events[i] is sep or (
-            events[i].__name__ == "fzero"
-            and (kernel.limit_force or kernel.normal == "thornton_ning")
-        ):
-            t_sep, v_sep = t0, y0[1]
-            break
-        # Thornton-Ning: maximum overlap reached, continue on the unloading branch
-        phase["unloading"], phase["d_max"] = True, y0[0]
-        d_max = max(d_max, y0[0])
+        if events[i] is yield_pt:
+            continue
+        if events[i] is peak:  # Thornton-Ning: unload from here with the plastic history
+            st["unloading"], st["d_max"] = True, y0[0]
+            d_max = max(d_max, y0[0])
+            continue
+        t_sep, v_sep = t0, y0[1]  # separation, limited-force zero or end of unloading
+        break
     if t_sep is None:
         return {
             "restitution": float("nan"),
             "contact_time": float("nan"),
             "max_overlap": d_max,
             "max_force": f_max,
-            "nfev": nfev,
+            "nfev": st["nfev"],
         }
     return {
         "restitution": -v_sep / v0,
         "contact_time": t_sep,
         "max_overlap": d_max,
         "max_force": f_max,
-        "nfev": nfev,
+        "nfev": st["nfev"],
     }
+
+
+def _max_force(sol, force, minimize_scalar):
+    """Largest normal force along one solved segment (dense samples, then refined)."""
+    ts = np.linspace(sol.t[0], sol.t[-1], 256)
+    ys = sol.sol(ts)
+    fs = np.array([force(d, dd) for d, dd in zip(ys[0], ys[1], strict=True)])
+    k = int(np.argmax(fs))
+    lo, hi = ts[max(k - 1, 0)], ts[min(k + 1, len(ts) - 1)]
+    if hi <= lo:
+        return float(fs[k])
+    res = minimize_scalar(
+        lambda t: -force(*sol.sol(t)),
+        bounds=(lo, hi),
+        method="bounded",
+        options={"xatol": 1e-14 * max(abs(hi), 1e-300)},
+    )
+    return float(max(fs[k], -res.fun))
 
 
 def _col(x):

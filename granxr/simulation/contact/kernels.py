@@ -144,6 +144,7 @@ class ContactKernel:
         """Normal force only (normal law, limitForce, cohesion): (F_n, touching, ctx)."""
         ctx = {"delta": delta, "delta_dot": delta_dot, "hist_in": history, "hist": {}}
         self._normal_stage(ctx, self.constants)
+        ctx["fn_raw"] = ctx["fn"]
         for stage in self._scalar_stages:
             stage(ctx, self.constants)
         touch = ctx["touch"]

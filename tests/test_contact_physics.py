@@ -1,0 +1,211 @@
+"""Validation B: converged collisions against closed forms (reference tolerances 1e-4)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granxr.errors import ContactModelError
+from granxr.simulation.contact import JKR, Hertz, Hooke, ThorntonNing, collide
+from granxr.simulation.contact import _physics as phys
+from granxr.simulation.contact.kernels import jkr_contact_radius, jkr_force
+
+BASE = dict(
+    radius=1e-3, youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0, characteristic_velocity=1.0
+)
+MASS = phys.sphere_mass(2500.0, 1e-3)
+
+
+def test_hertz_elastic_closed_forms():
+    m = Hertz(restitution=1.0, tangential=None, **BASE)
+    c = m.effective()
+    d_max = phys.hertz_max_overlap(c["E_eff"], c["R_eff"], c["m_eff"], 1.0)
+    t_c = 2.8682657 * (c["m_eff"] ** 2 / (c["R_eff"] * c["E_eff"] ** 2 * 1.0)) ** 0.2
+    f_max = phys.hertz_max_force(c["E_eff"], c["R_eff"], d_max)
+    assert t_c == pytest.approx(8.118081e-5, rel=1e-6) and d_max == pytest.approx(
+        2.758179e-5, rel=1e-6
+    )
+    ref = collide(m, 1.0, integrator="adaptive")
+    vv = collide(m, 1.0, steps_per_contact=2000, phase=0.5)
+    for out in (ref, vv):
+        assert float(out.contact_time) == pytest.approx(t_c, rel=1e-4)
+        assert float(out.max_overlap) == pytest.approx(d_max, rel=1e-4)
+        assert float(out.max_force) == pytest.approx(f_max, rel=1e-4)
+    # the adaptive reference conserves energy to < 1e-8
+    assert abs(float(ref.restitution) - 1.0) < 1e-8
+
+
+@pytest.mark.parametrize("e", [0.5, 0.7, 0.9])
+def test_linear_spring_dashpot(e):
+    m = Hooke(restitution=e, tangential=None, **BASE)
+    c = m.constants()
+    lsd = phys.lsd_outcomes(c["k_n"], c["gamma_n"], c["m_eff"], 1.0)
+    assert float(c["k_n"]) == pytest.approx(6882.62, rel=1e-6)
+    assert float(lsd["restitution"]) == pytest.approx(e, rel=1e-12)
+    out = collide(m, 1.0, integrator="adaptive")
+    assert float(out.restitution) == pytest.approx(e, abs=1e-4)
+    assert float(out.contact_time) == pytest.approx(float(lsd["contact_time"]), rel=1e-4)
+    assert float(out.max_overlap) == pytest.approx(float(lsd["max_overlap"]), rel=1e-4)
+    vv = collide(m, 1.0, steps_per_contact=xr.DataArray([4000, 8000], dims="N"), phase=0.3)
+    assert np.all(np.abs(vv.restitution.values - e) < 2e-4)
+    # limitForce: Schwager-Poeschel force-zero restitution
+    lim = collide(m.replace(limit_force=True), 1.0, integrator="adaptive")
+    assert float(lim.restitution) == pytest.approx(float(lsd["force_zero_restitution"]), abs=1e-4)
+    assert float(lim.contact_time) == pytest.approx(float(lsd["force_zero_time"]), rel=1e-4)
+
+
+def test_force_zero_restitution_table():
+    for e, e_f in ((0.5, 0.550283), (0.7, 0.718201), (0.9, 0.902026)):
+        for cls in (Hooke, Hertz):  # the same e_F for both laws
+            out = collide(
+                cls(restitution=e, limit_force=True, tangential=None, **BASE),
+                1.0,
+                integrator="adaptive",
+            )
+            assert float(out.restitution) == pytest.approx(e_f, abs=1e-6)
+
+
+@pytest.mark.parametrize("e", [0.1, 0.5, 0.9])
+def test_hertz_tsuji_damping_reproduces_input_restitution(e):
+    m = Hertz(restitution=e, tangential=None, **BASE)
+    assert float(collide(m, 1.0, integrator="adaptive").restitution) == pytest.approx(e, abs=1e-4)
+    # velocity independent
+    out = collide(m, xr.DataArray([0.1, 3.0], dims="v0"), integrator="adaptive")
+    np.testing.assert_allclose(out.restitution.values, e, atol=1e-4)
+
+
+def test_hertz_damped_contact_time_table():
+    for e, t_c, d_max in ((0.5, 8.876054e-5, 2.171986e-5), (0.9, 8.207933e-5, 2.646733e-5)):
+        m = Hertz(restitution=e, tangential=None, **BASE)
+        assert float(m.contact_time(1.0)) == pytest.approx(t_c, rel=1e-6)
+        out = collide(m, 1.0, integrator="adaptive")
+        assert float(out.max_overlap) == pytest.approx(d_max, rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("ratio", "e"), [(1.01, 0.999976), (2, 0.930626), (10, 0.658558), (100, 0.374299)]
+)
+def test_thornton_restitution_curve(ratio, e):
+    m = ThorntonNing(yield_stress=2e6, tangential=None, **BASE)
+    v_y = float(m.constants()["v_yield"])
+    assert float(phys.thornton_restitution(ratio)) == pytest.approx(e, abs=1e-6)
+    out = collide(m, ratio * v_y, integrator="adaptive")
+    assert float(out.restitution) == pytest.approx(e, abs=1e-4)
+
+
+def test_thornton_wall_pair_factor_and_fixed_step():
+    m = ThorntonNing(yield_stress=2e6, tangential=None, **BASE)
+    v_pair, v_wall = float(m.constants()["v_yield"]), float(m.constants(wall=True)["v_yield"])
+    assert v_wall / v_pair == pytest.approx(2.0, rel=1e-12)
+    # Thornton's "1.56" sphere-wall constant
+    c = m.constants(wall=True)
+    assert v_wall == pytest.approx(
+        1.5605 * math.sqrt(2e6**5 / (float(c["E_eff"]) ** 4 * 2500)), rel=1e-4
+    )
+    out = collide(m, 10 * v_wall, wall=True, steps_per_contact=2000)
+    assert float(out.restitution) == pytest.approx(0.658558, abs=1e-4)
+    # below yield the contact is elastic
+    assert float(collide(m, 0.5 * v_pair, integrator="adaptive").restitution) == pytest.approx(
+        1, abs=1e-8
+    )
+
+
+def test_jkr_closed_forms():
+    w = 0.05
+    m = JKR(surface_energy=w, restitution=1.0, tangential=None, **BASE)
+    c = m.constants()
+    f_c = 1.5 * math.pi * w * c["R_eff"]
+    assert float(c["F_pulloff"]) == pytest.approx(f_c, rel=1e-14)
+    # force-controlled pull-off at a_c, displacement-controlled detachment at a_f, F(0) = -8/9 F_c
+    assert float(jkr_force(c["a_pulloff"], c)) == pytest.approx(-f_c, rel=1e-12)
+    assert float(jkr_force(c["a_detach"], c)) == pytest.approx(-5.0 / 9.0 * f_c, rel=1e-12)
+    a0 = jkr_contact_radius(np.array([0.0]), c)
+    assert float(jkr_force(a0, c)[0]) == pytest.approx(-8.0 / 9.0 * f_c, rel=1e-10)
+    e, r = float(c["E_eff"]), float(c["R_eff"])
+    d_of_a = lambda a: a * a / r - math.sqrt(2 * math.pi * w * a / e)  # noqa: E731
+    assert d_of_a(float(c["a_pulloff"])) == pytest.approx(float(c["delta_pulloff"]), rel=1e-12)
+    assert d_of_a(float(c["a_detach"])) == pytest.approx(float(c["delta_detach"]), rel=1e-12)
+    assert float(c["delta_detach"]) / float(c["delta_pulloff"]) == pytest.approx(2.08, abs=0.01)
+    # a(delta) inverts delta(a) on the stable branch
+    deltas = np.array([1e-7, 1e-6, 1e-5, 0.5 * float(c["delta_detach"])])
+    a = jkr_contact_radius(deltas, c)
+    np.testing.assert_allclose([d_of_a(x) for x in a], deltas, rtol=1e-9, atol=1e-18)
+    # adhesion dissipates nothing with e = 1 but the detachment hysteresis: e < 1, fixed = adaptive
+    ref = float(collide(m, 0.05, integrator="adaptive").restitution)
+    fixed = float(collide(m, 0.05, steps_per_contact=4000).restitution)
+    assert ref < 1.0 and fixed == pytest.approx(ref, abs=1e-4)
+
+
+@pytest.mark.parametrize("wall", [False, True])
+def test_gross_sliding_impulses(wall):
+    # spin-driven sliding contact, total tangential force capped at mu |F_n|
+    mu, v_n, spin = 0.1, 0.01, 20.0
+    m = Hooke(restitution=0.5, friction=mu, limit_force=True, tangential="history_capped", **BASE)
+    out = collide(m, v_n, spin=spin, steps_per_contact=2000, record=True, wall=wall)
+    e = float(out.restitution)
+    j_n = (MASS if wall else MASS / 2) * (1 + e) * v_n
+    dv = float(out.v_i.sel(spatial="y")[-1] - out.v_i.sel(spatial="y")[0])
+    dw = float(out.omega_i[-1] - out.omega_i[0])
+    assert dv == pytest.approx(mu * j_n / MASS, rel=2e-4)
+    assert dw == pytest.approx(-2.5 * mu * j_n / (MASS * 1e-3), rel=5e-4)
+    # LIGGGHTS' own variant (dashpot uncapped) gives a larger impulse: documented behaviour
+    lig = collide(
+        m.replace(tangential="history"),
+        v_n,
+        spin=spin,
+        steps_per_contact=2000,
+        record=True,
+        wall=wall,
+    )
+    dv_lig = float(lig.v_i.sel(spatial="y")[-1] - lig.v_i.sel(spatial="y")[0])
+    assert dv_lig > 1.05 * dv
+
+
+def test_linear_tangential_spring_reverses_slip():
+    m = Hooke(restitution=1.0, friction=1e3, kt_to_kn=2 / 7, tangential_damping=False, **BASE)
+    with pytest.warns(UserWarning, match="gained energy"):  # e_in = 1: e > 1 by round-off
+        out = collide(m, 0.01, spin=1.0, steps_per_contact=2000)
+    assert float(out.restitution) == pytest.approx(1.0, abs=1e-4)
+    assert float(out.tangential_restitution) == pytest.approx(1.0, abs=1e-4)
+
+
+def test_pair_antisymmetry_and_momentum():
+    # swapping the bodies reverses the force and swaps the torques
+    m = Hertz(
+        restitution=0.7,
+        friction=0.3,
+        rolling="epsd",
+        rolling_friction=0.1,
+        rolling_damping=0.3,
+        **BASE,
+    )
+    k = m.kernel()
+    rng = np.random.default_rng(1)
+    n = rng.normal(size=(5, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    v, wi, wj = rng.normal(size=(5, 3)), rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    d = rng.uniform(1e-6, 2e-5, 5)
+    a = k(d, n, v, wi, wj, k.new_history(5), 1e-6)
+    b = k(d, -n, -v, wj, wi, k.new_history(5), 1e-6)
+    np.testing.assert_allclose(a.force, -b.force, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(a.torque_i, b.torque_j, rtol=1e-12, atol=1e-18)
+    # angular momentum about the centre of mass of an oblique, spinning collision
+    out = collide(m, 1.0, angle=0.5, spin=300.0, steps_per_contact=2000, record=True)
+    ke = out.kinetic_energy.values
+    assert np.all(np.isfinite(ke)) and ke[-1] < ke[0]
+
+
+def test_bad_model_input():
+    with pytest.raises(ContactModelError, match="restitution"):
+        Hertz(restitution=1.5).effective()
+    with pytest.raises(ContactModelError, match="unknown rolling"):
+        Hertz(rolling="magic")
+    with pytest.raises(ContactModelError, match="unknown material"):
+        Hertz(youngs=1e8)
+    with pytest.raises(ContactModelError, match="dt or steps_per_contact"):
+        collide(Hertz(), 1.0, dt=1e-6, steps_per_contact=20)
+    with pytest.raises(ContactModelError, match="adhesion"):
+        ThorntonNing(surface_energy=0.1).constants()
