@@ -75,7 +75,9 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
     return sources
 
 
-def _open_parts(sources: Mapping[str, Any]) -> list[tuple[str, Any, str | None]]:
+def _open_parts(
+    sources: Mapping[str, Any], progress: bool | None = False
+) -> list[tuple[str, Any, str | None]]:
     """(group path, Dataset, streaming dimension) for every part that is present."""
     import xarray as xr
 
@@ -100,14 +102,14 @@ def _open_parts(sources: Mapping[str, Any]) -> list[tuple[str, Any, str | None]]
         parts.append(("particles", _unique_frames(particles), "frame"))
     for name, mesh in dict(sources.get("meshes") or {}).items():
         if not isinstance(mesh, xr.Dataset):
-            mesh = granxr.open_mesh(as_list(mesh))
+            mesh = granxr.open_mesh(as_list(mesh), progress=progress)
         parts.append((f"meshes/{name}", _unique_frames(mesh), "frame"))
     contacts = sources.get("contacts")
     if contacts is not None:
         if not isinstance(contacts, xr.Dataset):
             deck = sources.get("deck")
             contacts = granxr.open_contacts(
-                as_list(contacts), deck=None if deck is None else str(deck), progress=False
+                as_list(contacts), deck=None if deck is None else str(deck), progress=progress
             )
         parts.append(("contacts", _unique_contact_frames(contacts), "contact"))
     if log is not None:
@@ -206,7 +208,7 @@ def ingest(
     else:
         sources = run_sources(run_dir_or_paths)
         source_label = str(Path(run_dir_or_paths).absolute())
-    parts = _open_parts(sources)
+    parts = _open_parts(sources, progress)
     if not parts:
         raise ExportError(f"nothing to ingest in {source_label}")
     total = sum(ds.sizes.get(dim, 0) if dim == "frame" else 1 for _, ds, dim in parts if dim)
