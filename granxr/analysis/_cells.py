@@ -159,6 +159,10 @@ def numba_available() -> bool:
     return True
 
 
+# pairs found / pairs expected in the previous numba search (sizes the next buffer)
+_LAST_RATIO = 1.0
+
+
 def _kernels():
     from granxr.analysis import _cells_numba as k
 
@@ -172,13 +176,17 @@ def numba_pairs(grid: Grid, *, sort: bool = True):
     """
     import numba
 
+    global _LAST_RATIO
     pair_kernel, gather_sorted, _ = _kernels()
     nchunks = max(1, numba.get_num_threads())
-    cap = int(1.25 * expected_pairs(grid) / nchunks) + 256
+    expected = max(expected_pairs(grid), 1)
+    # structured packings beat the uniform-density estimate; learn from the last search
+    cap = int(max(1.25, 1.1 * _LAST_RATIO) * expected / nchunks) + 256
     args = (grid.points, grid.order, grid.start, grid.ncell, grid.periodic, grid.vectors,
             grid.cutoff * grid.cutoff, HALF_STENCIL, nchunks)
     i, j, dr, used = pair_kernel(*args, cap)
     if used.max() > cap:  # estimate too low: rerun with the exact size
         cap = int(used.max())
         i, j, dr, used = pair_kernel(*args, cap)
+    _LAST_RATIO = float(used.sum()) / expected
     return gather_sorted(i, j, dr, used, cap, len(grid.points), sort)

@@ -438,8 +438,10 @@ def coordination(
         )
 
     inputs = [ds[n] for n in use]
-    if any(_is_dask(v) for v in inputs):
-        inputs = [v.chunk({"particle": -1}) if "particle" in v.dims and _is_dask(v) else v
+    chunked = [v for v in inputs if _is_dask(v) and "frame" in v.dims]
+    if chunked:  # one task per frame chunk of x: every input gets the same frame chunks
+        frame_chunks = chunked[0].chunksizes["frame"]
+        inputs = [v.chunk({d: (frame_chunks if d == "frame" else -1) for d in v.dims})
                   for v in inputs]
     out = xr.apply_ufunc(
         block, *inputs,
