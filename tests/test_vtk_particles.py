@@ -169,3 +169,36 @@ def test_bad_particle_files(tmp_path):
         open_vtk_trajectory(tmp_path / "b_1.vtk")
     with pytest.raises(FileNotFoundError):
         open_vtk_trajectory(str(tmp_path / "none_*.vtk"))
+
+
+def test_opening_parses_only_ids_and_columns_load_on_access(tmp_path, monkeypatch):
+    for step in (1000, 2000, 3000):
+        shutil.copy(DATA / "packing/post/packing_7000.vtk", tmp_path / f"run_{step}.vtk")
+    import granxr.io.vtk_particles as vp
+
+    calls = []
+    real = vp.read_vtk
+
+    def spy(path, **kwargs):
+        calls.append((Path(path).name, kwargs.get("arrays")))
+        return real(path, **kwargs)
+
+    monkeypatch.setattr(vp, "read_vtk", spy)
+    ds = open_vtk_trajectory(str(tmp_path / "run_*.vtk"))
+    full_reads = [c for c in calls if c[1] is None]
+    assert len(full_reads) == 1  # one frame read in full, to learn the columns
+    assert sum(c[1] == {"id"} for c in calls) == 3
+    calls.clear()
+    # a file that turns bad after opening shows that its values were not read yet
+    bad = "# vtk DataFile Version 5.1\nx\nASCII\nDATASET POLYDATA\nPOINTS 338 float\n0 0 0\n"
+    (tmp_path / "run_3000.vtk").write_text(bad)
+    vx = ds.vx.isel(frame=slice(0, 2)).values
+    vz = ds.vz.isel(frame=slice(0, 2)).values
+    assert {c[1] and tuple(c[1]) for c in calls} == {("v",)}
+    assert len(calls) == 2  # vx and vz share one parse of `v` per frame
+    np.testing.assert_array_equal(vx[0], vx[1])
+    assert not np.isnan(vz).any()
+    with pytest.raises(VTKFormatError, match="run_3000.vtk"):
+        ds.x.values  # noqa: B018 - touching the data is the point
+    chunked = open_vtk_trajectory(str(tmp_path / "run_[12]*.vtk"), chunks={"frame": 1})
+    np.testing.assert_array_equal(chunked.vx.compute().values, vx)

@@ -30,7 +30,8 @@ The data model
 ``kind``
     ``"polydata"``, ``"unstructured_grid"``, ``"rectilinear_grid"``,
     ``"structured_grid"``, ``"structured_points"``, ``"multiblock"`` (``.vtm``
-    and multi-piece ``.pvtr``) or ``"collection"`` (``.pvd``).
+    and multi-piece ``.pvtr``), ``"collection"`` (``.pvd``) or ``"field"``
+    (a legacy file holding only FIELD data).
 ``path``
     The file read (str).
 ``points``
@@ -102,6 +103,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -249,7 +251,13 @@ def _sniff_bytes(head: bytes) -> str | None:
     return None
 
 
-def read_vtk(path: str | os.PathLike, *, blocks: bool = True) -> VTKData:
+def read_vtk(
+    path: str | os.PathLike,
+    *,
+    blocks: bool = True,
+    arrays: Collection[str] | None = None,
+    geometry: bool = True,
+) -> VTKData:
     """Read one legacy or XML VTK file (format found from its content).
 
     Parameters
@@ -261,6 +269,14 @@ def read_vtk(path: str | os.PathLike, *, blocks: bool = True) -> VTKData:
         For ``.vtm``/``.pvd``: read the referenced files (default). With
         ``False`` only the block list (names, indices, paths, attrs) is built,
         which is how series readers stay lazy.
+    arrays : collection of str, optional
+        Decode only these point/cell data arrays (others are skipped without
+        being parsed and are absent from the result). Default: all.
+    geometry : bool
+        With ``False``, points and cells are not decoded: ``points`` is a
+        read-only NaN stand-in of the right shape and dtype (so ``n_points``
+        holds) and there are no cells. Rectilinear coordinates are always read.
+        Together with ``arrays`` this reads one column of a big file cheaply.
 
     Returns
     -------
@@ -300,10 +316,10 @@ def read_vtk(path: str | os.PathLike, *, blocks: bool = True) -> VTKData:
         if flavour == "legacy":
             from granxr.io.vtk_legacy import read_legacy
 
-            return read_legacy(path, raw)
+            return read_legacy(path, raw, arrays=arrays, geometry=geometry)
         from granxr.io.vtk_xml import read_xml
 
-        return read_xml(path, raw, read_blocks=blocks)
+        return read_xml(path, raw, read_blocks=blocks, arrays=arrays, geometry=geometry)
     except VTKFormatError:
         raise
     except (ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError) as err:

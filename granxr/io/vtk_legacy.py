@@ -115,6 +115,16 @@ class _Cursor:
         self.pos = end
         return arr
 
+    def skip(self, n: int, type_name: str, what: str) -> None:
+        """Move past a block without parsing it (arrays that were not asked for)."""
+        if self.binary:
+            nbytes = n * _dtype(type_name, self).itemsize
+            if self.pos + nbytes > len(self.raw):
+                raise self.fail(f"{what}: truncated binary data")
+            self.pos += nbytes
+        else:
+            self.pos = self._next_header(self.pos)
+
     def _next_header(self, start: int) -> int:
         pos = max(start - 1, 0)
         while True:
@@ -200,8 +210,12 @@ def _split_header(raw: bytes, path: str):
     return version, title, fmt == "BINARY", pos
 
 
-def read_legacy(path: str, raw: bytes) -> VTKData:
+def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool = True) -> VTKData:
     """Parse the bytes of a legacy VTK file; see :func:`granxr.io.vtk.read_vtk`."""
+
+    def wanted(name: str) -> bool:
+        return arrays is None or name in arrays
+
     version, title, binary, pos = _split_header(raw, path)
     cur = _Cursor(path, raw, pos, binary)
     first = cur.line()
@@ -236,10 +250,23 @@ def read_legacy(path: str, raw: bytes) -> VTKData:
             n = _int(tokens, 1, cur, line)
             if len(tokens) < 3:
                 raise cur.fail(f"malformed header line {line!r}")
-            out.points = cur.values(3 * n, tokens[2], "POINTS").reshape(n, 3)
+            if geometry:
+                out.points = cur.values(3 * n, tokens[2], "POINTS").reshape(n, 3)
+            else:  # a zero-memory stand-in with the right shape and dtype
+                cur.skip(3 * n, tokens[2], "POINTS")
+                out.points = np.broadcast_to(np.array(np.nan, _dtype(tokens[2], cur)), (n, 3))
         elif key in _POLY_SETS or key == "CELLS":
             a, b = _int(tokens, 1, cur, line), _int(tokens, 2, cur, line)
             nxt = cur.peek()
+            if not geometry:
+                if nxt is not None and nxt.split()[0].upper() == "OFFSETS":
+                    off = cur.line().split()
+                    cur.skip(a, off[1] if len(off) > 1 else "vtktypeint64", key)
+                    con = cur.line().split()
+                    cur.skip(b, con[1] if len(con) > 1 else "vtktypeint64", key)
+                else:
+                    cur.skip(b, "int", key)
+                continue
             if nxt is not None and nxt.split()[0].upper() == "OFFSETS":
                 off_line = cur.line().split()
                 offsets = cur.values(a, off_line[1] if len(off_line) > 1 else "vtktypeint64",
@@ -263,6 +290,9 @@ def read_legacy(path: str, raw: bytes) -> VTKData:
             cell_sets[key] = (offsets, conn)
         elif key == "CELL_TYPES":
             n = _int(tokens, 1, cur, line)
+            if not geometry:
+                cur.skip(n, "int", key)
+                continue
             cell_types = cur.values(n, "int", "CELL_TYPES").astype(np.uint8)
         elif key == "DIMENSIONS":
             dims = tuple(_int(tokens, i, cur, line) for i in (1, 2, 3))
@@ -306,6 +336,9 @@ def read_legacy(path: str, raw: bytes) -> VTKData:
                 if target is not None and ntup != target_n:
                     raise cur.fail(f"FIELD array {name!r} has {ntup} tuples but {target_name} "
                                    f"declares {target_n}")
+                if not wanted(name):
+                    cur.skip(ncomp * ntup, parts[3], f"FIELD array {name!r}")
+                    continue
                 values = cur.values(ncomp * ntup, parts[3], f"FIELD array {name!r}")
                 dest[name] = values.reshape(ntup, ncomp) if ncomp > 1 else values
         elif key in ("SCALARS", "VECTORS", "NORMALS", "TENSORS", "TEXTURE_COORDINATES",
@@ -328,6 +361,9 @@ def read_legacy(path: str, raw: bytes) -> VTKData:
             else:
                 ncomp = 9 if key == "TENSORS" else 3
                 type_name = tokens[2] if len(tokens) > 2 else "float"
+            if not wanted(name):
+                cur.skip(ncomp * target_n, type_name, f"{key} {name!r}")
+                continue
             values = cur.values(ncomp * target_n, type_name, f"{key} {name!r}")
             target[name] = values.reshape(target_n, ncomp) if ncomp > 1 else values
         elif key == "LOOKUP_TABLE":  # a colour table of its own: read past it
@@ -338,7 +374,9 @@ def read_legacy(path: str, raw: bytes) -> VTKData:
         else:
             raise cur.fail(f"unknown section {tokens[0]!r}", line_start)
 
-    _finish(out, cur, cell_sets, cell_types, coords, dims, origin, spacing)
+    _finish(out, cur, cell_sets, cell_types, coords, dims, origin, spacing, geometry)
+    if not geometry:
+        return out
     if target is out.point_data and target_n != out.n_points:
         raise VTKFormatError(f"POINT_DATA declares {target_n} values for {out.n_points} points",
                              path=path)
@@ -349,7 +387,8 @@ def read_legacy(path: str, raw: bytes) -> VTKData:
     return out
 
 
-def _finish(out: VTKData, cur: _Cursor, cell_sets, cell_types, coords, dims, origin, spacing):
+def _finish(out: VTKData, cur: _Cursor, cell_sets, cell_types, coords, dims, origin, spacing,
+            geometry: bool = True):
     path = out.path
     if out.kind == "polydata":
         offs, conns, types = [np.zeros(1, np.int64)], [], []
@@ -365,6 +404,8 @@ def _finish(out: VTKData, cur: _Cursor, cell_sets, cell_types, coords, dims, ori
         out.offsets = np.concatenate(offs)
         out.connectivity = np.concatenate(conns) if conns else np.zeros(0, np.int64)
         out.cell_types = np.concatenate(types) if types else np.zeros(0, np.uint8)
+    elif out.kind == "unstructured_grid" and not geometry:
+        pass
     elif out.kind == "unstructured_grid":
         if "CELLS" in cell_sets:
             out.offsets, out.connectivity = cell_sets["CELLS"]

@@ -32,8 +32,12 @@ Precision: VTK stores positions as float32; ``x y z`` stay **float32** (their
 file has. Other float fields are float64, integer fields keep an integer dtype
 with :data:`granxr.testing.INT_FILL` for absent particles.
 
-VTK series are read when opened (the ids of every frame are needed to align
-particles); with ``chunks=`` the variables are returned as dask arrays.
+Laziness: opening parses only the ``id`` array of each frame (to align the
+particles), the box files, and one frame in full (to learn the columns). Every
+other column is parsed from its files when first accessed, one VTK array at a
+time (``vx vy vz`` share one parse of ``v``); ``chunks=`` gives dask arrays
+whose tasks each parse their frames. The columns are those of the first frame
+that holds particles.
 
 Examples
 --------
@@ -63,11 +67,14 @@ import fnmatch
 import glob
 import os
 import re
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
+from xarray.backends import BackendArray
+from xarray.core import indexing
 
 from granxr.conventions import INT_FILL, column_info, variable_attrs
 from granxr.errors import VTKFormatError
@@ -91,7 +98,6 @@ class _Frame:
     path: str
     step: int
     ids: np.ndarray
-    columns: dict[str, np.ndarray]
     box: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None
 
 
@@ -136,6 +142,35 @@ def expand_vtk_paths(paths) -> list[str]:
                                         _natural_key(p)))
 
 
+_POINTS = "__points__"
+
+
+def _column_specs(data: VTKData) -> list[tuple[str, str, int | None]]:
+    """(dump column, VTK array, component) for every column a particle file holds."""
+    specs: list[tuple[str, str, int | None]] = [(c, _POINTS, k) for k, c in enumerate("xyz")]
+    for name, arr in data.point_data.items():
+        if name == "id":
+            continue
+        if arr.ndim == 1:
+            specs.append((_RENAMED.get(name, name), name, None))
+            continue
+        k = arr.shape[1]
+        m = _RANGE.match(name)
+        if name in _VECTORS and k == 3:
+            names = [f"{_VECTORS[name]}{c}" for c in "xyz"]
+        elif m and int(m.group(3)) - int(m.group(2)) + 1 == k:
+            names = [f"{m.group(1)}[{j}]" for j in range(int(m.group(2)), int(m.group(3)) + 1)]
+        else:
+            names = [f"{name}[{j + 1}]" for j in range(k)]
+        specs.extend((col, name, j) for j, col in enumerate(names))
+    return specs
+
+
+def _column(data: VTKData, vtk_name: str, comp: int | None) -> np.ndarray:
+    arr = data.points if vtk_name == _POINTS else data.point_data[vtk_name]
+    return arr if comp is None else arr[:, comp]
+
+
 def vtk_to_columns(data: VTKData) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
     """Split a particle VTKData into ids and dump-style columns (``x``, ``vx``, ``c_s[1]``...).
 
@@ -155,28 +190,9 @@ def vtk_to_columns(data: VTKData) -> tuple[np.ndarray | None, dict[str, np.ndarr
     >>> ids.tolist(), list(cols)
     ([4, 5], ['x', 'y', 'z', 'c_str[1]', 'c_str[2]', 'c_str[3]'])
     """
-    cols: dict[str, np.ndarray] = {}
-    pts = data.points
-    for k, name in enumerate("xyz"):
-        cols[name] = pts[:, k] if pts.shape[0] else np.zeros(0, pts.dtype)
-    ids = None
-    for name, arr in data.point_data.items():
-        if name == "id":
-            ids = arr.astype(np.int64).ravel()
-            continue
-        if arr.ndim == 1:
-            cols[_RENAMED.get(name, name)] = arr
-            continue
-        k = arr.shape[1]
-        m = _RANGE.match(name)
-        if name in _VECTORS and k == 3:
-            names = [f"{_VECTORS[name]}{c}" for c in "xyz"]
-        elif m and int(m.group(3)) - int(m.group(2)) + 1 == k:
-            names = [f"{m.group(1)}[{j}]" for j in range(int(m.group(2)), int(m.group(3)) + 1)]
-        else:
-            names = [f"{name}[{j + 1}]" for j in range(k)]
-        for j, col in enumerate(names):
-            cols[col] = arr[:, j]
+    ids = data.point_data.get("id")
+    ids = None if ids is None else ids.astype(np.int64).ravel()
+    cols = {col: _column(data, name, comp) for col, name, comp in _column_specs(data)}
     return ids, cols
 
 
@@ -227,14 +243,16 @@ def _box_file(path: str) -> str | None:
 
 
 def _read_frame(path: str, step: int | None) -> _Frame:
-    data = read_vtk(path)
+    """The frame index: ids and box only (no other array is parsed)."""
+    data = read_vtk(path, arrays={"id"}, geometry=False)
     particles, domain = _particle_part(data)
-    ids, cols = vtk_to_columns(particles)
+    ids = particles.point_data.get("id")
     if ids is None:
         if particles.n_points:
             raise VTKFormatError("no 'id' array: particles cannot be followed between frames "
                                  "(dump the id column)", path=path)
         ids = np.zeros(0, np.int64)
+    ids = ids.astype(np.int64).ravel()
     if np.unique(ids).size != ids.size:
         raise VTKFormatError("duplicate particle ids in one frame", path=path)
     box = None
@@ -244,7 +262,72 @@ def _read_frame(path: str, step: int | None) -> _Frame:
         box_path = _box_file(path)
         if box_path is not None:
             box = _box_from(read_vtk(box_path))
-    return _Frame(path, step if step is not None else -1, ids, cols, box)
+    return _Frame(path, step if step is not None else -1, ids, box)
+
+
+class _FrameArrays:
+    """Reads one VTK array of one frame on demand, with a small LRU cache.
+
+    ``vx``, ``vy``, ``vz`` share the array ``v``: the cache parses it once.
+    """
+
+    def __init__(self, paths: list[str], size: int = 16) -> None:
+        self.paths, self.size = paths, size
+        self._cache: OrderedDict[tuple[int, str], np.ndarray] = OrderedDict()
+
+    def __getstate__(self):  # dask may pickle the arrays: send no cache
+        return {"paths": self.paths, "size": self.size}
+
+    def __setstate__(self, state):
+        self.__init__(state["paths"], state["size"])
+
+    def get(self, frame: int, vtk_name: str) -> np.ndarray | None:
+        key = (frame, vtk_name)
+        if key in self._cache:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        if vtk_name == _POINTS:
+            data = read_vtk(self.paths[frame], arrays=(), geometry=True)
+        else:
+            data = read_vtk(self.paths[frame], arrays={vtk_name}, geometry=False)
+        particles, _ = _particle_part(data)
+        if vtk_name == _POINTS:
+            arr = particles.points
+        else:
+            arr = particles.point_data.get(vtk_name)
+        self._cache[key] = arr
+        if len(self._cache) > self.size:
+            self._cache.popitem(last=False)
+        return arr
+
+
+class _ColumnArray(BackendArray):
+    """One dump column over (frame, particle), parsed from the files when indexed."""
+
+    def __init__(self, reader: _FrameArrays, vtk_name: str, comp: int | None,
+                 rows: list[np.ndarray], n_particles: int, dtype: np.dtype, fill) -> None:
+        self.reader, self.vtk_name, self.comp, self.rows = reader, vtk_name, comp, rows
+        self.shape = (len(rows), n_particles)
+        self.dtype = np.dtype(dtype)
+        self.fill = fill
+
+    def __getitem__(self, key):
+        return indexing.explicit_indexing_adapter(
+            key, self.shape, indexing.IndexingSupport.BASIC, self._getitem)
+
+    def _getitem(self, key):
+        frame_key, particle_key = key
+        frames = np.arange(self.shape[0])[frame_key]
+        out = np.full((np.size(frames), self.shape[1]), self.fill, self.dtype)
+        for i, k in enumerate(np.atleast_1d(frames)):
+            if self.rows[k].size == 0:
+                continue
+            arr = self.reader.get(int(k), self.vtk_name)
+            if arr is None:  # a column missing from this frame stays at the fill value
+                continue
+            out[i, self.rows[k]] = arr if self.comp is None else arr[:, self.comp]
+        out = out[:, particle_key]
+        return out[0] if np.ndim(frames) == 0 else out
 
 
 def _find_near(paths: Sequence[str], pattern: str) -> list[str]:
@@ -417,13 +500,22 @@ def read_vtk_flavour(path: str) -> str:
     return sniff_vtk(path) or "legacy"
 
 
+def _schema(frames: list[_Frame]) -> tuple[list[tuple[str, str, int | None]], dict]:
+    """Columns and dtypes from the first frame with particles (one full read)."""
+    for fr in frames:
+        if fr.ids.size:
+            data, _ = _particle_part(read_vtk(fr.path))
+            specs = _column_specs(data)
+            return specs, {col: _column(data, name, comp).dtype for col, name, comp in specs}
+    return [], {}
+
+
 def _assemble(frames: list[_Frame], deck_order, keep) -> xr.Dataset:
     n_frames = len(frames)
     union = np.unique(np.concatenate([fr.ids for fr in frames])) if frames else np.zeros(0, int)
-    names: list[str] = []
-    for fr in frames:
-        names.extend(n for n in fr.columns if n not in names)
-    names = _ordered(names, deck_order)
+    specs, dtypes = _schema(frames)
+    by_name = {col: (name, comp) for col, name, comp in specs}
+    names = _ordered(list(by_name), deck_order)
     if keep is not None:
         missing = [c for c in keep if c not in names]
         if missing:
@@ -431,26 +523,25 @@ def _assemble(frames: list[_Frame], deck_order, keep) -> xr.Dataset:
         names = [n for n in names if n in keep]
 
     rows = [np.searchsorted(union, fr.ids) for fr in frames]
+    reader = _FrameArrays([fr.path for fr in frames])
     data_vars = {}
     for name in names:
-        sample = next(fr.columns[name] for fr in frames if name in fr.columns)
         info = column_info(name)
-        if info.is_int or sample.dtype.kind in "iu":
+        sample = dtypes[name]
+        if info.is_int or sample.kind in "iu":
             dtype, fill = np.dtype(info.dtype if info.is_int else "int32"), INT_FILL
-        elif name in ("x", "y", "z") and sample.dtype == np.float32:
+        elif name in ("x", "y", "z") and sample == np.float32:
             dtype, fill = np.dtype(np.float32), np.nan
         else:
             dtype, fill = np.dtype(np.float64), np.nan
-        values = np.full((n_frames, union.size), fill, dtype=dtype)
-        for k, fr in enumerate(frames):
-            if name in fr.columns:
-                values[k, rows[k]] = fr.columns[name]
+        vtk_name, comp = by_name[name]
+        lazy = _ColumnArray(reader, vtk_name, comp, rows, union.size, dtype, fill)
         attrs = variable_attrs(name)
         if dtype.kind in "iu":
             attrs["comment"] = f"absent particles hold the fill value {INT_FILL}"
         elif dtype == np.float32:
             attrs["comment"] = "single precision, as stored in the VTK file"
-        var = xr.Variable(("frame", "particle"), values, attrs)
+        var = xr.Variable(("frame", "particle"), indexing.LazilyIndexedArray(lazy), attrs)
         if dtype.kind in "iu":
             var.encoding["_FillValue"] = INT_FILL
         data_vars[name] = var

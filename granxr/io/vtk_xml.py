@@ -68,6 +68,8 @@ class _Decoder:
         if self.compressor not in ("", "vtkZLibDataCompressor", "vtkLZMADataCompressor"):
             raise self.fail(f"unsupported compressor {self.compressor!r} (zlib and lzma are)")
         self.appended, self.appended_enc = appended, appended_enc
+        self.arrays, self.geometry = None, True
+        self.source, self.slots = b"", []
 
     def fail(self, message: str) -> VTKFormatError:
         return VTKFormatError(message, path=self.path)
@@ -279,8 +281,10 @@ def _split_appended(raw: bytes, path: str) -> tuple[bytes, bytes | None, str]:
     return raw[:start] + b"<AppendedData/>" + rest, payload, encoding
 
 
-def read_xml(path: str, raw: bytes, *, read_blocks: bool = True) -> VTKData:
+def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
+             geometry: bool = True) -> VTKData:
     """Parse the bytes of an XML VTK file; see :func:`granxr.io.vtk.read_vtk`."""
+    opts = {"arrays": arrays, "geometry": geometry}
     xml_bytes, appended, encoding = _split_appended(raw, path)
     cut, slots = _cut_texts(xml_bytes)
     try:
@@ -295,6 +299,7 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True) -> VTKData:
     if ftype in _SERIAL:
         dec = _Decoder(path, root, appended, encoding)
         dec.source, dec.slots = xml_bytes, slots
+        dec.arrays, dec.geometry = arrays, geometry
         grid = root.find(ftype)
         if grid is None:
             raise VTKFormatError(f"no <{ftype}> element", path=path)
@@ -307,13 +312,13 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True) -> VTKData:
         out.version = version
         return out
     if ftype in _PARALLEL:
-        return _read_parallel(path, root, ftype, folder, version)
+        return _read_parallel(path, root, ftype, folder, version, opts)
     if ftype == "vtkMultiBlockDataSet":
         top = root.find("vtkMultiBlockDataSet")
         if top is None:
             raise VTKFormatError("no <vtkMultiBlockDataSet> element", path=path)
         return VTKData(kind="multiblock", path=path, version=version,
-                       blocks=_read_blocks(path, top, folder, read_blocks))
+                       blocks=_read_blocks(path, top, folder, read_blocks, opts))
     if ftype == "Collection":
         coll = root.find("Collection")
         if coll is None:
@@ -322,40 +327,42 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True) -> VTKData:
         for k, ds in enumerate(coll.findall("DataSet")):
             file = ds.get("file")
             target = os.path.join(folder, file) if file else None
-            data = _read_child(path, target) if (read_blocks and target) else None
+            data = _read_child(path, target, opts) if (read_blocks and target) else None
             blocks.append(VTKBlock(name=file or "", index=k, path=target, data=data,
                                    attrs=dict(ds.attrib)))
         return VTKData(kind="collection", path=path, version=version, blocks=blocks)
     raise VTKFormatError(f"unknown or unsupported VTK XML type {ftype!r}", path=path)
 
 
-def _read_child(master: str, target: str) -> VTKData:
+def _read_child(master: str, target: str, opts: dict) -> VTKData:
     from granxr.io.vtk import read_vtk
 
     if not os.path.exists(target):
         raise VTKFormatError(f"referenced file {target} does not exist", path=master)
-    return read_vtk(target)
+    return read_vtk(target, **opts)
 
 
-def _read_blocks(path: str, parent: ET.Element, folder: str, read: bool) -> list[VTKBlock]:
+def _read_blocks(path: str, parent: ET.Element, folder: str, read: bool,
+                 opts: dict) -> list[VTKBlock]:
     blocks = []
     for k, child in enumerate(parent):
         index = int(child.get("index", k))
         name = child.get("name", "")
         if child.tag == "Block":  # nested multiblock
             sub = VTKData(kind="multiblock", path=path,
-                          blocks=_read_blocks(path, child, folder, read))
+                          blocks=_read_blocks(path, child, folder, read, opts))
             blocks.append(VTKBlock(name=name, index=index, data=sub, attrs=dict(child.attrib)))
         elif child.tag in ("DataSet", "Piece"):
             file = child.get("file")
             target = os.path.join(folder, file) if file else None
-            data = _read_child(path, target) if (read and target) else None
+            data = _read_child(path, target, opts) if (read and target) else None
             blocks.append(VTKBlock(name=name, index=index, path=target, data=data,
                                    attrs=dict(child.attrib)))
     return blocks
 
 
-def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version: str) -> VTKData:
+def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version: str,
+                   opts: dict) -> VTKData:
     from granxr.io.vtk import read_vtk
 
     grid = root.find(ftype)
@@ -371,7 +378,7 @@ def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version
         if not os.path.exists(target):
             warn_missing_piece(path, target)
             continue
-        pieces.append(read_vtk(target))
+        pieces.append(read_vtk(target, **opts))
     if serial == "RectilinearGrid" and len(pieces) > 1:
         return _as_multiblock(path, pieces, version)
     if not pieces:  # every rank was empty: arrays as declared, with no values
@@ -413,9 +420,10 @@ def _arrays(dec: _Decoder, el: ET.Element | None, n: int) -> dict[str, np.ndarra
     if el is None:
         return out
     for arr in el.findall("DataArray"):
-        if arr.get("type") == "String":
+        name = arr.get("Name", "")
+        if arr.get("type") == "String" or (dec.arrays is not None and name not in dec.arrays):
             continue
-        out[arr.get("Name", "")] = dec.array(arr, n)
+        out[name] = dec.array(arr, n)
     return out
 
 
@@ -466,6 +474,16 @@ def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
         return out
     n_points = _int_attr(dec, piece, "NumberOfPoints")
     pts = piece.find("Points/DataArray")
+    if not dec.geometry and ftype != "StructuredGrid":
+        # only the data arrays were asked for: stand-in points with the right shape, no cells
+        dtype = np.dtype(_TYPES.get(pts.get("type", "Float32"), "f4") if pts is not None else "f4")
+        out.points = np.broadcast_to(np.array(np.nan, dtype), (n_points, 3))
+        tags = ("NumberOfCells",) if ftype == "UnstructuredGrid" else tuple(
+            "NumberOf" + t for t, _, _ in _POLY_SETS)
+        n_cells = sum(_int_attr(dec, piece, t) for t in tags)
+        out.point_data = _arrays(dec, piece.find("PointData"), n_points)
+        out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)
+        return out
     if pts is not None:
         points = dec.array(pts)
         if points.ndim == 1:
