@@ -178,6 +178,22 @@ def test_repeated_pair_is_kept_once(tmp_path):
     with pytest.warns(UserWarning, match="repeat a pair"):
         ds = open_contacts(path)
     assert ds.sizes["contact"] == 1
+    assert ds.ncontacts.values.tolist() == [1]
+
+
+def test_per_processor_files_of_one_step_are_merged(tmp_path):
+    # `dump local ... pairs.%.local` under mpirun -np 2: one file per rank, same step;
+    # with newton off a pair across the processor boundary is in both files
+    def row(a, b):
+        return [0, 0, 0, 1, 0, 0] + [0] * 6 + [a, b, 0] + [0] * 17
+    _write_local(tmp_path / "pairs.0.local", [row(1, 2), row(3, 4)], 32, step=500)
+    _write_local(tmp_path / "pairs.1.local", [row(4, 3), row(5, 6)], 32, step=500)
+    with pytest.warns(UserWarning, match="repeat a pair"):
+        ds = open_contacts(str(tmp_path / "pairs.*.local"))
+    assert ds.step.values.tolist() == [500] and ds.ncontacts.values.tolist() == [3]
+    assert list(zip(ds.i.values.tolist(), ds.j.values.tolist(), strict=True)) == [
+        (1, 2), (3, 4), (5, 6)]
+    assert ds.frame.values.tolist() == [0, 0, 0]
 
 
 def test_keywords_subset_without_deck(tmp_path):

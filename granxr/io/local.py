@@ -395,7 +395,8 @@ def open_contacts(
     ----------
     paths : str, path-like or sequence
         One file, a glob (``"post/pairs_*.vtk"``) or a list. Frames of all
-        files are put in timestep order.
+        files are put in timestep order; frames of the same timestep
+        (per-processor files written with ``%``) are merged into one.
     deck : path-like, optional
         The input deck: the keywords of the ``compute pair/gran/local`` or
         ``wall/gran/local`` that wrote the file are read from it (found by the
@@ -452,7 +453,7 @@ def open_contacts(
     >>> ds.normal.values[0].tolist()
     [-1.0, 0.0, 0.0]
     """
-    files = _expand(paths)
+    files = list(dict.fromkeys(_expand(paths)))  # a file given twice is read once
     if kind is not None and kind not in ("pair", "wall"):
         raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
     show = progress_enabled(progress) and len(files) > 1
@@ -513,21 +514,16 @@ def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
         raise ValueError(f"files mix pair and wall contacts: {files}")
     kind = kinds.pop() if kinds else "pair"
     records = sorted(records, key=lambda r: (r[0], r[1], r[2]))
-    steps = np.asarray([r[0] for r in records], dtype=np.int64)
-    if np.unique(steps).size != steps.size:
-        warnings.warn(
-            "several frames have the same timestep (restarts or overlapping files?); all are kept",
-            UserWarning,
-            stacklevel=3,
-        )
+    # one frame per timestep: per-processor files (``%``) of one step are merged
+    steps = np.unique(np.asarray([r[0] for r in records], dtype=np.int64))
     names: list[str] = []
     for r in records:
         names += [n for n in r[3] if n not in names]
     wall = kind == "wall" or ("wall" in names and "j" not in names)
 
     columns: dict[str, list[np.ndarray]] = {n: [] for n in names}
-    frame_of, step_of, counts = [], [], []
-    for f, r in enumerate(records):
+    frame_of, step_of = [], []
+    for r in records:
         arrays, n = r[3], r[6]
         for name in names:
             if name in arrays:
@@ -535,9 +531,8 @@ def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
             else:
                 like = next(v for rr in records for k2, v in rr[3].items() if k2 == name)
                 columns[name].append(np.full((n, *like.shape[1:]), np.nan))
-        frame_of.append(np.full(n, f, dtype=np.int64))
+        frame_of.append(np.full(n, np.searchsorted(steps, r[0]), dtype=np.int64))
         step_of.append(np.full(n, r[0], dtype=np.int64))
-        counts.append(n)
     data = {n: np.concatenate(v) if v else np.empty(0) for n, v in columns.items()}
     frame = np.concatenate(frame_of) if frame_of else np.empty(0, np.int64)
     timestep = np.concatenate(step_of) if step_of else np.empty(0, np.int64)
@@ -577,12 +572,15 @@ def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
         "step": ("step", steps),
         "spatial": ("spatial", np.asarray(_VEC)),
     }
-    ds_vars["ncontacts"] = (
-        "step", np.asarray(counts, dtype=np.int64), {"long_name": "contacts per frame"}
-    )
+    counts = np.bincount(frame[order], minlength=steps.size).astype(np.int64)
+    ds_vars["ncontacts"] = ("step", counts, {"long_name": "contacts per frame"})
     if any(r[4] is not None for r in records):
-        lo = np.stack([r[4] if r[4] is not None else np.full(3, np.nan) for r in records])
-        hi = np.stack([r[5] if r[5] is not None else np.full(3, np.nan) for r in records])
+        first: dict[int, tuple] = {}  # the box of the first file of each step
+        for r in records:
+            first.setdefault(r[0], r)
+        nan3 = np.full(3, np.nan)
+        lo = np.stack([nan3 if first[t][4] is None else first[t][4] for t in steps])
+        hi = np.stack([nan3 if first[t][5] is None else first[t][5] for t in steps])
         ds_vars["box_lo"] = (("step", "spatial"), lo, {"units": "m"})
         ds_vars["box_hi"] = (("step", "spatial"), hi, {"units": "m"})
     ds = xr.Dataset(ds_vars, coords=coords)
