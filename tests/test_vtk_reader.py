@@ -336,3 +336,21 @@ def test_every_copied_vtk_and_stl_file_opens():
     assert len(stls) >= 5
     for path in stls:
         assert read_stl(path).triangles.shape[0] > 0, path
+
+
+@pytest.mark.parametrize("path", [DATA / "packing/post/packing_7000.vtk",
+                                  DATA / "written_by_vtk/legacy51_binary.vtk",
+                                  DATA / "written_by_vtk/legacy42_binary.vtk",
+                                  DATA / "meshGran/post/vtu/meshGran_40000.vtu",
+                                  DATA / "written_by_vtk/xml_appended_zlib_32.vtp"],
+                         ids=lambda p: p.name)
+def test_reading_selected_arrays_only(path):
+    full = read_vtk(path)
+    part = read_vtk(path, arrays={"id"}, geometry=False)
+    assert list(part.point_data) == ["id"]
+    np.testing.assert_array_equal(part.point_data["id"], full.point_data["id"])
+    assert part.n_points == full.n_points and part.n_cells == 0
+    assert part.points.dtype == full.points.dtype and np.isnan(part.points).all()
+    pts = read_vtk(path, arrays=())
+    assert pts.point_data == {}
+    np.testing.assert_array_equal(pts.points, full.points)
