@@ -179,11 +179,14 @@ def test_sweep_on_a_dask_local_cluster(tmp_path):
 
 @pytest.mark.liggghts
 def test_sweep_as_one_partitioned_liggghts_job(tmp_path):
-    values = [0.3, 0.9]
-    tree = sweep(example_scene(), {RESTITUTION: values}, partition=True, root=tmp_path,
+    values = [0.3, 0.6, 0.9]
+    tree = sweep(example_scene(), {RESTITUTION: values}, partition=True, workers=2, root=tmp_path,
                  progress=False)  # fmt: skip
-    assert list(tree.ds.status.values) == ["ok", "ok"]
-    assert (tmp_path / "in.granxr-partition").read_text().startswith("variable gx_0 world")
+    assert list(tree.ds.status.values) == ["ok", "ok", "ok"]
+    jobs = sorted(p.name for p in tmp_path.glob("in.granxr-partition-*") if p.suffix != ".out")
+    assert jobs == ["in.granxr-partition-restitution=0.3", "in.granxr-partition-restitution=0.9"]
+    first = (tmp_path / jobs[0]).read_text()
+    assert first.startswith("variable gx_0 world") and "world 0.3 0.6" in first
     for v in values:
         d = tmp_path / f"restitution={v}"
         assert f"coefficientRestitution peratomtypepair 1 {v}\n" in (d / "log.liggghts").read_text()
@@ -193,4 +196,4 @@ def test_sweep_as_one_partitioned_liggghts_job(tmp_path):
     assert np.allclose(tree["final"].ds.KinEng.values, serial["final"].ds.KinEng.values, rtol=1e-6)
     again = sweep(example_scene(), {RESTITUTION: values}, partition=True, root=tmp_path,
                   progress=False)  # fmt: skip
-    assert list(again.ds.status.values) == ["cached", "cached"]
+    assert list(again.ds.status.values) == ["cached"] * 3

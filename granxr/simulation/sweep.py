@@ -210,7 +210,8 @@ def sweep(
     root : path
         The sweep directory; each run is ``root/<name from parameters>``.
     partition : bool
-        Run all pending runs as ONE LIGGGHTS job with ``-partition Nx{nprocs_per_run}``.
+        Run the pending runs as LIGGGHTS jobs of ``workers`` partitions each
+        (``mpirun -np workers*nprocs_per_run liggghts -partition {workers}x{nprocs_per_run}``).
         Only for runs whose decks differ in numbers alone; a LIGGGHTS error in one
         partition aborts the whole job (use local processes for fault isolation).
     timeout : float, optional
@@ -272,11 +273,14 @@ def sweep(
     with tqdm(total=len(combos), initial=len(combos) - len(todo), unit="run", desc="sweep",
               disable=not progress_enabled(progress)) as bar:  # fmt: skip
         if partition and todo:
-            results = _run_partitioned([scenes[i] for i in todo], [dirs[i] for i in todo],
-                                       root, nprocs_per_run, timeout)  # fmt: skip
-            for i, res in zip(todo, results):
-                outcome[i] = res
-            bar.update(len(todo))
+            # `workers` partitions per LIGGGHTS job (-partition {workers}x{nprocs_per_run})
+            for start in range(0, len(todo), workers):
+                batch = todo[start : start + workers]
+                results = _run_partitioned([scenes[i] for i in batch], [dirs[i] for i in batch],
+                                           root, nprocs_per_run, timeout)  # fmt: skip
+                for i, res in zip(batch, results, strict=True):
+                    outcome[i] = res
+                bar.update(len(batch))
         elif client is not None and todo:
             futures = {
                 client.submit(_run_task, scenes[i], str(dirs[i]), nprocs_per_run, timeout,
@@ -482,7 +486,7 @@ def _run_partitioned(scenes, dirs, root: Path, nprocs_per_run: int, timeout):
         write_atomic(d / DECK, s.to_deck())
         s.save(d / "scene.toml")
     merged = merge_decks(decks)
-    job = "in.granxr-partition"
+    job = f"in.granxr-partition-{dirs[0].name}"
     write_atomic(root / job, merged)
     cmd = liggghts_command(job, n * nprocs_per_run, log=None,
                            extra=("-partition", f"{n}x{nprocs_per_run}", "-log", "none"))  # fmt: skip
@@ -490,7 +494,7 @@ def _run_partitioned(scenes, dirs, root: Path, nprocs_per_run: int, timeout):
         cmd = ["mpirun", "-np", "1", *cmd]
     start = time.monotonic()
     returncode, tail, error_lines = _execute(
-        cmd, root, timeout=timeout, total=0, progress=False, screen="liggghts-partition.out"
+        cmd, root, timeout=timeout, total=0, progress=False, screen=f"{job}.out"
     )
     elapsed = time.monotonic() - start
     results = []
