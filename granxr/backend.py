@@ -47,6 +47,18 @@ _CACHE: OrderedDict = OrderedDict()
 _CACHE_SIZE = [0]
 _TOUCHED: dict[str, set] = {}
 _LOCK = threading.RLock()
+_THREADS = min(4, os.cpu_count() or 1)
+_POOL: list = []
+
+
+def _pool():
+    """One small thread pool per process for parsing frames in parallel."""
+    with _LOCK:
+        if not _POOL or _POOL[0][0] != os.getpid():  # a forked worker needs its own
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOL[:] = [(os.getpid(), ThreadPoolExecutor(_THREADS, thread_name_prefix="granxr"))]
+        return _POOL[0][1]
 
 
 class _Source:
@@ -68,6 +80,15 @@ class _Source:
 
     def fill(self, name: str):
         return column_info(name).fill
+
+    def cached(self, frame: int, name: str) -> np.ndarray | None:
+        """The aligned column if it is in the cache, else None."""
+        with _LOCK:
+            entry = _CACHE.get((self.key, frame))
+            if entry is not None and name in entry:
+                _CACHE.move_to_end((self.key, frame))
+                return entry[name]
+        return None
 
     def frame_column(self, frame: int, name: str) -> np.ndarray:
         """Aligned values of one column in one frame (length ``n_particles``)."""
@@ -142,7 +163,17 @@ class DumpColumnArray(BackendArray):
         fkey, pkey = key
         frames = np.arange(self.shape[0])[fkey]
         scalar = np.ndim(frames) == 0
-        rows = [self.source.frame_column(int(f), self.name)[pkey] for f in np.atleast_1d(frames)]
+        wanted = [int(f) for f in np.atleast_1d(frames)]
+        columns = [self.source.cached(f, self.name) for f in wanted]
+        missing = [k for k, c in enumerate(columns) if c is None]
+        if len(missing) > 1 and _THREADS > 1:
+            # the numba kernel releases the GIL: parse frames on several threads
+            parsed = _pool().map(lambda k: self.source.frame_column(wanted[k], self.name), missing)
+        else:
+            parsed = (self.source.frame_column(wanted[k], self.name) for k in missing)
+        for k, column in zip(missing, parsed, strict=True):
+            columns[k] = column
+        rows = [c[pkey] for c in columns]
         if scalar:
             return np.asarray(rows[0])
         if not rows:

@@ -107,9 +107,11 @@ def _number(buf, pos, end, pow10):
 
 
 @njit(cache=True, nogil=True)
-def parse_block(buf, nrows, colmap, out):
-    """Parse ``nrows`` rows of ``len(colmap)`` tokens; ``colmap[j]`` is the output column or -1.
+def parse_block(buf, nrows, colmap, out, stop_col):
+    """Parse ``nrows`` rows of ``len(colmap)`` tokens into ``out[colmap[j], row]`` (-1: skip).
 
+    After column ``stop_col`` the rest of a row is skipped without counting
+    its values (pass ``len(colmap)`` to check every row's length).
     Returns ``(status, row, col, found)``.
     """
     pow10 = _POW10
@@ -136,6 +138,11 @@ def parse_block(buf, nrows, colmap, out):
                 break
             if col >= ncols:
                 return TOO_MANY_VALUES, row, col, col + 1
+            if col > stop_col:  # nothing more wanted in this row
+                while pos < end and buf[pos] != 10:
+                    pos += 1
+                col = ncols
+                break
             oc = colmap[col]
             if oc < 0:
                 while pos < end and not (_is_space(buf[pos]) or buf[pos] == 10):
@@ -144,7 +151,7 @@ def parse_block(buf, nrows, colmap, out):
                 value, pos, ok = _number(buf, pos, end, pow10)
                 if not ok:
                     return BAD_NUMBER, row, col, 0
-                out[row, oc] = value
+                out[oc, row] = value
             col += 1
         if col < ncols:
             return TOO_FEW_VALUES, row, col, col

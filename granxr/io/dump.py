@@ -302,7 +302,7 @@ def _python_parse(buf: np.ndarray, nrows: int, colmap: np.ndarray, nout: int):
     Returns ``(status, row, col, found, out)`` like the numba kernel.
     """
     ncols = len(colmap)
-    out = np.empty((nrows, nout))
+    out = np.empty((nout, nrows))  # one contiguous row per column
     data = buf.tobytes()
     row = 0
     for raw in data.split(b"\n"):
@@ -322,7 +322,7 @@ def _python_parse(buf: np.ndarray, nrows: int, colmap: np.ndarray, nout: int):
             value = _python_number(tokens[col])
             if value is None:
                 return BAD_NUMBER, row, col, 0, out
-            out[row, oc] = value
+            out[oc, row] = value
         row += 1
     if row < nrows:
         return TOO_FEW_ROWS, row, 0, 0, out
@@ -403,6 +403,7 @@ def parse_rows(
     frame: int | None = None,
     line: int | None = None,
     engine: str | None = None,
+    validate: bool = True,
 ) -> dict[str, np.ndarray]:
     """Parse the rows of one frame, converting only the ``wanted`` columns.
 
@@ -420,6 +421,10 @@ def parse_rows(
         File name, frame number and line number of the first row, for errors.
     engine : {"numba", "python"}, optional
         Force a parser (default: numba when available).
+    validate : bool
+        Check the number of values of every row. The frame index does this once
+        when it is built, so later reads skip the rest of a row after the last
+        wanted column.
 
     Returns
     -------
@@ -458,8 +463,11 @@ def parse_rows(
     kernel_map = colmap.copy()
     for _, j in string_cols:
         kernel_map[j] = -1  # strings are validated as tokens, converted below
-    out = _run(buf, nrows, kernel_map, len(wanted), columns, path, frame, line, engine)
-    result = {name: np.ascontiguousarray(out[:, k]) for k, name in enumerate(wanted)}
+    stop = (
+        len(columns) if validate or string_cols else int(np.flatnonzero(colmap >= 0).max(initial=0))
+    )
+    out = _run(buf, nrows, kernel_map, len(wanted), columns, path, frame, line, engine, stop)
+    result = {name: out[k] for k, name in enumerate(wanted)}
     if string_cols:
         strings = _strings(buf, nrows, [j for _, j in string_cols])
         for (k, _), values in zip(string_cols, strings, strict=True):
@@ -472,13 +480,13 @@ def _strings(buf: np.ndarray, nrows: int, cols: list[int]) -> list[np.ndarray]:
     return [np.array([ln[j].decode() for ln in lines[:nrows]], dtype=str) for j in cols]
 
 
-def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine):
+def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop):
     kernel = None if engine == "python" else _kernel()
     if engine == "numba" and kernel is None:
         raise RuntimeError("numba is not installed")
     if kernel is not None:
-        out = np.empty((nrows, nout))
-        status, row, col, found = kernel(buf, nrows, colmap, out)
+        out = np.empty((nout, nrows))  # one contiguous row per column
+        status, row, col, found = kernel(buf, nrows, colmap, out, stop)
         if status == OK:
             _fix_slow_tokens(buf, colmap, out)
             return out
@@ -503,8 +511,10 @@ def _fix_slow_tokens(buf, colmap, out):
         return
     from granxr.io import _dump_numba
 
-    rows, outs = np.nonzero(bad)
-    inverse = np.full(out.shape[1], -1, dtype=np.int64)
+    outs, rows = np.nonzero(bad)
+    order = np.lexsort((outs, rows))  # token_spans walks the rows in order
+    outs, rows = outs[order], rows[order]
+    inverse = np.full(out.shape[0], -1, dtype=np.int64)
     for j, k in enumerate(colmap):
         if k >= 0:
             inverse[k] = j
@@ -512,7 +522,7 @@ def _fix_slow_tokens(buf, colmap, out):
         buf, rows.astype(np.int64), inverse[outs].astype(np.int64)
     )
     data = buf.tobytes()
-    out[rows, outs] = [
+    out[outs, rows] = [
         float(data[s:e]) for s, e in zip(starts.tolist(), ends.tolist(), strict=True)
     ]
 

@@ -210,6 +210,7 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
             )
         line = 1 + int(np.count_nonzero(arr[:pos] == 10))
         frame = 0
+        released = 0
         while pos >= 0:
             try:
                 header = dump.parse_header(buf, pos, path=path, frame=frame)
@@ -280,6 +281,7 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
             line = data_line + newlines
             pos = nxt
             frame += 1
+            released = _release(buf, released, end)
         del arr
     if columns is None:
         raise DumpFormatError("no complete frame (header only or truncated)", path=path)
@@ -304,6 +306,21 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
         ids=ids.astype(np.int64),
         first_lines=np.array(first_lines, np.int64),
     )
+
+
+_PAGE = mmap.PAGESIZE
+
+
+def _release(buf, start: int, stop: int) -> int:
+    """Drop scanned pages of a memory map from our resident set (memory stays flat)."""
+    if not isinstance(buf, mmap.mmap) or not hasattr(buf, "madvise"):
+        return start
+    stop = stop // _PAGE * _PAGE
+    if stop - start >= 64 * _PAGE:
+        with contextlib.suppress(OSError, ValueError):
+            buf.madvise(mmap.MADV_DONTNEED, start, stop - start)
+        return stop
+    return start
 
 
 def _count_rows(arr: np.ndarray, start: int, stop: int) -> int:
@@ -481,6 +498,7 @@ def read_piece(index: FileIndex, frame: int, names: Sequence[str]) -> dict[str, 
         path=index.path,
         frame=frame,
         line=int(index.first_lines[frame]),
+        validate=False,  # row lengths were checked when the index was built
     )
 
 
