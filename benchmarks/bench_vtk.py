@@ -135,13 +135,13 @@ def time_reader(fn, files: list[Path], repeat: int) -> float | str:
 
 
 def time_series(files: list[Path], repeat: int) -> float:
-    """The whole series into a particles Dataset (id alignment included), per frame."""
+    """The whole series into a loaded particles Dataset (id alignment included), per frame."""
     from granxr.io.vtk_particles import open_vtk_trajectory
 
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        open_vtk_trajectory([str(f) for f in files], progress=False)
+        open_vtk_trajectory([str(f) for f in files], progress=False).load()
         times.append((time.perf_counter() - t0) / len(files))
     return statistics.median(times)
 
