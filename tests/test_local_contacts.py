@@ -203,6 +203,18 @@ def test_keywords_subset_without_deck(tmp_path):
     np.testing.assert_allclose(ds.force.values, [[0, 1, 0], [-0.5, 0, 0]])
 
 
+def test_empty_rank_file_is_skipped(tmp_path):
+    # LIGGGHTS 3.8 under mpirun -np 2 left pairs.1.local empty (0 bytes)
+    row = [0, 0, 0, 1, 0, 0] + [0] * 6 + [1, 2, 0] + [0] * 17
+    _write_local(tmp_path / "pairs.0.local", [row], 32, step=500)
+    (tmp_path / "pairs.1.local").write_text("")
+    with pytest.warns(UserWarning, match="empty file"):
+        ds = open_contacts(str(tmp_path / "pairs.*.local"))
+    assert ds.sizes["contact"] == 1
+    with pytest.raises(LocalFormatError, match="pairs.1.local"):
+        open_contacts(tmp_path / "pairs.1.local")
+
+
 def test_multiple_files_in_timestep_order(tmp_path):
     base = [0, 0, 0, 1, 0, 0] + [0] * 6 + [1, 2, 0] + [0] * 17
     a = _write_local(tmp_path / "c_200.local", [base], 32, step=200)

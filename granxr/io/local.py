@@ -454,6 +454,11 @@ def open_contacts(
     [-1.0, 0.0, 0.0]
     """
     files = list(dict.fromkeys(_expand(paths)))  # a file given twice is read once
+    empty = [f for f in files if os.path.getsize(f) == 0]
+    if empty and len(empty) < len(files):
+        # e.g. `dump local ... pairs.%.local`: a rank with nothing to write leaves an empty file
+        warnings.warn(f"empty file(s) skipped: {empty}", UserWarning, stacklevel=2)
+        files = [f for f in files if f not in empty]
     if kind is not None and kind not in ("pair", "wall"):
         raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
     show = progress_enabled(progress) and len(files) > 1
