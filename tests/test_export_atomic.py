@@ -132,3 +132,13 @@ def test_without_time_or_box(tmp_path, kind):
         from granxr.io.h5md import open_h5md
 
         xr.testing.assert_identical(open_h5md(out), ds)
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_progress_bar_can_be_shown_and_turned_off(tmp_path, kind, capsys):
+    writer, name = WRITERS[kind]
+    ds = make_trajectory(n_particles=5, n_frames=3, seed=0)
+    writer(ds, tmp_path / f"on-{name}", progress=True)
+    assert "3/3" in capsys.readouterr().err
+    writer(ds, tmp_path / f"off-{name}", progress=False)
+    assert capsys.readouterr().err == ""

@@ -178,16 +178,21 @@ def iter_frame_blocks(
     Lazy and dask-backed Datasets are read block by block (dask: one block per
     frame chunk), so a whole trajectory is never held in memory.
     """
-    from tqdm.auto import tqdm
-
     sub = ds[list(names)]
     bounds = _frame_bounds(ds, names, target_bytes)
-    with tqdm(
-        total=ds.sizes["frame"], desc=desc, unit="frame", disable=not progress_enabled(progress)
-    ) as bar:
+    bar = None
+    if progress_enabled(progress):
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=ds.sizes["frame"], desc=desc, unit="frame")
+    try:
         for start, stop in bounds:
             yield start, sub.isel(frame=slice(start, stop)).compute()
-            bar.update(stop - start)
+            if bar is not None:
+                bar.update(stop - start)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def presence(block: xr.Dataset) -> np.ndarray:

@@ -342,16 +342,17 @@ def _write_particle_frames(ds, tmp: Path, stem: str, compress: bool, progress) -
 
 
 def _write_mesh_frames(ds, tmp: Path, stem: str, compress: bool, progress) -> list:
-    from tqdm.auto import tqdm
-
     has_frames = "frame" in ds.dims
     n_frames = ds.sizes["frame"] if has_frames else 1
     times, steps = _clock(ds) if has_frames else (np.zeros(1), np.zeros(1, np.int64))
     labels = _labels(ds, steps)
     entries = []
-    for frame in tqdm(
-        range(n_frames), desc="VTK", unit="frame", disable=not progress_enabled(progress)
-    ):
+    frames = range(n_frames)
+    if progress_enabled(progress):
+        from tqdm.auto import tqdm
+
+        frames = tqdm(frames, desc="VTK", unit="frame")
+    for frame in frames:
         fr = (ds.isel(frame=frame) if has_frames else ds).compute()
         points = fr["points"].transpose("cell", "vertex", "spatial").values.reshape(-1, 3)
         point_arrays, cell_arrays = {}, {}
