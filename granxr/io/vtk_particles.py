@@ -67,6 +67,7 @@ import fnmatch
 import glob
 import os
 import re
+import threading
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -274,6 +275,7 @@ class _FrameArrays:
     def __init__(self, paths: list[str], size: int = 16) -> None:
         self.paths, self.size = paths, size
         self._cache: OrderedDict[tuple[int, str], np.ndarray] = OrderedDict()
+        self._lock = threading.Lock()  # dask's threaded scheduler shares this object
 
     def __getstate__(self):  # dask may pickle the arrays: send no cache
         return {"paths": self.paths, "size": self.size}
@@ -283,9 +285,10 @@ class _FrameArrays:
 
     def get(self, frame: int, vtk_name: str) -> np.ndarray | None:
         key = (frame, vtk_name)
-        if key in self._cache:
-            self._cache.move_to_end(key)
-            return self._cache[key]
+        with self._lock:
+            if key in self._cache:
+                self._cache.move_to_end(key)
+                return self._cache[key]
         if vtk_name == _POINTS:
             data = read_vtk(self.paths[frame], arrays=(), geometry=True)
         else:
@@ -295,9 +298,10 @@ class _FrameArrays:
             arr = particles.points
         else:
             arr = particles.point_data.get(vtk_name)
-        self._cache[key] = arr
-        if len(self._cache) > self.size:
-            self._cache.popitem(last=False)
+        with self._lock:
+            self._cache[key] = arr
+            if len(self._cache) > self.size:
+                self._cache.popitem(last=False)
         return arr
 
 
