@@ -188,6 +188,14 @@ def _computes_from_deck(deck) -> tuple[dict[str, _Compute], list[list[str]]]:
             "pair/gran/local", "wall/gran/local"
         ):
             kws = tuple(w for w in words[4:] if w in _GROUP_SIZE) or None
+            unknown = [w for w in words[4:] if w not in _GROUP_SIZE]
+            if unknown:
+                warnings.warn(
+                    f"{deck}: compute {words[1]} has keyword(s) {unknown} that granxr does not "
+                    "know; the columns may be misread",
+                    UserWarning,
+                    stacklevel=4,
+                )
             computes[words[1]] = _Compute(words[3].split("/")[0], kws)
         elif words[0] == "dump" and len(words) >= 6 and words[3] in ("local", "local/gran/vtk"):
             dumps.append(words)
