@@ -122,11 +122,14 @@ def collide(
     batch = 1 if template is None else int(np.prod(template.shape))
     if integrator == "adaptive":
         out = _adaptive(model, flat, wall, batch)
-        return _to_dataset(out, None, template, model, integrator, wall)
+        features = model.replace(tangential=None, rolling=None).kernel(wall=wall).features
+        return _to_dataset(out, None, template, model, integrator, wall, features)
     record = batch <= _RECORD_LIMIT if record is None else bool(record)
-    out, series = _run(model, flat, wall, integrator, batch, max_contact_times, record, progress)
+    out, series, features = _run(
+        model, flat, wall, integrator, batch, max_contact_times, record, progress
+    )
     _warn_flags(out)
-    return _to_dataset(out, series, template, model, integrator, wall)
+    return _to_dataset(out, series, template, model, integrator, wall, features)
 
 
 # ---------------------------------------------------------------------------- inputs
@@ -198,15 +201,22 @@ def _initial(model, flat, wall, batch):
         if np.any((phase < 0) | (phase >= 1)):
             raise ContactModelError(f"phase must be in [0, 1), got {flat['phase']!r}")
         gap = phase * v_n * dt
+    spin = _as_batch(flat["spin"], batch)
+    head_on = not (np.any(v_t != 0) or np.any(spin != 0))
+    if head_on:  # no slip and no spin: tangential and rolling forces vanish, skip them
+        model = model.replace(tangential=None, rolling=None)
     kernel = model.kernel(wall=wall)
     c = kernel.constants
     reach = _as_batch(c["R_i"] if wall else c["R_i"] + c["R_j"], batch)
-    x = np.zeros((batch, 3))
+    ndim = 1 if head_on else 3  # head-on collisions move along the normal only
+    x = np.zeros((batch, ndim))
     x[:, 0] = reach + gap
-    v = np.zeros((batch, 3))
-    v[:, 0], v[:, 1] = -v_n, v_t
+    v = np.zeros((batch, ndim))
+    v[:, 0] = -v_n
+    if not head_on:
+        v[:, 1] = v_t
     w_i = np.zeros((batch, 3))
-    w_i[:, 2] = _as_batch(flat["spin"], batch)
+    w_i[:, 2] = spin
     w_j = np.zeros((batch, 3))
     return (
         kernel,
@@ -217,6 +227,8 @@ def _initial(model, flat, wall, batch):
 
 def _slip(state, c, wall, batch):
     """Contact-point tangential slip along y (full radii), for the tangential restitution."""
+    if state.v.shape[1] == 1:
+        return np.zeros(batch)
     r_i = _as_batch(c["R_i"], batch)
     slip = state.v[:, 1] - r_i * state.w_i[:, 2]
     if not wall:
@@ -348,7 +360,7 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
         "large_overlap": res["max_overlap"] / _as_batch(c["R_i"], batch) > 0.1,
         "pass_through": passed,
     }
-    return outcome, series
+    return outcome, series, kernel.features
 
 
 def _normal_speed(state, wall):
@@ -370,9 +382,12 @@ def _snapshot(state, out, p, masses, wall, c, batch, k):
     else:  # centre-of-mass frame
         v_i = (m_j / (m_i + m_j))[:, None] * state.v
         v_j = -(m_i / (m_i + m_j))[:, None] * state.v
+    if v_i.shape[1] == 1:  # head-on batch: pad to three components
+        v_i = np.pad(v_i, ((0, 0), (0, 2)))
+        v_j = np.pad(v_j, ((0, 0), (0, 2)))
     delta = state.delta if state.delta is not None else np.zeros(batch)
     fn = out.normal_force if out is not None else np.zeros(batch)
-    ft = out.force[:, 1] if out is not None else np.zeros(batch)
+    ft = out.force[:, 1] if out is not None and out.force.shape[1] > 1 else np.zeros(batch)
     return {
         "time": k * p["dt"],
         "overlap": delta,
@@ -473,7 +488,7 @@ _ATTRS = {
 }
 
 
-def _to_dataset(out, series, template, model, integrator, wall):
+def _to_dataset(out, series, template, model, integrator, wall, features):
     dims = () if template is None else template.dims
     shape = () if template is None else template.shape
     data = {}
@@ -501,7 +516,7 @@ def _to_dataset(out, series, template, model, integrator, wall):
         model=repr(model),
         integrator=integrator,
         wall=int(wall),
-        features="+".join(model.kernel(wall=wall).features),
+        features="+".join(features),
     )
     return ds
 

@@ -46,7 +46,7 @@ class State:
 
     def subset(self, idx) -> State:
         def take(v):
-            return None if v is None else v[idx]
+            return v[idx] if isinstance(v, np.ndarray) else v
 
         return State(
             self.x[idx],
@@ -89,6 +89,9 @@ class TwoBody:
             n = np.zeros_like(x)
             n[:, 0] = 1.0
             return self.reach - x[:, 0], n
+        if x.shape[1] == 1:  # head-on: one spatial component
+            dist = np.abs(x[:, 0])
+            return self.reach - dist, np.sign(x)
         dist = np.sqrt(np.einsum("ij,ij->i", x, x))
         return self.reach - dist, x / dist[:, None]
 
@@ -101,7 +104,7 @@ class TwoBody:
             al_i = out.torque_i / _col(self.I_i)
             al_j = np.zeros_like(al_i) if self.wall else out.torque_j / _col(self.I_j)
         else:
-            al_i = al_j = np.zeros_like(a)
+            al_i = al_j = 0.0  # no torques
         return a, al_i, al_j, out, delta
 
 
@@ -118,26 +121,22 @@ def prime(system: TwoBody, state: State) -> State:
 def _vv(system, s, dt, predicted):
     h = 0.5 * dt
     v_half = s.v + h * s.a
-    wi_half = s.w_i + h * s.al_i
-    wj_half = s.w_j + h * s.al_j
     x = s.x + dt * v_half
-    if predicted:  # dashpot and history see v(n+1/2) + dt/2 a(n)
-        v_eval, wi_eval, wj_eval = v_half + h * s.a, wi_half + h * s.al_i, wj_half + h * s.al_j
-    else:
-        v_eval, wi_eval, wj_eval = v_half, wi_half, wj_half
+    v_eval = v_half + h * s.a if predicted else v_half  # predicted: v(n+1/2) + dt/2 a(n)
+    if system.rotates:
+        wi_half, wj_half = s.w_i + h * s.al_i, s.w_j + h * s.al_j
+        wi_eval = wi_half + h * s.al_i if predicted else wi_half
+        wj_eval = wj_half + h * s.al_j if predicted else wj_half
+    else:  # no torques: spins stay as they are
+        wi_half = wi_eval = s.w_i
+        wj_half = wj_eval = s.w_j
     a, al_i, al_j, out, delta = system.evaluate(x, v_eval, wi_eval, wj_eval, s.hist, dt)
-    return State(
-        x,
-        v_half + h * a,
-        wi_half + h * al_i,
-        wj_half + h * al_j,
-        {**s.hist, **out.history},
-        a,
-        al_i,
-        al_j,
-        out,
-        delta,
-    )
+    if system.rotates:
+        wi_new, wj_new = wi_half + h * al_i, wj_half + h * al_j
+    else:
+        wi_new, wj_new = s.w_i, s.w_j
+    hist = {**s.hist, **out.history} if out.history else s.hist
+    return State(x, v_half + h * a, wi_new, wj_new, hist, a, al_i, al_j, out, delta)
 
 
 def _euler(system, s, dt):
