@@ -84,7 +84,11 @@ def wall_force(
 
     Examples
     --------
-    See the module docstring.
+    >>> import xarray as xr
+    >>> ds = xr.Dataset({"area": ("cell", [2.0]),
+    ...                  "stress": (("frame", "cell", "spatial"), [[[0.0, 0.0, -5.0]]])})
+    >>> wall_force(ds).values.tolist()
+    [[0.0, 0.0, -10.0]]
     """
     ds = _cells(ds, mesh)
     a = ds[area]
@@ -132,7 +136,11 @@ def mean_pressure(
 
     Examples
     --------
-    See the module docstring.
+    >>> import xarray as xr
+    >>> ds = xr.Dataset({"area": ("cell", [1.0, 1.0]),
+    ...                  "normal_stress_average": (("frame", "cell"), [[100.0, 300.0]])})
+    >>> mean_pressure(ds).values.tolist()
+    [200.0]
     """
     ds = _cells(ds, mesh)
     a = ds[area]

@@ -85,7 +85,15 @@ def read_stl(path: str | os.PathLike) -> STLMesh:
 
     Examples
     --------
-    See the module docstring.
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> p = os.path.join(tempfile.mkdtemp(), "one.stl")  # binary: 80-byte header, count, facets
+    >>> facet = np.zeros(1, [("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    >>> facet["v"] = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
+    >>> with open(p, "wb") as f:
+    ...     _ = f.write(bytes(80) + np.uint32(1).tobytes() + facet.tobytes())
+    >>> read_stl(p).triangles[0, 1].tolist()
+    [1.0, 0.0, 0.0]
     """
     path = os.fspath(path)
     with open(path, "rb") as f:

@@ -146,6 +146,11 @@ class VTKBlock:
         The block's contents (``None`` when not read or empty).
     attrs : dict
         All XML attributes of the entry as strings (``timestep``, ``part``, ...).
+
+    Examples
+    --------
+    >>> VTKBlock(name="cad", index=0).data is None
+    True
     """
 
     name: str
