@@ -38,6 +38,7 @@ from granxr.options import progress_enabled
 __all__ = ["ingest", "run_sources"]
 
 _CONTACT_BLOCK = 65536  # contact rows written per step of the stream
+_BLOCK_BYTES = 32 * 2**20  # memory bound of one streamed block of frames
 
 
 def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
@@ -322,7 +323,12 @@ def _write_group(group, ds, stream_dim: str | None, compress: bool, bar) -> None
         return
     streamed = [(nc, var) for nc, var in nc_vars.values() if stream_dim in var.dims]
     n = ds.sizes[stream_dim]
-    block = 1 if stream_dim == "frame" else _CONTACT_BLOCK
+    if stream_dim == "frame":
+        # several frames per write (HDF5 calls are costly), at most ~32 MB in memory
+        frame_bytes = sum(var.dtype.itemsize * var.size // max(n, 1) for _, var in streamed)
+        block = int(max(1, min(64, _BLOCK_BYTES // max(frame_bytes, 1))))
+    else:
+        block = _CONTACT_BLOCK
     for start in range(0, n, block):
         stop = min(start + block, n)
         for nc, var in streamed:

@@ -1,0 +1,168 @@
+"""Sweeps and ingest: wall time of 4 LIGGGHTS runs serial vs 2 workers vs -partition 2x1,
+and ingest throughput and peak memory for runs of 100+ frames.
+
+* sweep: the same 4 runs (restitution 0.3 .. 0.9 of a small poured packing) with
+  ``workers=1`` (serial), ``workers=2`` (two local processes) and ``partition=True,
+  workers=2`` (LIGGGHTS' own multi-run mode, two jobs of ``-partition 2x1``), each in
+  a fresh root; parallel efficiency = T_serial / (2 T).
+* ingest: one run with 101 and one with 301 particle frames (plus contacts and log)
+  ingested by ``granxr ingest`` in a subprocess (peak RSS from ``getrusage``), against
+  the load-everything way (``open_system(...)`` loaded, then ``to_netcdf``), also in a
+  subprocess. Memory that does not grow with the number of frames is the point.
+
+Usage::
+
+    python benchmarks/bench_sweep.py [--repeat 3] [--update-readme]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).parent
+README = HERE / "README.md"
+RESTITUTION = "species[0].material.restitution"
+
+
+def sweep_scene(count: int = 150, steps: int = 30000):
+    from granxr.simulation.scene import Output, Stage, example_scene
+
+    scene = example_scene(stages=(Stage("insert", steps, outputs=(Output("particles", 5000),),
+                                        name="fill"),))  # fmt: skip
+    return scene.replace_path("insertion.count", count)
+
+
+def ingest_scene(frames: int, count: int = 1500):
+    from granxr.simulation.scene import Box, Output, Stage, Wall, example_scene
+
+    every = 100
+    scene = example_scene(
+        domain=Box((-0.02, -0.02, 0.0), (0.02, 0.02, 0.04)),
+        walls=(Wall("plane", "z", position=0.0),
+               *(Wall("plane", a, position=p) for a in "xy" for p in (-0.02, 0.02))),
+        stages=(Stage("insert", every * (frames - 1), name="fill",
+                      outputs=(Output("particles", every), Output("contacts", every * 10))),),
+    )  # fmt: skip
+    scene = scene.replace_path(
+        "insertion.region", Box((-0.018, -0.018, 0.002), (0.018, 0.018, 0.038))
+    )
+    return scene.replace_path("insertion.count", count)
+
+
+def time_sweep(mode: str, repeat: int) -> float:
+    from granxr.simulation.sweep import sweep
+
+    values = [0.3, 0.5, 0.7, 0.9]
+    kwargs = {"serial": {"workers": 1}, "workers=2": {"workers": 2},
+              "-partition 2x1": {"workers": 2, "partition": True}}[mode]  # fmt: skip
+    times = []
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as root:
+            start = time.perf_counter()
+            tree = sweep(sweep_scene(), {RESTITUTION: values}, root=root, progress=False, **kwargs)
+            times.append(time.perf_counter() - start)
+            assert list(tree.ds.status.values) == ["ok"] * 4, tree.ds.error.values
+    return statistics.median(times)
+
+
+def peak_rss_mb(code: str) -> tuple[float, float]:
+    """Run ``code`` in a fresh Python; return (wall seconds, peak RSS in MB)."""
+    script = (
+        "import resource, sys, time\n"
+        f"t = time.perf_counter()\n{code}\n"
+        "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    wall, rss = out.stdout.split()[-2:]
+    return float(wall), float(rss)
+
+
+def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
+    from granxr.simulation.run import run
+
+    run_dir = work / f"run{frames}"
+    result = run(ingest_scene(frames), run_dir, progress=False)
+    size = sum(p.stat().st_size for p in result.files) / 1e6
+    rows = []
+    streamed = (
+        "from granxr.simulation.ingest import ingest\n"
+        f"ingest({str(run_dir)!r}, {str(work / 'a.nc')!r}, overwrite=True, progress=False)"
+    )
+    loaded = (
+        "import granxr, os\n"
+        "from granxr.simulation.ingest import run_sources\n"
+        f"s = run_sources({str(run_dir)!r})\n"
+        "tree = granxr.open_system(particles=[str(p) for p in s['particles']],"
+        " contacts=[str(p) for p in s['contacts']], log=str(s['log']), deck=str(s['deck']),"
+        " progress=False).load()\n"
+        f"tree.to_netcdf({str(work / 'b.nc')!r})"
+    )
+    baseline = peak_rss_mb("import granxr.simulation.ingest, granxr.io.trajectory, netCDF4")[1]
+    for label, code in (("granxr ingest (streamed)", streamed),
+                        ("open_system().load().to_netcdf", loaded)):  # fmt: skip
+        runs = [peak_rss_mb(code) for _ in range(repeat)]
+        wall = statistics.median(r[0] for r in runs)
+        rss = statistics.median(r[1] for r in runs)
+        rows.append((frames, size, label, wall, size / wall, rss, rss - baseline))
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--update-readme", action="store_true")
+    args = parser.parse_args(argv)
+
+    lines = ["| sweep of 4 runs | wall s (median) | speed-up | parallel efficiency |",
+             "|---|---|---|---|"]  # fmt: skip
+    serial = None
+    for mode in ("serial", "workers=2", "-partition 2x1"):
+        t = time_sweep(mode, args.repeat)
+        serial = serial or t
+        lines.append(f"| {mode} | {t:.2f} | {serial / t:.2f} | "
+                     f"{serial / t / (1 if mode == 'serial' else 2):.0%} |")  # fmt: skip
+    lines += ["", "| frames | MB of output | how | wall s | MB/s | peak RSS MB | above import MB |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        for frames in (101, 301):
+            for row in bench_ingest(frames, Path(tmp), args.repeat):
+                f, size, label, wall, mbs, rss, above = row
+                lines.append(f"| {f} | {size:.1f} | {label} | {wall:.2f} | {mbs:.0f} | "
+                             f"{rss:.0f} | {above:.0f} |")  # fmt: skip
+    table = "\n".join(lines)
+    print(table)
+    if args.update_readme:
+        _update_readme(table, args.repeat)
+    return 0
+
+
+def _update_readme(table: str, repeat: int) -> None:
+    header = "## Simulation"
+    text = README.read_text() if README.exists() else "# Benchmarks\n"
+    note = (
+        f"{header}\n\nMedians of {repeat} repeats, measured while other jobs ran on the machine "
+        f"(2 cores, {os.cpu_count()} logical CPUs, LIGGGHTS 3.8, Python "
+        f"{sys.version.split()[0]}). Sweep: 4 runs of 150 grains x 30,000 steps. Ingest: "
+        "1,500 grains, particles every 100 steps, contacts every 1,000; RSS of a fresh "
+        "subprocess (the import of granxr + netCDF4 alone is subtracted in the last column).\n\n"
+        "```\npython benchmarks/bench_sweep.py --repeat 3 --update-readme\n```\n\n"
+        f"{table}\n"
+    )
+    if header in text:
+        start = text.index(header)
+        end = text.find("\n## ", start + len(header))
+        text = text[:start] + note + (text[end:] if end != -1 else "")
+    else:
+        text = text.rstrip("\n") + "\n\n" + note
+    README.write_text(text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
