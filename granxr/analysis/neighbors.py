@@ -183,15 +183,20 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
         if cutoff is None:  # radius criterion: touching (within the skin)
             keep = overlap > -skin
             a, b, dist, vec, overlap = a[keep], b[keep], dist[keep], vec[keep], overlap[keep]
-    normal = np.empty_like(vec)
-    nonzero = dist > 0
-    normal[nonzero] = vec[nonzero] / dist[nonzero, None]
-    normal[~nonzero] = COINCIDENT_NORMAL
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normal = vec / dist[:, None]
+    coincident = dist == 0
+    if coincident.any():
+        normal[coincident] = COINCIDENT_NORMAL
     # a pair is periodic when its shortest image is not the plain difference of centres
-    direct = pts[b] - pts[a]
-    scale = max(float(np.abs(pts).max()) if len(pts) else 1.0, 1.0)
-    periodic = np.any(np.abs(vec - direct) > 1e-9 * scale, axis=1)
-    i_id, j_id = np.asarray(ids)[rows][a], np.asarray(ids)[rows][b]
+    if box is not None and any(box.periodic) and len(a):
+        shift = vec - (pts[b] - pts[a])
+        tol = 1e-9 * max(float(np.abs(pts).max()), 1.0)
+        periodic = np.einsum("ij,ij->i", shift, shift) > tol * tol
+    else:
+        periodic = np.zeros(len(a), dtype=bool)
+    row_ids = np.asarray(ids)[rows]
+    i_id, j_id = row_ids[a], row_ids[b]
     swap = i_id > j_id  # ids need not be in row order (align="row")
     if swap.any():
         i_id, j_id = np.where(swap, j_id, i_id), np.where(swap, i_id, j_id)
@@ -279,8 +284,6 @@ def contacts(
     >>> bool((c.i < c.j).all())
     True
     """
-    from tqdm.auto import tqdm
-
     from granxr.options import progress_enabled
 
     has_radius = _check_inputs(ds, cutoff, skin)
@@ -295,11 +298,11 @@ def contacts(
         tasks = [dask.delayed(_frame_pairs)(*a, *common) for a in args]
         results = list(dask.compute(*tasks))
     else:
-        results = [
-            _frame_pairs(*a, *common)
-            for a in tqdm(args, desc="contacts", unit="frame",
-                          disable=not progress_enabled(progress))
-        ]
+        if progress_enabled(progress) and len(args) > 1:
+            from tqdm.auto import tqdm
+
+            args = tqdm(args, desc="contacts", unit="frame")
+        results = [_frame_pairs(*a, *common) for a in args]
     return _assemble(ds, frames, results, has_radius, cutoff, skin)
 
 
