@@ -142,3 +142,33 @@ def test_progress_bar_can_be_shown_and_turned_off(tmp_path, kind, capsys):
     assert "3/3" in capsys.readouterr().err
     writer(ds, tmp_path / f"off-{name}", progress=False)
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_empty_first_frame(tmp_path, kind):
+    # LIGGGHTS runs often start with no particles (e.g. the meshGran tutorial)
+    writer, name = WRITERS[kind]
+    ds = make_trajectory(n_particles=3, n_frames=4, seed=0, insert_over_time=True)
+    ds = ds.where(ds.frame > 0)  # frame 0: nobody
+    for v in ("type", "ix", "iy", "iz"):
+        ds[v] = ds[v].fillna(-2147483647).astype(np.int32)
+    ds = ds.assign_coords(natoms=np.isfinite(ds.x).sum("particle"))
+    ds["box_lo"], ds["box_hi"] = ds.box_lo.fillna(0.0), ds.box_hi.fillna(0.01)
+    out = writer(ds, tmp_path / name, progress=False)
+    if kind == "amber":
+        import netCDF4
+
+        with netCDF4.Dataset(out) as f:
+            assert f["natoms"][:].tolist() == ds.natoms.values.tolist()
+            assert (f["id"][0].mask).all()
+        ovito_io = pytest.importorskip("ovito.io")
+        pipeline = ovito_io.import_file(str(out))
+        assert [pipeline.compute(k).particles.count for k in range(4)] == ds.natoms.values.tolist()
+    elif kind == "h5md":
+        from granxr.io.h5md import open_h5md
+
+        np.testing.assert_array_equal(open_h5md(out).x.values, ds.x.values)
+    else:
+        from granxr.io.vtk import read_vtk
+
+        assert [b.data.n_points for b in read_vtk(out).blocks] == ds.natoms.values.tolist()

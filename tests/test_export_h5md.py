@@ -235,3 +235,19 @@ def test_accessor_and_open_trajectory(tmp_path, growing):
     xr.testing.assert_identical(open_h5md(out), growing)
     trajectory = pytest.importorskip("granxr.io.trajectory")
     xr.testing.assert_identical(trajectory.open_trajectory(out), growing)
+
+
+def test_row_aligned_round_trip(tmp_path, growing):
+    # align="row": particle is a row number, ids are a variable with the int fill where absent
+    rev = growing.isel(particle=slice(None, None, -1))
+    present = np.isfinite(rev.x.values)
+    ids = np.where(present, rev.particle.values, -2147483647)
+    row = rev.drop_vars("particle").assign(id=(("frame", "particle"), ids))
+    row["id"].encoding["_FillValue"] = -2147483647
+    row = row.assign_coords(particle=np.arange(rev.sizes["particle"]))
+    out = to_h5md(row, tmp_path / "row.h5md", progress=False)
+    back = open_h5md(out)
+    xr.testing.assert_identical(back, row)
+    assert back.id.encoding["_FillValue"] == -2147483647
+    with h5py.File(out) as f:  # H5MD readers see the absent particles through the id fill value
+        assert f["particles/all/id/value"].fillvalue == -2147483647

@@ -199,8 +199,12 @@ def to_h5md(
                 shape = (n_frames, n_part, 3) if len(comps) == 3 else (n_frames, n_part)
                 values[element] = _element(pg, element, step, time, shape, dtype, fill, target, kw)
                 values[element].parent.attrs["granxr_columns"] = comps
+            # align="row" Datasets keep their own id fill, so the id variable round-trips
+            id_fill = (
+                int(ds["id"].encoding.get("_FillValue", _ID_FILL)) if "id" in names else _ID_FILL
+            )
             values["id"] = _element(
-                pg, "id", step, time, (n_frames, n_part), np.int64, _ID_FILL, None, kw
+                pg, "id", step, time, (n_frames, n_part), np.int64, id_fill, None, kw
             )
             wanted = sorted({c for _e, comps, *_ in plan for c in comps} | ({"id"} & set(names)))
             for start, block in ex.iter_frame_blocks(ds, wanted, progress=progress, desc="H5MD"):
@@ -212,7 +216,7 @@ def to_h5md(
                 nat["time"] = time
             counts = ds["natoms"].values if "natoms" in ds.variables else None
             if counts is None:
-                counts = (values["id"][()] != _ID_FILL).sum(axis=1)
+                counts = (values["id"][()] != id_fill).sum(axis=1)
             nat.create_dataset("value", data=np.asarray(counts, dtype=np.int64))
             _write_meta(meta, ds, units, box_factor, box_units)
     return path
@@ -255,7 +259,7 @@ def _element(pg, name, step, time, shape, dtype, fill, units, kw):
 def _write_block(ds, block, start, plan, values) -> None:
     present = ex.presence(block)
     stop = start + present.shape[0]
-    ids = np.where(present, ex.particle_ids(ds, block), _ID_FILL)
+    ids = np.where(present, ex.particle_ids(ds, block), values["id"].fillvalue)
     values["id"][start:stop] = ids
     for element, comps, dtype, _fill, _units, factor in plan:
         data = np.stack([block[c].transpose("frame", "particle").values for c in comps], axis=-1)
@@ -528,6 +532,14 @@ class _Reader:
                 if is_int:
                     var.encoding["_FillValue"] = fill
                 data_vars[col] = var
+        info = (meta or {}).get("variables", {}).get("id")
+        if info is not None and not info["coord"] and "id" in pg:  # align="row": id is a variable
+            value = pg["id/value"]
+            arr = _H5Array(self.path, value.name, (self.n_frames, self.n_part), value.dtype)
+            var = xr.Variable(("frame", "particle"), indexing.LazilyIndexedArray(arr))
+            var.attrs = self._attrs("id", None)
+            var.encoding["_FillValue"] = value.fillvalue.item()
+            data_vars["id"] = var
         coords.update(self._clock())
         coords["particle"] = xr.Variable("particle", particle, self._attrs("particle", None))
         self._box(data_vars, coords)
