@@ -12,7 +12,7 @@ import xarray as xr
 
 import granxr
 from granxr.errors import LocalFormatError
-from granxr.io.local import contact_layout, open_contacts
+from granxr.io.local import ALL_KEYWORDS, contact_layout, open_contacts
 
 DATA = Path(__file__).parent / "data"
 CONTACTS = DATA / "contacts"
@@ -227,14 +227,56 @@ def test_multiple_files_in_timestep_order(tmp_path):
 
 
 def test_contact_layout_table():
+    # a compute with no keywords: pos vel id force torque history contactArea (25 columns)
     layout = contact_layout()
+    assert len(layout) == 25
     assert layout[12:15] == [("i", None), ("j", None), ("periodic", None)]
-    assert layout[30:] == [("contact_area", None), ("overlap", None)]
+    assert layout[15:18] == [("force", "x"), ("force", "y"), ("force", "z")]
+    assert layout[18] == ("torque", "x") and layout[24] == ("contact_area", None)
+    every = contact_layout(ALL_KEYWORDS)
+    assert len(every) == 33 and every[30:] == [
+        ("contact_area", None), ("overlap", None), ("heat_flux", None)]
     wall = contact_layout("force id vel pos", kind="wall")
     assert wall[0] == ("contact_point", "x") and wall[12:15] == [
         ("wall", None), ("triangle", None), ("i", None)]
     with pytest.raises(ValueError, match="unknown"):
         contact_layout("pos spin")
+
+
+def test_compute_without_keywords_in_the_deck(tmp_path):
+    deck = tmp_path / "in.deck"
+    deck.write_text("compute pgl all pair/gran/local\ndump d all local 100 pairs.local c_pgl[1] &\n"
+                    "  c_pgl[2]\n")
+    row = [0, 0, 0, 1, 0, 0] + [0] * 6 + [1, 2, 0] + [3, 0, 0] + [0, 0, 0.5] + [7, 8, 9] + [4e-6]
+    path = _write_local(tmp_path / "pairs.local", [row], 25)
+    for ds in (open_contacts(path, deck=deck), open_contacts(path)):  # deck, or the column count
+        np.testing.assert_allclose(ds.force.values[0], [3, 0, 0])
+        np.testing.assert_allclose(ds.torque.values[0], [0, 0, 0.5])
+        np.testing.assert_allclose(ds.history.values[0], [7, 8, 9])
+        assert ds.contact_area.values[0] == 4e-6
+        assert "overlap" not in ds and "force_normal" not in ds
+
+
+def test_periodic_pair_uses_the_minimum_image(tmp_path):
+    # LIGGGHTS remaps both centres into the box [-1, 1]: a pair across the x face
+    row = [-0.99, 0, 0, 0.985, 0, 0] + [0] * 6 + [1, 2, 1] + [0] * 17
+    ds = open_contacts(_write_local(tmp_path / "p.local", [row], 32))
+    assert int(ds.periodic[0]) == 1
+    assert float(ds.distance[0]) == pytest.approx(0.025)
+    np.testing.assert_allclose(ds.normal.values[0], [-1, 0, 0])
+
+
+def test_swap_torque_from_force_and_positions(tmp_path):
+    # only pos id force torque: the tangential force comes from force and normal
+    lever_5, lever_2 = 1.0 - 0.05, 0.6 - 0.05
+    row = [0, 0, 0, 1.5, 0, 0] + [5, 2, 0] + [-2, 1, 0] + [0, 0, lever_5]
+    path = _write_local(tmp_path / "p.local", [row], 15)
+    ds = open_contacts(path, keywords="pos id force torque")
+    np.testing.assert_allclose(ds.torque.values[0], [0, 0, lever_2])
+    np.testing.assert_allclose(ds.force.values[0], [2, -1, 0])
+    no_geometry = open_contacts(
+        _write_local(tmp_path / "q.local", [row[6:]], 9), keywords="id force torque")
+    assert bool(no_geometry.torque.isnull().all())  # unknown without the lever arms
 
 
 def test_netcdf_round_trip(pairs, tmp_path):

@@ -18,7 +18,12 @@ keyword              cols pair/gran/local                    wall/gran/local
 ``history``          H    ``history`` (3: tangential hist.)  ``history``
 ``contactArea``      1    ``contact_area``                   ``contact_area``
 ``delta``            1    ``overlap``                        ``overlap``
+``heatFlux``         1    ``heat_flux``                      ``heat_flux``
 ==================== ==== ================================== ==============================
+
+A compute without keywords writes ``pos vel id force torque history
+contactArea`` (:data:`DEFAULT_KEYWORDS`); ``force_normal``,
+``force_tangential``, ``delta`` and ``heatFlux`` only when asked for.
 
 :func:`open_contacts` turns them into the contacts Dataset (one row per
 contact per frame, dimension ``contact``).
@@ -42,16 +47,20 @@ import xarray as xr
 from granxr.errors import DumpFormatError, LocalFormatError
 from granxr.options import progress_enabled
 
-__all__ = ["open_contacts", "contact_layout", "DEFAULT_KEYWORDS"]
+__all__ = ["open_contacts", "contact_layout", "ALL_KEYWORDS", "DEFAULT_KEYWORDS"]
 
-DEFAULT_KEYWORDS = (
+# the order LIGGGHTS writes the groups in, whatever the order of the keywords
+ALL_KEYWORDS = (
     "pos", "vel", "id", "force", "force_normal", "force_tangential",
-    "torque", "history", "contactArea", "delta",
+    "torque", "history", "contactArea", "delta", "heatFlux",
 )
-# (keyword, number of columns; None = history, whose length depends on the model)
+# what a compute with no keywords writes (compute_pair_gran_local.cpp: fn, ft,
+# delta and heat flux only on request)
+DEFAULT_KEYWORDS = ("pos", "vel", "id", "force", "torque", "history", "contactArea")
+# columns per group; None = history, whose length depends on the model
 _GROUP_SIZE = {
-    "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3,
-    "force_tangential": 3, "torque": 3, "history": None, "contactArea": 1, "delta": 1,
+    "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3, "force_tangential": 3,
+    "torque": 3, "history": None, "contactArea": 1, "delta": 1, "heatFlux": 1,
 }
 # what each column of a group means: (variable, component or None)
 _VEC = ("x", "y", "z")
@@ -72,6 +81,7 @@ _COMMON_NAMES = {
     "torque": [("torque", c) for c in _VEC],
     "contactArea": [("contact_area", None)],
     "delta": [("overlap", None)],
+    "heatFlux": [("heat_flux", None)],
 }
 _INT_VARS = ("i", "j", "wall", "triangle", "periodic", "index")
 
@@ -94,6 +104,7 @@ _ATTRS = {
     "history": ("1", "contact history values (tangential spring for tangential history)"),
     "contact_area": ("m2", "contact area"),
     "overlap": ("m", "overlap (delta); > 0 means touching"),
+    "heat_flux": ("W", "conductive heat flux of the contact"),
     "distance": ("m", "centre-centre distance (particle centre to contact point for walls)"),
     "normal": ("1", "unit vector from particle i towards j (towards the wall contact point)"),
 }
@@ -114,7 +125,9 @@ def contact_layout(
     ----------
     keywords : sequence of str or str, optional
         The compute keywords (``"pos id force"``); their order does not matter.
-        ``None`` means no keywords, which LIGGGHTS treats as all of them.
+        ``None`` means a compute without keywords, which writes
+        :data:`DEFAULT_KEYWORDS` (``pos vel id force torque history
+        contactArea``: 25 columns with 3 history values).
     kind : {"pair", "wall"}
         ``compute pair/gran/local`` or ``compute wall/gran/local``.
     n_history : int
@@ -131,8 +144,10 @@ def contact_layout(
     --------
     >>> contact_layout("id force pos")[6:9]
     [('i', None), ('j', None), ('periodic', None)]
-    >>> len(contact_layout()), len(contact_layout("pos vel id force", kind="wall"))
-    (32, 18)
+    >>> len(contact_layout()), len(contact_layout(ALL_KEYWORDS[:-1]))
+    (25, 32)
+    >>> len(contact_layout("pos vel id force", kind="wall"))
+    18
     """
     if kind not in ("pair", "wall"):
         raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
@@ -146,15 +161,18 @@ def contact_layout(
     names = {**_COMMON_NAMES, **(_PAIR_NAMES if kind == "pair" else _WALL_NAMES)}
     names["history"] = [("history", k) for k in range(n_history)]
     layout: list[tuple[str, str | None]] = []
-    for keyword in DEFAULT_KEYWORDS:  # fixed order, whatever the keyword order
+    for keyword in ALL_KEYWORDS:  # fixed order, whatever the keyword order
         if keyword in keywords:
             layout += names[keyword]
     return layout
 
 
 def _n_history(keywords: Sequence[str], n_columns: int) -> int:
+    """History length from the total column count (3 for ``tangential history``)."""
+    if "history" not in keywords:
+        return 0
     fixed = sum(_GROUP_SIZE[k] or 0 for k in keywords)
-    return max(n_columns - fixed, 0) if "history" in keywords else 0
+    return n_columns - fixed if n_columns > fixed else 3
 
 
 # -- the input deck -------------------------------------------------------------
@@ -311,12 +329,20 @@ def _assemble(parts: dict, n: int) -> dict[str, np.ndarray]:
     return out
 
 
-def _frame_arrays(frame: _Frame, kind: str, keywords, n_columns_total: int | None):
-    layout_keywords = DEFAULT_KEYWORDS if keywords is None else tuple(keywords)
-    n_hist = 3
-    if n_columns_total is not None and "history" in layout_keywords:
-        n_hist = _n_history(layout_keywords, n_columns_total)
-    layout = contact_layout(layout_keywords, kind=kind, n_history=n_hist)
+def _guess_keywords(columns: Sequence[str], kind: str | None) -> tuple[str, tuple[str, ...]]:
+    """Kind and keywords of a file read without deck or keywords, from its column count."""
+    total = _total_columns(columns)
+    if kind in (None, "wall") and total == 18:
+        return "wall", ("pos", "vel", "id", "force")  # what the tutorials use
+    if total is not None and 22 <= total < 29:
+        return kind or "pair", DEFAULT_KEYWORDS  # a compute without keywords
+    return kind or "pair", ALL_KEYWORDS[:-1]  # all keywords but heatFlux: 29 + H columns
+
+
+def _frame_arrays(frame: _Frame, kind: str, keywords: Sequence[str]) -> dict[str, np.ndarray]:
+    total = _total_columns(frame.columns)
+    n_hist = 3 if total is None else _n_history(keywords, total)
+    layout = contact_layout(keywords, kind=kind, n_history=n_hist)
     parts = _decode_columns(frame, layout, prefix_ok=True)
     return _assemble(parts, frame.values.shape[0])
 
@@ -410,12 +436,16 @@ def open_contacts(
         ``wall/gran/local`` that wrote the file are read from it (found by the
         ``c_ID[k]`` column names or by the ``dump`` command's file name).
     keywords : str or sequence of str, optional
-        The compute keywords, when there is no deck (``"pos id force"``).
-        Default: all keywords (the 32-column layout of a plain compute).
+        The compute keywords, when there is no deck (``"pos id force"``; order
+        does not matter). Without deck and keywords the layout is guessed from
+        the number of ``c_X[k]`` columns: 18 → ``wall/gran/local pos vel id
+        force``; 22 to 28 → a compute without keywords (:data:`DEFAULT_KEYWORDS`,
+        22 + history columns); otherwise every keyword but ``heatFlux``
+        (29 + history columns: 32 with ``tangential history``).
     kind : {"pair", "wall"}, optional
-        Particle-particle or particle-wall contacts. Default: from the deck;
-        else ``"wall"`` for a text file of exactly ``c_X[1]..c_X[18]`` (the
-        ``wall/gran/local pos vel id force`` layout), else ``"pair"``.
+        Particle-particle or particle-wall contacts. Default: from the deck,
+        else from the guess above (``"pair"`` unless the file has exactly 18
+        columns).
     sort : bool
         Sort the contacts of each frame by ``(i, j)`` (walls: ``(i, wall,
         triangle)``). LIGGGHTS writes them in memory order.
@@ -458,8 +488,8 @@ def open_contacts(
     >>> ds = open_contacts(path)
     >>> int(ds.i[0]), int(ds.j[0]), float(ds.force[0, 0])  # seen from particle 3
     (3, 8, 1.0)
-    >>> ds.normal.values[0].tolist()
-    [-1.0, 0.0, 0.0]
+    >>> float(ds.normal[0, 0]), float(ds.distance[0])  # from 3 towards 8
+    (-1.0, 0.0049)
     """
     files = list(dict.fromkeys(_expand(paths)))  # a file given twice is read once
     empty = [f for f in files if os.path.getsize(f) == 0]
@@ -493,27 +523,19 @@ def open_contacts(
         frames = _read_local_text(path)
         columns = frames[0].columns
         k, kw = kind, user_keywords
-        if deck is not None:
-            comp = _compute_for_file(deck, path, columns)
-            if comp is not None:
-                k = k or comp.kind
-                kw = kw if kw is not None else comp.keywords
-        plain_wall = _is_plain_wall_layout(columns)
-        k = k or ("wall" if plain_wall else "pair")
-        if k == "wall" and kw is None and deck is None and plain_wall:
-            kw = ("pos", "vel", "id", "force")
+        comp = _compute_for_file(deck, path, columns) if deck is not None else None
+        if comp is not None:
+            k = k or comp.kind
+            kw = kw if kw is not None else (comp.keywords or DEFAULT_KEYWORDS)
+        if kw is None:
+            k, kw = _guess_keywords(columns, k)
+        k = k or "pair"
         for frame in frames:
-            arrays = _frame_arrays(frame, k, kw, _total_columns(frame.columns))
             records.append(
-                (frame.timestep, path, frame.index, arrays, frame.box_lo, frame.box_hi,
-                 frame.values.shape[0], k)
+                (frame.timestep, path, frame.index, _frame_arrays(frame, k, kw),
+                 frame.box_lo, frame.box_hi, frame.values.shape[0], k)
             )
     return _build_dataset(records, files, sort=sort)
-
-
-def _is_plain_wall_layout(columns: Sequence[str]) -> bool:
-    ks = [int(m.group(1)) for c in columns if (m := re.match(r"c_\w+\[(\d+)\]$", c))]
-    return len(columns) == 18 and ks == list(range(1, 19))
 
 
 def _total_columns(columns: Sequence[str]) -> int | None:
@@ -535,7 +557,7 @@ def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
     wall = kind == "wall" or ("wall" in names and "j" not in names)
 
     columns: dict[str, list[np.ndarray]] = {n: [] for n in names}
-    frame_of, step_of = [], []
+    frame_of, step_of, box_of = [], [], []
     for r in records:
         arrays, n = r[3], r[6]
         for name in names:
@@ -546,13 +568,16 @@ def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
                 columns[name].append(np.full((n, *like.shape[1:]), np.nan))
         frame_of.append(np.full(n, np.searchsorted(steps, r[0]), dtype=np.int64))
         step_of.append(np.full(n, r[0], dtype=np.int64))
+        length = np.full(3, np.nan) if r[4] is None else np.asarray(r[5]) - np.asarray(r[4])
+        box_of.append(np.broadcast_to(length, (n, 3)))
     data = {n: np.concatenate(v) if v else np.empty(0) for n, v in columns.items()}
     frame = np.concatenate(frame_of) if frame_of else np.empty(0, np.int64)
     timestep = np.concatenate(step_of) if step_of else np.empty(0, np.int64)
 
+    box_length = np.concatenate(box_of) if box_of else np.empty((0, 3))
+    _derive_geometry(data, wall, box_length)
     if not wall and "i" in data and "j" in data:
         _swap_to_i_less_j(data)
-    _derive_geometry(data, wall)
 
     order = np.arange(frame.size)
     key_names = ["i", "wall", "triangle"] if wall else ["i", "j"]
@@ -608,7 +633,11 @@ def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
 
 
 def _swap_to_i_less_j(data: dict[str, np.ndarray]) -> None:
-    """Rewrite rows with i > j as seen from the other particle (in place)."""
+    """Rewrite rows with i > j as seen from the other particle (in place).
+
+    Runs after :func:`_derive_geometry`, so ``normal`` and ``distance`` are
+    still those of the row as written (from the writer's i towards j).
+    """
     swap = data["i"] > data["j"]
     if not swap.any():
         return
@@ -616,32 +645,52 @@ def _swap_to_i_less_j(data: dict[str, np.ndarray]) -> None:
     for a, b in (("position_i", "position_j"), ("velocity_i", "velocity_j")):
         if a in data and b in data:
             data[a][swap], data[b][swap] = data[b][swap], data[a][swap].copy()
-    if "torque" in data and "force_tangential" in data and "position_i" in data:
-        # torque_i = c_i n x F_t with lever c_i = r_i - delta/2, and c_i + c_j = distance:
-        # the other particle's torque is torque_i * c_j / c_i (same direction).
-        old_i = data["position_j"][swap]  # already swapped back: the writer's particle i
-        old_j = data["position_i"][swap]
-        d = old_j - old_i
-        dist = np.linalg.norm(d, axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            n = d / dist[:, None]
-            arm = np.cross(n, data["force_tangential"][swap])
-            c_i = np.einsum("ij,ij->i", data["torque"][swap], arm) / np.einsum("ij,ij->i", arm, arm)
-            scale = np.where(np.isfinite(c_i) & (c_i != 0), (dist - c_i) / c_i, 1.0)
-        data["torque"][swap] = data["torque"][swap] * scale[:, None]
-    for name in ("force", "force_normal", "force_tangential", "history"):
+    if "torque" in data:
+        data["torque"][swap] = _other_torque(data, swap)
+    for name in ("force", "force_normal", "force_tangential", "history", "normal"):
         if name in data:
             data[name][swap] = -data[name][swap]
 
 
-def _derive_geometry(data: dict[str, np.ndarray], wall: bool) -> None:
+def _other_torque(data: dict[str, np.ndarray], rows: np.ndarray) -> np.ndarray:
+    """Torque on the writer's j, from the torque on its i.
+
+    torque_i = c_i n x F_t with the lever c_i = r_i - delta/2, and c_i + c_j is
+    the centre distance, so torque_j = torque_i * c_j / c_i (same direction).
+    Without the geometry the torque of the other particle is unknown: NaN.
+    """
+    torque = data["torque"][rows]
+    if "normal" not in data or not ("force_tangential" in data or "force" in data):
+        return np.full_like(torque, np.nan)
+    n, dist = data["normal"][rows], data["distance"][rows]
+    if "force_tangential" in data:
+        f_t = data["force_tangential"][rows]
+    else:
+        f = data["force"][rows]
+        f_t = f - np.einsum("ij,ij->i", f, n)[:, None] * n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        arm = np.cross(n, f_t)
+        c_i = np.einsum("ij,ij->i", torque, arm) / np.einsum("ij,ij->i", arm, arm)
+        scale = np.where(np.isfinite(c_i) & (c_i != 0), (dist - c_i) / c_i, 1.0)
+    return torque * scale[:, None]
+
+
+def _derive_geometry(data: dict[str, np.ndarray], wall: bool, box_length: np.ndarray) -> None:
     other = "contact_point" if wall else "position_j"
-    if "position_i" in data and other in data:
-        d = data[other] - data["position_i"]
-        dist = np.linalg.norm(d, axis=1)
+    if "position_i" not in data or other not in data:
+        return
+    d = data[other] - data["position_i"]
+    if "periodic" in data:
+        # LIGGGHTS remaps both centres into the box: a pair across a periodic face
+        # needs the minimum image (a real contact is far shorter than half the box)
+        across = (data["periodic"] == 1)[:, None] & np.isfinite(box_length) & (box_length > 0)
         with np.errstate(invalid="ignore", divide="ignore"):
-            data["normal"] = d / dist[:, None]
-        data["distance"] = dist
+            shift = np.where(across, box_length * np.round(d / box_length), 0.0)
+        d = d - shift
+    dist = np.linalg.norm(d, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        data["normal"] = d / dist[:, None]
+    data["distance"] = dist
 
 
 def _drop_duplicate_pairs(order, frame, i, j) -> np.ndarray:
