@@ -45,6 +45,7 @@ from granxr.analysis.structure import (
     _box_params,
     _images,
     _make_box,
+    _per_frame,
     _periodic,
     _positions,
     _require,
@@ -58,30 +59,35 @@ def _pixel_axis(lo: float, hi: float, h: float) -> tuple[np.ndarray, int]:
     return lo + (np.arange(n) + 0.5) * h, n
 
 
+def _spans(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For runs of the given lengths: the run of every element and its offset in the run."""
+    run = np.repeat(np.arange(len(lengths)), lengths)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(lengths) else lengths
+    return run, np.arange(int(lengths.sum())) - np.repeat(starts, lengths)
+
+
 def _raster(cu, cv, rho, plane, shape, u0, v0, h):
     """Fill discs (centre cu, cv; radius rho) into planes of a boolean (planes, nv, nu) grid.
 
     Pixel (k, j, i) has its centre at (u0 + (i + 1/2) h, v0 + (j + 1/2) h) and
-    is solid when that centre lies inside a disc of plane k.
+    is solid when that centre lies inside a disc of plane k. Work is
+    proportional to the covered pixel rows and pixels, not to the image size.
     """
     n_planes, nv, nu = shape
-    diff = np.zeros((n_planes, nv, nu + 1), dtype=np.int32)
+    out = np.zeros(n_planes * nv * nu, dtype=bool)
     if len(rho):
         j_lo = np.clip(np.ceil((cv - rho - v0) / h - 0.5), 0, nv).astype(np.int64)
         j_hi = np.clip(np.floor((cv + rho - v0) / h - 0.5), -1, nv - 1).astype(np.int64)
-        rows = np.maximum(j_hi - j_lo + 1, 0)
-        disc = np.repeat(np.arange(len(rho)), rows)
-        start = np.repeat(j_lo - np.concatenate([[0], np.cumsum(rows)[:-1]]), rows)
-        j = start + np.arange(rows.sum())
+        disc, step = _spans(np.maximum(j_hi - j_lo + 1, 0))
+        j = j_lo[disc] + step
         dv = v0 + (j + 0.5) * h - cv[disc]
         half = np.sqrt(np.maximum(rho[disc] ** 2 - dv**2, 0.0))
         i_lo = np.clip(np.ceil((cu[disc] - half - u0) / h - 0.5), 0, nu).astype(np.int64)
         i_hi = np.clip(np.floor((cu[disc] + half - u0) / h - 0.5), -1, nu - 1).astype(np.int64)
-        keep = i_hi >= i_lo
-        k = plane[disc][keep]
-        np.add.at(diff, (k, j[keep], i_lo[keep]), 1)
-        np.add.at(diff, (k, j[keep], i_hi[keep] + 1), -1)
-    return np.cumsum(diff, axis=2)[:, :, :nu] > 0
+        span, offset = _spans(np.maximum(i_hi - i_lo + 1, 0))
+        first = (plane[disc] * nv + j) * nu + i_lo  # flat index of each span's first pixel
+        out[first[span] + offset] = True
+    return out.reshape(shape)
 
 
 def _layout(axis: str | int):
@@ -108,8 +114,13 @@ def _default_resolution(ds: xr.Dataset) -> float:
 
 
 def _slice_frame(x, y, z, r, box_par, *, k, u, v, lo, hi, grid, periodic):
-    pos = np.stack([x, y, z], axis=1)
-    ok = np.all(np.isfinite(pos), axis=1) & np.isfinite(r)
+    c = (x, y, z)[k]
+    ok = np.isfinite(c) & np.isfinite(r)
+    if not periodic[k]:  # only spheres reaching into the slab (images could, along k)
+        ok &= np.abs(c - np.clip(c, lo, hi)) < r
+    pos = np.stack([x[ok], y[ok], z[ok]], axis=1)
+    r = r[ok]
+    ok = np.all(np.isfinite(pos), axis=1)
     pos, r = pos[ok], r[ok]
     (u0, nu), (v0, nv), h = grid
     box = _make_box(box_par, periodic)
@@ -178,15 +189,13 @@ def slice_image(
     cu, nu = _pixel_axis(ua, ub, h)
     cv, nv = _pixel_axis(va, vb, h)
     row, col = _AXES[v], _AXES[u]
-    img = xr.apply_ufunc(
+    img = _per_frame(
         _slice_frame,
-        *_positions(ds), ds["radius"], _box_params(ds),
-        input_core_dims=[["particle"]] * 4 + [["box_param"]],
-        output_core_dims=[[row, col]],
-        vectorize=True,
-        dask="parallelized",
-        output_dtypes=[bool],
-        dask_gufunc_kwargs={"output_sizes": {row: nv, col: nu}, "allow_rechunk": True},
+        [*_positions(ds), ds["radius"], _box_params(ds)],
+        [["particle"]] * 4 + [["box_param"]],
+        output_core_dims=[row, col],
+        output_sizes={row: nv, col: nu},
+        output_dtype=bool,
         kwargs={"k": k, "u": u, "v": v, "lo": lo, "hi": hi,
                 "grid": ((ua, nu), (va, nv), h), "periodic": _periodic(ds)},
     )
@@ -255,15 +264,13 @@ def voxelize(
     ext = _extent(ds, bounds, (0, 1, 2))
     axes = [_pixel_axis(a, b, h) for a, b in ext]
     sizes = {"z": axes[2][1], "y": axes[1][1], "x": axes[0][1]}
-    vox = xr.apply_ufunc(
+    vox = _per_frame(
         _voxel_frame,
-        *_positions(ds), ds["radius"], _box_params(ds),
-        input_core_dims=[["particle"]] * 4 + [["box_param"]],
-        output_core_dims=[["z", "y", "x"]],
-        vectorize=True,
-        dask="parallelized",
-        output_dtypes=[bool],
-        dask_gufunc_kwargs={"output_sizes": sizes, "allow_rechunk": True},
+        [*_positions(ds), ds["radius"], _box_params(ds)],
+        [["particle"]] * 4 + [["box_param"]],
+        output_core_dims=["z", "y", "x"],
+        output_sizes=sizes,
+        output_dtype=bool,
         kwargs={"grid": tuple((e[0], n) for e, (_, n) in zip(ext, axes, strict=True)) + (h,),
                 "periodic": _periodic(ds)},
     )

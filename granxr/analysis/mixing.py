@@ -36,7 +36,14 @@ from typing import Literal
 import numpy as np
 import xarray as xr
 
-from granxr.analysis.structure import _AXES, _box_params, _frame_coords, _positions, _require
+from granxr.analysis.structure import (
+    _AXES,
+    _box_params,
+    _frame_coords,
+    _per_frame,
+    _positions,
+    _require,
+)
 
 __all__ = ["segregation_intensity", "lacey_index", "scale_of_segregation"]
 
@@ -103,11 +110,7 @@ def _component_arrays(ds, component, var, by):
 
 
 def _per_frame_scalar(func, arrays, kwargs):
-    return xr.apply_ufunc(
-        func, *arrays, input_core_dims=[["particle"]] * len(arrays), vectorize=True,
-        dask="parallelized", output_dtypes=[float],
-        dask_gufunc_kwargs={"allow_rechunk": True}, kwargs=kwargs,
-    )
+    return _per_frame(func, arrays, [["particle"]] * len(arrays), kwargs=kwargs)
 
 
 def segregation_intensity(
@@ -297,10 +300,9 @@ def scale_of_segregation(
     extent = max(e[-1] - e[0] for e in edges)
     nr = int(r_bins) if r_bins is not None else max(2, int(np.ceil(0.5 * extent / step)))
     r_edges = (np.arange(nr + 1) + 0.5) * step  # first bin centred on one cell
-    out = xr.apply_ufunc(
-        _correlation_frame, *arrays, input_core_dims=[["particle"]] * len(arrays),
-        output_core_dims=[["_r"]], vectorize=True, dask="parallelized", output_dtypes=[float],
-        dask_gufunc_kwargs={"output_sizes": {"_r": nr + 1}, "allow_rechunk": True},
+    out = _per_frame(
+        _correlation_frame, arrays, [["particle"]] * len(arrays),
+        output_core_dims=["_r"], output_sizes={"_r": nr + 1},
         kwargs={"edges": edges, "min_count": int(min_count), "r_edges": r_edges},
     )
     units = ds["x"].attrs.get("units", "m")

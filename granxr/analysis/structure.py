@@ -61,6 +61,15 @@ def _box_params(ds: xr.Dataset) -> xr.DataArray:
         like = ds["x"].isel(particle=0, drop=True) if "particle" in ds["x"].dims else ds["x"]
         nan = xr.full_like(like, np.nan, dtype=float)
         return xr.concat([nan] * 9, dim="box_param")
+    names = ["box_lo", "box_hi"] + (["box_tilt"] if "box_tilt" in ds else [])
+    if all(ds[n].chunks is None for n in names) and all(
+            ds[n].dims in (("frame", "spatial"), ("frame", "tilt"), ("spatial",), ("tilt",))
+            for n in names):
+        values = [np.asarray(ds[n].values, dtype=float) for n in names]
+        if len(values) == 2:
+            values.append(np.zeros_like(values[0]))
+        frame_dims = ["frame"] if "frame" in ds["box_lo"].dims else []
+        return xr.DataArray(np.concatenate(values, axis=-1), dims=[*frame_dims, "box_param"])
     parts = [ds["box_lo"].rename(spatial="box_param"), ds["box_hi"].rename(spatial="box_param")]
     if "box_tilt" in ds:
         parts.append(ds["box_tilt"].rename(tilt="box_param"))
@@ -91,7 +100,30 @@ def _per_frame(
     output_dtype: Any = float,
     kwargs: dict[str, Any] | None = None,
 ) -> xr.DataArray:
-    """Apply a one-frame numpy function over all frames (lazily on dask)."""
+    """Apply a one-frame numpy function over all frames (lazily on dask).
+
+    numpy-backed inputs take a plain loop over frames (xarray's apply_ufunc
+    costs more than the work on small frames); dask-backed inputs go through
+    :func:`xarray.apply_ufunc` with one task per chunk of frames.
+    """
+    kwargs = kwargs or {}
+    loop_dims = [[d for d in a.dims if d not in core] for a, core in zip(arrays, core_dims,
+                                                                            strict=True)]
+    if all(a.chunks is None for a in arrays) and all(set(d) <= {"frame"} for d in loop_dims):
+        values = [a.transpose(*loop, *core).values
+                  for a, loop, core in zip(arrays, loop_dims, core_dims, strict=True)]
+        framed = ["frame" in loop for loop in loop_dims]
+        if not any(framed):
+            out = np.asarray(func(*values, **kwargs), dtype=output_dtype)
+            return xr.DataArray(out, dims=list(output_core_dims))
+        n = next(a.sizes["frame"] for a, f in zip(arrays, framed, strict=True) if f)
+        out = np.stack([np.asarray(func(*[v[k] if f else v for v, f in
+                                          zip(values, framed, strict=True)], **kwargs),
+                                   dtype=output_dtype) for k in range(n)]) if n else np.empty(
+            (0, *[(output_sizes or {})[d] for d in output_core_dims]), dtype=output_dtype)
+        first = next(a for a, f in zip(arrays, framed, strict=True) if f)
+        coords = {k: c for k, c in first.coords.items() if set(c.dims) <= {"frame"}}
+        return xr.DataArray(out, dims=["frame", *output_core_dims], coords=coords)
     return xr.apply_ufunc(
         func,
         *arrays,
@@ -101,7 +133,7 @@ def _per_frame(
         dask="parallelized",
         output_dtypes=[output_dtype],
         dask_gufunc_kwargs={"output_sizes": output_sizes or {}, "allow_rechunk": True},
-        kwargs=kwargs or {},
+        kwargs=kwargs,
         keep_attrs=False,
     )
 
