@@ -68,11 +68,9 @@ run		12000 upto
 """
 
 
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("pairs_subset")
+def _run(folder, deck):
     (folder / "post").mkdir()
-    (folder / "in.pairs").write_text(DECK)
+    (folder / "in.pairs").write_text(deck)
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     subprocess.run(
         [shutil.which("liggghts") or "liggghts", "-in", "in.pairs", "-log", "log.liggghts"],
@@ -80,6 +78,22 @@ def run_dir(tmp_path_factory):
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     return folder
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("pairs_subset"), DECK)
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    # the same run with a compute without keywords: 25 columns
+    deck = DECK.replace("pair/gran/local delta force id pos", "pair/gran/local")
+    columns = " ".join(f"c_pgl[{k}]" for k in range(1, 26))
+    head, _, tail = deck.partition("dump\t\tdpl all local 4000 post/pairs.local")
+    tail = tail.split("\n", 2)[2]  # drop the two lines of the 13-column list
+    deck = f"{head}dump\t\tdpl all local 4000 post/pairs.local {columns}\n{tail}"
+    return _run(tmp_path_factory.mktemp("pairs_default"), deck)
 
 
 def test_keywords_from_the_deck_decode_the_columns(run_dir):
@@ -120,3 +134,17 @@ def test_log_and_system(run_dir, tmp_path):
     tree.gran.to_netcdf(tmp_path / "run.nc")
     with xr.open_datatree(tmp_path / "run.nc", engine=xr.backends.NetCDF4BackendEntrypoint) as back:
         assert back.identical(tree)
+
+
+def test_compute_without_keywords(default_run):
+    contacts = granxr.open_contacts(
+        default_run / "post" / "pairs.local", deck=default_run / "in.pairs")
+    assert {"torque", "history", "contact_area", "velocity_i"} <= set(contacts.data_vars)
+    assert "overlap" not in contacts and "force_normal" not in contacts
+    joined = attach_particles(contacts, granxr.open_trajectory(default_run / "post" / "dump.test"))
+    assert set(np.unique(joined.radius_i.values)) == {0.001, 0.0007}  # unequal radii
+    # torque on i = (r_i - overlap / 2) n x F_t, also on the rows that were swapped to i < j
+    n, f = joined.normal.values, joined.force.values
+    f_t = f - np.einsum("ij,ij->i", f, n)[:, None] * n
+    lever = (joined.radius_i - joined.overlap_geometric / 2).values[:, None]
+    np.testing.assert_allclose(joined.torque, lever * np.cross(n, f_t), rtol=0, atol=2e-10)
