@@ -172,3 +172,21 @@ def test_empty_first_frame(tmp_path, kind):
         from granxr.io.vtk import read_vtk
 
         assert [b.data.n_points for b in read_vtk(out).blocks] == ds.natoms.values.tolist()
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_string_columns_are_skipped_with_a_warning(tmp_path, kind):
+    writer, name = WRITERS[kind]
+    ds = make_trajectory(n_particles=4, n_frames=2, seed=0)
+    ds["element"] = (("frame", "particle"), np.full((2, 4), "Si"))
+    with pytest.warns(UserWarning, match="element"):
+        writer(ds, tmp_path / name, progress=False)
+
+
+def test_amber_rejects_a_column_name_netcdf_cannot_store(tmp_path):
+    from granxr.errors import ExportError
+
+    ds = make_trajectory(n_particles=4, n_frames=2, seed=0).rename({"mass": "a/b"})
+    with pytest.raises(ExportError, match="a/b"):
+        write_amber(ds, tmp_path / "t.nc", progress=False)
+    assert list(tmp_path.iterdir()) == []

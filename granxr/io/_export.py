@@ -140,12 +140,22 @@ def units_of(ds: xr.Dataset, name: str) -> str | None:
     return conversion(units, system)[1]
 
 
-def per_particle_vars(ds: xr.Dataset) -> list[str]:
-    """Names of the numeric ``(frame, particle)`` variables, in Dataset order."""
-    names = []
+def per_particle_vars(ds: xr.Dataset, fmt: str = "this format") -> list[str]:
+    """Names of the numeric ``(frame, particle)`` variables, in Dataset order.
+
+    Other per-particle variables (strings such as ``element``, booleans) are
+    left out with a warning naming them.
+    """
+    import warnings
+
+    names, skipped = [], []
     for name, var in ds.data_vars.items():
-        if set(var.dims) == {"frame", "particle"} and var.dtype.kind in "fiu":
-            names.append(str(name))
+        if set(var.dims) == {"frame", "particle"}:
+            (names if var.dtype.kind in "fiu" else skipped).append(str(name))
+    if skipped:
+        warnings.warn(
+            f"not written to {fmt} (not numeric): {', '.join(skipped)}", UserWarning, stacklevel=3
+        )
     return names
 
 

@@ -143,7 +143,7 @@ def write_amber(
     ffill = netCDF4.default_fillvals["f4" if ftype == np.float32 else "f8"]
     ifill = netCDF4.default_fillvals["i4"]
 
-    names = ex.per_particle_vars(ds)
+    names = ex.per_particle_vars(ds, "AMBER NetCDF")
     groups = [(p, c) for p, c in ex.group_vectors(names) if p not in ("id",)]
     counts = _atom_counts(ds)
     n_frames = ds.sizes["frame"]
@@ -181,7 +181,10 @@ def write_amber(
             out = {}
             for name, comps, dtype, fill, units, _f, long_name in plan:
                 dims = ("frame", "atom", "spatial") if len(comps) == 3 else ("frame", "atom")
-                var = nc.createVariable(name, dtype, dims, fill_value=fill)
+                try:
+                    var = nc.createVariable(name, dtype, dims, fill_value=fill)
+                except (RuntimeError, ValueError) as err:
+                    raise ExportError(f"{path}: cannot store column {name!r}: {err}") from None
                 if units is not None:
                     var.units = units
                 if long_name:

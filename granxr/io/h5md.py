@@ -157,7 +157,7 @@ def to_h5md(
         raise ExportError(
             f"{path}: units must be None or one of {sorted(_UNIT_SYSTEMS)}, not {units!r}"
         )
-    names = ex.per_particle_vars(ds)
+    names = ex.per_particle_vars(ds, "H5MD")
     n_frames, n_part = ds.sizes["frame"], ds.sizes["particle"]
 
     plan = []  # (element, columns, dtype, fill, units, factor)

@@ -308,7 +308,7 @@ def _write_particle_frames(ds, tmp: Path, stem: str, compress: bool, progress) -
             if "box_tilt" in ds.variables
             else None,
         )
-    names = ex.per_particle_vars(ds)
+    names = ex.per_particle_vars(ds, "VTK")
     groups = [(p, c) for p, c in ex.group_vectors(names) if p not in ("", "id")]
     entries = []
     for start, block in ex.iter_frame_blocks(ds, names, progress=progress, desc="VTK"):
