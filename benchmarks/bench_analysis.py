@@ -200,37 +200,52 @@ TOOLS = {
 }
 
 
-def worker(tool: str, n: int, periodic: bool, repeat: int, threads: int) -> dict:
-    if tool.startswith("freud"):
-        import freud
+def worker(n: int, periodic: bool, repeat: int, threads: int, tools: list[str]) -> dict:
+    """Time several tools in one process, round-robin, so load changes hit all alike."""
+    if any(t.startswith("freud") for t in tools):
+        try:
+            import freud
 
-        freud.parallel.set_num_threads(threads)
+            freud.parallel.set_num_threads(threads)
+        except ImportError:
+            pass
     pos, rad, length = packing(n)
-    go = TOOLS[tool](pos, rad, length, periodic)
-    go()  # warm-up: JIT load, imports, caches
-    times, result = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        result = go()
-        times.append(time.perf_counter() - t0)
-    return {"median": statistics.median(times), "pairs": int(len(result[0])),
-            "digest": digest(*result), "n": len(pos)}
+    results, runners = {}, {}
+    for tool in tools:
+        try:
+            go = TOOLS[tool](pos, rad, length, periodic)
+            first = go()  # warm-up: JIT load, imports, caches
+            runners[tool] = go
+            results[tool] = {"pairs": int(len(first[0])), "digest": digest(*first),
+                             "n": len(pos), "times": []}
+        except Exception as err:  # a peer that does not install or run: say so
+            results[tool] = {"error": f"{type(err).__name__}: {err}"[:120]}
+    for rnd in range(repeat):
+        for tool, go in runners.items():
+            if tool.startswith("PyGran") and rnd > 0:
+                continue  # one run: it loops over pairs in Python
+            t0 = time.perf_counter()
+            go()
+            results[tool]["times"].append(time.perf_counter() - t0)
+    for res in results.values():
+        if "times" in res:
+            res["median"] = statistics.median(res.pop("times"))
+    return results
 
 
-def spawn(tool, n, periodic, repeat, threads, timeout):
+def spawn(n, periodic, repeat, threads, tools, timeout):
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads),
                OVITO_THREAD_COUNT=str(threads), OPENBLAS_NUM_THREADS="1")
-    cmd = [sys.executable, __file__, "--worker", tool, str(n), str(int(periodic)),
-           str(repeat), str(threads)]
+    cmd = [sys.executable, __file__, "--worker", json.dumps([n, periodic, repeat, threads, tools])]
     if threads == 1 and shutil.which("taskset"):
         cmd = ["taskset", "-c", "0", *cmd]
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return {"error": f"over {timeout} s"}
+        return {t: {"error": f"over {timeout} s"} for t in tools}
     if out.returncode != 0:
         last = (out.stderr.strip().splitlines() or ["?"])[-1]
-        return {"error": last[:120]}
+        return {t: {"error": last[:120]} for t in tools}
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -301,29 +316,26 @@ def main() -> None:
     ap.add_argument("--dask-particles", type=int, default=100_000)
     ap.add_argument("--timeout", type=int, default=900)
     ap.add_argument("--update-readme", action="store_true")
-    ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        tool, n, periodic, repeat, threads = args.worker
-        print(json.dumps(worker(tool, int(n), bool(int(periodic)), int(repeat), int(threads))))
+        n, periodic, repeat, threads, tools = json.loads(args.worker)
+        print(json.dumps(worker(n, periodic, repeat, threads, tools)))
         return
 
     lines = []
-    plan = []
+    plan, results = [], {}
     for n in args.sizes:
         for periodic in (False, True):
-            for tool in TOOLS:
-                if tool.startswith("PyGran") and (n > args.pygran_max or periodic):
-                    continue
-                plan.append((n, periodic, tool, 1))
-            plan.append((n, periodic, "granxr find_pairs", 2))
-            plan.append((n, periodic, "OVITO CutoffNeighborFinder", 2))
-    results = {}
-    for n, periodic, tool, threads in plan:
-        rep = 1 if tool.startswith("PyGran") else args.repeat
-        res = spawn(tool, n, periodic, rep, threads, args.timeout)
-        results[(n, periodic, tool, threads)] = res
-        print(n, periodic, tool, threads, res, file=sys.stderr, flush=True)
+            one_core = [t for t in TOOLS
+                        if not (t.startswith("PyGran") and (n > args.pygran_max or periodic))]
+            two_core = ["granxr find_pairs", "OVITO CutoffNeighborFinder"]
+            for threads, tools in ((1, one_core), (2, two_core)):
+                got = spawn(n, periodic, args.repeat, threads, tools, args.timeout)
+                for tool in tools:
+                    plan.append((n, periodic, tool, threads))
+                    results[(n, periodic, tool, threads)] = got[tool]
+                    print(n, periodic, tool, threads, got[tool], file=sys.stderr, flush=True)
 
     lines.append("| N | box | tool | cores | ms | pairs | same pairs | time / granxr (1 core) |")
     lines.append("|---|---|---|---|---|---|---|---|")
@@ -334,7 +346,8 @@ def main() -> None:
         if "error" in res:
             lines.append(f"| {n} | {box} | {tool} | {threads} | fails: {res['error']} | | | |")
             continue
-        same = "yes" if res["digest"] == ref.get("digest") else "**no**"
+        same = ("yes" if res["digest"] == ref.get("digest")
+                else f"**no** ({res['pairs'] - ref.get('pairs', 0):+d} pairs)")
         ratio = res["median"] / ref["median"] if "median" in ref else float("nan")
         lines.append(f"| {res['n']} | {box} | {tool} | {threads} | {res['median'] * 1e3:.1f} | "
                      f"{res['pairs']} | {same} | {ratio:.2f} |")
@@ -372,8 +385,9 @@ def main() -> None:
         HEADING, "",
         "Contacts (every pair with overlap > 0) in one frame of a dense polydisperse packing "
         "(jittered FCC, ~6 contacts per grain); median of "
-        f"{args.repeat} runs after a warm-up (PyGran: 1 run); one-core rows pinned with "
-        "`taskset -c 0`. Measured while other jobs ran on the machine (2 cores, Python "
+        f"{args.repeat} runs after a warm-up (PyGran: 1 run), the tools of a row group "
+        "timed round-robin in one process; one-core rows pinned with `taskset -c 0`. "
+        "Measured while other jobs ran on the machine (2 cores, Python "
         f"{platform.python_version()}; {', '.join(versions)}). 'same pairs' compares the "
         "sorted (i, j) set with granxr's.", "",
         "```", command, "```", "", *lines, "",

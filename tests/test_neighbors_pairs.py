@@ -184,3 +184,14 @@ def test_wrap_puts_points_in_cell_along_periodic_dims_only():
     assert np.all((frac[:, [0, 2]] >= 0) & (frac[:, [0, 2]] < 1))
     assert np.allclose(frac[:, 1], box.to_fractional(pts)[:, 1])
     assert box.volume == pytest.approx(8.0)
+
+
+def test_numba_is_not_imported_until_a_kernel_runs():
+    import subprocess
+    import sys
+
+    code = ("import sys, granxr, granxr.regions, granxr.analysis.neighbors, "
+            "granxr.analysis.select, granxr.analysis.concat; "
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
