@@ -61,13 +61,15 @@ class GranDatasetAccessor(_GranBase):
         return _call("granxr.io.vtk_write:to_vtk", self._obj, folder, **kwargs)
 
     # -- selection and concatenation --------------------------------------
-    def select(self, selection, **kwargs):
-        """Select particles by region, mask or query; see :func:`granxr.analysis.select.select`."""
-        return _call("granxr.analysis.select:select", self._obj, selection, **kwargs)
+    def select(self, selection, *, drop=False):
+        """Keep, per frame, particles in a region / mask / query string (``drop`` removes the
+        never-selected); see :func:`granxr.analysis.select.select`."""
+        return _call("granxr.analysis.select:select", self._obj, selection, drop=drop)
 
-    def concat(self, other, **kwargs):
-        """Concatenate along ``particle`` (PyGran ``+``); see :func:`granxr.analysis.concat.concat`."""
-        return _call("granxr.analysis.concat:concat_pair", self._obj, other, **kwargs)
+    def concat(self, other, *, mode="+", ids="offset"):
+        """Concatenate along ``particle`` (PyGran ``+`` / ``+=``, id-clash rule ``ids``); see
+        :func:`granxr.analysis.concat.concat_pair`."""
+        return _call("granxr.analysis.concat:concat_pair", self._obj, other, mode=mode, ids=ids)
 
     def iter_particles(self):
         """Iterate over the particles of one frame (slow path); see
@@ -92,7 +94,8 @@ class GranDatasetAccessor(_GranBase):
         return _call("granxr.analysis.neighbors:wall_contacts", self._obj, walls, **kwargs)
 
     def force_chains(self, **kwargs):
-        """Force-chain ids per contact; see :func:`granxr.analysis.forcechains.force_chains`."""
+        """Force-chain id per contact of a contacts Dataset (Peters et al. 2005); see
+        :func:`granxr.analysis.forcechains.force_chains`."""
         return _call("granxr.analysis.forcechains:force_chains", self._obj, **kwargs)
 
     # -- structure and mixing ---------------------------------------------
@@ -199,3 +202,7 @@ if hasattr(xr, "register_datatree_accessor"):
         def to_netcdf(self, path, **kwargs):
             """Write the system as NetCDF groups (atomic); see :func:`granxr.io.system.to_netcdf`."""
             return _call("granxr.io.system:to_netcdf", self._obj, path, **kwargs)
+
+        def at_timestep(self, timestep):
+            """The parts of the system at one MD step; see :func:`granxr.io.system.at_timestep`."""
+            return _call("granxr.io.system:at_timestep", self._obj, timestep)

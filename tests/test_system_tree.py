@@ -91,6 +91,7 @@ def test_at_timestep(chute):
     assert one["contacts"].sizes["contact"] == 263
     early = at_timestep(chute, 5000)
     assert "meshes" not in early.children
+    assert chute.gran.at_timestep(100000).identical(one)
 
 
 def test_datasets_and_several_contact_groups():
