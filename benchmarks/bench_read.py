@@ -49,21 +49,31 @@ def generate(path: Path, n: int, frames: int, seed: int = 0) -> None:
             vel = rng.normal(0, 0.1, (n, 3))
             pos = pos + vel * 1e-3
             cols = [
-                (order + 1).astype(float), np.ones(n), *pos[order].T, *np.zeros((3, n)),
-                *vel[order].T, *rng.normal(0, 1e-3, (3, n)), *rng.normal(0, 1, (3, n)),
-                rad[order], 2500 * 4 / 3 * np.pi * rad[order] ** 3,
+                (order + 1).astype(float),
+                np.ones(n),
+                *pos[order].T,
+                *np.zeros((3, n)),
+                *vel[order].T,
+                *rng.normal(0, 1e-3, (3, n)),
+                *rng.normal(0, 1, (3, n)),
+                rad[order],
+                2500 * 4 / 3 * np.pi * rad[order] ** 3,
             ]
-            fh.write(f"ITEM: TIMESTEP\n{1000 * (k + 1)}\nITEM: NUMBER OF ATOMS\n{n}\n"
-                     "ITEM: BOX BOUNDS ff ff ff\n0 0.1\n0 0.1\n0 0.1\n"
-                     f"ITEM: ATOMS {' '.join(COLUMNS)} \n")
+            fh.write(
+                f"ITEM: TIMESTEP\n{1000 * (k + 1)}\nITEM: NUMBER OF ATOMS\n{n}\n"
+                "ITEM: BOX BOUNDS ff ff ff\n0 0.1\n0 0.1\n0 0.1\n"
+                f"ITEM: ATOMS {' '.join(COLUMNS)} \n"
+            )
             row = "%d %d " + "%g " * 3 + "%d %d %d " + "%g " * 11 + "\n"
             table = np.column_stack(cols)
             ints = table[:, [0, 1, 5, 6, 7]].astype(int).tolist()
             floats = table.tolist()
-            fh.write("".join(
-                row % (i[0], i[1], f[2], f[3], f[4], i[2], i[3], i[4], *f[8:])
-                for i, f in zip(ints, floats, strict=True)
-            ))
+            fh.write(
+                "".join(
+                    row % (i[0], i[1], f[2], f[3], f[4], i[2], i[3], i[4], *f[8:])
+                    for i, f in zip(ints, floats, strict=True)
+                )
+            )
     os.replace(tmp, path)
 
 
@@ -164,7 +174,7 @@ def mdanalysis_full(path: Path) -> None:
 
 
 def pygran_full(path: Path) -> None:
-    from PyGran import analysis
+    from pygran import analysis
 
     system = analysis.System(Particles=str(path))
     for _ in system:
@@ -177,7 +187,7 @@ def peer_cases(path: Path, repeat: int) -> dict[str, float | str]:
     for name, fn, module in (
         ("OVITO (import_file)", ovito_full, "ovito"),
         ("MDAnalysis (LAMMPSDUMP)", mdanalysis_full, "MDAnalysis"),
-        ("PyGran 1.4 (analysis.System)", pygran_full, "PyGran"),
+        ("PyGran 1.4 (analysis.System)", pygran_full, "pygran"),
     ):
         try:
             __import__(module)
@@ -243,22 +253,38 @@ def main() -> None:
 
     lines.append(row("granxr full read (`open_trajectory(p).load()`)", ours["full read"]))
     lines.append(row("granxr 4 of 19 columns", ours["4 of 19 columns"]))
-    lines.append(row("granxr one middle frame, cached index", ours["one middle frame (cached index)"],
-                     size_mb / frames))
-    lines.append(row("granxr parse one frame (all columns)", ours["parse one frame (all columns)"],
-                     size_mb / frames))
-    lines.append(f"| granxr open, cold (index built) | {ours['open, cold (index built)']:.3f} | "
-                 f"{size_mb / ours['open, cold (index built)']:.0f} | | |")
+    lines.append(
+        row(
+            "granxr one middle frame, cached index",
+            ours["one middle frame (cached index)"],
+            size_mb / frames,
+        )
+    )
+    lines.append(
+        row(
+            "granxr parse one frame (all columns)",
+            ours["parse one frame (all columns)"],
+            size_mb / frames,
+        )
+    )
+    lines.append(
+        f"| granxr open, cold (index built) | {ours['open, cold (index built)']:.3f} | "
+        f"{size_mb / ours['open, cold (index built)']:.0f} | | |"
+    )
     lines.append(f"| granxr open, cached index | {ours['open, cached index']:.4f} | | | |")
     for name, t in peers.items():
         lines.append(row(f"{name} full read", t))
-    lines.append(f"| `granxr convert` peak memory | {peak:.0f} MB | | one frame = {frame_mb:.0f} MB "
-                 "of float64 | |")
+    lines.append(
+        f"| `granxr convert` peak memory | {peak:.0f} MB | | one frame = {frame_mb:.0f} MB "
+        "of float64 | |"
+    )
     mid = ours["one middle frame (cached index)"] / ours["parse one frame (all columns)"]
     lines.append("")
-    lines.append(f"Middle frame / one-frame parse: {mid:.2f} (target <= 1.2). "
-                 f"Convert peak: {peak:.0f} MB (target <= 3 frames + 200 MB = "
-                 f"{3 * frame_mb + 200:.0f} MB).")
+    lines.append(
+        f"Middle frame / one-frame parse: {mid:.2f} (target <= 1.2). "
+        f"Convert peak: {peak:.0f} MB (target <= 3 frames + 200 MB = "
+        f"{3 * frame_mb + 200:.0f} MB)."
+    )
     table = "\n".join(lines)
     (DATA / "bench_read.md").write_text(table + "\n")
     print(table)

@@ -53,8 +53,24 @@ _INT_UNITS = {
     "iz": ("1", "image flag z"),
 }
 DEFAULT_COLUMNS = (
-    "type", "x", "y", "z", "ix", "iy", "iz", "vx", "vy", "vz",
-    "fx", "fy", "fz", "omegax", "omegay", "omegaz", "radius", "mass",
+    "type",
+    "x",
+    "y",
+    "z",
+    "ix",
+    "iy",
+    "iz",
+    "vx",
+    "vy",
+    "vz",
+    "fx",
+    "fy",
+    "fz",
+    "omegax",
+    "omegay",
+    "omegaz",
+    "radius",
+    "mass",
 )
 
 
@@ -125,8 +141,10 @@ def make_trajectory(
 
     pos = lo + rng.random((n_particles, 3)) * (hi - lo)
     vel = rng.normal(0.0, 0.1, (n_particles, 3))
-    rad = rng.uniform(radius[0], radius[1], n_particles) if radius[0] != radius[1] else np.full(
-        n_particles, float(radius[0])
+    rad = (
+        rng.uniform(radius[0], radius[1], n_particles)
+        if radius[0] != radius[1]
+        else np.full(n_particles, float(radius[0]))
     )
     frames_pos = np.empty((n_frames, n_particles, 3))
     frames_pos[0] = pos
@@ -178,18 +196,26 @@ def make_trajectory(
         if name in _INT_UNITS:
             values = np.where(present, values, INT_FILL).astype(np.int32)
             units, long_name = _INT_UNITS[name]
-            var = xr.Variable(("frame", "particle"), values, {"units": units, "long_name": long_name})
+            var = xr.Variable(
+                ("frame", "particle"), values, {"units": units, "long_name": long_name}
+            )
             var.encoding["_FillValue"] = INT_FILL
             var.attrs["comment"] = f"absent particles hold the fill value {INT_FILL}"
         else:
             values = np.where(present, values, np.nan)
             units, long_name = _FLOAT_UNITS[name]
-            var = xr.Variable(("frame", "particle"), values, {"units": units, "long_name": long_name})
+            var = xr.Variable(
+                ("frame", "particle"), values, {"units": units, "long_name": long_name}
+            )
         data_vars[name] = var
 
     timestep = np.arange(n_frames, dtype=np.int64) * steps_per_frame
     coords = {
-        "particle": ("particle", ids, {"cf_role": "trajectory_id", "long_name": "LIGGGHTS atom id"}),
+        "particle": (
+            "particle",
+            ids,
+            {"cf_role": "trajectory_id", "long_name": "LIGGGHTS atom id"},
+        ),
         "frame": ("frame", np.arange(n_frames)),
         "timestep": ("frame", timestep, {"long_name": "LIGGGHTS timestep"}),
         "natoms": ("frame", present.sum(axis=1).astype(np.int64), {"long_name": "atoms in frame"}),
@@ -199,8 +225,12 @@ def make_trajectory(
 
     box_lo = np.broadcast_to(lo, (n_frames, 3)).copy()
     box_hi = np.broadcast_to(hi, (n_frames, 3)).copy()
-    data_vars["box_lo"] = xr.Variable(("frame", "spatial"), box_lo, {"units": "m", "long_name": "box lower bound"})
-    data_vars["box_hi"] = xr.Variable(("frame", "spatial"), box_hi, {"units": "m", "long_name": "box upper bound"})
+    data_vars["box_lo"] = xr.Variable(
+        ("frame", "spatial"), box_lo, {"units": "m", "long_name": "box lower bound"}
+    )
+    data_vars["box_hi"] = xr.Variable(
+        ("frame", "spatial"), box_hi, {"units": "m", "long_name": "box upper bound"}
+    )
     coords["spatial"] = ("spatial", np.array(["x", "y", "z"]))
     if tilt is not None:
         data_vars["box_tilt"] = xr.Variable(
@@ -347,8 +377,9 @@ def write_dump_per_proc(
             part = frame.where(xr.DataArray(mask[None, :], dims=("frame", "particle")))
             for name, var in frame.data_vars.items():
                 if var.dtype.kind in "iu" and var.dims == ("frame", "particle"):
-                    part[name] = var.where(xr.DataArray(mask[None, :], dims=("frame", "particle")),
-                                           INT_FILL).astype(var.dtype)
+                    part[name] = var.where(
+                        xr.DataArray(mask[None, :], dims=("frame", "particle")), INT_FILL
+                    ).astype(var.dtype)
             for name in ("box_lo", "box_hi", "box_tilt"):
                 if name in frame:
                     part[name] = frame[name]
@@ -392,7 +423,9 @@ def write_bin_dump(ds: xr.Dataset, path, *, columns: Sequence[str], n_chunks: in
             for j, name in enumerate(columns):
                 table[:, j] = ids if name == "id" else np.asarray(frame[name].values)[present]
             tilt = np.asarray(frame["box_tilt"].values) if "box_tilt" in ds else None
-            fh.write(struct.pack("<qqi6i", int(frame["timestep"]), len(ids), int(tilt is not None), *bnd))
+            fh.write(
+                struct.pack("<qqi6i", int(frame["timestep"]), len(ids), int(tilt is not None), *bnd)
+            )
             box = np.stack([frame["box_lo"].values, frame["box_hi"].values], axis=1).astype("<f8")
             fh.write(box.tobytes())
             if tilt is not None:
@@ -430,9 +463,17 @@ def write_local_dump(
     lines = []
     for k in range(n_frames):
         n = per_frame * k
-        lines += ["ITEM: TIMESTEP", str(5000 * k), "ITEM: NUMBER OF ENTRIES", str(n),
-                  "ITEM: BOX BOUNDS mm mm mm", "-0.05 0.05", "-0.05 0.05", "0 0.15",
-                  "ITEM: ENTRIES " + " ".join(names) + " "]
+        lines += [
+            "ITEM: TIMESTEP",
+            str(5000 * k),
+            "ITEM: NUMBER OF ENTRIES",
+            str(n),
+            "ITEM: BOX BOUNDS mm mm mm",
+            "-0.05 0.05",
+            "-0.05 0.05",
+            "0 0.15",
+            "ITEM: ENTRIES " + " ".join(names) + " ",
+        ]
         table = rng.normal(0.0, 1e-3, (n, n_columns))
         if n_columns >= 14:
             table[:, 12] = rng.integers(1, 500, n)

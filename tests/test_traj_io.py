@@ -101,8 +101,10 @@ def test_to_dump_of_corpus_is_exact(tmp_path, data_dir):
     path = tmp_path / "again.dump"
     real.gran.to_dump(path, fmt="%g")  # LIGGGHTS' own precision is enough for %g input
     back = granxr.open_trajectory(path).load()
-    xr.testing.assert_identical(_strip(back.drop_vars("time", errors="ignore")),
-                                _strip(real.drop_vars("time", errors="ignore")))
+    xr.testing.assert_identical(
+        _strip(back.drop_vars("time", errors="ignore")),
+        _strip(real.drop_vars("time", errors="ignore")),
+    )
 
 
 @pytest.mark.parametrize("compression", [None, "zlib"])
@@ -148,8 +150,16 @@ def test_amber_convention_is_delegated(tmp_path, monkeypatch):
 
 
 def test_cli_info(tmp_path, capsys, data_dir):
-    assert main(["info", str(data_dir / "traj/chute_wear/dump.chute"),
-                 str(data_dir / "traj/insert_stream/sorted/dump.*.liggghts")]) == 0
+    assert (
+        main(
+            [
+                "info",
+                str(data_dir / "traj/chute_wear/dump.chute"),
+                str(data_dir / "traj/insert_stream/sorted/dump.*.liggghts"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "frames: 7 (timesteps 5000 .. 100000)" in out
     assert "atoms per frame: min 64, max 853" in out

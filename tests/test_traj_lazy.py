@@ -43,10 +43,10 @@ def test_open_parses_no_frame_and_access_parses_only_what_is_touched(dump_path, 
     path, _ = dump_path
     ds = granxr.open_trajectory(path)
     assert parse_log == []  # only the index was read
-    ds.x.isel(frame=3).values
+    _ = ds.x.isel(frame=3).values
     assert parse_log == [("t.dump", 3, ("x", "id"))]
-    ds.x.isel(frame=3).values  # cached
-    ds.x.isel(frame=[3, 4]).values
+    _ = ds.x.isel(frame=3).values  # cached
+    _ = ds.x.isel(frame=[3, 4]).values
     assert [c[1] for c in parse_log] == [3, 4]
     assert all(c[2] == ("x", "id") for c in parse_log)
 
@@ -111,8 +111,12 @@ def test_dask_schedulers(dump_path, scheduler):
 def test_dask_distributed_local_cluster(dump_path):
     distributed = pytest.importorskip("distributed")
     path, ds0 = dump_path
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster):
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster),
+    ):
         ds = xr.open_dataset(path, engine="liggghts", chunks={"frame": 3})
         total = ds.vx.sum().compute()
     np.testing.assert_allclose(float(total), float(ds0.vx.sum()))
@@ -214,8 +218,9 @@ def test_concurrent_index_builders(tmp_path):
 
     path = write_dump(make_trajectory(50, 5, seed=1), tmp_path / "c.dump")
     with ThreadPoolExecutor(4) as pool:
-        results = list(pool.map(lambda _: index_mod.index_file(path, refresh=True).n_frames,
-                                range(8)))
+        results = list(
+            pool.map(lambda _: index_mod.index_file(path, refresh=True).n_frames, range(8))
+        )
     assert results == [5] * 8
     assert index_mod._load(path, os.stat(path)).n_frames == 5
     leftovers = [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]

@@ -63,8 +63,15 @@ MANIFEST = {
     ),
     # whole frames 1-3, 10, 18-20 of the MANIFEST list (the file was cut to keep the tests small)
     "chute_wear/dump.chute": (
-        [(5000, 64), (10000, 127), (15000, 192), (50000, 638), (90000, 844), (95000, 853),
-         (100000, 827)],
+        [
+            (5000, 64),
+            (10000, 127),
+            (15000, 192),
+            (50000, 638),
+            (90000, 844),
+            (95000, 853),
+            (100000, 827),
+        ],
         "id type type x y z ix iy iz vx vy vz fx fy fz omegax omegay omegaz radius mass c_ke",
     ),
 }

@@ -14,6 +14,7 @@ import granxr
 from granxr.errors import DumpFormatError
 from granxr.io import dump
 from granxr.io.index import TruncatedFrameWarning, index_file
+from granxr.io.netcdf import to_netcdf
 from granxr.testing import (
     INT_FILL,
     make_trajectory,
@@ -56,7 +57,10 @@ def test_numba_kernel_matches_python_reference(seed):
     fmts = ["%g", "%.17g", "%.12e", "%.3f", "%d", "%+.5E"]
     lines = []
     for row in values:
-        lines.append(" ".join(f % v if f != "%d" else str(int(v)) for f, v in zip(fmts, row)) + " ")
+        lines.append(
+            " ".join(f % v if f != "%d" else str(int(v)) for f, v in zip(fmts, row, strict=True))
+            + " "
+        )
     data = ("\n".join(lines) + "\n").encode()
     cols = [f"c{k}" for k in range(6)]
     fast = dump.parse_rows(data, 50, cols, cols[::2], engine="numba")
@@ -81,8 +85,15 @@ def test_label_duplicates_and_compute_fix_variable_columns(tmp_path):
     )
     path = _write(tmp_path, text)
     ds = granxr.open_trajectory(path)
-    assert list(ds.data_vars)[:7] == ["type", "x", "c_str[1]", "f_avgv[2]", "f_Temp[0]", "v_e",
-                                      "element"]
+    assert list(ds.data_vars)[:7] == [
+        "type",
+        "x",
+        "c_str[1]",
+        "f_avgv[2]",
+        "f_Temp[0]",
+        "v_e",
+        "element",
+    ]
     assert ds.attrs["label"] == "my run" and ds.attrs["boundary"] == "pp pp fm"
     assert ds.type.dtype == np.int32 and ds.type.sel(particle=1).item() == 2
     assert ds["f_avgv[2]"].sel(particle=2).item() == -2.0
@@ -110,16 +121,20 @@ def test_triclinic_and_periodic(tmp_path):
     np.testing.assert_allclose(back.box_hi.values, ds.box_hi.values, rtol=0, atol=1e-17)
     assert back.box_tilt.dims == ("frame", "tilt")
     np.testing.assert_array_equal(back.ix.values, ds.ix.values)
-    assert "box_tilt" not in granxr.open_trajectory(write_dump(make_trajectory(3, 1), tmp_path / "o"))
+    assert "box_tilt" not in granxr.open_trajectory(
+        write_dump(make_trajectory(3, 1), tmp_path / "o")
+    )
 
 
 def test_unsorted_rows_and_changing_n_including_zero_and_decrease(tmp_path):
-    text = _text([
-        (0, []),
-        (100, ["3 1 0.3 0 0", "1 1 0.1 0 0"]),
-        (200, ["2 2 0.2 0 0", "1 1 0.11 0 0", "3 1 0.33 0 0"]),
-        (300, ["3 1 0.333 0 0"]),
-    ])
+    text = _text(
+        [
+            (0, []),
+            (100, ["3 1 0.3 0 0", "1 1 0.1 0 0"]),
+            (200, ["2 2 0.2 0 0", "1 1 0.11 0 0", "3 1 0.33 0 0"]),
+            (300, ["3 1 0.333 0 0"]),
+        ]
+    )
     ds = granxr.open_trajectory(_write(tmp_path, text))
     assert ds.natoms.values.tolist() == [0, 2, 3, 1]
     assert ds.particle.values.tolist() == [1, 2, 3]
@@ -196,8 +211,9 @@ def test_local_dump_machinery(tmp_path, data_dir):
     frames = dump.read_local(path)
     assert [f.values.shape for f in frames] == [(0, 32), (5, 32), (10, 32)]
     assert frames[2].columns[12] == "c_pgl[13]" and frames[1].timestep == 5000
-    real = dump.read_local(data_dir / "traj/contactModels/pairs.local", columns=["c_pgl[13]",
-                                                                                "c_pgl[14]"])
+    real = dump.read_local(
+        data_dir / "traj/contactModels/pairs.local", columns=["c_pgl[13]", "c_pgl[14]"]
+    )
     assert [len(f.values) for f in real] == [0, 159, 750]  # MANIFEST: 0:0, 5000:159, 10000:750
     ids = real[2].values
     assert (ids == np.round(ids)).all() and ids.min() >= 1
@@ -276,11 +292,15 @@ def test_bad_row_count_detected_on_open(tmp_path):
         ("hello world\n", "not a LIGGGHTS dump"),
         ("junk\nITEM: TIMESTEP\n0\n", "unexpected text"),
         ("ITEM: TIMESTEP\nabc\nITEM: NUMBER OF ATOMS\n0\n", "timestep is not an integer"),
-        (HEADER.format(step=0, n=0, cols="id x").replace("0 1\n0 1\n0 1", "0 1\n0\n0 1"),
-         "box line 2"),
+        (
+            HEADER.format(step=0, n=0, cols="id x").replace("0 1\n0 1\n0 1", "0 1\n0\n0 1"),
+            "box line 2",
+        ),
         (HEADER.format(step=0, n=0, cols="id x").replace("ff ff ff", "fx ff ff"), "boundary"),
-        (HEADER.format(step=0, n=0, cols="id x").replace("NUMBER OF ATOMS", "NUMBER OF CATS"),
-         "NUMBER OF ATOMS"),
+        (
+            HEADER.format(step=0, n=0, cols="id x").replace("NUMBER OF ATOMS", "NUMBER OF CATS"),
+            "NUMBER OF ATOMS",
+        ),
     ],
 )
 def test_bad_files(tmp_path, text, match):
@@ -316,14 +336,25 @@ def test_corrupt_compressed(tmp_path, kind):
         granxr.open_trajectory(path)
 
 
-def test_nothing_half_written_on_error(tmp_path):
+def test_nothing_half_written_on_error(tmp_path, monkeypatch):
     ds = make_trajectory(3, 2, seed=0)
     target = tmp_path / "out.nc"
-    bad = ds.assign(x=ds.x.astype(object))  # netCDF cannot store this
-    with pytest.raises(Exception):  # noqa: B017 - whatever the writer raises
-        granxr.io.netcdf.to_netcdf(bad, target)
-    assert not target.exists()
-    assert [p.name for p in tmp_path.iterdir()] == []
+
+    def half_then_fail(self, path, *args, **kwargs):
+        with open(path, "wb") as fh:
+            fh.write(b"CDF half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", half_then_fail)
+    with pytest.raises(OSError, match="disk full"):
+        to_netcdf(ds, target)
+    assert [p.name for p in tmp_path.iterdir()] == []  # no target, no temporary file
+    monkeypatch.undo()
+    path = write_dump(ds, tmp_path / "ok.dump")
+    before = (tmp_path / "ok.dump").read_bytes()
+    with pytest.raises(FileExistsError):
+        ds.gran.to_dump(path)
+    assert (tmp_path / "ok.dump").read_bytes() == before
 
 
 def test_no_warning_on_clean_open(tmp_path):

@@ -180,7 +180,7 @@ def convert(
     >>> import granxr, tempfile, os
     >>> import xarray as xr
     >>> folder = tempfile.mkdtemp()
-    >>> ds = granxr.testing.make_trajectory(n_particles=6, n_frames=3, seed=1, insert_over_time=True)
+    >>> ds = granxr.testing.make_trajectory(6, 3, seed=1, insert_over_time=True)
     >>> dump = granxr.testing.write_dump(ds, os.path.join(folder, "t.dump"), shuffle=True)
     >>> nc = convert(dump, os.path.join(folder, "t.nc"), dt=1e-5, progress=False)
     >>> with xr.open_dataset(nc) as back:
