@@ -17,7 +17,7 @@ import pytest
 import xarray as xr
 
 import granxr
-from granxr.analysis.contact_join import attach_particles
+from granxr.analysis.contact_join import attach_forces, attach_particles
 
 pytestmark = pytest.mark.liggghts
 
@@ -148,3 +148,15 @@ def test_compute_without_keywords(default_run):
     f_t = f - np.einsum("ij,ij->i", f, n)[:, None] * n
     lever = (joined.radius_i - joined.overlap_geometric / 2).values[:, None]
     np.testing.assert_allclose(joined.torque, lever * np.cross(n, f_t), rtol=0, atol=2e-10)
+
+
+def test_geometric_pairs_are_the_liggghts_pairs(default_run):
+    contacts = granxr.open_contacts(
+        default_run / "post" / "pairs.local", deck=default_run / "in.pairs")
+    particles = granxr.open_trajectory(default_run / "post" / "dump.test")
+    pairs = particles.gran.contacts(progress=False)
+    # LIGGGHTS reports the pairs with r < r_i + r_j, as the cell-list search finds them
+    assert pairs.sizes["contact"] == contacts.sizes["contact"]
+    joined = attach_forces(pairs, contacts)
+    assert bool(joined.has_force.all())
+    np.testing.assert_array_equal(joined.force.values, contacts.force.values)
