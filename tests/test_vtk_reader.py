@@ -352,5 +352,8 @@ def test_reading_selected_arrays_only(path):
     assert part.n_points == full.n_points and part.n_cells == 0
     assert part.points.dtype == full.points.dtype and np.isnan(part.points).all()
     pts = read_vtk(path, arrays=())
-    assert pts.point_data == {}
+    assert pts.point_data == {} and pts.n_cells == full.n_cells
     np.testing.assert_array_equal(pts.points, full.points)
+    only_points = read_vtk(path, arrays=(), geometry="points")
+    assert only_points.n_cells == 0
+    np.testing.assert_array_equal(only_points.points, full.points)

@@ -261,7 +261,7 @@ def read_vtk(
     *,
     blocks: bool = True,
     arrays: Collection[str] | None = None,
-    geometry: bool = True,
+    geometry: bool | str = True,
 ) -> VTKData:
     """Read one legacy or XML VTK file (format found from its content).
 
@@ -277,10 +277,11 @@ def read_vtk(
     arrays : collection of str, optional
         Decode only these point/cell data arrays (others are skipped without
         being parsed and are absent from the result). Default: all.
-    geometry : bool
+    geometry : bool or "points"
         With ``False``, points and cells are not decoded: ``points`` is a
         read-only NaN stand-in of the right shape and dtype (so ``n_points``
-        holds) and there are no cells. Rectilinear coordinates are always read.
+        holds) and there are no cells; ``"points"`` decodes the points but not
+        the cells. Rectilinear coordinates are always read.
         Together with ``arrays`` this reads one column of a big file cheaply.
 
     Returns
@@ -495,6 +496,51 @@ def concat_pieces(path: str, kind: str, pieces: list[VTKData]) -> VTKData:
         field_data=dict(pieces[0].field_data) if pieces else {},
         version=pieces[0].version if pieces else "",
     )
+
+
+class FileCache:
+    """A small thread-safe LRU of per-file parse structures, bounded in bytes.
+
+    Keys are :func:`file_key` tuples (path, size, mtime), so a rewritten file
+    is parsed afresh. Series readers read one array of a frame at a time; the
+    cache lets the second array skip re-parsing the file's structure.
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        import threading
+        from collections import OrderedDict
+
+        self.max_bytes = max_bytes
+        self._items: OrderedDict = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+
+    def get(self, key):
+        with self._lock:
+            item = self._items.get(key)
+            if item is not None:
+                self._items.move_to_end(key)
+                return item[0]
+        return None
+
+    def put(self, key, value, nbytes: int) -> None:
+        if nbytes > self.max_bytes:
+            return
+        with self._lock:
+            old = self._items.pop(key, None)
+            if old is not None:
+                self._bytes -= old[1]
+            self._items[key] = (value, nbytes)
+            self._bytes += nbytes
+            while self._bytes > self.max_bytes and self._items:
+                _, (_, size) = self._items.popitem(last=False)
+                self._bytes -= size
+
+
+def file_key(path: str) -> tuple[str, int, int]:
+    """Identity of a file's current content: absolute path, size, mtime (ns)."""
+    st = os.stat(path)
+    return os.path.abspath(path), st.st_size, st.st_mtime_ns
 
 
 def warn_missing_piece(master: str, piece: str) -> None:

@@ -23,7 +23,9 @@ from granxr.io.vtk import (
     VTK_TRIANGLE,
     VTK_TRIANGLE_STRIP,
     VTK_VERTEX,
+    FileCache,
     VTKData,
+    file_key,
     parse_numbers,
 )
 
@@ -49,13 +51,17 @@ _POLY_SETS = ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS")
 # (numbers never do, except nan/inf, which are skipped explicitly)
 _HEADER = re.compile(rb"\n[ \t]*([A-Za-z_]\S*)")
 _NOT_HEADERS = (b"nan", b"inf", b"infinity")
+_BLOCK_ENDS = FileCache(max_bytes=4 << 20)
 
 
 class _Cursor:
     """Walks the file: text lines for headers, numeric blocks for data."""
 
-    def __init__(self, path: str, raw: bytes, pos: int, binary: bool) -> None:
+    def __init__(self, path: str, raw: bytes, pos: int, binary: bool,
+                 ends: dict[int, int] | None = None) -> None:
         self.path, self.raw, self.pos, self.binary = path, raw, pos, binary
+        # block start -> start of the next header, remembered per file (see FileCache)
+        self.ends = {} if ends is None else ends
 
     def lineno(self, pos: int | None = None) -> int:
         return self.raw.count(b"\n", 0, self.pos if pos is None else pos) + 1
@@ -126,6 +132,12 @@ class _Cursor:
             self.pos = self._next_header(self.pos)
 
     def _next_header(self, start: int) -> int:
+        end = self.ends.get(start)
+        if end is None:
+            end = self.ends[start] = self._scan_header(start)
+        return end
+
+    def _scan_header(self, start: int) -> int:
         pos = max(start - 1, 0)
         while True:
             m = _HEADER.search(self.raw, pos)
@@ -210,14 +222,15 @@ def _split_header(raw: bytes, path: str):
     return version, title, fmt == "BINARY", pos
 
 
-def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool = True) -> VTKData:
+def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool | str = True) -> VTKData:
     """Parse the bytes of a legacy VTK file; see :func:`granxr.io.vtk.read_vtk`."""
 
     def wanted(name: str) -> bool:
         return arrays is None or name in arrays
 
     version, title, binary, pos = _split_header(raw, path)
-    cur = _Cursor(path, raw, pos, binary)
+    key = file_key(path)
+    cur = _Cursor(path, raw, pos, binary, _BLOCK_ENDS.get(key))
     first = cur.line()
     if first is None:
         raise VTKFormatError("no DATASET line", path=path)
@@ -258,7 +271,7 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool = True) ->
         elif key in _POLY_SETS or key == "CELLS":
             a, b = _int(tokens, 1, cur, line), _int(tokens, 2, cur, line)
             nxt = cur.peek()
-            if not geometry:
+            if geometry is not True:  # cells are skipped for False and "points"
                 if nxt is not None and nxt.split()[0].upper() == "OFFSETS":
                     off = cur.line().split()
                     cur.skip(a, off[1] if len(off) > 1 else "vtktypeint64", key)
@@ -290,7 +303,7 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool = True) ->
             cell_sets[key] = (offsets, conn)
         elif key == "CELL_TYPES":
             n = _int(tokens, 1, cur, line)
-            if not geometry:
+            if geometry is not True:
                 cur.skip(n, "int", key)
                 continue
             cell_types = cur.values(n, "int", "CELL_TYPES").astype(np.uint8)
@@ -374,8 +387,9 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool = True) ->
         else:
             raise cur.fail(f"unknown section {tokens[0]!r}", line_start)
 
-    _finish(out, cur, cell_sets, cell_types, coords, dims, origin, spacing, geometry)
-    if not geometry:
+    _finish(out, cur, cell_sets, cell_types, coords, dims, origin, spacing, geometry is True)
+    _BLOCK_ENDS.put(key, cur.ends, 64 * len(cur.ends) + 64)
+    if geometry is not True:
         return out
     if target is out.point_data and target_n != out.n_points:
         raise VTKFormatError(f"POINT_DATA declares {target_n} values for {out.n_points} points",

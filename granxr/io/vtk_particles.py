@@ -254,7 +254,8 @@ def _read_frame(path: str, step: int | None) -> _Frame:
                                  "(dump the id column)", path=path)
         ids = np.zeros(0, np.int64)
     ids = ids.astype(np.int64).ravel()
-    if np.unique(ids).size != ids.size:
+    ordered = np.sort(ids)
+    if ordered.size and (ordered[1:] == ordered[:-1]).any():
         raise VTKFormatError("duplicate particle ids in one frame", path=path)
     box = None
     if domain is not None:
@@ -290,7 +291,7 @@ class _FrameArrays:
                 self._cache.move_to_end(key)
                 return self._cache[key]
         if vtk_name == _POINTS:
-            data = read_vtk(self.paths[frame], arrays=(), geometry=True)
+            data = read_vtk(self.paths[frame], arrays=(), geometry="points")
         else:
             data = read_vtk(self.paths[frame], arrays={vtk_name}, geometry=False)
         particles, _ = _particle_part(data)
@@ -514,9 +515,15 @@ def _schema(frames: list[_Frame]) -> tuple[list[tuple[str, str, int | None]], di
     return [], {}
 
 
+def _sorted_union(id_sets: list[np.ndarray]) -> np.ndarray:
+    # sort-based: numpy's hash-based np.unique is several times slower on ids
+    ids = np.sort(np.concatenate(id_sets)) if id_sets else np.zeros(0, np.int64)
+    return ids[np.concatenate([[True], ids[1:] != ids[:-1]])] if ids.size else ids
+
+
 def _assemble(frames: list[_Frame], deck_order, keep) -> xr.Dataset:
     n_frames = len(frames)
-    union = np.unique(np.concatenate([fr.ids for fr in frames])) if frames else np.zeros(0, int)
+    union = _sorted_union([fr.ids for fr in frames])
     specs, dtypes = _schema(frames)
     by_name = {col: (name, comp) for col, name, comp in specs}
     names = _ordered(list(by_name), deck_order)

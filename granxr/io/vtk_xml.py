@@ -28,9 +28,11 @@ from granxr.io.vtk import (
     VTK_TRIANGLE,
     VTK_TRIANGLE_STRIP,
     VTK_VERTEX,
+    FileCache,
     VTKBlock,
     VTKData,
     concat_pieces,
+    file_key,
     parse_numbers,
     warn_missing_piece,
 )
@@ -49,6 +51,7 @@ _SERIAL = {
     "StructuredGrid": "structured_grid",
 }
 _PARALLEL = {"P" + k: k for k in _SERIAL}
+_TREES = FileCache(max_bytes=256 << 20)
 _POLY_SETS = (("Verts", VTK_VERTEX, VTK_POLY_VERTEX), ("Lines", VTK_LINE, VTK_POLY_LINE),
               ("Polys", None, None), ("Strips", VTK_TRIANGLE_STRIP, VTK_TRIANGLE_STRIP))
 
@@ -282,15 +285,22 @@ def _split_appended(raw: bytes, path: str) -> tuple[bytes, bytes | None, str]:
 
 
 def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
-             geometry: bool = True) -> VTKData:
+             geometry: bool | str = True) -> VTKData:
     """Parse the bytes of an XML VTK file; see :func:`granxr.io.vtk.read_vtk`."""
     opts = {"arrays": arrays, "geometry": geometry}
-    xml_bytes, appended, encoding = _split_appended(raw, path)
-    cut, slots = _cut_texts(xml_bytes)
-    try:
-        root = ET.fromstring(cut)
-    except ET.ParseError as err:
-        raise VTKFormatError(f"malformed XML ({err})", path=path) from None
+    key = file_key(path)
+    parsed = _TREES.get(key)
+    if parsed is None:
+        xml_bytes, appended, encoding = _split_appended(raw, path)
+        cut, slots = _cut_texts(xml_bytes)
+        try:
+            root = ET.fromstring(cut)
+        except ET.ParseError as err:
+            raise VTKFormatError(f"malformed XML ({err})", path=path) from None
+        parsed = (xml_bytes, appended, encoding, slots, root)
+        # keep the parsed structure: the next array of this file skips the XML parse
+        _TREES.put(key, parsed, len(raw) + len(cut))
+    xml_bytes, appended, encoding, slots, root = parsed
     if root.tag != "VTKFile":
         raise VTKFormatError(f"root element is <{root.tag}>, not <VTKFile>", path=path)
     ftype = root.get("type", "")
@@ -493,6 +503,13 @@ def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
         out.points = points
     elif n_points:
         raise dec.fail(f"<Piece> declares {n_points} points but has no <Points>")
+    if dec.geometry == "points" and ftype != "StructuredGrid":  # points only, no cells
+        tags = ("NumberOfCells",) if ftype == "UnstructuredGrid" else tuple(
+            "NumberOf" + t for t, _, _ in _POLY_SETS)
+        n_cells = sum(_int_attr(dec, piece, t) for t in tags)
+        out.point_data = _arrays(dec, piece.find("PointData"), n_points)
+        out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)
+        return out
     if ftype == "UnstructuredGrid":
         n_cells = _int_attr(dec, piece, "NumberOfCells")
         cells = piece.find("Cells")
