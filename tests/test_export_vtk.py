@@ -139,3 +139,18 @@ def test_bad_input(tmp_path, growing):
 def test_accessor(tmp_path, growing):
     pvd = growing.gran.to_vtk(tmp_path / "acc", progress=False)
     assert pvd.exists() and len(list(pvd.parent.glob("particles_*.vtu"))) == 3
+
+
+def test_real_stl_mesh_as_vtp(tmp_path, data_dir):
+    import granxr
+
+    mesh = granxr.open_mesh(data_dir / "export" / "mesh.stl")  # the meshGran tutorial's wall
+    pvd = to_vtk(mesh, tmp_path / "wall", progress=False)
+    data = read_vtk(pvd.parent / "mesh_0.vtp")
+    assert data.n_cells == mesh.sizes["cell"] == 92
+    np.testing.assert_array_equal(data.cell_array(), np.arange(3 * 92).reshape(92, 3))
+    np.testing.assert_array_equal(data.points, mesh.points.values.reshape(-1, 3))
+    np.testing.assert_array_equal(data.cell_data["area"], mesh.area.values)
+    np.testing.assert_array_equal(data.cell_data["normal"], mesh.normal.values)
+    back = granxr.open_mesh(pvd.parent / "mesh_0.vtp")  # granxr's mesh reader takes it back
+    np.testing.assert_allclose(back.area.values, mesh.area.values)
