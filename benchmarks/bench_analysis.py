@@ -217,19 +217,21 @@ def worker(n: int, periodic: bool, repeat: int, threads: int, tools: list[str]) 
             first = go()  # warm-up: JIT load, imports, caches
             runners[tool] = go
             results[tool] = {"pairs": int(len(first[0])), "digest": digest(*first),
-                             "n": len(pos), "times": []}
+                             "n": len(pos), "times": [], "cpu": []}
         except Exception as err:  # a peer that does not install or run: say so
             results[tool] = {"error": f"{type(err).__name__}: {err}"[:120]}
     for rnd in range(repeat):
         for tool, go in runners.items():
             if tool.startswith("PyGran") and rnd > 0:
                 continue  # one run: it loops over pairs in Python
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             go()
             results[tool]["times"].append(time.perf_counter() - t0)
+            results[tool]["cpu"].append(time.process_time() - c0)
     for res in results.values():
         if "times" in res:
             res["median"] = statistics.median(res.pop("times"))
+            res["cpu_median"] = statistics.median(res.pop("cpu"))
     return results
 
 
@@ -337,20 +339,26 @@ def main() -> None:
                     results[(n, periodic, tool, threads)] = got[tool]
                     print(n, periodic, tool, threads, got[tool], file=sys.stderr, flush=True)
 
-    lines.append("| N | box | tool | cores | ms | pairs | same pairs | time / granxr (1 core) |")
-    lines.append("|---|---|---|---|---|---|---|---|")
+    lines.append("| N | box | tool | cores | ms | CPU ms | pairs | same pairs "
+                 "| time / granxr (1 core) | CPU / granxr |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|")
     for n, periodic, tool, threads in plan:
         res = results[(n, periodic, tool, threads)]
         ref = results.get((n, periodic, "granxr find_pairs", 1), {})
         box = "periodic" if periodic else "walls"
         if "error" in res:
-            lines.append(f"| {n} | {box} | {tool} | {threads} | fails: {res['error']} | | | |")
+            lines.append(f"| {n} | {box} | {tool} | {threads} | fails: {res['error']} "
+                         "| | | | | |")
             continue
         same = ("yes" if res["digest"] == ref.get("digest")
                 else f"**no** ({res['pairs'] - ref.get('pairs', 0):+d} pairs)")
         ratio = res["median"] / ref["median"] if "median" in ref else float("nan")
+        cpu_ratio = (res["cpu_median"] / ref["cpu_median"]
+                     if threads == 1 and "cpu_median" in ref else float("nan"))
+        cpu = f"{res['cpu_median'] * 1e3:.1f}" if threads == 1 else "(2 threads)"
         lines.append(f"| {res['n']} | {box} | {tool} | {threads} | {res['median'] * 1e3:.1f} | "
-                     f"{res['pairs']} | {same} | {ratio:.2f} |")
+                     f"{cpu} | {res['pairs']} | {same} | {ratio:.2f} | "
+                     + (f"{cpu_ratio:.2f} |" if threads == 1 else " |"))
 
     scaling = ["", "Scaling (granxr find_pairs, one core, walls): time per particle",
                "", "| N | ms | ns / particle |", "|---|---|---|"]
@@ -389,7 +397,8 @@ def main() -> None:
         "timed round-robin in one process; one-core rows pinned with `taskset -c 0`. "
         "Measured while other jobs ran on the machine (2 cores, Python "
         f"{platform.python_version()}; {', '.join(versions)}). 'same pairs' compares the "
-        "sorted (i, j) set with granxr's.", "",
+        "sorted (i, j) set with granxr's; 'CPU ms' is the process CPU time of the one-core "
+        "runs, less sensitive than wall time to the other jobs.", "",
         "```", command, "```", "", *lines, "",
     ])
     print(section)
