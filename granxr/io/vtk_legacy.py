@@ -229,8 +229,8 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool | str = Tr
         return arrays is None or name in arrays
 
     version, title, binary, pos = _split_header(raw, path)
-    key = file_key(path)
-    cur = _Cursor(path, raw, pos, binary, _BLOCK_ENDS.get(key))
+    identity = file_key(path)
+    cur = _Cursor(path, raw, pos, binary, _BLOCK_ENDS.get(identity))
     first = cur.line()
     if first is None:
         raise VTKFormatError("no DATASET line", path=path)
@@ -388,7 +388,7 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool | str = Tr
             raise cur.fail(f"unknown section {tokens[0]!r}", line_start)
 
     _finish(out, cur, cell_sets, cell_types, coords, dims, origin, spacing, geometry is True)
-    _BLOCK_ENDS.put(key, cur.ends, 64 * len(cur.ends) + 64)
+    _BLOCK_ENDS.put(identity, cur.ends, 64 * len(cur.ends) + 64)
     if geometry is not True:
         return out
     if target is out.point_data and target_n != out.n_points:
