@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -71,6 +72,32 @@ def _atom_counts(ds: xr.Dataset) -> np.ndarray:
     if "natoms" in ds.coords or "natoms" in ds.data_vars:
         return np.asarray(ds["natoms"].values, dtype=np.int64)
     return np.asarray(ds["x"].notnull().sum("particle").values, dtype=np.int64)
+
+
+class _Variable(NamedTuple):
+    """One AMBER variable made from one column or a 3-vector of columns."""
+
+    name: str
+    comps: list[str]
+    dtype: object
+    fill: float
+    units: str | None
+    factor: float
+    long_name: str | None
+
+
+def _plan_variable(ds, prefix, comps, ftype, ffill, ifill, path) -> _Variable:
+    name = _VECTOR_NAMES.get(prefix, prefix) if len(comps) == 3 else prefix
+    is_int = ds[comps[0]].dtype.kind in "iu"
+    units = ex.units_of(ds, comps[0])
+    target, factor = (None, 1.0) if is_int else _target_units(name, units)
+    if name == "coordinates" and target != _LENGTH:
+        raise ExportError(f"{path}: positions have units {units!r}, which are not a length")
+    long_name = ds[comps[0]].attrs.get("long_name")
+    if long_name and len(comps) == 3 and long_name[-2:] in (" x", " y", " z"):
+        long_name = long_name[:-2]  # "velocity x" -> "velocity"
+    dtype, fill = ("i4", ifill) if is_int else (ftype, ffill)
+    return _Variable(name, comps, dtype, fill, target, factor, long_name)
 
 
 def write_amber(
@@ -149,52 +176,28 @@ def write_amber(
     n_frames = ds.sizes["frame"]
     n_atom = max(int(counts.max()) if counts.size else 0, 1)
 
-    # plan: one output variable per group -> (name, components, dtype, fill, units, factor)
-    plan = []
-    for prefix, comps in groups:
-        name = _VECTOR_NAMES.get(prefix, prefix) if len(comps) == 3 else prefix
-        is_int = ds[comps[0]].dtype.kind in "iub"
-        units = ex.units_of(ds, comps[0])
-        target, factor = (None, 1.0) if is_int else _target_units(name, units)
-        if name == "coordinates" and target != _LENGTH:
-            raise ExportError(f"{path}: positions have units {units!r}, which are not a length")
-        long_name = ds[comps[0]].attrs.get("long_name")
-        if long_name and len(comps) == 3:
-            long_name = (
-                long_name.rsplit(" ", 1)[0] if long_name[-2:] in (" x", " y", " z") else long_name
-            )
-        plan.append(
-            (
-                name,
-                comps,
-                "i4" if is_int else ftype,
-                ifill if is_int else ffill,
-                target,
-                factor,
-                long_name,
-            )
-        )
+    plan = [
+        _plan_variable(ds, prefix, comps, ftype, ffill, ifill, path) for prefix, comps in groups
+    ]
 
     with ex.atomic_file(path, overwrite) as tmp:
         with netCDF4.Dataset(tmp, "w", format="NETCDF3_64BIT_OFFSET") as nc:
             _write_header(nc, ds, n_atom)
-            out = {}
-            for name, comps, dtype, fill, units, _f, long_name in plan:
-                dims = ("frame", "atom", "spatial") if len(comps) == 3 else ("frame", "atom")
+            for col in plan:
+                dims = ("frame", "atom", "spatial") if len(col.comps) == 3 else ("frame", "atom")
                 try:
-                    var = nc.createVariable(name, dtype, dims, fill_value=fill)
+                    var = nc.createVariable(col.name, col.dtype, dims, fill_value=col.fill)
                 except (RuntimeError, ValueError) as err:
-                    raise ExportError(f"{path}: cannot store column {name!r}: {err}") from None
-                if units is not None:
-                    var.units = units
-                if long_name:
-                    var.long_name = long_name
-                out[name] = var
+                    raise ExportError(f"{path}: cannot store column {col.name!r}: {err}") from None
+                if col.units is not None:
+                    var.units = col.units
+                if col.long_name:
+                    var.long_name = col.long_name
             idvar = nc.createVariable("id", "i4", ("frame", "atom"), fill_value=ifill)
             idvar.long_name = "LIGGGHTS atom id"
             frame_vars = _create_frame_vars(nc, ds)
 
-            wanted = sorted({c for _n, comps, *_ in plan for c in comps} | ({"id"} & set(names)))
+            wanted = sorted({c for col in plan for c in col.comps} | ({"id"} & set(names)))
             for start, block in ex.iter_frame_blocks(ds, wanted, progress=progress, desc="AMBER"):
                 _write_block(nc, ds, block, start, plan, n_atom, counts, path)
             _fill_frame_vars(nc, ds, frame_vars, n_frames, counts)
@@ -297,14 +300,16 @@ def _write_block(nc, ds, block, start, plan, n_atom, counts, path) -> None:
             )
         orders.append(idx)
     sl = slice(start, start + nb)
+    if ids.size and (ids[present].max(initial=0) > 2**31 - 1 or ids[present].min(initial=0) < 0):
+        raise ExportError(f"{path} frame {start}: particle ids do not fit AMBER's 32-bit id")
     id_out = np.full((nb, n_atom), nc["id"]._FillValue, dtype=np.int32)
     for k, idx in enumerate(orders):
         id_out[k, : idx.size] = ids[k, idx]
     nc["id"][sl] = id_out
-    for name, comps, dtype, fill, _units, factor, _ln in plan:
-        values = np.stack([block[c].transpose("frame", "particle").values for c in comps], axis=-1)
-        out = np.full((nb, n_atom, len(comps)), fill, dtype=dtype)
+    for col in plan:
+        values = np.stack([block[c].transpose("frame", "particle").values for c in col.comps], -1)
+        out = np.full((nb, n_atom, len(col.comps)), col.fill, dtype=col.dtype)
         for k, idx in enumerate(orders):
             v = values[k, idx]
-            out[k, : idx.size] = v * factor if factor != 1.0 else v
-        nc[name][sl] = out if len(comps) == 3 else out[..., 0]
+            out[k, : idx.size] = v * col.factor if col.factor != 1.0 else v
+        nc[col.name][sl] = out if len(col.comps) == 3 else out[..., 0]
