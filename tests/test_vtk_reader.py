@@ -357,3 +357,20 @@ def test_reading_selected_arrays_only(path):
     only_points = read_vtk(path, arrays=(), geometry="points")
     assert only_points.n_cells == 0
     np.testing.assert_array_equal(only_points.points, full.points)
+
+
+def test_structure_caches_follow_file_changes(tmp_path):
+    import os
+
+    for suffix, options in ((".vtk", {}), (".vtu", {"format": "xml", "binary": True})):
+        path = tmp_path / f"c{suffix}"
+        a, b = _sample("unstructured_grid", seed=1), _sample("unstructured_grid", seed=2)
+        write_vtk(path, a, **options)
+        first = read_vtk(path, arrays={"v"}, geometry=False)  # fills the caches
+        st = os.stat(path)
+        write_vtk(path, b, **options)
+        os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+        again = read_vtk(path)
+        np.testing.assert_array_equal(first.point_data["v"], a.point_data["v"])
+        np.testing.assert_array_equal(again.point_data["v"], b.point_data["v"])
+        np.testing.assert_array_equal(again.points, b.points)
