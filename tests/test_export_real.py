@@ -132,3 +132,12 @@ def test_native_cf_export_with_string_coordinate(run):
     pytest.importorskip("granxr.io.netcdf")
     ds = granxr.open_trajectory(run / "stream.dump")
     assert _errors(_cf_check(_cf_file(run, ds))) == {}
+
+
+def test_cli_convert_twice_replaces_the_outputs(run):
+    # like the NetCDF outputs of `granxr convert`, a second run replaces the files
+    argv = ["convert", str(run / "stream.dump"), str(run / "o.h5md"), "--vtk", str(run / "v"), "-q"]
+    assert main(argv) == 0
+    (run / "v" / "particles_25000.vtu").unlink()
+    assert main(argv) == 0
+    assert (run / "v" / "particles_25000.vtu").exists()

@@ -74,11 +74,11 @@ def _convert(args: argparse.Namespace) -> int:
         if args.vtk:
             from granxr.io.vtk_write import to_vtk
 
-            to_vtk(ds, args.vtk, progress=progress)
+            to_vtk(ds, args.vtk, progress=progress, overwrite=True)  # like the NetCDF outputs
         if out.endswith(".h5md"):
             from granxr.io.h5md import to_h5md
 
-            to_h5md(ds, out, progress=progress)
+            to_h5md(ds, out, progress=progress, overwrite=True)
         elif args.convention == "amber":
             from granxr.io.netcdf import to_netcdf
 
