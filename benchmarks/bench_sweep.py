@@ -91,12 +91,23 @@ def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
     result = run(ingest_scene(frames), run_dir, progress=False)
     size = sum(p.stat().st_size for p in result.files) / 1e6
     rows = []
-    streamed = (
+    paths = [str(p) for p in result.outputs["particles"]]
+    particles_only = (
+        "from granxr.simulation.ingest import ingest\n"
+        f"ingest({{'particles': {paths!r}}}, {str(work / 'p.nc')!r},"
+        " overwrite=True, progress=False)"
+    )
+    particles_loaded = (
+        "import granxr\n"
+        f"ds = granxr.open_trajectory({paths!r}).load()\n"
+        f"ds.to_netcdf({str(work / 'q.nc')!r})"
+    )
+    whole = (
         "from granxr.simulation.ingest import ingest\n"
         f"ingest({str(run_dir)!r}, {str(work / 'a.nc')!r}, overwrite=True, progress=False)"
     )
-    loaded = (
-        "import granxr, os\n"
+    whole_loaded = (
+        "import granxr\n"
         "from granxr.simulation.ingest import run_sources\n"
         f"s = run_sources({str(run_dir)!r})\n"
         "tree = granxr.open_system(particles=[str(p) for p in s['particles']],"
@@ -104,13 +115,20 @@ def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
         " progress=False).load()\n"
         f"tree.to_netcdf({str(work / 'b.nc')!r})"
     )
+    particle_mb = sum(os.path.getsize(p) for p in paths) / 1e6
     baseline = peak_rss_mb("import granxr.simulation.ingest, granxr.io.trajectory, netCDF4")[1]
-    for label, code in (("granxr ingest (streamed)", streamed),
-                        ("open_system().load().to_netcdf", loaded)):  # fmt: skip
+    cases = (
+        ("particles: granxr ingest (streamed)", particles_only, particle_mb),
+        ("particles: open_trajectory().load().to_netcdf", particles_loaded, particle_mb),
+        ("whole run: granxr ingest (streamed)", whole, size),
+        ("whole run: open_system().load().to_netcdf", whole_loaded, size),
+    )
+    peak_rss_mb(particles_only)  # warm the index sidecar and numba's cache once
+    for label, code, mb in cases:
         runs = [peak_rss_mb(code) for _ in range(repeat)]
         wall = statistics.median(r[0] for r in runs)
         rss = statistics.median(r[1] for r in runs)
-        rows.append((frames, size, label, wall, size / wall, rss, rss - baseline))
+        rows.append((frames, mb, label, wall, mb / wall, rss, rss - baseline))
     return rows
 
 
@@ -151,7 +169,9 @@ def _update_readme(table: str, repeat: int) -> None:
         f"(2 cores, {os.cpu_count()} logical CPUs, LIGGGHTS 3.8, Python "
         f"{sys.version.split()[0]}). Sweep: 4 runs of 150 grains x 30,000 steps. Ingest: "
         "1,500 grains, particles every 100 steps, contacts every 1,000; RSS of a fresh "
-        "subprocess (the import of granxr + netCDF4 alone is subtracted in the last column).\n\n"
+        "subprocess, index sidecar and numba cache warm (the import of granxr + netCDF4 alone is "
+        "subtracted in the last column). Contacts are parsed eagerly by `open_contacts`, so the "
+        "whole-run rows include that reader's memory.\n\n"
         "```\npython benchmarks/bench_sweep.py --repeat 3 --update-readme\n```\n\n"
         f"{table}\n"
     )

@@ -316,7 +316,7 @@ def _write_group(group, ds, stream_dim: str | None, compress: bool, bar) -> None
             nc[key] = values
 
     # everything not along the stream dimension is small: write it at once
-    for name, (nc, var) in nc_vars.items():
+    for nc, var in nc_vars.values():
         if stream_dim not in var.dims:
             put(nc, np.asarray(var.values))
     if stream_dim is None:
@@ -326,7 +326,7 @@ def _write_group(group, ds, stream_dim: str | None, compress: bool, bar) -> None
     if stream_dim == "frame":
         # several frames per write (HDF5 calls are costly), at most ~32 MB in memory
         frame_bytes = sum(var.dtype.itemsize * var.size // max(n, 1) for _, var in streamed)
-        block = int(max(1, min(64, _BLOCK_BYTES // max(frame_bytes, 1))))
+        block = int(max(1, min(16, _BLOCK_BYTES // max(frame_bytes, 1))))
     else:
         block = _CONTACT_BLOCK
     for start in range(0, n, block):
