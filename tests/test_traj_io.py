@@ -204,3 +204,26 @@ def test_dispatch_by_content(tmp_path, monkeypatch):
     assert [s[0] for s in seen] == ["vtk", "vtk", "h5md"]
     assert seen[0][1] == {"units": "si", "columns": ["radius"], "dt": 1e-5, "chunks": None}
     assert seen[2][1] == {"units": "micro", "columns": None, "chunks": None}
+
+
+# PyGran leaves the dump open when it is garbage collected
+@pytest.mark.filterwarnings("ignore::ResourceWarning")
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_to_dump_read_by_ovito_and_pygran(tmp_path):
+    """Peers are optional (benchmark environment); the test skips without them."""
+    ds = make_trajectory(20, 3, seed=1, insert_over_time=True)
+    path = tmp_path / "peers.dump"
+    ds.gran.to_dump(path)
+    ovito_io = pytest.importorskip("ovito.io")
+    pipeline = ovito_io.import_file(str(path), multiple_frames=True)
+    assert pipeline.source.num_frames == 3
+    for k in range(3):
+        data = pipeline.compute(k)
+        ids = np.asarray(data.particles.identifiers)
+        ref = ds.isel(frame=k).sel(particle=ids)
+        np.testing.assert_allclose(np.asarray(data.particles.positions)[:, 2], ref.z.values,
+                                   rtol=1e-15)  # OVITO's own float parser: within an ulp
+    analysis = pytest.importorskip("pygran.analysis")
+    system = analysis.System(Particles=str(path))
+    counts = [system.Particles.natoms] + [system.Particles.natoms for _ in system]
+    assert counts == ds.natoms.values.tolist()
