@@ -190,3 +190,22 @@ def test_amber_rejects_a_column_name_netcdf_cannot_store(tmp_path):
     with pytest.raises(ExportError, match="a/b"):
         write_amber(ds, tmp_path / "t.nc", progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_dask_input_is_read_one_chunk_at_a_time(tmp_path, kind):
+    writer, name = WRITERS[kind]
+    blocks = []
+
+    def record(block):
+        blocks.append(block.shape)
+        return block
+
+    ds = make_trajectory(n_particles=30, n_frames=6, seed=3).chunk({"frame": 2})
+    ds["x"] = (
+        ("frame", "particle"),
+        dsa.map_blocks(record, ds.x.data, meta=np.empty((0, 0))),
+        ds.x.attrs,
+    )
+    writer(ds, tmp_path / name, progress=False)
+    assert blocks == [(2, 30)] * 3  # each frame chunk computed once, never the whole array
