@@ -227,3 +227,17 @@ def test_to_dump_read_by_ovito_and_pygran(tmp_path):
     system = analysis.System(Particles=str(path))
     counts = [system.Particles.natoms] + [system.Particles.natoms for _ in system]
     assert counts == ds.natoms.values.tolist()
+
+
+def test_cli_convert_to_h5md_vtk_and_info_on_them(tmp_path, capsys, data_dir):
+    pytest.importorskip("h5py")
+    src = data_dir / "traj/packing/dump.packing"
+    h5 = tmp_path / "p.h5md"
+    assert main(["convert", str(src), str(h5), "--vtk", str(tmp_path / "vtk"), "-q"]) == 0
+    assert h5.exists() and (tmp_path / "vtk").is_dir()
+    capsys.readouterr()
+    pvd = next((tmp_path / "vtk").glob("*.pvd"))
+    assert main(["info", str(h5), str(pvd)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("frames: 10 (timesteps 7000 .. 70000)") == 2
+    assert "atoms per frame: min 338, max 338" in out

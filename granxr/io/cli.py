@@ -30,8 +30,12 @@ def info_text(path) -> str:
     >>> print(info_text(p).splitlines()[1])
       frames: 2 (timesteps 0 .. 1000)
     """
-    from granxr.io.index import index_series
+    from granxr.backend import sniff
+    from granxr.io.index import expand_paths, index_series
 
+    first = expand_paths(path)[0][0]
+    if sniff(first) not in ("dump", "bin"):
+        return _dataset_info(path)
     series = index_series(path)
     counts = series.counts
     what = "entries" if series.kind == "ENTRIES" else "atoms"
@@ -52,6 +56,34 @@ def info_text(path) -> str:
         f"{', changes per frame' if changing else ''}): "
         + "  ".join(f"{a:g} {b:g}" for a, b in zip(lo, hi, strict=True)),
     ]
+    return "\n".join(lines)
+
+
+def _dataset_info(path) -> str:
+    """The same summary for VTK, H5MD or NetCDF particle files (through the Dataset)."""
+    import granxr
+
+    ds = granxr.open_trajectory(path)
+    if "frame" not in ds.dims or "particle" not in ds.dims:  # e.g. an AMBER NetCDF
+        dims = ", ".join(f"{k}: {v}" for k, v in ds.sizes.items())
+        return f"{os.fspath(path)}\n  dims: {dims}\n  variables: {' '.join(map(str, ds.data_vars))}"
+    steps = ds["timestep"].values if "timestep" in ds.coords else np.arange(ds.sizes["frame"])
+    counts = (
+        ds["natoms"].values if "natoms" in ds.coords else np.full(len(steps), ds.sizes["particle"])
+    )
+    names = [n for n, v in ds.data_vars.items() if v.dims[:2] == ("frame", "particle")]
+    lines = [
+        f"{os.fspath(path)} ({ds.attrs.get('format', 'dataset')})",
+        f"  frames: {len(steps)} (timesteps {int(steps.min())} .. {int(steps.max())})",
+        f"  atoms per frame: min {int(counts.min())}, max {int(counts.max())}",
+        f"  variables ({len(names)}): {' '.join(names)}",
+    ]
+    if "box_lo" in ds and "box_hi" in ds:
+        lo, hi = ds.box_lo.values.min(axis=0), ds.box_hi.values.max(axis=0)
+        lines.append(
+            f"  box ({ds.attrs.get('boundary', '?')}): "
+            + "  ".join(f"{a:g} {b:g}" for a, b in zip(lo, hi, strict=True))
+        )
     return "\n".join(lines)
 
 
