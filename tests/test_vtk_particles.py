@@ -202,3 +202,23 @@ def test_opening_parses_only_ids_and_columns_load_on_access(tmp_path, monkeypatc
         ds.x.values  # noqa: B018 - touching the data is the point
     chunked = open_vtk_trajectory(str(tmp_path / "run_[12]*.vtk"), chunks={"frame": 1})
     np.testing.assert_array_equal(chunked.vx.compute().values, vx)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_triclinic_bounding_box_hexahedron_in_any_corner_order(tmp_path, seed):
+    lo, lengths, (xy, xz, yz) = np.array([-0.05, -0.02, 0.0]), np.array([0.1, 0.04, 0.15]), (
+        0.02, -0.01, 0.005)
+    a, b, c = np.array([lengths[0], 0, 0]), np.array([xy, lengths[1], 0]), np.array(
+        [xz, yz, lengths[2]])
+    corners = np.array([lo + i * a + j * b + k * c for k in (0, 1) for j in (0, 1)
+                        for i in (0, 1)])
+    corners = corners[np.random.default_rng(seed).permutation(8)]
+    box = VTKData(kind="unstructured_grid", path="", points=corners, connectivity=np.arange(8),
+                  offsets=np.array([0, 8]), cell_types=np.array([12], np.uint8))
+    write_vtk(tmp_path / "tri_boundingBox_100.vtk", box)
+    write_vtk(tmp_path / "tri_100.vtk", _frame([1, 2, 3]))
+    ds = open_vtk_trajectory(tmp_path / "tri_100.vtk")
+    np.testing.assert_allclose(ds.box_lo.values[0], lo, atol=1e-15)
+    np.testing.assert_allclose(ds.box_hi.values[0], lo + lengths, atol=1e-15)
+    np.testing.assert_allclose(ds.box_tilt.values[0], [xy, xz, yz], atol=1e-15)
+    assert ds.box_tilt.dims == ("frame", "tilt")
