@@ -111,8 +111,9 @@ class GranDatasetAccessor(_GranBase):
         """See :func:`granxr.analysis.structure.center_of_mass`."""
         return _call("granxr.analysis.structure:center_of_mass", self._obj, **kwargs)
 
-    def packing_fraction(self, region, **kwargs):
-        """See :func:`granxr.analysis.structure.packing_fraction`."""
+    def packing_fraction(self, region=None, **kwargs):
+        """Solid volume fraction of a region (default the box), spheres cut exactly; see
+        :func:`granxr.analysis.structure.packing_fraction`."""
         return _call("granxr.analysis.structure:packing_fraction", self._obj, region, **kwargs)
 
     def density_profile(self, axis="z", **kwargs):

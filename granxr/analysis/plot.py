@@ -149,7 +149,9 @@ def time_series(
         x = "time" if "time" in first.coords else "frame"
     if x not in first.coords:
         raise ValueError(f"no coordinate {x!r} to plot against; have {list(first.coords)}")
+    given = kwargs.pop("label", None)
     for label, line in lines:
+        label = given if given is not None and len(lines) == 1 else label
         ax.plot(np.asarray(line[x].values), np.asarray(line.values), label=label, **kwargs)
     ax.set_xlabel(_label(first[x], x))
     ax.set_ylabel(_label(first) if len(lines) == 1 or isinstance(data, xr.DataArray)
