@@ -222,3 +222,14 @@ def test_triclinic_bounding_box_hexahedron_in_any_corner_order(tmp_path, seed):
     np.testing.assert_allclose(ds.box_hi.values[0], lo + lengths, atol=1e-15)
     np.testing.assert_allclose(ds.box_tilt.values[0], [xy, xz, yz], atol=1e-15)
     assert ds.box_tilt.dims == ("frame", "tilt")
+
+
+@pytest.mark.parametrize("pattern", ["tric_*.vtk", "tric_*.vtu"])
+def test_real_triclinic_run_box_and_positions_match_text_dump(pattern):
+    # a 2-particle LIGGGHTS 3.8 run in a `region prism` box (xy 0.02, xz 0.01, yz 0.005)
+    folder = DATA / "triclinic/post"
+    text = granxr.open_trajectory(folder / "dump.tric")
+    vtk = open_vtk_trajectory(str(folder / pattern))
+    assert vtk.timestep.values.tolist() == [0, 50, 100]
+    assert _agree(text, vtk, ["x", "y", "z", "vz", "radius"]).tolist() == [0, 50, 100]
+    np.testing.assert_allclose(vtk.box_tilt.values, text.box_tilt.values, rtol=1e-6)
