@@ -192,8 +192,18 @@ def test_pair_antisymmetry_and_momentum():
     b = k(d, -n, -v, wj, wi, k.new_history(5), 1e-6)
     np.testing.assert_allclose(a.force, -b.force, rtol=1e-12, atol=1e-18)
     np.testing.assert_allclose(a.torque_i, b.torque_j, rtol=1e-12, atol=1e-18)
-    # angular momentum about the centre of mass of an oblique, spinning collision
-    out = collide(m, 1.0, angle=0.5, spin=300.0, steps_per_contact=2000, record=True)
+    # angular momentum about the centre of mass of an oblique, spinning collision is
+    # conserved to round-off by the velocity Verlet scheme (torques balance x x F exactly)
+    out = collide(m, 1.0, angle=0.5, spin=300.0, steps_per_contact=200, record=True)
+    c = m.effective()
+    x, v = out.position.values, out.v_i.values - out.v_j.values
+    l_z = (
+        c["m_eff"] * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])
+        + c["I_i"] * out.omega_i.values
+        + c["I_j"] * out.omega_j.values
+    )
+    assert np.ptp(l_z) <= 1e-12 * np.max(np.abs(l_z))
+    assert np.ptp(out.omega_i.values) > 1.0  # the contact did exert torques
     ke = out.kinetic_energy.values
     assert np.all(np.isfinite(ke)) and ke[-1] < ke[0]
 

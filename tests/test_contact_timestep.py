@@ -61,3 +61,27 @@ def test_bad_input():
         recommend_timestep(material(), 1e-3, 1.0, model="magic")
     with pytest.raises(ContactModelError, match="integrator"):
         recommend_timestep(material(), 1e-3, 1.0, integrator="gear9")
+
+
+def test_check_timestep_guard_and_liggghts_numbers():
+    import json
+    from pathlib import Path
+
+    from granxr.simulation.timestep import check_timestep
+
+    meta = json.loads((Path(__file__).parent / "data" / "golden" / "meta.json").read_text())
+    for m in meta:
+        # LIGGGHTS evaluates its check at the last step: relative speed e * v0, so v_max = e/2
+        rep = check_timestep(m["dt"], material(m["E"]), 1e-3, m["e"] / 2.0, min_steps=10)
+        assert rep["fraction_rayleigh"] == pytest.approx(m["liggghts_frac_rayleigh"], rel=1e-6)
+        assert rep["liggghts_fraction_hertz"] == pytest.approx(m["liggghts_frac_hertz"], rel=1e-6)
+        # ours, with the reduced mass, is 2^0.4 larger (at the same speed, up to 2.87/2.868)
+        true_frac = m["dt"] / rep["contact_time"]
+        assert true_frac / rep["liggghts_fraction_hertz"] == pytest.approx(
+            2**0.4 * 2.87 / 2.8682657, rel=1e-6
+        )
+    dt_ok = recommend_timestep(material(), 1e-3, 0.5)[1]["contact_time"] / 25
+    assert check_timestep(dt_ok, material(), 1e-3, 0.5)["ok"]
+    with pytest.warns(UserWarning, match="steps per contact"):
+        rep = check_timestep(dt_ok * 2, material(), 1e-3, 0.5)
+    assert not rep["ok"] and rep["steps_per_contact"] == pytest.approx(12.5)

@@ -20,18 +20,19 @@ import numpy as np
 from granxr.errors import ContactModelError
 from granxr.simulation.contact import _physics as phys
 
-__all__ = ["recommend_timestep", "TimestepAdvice", "steps_for_accuracy"]
+__all__ = ["recommend_timestep", "TimestepAdvice", "steps_for_accuracy", "check_timestep"]
 
 # Steps per contact N that give an RMS COR error of 1e-2 / 1e-3 / 1e-4 over random contact-onset
 # phases (e_in = 0.5, the hardest common case), measured by benchmarks/bench_contact.py.
 # "euler" (symplectic Euler) gives the same collision outcome as the LIGGGHTS scheme.
+# (200 phases, E = 1e8 Pa, R = 1 mm, v = 1 m/s; rk4 steps cost 4 force evaluations each)
 _STEPS_TABLE: dict[tuple[str, str], tuple[float, float, float]] = {
-    ("hooke", "liggghts"): (36.0, 350.0, 3500.0),
-    ("hertz", "liggghts"): (17.0, 135.0, 1187.0),
-    ("hooke", "predicted"): (15.0, 60.0, 162.0),
-    ("hertz", "predicted"): (15.0, 63.0, 369.0),
-    ("hooke", "rk4"): (12.0, 60.0, 400.0),
-    ("hertz", "rk4"): (12.0, 60.0, 400.0),
+    ("hooke", "liggghts"): (36.0, 351.0, 3501.0),
+    ("hertz", "liggghts"): (17.0, 136.0, 1194.0),
+    ("hooke", "predicted"): (16.0, 58.0, 139.0),
+    ("hertz", "predicted"): (15.0, 65.0, 395.0),
+    ("hooke", "rk4"): (5.0, 23.0, 164.0),
+    ("hertz", "rk4"): (6.0, 37.0, 208.0),
 }
 _ACCURACIES = (1e-2, 1e-3, 1e-4)
 _INTEGRATOR_ALIASES = {
@@ -87,7 +88,7 @@ def steps_for_accuracy(
     Examples
     --------
     >>> round(steps_for_accuracy(1e-3, model="hertz"))
-    135
+    136
     """
     key = (_normal_kind(model), _integrator_kind(integrator))
     if not accuracy > 0:
@@ -209,6 +210,95 @@ def recommend_timestep(
         "limiting_pair": label,
     }
     return TimestepAdvice(dt, report)
+
+
+def check_timestep(
+    dt: float,
+    materials: Any,
+    radii: float | Iterable[float],
+    v_max: float,
+    *,
+    model: str = "hertz",
+    min_steps: float = 20.0,
+) -> dict[str, Any]:
+    """Check a given time step against the contact time at ``v_max`` and the Rayleigh time.
+
+    Warns when dt exceeds t_c / ``min_steps``, with t_c the shortest Hertz (or Hooke)
+    contact time computed with the reduced mass at the largest impact speed. The report
+    also gives LIGGGHTS' own ``check/timestep/gran`` Hertz fraction, which uses the particle
+    mass instead of the reduced mass (2^0.4 = 1.32 times too long for equal spheres).
+
+    Parameters
+    ----------
+    dt : float
+        Time step [s].
+    materials, radii, v_max, model
+        As for :func:`recommend_timestep`.
+    min_steps : float, default 20
+        Fewest acceptable steps per contact.
+
+    Returns
+    -------
+    dict
+        ``contact_time``, ``steps_per_contact`` (t_c / dt), ``fraction_rayleigh`` (dt / T_R),
+        ``rayleigh_time``, ``liggghts_fraction_hertz`` (what LIGGGHTS reports) and ``ok``.
+
+    Warns
+    -----
+    UserWarning
+        When dt > contact_time / min_steps.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> glass = SimpleNamespace(youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
+    ...                         restitution=0.5, characteristic_velocity=1.0)
+    >>> rep = check_timestep(1e-6, glass, 1e-3, 0.5)
+    >>> rep["ok"], round(rep["steps_per_contact"])
+    (True, 81)
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the overlap warning belongs to recommend_timestep
+        _, rep = recommend_timestep(materials, radii, v_max, model=model)
+    t_c, t_r = rep["contact_time"], rep["rayleigh_time"]
+    mats = _as_list(materials)
+    rads = [float(r) for r in np.atleast_1d(np.asarray(radii, dtype=float)).ravel()]
+    # LIGGGHTS: 2.87 (m_i^2 / (R* E*^2 v_rel))^(1/5), m_i the particle mass, v_rel = 2 v_max
+    t_lig = min(
+        2.87
+        * (
+            phys.sphere_mass(m.density, r) ** 2
+            / (
+                phys.reduced(r, r)
+                * phys.effective_modulus(
+                    m.youngs_modulus, m.poisson_ratio, m.youngs_modulus, m.poisson_ratio
+                )
+                ** 2
+                * 2.0
+                * v_max
+            )
+        )
+        ** 0.2
+        for m in mats
+        for r in rads
+    )
+    ok = dt <= t_c / min_steps
+    if not ok:
+        warnings.warn(
+            f"dt = {dt:.3g} s gives only {t_c / dt:.1f} steps per contact at v_max = {v_max} m/s "
+            f"(Hertz contact time {t_c:.3g} s with the reduced mass; want >= {min_steps:g}); "
+            f"dt / T_Rayleigh = {dt / t_r:.3f}",
+            UserWarning,
+            stacklevel=2,
+        )
+    return {
+        "contact_time": t_c,
+        "steps_per_contact": t_c / dt,
+        "rayleigh_time": t_r,
+        "fraction_rayleigh": dt / t_r,
+        "liggghts_fraction_hertz": dt / float(t_lig),
+        "ok": bool(ok),
+    }
 
 
 def _contact(a, b, speed, kind):

@@ -26,6 +26,7 @@ _LAZY = {
     "HertzMindlin": "granxr.simulation.contact.models:Hertz",
     "ThorntonNing": "granxr.simulation.contact.models:ThorntonNing",
     "JKR": "granxr.simulation.contact.models:JKR",
+    "KuwabaraKono": "granxr.simulation.contact.models:KuwabaraKono",
     "MaterialValues": "granxr.simulation.contact.models:MaterialValues",
     "ContactKernel": "granxr.simulation.contact.kernels:ContactKernel",
     "INTEGRATORS": "granxr.simulation.contact.integrators:INTEGRATORS",

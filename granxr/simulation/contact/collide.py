@@ -75,16 +75,16 @@ def collide(
     Returns
     -------
     xarray.Dataset
-        Outcomes on the broadcast dims: ``restitution`` (normal), ``tangential_restitution``
-        (contact-point slip ratio, NaN without initial slip), ``contact_time`` [s]
-        (exact onset, interpolated end), ``contact_steps``, ``max_overlap`` [m],
-        ``max_force`` [N], ``energy_ratio`` (kinetic energy after/before), ``dt`` [s],
-        ``steps_per_contact``, ``force_evaluations`` (per contact), and the flags
-        ``energy_gain`` (e > 1), ``stuck`` (no separation), ``large_overlap``
-        (delta/R > 0.1), ``pass_through`` (centres crossed). With ``record``: per-step
-        ``time``, ``overlap``, ``normal_force``, ``tangential_force``, ``v_i``, ``v_j``
-        (centre-of-mass frame, on dim ``spatial``), ``omega_i``, ``kinetic_energy`` on dim
-        ``step``.
+        Outcomes on the broadcast dims: ``restitution`` (normal; 0 when ``stuck``),
+        ``tangential_restitution`` (contact-point slip ratio, NaN without initial slip),
+        ``contact_time`` [s] (exact onset, interpolated end), ``contact_steps``,
+        ``max_overlap`` [m], ``max_force`` [N], ``energy_ratio`` (kinetic energy
+        after/before), ``dt`` [s], ``steps_per_contact``, ``force_evaluations`` (per
+        contact), and the flags ``energy_gain`` (e > 1), ``stuck`` (no separation),
+        ``large_overlap`` (delta/R > 0.1), ``pass_through`` (centres crossed). With
+        ``record``: per-step ``time``, ``overlap``, ``normal_force``, ``tangential_force``,
+        ``position`` (x_i - x_j), ``v_i``, ``v_j`` (centre-of-mass frame, on dim
+        ``spatial``), ``omega_i``, ``omega_j`` and ``kinetic_energy`` on dim ``step``.
 
     Warns
     -----
@@ -325,6 +325,8 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
             res["slip_after"][f_idx] = _slip(sf, _sub_consts(c, f_idx), wall, f_idx.size)
             res["ke_after"][f_idx] = _kinetic(sf, _sub_consts(c, f_idx), wall, f_idx.size)
             stuck[f_idx] = timeout[finish] & ~ended[finish] & ~through[finish]
+            # no separation, no rebound: report e = 0 rather than a velocity mid-contact
+            res["restitution"][f_idx] = np.where(stuck[f_idx], 0.0, res["restitution"][f_idx])
             passed[f_idx] = through[finish]
             done[f_idx] = True
             if not record and not finish.all():  # drop finished collisions from the batch
@@ -382,9 +384,11 @@ def _snapshot(state, out, p, masses, wall, c, batch, k):
     else:  # centre-of-mass frame
         v_i = (m_j / (m_i + m_j))[:, None] * state.v
         v_j = -(m_i / (m_i + m_j))[:, None] * state.v
+    x = state.x
     if v_i.shape[1] == 1:  # head-on batch: pad to three components
         v_i = np.pad(v_i, ((0, 0), (0, 2)))
         v_j = np.pad(v_j, ((0, 0), (0, 2)))
+        x = np.pad(x, ((0, 0), (0, 2)))
     delta = state.delta if state.delta is not None else np.zeros(batch)
     fn = out.normal_force if out is not None else np.zeros(batch)
     ft = out.force[:, 1] if out is not None and out.force.shape[1] > 1 else np.zeros(batch)
@@ -393,9 +397,11 @@ def _snapshot(state, out, p, masses, wall, c, batch, k):
         "overlap": delta,
         "normal_force": fn,
         "tangential_force": ft,
+        "position": x,
         "v_i": v_i,
         "v_j": v_j,
         "omega_i": state.w_i[:, 2].copy(),
+        "omega_j": state.w_j[:, 2].copy(),
         "kinetic_energy": _kinetic(state, c, wall, batch),
     }
 
@@ -483,7 +489,9 @@ _ATTRS = {
     "tangential_force": ("tangential force on i along the impact plane", "N"),
     "v_i": ("velocity of body i (centre-of-mass frame)", "m s-1"),
     "v_j": ("velocity of body j (centre-of-mass frame)", "m s-1"),
-    "omega_i": ("angular velocity of body i", "rad s-1"),
+    "position": ("position of body i relative to body j (or to the wall)", "m"),
+    "omega_i": ("angular velocity of body i about z", "rad s-1"),
+    "omega_j": ("angular velocity of body j about z", "rad s-1"),
     "kinetic_energy": ("kinetic energy of the relative motion and spins", "J"),
 }
 

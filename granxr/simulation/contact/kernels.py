@@ -40,7 +40,7 @@ class ContactKernel:
 
     Parameters
     ----------
-    normal : {"hooke", "hertz", "thornton_ning", "jkr"}
+    normal : {"hooke", "hertz", "kuwabara_kono", "thornton_ning", "jkr"}
     constants : dict
         Effective constants (floats, or arrays of one value per contact).
     wall : bool
@@ -202,6 +202,21 @@ def _hertz(ctx, c):
     ctx["gamma_t"] = -2.0 * _SQRT_5_6 * c["beta"] * np.sqrt(s_t * c["m_eff"])
 
 
+def _kuwabara_kono(ctx, c):
+    d = ctx["delta"]
+    touch = d > 0.0
+    dpos = np.where(touch, d, 0.0)
+    sqrt_d = np.sqrt(dpos)
+    k_h = c["k_hertz"]
+    ctx["touch"] = touch
+    ctx["f_el"] = k_h * dpos * sqrt_d
+    ctx["fn"] = ctx["f_el"] + 1.5 * c["A"] * k_h * sqrt_d * ctx["delta_dot"]
+    a = np.sqrt(c["R_eff"] * dpos)
+    ctx["k_n"] = 4.0 / 3.0 * c["E_eff"] * a
+    ctx["k_t"] = 8.0 * c["G_eff"] * a
+    ctx["gamma_t"] = -2.0 * _SQRT_5_6 * c["beta"] * np.sqrt(ctx["k_t"] * c["m_eff"])
+
+
 def _thornton_ning(ctx, c):
     d = ctx["delta"]
     touch = d > 0.0
@@ -271,7 +286,13 @@ def _jkr(ctx, c):
     ctx["gamma_t"] = -2.0 * _SQRT_5_6 * c["beta"] * np.sqrt(ctx["k_t"] * c["m_eff"])
 
 
-_NORMAL = {"hooke": _hooke, "hertz": _hertz, "thornton_ning": _thornton_ning, "jkr": _jkr}
+_NORMAL = {
+    "hooke": _hooke,
+    "hertz": _hertz,
+    "kuwabara_kono": _kuwabara_kono,
+    "thornton_ning": _thornton_ning,
+    "jkr": _jkr,
+}
 _NORMAL_HISTORY = {"thornton_ning": ("delta_max",), "jkr": ("formed",)}
 
 
@@ -284,7 +305,7 @@ def _sjkr_pair(ctx, c):
     # exact lens-circle area of the two spheres' intersection (LIGGGHTS cohesion sjkr)
     ri, rj = c["R_i"], c["R_j"]
     r = ri + rj - ctx["delta"]
-    area = math.pi / 4.0 * (r - ri - rj) * (r + ri - rj) * (r - ri + rj) * (r + ri + rj) / (r * r)
+    area = math.pi / 4.0 * (ri + rj - r) * (r + ri - rj) * (r - ri + rj) * (r + ri + rj) / (r * r)
     ctx["f_coh"] = -c["cohesion"] * area * ctx["touch"]
 
 

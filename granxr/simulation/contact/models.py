@@ -453,6 +453,42 @@ class JKR(ContactModel):
         return phys.hertz_contact_time(c["E_eff"], c["R_eff"], c["m_eff"], _numeric(v0))
 
 
+class KuwabaraKono(Hertz):
+    """Viscoelastic Hertz law (Kuwabara & Kono 1987; Brilliantov et al. 1996).
+
+    F_n = 4/3 E* sqrt(R*) (delta^(3/2) + 3/2 A delta^(1/2) d(delta)/dt) with the dissipative
+    constant A = ``dissipative_constant`` [s]; the restitution then falls with the impact
+    speed as a function of q = 3/2 A (rho/m*)^(2/5) v^(1/5) only. The tangential stiffness is
+    Mindlin's 8 G* a, without tangential damping unless the restitution asks for it.
+
+    Examples
+    --------
+    >>> m = KuwabaraKono(radius=1e-3, dissipative_constant=1e-6, tangential=None)
+    >>> float(m.constants()["A"])
+    1e-06
+    """
+
+    name = "kuwabara_kono"
+
+    def _extra_defaults(self):
+        return {"dissipative_constant": 0.0}
+
+    def constants(self, *, wall=False):
+        c = self.effective(wall=wall)
+        c["A"] = _numeric(self.extra["dissipative_constant"])
+        c["k_hertz"] = 4.0 / 3.0 * c["E_eff"] * np.sqrt(c["R_eff"])
+        return c
+
+    def contact_time(self, v0, *, wall=False):
+        c = self.effective(wall=wall)
+        return phys.hertz_contact_time(c["E_eff"], c["R_eff"], c["m_eff"], _numeric(v0))
+
+    def q(self, v0, *, wall=False):
+        """The scaling variable q = 3/2 A (rho/m*)^(2/5) v^(1/5), rho = 4/3 E* sqrt(R*)."""
+        c = self.constants(wall=wall)
+        return 1.5 * c["A"] * (c["k_hertz"] / c["m_eff"]) ** 0.4 * _numeric(v0) ** 0.2
+
+
 SpringDashpot = Hooke
 HertzMindlin = Hertz
 
