@@ -442,7 +442,8 @@ def index_file(
         st = os.stat(path)
     except FileNotFoundError:
         raise FileNotFoundError(f"no such dump file: {path}") from None
-    key = (os.path.abspath(path), st.st_size, st.st_mtime_ns, tuple(binary_columns or ()))
+    path = os.path.abspath(path)  # workers in other folders must find the file too
+    key = (path, st.st_size, st.st_mtime_ns, tuple(binary_columns or ()))
     index = None
     if not refresh:
         with _MEMORY_LOCK:
@@ -460,7 +461,6 @@ def index_file(
             index = _scan(path, _compression(path) if st.st_size else None, st)
         if get_options()["index_cache"]:
             _save(index)
-    index.path = path
     with _MEMORY_LOCK:
         _MEMORY[key] = index
     if index.truncated:
