@@ -59,11 +59,26 @@ def _pixel_axis(lo: float, hi: float, h: float) -> tuple[np.ndarray, int]:
     return lo + (np.arange(n) + 0.5) * h, n
 
 
-def _spans(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For runs of the given lengths: the run of every element and its offset in the run."""
-    run = np.repeat(np.arange(len(lengths)), lengths)
-    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(lengths) else lengths
-    return run, np.arange(int(lengths.sum())) - np.repeat(starts, lengths)
+def _ranges(first: np.ndarray, lengths: np.ndarray, runs: bool = True):
+    """Concatenated integer ranges ``first[i] .. first[i] + lengths[i] - 1``, and the ``i`` of each.
+
+    Built with one cumulative sum (cheaper than ``np.repeat`` on large outputs);
+    ``runs=False`` skips the ``i`` (returned as None).
+    """
+    keep = np.flatnonzero(lengths > 0)
+    first, lengths = first[keep], lengths[keep]
+    total = int(lengths.sum())
+    if total == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    starts = np.cumsum(lengths) - lengths
+    step = np.ones(total, dtype=np.int64)
+    step[0] = first[0]
+    step[starts[1:]] = first[1:] - (first[:-1] + lengths[:-1] - 1)
+    if not runs:
+        return np.cumsum(step), None
+    run = np.zeros(total, dtype=np.int64)
+    run[starts[1:]] = 1
+    return np.cumsum(step), keep[np.cumsum(run)]
 
 
 def _raster(cu, cv, rho, plane, shape, u0, v0, h):
@@ -78,15 +93,13 @@ def _raster(cu, cv, rho, plane, shape, u0, v0, h):
     if len(rho):
         j_lo = np.clip(np.ceil((cv - rho - v0) / h - 0.5), 0, nv).astype(np.int64)
         j_hi = np.clip(np.floor((cv + rho - v0) / h - 0.5), -1, nv - 1).astype(np.int64)
-        disc, step = _spans(np.maximum(j_hi - j_lo + 1, 0))
-        j = j_lo[disc] + step
+        j, disc = _ranges(j_lo, np.maximum(j_hi - j_lo + 1, 0))
         dv = v0 + (j + 0.5) * h - cv[disc]
         half = np.sqrt(np.maximum(rho[disc] ** 2 - dv**2, 0.0))
         i_lo = np.clip(np.ceil((cu[disc] - half - u0) / h - 0.5), 0, nu).astype(np.int64)
         i_hi = np.clip(np.floor((cu[disc] + half - u0) / h - 0.5), -1, nu - 1).astype(np.int64)
-        span, offset = _spans(np.maximum(i_hi - i_lo + 1, 0))
         first = (plane[disc] * nv + j) * nu + i_lo  # flat index of each span's first pixel
-        out[first[span] + offset] = True
+        out[_ranges(first, np.maximum(i_hi - i_lo + 1, 0), runs=False)[0]] = True
     return out.reshape(shape)
 
 
@@ -217,10 +230,7 @@ def _voxel_frame(x, y, z, r, box_par, *, grid, periodic):
     # every sphere becomes one disc per voxel plane it crosses
     k_lo = np.clip(np.ceil((pos[:, 2] - r - z0) / h - 0.5), 0, nz).astype(np.int64)
     k_hi = np.clip(np.floor((pos[:, 2] + r - z0) / h - 0.5), -1, nz - 1).astype(np.int64)
-    count = np.maximum(k_hi - k_lo + 1, 0)
-    sphere = np.repeat(np.arange(len(r)), count)
-    plane = np.repeat(k_lo - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
-    plane = plane + np.arange(count.sum())
+    plane, sphere = _ranges(k_lo, np.maximum(k_hi - k_lo + 1, 0))
     dz = z0 + (plane + 0.5) * h - pos[sphere, 2]
     rho = np.sqrt(np.maximum(r[sphere] ** 2 - dz**2, 0.0))
     return _raster(pos[sphere, 0], pos[sphere, 1], rho, plane, (nz, ny, nx), x0, y0, h)
