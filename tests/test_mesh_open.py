@@ -12,7 +12,7 @@ from granxr.analysis.walls import mean_pressure, wall_force
 from granxr.errors import STLFormatError, VTKFormatError
 from granxr.io.mesh import triangle_geometry
 from granxr.io.stl import read_stl
-from granxr.io.vtk import VTKData, write_vtk
+from granxr.io.vtk import VTKData, read_vtk, write_vtk
 
 DATA = Path(__file__).parent / "data" / "vtk"
 
@@ -181,3 +181,24 @@ def test_units_follow_the_dataset_unit_system():
     assert force.attrs["units"] != "N"
     np.testing.assert_allclose(cgs.gran.mean_pressure().values,
                                si.gran.mean_pressure().values * 10.0)  # Pa -> dyn cm-2
+
+
+def test_mpi_run_triangles_back_in_stl_order_and_force_matches_thermo():
+    # meshGran for 4000 steps under `mpirun -np 2`: triangles are written by owner rank
+    folder = DATA / "meshGran_mpi2"
+    raw = read_vtk(folder / "post/wall_4000.vtk").cell_data["meshid"]
+    assert not (np.diff(raw) > 0).all()  # as written: not in STL order
+    legacy = granxr.open_mesh(str(folder / "post/wall_*.vtk"))
+    pvtp = granxr.open_mesh(str(folder / "post/pwall_*.pvtp"))  # one piece per rank
+    for ds in (legacy, pvtp):
+        assert ds.timestep.values.tolist() == [0, 2000, 4000]
+        assert ds.meshid.values.tolist() == [list(range(92))] * 3
+    np.testing.assert_allclose(legacy.points.values, pvtp.points.values, atol=5e-6)
+    # the input STL (scaled by 0.001 in the deck) has the same triangle areas, in the same order
+    stl = granxr.open_mesh(DATA / "meshGran/meshes/mesh.stl")
+    np.testing.assert_allclose(legacy.area.values, stl.area.values * 1e-6, rtol=1e-4)
+    log = (folder / "log.liggghts").read_text().splitlines()
+    row = next(line.split() for line in log if line.split()[:1] == ["4000"])
+    for ds in (legacy, pvtp):
+        np.testing.assert_allclose(ds.gran.wall_force().values[2], [float(v) for v in row[3:6]],
+                                   rtol=1e-6)
