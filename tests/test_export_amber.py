@@ -254,3 +254,27 @@ def test_mdanalysis_with_a_constant_count(tmp_path):
         ids, pos = _present(ds, k)
         np.testing.assert_allclose(ts.positions, pos, rtol=1e-6)
     assert xr.DataArray(u.trajectory.n_frames) == 3
+
+
+def test_aligned_layout_keeps_atom_identity(tmp_path, growing):
+    mda = pytest.importorskip("MDAnalysis")
+    # drop some early particles later on, so compact slots would shift
+    ds = growing.copy(deep=True)
+    for v in ("x", "y", "z"):
+        ds[v][3, :5] = np.nan
+    ds = ds.assign_coords(natoms=np.isfinite(ds.x).sum("particle"))
+    out = write_amber(ds, tmp_path / "a.nc", progress=False, layout="aligned")
+    with netCDF4.Dataset(out) as f:
+        assert len(f.dimensions["atom"]) == 50
+        assert f["natoms"][:].tolist() == ds.natoms.values.tolist()
+    u = mda.Universe.empty(50, trajectory=False)
+    u.load_new(str(out), format="NCDF")
+    for k, ts in enumerate(u.trajectory):
+        present = np.isfinite(ds.x.values[k])
+        pos = np.stack([ds[c].values[k] for c in "xyz"], 1) * ANGSTROM
+        np.testing.assert_allclose(
+            ts.positions[present], pos[present], rtol=1e-6
+        )  # atom j = id j+1
+        assert (ts.positions[~present] == NC_FILL_F4).all()
+    with pytest.raises(ExportError, match="layout"):
+        write_amber(ds, tmp_path / "b.nc", progress=False, layout="sparse")

@@ -10,7 +10,9 @@ the largest frame; frame ``t`` holds its particles (sorted by id) in slots
 ``0..n_t-1`` and the NetCDF default fill value after them, and ``natoms(frame)``
 stores ``n_t``. OVITO drops the trailing fill and sees ``n_t`` particles per
 frame; MDAnalysis, ASE and VMD see ``atom`` particles in every frame, the
-missing ones at the fill value (about 9.97e36 Å).
+missing ones at the fill value (about 9.97e36 Å). ``layout="aligned"`` keeps
+particle ``j`` in slot ``j`` in every frame instead, for those fixed-count
+readers.
 """
 
 from __future__ import annotations
@@ -106,6 +108,7 @@ def write_amber(
     *,
     overwrite: bool = False,
     float_type: str = "float32",
+    layout: str = "compact",
     progress: bool | None = None,
 ) -> Path:
     """Write a particles Dataset as an AMBER NetCDF trajectory (OVITO, VMD, MDAnalysis).
@@ -135,6 +138,13 @@ def write_amber(
     float_type : {"float32", "float64"}
         Storage type of per-atom floats. AMBER specifies float32; float64 keeps
         full precision and is read by the same tools.
+    layout : {"compact", "aligned"}
+        ``"compact"`` (default, for OVITO): each frame's particles in the first
+        ``natoms`` slots, sorted by id. ``"aligned"`` (for MDAnalysis, VMD, ASE,
+        which see a fixed atom count): slot ``j`` is always particle ``j`` of
+        the Dataset, so an atom index follows one grain through time; absent
+        particles hold the fill value in their slot (OVITO would show those as
+        particles far away).
     progress : bool, optional
         Show a progress bar (default: ``granxr.get_options()["progress"]``).
 
@@ -174,7 +184,12 @@ def write_amber(
     groups = [(p, c) for p, c in ex.group_vectors(names) if p not in ("id",)]
     counts = _atom_counts(ds)
     n_frames = ds.sizes["frame"]
-    n_atom = max(int(counts.max()) if counts.size else 0, 1)
+    if layout not in ("compact", "aligned"):
+        raise ExportError(f"{path}: layout must be 'compact' or 'aligned', not {layout!r}")
+    if layout == "aligned" and "id" in names:
+        raise ExportError(f"{path}: layout='aligned' needs particles aligned by id (align='id')")
+    n_atom = ds.sizes["particle"] if layout == "aligned" else int(counts.max(initial=0))
+    n_atom = max(n_atom, 1)
 
     plan = [
         _plan_variable(ds, prefix, comps, ftype, ffill, ifill, path) for prefix, comps in groups
@@ -199,7 +214,7 @@ def write_amber(
 
             wanted = sorted({c for col in plan for c in col.comps} | ({"id"} & set(names)))
             for start, block in ex.iter_frame_blocks(ds, wanted, progress=progress, desc="AMBER"):
-                _write_block(nc, ds, block, start, plan, n_atom, counts, path)
+                _write_block(nc, ds, block, start, plan, n_atom, counts, path, layout)
             _fill_frame_vars(nc, ds, frame_vars, n_frames, counts)
             if nc.dimensions["frame"].size != n_frames:  # empty trailing frames
                 raise ExportError(
@@ -284,32 +299,35 @@ def _fill_frame_vars(nc, ds: xr.Dataset, made: dict, n_frames: int, counts: np.n
         made["cell_angles"][0][:] = angles
 
 
-def _write_block(nc, ds, block, start, plan, n_atom, counts, path) -> None:
+def _write_block(nc, ds, block, start, plan, n_atom, counts, path, layout) -> None:
     present = ex.presence(block)
     ids = ex.particle_ids(ds, block)
     nb = present.shape[0]
-    # slot order per frame: present particles sorted by id
+    # per frame: (source columns, destination slots); compact = present sorted by id
     orders = []
     for k in range(nb):
         idx = np.flatnonzero(present[k])
-        idx = idx[np.argsort(ids[k, idx], kind="stable")]
         if idx.size != counts[start + k]:
             raise ExportError(
                 f"{path} frame {start + k}: natoms says {counts[start + k]} but "
                 f"{idx.size} particles have positions"
             )
-        orders.append(idx)
+        if layout == "compact":
+            idx = idx[np.argsort(ids[k, idx], kind="stable")]
+            orders.append((idx, np.arange(idx.size)))
+        else:
+            orders.append((idx, idx))
     sl = slice(start, start + nb)
     if ids.size and (ids[present].max(initial=0) > 2**31 - 1 or ids[present].min(initial=0) < 0):
         raise ExportError(f"{path} frame {start}: particle ids do not fit AMBER's 32-bit id")
     id_out = np.full((nb, n_atom), nc["id"]._FillValue, dtype=np.int32)
-    for k, idx in enumerate(orders):
-        id_out[k, : idx.size] = ids[k, idx]
+    for k, (src, dst) in enumerate(orders):
+        id_out[k, dst] = ids[k, src]
     nc["id"][sl] = id_out
     for col in plan:
         values = np.stack([block[c].transpose("frame", "particle").values for c in col.comps], -1)
         out = np.full((nb, n_atom, len(col.comps)), col.fill, dtype=col.dtype)
-        for k, idx in enumerate(orders):
-            v = values[k, idx]
-            out[k, : idx.size] = v * col.factor if col.factor != 1.0 else v
+        for k, (src, dst) in enumerate(orders):
+            v = values[k, src]
+            out[k, dst] = v * col.factor if col.factor != 1.0 else v
         nc[col.name][sl] = out if len(col.comps) == 3 else out[..., 0]
