@@ -51,6 +51,8 @@ def _write(tmp_path, text, name="t.dump"):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_numba_kernel_matches_python_reference(seed):
+    if dump._kernel() is None:
+        pytest.skip("numba is not installed (or GRANXR_NO_NUMBA is set)")
     rng = np.random.default_rng(seed)
     values = rng.normal(0, 10.0 ** rng.integers(-12, 12, (50, 6)), (50, 6))
     values[0, 0] = -0.0
