@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from granxr.errors import VTKFormatError
 from granxr.io.vtk import VTKData, read_vtk, sniff_vtk, write_vtk
@@ -374,3 +376,29 @@ def test_structure_caches_follow_file_changes(tmp_path):
         np.testing.assert_array_equal(first.point_data["v"], a.point_data["v"])
         np.testing.assert_array_equal(again.point_data["v"], b.point_data["v"])
         np.testing.assert_array_equal(again.points, b.points)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(0, 40), seed=st.integers(0, 2**32 - 1),
+       options=st.sampled_from(WRITE_OPTIONS), kind=st.sampled_from(["polydata",
+                                                                    "unstructured_grid"]),
+       dtype=st.sampled_from(["i1", "u1", "i2", "u2", "i4", "u4", "i8", "f4", "f8"]))
+def test_round_trip_property(tmp_path_factory, n, seed, options, kind, dtype):
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(n, 3)).astype(np.float32)
+    info = np.iinfo(dtype) if dtype[0] in "iu" else None
+    values = (rng.integers(info.min, info.max, size=(n, 2), endpoint=True, dtype=dtype)
+              if info else rng.normal(size=(n, 2)).astype(dtype))
+    data = VTKData(kind=kind, path="", points=points, connectivity=np.arange(n),
+                   offsets=np.arange(n + 1), cell_types=np.ones(n, np.uint8),
+                   point_data={"a": values, "b": values[:, 0].copy()},
+                   cell_data={"c": values[:, 1].copy()})
+    path = tmp_path_factory.mktemp("rt") / "f.vtk"
+    write_vtk(path, data, **options)
+    back = read_vtk(path)
+    assert back.n_points == n and back.n_cells == n
+    np.testing.assert_array_equal(back.points, points)
+    for name, arr in (("a", values), ("b", values[:, 0])):
+        assert back.point_data[name].dtype == arr.dtype
+        np.testing.assert_array_equal(back.point_data[name], arr)
+    np.testing.assert_array_equal(back.cell_data["c"], values[:, 1])
