@@ -233,3 +233,20 @@ def test_real_triclinic_run_box_and_positions_match_text_dump(pattern):
     assert vtk.timestep.values.tolist() == [0, 50, 100]
     assert _agree(text, vtk, ["x", "y", "z", "vz", "radius"]).tolist() == [0, 50, 100]
     np.testing.assert_allclose(vtk.box_tilt.values, text.box_tilt.values, rtol=1e-6)
+
+
+@pytest.mark.parametrize("pattern", ["columns_*.vtk", "vtp/columns_*.vtp"])
+def test_compute_and_fix_vectors_and_deck_order_match_text_dump(pattern):
+    # a small LIGGGHTS run dumping `id type x y z c_cn c_str[1..3] f_avgv[1..3] vx vy vz radius
+    # mass` as text, legacy VTK and .vtp; LIGGGHTS writes the VTK fields in its own order
+    folder = DATA / "columns/post"
+    from granxr.io.vtk import read_vtk
+
+    written = list(read_vtk(folder / pattern.replace("*", "2000")).point_data)
+    assert written == ["id", "type", "mass", "v", "radius", "c_cn", "c_str[1-3]", "f_avgv[1-3]"]
+    text = granxr.open_trajectory(folder / "dump.columns")
+    vtk = open_vtk_trajectory(str(folder / pattern))
+    assert list(vtk.data_vars) == list(text.data_vars)  # the dump order, from the deck
+    names = [n for n in text.data_vars if n not in ("box_lo", "box_hi")]
+    assert _agree(text, vtk, names).tolist() == [0, 1000, 2000]
+    assert np.abs(vtk["c_str[3]"].values).max() > 0
