@@ -306,6 +306,18 @@ def kernel_costs(n: int, repeat: int):
             k(delta, normal, v, wi, wj, hist, 1e-6)
             times.append(time.perf_counter() - t0)
         rows.append((name, 1e9 * min(times) / n, "+".join(k.features)))
+    for name, model in combos:
+        if model.tangential != "history" or model.rolling or model.cohesion:
+            continue
+        k = model.kernel(backend="numba")
+        hist = k.new_history(n)
+        k(delta, normal, v, wi, wj, hist, 1e-6)  # compile and warm up
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            k(delta, normal, v, wi, wj, hist, 1e-6)
+            times.append(time.perf_counter() - t0)
+        rows.append((f"{name}, numba fused loop", 1e9 * min(times) / n, "+".join(k.features)))
     # a kernel that does not skip: everything on, unused coefficients zero (mu_r = 0, k = 0)
     full = Hertz(
         rolling="epsd",
@@ -342,6 +354,11 @@ def throughput(batch: int, repeat: int):
             "Hertz oblique 30° + tangential history, N=20",
             Hertz(**{**BASE, "tangential": "history"}),
             {"angle": 0.5236},
+        ),
+        (
+            "Hertz oblique 30° + tangential history, N=20, numba fused kernel",
+            Hertz(**{**BASE, "tangential": "history"}),
+            {"angle": 0.5236, "backend": "numba"},
         ),
     ]
     for name, model, kw in setups:

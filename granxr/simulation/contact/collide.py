@@ -34,6 +34,7 @@ def collide(
     max_contact_times: float = 30.0,
     record: bool | None = None,
     progress: bool | None = None,
+    backend: str = "numpy",
 ) -> xr.Dataset:
     """Integrate a two-body collision and return its time series and outcomes.
 
@@ -71,6 +72,9 @@ def collide(
         Keep per-step time series (default: for batches of at most 64 collisions).
     progress : bool, optional
         Progress bar over the time steps of large batches.
+    backend : {"numpy", "numba"}, default "numpy"
+        "numba" evaluates Hooke/Hertz + limitForce + tangential history contacts with one
+        fused compiled loop (other combinations, and head-on batches, use numpy).
 
     Returns
     -------
@@ -126,7 +130,7 @@ def collide(
         return _to_dataset(out, None, template, model, integrator, wall, features)
     record = batch <= _RECORD_LIMIT if record is None else bool(record)
     out, series, features = _run(
-        model, flat, wall, integrator, batch, max_contact_times, record, progress
+        model, flat, wall, integrator, batch, max_contact_times, record, progress, backend
     )
     _warn_flags(out)
     return _to_dataset(out, series, template, model, integrator, wall, features)
@@ -174,7 +178,7 @@ def _as_batch(value, batch):
 
 
 # ---------------------------------------------------------------------------- stepping
-def _initial(model, flat, wall, batch):
+def _initial(model, flat, wall, batch, backend="numpy"):
     v0 = _as_batch(flat["v0"], batch)
     if np.any(~np.isfinite(v0) | (v0 <= 0)):
         raise ContactModelError(f"v0 must be a positive speed, got {flat['v0']!r}")
@@ -205,7 +209,11 @@ def _initial(model, flat, wall, batch):
     head_on = not (np.any(v_t != 0) or np.any(spin != 0))
     if head_on:  # no slip and no spin: tangential and rolling forces vanish, skip them
         model = model.replace(tangential=None, rolling=None)
-    kernel = model.kernel(wall=wall)
+    if backend not in ("numpy", "numba"):
+        raise ContactModelError(f"unknown backend {backend!r}; valid: 'numpy', 'numba'")
+    fused = model.tangential == "history" and not model.rolling and not model.cohesion
+    fused = fused and model.name in ("hooke", "hertz")
+    kernel = model.kernel(wall=wall, backend="numba" if backend == "numba" and fused else "numpy")
     c = kernel.constants
     reach = _as_batch(c["R_i"] if wall else c["R_i"] + c["R_j"], batch)
     ndim = 1 if head_on else 3  # head-on collisions move along the normal only
@@ -244,8 +252,8 @@ def _kinetic(state, c, wall, batch):
     return ke
 
 
-def _run(model, flat, wall, integrator, batch, max_contact_times, record, progress):
-    kernel, state, p = _initial(model, flat, wall, batch)
+def _run(model, flat, wall, integrator, batch, max_contact_times, record, progress, backend):
+    kernel, state, p = _initial(model, flat, wall, batch, backend)
     c = kernel.constants
     system = integ.TwoBody(kernel)
     slip0 = _slip(state, c, wall, batch)

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from granxr.errors import ContactModelError
+
 __all__ = ["ContactKernel", "KernelOutput"]
 
 _SQRT_5_6 = 0.91287092917527685576161630466800355658790782499663875  # LIGGGHTS constant
@@ -47,6 +49,9 @@ class ContactKernel:
         Particle-wall contact (body j does not move or rotate).
     limit_force, tangential, rolling, cohesion, tangential_damping
         The sub-models, as in :class:`~granxr.simulation.contact.models.ContactModel`.
+    backend : {"numpy", "numba"}
+        "numba" runs one fused compiled loop (Hooke/Hertz, limitForce, tangential history
+        only); numpy stays the reference.
 
     Examples
     --------
@@ -69,6 +74,7 @@ class ContactKernel:
         rolling=None,
         cohesion=None,
         tangential_damping=True,
+        backend="numpy",
     ):
         self.constants = dict(constants)
         self.wall = bool(wall)
@@ -105,6 +111,19 @@ class ContactKernel:
             + ([tangential] if tangential else [])
             + ([rolling] if rolling else [])
         )
+        if backend not in ("numpy", "numba"):
+            raise ContactModelError(f"unknown backend {backend!r}; valid: 'numpy', 'numba'")
+        if backend == "numba" and not (
+            normal in ("hooke", "hertz")
+            and tangential == "history"
+            and not rolling
+            and not cohesion
+        ):
+            raise ContactModelError(
+                "the numba backend covers hooke/hertz + limitForce + tangential history; "
+                f"use backend='numpy' for {'+'.join(self.features)}"
+            )
+        self.backend = backend
 
     def __repr__(self):
         return f"ContactKernel({'+'.join(self.features)}, wall={self.wall})"
@@ -157,6 +176,10 @@ class ContactKernel:
         None without tangential or rolling), ``history`` from :meth:`new_history` or a
         previous call, ``dt`` the history increment time (0 for rate-based integrators).
         """
+        if self.backend == "numba":
+            from granxr.simulation.contact import _numba_kernels
+
+            return _numba_kernels.run(self, delta, normal, v_rel, omega_i, omega_j, history, dt)
         vn = np.einsum("ij,ij->i", v_rel, normal)
         fn, touch, ctx = self.normal_force(delta, -vn, history)
         ctx.update(

@@ -271,7 +271,7 @@ class ContactModel:
         """Effective constants plus the model's own (k_n, gamma_n, yield overlap, ...)."""
         return self.effective(wall=wall)
 
-    def kernel(self, *, wall: bool = False):
+    def kernel(self, *, wall: bool = False, backend: str = "numpy"):
         """The specialised vectorised force kernel for this combination of sub-models.
 
         Examples
@@ -292,6 +292,7 @@ class ContactModel:
             rolling=self.rolling,
             cohesion=self.cohesion,
             tangential_damping=self.tangential_damping,
+            backend=backend,
         )
 
     def contact_time(self, v0: Any, *, wall: bool = False) -> np.ndarray:
