@@ -61,6 +61,7 @@ def test_merge_decks_for_partitions():
 def test_sweep_four_restitutions_on_two_workers(tmp_path):
     values = [0.3, 0.5, 0.7, 0.9]
     start = time.monotonic()
+
     def mean_height(result):
         z = result.open()["particles"].ds.z.isel(frame=-1)
         return {"mean_height": float(z.mean()), "runs_seen": 1}
@@ -197,3 +198,50 @@ def test_sweep_as_one_partitioned_liggghts_job(tmp_path):
     again = sweep(example_scene(), {RESTITUTION: values}, partition=True, root=tmp_path,
                   progress=False)  # fmt: skip
     assert list(again.ds.status.values) == ["cached"] * 3
+
+
+def _processes_in(workdir: Path) -> list[int]:
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if os.readlink(f"/proc/{entry}/cwd") == str(workdir):
+                    pids.append(int(entry))
+            except OSError:
+                pass
+    return pids
+
+
+SWEEP_SCRIPT = """
+import sys
+from granxr.simulation.scene import example_scene
+from granxr.simulation.sweep import sweep
+sweep(example_scene(), {"stages[0].steps": [2000, 3000, 5_000_000]}, workers=1,
+      root=sys.argv[1], progress=False)
+"""
+
+
+@pytest.mark.liggghts
+def test_killing_the_sweep_loses_no_finished_run(tmp_path):
+    import subprocess
+    import sys
+
+    root = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-c", SWEEP_SCRIPT, str(root)])
+    long_run = root / "steps=5000000"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (long_run / "liggghts.out").exists():
+        time.sleep(0.1)
+    time.sleep(0.5)
+    proc.kill()  # SIGKILL the sweep itself while its third run is going
+    proc.wait()
+    for name in ("steps=2000", "steps=3000"):
+        assert (root / name / MARKER).exists()
+    # LIGGGHTS dies with its parent (parent-death signal), nothing is left running
+    time.sleep(0.5)
+    assert _processes_in(long_run) == []
+    stamps = {n: (root / n / MARKER).stat().st_mtime_ns for n in ("steps=2000", "steps=3000")}
+    tree = sweep(example_scene(), {"stages[0].steps": [2000, 3000, 5_000_000]}, root=root,
+                 timeout=2, progress=False)  # fmt: skip
+    assert list(tree.ds.status.values) == ["cached", "cached", "timeout"]
+    assert {n: (root / n / MARKER).stat().st_mtime_ns for n in stamps} == stamps

@@ -72,7 +72,7 @@ def liggghts_command(
     --------
     >>> import shutil
     >>> cmd = liggghts_command("in.granxr", 2) if shutil.which("liggghts") else ["mpirun"]
-    >>> cmd[0].endswith("mpirun")
+    >>> any(part.endswith("mpirun") for part in cmd)
     True
     """
     exe = shutil.which("liggghts")
@@ -87,6 +87,11 @@ def liggghts_command(
         if mpirun is None:
             raise SimulationError("mpirun is not installed; use nprocs=1")
         cmd = [mpirun, "-np", str(nprocs), "--oversubscribe", *cmd]
+    setpriv = shutil.which("setpriv")
+    if setpriv:
+        # LIGGGHTS (or mpirun) gets SIGKILL if the Python process that started it dies,
+        # so a killed sweep leaves no orphan writing into a run directory
+        cmd = [setpriv, "--pdeathsig", "KILL", "--", *cmd]
     return cmd
 
 

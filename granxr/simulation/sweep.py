@@ -61,7 +61,7 @@ def coordinate_names(paths: Sequence[str]) -> dict[str, str]:
     """
     short = [_short(p) for p in paths]
     names = {}
-    for p, s in zip(paths, short):
+    for p, s in zip(paths, short, strict=False):
         if short.count(s) > 1:
             s = re.sub(r"[^A-Za-z0-9_]+", "_", p).strip("_")
         names[p] = s
@@ -88,10 +88,10 @@ def expand_parameters(
         lengths = {len(params[k]) for k in keys}
         if len(lengths) != 1:
             raise SweepError(f"mode='zip' needs lists of equal length, got {sorted(lengths)}")
-        combos = zip(*(params[k] for k in keys))
+        combos = zip(*(params[k] for k in keys), strict=False)
     else:
         raise SweepError(f"mode must be 'grid' or 'zip', got {mode!r}")
-    return [dict(zip(keys, c)) for c in combos]
+    return [dict(zip(keys, c, strict=False)) for c in combos]
 
 
 def run_name(combo: Mapping[str, Any]) -> str:
@@ -261,7 +261,7 @@ def sweep(
 
     outcome: list[dict[str, Any] | None] = [None] * len(combos)
     todo = []
-    for i, (d, deck) in enumerate(zip(dirs, decks)):
+    for i, (d, deck) in enumerate(zip(dirs, decks, strict=False)):
         if resume and is_complete(d, deck):
             outcome[i] = {"status": "cached", "returncode": 0, "error": "", "log_tail": "",
                           "elapsed": _marker_elapsed(d)}  # fmt: skip
@@ -307,10 +307,12 @@ def sweep(
         extra = [_analyze(analyze, s, d) if o["status"] in ("ok", "cached") else {}
                  for s, d, o in zip(scenes, dirs, outcome, strict=True)]  # fmt: skip
     tree = _result_tree(combos, names, dirs, outcome, extra)
-    failed = [(n, o) for n, o in zip(names, outcome) if o["status"] in ("failed", "timeout")]
+    failed = [
+        (n, o) for n, o in zip(names, outcome, strict=True) if o["status"] in ("failed", "timeout")
+    ]
     if failed and errors == "raise":
         excs = []
-        for (n, o), d in zip(failed, [dirs[names.index(n)] for n, _ in failed]):
+        for (n, o), d in zip(failed, [dirs[names.index(n)] for n, _ in failed], strict=False):
             cls = SimulationTimeout if o["status"] == "timeout" else SimulationError
             excs.append(cls(f"run {n!r}: {o['error']}", returncode=o["returncode"],
                             log_tail=o["log_tail"], workdir=str(d)))  # fmt: skip
@@ -400,7 +402,7 @@ def _final_thermo(dirs, statuses, extra):
     except ImportError:
         return None
     rows: list[dict[str, float]] = []
-    for d, status in zip(dirs, statuses):
+    for d, status in zip(dirs, statuses, strict=False):
         row: dict[str, float] = {}
         if status in ("ok", "cached"):
             try:
@@ -451,7 +453,7 @@ def merge_decks(decks: Sequence[str]) -> str:
                          "these parameters change which commands the deck contains")  # fmt: skip
     variables: list[str] = []
     merged: list[str] = []
-    for lines in zip(*split):
+    for lines in zip(*split, strict=False):
         if len(set(lines)) == 1:
             merged.append(lines[0])
             continue
@@ -459,7 +461,7 @@ def merge_decks(decks: Sequence[str]) -> str:
         if len({len(t) for t in tokens}) != 1:
             raise SweepError(f"partition mode: decks differ in structure at {lines[0]!r}")
         out = []
-        for column in zip(*tokens):
+        for column in zip(*tokens, strict=False):
             if len(set(column)) == 1:
                 out.append(column[0])
             else:
@@ -475,7 +477,7 @@ def _run_partitioned(scenes, dirs, root: Path, nprocs_per_run: int, timeout):
     n = len(scenes)
     prefixes = [f"{d.name}/" for d in dirs]
     decks = []
-    for s, d, prefix in zip(scenes, dirs, prefixes):
+    for s, d, prefix in zip(scenes, dirs, prefixes, strict=False):
         (d / "post").mkdir(parents=True, exist_ok=True)
         for stale in (MARKER, LOG):
             (d / stale).unlink(missing_ok=True)
@@ -488,17 +490,18 @@ def _run_partitioned(scenes, dirs, root: Path, nprocs_per_run: int, timeout):
     merged = merge_decks(decks)
     job = f"in.granxr-partition-{dirs[0].name}"
     write_atomic(root / job, merged)
-    cmd = liggghts_command(job, n * nprocs_per_run, log=None,
-                           extra=("-partition", f"{n}x{nprocs_per_run}", "-log", "none"))  # fmt: skip
-    if n * nprocs_per_run == 1:  # mpirun is required for -partition
-        cmd = ["mpirun", "-np", "1", *cmd]
+    partitions = ("-partition", f"{n}x{nprocs_per_run}", "-log", "none")
+    cmd = liggghts_command(job, n * nprocs_per_run, log=None, extra=partitions)
+    if n * nprocs_per_run == 1:  # -partition needs mpirun even for one process
+        cmd = liggghts_command(job, 2, log=None, extra=partitions)
+        cmd[cmd.index("-np") + 1] = "1"
     start = time.monotonic()
     returncode, tail, error_lines = _execute(
         cmd, root, timeout=timeout, total=0, progress=False, screen=f"{job}.out"
     )
     elapsed = time.monotonic() - start
     results = []
-    for s, d in zip(scenes, dirs):
+    for s, d in zip(scenes, dirs, strict=False):
         loops = _loop_count(d / LOG)
         if returncode is not None and loops == len(s.stages):
             info = {"status": "ok", "returncode": 0, "elapsed": elapsed, "nprocs": nprocs_per_run,
@@ -509,7 +512,8 @@ def _run_partitioned(scenes, dirs, root: Path, nprocs_per_run: int, timeout):
         else:
             status = "timeout" if returncode is None else "failed"
             what = error_lines[0] if error_lines else f"exit status {returncode}"
-            results.append({"status": status, "returncode": -9 if returncode is None else returncode,
+            code = -9 if returncode is None else returncode
+            results.append({"status": status, "returncode": code,
                             "error": f"partition job: {what}", "log_tail": _tail(d / LOG) or tail,
                             "elapsed": elapsed})  # fmt: skip
     return results
