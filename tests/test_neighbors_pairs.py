@@ -195,3 +195,17 @@ def test_numba_is_not_imported_until_a_kernel_runs():
             "print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("seed", range(4))
+def test_radii_criterion_inside_the_search(seed, backend):
+    points, box, cutoff = random_case(seed)
+    rng = np.random.default_rng(seed + 100)
+    radii = rng.uniform(0.2, 0.5, len(points)) * cutoff
+    i, j, d = find_pairs(points, box, 2 * radii.max(), radii=radii, backend=backend)
+    expected = {k for k, dist in brute_pairs(box.wrap(points), box, 2 * radii.max()).items()
+                if dist < radii[k[0]] + radii[k[1]]}
+    assert set(zip(i.tolist(), j.tolist(), strict=True)) == expected
+    with pytest.raises(ValueError, match="radii"):
+        find_pairs(points, box, cutoff, radii=radii[:-1])

@@ -39,6 +39,7 @@ class Grid:
     periodic: np.ndarray  # (3,) bool
     vectors: np.ndarray  # (3, 3) box edge vectors (rows)
     cutoff: float
+    radii: np.ndarray | None = None  # (N,) sorted like points: also require d < r_a + r_b
 
 
 def _layout(points, origin, vectors, periodic, cutoff, widths):
@@ -138,7 +139,10 @@ def numpy_pairs(grid: Grid):
             a, b = a[keep], b[keep]
         image = (shift[cell_of[a]] @ grid.vectors) if grid.periodic.any() else 0.0
         dr = pts[b] + image - pts[a]
-        close = np.einsum("ij,ij->i", dr, dr) < cut2
+        d2 = np.einsum("ij,ij->i", dr, dr)
+        close = d2 < cut2
+        if grid.radii is not None:
+            close &= d2 < (grid.radii[a] + grid.radii[b]) ** 2
         out_a.append(a[close])
         out_b.append(b[close])
         out_dr.append(dr[close])
@@ -182,7 +186,8 @@ def numba_pairs(grid: Grid, *, sort: bool = True):
     expected = max(expected_pairs(grid), 1)
     # structured packings beat the uniform-density estimate; learn from the last search
     cap = int(max(1.25, 1.1 * _LAST_RATIO) * expected / nchunks) + 256
-    args = (grid.points, grid.order, grid.start, grid.ncell, grid.periodic, grid.vectors,
+    radii = np.empty(0) if grid.radii is None else grid.radii
+    args = (grid.points, radii, grid.order, grid.start, grid.ncell, grid.periodic, grid.vectors,
             grid.cutoff * grid.cutoff, HALF_STENCIL, nchunks)
     i, j, dr, used = pair_kernel(*args, cap)
     if used.max() > cap:  # estimate too low: rerun with the exact size

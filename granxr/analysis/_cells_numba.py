@@ -10,7 +10,7 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def scan_cell(c, points, order, start, ncell, periodic, vectors, cut2, stencil,
+def scan_cell(c, points, radii, order, start, ncell, periodic, vectors, cut2, stencil,
               k, limit, out_i, out_j, out_dr):
     # pairs of cell c with its half stencil, written from slot k while k < limit
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
@@ -55,7 +55,8 @@ def scan_cell(c, points, order, start, ncell, periodic, vectors, cut2, stencil,
                 dx = points[b, 0] - ax
                 dy = points[b, 1] - ay
                 dz = points[b, 2] - az
-                if dx * dx + dy * dy + dz * dz < cut2:
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < cut2 and (radii.shape[0] == 0 or d2 < (radii[a] + radii[b]) ** 2):
                     if k < limit:
                         i = order[a]
                         j = order[b]
@@ -71,7 +72,7 @@ def scan_cell(c, points, order, start, ncell, periodic, vectors, cut2, stencil,
     return k
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def pair_kernel(points, order, start, ncell, periodic, vectors, cut2, stencil,
+def pair_kernel(points, radii, order, start, ncell, periodic, vectors, cut2, stencil,
                 nchunks, cap):
     # one pass; chunk ch of the cells writes into its own slice [ch*cap, (ch+1)*cap)
     ncells = ncell[0] * ncell[1] * ncell[2]
@@ -84,7 +85,7 @@ def pair_kernel(points, order, start, ncell, periodic, vectors, cut2, stencil,
         limit = k + cap
         for c in range(ch * ncells // nchunks, (ch + 1) * ncells // nchunks):
             if start[c + 1] > start[c]:
-                k = scan_cell(c, points, order, start, ncell, periodic, vectors, cut2,
+                k = scan_cell(c, points, radii, order, start, ncell, periodic, vectors, cut2,
                               stencil, k, limit, out_i, out_j, out_dr)
         used[ch] = k - ch * cap
     return out_i, out_j, out_dr, used

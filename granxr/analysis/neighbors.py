@@ -56,6 +56,7 @@ def find_pairs(
     backend: Literal["auto", "numba", "numpy"] = "auto",
     sort: bool = True,
     return_vectors: bool = False,
+    radii: np.ndarray | None = None,
 ):
     """All pairs of points closer than ``cutoff``, each once, by a cell list.
 
@@ -75,6 +76,9 @@ def find_pairs(
         Sort the pairs by ``(i, j)`` (deterministic output).
     return_vectors : bool
         Also return the minimum-image vectors ``positions[j] - positions[i]``.
+    radii : ndarray, shape (N,), optional
+        Also require ``distance < radii[i] + radii[j]``: touching spheres, tested
+        inside the search (``cutoff`` must then be at least ``2 * radii.max()``).
 
     Returns
     -------
@@ -129,6 +133,11 @@ def find_pairs(
     )
     grid = _cells.prepare_grid(pts, box.origin, box.vectors, box.periodic, cutoff, widths,
                                use_numba=use_numba)
+    if radii is not None:
+        radii = np.asarray(radii, dtype=np.float64)
+        if radii.shape != (n,):
+            raise ValueError(f"radii must have shape ({n},), got {radii.shape}")
+        grid.radii = np.ascontiguousarray(radii[grid.order])
     if use_numba:
         i, j, distance, dr = _cells.numba_pairs(grid, sort=sort)
     else:
@@ -176,12 +185,14 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
                                       None if tilt is None else np.asarray(tilt, float),
                                       periodic_flags(boundary))
     search = _search_cutoff(rad, cutoff, skin)
-    a, b, dist, vec = find_pairs(pts, box, search, backend=backend, return_vectors=True)
-    overlap = None
-    if rad is not None:
-        overlap = rad[a] + rad[b] - dist
-        if cutoff is None:  # radius criterion: touching (within the skin)
-            keep = overlap > -skin
+    # radius criterion (touching within the skin) is tested inside the search
+    touch = None if cutoff is not None or rad is None else rad + 0.5 * skin
+    a, b, dist, vec = find_pairs(pts, box, search, backend=backend, return_vectors=True,
+                                 radii=touch)
+    overlap = None if rad is None else rad[a] + rad[b] - dist
+    if touch is not None:
+        keep = overlap > -skin  # d^2 < R^2 and d < R can differ in the last bit
+        if not keep.all():
             a, b, dist, vec, overlap = a[keep], b[keep], dist[keep], vec[keep], overlap[keep]
     with np.errstate(invalid="ignore", divide="ignore"):
         normal = vec / dist[:, None]
