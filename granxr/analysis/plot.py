@@ -18,17 +18,20 @@ Examples
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import xarray as xr
+
+if TYPE_CHECKING:  # matplotlib is imported only when a function draws
+    from matplotlib.axes import Axes
 
 __all__ = ["histogram", "time_series", "snapshot", "image"]
 
 _AXES = ("x", "y", "z")
 
 
-def _axes(ax: Any):
+def _axes(ax: Axes | None) -> Axes:
     if ax is not None:
         return ax
     import matplotlib.pyplot as plt
@@ -47,11 +50,11 @@ def histogram(
     data: xr.DataArray | np.ndarray,
     *,
     bins: int | np.ndarray = 50,
-    ax: Any = None,
+    ax: Axes | None = None,
     density: bool = False,
     log: bool = False,
     **kwargs: Any,
-):
+) -> Axes:
     """Histogram of all finite values (e.g. contact overlaps, radii, velocities).
 
     Parameters
@@ -95,9 +98,9 @@ def time_series(
     data: xr.DataArray | xr.Dataset,
     *,
     x: Literal["time", "frame", "timestep"] | None = None,
-    ax: Any = None,
+    ax: Axes | None = None,
     **kwargs: Any,
-):
+) -> Axes:
     """Line plot of ``(frame)``-indexed results (one line per other coordinate value).
 
     Parameters
@@ -167,10 +170,10 @@ def snapshot(
     axis: Literal["x", "y", "z"] = "z",
     slab: tuple[float, float] | None = None,
     color: str | None = None,
-    ax: Any = None,
+    ax: Axes | None = None,
     cmap: str = "viridis",
     **kwargs: Any,
-):
+) -> Axes:
     """Projection of one frame onto a plane, every particle a circle of its radius.
 
     Parameters
@@ -240,7 +243,8 @@ def snapshot(
     return ax
 
 
-def image(img: xr.DataArray, *, ax: Any = None, cmap: str = "gray", **kwargs: Any):
+def image(img: xr.DataArray, *, ax: Axes | None = None, cmap: str = "gray",
+          **kwargs: Any) -> Axes:
     """Show a 2-D image (e.g. :func:`granxr.analysis.imaging.slice_image`) in physical units.
 
     Parameters
