@@ -423,7 +423,8 @@ def open_vtk_trajectory(
         sorted by the step in the file names; ``boundingBox`` files are used
         for the box, not as frames.
     units : {"si", "micro", "cgs", "nano"}
-        Unit system of the result (LIGGGHTS writes SI).
+        Unit system of the result (LIGGGHTS writes SI). Converting reads the
+        values at open unless ``chunks=`` is given (then it stays lazy).
     columns : sequence of str, optional
         Keep only these variables (dump names, e.g. ``["x", "y", "z", "radius"]``).
     dt : float, optional
@@ -499,18 +500,18 @@ def open_vtk_trajectory(
                                     {"units": "s", "long_name": "simulation time"}))
     ds.attrs.update({
         "source": ", ".join(dict.fromkeys(fr.path for fr in frames)),
-        "format": "vtk-" + ("xml" if read_vtk_flavour(frames[0].path) == "xml" else "legacy"),
+        "format": "vtk-" + ("xml" if _flavour(frames[0].path) == "xml" else "legacy"),
         "units_system": "si",
         "boundary": boundary or "",
         "Conventions": "CF-1.11",
         "featureType": "trajectory",
     })
-    if units != "si":
+    if chunks is not None:
+        ds = ds.chunk(chunks)
+    if units != "si":  # dask stays lazy; without chunks= the values are read to convert them
         from granxr.units import to_units
 
         ds = to_units(ds, units)
-    if chunks is not None:
-        ds = ds.chunk(chunks)
     return ds
 
 
@@ -520,7 +521,7 @@ def _is_collection(path: str) -> bool:
     return b'type="Collection"' in head
 
 
-def read_vtk_flavour(path: str) -> str:
+def _flavour(path: str) -> str:
     from granxr.io.vtk import sniff_vtk
 
     return sniff_vtk(path) or "legacy"
