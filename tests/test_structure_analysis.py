@@ -353,3 +353,35 @@ def test_angle_of_repose_of_a_planar_heap():
     assert got == pytest.approx(28.0, abs=1.0)
     with pytest.raises(ValueError, match="kind"):
         angle_of_repose(_cone(28.0), kind="round")
+
+
+def test_packing_fraction_counts_triclinic_periodic_images():
+    """A sphere across the face of a tilted periodic cell shows up shifted by the cell vector."""
+    tilt = (0.3, 0.2, -0.1)
+    ds = gas(n=1, frames=1, tilt=tilt)
+    center = np.array([0.04, 0.5, 0.5])
+    for k, a in enumerate("xyz"):
+        ds[a] = (("frame", "particle"), [[center[k]]])
+    ds["radius"] = (("frame", "particle"), [[0.1]])
+    a_vec = np.array([1.0, 0.0, 0.0])
+    image = center + a_vec
+    whole = regions.Box(image - 0.15, image + 0.15)  # holds the image only
+    assert float(packing_fraction(ds, whole)[0]) * 0.3**3 == pytest.approx(SPHERE * 0.1**3,
+                                                                           rel=1e-12)
+    # straddling the face x = 0 (and its image x = 1): both pieces count
+    cut = regions.Box((-0.05, 0.3, 0.3), (0.05, 0.7, 0.7))
+    pieces = sum(structure._sphere_box_volume(p[None], np.array([0.1]), np.array(cut.lo),
+                                              np.array(cut.hi))[0]
+                 for p in (center, center - a_vec))
+    assert float(packing_fraction(ds, cut)[0]) * 0.1 * 0.4 * 0.4 == pytest.approx(pieces,
+                                                                                 rel=1e-12)
+    # the b and c vectors carry the tilt: an image across the y face moves by (xy, ly, 0)
+    near_y = center.copy()
+    near_y[1] = 0.97
+    for k, a in enumerate("xyz"):
+        ds[a] = (("frame", "particle"), [[near_y[k]]])
+    shifted = near_y - np.array([tilt[0], 1.0, 0.0])
+    box_b = regions.Box(shifted - 0.15, shifted + 0.15)
+    expected = structure._sphere_box_volume(shifted[None], np.array([0.1]), np.array(box_b.lo),
+                                            np.array(box_b.hi))[0]
+    assert float(packing_fraction(ds, box_b)[0]) * 0.3**3 == pytest.approx(expected, rel=1e-12)
