@@ -51,7 +51,7 @@ _SERIAL = {
     "StructuredGrid": "structured_grid",
 }
 _PARALLEL = {"P" + k: k for k in _SERIAL}
-_TREES = FileCache(max_bytes=256 << 20)
+_TREES = FileCache(max_bytes=32 << 20)
 _POLY_SETS = (("Verts", VTK_VERTEX, VTK_POLY_VERTEX), ("Lines", VTK_LINE, VTK_POLY_LINE),
               ("Polys", None, None), ("Strips", VTK_TRIANGLE_STRIP, VTK_TRIANGLE_STRIP))
 
@@ -264,7 +264,8 @@ def _cut_texts(xml: bytes) -> tuple[bytes, list[tuple[int, int]]]:
     return b"".join(parts), slots
 
 
-def _split_appended(raw: bytes, path: str) -> tuple[bytes, bytes | None, str]:
+def _split_appended(raw: bytes, path: str) -> tuple[bytes, tuple[int, int] | None, str]:
+    """XML without the appended payload, the payload's span in ``raw``, its encoding."""
     start = raw.find(b"<AppendedData")
     if start < 0:
         return raw, None, ""
@@ -279,9 +280,8 @@ def _split_appended(raw: bytes, path: str) -> tuple[bytes, bytes | None, str]:
     end = raw.rfind(b"</AppendedData>")
     if end < underscore:
         raise VTKFormatError("truncated appended data (no </AppendedData>)", path=path)
-    payload = raw[underscore + 1 : end]
     rest = raw[end + len(b"</AppendedData>") :]
-    return raw[:start] + b"<AppendedData/>" + rest, payload, encoding
+    return raw[:start] + b"<AppendedData/>" + rest, (underscore + 1, end), encoding
 
 
 def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
@@ -291,16 +291,19 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
     key = file_key(path)
     parsed = _TREES.get(key)
     if parsed is None:
-        xml_bytes, appended, encoding = _split_appended(raw, path)
+        xml_bytes, span, encoding = _split_appended(raw, path)
         cut, slots = _cut_texts(xml_bytes)
         try:
             root = ET.fromstring(cut)
         except ET.ParseError as err:
             raise VTKFormatError(f"malformed XML ({err})", path=path) from None
-        parsed = (xml_bytes, appended, encoding, slots, root)
-        # keep the parsed structure: the next array of this file skips the XML parse
-        _TREES.put(key, parsed, len(raw) + len(cut))
-    xml_bytes, appended, encoding, slots, root = parsed
+        parsed = (span, encoding, slots, root)
+        # keep the structure (tags and data offsets, no data): the next array of this
+        # file skips the XML parse. Inline data comes before any <AppendedData>, so the
+        # offsets hold in the raw bytes too.
+        _TREES.put(key, parsed, 2 * len(cut) + 64 * len(slots))
+    span, encoding, slots, root = parsed
+    appended = None if span is None else raw[span[0] : span[1]]
     if root.tag != "VTKFile":
         raise VTKFormatError(f"root element is <{root.tag}>, not <VTKFile>", path=path)
     ftype = root.get("type", "")
@@ -308,7 +311,7 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
     folder = os.path.dirname(path)
     if ftype in _SERIAL:
         dec = _Decoder(path, root, appended, encoding)
-        dec.source, dec.slots = xml_bytes, slots
+        dec.source, dec.slots = raw, slots
         dec.arrays, dec.geometry = arrays, geometry
         grid = root.find(ftype)
         if grid is None:
