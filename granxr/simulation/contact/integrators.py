@@ -23,7 +23,15 @@ import numpy as np
 
 from granxr.errors import ContactModelError
 
-__all__ = ["INTEGRATORS", "TwoBody", "State", "step", "integrate", "adaptive_normal_collision"]
+__all__ = [
+    "INTEGRATORS",
+    "TwoBody",
+    "State",
+    "prime",
+    "step",
+    "integrate",
+    "adaptive_normal_collision",
+]
 
 # name -> force evaluations per step
 INTEGRATORS = {"liggghts": 1, "predicted": 1, "euler": 1, "rk4": 4, "adaptive": None}
@@ -109,7 +117,18 @@ class TwoBody:
 
 
 def prime(system: TwoBody, state: State) -> State:
-    """Evaluate forces at the initial state (LIGGGHTS ``setup``)."""
+    """Evaluate forces at the initial state (LIGGGHTS ``setup``), before velocity Verlet steps.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from granxr.simulation.contact import Hooke
+    >>> body = TwoBody(Hooke(k_n=1e4, gamma_n=0.0, tangential=None).kernel())
+    >>> s = prime(body, State(np.array([[1.9e-3]]), np.array([[-1.0]]), np.zeros((1, 3)),
+    ...                       np.zeros((1, 3))))
+    >>> round(float(s.a[0, 0] * float(body.m_eff)), 12)  # k_n * overlap
+    1.0
+    """
     a, al_i, al_j, out, delta = system.evaluate(
         state.x, state.v, state.w_i, state.w_j, state.hist, 0.0
     )

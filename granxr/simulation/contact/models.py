@@ -268,7 +268,14 @@ class ContactModel:
         }
 
     def constants(self, *, wall: bool = False) -> dict[str, Any]:
-        """Effective constants plus the model's own (k_n, gamma_n, yield overlap, ...)."""
+        """Effective constants plus the model's own (k_n, gamma_n, yield overlap, ...).
+
+        Examples
+        --------
+        >>> c = Hooke(radius=1e-3, restitution=1.0).constants(wall=True)
+        >>> float(c["gamma_n"]), float(c["m_eff"]) == float(c["m_i"])
+        (0.0, True)
+        """
         return self.effective(wall=wall)
 
     def kernel(self, *, wall: bool = False, backend: str = "numpy"):
@@ -296,7 +303,17 @@ class ContactModel:
         )
 
     def contact_time(self, v0: Any, *, wall: bool = False) -> np.ndarray:
-        """Reference contact time at normal impact speed ``v0`` (used to set dt from N)."""
+        """Reference contact time at normal impact speed ``v0`` (used to set dt from N).
+
+        Hooke: the linear spring-dashpot closed form; Hertz: the damped Hertz time (elastic
+        closed form times a factor of e only); Thornton-Ning, JKR, Kuwabara-Kono: the elastic
+        Hertz time.
+
+        Examples
+        --------
+        >>> round(float(Hooke(radius=1e-3, youngs_modulus=1e8).contact_time(1.0)), 7)
+        8.87e-05
+        """
         raise NotImplementedError
 
 
