@@ -269,7 +269,8 @@ def scale_of_segregation(
     whose centres are ``r`` apart (over all pairs of used cells, by FFT);
     ``scale = integral of R(r) dr`` from 0 (where R = 1) to the first zero
     of R. Large for big unmixed clumps; about half a cell or less for a random
-    mixture, whose concentrations are uncorrelated beyond one cell.
+    mixture, whose concentrations are uncorrelated beyond one cell. Lags are
+    not wrapped across periodic faces (the grid is treated as bounded).
 
     Parameters
     ----------
