@@ -164,3 +164,17 @@ def test_write_images_round_trip(tmp_path, fmt):
     assert len(single) == 1
     with pytest.raises(ValueError, match="format"):
         write_images(vox, tmp_path, format="jpeg")
+
+
+def test_triclinic_periodic_images_shift_by_the_cell_vectors():
+    # a sphere across the y face of a cell tilted by xy = 0.3 reappears shifted by the
+    # b vector (xy, ly, 0), not straight across
+    ds = spheres([[0.5, 0.98, 0.5]], [0.08], boundary="pp pp pp")
+    ds["box_tilt"] = (("frame", "tilt"), [[0.3, 0.0, 0.0]])
+    img = slice_image(ds.isel(frame=0), 0.5, 0.5, resolution=0.01,
+                      extent=[(-0.5, 1.5), (-0.5, 1.5)])
+    ys, xs = np.nonzero(img.sel(y=slice(-0.5, 0.5), x=slice(-0.5, 0.9)).values)
+    low = img.sel(y=slice(-0.5, 0.5), x=slice(-0.5, 0.9))
+    assert float(low.x.values[xs].mean()) == pytest.approx(0.5 - 0.3, abs=1e-9)  # centroid
+    assert float(low.y.values[ys].mean()) == pytest.approx(0.98 - 1.0, abs=1e-9)
+    assert not bool(img.sel(x=0.5, y=-0.02, method="nearest"))  # nothing straight across
