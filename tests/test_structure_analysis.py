@@ -385,3 +385,22 @@ def test_packing_fraction_counts_triclinic_periodic_images():
     expected = structure._sphere_box_volume(shifted[None], np.array([0.1]), np.array(box_b.lo),
                                             np.array(box_b.hi))[0]
     assert float(packing_fraction(ds, box_b)[0]) * 0.3**3 == pytest.approx(expected, rel=1e-12)
+
+
+def test_slab_split_equals_the_dense_sum_and_one_axis_cuts_use_the_cap_formula():
+    rng = np.random.default_rng(11)
+    c = rng.uniform(-0.2, 1.2, 500)
+    r = rng.uniform(0.01, 0.3, 500)
+    edges = np.sort(np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 9)]))
+    dense = structure._sphere_slab_volume(c[:, None], r[:, None], edges[None, :-1],
+                                          edges[None, 1:]).sum(axis=0)
+    np.testing.assert_allclose(structure._slab_split(c, r, edges), dense, rtol=1e-12,
+                               atol=1e-15)
+    # the one-axis shortcut of the box volume agrees with the integral it replaces
+    centers = np.array([[0.5, 0.5, 0.95], [0.5, 0.95, 0.95]])
+    lo, hi = np.zeros(3), np.ones(3)
+    got = structure._sphere_box_volume(centers, np.array([0.1, 0.1]), lo, hi)
+    cap_out = np.pi * 0.05**2 * (3 * 0.1 - 0.05) / 3
+    assert got[0] == pytest.approx(SPHERE * 0.1**3 - cap_out, rel=1e-13)
+    # the two-axis case (integrated) loses the two caps but gets back their common corner
+    assert SPHERE * 0.1**3 - 2 * cap_out < got[1] < SPHERE * 0.1**3 - cap_out

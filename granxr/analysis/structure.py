@@ -683,12 +683,36 @@ def _profile_frame(c, r, w, box_par, *, axis, edges, quantity, periodic):
             low, high = c - r < lo, c + r > lo + length
             c = np.concatenate([c, c[low] + length, c[high] - length])
             r = np.concatenate([r, r[low], r[high]])
-        # exact slab volume of every sphere in every bin (closed form); O(N * bins)
-        vol = _sphere_slab_volume(c[:, None], r[:, None], edges[None, :-1], edges[None, 1:])
-        total = vol.sum(axis=0)
+        total = _slab_split(c, r, edges)
     else:
         total = np.histogram(c, bins=edges, weights=w)[0]
     return total / (widths * area)
+
+
+def _slab_split(c: np.ndarray, r: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Exact volume of the spheres in every slab between consecutive edges.
+
+    Only the edges that cut a sphere are evaluated: a sphere adds the volume
+    below each such edge to the slab under it and removes it from the slab
+    above, and its whole volume to the slab holding its top.
+    """
+    nb = len(edges) - 1
+    first = np.searchsorted(edges, c - r, side="right")  # first edge above the bottom
+    last = np.searchsorted(edges, c + r, side="left")  # first edge at or above the top
+    full = 4.0 / 3.0 * np.pi * r**3
+    top = last - 1
+    total = np.bincount(top[(top >= 0) & (top < nb)],
+                        weights=full[(top >= 0) & (top < nb)], minlength=nb)[:nb]
+    count = np.maximum(last - first, 0)
+    sphere = np.repeat(np.arange(len(r)), count)
+    edge = np.repeat(first - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
+    edge = edge + np.arange(int(count.sum()))
+    below = _sphere_slab_volume(c[sphere], r[sphere], -np.inf, edges[edge])
+    for shift, sign in ((-1, 1.0), (0, -1.0)):
+        b = edge + shift
+        ok = (b >= 0) & (b < nb)
+        total += sign * np.bincount(b[ok], weights=below[ok], minlength=nb)[:nb]
+    return total
 
 
 def density_profile(
@@ -985,6 +1009,13 @@ def _sphere_box_volume(centers, radius, lo, hi):
     inside = np.all((c - r[:, None] >= lo) & (c + r[:, None] <= hi), axis=1)
     out[inside] = _sphere_volume(r[inside])
     touching = ~inside & np.all((c + r[:, None] > lo) & (c - r[:, None] < hi), axis=1)
+    # spheres cut along one axis only (most of them) are slab pieces: closed form
+    cut_axes = (c - r[:, None] < lo) | (c + r[:, None] > hi)
+    one_axis = touching & (cut_axes.sum(axis=1) == 1)
+    if np.any(one_axis):
+        k = np.argmax(cut_axes[one_axis], axis=1)
+        out[one_axis] = _sphere_slab_volume(c[one_axis, k], r[one_axis], lo[k], hi[k])
+    touching &= ~one_axis
     if np.any(touching):
         ct, rt = c[touching], r[touching]
         x0, x1 = lo[0] - ct[:, 0], hi[0] - ct[:, 0]
