@@ -174,11 +174,14 @@ def mdanalysis_full(path: Path) -> None:
 
 
 def pygran_full(path: Path) -> None:
+    import contextlib
+
     from pygran import analysis
 
-    system = analysis.System(Particles=str(path))
-    for _ in system:
-        np.asarray(system.Particles.x)
+    with contextlib.redirect_stdout(io.StringIO()):  # PyGran prints while it reads
+        system = analysis.System(Particles=str(path))
+        for _ in system:
+            np.asarray(system.Particles.x)
 
 
 def peer_cases(path: Path, repeat: int) -> dict[str, float | str]:

@@ -120,7 +120,7 @@ def columns_from_deck(path: str | os.PathLike) -> list[str] | None:
 
 def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None = None):
     """Index a ``.bin`` dump (see :func:`granxr.io.index.index_file`)."""
-    from granxr.io.index import FileIndex
+    from granxr.io.index import FileIndex, _union, sorted_unique
 
     if columns is None:
         columns = columns_from_deck(path)
@@ -182,7 +182,7 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
                     path=path,
                     frame=frame,
                 )
-            id_sets.append(np.unique(int_ids))
+            id_sets.append(sorted_unique(int_ids))
         boundary = boundary or h["boundary"]
         triclinic = triclinic or h["tilt"] is not None
         offsets.append(h["data"])
@@ -197,7 +197,7 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
         frame += 1
     if not offsets:
         raise DumpFormatError("no complete frame in binary dump", path=path)
-    ids = np.unique(np.concatenate(id_sets)) if id_sets else np.zeros(0, np.int64)
+    ids = _union(id_sets)
     return FileIndex(
         path=path,
         size=st.st_size,

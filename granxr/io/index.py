@@ -265,7 +265,7 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
                     raise DumpFormatError(
                         "atom ids are not integers", path=path, frame=frame, line=data_line
                     )
-                unique = np.unique(int_ids)
+                unique = sorted_unique(int_ids)
                 if len(unique) != len(int_ids):
                     raise DumpFormatError(
                         "duplicate atom ids in one frame", path=path, frame=frame, line=data_line
@@ -285,7 +285,7 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
         del arr
     if columns is None:
         raise DumpFormatError("no complete frame (header only or truncated)", path=path)
-    ids = np.unique(np.concatenate(id_sets)) if id_sets else np.zeros(0, np.int64)
+    ids = _union(id_sets)
     return FileIndex(
         path=path,
         size=st.st_size,
@@ -321,6 +321,28 @@ def _release(buf, start: int, stop: int) -> int:
             buf.madvise(mmap.MADV_DONTNEED, start, stop - start)
         return stop
     return start
+
+
+def sorted_unique(values: np.ndarray) -> np.ndarray:
+    """Sorted distinct values (a sort and a mask: much faster than ``np.unique`` on ids)."""
+    ordered = np.sort(values, kind="stable")
+    if len(ordered) < 2:
+        return ordered
+    keep = np.empty(len(ordered), bool)
+    keep[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=keep[1:])
+    return ordered[keep]
+
+
+def _union(sets: list[np.ndarray]) -> np.ndarray:
+    """Union of sorted id arrays; frames with the same ids as the union so far cost a compare."""
+    if not sets:
+        return np.zeros(0, np.int64)
+    union = sets[0]
+    extra = [s for s in sets[1:] if not np.array_equal(s, union)]
+    if extra:
+        union = sorted_unique(np.concatenate([union, *extra]))
+    return union
 
 
 def _count_rows(arr: np.ndarray, start: int, stop: int) -> int:
@@ -643,7 +665,7 @@ def index_series(
         else None
     )
     id_arrays = [idx.ids for idx in indexes if len(idx.ids)]
-    ids = np.unique(np.concatenate(id_arrays)) if id_arrays else np.zeros(0, np.int64)
+    ids = _union(id_arrays)
     token = json.dumps([[idx.path, idx.size, idx.mtime_ns] for idx in indexes])
     return SeriesIndex(
         files=indexes,

@@ -213,6 +213,12 @@ def convert(
         )
         with netCDF4.Dataset(tmp, "a") as nc:
             nc.set_auto_maskandscale(False)
+            for var in nc.variables.values():
+                # netCDF's default chunk cache (tens of MB per variable) would hold every
+                # frame written so far; two chunks are all a frame-by-frame append needs
+                if var.chunking() != "contiguous":
+                    chunk = int(np.prod(var.chunking())) * var.dtype.itemsize
+                    var.set_var_chunk_cache(size=2 * chunk + 1024, nelems=7, preemption=1.0)
             frame_vars = [n for n, v in lazy.variables.items() if "frame" in v.dims]
             in_memory = [n for n in frame_vars if n not in names]
             for k in frames:
