@@ -500,6 +500,11 @@ def render(args, rows, steps, orders, kernels, thr, pyg, grx, pngs):
         "|---|---|---|---|---|---|---|---|---|",
     ]
     version = pyg.get("version", "not importable")
+    where = (
+        "a separate benchmark environment (GRANXR_PYGRAN_PYTHON)"
+        if args.pygran_python
+        else "this environment"
+    )
     for name in ("SpringDashpot", "HertzMindlin", "ThorntonNing"):
         g = grx[name]
         p = pyg.get(name, {"error": pyg.get("error", "not run")})
@@ -513,7 +518,7 @@ def render(args, rows, steps, orders, kernels, thr, pyg, grx, pngs):
         )
     lines += [
         "",
-        f"PyGran version probed: {version}. The registry offers only pygran-sim 1.1.0 "
+        f"PyGran version probed in {where}: {version}. The registry offers only pygran-sim 1.1.0 "
         "(PyGranSim 1.0.2, the last release whose models ran, is not available here); "
         "the row says what happened.",
         "",

@@ -54,7 +54,12 @@ def test_linear_spring_dashpot(e):
     # limitForce: Schwager-Poeschel force-zero restitution
     lim = collide(m.replace(limit_force=True), 1.0, integrator="adaptive")
     assert float(lim.restitution) == pytest.approx(float(lsd["force_zero_restitution"]), abs=1e-4)
-    assert float(lim.contact_time) == pytest.approx(float(lsd["force_zero_time"]), rel=1e-4)
+    assert float(lim.force_time) == pytest.approx(float(lsd["force_zero_time"]), rel=1e-4)
+    # the overlap lasts longer: the bodies fly apart from the force zero on
+    assert float(lim.contact_time) > float(lim.force_time)
+    vv_lim = collide(m.replace(limit_force=True), 1.0, steps_per_contact=4000, phase=0.3)
+    assert float(vv_lim.contact_time) == pytest.approx(float(lim.contact_time), rel=1e-3)
+    assert float(vv_lim.force_time) == pytest.approx(float(lim.force_time), rel=1e-3)
 
 
 def test_force_zero_restitution_table():
@@ -135,8 +140,10 @@ def test_jkr_closed_forms():
     np.testing.assert_allclose([d_of_a(x) for x in a], deltas, rtol=1e-9, atol=1e-18)
     # adhesion dissipates nothing with e = 1 but the detachment hysteresis: e < 1, fixed = adaptive
     ref = float(collide(m, 0.05, integrator="adaptive").restitution)
-    fixed = float(collide(m, 0.05, steps_per_contact=4000).restitution)
-    assert ref < 1.0 and fixed == pytest.approx(ref, abs=1e-4)
+    fixed = collide(m, 0.05, steps_per_contact=4000)
+    assert ref < 1.0 and float(fixed.restitution) == pytest.approx(ref, abs=1e-4)
+    adaptive = collide(m, 0.05, integrator="adaptive")
+    assert float(fixed.contact_time) == pytest.approx(float(adaptive.contact_time), rel=1e-3)
 
 
 @pytest.mark.parametrize("wall", [False, True])

@@ -81,7 +81,8 @@ def collide(
     xarray.Dataset
         Outcomes on the broadcast dims: ``restitution`` (normal; 0 when ``stuck``),
         ``tangential_restitution`` (contact-point slip ratio, NaN without initial slip),
-        ``contact_time`` [s] (exact onset, interpolated end), ``contact_steps``,
+        ``contact_time`` [s] (overlap duration: exact onset, interpolated end),
+        ``force_time`` [s] (non-zero force; shorter with limitForce), ``contact_steps``,
         ``max_overlap`` [m], ``max_force`` [N], ``energy_ratio`` (kinetic energy
         after/before), ``dt`` [s], ``steps_per_contact``, ``force_evaluations`` (per
         contact), and the flags ``energy_gain`` (e > 1), ``stuck`` (no separation),
@@ -276,6 +277,7 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
         )
     }
     steps_in = np.zeros(batch, dtype=np.int64)
+    force_steps = np.zeros(batch, dtype=np.int64)
     done = np.zeros(batch, dtype=bool)
     stuck = np.zeros(batch, dtype=bool)
     passed = np.zeros(batch, dtype=bool)
@@ -305,6 +307,7 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
         live = ~done[idx]  # in recorded runs, finished collisions keep stepping
         touched[idx] |= touch
         steps_in[idx] += touch & live
+        force_steps[idx] += (out.normal_force != 0.0) & live
         res["max_overlap"][idx] = np.where(
             live,
             np.maximum(res["max_overlap"][idx], np.where(touch, delta, 0)),
@@ -321,6 +324,10 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
         d_prev = prev_delta[idx]
         frac = np.where(first_free, d_prev / np.where(first_free, d_prev - delta, 1.0), 0.0)
         res["t_end"][idx] = np.where(first_free & live, t_k - dt_a + frac * dt_a, res["t_end"][idx])
+        # an end below zero overlap (JKR detachment): half a step before it was seen
+        res["t_end"][idx] = np.where(
+            ended & live & ~first_free, t_k - 0.5 * dt_a, res["t_end"][idx]
+        )
         prev_delta[idx] = delta
         timeout = k >= n_max[idx]
         finish = (ended | through | timeout) & live
@@ -358,6 +365,7 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
         "restitution": res["restitution"],
         "tangential_restitution": beta_t,
         "contact_time": contact_time,
+        "force_time": force_steps * p["dt"],
         "contact_steps": steps_in,
         "max_overlap": res["max_overlap"],
         "max_force": res["max_force"],
@@ -421,7 +429,7 @@ def _adaptive(model, flat, wall, batch):
     v0 = _as_batch(flat["v0"], batch)
     base = model.replace(tangential=None, rolling=None)
     fields = {}
-    for key in ("restitution", "contact_time", "max_overlap", "max_force", "nfev"):
+    for key in ("restitution", "contact_time", "force_time", "max_overlap", "max_force", "nfev"):
         fields[key] = np.zeros(batch)
     for b in range(batch):
         one = _pick(base, b)
@@ -435,6 +443,7 @@ def _adaptive(model, flat, wall, batch):
         "restitution": e,
         "tangential_restitution": np.full(batch, np.nan),
         "contact_time": fields["contact_time"],
+        "force_time": fields["force_time"],
         "max_overlap": fields["max_overlap"],
         "max_force": fields["max_force"],
         "energy_ratio": e * e,
@@ -480,6 +489,7 @@ _ATTRS = {
     "restitution": ("normal coefficient of restitution", "1"),
     "tangential_restitution": ("tangential coefficient of restitution (contact-point slip)", "1"),
     "contact_time": ("contact duration", "s"),
+    "force_time": ("duration of a non-zero normal force", "s"),
     "contact_steps": ("time steps in contact", "1"),
     "max_overlap": ("maximum overlap", "m"),
     "max_force": ("maximum normal force", "N"),

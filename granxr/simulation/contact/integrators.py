@@ -288,7 +288,9 @@ def adaptive_normal_collision(
     Returns
     -------
     dict
-        ``restitution``, ``contact_time``, ``max_overlap``, ``max_force``, ``nfev``.
+        ``restitution``, ``contact_time`` (overlap duration), ``force_time`` (until the force
+        vanished: earlier with limitForce or plastic unloading), ``max_overlap``,
+        ``max_force``, ``nfev``.
 
     Examples
     --------
@@ -390,13 +392,18 @@ def adaptive_normal_collision(
         return {
             "restitution": float("nan"),
             "contact_time": float("nan"),
+            "force_time": float("nan"),
             "max_overlap": d_max,
             "max_force": f_max,
             "nfev": st["nfev"],
         }
+    # after the force has vanished the bodies fly apart freely: the overlap ends later
+    d_sep = max(y0[0], 0.0)
+    t_overlap = t_sep + (d_sep / -v_sep if d_sep > 0 and v_sep < 0 else 0.0)
     return {
         "restitution": -v_sep / v0,
-        "contact_time": t_sep,
+        "contact_time": t_overlap,
+        "force_time": t_sep,
         "max_overlap": d_max,
         "max_force": f_max,
         "nfev": st["nfev"],
