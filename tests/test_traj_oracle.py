@@ -131,3 +131,20 @@ def test_corpus_changing_box_and_decreasing_n():
     chute = granxr.open_trajectory(TRAJ / "chute_wear/dump.chute")
     assert chute.natoms.values[-2:].tolist() == [853, 827]  # particles leave the box
     assert chute.sizes["particle"] > 853  # the union of ids over all frames
+
+
+def test_corpus_local_dumps():
+    from granxr.io.dump import read_local
+
+    # MANIFEST: pairs.local 0:0, 5000:159, 10000:750 (32 columns c_pgl[1..32])
+    frames = read_local(TRAJ / "contactModels/pairs.local")
+    assert [(f.timestep, len(f.values)) for f in frames] == [(0, 0), (5000, 159), (10000, 750)]
+    assert frames[1].columns == tuple(f"c_pgl[{k}]" for k in range(1, 33))
+    # MANIFEST: pairs_ids.50000 50000:4812, `index c_pgl[13] c_pgl[14] c_pgl[15]`,
+    # first row `1 1173 536 0`, rows ascending by index
+    (ids,) = read_local(TRAJ / "contactModels/pairs_ids.50000")
+    assert ids.timestep == 50000 and ids.values.shape == (4812, 4)
+    assert ids.columns == ("index", "c_pgl[13]", "c_pgl[14]", "c_pgl[15]")
+    assert ids.values[0].tolist() == [1, 1173, 536, 0]
+    assert (np.diff(ids.values[:, 0]) > 0).all()
+    np.testing.assert_array_equal(ids.box_hi, [0.05, 0.05, 0.15])
