@@ -535,6 +535,7 @@ def _to_dataset(out, series, template, model, integrator, wall, features):
         ds = ds.assign_coords(template.coords)
     if series:
         ds = ds.assign_coords(step=np.arange(len(series)), spatial=["x", "y", "z"])
+        ds = ds.set_coords("time")  # so that series plot against time: .plot(x="time")
     for key, (long_name, units) in _ATTRS.items():
         if key in ds:
             ds[key].attrs.update(long_name=long_name, units=units)
