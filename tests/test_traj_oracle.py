@@ -57,7 +57,8 @@ MANIFEST = {
         "id type type x y z ix iy iz vx vy vz fx fy fz omegax omegay omegaz radius",
     ),
     "contactModels/dump.newModels": (
-        [(0, 0), (5000, 1800), (50000, 1800)],
+        # the first two whole frames of the MANIFEST's 0:0, 5000:1800, 50000:1800 (cut for size)
+        [(0, 0), (5000, 1800)],
         "id type type x y z vx vy vz fx fy fz omegax omegay omegaz radius mass c_cn c_ken "
         "c_str[1] c_str[2] c_str[3] f_avgv[1] f_avgv[2] f_avgv[3]",
     ),
