@@ -84,3 +84,16 @@ def test_subset_keeps_per_contact_constants():
     sub = k.subset(np.array([2]))
     assert sub.constants["gamma_n"].shape == (1,)
     assert sub.constants["gamma_n"][0] == k.constants["gamma_n"][2]
+
+
+def test_contact_imports_stay_light():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from granxr.simulation.contact import Hertz, collide; "
+        "collide(Hertz(tangential=None), 1.0, steps_per_contact=10); "
+        "print(','.join(m for m in ('numba', 'matplotlib') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
