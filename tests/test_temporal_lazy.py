@@ -68,7 +68,7 @@ def test_on_a_local_cluster():
     distributed = pytest.importorskip("distributed")
     ds = _traj().chunk({"frame": 3})
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
+                                  dashboard_address=":0") as cluster, \
             distributed.Client(cluster):
         ke = temporal.kinetic_energy(ds).compute()
         g = structure.rdf(ds, r_max=0.003, bins=6).compute()
