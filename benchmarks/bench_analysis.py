@@ -83,10 +83,9 @@ def run_granxr(pos, rad, length, periodic):
     box = SimulationBox.from_lohi([0, 0, 0], length, None, (periodic,) * 3)
     cutoff = 2 * rad.max()
 
-    def go():
-        i, j, d = find_pairs(pos, box, cutoff)
-        keep = rad[i] + rad[j] - d > 0
-        return i[keep], j[keep]
+    def go():  # the touching test r_i + r_j > d runs inside the search
+        i, j, d = find_pairs(pos, box, cutoff, radii=rad)
+        return i, j
 
     return go
 
@@ -253,6 +252,13 @@ def spawn(n, periodic, repeat, threads, tools, timeout):
 
 # ----------------------------------------------------------------- dask ----
 
+def frame_positions(n: int, k: int) -> np.ndarray:
+    """Frame k of a lazily 'read' trajectory: the cached packing, jittered (runs in the task)."""
+    base, _, length = packing(n)
+    rng = np.random.default_rng(1000 + k)
+    return np.mod(base + rng.normal(0, 0.005, base.shape), length)
+
+
 def _warm_up() -> None:
     from granxr.analysis.neighbors import find_pairs
 
@@ -270,12 +276,8 @@ def dask_run(n: int, frames: int) -> list[str]:
 
     base, rad, length = packing(n)
 
-    def frame_positions(k):
-        rng = np.random.default_rng(1000 + k)
-        return np.mod(base + rng.normal(0, 0.005, base.shape), length)
-
     def lazy_ds():
-        parts = [da.from_delayed(dask.delayed(frame_positions)(k), base.shape, float)
+        parts = [da.from_delayed(dask.delayed(frame_positions)(n, k), base.shape, float)
                  for k in range(frames)]
         pos = da.stack(parts).rechunk({0: 1, 1: -1, 2: -1})
         return xr.Dataset(

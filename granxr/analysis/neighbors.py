@@ -169,8 +169,9 @@ def _search_cutoff(radius: np.ndarray | None, cutoff: float | None, skin: float)
     return float(2.0 * np.max(radius) + skin)
 
 
-def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, backend):
-    """Contacts of one frame as plain arrays (row filters, pair search, overlap test)."""
+def _frame_search(x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend, *,
+                  vectors: bool, sort: bool = True):
+    """One frame's pair search: present rows, and pairs (row positions) meeting the criterion."""
     pts = np.stack([np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)], axis=-1)
     present = np.all(np.isfinite(pts), axis=1)
     if radius is not None:
@@ -187,13 +188,23 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
     search = _search_cutoff(rad, cutoff, skin)
     # radius criterion (touching within the skin) is tested inside the search
     touch = None if cutoff is not None or rad is None else rad + 0.5 * skin
-    a, b, dist, vec = find_pairs(pts, box, search, backend=backend, return_vectors=True,
-                                 radii=touch)
+    found = find_pairs(pts, box, search, backend=backend, return_vectors=vectors, radii=touch,
+                       sort=sort)
+    a, b, dist = found[:3]
+    vec = found[3] if vectors else None
     overlap = None if rad is None else rad[a] + rad[b] - dist
     if touch is not None:
         keep = overlap > -skin  # d^2 < R^2 and d < R can differ in the last bit
         if not keep.all():
-            a, b, dist, vec, overlap = a[keep], b[keep], dist[keep], vec[keep], overlap[keep]
+            a, b, dist, overlap = a[keep], b[keep], dist[keep], overlap[keep]
+            vec = None if vec is None else vec[keep]
+    return pts, rows, box, a, b, dist, vec, overlap
+
+
+def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, backend):
+    """Contacts of one frame as plain arrays (row filters, pair search, overlap test)."""
+    pts, rows, box, a, b, dist, vec, overlap = _frame_search(
+        x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend, vectors=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         normal = vec / dist[:, None]
     coincident = dist == 0
@@ -387,7 +398,7 @@ def overlaps(ds: xr.Dataset, **kwargs) -> xr.DataArray:
     return c["overlap"].assign_coords(i=c["i"], j=c["j"])
 
 
-def _coordination_block(x, y, z, radius, lo, hi, tilt, *, ids, boundary, cutoff, skin, backend):
+def _coordination_block(x, y, z, radius, lo, hi, tilt, *, boundary, cutoff, skin, backend):
     """Contacts per particle for a block of frames (leading axes) -> same shape, NaN if absent."""
     shape = np.shape(x)
     n = shape[-1]
@@ -395,14 +406,15 @@ def _coordination_block(x, y, z, radius, lo, hi, tilt, *, ids, boundary, cutoff,
     flat = [None if v is None else np.asarray(v).reshape(nframes, np.shape(v)[-1])
             for v in (x, y, z, radius, lo, hi, tilt)]
     out = np.full((nframes, n), np.nan)
-    rows = np.arange(n)
     for f in range(nframes):
         xf, yf, zf, rf, lof, hif, tf = (None if v is None else v[f] for v in flat)
-        res = _frame_pairs(xf, yf, zf, rf, rows, lof, hif, tf, boundary, cutoff, skin, backend)
-        counts = np.bincount(res["i"], minlength=n) + np.bincount(res["j"], minlength=n)
-        present = np.isfinite(xf) & np.isfinite(yf) & np.isfinite(zf)
-        if rf is not None:
-            present &= np.isfinite(rf)
+        _, rows, _, a, b, _, _, _ = _frame_search(xf, yf, zf, rf, lof, hif, tf, boundary,
+                                                  cutoff, skin, backend, vectors=False,
+                                                  sort=False)
+        counts = np.zeros(n)
+        counts[rows] = np.bincount(a, minlength=len(rows)) + np.bincount(b, minlength=len(rows))
+        present = np.zeros(n, dtype=bool)
+        present[rows] = True
         out[f] = np.where(present, counts, np.nan)
     return out.reshape(shape)
 
@@ -443,11 +455,12 @@ def coordination(
     core = {"x": ["particle"], "y": ["particle"], "z": ["particle"], "radius": ["particle"],
             "box_lo": ["spatial"], "box_hi": ["spatial"], "box_tilt": ["tilt"]}
     use = [n for n in names if n in ds and (n != "radius" or has_radius)]
+    boundary = ds.attrs.get("boundary")  # not ds itself: the task must not carry the Dataset
 
     def block(*arrays):
         given = dict(zip(use, arrays, strict=True))
         return _coordination_block(
-            *(given.get(n) for n in names), ids=None, boundary=ds.attrs.get("boundary"),
+            *(given.get(n) for n in names), boundary=boundary,
             cutoff=cutoff, skin=skin, backend=backend,
         )
 
