@@ -96,3 +96,17 @@ def test_scale_of_segregation_of_stripes_grows_with_stripe_width():
         ds["type"] = xr.where((ds.x // width) % 2 == 0, 1, 2)
         scales.append(float(scale_of_segregation(ds, bins=20, range=RANGE).scale[0]))
     assert scales[0] < scales[1] < scales[2]
+
+
+def test_scale_of_segregation_of_thin_stripes_is_half_their_width():
+    """Stripes of width w: R(r) is a triangle wave along x; averaged over directions it is
+    1 - r/w up to its first zero at r = w, so the scale is w/2."""
+    width = 0.1
+    ds = mixture("random", seed=3, frames=1, n=40000)
+    ds["type"] = xr.where((ds.x // width) % 2 == 0, 1, 2)
+    out = scale_of_segregation(ds, bins=40, range=RANGE)
+    assert float(out.scale[0]) == pytest.approx(width / 2, rel=0.1)
+    r = out.r.values
+    expected = 1 - r / width
+    near = r < 0.6 * width
+    np.testing.assert_allclose(out.correlation[0].values[near], expected[near], atol=0.08)
