@@ -1,0 +1,232 @@
+"""Every granxr writer is atomic: SIGKILL it at a random moment and the target is the old
+complete file, or absent, never half-written.
+
+The writers run in a forked child of a helper process (``tests/_writer_child.py``) that has
+imported granxr once. For each writer the test first lets one write finish (the *old* file, and
+how long the write took), then starts a second write of other data into the same target and
+kills it with SIGKILL at a random point while its temporary file exists. The target must be
+byte for byte the old file (or, with no old file, absent); what is left behind has a hidden
+temporary name that no granxr reader picks up.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import granxr
+from granxr.io.index import sidecar_path
+
+HELPER = Path(__file__).with_name("_writer_child.py")
+
+# particles x frames per writer: big enough that a write takes a noticeable time here
+SIZES = {
+    "netcdf": (20000, 20),
+    "convert": (0, 0),
+    "amber": (20000, 30),
+    "h5md": (20000, 40),
+    "vtk": (10000, 20),
+    "dump": (2000, 20),
+    "system": (20000, 30),
+    "ingest": (20000, 40),
+    "sidecar": (0, 0),
+    "deck": (1000, 1000),  # 1M lines of deck text (~25 MB)
+}
+TARGETS = {
+    "netcdf": "out.nc",
+    "convert": "out.nc",
+    "amber": "out.amber.nc",
+    "h5md": "out.h5md",
+    "vtk": "out_vtk",
+    "dump": "out.dump",
+    "system": "system.nc",
+    "ingest": "run.nc",
+    "sidecar": None,
+    "deck": "in.granxr",
+}
+
+
+class Helper:
+    def __init__(self):
+        self.proc = subprocess.Popen(
+            [sys.executable, str(HELPER)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+        )
+
+    def start(self, **request) -> int:
+        self.proc.stdin.write(json.dumps(request) + "\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())["pid"]
+
+    def result(self) -> dict:
+        return json.loads(self.proc.stdout.readline())
+
+    def close(self):
+        try:
+            self.proc.stdin.write("\n")
+            self.proc.stdin.flush()
+        except OSError:
+            pass
+        self.proc.wait(timeout=10)
+        self.proc.stdin.close()
+        self.proc.stdout.close()
+
+
+@pytest.fixture(scope="module")
+def helper():
+    h = Helper()
+    yield h
+    h.close()
+
+
+@pytest.fixture(scope="module")
+def source_dumps(tmp_path_factory):
+    """Two different input dumps for ``granxr convert`` and index building (~6 MB each)."""
+    folder = tmp_path_factory.mktemp("source")
+    return [
+        Path(
+            granxr.testing.write_dump(
+                granxr.testing.make_trajectory(n_particles=2000, n_frames=20, seed=seed),
+                folder / f"source{seed}.dump",
+            )
+        )
+        for seed in (1, 2)
+    ]
+
+
+def _snapshot(path: Path) -> dict[str, str] | None:
+    """Hashes of a file, or of every file in a folder; None when absent."""
+    if not path.exists():
+        return None
+    files = sorted(path.rglob("*")) if path.is_dir() else [path]
+    return {
+        str(f.relative_to(path)): hashlib.sha256(f.read_bytes()).hexdigest()
+        for f in files
+        if f.is_file()
+    }
+
+
+def _temporaries(folder: Path, before: set[str]) -> list[str]:
+    return [name for name in os.listdir(folder) if name not in before]
+
+
+def _write(helper, writer, target: Path, seed: int, source: Path, kill_after=None):
+    """Run one write; with ``kill_after`` (seconds after its temporary appears), SIGKILL it.
+
+    Returns (result, seconds from the temporary appearing to the end, killed while the
+    temporary existed)."""
+    folder = target.parent
+    before = set(os.listdir(folder))
+    if writer == "sidecar":
+        before.discard(Path(sidecar_path(source)).name)
+    n, f = SIZES[writer]
+    pid = helper.start(
+        writer=writer, target=str(target), seed=seed, particles=n, frames=f, source=str(source)
+    )
+    seen = None
+    killed_mid_write = False
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        new = _temporaries(folder, before)
+        if seen is None and new:
+            seen = time.monotonic()
+        if kill_after is not None and seen is not None and time.monotonic() >= seen + kill_after:
+            killed_mid_write = bool(_temporaries(folder, before))
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                killed_mid_write = False
+            break
+        if not _alive(pid):  # it finished (the helper, its parent, reaps it)
+            break
+        time.sleep(0.002)
+    result = helper.result()
+    took = time.monotonic() - (seen if seen is not None else time.monotonic())
+    return result, took, killed_mid_write
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_bytes().rsplit(b")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in (b"Z", b"X")
+
+
+def _target(writer: str, tmp_path: Path, source: Path) -> Path:
+    if writer == "sidecar":
+        return Path(sidecar_path(source))
+    return tmp_path / TARGETS[writer]
+
+
+def _leftovers_are_hidden(folder: Path, keep: set[str]):
+    for name in os.listdir(folder):
+        if name not in keep:
+            assert name.startswith("."), f"a temporary under a visible name: {name}"
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("mode", ["replace", "fresh"])
+@pytest.mark.parametrize("writer", sorted(SIZES))
+def test_a_killed_writer_leaves_the_old_file_or_none(helper, source_dumps, tmp_path, writer, mode):
+    # convert reads source 1 then source 2; index building works on a copy that then grows
+    sources = {1: source_dumps[0], 2: source_dumps[1]}
+    if writer == "sidecar":
+        sources[1] = sources[2] = tmp_path / "source.dump"
+        sources[1].write_bytes(source_dumps[0].read_bytes())
+    target = _target(writer, tmp_path, sources[1])
+    rng = np.random.default_rng(abs(hash((writer, mode))) % 2**32)
+
+    # a complete write: the old file, and how long writing takes
+    result, took, _ = _write(helper, writer, target, seed=1, source=sources[1])
+    assert result == {"code": 0, "signal": None}, f"{writer}: the first write failed"
+    old = _snapshot(target)
+    assert old, f"{writer}: nothing was written"
+    if mode == "fresh":
+        if target.is_dir():
+            import shutil
+
+            shutil.rmtree(target)
+        else:
+            target.unlink()
+        old = None
+    if writer == "sidecar":  # the dump grows: the rebuilt index differs from the old one
+        with open(sources[2], "ab") as fh:
+            fh.write(source_dumps[1].read_bytes())
+    keep = set(os.listdir(target.parent))
+
+    killed = False
+    for attempt in range(4):  # a kill can come too late on a fast write: try earlier
+        fraction = rng.uniform(0.05, 0.9) / (2**attempt)
+        result, _, mid = _write(
+            helper, writer, target, seed=2, source=sources[2], kill_after=fraction * took
+        )
+        if result["signal"] == signal.SIGKILL:
+            assert _snapshot(target) == old, f"{writer}: the target changed after a kill"
+            killed = killed or mid
+            if mid:
+                break
+        else:  # it finished before the kill: a complete new file
+            assert result["code"] == 0
+            assert _snapshot(target) is not None
+            assert _snapshot(target) != old, f"{writer}: the second write gave the same file"
+            old = _snapshot(target)
+    assert killed, f"{writer}: never killed while its temporary file existed"
+    _leftovers_are_hidden(target.parent, keep | {target.name})
+    # what is left behind is never mistaken for data
+    if writer == "dump" and old is not None:
+        ds = granxr.open_trajectory(str(tmp_path / "*.dump"), dt=1e-5)
+        assert ds.attrs["source"] == str(target)
