@@ -269,6 +269,8 @@ def test_rdf_rejects_bad_arguments():
         rdf(ds, r_max=-1)
     with pytest.raises(ValueError, match="half the periodic"):
         rdf(ds, r_max=0.9)
+    with pytest.raises(ValueError, match="orthogonal"):
+        rdf(gas(n=50, frames=1, boundary="pp pp ff", tilt=(0.1, 0, 0)), r_max=0.2)
     with pytest.raises(ValueError, match="shortest wall"):
         rdf(gas(n=50, frames=1, boundary="pp pp ff", box=(0, 4, 0, 4, 0, 1)), r_max=1.5)
 

@@ -318,6 +318,9 @@ def _rdf_frame(x, y, z, box_par, type_a, type_b, *, edges, periodic, same):
     else:
         counts = np.histogram(d, bins=edges)[0].astype(float)
     walls = [box.lengths[k] for k in range(3) if not box.periodic[k]]
+    if walls and box.is_triclinic:
+        raise ValueError("rdf: the wall edge correction needs an orthogonal box; this triclinic "
+                         "box has non-periodic dimensions")
     if walls and edges[-1] > min(walls):
         raise ValueError(f"r_max {edges[-1]:g} exceeds the shortest wall length {min(walls):g}: "
                          "the edge correction of the RDF holds only up to it")
