@@ -343,7 +343,8 @@ def rdf(
     dimensions the ideal-gas expectation uses the exact isotropic set
     covariance of the box (the translation edge correction of Ohser & Stoyan),
     so uniformly random points in a closed box also give g = 1 up to
-    ``r_max <= min(wall lengths)``.
+    ``r_max <= min(wall lengths)`` (orthogonal boxes only: a triclinic box
+    with non-periodic dimensions is refused).
 
     Parameters
     ----------
