@@ -56,32 +56,47 @@ def ingest_scene(frames: int, count: int = 1500):
     return scene.replace_path("insertion.count", count)
 
 
-def time_sweep(mode: str, repeat: int) -> float:
+MODES = {
+    "serial": {"workers": 1},
+    "workers=2": {"workers": 2},
+    "-partition 2x1": {"workers": 2, "partition": True},
+}
+
+
+def time_sweeps(repeat: int) -> dict[str, float]:
+    """Median wall time per mode; the modes alternate within each repeat so that the load
+    from other jobs on the machine spreads over all of them."""
     from granxr.simulation.sweep import sweep
 
     values = [0.3, 0.5, 0.7, 0.9]
-    kwargs = {"serial": {"workers": 1}, "workers=2": {"workers": 2},
-              "-partition 2x1": {"workers": 2, "partition": True}}[mode]  # fmt: skip
-    times = []
+    times: dict[str, list[float]] = {mode: [] for mode in MODES}
     for _ in range(repeat):
-        with tempfile.TemporaryDirectory() as root:
-            start = time.perf_counter()
-            tree = sweep(sweep_scene(), {RESTITUTION: values}, root=root, progress=False, **kwargs)
-            times.append(time.perf_counter() - start)
-            assert list(tree.ds.status.values) == ["ok"] * 4, tree.ds.error.values
-    return statistics.median(times)
+        for mode, kwargs in MODES.items():
+            with tempfile.TemporaryDirectory() as root:
+                start = time.perf_counter()
+                tree = sweep(sweep_scene(), {RESTITUTION: values}, root=root, progress=False,
+                             **kwargs)  # fmt: skip
+                times[mode].append(time.perf_counter() - start)
+                assert list(tree.ds.status.values) == ["ok"] * 4, tree.ds.error.values
+    return {mode: statistics.median(t) for mode, t in times.items()}
 
 
-def peak_rss_mb(code: str) -> tuple[float, float]:
-    """Run ``code`` in a fresh Python; return (wall seconds, peak RSS in MB)."""
+def peak_rss_mb(code: str) -> tuple[float, float, float]:
+    """Run ``code`` in a fresh Python; return (wall s, peak RSS MB, peak heap MB).
+
+    RSS also counts pages of memory-mapped input files; the heap peak (tracemalloc, which
+    numpy reports to) is the memory the program itself allocated.
+    """
     script = (
-        "import resource, sys, time\n"
+        "import resource, sys, time, tracemalloc\n"
+        "tracemalloc.start()\n"
         f"t = time.perf_counter()\n{code}\n"
-        "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+        "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,"
+        " tracemalloc.get_traced_memory()[1] / 2**20)"
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-    wall, rss = out.stdout.split()[-2:]
-    return float(wall), float(rss)
+    wall, rss, heap = out.stdout.split()[-3:]
+    return float(wall), float(rss), float(heap)
 
 
 def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
@@ -128,7 +143,8 @@ def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
         runs = [peak_rss_mb(code) for _ in range(repeat)]
         wall = statistics.median(r[0] for r in runs)
         rss = statistics.median(r[1] for r in runs)
-        rows.append((frames, mb, label, wall, mb / wall, rss, rss - baseline))
+        heap = statistics.median(r[2] for r in runs)
+        rows.append((frames, mb, label, wall, mb / wall, rss, rss - baseline, heap))
     return rows
 
 
@@ -140,20 +156,20 @@ def main(argv=None) -> int:
 
     lines = ["| sweep of 4 runs | wall s (median) | speed-up | parallel efficiency |",
              "|---|---|---|---|"]  # fmt: skip
-    serial = None
-    for mode in ("serial", "workers=2", "-partition 2x1"):
-        t = time_sweep(mode, args.repeat)
-        serial = serial or t
-        lines.append(f"| {mode} | {t:.2f} | {serial / t:.2f} | "
-                     f"{serial / t / (1 if mode == 'serial' else 2):.0%} |")  # fmt: skip
-    lines += ["", "| frames | MB of output | how | wall s | MB/s | peak RSS MB | above import MB |",
-              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    times = time_sweeps(args.repeat)
+    serial = times["serial"]
+    for mode, t in times.items():
+        workers = MODES[mode]["workers"]
+        lines.append(f"| {mode} | {t:.2f} | {serial / t:.2f} | {serial / t / workers:.0%} |")
+    header = ("| frames | MB of output | how | wall s | MB/s | peak RSS MB "
+              "| RSS above import MB | peak heap MB |")  # fmt: skip
+    lines += ["", header, "|---|---|---|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp:
         for frames in (101, 301):
             for row in bench_ingest(frames, Path(tmp), args.repeat):
-                f, size, label, wall, mbs, rss, above = row
+                f, size, label, wall, mbs, rss, above, heap = row
                 lines.append(f"| {f} | {size:.1f} | {label} | {wall:.2f} | {mbs:.0f} | "
-                             f"{rss:.0f} | {above:.0f} |")  # fmt: skip
+                             f"{rss:.0f} | {above:.0f} | {heap:.0f} |")  # fmt: skip
     table = "\n".join(lines)
     print(table)
     if args.update_readme:
@@ -169,8 +185,10 @@ def _update_readme(table: str, repeat: int) -> None:
         f"(2 cores, {os.cpu_count()} logical CPUs, LIGGGHTS 3.8, Python "
         f"{sys.version.split()[0]}). Sweep: 4 runs of 150 grains x 30,000 steps. Ingest: "
         "1,500 grains, particles every 100 steps, contacts every 1,000; RSS of a fresh "
-        "subprocess, index sidecar and numba cache warm (the import of granxr + netCDF4 alone is "
-        "subtracted in the last column). Contacts are parsed eagerly by `open_contacts`, so the "
+        "subprocess with the index sidecar and numba's cache warm; wall time includes importing "
+        "granxr. RSS counts the pages of memory-mapped inputs too, so the heap peak "
+        "(tracemalloc, numpy included) is the memory that matters; RSS above import subtracts "
+        "the import of granxr + netCDF4. Contacts are parsed eagerly by `open_contacts`, so the "
         "whole-run rows include that reader's memory.\n\n"
         "```\npython benchmarks/bench_sweep.py --repeat 3 --update-readme\n```\n\n"
         f"{table}\n"

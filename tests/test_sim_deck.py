@@ -17,6 +17,7 @@ from granxr.simulation.scene import (
     Cylinder,
     Discrete,
     Gaussian,
+    Lognormal,
     Insertion,
     Mesh,
     Motion,
@@ -44,7 +45,7 @@ def hopper_scene(tmp_path=None, **changes):
         insertion=Insertion("stream", face="face", count=300, rate=30000,
                             velocity=(0, 0, -0.5), extrude_length=0.01),
         meshes=(
-            Mesh("hopper", str(DATA / "hopper.stl"), material=params.steel.replace(youngs_modulus=5e6),
+            Mesh("hopper", str(DATA / "hopper.stl"), material=params.steel.replace(youngs_modulus=5e6),  # noqa: E501
                  stress=True, motion=Motion("wiggle", amplitude=(0.001, 0, 0), period=0.05)),
             Mesh("face", str(DATA / "face.stl"), wall=False),
         ),
@@ -53,7 +54,7 @@ def hopper_scene(tmp_path=None, **changes):
         stages=(
             Stage("insert", 3000, outputs=(Output("particles", 1000),), name="fill"),
             Stage("run", 2000, name="flow", outputs=(
-                Output("particles", 1000, format="vtk", columns=("id", "type", "x", "y", "z", "radius")),
+                Output("particles", 1000, format="vtk", columns=("id", "type", "x", "y", "z", "radius")),  # noqa: E501
                 Output("mesh", 1000, fields=("id", "area", "stress")),
                 Output("contacts", 1000),
             )),
@@ -88,17 +89,17 @@ def test_deck_has_only_what_the_scene_uses():
 def test_deck_with_every_feature():
     deck = hopper_scene().to_deck()
     assert (
-        "pair_style gran model hooke tangential history cohesion sjkr rolling_friction epsd2 limitForce on"
+        "pair_style gran model hooke tangential history cohesion sjkr rolling_friction epsd2 limitForce on"  # noqa: E501
         in deck
     )
     # limitForce is refused by LIGGGHTS on walls
     assert all("limitForce" not in line for line in deck.splitlines() if "wall/gran" in line)
     for present in ("characteristicVelocity scalar 0.1", "cohesionEnergyDensity peratomtypepair 3",
                     "coefficientRollingFriction", "coefficientRollingViscousDamping",
-                    "mesh/surface/stress", "move/mesh mesh hopper wiggle amplitude 0.001 0.0 0.0 period 0.05",
+                    "mesh/surface/stress", "move/mesh mesh hopper wiggle amplitude 0.001 0.0 0.0 period 0.05",  # noqa: E501
                     "insert/stream", "insertion_face face extrude_length 0.01",
-                    "compute contacts all pair/gran/local pos vel id force force_normal force_tangential torque history contactArea delta",
-                    "c_contacts[32]", "dump mesh_flow all mesh/vtk 1000 post/mesh_flow_*.vtk id area stress hopper",
+                    "compute contacts all pair/gran/local pos vel id force force_normal force_tangential torque history contactArea delta",  # noqa: E501
+                    "c_contacts[32]", "dump mesh_flow all mesh/vtk 1000 post/mesh_flow_*.vtk id area stress hopper",  # noqa: E501
                     "region domain cylinder z 0.0 0.0 0.025 -0.02 0.085 units box"):  # fmt: skip
         assert present in deck, present
     # species types 1, 2 and a third type for the steel hopper
@@ -281,7 +282,7 @@ def test_outputs_continue_across_stages():
     out = Output("particles", 500)
     scene = example_scene(stages=(
         Stage("insert", 1000, outputs=(out,), name="a"),
-        Stage("settle", 1000, outputs=(Output("particles", 250), Output("contacts", 500)), name="b"),
+        Stage("settle", 1000, outputs=(Output("particles", 250), Output("contacts", 500)), name="b"),  # noqa: E501
         Stage("run", 1000, outputs=(Output("particles", 250, columns=("id", "x", "y", "z")),),
               name="c"),
         Stage("run", 1000, name="d"),
@@ -297,3 +298,46 @@ def test_outputs_continue_across_stages():
 
     assert output_files(scene) == {"particles": ["post/particles_a.dump", "post/particles_c.dump"],
                                    "mesh": [], "contacts": ["post/contacts_b.local"]}  # fmt: skip
+
+
+def _variant(kind):
+    grain = params.glass.replace(youngs_modulus=5e6)
+    disc = str(DATA / "face.stl")
+    if kind == "rate-rotate-sjkr2-cdt":
+        return example_scene(
+            insertion=Insertion("rate", region=Box((-0.008, -0.008, 0.015), (0.008, 0.008, 0.028)),
+                                count=60, rate=20000.0, insert_every=200),
+            meshes=(Mesh("paddle", disc, scale=0.3, translate=(0.0, 0.0, -0.01),
+                         motion=Motion("rotate", origin=(0, 0, 0), axis=(0, 0, 1), period=0.05)),),
+            contact=Contact("hertz", cohesion="sjkr2", rolling="cdt"),
+        )  # fmt: skip
+    return example_scene(
+        domain=Cylinder("z", (0.0, 0.0), 0.012, 0.0, 0.03),
+        species=(Species("grain", grain, Lognormal(-6.9, 0.1)),),
+        insertion=Insertion("pack", region=Cylinder("z", (0.0, 0.0), 0.009, 0.003, 0.027),
+                            volume_fraction=0.1),
+        walls=(Wall("plane", "z", position=0.0), Wall("cylinder", "z", radius=0.012)),
+        meshes=(Mesh("lid", disc, scale=0.5, translate=(0.0, 0.0, -0.01),
+                     motion=Motion("linear", velocity=(0.0, 0.0, -0.05))),),
+        contact=Contact("hooke", tangential="no_history"),
+        stages=(Stage("insert", 2000, outputs=(Output("contacts", 1000),), name="fill"),),
+    )  # fmt: skip
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("kind", ["rate-rotate-sjkr2-cdt", "pack-linear-lognormal-cylinder"])
+def test_deck_variants_run_in_liggghts(tmp_path, kind):
+    from granxr.simulation.run import run
+
+    scene = _variant(kind)
+    deck = scene.to_deck()
+    result = run(scene, tmp_path, progress=False)
+    atoms = int(result.log["Atoms"][-1])
+    if kind.startswith("rate"):
+        assert "insert/rate/region" in deck and "rotate origin" in deck and "sjkr2" in deck
+        assert 0 < atoms <= 60
+    else:
+        assert "zcylinder 0.012 0.0 0.0" in deck and "linear 0.0 0.0 -0.05" in deck
+        assert "volumefraction_region 0.1" in deck and deck.count("particletemplate") == 5
+        assert atoms > 50
+        assert "c_contacts[29]" in deck
