@@ -268,7 +268,6 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
         k: np.zeros(batch)
         for k in (
             "restitution",
-            "v_sep",
             "slip_after",
             "ke_after",
             "max_overlap",

@@ -5,7 +5,8 @@
 * ``"predicted"``: the same single force evaluation, with the dashpot fed the predicted
   velocity v(n+1/2) + dt/2 a(n) (second order for Hooke);
 * ``"euler"``: symplectic (semi-implicit) Euler, v += dt a(x, v); x += dt v;
-* ``"rk4"``: classical Runge-Kutta, four force evaluations per step (history as state);
+* ``"rk4"``: classical Runge-Kutta, four force evaluations per step (history as state; the
+  per-step forces reported are those of the last stage);
 * ``"adaptive"``: event-located ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-12), the
   ground truth for head-on collisions (see :func:`adaptive_normal_collision`).
 
