@@ -194,7 +194,7 @@ def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
 def _region_cmd(rid: str, region: Box | Cylinder) -> str:
     if isinstance(region, Box):
         lo, hi = region.lo, region.hi
-        coords = " ".join(f"{_num(a)} {_num(b)}" for a, b in zip(lo, hi))
+        coords = " ".join(f"{_num(a)} {_num(b)}" for a, b in zip(lo, hi, strict=False))
         return f"region {rid} block {coords} units box"
     c1, c2 = region.center
     return (
@@ -277,7 +277,7 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     templates = []
     for s_index, sp in enumerate(scene.species):
         radii, weights = sp.radius.bins()
-        for k, (r, w) in enumerate(zip(radii, weights)):
+        for k, (r, w) in enumerate(zip(radii, weights, strict=False)):
             templates.append((f"pts_{sp.name}_{k}", s_index + 1, sp, r, w))
     seeds = derive_seeds(scene.seed, len(templates) + 2)
 
@@ -390,7 +390,7 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
             out.append(f"fix move_{mesh.name} all move/mesh mesh {mesh.name} {spec}")
 
     out += ["", "# particles"]
-    for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds):
+    for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds, strict=False):
         out.append(
             f"fix {tid} all particletemplate/sphere {seed} atom_type {atom_type} "
             f"density constant {_num(sp.material.density)} radius constant {_num(r)}"
@@ -399,9 +399,8 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     pairs = " ".join(
         f"{tid} {_num(sp.fraction / fraction_total * w)}" for tid, _, sp, _, w in templates
     )
-    out.append(
-        f"fix pdd all particledistribution/discrete/numberbased {seeds[-2]} {len(templates)} {pairs}"
-    )
+    pdd = "particledistribution/discrete/numberbased"
+    out.append(f"fix pdd all {pdd} {seeds[-2]} {len(templates)} {pairs}")
     ins = scene.insertion
     vel = f"vel constant {_nums(ins.velocity)}"
     if ins.kind in ("pack", "rate"):
@@ -417,7 +416,8 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
             f"insert_every once overlapcheck yes all_in yes {vel} region insertion_region {amount}"
         )
     elif ins.kind == "rate":
-        every = f" insert_every {ins.insert_every}" if ins.insert_every else ""
+        # LIGGGHTS requires insert_every here; default: one batch per 5 ms of simulated time
+        every = f" insert_every {ins.insert_every or max(1, round(0.005 / dt))}"
         out.append(
             f"fix ins all insert/rate/region seed {seeds[-1]} distributiontemplate pdd "
             f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
@@ -447,7 +447,7 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     last_insert = max((i for i, st in enumerate(scene.stages) if st.kind == "insert"), default=None)
     for i, (name, stage) in enumerate(zip(stage_names, scene.stages, strict=True)):
         out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
-        for kind, dump_id, o in _dump_plan(scene)[i]:
+        for _kind, dump_id, o in _dump_plan(scene)[i]:
             if o is None:
                 out.append(f"undump {dump_id}")
             elif dump_id.startswith("="):  # same output continues: maybe a new interval

@@ -209,7 +209,7 @@ class Box:
     def __post_init__(self) -> None:
         _set(self, "lo", _vector(self.lo, "Box.lo"))
         _set(self, "hi", _vector(self.hi, "Box.hi"))
-        if any(h <= lo for lo, h in zip(self.lo, self.hi)):
+        if any(h <= lo for lo, h in zip(self.lo, self.hi, strict=False)):
             raise SceneError(f"Box.hi {self.hi} must exceed Box.lo {self.lo} on every axis")
 
     @property
