@@ -62,7 +62,18 @@ def _data(req: dict):
     )
 
 
+def _warm_up() -> None:
+    """Load the numba row parser once here, not in every forked writer."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        ds = granxr.testing.make_trajectory(n_particles=3, n_frames=1, seed=0)
+        path = granxr.testing.write_dump(ds, os.path.join(folder, "warm.dump"))
+        granxr.open_trajectory(path, dt=1e-5).load()
+
+
 def serve() -> None:
+    _warm_up()
     for line in sys.stdin:
         if not line.strip():
             return

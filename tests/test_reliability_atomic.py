@@ -94,12 +94,12 @@ def helper():
 
 @pytest.fixture(scope="module")
 def source_dumps(tmp_path_factory):
-    """Two different input dumps for ``granxr convert`` and index building (~6 MB each)."""
+    """Two different input dumps for ``granxr convert`` and index building (~1.6 MB each)."""
     folder = tmp_path_factory.mktemp("source")
     return [
         Path(
             granxr.testing.write_dump(
-                granxr.testing.make_trajectory(n_particles=2000, n_frames=20, seed=seed),
+                granxr.testing.make_trajectory(n_particles=1000, n_frames=10, seed=seed),
                 folder / f"source{seed}.dump",
             )
         )
