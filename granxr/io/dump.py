@@ -373,11 +373,10 @@ def _describe(buf: np.ndarray, status: int, row: int, col: int, found: int, colu
                 break
             seen += 1
         offset += len(raw) + 1
-    line = data[offset : data.find(b"\n", offset) if data.find(b"\n", offset) >= 0 else None]
+    stop = data.find(b"\n", offset)
+    line = data[offset : stop if stop >= 0 else None]
     ncols = len(columns)
-    if status == TOO_FEW_VALUES:
-        msg = f"expected {ncols} values, found {len(line.split())}"
-    elif status == TOO_MANY_VALUES:
+    if status in (TOO_FEW_VALUES, TOO_MANY_VALUES):
         msg = f"expected {ncols} values, found {len(line.split())}"
     elif status == BAD_NUMBER:
         token = line.split()[col].decode(errors="replace") if col < len(line.split()) else "?"
