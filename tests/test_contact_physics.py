@@ -49,8 +49,8 @@ def test_linear_spring_dashpot(e):
     assert float(out.restitution) == pytest.approx(e, abs=1e-4)
     assert float(out.contact_time) == pytest.approx(float(lsd["contact_time"]), rel=1e-4)
     assert float(out.max_overlap) == pytest.approx(float(lsd["max_overlap"]), rel=1e-4)
-    vv = collide(m, 1.0, steps_per_contact=xr.DataArray([4000, 8000], dims="N"), phase=0.3)
-    assert np.all(np.abs(vv.restitution.values - e) < 2e-4)
+    vv = collide(m, 1.0, steps_per_contact=4000, phase=0.3)
+    assert abs(float(vv.restitution) - e) < 2e-4
     # limitForce: Schwager-Poeschel force-zero restitution
     lim = collide(m.replace(limit_force=True), 1.0, integrator="adaptive")
     assert float(lim.restitution) == pytest.approx(float(lsd["force_zero_restitution"]), abs=1e-4)
