@@ -28,7 +28,15 @@ def demo_scene():
     """
     from granxr import params
     from granxr.simulation.scene import (
-        Box, Constant, Discrete, Insertion, Output, Scene, Species, Stage, Wall,
+        Box,
+        Constant,
+        Discrete,
+        Insertion,
+        Output,
+        Scene,
+        Species,
+        Stage,
+        Wall,
     )  # fmt: skip
 
     soft = params.glass.replace(youngs_modulus=5e6, restitution=0.5)
@@ -57,7 +65,13 @@ def demo_scene():
 
 
 def sample_files() -> dict[str, Path]:
-    """The bundled real LIGGGHTS sample (dump, log and deck of the packing tutorial)."""
+    """The bundled real LIGGGHTS sample (dump, log and deck of the packing tutorial).
+
+    Examples
+    --------
+    >>> sorted(p.name for p in sample_files().values())
+    ['dump.packing', 'in.packing', 'log.liggghts']
+    """
     base = Path(str(resources.files("granxr") / "data" / "packing"))
     return {"particles": base / "dump.packing", "log": base / "log.liggghts",
             "deck": base / "in.packing"}  # fmt: skip
@@ -145,15 +159,29 @@ def _plots(particles, log, out: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the demo (see the module docstring); returns the exit status."""
+    """Run the demo (see the module docstring); returns the exit status.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> main(["--out", tempfile.mkdtemp(), "--no-liggghts"])  # doctest: +ELLIPSIS
+    --no-liggghts given: analysing the bundled real LIGGGHTS sample (packing tutorial) instead
+    ...
+    0
+    """
     import xarray as xr
 
     from granxr.simulation.ingest import ingest
 
-    parser = argparse.ArgumentParser(prog="python -m granxr.demo", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m granxr.demo", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--out", default="demo-output", help="output folder")
-    parser.add_argument("--no-liggghts", action="store_true",
-                        help="analyse the bundled sample even if LIGGGHTS is installed")  # fmt: skip
+    parser.add_argument(
+        "--no-liggghts",
+        action="store_true",
+        help="analyse the bundled sample even if LIGGGHTS is installed",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out).absolute()
     out.mkdir(parents=True, exist_ok=True)
@@ -164,12 +192,18 @@ def main(argv: list[str] | None = None) -> int:
 
         scene = demo_scene()
         scene.save(out / "demo.toml")
-        print(f"running LIGGGHTS on a {scene.insertion.count}-grain scene ({scene.total_steps} steps)")
+        print(
+            f"running LIGGGHTS on a {scene.insertion.count}-grain scene ({scene.total_steps} steps)"
+        )
         result = run(scene, out / "run", progress=True)
         print(f"LIGGGHTS finished in {result.elapsed:.1f} s")
         ingest(result.workdir, nc, overwrite=True)
     else:
-        why = "--no-liggghts given" if args.no_liggghts else "LIGGGHTS is not installed (no liggghts on PATH)"
+        why = (
+            "--no-liggghts given"
+            if args.no_liggghts
+            else "LIGGGHTS is not installed (no liggghts on PATH)"
+        )
         print(f"{why}: analysing the bundled real LIGGGHTS sample (packing tutorial) instead")
         files = sample_files()
         ingest({k: v for k, v in files.items()}, nc, overwrite=True)

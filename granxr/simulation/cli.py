@@ -35,7 +35,15 @@ def _value(text: str) -> Any:
 
 
 def register(subparsers) -> None:
-    """Add the simulation subcommands to the ``granxr`` parser."""
+    """Add the simulation subcommands to the ``granxr`` parser.
+
+    Examples
+    --------
+    >>> parser = argparse.ArgumentParser()
+    >>> register(parser.add_subparsers())
+    >>> parser.parse_args(["ingest", "runs/a", "a.nc"]).out
+    'a.nc'
+    """
     p = subparsers.add_parser("run", help="run a scene (TOML) with LIGGGHTS")
     p.add_argument("scene", help="scene TOML file")
     p.add_argument("--workdir", help="run directory (default: next to the scene, <name>-run)")

@@ -46,6 +46,12 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
 
     A run made by :func:`granxr.simulation.run` (with ``scene.toml``) lists exactly the
     scene's outputs; any other directory uses what is in ``post/``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> run_sources(tempfile.mkdtemp())
+    {}
     """
     from granxr.simulation.run import DECK, LOG, find_outputs
 

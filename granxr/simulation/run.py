@@ -113,6 +113,16 @@ class RunResult:
         Output files by kind (``particles``, ``mesh``, ``contacts``), in stage order.
     scene : Scene or None
         The scene, when the run was made from one.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> result = run(example_scene(), tempfile.mkdtemp(), progress=False)
+    >>> [p.name for p in result.files], int(result.log.Atoms[-1])
+    (['particles_fill.dump'], 50)
+    >>> result.open()["particles"].sizes["frame"]
+    7
     """
 
     workdir: Path
@@ -154,7 +164,14 @@ class RunResult:
 
 
 def system_inputs(outputs: dict[str, list[Path]]) -> dict[str, Any]:
-    """``open_system`` keyword arguments for a run's output files."""
+    """``open_system`` keyword arguments for a run's output files.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> system_inputs({"particles": [Path("post/p.dump")], "contacts": []})
+    {'particles': ['post/p.dump']}
+    """
     kwargs: dict[str, Any] = {}
     particles = outputs.get("particles", [])
     text = [str(p) for p in particles if p.suffix == ".dump"]
@@ -182,7 +199,15 @@ def _expand(workdir: Path, pattern: str) -> list[Path]:
 
 
 def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
-    """The output files of a run in ``workdir``, by kind, in stage order."""
+    """The output files of a run in ``workdir``, by kind, in stage order.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> find_outputs(tempfile.mkdtemp(), example_scene())  # nothing run yet
+    {'particles': [], 'mesh': [], 'contacts': []}
+    """
     from granxr.simulation.deck import output_files
 
     workdir = Path(workdir)
@@ -214,7 +239,13 @@ def _deck_text(scene_or_deck: Scene | str | os.PathLike) -> tuple[str, Scene | N
 
 
 def deck_digest(deck: str) -> str:
-    """SHA-256 of a deck's text (a run is complete only for the same deck)."""
+    """SHA-256 of a deck's text (a run is complete only for the same deck).
+
+    Examples
+    --------
+    >>> deck_digest("run 10\\n")[:12]
+    'b32fa318c64a'
+    """
     return hashlib.sha256(deck.encode()).hexdigest()
 
 
@@ -278,8 +309,8 @@ def run(
     --------
     >>> import tempfile
     >>> from granxr.simulation.scene import example_scene
-    >>> result = run(example_scene(), tempfile.mkdtemp(), progress=False)  # doctest: +SKIP
-    >>> result.outputs["particles"][0].name  # doctest: +SKIP
+    >>> result = run(example_scene(), tempfile.mkdtemp(), progress=False)
+    >>> result.outputs["particles"][0].name
     'particles_fill.dump'
     """
     if isinstance(nprocs, bool) or not isinstance(nprocs, int) or nprocs < 1:

@@ -538,6 +538,11 @@ class Mesh:
     angle in degrees) are applied by LIGGGHTS on import. ``material=None`` uses the
     first species' material. ``stress=True`` makes it a ``mesh/surface/stress`` so
     mesh outputs can write wall stresses.
+
+    Examples
+    --------
+    >>> Mesh("hopper", "hopper.stl", scale=1e-3, stress=True).scale
+    0.001
     """
 
     name: str
@@ -732,6 +737,12 @@ class Scene:
         Thermo output interval (steps); it also feeds the progress bar.
     name : str
         A label (used for deck comments and run names).
+
+    Examples
+    --------
+    >>> scene = example_scene()
+    >>> scene.total_steps, [s.name for s in scene.species], scene.boundary
+    (3000, ['grain'], 'f f f')
     """
 
     domain: Region
@@ -795,7 +806,7 @@ class Scene:
 
     @property
     def total_steps(self) -> int:
-        """Number of time steps over all stages."""
+        """Number of time steps over all stages (e.g. ``example_scene().total_steps == 3000``)."""
         return sum(s.steps for s in self.stages)
 
     def stage_names(self) -> list[str]:
@@ -807,6 +818,13 @@ class Scene:
 
         Species get types 1..n in order; a wall or mesh material that is no species'
         material gets the next free type.
+
+        Examples
+        --------
+        >>> from granxr import params
+        >>> s = example_scene(walls=(Wall("plane", "z", position=0.0, material=params.steel),))
+        >>> len(s.type_materials()), s.type_of(params.steel)
+        (2, 2)
         """
         materials = [s.material for s in self.species]
         for part in (*self.meshes, *self.walls):
@@ -821,11 +839,17 @@ class Scene:
         return self.type_materials().index(material) + 1
 
     def radii(self) -> list[float]:
-        """Every radius any species can have."""
+        """Every radius any species can have (``example_scene().radii() == [0.001]``)."""
         return sorted({r for s in self.species for r in s.radius.bins()[0]})
 
     def estimated_v_max(self) -> float:
-        """``v_max`` if given, else free fall over the domain height plus insertion speed."""
+        """``v_max`` if given, else free fall over the domain height plus insertion speed.
+
+        Examples
+        --------
+        >>> round(example_scene().estimated_v_max(), 3)
+        0.767
+        """
         if self.v_max is not None:
             return self.v_max
         g = math.sqrt(sum(c * c for c in self.gravity))
@@ -838,7 +862,13 @@ class Scene:
     # -- editing, decks, files
 
     def replace(self, **changes: Any) -> Scene:
-        """A copy with top-level fields changed (validated again)."""
+        """A copy with top-level fields changed (validated again).
+
+        Examples
+        --------
+        >>> example_scene().replace(seed=11).seed
+        11
+        """
         return dataclasses.replace(self, **changes)
 
     def replace_path(self, path: str, value: Any) -> Scene:
@@ -856,7 +886,13 @@ class Scene:
         return _set_path(self, _parse_path(path), value, path)
 
     def get_path(self, path: str) -> Any:
-        """The value at a dotted ``path`` (see :meth:`replace_path`)."""
+        """The value at a dotted ``path`` (see :meth:`replace_path`).
+
+        Examples
+        --------
+        >>> example_scene().get_path("species[0].material.friction")
+        0.5
+        """
         obj: Any = self
         for name, index in _parse_path(path):
             obj = _get_field(obj, name, path)
@@ -865,13 +901,25 @@ class Scene:
         return obj
 
     def to_deck(self, **kwargs: Any) -> str:
-        """The LIGGGHTS input deck (see :func:`granxr.simulation.deck.to_deck`)."""
+        """The LIGGGHTS input deck (see :func:`granxr.simulation.deck.to_deck`).
+
+        Examples
+        --------
+        >>> example_scene().to_deck().count("\\nrun ")
+        1
+        """
         from granxr.simulation.deck import to_deck
 
         return to_deck(self, **kwargs)
 
     def to_dict(self) -> dict[str, Any]:
-        """A plain, TOML-ready ``dict`` (materials by name where they are built-in)."""
+        """A plain, TOML-ready ``dict`` (materials by name where they are built-in).
+
+        Examples
+        --------
+        >>> example_scene().to_dict()["insertion"]["kind"]
+        'pack'
+        """
         return _to_plain(self)
 
     @classmethod
@@ -879,6 +927,11 @@ class Scene:
         """Build a Scene from :meth:`to_dict` output (or a parsed TOML file).
 
         Relative mesh paths are taken relative to ``base_dir`` when given.
+
+        Examples
+        --------
+        >>> Scene.from_dict(example_scene().to_dict()) == example_scene()
+        True
         """
         data = dict(data)
         try:
@@ -924,6 +977,13 @@ def load_scene(path: str | os.PathLike) -> Scene:
     ------
     SceneError
         If the file is not valid TOML or not a valid scene (the message names the file).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> path = example_scene().save(pathlib.Path(tempfile.mkdtemp()) / "s.toml")
+    >>> load_scene(path).name
+    'scene'
     """
     import tomllib
 

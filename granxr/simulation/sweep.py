@@ -74,6 +74,12 @@ def expand_parameters(
     """Parameter sets of a sweep: the Cartesian product (``grid``) or element-wise (``zip``).
 
     Every path is checked against ``scene`` (``SceneError`` for a wrong one).
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> len(expand_parameters(example_scene(), {"seed": [1, 2], "dt": [1e-6, 2e-6, 3e-6]}))
+    6
     """
     if not params:
         raise SweepError("a sweep needs at least one parameter")
@@ -242,8 +248,8 @@ def sweep(
     >>> import tempfile
     >>> from granxr.simulation.scene import example_scene
     >>> tree = sweep(example_scene(), {"species[0].material.restitution": [0.5, 0.9]},
-    ...              root=tempfile.mkdtemp(), progress=False)  # doctest: +SKIP
-    >>> list(tree.ds.status.values)  # doctest: +SKIP
+    ...              root=tempfile.mkdtemp(), progress=False)
+    >>> [str(s) for s in tree.ds.status.values]
     ['ok', 'ok']
     """
     if errors not in ("report", "raise"):
