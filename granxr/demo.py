@@ -115,16 +115,26 @@ def _kinetic_energy(particles, log):
 
 
 def _plots(particles, log, out: Path) -> list[Path]:
+    """Overlap histogram, kinetic energy and a snapshot, with ``granxr.analysis.plot``
+    when it is there (plain matplotlib otherwise)."""
     import numpy as np
     from matplotlib.figure import Figure
 
+    try:
+        from granxr.analysis import plot as gplot
+    except ImportError:  # the plotting helpers are optional for the demo
+        gplot = None
     written = []
     last = particles.isel(frame=[-1])
     overlaps = _overlaps(last)
     radius = float(np.nanmean(last.radius.values))
     fig = Figure(figsize=(5, 3.5), layout="constrained")
     ax = fig.add_subplot()
-    ax.hist(overlaps / radius * 100, bins=40, color="tab:blue")
+    relative = overlaps / radius * 100
+    if gplot is not None:
+        gplot.histogram(relative, bins=40, ax=ax)
+    else:
+        ax.hist(relative, bins=40, color="tab:blue")
     ax.set_xlabel("overlap / mean radius (%)")
     ax.set_ylabel("contacts")
     ax.set_title(f"{len(overlaps)} contacts, step {int(last.timestep.values[-1])}")
@@ -143,16 +153,19 @@ def _plots(particles, log, out: Path) -> list[Path]:
     fig.savefig(written[-1], dpi=120)
 
     frame = particles.isel(frame=-1)
-    keep = np.isfinite(frame.x.values)
     fig = Figure(figsize=(6, 3.5), layout="constrained")
     ax = fig.add_subplot()
-    sc = ax.scatter(frame.x.values[keep], frame.z.values[keep], c=frame.radius.values[keep] * 1e3,
-                    s=8, cmap="viridis")  # fmt: skip
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_title(f"snapshot, step {int(frame.timestep.values)}")
-    fig.colorbar(sc, ax=ax, label="radius (mm)")
+    try:
+        gplot.snapshot(frame, axis="y", color="radius", ax=ax)
+    except Exception:  # no plotting helpers (or they failed): scatter the centres
+        keep = np.isfinite(frame.x.values)
+        sc = ax.scatter(frame.x.values[keep], frame.z.values[keep],
+                        c=frame.radius.values[keep] * 1e3, s=8, cmap="viridis")  # fmt: skip
+        fig.colorbar(sc, ax=ax, label="radius (mm)")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("z (m)")
+    ax.set_title(f"snapshot, step {int(frame.timestep.values)} (side view)")
     written.append(out / "snapshot.png")
     fig.savefig(written[-1], dpi=120)
     return written
