@@ -82,20 +82,27 @@ def time_sweeps(repeat: int) -> dict[str, float]:
 
 
 def peak_rss_mb(code: str) -> tuple[float, float, float]:
-    """Run ``code`` in a fresh Python; return (wall s, peak RSS MB, peak heap MB).
+    """Run ``code`` in a fresh Python twice; return (wall s, peak RSS MB, peak heap MB).
 
-    RSS also counts pages of memory-mapped input files; the heap peak (tracemalloc, which
-    numpy reports to) is the memory the program itself allocated.
+    The first run gives wall time and RSS (which also counts pages of memory-mapped
+    inputs); the second, under tracemalloc (which numpy reports to, and which slows
+    Python down), the peak of the memory the program itself allocated.
     """
-    script = (
-        "import resource, sys, time, tracemalloc\n"
-        "tracemalloc.start()\n"
-        f"t = time.perf_counter()\n{code}\n"
-        "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,"
-        " tracemalloc.get_traced_memory()[1] / 2**20)"
-    )
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-    wall, rss, heap = out.stdout.split()[-3:]
+
+    def once(trace: bool) -> list[str]:
+        script = (
+            "import resource, sys, time, tracemalloc\n"
+            + ("tracemalloc.start()\n" if trace else "")
+            + f"t = time.perf_counter()\n{code}\n"
+            "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss"
+            " / 1024, tracemalloc.get_traced_memory()[1] / 2**20)"
+        )
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                             check=True)  # fmt: skip
+        return out.stdout.split()[-3:]
+
+    wall, rss, _ = once(False)
+    heap = once(True)[2]
     return float(wall), float(rss), float(heap)
 
 
@@ -187,7 +194,8 @@ def _update_readme(table: str, repeat: int) -> None:
         "1,500 grains, particles every 100 steps, contacts every 1,000; RSS of a fresh "
         "subprocess with the index sidecar and numba's cache warm; wall time includes importing "
         "granxr. RSS counts the pages of memory-mapped inputs too, so the heap peak "
-        "(tracemalloc, numpy included) is the memory that matters; RSS above import subtracts "
+        "(tracemalloc, numpy included, in a separate run) is the memory that matters; RSS above "
+        "import subtracts "
         "the import of granxr + netCDF4. Contacts are parsed eagerly by `open_contacts`, so the "
         "whole-run rows include that reader's memory.\n\n"
         "```\npython benchmarks/bench_sweep.py --repeat 3 --update-readme\n```\n\n"
