@@ -155,7 +155,7 @@ def _append_in_pieces(path: Path, frames: list[bytes], stop: threading.Event, se
             cuts = np.sort(rng.integers(0, len(frame), size=3))
             for a, b in zip([0, *cuts], [*cuts, len(frame)], strict=True):
                 fh.write(frame[a:b])
-                time.sleep(float(rng.uniform(0, 0.004)))
+                time.sleep(float(rng.uniform(0, 0.02)))
             if stop.is_set():
                 return
 
@@ -168,6 +168,7 @@ def test_reading_while_a_writer_appends(tmp_path):
     frames = _frames_of(_dump_bytes(ref, tmp_path))
     path = tmp_path / "live.dump"
     path.write_bytes(frames[0])
+    _open(path, columns=list(COLUMNS))  # the parser is loaded before the writer starts
     stop = threading.Event()
     writer = threading.Thread(target=_append_in_pieces, args=(path, frames[1:], stop, 7))
     writer.start()
