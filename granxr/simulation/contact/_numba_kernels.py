@@ -85,7 +85,7 @@ def compiled(law: int, limit_force: bool, wall: bool, tangential_damping: bool):
             fn_out[k] = fn
             # contact-point slip of i relative to j: vt - (cr_i w_i + cr_j w_j) x n
             if wall:
-                cri = r_i[k] - d
+                cri = r_i[k] - 0.5 * d  # LIGGGHTS: radius - delta/2, walls too
                 wrx, wry, wrz = cri * w_i[k, 0], cri * w_i[k, 1], cri * w_i[k, 2]
                 crj = 0.0
             else:

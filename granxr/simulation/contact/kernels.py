@@ -364,7 +364,7 @@ def _dot(a, b):
 def _lever_arms(ctx, c, wall):
     d = ctx["delta"]
     if wall:
-        return c["R_i"] - d, None
+        return c["R_i"] - 0.5 * d, None  # LIGGGHTS: radius - delta/2, walls too
     return c["R_i"] - 0.5 * d, c["R_j"] - 0.5 * d
 
 
@@ -436,9 +436,13 @@ def _tangential_capped(ctx, c, wall):
 
 
 # -------------------------------------------------------------------------- rolling
-def _rolling_omega(ctx, wall):
+def _rolling_omega(ctx, c, wall):
     n = ctx["normal"]
-    w = ctx["omega_i"] if wall else ctx["omega_i"] - ctx["omega_j"]
+    if wall:  # LIGGGHTS hands walls cr/r * omega_i (cr = R - delta/2, r = R - delta)
+        d = ctx["delta"]
+        w = ctx["omega_i"] * _col((c["R_i"] - 0.5 * d) / (c["R_i"] - d))
+    else:
+        w = ctx["omega_i"] - ctx["omega_j"]
     return w - _dot(w, n)[:, None] * n  # torsional part removed
 
 
@@ -452,7 +456,7 @@ def _add_rolling_torque(ctx, wall, m_r):
 
 
 def _rolling_cdt(ctx, c, wall):
-    w = _rolling_omega(ctx, wall)
+    w = _rolling_omega(ctx, c, wall)
     mag = np.sqrt(_dot(w, w))
     unit = w / np.where(mag > 0, mag, 1.0)[:, None]
     m_r = -_col(c["rolling_friction"] * c["R_eff"] * ctx["f_el"] * ctx["touch"]) * unit
@@ -461,12 +465,11 @@ def _rolling_cdt(ctx, c, wall):
 
 def _rolling_epsd_common(ctx, c, wall, k_r, damped):
     n, touch = ctx["normal"], ctx["touch"]
-    w = _rolling_omega(ctx, wall)
+    w = _rolling_omega(ctx, c, wall)
     m_s = ctx["hist_in"].get("m_roll")
     m_s = np.zeros_like(n) if m_s is None else m_s
     k_r = _col(k_r)
-    m_s = m_s - k_r * w * ctx["dt"]
-    m_s = (m_s - _dot(m_s, n)[:, None] * n) * touch[:, None]
+    m_s = (m_s - k_r * w * ctx["dt"]) * touch[:, None]  # not projected, as LIGGGHTS
     m_cap = c["rolling_friction"] * c["R_eff"] * np.abs(ctx["fn"])
     mag = np.sqrt(_dot(m_s, m_s))
     capped = mag > m_cap
