@@ -211,16 +211,27 @@ def test_a_killed_writer_leaves_the_old_file_or_none(helper, source_dumps, tmp_p
     killed = False
     for attempt in range(4):  # a kill can come too late on a fast write: try earlier
         fraction = rng.uniform(0.05, 0.9) / (2**attempt)
+        seen = set(os.listdir(target.parent))
         result, _, mid = _write(
             helper, writer, target, seed=2, source=sources[2], kill_after=fraction * took
         )
-        if result["signal"] == signal.SIGKILL:
-            assert _snapshot(target) == old, f"{writer}: the target changed after a kill"
+        left = [n for n in os.listdir(target.parent) if n not in seen | {target.name}]
+        if result["signal"] == signal.SIGKILL and left:  # killed before its rename
+            now = _snapshot(target)
+            if now is None and old is not None and writer == "vtk":
+                # killed between moving the old folder aside and moving the new one in:
+                # the old export is intact under a hidden name
+                aside = [
+                    p / target.name for p in target.parent.glob(f".{target.name}.granxr-old-*")
+                ]
+                assert [_snapshot(p) for p in aside] == [old]
+            else:
+                assert now == old, f"{writer}: the target changed after a kill"
             killed = killed or mid
             if mid:
                 break
-        else:  # it finished before the kill: a complete new file
-            assert result["code"] == 0
+        else:  # it finished (perhaps killed just after its rename): a complete new file
+            assert result["code"] in (0, None), result
             assert _snapshot(target) is not None
             assert _snapshot(target) != old, f"{writer}: the second write gave the same file"
             old = _snapshot(target)
