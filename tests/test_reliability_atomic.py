@@ -124,7 +124,8 @@ def _temporaries(folder: Path, before: set[str]) -> list[str]:
 
 
 def _write(helper, writer, target: Path, seed: int, source: Path, kill_after=None):
-    """Run one write; with ``kill_after`` (seconds after its temporary appears), SIGKILL it.
+    """Run one write; with ``kill_after`` (seconds after its temporary appears; for the index
+    sidecar, after the start of index building), SIGKILL it.
 
     Returns (result, seconds from the temporary appearing to the end, killed while the
     temporary existed)."""
@@ -203,38 +204,39 @@ def test_a_killed_writer_leaves_the_old_file_or_none(helper, source_dumps, tmp_p
         else:
             target.unlink()
         old = None
-    if writer == "sidecar":  # the dump grows: the rebuilt index differs from the old one
-        with open(sources[2], "ab") as fh:
-            fh.write(source_dumps[1].read_bytes())
     keep = set(os.listdir(target.parent))
 
     killed = False
     for attempt in range(4):  # a kill can come too late on a fast write: try earlier
         fraction = rng.uniform(0.05, 0.9) / (2**attempt)
+        if writer == "sidecar":  # the dump grows: the rebuilt index differs from the old one
+            with open(sources[2], "ab") as fh:
+                fh.write(source_dumps[1].read_bytes())
         seen = set(os.listdir(target.parent))
         result, _, mid = _write(
             helper, writer, target, seed=2, source=sources[2], kill_after=fraction * took
         )
         left = [n for n in os.listdir(target.parent) if n not in seen | {target.name}]
+        now = _snapshot(target)
         if result["signal"] == signal.SIGKILL and left:  # killed before its rename
-            now = _snapshot(target)
             if now is None and old is not None and writer == "vtk":
                 # killed between moving the old folder aside and moving the new one in:
                 # the old export is intact under a hidden name
-                aside = [
-                    p / target.name for p in target.parent.glob(f".{target.name}.granxr-old-*")
-                ]
+                pattern = f".{target.name}.granxr-old-*"
+                aside = [p / target.name for p in target.parent.glob(pattern)]
                 assert [_snapshot(p) for p in aside] == [old]
             else:
                 assert now == old, f"{writer}: the target changed after a kill"
             killed = killed or mid
-            if mid:
-                break
+        elif result["signal"] == signal.SIGKILL and now == old:
+            # killed before its temporary existed: index building scans first, then saves
+            killed = killed or writer == "sidecar"
         else:  # it finished (perhaps killed just after its rename): a complete new file
             assert result["code"] in (0, None), result
-            assert _snapshot(target) is not None
-            assert _snapshot(target) != old, f"{writer}: the second write gave the same file"
-            old = _snapshot(target)
+            assert now is not None and now != old, f"{writer}: no new complete file"
+            old = now
+        if killed:
+            break
     assert killed, f"{writer}: never killed while its temporary file existed"
     _leftovers_are_hidden(target.parent, keep | {target.name})
     # what is left behind is never mistaken for data
