@@ -266,7 +266,7 @@ def _warm_up() -> None:
 
 
 def dask_run(n: int, frames: int) -> list[str]:
-    """coordination() over many frames: serial numpy loop vs dask.distributed, 2 workers."""
+    """coordination() over many frames: one process vs dask.distributed, 2 workers."""
     import dask
     import dask.array as da
     import distributed
@@ -276,7 +276,7 @@ def dask_run(n: int, frames: int) -> list[str]:
 
     base, rad, length = packing(n)
 
-    def lazy_ds():
+    def lazy_ds(frames=frames):
         parts = [da.from_delayed(dask.delayed(frame_positions)(n, k), base.shape, float)
                  for k in range(frames)]
         pos = da.stack(parts).rechunk({0: 1, 1: -1, 2: -1})
@@ -289,16 +289,23 @@ def dask_run(n: int, frames: int) -> list[str]:
         ).assign(box_lo=(("frame", "spatial"), np.zeros((frames, 3))),
                  box_hi=(("frame", "spatial"), np.tile(length, (frames, 1))))
 
+    # one thread per task everywhere: the speed-up is then the workers' own
+    import numba
+
+    numba.set_num_threads(1)
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by the worker processes
     rows = []
-    t0 = time.perf_counter()
     with dask.config.set(scheduler="synchronous"):
+        lazy_ds(2).gran.coordination().compute()  # warm-up
+        t0 = time.perf_counter()
         serial = lazy_ds().gran.coordination().compute()
     t_serial = time.perf_counter() - t0
-    rows.append(f"| synchronous scheduler, 1 process | {t_serial:.2f} | 1.00 |")
+    rows.append(f"| synchronous scheduler, 1 process, 1 thread | {t_serial:.2f} | 1.00 |")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         client.run(_warm_up)  # load the JIT-compiled kernels in every worker first
+        lazy_ds(4).gran.coordination().compute()  # and warm the scheduler and workers
         t0 = time.perf_counter()
         par = lazy_ds().gran.coordination().compute()
         t_dist = time.perf_counter() - t0
@@ -320,11 +327,16 @@ def main() -> None:
     ap.add_argument("--dask-particles", type=int, default=100_000)
     ap.add_argument("--timeout", type=int, default=900)
     ap.add_argument("--update-readme", action="store_true")
+    ap.add_argument("--dask-only", action="store_true", help="only the dask run (no README)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         n, periodic, repeat, threads, tools = json.loads(args.worker)
         print(json.dumps(worker(n, periodic, repeat, threads, tools)))
+        return
+
+    if args.dask_only:
+        print("\n".join(dask_run(args.dask_particles, args.dask_frames)))
         return
 
     lines = []
