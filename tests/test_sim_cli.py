@@ -11,7 +11,10 @@ from granxr.simulation.scene import example_scene
 
 def test_parse_param():
     assert parse_param("dt=1e-6,2e-6") == ("dt", [1e-6, 2e-6])
-    assert parse_param("species[0].material=glass,steel") == ("species[0].material", ["glass", "steel"])
+    assert parse_param("species[0].material=glass,steel") == (
+        "species[0].material",
+        ["glass", "steel"],
+    )
     with pytest.raises(argparse.ArgumentTypeError):
         parse_param("nothing")
 

@@ -13,7 +13,9 @@ N = 24
 
 
 def ring(r, z):
-    return [(r * math.cos(2 * math.pi * k / N), r * math.sin(2 * math.pi * k / N), z) for k in range(N)]
+    return [
+        (r * math.cos(2 * math.pi * k / N), r * math.sin(2 * math.pi * k / N), z) for k in range(N)
+    ]
 
 
 def band(lower, upper):
