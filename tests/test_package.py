@@ -55,3 +55,14 @@ def test_synthetic_trajectory_is_seeded():
     c = granxr.testing.make_trajectory(20, 2, seed=4)
     assert a.identical(b)
     assert not a.identical(c)
+
+
+def test_simulation_functions_are_not_shadowed_by_their_submodules():
+    import granxr.simulation.ingest  # noqa: F401
+    import granxr.simulation.run  # noqa: F401
+    import granxr.simulation.sweep  # noqa: F401
+    from granxr import simulation
+
+    for name in ("run", "sweep", "ingest"):
+        assert callable(getattr(simulation, name)), name
+        assert getattr(simulation, name).__name__ == name

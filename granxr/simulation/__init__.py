@@ -1,24 +1,27 @@
 """Scenes, LIGGGHTS decks, runs, sweeps, ingest, and two-body contact models.
 
-Names are resolved on first use so importing the package needs neither LIGGGHTS nor MPI.
+Importing the package needs neither LIGGGHTS nor MPI.
 """
 
 from __future__ import annotations
 
 import importlib
 
+# ``run``, ``sweep`` and ``ingest`` are both functions and submodules of the same name. Binding
+# the functions here, after their submodules are imported, keeps ``granxr.simulation.run`` the
+# function whatever is imported later (a lazy name would be shadowed by the submodule).
+from granxr.simulation.ingest import ingest
+from granxr.simulation.run import RunResult, run
+from granxr.simulation.sweep import sweep
+
 _LAZY = {
     "Scene": "granxr.simulation.scene:Scene",
-    "run": "granxr.simulation.run:run",
-    "RunResult": "granxr.simulation.run:RunResult",
-    "sweep": "granxr.simulation.sweep:sweep",
-    "ingest": "granxr.simulation.ingest:ingest",
     "read_log": "granxr.io.log:read_log",
     "recommend_timestep": "granxr.simulation.timestep:recommend_timestep",
     "contact": "granxr.simulation.contact",
 }
 
-__all__ = list(_LAZY)
+__all__ = ["run", "RunResult", "sweep", "ingest", *_LAZY]
 
 
 def __getattr__(name: str):
