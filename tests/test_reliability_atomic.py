@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -189,7 +190,7 @@ def test_a_killed_writer_leaves_the_old_file_or_none(helper, source_dumps, tmp_p
         sources[1] = sources[2] = tmp_path / "source.dump"
         sources[1].write_bytes(source_dumps[0].read_bytes())
     target = _target(writer, tmp_path, sources[1])
-    rng = np.random.default_rng(abs(hash((writer, mode))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{writer}-{mode}".encode()))  # reproducible
 
     # a complete write: the old file, and how long writing takes
     result, took, _ = _write(helper, writer, target, seed=1, source=sources[1])
