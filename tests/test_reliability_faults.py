@@ -520,3 +520,33 @@ def test_dask_process_workers_read_the_same_file(shared_dump, tmp_path):
     with dask.config.set(scheduler="processes", num_workers=2):
         busy = ds.compute()
     assert _digest(busy) == _digest(quiet)
+
+
+def test_no_granxr_module_unpickles_files():
+    """Every ``np.load`` in the package passes ``allow_pickle=False``; nothing uses pickle,
+    marshal or shelve to read files (dask pickling of objects in memory is not file input)."""
+    import ast
+
+    package = Path(granxr.__file__).parent
+    offenders = []
+    for source in sorted(package.rglob("*.py")):
+        tree = ast.parse(source.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
+                if any(n.split(".")[0] in ("pickle", "marshal", "shelve", "dill") for n in names):
+                    offenders.append(f"{source.name}:{node.lineno} imports {names}")
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+                if node.func.attr == "load" and getattr(node.func.value, "id", "") in (
+                    "np",
+                    "numpy",
+                ):
+                    safe = any(
+                        k.arg == "allow_pickle"
+                        and isinstance(k.value, ast.Constant)
+                        and k.value.value is False
+                        for k in node.keywords
+                    )
+                    if not safe:
+                        offenders.append(f"{source.name}:{node.lineno} np.load without it")
+    assert not offenders, offenders
