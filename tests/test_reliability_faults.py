@@ -147,6 +147,28 @@ def test_reopening_shows_frames_appended_since(tmp_path):
     assert meta["size"] == path.stat().st_size and meta["truncated"] is False
 
 
+def test_a_per_frame_series_whose_newest_file_is_being_written(tmp_path):
+    """``dump.*.liggghts``: LIGGGHTS writes one file per frame; the newest may be partial.
+    (A newest file with no complete frame yet -- empty, or cut before its first row -- is left
+    out here: today it stops the whole series; reported in docs/reliability.md.)"""
+    ref = _reference(40, 4)
+    files = granxr.testing.write_dump_per_frame(ref, tmp_path / "dump.*.liggghts")
+    newest = Path(files[-1])
+    whole = newest.read_bytes()
+    rows = whole.index(b"ITEM: ATOMS")
+    rows = whole.index(b"\n", rows) + 1
+    for cut in (rows + 1, rows + 100, len(whole) // 2, len(whole) - 1):
+        newest.write_bytes(whole[:cut])
+        ds, caught = _open(str(tmp_path / "dump.*.liggghts"))
+        assert [w.category for w in caught] == [TruncatedFrameWarning], cut
+        assert newest.name in str(caught[0].message)
+        _assert_frames_equal(ds, ref, 3)
+    newest.write_bytes(whole)
+    ds, caught = _open(str(tmp_path / "dump.*.liggghts"))
+    assert not caught
+    _assert_frames_equal(ds, ref, 4)
+
+
 def _append_in_pieces(path: Path, frames: list[bytes], stop: threading.Event, seed: int):
     """A writer like LIGGGHTS: each frame arrives in a few flushed pieces, cut anywhere."""
     rng = np.random.default_rng(seed)
