@@ -73,6 +73,8 @@ class _Source:
         self.factors = factors
         self.n_particles = len(series.ids) if align == "id" else int(series.counts.max(initial=0))
         self.key = f"{series.token}|{align}|{sorted(factors.items())}"
+        ids = series.ids
+        self._dense = bool(len(ids)) and int(ids[-1]) - int(ids[0]) + 1 == len(ids)
 
     def dtype(self, name: str) -> np.dtype:
         info = column_info(name)
@@ -128,7 +130,11 @@ class _Source:
         raw = read_series_frame(self.series, frame, need)
         n = int(self.series.counts[frame])
         if self.align == "id":
-            pos = np.searchsorted(self.series.ids, raw["id"].astype(np.int64))
+            ids = raw["id"].astype(np.int64)
+            if self._dense:  # ids 1..N (the usual case): the slot is the id itself
+                pos = ids - int(self.series.ids[0])
+            else:
+                pos = np.searchsorted(self.series.ids, ids)
         else:
             pos = slice(0, n)
         out = {}

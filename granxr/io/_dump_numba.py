@@ -25,7 +25,7 @@ def _is_space(c):
     return c == 32 or c == 9 or c == 13
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _number(buf, pos, end, pow10):
     """Parse one number at buf[pos]; return (value, new_pos, ok)."""
     neg = False
