@@ -96,11 +96,10 @@ def clear_granxr_caches() -> None:
     index._MEMORY.clear()
 
 
-def granxr_cases(path: Path, repeat: int) -> dict[str, float]:
+def granxr_cases(path: Path) -> dict:
+    """The granxr measurements, as callables (each starts from cleared caches)."""
     import granxr
-    from granxr.io.index import index_file
-
-    out = {}
+    from granxr.io.index import index_file, read_piece
 
     def cold():
         clear_granxr_caches()
@@ -110,10 +109,6 @@ def granxr_cases(path: Path, repeat: int) -> dict[str, float]:
         clear_granxr_caches()
         granxr.open_trajectory(path)
 
-    cold()  # also compiles/loads the numba kernel
-    out["open, cold (index built)"] = median_time(cold, max(1, repeat // 2))
-    out["open, cached index"] = median_time(cached, repeat)
-
     def full():
         clear_granxr_caches()
         granxr.open_trajectory(path).load()
@@ -122,25 +117,24 @@ def granxr_cases(path: Path, repeat: int) -> dict[str, float]:
         clear_granxr_caches()
         granxr.open_trajectory(path, columns=["x", "y", "z", "radius"]).load()
 
-    n_frames = index_file(path).n_frames
-    mid = n_frames // 2
+    cold()  # builds the sidecar and loads the numba kernel
+    mid = index_file(path).n_frames // 2
 
     def middle():
         clear_granxr_caches()
         granxr.open_trajectory(path).isel(frame=mid).load()
 
     def one_frame_parse():
-        from granxr.io import dump
-        from granxr.io.index import read_piece
-
         read_piece(index_file(path), mid, list(dict.fromkeys(COLUMNS)))
-        assert dump  # noqa: S101
 
-    out["full read"] = median_time(full, repeat)
-    out["4 of 19 columns"] = median_time(four, repeat)
-    out["one middle frame (cached index)"] = median_time(middle, repeat)
-    out["parse one frame (all columns)"] = median_time(one_frame_parse, repeat)
-    return out
+    return {
+        "full read": full,
+        "4 of 19 columns": four,
+        "one middle frame (cached index)": middle,
+        "parse one frame (all columns)": one_frame_parse,
+        "open, cold (index built)": cold,
+        "open, cached index": cached,
+    }
 
 
 def pandas_full(path: Path) -> None:
@@ -184,9 +178,9 @@ def pygran_full(path: Path) -> None:
             np.asarray(system.Particles.x)
 
 
-def peer_cases(path: Path, repeat: int) -> dict[str, float | str]:
-    out: dict[str, float | str] = {}
-    out["pandas C parser"] = median_time(lambda: pandas_full(path), repeat)
+def peer_cases(path: Path) -> dict:
+    """pandas always; OVITO, MDAnalysis and PyGran when they import (else a note)."""
+    out: dict = {"pandas C parser": lambda: pandas_full(path)}
     for name, fn, module in (
         ("OVITO (import_file)", ovito_full, "ovito"),
         ("MDAnalysis (LAMMPSDUMP)", mdanalysis_full, "MDAnalysis"),
@@ -197,24 +191,52 @@ def peer_cases(path: Path, repeat: int) -> dict[str, float | str]:
         except Exception as exc:  # not installed or broken install
             out[name] = f"not available ({type(exc).__name__}: {str(exc)[:60]})"
             continue
-        try:
-            out[name] = median_time(lambda fn=fn: fn(path), repeat)
-        except Exception as exc:
-            out[name] = f"failed ({type(exc).__name__}: {str(exc)[:80]})"
+        out[name] = lambda fn=fn: fn(path)
     return out
 
 
-def convert_peak_memory(path: Path) -> float:
-    """Peak RSS (MB) of ``granxr convert`` in a fresh process."""
+def run_rounds(cases: dict, repeat: int) -> dict:
+    """Median time of each case; rounds interleave the cases so load changes hit all alike."""
+    times: dict = {name: [] for name in cases}
+    for _ in range(repeat):
+        for name, fn in cases.items():
+            if isinstance(fn, str) or isinstance(times[name], str):
+                times[name] = fn if isinstance(fn, str) else times[name]
+                continue
+            t0 = time.perf_counter()
+            try:
+                fn()
+            except Exception as exc:  # a peer that cannot read the file
+                times[name] = f"failed ({type(exc).__name__}: {str(exc)[:80]})"
+                continue
+            times[name].append(time.perf_counter() - t0)
+    return {k: (statistics.median(v) if isinstance(v, list) else v) for k, v in times.items()}
+
+
+def convert_peak_memory(path: Path) -> tuple[float, float]:
+    """Peak resident memory (MB) of ``granxr convert`` in a fresh process, and of its imports.
+
+    Read from ``VmHWM`` in ``/proc/self/status``: ``ru_maxrss`` would report the
+    parent's size, which survives fork and exec.
+    """
     out = DATA / "bench_convert.nc"
-    code = (
-        "import resource, sys; from granxr.cli import main; "
-        f"rc = main(['convert', {str(path)!r}, {str(out)!r}, '--quiet']); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    hwm = (
+        "def hwm():\n"
+        "    for line in open('/proc/self/status'):\n"
+        "        if line.startswith('VmHWM'):\n"
+        "            return int(line.split()[1]) / 1024\n"
+    )
+    code = hwm + (
+        "import granxr.io.netcdf, granxr.io._dump_numba, netCDF4\n"
+        "base = hwm()\n"
+        "from granxr.cli import main\n"
+        f"main(['convert', {str(path)!r}, {str(out)!r}, '--quiet'])\n"
+        "print(base, hwm())\n"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     out.unlink(missing_ok=True)
-    return int(res.stdout.split()[-1]) / 1024
+    base, peak = (float(v) for v in res.stdout.split()[-2:])
+    return peak, base
 
 
 def main() -> None:
@@ -233,14 +255,17 @@ def main() -> None:
     size_mb = path.stat().st_size / 1e6
     frame_mb = n * 19 * 8 / 1e6
 
-    ours = granxr_cases(path, repeat)
-    peers = peer_cases(path, repeat)
-    peak = convert_peak_memory(path)
+    ours_cases, peer_fns = granxr_cases(path), peer_cases(path)
+    results = run_rounds({**ours_cases, **peer_fns}, repeat)
+    ours = {k: results[k] for k in ours_cases}
+    peers = {k: results[k] for k in peer_fns}
+    peak, base = convert_peak_memory(path)
 
     ovito = peers.get("OVITO (import_file)")
     lines = [
         f"Dump: {n:,} particles x {frames} frames x 19 columns, {size_mb:.0f} MB "
-        f"(`%g`, unsorted rows). Medians of {repeat} runs; measured while other jobs ran.",
+        f"(`%g`, unsorted rows). Medians of {repeat} interleaved rounds; measured while other "
+        "jobs ran (2 cores).",
         "",
         "| case | time (s) | MB/s | vs pandas full read | vs OVITO full read |",
         "|---|---:|---:|---:|---:|",
@@ -278,8 +303,8 @@ def main() -> None:
     for name, t in peers.items():
         lines.append(row(f"{name} full read", t))
     lines.append(
-        f"| `granxr convert` peak memory | {peak:.0f} MB | | one frame = {frame_mb:.0f} MB "
-        "of float64 | |"
+        f"| `granxr convert` peak memory | {peak:.0f} MB | | imports alone (numpy, xarray, "
+        f"netCDF4, numba kernel): {base:.0f} MB; one frame = {frame_mb:.0f} MB of float64 | |"
     )
     mid = ours["one middle frame (cached index)"] / ours["parse one frame (all columns)"]
     lines.append("")
