@@ -31,7 +31,6 @@ Examples
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
@@ -39,6 +38,7 @@ from typing import Literal
 import numpy as np
 import xarray as xr
 
+from granxr._atomic import atomic_path
 from granxr.analysis.structure import (
     _AXES,
     _axis_index,
@@ -382,13 +382,7 @@ def write_images(
         grey = np.clip(np.nan_to_num(frame.astype(float)), 0.0, 1.0)
         pixels = np.ascontiguousarray((grey[::-1] * 255).round().astype(np.uint8))
         target = folder / f"{prefix}_{index:04d}.{fmt}"
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                Image.fromarray(pixels).save(handle, format=_FORMATS[fmt])
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(target, overwrite=True) as tmp, open(tmp, "wb") as handle:
+            Image.fromarray(pixels).save(handle, format=_FORMATS[fmt])
         paths.append(target)
     return paths

@@ -1,5 +1,6 @@
-"""Shared pieces of the exporters (AMBER NetCDF, H5MD, VTK): atomic writes,
-frame-block iteration over lazy Datasets, vector grouping and unit factors.
+"""Shared pieces of the exporters (AMBER NetCDF, H5MD, VTK): frame-block
+iteration over lazy Datasets, vector grouping and unit factors (their atomic
+writes are :mod:`granxr._atomic`).
 
 Private: the public writers are :func:`granxr.io.amber.write_amber`,
 :func:`granxr.io.h5md.to_h5md` and :func:`granxr.io.vtk_write.to_vtk`.
@@ -7,13 +8,9 @@ Private: the public writers are :func:`granxr.io.amber.write_amber`,
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
-import shutil
-import tempfile
 from collections.abc import Iterator, Sequence
-from pathlib import Path
 
 import numpy as np
 import xarray as xr
@@ -22,86 +19,6 @@ from granxr.errors import ExportError
 from granxr.options import progress_enabled
 
 INT_FILL = -2147483647
-_TMP_TAG = ".granxr-tmp-"
-
-# ----------------------------------------------------------------- atomic writes
-
-
-def _check_target(path: Path, overwrite: bool) -> None:
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
-
-
-@contextlib.contextmanager
-def atomic_file(path: str | os.PathLike, overwrite: bool) -> Iterator[Path]:
-    """Yield a temporary path in the target's folder; move it to ``path`` on success.
-
-    On any exception (or a killed process) the target name is never touched:
-    the temporary file is removed (or, after a kill, left under a hidden
-    ``.name.granxr-tmp-*`` name).
-    """
-    path = Path(path)
-    _check_target(path, overwrite)
-    if not path.parent.is_dir():
-        raise FileNotFoundError(f"folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{_TMP_TAG}", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    try:
-        yield tmp
-        _check_target(path, overwrite)  # someone may have created it meanwhile
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-@contextlib.contextmanager
-def atomic_folder(
-    folder: str | os.PathLike, overwrite: bool, replaceable: Sequence[str]
-) -> Iterator[Path]:
-    """Yield a temporary folder beside ``folder``; it becomes ``folder`` on success.
-
-    An existing empty folder is replaced. An existing non-empty folder is
-    replaced only with ``overwrite=True`` and only if every file in it ends
-    with one of ``replaceable`` (a previous export): other files are never
-    deleted.
-    """
-    folder = Path(folder)
-    parent = folder.parent if str(folder.parent) else Path(".")
-    if not parent.is_dir():
-        raise FileNotFoundError(f"folder {parent} does not exist")
-
-    def check() -> None:
-        if folder.exists():
-            if not folder.is_dir():
-                raise FileExistsError(f"{folder} exists and is not a folder")
-            content = list(folder.iterdir())
-            if content and not overwrite:
-                raise FileExistsError(f"{folder} is not empty; pass overwrite=True to replace it")
-            foreign = [p.name for p in content if not p.name.endswith(tuple(replaceable))]
-            if foreign:
-                raise ExportError(
-                    f"{folder} holds files that are not a VTK export "
-                    f"({', '.join(sorted(foreign)[:5])}); refusing to delete them"
-                )
-
-    check()
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}{_TMP_TAG}", dir=parent))
-    old = None
-    try:
-        yield tmp
-        check()
-        if folder.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.granxr-old-", dir=parent))
-            os.replace(folder, old / folder.name)
-        os.replace(tmp, folder)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        if old is not None:
-            shutil.rmtree(old)
-
 
 # ------------------------------------------------------------- input checking
 

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import xarray as xr
 
+from granxr._atomic import atomic_path
 from granxr.errors import ExportError
 from granxr.io import _export as ex
 
@@ -195,7 +196,7 @@ def write_amber(
         _plan_variable(ds, prefix, comps, ftype, ffill, ifill, path) for prefix, comps in groups
     ]
 
-    with ex.atomic_file(path, overwrite) as tmp:
+    with atomic_path(path, overwrite=overwrite) as tmp:
         with netCDF4.Dataset(tmp, "w", format="NETCDF3_64BIT_OFFSET") as nc:
             _write_header(nc, ds, n_atom)
             for col in plan:

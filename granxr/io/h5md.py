@@ -34,6 +34,7 @@ import xarray as xr
 from xarray.backends import BackendArray
 from xarray.core import indexing
 
+from granxr._atomic import atomic_path
 from granxr.errors import ExportError, FormatError
 from granxr.io import _export as ex
 
@@ -185,7 +186,7 @@ def to_h5md(
         units,
     )
 
-    with ex.atomic_file(path, overwrite) as tmp:
+    with atomic_path(path, overwrite=overwrite) as tmp:
         with h5py.File(tmp, "w") as f:
             _write_root(f, author)
             meta = f.create_group(_META)

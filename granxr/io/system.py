@@ -26,13 +26,14 @@ part of the alignment.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import xarray as xr
+
+from granxr._atomic import atomic_path
 
 __all__ = ["open_system", "to_netcdf", "at_timestep"]
 
@@ -302,23 +303,9 @@ def to_netcdf(tree: xr.DataTree, path: str | os.PathLike, **kwargs: Any) -> Path
     target = Path(path)
     kwargs.setdefault("engine", "netcdf4")
     kwargs["encoding"] = _int_fill_encoding(tree, kwargs.get("encoding"))
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
-    os.close(fd)
-    try:
+    with atomic_path(target, overwrite=True) as tmp:  # to_netcdf always replaced the file
         tree.to_netcdf(tmp, **kwargs)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; give the usual mode
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return target
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _int_fill_encoding(tree: xr.DataTree, user: Mapping | None) -> dict:

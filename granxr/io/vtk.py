@@ -397,22 +397,10 @@ def write_vtk(
                          header_type=header_type, appended=appended and binary)
     else:
         raise ValueError(f"format must be 'legacy' or 'xml', not {format!r}")
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    import tempfile
+    from granxr._atomic import atomic_path
 
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(blob)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path, overwrite=True) as tmp:
+        tmp.write_bytes(blob)
 
 
 # -- helpers shared by the legacy and XML readers ------------------------------

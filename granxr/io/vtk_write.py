@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from granxr._atomic import atomic_folder
 from granxr.errors import ExportError
 from granxr.io import _export as ex
 from granxr.options import progress_enabled
@@ -283,7 +284,8 @@ def to_vtk(
         writer, stem = _write_particle_frames, name or "particles"
     if "/" in stem or stem in ("", ".", ".."):
         raise ExportError(f"{folder}: bad file name stem {stem!r}")
-    with ex.atomic_folder(folder, overwrite, (".vtu", ".vtp", ".vtr", ".pvd")) as tmp:
+    replaceable = (".vtu", ".vtp", ".vtr", ".pvd")  # what an earlier to_vtk wrote
+    with atomic_folder(folder, overwrite=overwrite, replaceable=replaceable) as tmp:
         entries = writer(ds, tmp, stem, compress, progress)
         (tmp / f"{stem}.pvd").write_text(_pvd(entries), encoding="utf-8")
     return folder / f"{stem}.pvd"

@@ -25,13 +25,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from granxr._atomic import atomic_path
 from granxr.errors import ExportError
 from granxr.options import progress_enabled
 
@@ -220,10 +220,10 @@ def ingest(
         raise ExportError(f"nothing to ingest in {source_label}")
     total = sum(ds.sizes.get(dim, 0) if dim == "frame" else 1 for _, ds, dim in parts if dim)
 
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    os.close(fd)
     try:
-        with netCDF4.Dataset(tmp, "w", format="NETCDF4") as root:
+        with atomic_path(out, overwrite=overwrite) as tmp, netCDF4.Dataset(
+            tmp, "w", format="NETCDF4"
+        ) as root:
             root.setncatts(
                 {
                     "Conventions": "CF-1.11",
@@ -238,11 +238,8 @@ def ingest(
                       disable=not progress_enabled(progress)) as bar:  # fmt: skip
                 for group, ds, dim in parts:
                     _write_group(root.createGroup(group), ds, dim, compress, bar)
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    except FileExistsError as err:  # created by someone else while we wrote
+        raise ExportError(f"{out} exists; pass overwrite=True to replace it") from err
     return out
 
 

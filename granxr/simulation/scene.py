@@ -1130,20 +1130,14 @@ def write_atomic(path: str | os.PathLike, text: str) -> Path:
     >>> p.read_text()
     'hello'
     """
-    import tempfile
+    from granxr._atomic import atomic_path
 
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+    with atomic_path(path, overwrite=True) as tmp:  # decks and markers are rewritten
+        with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
             f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+            os.fsync(f.fileno())  # on disk before the rename makes it visible
     return path
 
 
