@@ -37,6 +37,14 @@ README = HERE / "README.md"
 HEADING = "## Neighbours"
 
 
+NOTES = (
+    "Notes: freud computes in float32, so a few pairs at exactly touching distance differ "
+    "('+0 pairs' = same count, different set), and it has no pair queries in non-periodic "
+    "boxes; PyGran's Neighbors has no periodic boundaries and loops over pairs in Python, "
+    "so it runs only at the smaller sizes with walls. The dask rows compare one process "
+    "with two worker processes on a machine whose two cores were shared with other jobs."
+)
+
 # ---------------------------------------------------------------- data ----
 
 def packing(n_target: int, seed: int = 0):
@@ -413,7 +421,7 @@ def main() -> None:
         f"{platform.python_version()}; {', '.join(versions)}). 'same pairs' compares the "
         "sorted (i, j) set with granxr's; 'CPU ms' is the process CPU time of the one-core "
         "runs, less sensitive than wall time to the other jobs.", "",
-        "```", command, "```", "", *lines, "",
+        "```", command, "```", "", *lines, "", NOTES, "",
     ])
     print(section)
     if args.update_readme:
@@ -421,7 +429,7 @@ def main() -> None:
         if HEADING in text:
             start = text.index(HEADING)
             nxt = text.find("\n## ", start + len(HEADING))
-            text = text[:start] + section + (text[nxt + 1:] if nxt != -1 else "")
+            text = text[:start] + section + ("\n" + text[nxt + 1:] if nxt != -1 else "")
         else:
             text = text.rstrip("\n") + "\n\n" + section
         tmp = README.with_suffix(".md.tmp")
