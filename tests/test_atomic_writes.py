@@ -5,8 +5,9 @@ file kept when a write fails."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
-import time
 from pathlib import Path
 
 import dask
@@ -279,19 +280,47 @@ def test_failure_midway_keeps_the_old_file(tmp_path, kind, existing):
     assert sorted(os.listdir(tmp_path)) == ([name] if existing else [])
 
 
+_STRAGGLERS = """
+import os, sys, time
+import dask.array as dsa, numpy as np
+import granxr
+from granxr.io import system
+from granxr.testing import make_trajectory
+
+ds = make_trajectory(n_particles=6, n_frames=3, seed=2).chunk({"frame": 1})
+
+def fail(block, block_info=None):
+    if block_info[0]["chunk-location"][0] == 1:
+        raise RuntimeError("boom")
+    return block
+
+ds["x"] = (("frame", "particle"), dsa.map_blocks(fail, ds.x.data, meta=np.empty((0, 0))))
+folder = sys.argv[1]
+for attempt in range(5):  # the leftover depends on thread timing
+    sub = os.path.join(folder, str(attempt))
+    os.mkdir(sub)
+    try:
+        system.to_netcdf(granxr.open_system(particles=ds), os.path.join(sub, "s.nc"))
+    except RuntimeError:
+        pass
+    time.sleep(0.1)  # let the stragglers finish
+    print(attempt, *os.listdir(sub))
+"""
+
+
 @pytest.mark.xfail(
     strict=False,
     reason="known: with dask's threaded scheduler, write tasks still running after the error "
     "reopen the temporary by name (netCDF4 mode 'a' creates it) after it was removed",
 )
 def test_system_failure_with_threads_leaves_no_temporary(tmp_path):
-    for attempt in range(5):  # the leftover depends on thread timing
-        folder = tmp_path / str(attempt)
-        folder.mkdir()
-        with pytest.raises(Boom):
-            system.to_netcdf(granxr.open_system(particles=_failing(_traj(2))), folder / "s.nc")
-        time.sleep(0.05)  # let the stragglers finish
-        assert os.listdir(folder) == []
+    # in a child process: the straggling HDF5 writes must not overlap other tests' HDF5 calls
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+    done = subprocess.run(
+        [sys.executable, "-c", _STRAGGLERS, str(tmp_path)],
+        capture_output=True, text=True, timeout=120, env=env, check=True,
+    )
+    assert done.stdout.split("\n")[:5] == [str(i) for i in range(5)], done.stdout
 
 
 def test_write_atomic_failure_midway(tmp_path, monkeypatch):
