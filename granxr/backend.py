@@ -36,6 +36,7 @@ from xarray.backends import BackendArray, BackendEntrypoint
 from xarray.core import indexing
 
 from granxr.conventions import INT_FILL, column_info, variable_attrs
+from granxr.errors import DumpFormatError
 from granxr.io.index import SeriesIndex, index_series, read_series_frame
 
 __all__ = ["LiggghtsBackendEntrypoint", "DumpColumnArray", "open_dump_dataset", "CACHE_BYTES"]
@@ -240,14 +241,16 @@ def open_dump_dataset(
     files, _ = expand_paths(paths)
     binary = looks_binary(files[0])
     series = index_series(paths, refresh=refresh_index, binary_columns=columns if binary else None)
+    # file-content problems are DumpFormatErrors (ValueErrors) naming the file
     if series.kind != "ATOMS":
-        raise ValueError(
-            f"{files[0]} is a 'dump local' file (ENTRIES); read it with granxr.open_contacts "
-            "or granxr.io.dump.read_local"
+        raise DumpFormatError(
+            "a 'dump local' file (ENTRIES); read it with granxr.open_contacts "
+            "or granxr.io.dump.read_local",
+            path=str(files[0]),
         )
     available = list(dict.fromkeys(series.columns))
     if align == "id" and "id" not in available:
-        raise ValueError(f"{files[0]} has no 'id' column: open it with align='row'")
+        raise DumpFormatError("no 'id' column: open it with align='row'", path=str(files[0]))
     if columns is None or binary:
         names = [c for c in available if not (c == "id" and align == "id")]
     else:
