@@ -104,7 +104,7 @@ class ContactModel:
         LIGGGHTS ``limitForce``: no attractive normal force from the dashpot.
     tangential : {"history", "history_capped", None}, default "history"
         LIGGGHTS ``tangential history`` (Coulomb cap on the spring only, dashpot uncapped), the
-        same with the *total* tangential force capped at mu |F_n|, or no tangential force.
+        same with the *total* tangential force capped at ``mu * abs(F_n)``, or no tangential force.
     rolling : {None, "cdt", "epsd", "epsd2"}
         Rolling resistance model.
     cohesion : {None, "sjkr", "sjkr2"}
