@@ -58,7 +58,17 @@ def __dir__():
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs only
-    from granxr import analysis, conventions, errors, io, params, regions, simulation, testing, units
+    from granxr import (
+        analysis,
+        conventions,
+        errors,
+        io,
+        params,
+        regions,
+        simulation,
+        testing,
+        units,
+    )
     from granxr.analysis.concat import concat
     from granxr.io.local import open_contacts
     from granxr.io.log import read_log

@@ -45,7 +45,8 @@ class GranDatasetAccessor(_GranBase):
         return _call("granxr.units:to_units", self._obj, system)
 
     def to_netcdf(self, path, **kwargs):
-        """Write NetCDF (``convention="cf"`` or ``"amber"``); see :func:`granxr.io.netcdf.to_netcdf`."""
+        """Write NetCDF (``convention="cf"`` or ``"amber"``);
+        see :func:`granxr.io.netcdf.to_netcdf`."""
         return _call("granxr.io.netcdf:to_netcdf", self._obj, path, **kwargs)
 
     def to_dump(self, path, **kwargs):
@@ -125,11 +126,13 @@ class GranDatasetAccessor(_GranBase):
         return _call("granxr.analysis.structure:angle_of_repose", self._obj, **kwargs)
 
     def segregation_intensity(self, **kwargs):
-        """Danckwerts intensity of segregation; see :func:`granxr.analysis.mixing.segregation_intensity`."""
+        """Danckwerts intensity of segregation;
+        see :func:`granxr.analysis.mixing.segregation_intensity`."""
         return _call("granxr.analysis.mixing:segregation_intensity", self._obj, **kwargs)
 
     def scale_of_segregation(self, **kwargs):
-        """Danckwerts scale of segregation; see :func:`granxr.analysis.mixing.scale_of_segregation`."""
+        """Danckwerts scale of segregation;
+        see :func:`granxr.analysis.mixing.scale_of_segregation`."""
         return _call("granxr.analysis.mixing:scale_of_segregation", self._obj, **kwargs)
 
     def lacey_index(self, **kwargs):
@@ -173,11 +176,13 @@ class GranDatasetAccessor(_GranBase):
 
     # -- meshes (Datasets from granxr.open_mesh) --------------------------
     def wall_force(self, **kwargs):
-        """Force on a wall per frame (sum of stress x area); see :func:`granxr.analysis.walls.wall_force`."""
+        """Force on a wall per frame (sum of stress x area);
+        see :func:`granxr.analysis.walls.wall_force`."""
         return _call("granxr.analysis.walls:wall_force", self._obj, **kwargs)
 
     def mean_pressure(self, **kwargs):
-        """Area-weighted mean wall pressure per frame; see :func:`granxr.analysis.walls.mean_pressure`."""
+        """Area-weighted mean wall pressure per frame;
+        see :func:`granxr.analysis.walls.mean_pressure`."""
         return _call("granxr.analysis.walls:mean_pressure", self._obj, **kwargs)
 
 
@@ -201,7 +206,8 @@ if hasattr(xr, "register_datatree_accessor"):
         __slots__ = ()
 
         def to_netcdf(self, path, **kwargs):
-            """Write the system as NetCDF groups (atomic); see :func:`granxr.io.system.to_netcdf`."""
+            """Write the system as NetCDF groups (atomic);
+            see :func:`granxr.io.system.to_netcdf`."""
             return _call("granxr.io.system:to_netcdf", self._obj, path, **kwargs)
 
         def at_timestep(self, timestep):

@@ -62,13 +62,18 @@ LOCAL = (
     "ITEM: TIMESTEP\n5000\n"
     "ITEM: NUMBER OF ENTRIES\n2\n"
     "ITEM: BOX BOUNDS ff ff ff\n-0.05 0.05\n-0.05 0.05\n0 0.15\n"
-    "ITEM: ENTRIES " + " ".join(f"c_pgl[{k}]" for k in range(1, 33)) + " \n"
-    + " ".join(["0.01"] * 12 + ["1", "2", "0"] + ["0.5"] * 17) + " \n"
-    + " ".join(["0.02"] * 12 + ["2", "3", "0"] + ["0.25"] * 17) + " \n"
+    "ITEM: ENTRIES "
+    + " ".join(f"c_pgl[{k}]" for k in range(1, 33))
+    + " \n"
+    + " ".join(["0.01"] * 12 + ["1", "2", "0"] + ["0.5"] * 17)
+    + " \n"
+    + " ".join(["0.02"] * 12 + ["2", "3", "0"] + ["0.25"] * 17)
+    + " \n"
 )
 
 LOG = (
-    "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled 2022-01-26-19:42:32 by buildd, git commit unknown)\n"
+    "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled 2022-01-26-19:42:32 by buildd, "
+    "git commit unknown)\n"
     "atom_style granular\n"
     "timestep 0.00001\n"
     "run 2000\n"
@@ -108,6 +113,7 @@ def _vtu(encoded: bool) -> str:
     points = [0.01, 0.02, 0.03, -0.01, 0.0, 0.05, 0.02, -0.02, 0.07]
     ids = [1, 3, 2]
     if encoded:
+
         def enc(fmt: str, values) -> str:
             raw = struct.pack("<" + fmt * len(values), *values)
             comp = zlib.compress(raw)
@@ -123,7 +129,7 @@ def _vtu(encoded: bool) -> str:
     return (
         f'<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="0.1" '
         f'byte_order="LittleEndian" header_type="UInt32"{comp_attr}>\n'
-        "  <UnstructuredGrid>\n    <Piece NumberOfPoints=\"3\" NumberOfCells=\"0\">\n"
+        '  <UnstructuredGrid>\n    <Piece NumberOfPoints="3" NumberOfCells="0">\n'
         "      <PointData>\n"
         f'        <DataArray type="Int32" Name="id" {fmt_attr}>{idv}</DataArray>\n'
         "      </PointData>\n      <Points>\n"
@@ -216,8 +222,12 @@ def _text_cases(seed: str, data_row: int, markers: tuple[str, ...]) -> dict[str,
     cases["row_non_numeric"] = _replace_line(
         seed, data_row, " ".join(tokens[:2] + ["abc"] + tokens[3:]) + " "
     )
-    cases["row_nan"] = _replace_line(seed, data_row, " ".join(tokens[:2] + ["nan"] + tokens[3:]) + " ")
-    cases["row_inf"] = _replace_line(seed, data_row, " ".join(tokens[:2] + ["inf"] + tokens[3:]) + " ")
+    cases["row_nan"] = _replace_line(
+        seed, data_row, " ".join(tokens[:2] + ["nan"] + tokens[3:]) + " "
+    )
+    cases["row_inf"] = _replace_line(
+        seed, data_row, " ".join(tokens[:2] + ["inf"] + tokens[3:]) + " "
+    )
     cases["garbage_line"] = _replace_line(seed, data_row, "%%%% this is not a row ####")
     cases["empty"] = ""
     cases["whitespace_only"] = "\n\n   \n"
@@ -235,7 +245,9 @@ def text_dump_cases() -> dict[str, tuple[bytes, str]]:
     raw["count_negative"] = _replace_line(DUMP, n_line, "-3")
     raw["count_text"] = _replace_line(DUMP, n_line, "three")
     raw["timestep_text"] = _replace_line(DUMP, 1, "10x0")
-    raw["box_missing_line"] = DUMP.replace("-0.05 0.05\n-0.05 0.05\n0 0.15\n", "-0.05 0.05\n0 0.15\n", 1)
+    raw["box_missing_line"] = DUMP.replace(
+        "-0.05 0.05\n-0.05 0.05\n0 0.15\n", "-0.05 0.05\n0 0.15\n", 1
+    )
     raw["box_bad_number"] = DUMP.replace("0 0.15\n", "0 zero\n", 1)
     raw["header_only"] = DUMP[: DUMP.index("ITEM: ATOMS")]
     raw["not_a_dump"] = "hello world\nthis is a text file\n"
@@ -299,8 +311,14 @@ def local_cases() -> dict[str, tuple[bytes, str]]:
 def log_cases() -> dict[str, tuple[bytes, str]]:
     header = _find_line(LOG, "Step ")
     cases = {
-        "thermo_non_numeric.liggghts": (_replace_line(LOG, header + 2, "    1000   abc  0.0012 0 0.0015"), "error"),
-        "thermo_missing_value.liggghts": (_replace_line(LOG, header + 2, "    1000   100  0.0012 0"), "error"),
+        "thermo_non_numeric.liggghts": (
+            _replace_line(LOG, header + 2, "    1000   abc  0.0012 0 0.0015"),
+            "error",
+        ),
+        "thermo_missing_value.liggghts": (
+            _replace_line(LOG, header + 2, "    1000   100  0.0012 0"),
+            "error",
+        ),
         "empty.liggghts": ("", "error"),
         "not_a_log.liggghts": ("hello\nworld\n", "error"),
         "utf16.liggghts": (None, "error"),
@@ -320,10 +338,21 @@ def log_cases() -> dict[str, tuple[bytes, str]]:
 
 
 def vtk_cases() -> dict[str, tuple[bytes, str]]:
-    markers = ("POINTS", "VERTICES", "OFFSETS", "CONNECTIVITY", "POINT_DATA", "FIELD", "id ", "radius")
+    markers = (
+        "POINTS",
+        "VERTICES",
+        "OFFSETS",
+        "CONNECTIVITY",
+        "POINT_DATA",
+        "FIELD",
+        "id ",
+        "radius",
+    )
     raw = dict(_truncations(VTK_LEGACY, markers))
     raw["points_count_high"] = VTK_LEGACY.replace("POINTS 3 float", "POINTS 4 float")
-    raw["points_count_absurd"] = VTK_LEGACY.replace("POINTS 3 float", "POINTS 1000000000000000 float")
+    raw["points_count_absurd"] = VTK_LEGACY.replace(
+        "POINTS 3 float", "POINTS 1000000000000000 float"
+    )
     raw["field_count_high"] = VTK_LEGACY.replace("id 1 3 int", "id 1 5 int")
     raw["non_numeric"] = VTK_LEGACY.replace("0.0025 0.0025 0.003", "0.0025 abc 0.003")
     raw["unknown_dataset"] = VTK_LEGACY.replace("DATASET POLYDATA", "DATASET SPACESHIP")
@@ -343,18 +372,23 @@ def vtk_cases() -> dict[str, tuple[bytes, str]]:
     cases["xml_truncated.vtu"] = (ascii_xml[: len(ascii_xml) // 2].encode(), "error")
     cases["xml_not_closed.vtu"] = (ascii_xml.replace("</VTKFile>", "").encode(), "error")
     cases["xml_count_mismatch.vtu"] = (
-        ascii_xml.replace('NumberOfPoints="3"', 'NumberOfPoints="4"').encode(), "error"
+        ascii_xml.replace('NumberOfPoints="3"', 'NumberOfPoints="4"').encode(),
+        "error",
     )
     cases["xml_non_numeric.vtu"] = (ascii_xml.replace("-0.01", "minus").encode(), "error")
     start = bin_xml.index('format="binary">') + len('format="binary">')
-    cases["xml_bad_base64.vtu"] = ((bin_xml[:start] + "@@@@" + bin_xml[start + 4 :]).encode(), "error")
+    cases["xml_bad_base64.vtu"] = (
+        (bin_xml[:start] + "@@@@" + bin_xml[start + 4 :]).encode(),
+        "error",
+    )
     # valid base64, but the zlib stream inside is damaged
     end = bin_xml.index("</DataArray>", start)
     blob = base64.b64decode(bin_xml[start : start + 24])
     damaged = base64.b64encode(blob + b"\x00garbage-not-zlib\x00").decode()
     cases["xml_bad_zlib.vtu"] = ((bin_xml[:start] + damaged + bin_xml[end:]).encode(), "error")
     cases["xml_unknown_type.vtu"] = (
-        ascii_xml.replace('type="UnstructuredGrid"', 'type="Spaceship"', 1).encode(), "error"
+        ascii_xml.replace('type="UnstructuredGrid"', 'type="Spaceship"', 1).encode(),
+        "error",
     )
     return cases
 
@@ -367,7 +401,10 @@ def stl_cases() -> dict[str, tuple[bytes, str]]:
     cases = {name + ".stl": (text.encode(), "error") for name, text in raw.items()}
     good = _stl_binary()
     cases["binary_truncated.stl"] = (good[:-10], "error")
-    cases["binary_absurd_count.stl"] = (good[:80] + struct.pack("<I", 4_000_000_000) + good[84:], "error")
+    cases["binary_absurd_count.stl"] = (
+        good[:80] + struct.pack("<I", 4_000_000_000) + good[84:],
+        "error",
+    )
     return cases
 
 

@@ -111,7 +111,8 @@ def test_bad_input(case, tmp_path):
 
     assert expect != "error", f"{case}: no error was raised (result: {result!r:.200})"
     if expect == "error_or_valid":
-        return  # a lenient reader may accept it: what matters is no other exception, hang or blow-up
+        # a lenient reader may accept it: what matters is no other exception, hang or blow-up
+        return
     seed = _seed(kind, tmp_path)
     if expect == "recover":
         assert caught, f"{case}: recovered silently; a warning is required"
@@ -133,13 +134,19 @@ def test_corpus_is_what_the_generator_writes(tmp_path, monkeypatch):
     """The committed corpus is exactly the generator's output (no hand-made cases)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("make_bad_inputs", BAD.parent.parent / "make_bad_inputs.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_bad_inputs", BAD.parent.parent / "make_bad_inputs.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     monkeypatch.setattr(module, "OUT", tmp_path / "bad")
     module.main()
-    committed = sorted(p.relative_to(BAD) for p in BAD.rglob("*") if p.is_file() and not p.name.startswith("."))
-    fresh = sorted(p.relative_to(tmp_path / "bad") for p in (tmp_path / "bad").rglob("*") if p.is_file())
+    committed = sorted(
+        p.relative_to(BAD) for p in BAD.rglob("*") if p.is_file() and not p.name.startswith(".")
+    )
+    fresh = sorted(
+        p.relative_to(tmp_path / "bad") for p in (tmp_path / "bad").rglob("*") if p.is_file()
+    )
     assert committed == fresh
     for rel in fresh:
         assert (BAD / rel).read_bytes() == (tmp_path / "bad" / rel).read_bytes(), rel
