@@ -32,10 +32,11 @@ from __future__ import annotations
 
 import bz2
 import contextlib
+import dataclasses
 import glob
 import gzip
+import hashlib
 import json
-import mmap
 import os
 import re
 import tempfile
@@ -62,8 +63,19 @@ __all__ = [
     "sidecar_path",
 ]
 
-INDEX_VERSION = 1
-_ARRAYS = ("offsets", "ends", "counts", "timesteps", "box", "tilt", "ids", "first_lines")
+INDEX_VERSION = 2
+_ARRAYS = (
+    "offsets",
+    "ends",
+    "counts",
+    "timesteps",
+    "box",
+    "tilt",
+    "ids",
+    "first_lines",
+    "headers",
+)
+_INT_ARRAYS = ("offsets", "ends", "counts", "timesteps", "ids", "first_lines", "headers")
 
 
 class TruncatedFrameWarning(UserWarning):
@@ -92,6 +104,8 @@ class FileIndex:
     tilt: np.ndarray  # (F, 3) xy xz yz (zeros when orthogonal)
     ids: np.ndarray  # sorted union of atom ids (empty without an id column)
     first_lines: np.ndarray  # 1-based line number of each frame's first row
+    # byte offset of each frame's ``ITEM: TIMESTEP`` (text dumps; empty otherwise)
+    headers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def n_frames(self) -> int:
@@ -145,27 +159,6 @@ def _decompress(path: str, kind: str) -> bytes:
     return data
 
 
-@contextlib.contextmanager
-def _content(path: str, compression: str | None):
-    """The whole (decompressed) content as a bytes-like object supporting ``find``."""
-    if compression in ("gz", "bz2"):
-        yield _decompress(path, compression)
-        return
-    with open(path, "rb") as fh:
-        size = os.fstat(fh.fileno()).st_size
-        if size == 0:
-            yield b""
-            return
-        mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-        try:
-            yield mm
-        finally:
-            try:
-                mm.close()
-            except BufferError:  # a view still exists; the GC closes it later
-                pass
-
-
 def _read_range(index: FileIndex, start: int, stop: int) -> bytes:
     if index.compression in ("gz", "bz2"):
         return _decompress(index.path, index.compression)[start:stop]
@@ -183,68 +176,194 @@ def _read_range(index: FileIndex, start: int, stop: int) -> bytes:
 # building an index
 
 
+class _NoFrameYet(DumpFormatError):
+    """A file with no complete frame because it stops early (empty, or inside the first header).
+
+    The newest file of a one-file-per-frame series in this state is being written: it is left
+    out of the series with a warning instead of failing the whole series.
+    """
+
+
+_BLOCK = 16 << 20  # bytes read at a time
+
+
+class _Window:
+    """A file read in blocks with ``readinto``, addressed with absolute byte offsets.
+
+    Not a memory map: a file that shrinks while it is read makes a short read
+    (a ``DumpFormatError``), where a map would kill the process with SIGBUS.
+    Only the bytes from ``base`` on are held: the scan drops each frame once done.
+    """
+
+    def __init__(self, fh, size: int, path: str):
+        self.fh, self.size, self.path = fh, size, path
+        self.buf = bytearray()
+        self.base = 0
+
+    @property
+    def stop(self) -> int:
+        return self.base + len(self.buf)
+
+    def fill(self, upto: int) -> None:
+        """Hold the bytes up to ``upto`` (or the end of the file)."""
+        upto = min(upto, self.size)
+        have = len(self.buf)
+        need = upto - self.stop
+        if need <= 0:
+            return
+        self.buf.extend(bytes(need))
+        with memoryview(self.buf) as view:
+            got = have
+            while got < len(self.buf):
+                n = self.fh.readinto(view[got:])
+                if not n:
+                    break
+                got += n
+        if got < len(self.buf):
+            del self.buf[got:]
+            raise DumpFormatError("file changed while being read (it got shorter)", path=self.path)
+
+    def drop(self, before: int) -> None:
+        """Forget the bytes before ``before``."""
+        if before > self.base:
+            del self.buf[: before - self.base]
+            self.base = before
+
+    def find(self, sub: bytes, start: int) -> int:
+        """Absolute offset of ``sub`` at or after ``start``, reading on as needed; -1 if none."""
+        while True:
+            self.fill(start + 1)
+            found = self.buf.find(sub, max(0, start - self.base))
+            if found >= 0:
+                return found + self.base
+            if self.stop >= self.size:
+                return -1
+            start = max(start, self.stop - len(sub) + 1)
+            self.fill(self.stop + _BLOCK)
+
+
+class _Whole(_Window):
+    """The same interface over content already in memory (a decompressed file)."""
+
+    def __init__(self, data: bytes, path: str):
+        self.size, self.path = len(data), path
+        self.buf = data
+        self.base = 0
+
+    def fill(self, upto: int) -> None:
+        pass
+
+    def drop(self, before: int) -> None:
+        pass
+
+
+def _header_at(win: _Window, pos: int, path: str, frame: int, line: int):
+    """Parse the frame header at ``pos``; None when the file ends inside it."""
+    want = pos + 65536
+    while True:
+        win.fill(want)
+        rel = pos - win.base
+        try:
+            header = dump.parse_header(
+                win.buf, rel, path=path, frame=frame, end=win.stop - win.base
+            )
+        except dump._Truncated:
+            if win.stop >= win.size:
+                return None
+            want = win.stop + max(_BLOCK, want - pos)
+            continue
+        except DumpFormatError as exc:
+            if exc.line is None or win.base == 0:
+                raise
+            # parse_header counts lines in what it was given: from the window start
+            before = win.buf.count(b"\n", 0, rel)
+            raise DumpFormatError(
+                exc.message, path=path, frame=frame, line=line + exc.line - 1 - before
+            ) from None
+        return dataclasses.replace(header, data_offset=header.data_offset + win.base)
+
+
+def _partial_header_tail(win: _Window, start: int, end: int) -> int:
+    """Where a last line that is only the start of ``ITEM: TIMESTEP`` begins (or ``end``).
+
+    A writer that flushed 1-13 bytes of the next frame must not hide the frame before it.
+    """
+    buf, base = win.buf, win.base
+    if end <= start or buf[end - 1 - base] == 10:
+        return end
+    cut = buf.rfind(b"\n", start - base, end - base)
+    cut = start if cut < 0 else cut + 1 + base
+    tail = bytes(buf[cut - base : end - base])
+    return cut if tail and dump.ITEM_TIMESTEP.startswith(tail) else end
+
+
 def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
-    offsets, ends, counts, steps, boxes, tilts, first_lines, id_sets = (
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-    )
+    if compression in ("gz", "bz2"):
+        return _scan_window(_Whole(_decompress(path, compression), path), path, compression, st)
+    with open(path, "rb", buffering=0) as fh:
+        return _scan_window(_Window(fh, st.st_size, path), path, compression, st)
+
+
+def _scan_window(win: _Window, path: str, compression, st: os.stat_result) -> FileIndex:
+    offsets, ends, counts, steps, boxes, tilts, first_lines, headers = ([] for _ in range(8))
+    ids = _RunningUnion()
     columns = boundary = kind = label = None
     triclinic = False
     truncated = False
-    with _content(path, compression) as buf:
-        arr = np.frombuffer(buf, dtype=np.uint8) if len(buf) else np.zeros(0, np.uint8)
-        if len(buf) == 0:
-            raise DumpFormatError("empty file", path=path)
-        pos = buf.find(dump.ITEM_TIMESTEP)
-        if pos < 0:
-            raise DumpFormatError("not a LIGGGHTS dump (no 'ITEM: TIMESTEP')", path=path, line=1)
-        if bytes(buf[:pos]).strip():
-            raise DumpFormatError(
-                "unexpected text before the first 'ITEM: TIMESTEP'", path=path, line=1
+    if win.size == 0:
+        raise _NoFrameYet("empty file", path=path)
+    pos = win.find(dump.ITEM_TIMESTEP, 0)
+    if pos < 0:
+        win.fill(win.size)
+        text = bytes(win.buf).lstrip()
+        if text and dump.ITEM_TIMESTEP.startswith(text):
+            raise _NoFrameYet("not a LIGGGHTS dump (no 'ITEM: TIMESTEP')", path=path, line=1)
+        raise DumpFormatError("not a LIGGGHTS dump (no 'ITEM: TIMESTEP')", path=path, line=1)
+    if bytes(win.buf[: pos - win.base]).strip():
+        raise DumpFormatError(
+            "unexpected text before the first 'ITEM: TIMESTEP'", path=path, line=1
+        )
+    line = 1 + win.buf.count(b"\n", 0, pos - win.base)
+    frame = 0
+    while pos >= 0:
+        win.drop(pos)
+        header = _header_at(win, pos, path, frame, line)
+        if header is None:
+            if win.find(dump.ITEM_TIMESTEP, pos + 1) < 0:
+                truncated = True
+                break
+            raise DumpFormatError("incomplete frame header", path=path, frame=frame, line=line)
+        nxt = win.find(dump.ITEM_TIMESTEP, header.data_offset)
+        end = win.size if nxt < 0 else nxt
+        partial_next = False
+        if nxt < 0:
+            cut = _partial_header_tail(win, header.data_offset, end)
+            partial_next, end = cut < end, cut
+        base = win.base
+        header_lines = win.buf.count(b"\n", pos - base, header.data_offset - base)
+        newlines = win.buf.count(b"\n", header.data_offset - base, end - base)
+        data_line = line + header_lines
+        if columns is None:
+            columns, boundary, kind, triclinic, label = (
+                header.columns,
+                header.boundary,
+                header.kind,
+                header.tilt is not None,
+                header.label,
             )
-        line = 1 + int(np.count_nonzero(arr[:pos] == 10))
-        frame = 0
-        released = 0
-        while pos >= 0:
-            try:
-                header = dump.parse_header(buf, pos, path=path, frame=frame)
-            except dump._Truncated:
-                if buf.find(dump.ITEM_TIMESTEP, pos + 1) < 0:
-                    truncated = True
-                    break
-                raise DumpFormatError(
-                    "incomplete frame header", path=path, frame=frame, line=line
-                ) from None
-            nxt = buf.find(dump.ITEM_TIMESTEP, header.data_offset)
-            end = len(buf) if nxt < 0 else nxt
-            header_lines = int(np.count_nonzero(arr[pos : header.data_offset] == 10))
-            newlines = int(np.count_nonzero(arr[header.data_offset : end] == 10))
-            data_line = line + header_lines
-            if columns is None:
-                columns, boundary, kind, triclinic, label = (
-                    header.columns,
-                    header.boundary,
-                    header.kind,
-                    header.tilt is not None,
-                    header.label,
-                )
-            elif header.columns != columns or header.kind != kind:
-                raise DumpFormatError(
-                    f"columns change from {' '.join(columns)!r} to {' '.join(header.columns)!r}",
-                    path=path,
-                    frame=frame,
-                    line=data_line - 1,
-                )
-            rows = newlines
-            complete = end == 0 or buf[end - 1 : end] == b"\n"
+        elif header.columns != columns or header.kind != kind:
+            raise DumpFormatError(
+                f"columns change from {' '.join(columns)!r} to {' '.join(header.columns)!r}",
+                path=path,
+                frame=frame,
+                line=data_line - 1,
+            )
+        rows = newlines
+        complete = end == 0 or win.buf[end - 1 - base] == 10
+        arr = np.frombuffer(win.buf, dtype=np.uint8)
+        try:
             if rows != header.count or not complete:
-                rows = _count_rows(arr, header.data_offset, end)
+                rows = _count_rows(arr, header.data_offset - base, end - base)
             if nxt < 0 and (rows < header.count or not complete):
                 truncated = True
                 break
@@ -256,12 +375,13 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
                     line=data_line - 6,
                 )
             if kind == "ATOMS" and "id" in columns and header.count:
-                data = arr[header.data_offset : end]
-                ids = dump.parse_rows(
+                data = arr[header.data_offset - base : end - base]
+                values = dump.parse_rows(
                     data, header.count, columns, ["id"], path=path, frame=frame, line=data_line
                 )["id"]
-                int_ids = ids.astype(np.int64)
-                if not np.array_equal(int_ids, ids):
+                del data
+                int_ids = values.astype(np.int64)
+                if not np.array_equal(int_ids, values):
                     raise DumpFormatError(
                         "atom ids are not integers", path=path, frame=frame, line=data_line
                     )
@@ -270,22 +390,24 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
                     raise DumpFormatError(
                         "duplicate atom ids in one frame", path=path, frame=frame, line=data_line
                     )
-                id_sets.append(unique)
-            offsets.append(header.data_offset)
-            ends.append(end)
-            counts.append(header.count)
-            steps.append(header.timestep)
-            boxes.append(header.box)
-            tilts.append(header.tilt or (0.0, 0.0, 0.0))
-            first_lines.append(data_line)
-            line = data_line + newlines
-            pos = nxt
-            frame += 1
-            released = _release(buf, released, end)
-        del arr
+                ids.add(unique)  # folded in now: memory O(particles), not O(particles x frames)
+        finally:
+            del arr  # the window may grow or shrink only without views on it
+        headers.append(pos)
+        offsets.append(header.data_offset)
+        ends.append(end)
+        counts.append(header.count)
+        steps.append(header.timestep)
+        boxes.append(header.box)
+        tilts.append(header.tilt or (0.0, 0.0, 0.0))
+        first_lines.append(data_line)
+        line = data_line + newlines
+        pos = nxt
+        frame += 1
+        if partial_next:
+            truncated = True
     if columns is None:
-        raise DumpFormatError("no complete frame (header only or truncated)", path=path)
-    ids = _union(id_sets)
+        raise _NoFrameYet("no complete frame (header only or truncated)", path=path)
     return FileIndex(
         path=path,
         size=st.st_size,
@@ -303,24 +425,10 @@ def _scan(path: str, compression: str | None, st: os.stat_result) -> FileIndex:
         timesteps=np.array(steps, np.int64),
         box=np.array(boxes, float).reshape(-1, 3, 2),
         tilt=np.array(tilts, float).reshape(-1, 3),
-        ids=ids.astype(np.int64),
+        ids=ids.result(),
         first_lines=np.array(first_lines, np.int64),
+        headers=np.array(headers if compression is None else [], np.int64),
     )
-
-
-_PAGE = mmap.PAGESIZE
-
-
-def _release(buf, start: int, stop: int) -> int:
-    """Drop scanned pages of a memory map from our resident set (memory stays flat)."""
-    if not isinstance(buf, mmap.mmap) or not hasattr(buf, "madvise"):
-        return start
-    stop = stop // _PAGE * _PAGE
-    if stop - start >= 64 * _PAGE:
-        with contextlib.suppress(OSError, ValueError):
-            buf.madvise(mmap.MADV_DONTNEED, start, stop - start)
-        return stop
-    return start
 
 
 def sorted_unique(values: np.ndarray) -> np.ndarray:
@@ -334,15 +442,33 @@ def sorted_unique(values: np.ndarray) -> np.ndarray:
     return ordered[keep]
 
 
+class _RunningUnion:
+    """Sorted union of sorted id arrays, folded one at a time (holds only the union)."""
+
+    def __init__(self):
+        self.union = np.zeros(0, np.int64)
+
+    def add(self, ids: np.ndarray) -> None:
+        union = self.union
+        if np.array_equal(ids, union):
+            return  # the usual case: the same particles as before
+        if len(ids) <= len(union) and len(union):
+            at = np.searchsorted(union, ids).clip(max=len(union) - 1)
+            if np.array_equal(union[at], ids):
+                return  # a subset (particles left)
+        # two sorted runs: the stable sort (timsort) merges them in linear time
+        self.union = sorted_unique(np.concatenate([union, ids]))
+
+    def result(self) -> np.ndarray:
+        return self.union.astype(np.int64, copy=False)
+
+
 def _union(sets: list[np.ndarray]) -> np.ndarray:
     """Union of sorted id arrays; frames with the same ids as the union so far cost a compare."""
-    if not sets:
-        return np.zeros(0, np.int64)
-    union = sets[0]
-    extra = [s for s in sets[1:] if not np.array_equal(s, union)]
-    if extra:
-        union = sorted_unique(np.concatenate([union, *extra]))
-    return union
+    running = _RunningUnion()
+    for ids in sets:
+        running.add(np.asarray(ids, np.int64))
+    return running.result()
 
 
 def _count_rows(arr: np.ndarray, start: int, stop: int) -> int:
@@ -361,8 +487,48 @@ _MEMORY: dict[tuple, FileIndex] = {}
 _MEMORY_LOCK = threading.Lock()
 
 
-def _save(index: FileIndex) -> bool:
+_EDGE = 4096  # bytes of the start and the end of a file in its fingerprint
+_AT_HEADER = 64  # bytes of each frame header in the fingerprint
+
+
+def _fingerprint(path: str, headers: np.ndarray) -> str:
+    """A cheap hash of a file's content: its first and last 4 kB and each frame header.
+
+    Size and mtime alone trust a file replaced by one of the same size and
+    time (``touch -r``, some copy tools); these bytes hold the timesteps and
+    boxes, so such a file is seen as changed. Short reads (a file shrinking)
+    just give another hash.
+    """
+    digest = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        digest.update(fh.read(_EDGE))
+        fh.seek(max(0, size - _EDGE))
+        digest.update(fh.read(_EDGE))
+        for pos in headers.tolist():
+            fh.seek(pos)
+            digest.update(fh.read(_AT_HEADER))
+    return digest.hexdigest()
+
+
+def _arrays_digest(arrays: dict[str, np.ndarray]) -> str:
+    """Hash of the index arrays (dtype, shape and bytes): a sidecar edited or damaged is seen."""
+    digest = hashlib.blake2b(digest_size=16)
+    for name in _ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        digest.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest()
+
+
+def _save(index: FileIndex, fingerprint: str | None = None) -> bool:
     target = sidecar_path(index.path)
+    arrays = {name: getattr(index, name) for name in _ARRAYS}
+    if fingerprint is None:
+        try:
+            fingerprint = _fingerprint(index.path, index.headers)
+        except OSError:
+            return False
     meta = {
         "version": INDEX_VERSION,
         "size": index.size,
@@ -374,8 +540,9 @@ def _save(index: FileIndex) -> bool:
         "triclinic": index.triclinic,
         "label": index.label,
         "truncated": index.truncated,
+        "fingerprint": fingerprint,
+        "digest": _arrays_digest(arrays),
     }
-    arrays = {name: getattr(index, name) for name in _ARRAYS}
     try:
         fd, tmp = tempfile.mkstemp(
             dir=os.path.dirname(target) or ".", prefix=".granxr-", suffix=".tmp"
@@ -393,20 +560,115 @@ def _save(index: FileIndex) -> bool:
     return True
 
 
+_META_TYPES = {
+    "version": int,
+    "size": int,
+    "mtime_ns": int,
+    "compression": (str, type(None)),
+    "kind": str,
+    "columns": list,
+    "boundary": str,
+    "triclinic": bool,
+    "label": (str, type(None)),
+    "truncated": bool,
+    "fingerprint": str,
+    "digest": str,
+}
+
+
+def _valid_meta(meta, st: os.stat_result) -> bool:
+    if not isinstance(meta, dict) or set(meta) != set(_META_TYPES):
+        return False
+    for key, kind in _META_TYPES.items():
+        value = meta[key]
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            return False
+    return (
+        meta["version"] == INDEX_VERSION
+        and meta["size"] == st.st_size
+        and meta["mtime_ns"] == st.st_mtime_ns
+        and meta["compression"] in (None, "gz", "bz2", "bin")
+        and meta["kind"] in ("ATOMS", "ENTRIES")
+        and len(meta["columns"]) > 0
+        and all(isinstance(c, str) and c for c in meta["columns"])
+    )
+
+
+def _valid_arrays(a: dict[str, np.ndarray], meta: dict, size: int) -> bool:
+    """Shapes, dtypes and consistency of the index arrays (cheap: O(frames + ids))."""
+    for name in _INT_ARRAYS:
+        if a[name].dtype != np.int64 or a[name].ndim != 1:
+            return False
+    n = len(a["timesteps"])
+    if a["box"].dtype != np.float64 or a["box"].shape != (n, 3, 2):
+        return False
+    if a["tilt"].dtype != np.float64 or a["tilt"].shape != (n, 3):
+        return False
+    if not all(len(a[k]) == n for k in ("offsets", "ends", "counts", "first_lines")):
+        return False
+    if not (np.isfinite(a["box"]).all() and np.isfinite(a["tilt"]).all()):
+        return False
+    offsets, ends, counts = a["offsets"], a["ends"], a["counts"]
+    if n and (offsets[0] < 0 or (counts < 0).any() or (ends < offsets).any()):
+        return False
+    if n and (np.diff(offsets) <= 0).any():
+        return False
+    compressed = meta["compression"] in ("gz", "bz2")
+    if n and not compressed and ends[-1] > size:
+        return False
+    if meta["compression"] != "bin":
+        # a row is at least one character and one separator per column
+        need = np.where(counts > 0, counts * 2 * len(meta["columns"]) - 1, 0)
+        if ((ends - offsets) < need).any() or (n and (np.diff(a["first_lines"]) <= 0).any()):
+            return False
+        if n and (ends[:-1] > offsets[1:]).any():
+            return False
+    if meta["compression"] is None:
+        headers = a["headers"]
+        if len(headers) != n or (n and ((headers >= offsets).any() or headers[0] < 0)):
+            return False
+        if n and (headers[1:] < ends[:-1]).any():
+            return False
+    ids = a["ids"]
+    if len(ids) > 1 and (np.diff(ids) <= 0).any():
+        return False
+    if meta["kind"] == "ATOMS" and "id" in meta["columns"] and n:
+        return len(ids) >= int(counts.max())
+    return True
+
+
 def _load(path: str, st: os.stat_result) -> FileIndex | None:
-    target = sidecar_path(path)
+    """The cached index of ``path``, or None when there is none or it cannot be trusted.
+
+    Anything unreadable, inconsistent or stale means "rebuild": this never raises.
+    """
     try:
-        with np.load(target, allow_pickle=False) as npz:
-            meta = json.loads(str(npz["meta"]))
-            if (
-                meta.get("version") != INDEX_VERSION
-                or meta.get("size") != st.st_size
-                or meta.get("mtime_ns") != st.st_mtime_ns
-            ):
-                return None
-            arrays = {name: npz[name] for name in _ARRAYS}
-    except (OSError, ValueError, KeyError, json.JSONDecodeError, zlib.error, EOFError):
-        return None  # missing, stale or unreadable: rebuild
+        return _load_checked(path, st)
+    except Exception:  # a damaged sidecar (zip, npy, JSON, ...) is never an error
+        return None
+
+
+def _load_checked(path: str, st: os.stat_result) -> FileIndex | None:
+    target = sidecar_path(path)
+    if not os.path.isfile(target):
+        return None
+    # our own handle: np.load leaks its file when the zip is damaged
+    with open(target, "rb") as fh, np.load(fh, allow_pickle=False) as npz:
+        if not isinstance(npz, np.lib.npyio.NpzFile) or set(npz.files) != {"meta", *_ARRAYS}:
+            return None
+        raw = npz["meta"]
+        if raw.shape != () or raw.dtype.kind != "U":
+            return None
+        meta = json.loads(str(raw))
+        if not _valid_meta(meta, st):
+            return None
+        arrays = {name: npz[name] for name in _ARRAYS}
+    if not _valid_arrays(arrays, meta, st.st_size):
+        return None
+    if _arrays_digest(arrays) != meta["digest"]:
+        return None
+    if _fingerprint(path, arrays["headers"]) != meta["fingerprint"]:
+        return None
     return FileIndex(
         path=path,
         size=st.st_size,
@@ -415,9 +677,9 @@ def _load(path: str, st: os.stat_result) -> FileIndex | None:
         kind=meta["kind"],
         columns=tuple(meta["columns"]),
         boundary=meta["boundary"],
-        triclinic=bool(meta["triclinic"]),
+        triclinic=meta["triclinic"],
         label=meta["label"],
-        truncated=bool(meta["truncated"]),
+        truncated=meta["truncated"],
         **arrays,
     )
 
@@ -636,7 +898,19 @@ def index_series(
         from tqdm.auto import tqdm
 
         iterator = tqdm(files, desc="indexing", unit="file")
-    indexes = [index_file(f, refresh=refresh, binary_columns=binary_columns) for f in iterator]
+    indexes = []
+    for number, name in enumerate(iterator):
+        try:
+            indexes.append(index_file(name, refresh=refresh, binary_columns=binary_columns))
+        except _NoFrameYet:
+            # only the newest file of a one-file-per-frame series may still be being written
+            if merge or number != len(files) - 1 or number == 0:
+                raise
+            warnings.warn(
+                f"{name}: no complete frame yet (a run still writing?); the file was left out",
+                TruncatedFrameWarning,
+                stacklevel=2,
+            )
     first = indexes[0]
     for idx in indexes[1:]:
         if idx.columns != first.columns or idx.kind != first.kind:
