@@ -34,9 +34,10 @@ demo: liggghts
 	$(PIP) install -q -e .
 	$(PYTHON) -m granxr.demo --out demo-output
 
-# The suite, then every notebook (nbmake), then the docs with warnings as errors.
+# The suite, the docstring examples, every notebook (nbmake), lint, then the docs (-W).
 test: install
 	$(PYTHON) -m pytest -q -p no:cacheprovider
+	$(PYTHON) -m pytest -q -p no:cacheprovider --doctest-modules granxr
 	$(PYTHON) -m pytest -q -p no:cacheprovider --nbmake notebooks
 	$(PYTHON) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 

@@ -270,7 +270,33 @@ def _thornton_ning(ctx, c):
 
 
 def jkr_contact_radius(delta, c, iterations=30):
-    """Contact radius a(delta) on the stable JKR branch (Newton from above; monotone)."""
+    """Contact radius a(delta) on the stable JKR branch (Newton from above; monotone).
+
+    Parameters
+    ----------
+    delta : array_like
+        Overlap (negative in the adhesive neck).
+    c : mapping
+        Constants of the pair: ``R_eff``, ``E_eff``, ``w`` (work of adhesion), ``a_scale``
+        (the radius at zero overlap, ``(2 pi w R*^2 / E*)^(1/3)``) and ``a_detach``.
+    iterations : int
+        Newton iterations at most.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``a`` solving ``delta = a^2/R* - sqrt(2 pi w a / E*)``.
+
+    Examples
+    --------
+    >>> import math
+    >>> r, e, w = 5e-4, 1e8, 0.1
+    >>> c = dict(R_eff=r, E_eff=e, w=w, a_scale=(2 * math.pi * w * r**2 / e) ** (1 / 3),
+    ...          a_detach=(math.pi * w * r**2 / (8 * e)) ** (1 / 3))
+    >>> a0 = float(jkr_contact_radius(0.0, c))
+    >>> bool(abs(a0 - c["a_scale"]) < 1e-12 * a0)
+    True
+    """
     r, e, w = c["R_eff"], c["E_eff"], c["w"]
     s = np.sqrt(r * np.maximum(delta, 0.0))
     a = 2.0 * (s + c["a_scale"])
@@ -286,7 +312,31 @@ def jkr_contact_radius(delta, c, iterations=30):
 
 
 def jkr_force(a, c):
-    """JKR force 4E*a^3/(3R*) - sqrt(8 pi w E* a^3) (> 0 repulsive)."""
+    """JKR force ``4E* a^3/(3R*) - sqrt(8 pi w E* a^3)`` (> 0 repulsive).
+
+    Parameters
+    ----------
+    a : array_like
+        Contact radius.
+    c : mapping
+        Constants of the pair: ``R_eff``, ``E_eff`` and ``w`` (work of adhesion).
+
+    Returns
+    -------
+    numpy.ndarray
+        The normal force.
+
+    Examples
+    --------
+    The force minimum is the pull-off force ``-(3/2) pi w R*``:
+
+    >>> import math
+    >>> c = dict(R_eff=5e-4, E_eff=1e8, w=0.1)
+    >>> a_c = (9 * math.pi * c["w"] * c["R_eff"] ** 2 / (8 * c["E_eff"])) ** (1 / 3)
+    >>> f_c = 1.5 * math.pi * c["w"] * c["R_eff"]
+    >>> bool(abs(float(jkr_force(a_c, c)) + f_c) < 1e-12)
+    True
+    """
     return 4.0 * c["E_eff"] * a**3 / (3.0 * c["R_eff"]) - np.sqrt(
         8.0 * math.pi * c["w"] * c["E_eff"] * a**3
     )
