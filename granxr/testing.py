@@ -267,7 +267,7 @@ def _row_order(ds: xr.Dataset, frame: int, shuffle: bool, seed: int) -> np.ndarr
 
 def write_dump(
     ds: xr.Dataset,
-    path,
+    path: str | os.PathLike,
     *,
     fmt: str = "%.17g",
     shuffle: bool = False,
@@ -319,7 +319,12 @@ def write_dump(
 
 
 def write_dump_per_frame(
-    ds: xr.Dataset, pattern, *, pad: int = 0, fmt: str = "%.17g", shuffle: bool = False
+    ds: xr.Dataset,
+    pattern: str | os.PathLike,
+    *,
+    pad: int = 0,
+    fmt: str = "%.17g",
+    shuffle: bool = False,
 ) -> list[str]:
     """One file per frame: ``*`` in ``pattern`` becomes the (zero-padded) timestep.
 
@@ -344,7 +349,12 @@ def write_dump_per_frame(
 
 
 def write_dump_per_proc(
-    ds: xr.Dataset, pattern, *, n_procs: int = 2, fmt: str = "%.17g", empty_proc: bool = False
+    ds: xr.Dataset,
+    pattern: str | os.PathLike,
+    *,
+    n_procs: int = 2,
+    fmt: str = "%.17g",
+    empty_proc: bool = False,
 ) -> list[str]:
     """One file per processor and frame (``%`` -> rank, ``*`` -> timestep), as LIGGGHTS does.
 
@@ -390,7 +400,9 @@ def write_dump_per_proc(
     return files
 
 
-def write_bin_dump(ds: xr.Dataset, path, *, columns: Sequence[str], n_chunks: int = 1) -> str:
+def write_bin_dump(
+    ds: xr.Dataset, path: str | os.PathLike, *, columns: Sequence[str], n_chunks: int = 1
+) -> str:
     """Write the old LAMMPS binary ``.bin`` layout (one chunk per simulated processor).
 
     Examples
@@ -438,7 +450,7 @@ def write_bin_dump(ds: xr.Dataset, path, *, columns: Sequence[str], n_chunks: in
 
 
 def write_local_dump(
-    path,
+    path: str | os.PathLike,
     *,
     n_frames: int = 3,
     seed: int = 0,

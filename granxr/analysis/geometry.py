@@ -133,7 +133,9 @@ def box_matrix(
     return out
 
 
-def bounds_to_lohi(bound_lo, bound_hi, tilt) -> tuple[np.ndarray, np.ndarray]:
+def bounds_to_lohi(
+    bound_lo: np.ndarray, bound_hi: np.ndarray, tilt: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Convert triclinic dump bounds (``xlo_bound`` ...) to LAMMPS lo/hi.
 
     A triclinic ``ITEM: BOX BOUNDS xy xz yz`` header stores the bounding box of
@@ -167,7 +169,9 @@ def bounds_to_lohi(bound_lo, bound_hi, tilt) -> tuple[np.ndarray, np.ndarray]:
     return blo, bhi
 
 
-def lohi_to_bounds(lo, hi, tilt) -> tuple[np.ndarray, np.ndarray]:
+def lohi_to_bounds(
+    lo: np.ndarray, hi: np.ndarray, tilt: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`bounds_to_lohi` (what a triclinic dump header holds).
 
     Examples

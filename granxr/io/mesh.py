@@ -46,6 +46,7 @@ Examples
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -83,7 +84,7 @@ class _MeshFrame:
     mesh_names: np.ndarray | None = None  # (n,) block or solid name
 
 
-def triangle_geometry(points) -> tuple:
+def triangle_geometry(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Area and unit normal of triangles from their vertices, in 3D.
 
     Parameters
@@ -212,7 +213,7 @@ def _entries(paths) -> list[tuple[str, int | None]]:
 
 
 def open_mesh(
-    paths,
+    paths: str | os.PathLike | Sequence[str | os.PathLike],
     *,
     block: str | None = None,
     units: str = "si",

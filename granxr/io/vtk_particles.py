@@ -403,7 +403,7 @@ def _ordered(names: list[str], deck_order: list[str] | None) -> list[str]:
 
 
 def open_vtk_trajectory(
-    paths,
+    paths: str | os.PathLike | Sequence[str | os.PathLike],
     *,
     units: str = "si",
     columns: Sequence[str] | None = None,
