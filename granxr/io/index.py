@@ -192,48 +192,56 @@ class _Window:
 
     Not a memory map: a file that shrinks while it is read makes a short read
     (a ``DumpFormatError``), where a map would kill the process with SIGBUS.
-    Only the bytes from ``base`` on are held: the scan drops each frame once done.
+    ``buf[:length]`` holds the bytes from offset ``base``; those before ``keep``
+    (frames already scanned) are given up when the buffer needs room, so it
+    holds about one frame plus one block.
     """
 
     def __init__(self, fh, size: int, path: str):
         self.fh, self.size, self.path = fh, size, path
         self.buf = bytearray()
-        self.base = 0
+        self.base = self.length = self.keep = 0
 
     @property
     def stop(self) -> int:
-        return self.base + len(self.buf)
+        return self.base + self.length
 
     def fill(self, upto: int) -> None:
         """Hold the bytes up to ``upto`` (or the end of the file)."""
         upto = min(upto, self.size)
-        have = len(self.buf)
-        need = upto - self.stop
-        if need <= 0:
+        if upto <= self.stop:
             return
-        self.buf.extend(bytes(need))
+        held = self.stop - self.keep
+        if upto - self.keep > len(self.buf):  # grow (zeroed pages are free until written)
+            new = bytearray(max(upto - self.keep, 2 * len(self.buf), _BLOCK))
+            new[:held] = memoryview(self.buf)[self.keep - self.base : self.length]
+            self.buf, self.base, self.length = new, self.keep, held
+        elif upto - self.base > len(self.buf):  # room after moving the kept bytes down
+            view = np.frombuffer(self.buf, np.uint8)
+            view[:held] = view[self.keep - self.base : self.length]  # numpy handles overlap
+            del view
+            self.base, self.length = self.keep, held
+        target = upto - self.base
         with memoryview(self.buf) as view:
-            got = have
-            while got < len(self.buf):
-                n = self.fh.readinto(view[got:])
+            got = self.length
+            while got < target:
+                n = self.fh.readinto(view[got:target])
                 if not n:
                     break
                 got += n
-        if got < len(self.buf):
-            del self.buf[got:]
+        self.length = got
+        if got < target:
             raise DumpFormatError("file changed while being read (it got shorter)", path=self.path)
 
     def drop(self, before: int) -> None:
-        """Forget the bytes before ``before``."""
-        if before > self.base:
-            del self.buf[: before - self.base]
-            self.base = before
+        """The bytes before ``before`` are no longer needed."""
+        self.keep = max(self.keep, before)
 
     def find(self, sub: bytes, start: int) -> int:
         """Absolute offset of ``sub`` at or after ``start``, reading on as needed; -1 if none."""
         while True:
             self.fill(start + 1)
-            found = self.buf.find(sub, max(0, start - self.base))
+            found = self.buf.find(sub, max(0, start - self.base), self.length)
             if found >= 0:
                 return found + self.base
             if self.stop >= self.size:
@@ -248,7 +256,8 @@ class _Whole(_Window):
     def __init__(self, data: bytes, path: str):
         self.size, self.path = len(data), path
         self.buf = data
-        self.base = 0
+        self.base = self.keep = 0
+        self.length = len(data)
 
     def fill(self, upto: int) -> None:
         pass
@@ -289,7 +298,7 @@ def _partial_header_tail(win: _Window, start: int, end: int) -> int:
     A writer that flushed 1-13 bytes of the next frame must not hide the frame before it.
     """
     buf, base = win.buf, win.base
-    if end <= start or buf[end - 1 - base] == 10:
+    if end <= start or buf[end - 1 - base] == 10:  # ends with a newline
         return end
     cut = buf.rfind(b"\n", start - base, end - base)
     cut = start if cut < 0 else cut + 1 + base
@@ -315,7 +324,7 @@ def _scan_window(win: _Window, path: str, compression, st: os.stat_result) -> Fi
     pos = win.find(dump.ITEM_TIMESTEP, 0)
     if pos < 0:
         win.fill(win.size)
-        text = bytes(win.buf).lstrip()
+        text = bytes(win.buf[: win.length]).lstrip()
         if text and dump.ITEM_TIMESTEP.startswith(text):
             raise _NoFrameYet("not a LIGGGHTS dump (no 'ITEM: TIMESTEP')", path=path, line=1)
         raise DumpFormatError("not a LIGGGHTS dump (no 'ITEM: TIMESTEP')", path=path, line=1)
@@ -341,7 +350,10 @@ def _scan_window(win: _Window, path: str, compression, st: os.stat_result) -> Fi
             partial_next, end = cut < end, cut
         base = win.base
         header_lines = win.buf.count(b"\n", pos - base, header.data_offset - base)
-        newlines = win.buf.count(b"\n", header.data_offset - base, end - base)
+        with memoryview(win.buf) as view:  # numpy counts faster than bytearray.count
+            rows_view = np.frombuffer(view[header.data_offset - base : end - base], np.uint8)
+            newlines = int(np.count_nonzero(rows_view == 10))
+            del rows_view
         data_line = line + header_lines
         if columns is None:
             columns, boundary, kind, triclinic, label = (
