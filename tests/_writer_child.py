@@ -37,8 +37,10 @@ def _deck_text(seed: int, n_lines: int) -> str:
 
 
 WRITERS = {
-    "netcdf": lambda ds, req: to_netcdf(ds, req["target"]),
-    "convert": lambda ds, req: cli_main(["convert", req["source"], req["target"], "-q"]),
+    "netcdf": lambda ds, req: to_netcdf(ds, req["target"], overwrite=True),
+    "convert": lambda ds, req: cli_main(
+        ["convert", req["source"], req["target"], "-q", "--overwrite"]
+    ),
     "amber": lambda ds, req: write_amber(ds, req["target"], overwrite=True, progress=False),
     "h5md": lambda ds, req: to_h5md(ds, req["target"], overwrite=True, progress=False),
     "vtk": lambda ds, req: to_vtk(ds, req["target"], overwrite=True, progress=False),

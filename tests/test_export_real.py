@@ -137,6 +137,7 @@ def test_native_cf_export_with_string_coordinate(run):
 def test_cli_convert_twice_replaces_the_outputs(run):
     # like the NetCDF outputs of `granxr convert`, a second run replaces the files
     argv = ["convert", str(run / "stream.dump"), str(run / "o.h5md"), "--vtk", str(run / "v"), "-q"]
+    argv.append("--overwrite")
     assert main(argv) == 0
     (run / "v" / "particles_25000.vtu").unlink()
     assert main(argv) == 0

@@ -140,7 +140,7 @@ def test_amber_convention_is_delegated(tmp_path, monkeypatch):
 
     monkeypatch.setattr(amber, "write_amber", lambda ds, path, **kw: calls.append((path, kw)))
     to_netcdf(make_trajectory(2, 1), tmp_path / "a.nc", convention="amber", scale=2)
-    assert calls == [(tmp_path / "a.nc", {"overwrite": True, "scale": 2})]
+    assert calls == [(tmp_path / "a.nc", {"overwrite": False, "scale": 2})]
     with pytest.raises(ValueError, match="convention"):
         to_netcdf(make_trajectory(2, 1), tmp_path / "x.nc", convention="zarr")
 

@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
 
 import granxr
 from granxr.errors import DumpFormatError
 from granxr.io import index as gindex
 from granxr.io.index import TruncatedFrameWarning, index_file, sidecar_path
-from granxr.testing import make_trajectory
+from granxr.testing import make_trajectory, write_dump
 
 
 def _forget():
@@ -223,7 +224,7 @@ import os, threading, time, warnings
 import granxr
 from granxr.errors import DumpFormatError
 from granxr.io.index import index_file
-from granxr.testing import make_trajectory
+from granxr.testing import make_trajectory, write_dump
 path = {str(tmp_path / "big.dump")!r}
 make_trajectory(n_particles=20000, n_frames=40, seed=3).gran.to_dump(path)
 threading.Thread(target=lambda: (time.sleep(0.05), os.truncate(path, 1000))).start()
@@ -301,3 +302,50 @@ def test_a_single_empty_file_is_still_an_error(tmp_path):
     path.write_bytes(b"")
     with pytest.raises(DumpFormatError, match="empty file"):
         granxr.open_trajectory(path)
+
+
+# --- 10. NetCDF writers refuse an existing file unless asked ------------------------------------
+
+
+@pytest.mark.parametrize("convention", ["cf", "amber"])
+def test_to_netcdf_refuses_an_existing_file_by_default(tmp_path, convention):
+    from granxr.io.netcdf import to_netcdf
+
+    ds = make_trajectory(n_particles=3, n_frames=2, seed=0)
+    path = tmp_path / "a.nc"
+    path.write_bytes(b"precious")
+    kwargs = {"progress": False} if convention == "amber" else {}
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        to_netcdf(ds, path, convention=convention, **kwargs)
+    assert path.read_bytes() == b"precious"
+    to_netcdf(ds, path, convention=convention, overwrite=True, **kwargs)
+    assert path.read_bytes()[:4] == b"\x89HDF" or path.read_bytes()[:3] == b"CDF"
+
+
+def test_convert_refuses_an_existing_file_by_default(tmp_path):
+    from granxr.io.netcdf import convert
+
+    src = write_dump(make_trajectory(n_particles=3, n_frames=2, seed=0), tmp_path / "a.dump")
+    out = tmp_path / "a.nc"
+    out.write_bytes(b"precious")
+    with pytest.raises(FileExistsError):
+        convert(src, out, progress=False)
+    assert out.read_bytes() == b"precious"
+    convert(src, out, progress=False, overwrite=True)
+    with xr.open_dataset(out) as back:
+        assert back.sizes["frame"] == 2
+
+
+def test_cli_convert_needs_overwrite_to_replace(tmp_path, capsys):
+    from granxr.cli import main
+
+    src = write_dump(make_trajectory(n_particles=3, n_frames=2, seed=0), tmp_path / "a.dump")
+    out = tmp_path / "a.nc"
+    assert main(["convert", str(src), str(out), "-q"]) == 0
+    before = out.read_bytes()
+    capsys.readouterr()
+    assert main(["convert", str(src), str(out), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "exists" in err and "--overwrite" in err
+    assert out.read_bytes() == before
+    assert main(["convert", str(src), str(out), "-q", "--overwrite"]) == 0

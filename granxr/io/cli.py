@@ -94,9 +94,20 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _convert(args: argparse.Namespace) -> int:
+    import sys
+
     from granxr.io.netcdf import convert
 
     out = args.out
+    targets = [out] + ([args.vtk] if args.vtk else [])
+    existing = [t for t in targets if os.path.lexists(t)]
+    if existing and not args.overwrite:
+        print(
+            f"granxr: error: {', '.join(existing)} exists; pass --overwrite to replace it",
+            file=sys.stderr,
+        )
+        return 1
+    overwrite = bool(args.overwrite)
     files = args.files[0] if len(args.files) == 1 else args.files
     progress = False if args.quiet else None
     if args.vtk or out.endswith(".h5md") or args.convention == "amber":
@@ -106,17 +117,19 @@ def _convert(args: argparse.Namespace) -> int:
         if args.vtk:
             from granxr.io.vtk_write import to_vtk
 
-            to_vtk(ds, args.vtk, progress=progress, overwrite=True)  # like the NetCDF outputs
+            to_vtk(ds, args.vtk, progress=progress, overwrite=overwrite)
         if out.endswith(".h5md"):
             from granxr.io.h5md import to_h5md
 
-            to_h5md(ds, out, progress=progress, overwrite=True)
+            to_h5md(ds, out, progress=progress, overwrite=overwrite)
         elif args.convention == "amber":
             from granxr.io.netcdf import to_netcdf
 
-            to_netcdf(ds, out, convention="amber", progress=progress)
+            to_netcdf(ds, out, convention="amber", progress=progress, overwrite=overwrite)
         else:
-            convert(files, out, units=args.units, dt=args.dt, progress=progress)
+            convert(
+                files, out, units=args.units, dt=args.dt, progress=progress, overwrite=overwrite
+            )
     else:
         convert(
             files,
@@ -125,6 +138,7 @@ def _convert(args: argparse.Namespace) -> int:
             dt=args.dt,
             progress=progress,
             compression="zlib" if args.compress else None,
+            overwrite=overwrite,
         )
     return 0
 
@@ -148,5 +162,8 @@ def register(subparsers) -> None:
     conv.add_argument("--units", choices=("si", "micro", "cgs", "nano"), default="si")
     conv.add_argument("--dt", type=float, default=None, help="timestep size in seconds")
     conv.add_argument("--compress", action="store_true", help="zlib-compress the NetCDF")
+    conv.add_argument(
+        "--overwrite", action="store_true", help="replace output files that exist (else: refuse)"
+    )
     conv.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     conv.set_defaults(func=_convert)

@@ -89,7 +89,7 @@ def to_netcdf(
     convention: str = "cf",
     compression: str | None = None,
     complevel: int = 4,
-    overwrite: bool = True,
+    overwrite: bool = False,
     **kwargs,
 ) -> None:
     """Write a particles Dataset to NetCDF (atomic: a temporary file, then ``os.replace``).
@@ -109,7 +109,12 @@ def to_netcdf(
     complevel : int
         zlib level when compressing.
     overwrite : bool
-        Replace an existing file.
+        Replace an existing file (default: refuse it).
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` exists and ``overwrite`` is false.
 
     Examples
     --------
@@ -148,7 +153,7 @@ def convert(
     dt: float | None = None,
     compression: str | None = None,
     complevel: int = 4,
-    overwrite: bool = True,
+    overwrite: bool = False,
     progress: bool | None = None,
 ) -> str:
     """Convert dumps to a CF NetCDF file frame by frame (memory independent of file size).
