@@ -123,11 +123,6 @@ def test_native_cf_export_passes_the_cf_checker(run):
     assert set(result["variables"]) >= {"x", "vx", "radius", "box_lo", "particle", "time"}
 
 
-@pytest.mark.xfail(
-    reason="the `spatial` label coordinate is a NetCDF-4 variable-length string: the CF-1.8 "
-    "checker reports (2.2) 'vlen types not supported' and then fails on it",
-    strict=True,
-)
 def test_native_cf_export_with_string_coordinate(run):
     pytest.importorskip("granxr.io.netcdf")
     ds = granxr.open_trajectory(run / "stream.dump")

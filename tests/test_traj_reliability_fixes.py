@@ -349,3 +349,30 @@ def test_cli_convert_needs_overwrite_to_replace(tmp_path, capsys):
     assert "exists" in err and "--overwrite" in err
     assert out.read_bytes() == before
     assert main(["convert", str(src), str(out), "-q", "--overwrite"]) == 0
+
+
+# --- 9. CF NetCDF: label coordinates as fixed-length char arrays ------------------------------
+
+
+def test_cf_netcdf_label_coordinates_are_char_arrays(tmp_path):
+    import netCDF4
+
+    from granxr.io.netcdf import to_netcdf
+
+    ds = make_trajectory(n_particles=5, n_frames=3, seed=2, tilt=(1e-3, -2e-4, 5e-4))
+    path = tmp_path / "c.nc"
+    to_netcdf(ds, path)
+    with netCDF4.Dataset(path) as nc:
+        for name in ("spatial", "tilt"):
+            var = nc.variables[name]
+            assert var.dtype == np.dtype("S1"), (name, var.dtype)  # not vlen str (CF 2.2)
+            assert var.dimensions[0] == name and var.dimensions[1].startswith("string")
+            assert var._Encoding == "utf-8"
+    with xr.open_dataset(path) as back:
+        xr.testing.assert_identical(back.load(), ds)
+        assert back.spatial.values.tolist() == ["x", "y", "z"]
+    # and written again from what was read
+    with xr.open_dataset(path) as back:
+        to_netcdf(back, tmp_path / "again.nc")
+    with xr.open_dataset(tmp_path / "again.nc") as again:
+        xr.testing.assert_identical(again.load(), ds)

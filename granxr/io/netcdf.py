@@ -36,6 +36,15 @@ import xarray as xr
 __all__ = ["to_netcdf", "convert"]
 
 
+def _is_text(var: xr.Variable) -> bool:
+    if var.dtype.kind == "U":
+        return True
+    if var.dtype.kind != "O":
+        return False
+    values = np.asarray(var.values).ravel()
+    return all(isinstance(v, str) for v in values.tolist())
+
+
 def _encoding(ds: xr.Dataset, compression: str | None, complevel: int) -> dict:
     encoding = {}
     for name, var in ds.variables.items():
@@ -43,6 +52,10 @@ def _encoding(ds: xr.Dataset, compression: str | None, complevel: int) -> dict:
         if var.dtype.kind in "iu" and name not in ds.dims:
             # netCDF's default fill is our fill: no attribute, so xarray keeps the ints
             enc["_FillValue"] = None
+        if _is_text(var):
+            # CF (2.2) has no variable-length strings: a fixed-length char array with a
+            # ``string<N>`` dimension and ``_Encoding``, which xarray decodes back to str
+            enc["dtype"] = "S1"
         if "frame" in var.dims and var.ndim > 1:
             enc["chunksizes"] = tuple(1 if d == "frame" else max(1, ds.sizes[d]) for d in var.dims)
             if compression == "zlib":
