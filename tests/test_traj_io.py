@@ -81,16 +81,8 @@ def test_to_dump_round_trip_exact(tmp_path, kwargs):
     path = tmp_path / "rt.dump"
     ds.gran.to_dump(path)
     back = granxr.open_trajectory(path, dt=1e-5).load()
-    if "box_tilt" in ds:
-        # LAMMPS writes the bounding box of a triclinic cell; taking the tilt back out can
-        # differ from the original bound in the last bit
-        np.testing.assert_allclose(back.box_hi.values, ds.box_hi.values, rtol=1e-15, atol=0)
-        np.testing.assert_allclose(back.box_lo.values, ds.box_lo.values, rtol=1e-15, atol=1e-18)
-        back = back.drop_vars(["box_lo", "box_hi"])
-        expected = ds.drop_vars(["box_lo", "box_hi"])
-    else:
-        expected = ds
-    xr.testing.assert_identical(_strip(back), _strip(expected))
+    # exact, triclinic boxes too (their bounding-box values are chosen for it)
+    xr.testing.assert_identical(_strip(back), _strip(ds))
     with pytest.raises(FileExistsError):
         ds.gran.to_dump(path)
     ds.gran.to_dump(path, overwrite=True)

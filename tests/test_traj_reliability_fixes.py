@@ -376,3 +376,38 @@ def test_cf_netcdf_label_coordinates_are_char_arrays(tmp_path):
         to_netcdf(back, tmp_path / "again.nc")
     with xr.open_dataset(tmp_path / "again.nc") as again:
         xr.testing.assert_identical(again.load(), ds)
+
+
+# --- 8. exact triclinic round trip --------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "tilt, hi",
+    [
+        ((5e-4, 1e-12, 0.0), 0.01),  # no float64 bound gives 0.01 back: exact decimal written
+        ((-3e-3, 2e-3, 1e-3), 0.01),
+        ((2.9e-3, 2.9e-3, -2.9e-3), 0.0155),  # the bound crosses into the next binade
+        ((1e-3, 0.0, 0.0), 0.01),
+    ],
+)
+def test_triclinic_box_round_trip_is_exact(tmp_path, tilt, hi):
+    ds = make_trajectory(n_particles=3, n_frames=2, seed=4, tilt=tilt)
+    ds["box_hi"] = xr.full_like(ds.box_hi, hi)
+    ds["box_lo"] = xr.full_like(ds.box_lo, -hi / 3)
+    path = tmp_path / "tri.dump"
+    ds.gran.to_dump(path)
+    back = granxr.open_trajectory(path, dt=1e-5)
+    for name in ("box_lo", "box_hi", "box_tilt"):
+        np.testing.assert_array_equal(back[name].values, ds[name].values, err_msg=name)
+
+
+def test_exact_bound_reader_and_writer_agree():
+    from granxr.io.dump import _unshift
+    from granxr.io.dump_write import _bound_text
+
+    rng = np.random.default_rng(1)
+    for _ in range(2000):
+        value = float(rng.uniform(-0.02, 0.02))
+        shift = float(rng.uniform(-3e-3, 3e-3)) * float(rng.integers(0, 2))
+        text = _bound_text(value, shift, "%.17g")
+        assert _unshift(text.encode(), float(text), shift) == value, (value, shift, text)

@@ -31,6 +31,7 @@ Examples
 
 from __future__ import annotations
 
+import decimal
 import math
 import os
 from dataclasses import dataclass, field
@@ -139,6 +140,24 @@ def line_number(buf, offset: int) -> int:
     return int(np.count_nonzero(view == 10)) + 1
 
 
+def _unshift(token: bytes, bound: float, shift: float) -> float:
+    """``bound - shift``; exact for a bound written with more than 17 digits.
+
+    granxr's writer gives such a bound (the exact decimal of ``lo + shift``) when no float64
+    bound gives ``lo`` back by the float subtraction below.
+    """
+    if shift == 0.0:
+        return bound
+    if len(token) > 25:
+        with decimal.localcontext() as ctx:
+            ctx.prec = 2000
+            try:
+                return float(decimal.Decimal(token.decode()) - decimal.Decimal(shift))
+            except (decimal.InvalidOperation, UnicodeDecodeError):
+                pass
+    return bound - shift
+
+
 def _readline(buf, pos: int, end: int) -> tuple[bytes, int]:
     nl = buf.find(b"\n", pos, end)
     if nl < 0:
@@ -244,9 +263,11 @@ def parse_header(buf, pos: int, *, path: str, frame: int, end: int | None = None
         if len(letters) != 3 or any(len(w) != 2 or set(w) - _BOUNDARY_LETTERS for w in letters):
             raise fail(f"bad boundary letters in {text.decode(errors='replace')!r}", at)
         bounds = np.empty((3, 3))
+        box_tokens = []
         for d in range(3):
             text, at = next_line()
             parts = text.split()
+            box_tokens.append(parts)
             want = 3 if triclinic else 2
             if len(parts) != want:
                 raise fail(f"box line {d + 1} needs {want} numbers, found {len(parts)}", at)
@@ -263,10 +284,13 @@ def parse_header(buf, pos: int, *, path: str, frame: int, end: int | None = None
             xy, xz, yz = (float(bounds[0, 2]), float(bounds[1, 2]), float(bounds[2, 2]))
             tilt = (xy, xz, yz)
             # bounding box -> true box (LAMMPS read_dump convention)
-            box[0, 0] -= min(0.0, xy, xz, xy + xz)
-            box[0, 1] -= max(0.0, xy, xz, xy + xz)
-            box[1, 0] -= min(0.0, yz)
-            box[1, 1] -= max(0.0, yz)
+            shifts = (
+                (min(0.0, xy, xz, xy + xz), max(0.0, xy, xz, xy + xz)),
+                (min(0.0, yz), max(0.0, yz)),
+            )
+            for d in range(2):
+                for side in range(2):
+                    box[d, side] = _unshift(box_tokens[d][side], box[d, side], shifts[d][side])
         text, at = next_line()
         head = b"ITEM: " + kind.encode()
         if not text.startswith(head):

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import bz2
 import contextlib
+import decimal
 import gzip
 import os
 import tempfile
@@ -65,15 +66,34 @@ def _present(ds: xr.Dataset, frame: int, names: Sequence[str]) -> np.ndarray:
     return present
 
 
-def _bound(value: float, shift: float) -> float:
-    """``value + shift``, nudged by a few ulps so that a reader's ``bound - shift`` is ``value``."""
-    bound = float(value) + shift
-    for _ in range(8):
-        back = bound - shift
-        if back == value:
-            break
-        bound = np.nextafter(bound, np.inf if back < value else -np.inf)
-    return float(bound)
+def _bound_text(value: float, shift: float, fmt: str) -> str:
+    """Text of the bounding-box value ``value + shift`` from which a reader gets ``value`` back.
+
+    The reader (:func:`granxr.io.dump.parse_header`, like LAMMPS) computes ``bound - shift``
+    in float64. We try the float nearest to ``value + shift`` and its neighbours for one
+    whose difference is exactly ``value``, written with ``%.17g`` (which keeps every
+    float). Sometimes none exists (e.g. ``shift`` half an ulp off the float grid of
+    ``value``: the rounding tie goes to even floats only); then the exact decimal sum is
+    written, more than 17 digits, which the granxr reader subtracts exactly, and any
+    other reader parses to the float nearest to it.
+    """
+    value, shift = float(value), float(shift)
+    if shift == 0.0:
+        return fmt % value
+    nearest = value + shift
+    if fmt != "%.17g":  # a lossy format: the nearest value is all we can do
+        return fmt % nearest
+    candidates = [nearest]
+    up = down = nearest
+    for _ in range(4):
+        up, down = np.nextafter(up, np.inf), np.nextafter(down, -np.inf)
+        candidates += [float(up), float(down)]
+    for bound in candidates:
+        if bound - shift == value and float(fmt % bound) == bound:
+            return fmt % bound
+    with decimal.localcontext() as ctx:
+        ctx.prec = 2000  # exact: both are dyadic rationals of at most ~1100 digits
+        return format(decimal.Decimal(value) + decimal.Decimal(shift), "f")
 
 
 def _box_lines(lo, hi, tilt, fmt: str) -> list[str]:
@@ -81,12 +101,12 @@ def _box_lines(lo, hi, tilt, fmt: str) -> list[str]:
         return [f"{fmt % lo[d]} {fmt % hi[d]}" for d in range(3)]
     xy, xz, yz = (float(t) for t in tilt)
     xmin, xmax = min(0.0, xy, xz, xy + xz), max(0.0, xy, xz, xy + xz)
-    bounds = [
-        (_bound(lo[0], xmin), _bound(hi[0], xmax), xy),
-        (_bound(lo[1], min(0.0, yz)), _bound(hi[1], max(0.0, yz)), xz),
-        (lo[2], hi[2], yz),
+    lines = [
+        (_bound_text(lo[0], xmin, fmt), _bound_text(hi[0], xmax, fmt), fmt % xy),
+        (_bound_text(lo[1], min(0.0, yz), fmt), _bound_text(hi[1], max(0.0, yz), fmt), fmt % xz),
+        (fmt % lo[2], fmt % hi[2], fmt % yz),
     ]
-    return [" ".join(fmt % v for v in b) for b in bounds]
+    return [" ".join(line) for line in lines]
 
 
 def frame_rows(
@@ -197,7 +217,9 @@ def to_dump(
     fmt : str
         printf format of floats (``"%.17g"``: exact round trip; ``"%g"``:
         what LIGGGHTS writes). For triclinic boxes LAMMPS stores the bounding
-        box, and the box bounds read back may differ in the last bit.
+        box; with ``"%.17g"`` its values are chosen so that the box read back
+        is bit for bit the one written (rarely, an exact decimal of more than
+        17 digits is needed for that).
     overwrite : bool
         Replace an existing file.
     columns : sequence of str, optional
