@@ -213,7 +213,7 @@ class _Window:
             return
         held = self.stop - self.keep
         if upto - self.keep > len(self.buf):  # grow (zeroed pages are free until written)
-            new = bytearray(max(upto - self.keep, 2 * len(self.buf), _BLOCK))
+            new = bytearray(max(upto - self.keep + _BLOCK, len(self.buf) + len(self.buf) // 4))
             new[:held] = memoryview(self.buf)[self.keep - self.base : self.length]
             self.buf, self.base, self.length = new, self.keep, held
         elif upto - self.base > len(self.buf):  # room after moving the kept bytes down
