@@ -4,9 +4,14 @@ One pass over a dump finds, per frame: the byte range of its rows, the
 number of rows, the timestep, the box, and (for particle dumps with an ``id``
 column) the atom ids, whose union becomes the ``particle`` coordinate. The
 result is a :class:`FileIndex`, cached next to the dump in
-``.<name>.granxr-index.npz`` (read with ``allow_pickle=False``) and validated
-by file size and modification time. When the folder is not writable the index
-lives in memory for the session. Sidecars are written to a temporary file and
+``.<name>.granxr-index.npz`` (read with ``allow_pickle=False``) and trusted
+only when its structure and arrays are consistent, its digest matches, and
+the file has the same size, modification time and content fingerprint (a
+hash of its first and last 4 kB and of each frame header); anything else is
+rebuilt, never an error. The file is read in blocks (not memory-mapped), so
+a file that shrinks while it is indexed gives a ``DumpFormatError``, not a
+crash. When the folder is not writable the index lives in memory for the
+session. Sidecars are written to a temporary file and
 moved into place with ``os.replace``, so concurrent builders never see a
 half-written index (they write the same content; the last one wins).
 
