@@ -285,18 +285,20 @@ def test_a_stale_sidecar_is_detected_and_rebuilt(tmp_path, change):
     assert (meta["size"], meta["mtime_ns"]) == (path.stat().st_size, path.stat().st_mtime_ns)
 
 
-def test_refresh_index_rebuilds_a_sidecar_that_looks_valid(tmp_path):
-    """Size and mtime are the validation; when a tool restores both (``touch -r``),
-    ``refresh_index=True`` is the documented way to rebuild."""
+def test_a_same_size_same_mtime_replacement_is_detected(tmp_path):
+    """A file replaced by one of the same size whose mtime was restored (``touch -r``) is
+    caught by the content fingerprint in the sidecar and re-indexed; ``refresh_index=True``
+    rebuilds in any case."""
     ref = _reference(20, 5)
     data = _dump_bytes(ref, tmp_path)
     path = tmp_path / "t.dump"
     path.write_bytes(data)
-    index_file(path)
+    assert index_file(path).timesteps[1] == 1000
     mtime = path.stat().st_mtime_ns
     _forget_memory_index()
     _write(path, _same_size_other_content(data), mtime_ns=mtime)
-    assert index_file(path).timesteps[1] == 1000  # trusted: same size and mtime
+    assert path.stat().st_mtime_ns == mtime
+    assert index_file(path).timesteps[1] == 9999  # not trusted: the fingerprint differs
     _forget_memory_index()
     ds = granxr.open_trajectory(path, dt=1e-5, refresh_index=True)
     assert ds.timestep.values[1] == 9999
