@@ -396,3 +396,28 @@ def test_written_content_reads_back(tmp_path):
     p = _write("write_vtk", tmp_path, seed=3)
     assert read_vtk(p).cell_data["wear"].tolist() == [3.0]
     assert _write("write_atomic", tmp_path, seed=4).read_text() == "variable a equal 4\n"
+
+
+@pytest.mark.parametrize("writer", ["netcdf", "dump", "sidecar"])
+def test_trajectory_writers_give_the_normal_mode(tmp_path, writer):
+    import stat
+
+    from granxr.io import index as index_mod
+
+    ds = granxr.testing.make_trajectory(5, 2, seed=0)
+    old = os.umask(0o022)
+    try:
+        if writer == "netcdf":
+            target = tmp_path / "t.nc"
+            ds.gran.to_netcdf(target)
+        else:
+            target = tmp_path / "t.dump"
+            ds.gran.to_dump(target)
+        if writer == "sidecar":
+            index_mod._MEMORY.clear()
+            index_mod.index_file(target, refresh=True)
+            target = Path(index_mod.sidecar_path(target))
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o644
+    assert not [p for p in tmp_path.iterdir() if "granxr-tmp" in p.name]

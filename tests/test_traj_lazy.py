@@ -206,7 +206,9 @@ def test_save_failure_falls_back_to_memory(tmp_path, monkeypatch):
     def refuse(*args, **kwargs):
         raise PermissionError("read-only")
 
-    monkeypatch.setattr(index_mod.tempfile, "mkstemp", refuse)
+    import granxr._atomic
+
+    monkeypatch.setattr(granxr._atomic.tempfile, "mkstemp", refuse)
     index_mod._MEMORY.clear()
     ds = granxr.open_trajectory(path)
     assert ds.sizes["frame"] == 2 and not os.path.exists(index_mod.sidecar_path(path))

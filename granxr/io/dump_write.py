@@ -23,12 +23,12 @@ import contextlib
 import decimal
 import gzip
 import os
-import tempfile
 from collections.abc import Iterator, Sequence
 
 import numpy as np
 import xarray as xr
 
+from granxr._atomic import atomic_path
 from granxr.conventions import INT_FILL
 
 __all__ = ["to_dump", "frame_rows", "dump_columns"]
@@ -174,12 +174,7 @@ def atomic_open(path: str | os.PathLike, *, overwrite: bool, mode: str = "wt"):
     ``.gz`` and ``.bz2`` suffixes compress.
     """
     path = os.fspath(path)
-    if os.path.exists(path) and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".granxr-", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path, overwrite=overwrite) as tmp:
         if path.endswith(".gz"):
             fh = gzip.open(tmp, mode)
         elif path.endswith(".bz2"):
@@ -188,11 +183,6 @@ def atomic_open(path: str | os.PathLike, *, overwrite: bool, mode: str = "wt"):
             fh = open(tmp, mode)
         with fh:
             yield fh
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def to_dump(

@@ -36,7 +36,6 @@ True
 from __future__ import annotations
 
 import bz2
-import contextlib
 import dataclasses
 import glob
 import gzip
@@ -44,7 +43,6 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 import threading
 import warnings
 import zlib
@@ -53,6 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from granxr._atomic import atomic_path
 from granxr.errors import DumpFormatError
 from granxr.io import dump
 from granxr.options import get_options
@@ -561,19 +560,10 @@ def _save(index: FileIndex, fingerprint: str | None = None) -> bool:
         "digest": _arrays_digest(arrays),
     }
     try:
-        fd, tmp = tempfile.mkstemp(
-            dir=os.path.dirname(target) or ".", prefix=".granxr-", suffix=".tmp"
-        )
-    except OSError:
-        return False  # read-only folder: the in-memory index is enough
-    try:
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_path(target, overwrite=True) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
-        os.replace(tmp, target)
     except OSError:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        return False
+        return False  # read-only folder or full disk: the in-memory index is enough
     return True
 
 

@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 from collections.abc import Sequence
 
 import numpy as np
 import xarray as xr
+
+from granxr._atomic import atomic_path
 
 __all__ = ["to_netcdf", "convert"]
 
@@ -68,19 +69,9 @@ def _encoding(ds: xr.Dataset, compression: str | None, complevel: int) -> dict:
 
 @contextlib.contextmanager
 def _atomic_target(path: str | os.PathLike, overwrite: bool):
-    path = os.fspath(path)
-    if os.path.exists(path) and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".granxr-", suffix=".nc.tmp")
-    os.close(fd)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    # one implementation of "temporary file, then rename" for every writer (normal file mode)
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        yield os.fspath(tmp)
 
 
 def _clean(ds: xr.Dataset) -> xr.Dataset:
