@@ -85,6 +85,9 @@ class ContactKernel:
         self.cohesion = cohesion
         self.tangential_damping = tangential_damping
         self._normal_stage = _NORMAL[normal]
+        self.adhesive = normal == "thornton_ning" and bool(self.constants.get("adhesive"))
+        if self.adhesive:  # Thornton & Ning 1998, chosen here once for the whole scene
+            self._normal_stage = _thornton_ning_adhesive
         stages = []
         if cohesion:
             stages.append(
@@ -106,6 +109,7 @@ class ContactKernel:
             self._vector_stages.append(_ROLLING[rolling])
         self.features = tuple(
             [normal]
+            + (["adhesion"] if self.adhesive else [])
             + (["limit_force"] if limit_force else [])
             + ([cohesion] if cohesion else [])
             + ([tangential] if tangential else [])
@@ -140,6 +144,8 @@ class ContactKernel:
 
     def history_keys(self) -> tuple[str, ...]:
         keys = list(_NORMAL_HISTORY.get(self.normal, ()))
+        if self.adhesive:
+            keys.append("formed")
         if self.tangential:
             keys.append("xi")
         if self.rolling in ("epsd", "epsd2"):
@@ -355,6 +361,110 @@ def _jkr(ctx, c):
     ctx["f_el"] = f_el
     ctx["hist"]["formed"] = formed
     ctx["k_n"] = 4.0 / 3.0 * c["E_eff"] * a
+    ctx["k_t"] = 8.0 * c["G_eff"] * a
+    ctx["gamma_t"] = -2.0 * _SQRT_5_6 * c["beta"] * np.sqrt(ctx["k_t"] * c["m_eff"])
+
+
+def _jkr_radius(delta, r, e, w):
+    """Stable-branch JKR contact radius for per-contact R*, E*, w (w = 0: Hertz sqrt(R delta))."""
+    adh = w > 0.0
+    w_s = np.where(adh, w, 1.0)
+    c = {
+        "R_eff": r,
+        "E_eff": e,
+        "w": w_s,
+        "a_scale": (2.0 * math.pi * w_s * r**2 / e) ** (1.0 / 3.0),
+        "a_detach": (math.pi * w_s * r**2 / (8.0 * e)) ** (1.0 / 3.0),
+    }
+    return np.where(adh, jkr_contact_radius(delta, c), np.sqrt(r * np.maximum(delta, 0.0)))
+
+
+def _jkr_delta(a, r, e, w):
+    return a * a / r - np.sqrt(2.0 * math.pi * w * a / e)
+
+
+def _tn_plastic_loading(delta, c):
+    """Force on the plastic loading curve: LIGGGHTS' incremental tangent integrated exactly.
+
+    With u = sqrt(F1) (F1 the Hertz-equivalent load, F = u^2 - 2 u sqrt(f_c)) the tangent
+    dF/d(delta) = (A u - B) / (3u - sqrt(f_c)), A = 3 pi R* p_y, B = 2 a_y E* sqrt(f_c), gives
+    d(delta)/du = (6u^2 - 8 s u + 2 s^2) / (A u - B): a rational function with a closed-form
+    integral, inverted by Newton (exact start when f_c = 0: the linear Thornton law).
+    """
+    s = np.sqrt(1.5 * math.pi * c["w"] * c["R_eff"])
+    big_a, big_b, u_y = c["plastic_a"], c["plastic_b"], c["u_y"]
+    alpha = 6.0 / big_a
+    beta = (6.0 * big_b / big_a - 8.0 * s) / big_a
+    rem = 2.0 * s * s + big_b * beta
+    target = delta - c["delta_y"]
+    d_y0 = big_a * u_y - big_b
+
+    def integral(u):
+        return (
+            0.5 * alpha * (u * u - u_y * u_y)
+            + beta * (u - u_y)
+            + rem / big_a * np.log((big_a * u - big_b) / d_y0)
+        )
+
+    u = np.sqrt(u_y * u_y + big_a * target / 3.0)
+    for _ in range(50):
+        g = integral(u) - target
+        dg = (6.0 * u * u - 8.0 * s * u + 2.0 * s * s) / (big_a * u - big_b)
+        u_new = np.maximum(u - g / dg, u_y)
+        if np.all(np.abs(u_new - u) <= 1e-15 * u):
+            u = u_new
+            break
+        u = u_new
+    return u * u - 2.0 * s * u
+
+
+def _tn_loading(x, c):
+    """Virgin loading curve: JKR up to delta_y, then plastic; (force, contact radius)."""
+    r, e, w = c["R_eff"], c["E_eff"], c["w"]
+    a = _jkr_radius(x, r, e, w)
+    f = jkr_force(a, {"R_eff": r, "E_eff": e, "w": w})
+    plastic = x > c["delta_y"]
+    if np.any(plastic):
+        idx = np.flatnonzero(plastic)
+        sub = {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim else v) for k, v in c.items()}
+        f = f.copy()
+        f[idx] = _tn_plastic_loading(x[idx], sub)
+    return f, a, plastic
+
+
+def _thornton_ning_adhesive(ctx, c):
+    # Thornton & Ning 1998 as a function of (delta, delta_max): the dt -> 0 limit of LIGGGHTS'
+    # incremental law, so that fixed steps and the event-located reference share one curve.
+    d = ctx["delta"]
+    r, e, w = c["R_eff"], c["E_eff"], c["w"]
+    w = w + np.zeros_like(d)
+    formed_old = ctx["hist_in"].get("formed", np.zeros(d.shape, dtype=bool))
+    d_max_old = ctx["hist_in"].get("delta_max", np.zeros_like(d))  # kept while overlapping
+    loading = d >= d_max_old
+    d_max = np.where(loading, d, d_max_old)
+    f_load, a_load, _ = _tn_loading(np.maximum(d, 0.0), c)
+    # unloading / reloading curve through (delta_max, F_max): JKR with the radius R_p
+    f_max, a_max, yielded = _tn_loading(np.maximum(d_max, 0.0), c)
+    # R_p: the JKR curve of radius R_p passes through (a_max, F_max); its adhesive term
+    # sqrt(8 pi w E* a^3) does not depend on R_p, so R_p is explicit
+    f1_max = f_max + np.sqrt(8.0 * math.pi * w * e * a_max**3)
+    r_p = np.where(yielded, 4.0 * e * a_max**3 / (3.0 * np.where(yielded, f1_max, 1.0)), r)
+    shift = np.where(yielded, d_max - _jkr_delta(a_max, r_p, e, w), 0.0)
+    a_f = (math.pi * w * r_p**2 / (8.0 * e)) ** (1.0 / 3.0)
+    d_detach = shift + _jkr_delta(a_f, r_p, e, w)  # displacement-controlled end
+    a_un = _jkr_radius(np.maximum(d - shift, _jkr_delta(a_f, r_p, e, w)), r_p, e, w)
+    f_un = jkr_force(a_un, {"R_eff": r_p, "E_eff": e, "w": w})
+    formed = (formed_old | (d > 0.0)) & (d > d_detach)
+    fn = np.where(formed, np.where(loading, f_load, f_un), 0.0)
+    a = np.where(formed, np.where(loading, a_load, a_un), 0.0)
+    ctx["touch"] = formed
+    ctx["fn"] = ctx["f_el"] = fn
+    ctx["hist"]["formed"] = formed
+    # a plastic contact that let go at delta > 0 reloads on its own curve (LIGGGHTS'
+    # detaching flag); the history is forgotten once the surfaces are apart
+    ctx["hist"]["delta_max"] = np.where(formed | (d > 0.0), d_max, 0.0)
+    ctx["hist"]["delta_plastic"] = d_detach
+    ctx["k_n"] = 4.0 / 3.0 * e * a
     ctx["k_t"] = 8.0 * c["G_eff"] * a
     ctx["gamma_t"] = -2.0 * _SQRT_5_6 * c["beta"] * np.sqrt(ctx["k_t"] * c["m_eff"])
 

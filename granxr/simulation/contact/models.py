@@ -392,27 +392,45 @@ class ThorntonNing(ContactModel):
 
     Hertz loading up to the yield pressure p_y = ``yield_stress``, then linear plastic
     loading F = F_y + pi p_y R* (delta - delta_y), Hertzian unloading with the enlarged
-    radius R_p down to the plastic overlap delta_p. History: the maximum overlap. The
-    adhesive (Thornton & Ning 1998) branch is not implemented (``surface_energy`` must be 0).
+    radius R_p down to the plastic overlap delta_p. History: the maximum overlap.
+
+    With ``surface_energy`` w > 0 (the work of adhesion, LIGGGHTS ``gamma_surf``; pull-off
+    force f_c = 3/2 pi w R*) this becomes Thornton & Ning (1998): JKR loading (contact at
+    delta = 0 with F = -8/9 f_c) up to the yield contact radius a_y, where
+    p_y = 2 E* a_y / (pi R*) - sqrt(2 w E* / (pi a_y)); then the plastic law of LIGGGHTS'
+    ``normal_model_thornton_ning.h``, integrated exactly; unloading and reloading on the JKR
+    curve of the enlarged radius R_p through (delta_max, F_max), detaching under
+    displacement control at -5/9 of that curve's pull-off force. ``yield_ratio`` sets
+    a_y = yield_ratio * R_i as LIGGGHTS does (instead of ``yield_stress``). History: the
+    maximum overlap and the "formed" flag.
 
     Examples
     --------
     >>> m = ThorntonNing(radius=1e-3, youngs_modulus=1e8, yield_stress=2e6, tangential=None)
     >>> float(m.constants()["delta_y"]) > 0
     True
+    >>> c = ThorntonNing(radius=1e-3, surface_energy=0.05, yield_stress=2e6).constants()
+    >>> bool(c["adhesive"]), round(float(c["F_pulloff"] / (1.5 * math.pi * 0.05 * 5e-4)), 12)
+    (True, 1.0)
     """
 
     name = "thornton_ning"
 
     def _extra_defaults(self):
-        return {"surface_energy": 0.0}
+        return {"surface_energy": 0.0, "yield_ratio": None}
 
     def constants(self, *, wall=False):
-        if np.any(_numeric(self.extra["surface_energy"]) != 0):
-            raise ContactModelError(
-                "ThorntonNing with adhesion (surface_energy > 0) is not implemented; use JKR"
-            )
+        w = _numeric(self.extra["surface_energy"])
+        if np.any(w < 0):
+            raise ContactModelError(f"surface_energy must be >= 0, got {w!r}")
         c = self.effective(wall=wall)
+        if self.extra["yield_ratio"] is not None:  # LIGGGHTS: yield radius a_y = ratio * R_i
+            a_y = _numeric(self.extra["yield_ratio"]) * c["R_i"]
+            c["yield_stress"] = 2.0 * c["E_eff"] * a_y / (math.pi * c["R_eff"]) - np.sqrt(
+                2.0 * w * c["E_eff"] / (math.pi * a_y)
+            )
+        if np.any(w > 0):
+            return _thornton_ning_adhesive_constants(c, w)
         p_y = c["yield_stress"]
         delta_y = c["R_eff"] * (math.pi * p_y / (2.0 * c["E_eff"])) ** 2
         k_h = 4.0 / 3.0 * c["E_eff"] * np.sqrt(c["R_eff"])
@@ -427,6 +445,70 @@ class ThorntonNing(ContactModel):
     def contact_time(self, v0, *, wall=False):
         c = self.effective(wall=wall)
         return phys.hertz_contact_time(c["E_eff"], c["R_eff"], c["m_eff"], _numeric(v0))
+
+
+def _thornton_ning_adhesive_constants(c, w):
+    """Thornton & Ning (1998) constants: JKR ones plus the yield point on the JKR curve."""
+    from granxr.simulation.contact.kernels import jkr_force
+
+    e_eff, r_eff = c["E_eff"], c["R_eff"]
+    w = w + 0.0 * r_eff
+    p_y = np.asarray(c["yield_stress"] + 0.0 * w, dtype=float)
+    if np.any(~(p_y > 0)):
+        raise ContactModelError(
+            f"ThorntonNing: yield pressure must be > 0 (check surface_energy and yield_ratio), "
+            f"got {c['yield_stress']!r}"
+        )
+    # yield radius a_y from p_y = 2E*a/(pi R*) - sqrt(2wE*/(pi a)): increasing and concave in
+    # a, so Newton from the adhesion-free radius (below the root) climbs to it monotonically
+    finite = np.isfinite(p_y)
+    p_f = np.where(finite, p_y, 1.0)
+    a_y = math.pi * r_eff * p_f / (2.0 * e_eff)
+    k = 2.0 * w * e_eff / math.pi
+    for _ in range(60):
+        h = 2.0 * e_eff * a_y / (math.pi * r_eff) - np.sqrt(k / a_y) - p_f
+        dh = 2.0 * e_eff / (math.pi * r_eff) + 0.5 * np.sqrt(k / a_y) / a_y
+        step = h / dh
+        a_y = a_y - step
+        if np.all(np.abs(step) <= 1e-15 * a_y):
+            break
+    a_y = np.where(finite, a_y, np.inf)
+    jkr = {"R_eff": r_eff, "E_eff": e_eff, "w": w}
+    a_c = (9.0 * math.pi * w * r_eff**2 / (8.0 * e_eff)) ** (1.0 / 3.0)
+    a_safe = np.where(finite, a_y, 1.0)
+    d_y = a_safe**2 / r_eff - np.sqrt(2 * math.pi * w * a_safe / e_eff)
+    delta_y = np.where(finite, d_y, np.inf)
+    f_c = 1.5 * math.pi * w * r_eff
+    u_y = np.where(finite, np.sqrt(4.0 * e_eff * a_safe**3 / (3.0 * r_eff)), np.inf)
+    s = np.sqrt(f_c)
+    big_a = 3.0 * math.pi * r_eff * p_f  # the plastic tangent's coefficients (LIGGGHTS)
+    big_b = 2.0 * a_safe * e_eff * s
+    if np.any(finite & ((a_safe <= a_c) | (big_a * u_y <= big_b))):
+        raise ContactModelError(
+            "ThorntonNing: the yield contact radius is below the JKR pull-off radius "
+            "(plastic from the start is not supported); raise yield_stress or lower "
+            "surface_energy"
+        )
+    c.update(
+        adhesive=True,
+        w=w,
+        F_pulloff=f_c,
+        a_pulloff=a_c,
+        a_detach=(math.pi * w * r_eff**2 / (8.0 * e_eff)) ** (1.0 / 3.0),
+        delta_detach=-0.75 * (math.pi**2 * w**2 * r_eff / e_eff**2) ** (1.0 / 3.0),
+        a_scale=(2.0 * math.pi * w * r_eff**2 / e_eff) ** (1.0 / 3.0),
+        a_y=a_y,
+        delta_y=delta_y,
+        F_y=np.where(finite, jkr_force(a_safe, jkr), np.inf),
+        u_y=u_y,
+        plastic_a=big_a,
+        plastic_b=big_b,
+        k_hertz=4.0 / 3.0 * e_eff * np.sqrt(r_eff),
+        v_yield=phys.thornton_yield_velocity(p_y, e_eff, r_eff, c["m_eff"]),
+    )
+    for key in ("a_y", "delta_y", "F_y", "u_y", "plastic_a", "plastic_b"):
+        c[key] = _numeric(c[key])
+    return c
 
 
 class JKR(ContactModel):
