@@ -224,5 +224,5 @@ def test_bad_model_input():
         Hertz(youngs=1e8)
     with pytest.raises(ContactModelError, match="dt or steps_per_contact"):
         collide(Hertz(), 1.0, dt=1e-6, steps_per_contact=20)
-    with pytest.raises(ContactModelError, match="adhesion"):
-        ThorntonNing(surface_energy=0.1).constants()
+    with pytest.raises(ContactModelError):
+        ThorntonNing(surface_energy=-0.1).constants()  # a negative work of adhesion

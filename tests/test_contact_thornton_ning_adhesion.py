@@ -143,11 +143,6 @@ def test_plastic_adaptive_reference_matches_fixed_steps():
         assert float(fixed.max_force) == pytest.approx(float(ref.max_force), rel=1e-3)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="adaptive_normal_collision stops Thornton-Ning at delta = 0; an adhesive contact "
-    "that is elastic detaches at delta_f < 0 (needs the JKR floor in integrators.py)",
-)
 def test_elastic_adhesive_adaptive_reference():
     tn = ThorntonNing(surface_energy=W, tangential=None, **BASE)
     jkr = JKR(surface_energy=W, restitution=1.0, tangential=None, **BASE)

@@ -321,6 +321,9 @@ def adaptive_normal_collision(
     t_end = max_time if max_time is not None else 200.0 * t_scale
     tn = kernel.normal == "thornton_ning"
     d_floor = float(c["delta_detach"]) if kernel.normal == "jkr" else 0.0
+    if getattr(kernel, "adhesive", False):
+        # adhesive Thornton-Ning lets go below delta = 0: its own detachment event ends the solve
+        d_floor = -math.inf
     hist = kernel.new_history(1)
     if "formed" in hist:
         hist["formed"][:] = True  # formed at first touch; the solve stops at detachment
