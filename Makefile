@@ -32,7 +32,7 @@ install: system-deps
 
 demo: liggghts
 	$(PIP) install -q -e .
-	$(PYTHON) -m granxr.demo --out demo-output
+	$(PYTHON) -m granxr.cli demo --out demo-output
 
 # The suite, the docstring examples, every notebook (nbmake), lint, then the docs (-W).
 test: install

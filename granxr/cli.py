@@ -21,6 +21,11 @@ _COMMAND_MODULES = (
 )
 
 
+def echo(text: str = "", *, file=None) -> None:
+    """Write one line of command output (the only place granxr prints; stdout by default)."""
+    print(text, file=file or sys.stdout, flush=True)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="granxr", description="LIGGGHTS DEM output as xarray Datasets, and LIGGGHTS runs."
@@ -35,7 +40,35 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         module.register(sub)
+    _register_demo(sub)
     return parser
+
+
+def _register_demo(sub) -> None:
+    demo = sub.add_parser(
+        "demo",
+        help="run a small LIGGGHTS simulation, ingest it and plot it (the bundled sample "
+        "without LIGGGHTS)",
+    )
+    demo.add_argument("--out", default="demo-output", help="output folder")
+    demo.add_argument(
+        "--no-liggghts",
+        action="store_true",
+        help="analyse the bundled sample even if LIGGGHTS is installed",
+    )
+    demo.set_defaults(func=_demo)
+
+
+def _demo(args) -> int:
+    from granxr.demo import run_demo
+
+    run_demo(
+        args.out,
+        use_liggghts=False if args.no_liggghts else None,
+        report=echo,
+        progress=True,
+    )
+    return 0
 
 
 def _version() -> str:

@@ -1,4 +1,4 @@
-"""``python -m granxr.demo --out demo-output``: the whole granxr loop in under a minute.
+"""``granxr demo --out demo-output``: the whole granxr loop in under a minute.
 
 It builds a small scene (soft grains poured into a box), runs it with LIGGGHTS,
 ingests the run into one NetCDF file and writes three plots: the overlap histogram of
@@ -9,13 +9,22 @@ LIGGGHTS it says so and analyses a real LIGGGHTS run bundled with granxr instead
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import shutil
-import sys
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["demo_scene", "main", "sample_files"]
+__all__ = ["DemoResult", "demo_scene", "run_demo", "sample_files"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoResult:
+    """Where the demo's outputs are."""
+
+    netcdf: Path
+    plots: list[Path]
+    ran_liggghts: bool
 
 
 def demo_scene():
@@ -171,64 +180,67 @@ def _plots(particles, log, out: Path) -> list[Path]:
     return written
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the demo (see the module docstring); returns the exit status.
+def run_demo(
+    out: str | Path = "demo-output",
+    *,
+    use_liggghts: bool | None = None,
+    report: Callable[[str], None] | None = None,
+    progress: bool | None = None,
+) -> DemoResult:
+    """Run the demo (see the module docstring) and return where its outputs are.
+
+    Parameters
+    ----------
+    out : path-like
+        Output folder (created).
+    use_liggghts : bool, optional
+        Run LIGGGHTS (default: when it is on ``PATH``); ``False`` analyses the bundled sample.
+    report : callable, optional
+        Called with each progress message (the ``granxr demo`` command prints them).
+    progress : bool, optional
+        Progress bar for the LIGGGHTS run.
+
+    Returns
+    -------
+    DemoResult
+        The NetCDF file, the plots, and whether LIGGGHTS ran.
 
     Examples
     --------
     >>> import tempfile
-    >>> main(["--out", tempfile.mkdtemp(), "--no-liggghts"])  # doctest: +ELLIPSIS
-    --no-liggghts given: analysing the bundled real LIGGGHTS sample (packing tutorial) instead
-    ...
-    0
+    >>> result = run_demo(tempfile.mkdtemp(), use_liggghts=False)
+    >>> result.ran_liggghts, result.netcdf.name, len(result.plots)
+    (False, 'demo.nc', 3)
     """
     import xarray as xr
 
     from granxr.simulation.ingest import ingest
 
-    parser = argparse.ArgumentParser(
-        prog="python -m granxr.demo", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("--out", default="demo-output", help="output folder")
-    parser.add_argument(
-        "--no-liggghts",
-        action="store_true",
-        help="analyse the bundled sample even if LIGGGHTS is installed",
-    )
-    args = parser.parse_args(argv)
-    out = Path(args.out).absolute()
+    say = report or (lambda message: None)
+    out = Path(out).absolute()
     out.mkdir(parents=True, exist_ok=True)
     nc = out / "demo.nc"
-
-    if shutil.which("liggghts") and not args.no_liggghts:
+    have = shutil.which("liggghts") is not None
+    ran = have if use_liggghts is None else bool(use_liggghts)
+    if ran:
         from granxr.simulation.run import run
 
         scene = demo_scene()
         scene.save(out / "demo.toml")
-        print(
-            f"running LIGGGHTS on a {scene.insertion.count}-grain scene ({scene.total_steps} steps)"
-        )
-        result = run(scene, out / "run", progress=True)
-        print(f"LIGGGHTS finished in {result.elapsed:.1f} s")
+        grains, steps = scene.insertion.count, scene.total_steps
+        say(f"running LIGGGHTS on a {grains}-grain scene ({steps} steps)")
+        result = run(scene, out / "run", progress=progress)
+        say(f"LIGGGHTS finished in {result.elapsed:.1f} s")
         ingest(result.workdir, nc, overwrite=True)
     else:
-        why = (
-            "--no-liggghts given"
-            if args.no_liggghts
-            else "LIGGGHTS is not installed (no liggghts on PATH)"
-        )
-        print(f"{why}: analysing the bundled real LIGGGHTS sample (packing tutorial) instead")
-        files = sample_files()
-        ingest({k: v for k, v in files.items()}, nc, overwrite=True)
+        why = "LIGGGHTS not asked for" if have else "LIGGGHTS is not installed (not on PATH)"
+        say(f"{why}: analysing the bundled real LIGGGHTS sample (packing tutorial) instead")
+        ingest(dict(sample_files()), nc, overwrite=True)
     tree = xr.open_datatree(nc)
     particles, log = tree["particles"].to_dataset(), tree["log"].to_dataset()
     plots = _plots(particles, log, out)
-    print(f"NetCDF (particles, contacts, log): {nc}")
+    say(f"NetCDF (particles, contacts, log): {nc}")
     for p in plots:
-        print(f"plot: {p}")
-    print(f"open it with: xarray.open_datatree({str(nc)!r})")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+        say(f"plot: {p}")
+    say(f"open it with: xarray.open_datatree({str(nc)!r})")
+    return DemoResult(netcdf=nc, plots=plots, ran_liggghts=ran)

@@ -1,9 +1,10 @@
-"""python -m granxr.demo: with LIGGGHTS, and with the bundled sample."""
+"""granxr demo: with LIGGGHTS, and with the bundled sample."""
 
 import pytest
 import xarray as xr
 
 from granxr import demo
+from granxr.cli import main
 
 
 def _check(out, capsys):
@@ -16,7 +17,7 @@ def _check(out, capsys):
 
 def test_demo_without_liggghts_uses_the_bundled_sample(tmp_path, capsys):
     assert demo.sample_files()["particles"].stat().st_size < 300_000
-    assert demo.main(["--out", str(tmp_path), "--no-liggghts"]) == 0
+    assert main(["demo", "--out", str(tmp_path), "--no-liggghts"]) == 0
     tree, printed = _check(tmp_path, capsys)
     assert "bundled real LIGGGHTS sample" in printed
     assert tree["particles"].sizes["particle"] == 338
@@ -24,7 +25,7 @@ def test_demo_without_liggghts_uses_the_bundled_sample(tmp_path, capsys):
 
 @pytest.mark.liggghts
 def test_demo_with_liggghts(tmp_path, capsys):
-    assert demo.main(["--out", str(tmp_path)]) == 0
+    assert main(["demo", "--out", str(tmp_path)]) == 0
     tree, printed = _check(tmp_path, capsys)
     assert "LIGGGHTS finished" in printed
     assert tree["particles"].sizes["particle"] == 400

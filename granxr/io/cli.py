@@ -16,6 +16,8 @@ import os
 
 import numpy as np
 
+from granxr.cli import echo
+
 __all__ = ["register", "info_text"]
 
 
@@ -89,7 +91,7 @@ def _dataset_info(path) -> str:
 
 def _info(args: argparse.Namespace) -> int:
     for path in args.files:
-        print(info_text(path))
+        echo(info_text(path))
     return 0
 
 
@@ -102,7 +104,7 @@ def _convert(args: argparse.Namespace) -> int:
     targets = [out] + ([args.vtk] if args.vtk else [])
     existing = [t for t in targets if os.path.lexists(t)]
     if existing and not args.overwrite:
-        print(
+        echo(
             f"granxr: error: {', '.join(existing)} exists; pass --overwrite to replace it",
             file=sys.stderr,
         )

@@ -464,11 +464,11 @@ def parse_rows(
     --------
     >>> parse_rows(b"1 0.5 \\n2 0.25 \\n", 2, ["id", "x"], ["x"])["x"]
     array([0.5 , 0.25])
-    >>> try:
-    ...     parse_rows(b"1 0.5\\n2\\n", 2, ["id", "x"], ["x"], path="t.dump", frame=0, line=10)
-    ... except DumpFormatError as err:
-    ...     print(err)
-    t.dump frame 0 (line 11): expected 2 values, found 1
+    >>> import pytest
+    >>> with pytest.raises(DumpFormatError) as info:
+    ...     _ = parse_rows(b"1 0.5\\n2\\n", 2, ["id", "x"], ["x"], path="t.dump", frame=0, line=10)
+    >>> str(info.value)
+    't.dump frame 0 (line 11): expected 2 values, found 1'
     """
     buf = np.frombuffer(data, dtype=np.uint8)
     columns = list(columns)

@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from granxr.cli import echo
+
 __all__ = ["register", "parse_param"]
 
 
@@ -84,9 +86,9 @@ def _run(args) -> int:
     workdir = Path(args.workdir) if args.workdir else scene_path.with_name(f"{scene.name}-run")
     result = run(scene, workdir, nprocs=args.nprocs, timeout=args.timeout,
                  progress=not args.no_progress)  # fmt: skip
-    print(f"run finished in {result.elapsed:.1f} s: {result.workdir}")
+    echo(f"run finished in {result.elapsed:.1f} s: {result.workdir}")
     for path in result.files:
-        print(f"  {path.relative_to(result.workdir)}")
+        echo(f"  {path.relative_to(result.workdir)}")
     return 0
 
 
@@ -103,9 +105,9 @@ def _sweep(args) -> int:
     ds = tree.ds
     width = max(len(str(n)) for n in ds.name.values)
     for name, status, error in zip(ds.name.values, ds.status.values, ds.error.values, strict=True):
-        print(f"{name:<{width}}  {status:<7} {error}".rstrip())
+        echo(f"{name:<{width}}  {status:<7} {error}".rstrip())
     failed = int(sum(s in ("failed", "timeout") for s in ds.status.values))
-    print(f"{ds.sizes['run'] - failed} of {ds.sizes['run']} runs ok under {Path(args.root)}")
+    echo(f"{ds.sizes['run'] - failed} of {ds.sizes['run']} runs ok under {Path(args.root)}")
     return 1 if failed else 0
 
 
@@ -114,5 +116,5 @@ def _ingest(args) -> int:
 
     out = ingest(args.run_dir, args.out, overwrite=args.overwrite, compress=args.compress,
                  progress=not args.no_progress)  # fmt: skip
-    print(f"wrote {out}")
+    echo(f"wrote {out}")
     return 0
