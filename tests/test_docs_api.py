@@ -7,12 +7,12 @@
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import re
 from pathlib import Path
 
 import pytest
+from _names import resolve
 
 from granxr import accessor
 
@@ -28,26 +28,13 @@ def _documented() -> list[tuple[str, str]]:
     return found
 
 
-def _resolve(dotted: str):
-    parts = dotted.split(".")
-    for cut in range(len(parts), 0, -1):
-        try:
-            obj = importlib.import_module(".".join(parts[:cut]))
-        except ModuleNotFoundError:
-            continue
-        for attr in parts[cut:]:
-            obj = getattr(obj, attr)
-        return obj
-    raise ImportError(dotted)
-
-
 def test_the_reference_documents_many_names():
     assert len(_documented()) >= 60
 
 
 @pytest.mark.parametrize(("kind", "name"), _documented(), ids=[n for _, n in _documented()])
 def test_documented_name_exists_and_has_an_example(kind, name):
-    obj = _resolve(name)
+    obj = resolve(name)
     if kind == "class":
         return  # classes: existence (many are result containers documented by their fields)
     doc = inspect.getdoc(obj) or ""

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import importlib
 import re
 from pathlib import Path
 
 import pytest
+from _names import resolve
 
 import granxr
 
@@ -27,19 +27,6 @@ def _accessor_methods() -> list[str]:
     return sorted({m for row in rows for m in re.findall(r"\.gran\.(\w+)\(", row.split("|")[2])})
 
 
-def _resolve(dotted: str):
-    parts = dotted.split(".")
-    for cut in range(len(parts), 0, -1):
-        try:
-            obj = importlib.import_module(".".join(parts[:cut]))
-        except ModuleNotFoundError:
-            continue
-        for attr in parts[cut:]:
-            obj = getattr(obj, attr)
-        return obj
-    raise ImportError(dotted)
-
-
 def test_table_is_not_empty():
     assert len(_granxr_names()) >= 12
     assert len(_accessor_methods()) >= 12
@@ -47,7 +34,7 @@ def test_table_is_not_empty():
 
 @pytest.mark.parametrize("name", _granxr_names())
 def test_granxr_name_exists(name):
-    assert _resolve(name) is not None
+    assert resolve(name) is not None
 
 
 @pytest.mark.parametrize("method", _accessor_methods())

@@ -1,0 +1,19 @@
+"""Resolve dotted names such as ``granxr.io.mesh.open_mesh`` (shared by the docs tests)."""
+
+from __future__ import annotations
+
+import importlib
+
+
+def resolve(dotted: str):
+    """The object a dotted name refers to: the longest importable module, then attributes."""
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ModuleNotFoundError:
+            continue
+        for attr in parts[cut:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ImportError(dotted)
