@@ -120,7 +120,7 @@ def columns_from_deck(path: str | os.PathLike) -> list[str] | None:
 
 def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None = None):
     """Index a ``.bin`` dump (see :func:`granxr.io.index.index_file`)."""
-    from granxr.io.index import FileIndex, _union, sorted_unique
+    from granxr.io.index import FileIndex, _RunningUnion, sorted_unique
 
     if columns is None:
         columns = columns_from_deck(path)
@@ -133,7 +133,8 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
     columns = tuple(columns)
     with open(path, "rb") as fh:
         buf = fh.read()
-    offsets, ends, counts, steps, boxes, tilts, id_sets = [], [], [], [], [], [], []
+    offsets, ends, counts, steps, boxes, tilts = [], [], [], [], [], []
+    id_union = _RunningUnion()  # memory O(particles), not O(particles x frames)
     pos = 0
     boundary, triclinic, truncated = None, False, False
     frame = 0
@@ -182,7 +183,7 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
                     path=path,
                     frame=frame,
                 )
-            id_sets.append(sorted_unique(int_ids))
+            id_union.add(sorted_unique(int_ids))
         boundary = boundary or h["boundary"]
         triclinic = triclinic or h["tilt"] is not None
         offsets.append(h["data"])
@@ -197,7 +198,6 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
         frame += 1
     if not offsets:
         raise DumpFormatError("no complete frame in binary dump", path=path)
-    ids = _union(id_sets)
     return FileIndex(
         path=path,
         size=st.st_size,
@@ -215,7 +215,7 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
         timesteps=np.array(steps, np.int64),
         box=np.array(boxes, float).reshape(-1, 3, 2),
         tilt=np.array(tilts, float).reshape(-1, 3),
-        ids=ids.astype(np.int64),
+        ids=id_union.result(),
         first_lines=np.zeros(len(offsets), np.int64),
     )
 
