@@ -1,58 +1,105 @@
 # granxr: the two commands a new user runs are `make demo` and `make test`.
-PYTHON ?= python3
-PIP ?= $(PYTHON) -m pip
+#
+# Everything goes into a project-local virtual environment (.venv, reused when present), so
+# system Pythons that refuse `pip install` (PEP 668) work, and nothing is installed for the
+# whole machine but the Debian packages below.
+BASE_PYTHON ?= python3
+VENV ?= .venv
+PYTHON := $(VENV)/bin/python
+PIP := $(PYTHON) -m pip
+# pytest's per-test timeout comes from pyproject.toml; this bounds each whole pytest command.
+PYTEST := $(PYTHON) -m pytest -q -p no:cacheprovider
 
 # Debian packages: the LIGGGHTS solver (with Open MPI), the udunits2 library the CF checker
 # needs, and the GL/X libraries OVITO's Python module loads (used to check AMBER exports).
 APT_PACKAGES := liggghts libudunits2-dev libegl1 libgl1 libglx0 libfontconfig1 libfreetype6 \
 	libxkbcommon0 libglib2.0-0 libx11-6 libxcb1
 
-.PHONY: system-deps liggghts install demo test test-fast notebooks bench docs lint
+# root runs apt-get itself; anyone else through sudo when it works without a password prompt
+# failing (sudo -n); otherwise the exact command is printed and the make goes on.
+SUDO := $(shell if [ "$$(id -u)" = 0 ]; then echo; elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then echo "sudo -n"; else echo NONE; fi)
+
+.PHONY: system-deps liggghts venv install install-demo demo test test-fast notebooks bench docs lint clean-venv
 
 # Installs only what is missing, and only where apt is there (elsewhere the tests that need
 # LIGGGHTS skip, unless CI is set).
-system-deps:
+define apt_install
 	@if command -v apt-get >/dev/null 2>&1 && command -v dpkg >/dev/null 2>&1; then \
-	  missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	  missing=""; for p in $(1); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	  if [ -n "$$missing" ]; then \
-	    echo "installing:$$missing"; \
-	    (apt-get update -qq || true) && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	    if [ "$(SUDO)" = NONE ]; then \
+	      echo "granxr: cannot install system packages (not root, no password-less sudo). Run:"; \
+	      echo "  sudo apt-get update && sudo apt-get install -y$$missing"; \
+	      echo "granxr: going on without them (tests that need them skip outside CI)"; \
+	    else \
+	      echo "installing:$$missing"; \
+	      ($(SUDO) apt-get update -qq || true) && \
+	      DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing \
+	        || echo "granxr: apt-get could not install$$missing; going on without them"; \
+	    fi; \
 	  fi; \
 	elif ! command -v liggghts >/dev/null 2>&1; then \
-	  echo "LIGGGHTS not found and apt-get unavailable: simulation tests will skip (outside CI)"; \
+	  echo "granxr: LIGGGHTS not found and apt-get unavailable: simulation tests skip (outside CI)"; \
 	fi
+endef
+
+system-deps:
+	$(call apt_install,$(APT_PACKAGES))
 
 liggghts:
-	@if ! command -v liggghts >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then \
-	  (apt-get update -qq || true) && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liggghts; \
-	fi
+	$(call apt_install,liggghts)
 
-install: system-deps
+# The environment itself. Debian's python3 without the venv module gets python3-venv first.
+$(PYTHON):
+	@$(BASE_PYTHON) -m venv --help >/dev/null 2>&1 || { $(MAKE) --no-print-directory _python-venv; }
+	$(BASE_PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+
+.PHONY: _python-venv
+_python-venv:
+	$(call apt_install,python3-venv)
+
+venv: $(PYTHON)
+
+# Reinstalled when pyproject.toml changes (the stamp is older than it).
+$(VENV)/.installed-test: pyproject.toml | $(PYTHON)
 	$(PIP) install -q -e '.[test,docs]'
+	@touch $@
 
-demo: liggghts
+$(VENV)/.installed-demo: pyproject.toml | $(PYTHON)
 	$(PIP) install -q -e .
+	@touch $@
+
+install: system-deps $(VENV)/.installed-test
+
+install-demo: liggghts $(VENV)/.installed-demo
+
+demo: install-demo
 	$(PYTHON) -m granxr.cli demo --out demo-output
 
-# The suite, the docstring examples, every notebook (nbmake), lint, then the docs (-W).
+# Lint, the suite (20 slowest printed), the docstring examples, every notebook (nbmake),
+# then the docs (-W).
 test: install
-	$(PYTHON) -m pytest -q -p no:cacheprovider
-	$(PYTHON) -m pytest -q -p no:cacheprovider --doctest-modules granxr
-	$(PYTHON) -m pytest -q -p no:cacheprovider --nbmake notebooks
+	$(PYTHON) -m ruff check granxr tests benchmarks
+	$(PYTEST) --durations=20
+	$(PYTEST) --doctest-modules granxr
+	$(PYTEST) --nbmake notebooks
 	$(PYTHON) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 
-test-fast:
-	$(PYTHON) -m pytest -q -x -m "not slow and not liggghts"
+test-fast: install
+	$(PYTEST) -x -m "not slow and not liggghts"
 
-notebooks:
-	$(PYTHON) -m pytest -q -p no:cacheprovider --nbmake notebooks
+notebooks: install
+	$(PYTEST) --nbmake notebooks
 
 bench: install
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(PYTHON) $$b || exit 1; done
 
-docs:
-	$(PIP) install -q -e '.[docs]'
+docs: install
 	$(PYTHON) -m sphinx -W --keep-going -b html docs docs/_build/html
 
-lint:
+lint: install
 	$(PYTHON) -m ruff check granxr tests benchmarks
+
+clean-venv:
+	rm -rf $(VENV)
