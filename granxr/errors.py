@@ -29,6 +29,7 @@ __all__ = [
     "ExportError",
     "QueryError",
     "ConcatError",
+    "MissingVariableError",
 ]
 
 
@@ -190,3 +191,69 @@ class QueryError(GranxrError, ValueError):
 
 class ConcatError(GranxrError, ValueError):
     """Particle Datasets cannot be concatenated (variables, frames or ids do not fit)."""
+
+
+class MissingVariableError(GranxrError, KeyError, ValueError):
+    """A Dataset lacks variables (or coordinates) an analysis needs.
+
+    A ``KeyError`` (a failed lookup, like ``ds["radius"]``) and a ``ValueError``
+    (bad input), so handlers of either keep working. Raised through
+    ``granxr.analysis._frames.require_variables``.
+
+    Parameters
+    ----------
+    what : str
+        The analysis that needs them (``"packing_fraction"``).
+    missing : sequence of str
+        The names that are absent.
+    available : sequence of str
+        The names the Dataset has.
+    path : str, optional
+        The file(s) the Dataset was read from (its ``source`` attribute).
+    hint : str, optional
+        What else would do (``"or give cutoff="``).
+
+    Examples
+    --------
+    >>> err = MissingVariableError("packing_fraction", ["radius"], ["x", "y", "z"],
+    ...                            path="traj.dump")
+    >>> str(err)
+    "traj.dump: packing_fraction needs ['radius'] (missing); the Dataset has ['x', 'y', 'z']"
+    >>> isinstance(err, KeyError) and isinstance(err, ValueError)
+    True
+    """
+
+    def __init__(
+        self,
+        what: str,
+        missing,
+        available=(),
+        *,
+        path: str | None = None,
+        hint: str | None = None,
+    ) -> None:
+        self.what = what
+        self.missing = [str(n) for n in missing]
+        self.available = [str(n) for n in available]
+        self.path = None if path is None else str(path)
+        self.hint = hint
+        text = f"{what} needs {self.missing} (missing)"
+        if hint:
+            text += f", {hint}"
+        text += f"; the Dataset has {self.available}"
+        if self.path is not None:
+            text = f"{self.path}: {text}"
+        super().__init__(text)
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+    def __reduce__(self):
+        return (
+            _rebuild_missing,
+            (type(self), self.what, self.missing, self.available, self.path, self.hint),
+        )
+
+
+def _rebuild_missing(cls, what, missing, available, path, hint):
+    return cls(what, missing, available, path=path, hint=hint)
