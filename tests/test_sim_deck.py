@@ -341,3 +341,48 @@ def test_deck_variants_run_in_liggghts(tmp_path, kind):
         assert "volumefraction_region 0.1" in deck and deck.count("particletemplate") == 5
         assert atoms > 50
         assert "c_contacts[29]" in deck
+
+
+# --------------------------------------------------------------------------- golden decks
+# tests/data/decks/*.in were written by the deck writer before it was split into one function
+# per deck section (mesh paths replaced by {DATA}); the decks must stay byte for byte the same.
+DECKS = Path(__file__).parent / "data" / "decks"
+
+
+def _stages_scene():
+    return example_scene(stages=(
+        Stage("insert", 1000, outputs=(Output("particles", 500),), name="a"),
+        Stage("settle", 1000, outputs=(Output("particles", 250), Output("contacts", 500)), name="b"),  # noqa: E501
+        Stage("run", 1000, outputs=(Output("particles", 250, columns=("id", "x", "y", "z")),),
+              name="c"),
+        Stage("run", 1000, name="d"),
+    ))  # fmt: skip
+
+
+def _golden_scene(name):
+    from granxr.demo import demo_scene
+
+    return {
+        "example": example_scene,
+        "hopper": hopper_scene,
+        "hopper-prefix": hopper_scene,
+        "rate-rotate-sjkr2-cdt": lambda: _variant("rate-rotate-sjkr2-cdt"),
+        "pack-linear-lognormal-cylinder": lambda: _variant("pack-linear-lognormal-cylinder"),
+        "stages": _stages_scene,
+        "demo": demo_scene,
+    }[name]()
+
+
+@pytest.mark.parametrize("name", ["example", "hopper", "hopper-prefix", "rate-rotate-sjkr2-cdt",
+                                  "pack-linear-lognormal-cylinder", "stages", "demo"])
+def test_example_decks_are_byte_identical(name):
+    prefix = "r1/" if name.endswith("-prefix") else ""
+    deck = _golden_scene(name).to_deck(output_prefix=prefix)
+    assert deck.replace(str(DATA), "{DATA}") == (DECKS / f"{name}.in").read_text()
+
+
+def test_scene_toml_written_before_still_loads():
+    # tests/data/decks/hopper.toml: hopper_scene() saved by the hand-written TOML writer
+    back = load_scene(DECKS / "hopper.toml")
+    assert back == hopper_scene()
+    assert back.to_deck().replace(str(DATA), "{DATA}") == (DECKS / "hopper.in").read_text()
