@@ -87,11 +87,10 @@ def median_time(fn, repeat: int) -> float:
 
 
 def clear_granxr_caches() -> None:
-    from granxr import backend
+    from granxr import _cache, backend
     from granxr.io import index
 
-    backend._CACHE.clear()
-    backend._CACHE_SIZE[0] = 0
+    _cache.FRAMES.clear()
     backend._TOUCHED.clear()
     index._MEMORY.clear()
 

@@ -9,8 +9,9 @@ a column name, so it pickles to dask workers), and
 Opening reads the frame index only. Reading a variable parses only the frames
 asked for and, the first time, only that column. When a second column of the
 same dump is read, the remaining columns of each frame are parsed in the same
-pass and kept in a bounded per-process cache (``CACHE_BYTES``), so loading a
-whole Dataset parses each frame about twice instead of once per column.
+pass and kept in the bounded per-process frame cache (option ``cache_bytes``,
+:mod:`granxr._cache`), so loading a whole Dataset parses each frame about twice
+instead of once per column. Frames are parsed on ``parse_threads`` threads.
 
 Examples
 --------
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import os
 import threading
-from collections import OrderedDict
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -35,31 +35,31 @@ import xarray as xr
 from xarray.backends import BackendArray, BackendEntrypoint
 from xarray.core import indexing
 
+from granxr._cache import FRAMES
 from granxr.conventions import INT_FILL, column_info, variable_attrs
 from granxr.errors import DumpFormatError
 from granxr.io.index import SeriesIndex, index_series, read_series_frame
+from granxr.options import get_options
 
-__all__ = ["LiggghtsBackendEntrypoint", "DumpColumnArray", "open_dump_dataset", "CACHE_BYTES"]
+__all__ = ["LiggghtsBackendEntrypoint", "DumpColumnArray", "open_dump_dataset"]
 
-#: bytes of parsed frames kept per process (least recently used are dropped)
-CACHE_BYTES = 1 << 30
-
-_CACHE: OrderedDict = OrderedDict()
-_CACHE_SIZE = [0]
 _TOUCHED: dict[str, set] = {}
 _LOCK = threading.RLock()
-_THREADS = min(4, os.cpu_count() or 1)
 _POOL: list = []
 
 
-def _pool():
-    """One small thread pool per process for parsing frames in parallel."""
+def _pool(threads: int):
+    """One small thread pool per process (option ``parse_threads``) for parsing frames."""
     with _LOCK:
-        if not _POOL or _POOL[0][0] != os.getpid():  # a forked worker needs its own
+        # a forked worker needs its own pool, a changed option a new one
+        if not _POOL or _POOL[0][:2] != (os.getpid(), threads):
             from concurrent.futures import ThreadPoolExecutor
 
-            _POOL[:] = [(os.getpid(), ThreadPoolExecutor(_THREADS, thread_name_prefix="granxr"))]
-        return _POOL[0][1]
+            if _POOL and _POOL[0][0] == os.getpid():
+                _POOL[0][2].shutdown(wait=False)  # work already queued still finishes
+            pool = ThreadPoolExecutor(threads, thread_name_prefix="granxr")
+            _POOL[:] = [(os.getpid(), threads, pool)]
+        return _POOL[0][2]
 
 
 class _Source:
@@ -76,6 +76,7 @@ class _Source:
         self.key = f"{series.token}|{align}|{sorted(factors.items())}"
         ids = series.ids
         self._dense = bool(len(ids)) and int(ids[-1]) - int(ids[0]) + 1 == len(ids)
+        self.frame_nbytes = self.n_particles * sum(self.dtype(n).itemsize for n in names)
 
     def dtype(self, name: str) -> np.dtype:
         info = column_info(name)
@@ -86,24 +87,20 @@ class _Source:
 
     def cached(self, frame: int, name: str) -> np.ndarray | None:
         """The aligned column if it is in the cache, else None."""
-        with _LOCK:
-            entry = _CACHE.get((self.key, frame))
-            if entry is not None and name in entry:
-                _CACHE.move_to_end((self.key, frame))
-                return entry[name]
-        return None
+        entry = FRAMES.get((self.key, frame))
+        return entry.get(name) if entry is not None else None
 
     def frame_column(self, frame: int, name: str) -> np.ndarray:
         """Aligned values of one column in one frame (length ``n_particles``)."""
         key = (self.key, frame)
         with _LOCK:
-            entry = _CACHE.get(key)
+            entry = FRAMES.get(key)
             if entry is not None and name in entry:
-                _CACHE.move_to_end(key)
                 return entry[name]
             touched = _TOUCHED.setdefault(self.key, set())
             touched.add(name)
-            if len(touched) > 1:  # several columns are being read: parse the rest too
+            # several columns are being read: parse the rest too, if the frame fits the cache
+            if len(touched) > 1 and self.frame_nbytes <= FRAMES.max_bytes:
                 want = [n for n in self.names if entry is None or n not in entry]
                 if name not in want:
                     want.append(name)
@@ -111,17 +108,10 @@ class _Source:
                 want = [name]
         values = self._parse(frame, want)
         with _LOCK:
-            entry = _CACHE.setdefault(key, {})
-            added = 0
+            entry = dict(FRAMES.get(key) or {})
             for n, v in values.items():
-                if n not in entry:
-                    entry[n] = v
-                    added += v.nbytes
-            _CACHE_SIZE[0] += added
-            _CACHE.move_to_end(key)
-            while _CACHE_SIZE[0] > CACHE_BYTES and len(_CACHE) > 1:
-                _, old = _CACHE.popitem(last=False)
-                _CACHE_SIZE[0] -= sum(v.nbytes for v in old.values())
+                entry.setdefault(n, v)
+            FRAMES.put(key, entry, sum(v.nbytes for v in entry.values()))
         return values[name]
 
     def _parse(self, frame: int, want: list[str]) -> dict[str, np.ndarray]:
@@ -173,9 +163,12 @@ class DumpColumnArray(BackendArray):
         wanted = [int(f) for f in np.atleast_1d(frames)]
         columns = [self.source.cached(f, self.name) for f in wanted]
         missing = [k for k, c in enumerate(columns) if c is None]
-        if len(missing) > 1 and _THREADS > 1:
+        threads = get_options()["parse_threads"]
+        if len(missing) > 1 and threads > 1:
             # the numba kernel releases the GIL: parse frames on several threads
-            parsed = _pool().map(lambda k: self.source.frame_column(wanted[k], self.name), missing)
+            parsed = _pool(threads).map(
+                lambda k: self.source.frame_column(wanted[k], self.name), missing
+            )
         else:
             parsed = (self.source.frame_column(wanted[k], self.name) for k in missing)
         for k, column in zip(missing, parsed, strict=True):
@@ -191,10 +184,8 @@ class DumpColumnArray(BackendArray):
 
 def _time_step_from_log(paths: Sequence[str]) -> float | None:
     """The timestep size from a ``log.liggghts`` beside the dump (or one folder up)."""
-    try:
-        from granxr.io.log import timestep_from_log
-    except ImportError:
-        return None
+    from granxr.io.log import timestep_from_log
+
     folder = os.path.dirname(os.path.abspath(paths[0]))
     for candidate in (folder, os.path.dirname(folder)):
         for name in ("log.liggghts", "log.lammps"):

@@ -19,7 +19,6 @@ __all__ = [
     "STLFormatError",
     "LocalFormatError",
     "LogFormatError",
-    "IndexError_",
     "SceneError",
     "DeckValueError",
     "SimulationError",
@@ -112,10 +111,6 @@ class LocalFormatError(DumpFormatError):
 
 class LogFormatError(FormatError):
     """A ``log.liggghts`` file is malformed."""
-
-
-class IndexError_(GranxrError, RuntimeError):
-    """A frame-index sidecar is unreadable or inconsistent (it is rebuilt, not trusted)."""
 
 
 class SceneError(GranxrError, ValueError):
@@ -257,3 +252,7 @@ class MissingVariableError(GranxrError, KeyError, ValueError):
 
 def _rebuild_missing(cls, what, missing, available, path, hint):
     return cls(what, missing, available, path=path, hint=hint)
+
+
+class OptionError(GranxrError, ValueError):
+    """An unknown option name or an invalid value given to :class:`granxr.set_options`."""

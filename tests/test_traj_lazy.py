@@ -13,6 +13,7 @@ import xarray as xr
 
 import granxr
 from granxr import backend
+from granxr._cache import FRAMES
 from granxr.io import index as index_mod
 from granxr.testing import make_trajectory, write_dump
 
@@ -34,7 +35,7 @@ def parse_log(monkeypatch):
         return real(index, frame, names)
 
     monkeypatch.setattr(index_mod, "read_piece", spy)
-    backend._CACHE.clear()
+    FRAMES.clear()
     backend._TOUCHED.clear()
     return calls
 

@@ -486,45 +486,6 @@ def concat_pieces(path: str, kind: str, pieces: list[VTKData]) -> VTKData:
     )
 
 
-class FileCache:
-    """A small thread-safe LRU of per-file parse structures, bounded in bytes.
-
-    Keys are :func:`file_key` tuples (path, size, mtime), so a rewritten file
-    is parsed afresh. Series readers read one array of a frame at a time; the
-    cache lets the second array skip re-parsing the file's structure.
-    """
-
-    def __init__(self, max_bytes: int) -> None:
-        import threading
-        from collections import OrderedDict
-
-        self.max_bytes = max_bytes
-        self._items: OrderedDict = OrderedDict()
-        self._bytes = 0
-        self._lock = threading.Lock()
-
-    def get(self, key):
-        with self._lock:
-            item = self._items.get(key)
-            if item is not None:
-                self._items.move_to_end(key)
-                return item[0]
-        return None
-
-    def put(self, key, value, nbytes: int) -> None:
-        if nbytes > self.max_bytes:
-            return
-        with self._lock:
-            old = self._items.pop(key, None)
-            if old is not None:
-                self._bytes -= old[1]
-            self._items[key] = (value, nbytes)
-            self._bytes += nbytes
-            while self._bytes > self.max_bytes and self._items:
-                _, (_, size) = self._items.popitem(last=False)
-                self._bytes -= size
-
-
 def file_key(path: str) -> tuple[str, int, int]:
     """Identity of a file's current content: absolute path, size, mtime (ns)."""
     st = os.stat(path)

@@ -13,6 +13,7 @@ from urllib.parse import unquote
 
 import numpy as np
 
+from granxr._cache import LRUCache
 from granxr.errors import VTKFormatError
 from granxr.io.vtk import (
     VTK_LINE,
@@ -23,7 +24,6 @@ from granxr.io.vtk import (
     VTK_TRIANGLE,
     VTK_TRIANGLE_STRIP,
     VTK_VERTEX,
-    FileCache,
     VTKData,
     file_key,
     parse_numbers,
@@ -51,7 +51,8 @@ _POLY_SETS = ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS")
 # (numbers never do, except nan/inf, which are skipped explicitly)
 _HEADER = re.compile(rb"\n[ \t]*([A-Za-z_]\S*)")
 _NOT_HEADERS = (b"nan", b"inf", b"infinity")
-_BLOCK_ENDS = FileCache(max_bytes=4 << 20)
+# per-file structure keyed by file_key (path, size, mtime): a rewritten file is parsed afresh
+_BLOCK_ENDS = LRUCache(max_bytes=4 << 20)
 
 
 class _Cursor:
@@ -60,7 +61,7 @@ class _Cursor:
     def __init__(self, path: str, raw: bytes, pos: int, binary: bool,
                  ends: dict[int, int] | None = None) -> None:
         self.path, self.raw, self.pos, self.binary = path, raw, pos, binary
-        # block start -> start of the next header, remembered per file (see FileCache)
+        # block start -> start of the next header, remembered per file (see _BLOCK_ENDS)
         self.ends = {} if ends is None else ends
 
     def lineno(self, pos: int | None = None) -> int:

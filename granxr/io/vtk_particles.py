@@ -67,8 +67,6 @@ import fnmatch
 import glob
 import os
 import re
-import threading
-from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -77,9 +75,10 @@ import xarray as xr
 from xarray.backends import BackendArray
 from xarray.core import indexing
 
+from granxr._cache import FRAMES
 from granxr.conventions import INT_FILL, column_info, variable_attrs
 from granxr.errors import VTKFormatError
-from granxr.io.vtk import VTK_HEXAHEDRON, VTKData, read_vtk
+from granxr.io.vtk import VTK_HEXAHEDRON, VTKData, file_key, read_vtk
 
 __all__ = ["open_vtk_trajectory", "vtk_to_columns", "expand_vtk_paths", "step_from_name"]
 
@@ -289,28 +288,22 @@ def _read_frame(path: str, step: int | None) -> _Frame:
 
 
 class _FrameArrays:
-    """Reads one VTK array of one frame on demand, with a small LRU cache.
+    """Reads one VTK array of one frame on demand, through the shared frame cache.
 
-    ``vx``, ``vy``, ``vz`` share the array ``v``: the cache parses it once.
+    ``vx``, ``vy``, ``vz`` share the array ``v``: the cache parses it once. Entries
+    are keyed by the file's identity (path, size, mtime), so a rewritten file is
+    read afresh; the cache (:data:`granxr._cache.FRAMES`) is bounded by the option
+    ``cache_bytes``.
     """
 
-    def __init__(self, paths: list[str], size: int = 16) -> None:
-        self.paths, self.size = paths, size
-        self._cache: OrderedDict[tuple[int, str], np.ndarray] = OrderedDict()
-        self._lock = threading.Lock()  # dask's threaded scheduler shares this object
-
-    def __getstate__(self):  # dask may pickle the arrays: send no cache
-        return {"paths": self.paths, "size": self.size}
-
-    def __setstate__(self, state):
-        self.__init__(state["paths"], state["size"])
+    def __init__(self, paths: list[str]) -> None:
+        self.paths = paths
 
     def get(self, frame: int, vtk_name: str) -> np.ndarray | None:
-        key = (frame, vtk_name)
-        with self._lock:
-            if key in self._cache:
-                self._cache.move_to_end(key)
-                return self._cache[key]
+        key = ("vtk", file_key(self.paths[frame]), vtk_name)
+        arr = FRAMES.get(key)
+        if arr is not None:
+            return arr
         if vtk_name == _POINTS:
             data = read_vtk(self.paths[frame], arrays=(), geometry="points")
         else:
@@ -320,10 +313,8 @@ class _FrameArrays:
             arr = particles.points
         else:
             arr = particles.point_data.get(vtk_name)
-        with self._lock:
-            self._cache[key] = arr
-            if len(self._cache) > self.size:
-                self._cache.popitem(last=False)
+        if arr is not None:
+            FRAMES.put(key, arr, arr.nbytes)
         return arr
 
 

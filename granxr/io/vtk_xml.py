@@ -18,6 +18,7 @@ import zlib
 
 import numpy as np
 
+from granxr._cache import LRUCache
 from granxr.errors import VTKFormatError
 from granxr.io.vtk import (
     VTK_LINE,
@@ -28,7 +29,6 @@ from granxr.io.vtk import (
     VTK_TRIANGLE,
     VTK_TRIANGLE_STRIP,
     VTK_VERTEX,
-    FileCache,
     VTKBlock,
     VTKData,
     concat_pieces,
@@ -51,7 +51,8 @@ _SERIAL = {
     "StructuredGrid": "structured_grid",
 }
 _PARALLEL = {"P" + k: k for k in _SERIAL}
-_TREES = FileCache(max_bytes=32 << 20)
+# per-file structure keyed by file_key (path, size, mtime): a rewritten file is parsed afresh
+_TREES = LRUCache(max_bytes=32 << 20)
 _POLY_SETS = (("Verts", VTK_VERTEX, VTK_POLY_VERTEX), ("Lines", VTK_LINE, VTK_POLY_LINE),
               ("Polys", None, None), ("Strips", VTK_TRIANGLE_STRIP, VTK_TRIANGLE_STRIP))
 
