@@ -6,13 +6,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
 
 import granxr
 from granxr.analysis.walls import mean_pressure, wall_force
+from granxr.conventions import INT_FILL
 from granxr.errors import STLFormatError, VTKFormatError
-from granxr.io.mesh import triangle_geometry
+from granxr.io.mesh import _assemble, _from_vtk, triangle_geometry
 from granxr.io.stl import read_stl
-from granxr.io.vtk import VTKData, read_vtk, write_vtk
+from granxr.io.vtk import VTKBlock, VTKData, read_vtk, write_vtk
 
 DATA = Path(__file__).parent / "data" / "vtk"
 
@@ -202,3 +204,72 @@ def test_mpi_run_triangles_back_in_stl_order_and_force_matches_thermo():
     for ds in (legacy, pvtp):
         np.testing.assert_allclose(ds.gran.wall_force().values[2], [float(v) for v in row[3:6]],
                                    rtol=1e-6)
+
+
+def test_wall_velocity_written_only_once_the_mesh_moves_is_kept():
+    # real LIGGGHTS: `dump mesh/vtk ... id vel stress`; the wall stands still for 200 steps,
+    # then `fix move/mesh ... linear 0 0 0.5`: only frames 300 and 400 have the `v` array
+    folder = DATA / "moving_mesh"
+    raw = [read_vtk(p).cell_data for p in sorted((folder / "post").glob("plate_*.vtk"))]
+    assert ["v" in cd for cd in raw] == [False, False, False, True, True]
+    ds = granxr.open_mesh(str(folder / "post/plate_*.vtk"))
+    assert ds.timestep.values.tolist() == [0, 100, 200, 300, 400]
+    assert ds.v.dims == ("frame", "cell", "spatial")
+    assert bool(ds.v.isel(frame=slice(0, 3)).isnull().all())
+    np.testing.assert_array_equal(ds.v.values[3:], [[[0, 0, 0.5]] * 2] * 2)
+    assert ds.v.attrs["absent_frames"].tolist() == [0, 1, 2]
+    assert ds.v.attrs["units"] == "m s-1" and "absent_frames" in ds.v.attrs["comment"]
+    # arrays of every frame are unchanged and carry no absence note
+    assert ds.meshid.dtype == np.int32 and ds.meshid.values.tolist() == [[0, 1]] * 5
+    assert "absent_frames" not in ds.meshid.attrs
+    assert "absent_frames" not in ds.normal_stress_average.attrs
+    # the wall velocity is the one the points move with (dt = 1e-5 in the deck)
+    z = ds.points.values[:, 0, 0, 2]
+    assert (z[3] - z[2]) / (100 * 1e-5) == pytest.approx(0.5, rel=1e-4)
+    assert (z[4] - z[3]) / (100 * 1e-5) == pytest.approx(0.5, rel=1e-4)
+    cgs = granxr.open_mesh(str(folder / "post/plate_*.vtk"), units="cgs")
+    assert cgs.v.attrs["absent_frames"].tolist() == [0, 1, 2]
+    np.testing.assert_allclose(cgs.v.values[3:], 100 * ds.v.values[3:])
+
+
+def test_integer_array_absent_in_some_frames_keeps_its_dtype(tmp_path):
+    tri = np.zeros((2, 3, 3))
+    tri[:, 1, 0] = tri[:, 2, 1] = 1
+    write_vtk(tmp_path / "w_1.vtk", _mesh(tri, wear=np.array([1.0, 2.0])))
+    write_vtk(tmp_path / "w_2.vtk", _mesh(tri, wear=np.array([3.0, 4.0]),
+                                          owner=np.array([0, 1], np.int32)))
+    ds = granxr.open_mesh(str(tmp_path / "w_*.vtk"))
+    assert ds.wear.values.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+    assert ds.owner.dtype == np.int32
+    assert ds.owner.values.tolist() == [[INT_FILL, INT_FILL], [0, 1]]
+    assert ds.owner.encoding["_FillValue"] == INT_FILL
+    assert ds.owner.attrs["absent_frames"].tolist() == [0]
+    assert str(INT_FILL) in ds.owner.attrs["comment"]
+    ds.to_netcdf(tmp_path / "m.nc")
+    with xr.open_dataset(tmp_path / "m.nc", engine=xr.backends.NetCDF4BackendEntrypoint) as back:
+        back = back.load()
+    assert back.owner.isel(frame=0).isnull().all() and back.owner.values[1].tolist() == [0, 1]
+    assert np.atleast_1d(back.owner.attrs["absent_frames"]).tolist() == [0]  # NetCDF: scalar
+
+
+def test_array_of_one_block_only_is_kept_for_its_cells():
+    # a moving mesh beside a static one in one multiblock frame: only the first has `v`
+    tri = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float)
+    moving = _mesh(tri, v=np.array([[0.0, 0.0, 0.5]]), meshid=np.array([0], np.int32))
+    still = _mesh(tri + 2, meshid=np.array([0], np.int32))
+    data = VTKData(kind="multiblock", path="", blocks=[
+        VTKBlock(name="lid", index=0, data=moving), VTKBlock(name="floor", index=1, data=still)])
+    ds = _assemble([_from_vtk("mem", data, 0, None)])
+    assert ds.mesh.values.tolist() == ["lid", "floor"]
+    assert ds.v.values[0, 0].tolist() == [0.0, 0.0, 0.5]
+    assert bool(ds.v.isel(cell=1).isnull().all())
+    assert ds.meshid.values.tolist() == [[0, 0]]
+
+
+def test_array_with_different_component_counts_is_refused(tmp_path):
+    tri = np.zeros((1, 3, 3))
+    tri[0, 1, 0] = tri[0, 2, 1] = 1
+    write_vtk(tmp_path / "c_1.vtk", _mesh(tri, stress=np.array([1.0])))
+    write_vtk(tmp_path / "c_2.vtk", _mesh(tri, stress=np.array([[1.0, 2.0, 3.0]])))
+    with pytest.raises(VTKFormatError, match="'stress' has different component counts"):
+        granxr.open_mesh(str(tmp_path / "c_*.vtk"))

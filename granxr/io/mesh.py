@@ -24,6 +24,13 @@ Triangles are put back in STL order by ``meshid`` when it was dumped and is
 unique (MPI runs write triangles grouped by owner rank); without ``meshid``
 the file order is kept.
 
+An array that only some frames have (LIGGGHTS writes a wall's ``v`` only once
+the mesh moves) or only some blocks of a multiblock frame have is kept: the
+variables are the union over frames and blocks, NaN where the array was not
+written (integer arrays keep their dtype and hold
+:data:`granxr.conventions.INT_FILL` there, with ``encoding["_FillValue"]``),
+and the variable's ``absent_frames`` attribute lists the frames without it.
+
 Examples
 --------
 >>> import os, tempfile
@@ -53,6 +60,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
+from granxr.conventions import INT_FILL
 from granxr.errors import VTKFormatError
 from granxr.io.vtk import VTK_TRIANGLE, VTKData, read_vtk, sniff_vtk
 from granxr.io.vtk_particles import expand_vtk_paths, step_from_name
@@ -155,12 +163,47 @@ def _from_vtk(path: str, data: VTKData, step: int | None, block: str | None) -> 
     return frame
 
 
+def _fill_dtype(dtype: np.dtype) -> tuple[np.dtype, float | int]:
+    """Dtype and fill value for the places where an array was not written."""
+    if dtype.kind in "iu":
+        target = np.promote_types(dtype, np.int32)
+        if target.kind == "i":
+            return target, INT_FILL
+    return np.promote_types(dtype, np.float32), np.nan
+
+
+def _union(path: str, what: str, arrays: list[dict[str, np.ndarray]],
+           counts: list[int]) -> tuple[dict[str, np.ndarray], dict[str, list[int]]]:
+    """Concatenate same-named arrays of several parts, filling the parts that lack one.
+
+    Returns the arrays (first axis: the parts one after the other) and, per
+    name, the indices of the parts that did not have it.
+    """
+    names = list(dict.fromkeys(k for part in arrays for k in part))
+    out, absent = {}, {}
+    for name in names:
+        have = [part[name] for part in arrays if name in part]
+        trailing = {a.shape[1:] for a in have}
+        if len(trailing) > 1:
+            raise VTKFormatError(f"{what} array {name!r} has different component counts "
+                                 f"{sorted(trailing)} in different frames or blocks", path=path)
+        dtype = np.result_type(*have)
+        missing = [k for k, part in enumerate(arrays) if name not in part]
+        if missing:
+            dtype, fill = _fill_dtype(dtype)
+            blank = [np.full((n, *have[0].shape[1:]), fill, dtype) for n in counts]
+        out[name] = np.concatenate([part[name].astype(dtype, copy=False) if name in part
+                                    else blank[k] for k, part in enumerate(arrays)])
+        if missing:
+            absent[name] = missing
+    return out, absent
+
+
 def _concat(path: str, step, parts: list[_MeshFrame], names: np.ndarray) -> _MeshFrame:
     out = _MeshFrame(path, step, np.concatenate([p.triangles for p in parts]))
-    for attr in ("cell_data", "point_data"):
-        keys = [k for k in getattr(parts[0], attr) if all(k in getattr(p, attr) for p in parts)]
-        for k in keys:
-            getattr(out, attr)[k] = np.concatenate([getattr(p, attr)[k] for p in parts])
+    counts = [p.triangles.shape[0] for p in parts]
+    out.cell_data, _ = _union(path, "cell", [p.cell_data for p in parts], counts)
+    out.point_data, _ = _union(path, "point", [p.point_data for p in parts], counts)
     out.mesh_names = names
     return out
 
@@ -296,28 +339,31 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
     data_vars["normal"] = xr.Variable(geo_dims + ("spatial",), normal,
                                       {"units": "1", "long_name": "unit normal (right-hand rule)"})
 
-    def common(attr: str) -> list[str]:
-        names = list(getattr(frames[0], attr))
-        return [n for n in names if all(n in getattr(fr, attr) for fr in frames)]
-
-    for name in common("cell_data"):
-        stacked = np.stack([fr.cell_data[name] for fr in frames])
-        out_name = "liggghts_area" if name == "area" else name
-        dims = ("frame", "cell")
-        if stacked.ndim == 3:
-            dims += ("spatial",) if stacked.shape[2] == 3 else (f"{out_name}_component",)
-        units, long_name = _UNITS.get(out_name, (None, out_name))
-        attrs = {"long_name": long_name} | ({"units": units} if units else {})
-        data_vars[out_name] = xr.Variable(dims, stacked, attrs)
-    for name in common("point_data"):
-        stacked = np.stack([fr.point_data[name] for fr in frames])
-        dims = ("frame", "cell", "vertex")
-        if stacked.ndim == 4:
-            dims += ("spatial",) if stacked.shape[3] == 3 else (f"{name}_component",)
-        units, long_name = _UNITS.get(name, (None, name))
-        attrs = {"long_name": f"{long_name} (at vertices)"} | ({"units": units} if units else {})
-        data_vars[name if name not in data_vars else f"{name}_vertex"] = xr.Variable(
-            dims, stacked, attrs)
+    counts = [n_cells] * len(frames)
+    for attr, base_dims, what in (("cell_data", ("frame", "cell"), "cell"),
+                                  ("point_data", ("frame", "cell", "vertex"), "point")):
+        arrays, absent = _union(frames[0].path, what, [getattr(fr, attr) for fr in frames],
+                                counts)
+        for name, flat in arrays.items():
+            stacked = flat.reshape(len(frames), n_cells, *flat.shape[1:])
+            out_name = "liggghts_area" if what == "cell" and name == "area" else name
+            dims = base_dims
+            if stacked.ndim == len(base_dims) + 1:
+                dims += ("spatial",) if stacked.shape[-1] == 3 else (f"{out_name}_component",)
+            units, long_name = _UNITS.get(out_name, (None, out_name))
+            if what == "point":
+                long_name += " (at vertices)"
+                out_name = out_name if out_name not in data_vars else f"{out_name}_vertex"
+            attrs = {"long_name": long_name} | ({"units": units} if units else {})
+            encoding = {}
+            if name in absent:
+                fill = "NaN" if stacked.dtype.kind == "f" else f"the fill value {INT_FILL}"
+                attrs["absent_frames"] = np.asarray(absent[name], np.int64)
+                attrs["comment"] = (f"not written in every frame: {fill} in the frames "
+                                    "listed in absent_frames")
+                if stacked.dtype.kind == "i":
+                    encoding["_FillValue"] = INT_FILL
+            data_vars[out_name] = xr.Variable(dims, stacked, attrs, encoding)
 
     steps = [fr.step if fr.step is not None else k for k, fr in enumerate(frames)]
     coords = {
