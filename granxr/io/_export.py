@@ -1,4 +1,4 @@
-"""Shared pieces of the exporters (AMBER NetCDF, H5MD, VTK): frame-block
+"""Shared pieces of the exporters (AMBER NetCDF, H5MD, VTK, CF NetCDF): frame-block
 iteration over lazy Datasets, vector grouping and unit factors (their atomic
 writes are :mod:`granxr._atomic`).
 
@@ -182,96 +182,38 @@ def group_vectors(names: Sequence[str]) -> list[tuple[str, list[str]]]:
 
 
 # -------------------------------------------------------------------- units
-# A small UDUNITS-style parser ("m s-1", "kg m2 s-1", "angstrom/picosecond"),
-# enough to move SI/micro/cgs/nano columns to the units other tools expect.
-
-_AVOGADRO = 6.02214076e23
-# symbol -> (factor to SI, (length, mass, time) exponents)
-_SYMBOLS: dict[str, tuple[float, tuple[int, int, int]]] = {
-    "1": (1.0, (0, 0, 0)),
-    "rad": (1.0, (0, 0, 0)),
-    "radian": (1.0, (0, 0, 0)),
-    "degree": (np.pi / 180, (0, 0, 0)),
-    "mol": (_AVOGADRO, (0, 0, 0)),
-    "mole": (_AVOGADRO, (0, 0, 0)),
-    "m": (1.0, (1, 0, 0)),
-    "cm": (1e-2, (1, 0, 0)),
-    "mm": (1e-3, (1, 0, 0)),
-    "um": (1e-6, (1, 0, 0)),
-    "µm": (1e-6, (1, 0, 0)),
-    "nm": (1e-9, (1, 0, 0)),
-    "angstrom": (1e-10, (1, 0, 0)),
-    "Angstrom": (1e-10, (1, 0, 0)),
-    "s": (1.0, (0, 0, 1)),
-    "ms": (1e-3, (0, 0, 1)),
-    "us": (1e-6, (0, 0, 1)),
-    "µs": (1e-6, (0, 0, 1)),
-    "ns": (1e-9, (0, 0, 1)),
-    "ps": (1e-12, (0, 0, 1)),
-    "picosecond": (1e-12, (0, 0, 1)),
-    "fs": (1e-15, (0, 0, 1)),
-    "kg": (1.0, (0, 1, 0)),
-    "g": (1e-3, (0, 1, 0)),
-    "mg": (1e-6, (0, 1, 0)),
-    "ug": (1e-9, (0, 1, 0)),
-    "ng": (1e-12, (0, 1, 0)),
-    "pg": (1e-15, (0, 1, 0)),
-    "fg": (1e-18, (0, 1, 0)),
-    "ag": (1e-21, (0, 1, 0)),
-    "N": (1.0, (1, 1, -2)),
-    "nN": (1e-9, (1, 1, -2)),
-    "pN": (1e-12, (1, 1, -2)),
-    "dyne": (1e-5, (1, 1, -2)),
-    "dyn": (1e-5, (1, 1, -2)),
-    "J": (1.0, (2, 1, -2)),
-    "erg": (1e-7, (2, 1, -2)),
-    "kcal": (4184.0, (2, 1, -2)),
-    "kilocalorie": (4184.0, (2, 1, -2)),
-    "kJ": (1000.0, (2, 1, -2)),
-    "Pa": (1.0, (-1, 1, -2)),
-}
-_TOKEN = re.compile(r"^(?P<sym>[^\d\-^]+)\^?(?P<exp>-?\d+)?$")
+# Unit strings are parsed by the one grammar of granxr.units (parse_units); these helpers
+# move SI/micro/cgs/nano columns to the units other tools expect (angstrom, ps, kcal/mol).
 
 
-def _clean(factor: float) -> float:
-    # drop binary noise (1e-9 / 1e-12 -> 1000.0000000000001) so round trips are exact
-    return float(f"{factor:.15g}")
+def unit_dims(units: str) -> tuple[float, tuple[int, int, int]]:
+    """``(factor to SI, (L, M, T) exponents)`` of a unit string whose every factor is known.
 
+    Angles (``rad``, ``degree``) and ``mol`` count as dimensionless here (their
+    factors are kept). Parsed by :func:`granxr.units.parse_units`.
 
-def parse_units(units: str) -> tuple[float, tuple[int, int, int]]:
-    """Return ``(factor to SI, (L, M, T) exponents)`` of a unit string.
+    Raises
+    ------
+    ValueError
+        If the string is malformed or has a unit granxr does not know.
 
     Examples
     --------
-    >>> parse_units("m s-1")
+    >>> unit_dims("m s-1")
     (1.0, (1, 0, -1))
-    >>> parse_units("angstrom/picosecond")[1]
+    >>> unit_dims("angstrom/picosecond")[1]
     (1, 0, -1)
     """
-    factor, dims = 1.0, np.zeros(3, dtype=int)
-    text = units.strip()
-    if not text:
-        raise ValueError("empty unit string")
-    parts = text.split("/")
-    for k, part in enumerate(parts):
-        sign = 1 if k == 0 else -1
-        for token in part.split():
-            m = _TOKEN.match(token)
-            if m is None or m["sym"] not in _SYMBOLS:
-                raise ValueError(f"unknown unit {token!r} in {units!r}")
-            f, d = _SYMBOLS[m["sym"]]
-            exp = sign * int(m["exp"] or 1)
-            factor *= f**exp
-            dims += exp * np.asarray(d)
-    return factor, tuple(int(v) for v in dims)
+    from granxr.units import parse_units
+
+    factor, dims, other = parse_units(units)
+    if other:
+        raise ValueError(f"unknown unit {other[0]!r} in {units!r}")
+    return factor, (dims["L"], dims["M"], dims["T"])
 
 
 def unit_factor(src: str, dst: str) -> float:
     """Multiplier that converts values in ``src`` units to ``dst`` units.
-
-    ``src`` is first brought to SI by :func:`granxr.units.conversion` (so every
-    spelling of the four unit systems works), then to ``dst`` with the small
-    table above, which also knows the units other tools want (Å, ps, kcal/mol).
 
     Examples
     --------
@@ -280,18 +222,13 @@ def unit_factor(src: str, dst: str) -> float:
     >>> unit_factor("um us-1", "m s-1")
     1.0
     """
-    from granxr.units import conversion
+    from granxr.units import round_factor
 
-    try:
-        to_si, src_si = conversion(src, "si")
-    except ValueError:
-        to_si, src_si = 1.0, src
-    f_src, d_src = parse_units(src_si)
-    f_src *= to_si
-    f_dst, d_dst = parse_units(dst)
+    f_src, d_src = unit_dims(src)
+    f_dst, d_dst = unit_dims(dst)
     if d_src != d_dst:
         raise ValueError(f"cannot convert {src!r} to {dst!r}: different dimensions")
-    return _clean(f_src / f_dst)
+    return round_factor(f_src / f_dst)
 
 
 def length_time_units(units: str | None, length: str, time: str) -> str | None:
@@ -308,7 +245,7 @@ def length_time_units(units: str | None, length: str, time: str) -> str | None:
     if not units:
         return None
     try:
-        _, (el, em, et) = parse_units(units)
+        _, (el, em, et) = unit_dims(units)
     except ValueError:
         return None
     if em != 0 or (el == 0 and et == 0):
@@ -334,11 +271,13 @@ def si_units(units: str, prefer: str | None = None) -> tuple[float, str]:
     >>> si_units("ps-1", prefer="rad s-1")
     (1000000000000.0, 'rad s-1')
     """
-    factor, dims = parse_units(units)
-    factor = _clean(factor)
+    from granxr.units import round_factor
+
+    factor, dims = unit_dims(units)
+    factor = round_factor(factor)
     if prefer is not None:
         try:
-            f_p, d_p = parse_units(prefer)
+            f_p, d_p = unit_dims(prefer)
         except ValueError:
             f_p, d_p = None, None
         if d_p == dims and f_p == 1.0:

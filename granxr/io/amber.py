@@ -50,7 +50,7 @@ def _target_units(name: str, units: str | None) -> tuple[str | None, float]:
     target = ex.length_time_units(units, _LENGTH, _TIME)
     if target is None:
         return units, 1.0
-    dims = ex.parse_units(units)[1]
+    dims = ex.unit_dims(units)[1]
     target = _AMBER_UNITS.get(dims, target)
     return target, ex.unit_factor(units, target)
 
