@@ -17,12 +17,15 @@ Writers of synthetic LIGGGHTS files (:func:`write_dump`, :func:`write_dump_per_f
 turn such a Dataset into the files LIGGGHTS would write, quirks included
 (unsorted rows whose order changes, trailing spaces, ``ITEM: LABEL``,
 ``.gz``/``.bz2``, triclinic and periodic boxes, any column set).
+:func:`cubic_lattice` builds sc/bcc/fcc packings whose structure is known
+exactly (packing fraction, RDF peaks) for known-answer checks.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 import xarray as xr
@@ -497,3 +500,82 @@ def write_local_dump(
     with atomic_open(path, overwrite=True) as fh:
         fh.write("\n".join(lines) + "\n")
     return os.fspath(path)
+
+
+# -- lattices (known answers for tests and docs) --------------------------------------
+
+
+def cubic_lattice(
+    kind: Literal["sc", "bcc", "fcc"] = "sc",
+    cells: int | Sequence[int] = 4,
+    spacing: float = 1.0,
+    *,
+    radius: float | None = None,
+    n_frames: int = 1,
+    boundary: str = "pp pp pp",
+    origin: Sequence[float] = (0.0, 0.0, 0.0),
+) -> xr.Dataset:
+    """A cubic lattice of equal spheres as a particles Dataset (for known-answer checks).
+
+    Parameters
+    ----------
+    kind : {'sc', 'bcc', 'fcc'}
+        Simple, body-centred or face-centred cubic.
+    cells : int or sequence of 3 int
+        Unit cells along x, y, z.
+    spacing : float
+        Lattice constant (edge of the cubic unit cell).
+    radius : float, optional
+        Sphere radius; default: touching neighbours (densest packing of the lattice).
+    n_frames : int
+        Identical frames to repeat.
+    boundary : str
+        Boundary letters; the box is exactly the lattice's periodic cell.
+    origin : sequence of 3 float
+        Lower box corner; sites sit at ``origin + spacing * (i + 1/4 + basis)``.
+
+    Returns
+    -------
+    xarray.Dataset
+
+    Examples
+    --------
+    >>> from granxr.testing import cubic_lattice
+    >>> ds = cubic_lattice("fcc", cells=2, spacing=1.0)
+    >>> ds.sizes["particle"], round(float(ds.radius[0, 0]), 4)
+    (32, 0.3536)
+    """
+    basis = {
+        "sc": [[0, 0, 0]],
+        "bcc": [[0, 0, 0], [0.5, 0.5, 0.5]],
+        "fcc": [[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]],
+    }
+    if kind not in basis:
+        raise ValueError(f"kind must be 'sc', 'bcc' or 'fcc', got {kind!r}")
+    n = np.broadcast_to(np.asarray(cells, dtype=int), (3,))
+    grid = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, 3)
+    sites = (grid[:, None, :] + np.asarray(basis[kind])[None] + 0.25).reshape(-1, 3)
+    pos = np.asarray(origin, float) + spacing * sites
+    nearest = {"sc": 1.0, "bcc": np.sqrt(3) / 2, "fcc": 1 / np.sqrt(2)}[kind] * spacing
+    rad = nearest / 2 if radius is None else float(radius)
+    count = len(pos)
+    shape = (n_frames, count)
+    lo = np.asarray(origin, float)
+    hi = lo + spacing * n
+
+    def var(values, units):
+        return (("frame", "particle"), np.broadcast_to(values, shape).copy(), {"units": units})
+
+    data = {
+        "x": var(pos[:, 0], "m"),
+        "y": var(pos[:, 1], "m"),
+        "z": var(pos[:, 2], "m"),
+        "radius": var(np.full(count, rad), "m"),
+        "box_lo": (("frame", "spatial"), np.broadcast_to(lo, (n_frames, 3)).copy(), {"units": "m"}),
+        "box_hi": (("frame", "spatial"), np.broadcast_to(hi, (n_frames, 3)).copy(), {"units": "m"}),
+    }
+    coords = {"particle": np.arange(1, count + 1), "frame": np.arange(n_frames),
+              "spatial": ["x", "y", "z"]}
+    return xr.Dataset(data, coords=coords,
+                      attrs={"boundary": boundary, "units_system": "si",
+                             "source": f"granxr.testing.cubic_lattice({kind!r})"})

@@ -8,8 +8,7 @@ import pytest
 import xarray as xr
 
 from granxr.analysis.imaging import slice_image, solid_fraction_exact, voxelize, write_images
-from granxr.analysis.structure import cubic_lattice
-from granxr.testing import make_trajectory
+from granxr.testing import cubic_lattice, make_trajectory
 
 
 class _RaiseOnCompute:

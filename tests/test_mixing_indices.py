@@ -7,7 +7,7 @@ import pytest
 import xarray as xr
 
 from granxr.analysis.mixing import lacey_index, scale_of_segregation, segregation_intensity
-from granxr.analysis.structure import cubic_lattice
+from granxr.testing import cubic_lattice
 
 RANGE = [(0.0, 1.0)] * 3
 

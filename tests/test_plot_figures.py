@@ -14,9 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from granxr.analysis import plot  # noqa: E402
 from granxr.analysis.imaging import slice_image  # noqa: E402
-from granxr.analysis.structure import cubic_lattice  # noqa: E402
 from granxr.analysis.temporal import kinetic_energy, wall_collisions  # noqa: E402
-from granxr.testing import make_trajectory  # noqa: E402
+from granxr.testing import cubic_lattice, make_trajectory  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -8,17 +8,17 @@ import pytest
 import xarray as xr
 
 from granxr import regions
-from granxr.analysis import structure
+from granxr.analysis import rdf as rdf_module
+from granxr.analysis import volumes
 from granxr.analysis.structure import (
     angle_of_repose,
     center_of_mass,
-    cubic_lattice,
     density_profile,
     packing_fraction,
     radius_of_gyration,
     rdf,
 )
-from granxr.testing import make_trajectory
+from granxr.testing import cubic_lattice, make_trajectory
 
 
 class _RaiseOnCompute:
@@ -64,7 +64,7 @@ SPHERE = 4.0 / 3.0 * np.pi
     ],
 )
 def test_sphere_box_volume_symmetric_parts(lo, hi, fraction):
-    v = structure._sphere_box_volume(np.zeros((1, 3)), np.ones(1), np.array(lo, float),
+    v = volumes.sphere_box_volume(np.zeros((1, 3)), np.ones(1), np.array(lo, float),
                                      np.array(hi, float))
     assert v[0] == pytest.approx(fraction * SPHERE, rel=1e-13, abs=1e-15)
 
@@ -75,7 +75,7 @@ def test_sphere_box_volume_caps(d, axis):
     lo = np.full(3, -5.0)
     lo[axis] = d
     cap = np.pi * (1 - d) ** 2 * (3 - (1 - d)) / 3
-    v = structure._sphere_box_volume(np.zeros((1, 3)), np.ones(1), lo, np.full(3, 5.0))
+    v = volumes.sphere_box_volume(np.zeros((1, 3)), np.ones(1), lo, np.full(3, 5.0))
     assert v[0] == pytest.approx(cap, rel=1e-12)
 
 
@@ -86,12 +86,12 @@ def test_sphere_box_volume_is_additive_over_sub_boxes():
     radius = rng.uniform(0.05, 0.6, 300)
     lo, hi = np.zeros(3), np.ones(3)
     cut = rng.uniform(0.2, 0.8, 3)
-    whole = structure._sphere_box_volume(centers, radius, lo, hi)
+    whole = volumes.sphere_box_volume(centers, radius, lo, hi)
     parts = np.zeros_like(whole)
     for corner in np.ndindex(2, 2, 2):
         sub_lo = np.where(corner, cut, lo)
         sub_hi = np.where(corner, hi, cut)
-        parts += structure._sphere_box_volume(centers, radius, sub_lo, sub_hi)
+        parts += volumes.sphere_box_volume(centers, radius, sub_lo, sub_hi)
     np.testing.assert_allclose(parts, whole, rtol=1e-11, atol=1e-15)
 
 
@@ -102,22 +102,22 @@ def test_sphere_box_volume_matches_monte_carlo():
     lo, hi = np.array([-0.3, -0.5, 0.2]), np.array([0.6, 0.45, 2.0])
     inside = np.all((pts > lo) & (pts < hi), axis=1)
     p = inside.mean()
-    exact = structure._sphere_box_volume(np.zeros((1, 3)), np.ones(1), lo, hi)[0]
+    exact = volumes.sphere_box_volume(np.zeros((1, 3)), np.ones(1), lo, hi)[0]
     assert exact / SPHERE == pytest.approx(p, abs=4 * np.sqrt(p * (1 - p) / len(pts)))
 
 
 def test_sphere_cylinder_and_sphere_sphere_closed_forms():
     rc = 0.5  # cylinder through the centre of a unit sphere: sphere minus the two caps beyond
-    v = structure._sphere_cylinder_volume([0.0], [0.0], [1.0], rc, -5, 5)[0]
+    v = volumes.sphere_cylinder_volume([0.0], [0.0], [1.0], rc, -5, 5)[0]
     assert v == pytest.approx(SPHERE * (1 - (1 - rc**2) ** 1.5), rel=1e-13)
-    half = structure._sphere_cylinder_volume([0.0], [0.0], [1.0], 5.0, 0.0, 5.0)[0]
+    half = volumes.sphere_cylinder_volume([0.0], [0.0], [1.0], 5.0, 0.0, 5.0)[0]
     assert half == pytest.approx(SPHERE / 2, rel=1e-13)
     # off-axis cylinder: split it in two by a plane and check additivity
-    a = structure._sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, -5, 0.0)[0]
-    b = structure._sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, 0.0, 5.0)[0]
-    c = structure._sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, -5, 5.0)[0]
+    a = volumes.sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, -5, 0.0)[0]
+    b = volumes.sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, 0.0, 5.0)[0]
+    c = volumes.sphere_cylinder_volume([0.1], [0.7], [1.0], 0.5, -5, 5.0)[0]
     assert a + b == pytest.approx(c, rel=1e-12)
-    lens = structure._sphere_sphere_volume(np.zeros((1, 3)), [1.0], [1.0, 0, 0], 1.0)[0]
+    lens = volumes.sphere_sphere_volume(np.zeros((1, 3)), [1.0], [1.0, 0, 0], 1.0)[0]
     assert lens == pytest.approx(5 * np.pi / 12, rel=1e-13)
 
 
@@ -176,7 +176,7 @@ def test_packing_fraction_skips_absent_particles_and_is_lazy():
         f = ds.isel(frame=k)
         ok = f.x.notnull().values
         pos = np.stack([f.x.values[ok], f.y.values[ok], f.z.values[ok]], axis=1)
-        inside = structure._sphere_box_volume(pos, f.radius.values[ok], np.zeros(3),
+        inside = volumes.sphere_box_volume(pos, f.radius.values[ok], np.zeros(3),
                                               np.full(3, 0.01)).sum()
         assert float(eager[k]) == pytest.approx(inside / 1e-6, rel=1e-12)
     assert np.all(eager.values[1:] > eager.values[0])
@@ -214,7 +214,7 @@ def test_rdf_without_edge_correction_would_be_low():
     edges = g.attrs["r_edges"]
     n = ds.sizes["particle"]
     plain = n * (n - 1) / 2 * 4 / 3 * np.pi * np.diff(edges**3)
-    corrected = n * (n - 1) / 2 * np.diff(structure._shell_integral(edges, [1.0, 1.0, 1.0]))
+    corrected = n * (n - 1) / 2 * np.diff(rdf_module._shell_integral(edges, [1.0, 1.0, 1.0]))
     naive = g.values * corrected / plain
     assert naive[-1] < 0.6 and abs(g.values[-1] - 1) < 0.05
 
@@ -372,7 +372,7 @@ def test_packing_fraction_counts_triclinic_periodic_images():
                                                                            rel=1e-12)
     # straddling the face x = 0 (and its image x = 1): both pieces count
     cut = regions.Box((-0.05, 0.3, 0.3), (0.05, 0.7, 0.7))
-    pieces = sum(structure._sphere_box_volume(p[None], np.array([0.1]), np.array(cut.lo),
+    pieces = sum(volumes.sphere_box_volume(p[None], np.array([0.1]), np.array(cut.lo),
                                               np.array(cut.hi))[0]
                  for p in (center, center - a_vec))
     assert float(packing_fraction(ds, cut)[0]) * 0.1 * 0.4 * 0.4 == pytest.approx(pieces,
@@ -384,7 +384,7 @@ def test_packing_fraction_counts_triclinic_periodic_images():
         ds[a] = (("frame", "particle"), [[near_y[k]]])
     shifted = near_y - np.array([tilt[0], 1.0, 0.0])
     box_b = regions.Box(shifted - 0.15, shifted + 0.15)
-    expected = structure._sphere_box_volume(shifted[None], np.array([0.1]), np.array(box_b.lo),
+    expected = volumes.sphere_box_volume(shifted[None], np.array([0.1]), np.array(box_b.lo),
                                             np.array(box_b.hi))[0]
     assert float(packing_fraction(ds, box_b)[0]) * 0.3**3 == pytest.approx(expected, rel=1e-12)
 
@@ -394,14 +394,14 @@ def test_slab_split_equals_the_dense_sum_and_one_axis_cuts_use_the_cap_formula()
     c = rng.uniform(-0.2, 1.2, 500)
     r = rng.uniform(0.01, 0.3, 500)
     edges = np.sort(np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 9)]))
-    dense = structure._sphere_slab_volume(c[:, None], r[:, None], edges[None, :-1],
+    dense = volumes.sphere_slab_volume(c[:, None], r[:, None], edges[None, :-1],
                                           edges[None, 1:]).sum(axis=0)
-    np.testing.assert_allclose(structure._slab_split(c, r, edges), dense, rtol=1e-12,
+    np.testing.assert_allclose(volumes.sphere_slab_split(c, r, edges), dense, rtol=1e-12,
                                atol=1e-15)
     # the one-axis shortcut of the box volume agrees with the integral it replaces
     centers = np.array([[0.5, 0.5, 0.95], [0.5, 0.95, 0.95]])
     lo, hi = np.zeros(3), np.ones(3)
-    got = structure._sphere_box_volume(centers, np.array([0.1, 0.1]), lo, hi)
+    got = volumes.sphere_box_volume(centers, np.array([0.1, 0.1]), lo, hi)
     cap_out = np.pi * 0.05**2 * (3 * 0.1 - 0.05) / 3
     assert got[0] == pytest.approx(SPHERE * 0.1**3 - cap_out, rel=1e-13)
     # the two-axis case (integrated) loses the two caps but gets back their common corner

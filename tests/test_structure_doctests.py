@@ -1,4 +1,4 @@
-"""The runnable examples in the structure, mixing, temporal, imaging and plot docstrings pass."""
+"""The runnable examples in the analysis docstrings (structure, volumes, imaging, ...) pass."""
 
 from __future__ import annotations
 
@@ -12,6 +12,10 @@ matplotlib.use("Agg")
 
 MODULES = [
     "granxr.analysis.structure",
+    "granxr.analysis.rdf",
+    "granxr.analysis.packing",
+    "granxr.analysis.volumes",
+    "granxr.analysis._frames",
     "granxr.analysis.mixing",
     "granxr.analysis.temporal",
     "granxr.analysis.imaging",

@@ -18,7 +18,7 @@ library matplotlib depends on): PNG, TIFF or BMP, 8-bit grey, atomically.
 
 Examples
 --------
->>> from granxr.analysis.structure import cubic_lattice
+>>> from granxr.testing import cubic_lattice
 >>> from granxr.analysis.imaging import slice_image
 >>> ds = cubic_lattice("sc", cells=2, spacing=1.0, radius=0.4).isel(frame=0)
 >>> img = slice_image(ds, 0.25, 0.25, resolution=0.05)  # through the sphere centres
@@ -39,17 +39,7 @@ import numpy as np
 import xarray as xr
 
 from granxr._atomic import atomic_path
-from granxr.analysis.structure import (
-    _AXES,
-    _axis_index,
-    _box_params,
-    _images,
-    _make_box,
-    _per_frame,
-    _periodic,
-    _positions,
-    _require,
-)
+from granxr.analysis import _frames as fr
 
 __all__ = ["slice_image", "voxelize", "write_images", "solid_fraction_exact"]
 
@@ -104,7 +94,7 @@ def _raster(cu, cv, rho, plane, shape, u0, v0, h):
 
 
 def _layout(axis: str | int):
-    k = _axis_index(axis)
+    k = fr.axis_index(axis)
     u, v = [d for d in range(3) if d != k]
     return k, u, v
 
@@ -114,10 +104,10 @@ def _extent(ds: xr.Dataset, extent, dims: Sequence[int]) -> list[tuple[float, fl
         if len(extent) != len(dims):
             raise ValueError(f"extent must hold {len(dims)} (lo, hi) pairs, got {extent!r}")
         return [(float(a), float(b)) for a, b in extent]
-    if "box_lo" in ds:
-        first = _box_params(ds.isel(frame=0) if "frame" in ds.dims else ds).values
+    if "box_lo" in ds and "box_hi" in ds:
+        first = fr.first_box_params(ds, "imaging")
         return [(float(first[d]), float(first[3 + d])) for d in dims]
-    pos = _positions(ds)
+    pos = fr.coordinates(ds)
     r = ds["radius"]
     return [(float((pos[d] - r).min()), float((pos[d] + r).max())) for d in dims]
 
@@ -136,11 +126,11 @@ def _slice_frame(x, y, z, r, box_par, *, k, u, v, lo, hi, grid, periodic):
     ok = np.all(np.isfinite(pos), axis=1)
     pos, r = pos[ok], r[ok]
     (u0, nu), (v0, nv), h = grid
-    box = _make_box(box_par, periodic)
+    box = fr.make_box(box_par, periodic)
     bb_lo, bb_hi = np.empty(3), np.empty(3)
     bb_lo[[k, u, v]] = lo, u0, v0
     bb_hi[[k, u, v]] = hi, u0 + nu * h, v0 + nv * h
-    pos, r = _images(pos, r, box, bb_lo, bb_hi)
+    pos, r = fr.periodic_images(pos, r, box, bb_lo, bb_hi)
     c = pos[:, k]
     d = np.where(c < lo, lo - c, np.where(c > hi, c - hi, 0.0))
     cut = d < r
@@ -184,13 +174,13 @@ def slice_image(
 
     Examples
     --------
-    >>> from granxr.analysis.structure import cubic_lattice
+    >>> from granxr.testing import cubic_lattice
     >>> ds = cubic_lattice("sc", cells=1, spacing=1.0, radius=0.25)
     >>> img = slice_image(ds, 0.0, 0.0, axis="x", resolution=0.1)  # the plane x = 0 misses it
     >>> img.dims, bool(img.any())
     (('frame', 'z', 'y'), False)
     """
-    _require(ds, [*_AXES, "radius"], "slice_image")
+    fr.require_variables(ds, [*fr.AXES, "radius"], "slice_image")
     lo, hi = float(lo), float(hi)
     if not hi >= lo:
         raise ValueError(f"slice_image needs lo <= hi, got {lo}, {hi}")
@@ -201,21 +191,21 @@ def slice_image(
     (ua, ub), (va, vb) = _extent(ds, extent, (u, v))
     cu, nu = _pixel_axis(ua, ub, h)
     cv, nv = _pixel_axis(va, vb, h)
-    row, col = _AXES[v], _AXES[u]
-    img = _per_frame(
+    row, col = fr.AXES[v], fr.AXES[u]
+    img = fr.per_frame(
         _slice_frame,
-        [*_positions(ds), ds["radius"], _box_params(ds)],
+        [*fr.coordinates(ds), ds["radius"], fr.box_params(ds)],
         [["particle"]] * 4 + [["box_param"]],
         output_core_dims=[row, col],
         output_sizes={row: nv, col: nu},
         output_dtype=bool,
         kwargs={"k": k, "u": u, "v": v, "lo": lo, "hi": hi,
-                "grid": ((ua, nu), (va, nv), h), "periodic": _periodic(ds)},
+                "grid": ((ua, nu), (va, nv), h), "periodic": fr.periodic(ds)},
     )
     units = ds["x"].attrs.get("units", "m")
     img = img.assign_coords({row: (row, cv, {"units": units}), col: (col, cu, {"units": units})})
-    img.attrs.update(long_name=f"solid in slab {lo:g} <= {_AXES[k]} <= {hi:g}", units="1",
-                     axis=_AXES[k], slab=(lo, hi), resolution=h)
+    img.attrs.update(long_name=f"solid in slab {lo:g} <= {fr.AXES[k]} <= {hi:g}", units="1",
+                     axis=fr.AXES[k], slab=(lo, hi), resolution=h)
     return img.rename("solid")
 
 
@@ -224,8 +214,8 @@ def _voxel_frame(x, y, z, r, box_par, *, grid, periodic):
     ok = np.all(np.isfinite(pos), axis=1) & np.isfinite(r)
     pos, r = pos[ok], r[ok]
     (x0, nx), (y0, ny), (z0, nz), h = grid
-    box = _make_box(box_par, periodic)
-    pos, r = _images(pos, r, box, np.array([x0, y0, z0]),
+    box = fr.make_box(box_par, periodic)
+    pos, r = fr.periodic_images(pos, r, box, np.array([x0, y0, z0]),
                      np.array([x0 + nx * h, y0 + ny * h, z0 + nz * h]))
     # every sphere becomes one disc per voxel plane it crosses
     k_lo = np.clip(np.ceil((pos[:, 2] - r - z0) / h - 0.5), 0, nz).astype(np.int64)
@@ -261,32 +251,32 @@ def voxelize(
 
     Examples
     --------
-    >>> from granxr.analysis.structure import cubic_lattice
+    >>> from granxr.testing import cubic_lattice
     >>> ds = cubic_lattice("sc", cells=2, spacing=1.0, radius=0.5)
     >>> vox = voxelize(ds, 0.05)
     >>> vox.shape, round(float(vox.mean()), 2)  # exact pi / 6 = 0.524
     ((1, 40, 40, 40), 0.53)
     """
-    _require(ds, [*_AXES, "radius"], "voxelize")
+    fr.require_variables(ds, [*fr.AXES, "radius"], "voxelize")
     h = float(resolution)
     if not h > 0:
         raise ValueError(f"resolution must be > 0, got {resolution}")
     ext = _extent(ds, bounds, (0, 1, 2))
     axes = [_pixel_axis(a, b, h) for a, b in ext]
     sizes = {"z": axes[2][1], "y": axes[1][1], "x": axes[0][1]}
-    vox = _per_frame(
+    vox = fr.per_frame(
         _voxel_frame,
-        [*_positions(ds), ds["radius"], _box_params(ds)],
+        [*fr.coordinates(ds), ds["radius"], fr.box_params(ds)],
         [["particle"]] * 4 + [["box_param"]],
         output_core_dims=["z", "y", "x"],
         output_sizes=sizes,
         output_dtype=bool,
         kwargs={"grid": tuple((e[0], n) for e, (_, n) in zip(ext, axes, strict=True)) + (h,),
-                "periodic": _periodic(ds)},
+                "periodic": fr.periodic(ds)},
     )
     units = ds["x"].attrs.get("units", "m")
     vox = vox.assign_coords({a: (a, axes[d][0], {"units": units})
-                             for d, a in enumerate(_AXES)})
+                             for d, a in enumerate(fr.AXES)})
     vox.attrs.update(long_name="solid voxels", units="1", resolution=h)
     return vox.rename("solid")
 
@@ -306,13 +296,14 @@ def solid_fraction_exact(
 
     Examples
     --------
-    >>> from granxr.analysis.structure import cubic_lattice
+    >>> from granxr.testing import cubic_lattice
     >>> ds = cubic_lattice("sc", cells=2, spacing=1.0, radius=0.4).isel(frame=0)
     >>> round(solid_fraction_exact(ds, 0.25, 0.25, extent=[(0, 2), (0, 2)]), 4)
     0.5027
     """
     k, _, _ = _layout(axis)
-    c = np.asarray(ds[_AXES[k]].values, float).ravel()
+    fr.require_variables(ds, [fr.AXES[k], "radius"], "solid_fraction_exact")
+    c = np.asarray(ds[fr.AXES[k]].values, float).ravel()
     r = np.asarray(ds["radius"].values, float).ravel()
     ok = np.isfinite(c) & np.isfinite(r)
     c, r = c[ok], r[ok]
@@ -358,7 +349,7 @@ def write_images(
     Examples
     --------
     >>> import tempfile
-    >>> from granxr.analysis.structure import cubic_lattice
+    >>> from granxr.testing import cubic_lattice
     >>> vox = voxelize(cubic_lattice("sc", cells=1, radius=0.4), 0.1).isel(frame=0)
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     paths = write_images(vox, folder, format="tiff")

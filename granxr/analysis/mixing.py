@@ -36,14 +36,7 @@ from typing import Literal
 import numpy as np
 import xarray as xr
 
-from granxr.analysis.structure import (
-    _AXES,
-    _box_params,
-    _frame_coords,
-    _per_frame,
-    _positions,
-    _require,
-)
+from granxr.analysis import _frames as fr
 
 __all__ = ["segregation_intensity", "lacey_index", "scale_of_segregation"]
 
@@ -51,9 +44,8 @@ __all__ = ["segregation_intensity", "lacey_index", "scale_of_segregation"]
 def _edges(ds: xr.Dataset, bins, range) -> list[np.ndarray]:
     counts = np.broadcast_to(np.asarray(bins), (3,))
     if range is None:
-        if "box_lo" not in ds:
-            raise ValueError("give range= (three (lo, hi) pairs) when the Dataset has no box")
-        first = _box_params(ds.isel(frame=0) if "frame" in ds.dims else ds).values
+        first = fr.first_box_params(ds, "mixing measures",
+                                    hint="or give range= (three (lo, hi) pairs)")
         range = [(first[k], first[3 + k]) for k in np.arange(3)]
     if len(range) != 3:
         raise ValueError(f"range must hold three (lo, hi) pairs, got {range!r}")
@@ -93,24 +85,16 @@ def _variance_frame(x, y, z, a, w, *, edges, min_count, what):
 
 
 def _component_arrays(ds, component, var, by):
-    _require(ds, [*_AXES, var], "mixing measures")
-    is_a = (ds[var] == component).astype(float)
-    present = ds["x"].notnull()
-    if by == "number":
-        w = present.astype(float).where(present)
-    elif by == "volume":
-        _require(ds, ["radius"], "mixing by volume")
-        w = (4.0 / 3.0 * np.pi * ds["radius"] ** 3).where(present)
-    elif by == "mass":
-        _require(ds, ["mass"], "mixing by mass")
-        w = ds["mass"].where(present)
-    else:
+    if by not in ("number", "volume", "mass"):
         raise ValueError(f"by must be 'number', 'volume' or 'mass', got {by!r}")
-    return [*_positions(ds), is_a, w]
+    fr.require_variables(ds, [*fr.AXES, var], "mixing measures")
+    is_a = (ds[var] == component).astype(float)
+    w = fr.particle_weights(ds, by, "mixing measures", argument="by")
+    return [*fr.coordinates(ds), is_a, w]
 
 
 def _per_frame_scalar(func, arrays, kwargs):
-    return _per_frame(func, arrays, [["particle"]] * len(arrays), kwargs=kwargs)
+    return fr.per_frame(func, arrays, [["particle"]] * len(arrays), kwargs=kwargs)
 
 
 def segregation_intensity(
@@ -163,7 +147,7 @@ def segregation_intensity(
                              "what": "intensity"})
     out.attrs.update(long_name="intensity of segregation", units="1", component=component,
                      by=by)
-    return _frame_coords(ds, out.rename("segregation_intensity"))
+    return fr.frame_coords(ds, out.rename("segregation_intensity"))
 
 
 def lacey_index(
@@ -201,7 +185,7 @@ def lacey_index(
                             {"edges": _edges(ds, bins, range), "min_count": int(min_count),
                              "what": "lacey"})
     out.attrs.update(long_name="Lacey mixing index", units="1", component=component, by=by)
-    return _frame_coords(ds, out.rename("lacey_index"))
+    return fr.frame_coords(ds, out.rename("lacey_index"))
 
 
 def _correlation_frame(x, y, z, a, w, *, edges, min_count, r_edges):
@@ -301,7 +285,7 @@ def scale_of_segregation(
     extent = max(e[-1] - e[0] for e in edges)
     nr = int(r_bins) if r_bins is not None else max(2, int(np.ceil(0.5 * extent / step)))
     r_edges = (np.arange(nr + 1) + 0.5) * step  # first bin centred on one cell
-    out = _per_frame(
+    out = fr.per_frame(
         _correlation_frame, arrays, [["particle"]] * len(arrays),
         output_core_dims=["_r"], output_sizes={"_r": nr + 1},
         kwargs={"edges": edges, "min_count": int(min_count), "r_edges": r_edges},

@@ -202,7 +202,7 @@ def snapshot(
     --------
     >>> import matplotlib
     >>> matplotlib.use("Agg")
-    >>> from granxr.analysis.structure import cubic_lattice
+    >>> from granxr.testing import cubic_lattice
     >>> ax = snapshot(cubic_lattice("sc", cells=2).isel(frame=0), axis="y")
     >>> ax.get_xlabel(), ax.get_ylabel()
     ('x (m)', 'z (m)')
@@ -266,7 +266,7 @@ def image(img: xr.DataArray, *, ax: Axes | None = None, cmap: str = "gray",
     --------
     >>> import matplotlib
     >>> matplotlib.use("Agg")
-    >>> from granxr.analysis.structure import cubic_lattice
+    >>> from granxr.testing import cubic_lattice
     >>> from granxr.analysis.imaging import slice_image
     >>> img = slice_image(cubic_lattice("sc", cells=2).isel(frame=0), 0.25, 0.25,
     ...                   resolution=0.05)

@@ -25,16 +25,7 @@ from typing import Any, Literal
 import numpy as np
 import xarray as xr
 
-from granxr.analysis.structure import (
-    _AXES,
-    _box_params,
-    _frame_coords,
-    _make_box,
-    _periodic,
-    _positions,
-    _require,
-    _unwrapped,
-)
+from granxr.analysis import _frames as fr
 
 __all__ = [
     "msd",
@@ -48,7 +39,7 @@ __all__ = [
 
 def _minimum_image_frame(dx, dy, dz, box_par, *, periodic):
     d = np.stack([dx, dy, dz], axis=-1)
-    box = _make_box(box_par, periodic)
+    box = fr.make_box(box_par, periodic)
     if box is None or not any(periodic):
         return d
     ok = np.all(np.isfinite(d), axis=1)
@@ -62,9 +53,9 @@ def _step_displacements(ds: xr.Dataset) -> xr.DataArray:
 
     Frame 0 holds zeros (NaN for absent particles).
     """
-    pos = _positions(ds)
+    pos = fr.coordinates(ds)
     steps = [p - p.shift(frame=1) for p in pos]
-    params = _box_params(ds)
+    params = fr.box_params(ds)
     n = ds.sizes["particle"]
     out = xr.apply_ufunc(
         _minimum_image_frame,
@@ -76,7 +67,7 @@ def _step_displacements(ds: xr.Dataset) -> xr.DataArray:
         dask="parallelized",
         output_dtypes=[float],
         dask_gufunc_kwargs={"output_sizes": {"particle": n, "spatial": 3}, "allow_rechunk": True},
-        kwargs={"periodic": _periodic(ds)},
+        kwargs={"periodic": fr.periodic(ds)},
     )
     # a track starts (step 0) where a particle first appears; after a gap (absent, then back)
     # the displacement over the gap is unknown, so the step is NaN and the track ends
@@ -130,20 +121,19 @@ def msd(
     if method not in ("auto", "images", "minimum_image", "direct"):
         raise ValueError(f"method must be 'auto', 'images', 'minimum_image' or 'direct', "
                          f"got {method!r}")
-    periodic = any(_periodic(ds))
-    has_images = all(f"i{a}" in ds for a in _AXES)
+    periodic = any(fr.periodic(ds))
+    has_images = all(f"i{a}" in ds for a in fr.AXES)
     if method == "auto":
         method = ("images" if has_images else "minimum_image") if periodic else "direct"
     if method == "images":
-        if not has_images:
-            raise KeyError("msd(method='images') needs the image flags ix, iy, iz")
-        pos = _unwrapped(ds, True)
+        fr.require_variables(ds, ["ix", "iy", "iz"], "msd(method='images')")
+        pos = fr.unwrapped(ds, True)
     elif method == "minimum_image":
         steps = _step_displacements(ds)
         travelled = steps.cumsum("frame", skipna=False)
         pos = [travelled.isel(spatial=k) for k in range(3)]
     else:
-        pos = _positions(ds)
+        pos = fr.coordinates(ds)
     # drop non-index coordinates: comparing lazy ones while aligning would compute them
     pos = [p.reset_coords(drop=True) for p in pos]
     sq = sum((p - p.isel(frame=reference, drop=True)) ** 2 for p in pos)
@@ -151,16 +141,16 @@ def msd(
     out.attrs.update(long_name="mean squared displacement", units="m2", method=method,
                      reference_frame=int(reference))
     out = out.drop_vars([c for c in out.coords if c not in ("frame",)], errors="ignore")
-    return _frame_coords(ds, out.rename("msd"))
+    return fr.frame_coords(ds, out.rename("msd"))
 
 
 def _mass(ds: xr.Dataset, density: float | None, what: str) -> xr.DataArray:
     if "mass" in ds:
         return ds["mass"]
-    if density is not None:
-        _require(ds, ["radius"], f"{what} with density")
-        return float(density) * 4.0 / 3.0 * np.pi * ds["radius"] ** 3
-    raise KeyError(f"{what} needs a 'mass' variable, or density= with 'radius'")
+    if density is None:
+        fr.require_variables(ds, ["mass"], what, hint="or give density= with 'radius'")
+    fr.require_variables(ds, ["radius"], f"{what} with density")
+    return float(density) * 4.0 / 3.0 * np.pi * ds["radius"] ** 3
 
 
 def kinetic_energy(
@@ -197,7 +187,7 @@ def kinetic_energy(
     >>> bool(abs(float(ke.translational[0]) - direct) <= 1e-12 * direct)
     True
     """
-    _require(ds, ["vx", "vy", "vz"], "kinetic_energy")
+    fr.require_variables(ds, ["vx", "vy", "vz"], "kinetic_energy")
     m = _mass(ds, density, "kinetic_energy")
     omegas = ["omegax", "omegay", "omegaz"]
     has_omega = all(w in ds for w in omegas)
@@ -209,7 +199,7 @@ def kinetic_energy(
     out["translational"].attrs.update(units="J", long_name="translational kinetic energy")
     total = out["translational"]
     if rotational:
-        _require(ds, [*omegas, "radius"], "kinetic_energy(rotational=True)")
+        fr.require_variables(ds, [*omegas, "radius"], "kinetic_energy(rotational=True)")
         w2 = ds["omegax"] ** 2 + ds["omegay"] ** 2 + ds["omegaz"] ** 2
         inertia = 0.4 * m * ds["radius"] ** 2
         out["rotational"] = (0.5 * inertia * w2).sum("particle", skipna=True)
@@ -252,7 +242,7 @@ def granular_temperature(
     >>> float(granular_temperature(ds)[0])  # fluctuation +-1 along x only
     0.3333333333333333
     """
-    _require(ds, ["vx", "vy", "vz"], "granular_temperature")
+    fr.require_variables(ds, ["vx", "vy", "vz"], "granular_temperature")
     present = ds["vx"].notnull()
     if weights == "mass":
         w = _mass(ds, density, "granular_temperature").where(present)
@@ -267,7 +257,7 @@ def granular_temperature(
         fluct = fluct + ((ds[c] - mean) ** 2 * w).sum("particle")
     temp = fluct / (3.0 * total)
     temp.attrs.update(units="m2 s-2", long_name="granular temperature")
-    return _frame_coords(ds, temp.rename("granular_temperature"))
+    return fr.frame_coords(ds, temp.rename("granular_temperature"))
 
 
 def _plane(plane: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -290,7 +280,7 @@ def _crossings_frame(x0, y0, z0, dx, dy, dz, box_par, *, point, normal, periodic
     s0 = (start[ok] - point) @ normal
     s1 = s0 + step[ok] @ normal
     out = np.zeros(len(x0))
-    box = _make_box(box_par, periodic)
+    box = fr.make_box(box_par, periodic)
     k = int(np.argmax(np.abs(normal)))
     aligned = np.isclose(abs(normal[k]), 1.0)
     if box is not None and periodic[k] and aligned and not box.is_triclinic:
@@ -342,31 +332,31 @@ def flow_rate(ds: xr.Dataset, plane: Any, *, density: float | None = None) -> xr
         raise ValueError("flow_rate needs a trajectory aligned by id (align='id'), not by row")
     point, normal = _plane(plane)
     m = _mass(ds, density, "flow_rate")
-    pos = _positions(ds)
+    pos = fr.coordinates(ds)
     steps = _step_displacements(ds)
     start = [p.shift(frame=1) for p in pos]
     cross = xr.apply_ufunc(
         _crossings_frame,
         *start,
         *[steps.isel(spatial=k) for k in range(3)],
-        _box_params(ds),
+        fr.box_params(ds),
         input_core_dims=[["particle"]] * 6 + [["box_param"]],
         output_core_dims=[["particle"]],
         vectorize=True,
         dask="parallelized",
         output_dtypes=[float],
         dask_gufunc_kwargs={"allow_rechunk": True},
-        kwargs={"point": point, "normal": normal, "periodic": _periodic(ds)},
+        kwargs={"point": point, "normal": normal, "periodic": fr.periodic(ds)},
     )
     first = xr.DataArray(np.arange(ds.sizes["frame"]) == 0, dims="frame")
     number = cross.sum("particle").where(~first)
     mass = (cross * m.fillna(0.0)).sum("particle").where(~first)
     if "time" in ds.coords:
         clock, unit = ds["time"], "s-1"
-    elif "timestep" in ds.coords:
-        clock, unit = ds["timestep"].astype(float), "timestep-1"
     else:
-        raise KeyError("flow_rate needs a 'time' or 'timestep' coordinate for the rates")
+        fr.require_variables(ds, ["timestep"], "flow_rate (for the rates)",
+                             hint="or a 'time' coordinate")
+        clock, unit = ds["timestep"].astype(float), "timestep-1"
     interval = clock - clock.shift(frame=1)
     out = xr.Dataset({"number": number, "mass": mass, "number_rate": number / interval,
                       "mass_rate": mass / interval})
@@ -412,7 +402,7 @@ def series(
     >>> series(ds, "z", lambda z: float(np.percentile(z, 90))).dims
     ('frame',)
     """
-    _require(ds, [var], "series")
+    fr.require_variables(ds, [var], "series")
     da = ds[var]
     if "particle" not in da.dims:
         raise ValueError(f"series needs a per-particle variable; {var!r} has dims {da.dims}")
@@ -435,7 +425,7 @@ def series(
     out.attrs.update(long_name=f"{name} of {var}")
     if reduce != "count" and "units" in ds[var].attrs:
         out.attrs["units"] = ds[var].attrs["units"]
-    return _frame_coords(ds, out.rename(f"{var}_{name}"))
+    return fr.frame_coords(ds, out.rename(f"{var}_{name}"))
 
 
 _WALL_NAMES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
@@ -483,17 +473,17 @@ def wall_collisions(
     >>> wall_collisions(ds, zmin=0.0).collisions.sel(wall="zmin").values.tolist()
     [nan, 1.0, 1.0]
     """
-    _require(ds, [*_AXES, "radius"], "wall_collisions")
+    fr.require_variables(ds, [*fr.AXES, "radius"], "wall_collisions")
     given = dict(walls or {}, **bounds)
     unknown = sorted(set(given) - set(_WALL_NAMES))
     if unknown:
         raise ValueError(f"unknown walls {unknown}; use {list(_WALL_NAMES)}")
     if not given:
-        if "box_lo" not in ds:
-            raise ValueError("wall_collisions needs walls (e.g. zmin=0.0) or box_lo/box_hi")
-        flags = _periodic(ds)
+        fr.require_variables(ds, ["box_lo", "box_hi"], "wall_collisions",
+                             hint="or give walls (e.g. zmin=0.0)")
+        flags = fr.periodic(ds)
         given = {}
-        for k, a in enumerate(_AXES):
+        for k, a in enumerate(fr.AXES):
             if not flags[k]:
                 given[f"{a}min"] = ds["box_lo"].isel(spatial=k, drop=True)
                 given[f"{a}max"] = ds["box_hi"].isel(spatial=k, drop=True)
