@@ -1,4 +1,13 @@
-"""Validation C (convergence orders over random contact-onset phases) and D (stress tests)."""
+"""Validation C (convergence orders over the contact-onset phase) and D (stress tests).
+
+The restitution error of a discrete scheme depends on where in a time step the contact starts
+(the onset phase, in [0, 1)). It is not smooth in the phase: the predicted-velocity scheme on
+Hooke has a band 1 - phase < ~0.17/N with an error of ~-0.70/N, RK4 on Hooke one of width
+~0.34/N around phase 1/2 (where its midpoint stages enter the contact) with ~+-0.23/N. Random
+phase samples miss such bands by luck, so the orders here come from a deterministic
+quadrature over the phase (Gauss-Legendre panels graded geometrically toward 0, 1/2 and 1),
+and each order is checked both for the RMS over the phase and for the worst phase.
+"""
 
 from __future__ import annotations
 
@@ -19,45 +28,118 @@ BASE = dict(
     tangential=None,
 )
 N = xr.DataArray([20, 40, 80, 160, 320], dims="N")
-PHASES = xr.DataArray(np.random.default_rng(7).random(200), dims="phase")
+
+
+def phase_quadrature(panels=16, ratio=1.5, smallest=1e-6, nodes=2):
+    """Nodes and weights (sum 1) of a composite Gauss-Legendre rule over the phase [0, 1).
+
+    ``panels`` uniform panels, plus panels graded geometrically (``ratio``, down to
+    ``smallest``) toward 0, 1/2 (both sides) and 1, ``nodes`` Gauss points per panel.
+    """
+    h = 1.0 / panels
+    count = int(np.ceil(np.log(h / 2 / smallest) / np.log(ratio))) + 1
+    graded = np.geomspace(smallest, h / 2, count)
+    edges = np.unique(
+        np.concatenate(
+            [np.linspace(0, 1, panels + 1), graded, 0.5 - graded, 0.5 + graded, 1 - graded]
+        )
+    )
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    lo, hi = edges[:-1, None], edges[1:, None]
+    return ((lo + hi) / 2 + (hi - lo) / 2 * x).ravel(), ((hi - lo) / 2 * w).ravel()
+
+
+_nodes, _weights = phase_quadrature()
+PHASES = xr.DataArray(_nodes, dims="phase")  # 248 deterministic phases
+WEIGHTS = xr.DataArray(_weights, dims="phase")
+
+
+def phase_mean(x):
+    """Mean over the onset phase (quadrature)."""
+    return (WEIGHTS * x).sum("phase")
 
 
 def order(model, integrator, e_ref):
+    """RMS-over-phase and worst-phase errors per N, and their fitted orders over N."""
     out = collide(model, 1.0, steps_per_contact=N, phase=PHASES, integrator=integrator)
     err = out.restitution - e_ref
-    rms = np.sqrt((err**2).mean("phase"))
-    slope = np.polyfit(np.log(N.values), np.log(rms.values), 1)[0]
-    return -slope, err, out
+    rms = np.sqrt(phase_mean(err**2)).values
+    worst = np.abs(err).max("phase").values
+    logn = np.log(N.values)
+    return {
+        "p_rms": -np.polyfit(logn, np.log(rms), 1)[0],
+        "p_worst": -np.polyfit(logn, np.log(worst), 1)[0],
+        "local_rms": -np.diff(np.log(rms)) / np.log(2),  # N doubles
+        "rms": rms,
+        "worst": worst,
+        "worst_phase": PHASES.values[np.abs(err).argmax("phase").values],
+        "err": err,
+        "out": out,
+    }
 
 
+def test_phase_quadrature_is_exact_for_cubics_and_resolves_the_narrow_bands():
+    phi, w = PHASES.values, WEIGHTS.values
+    assert np.all((phi > 0) & (phi < 1))
+    for k in range(4):
+        assert (w * phi**k).sum() == pytest.approx(1 / (k + 1), rel=1e-12)
+    # measure of a band of width c = 0.17/N at 0, on each side of 1/2 and at 1: within 10 %
+    for c in 0.17 / N.values:
+        for band in (phi < c, np.abs(phi - 0.5) < c / 2, 1 - phi < c):
+            assert w[band].sum() == pytest.approx(c, rel=0.1)
+
+
+# Orders measured with this quadrature (fit over N = 20..320; a finer rule with 2208 nodes
+# changes them by < 0.02). Tolerances: +-0.05 on each order.
 def test_liggghts_scheme_is_first_order_with_damping_and_biased_low():
-    p, err, _ = order(Hooke(restitution=0.5, **BASE), "liggghts", 0.5)
-    assert p >= 0.95
-    bias = err.mean("phase").values
+    r = order(Hooke(restitution=0.5, **BASE), "liggghts", 0.5)
+    assert r["p_rms"] == pytest.approx(1.01, abs=0.05)  # measured 1.013
+    assert r["p_worst"] == pytest.approx(1.04, abs=0.05)  # measured 1.041
+    bias = phase_mean(r["err"]).values
     assert np.all(bias < 0)
-    assert np.all(np.abs(bias) <= 0.15 / N.values)
-    p_hertz, _, _ = order(Hertz(restitution=0.5, **BASE), "liggghts", 0.5)
-    assert p_hertz >= 0.95
+    assert np.all(np.abs(bias) <= 0.15 / N.values)  # measured 0.105/N .. 0.122/N
+    h = order(Hertz(restitution=0.5, **BASE), "liggghts", 0.5)
+    assert h["p_rms"] == pytest.approx(1.10, abs=0.05)  # measured 1.097
+    assert h["p_worst"] == pytest.approx(1.11, abs=0.05)  # measured 1.110
 
 
-def test_predicted_velocity_is_second_order_for_hooke():
-    p, _, _ = order(Hooke(restitution=0.5, **BASE), "predicted", 0.5)
-    assert p >= 1.9
+def test_predicted_velocity_on_hooke_is_order_one_and_a_half_rms_and_first_order_worst():
+    r = order(Hooke(restitution=0.5, **BASE), "predicted", 0.5)
+    # worst phase: first order, an error of -0.70/N in the band 1 - phase < 0.17/N
+    assert r["p_worst"] == pytest.approx(1.0, abs=0.05)  # measured 1.033
+    np.testing.assert_allclose(N.values * r["worst"], 0.70, atol=0.07)  # 0.767 .. 0.698
+    assert np.all(1 - r["worst_phase"] < 0.2 / N.values)
+    # RMS: band error 0.70/N over a width 0.17/N -> RMS ~ 0.29 N^-1.5 once the rest is smaller;
+    # the fitted order over N = 20..320 is 1.67 and the local order falls toward 1.5
+    assert r["p_rms"] == pytest.approx(1.67, abs=0.05)  # measured 1.674
+    assert np.all(np.diff(r["local_rms"]) < 0.03)  # measured 1.83, 1.73, 1.60, 1.54
+    assert r["local_rms"][-1] == pytest.approx(1.55, abs=0.1)
+    assert N.values[-1] ** 1.5 * r["rms"][-1] == pytest.approx(0.31, abs=0.03)
 
 
 def test_symplectic_euler_gives_the_liggghts_outcome():
     m = Hertz(restitution=0.5, **BASE)
-    a = collide(m, 1.0, steps_per_contact=20, phase=PHASES[:20], integrator="liggghts")
-    b = collide(m, 1.0, steps_per_contact=20, phase=PHASES[:20], integrator="euler")
-    np.testing.assert_allclose(a.restitution, b.restitution, rtol=0, atol=1e-14)
+    a = collide(m, 1.0, steps_per_contact=20, phase=PHASES, integrator="liggghts")
+    b = collide(m, 1.0, steps_per_contact=20, phase=PHASES, integrator="euler")
+    # equal to round-off (up to 2.5e-14 over these phases: the update order differs)
+    np.testing.assert_allclose(a.restitution, b.restitution, rtol=0, atol=1e-13)
 
 
-def test_rk4_converges_and_counts_four_evaluations():
-    m = Hertz(restitution=0.9, **BASE)
-    p, err, out = order(m, "rk4", 0.9)
-    assert p > 1.0 and float(np.sqrt((err**2).mean("phase"))[-1]) < 1e-4
-    ratio = out.force_evaluations / out.contact_steps
-    assert np.all(ratio == 4)
+def test_rk4_orders_and_four_evaluations_per_step():
+    # Hooke: the worst phase (|phase - 1/2| < 0.17/N, where the midpoint stages enter the
+    # contact) is first order, the RMS over the phase order 1.5 (band width ~ 1/N)
+    r = order(Hooke(restitution=0.5, **BASE), "rk4", 0.5)
+    assert r["p_worst"] == pytest.approx(1.0, abs=0.05)  # measured 1.004
+    np.testing.assert_allclose(N.values * r["worst"], 0.23, atol=0.01)  # 0.234 .. 0.231
+    assert np.all(np.abs(r["worst_phase"] - 0.5) < 0.3 / N.values)
+    assert r["p_rms"] == pytest.approx(1.49, abs=0.05)  # measured 1.490
+    # Hertz (e = 0.9): the non-smooth onset limits both to ~1.25
+    h = order(Hertz(restitution=0.9, **BASE), "rk4", 0.9)
+    assert h["p_rms"] == pytest.approx(1.27, abs=0.05)  # measured 1.275
+    assert h["p_worst"] == pytest.approx(1.25, abs=0.05)  # measured 1.250
+    assert h["rms"][-1] < 2e-5 and h["worst"][-1] < 1e-4  # measured 1.35e-5, 8.4e-5
+    out = h["out"]
+    assert np.all(out.force_evaluations / out.contact_steps == 4)
 
 
 def test_batch_broadcasts_model_numbers_and_arguments():
@@ -84,20 +166,20 @@ def test_few_steps_never_nan_and_flagged(steps):
     for name in ("restitution", "contact_time", "max_overlap", "max_force", "energy_ratio"):
         assert np.all(np.isfinite(out[name].values)), name
     if steps <= 2:  # energy gain happens for many phases, and it is flagged and warned
-        assert out.energy_gain.mean() > 0.3
+        assert float(phase_mean(out.energy_gain)) >= 0.45  # measured 0.91, 0.78, 0.50
         assert any("gained energy" in str(w.message) for w in caught)
     assert bool(((out.restitution > 1) == out.energy_gain).all())
 
 
 def test_strong_damping_undershoots_and_sticks():
     # e = 0.06 at N = 10: LIGGGHTS' scheme undershoots by 50-88 % (reference measurement)
-    low = collide(Hooke(restitution=0.06, **BASE), 1.0, steps_per_contact=10, phase=PHASES[:50])
+    low = collide(Hooke(restitution=0.06, **BASE), 1.0, steps_per_contact=10, phase=PHASES)
     assert np.all(np.isfinite(low.restitution.values)) and not bool(low.stuck.any())
     assert float(low.restitution.max()) < 0.5 * 0.06
     # e = 0.01 at N = 10: numerically over-damped, no phase separates within 30 t_c
     m = Hooke(restitution=0.01, **BASE)
     with pytest.warns(UserWarning, match="did not separate"):
-        out = collide(m, 1.0, steps_per_contact=10, phase=PHASES[:50], max_contact_times=30)
+        out = collide(m, 1.0, steps_per_contact=10, phase=PHASES, max_contact_times=30)
     assert bool(out.stuck.all()) and np.all(np.isfinite(out.restitution.values))
     # the predicted-velocity scheme separates and converges to the input value
     conv = collide(m, 1.0, steps_per_contact=2000, phase=0.5, integrator="predicted")
