@@ -46,15 +46,17 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from granxr.analysis._frames import require_variables
+
 __all__ = ["force_chains", "particle_stress"]
 
 
 def _branch(contacts: xr.Dataset) -> np.ndarray:
     if "normal" in contacts and "distance" in contacts:
         return contacts["normal"].values * contacts["distance"].values[:, None]
-    if "position_i" in contacts and "position_j" in contacts:
-        return contacts["position_j"].values - contacts["position_i"].values
-    raise KeyError("force chains need normal and distance, or position_i and position_j")
+    require_variables(contacts, ["position_i", "position_j"], "force chains (branch vectors)",
+                      hint="or normal and distance")
+    return contacts["position_j"].values - contacts["position_i"].values
 
 
 def _radii(particles: xr.Dataset | None, ids: np.ndarray, frame) -> np.ndarray | None:
@@ -94,9 +96,8 @@ def particle_stress(contacts: xr.Dataset, particles: xr.Dataset | None = None):
     >>> ids.tolist(), s[0].diagonal().tolist()
     ([1, 2], [3.0, 0.0, 0.0])
     """
-    if "force" not in contacts:
-        raise KeyError("force chains need the contact force 'force' (dump local of "
-                       "compute pair/gran/local with the force keyword)")
+    require_variables(contacts, ["force"], "force chains",
+                      hint="from a dump local of compute pair/gran/local with the force keyword")
     i = contacts["i"].values.astype(np.int64)
     j = contacts["j"].values.astype(np.int64)
     force = contacts["force"].values  # on particle i

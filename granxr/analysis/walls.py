@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import xarray as xr
 
+from granxr.analysis._frames import require_variables
+
 __all__ = ["wall_force", "mean_pressure"]
 
 
@@ -41,8 +43,8 @@ def _units(ds: xr.Dataset, si_units: str) -> str:
 def _cells(ds: xr.Dataset, mesh: str | None) -> xr.Dataset:
     if mesh is None:
         return ds
-    if "mesh" not in ds.coords:
-        raise KeyError("the Dataset has no 'mesh' coordinate (only one mesh was read)")
+    require_variables(ds, ["mesh"], f"the triangles of mesh {mesh!r}",
+                      hint="a coordinate present only when several meshes were read")
     return ds.isel(cell=(ds["mesh"] == mesh).values)
 
 
@@ -91,6 +93,7 @@ def wall_force(
     [[0.0, 0.0, -10.0]]
     """
     ds = _cells(ds, mesh)
+    require_variables(ds, [area], "wall_force")
     a = ds[area]
     if stress in ds:
         force = (_cell_values(ds, stress) * a).sum("cell")
@@ -100,8 +103,9 @@ def wall_force(
         comment = ("normal part only: sum of normal_stress_average x area x normal "
                    "(stress components were not dumped)")
     else:
-        raise KeyError(f"the mesh has neither {stress!r} nor normal_stress_average + normal; "
-                       "dump mesh/vtk with 'stresscomponents' or 'stress'")
+        require_variables(ds, [stress], "wall_force",  # raises: stress is missing
+                          hint="or normal_stress_average and normal (dump mesh/vtk with "
+                               "'stresscomponents' or 'stress')")
     return force.rename("wall_force").assign_attrs(
         units=_units(ds, "N"), long_name="force on the wall", comment=comment)
 
@@ -143,13 +147,15 @@ def mean_pressure(
     [200.0]
     """
     ds = _cells(ds, mesh)
+    require_variables(ds, [area], "mean_pressure")
     a = ds[area]
     if stress in ds:
         sigma = _cell_values(ds, stress)
     elif "stress" in ds and "normal" in ds:
         sigma = abs((_cell_values(ds, "stress") * ds["normal"]).sum("spatial"))
     else:
-        raise KeyError(f"the mesh has no {stress!r} (dump mesh/vtk with 'stress')")
+        require_variables(ds, [stress], "mean_pressure",  # raises: stress is missing
+                          hint="or stress and normal (dump mesh/vtk with 'stress')")
     pressure = (sigma * a).sum("cell") / a.sum("cell")
     return pressure.rename("mean_pressure").assign_attrs(
         units=_units(ds, "Pa"), long_name="area-weighted mean normal stress")
