@@ -382,9 +382,9 @@ def positions(ds: xr.Dataset) -> xr.DataArray:
     >>> positions(make_trajectory(n_particles=4, n_frames=2)).dims
     ('frame', 'particle', 'spatial')
     """
-    missing = [c for c in _SPATIAL if c not in ds]
-    if missing:
-        raise KeyError(f"positions need variables x, y, z; missing {missing}")
+    from granxr.analysis._frames import require_variables  # _frames builds on this module
+
+    require_variables(ds, _SPATIAL, "positions")
     pos = xr.concat([ds[c].reset_coords(drop=True) for c in _SPATIAL], dim="spatial",
                     coords="minimal", compat="override", join="exact")
     pos = pos.transpose(*ds["x"].dims, "spatial").rename("position")
