@@ -1,8 +1,10 @@
 """The ``.gran`` accessor on Dataset, DataArray and DataTree.
 
 Every method is a one-line delegation to a pure function in ``granxr.analysis``
-or ``granxr.io`` that takes the object as its first argument; the accessor holds
-no logic and no state. Functions are imported when first called so that
+or ``granxr.io`` that takes the object as its first argument, with the same
+parameters written out (so ``ds.gran.rdf?`` and type checkers see them;
+``tests/test_accessor_signatures.py`` keeps them equal). The accessor holds no
+logic and no state. Each function is imported inside its method so that
 ``import granxr`` stays fast.
 
 Examples
@@ -15,15 +17,19 @@ Examples
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import xarray as xr
 
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Callable, Iterator, Mapping, Sequence
+    from pathlib import Path
+    from typing import Literal
 
-def _call(target: str, obj: Any, *args: Any, **kwargs: Any) -> Any:
-    module_name, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module_name), attr)(obj, *args, **kwargs)
+    import numpy as np
+
+    from granxr.analysis.regions import Plane, Region
 
 
 class _GranBase:
@@ -39,151 +45,418 @@ class GranDatasetAccessor(_GranBase):
 
     __slots__ = ()
 
-    # -- units and export -------------------------------------------------
+    # -- units and export -----------------------------------------------
     def to_units(self, system: str) -> xr.Dataset:
         """Convert to a unit system; see :func:`granxr.units.to_units`."""
-        return _call("granxr.units:to_units", self._obj, system)
+        from granxr.units import to_units
 
-    def to_netcdf(self, path, **kwargs):
+        return to_units(self._obj, system)
+
+    def to_netcdf(
+        self,
+        path: str | os.PathLike,
+        *,
+        convention: str = "cf",
+        compression: str | None = None,
+        complevel: int = 4,
+        overwrite: bool = False,
+        float_type: str | None = None,
+        layout: str | None = None,
+        progress: bool | None = None,
+    ) -> None:
         """Write NetCDF (``convention="cf"`` or ``"amber"``);
         see :func:`granxr.io.netcdf.to_netcdf`."""
-        return _call("granxr.io.netcdf:to_netcdf", self._obj, path, **kwargs)
+        from granxr.io.netcdf import to_netcdf
 
-    def to_dump(self, path, **kwargs):
+        return to_netcdf(
+            self._obj, path, convention=convention, compression=compression, complevel=complevel,
+            overwrite=overwrite, float_type=float_type, layout=layout, progress=progress,
+        )
+
+    def to_dump(
+        self,
+        path: str | os.PathLike,
+        *,
+        fmt: str = "%.17g",
+        overwrite: bool = False,
+        columns: Sequence[str] | None = None,
+        label: str | None = None,
+        progress: bool | None = None,
+    ) -> None:
         """Write a LIGGGHTS text dump; see :func:`granxr.io.dump_write.to_dump`."""
-        return _call("granxr.io.dump_write:to_dump", self._obj, path, **kwargs)
+        from granxr.io.dump_write import to_dump
 
-    def to_h5md(self, path, **kwargs):
+        return to_dump(
+            self._obj, path, fmt=fmt, overwrite=overwrite, columns=columns, label=label,
+            progress=progress,
+        )
+
+    def to_h5md(
+        self,
+        path: str | os.PathLike,
+        *,
+        overwrite: bool = False,
+        units: str | None = None,
+        group: str = "all",
+        author: str = "unknown",
+        compression: str | None = None,
+        progress: bool | None = None,
+    ) -> Path:
         """Write H5MD 1.1; see :func:`granxr.io.h5md.to_h5md`."""
-        return _call("granxr.io.h5md:to_h5md", self._obj, path, **kwargs)
+        from granxr.io.h5md import to_h5md
 
-    def to_vtk(self, folder, **kwargs):
+        return to_h5md(
+            self._obj, path, overwrite=overwrite, units=units, group=group, author=author,
+            compression=compression, progress=progress,
+        )
+
+    def to_vtk(
+        self,
+        folder: str | os.PathLike,
+        *,
+        overwrite: bool = False,
+        name: str | None = None,
+        compress: bool = False,
+        progress: bool | None = None,
+    ) -> Path:
         """Write a ``.vtu`` per frame and a ``.pvd``; see :func:`granxr.io.vtk_write.to_vtk`."""
-        return _call("granxr.io.vtk_write:to_vtk", self._obj, folder, **kwargs)
+        from granxr.io.vtk_write import to_vtk
 
-    # -- selection and concatenation --------------------------------------
-    def select(self, selection, *, drop=False):
+        return to_vtk(
+            self._obj, folder, overwrite=overwrite, name=name, compress=compress, progress=progress,
+        )
+
+    # -- selection and concatenation ------------------------------------
+    def select(self, selection: Region | xr.DataArray | str, *, drop: bool = False) -> xr.Dataset:
         """Keep, per frame, particles in a region / mask / query string (``drop`` removes the
         never-selected); see :func:`granxr.analysis.select.select`."""
-        return _call("granxr.analysis.select:select", self._obj, selection, drop=drop)
+        from granxr.analysis.select import select
 
-    def concat(self, other, *, mode="+", ids="offset"):
+        return select(self._obj, selection, drop=drop)
+
+    def concat(
+        self,
+        b: xr.Dataset,
+        *,
+        mode: Literal["+", "+="] = "+",
+        ids: Literal["offset", "error"] = "offset",
+    ) -> xr.Dataset:
         """Concatenate along ``particle`` (PyGran ``+`` / ``+=``, id-clash rule ``ids``); see
         :func:`granxr.analysis.concat.concat_pair`."""
-        return _call("granxr.analysis.concat:concat_pair", self._obj, other, mode=mode, ids=ids)
+        from granxr.analysis.concat import concat_pair
 
-    def iter_particles(self):
+        return concat_pair(self._obj, b, mode=mode, ids=ids)
+
+    def iter_particles(self) -> Iterator[xr.Dataset]:
         """Iterate over the particles of one frame (slow path); see
         :func:`granxr.analysis.select.iter_particles`."""
-        return _call("granxr.analysis.select:iter_particles", self._obj)
+        from granxr.analysis.select import iter_particles
 
-    # -- neighbours -------------------------------------------------------
-    def contacts(self, **kwargs):
+        return iter_particles(self._obj)
+
+    # -- neighbours -----------------------------------------------------
+    def contacts(
+        self,
+        *,
+        cutoff: float | None = None,
+        skin: float = 0.0,
+        backend: Literal["auto", "numba", "numpy"] = "auto",
+        progress: bool | None = None,
+    ) -> xr.Dataset:
         """Particle pairs in contact; see :func:`granxr.analysis.neighbors.contacts`."""
-        return _call("granxr.analysis.neighbors:contacts", self._obj, **kwargs)
+        from granxr.analysis.neighbors import contacts
 
-    def overlaps(self, **kwargs):
+        return contacts(self._obj, cutoff=cutoff, skin=skin, backend=backend, progress=progress)
+
+    def overlaps(
+        self,
+        *,
+        skin: float = 0.0,
+        backend: Literal["auto", "numba", "numpy"] = "auto",
+        progress: bool | None = None,
+    ) -> xr.DataArray:
         """Overlap of every touching pair; see :func:`granxr.analysis.neighbors.overlaps`."""
-        return _call("granxr.analysis.neighbors:overlaps", self._obj, **kwargs)
+        from granxr.analysis.neighbors import overlaps
 
-    def coordination(self, **kwargs):
+        return overlaps(self._obj, skin=skin, backend=backend, progress=progress)
+
+    def coordination(
+        self,
+        *,
+        cutoff: float | None = None,
+        skin: float = 0.0,
+        backend: Literal["auto", "numba", "numpy"] = "auto",
+    ) -> xr.DataArray:
         """Contacts per particle; see :func:`granxr.analysis.neighbors.coordination`."""
-        return _call("granxr.analysis.neighbors:coordination", self._obj, **kwargs)
+        from granxr.analysis.neighbors import coordination
 
-    def wall_contacts(self, walls, **kwargs):
+        return coordination(self._obj, cutoff=cutoff, skin=skin, backend=backend)
+
+    def wall_contacts(self, walls: Plane | Sequence[Plane], *, skin: float = 0.0) -> xr.Dataset:
         """Contacts with primitive walls; see :func:`granxr.analysis.neighbors.wall_contacts`."""
-        return _call("granxr.analysis.neighbors:wall_contacts", self._obj, walls, **kwargs)
+        from granxr.analysis.neighbors import wall_contacts
 
-    def force_chains(self, **kwargs):
+        return wall_contacts(self._obj, walls, skin=skin)
+
+    def force_chains(
+        self,
+        *,
+        particles: xr.Dataset | None = None,
+        angle: float = 45.0,
+        min_particles: int = 3,
+    ) -> xr.DataArray:
         """Force-chain id per contact of a contacts Dataset (Peters et al. 2005); see
         :func:`granxr.analysis.forcechains.force_chains`."""
-        return _call("granxr.analysis.forcechains:force_chains", self._obj, **kwargs)
+        from granxr.analysis.forcechains import force_chains
 
-    # -- structure and mixing ---------------------------------------------
-    def rdf(self, **kwargs):
+        return force_chains(
+            self._obj, particles=particles, angle=angle, min_particles=min_particles,
+        )
+
+    # -- structure and mixing -------------------------------------------
+    def rdf(
+        self,
+        *,
+        r_max: float | None = None,
+        bins: int = 100,
+        types: tuple[int, int] | None = None,
+    ) -> xr.DataArray:
         """Radial distribution function; see :func:`granxr.analysis.structure.rdf`."""
-        return _call("granxr.analysis.structure:rdf", self._obj, **kwargs)
+        from granxr.analysis.structure import rdf
 
-    def radius_of_gyration(self, **kwargs):
+        return rdf(self._obj, r_max=r_max, bins=bins, types=types)
+
+    def radius_of_gyration(
+        self,
+        *,
+        weights: Literal["mass", "volume"] | None = "mass",
+        unwrap: bool = True,
+    ) -> xr.DataArray:
         """See :func:`granxr.analysis.structure.radius_of_gyration`."""
-        return _call("granxr.analysis.structure:radius_of_gyration", self._obj, **kwargs)
+        from granxr.analysis.structure import radius_of_gyration
 
-    def center_of_mass(self, **kwargs):
+        return radius_of_gyration(self._obj, weights=weights, unwrap=unwrap)
+
+    def center_of_mass(
+        self,
+        *,
+        weights: Literal["mass", "volume"] | None = "mass",
+        unwrap: bool = True,
+    ) -> xr.DataArray:
         """See :func:`granxr.analysis.structure.center_of_mass`."""
-        return _call("granxr.analysis.structure:center_of_mass", self._obj, **kwargs)
+        from granxr.analysis.structure import center_of_mass
 
-    def packing_fraction(self, region=None, **kwargs):
+        return center_of_mass(self._obj, weights=weights, unwrap=unwrap)
+
+    def packing_fraction(self, region: Any = None) -> xr.DataArray:
         """Solid volume fraction of a region (default the box), spheres cut exactly; see
         :func:`granxr.analysis.structure.packing_fraction`."""
-        return _call("granxr.analysis.structure:packing_fraction", self._obj, region, **kwargs)
+        from granxr.analysis.structure import packing_fraction
 
-    def density_profile(self, axis="z", **kwargs):
+        return packing_fraction(self._obj, region)
+
+    def density_profile(
+        self,
+        axis: str = "z",
+        *,
+        bins: int | Sequence[float] = 50,
+        range: tuple[float, float] | None = None,
+        quantity: Literal["number", "mass", "volume_fraction"] = "number",
+    ) -> xr.DataArray:
         """See :func:`granxr.analysis.structure.density_profile`."""
-        return _call("granxr.analysis.structure:density_profile", self._obj, axis, **kwargs)
+        from granxr.analysis.structure import density_profile
 
-    def angle_of_repose(self, **kwargs):
+        return density_profile(self._obj, axis, bins=bins, range=range, quantity=quantity)
+
+    def angle_of_repose(
+        self,
+        *,
+        axis: str = "z",
+        kind: Literal["conical", "planar"] = "conical",
+        along: str = "x",
+        center: Sequence[float] | float | None = None,
+        bins: int = 20,
+        fit: tuple[float, float] = (0.2, 0.8),
+    ) -> xr.DataArray:
         """See :func:`granxr.analysis.structure.angle_of_repose`."""
-        return _call("granxr.analysis.structure:angle_of_repose", self._obj, **kwargs)
+        from granxr.analysis.structure import angle_of_repose
 
-    def segregation_intensity(self, **kwargs):
+        return angle_of_repose(
+            self._obj, axis=axis, kind=kind, along=along, center=center, bins=bins, fit=fit,
+        )
+
+    def segregation_intensity(
+        self,
+        *,
+        component: int = 1,
+        var: str = "type",
+        bins: int | Sequence[int] = 5,
+        range: Sequence[tuple[float, float]] | None = None,
+        by: Literal["number", "volume", "mass"] = "number",
+        min_count: int = 1,
+    ) -> xr.DataArray:
         """Danckwerts intensity of segregation;
         see :func:`granxr.analysis.mixing.segregation_intensity`."""
-        return _call("granxr.analysis.mixing:segregation_intensity", self._obj, **kwargs)
+        from granxr.analysis.mixing import segregation_intensity
 
-    def scale_of_segregation(self, **kwargs):
+        return segregation_intensity(
+            self._obj, component=component, var=var, bins=bins, range=range, by=by,
+            min_count=min_count,
+        )
+
+    def scale_of_segregation(
+        self,
+        *,
+        component: int = 1,
+        var: str = "type",
+        bins: int | Sequence[int] = 10,
+        range: Sequence[tuple[float, float]] | None = None,
+        by: Literal["number", "volume", "mass"] = "number",
+        min_count: int = 1,
+        r_bins: int | None = None,
+    ) -> xr.Dataset:
         """Danckwerts scale of segregation;
         see :func:`granxr.analysis.mixing.scale_of_segregation`."""
-        return _call("granxr.analysis.mixing:scale_of_segregation", self._obj, **kwargs)
+        from granxr.analysis.mixing import scale_of_segregation
 
-    def lacey_index(self, **kwargs):
+        return scale_of_segregation(
+            self._obj, component=component, var=var, bins=bins, range=range, by=by,
+            min_count=min_count, r_bins=r_bins,
+        )
+
+    def lacey_index(
+        self,
+        *,
+        component: int = 1,
+        var: str = "type",
+        bins: int | Sequence[int] = 5,
+        range: Sequence[tuple[float, float]] | None = None,
+        by: Literal["number", "volume", "mass"] = "number",
+        min_count: int = 1,
+    ) -> xr.DataArray:
         """Lacey mixing index; see :func:`granxr.analysis.mixing.lacey_index`."""
-        return _call("granxr.analysis.mixing:lacey_index", self._obj, **kwargs)
+        from granxr.analysis.mixing import lacey_index
 
-    # -- temporal ---------------------------------------------------------
-    def msd(self, **kwargs):
+        return lacey_index(
+            self._obj, component=component, var=var, bins=bins, range=range, by=by,
+            min_count=min_count,
+        )
+
+    # -- temporal -------------------------------------------------------
+    def msd(
+        self,
+        *,
+        reference: int = 0,
+        method: Literal["auto", "images", "minimum_image", "direct"] = "auto",
+    ) -> xr.DataArray:
         """Mean squared displacement; see :func:`granxr.analysis.temporal.msd`."""
-        return _call("granxr.analysis.temporal:msd", self._obj, **kwargs)
+        from granxr.analysis.temporal import msd
 
-    def kinetic_energy(self, **kwargs):
+        return msd(self._obj, reference=reference, method=method)
+
+    def kinetic_energy(
+        self,
+        *,
+        density: float | None = None,
+        rotational: bool | None = None,
+    ) -> xr.Dataset:
         """See :func:`granxr.analysis.temporal.kinetic_energy`."""
-        return _call("granxr.analysis.temporal:kinetic_energy", self._obj, **kwargs)
+        from granxr.analysis.temporal import kinetic_energy
 
-    def granular_temperature(self, **kwargs):
+        return kinetic_energy(self._obj, density=density, rotational=rotational)
+
+    def granular_temperature(
+        self,
+        *,
+        weights: Literal["mass"] | None = None,
+        density: float | None = None,
+    ) -> xr.DataArray:
         """See :func:`granxr.analysis.temporal.granular_temperature`."""
-        return _call("granxr.analysis.temporal:granular_temperature", self._obj, **kwargs)
+        from granxr.analysis.temporal import granular_temperature
 
-    def flow_rate(self, plane, **kwargs):
+        return granular_temperature(self._obj, weights=weights, density=density)
+
+    def flow_rate(self, plane: Any, *, density: float | None = None) -> xr.Dataset:
         """Mass and number flow through a plane; see :func:`granxr.analysis.temporal.flow_rate`."""
-        return _call("granxr.analysis.temporal:flow_rate", self._obj, plane, **kwargs)
+        from granxr.analysis.temporal import flow_rate
 
-    def series(self, var, reduce="mean", **kwargs):
+        return flow_rate(self._obj, plane, density=density)
+
+    def series(
+        self,
+        var: str,
+        reduce: str | Callable[[np.ndarray], float] = "mean",
+    ) -> xr.DataArray:
         """Per-frame reduction of a variable; see :func:`granxr.analysis.temporal.series`."""
-        return _call("granxr.analysis.temporal:series", self._obj, var, reduce, **kwargs)
+        from granxr.analysis.temporal import series
 
-    def wall_collisions(self, *args, **kwargs):
+        return series(self._obj, var, reduce)
+
+    def wall_collisions(
+        self,
+        walls: Mapping[str, float] | None = None,
+        *,
+        tolerance: float = 0.0,
+        **bounds: float,
+    ) -> xr.Dataset:
         """See :func:`granxr.analysis.temporal.wall_collisions`."""
-        return _call("granxr.analysis.temporal:wall_collisions", self._obj, *args, **kwargs)
+        from granxr.analysis.temporal import wall_collisions
 
-    # -- imaging ----------------------------------------------------------
-    def slice_image(self, lo, hi, **kwargs):
+        return wall_collisions(self._obj, walls, tolerance=tolerance, **bounds)
+
+    # -- imaging --------------------------------------------------------
+    def slice_image(
+        self,
+        lo: float,
+        hi: float,
+        *,
+        axis: Literal["x", "y", "z"] = "z",
+        resolution: float | None = None,
+        extent: Sequence[tuple[float, float]] | None = None,
+    ) -> xr.DataArray:
         """Rasterised cross-sections of spheres in a slab; see
         :func:`granxr.analysis.imaging.slice_image`."""
-        return _call("granxr.analysis.imaging:slice_image", self._obj, lo, hi, **kwargs)
+        from granxr.analysis.imaging import slice_image
 
-    def voxelize(self, resolution, **kwargs):
+        return slice_image(self._obj, lo, hi, axis=axis, resolution=resolution, extent=extent)
+
+    def voxelize(
+        self,
+        resolution: float,
+        *,
+        bounds: Sequence[tuple[float, float]] | None = None,
+    ) -> xr.DataArray:
         """3D boolean occupancy; see :func:`granxr.analysis.imaging.voxelize`."""
-        return _call("granxr.analysis.imaging:voxelize", self._obj, resolution, **kwargs)
+        from granxr.analysis.imaging import voxelize
 
-    # -- meshes (Datasets from granxr.open_mesh) --------------------------
-    def wall_force(self, **kwargs):
+        return voxelize(self._obj, resolution, bounds=bounds)
+
+    # -- meshes (Datasets from granxr.open_mesh) ------------------------
+    def wall_force(
+        self,
+        *,
+        stress: str = "stress",
+        area: str = "area",
+        mesh: str | None = None,
+    ) -> xr.DataArray:
         """Force on a wall per frame (sum of stress x area);
         see :func:`granxr.analysis.walls.wall_force`."""
-        return _call("granxr.analysis.walls:wall_force", self._obj, **kwargs)
+        from granxr.analysis.walls import wall_force
 
-    def mean_pressure(self, **kwargs):
+        return wall_force(self._obj, stress=stress, area=area, mesh=mesh)
+
+    def mean_pressure(
+        self,
+        *,
+        stress: str = "normal_stress_average",
+        area: str = "area",
+        mesh: str | None = None,
+    ) -> xr.DataArray:
         """Area-weighted mean wall pressure per frame;
         see :func:`granxr.analysis.walls.mean_pressure`."""
-        return _call("granxr.analysis.walls:mean_pressure", self._obj, **kwargs)
+        from granxr.analysis.walls import mean_pressure
+
+        return mean_pressure(self._obj, stress=stress, area=area, mesh=mesh)
 
 
 @xr.register_dataarray_accessor("gran")
@@ -194,22 +467,25 @@ class GranDataArrayAccessor(_GranBase):
 
     def to_units(self, system: str) -> xr.DataArray:
         """Convert to a unit system; see :func:`granxr.units.to_units`."""
-        return _call("granxr.units:to_units", self._obj, system)
+        from granxr.units import to_units
+
+        return to_units(self._obj, system)
 
 
-if hasattr(xr, "register_datatree_accessor"):
+@xr.register_datatree_accessor("gran")
+class GranDataTreeAccessor(_GranBase):
+    """``tree.gran``: systems of particles, meshes and contacts."""
 
-    @xr.register_datatree_accessor("gran")
-    class GranDataTreeAccessor(_GranBase):
-        """``tree.gran``: systems of particles, meshes and contacts."""
+    __slots__ = ()
 
-        __slots__ = ()
+    def to_netcdf(self, path: str | os.PathLike, *, encoding: Mapping | None = None) -> Path:
+        """Write the system as NetCDF groups (atomic); see :func:`granxr.io.system.to_netcdf`."""
+        from granxr.io.system import to_netcdf
 
-        def to_netcdf(self, path, **kwargs):
-            """Write the system as NetCDF groups (atomic);
-            see :func:`granxr.io.system.to_netcdf`."""
-            return _call("granxr.io.system:to_netcdf", self._obj, path, **kwargs)
+        return to_netcdf(self._obj, path, encoding=encoding)
 
-        def at_timestep(self, timestep):
-            """The parts of the system at one MD step; see :func:`granxr.io.system.at_timestep`."""
-            return _call("granxr.io.system:at_timestep", self._obj, timestep)
+    def at_timestep(self, timestep: int) -> xr.DataTree:
+        """The parts of the system at one MD step; see :func:`granxr.io.system.at_timestep`."""
+        from granxr.io.system import at_timestep
+
+        return at_timestep(self._obj, timestep)

@@ -131,8 +131,10 @@ def test_amber_convention_is_delegated(tmp_path, monkeypatch):
     import granxr.io.amber as amber
 
     monkeypatch.setattr(amber, "write_amber", lambda ds, path, **kw: calls.append((path, kw)))
-    to_netcdf(make_trajectory(2, 1), tmp_path / "a.nc", convention="amber", scale=2)
-    assert calls == [(tmp_path / "a.nc", {"overwrite": False, "scale": 2})]
+    to_netcdf(make_trajectory(2, 1), tmp_path / "a.nc", convention="amber", layout="compact")
+    assert calls == [(tmp_path / "a.nc", {"overwrite": False, "layout": "compact"})]
+    with pytest.raises(TypeError, match="convention='cf'.*layout"):
+        to_netcdf(make_trajectory(2, 1), tmp_path / "c.nc", layout="compact")
     with pytest.raises(ValueError, match="convention"):
         to_netcdf(make_trajectory(2, 1), tmp_path / "x.nc", convention="zarr")
 

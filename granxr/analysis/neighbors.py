@@ -370,15 +370,22 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def overlaps(ds: xr.Dataset, **kwargs) -> xr.DataArray:
+def overlaps(
+    ds: xr.Dataset,
+    *,
+    skin: float = 0.0,
+    backend: Literal["auto", "numba", "numpy"] = "auto",
+    progress: bool | None = None,
+) -> xr.DataArray:
     """Overlap ``r_i + r_j - d`` of every touching pair (the seed's overlap histogram).
 
     Parameters
     ----------
     ds : xarray.Dataset
         Particles Dataset with radii.
-    **kwargs
-        Passed to :func:`contacts` (``skin``, ``backend``, ``progress``).
+    skin, backend, progress
+        As in :func:`contacts`. Overlaps use the radius criterion; for a distance
+        cutoff call ``contacts(cutoff=...)``.
 
     Returns
     -------
@@ -392,9 +399,7 @@ def overlaps(ds: xr.Dataset, **kwargs) -> xr.DataArray:
     >>> ov.name, bool((ov > 0).all())
     ('overlap', True)
     """
-    if kwargs.get("cutoff") is not None:
-        raise TypeError("overlaps() uses the radius criterion; call contacts(cutoff=...) instead")
-    c = contacts(ds, **kwargs)
+    c = contacts(ds, skin=skin, backend=backend, progress=progress)
     return c["overlap"].assign_coords(i=c["i"], j=c["j"])
 
 

@@ -94,7 +94,9 @@ def to_netcdf(
     compression: str | None = None,
     complevel: int = 4,
     overwrite: bool = False,
-    **kwargs,
+    float_type: str | None = None,
+    layout: str | None = None,
+    progress: bool | None = None,
 ) -> None:
     """Write a particles Dataset to NetCDF (atomic: a temporary file, then ``os.replace``).
 
@@ -107,18 +109,23 @@ def to_netcdf(
     convention : {"cf", "amber"}
         ``"cf"``: NetCDF4, the granxr data model (exact round trip).
         ``"amber"``: the AMBER convention read by OVITO, VMD, MDAnalysis and
-        ASE (see :func:`granxr.io.amber.write_amber`, which gets ``kwargs``).
+        ASE (see :func:`granxr.io.amber.write_amber`).
     compression : {None, "zlib"}
         Compress frame chunks (off by default; see the module notes).
     complevel : int
         zlib level when compressing.
     overwrite : bool
         Replace an existing file (default: refuse it).
+    float_type, layout, progress : optional
+        ``convention="amber"`` only: passed to :func:`granxr.io.amber.write_amber`
+        (its defaults when ``None``).
 
     Raises
     ------
     FileExistsError
         ``path`` exists and ``overwrite`` is false.
+    TypeError
+        ``float_type``, ``layout`` or ``progress`` given with ``convention="cf"``.
 
     Examples
     --------
@@ -129,14 +136,19 @@ def to_netcdf(
     >>> os.path.getsize(path) > 0
     True
     """
+    amber = {
+        k: v
+        for k, v in (("float_type", float_type), ("layout", layout), ("progress", progress))
+        if v is not None
+    }
     if convention == "amber":
         from granxr.io.amber import write_amber
 
-        return write_amber(ds, path, overwrite=overwrite, **kwargs)
+        return write_amber(ds, path, overwrite=overwrite, **amber)
     if convention != "cf":
         raise ValueError(f"convention must be 'cf' or 'amber', not {convention!r}")
-    if kwargs:
-        raise TypeError(f"unexpected arguments for convention='cf': {sorted(kwargs)}")
+    if amber:
+        raise TypeError(f"unexpected arguments for convention='cf': {sorted(amber)}")
     ds = _clean(ds)
     encoding = _encoding(ds, compression, complevel)
     unlimited = ["frame"] if "frame" in ds.dims else None

@@ -259,7 +259,9 @@ def at_timestep(tree: xr.DataTree, timestep: int) -> xr.DataTree:
     return xr.DataTree.from_dict({"/": xr.Dataset(attrs=dict(tree.attrs)), **nodes})
 
 
-def to_netcdf(tree: xr.DataTree, path: str | os.PathLike, **kwargs: Any) -> Path:
+def to_netcdf(
+    tree: xr.DataTree, path: str | os.PathLike, *, encoding: Mapping | None = None
+) -> Path:
     """Write a system tree as NetCDF-4 groups, atomically.
 
     The file is written next to ``path`` under a temporary name and moved into
@@ -272,9 +274,10 @@ def to_netcdf(tree: xr.DataTree, path: str | os.PathLike, **kwargs: Any) -> Path
         From :func:`open_system` (or any DataTree).
     path : path-like
         The ``.nc`` file.
-    **kwargs
-        Passed to :meth:`xarray.DataTree.to_netcdf` (e.g. ``encoding``, keyed
-        by group path). The engine is ``netcdf4``.
+    encoding : mapping, optional
+        Per-variable encoding keyed by group path, as for
+        :meth:`xarray.DataTree.to_netcdf` (``{"/particles": {"x": {"dtype": "f4"}}}``).
+        The engine is ``netcdf4``.
 
     Notes
     -----
@@ -301,10 +304,9 @@ def to_netcdf(tree: xr.DataTree, path: str | os.PathLike, **kwargs: Any) -> Path
     >>> back.close()
     """
     target = Path(path)
-    kwargs.setdefault("engine", "netcdf4")
-    kwargs["encoding"] = _int_fill_encoding(tree, kwargs.get("encoding"))
+    encoding = _int_fill_encoding(tree, encoding)
     with atomic_path(target, overwrite=True) as tmp:  # to_netcdf always replaced the file
-        tree.to_netcdf(tmp, **kwargs)
+        tree.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
     return target
 
 
