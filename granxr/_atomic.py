@@ -12,7 +12,8 @@ The finished file gets the mode a plain ``open(path, "w")`` would have given it
 without changing it where the system allows (Linux: ``/proc/self/status``), so
 other threads creating files meanwhile are not affected.
 
-Private to granxr: writers use :func:`atomic_path` and :func:`atomic_folder`.
+Private to granxr: writers use :func:`atomic_path` and :func:`atomic_folder`
+(text files: :func:`write_atomic`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ __all__ = [
     "current_umask",
     "default_dir_mode",
     "default_file_mode",
+    "write_atomic",
 ]
 
 TMP_TAG = ".granxr-tmp-"  # in every temporary name: ".<name>.granxr-tmp-XXXXXXXX"
@@ -303,3 +305,33 @@ def atomic_folder(
             shutil.rmtree(tmp)
         if old is not None:
             shutil.rmtree(old)
+
+
+# ------------------------------------------------------------------- text
+
+
+def write_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` (replacing it) through :func:`atomic_path`, synced to disk.
+
+    A reader (or a crash) never sees a half-written file under the final name; the
+    content is on disk before the rename makes it visible.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = write_atomic(pathlib.Path(tempfile.mkdtemp()) / "a.txt", "hello")
+    >>> p.read_text()
+    'hello'
+    """
+    path = Path(path)
+    with atomic_path(path, overwrite=True) as tmp:  # decks and markers are rewritten
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+    return path

@@ -37,7 +37,7 @@ def hopper_scene(tmp_path=None, **changes):
     """Stearic-acid grains streamed into an STL hopper (every feature the deck has)."""
     sa = params.stearic_acid.replace(youngs_modulus=5e6)
     scene = Scene(
-        domain=Cylinder("z", (0, 0), 0.025, -0.02, 0.085),
+        domain=Cylinder.from_bounds("z", (0, 0), 0.025, -0.02, 0.085),
         species=(
             Species("small", sa, Gaussian(0.0012, 0.0001), fraction=0.5),
             Species("large", sa.replace(friction=0.3), Discrete((0.0015, 0.0018), (1, 1)), 0.5),
@@ -184,12 +184,15 @@ def test_injection_is_refused(make):
 
 
 def test_values_are_validated():
-    with pytest.raises(SceneError, match="finite"):
+    # regions are granxr.regions values: their own checks raise ValueError (SceneError is one)
+    with pytest.raises(ValueError, match="finite"):
         Box((0, 0, float("nan")), (1, 1, 1))
     with pytest.raises(SceneError, match="finite"):
         example_scene(dt=float("inf"))
-    with pytest.raises(SceneError, match="exceed"):
-        Box((0, 0, 1), (1, 1, 1))
+    with pytest.raises(SceneError, match="exceed"):  # a flat box is a region, not a domain
+        example_scene(domain=Box((0, 0, 1), (1, 1, 1)))
+    with pytest.raises(SceneError, match="Insertion.region.*exceed"):
+        Insertion("pack", region=Box((0, 0, 0), (1, 0, 1)), count=1)
     with pytest.raises(SceneError, match="integer"):
         Stage("run", 10.5)
     with pytest.raises(SceneError, match="boundary"):
@@ -312,10 +315,10 @@ def _variant(kind):
             contact=Contact("hertz", cohesion="sjkr2", rolling="cdt"),
         )  # fmt: skip
     return example_scene(
-        domain=Cylinder("z", (0.0, 0.0), 0.012, 0.0, 0.03),
+        domain=Cylinder.from_bounds("z", (0.0, 0.0), 0.012, 0.0, 0.03),
         species=(Species("grain", grain, Lognormal(-6.9, 0.1)),),
-        insertion=Insertion("pack", region=Cylinder("z", (0.0, 0.0), 0.009, 0.003, 0.027),
-                            volume_fraction=0.1),
+        insertion=Insertion("pack", volume_fraction=0.1,
+                            region=Cylinder.from_bounds("z", (0.0, 0.0), 0.009, 0.003, 0.027)),
         walls=(Wall("plane", "z", position=0.0), Wall("cylinder", "z", radius=0.012)),
         meshes=(Mesh("lid", disc, scale=0.5, translate=(0.0, 0.0, -0.01),
                      motion=Motion("linear", velocity=(0.0, 0.0, -0.05))),),
@@ -386,3 +389,66 @@ def test_scene_toml_written_before_still_loads():
     back = load_scene(DECKS / "hopper.toml")
     assert back == hopper_scene()
     assert back.to_deck().replace(str(DATA), "{DATA}") == (DECKS / "hopper.in").read_text()
+
+
+# --------------------------------------------------------------------------- one family of regions
+
+
+def test_scene_takes_granxr_regions():
+    import granxr.regions
+    from granxr.simulation import scene as scene_module
+
+    assert scene_module.Box is granxr.regions.Box
+    assert scene_module.Cylinder is granxr.regions.Cylinder
+    box = granxr.regions.Box([-0.01, -0.01, 0.0], [0.01, 0.01, 0.03])
+    assert example_scene(domain=box).to_deck() == (DECKS / "example.in").read_text()
+    assert example_scene(domain=box) == example_scene() and hash(example_scene(domain=box))
+    # the analysis constructor (centre, radius, axis, height) works as well as from_bounds
+    cyl = granxr.regions.Cylinder([0.0, 0.0, 0.015], 0.012, "z", 0.03)
+    deck = _variant("pack-linear-lognormal-cylinder").replace(domain=cyl).to_deck()
+    assert "region domain cylinder z 0.0 0.0 0.012 0.0 0.03 units box" in deck
+    # the same region selects particles of the run's output
+    assert box.contains_points([[0.0, 0.0, 0.01], [0.0, 0.0, 0.04]]).tolist() == [True, False]
+
+
+@pytest.mark.parametrize(
+    "region, match",
+    [
+        (lambda r: r.Sphere([0, 0, 0], 0.01), "must be a granxr.regions.Box or Cylinder"),
+        (lambda r: r.Cylinder([0, 0, 0], 0.01, axis=[1, 1, 0], height=0.1), "along x, y or z"),
+        (lambda r: r.Cylinder([0, 0, 0], 0.01, "z"), "finite height"),
+        (lambda r: r.Cylinder([0, 0, 0], 0.0, "z", 0.1), "radius > 0"),
+        (lambda r: r.Box([0, 0, 0], [1, 1, 1]) & r.Sphere([0, 0, 0], 1), "Box or Cylinder"),
+    ],
+)
+def test_scene_refuses_regions_a_deck_cannot_write(region, match):
+    import granxr.regions
+
+    with pytest.raises(SceneError, match=match):
+        example_scene(domain=region(granxr.regions))
+
+
+def test_old_cylinder_constructor_gives_a_migration_error():
+    migrate = r"Cylinder\.from_bounds\(dim, \(c1, c2\), radius, lo, hi\)"
+    with pytest.raises(TypeError, match=migrate):
+        Cylinder("z", (0, 0), 0.05, 0.0, 0.2)
+    with pytest.raises(TypeError, match=migrate):
+        Cylinder("z", (0, 0), 0.05)
+
+
+def test_region_parameters_are_paths():
+    scene = example_scene()
+    assert scene.get_path("domain.hi") == (0.01, 0.01, 0.03)
+    taller = scene.replace_path("domain.hi[2]", 0.05)
+    assert taller.domain.hi.tolist() == [0.01, 0.01, 0.05] and scene.domain.hi[2] == 0.03
+    assert "region domain block -0.01 0.01 -0.01 0.01 0.0 0.05 units box" in taller.to_deck()
+    moved = scene.replace_path("insertion.region.lo", (-0.005, -0.005, 0.01))
+    assert moved.insertion.region.lo.tolist() == [-0.005, -0.005, 0.01]
+    cyl = hopper_scene().replace_path("domain.radius", 0.03)
+    assert cyl.domain.axis_bounds() == ("z", (0.0, 0.0), -0.02, 0.085) and cyl.domain.radius == 0.03
+    with pytest.raises(SceneError, match="no field 'radius'"):
+        scene.replace_path("domain.radius", 0.1)
+    with pytest.raises(SceneError, match=r"domain\.hi\[2\].*lo <= hi"):
+        scene.replace_path("domain.hi[2]", -1.0)
+    with pytest.raises(ValueError, match="read-only"):
+        scene.domain.lo[0] = 1.0  # a scene's regions cannot change under it

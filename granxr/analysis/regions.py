@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from granxr.analysis._frames import require_variables
+
 __all__ = ["Region", "Box", "Sphere", "Cylinder", "Slab", "Plane", "axis_vector"]
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
@@ -55,14 +57,43 @@ def axis_vector(axis: str | Sequence[float]) -> np.ndarray:
 
 
 def _vec3(value: Sequence[float], name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)  # a copy: regions are values
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}") from None
     if arr.size != 3 or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
+    return _frozen(arr)
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    arr.flags.writeable = False  # regions compare and hash by value, so they do not change
     return arr
 
 
+def _hashable(value: Any) -> Any:
+    return tuple(value.tolist()) if isinstance(value, np.ndarray) else value
+
+
 class Region:
-    """Base class: a set of points in space, combinable with ``&``, ``|``, ``~``."""
+    """Base class: a set of points in space, combinable with ``&``, ``|``, ``~``.
+
+    Regions are values: two regions of the same class and parameters are equal (and
+    hash alike), so they can be fields of frozen dataclasses such as
+    :class:`granxr.simulation.Scene`.
+    """
+
+    def _key(self) -> tuple:
+        return tuple((k, _hashable(v)) for k, v in sorted(vars(self).items())
+                     if not k.startswith("_"))  # fmt: skip
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, self._key()))
 
     def _inside(self, x: Any, y: Any, z: Any) -> Any:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -87,9 +118,7 @@ class Region:
         >>> [int(n) for n in (~Sphere([0, 0, 0], 1e-9)).contains(ds).sum("particle")]
         [3, 7, 10]
         """
-        missing = [c for c in ("x", "y", "z") if c not in ds]
-        if missing:
-            raise KeyError(f"region containment needs variables x, y, z; missing {missing}")
+        require_variables(ds, ["x", "y", "z"], "region containment")
         x, y, z = ds["x"], ds["y"], ds["z"]
         present = x.notnull() & y.notnull() & z.notnull()
         out = (self._inside(x, y, z) & present).rename("inside")
@@ -226,6 +255,12 @@ class Cylinder(Region):
         Length along the axis, centred on ``center``; ``inf`` (default) for an
         infinite cylinder.
 
+    Raises
+    ------
+    TypeError
+        For the LIGGGHTS-style call ``Cylinder(dim, (c1, c2), radius, lo, hi)`` of the
+        former ``granxr.simulation.scene.Cylinder``: that is :meth:`from_bounds`.
+
     Examples
     --------
     >>> c = Cylinder([0, 0, 0.5], 1.0, axis="z", height=1.0)
@@ -236,10 +271,18 @@ class Cylinder(Region):
     """
 
     def __init__(self, center: Sequence[float], radius: float, axis: str | Sequence[float] = "z",
-                 height: float = np.inf) -> None:
+                 height: float = np.inf, *old_style: Any) -> None:
+        # a letter as centre or a fifth argument: the former scene Cylinder(dim, c, r, lo, hi)
+        if isinstance(center, str) or old_style:
+            raise TypeError(
+                f"Cylinder(center, radius, axis='z', height=inf) takes a 3-vector center, got "
+                f"{center!r}; the LIGGGHTS-style Cylinder(dim, (c1, c2), radius, lo, hi) of the "
+                "former granxr.simulation.scene.Cylinder is Cylinder.from_bounds(dim, (c1, c2), "
+                "radius, lo, hi)"
+            )
         self.center = _vec3(center, "center")
         self.radius = float(radius)
-        self.axis = axis_vector(axis)
+        self.axis = _frozen(axis_vector(axis))
         self.height = float(height)
         if not self.radius >= 0 or not self.height >= 0:
             raise ValueError(
@@ -260,7 +303,38 @@ class Cylinder(Region):
         else:  # half-infinite: an infinite Cylinder & a Plane says it more clearly
             raise ValueError("Cylinder.from_bounds needs both lo and hi finite, or neither")
         point = np.insert(np.asarray(center, float), "xyz".index(dim), 0.5 * (lo + hi))
-        return cls(point, radius, dim, height)
+        out = cls(point, radius, dim, height)
+        if np.isfinite(height):
+            out._bounds = (float(lo), float(hi))  # as given: axis_bounds() returns them exactly
+        return out
+
+    def axis_bounds(self) -> tuple[str, tuple[float, float], float, float]:
+        """The LIGGGHTS ``region cylinder`` description ``(dim, (c1, c2), lo, hi)``.
+
+        The inverse of :meth:`from_bounds` (exactly the numbers it was given).
+
+        Raises
+        ------
+        ValueError
+            If the axis is not x, y or z, or the cylinder is infinite.
+
+        Examples
+        --------
+        >>> Cylinder.from_bounds("x", (1.0, 2.0), 0.5, 0.1, 0.3).axis_bounds()
+        ('x', (1.0, 2.0), 0.1, 0.3)
+        >>> Cylinder([0, 0, 1], 0.5, "z", 2.0).axis_bounds()
+        ('z', (0.0, 0.0), 0.0, 2.0)
+        """
+        dims = [d for d, vec in _AXES.items() if np.array_equal(self.axis, vec)]
+        if not dims or not np.isfinite(self.height):
+            raise ValueError(f"{self!r} is not an axis-aligned cylinder of finite height")
+        k = "xyz".index(dims[0])
+        c1, c2 = (float(c) for i, c in enumerate(self.center) if i != k)
+        bounds = getattr(self, "_bounds", None)
+        if bounds is None:
+            half = 0.5 * self.height
+            bounds = (float(self.center[k] - half), float(self.center[k] + half))
+        return dims[0], (c1, c2), bounds[0], bounds[1]
 
     def _inside(self, x, y, z):
         c, a = self.center, self.axis
@@ -299,7 +373,7 @@ class Slab(Region):
     """
 
     def __init__(self, axis: str | Sequence[float], lo: float, hi: float) -> None:
-        self.axis = axis_vector(axis)
+        self.axis = _frozen(axis_vector(axis))
         self.lo, self.hi = float(lo), float(hi)
         if not self.hi >= self.lo:
             raise ValueError(f"Slab needs lo <= hi, got {lo!r}, {hi!r}")
@@ -341,7 +415,7 @@ class Plane(Region):
 
     def __init__(self, point: Sequence[float], normal: str | Sequence[float]) -> None:
         self.point = _vec3(point, "point")
-        self.normal = axis_vector(normal)
+        self.normal = _frozen(axis_vector(normal))
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Distance of points from the plane, positive on the normal's side."""

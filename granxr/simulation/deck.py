@@ -196,10 +196,10 @@ def _region_cmd(rid: str, region: Box | Cylinder) -> str:
         lo, hi = region.lo, region.hi
         coords = " ".join(f"{_num(a)} {_num(b)}" for a, b in zip(lo, hi, strict=False))
         return f"region {rid} block {coords} units box"
-    c1, c2 = region.center
+    dim, (c1, c2), lo, hi = region.axis_bounds()
     return (
-        f"region {rid} cylinder {region.axis} {_num(c1)} {_num(c2)} {_num(region.radius)} "
-        f"{_num(region.lo)} {_num(region.hi)} units box"
+        f"region {rid} cylinder {dim} {_num(c1)} {_num(c2)} {_num(region.radius)} "
+        f"{_num(lo)} {_num(hi)} units box"
     )
 
 
@@ -238,6 +238,9 @@ def _output_path(dump_id: str, out) -> str:
 def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     """Write the LIGGGHTS input deck of ``scene``.
 
+    The deck is built section by section (header and domain, materials, pair style and
+    gravity, primitive walls, STL meshes, particles and insertion, thermo, stages).
+
     Parameters
     ----------
     scene : Scene
@@ -265,29 +268,51 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     if output_prefix:
         _check_prefix(output_prefix)
     dt, _ = resolve_timestep(scene)
-    materials = scene.type_materials()
-    ntypes = len(materials)
-    contact = scene.contact
-    stage_names = scene.stage_names()
-    has_contacts = any(o.kind == "contacts" for st in scene.stages for o in st.outputs)
-    wall_meshes = [m for m in scene.meshes if m.wall]
     check_identifier(scene.name, "scene name")
-
+    materials = scene.type_materials()
+    model = _model(scene.contact)
+    wall_meshes = [m for m in scene.meshes if m.wall]
+    templates = _templates(scene)
     # seeds: one per particle template, one for the distribution, one for insertion
-    templates = []
-    for s_index, sp in enumerate(scene.species):
-        radii, weights = sp.radius.bins()
-        for k, (r, w) in enumerate(zip(radii, weights, strict=False)):
-            templates.append((f"pts_{sp.name}_{k}", s_index + 1, sp, r, w))
     seeds = derive_seeds(scene.seed, len(templates) + 2)
+    sections = [
+        _header_section(scene, len(materials)),
+        _materials_section(materials, scene.contact),
+        _pair_section(scene, model, dt),
+        _walls_section(scene, model),
+        _meshes_section(scene, model, wall_meshes),
+        _particles_section(scene, templates, seeds, dt),
+        _thermo_section(scene),
+        _stages_section(scene, output_prefix, wall_meshes),
+    ]
+    return "\n".join(line for section in sections for line in section) + "\n"
 
+
+# --------------------------------------------------------------------------- deck sections
+# Each returns its lines; a section that starts with "" is separated by a blank line.
+
+
+def _model(contact) -> str:
     model = f"model {contact.model} tangential {contact.tangential}"
     if contact.cohesion:
         model += f" cohesion {contact.cohesion}"
     if contact.rolling:
         model += f" rolling_friction {contact.rolling}"
+    return model
 
-    out: list[str] = [
+
+def _templates(scene: Scene) -> list[tuple[str, int, Any, float, float]]:
+    """``(template id, atom type, species, radius, weight)`` for every radius class."""
+    templates = []
+    for s_index, sp in enumerate(scene.species):
+        radii, weights = sp.radius.bins()
+        for k, (r, w) in enumerate(zip(radii, weights, strict=False)):
+            templates.append((f"pts_{sp.name}_{k}", s_index + 1, sp, r, w))
+    return templates
+
+
+def _header_section(scene: Scene, ntypes: int) -> list[str]:
+    return [
         f"# granxr scene {scene.name!r} (LIGGGHTS 3.8 input; generated, do not edit)",
         "atom_style granular",
         "atom_modify map array",
@@ -300,6 +325,11 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
         f"create_box {ntypes} domain",
         f"neighbor {_num(max(scene.radii()))} bin",
         "neigh_modify delay 0",
+    ]
+
+
+def _materials_section(materials, contact) -> list[str]:
+    out = [
         "",
         "# materials: one per atom type; pair values are arithmetic means",
         "fix m_E all property/global youngsModulus peratomtype "
@@ -329,9 +359,13 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
             "fix m_rd all property/global coefficientRollingViscousDamping peratomtypepair "
             + _pair_matrix(materials, "rolling_damping")
         )
-    out += [
+    return out
+
+
+def _pair_section(scene: Scene, model: str, dt: float) -> list[str]:
+    out = [
         "",
-        f"pair_style gran {model}" + (" limitForce on" if contact.limit_force else ""),
+        f"pair_style gran {model}" + (" limitForce on" if scene.contact.limit_force else ""),
         "pair_coeff * *",
         f"timestep {_num(dt)}",
     ]
@@ -339,57 +373,69 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     if g > 0:
         direction = _nums([c / g for c in scene.gravity])
         out.append(f"fix gravity all gravity {_num(g)} vector {direction}")
+    return out
 
-    if scene.walls:
-        out += ["", "# primitive walls"]
-        for i, wall in enumerate(scene.walls):
-            if wall.kind == "plane":
-                geometry = f"{wall.axis}plane {_num(wall.position)}"
-            else:
-                geometry = f"{wall.axis}cylinder {_num(wall.radius)} {_nums(wall.center)}"
-            out.append(
-                f"fix wall{i} all wall/gran {model} primitive "
-                f"type {scene.type_of(wall.material)} {geometry}"
-            )
 
-    if scene.meshes:
-        out += ["", "# STL meshes"]
-        for mesh in scene.meshes:
-            style = "mesh/surface/stress" if mesh.stress else "mesh/surface"
-            line = (
-                f"fix {check_identifier(mesh.name, 'mesh name')} all {style} "
-                f"file {_path(mesh.path, f'mesh {mesh.name!r} path')} "
-                f"type {scene.type_of(mesh.material)}"
-            )
-            if mesh.scale != 1.0:
-                line += f" scale {_num(mesh.scale)}"
-            if any(mesh.translate):
-                line += f" move {_nums(mesh.translate)}"
-            if mesh.rotate is not None:
-                line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
-            out.append(line)
-        if wall_meshes:
-            names = " ".join(m.name for m in wall_meshes)
-            out.append(
-                f"fix mesh_walls all wall/gran {model} mesh n_meshes {len(wall_meshes)} "
-                f"meshes {names}"
-            )
-        for mesh in wall_meshes:
-            motion = mesh.motion
-            if motion is None:
-                continue
-            if motion.kind == "linear":
-                spec = f"linear {_nums(motion.velocity)}"
-            elif motion.kind == "rotate":
-                spec = (
-                    f"rotate origin {_nums(motion.origin)} axis {_nums(motion.axis)} "
-                    f"period {_num(motion.period)}"
-                )
-            else:
-                spec = f"wiggle amplitude {_nums(motion.amplitude)} period {_num(motion.period)}"
-            out.append(f"fix move_{mesh.name} all move/mesh mesh {mesh.name} {spec}")
+def _walls_section(scene: Scene, model: str) -> list[str]:
+    if not scene.walls:
+        return []
+    out = ["", "# primitive walls"]
+    for i, wall in enumerate(scene.walls):
+        if wall.kind == "plane":
+            geometry = f"{wall.axis}plane {_num(wall.position)}"
+        else:
+            geometry = f"{wall.axis}cylinder {_num(wall.radius)} {_nums(wall.center)}"
+        out.append(
+            f"fix wall{i} all wall/gran {model} primitive "
+            f"type {scene.type_of(wall.material)} {geometry}"
+        )
+    return out
 
-    out += ["", "# particles"]
+
+def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
+    if not scene.meshes:
+        return []
+    out = ["", "# STL meshes"]
+    for mesh in scene.meshes:
+        style = "mesh/surface/stress" if mesh.stress else "mesh/surface"
+        line = (
+            f"fix {check_identifier(mesh.name, 'mesh name')} all {style} "
+            f"file {_path(mesh.path, f'mesh {mesh.name!r} path')} "
+            f"type {scene.type_of(mesh.material)}"
+        )
+        if mesh.scale != 1.0:
+            line += f" scale {_num(mesh.scale)}"
+        if any(mesh.translate):
+            line += f" move {_nums(mesh.translate)}"
+        if mesh.rotate is not None:
+            line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
+        out.append(line)
+    if wall_meshes:
+        names = " ".join(m.name for m in wall_meshes)
+        out.append(
+            f"fix mesh_walls all wall/gran {model} mesh n_meshes {len(wall_meshes)} "
+            f"meshes {names}"
+        )
+    for mesh in wall_meshes:
+        if mesh.motion is not None:
+            out.append(f"fix move_{mesh.name} all move/mesh mesh {mesh.name} "
+                       f"{_motion_spec(mesh.motion)}")  # fmt: skip
+    return out
+
+
+def _motion_spec(motion) -> str:
+    if motion.kind == "linear":
+        return f"linear {_nums(motion.velocity)}"
+    if motion.kind == "rotate":
+        return (
+            f"rotate origin {_nums(motion.origin)} axis {_nums(motion.axis)} "
+            f"period {_num(motion.period)}"
+        )
+    return f"wiggle amplitude {_nums(motion.amplitude)} period {_num(motion.period)}"
+
+
+def _particles_section(scene: Scene, templates, seeds: list[int], dt: float) -> list[str]:
+    out = ["", "# particles"]
     for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds, strict=False):
         out.append(
             f"fix {tid} all particletemplate/sphere {seed} atom_type {atom_type} "
@@ -401,64 +447,73 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     )
     pdd = "particledistribution/discrete/numberbased"
     out.append(f"fix pdd all {pdd} {seeds[-2]} {len(templates)} {pairs}")
-    ins = scene.insertion
+    return out + _insertion_lines(scene.insertion, seeds[-1], dt) + ["fix integrate all nve/sphere"]
+
+
+def _insertion_lines(ins, seed: int, dt: float) -> list[str]:
     vel = f"vel constant {_nums(ins.velocity)}"
-    if ins.kind in ("pack", "rate"):
-        out.append(_region_cmd("insertion_region", ins.region))
     if ins.kind == "pack":
         amount = (
             f"particles_in_region {ins.count}"
             if ins.count is not None
             else f"volumefraction_region {_num(ins.volume_fraction)}"
         )
-        out.append(
-            f"fix ins all insert/pack seed {seeds[-1]} distributiontemplate pdd maxattempt 200 "
-            f"insert_every once overlapcheck yes all_in yes {vel} region insertion_region {amount}"
-        )
-    elif ins.kind == "rate":
+        return [
+            _region_cmd("insertion_region", ins.region),
+            f"fix ins all insert/pack seed {seed} distributiontemplate pdd maxattempt 200 "
+            f"insert_every once overlapcheck yes all_in yes {vel} region insertion_region {amount}",
+        ]
+    if ins.kind == "rate":
         # LIGGGHTS requires insert_every here; default: one batch per 5 ms of simulated time
         every = f" insert_every {ins.insert_every or max(1, round(0.005 / dt))}"
-        out.append(
-            f"fix ins all insert/rate/region seed {seeds[-1]} distributiontemplate pdd "
+        return [
+            _region_cmd("insertion_region", ins.region),
+            f"fix ins all insert/rate/region seed {seed} distributiontemplate pdd "
             f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
-            f"all_in yes {vel} region insertion_region"
-        )
-    else:
-        every = f" insert_every {ins.insert_every}" if ins.insert_every else ""
-        extrude = f" extrude_length {_num(ins.extrude_length)}" if ins.extrude_length else ""
-        out.append(
-            f"fix ins all insert/stream seed {seeds[-1]} distributiontemplate pdd "
-            f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
-            f"all_in no {vel} insertion_face {check_identifier(ins.face, 'face')}{extrude}"
-        )
-    out += [
-        "fix integrate all nve/sphere",
+            f"all_in yes {vel} region insertion_region",
+        ]
+    every = f" insert_every {ins.insert_every}" if ins.insert_every else ""
+    extrude = f" extrude_length {_num(ins.extrude_length)}" if ins.extrude_length else ""
+    return [
+        f"fix ins all insert/stream seed {seed} distributiontemplate pdd "
+        f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
+        f"all_in no {vel} insertion_face {check_identifier(ins.face, 'face')}{extrude}"
+    ]
+
+
+def _thermo_section(scene: Scene) -> list[str]:
+    out = [
         "",
         "compute rke all erotate/sphere",
         "thermo_style custom step atoms ke c_rke",
         f"thermo {scene.thermo_every}",
         "thermo_modify lost ignore norm no",
     ]
-    if has_contacts:
+    if any(o.kind == "contacts" for st in scene.stages for o in st.outputs):
         # LIGGGHTS: pair/gran/local must exist before the first run, and only once
-        keywords = _CONTACT_KEYWORDS[contact.tangential]
+        keywords = _CONTACT_KEYWORDS[scene.contact.tangential]
         out.append(f"compute contacts all pair/gran/local {keywords}")
+    return out
 
+
+def _stages_section(scene: Scene, output_prefix: str, wall_meshes) -> list[str]:
+    out: list[str] = []
+    plan = _dump_plan(scene)
     last_insert = max((i for i, st in enumerate(scene.stages) if st.kind == "insert"), default=None)
-    for i, (name, stage) in enumerate(zip(stage_names, scene.stages, strict=True)):
+    for i, (name, stage) in enumerate(zip(scene.stage_names(), scene.stages, strict=True)):
         out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
-        for _kind, dump_id, o in _dump_plan(scene)[i]:
+        for _kind, dump_id, o in plan[i]:
             if o is None:
                 out.append(f"undump {dump_id}")
             elif dump_id.startswith("="):  # same output continues: maybe a new interval
                 out.append(f"dump_modify {dump_id[1:]} every {o.every}")
             else:
                 out += _dump_lines(dump_id, o, output_prefix + _output_path(dump_id, o),
-                                   wall_meshes, contact.tangential)  # fmt: skip
+                                   wall_meshes, scene.contact.tangential)  # fmt: skip
         out.append(f"run {stage.steps}")
         if i == last_insert:
             out.append("unfix ins")
-    return "\n".join(out) + "\n"
+    return out
 
 
 def _signature(o) -> tuple:

@@ -1,0 +1,330 @@
+"""Value checks shared by the scene dataclasses (private to :mod:`granxr.simulation`).
+
+Each check returns the cleaned value (``float``, ``int``, tuple) or raises
+:class:`granxr.errors.SceneError` (:class:`granxr.errors.DeckValueError` for text that
+could smuggle a LIGGGHTS command into a deck) with a message naming the field.
+
+Examples
+--------
+>>> number(2, "Scene.dt", positive=True), vector([0, 0, 1], "Scene.gravity")
+(2.0, (0.0, 0.0, 1.0))
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from typing import Any
+
+from granxr.analysis.regions import Box, Cylinder
+from granxr.errors import DeckValueError, SceneError
+from granxr.params import MATERIALS, Material
+
+Region = Box | Cylinder  # the regions a scene (and its deck) can use
+
+__all__ = [
+    "check_text",
+    "check_identifier",
+    "number",
+    "integer",
+    "vector",
+    "choice",
+    "set_field",
+    "material",
+    "tuple_of",
+    "unique",
+    "scene_region",
+    "region_table",
+    "Region",
+]
+
+# Anything that could smuggle a LIGGGHTS command into a deck line.
+_FORBIDDEN_WORDS = ("shell", "python", "include")
+_FORBIDDEN_CHARS = ("\n", "\r", "\x00", "#", "&", "$", '"', "'")
+_IDENTIFIER = re.compile(r"[A-Za-z0-9_]+")
+
+
+def check_text(value: str, what: str) -> str:
+    """Refuse a string that could inject LIGGGHTS commands into a deck.
+
+    Parameters
+    ----------
+    value : str
+        The text to be written into a deck.
+    what : str
+        What it is (for the error message).
+
+    Returns
+    -------
+    str
+        ``value`` unchanged.
+
+    Raises
+    ------
+    DeckValueError
+        When it contains ``shell``, ``python``, ``include``, a newline, ``#``, ``&``,
+        ``$`` or a quote.
+
+    Examples
+    --------
+    >>> check_text("hopper.stl", "mesh path")
+    'hopper.stl'
+    >>> check_text("x\\nshell rm -rf /", "mesh path")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.DeckValueError: mesh path 'x\\nshell rm -rf /' contains 'shell', ...
+    """
+    if not isinstance(value, str):
+        raise DeckValueError(f"{what} must be a string, got {value!r}")
+    lowered = value.lower()
+    for word in _FORBIDDEN_WORDS:
+        if word in lowered:
+            raise DeckValueError(f"{what} {value!r} contains {word!r}, which is not allowed")
+    for char in _FORBIDDEN_CHARS:
+        if char in value:
+            raise DeckValueError(f"{what} {value!r} contains {char!r}, which is not allowed")
+    return value
+
+
+def check_identifier(value: str, what: str) -> str:
+    """Check a name used as a LIGGGHTS ID (``[A-Za-z0-9_]+``, no command words).
+
+    Examples
+    --------
+    >>> check_identifier("hopper_1", "mesh name")
+    'hopper_1'
+    """
+    check_text(value, what)
+    if not _IDENTIFIER.fullmatch(value):
+        raise DeckValueError(f"{what} {value!r} must match [A-Za-z0-9_]+")
+    return value
+
+
+def number(value: Any, what: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    """A finite number as ``float`` (``> 0`` with ``positive``, ``>= 0`` with ``nonneg``).
+
+    Examples
+    --------
+    >>> number(3, "Stage.x")
+    3.0
+    >>> number(float("nan"), "Box.lo[2]")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SceneError: Box.lo[2] must be finite, got nan
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SceneError(f"{what} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise SceneError(f"{what} must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise SceneError(f"{what} must be > 0, got {value!r}")
+    if nonneg and value < 0:
+        raise SceneError(f"{what} must be >= 0, got {value!r}")
+    return value
+
+
+def integer(value: Any, what: str, *, minimum: int = 1) -> int:
+    """An ``int`` of at least ``minimum`` (``bool`` is refused).
+
+    Examples
+    --------
+    >>> integer(10, "Stage.steps")
+    10
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise SceneError(f"{what} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def vector(value: Any, what: str, n: int = 3) -> tuple[float, ...]:
+    """A tuple of ``n`` finite floats.
+
+    Examples
+    --------
+    >>> vector((0, 1), "Wall.center", 2)
+    (0.0, 1.0)
+    """
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != n:
+        raise SceneError(f"{what} must be a sequence of {n} numbers, got {value!r}")
+    return tuple(number(v, f"{what}[{i}]") for i, v in enumerate(value))
+
+
+def choice(value: Any, what: str, choices: Sequence[Any]) -> Any:
+    """``value`` if it is one of ``choices``.
+
+    Examples
+    --------
+    >>> choice("z", "Wall.axis", ("x", "y", "z"))
+    'z'
+    """
+    if value not in choices:
+        raise SceneError(f"{what} must be one of {list(choices)}, got {value!r}")
+    return value
+
+
+def set_field(obj: Any, name: str, value: Any) -> None:
+    """Set a field of a frozen dataclass from its ``__post_init__``.
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class A:
+    ...     x: float
+    ...     def __post_init__(self):
+    ...         set_field(self, "x", float(self.x))
+    >>> A(1).x
+    1.0
+    """
+    object.__setattr__(obj, name, value)
+
+
+def material(value: Any, what: str) -> Material:
+    """A :class:`~granxr.params.Material` from itself, a built-in name or a table.
+
+    A table may name a ``base`` material and change some of its fields.
+
+    Examples
+    --------
+    >>> material({"base": "glass", "friction": 0.3}, "species material").friction
+    0.3
+    """
+    if isinstance(value, Material):
+        return value
+    if isinstance(value, str):
+        if value not in MATERIALS:
+            raise SceneError(f"{what}: unknown material {value!r}; known: {sorted(MATERIALS)}")
+        return MATERIALS[value]
+    if isinstance(value, dict):
+        data = dict(value)
+        base = data.pop("base", None)
+        if base is not None:
+            return material(base, what).replace(**data)
+        try:
+            return Material(**data)
+        except TypeError as exc:
+            raise SceneError(f"{what}: {exc}") from None
+    raise SceneError(f"{what} must be a Material, a material name or a table, got {value!r}")
+
+
+def tuple_of(values: Any, cls: type, what: str) -> tuple:
+    """A tuple of ``cls`` values (tables are turned into ``cls(**table)``).
+
+    Examples
+    --------
+    >>> from fractions import Fraction
+    >>> tuple_of([Fraction(1, 2)], Fraction, "values")
+    (Fraction(1, 2),)
+    """
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+        raise SceneError(f"{what} must be a sequence of {cls.__name__}")
+    out = tuple(cls(**v) if isinstance(v, dict) else v for v in values)
+    for v in out:
+        if not isinstance(v, cls):
+            raise SceneError(f"{what} must contain {cls.__name__} values, got {v!r}")
+    return out
+
+
+def unique(names: Sequence[str], what: str) -> None:
+    """Refuse a repeated name.
+
+    Examples
+    --------
+    >>> unique(["a", "a"], "species name")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SceneError: duplicate species name 'a'
+    """
+    seen = set()
+    for n in names:
+        if n in seen:
+            raise SceneError(f"duplicate {what} {n!r}")
+        seen.add(n)
+
+
+# --------------------------------------------------------------------------- regions
+
+
+def scene_region(value: Any, what: str) -> Region:
+    """A region a deck can write: a :class:`granxr.regions.Box` with ``hi > lo`` on every
+    axis, or a :class:`granxr.regions.Cylinder` along x, y or z of finite height and
+    radius > 0; or a table as :func:`region_table` writes it.
+
+    Raises
+    ------
+    SceneError
+        For any other region or value.
+
+    Examples
+    --------
+    >>> scene_region({"kind": "cylinder", "axis": "z", "center": [0, 0], "radius": 0.1,
+    ...               "lo": 0.0, "hi": 0.2}, "domain").axis_bounds()
+    ('z', (0.0, 0.0), 0.0, 0.2)
+    >>> scene_region(Box([0, 0, 1], [1, 1, 1]), "Scene.domain")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SceneError: Scene.domain: Box.hi [1.0, 1.0, 1.0] must exceed Box.lo [0.0, 0.0, 1.0] on every axis
+    """  # noqa: E501
+    if isinstance(value, dict):
+        value = _region_from_table(value, what)
+    if isinstance(value, Box):
+        if any(h <= lo for lo, h in zip(value.lo, value.hi, strict=True)):
+            raise SceneError(f"{what}: Box.hi {value.hi.tolist()} must exceed Box.lo "
+                             f"{value.lo.tolist()} on every axis")  # fmt: skip
+        return value
+    if isinstance(value, Cylinder):
+        try:
+            _, _, lo, hi = value.axis_bounds()
+        except ValueError:
+            raise SceneError(f"{what}: a scene cylinder must lie along x, y or z and have a "
+                             f"finite height, got {value!r}") from None  # fmt: skip
+        if not value.radius > 0 or not hi > lo:
+            raise SceneError(f"{what}: a scene cylinder needs radius > 0 and hi > lo, "
+                             f"got {value!r}")  # fmt: skip
+        return value
+    raise SceneError(f"{what} must be a granxr.regions.Box or Cylinder, got {value!r}")
+
+
+def region_table(region: Region) -> dict[str, Any]:
+    """The TOML table of a scene region (``kind`` first; a cylinder as LIGGGHTS bounds).
+
+    Examples
+    --------
+    >>> region_table(Box([0, 0, 0], [1, 1, 2]))
+    {'kind': 'box', 'lo': [0.0, 0.0, 0.0], 'hi': [1.0, 1.0, 2.0]}
+    >>> region_table(Cylinder.from_bounds("z", (0, 0), 0.05, 0.0, 0.2))
+    {'kind': 'cylinder', 'axis': 'z', 'center': [0.0, 0.0], 'radius': 0.05, 'lo': 0.0, 'hi': 0.2}
+    """
+    if isinstance(region, Box):
+        return {"kind": "box", "lo": region.lo.tolist(), "hi": region.hi.tolist()}
+    dim, center, lo, hi = region.axis_bounds()
+    return {"kind": "cylinder", "axis": dim, "center": list(center),
+            "radius": region.radius, "lo": lo, "hi": hi}  # fmt: skip
+
+
+_REGION_KEYS = {"box": ("lo", "hi"), "cylinder": ("axis", "center", "radius", "lo", "hi")}
+
+
+def _region_from_table(table: dict[str, Any], what: str) -> Region:
+    data = dict(table)
+    kind = data.pop("kind", "box")
+    keys = _REGION_KEYS.get(kind)
+    if keys is None:
+        raise SceneError(f"{what}: unknown region kind {kind!r} (box, cylinder)")
+    if set(data) != set(keys):
+        raise SceneError(f"{what}: a {kind} region needs exactly {', '.join(keys)}; "
+                         f"got {', '.join(data) or 'nothing'}")  # fmt: skip
+    try:
+        if kind == "box":
+            return Box(data["lo"], data["hi"])
+        if isinstance(data["radius"], bool) or not isinstance(data["radius"], (int, float)):
+            raise ValueError(f"radius must be a number, got {data['radius']!r}")
+        lo, hi = (number(data[k], f"cylinder {k}") for k in ("lo", "hi"))
+        center = vector(data["center"], "cylinder center", 2)
+        return Cylinder.from_bounds(data["axis"], center, data["radius"], lo, hi)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, SceneError):
+            raise type(exc)(f"{what}: {exc}") from None
+        raise SceneError(f"{what}: {exc}") from None

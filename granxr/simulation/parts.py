@@ -1,0 +1,351 @@
+"""The parts of a scene: species, insertion, meshes and their motion, walls, the contact
+model, outputs and stages (validated, frozen dataclasses).
+
+They are gathered by :class:`granxr.simulation.scene.Scene` (and importable from there).
+Regions are :class:`granxr.regions.Box` and :class:`granxr.regions.Cylinder`; radius
+distributions live in :mod:`granxr.simulation.distributions`.
+
+Examples
+--------
+>>> from granxr.regions import Box
+>>> from granxr.simulation.parts import Insertion, Output, Stage
+>>> Insertion("pack", region=Box((0, 0, 0), (1, 1, 1)), count=10).region.volume
+1.0
+>>> Stage("settle", 100, outputs=(Output("particles", 50),)).outputs[0].columns[:4]
+('id', 'type', 'x', 'y')
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+from granxr.errors import SceneError
+from granxr.params import Material
+from granxr.simulation._validate import (
+    Region,
+    check_identifier,
+    check_text,
+    choice,
+    integer,
+    material,
+    number,
+    scene_region,
+    set_field,
+    vector,
+)
+from granxr.simulation.distributions import RadiusDistribution, radius_distribution
+
+__all__ = [
+    "Species",
+    "Insertion",
+    "Motion",
+    "Mesh",
+    "Wall",
+    "Contact",
+    "Output",
+    "Stage",
+    "PARTICLE_COLUMNS",
+    "DEFAULT_PARTICLE_COLUMNS",
+    "MESH_FIELDS",
+]
+
+# Per-atom columns a particles output may ask for (plain attributes, no computes).
+PARTICLE_COLUMNS = (
+    "id", "type", "x", "y", "z", "ix", "iy", "iz", "vx", "vy", "vz", "fx", "fy", "fz",
+    "omegax", "omegay", "omegaz", "tqx", "tqy", "tqz", "radius", "diameter", "mass",
+)  # fmt: skip
+DEFAULT_PARTICLE_COLUMNS = (
+    "id", "type", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz",
+    "omegax", "omegay", "omegaz", "radius", "mass",
+)  # fmt: skip
+MESH_FIELDS = ("id", "area", "vel", "stress", "stresscomponents", "owner")
+
+@dataclasses.dataclass(frozen=True)
+class Species:
+    """A kind of particle: its material, radius distribution and number fraction.
+
+    Examples
+    --------
+    >>> from granxr.simulation.distributions import Constant
+    >>> Species("grain", "stearic_acid", Constant(0.001)).material.density
+    997.164
+    """
+
+    name: str
+    material: Material
+    radius: RadiusDistribution
+    fraction: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_identifier(self.name, "species name")
+        set_field(self, "material", material(self.material, f"species {self.name!r} material"))
+        set_field(self, "radius", radius_distribution(self.radius, f"species {self.name!r} radius"))
+        set_field(self, "fraction", number(self.fraction, "Species.fraction", positive=True))
+
+
+@dataclasses.dataclass(frozen=True)
+class Insertion:
+    """How particles enter: ``pack`` (fill a region once, by ``count`` or
+    ``volume_fraction``), ``rate`` (``count`` particles at ``rate`` per second into a
+    region) or ``stream`` (``count`` at ``rate`` per second through the STL ``face``
+    named in :attr:`Scene.meshes`, extruded by ``extrude_length``).
+
+    Examples
+    --------
+    >>> from granxr.regions import Box
+    >>> Insertion("pack", region=Box((0, 0, 0), (1, 1, 1)), volume_fraction=0.3).kind
+    'pack'
+    """
+
+    kind: str
+    region: Region | None = None
+    count: int | None = None
+    volume_fraction: float | None = None
+    rate: float | None = None
+    face: str | None = None
+    extrude_length: float | None = None
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    insert_every: int | None = None
+
+    def __post_init__(self) -> None:
+        choice(self.kind, "Insertion.kind", ("pack", "rate", "stream"))
+        set_field(self, "velocity", vector(self.velocity, "Insertion.velocity"))
+        if self.count is not None:
+            integer(self.count, "Insertion.count")
+        if self.insert_every is not None:
+            integer(self.insert_every, "Insertion.insert_every")
+        if self.kind in ("pack", "rate"):
+            if self.region is None:
+                raise SceneError(f"Insertion {self.kind!r} needs a region")
+            set_field(self, "region", scene_region(self.region, "Insertion.region"))
+        if self.kind == "pack":
+            if (self.count is None) == (self.volume_fraction is None):
+                raise SceneError("Insertion 'pack' needs exactly one of count, volume_fraction")
+            if self.volume_fraction is not None:
+                vf = number(self.volume_fraction, "Insertion.volume_fraction", positive=True)
+                if vf >= 0.74:
+                    raise SceneError("Insertion.volume_fraction must be < 0.74")
+                set_field(self, "volume_fraction", vf)
+        else:
+            if self.count is None or self.rate is None:
+                raise SceneError(f"Insertion {self.kind!r} needs count and rate")
+            set_field(self, "rate", number(self.rate, "Insertion.rate", positive=True))
+        if self.kind == "stream":
+            if self.face is None:
+                raise SceneError("Insertion 'stream' needs face (the name of an STL mesh)")
+            check_identifier(self.face, "Insertion.face")
+            if self.extrude_length is not None:
+                set_field(
+                    self,
+                    "extrude_length",
+                    number(self.extrude_length, "Insertion.extrude_length", positive=True),
+                )
+
+
+@dataclasses.dataclass(frozen=True)
+class Motion:
+    """Prescribed mesh motion: ``linear`` (``velocity``), ``rotate`` (``origin``,
+    ``axis``, ``period`` s) or ``wiggle`` (``amplitude`` vector, ``period`` s).
+
+    Examples
+    --------
+    >>> Motion("rotate", origin=(0, 0, 0), axis=(0, 0, 1), period=2.0).period
+    2.0
+    """
+
+    kind: str
+    velocity: tuple[float, float, float] | None = None
+    origin: tuple[float, float, float] | None = None
+    axis: tuple[float, float, float] | None = None
+    amplitude: tuple[float, float, float] | None = None
+    period: float | None = None
+
+    def __post_init__(self) -> None:
+        choice(self.kind, "Motion.kind", ("linear", "rotate", "wiggle"))
+        need = {
+            "linear": ("velocity",),
+            "rotate": ("origin", "axis", "period"),
+            "wiggle": ("amplitude", "period"),
+        }[self.kind]
+        for name in ("velocity", "origin", "axis", "amplitude", "period"):
+            value = getattr(self, name)
+            if name in need and value is None:
+                raise SceneError(f"Motion {self.kind!r} needs {name}")
+            if name not in need and value is not None:
+                raise SceneError(f"Motion {self.kind!r} does not take {name}")
+            if value is not None:
+                if name == "period":
+                    set_field(self, name, number(value, "Motion.period", positive=True))
+                else:
+                    set_field(self, name, vector(value, f"Motion.{name}"))
+
+
+@dataclasses.dataclass(frozen=True)
+class Mesh:
+    """An STL surface: a granular wall (``wall=True``) or an insertion face.
+
+    ``path`` must exist; ``scale``, ``translate`` (m) and ``rotate`` (axis vector,
+    angle in degrees) are applied by LIGGGHTS on import. ``material=None`` uses the
+    first species' material. ``stress=True`` makes it a ``mesh/surface/stress`` so
+    mesh outputs can write wall stresses.
+
+    Examples
+    --------
+    >>> Mesh("hopper", "hopper.stl", scale=1e-3, stress=True).scale
+    0.001
+    """
+
+    name: str
+    path: str
+    scale: float = 1.0
+    translate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotate: tuple[tuple[float, float, float], float] | None = None
+    material: Material | None = None
+    motion: Motion | None = None
+    wall: bool = True
+    stress: bool = False
+
+    def __post_init__(self) -> None:
+        check_identifier(self.name, "mesh name")
+        path = os.fspath(self.path)
+        check_text(path, f"mesh {self.name!r} path")
+        set_field(self, "path", path)
+        set_field(self, "scale", number(self.scale, "Mesh.scale", positive=True))
+        set_field(self, "translate", vector(self.translate, "Mesh.translate"))
+        if self.rotate is not None:
+            if len(self.rotate) != 2:
+                raise SceneError("Mesh.rotate must be (axis vector, angle in degrees)")
+            axis = vector(self.rotate[0], "Mesh.rotate axis")
+            set_field(self, "rotate", (axis, number(self.rotate[1], "Mesh.rotate angle")))
+        if self.material is not None:
+            set_field(self, "material", material(self.material, f"mesh {self.name!r} material"))
+        if isinstance(self.motion, dict):
+            set_field(self, "motion", Motion(**self.motion))
+        if self.motion is not None and not isinstance(self.motion, Motion):
+            raise SceneError(f"Mesh.motion must be a Motion, got {self.motion!r}")
+        if self.motion is not None and not self.wall:
+            raise SceneError("only wall meshes can move")
+
+
+@dataclasses.dataclass(frozen=True)
+class Wall:
+    """A primitive wall: ``plane`` normal to ``axis`` at ``position``, or a
+    ``cylinder`` along ``axis`` with ``radius`` and ``center`` (the other two coords).
+
+    Examples
+    --------
+    >>> Wall("plane", "z", position=0.0).axis
+    'z'
+    """
+
+    kind: str
+    axis: str
+    position: float | None = None
+    radius: float | None = None
+    center: tuple[float, float] = (0.0, 0.0)
+    material: Material | None = None
+
+    def __post_init__(self) -> None:
+        choice(self.kind, "Wall.kind", ("plane", "cylinder"))
+        choice(self.axis, "Wall.axis", ("x", "y", "z"))
+        set_field(self, "center", vector(self.center, "Wall.center", 2))
+        if self.kind == "plane":
+            if self.position is None or self.radius is not None:
+                raise SceneError("a plane Wall needs position (and no radius)")
+            set_field(self, "position", number(self.position, "Wall.position"))
+        else:
+            if self.radius is None or self.position is not None:
+                raise SceneError("a cylinder Wall needs radius (and no position)")
+            set_field(self, "radius", number(self.radius, "Wall.radius", positive=True))
+        if self.material is not None:
+            set_field(self, "material", material(self.material, "wall material"))
+
+
+@dataclasses.dataclass(frozen=True)
+class Contact:
+    """The contact model: normal ``hertz``/``hooke``, tangential ``history``/``no_history``,
+    optional cohesion (``sjkr``, ``sjkr2``), rolling friction (``epsd2``, ``cdt``) and
+    LIGGGHTS' ``limitForce`` (particle pairs only; LIGGGHTS refuses it on walls).
+
+    Examples
+    --------
+    >>> Contact("hooke", cohesion="sjkr").cohesion
+    'sjkr'
+    """
+
+    model: str = "hertz"
+    tangential: str = "history"
+    cohesion: str | None = None
+    rolling: str | None = None
+    limit_force: bool = False
+
+    def __post_init__(self) -> None:
+        choice(self.model, "Contact.model", ("hertz", "hooke"))
+        choice(self.tangential, "Contact.tangential", ("history", "no_history"))
+        choice(self.cohesion, "Contact.cohesion", (None, "sjkr", "sjkr2"))
+        choice(self.rolling, "Contact.rolling", (None, "epsd2", "cdt"))
+        choice(self.limit_force, "Contact.limit_force", (True, False))
+
+
+@dataclasses.dataclass(frozen=True)
+class Output:
+    """One output of a stage, every ``every`` steps: ``particles`` (``dump custom``
+    text with ``columns``, or ``vtk``), ``mesh`` (``dump mesh/vtk`` with ``fields`` of
+    the wall meshes) or ``contacts`` (``dump local`` of ``compute pair/gran/local``).
+
+    Examples
+    --------
+    >>> Output("particles", 100, columns=("id", "x", "y", "z")).columns
+    ('id', 'x', 'y', 'z')
+    """
+
+    kind: str
+    every: int
+    columns: tuple[str, ...] = DEFAULT_PARTICLE_COLUMNS
+    format: str = "text"
+    fields: tuple[str, ...] = ("id", "area")
+
+    def __post_init__(self) -> None:
+        choice(self.kind, "Output.kind", ("particles", "mesh", "contacts"))
+        integer(self.every, "Output.every")
+        choice(self.format, "Output.format", ("text", "vtk"))
+        set_field(self, "columns", tuple(self.columns))
+        set_field(self, "fields", tuple(self.fields))
+        for c in self.columns:
+            choice(c, "Output column", PARTICLE_COLUMNS)
+        if self.kind == "particles" and "id" not in self.columns:
+            raise SceneError("a particles output needs the 'id' column")
+        for f in self.fields:
+            choice(f, "Output mesh field", MESH_FIELDS)
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """A block of ``steps`` time steps. ``insert`` stages keep the insertion active (it is
+    removed after the last one); ``settle`` and ``run`` just integrate. Each stage
+    writes its own ``outputs``.
+
+    Examples
+    --------
+    >>> Stage("settle", 2000, outputs=(Output("particles", 500),)).steps
+    2000
+    """
+
+    kind: str
+    steps: int
+    outputs: tuple[Output, ...] = ()
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        choice(self.kind, "Stage.kind", ("insert", "settle", "run"))
+        integer(self.steps, "Stage.steps")
+        outputs = tuple(Output(**o) if isinstance(o, dict) else o for o in self.outputs)
+        if not all(isinstance(o, Output) for o in outputs):
+            raise SceneError("Stage.outputs must be Output values")
+        kinds = [o.kind for o in outputs]
+        if len(set(kinds)) != len(kinds):
+            raise SceneError("a stage has at most one output of each kind")
+        set_field(self, "outputs", outputs)
+        if self.name is not None:
+            check_identifier(self.name, "stage name")
