@@ -39,6 +39,7 @@ import numpy as np
 import xarray as xr
 
 from granxr.analysis import _cells
+from granxr.analysis._frames import require_variables
 from granxr.analysis.geometry import SimulationBox, periodic_flags
 from granxr.analysis.regions import Plane
 
@@ -246,11 +247,9 @@ def _frame_args(ds: xr.Dataset, k: int | None, need_radius: bool):
 
 
 def _check_inputs(ds: xr.Dataset, cutoff: float | None, skin: float) -> bool:
-    missing = [c for c in ("x", "y", "z") if c not in ds]
-    if missing:
-        raise KeyError(f"neighbour search needs variables x, y, z; missing {missing}")
-    if cutoff is None and "radius" not in ds:
-        raise KeyError("contacts need a 'radius' variable, or an explicit cutoff=")
+    require_variables(ds, ["x", "y", "z"], "neighbour search")
+    if cutoff is None:
+        require_variables(ds, ["radius"], "contacts", hint="or give an explicit cutoff=")
     if not skin >= 0:
         raise ValueError(f"skin must be >= 0, got {skin!r}")
     return "radius" in ds
@@ -532,9 +531,7 @@ def wall_contacts(
     walls = list(walls)
     if not walls or not all(isinstance(w, Plane) for w in walls):
         raise TypeError("walls must be a granxr.regions.Plane or a sequence of them")
-    missing = [c for c in ("x", "y", "z", "radius") if c not in ds]
-    if missing:
-        raise KeyError(f"wall contacts need variables x, y, z, radius; missing {missing}")
+    require_variables(ds, ["x", "y", "z", "radius"], "wall contacts")
     single = "frame" not in ds["x"].dims
     pick = ds[["x", "y", "z", "radius"]]
     if single:
