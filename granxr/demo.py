@@ -86,64 +86,32 @@ def sample_files() -> dict[str, Path]:
             "deck": base / "in.packing"}  # fmt: skip
 
 
-def _overlaps(last):
-    """Overlaps of touching pairs in one frame: the analysis module, else a k-d tree."""
-    import numpy as np
-
-    try:
-        return np.asarray(last.gran.overlaps(progress=False).values)
-    except Exception:  # the analysis module is optional for the demo
-        from scipy.spatial import cKDTree
-
-        frame = last.isel(frame=-1)
-        present = np.isfinite(frame.x.values)
-        xyz = np.column_stack([frame[c].values[present] for c in "xyz"])
-        r = frame.radius.values[present]
-        pairs = cKDTree(xyz).query_pairs(2 * r.max(), output_type="ndarray")
-        d = np.linalg.norm(xyz[pairs[:, 0]] - xyz[pairs[:, 1]], axis=1)
-        overlap = r[pairs[:, 0]] + r[pairs[:, 1]] - d
-        return overlap[overlap > 0]
-
-
 def _kinetic_energy(particles, log):
-    """(time or step, energy, label): from the trajectory when it has velocities,
-    else the thermo ``KinEng`` of the log."""
-    import numpy as np
-
-    try:
-        ke = particles.gran.kinetic_energy()
-        if hasattr(ke, "data_vars"):  # a Dataset: translational, rotational, total
-            ke = ke["total"] if "total" in ke else ke["translational"]
-        if "particle" in ke.dims:
-            ke = ke.sum("particle")
+    """(time or step, energy, label): ``ds.gran.kinetic_energy()`` when the dump has
+    velocities, else LIGGGHTS' own thermo ``KinEng`` from the log (the bundled sample
+    dumps no velocities)."""
+    if all(v in particles for v in ("vx", "vy", "vz")):
+        ke = particles.gran.kinetic_energy()["total"]
         x = particles["time"].values if "time" in particles.coords else particles.timestep.values
-        return x, np.asarray(ke.values), "trajectory (granxr)"
-    except Exception:  # no velocities in the dump (the bundled sample), or no analysis
-        x = log["time"].values if "time" in log.coords else log["step"].values
-        return x, log["KinEng"].values, "thermo KinEng (log)"
+        return x, ke.values, "trajectory (granxr)"
+    x = log["time"].values if "time" in log.coords else log["step"].values
+    return x, log["KinEng"].values, "thermo KinEng (log; the dump has no velocities)"
 
 
 def _plots(particles, log, out: Path) -> list[Path]:
-    """Overlap histogram, kinetic energy and a snapshot, with ``granxr.analysis.plot``
-    when it is there (plain matplotlib otherwise)."""
+    """Overlap histogram, kinetic energy and a snapshot (``granxr.analysis.plot``)."""
     import numpy as np
     from matplotlib.figure import Figure
 
-    try:
-        from granxr.analysis import plot as gplot
-    except ImportError:  # the plotting helpers are optional for the demo
-        gplot = None
+    from granxr.analysis import plot as gplot
+
     written = []
     last = particles.isel(frame=[-1])
-    overlaps = _overlaps(last)
+    overlaps = last.gran.overlaps(progress=False).values
     radius = float(np.nanmean(last.radius.values))
     fig = Figure(figsize=(5, 3.5), layout="constrained")
     ax = fig.add_subplot()
-    relative = overlaps / radius * 100
-    if gplot is not None:
-        gplot.histogram(relative, bins=40, ax=ax)
-    else:
-        ax.hist(relative, bins=40, color="tab:blue")
+    gplot.histogram(overlaps / radius * 100, bins=40, ax=ax)
     ax.set_xlabel("overlap / mean radius (%)")
     ax.set_ylabel("contacts")
     ax.set_title(f"{len(overlaps)} contacts, step {int(last.timestep.values[-1])}")
@@ -164,16 +132,7 @@ def _plots(particles, log, out: Path) -> list[Path]:
     frame = particles.isel(frame=-1)
     fig = Figure(figsize=(6, 3.5), layout="constrained")
     ax = fig.add_subplot()
-    try:
-        gplot.snapshot(frame, axis="y", color="radius", ax=ax)
-    except Exception:  # no plotting helpers (or they failed): scatter the centres
-        keep = np.isfinite(frame.x.values)
-        sc = ax.scatter(frame.x.values[keep], frame.z.values[keep],
-                        c=frame.radius.values[keep] * 1e3, s=8, cmap="viridis")  # fmt: skip
-        fig.colorbar(sc, ax=ax, label="radius (mm)")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("z (m)")
+    gplot.snapshot(frame, axis="y", color="radius", ax=ax)
     ax.set_title(f"snapshot, step {int(frame.timestep.values)} (side view)")
     written.append(out / "snapshot.png")
     fig.savefig(written[-1], dpi=120)
