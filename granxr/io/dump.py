@@ -378,10 +378,12 @@ def _kernel():
             _KERNEL = False
         else:
             try:
-                from granxr.io import _dump_numba
+                import numba  # noqa: F401  (optional third-party: the plain parser without it)
             except ImportError:
                 _KERNEL = False
             else:
+                from granxr.io import _dump_numba
+
                 _KERNEL = _dump_numba.parse_block
     return _KERNEL or None
 
