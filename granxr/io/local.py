@@ -31,58 +31,23 @@ contact per frame, dimension ``contact``).
 
 from __future__ import annotations
 
-import fnmatch
 import glob
 import os
 import re
-import shlex
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 from granxr.errors import DumpFormatError, LocalFormatError
+from granxr.io import _local_columns as lc
+from granxr.io._local_columns import ALL_KEYWORDS, DEFAULT_KEYWORDS, contact_layout
 from granxr.options import progress_enabled
 
 __all__ = ["open_contacts", "contact_layout", "ALL_KEYWORDS", "DEFAULT_KEYWORDS"]
 
-# the order LIGGGHTS writes the groups in, whatever the order of the keywords
-ALL_KEYWORDS = (
-    "pos", "vel", "id", "force", "force_normal", "force_tangential",
-    "torque", "history", "contactArea", "delta", "heatFlux",
-)
-# what a compute with no keywords writes (compute_pair_gran_local.cpp: fn, ft,
-# delta and heat flux only on request)
-DEFAULT_KEYWORDS = ("pos", "vel", "id", "force", "torque", "history", "contactArea")
-# columns per group; None = history, whose length depends on the model
-_GROUP_SIZE = {
-    "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3, "force_tangential": 3,
-    "torque": 3, "history": None, "contactArea": 1, "delta": 1, "heatFlux": 1,
-}
-# what each column of a group means: (variable, component or None)
-_VEC = ("x", "y", "z")
-_PAIR_NAMES = {
-    "pos": [("position_i", c) for c in _VEC] + [("position_j", c) for c in _VEC],
-    "vel": [("velocity_i", c) for c in _VEC] + [("velocity_j", c) for c in _VEC],
-    "id": [("i", None), ("j", None), ("periodic", None)],
-}
-_WALL_NAMES = {
-    "pos": [("contact_point", c) for c in _VEC] + [("position_i", c) for c in _VEC],
-    "vel": [("velocity_wall", c) for c in _VEC] + [("velocity_i", c) for c in _VEC],
-    "id": [("wall", None), ("triangle", None), ("i", None)],
-}
-_COMMON_NAMES = {
-    "force": [("force", c) for c in _VEC],
-    "force_normal": [("force_normal", c) for c in _VEC],
-    "force_tangential": [("force_tangential", c) for c in _VEC],
-    "torque": [("torque", c) for c in _VEC],
-    "contactArea": [("contact_area", None)],
-    "delta": [("overlap", None)],
-    "heatFlux": [("heat_flux", None)],
-}
 _INT_VARS = ("i", "j", "wall", "triangle", "periodic", "index")
 
 _ATTRS = {
@@ -108,137 +73,6 @@ _ATTRS = {
     "distance": ("m", "centre-centre distance (particle centre to contact point for walls)"),
     "normal": ("1", "unit vector from particle i towards j (towards the wall contact point)"),
 }
-
-
-# -- the compute layout ---------------------------------------------------------
-
-
-def contact_layout(
-    keywords: Sequence[str] | str | None = None,
-    *,
-    kind: str = "pair",
-    n_history: int = 3,
-) -> list[tuple[str, str | None]]:
-    """Meaning of each column of a ``pair/gran/local`` or ``wall/gran/local`` compute.
-
-    Parameters
-    ----------
-    keywords : sequence of str or str, optional
-        The compute keywords (``"pos id force"``); their order does not matter.
-        ``None`` means a compute without keywords, which writes
-        :data:`DEFAULT_KEYWORDS` (``pos vel id force torque history
-        contactArea``: 25 columns with 3 history values).
-    kind : {"pair", "wall"}
-        ``compute pair/gran/local`` or ``compute wall/gran/local``.
-    n_history : int
-        Number of history values (3 for ``tangential history``).
-
-    Returns
-    -------
-    list of (variable, component)
-        Column ``k`` (1-based in the dump, ``c_ID[k]``) is entry ``k - 1``;
-        ``component`` is ``"x"``/``"y"``/``"z"`` for vectors, an int index for
-        history values, else ``None``.
-
-    Examples
-    --------
-    >>> contact_layout("id force pos")[6:9]
-    [('i', None), ('j', None), ('periodic', None)]
-    >>> len(contact_layout()), len(contact_layout(ALL_KEYWORDS[:-1]))
-    (25, 32)
-    >>> len(contact_layout("pos vel id force", kind="wall"))
-    18
-    """
-    if kind not in ("pair", "wall"):
-        raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
-    if keywords is None:
-        keywords = DEFAULT_KEYWORDS
-    elif isinstance(keywords, str):
-        keywords = keywords.split()
-    unknown = sorted(set(keywords) - set(_GROUP_SIZE))
-    if unknown:
-        raise ValueError(f"unknown gran/local keyword(s) {unknown}; known: {list(_GROUP_SIZE)}")
-    names = {**_COMMON_NAMES, **(_PAIR_NAMES if kind == "pair" else _WALL_NAMES)}
-    names["history"] = [("history", k) for k in range(n_history)]
-    layout: list[tuple[str, str | None]] = []
-    for keyword in ALL_KEYWORDS:  # fixed order, whatever the keyword order
-        if keyword in keywords:
-            layout += names[keyword]
-    return layout
-
-
-def _n_history(keywords: Sequence[str], n_columns: int) -> int:
-    """History length from the total column count (3 for ``tangential history``)."""
-    if "history" not in keywords:
-        return 0
-    fixed = sum(_GROUP_SIZE[k] or 0 for k in keywords)
-    return n_columns - fixed if n_columns > fixed else 3
-
-
-# -- the input deck -------------------------------------------------------------
-
-
-@dataclass
-class _Compute:
-    kind: str
-    keywords: tuple[str, ...] | None
-
-
-def _deck_commands(deck: str | os.PathLike) -> list[list[str]]:
-    text = Path(deck).read_text(encoding="utf-8", errors="replace")
-    text = re.sub(r"&[ \t]*\n", " ", text)  # continuation lines
-    commands = []
-    for line in text.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            try:
-                commands.append(shlex.split(line))
-            except ValueError:
-                commands.append(line.split())
-    return commands
-
-
-def _computes_from_deck(deck) -> tuple[dict[str, _Compute], list[list[str]]]:
-    computes: dict[str, _Compute] = {}
-    dumps = []
-    for words in _deck_commands(deck):
-        if words[0] == "compute" and len(words) >= 4 and words[3] in (
-            "pair/gran/local", "wall/gran/local"
-        ):
-            kws = tuple(w for w in words[4:] if w in _GROUP_SIZE) or None
-            unknown = [w for w in words[4:] if w not in _GROUP_SIZE]
-            if unknown:
-                warnings.warn(
-                    f"{deck}: compute {words[1]} has keyword(s) {unknown} that granxr does not "
-                    "know; the columns may be misread",
-                    UserWarning,
-                    stacklevel=4,
-                )
-            computes[words[1]] = _Compute(words[3].split("/")[0], kws)
-        elif words[0] == "dump" and len(words) >= 6 and words[3] in ("local", "local/gran/vtk"):
-            dumps.append(words)
-    return computes, dumps
-
-
-def _compute_for_file(deck, path: str, columns: Sequence[str] | None) -> _Compute | None:
-    """The compute a file was written from, found by its column names or its dump command."""
-    computes, dumps = _computes_from_deck(deck)
-    ids = {m.group(1) for c in columns or () if (m := re.match(r"c_(\w+)\[\d+\]$", c))}
-    if len(ids) == 1 and (cid := ids.pop()) in computes:
-        return computes[cid]
-    name = os.path.basename(path)
-    for words in dumps:
-        pattern = os.path.basename(words[4]).replace("%", "*")
-        if fnmatch.fnmatch(name, pattern):
-            cid = words[5] if words[3] == "local/gran/vtk" else None
-            if cid is None:
-                m = re.match(r"c_(\w+)\[\d+\]$", words[5])
-                cid = m.group(1) if m else None
-            if cid in computes:
-                return computes[cid]
-    if len(computes) == 1:
-        return next(iter(computes.values()))
-    return None
 
 
 # -- the text files ---------------------------------------------------------------
@@ -322,26 +156,16 @@ def _assemble(parts: dict, n: int) -> dict[str, np.ndarray]:
     for var, comps in by_var.items():
         if list(comps) == [None]:
             out[var] = comps[None]
-        elif set(comps) <= set(_VEC):
-            out[var] = np.stack([comps.get(c, np.full(n, np.nan)) for c in _VEC], axis=1)
+        elif set(comps) <= set(lc.VEC):
+            out[var] = np.stack([comps.get(c, np.full(n, np.nan)) for c in lc.VEC], axis=1)
         else:
             out[var] = np.stack([comps[c] for c in sorted(comps)], axis=1)
     return out
 
 
-def _guess_keywords(columns: Sequence[str], kind: str | None) -> tuple[str, tuple[str, ...]]:
-    """Kind and keywords of a file read without deck or keywords, from its column count."""
-    total = _total_columns(columns)
-    if kind in (None, "wall") and total == 18:
-        return "wall", ("pos", "vel", "id", "force")  # what the tutorials use
-    if total is not None and 22 <= total < 29:
-        return kind or "pair", DEFAULT_KEYWORDS  # a compute without keywords
-    return kind or "pair", ALL_KEYWORDS[:-1]  # all keywords but heatFlux: 29 + H columns
-
-
 def _frame_arrays(frame: _Frame, kind: str, keywords: Sequence[str]) -> dict[str, np.ndarray]:
-    total = _total_columns(frame.columns)
-    n_hist = 3 if total is None else _n_history(keywords, total)
+    total = lc.total_columns(frame.columns)
+    n_hist = 3 if total is None else lc.n_history(keywords, total)
     layout = contact_layout(keywords, kind=kind, n_history=n_hist)
     parts = _decode_columns(frame, layout, prefix_ok=True)
     return _assemble(parts, frame.values.shape[0])
@@ -510,7 +334,7 @@ def open_contacts(
     records = []  # (timestep, file, frame-in-file, arrays, box_lo, box_hi, n, kind)
     for path in iterator:
         if _is_vtk(path):
-            comp = _compute_for_file(deck, path, None) if deck is not None else None
+            comp = lc.compute_for_file(deck, path, None) if deck is not None else None
             k = kind or (comp.kind if comp else "pair")
             n, arrays = _vtk_frame_arrays(path, k)
             from granxr.io.vtk_particles import step_from_name
@@ -523,12 +347,12 @@ def open_contacts(
         frames = _read_local_text(path)
         columns = frames[0].columns
         k, kw = kind, user_keywords
-        comp = _compute_for_file(deck, path, columns) if deck is not None else None
+        comp = lc.compute_for_file(deck, path, columns) if deck is not None else None
         if comp is not None:
             k = k or comp.kind
             kw = kw if kw is not None else (comp.keywords or DEFAULT_KEYWORDS)
         if kw is None:
-            k, kw = _guess_keywords(columns, k)
+            k, kw = lc.guess_keywords(columns, k)
         k = k or "pair"
         for frame in frames:
             records.append(
@@ -536,11 +360,6 @@ def open_contacts(
                  frame.box_lo, frame.box_hi, frame.values.shape[0], k)
             )
     return _build_dataset(records, files, sort=sort)
-
-
-def _total_columns(columns: Sequence[str]) -> int | None:
-    ks = [int(m.group(1)) for c in columns if (m := re.match(r"c_\w+\[(\d+)\]$", c))]
-    return max(ks) if ks and sorted(ks) == list(range(1, max(ks) + 1)) else None
 
 
 def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
@@ -608,7 +427,7 @@ def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:
         "frame": ("contact", frame[order]),
         "timestep": ("contact", timestep[order]),
         "step": ("step", steps),
-        "spatial": ("spatial", np.asarray(_VEC)),
+        "spatial": ("spatial", np.asarray(lc.VEC)),
     }
     counts = np.bincount(frame[order], minlength=steps.size).astype(np.int64)
     ds_vars["ncontacts"] = ("step", counts, {"long_name": "contacts per frame"})
