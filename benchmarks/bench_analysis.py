@@ -31,6 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers)
+
 HERE = Path(__file__).resolve().parent
 DATA = HERE / "_data"
 README = HERE / "README.md"
@@ -425,16 +428,7 @@ def main() -> None:
     ])
     print(section)
     if args.update_readme:
-        text = README.read_text() if README.exists() else "# Benchmarks\n"
-        if HEADING in text:
-            start = text.index(HEADING)
-            nxt = text.find("\n## ", start + len(HEADING))
-            text = text[:start] + section + ("\n" + text[nxt + 1:] if nxt != -1 else "")
-        else:
-            text = text.rstrip("\n") + "\n\n" + section
-        tmp = README.with_suffix(".md.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, README)
+        _harness.update_readme(HEADING, section)
 
 
 if __name__ == "__main__":

@@ -43,6 +43,9 @@ import xarray as xr
 from granxr.analysis.imaging import slice_image, solid_fraction_exact
 from granxr.analysis.structure import rdf
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers)
+
 HERE = Path(__file__).parent
 
 
@@ -274,19 +277,8 @@ def markdown(rdf_rows, slice_rows, wp_rows, exact, command):
 
 
 def update_readme(text):
-    readme = HERE / "README.md"
-    body = readme.read_text() if readme.exists() else "# Benchmarks\n"
     heading = "## Structure and imaging"
-    section = f"{heading}\n\n{text}"
-    if heading in body:
-        start = body.index(heading)
-        nxt = body.find("\n## ", start + len(heading))
-        body = body[:start] + section + (body[nxt + 1:] if nxt != -1 else "")
-    else:
-        body = body.rstrip("\n") + "\n\n" + section
-    tmp = readme.with_suffix(".md.tmp")
-    tmp.write_text(body)
-    tmp.replace(readme)
+    _harness.update_readme(heading, f"{heading}\n\n{text}")
 
 
 def main(argv=None):

@@ -34,6 +34,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers)
+
 HERE = Path(__file__).parent
 README = HERE / "README.md"
 STATIC = HERE.parent / "docs" / "_static"
@@ -527,16 +530,7 @@ def render(args, rows, steps, orders, kernels, thr, pyg, grx, pngs):
 
 
 def update_readme(table: str) -> None:
-    text = README.read_text() if README.exists() else "# Benchmarks\n"
-    start = text.find(SECTION)
-    if start < 0:
-        text = text.rstrip("\n") + "\n\n" + table
-    else:
-        nxt = text.find("\n## ", start + len(SECTION))
-        text = text[:start] + table + ("\n" + text[nxt + 1 :] if nxt >= 0 else "")
-    tmp = README.with_suffix(".md.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, README)
+    _harness.update_readme(SECTION, table)
 
 
 def main(argv=None) -> int:

@@ -28,6 +28,7 @@ import argparse
 import platform
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 import tracemalloc
@@ -39,6 +40,9 @@ from granxr.io.amber import write_amber
 from granxr.io.h5md import to_h5md
 from granxr.io.vtk_write import to_vtk
 from granxr.testing import make_trajectory
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers)
 
 HERE = Path(__file__).parent
 VECTORS = ["x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz"]
@@ -229,16 +233,7 @@ def _versions() -> str:
 
 
 def _update_readme(table: str) -> None:
-    readme = HERE / "README.md"
-    text = readme.read_text()
-    section = "## export\n\n" + table
-    start = text.find("## export\n")
-    if start == -1:
-        text = text.rstrip("\n") + "\n\n" + section
-    else:
-        end = text.find("\n## ", start + 1)
-        text = text[:start] + section + (text[end + 1 :] if end != -1 else "")
-    readme.write_text(text)
+    _harness.update_readme("## export", "## export\n\n" + table)
 
 
 if __name__ == "__main__":

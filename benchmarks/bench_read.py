@@ -32,6 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers)
+
 HERE = Path(__file__).parent
 DATA = HERE / "_data"
 COLUMNS = ("id type x y z ix iy iz vx vy vz fx fy fz omegax omegay omegaz radius mass").split()
@@ -78,12 +81,7 @@ def generate(path: Path, n: int, frames: int, seed: int = 0) -> None:
 
 
 def median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return _harness.median_time(fn, repeat)
 
 
 def clear_granxr_caches() -> None:

@@ -26,6 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers)
+
 HERE = Path(__file__).parent
 README = HERE / "README.md"
 RESTITUTION = "species[0].material.restitution"
@@ -66,7 +69,7 @@ MODES = {
 def time_sweeps(repeat: int) -> dict[str, float]:
     """Median wall time per mode; the modes alternate within each repeat so that the load
     from other jobs on the machine spreads over all of them."""
-    from granxr.simulation.sweep import sweep
+    from granxr.simulation import sweep
 
     values = [0.3, 0.5, 0.7, 0.9]
     times: dict[str, list[float]] = {mode: [] for mode in MODES}
@@ -107,7 +110,7 @@ def peak_rss_mb(code: str) -> tuple[float, float, float]:
 
 
 def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
-    from granxr.simulation.run import run
+    from granxr.simulation import run
 
     run_dir = work / f"run{frames}"
     result = run(ingest_scene(frames), run_dir, progress=False)
@@ -186,7 +189,6 @@ def main(argv=None) -> int:
 
 def _update_readme(table: str, repeat: int) -> None:
     header = "## Simulation"
-    text = README.read_text() if README.exists() else "# Benchmarks\n"
     note = (
         f"{header}\n\nMedians of {repeat} repeats, measured while other jobs ran on the machine "
         f"(2 cores, {os.cpu_count()} logical CPUs, LIGGGHTS 3.8, Python "
@@ -201,13 +203,7 @@ def _update_readme(table: str, repeat: int) -> None:
         "```\npython benchmarks/bench_sweep.py --repeat 3 --update-readme\n```\n\n"
         f"{table}\n"
     )
-    if header in text:
-        start = text.index(header)
-        end = text.find("\n## ", start + len(header))
-        text = text[:start] + note + (text[end:] if end != -1 else "")
-    else:
-        text = text.rstrip("\n") + "\n\n" + note
-    README.write_text(text)
+    _harness.update_readme(header, note)
 
 
 if __name__ == "__main__":
