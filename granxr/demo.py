@@ -182,7 +182,7 @@ def run_demo(
     have = shutil.which("liggghts") is not None
     ran = have if use_liggghts is None else bool(use_liggghts)
     if ran:
-        from granxr.simulation.run import run
+        from granxr.simulation import run
 
         scene = demo_scene()
         scene.save(out / "demo.toml")

@@ -11,7 +11,8 @@ def test_import_is_light():
     # importing granxr must not pull in numba, matplotlib or the simulation stack
     code = (
         "import sys, granxr; "
-        "bad = [m for m in ('numba', 'matplotlib', 'granxr.simulation.run') if m in sys.modules]; "
+        "bad = [m for m in ('numba', 'matplotlib', 'granxr.simulation.runner')"
+        " if m in sys.modules]; "
         "print(','.join(bad))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -59,8 +60,8 @@ def test_synthetic_trajectory_is_seeded():
 
 def test_simulation_functions_are_not_shadowed_by_their_submodules():
     import granxr.simulation.ingest  # noqa: F401
-    import granxr.simulation.run  # noqa: F401
-    import granxr.simulation.sweep  # noqa: F401
+    import granxr.simulation.runner  # noqa: F401
+    import granxr.simulation.sweeps  # noqa: F401
     from granxr import simulation
 
     for name in ("run", "sweep", "ingest"):

@@ -26,9 +26,9 @@ import pytest
 import granxr
 from granxr.errors import SceneError
 from granxr.io.index import TruncatedFrameWarning
-from granxr.simulation.run import MARKER, deck_digest, is_complete
+from granxr.simulation import sweep
+from granxr.simulation.runner import MARKER, deck_digest, is_complete
 from granxr.simulation.scene import example_scene
-from granxr.simulation.sweep import sweep
 
 
 @pytest.mark.parametrize(
@@ -80,7 +80,7 @@ def test_a_damaged_completion_marker_never_counts_as_done(tmp_path, marker):
 SWEEP = """
 import sys
 from granxr.simulation.scene import example_scene
-from granxr.simulation.sweep import sweep
+from granxr.simulation import sweep
 sweep(example_scene(), {"stages[0].steps": [2000, 80000]}, workers=1, root=sys.argv[1],
       progress=False)
 """

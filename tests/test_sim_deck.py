@@ -262,7 +262,7 @@ def test_bad_toml_names_the_file(tmp_path):
 
 @pytest.mark.liggghts
 def test_deck_runs_in_liggghts_unchanged(tmp_path):
-    from granxr.simulation.run import run
+    from granxr.simulation import run
 
     scene = hopper_scene()
     result = run(scene, tmp_path / "hopper", progress=False)
@@ -330,7 +330,7 @@ def _variant(kind):
 @pytest.mark.liggghts
 @pytest.mark.parametrize("kind", ["rate-rotate-sjkr2-cdt", "pack-linear-lognormal-cylinder"])
 def test_deck_variants_run_in_liggghts(tmp_path, kind):
-    from granxr.simulation.run import run
+    from granxr.simulation import run
 
     scene = _variant(kind)
     deck = scene.to_deck()

@@ -33,7 +33,7 @@ def settling_scene():
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    from granxr.simulation.run import run
+    from granxr.simulation import run
 
     workdir = tmp_path_factory.mktemp("ingest") / "settle"
     run(settling_scene(), workdir, progress=False)

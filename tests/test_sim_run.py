@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from granxr.errors import SimulationError, SimulationTimeout
-from granxr.simulation.run import DECK, is_complete, run
+from granxr.simulation.runner import DECK, is_complete, run
 from granxr.simulation.scene import Stage, example_scene
 
 pytestmark = pytest.mark.liggghts

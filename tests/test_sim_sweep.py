@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from granxr.errors import SimulationError, SweepError
-from granxr.simulation.run import MARKER
+from granxr.simulation.runner import MARKER
 from granxr.simulation.scene import Mesh, example_scene
-from granxr.simulation.sweep import expand_parameters, merge_decks, run_name, safe_run_dir, sweep
+from granxr.simulation.sweeps import expand_parameters, merge_decks, run_name, safe_run_dir, sweep
 
 DATA = Path(__file__).parent / "data" / "sim"
 RESTITUTION = "species[0].material.restitution"
@@ -215,7 +215,7 @@ def _processes_in(workdir: Path) -> list[int]:
 SWEEP_SCRIPT = """
 import sys
 from granxr.simulation.scene import example_scene
-from granxr.simulation.sweep import sweep
+from granxr.simulation import sweep
 sweep(example_scene(), {"stages[0].steps": [2000, 3000, 5_000_000]}, workers=1,
       root=sys.argv[1], progress=False)
 """
@@ -245,3 +245,56 @@ def test_killing_the_sweep_loses_no_finished_run(tmp_path):
                  timeout=2, progress=False)  # fmt: skip
     assert list(tree.ds.status.values) == ["cached", "cached", "timeout"]
     assert {n: (root / n / MARKER).stat().st_mtime_ns for n in stamps} == stamps
+
+
+# --------------------------------------------------------------------------- typed results
+
+
+def test_run_and_sweep_are_functions_not_modules():
+    import importlib.util
+
+    import granxr.simulation as simulation
+
+    for name in ("run", "sweep"):
+        assert callable(getattr(simulation, name))
+        assert importlib.util.find_spec(f"granxr.simulation.{name}") is None, name
+
+
+def test_executors_report_a_run_that_cannot_start_as_a_typed_result(tmp_path, monkeypatch):
+    from granxr.simulation.executors import RunJob, run_job, run_local
+    from granxr.simulation.runner import RunResult
+
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))  # no liggghts, no mpirun
+    job = RunJob("seed=3", example_scene(seed=3), tmp_path / "seed=3")
+    result = run_job(job, 1, None)
+    assert isinstance(result, RunResult)
+    assert (result.status, result.ok, result.returncode) == ("failed", False, -1)
+    assert "not installed" in result.error and result.workdir == job.workdir
+    assert [r.status for _, r in run_local([job, job], workers=2, nprocs=1, timeout=None)] == [
+        "failed", "failed"]  # fmt: skip
+    with pytest.raises(SimulationError, match="^run 'x': LIGGGHTS is not installed"):
+        raise result.exception("run 'x': ")
+    tree = sweep(example_scene(), {"seed": [1, 2]}, root=tmp_path / "runs", progress=False)
+    assert list(tree.ds.status.values) == ["failed", "failed"]
+    assert all("not installed" in str(e) for e in tree.ds.error.values)
+    with pytest.raises(ExceptionGroup) as info:
+        sweep(example_scene(), {"seed": [1, 2]}, root=tmp_path / "runs", errors="raise",
+              progress=False)  # fmt: skip
+    assert [type(e) for e in info.value.exceptions] == [SimulationError, SimulationError]
+    assert info.value.exceptions[0].workdir == str(tmp_path / "runs" / "seed=1")
+
+
+def test_run_result_statuses():
+    from granxr.errors import SimulationTimeout
+    from granxr.simulation.runner import RunResult
+
+    base = {"workdir": Path("r"), "deck": Path("r/in.granxr"), "returncode": 0, "elapsed": 1.0,
+            "outputs": {}}  # fmt: skip
+    assert RunResult(**base).raise_for_status().ok
+    assert RunResult(**base, status="cached").exception() is None
+    slow = RunResult(**{**base, "returncode": -9}, status="timeout", error="ran longer")
+    with pytest.raises(SimulationTimeout, match="ran longer") as info:
+        slow.raise_for_status()
+    assert info.value.returncode == -9 and info.value.workdir == "r"
+    with pytest.raises(ValueError, match="status"):
+        RunResult(**base, status="done")

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import importlib
 
-# ``run``, ``sweep`` and ``ingest`` are both functions and submodules of the same name. Binding
-# the functions here, after their submodules are imported, keeps ``granxr.simulation.run`` the
-# function whatever is imported later (a lazy name would be shadowed by the submodule).
+# ``run`` and ``sweep`` live in ``runner`` and ``sweeps``, so the names are the functions only.
+# ``ingest`` is still also a submodule: binding the function here, after the submodule is
+# imported, keeps ``granxr.simulation.ingest`` the function whatever is imported later.
 from granxr.simulation.ingest import ingest
-from granxr.simulation.run import RunResult, run
-from granxr.simulation.sweep import sweep
+from granxr.simulation.runner import RunResult, run
+from granxr.simulation.sweeps import sweep
 
 _LAZY = {
     "Scene": "granxr.simulation.scene:Scene",

@@ -78,7 +78,7 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from granxr.simulation.run import run
+    from granxr.simulation import run
     from granxr.simulation.scene import load_scene
 
     scene_path = Path(args.scene)
@@ -93,8 +93,8 @@ def _run(args) -> int:
 
 
 def _sweep(args) -> int:
+    from granxr.simulation import sweep
     from granxr.simulation.scene import load_scene
-    from granxr.simulation.sweep import sweep
 
     scene = load_scene(args.scene)
     params = dict(args.param)

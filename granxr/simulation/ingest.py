@@ -53,7 +53,7 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
     >>> run_sources(tempfile.mkdtemp())
     {}
     """
-    from granxr.simulation.run import DECK, LOG, find_outputs
+    from granxr.simulation.runner import DECK, LOG, find_outputs
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():

@@ -1,4 +1,8 @@
-"""Run LIGGGHTS on a scene or a deck in a working directory.
+"""Run LIGGGHTS on a scene or a deck in a working directory (:func:`run`).
+
+Every run, successful or not, is described by a :class:`RunResult` (status, return
+code, error line, log tail, elapsed time, paths); :func:`run` raises for a failed one,
+:func:`execute_run` (what sweeps use) returns it.
 
 The solver runs in a subprocess whose working directory is an argument (granxr
 never changes its own), with unbuffered output (``stdbuf -o0 -e0``) so LIGGGHTS'
@@ -12,7 +16,7 @@ Examples
 --------
 >>> import shutil, tempfile
 >>> from granxr.simulation.scene import example_scene
->>> from granxr.simulation.run import run
+>>> from granxr.simulation import run
 >>> if shutil.which("liggghts"):  # doctest: +SKIP
 ...     result = run(example_scene(), tempfile.mkdtemp(), progress=False)
 ...     int(result.log.Atoms[-1])
@@ -21,7 +25,6 @@ Examples
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import glob
 import hashlib
@@ -30,32 +33,37 @@ import os
 import re
 import shutil
 import signal
-import subprocess
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from granxr._atomic import write_atomic
 from granxr.errors import SimulationError, SimulationTimeout
-from granxr.options import progress_enabled
-from granxr.simulation.scene import Scene, write_atomic
+from granxr.simulation._process import execute
+from granxr.simulation.scene import Scene
 
-__all__ = ["run", "RunResult", "liggghts_command", "is_complete", "MARKER", "DECK", "LOG"]
+__all__ = [
+    "run",
+    "execute_run",
+    "RunResult",
+    "liggghts_command",
+    "is_complete",
+    "deck_digest",
+    "find_outputs",
+    "system_inputs",
+    "marker_elapsed",
+    "MARKER",
+    "DECK",
+    "LOG",
+    "SCREEN",
+]
 
 DECK = "in.granxr"
 LOG = "log.liggghts"
 SCREEN = "liggghts.out"
 MARKER = ".granxr-run.json"
-_TAIL_LINES = 25
+STATUSES = ("ok", "cached", "failed", "timeout")
 _RUN_CMD = re.compile(r"^\s*run\s+(\d+)", re.MULTILINE)
-
-
-def _mpi_env() -> dict[str, str]:
-    env = dict(os.environ)
-    # Open MPI refuses to run as root (containers, CI) without these
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    return env
 
 
 def liggghts_command(
@@ -97,7 +105,7 @@ def liggghts_command(
 
 @dataclasses.dataclass
 class RunResult:
-    """What a finished run left behind.
+    """What a run did and left behind (successful or not).
 
     Attributes
     ----------
@@ -106,21 +114,27 @@ class RunResult:
     deck : Path
         The input deck that was run.
     returncode : int
-        LIGGGHTS' exit status (0).
+        LIGGGHTS' exit status (0 for a successful run, -9 when it was killed).
     elapsed : float
         Wall time (s).
     outputs : dict
         Output files by kind (``particles``, ``mesh``, ``contacts``), in stage order.
     scene : Scene or None
         The scene, when the run was made from one.
+    status : {"ok", "cached", "failed", "timeout"}
+        ``cached``: a sweep found the run already complete with the same deck.
+    error : str
+        The first error line (empty when the run succeeded).
+    log_tail : str
+        The last lines LIGGGHTS printed, for a failed run.
 
     Examples
     --------
     >>> import tempfile
     >>> from granxr.simulation.scene import example_scene
     >>> result = run(example_scene(), tempfile.mkdtemp(), progress=False)
-    >>> [p.name for p in result.files], int(result.log.Atoms[-1])
-    (['particles_fill.dump'], 50)
+    >>> result.status, [p.name for p in result.files], int(result.log.Atoms[-1])
+    ('ok', ['particles_fill.dump'], 50)
     >>> result.open()["particles"].sizes["frame"]
     7
     """
@@ -131,6 +145,48 @@ class RunResult:
     elapsed: float
     outputs: dict[str, list[Path]]
     scene: Scene | None = None
+    status: str = "ok"
+    error: str = ""
+    log_tail: str = ""
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"RunResult.status must be one of {STATUSES}, got {self.status!r}")
+
+    @property
+    def ok(self) -> bool:
+        """True for a run that completed (``ok`` or ``cached``)."""
+        return self.status in ("ok", "cached")
+
+    def exception(self, prefix: str = "") -> SimulationError | None:
+        """The error of a failed run (:class:`~granxr.errors.SimulationTimeout` for a
+        timeout), its message starting with ``prefix``; ``None`` for a completed run.
+
+        Examples
+        --------
+        >>> r = RunResult(Path("r"), Path("r/in.granxr"), 1, 0.5, {}, status="failed",
+        ...               error="LIGGGHTS failed in r: ERROR: Lost atoms")
+        >>> r.exception("run 'a': ")
+        SimulationError("run 'a': LIGGGHTS failed in r: ERROR: Lost atoms")
+        """
+        if self.ok:
+            return None
+        cls = SimulationTimeout if self.status == "timeout" else SimulationError
+        return cls(prefix + self.error, returncode=self.returncode, log_tail=self.log_tail,
+                   workdir=str(self.workdir))  # fmt: skip
+
+    def raise_for_status(self) -> RunResult:
+        """Raise the run's error if it failed; return the result otherwise.
+
+        Examples
+        --------
+        >>> RunResult(Path("r"), Path("r/in.granxr"), 0, 1.0, {}).raise_for_status().status
+        'ok'
+        """
+        exc = self.exception()
+        if exc is not None:
+            raise exc
+        return self
 
     @property
     def log_path(self) -> Path:
@@ -313,6 +369,41 @@ def run(
     >>> result.outputs["particles"][0].name
     'particles_fill.dump'
     """
+    return execute_run(
+        scene_or_deck, workdir, nprocs=nprocs, timeout=timeout, progress=progress
+    ).raise_for_status()
+
+
+def execute_run(
+    scene_or_deck: Scene | str | os.PathLike,
+    workdir: str | os.PathLike,
+    *,
+    nprocs: int = 1,
+    timeout: float | None = None,
+    progress: bool | None = None,
+) -> RunResult:
+    """Like :func:`run`, but a LIGGGHTS failure or timeout is reported in the result.
+
+    Returns
+    -------
+    RunResult
+        ``status`` ``ok``, ``failed`` or ``timeout``; a successful run also leaves the
+        ``.granxr-run.json`` marker.
+
+    Raises
+    ------
+    SimulationError
+        Only when LIGGGHTS cannot be started (not installed, missing deck file).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> bad = example_scene().to_deck().replace("run 3000", "run 3000 upto nonsense")
+    >>> result = execute_run(bad, tempfile.mkdtemp(), progress=False)
+    >>> result.status, result.returncode != 0, "ERROR" in result.error
+    ('failed', True, True)
+    """
     if isinstance(nprocs, bool) or not isinstance(nprocs, int) or nprocs < 1:
         raise ValueError(f"nprocs must be a positive integer, got {nprocs!r}")
     deck, scene = _deck_text(scene_or_deck)
@@ -327,28 +418,21 @@ def run(
     cmd = liggghts_command(DECK, nprocs)
 
     start = time.monotonic()
-    returncode, tail, error_lines = _execute(
-        cmd, workdir, timeout=timeout, total=total, progress=progress
+    returncode, tail, error_lines = execute(
+        cmd, workdir, timeout=timeout, total=total, progress=progress, screen=SCREEN
     )
     elapsed = time.monotonic() - start
     if returncode is None:
-        raise SimulationTimeout(
-            f"LIGGGHTS ran longer than {timeout} s in {workdir} and was killed",
-            returncode=-signal.SIGKILL,
-            log_tail=tail,
-            workdir=str(workdir),
-        )
-    if returncode != 0 or error_lines:
+        status, returncode = "timeout", -signal.SIGKILL
+        error = f"LIGGGHTS ran longer than {timeout} s in {workdir} and was killed"
+    elif returncode != 0 or error_lines:
         what = error_lines[0] if error_lines else f"exit status {returncode}"
-        raise SimulationError(
-            f"LIGGGHTS failed in {workdir}: {what}",
-            returncode=returncode,
-            log_tail=tail,
-            workdir=str(workdir),
-        )
-    info = {"status": "ok", "returncode": returncode, "elapsed": elapsed,
-            "nprocs": nprocs, "deck_sha256": deck_digest(deck)}  # fmt: skip
-    write_atomic(workdir / MARKER, json.dumps(info, indent=1))
+        status, error = "failed", f"LIGGGHTS failed in {workdir}: {what}"
+    else:
+        status, error, tail = "ok", "", ""
+        info = {"status": "ok", "returncode": returncode, "elapsed": elapsed,
+                "nprocs": nprocs, "deck_sha256": deck_digest(deck)}  # fmt: skip
+        write_atomic(workdir / MARKER, json.dumps(info, indent=1))
     return RunResult(
         workdir=workdir,
         deck=workdir / DECK,
@@ -356,115 +440,24 @@ def run(
         elapsed=elapsed,
         outputs=find_outputs(workdir, scene),
         scene=scene,
+        status=status,
+        error=error,
+        log_tail=tail,
     )
 
 
-def _execute(
-    cmd: list[str],
-    workdir: Path,
-    *,
-    timeout: float | None,
-    total: int,
-    progress: bool | None,
-    screen: str = SCREEN,
-) -> tuple[int | None, str, list[str]]:
-    """Run ``cmd``; return (returncode or None on timeout, output tail, ERROR lines)."""
-    from tqdm.auto import tqdm
+def marker_elapsed(workdir: str | os.PathLike) -> float:
+    """The wall time recorded in a completed run's marker (NaN if there is none).
 
-    tail: collections.deque[str] = collections.deque(maxlen=_TAIL_LINES)
-    errors: list[str] = []
-    bar = tqdm(total=total or None, unit="step", desc=workdir.name,
-               disable=not progress_enabled(progress), mininterval=0.5)  # fmt: skip
-    proc = subprocess.Popen(
-        cmd,
-        cwd=workdir,
-        env=_mpi_env(),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,  # its own process group, so a kill reaches mpirun's children
-    )
-
-    def pump() -> None:
-        in_thermo = False
-        with open(workdir / screen, "wb") as out:
-            for raw in proc.stdout:
-                out.write(raw)
-                line = raw.decode("utf-8", "replace").rstrip("\n")
-                tail.append(line)
-                if line.lstrip().startswith("ERROR") and len(errors) < 5:
-                    errors.append(line.strip())
-                tokens = line.split()
-                if not tokens:
-                    continue
-                if tokens[0] == "Step":
-                    in_thermo = True
-                elif line.startswith("Loop time"):
-                    in_thermo = False
-                elif in_thermo and tokens[0].isdigit() and total:
-                    bar.update(max(0, min(int(tokens[0]), total) - bar.n))
-
-    reader = threading.Thread(target=pump, daemon=True)
-    reader.start()
+    Examples
+    --------
+    >>> import tempfile
+    >>> marker_elapsed(tempfile.mkdtemp())
+    nan
+    """
     try:
-        returncode: int | None = proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        _kill(proc)
-        returncode = None
-    except BaseException:  # KeyboardInterrupt: never leave LIGGGHTS running
-        _kill(proc)
-        raise
-    finally:
-        reader.join(timeout=10)
-        proc.stdout.close()
-        bar.close()
-    return returncode, "\n".join(tail), errors
+        return float(json.loads((Path(workdir) / MARKER).read_text()).get("elapsed", float("nan")))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return float("nan")
 
 
-def _session_members(sid: int) -> list[int]:
-    """PIDs in session ``sid`` (Linux /proc): mpirun gives each rank its own process
-    group, so killing the group alone leaves the ranks running for a while."""
-    pids = []
-    try:
-        entries = os.listdir("/proc")
-    except OSError:
-        return pids
-    for entry in entries:
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat", "rb") as f:
-                fields = f.read().rsplit(b")", 1)[1].split()
-        except OSError:
-            continue
-        if len(fields) > 3 and int(fields[3]) == sid:  # field 6 of stat: session id
-            pids.append(int(entry))
-    return pids
-
-
-def _kill(proc: subprocess.Popen) -> None:
-    """SIGKILL LIGGGHTS (it ignores SIGTERM): the process group and every session member."""
-    members = _session_members(proc.pid)
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    for pid in members:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    proc.wait()
-    # wait (briefly) until the ranks are really gone
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and any(_alive(p) for p in members if p != proc.pid):
-        time.sleep(0.02)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            state = f.read().rsplit(b")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != b"Z"

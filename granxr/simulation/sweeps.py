@@ -3,14 +3,16 @@
 Each run gets its own directory under ``root``, named from its parameters
 (``restitution=0.7``). Runs execute as local processes (``workers`` at a time), on a
 ``dask.distributed`` client, or as one LIGGGHTS job in its multi-partition mode
-(``mpirun -np P liggghts -partition Px1`` with ``variable ... world ...``). A failed
-run keeps its log and does not stop the others; ``resume=True`` skips runs that
-already completed with the same deck, so killing a sweep loses no finished run.
+(``mpirun -np P liggghts -partition Px1`` with ``variable ... world ...``): the three
+executors of :mod:`granxr.simulation.executors`, which all report each run as a
+:class:`~granxr.simulation.runner.RunResult`. A failed run keeps its log and does not
+stop the others; ``resume=True`` skips runs that already completed with the same
+deck, so killing a sweep loses no finished run.
 
 Examples
 --------
 >>> from granxr.simulation.scene import example_scene
->>> from granxr.simulation.sweep import expand_parameters, run_name
+>>> from granxr.simulation.sweeps import expand_parameters, run_name
 >>> combos = expand_parameters(example_scene(), {"species[0].material.restitution": [0.5, 0.9]})
 >>> [run_name(c) for c in combos]
 ['restitution=0.5', 'restitution=0.9']
@@ -18,29 +20,26 @@ Examples
 
 from __future__ import annotations
 
-import concurrent.futures
 import itertools
 import json
 import os
 import re
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from granxr.errors import SimulationError, SimulationTimeout, SweepError
+from granxr.errors import SweepError
 from granxr.options import progress_enabled
-from granxr.simulation.run import (
+from granxr.simulation.executors import RunJob, merge_decks, run_dask, run_local, run_partitioned
+from granxr.simulation.runner import (
     DECK,
     LOG,
-    MARKER,
-    _execute,
-    deck_digest,
+    RunResult,
+    find_outputs,
     is_complete,
-    liggghts_command,
-    run,
+    marker_elapsed,
 )
-from granxr.simulation.scene import Scene, write_atomic
+from granxr.simulation.scene import Scene
 
 __all__ = ["sweep", "expand_parameters", "run_name", "safe_run_dir", "merge_decks"]
 
@@ -158,25 +157,6 @@ def safe_run_dir(root: str | os.PathLike, name: str) -> Path:
     return path
 
 
-def _run_task(scene: Scene, workdir: str, nprocs: int, timeout: float | None) -> dict[str, Any]:
-    """Run one sweep member; never raises for a LIGGGHTS failure (it is reported)."""
-    start = time.monotonic()
-    try:
-        run(scene, workdir, nprocs=nprocs, timeout=timeout, progress=False)
-    except SimulationTimeout as exc:
-        return _failure("timeout", exc, start)
-    except SimulationError as exc:
-        return _failure("failed", exc, start)
-    return {"status": "ok", "returncode": 0, "error": "", "log_tail": "",
-            "elapsed": time.monotonic() - start}  # fmt: skip
-
-
-def _failure(status: str, exc: SimulationError, start: float) -> dict[str, Any]:
-    return {"status": status, "returncode": exc.returncode if exc.returncode is not None else -1,
-            "error": str(exc).splitlines()[0], "log_tail": exc.log_tail,
-            "elapsed": time.monotonic() - start}  # fmt: skip
-
-
 def sweep(
     scene: Scene,
     params: Mapping[str, Sequence[Any]],
@@ -224,7 +204,7 @@ def sweep(
         Seconds per run (for ``partition``: for the whole job) before SIGKILL.
     analyze : callable, optional
         ``analyze(result) -> {name: number}`` called (in this process) for every successful
-        run with its :class:`~granxr.simulation.run.RunResult`; the numbers join the
+        run with its :class:`~granxr.simulation.runner.RunResult`; the numbers join the
         ``final`` group, e.g. ``{"packing_fraction": ...}`` so that
         ``tree["final"].packing_fraction.sel(restitution=0.7)`` works.
     errors : {"report", "raise"}
@@ -265,63 +245,40 @@ def sweep(
     scenes = [_apply(scene, c) for c in combos]
     decks = [s.to_deck() for s in scenes]
 
-    outcome: list[dict[str, Any] | None] = [None] * len(combos)
+    outcome: list[RunResult | None] = [None] * len(combos)
     todo = []
     for i, (d, deck) in enumerate(zip(dirs, decks, strict=False)):
         if resume and is_complete(d, deck):
-            outcome[i] = {"status": "cached", "returncode": 0, "error": "", "log_tail": "",
-                          "elapsed": _marker_elapsed(d)}  # fmt: skip
+            outcome[i] = RunResult(workdir=d, deck=d / DECK, returncode=0,
+                                   elapsed=marker_elapsed(d), outputs=find_outputs(d, scenes[i]),
+                                   scene=scenes[i], status="cached")  # fmt: skip
         else:
-            todo.append(i)
+            todo.append(RunJob(names[i], scenes[i], dirs[i]))
+    position = {n: i for i, n in enumerate(names)}
+
+    if partition:
+        finished = run_partitioned(todo, root, workers=workers, nprocs=nprocs_per_run,
+                                   timeout=timeout)  # fmt: skip
+    elif client is not None:
+        finished = run_dask(todo, client, nprocs=nprocs_per_run, timeout=timeout)
+    else:
+        finished = run_local(todo, workers=workers, nprocs=nprocs_per_run, timeout=timeout)
 
     from tqdm.auto import tqdm
 
     with tqdm(total=len(combos), initial=len(combos) - len(todo), unit="run", desc="sweep",
               disable=not progress_enabled(progress)) as bar:  # fmt: skip
-        if partition and todo:
-            # `workers` partitions per LIGGGHTS job (-partition {workers}x{nprocs_per_run})
-            for start in range(0, len(todo), workers):
-                batch = todo[start : start + workers]
-                results = _run_partitioned([scenes[i] for i in batch], [dirs[i] for i in batch],
-                                           root, nprocs_per_run, timeout)  # fmt: skip
-                for i, res in zip(batch, results, strict=True):
-                    outcome[i] = res
-                bar.update(len(batch))
-        elif client is not None and todo:
-            futures = {
-                client.submit(_run_task, scenes[i], str(dirs[i]), nprocs_per_run, timeout,
-                              pure=False, key=f"granxr-run-{names[i]}-{time.time_ns()}"): i
-                for i in todo
-            }  # fmt: skip
-            from distributed import as_completed
-
-            for fut in as_completed(list(futures)):
-                outcome[futures[fut]] = fut.result()
-                bar.update(1)
-        elif todo:
-            with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
-                futs = {
-                    pool.submit(_run_task, scenes[i], str(dirs[i]), nprocs_per_run, timeout): i
-                    for i in todo
-                }
-                for fut in concurrent.futures.as_completed(futs):
-                    outcome[futs[fut]] = fut.result()
-                    bar.update(1)
+        for job, result in finished:
+            outcome[position[job.name]] = result
+            bar.update(1)
 
     extra = None
     if analyze is not None:
-        extra = [_analyze(analyze, s, d) if o["status"] in ("ok", "cached") else {}
-                 for s, d, o in zip(scenes, dirs, outcome, strict=True)]  # fmt: skip
+        extra = [_analyze(analyze, o) if o.ok else {} for o in outcome]
     tree = _result_tree(combos, names, dirs, outcome, extra)
-    failed = [
-        (n, o) for n, o in zip(names, outcome, strict=True) if o["status"] in ("failed", "timeout")
-    ]
+    failed = [(n, o) for n, o in zip(names, outcome, strict=True) if not o.ok]
     if failed and errors == "raise":
-        excs = []
-        for (n, o), d in zip(failed, [dirs[names.index(n)] for n, _ in failed], strict=False):
-            cls = SimulationTimeout if o["status"] == "timeout" else SimulationError
-            excs.append(cls(f"run {n!r}: {o['error']}", returncode=o["returncode"],
-                            log_tail=o["log_tail"], workdir=str(d)))  # fmt: skip
+        excs = [o.exception(f"run {n!r}: ") for n, o in failed]
         group = ExceptionGroup(f"{len(failed)} of {len(combos)} sweep runs failed", excs)
         group.result = tree
         raise group
@@ -334,19 +291,7 @@ def _apply(scene: Scene, combo: Mapping[str, Any]) -> Scene:
     return scene
 
 
-def _marker_elapsed(d: Path) -> float:
-    try:
-        return float(json.loads((d / MARKER).read_text()).get("elapsed", float("nan")))
-    except (OSError, ValueError, TypeError):
-        return float("nan")
-
-
-def _analyze(analyze, scene: Scene, workdir: Path) -> dict[str, float]:
-    from granxr.simulation.run import DECK, RunResult, find_outputs
-
-    result = RunResult(workdir=workdir, deck=workdir / DECK, returncode=0,
-                       elapsed=_marker_elapsed(workdir), outputs=find_outputs(workdir, scene),
-                       scene=scene)  # fmt: skip
+def _analyze(analyze, result: RunResult) -> dict[str, float]:
     values = analyze(result)
     if not isinstance(values, Mapping):
         raise SweepError(f"analyze must return a mapping of numbers, got {type(values).__name__}")
@@ -371,10 +316,10 @@ def _result_tree(combos, names, dirs, outcome, extra=None):
         coords[coord_names[p]] = xr.Variable("run", arr, {"parameter_path": p})
     ds = xr.Dataset(
         {
-            "status": ("run", np.asarray([o["status"] for o in outcome])),
-            "returncode": ("run", np.asarray([o["returncode"] for o in outcome], dtype=np.int64)),
-            "error": ("run", np.asarray([o["error"] for o in outcome])),
-            "elapsed": ("run", np.asarray([o["elapsed"] for o in outcome], dtype=float),
+            "status": ("run", np.asarray([o.status for o in outcome])),
+            "returncode": ("run", np.asarray([o.returncode for o in outcome], dtype=np.int64)),
+            "error": ("run", np.asarray([o.error for o in outcome])),
+            "elapsed": ("run", np.asarray([o.elapsed for o in outcome], dtype=float),
                         {"units": "s"}),
             "workdir": ("run", np.asarray([str(d) for d in dirs])),
         },
@@ -390,7 +335,7 @@ def _result_tree(combos, names, dirs, outcome, extra=None):
     except (ValueError, TypeError):  # e.g. repeated values in zip mode: stay unindexed
         pass
     tree = xr.DataTree(ds)
-    final = _final_thermo(dirs, [o["status"] for o in outcome], extra)
+    final = _final_thermo(dirs, [o.status for o in outcome], extra)
     if final is not None:
         tree["final"] = xr.DataTree(final)
     return tree
@@ -427,114 +372,3 @@ def _final_thermo(dirs, statuses, extra):
         return None
     data = {k: ("run", np.asarray([r.get(k, np.nan) for r in rows], dtype=float)) for k in keys}
     return xr.Dataset(data, attrs={"description": "last thermo row of each run"})
-
-
-# --------------------------------------------------------------------------- partitions
-
-
-def merge_decks(decks: Sequence[str]) -> str:
-    """One deck for LIGGGHTS' multi-partition mode from decks that differ only in tokens.
-
-    Every token that differs between the decks becomes a ``world``-style variable
-    (one value per partition, in order), defined at the top and referenced as
-    ``${gx_k}``.
-
-    Raises
-    ------
-    SweepError
-        If the decks differ in structure (line or token counts) or a differing token
-        contains whitespace.
-
-    Examples
-    --------
-    >>> print(merge_decks(["fix a all x 0.5\\nrun 10\\n", "fix a all x 0.9\\nrun 10\\n"]))
-    variable gx_0 world 0.5 0.9
-    fix a all x ${gx_0}
-    run 10
-    <BLANKLINE>
-    """
-    split = [d.split("\n") for d in decks]
-    if len({len(s) for s in split}) != 1:
-        raise SweepError("partition mode needs decks with the same structure; "
-                         "these parameters change which commands the deck contains")  # fmt: skip
-    variables: list[str] = []
-    merged: list[str] = []
-    for lines in zip(*split, strict=False):
-        if len(set(lines)) == 1:
-            merged.append(lines[0])
-            continue
-        tokens = [line.split(" ") for line in lines]
-        if len({len(t) for t in tokens}) != 1:
-            raise SweepError(f"partition mode: decks differ in structure at {lines[0]!r}")
-        out = []
-        for column in zip(*tokens, strict=False):
-            if len(set(column)) == 1:
-                out.append(column[0])
-            else:
-                name = f"gx_{len(variables)}"
-                variables.append(f"variable {name} world {' '.join(column)}")
-                out.append("${" + name + "}")
-        merged.append(" ".join(out))
-    return "\n".join(variables + merged)
-
-
-def _run_partitioned(scenes, dirs, root: Path, nprocs_per_run: int, timeout):
-    """All runs as one LIGGGHTS job: -partition Nx{nprocs_per_run}, one log per run dir."""
-    n = len(scenes)
-    prefixes = [f"{d.name}/" for d in dirs]
-    decks = []
-    for s, d, prefix in zip(scenes, dirs, prefixes, strict=False):
-        (d / "post").mkdir(parents=True, exist_ok=True)
-        for stale in (MARKER, LOG):
-            (d / stale).unlink(missing_ok=True)
-        # each partition logs into its own run directory (the first line, so the
-        # log holds the whole deck like a serial run)
-        deck = f"log {prefix}{LOG}\n" + s.to_deck(output_prefix=prefix)
-        decks.append(deck)
-        write_atomic(d / DECK, s.to_deck())
-        s.save(d / "scene.toml")
-    merged = merge_decks(decks)
-    job = f"in.granxr-partition-{dirs[0].name}"
-    write_atomic(root / job, merged)
-    partitions = ("-partition", f"{n}x{nprocs_per_run}", "-log", "none")
-    cmd = liggghts_command(job, n * nprocs_per_run, log=None, extra=partitions)
-    if n * nprocs_per_run == 1:  # -partition needs mpirun even for one process
-        cmd = liggghts_command(job, 2, log=None, extra=partitions)
-        cmd[cmd.index("-np") + 1] = "1"
-    start = time.monotonic()
-    returncode, tail, error_lines = _execute(
-        cmd, root, timeout=timeout, total=0, progress=False, screen=f"{job}.out"
-    )
-    elapsed = time.monotonic() - start
-    results = []
-    for s, d in zip(scenes, dirs, strict=False):
-        loops = _loop_count(d / LOG)
-        if returncode is not None and loops == len(s.stages):
-            info = {"status": "ok", "returncode": 0, "elapsed": elapsed, "nprocs": nprocs_per_run,
-                    "deck_sha256": deck_digest(s.to_deck()), "partition": True}  # fmt: skip
-            write_atomic(d / MARKER, json.dumps(info, indent=1))
-            results.append({"status": "ok", "returncode": 0, "error": "", "log_tail": "",
-                            "elapsed": elapsed})  # fmt: skip
-        else:
-            status = "timeout" if returncode is None else "failed"
-            what = error_lines[0] if error_lines else f"exit status {returncode}"
-            code = -9 if returncode is None else returncode
-            results.append({"status": status, "returncode": code,
-                            "error": f"partition job: {what}", "log_tail": _tail(d / LOG) or tail,
-                            "elapsed": elapsed})  # fmt: skip
-    return results
-
-
-def _loop_count(log: Path) -> int:
-    try:
-        with open(log, errors="replace") as f:
-            return sum(1 for line in f if line.startswith("Loop time of"))
-    except OSError:
-        return 0
-
-
-def _tail(path: Path, n: int = 25) -> str:
-    try:
-        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
-    except OSError:
-        return ""

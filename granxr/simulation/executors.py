@@ -1,0 +1,254 @@
+"""The three ways a sweep runs its pending runs, one function each.
+
+* :func:`run_local`: local processes, ``workers`` at a time (a thread per running
+  LIGGGHTS); one failure does not touch the others.
+* :func:`run_dask`: one task per run on a ``dask.distributed`` client.
+* :func:`run_partitioned`: LIGGGHTS' multi-partition mode, ``workers`` runs per
+  ``mpirun -np P liggghts -partition Nx{nprocs}`` job, their decks merged by
+  :func:`merge_decks` into one with ``world`` variables.
+
+Each takes the same :class:`RunJob` list and yields ``(job, RunResult)`` as runs finish,
+never raising for a LIGGGHTS failure (it is in the result's ``status``).
+
+Examples
+--------
+>>> print(merge_decks(["fix a all x 0.5\\nrun 10\\n", "fix a all x 0.9\\nrun 10\\n"]))
+variable gx_0 world 0.5 0.9
+fix a all x ${gx_0}
+run 10
+<BLANKLINE>
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from granxr._atomic import write_atomic
+from granxr.errors import SimulationError, SweepError
+from granxr.simulation._process import execute
+from granxr.simulation.runner import (
+    DECK,
+    LOG,
+    MARKER,
+    RunResult,
+    deck_digest,
+    execute_run,
+    find_outputs,
+    liggghts_command,
+)
+from granxr.simulation.scene import Scene
+
+__all__ = ["RunJob", "run_job", "run_local", "run_dask", "run_partitioned", "merge_decks"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RunJob:
+    """One pending run of a sweep: its name, scene and directory.
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> RunJob("seed=1", example_scene(seed=1), Path("runs/seed=1")).name
+    'seed=1'
+    """
+
+    name: str
+    scene: Scene
+    workdir: Path
+
+
+def run_job(job: RunJob, nprocs: int, timeout: float | None) -> RunResult:
+    """Run one job; a failure, even one before LIGGGHTS starts, is in the result.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> job = RunJob("a", example_scene(), Path(tempfile.mkdtemp()) / "a")
+    >>> run_job(job, 1, None).status
+    'ok'
+    """
+    start = time.monotonic()
+    try:
+        return execute_run(job.scene, job.workdir, nprocs=nprocs, timeout=timeout, progress=False)
+    except SimulationError as exc:  # LIGGGHTS could not even start
+        return RunResult(
+            workdir=Path(job.workdir), deck=Path(job.workdir) / DECK,
+            returncode=exc.returncode if exc.returncode is not None else -1,
+            elapsed=time.monotonic() - start, outputs={}, scene=job.scene, status="failed",
+            error=str(exc).splitlines()[0], log_tail=exc.log_tail or "",
+        )  # fmt: skip
+
+
+def run_local(
+    jobs: Sequence[RunJob], *, workers: int, nprocs: int, timeout: float | None
+) -> Iterator[tuple[RunJob, RunResult]]:
+    """Run ``jobs`` as local processes, ``workers`` at a time, yielding them as they finish.
+
+    Examples
+    --------
+    >>> list(run_local([], workers=2, nprocs=1, timeout=None))
+    []
+    """
+    if not jobs:
+        return
+    with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_job, job, nprocs, timeout): job for job in jobs}
+        for fut in concurrent.futures.as_completed(futures):
+            yield futures[fut], fut.result()
+
+
+def run_dask(
+    jobs: Sequence[RunJob], client: Any, *, nprocs: int, timeout: float | None
+) -> Iterator[tuple[RunJob, RunResult]]:
+    """Run ``jobs`` as tasks of a ``dask.distributed`` ``client`` (one task per run).
+
+    Examples
+    --------
+    >>> list(run_dask([], client=None, nprocs=1, timeout=None))
+    []
+    """
+    if not jobs:
+        return
+    from distributed import as_completed
+
+    futures = {
+        client.submit(run_job, job, nprocs, timeout, pure=False,
+                      key=f"granxr-run-{job.name}-{time.time_ns()}"): job
+        for job in jobs
+    }  # fmt: skip
+    for fut in as_completed(list(futures)):
+        yield futures[fut], fut.result()
+
+
+def run_partitioned(
+    jobs: Sequence[RunJob], root: Path, *, workers: int, nprocs: int, timeout: float | None
+) -> Iterator[tuple[RunJob, RunResult]]:
+    """Run ``jobs`` as LIGGGHTS multi-partition jobs of ``workers`` partitions each.
+
+    Only for runs whose decks differ in numbers alone (:func:`merge_decks` raises
+    :class:`~granxr.errors.SweepError` otherwise); a LIGGGHTS error in one partition
+    aborts its whole job. ``timeout`` is per job.
+
+    Examples
+    --------
+    >>> list(run_partitioned([], Path("runs"), workers=2, nprocs=1, timeout=None))
+    []
+    """
+    for start in range(0, len(jobs), workers):
+        batch = list(jobs[start : start + workers])
+        yield from zip(batch, _partition_job(batch, Path(root), nprocs, timeout), strict=True)
+
+
+def merge_decks(decks: Sequence[str]) -> str:
+    """One deck for LIGGGHTS' multi-partition mode from decks that differ only in tokens.
+
+    Every token that differs between the decks becomes a ``world``-style variable
+    (one value per partition, in order), defined at the top and referenced as
+    ``${gx_k}``.
+
+    Raises
+    ------
+    SweepError
+        If the decks differ in structure (line or token counts) or a differing token
+        contains whitespace.
+
+    Examples
+    --------
+    >>> print(merge_decks(["fix a all x 0.5\\nrun 10\\n", "fix a all x 0.9\\nrun 10\\n"]))
+    variable gx_0 world 0.5 0.9
+    fix a all x ${gx_0}
+    run 10
+    <BLANKLINE>
+    """
+    split = [d.split("\n") for d in decks]
+    if len({len(s) for s in split}) != 1:
+        raise SweepError("partition mode needs decks with the same structure; "
+                         "these parameters change which commands the deck contains")  # fmt: skip
+    variables: list[str] = []
+    merged: list[str] = []
+    for lines in zip(*split, strict=False):
+        if len(set(lines)) == 1:
+            merged.append(lines[0])
+            continue
+        tokens = [line.split(" ") for line in lines]
+        if len({len(t) for t in tokens}) != 1:
+            raise SweepError(f"partition mode: decks differ in structure at {lines[0]!r}")
+        out = []
+        for column in zip(*tokens, strict=False):
+            if len(set(column)) == 1:
+                out.append(column[0])
+            else:
+                name = f"gx_{len(variables)}"
+                variables.append(f"variable {name} world {' '.join(column)}")
+                out.append("${" + name + "}")
+        merged.append(" ".join(out))
+    return "\n".join(variables + merged)
+
+
+def _partition_job(jobs: list[RunJob], root: Path, nprocs: int, timeout) -> list[RunResult]:
+    """All ``jobs`` as one LIGGGHTS job: -partition Nx{nprocs}, one log per run dir."""
+    n = len(jobs)
+    decks = []
+    for job in jobs:
+        d, s, prefix = job.workdir, job.scene, f"{job.workdir.name}/"
+        (d / "post").mkdir(parents=True, exist_ok=True)
+        for stale in (MARKER, LOG):
+            (d / stale).unlink(missing_ok=True)
+        # each partition logs into its own run directory (the first line, so the
+        # log holds the whole deck like a serial run)
+        decks.append(f"log {prefix}{LOG}\n" + s.to_deck(output_prefix=prefix))
+        write_atomic(d / DECK, s.to_deck())
+        s.save(d / "scene.toml")
+    merged = merge_decks(decks)
+    job_deck = f"in.granxr-partition-{jobs[0].workdir.name}"
+    write_atomic(root / job_deck, merged)
+    partitions = ("-partition", f"{n}x{nprocs}", "-log", "none")
+    cmd = liggghts_command(job_deck, n * nprocs, log=None, extra=partitions)
+    if n * nprocs == 1:  # -partition needs mpirun even for one process
+        cmd = liggghts_command(job_deck, 2, log=None, extra=partitions)
+        cmd[cmd.index("-np") + 1] = "1"
+    start = time.monotonic()
+    returncode, tail, error_lines = execute(
+        cmd, root, timeout=timeout, total=0, progress=False, screen=f"{job_deck}.out"
+    )
+    elapsed = time.monotonic() - start
+    results = []
+    for job in jobs:
+        d, s = job.workdir, job.scene
+        common = {"workdir": d, "deck": d / DECK, "elapsed": elapsed,
+                  "outputs": find_outputs(d, s), "scene": s}  # fmt: skip
+        if returncode is not None and _loop_count(d / LOG) == len(s.stages):
+            info = {"status": "ok", "returncode": 0, "elapsed": elapsed, "nprocs": nprocs,
+                    "deck_sha256": deck_digest(s.to_deck()), "partition": True}  # fmt: skip
+            write_atomic(d / MARKER, json.dumps(info, indent=1))
+            results.append(RunResult(returncode=0, **common))
+        else:
+            what = error_lines[0] if error_lines else f"exit status {returncode}"
+            results.append(RunResult(
+                returncode=-9 if returncode is None else returncode,
+                status="timeout" if returncode is None else "failed",
+                error=f"partition job: {what}", log_tail=_tail(d / LOG) or tail, **common,
+            ))  # fmt: skip
+    return results
+
+
+def _loop_count(log: Path) -> int:
+    try:
+        with open(log, errors="replace") as f:
+            return sum(1 for line in f if line.startswith("Loop time of"))
+    except OSError:
+        return 0
+
+
+def _tail(path: Path, n: int = 25) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
+    except OSError:
+        return ""
