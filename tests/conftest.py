@@ -12,8 +12,18 @@ import shutil
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 DATA = Path(__file__).parent / "data"
+
+# Hypothesis runs the same examples on every run (no random search, no example database), with
+# no per-example deadline (no timing assertions) and a bounded number of examples; a test's own
+# @settings (max_examples) inherit the rest. HYPOTHESIS_PROFILE=explore searches at random.
+settings.register_profile(
+    "granxr", derandomize=True, database=None, deadline=None, max_examples=100
+)
+settings.register_profile("explore", deadline=None, max_examples=1000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "granxr"))
 
 
 def liggghts_available() -> bool:
