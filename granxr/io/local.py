@@ -31,7 +31,6 @@ contact per frame, dimension ``contact``).
 
 from __future__ import annotations
 
-import glob
 import os
 import re
 import warnings
@@ -220,16 +219,9 @@ def _vtk_frame_arrays(path: str, kind: str) -> tuple[int, dict]:
 
 
 def _expand(paths) -> list[str]:
-    if isinstance(paths, (str, os.PathLike)):
-        text = os.fspath(paths)
-        found = sorted(glob.glob(text)) if any(ch in text for ch in "*?[") else [text]
-        if not found:
-            raise FileNotFoundError(f"no file matches {text!r}")
-        return found
-    out = []
-    for p in paths:
-        out += _expand(p)
-    return out
+    from granxr.io.paths import expand  # the one expander (and sort rule)
+
+    return expand(paths, what="contact file").files
 
 
 def _is_vtk(path: str) -> bool:
@@ -321,6 +313,10 @@ def open_contacts(
         # e.g. `dump local ... pairs.%.local`: a rank with nothing to write leaves an empty file
         warnings.warn(f"empty file(s) skipped: {empty}", UserWarning, stacklevel=2)
         files = [f for f in files if f not in empty]
+    from granxr.io.sniff import CONTACTS, check_opener
+
+    if os.path.getsize(files[0]):
+        check_opener(files[0], CONTACTS)  # a particle dump is not read as "contacts"
     if kind is not None and kind not in ("pair", "wall"):
         raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
     show = progress_enabled(progress) and len(files) > 1
