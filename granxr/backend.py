@@ -332,51 +332,6 @@ def open_dump_dataset(
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)
 
 
-def sniff(path: str | os.PathLike) -> str | None:
-    """Kind of a file from its first bytes: dump, bin, vtk, hdf5, netcdf or None.
-
-    Examples
-    --------
-    >>> import tempfile, os, pathlib
-    >>> p = os.path.join(tempfile.mkdtemp(), "any.name")
-    >>> _ = pathlib.Path(p).write_text("ITEM: TIMESTEP\\n0\\n")
-    >>> sniff(p)
-    'dump'
-    """
-    import bz2
-    import gzip
-    import zlib
-
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(512)
-    except (OSError, TypeError):
-        return None
-    try:
-        if head[:2] == b"\x1f\x8b":
-            with gzip.open(path, "rb") as fh:
-                head = fh.read(512)
-        elif head[:3] == b"BZh":
-            with bz2.open(path, "rb") as fh:
-                head = fh.read(512)
-    except (OSError, EOFError, ValueError, zlib.error):
-        return "dump"  # a corrupt archive: the dump reader reports it with the file name
-    text = head.lstrip()
-    if text.startswith(b"ITEM:"):
-        return "dump"
-    if text.startswith(b"# vtk DataFile") or (b"<VTKFile" in head):
-        return "vtk"
-    if head.startswith(b"\x89HDF\r\n\x1a\n"):
-        return "hdf5"
-    if head[:3] == b"CDF":
-        return "netcdf"
-    from granxr.io.binary import looks_binary
-
-    if looks_binary(path):
-        return "bin"
-    return None
-
-
 class LiggghtsBackendEntrypoint(BackendEntrypoint):
     """``xr.open_dataset(path, engine="liggghts")`` for LIGGGHTS text and binary dumps.
 
@@ -422,5 +377,9 @@ class LiggghtsBackendEntrypoint(BackendEntrypoint):
             return False
         if not os.path.isfile(filename_or_obj):
             return False
-        kind = sniff(filename_or_obj)
-        return kind == "dump" or (kind == "bin" and os.fspath(filename_or_obj).endswith(".bin"))
+        from granxr.io.sniff import sniff
+
+        kind = sniff(filename_or_obj).kind
+        return kind == "dump" or (
+            kind == "dump-bin" and os.fspath(filename_or_obj).endswith(".bin")
+        )

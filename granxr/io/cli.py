@@ -32,11 +32,11 @@ def info_text(path) -> str:
     >>> print(info_text(p).splitlines()[1])
       frames: 2 (timesteps 0 .. 1000)
     """
-    from granxr.backend import sniff
     from granxr.io.index import expand_paths, index_series
+    from granxr.io.sniff import sniff
 
     first = expand_paths(path)[0][0]
-    if sniff(first) not in ("dump", "bin"):
+    if sniff(first).kind not in ("dump", "dump-local", "dump-bin"):
         return _dataset_info(path)
     series = index_series(path)
     counts = series.counts

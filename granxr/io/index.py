@@ -42,7 +42,6 @@ import gzip
 import hashlib
 import json
 import os
-import re
 import threading
 import warnings
 import zlib
@@ -797,38 +796,29 @@ def read_piece(index: FileIndex, frame: int, names: Sequence[str]) -> dict[str, 
 # many files
 
 
-def _natural_key(path: str):
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path)]
-
-
 def expand_paths(paths) -> tuple[list[str], bool]:
-    """Expand a path, glob, ``%`` pattern or list into sorted files.
+    """Expand a path, glob, ``%`` pattern, folder or list into sorted files.
 
-    Returns the files (natural sort: ``dump.5000`` before ``dump.10000``) and
-    whether they are per-processor pieces to merge by timestep (``%``).
+    A thin view of :func:`granxr.io.paths.expand` (the one expander, with its
+    one sort rule): returns the files and whether they are per-processor
+    pieces to merge by timestep (a ``%`` pattern, or a glob whose names are
+    recognised as per-processor output).
 
     Examples
     --------
     >>> expand_paths(["b.dump", "a.dump"])
     (['b.dump', 'a.dump'], False)
     """
-    if isinstance(paths, (str, os.PathLike)):
-        text = os.fspath(paths)
-        merge = "%" in os.path.basename(text)
-        pattern = text.replace("%", "*") if merge else text
-        if os.path.exists(text) and not merge:
-            return [text], False
-        if any(ch in pattern for ch in "*?["):
-            found = sorted(glob.glob(pattern), key=_natural_key)
-            found = [f for f in found if not os.path.basename(f).startswith(".")]
-            if not found:
-                raise FileNotFoundError(f"no files match {text!r}")
-            return found, merge
-        raise FileNotFoundError(f"no such dump file: {text}")
-    files = [os.fspath(p) for p in paths]
-    if not files:
-        raise ValueError("no paths given")
-    return files, False
+    if not isinstance(paths, (str, os.PathLike)):
+        files = [os.fspath(p) for p in paths]
+        if not files:
+            raise ValueError("no paths given")
+        if all(os.path.isfile(f) or not glob.has_magic(f) for f in files):
+            return files, False  # a list of files: read as given (missing ones fail when read)
+    from granxr.io.paths import expand
+
+    found = expand(paths, what="dump file")
+    return found.files, found.merge
 
 
 @dataclass
@@ -929,6 +919,8 @@ def index_series(
     entries = [
         (int(idx.timesteps[k]), i, k) for i, idx in enumerate(indexes) for k in range(idx.n_frames)
     ]
+    if not merge and len(indexes) > 1:
+        _refuse_pieces(indexes)
     if merge:
         by_step: dict[int, list[tuple[int, int]]] = {}
         for step, i, k in sorted(entries, key=lambda e: (e[0], e[1])):
@@ -962,6 +954,36 @@ def index_series(
         label=first.label,
         token=token,
     )
+
+
+def _refuse_pieces(indexes: list[FileIndex]) -> None:
+    """Refuse files that are pieces of the same frames (per-processor output read as a series).
+
+    Restarts of one run may repeat the one timestep where they meet (same
+    particles); files that share more timesteps, or share one with disjoint
+    particle ids, are per-processor pieces (or copies): reading them one after
+    the other would give every timestep several times.
+    """
+    owners: dict[int, list[int]] = {}
+    for i, idx in enumerate(indexes):
+        for step in {int(t) for t in idx.timesteps}:
+            owners.setdefault(step, []).append(i)
+    shared: dict[tuple[int, int], list[int]] = {}
+    for step, where in owners.items():
+        for k, j in enumerate(where):
+            for i in where[k + 1 :]:
+                shared.setdefault((j, i), []).append(step)
+    for (j, i), steps in shared.items():
+        idx, other = indexes[i], indexes[j]
+        disjoint = bool(len(idx.ids) and len(other.ids)) and not np.isin(idx.ids, other.ids).any()
+        if len(steps) > 1 or disjoint:
+            raise DumpFormatError(
+                f"holds {len(steps)} timestep(s) (from {min(steps)}) that {other.path} "
+                "holds too: per-processor files (or copies) read as a series would give "
+                "each timestep twice; for per-processor files put '%' where the rank is "
+                "in the name (e.g. 'dump.%.*.txt'), else give the files of one run only",
+                path=idx.path,
+            )
 
 
 def read_series_frame(

@@ -304,6 +304,9 @@ def open_mesh(
     from granxr.options import progress_enabled
 
     entries = _entries(paths)
+    from granxr.io.sniff import MESH, check_opener
+
+    check_opener(entries[0][0], MESH)  # e.g. a text dump is not read as a binary STL
     iterator = entries
     if progress_enabled(progress) and len(entries) > 20:
         from tqdm.auto import tqdm

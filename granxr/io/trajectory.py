@@ -89,31 +89,42 @@ def open_trajectory(
     >>> bool(ds.x.isel(frame=0).isnull().sum() == 4)
     True
     """
-    from granxr.backend import open_dump_dataset, sniff
-    from granxr.io.index import expand_paths
+    from granxr.backend import open_dump_dataset
+    from granxr.io.paths import expand
+    from granxr.io.sniff import TRAJECTORY, check_opener, sniff
+    from granxr.units import SYSTEMS
 
-    files, _ = expand_paths(paths)
-    first = files[0]
-    kind = sniff(first)
-    lower = os.fspath(first).lower()
-    if kind == "vtk" or lower.endswith((".vtm", ".pvd", ".pvtu", ".pvtp")):
+    if align not in ("id", "row"):
+        raise ValueError(f"align must be 'id' or 'row', not {align!r}")
+    if units not in SYSTEMS:
+        raise ValueError(f"unknown unit system {units!r}; choose from {sorted(SYSTEMS)}")
+    found = expand(paths, what="particle file")
+    files = found.files
+    if isinstance(paths, (str, os.PathLike)) and os.path.isdir(paths):
+        files = [f for f in files if TRAJECTORY in sniff(f).openers]
+        if not files:
+            raise FileNotFoundError(f"no particle files in the folder {os.fspath(paths)!r}")
+        paths = files
+    # a glob over a VTK series also matches its boundingBox companions: judge a particle file
+    first = next((f for f in files if "boundingBox" not in os.path.basename(f)), files[0])
+    kind = check_opener(first, TRAJECTORY)
+    vtk_like = kind.kind == "unknown" and kind.flavour in ("legacy", "xml")  # VTK's own error
+    if kind.kind in ("vtk-particles", "vtm", "pvd") or vtk_like:
+        if found.per_processor:
+            raise ValueError(
+                f"{first}: the files look like per-processor pieces (one field of the names "
+                "runs over the ranks 0..P-1); granxr merges per-processor pieces only for "
+                "text and binary dumps (VTK: open the .pvtu/.pvtp master files)"
+            )
         from granxr.io.vtk_particles import open_vtk_trajectory
 
-        return open_vtk_trajectory(paths, units=units, columns=columns, dt=dt, chunks=chunks)
-    if kind == "hdf5" and _is_h5md(first):
-        from granxr.io.h5md import open_h5md
-
-        return open_h5md(first, units=units, columns=columns, chunks=chunks)
-    if kind in ("hdf5", "netcdf"):
-        ds = xr.open_dataset(first, chunks=chunks)
-        if columns is not None:
-            keep = [c for c in columns if c in ds.data_vars]
-            ds = ds[keep + [b for b in ("box_lo", "box_hi", "box_tilt") if b in ds.data_vars]]
-        if ds.attrs.get("units_system", "si") != units:
-            from granxr.units import to_units
-
-            ds = to_units(ds, units)
-        return ds
+        # refresh_index: a VTK series has no cached index (every open reads the files)
+        return open_vtk_trajectory(
+            paths, units=units, columns=columns, dt=dt, chunks=chunks, align=align
+        )
+    if kind.kind in ("h5md", "netcdf-cf"):
+        # refresh_index: these files are read directly, there is no index to rebuild
+        return _open_saved(files, kind.kind, units, align, columns, chunks, dt)
     ds = open_dump_dataset(
         paths, units=units, align=align, columns=columns, dt=dt, refresh_index=refresh_index
     )
@@ -124,11 +135,91 @@ def open_trajectory(
     return ds
 
 
-def _is_h5md(path) -> bool:
-    import h5py
+def _open_one_saved(path: str, kind: str, units: str, align: str, columns) -> xr.Dataset:
+    """One H5MD or CF NetCDF file, lazily, in the requested units, checked against ``align``."""
+    if kind == "h5md":
+        from granxr.io.h5md import open_h5md
 
-    try:
-        with h5py.File(path, "r") as fh:
-            return "h5md" in fh
-    except OSError:
-        return False
+        ds = open_h5md(path, units=units, columns=None if columns is None else list(columns))
+    else:
+        ds = xr.open_dataset(path)
+        if ds.attrs.get("units_system", "si") != units:
+            from granxr.units import to_units
+
+            ds = to_units(ds, units)
+    written = "row" if "id" in ds.data_vars else "id"
+    if written != align:
+        raise ValueError(
+            f"{path}: the file holds particles aligned by {written!r} "
+            f"({'id is a variable' if written == 'row' else 'particle is the atom id'}); "
+            f"granxr does not re-align saved files: open it with align={written!r}"
+        )
+    if columns is not None:
+        available = [n for n, v in ds.data_vars.items() if "particle" in v.dims]
+        missing = [c for c in columns if c not in available and not (c == "id" and align == "id")]
+        if missing:
+            raise KeyError(f"columns {missing} are not in {path} (columns: {' '.join(available)})")
+        keep = [n for n in ds.data_vars if n in columns or "particle" not in ds[n].dims]
+        if align == "row" and "id" in ds.data_vars and "id" not in keep:
+            keep.insert(0, "id")
+        ds = ds[keep]
+    return ds
+
+
+def _open_saved(files, kind, units, align, columns, chunks, dt) -> xr.Dataset:
+    """H5MD or CF NetCDF files, concatenated along ``frame`` in the order given."""
+    parts = [_open_one_saved(f, kind, units, align, columns) for f in files]
+    ds = parts[0] if len(parts) == 1 else _concat_frames(parts, files)
+    if dt is not None:
+        from granxr.units import conversion
+
+        factor, time_units = conversion("s", units)
+        ds = ds.assign_coords(
+            time=(
+                "frame",
+                ds.timestep.values * float(dt) * factor,
+                {"units": time_units, "long_name": "simulation time"},
+            )
+        )
+    if chunks is not None:
+        ds = ds.chunk(dict(chunks) if isinstance(chunks, Mapping) else chunks)
+    return ds
+
+
+def _concat_frames(parts: list[xr.Dataset], files: list[str]) -> xr.Dataset:
+    """Datasets of one run, one after the other along ``frame`` (union of particles)."""
+    import numpy as np
+
+    from granxr.conventions import INT_FILL
+
+    names = set(parts[0].data_vars)
+    for ds, path in zip(parts[1:], files[1:], strict=True):
+        if set(ds.data_vars) != names:
+            raise ValueError(
+                f"{path}: variables {sorted(ds.data_vars)} differ from "
+                f"{sorted(names)} of {files[0]}; files of one run are concatenated along frame"
+            )
+    fill = {
+        n: v.encoding.get("_FillValue", INT_FILL)
+        for n, v in parts[0].data_vars.items()
+        if v.dtype.kind in "iu"
+    }
+    parts = [ds.drop_vars("frame") if "frame" in ds.coords else ds for ds in parts]
+    extra = {"fill_value": fill} if fill else {}
+    out = xr.concat(
+        parts,
+        dim="frame",
+        join="outer",
+        data_vars="minimal",
+        coords="minimal",
+        compat="override",
+        combine_attrs="override",
+        **extra,
+    )
+    for name, value in fill.items():  # the CF fill stays declared, so a round trip is exact
+        out[name].encoding["_FillValue"] = value
+    out = out.assign_coords(frame=("frame", np.arange(out.sizes["frame"])))
+    sources = (str(p.attrs.get("source", f)) for p, f in zip(parts, files, strict=True))
+    out.attrs["source"] = ", ".join(sources)
+    return out
+

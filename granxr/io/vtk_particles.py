@@ -78,9 +78,12 @@ from xarray.core import indexing
 from granxr._cache import FRAMES
 from granxr.conventions import INT_FILL, column_info, variable_attrs
 from granxr.errors import VTKFormatError
+from granxr.io import paths as _paths
 from granxr.io.vtk import VTK_HEXAHEDRON, VTKData, file_key, read_vtk
 
 __all__ = ["open_vtk_trajectory", "vtk_to_columns", "expand_vtk_paths", "step_from_name"]
+
+step_from_name = _paths.step_from_name  # the one rule (granxr.io.paths), kept under this name
 
 _VECTORS = {
     "v": "v", "f": "f", "omega": "omega", "i": "i", "tq": "tq", "angmom": "angmom", "mu": "mu",
@@ -101,45 +104,26 @@ class _Frame:
     box: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None
 
 
-def step_from_name(path: str) -> int | None:
-    """The timestep in a LIGGGHTS file name: its last integer (``None`` if none).
-
-    Examples
-    --------
-    >>> step_from_name("post/chute_005000.vtk"), step_from_name("dump.vtu")
-    (5000, None)
-    """
-    m = _STEP.search(os.path.basename(path))
-    return int(m.group(1)) if m else None
-
-
-def _natural_key(path: str):
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path)]
-
-
 def expand_vtk_paths(paths) -> list[str]:
-    """Glob string / path / list -> files sorted by step; ``boundingBox`` companions dropped.
+    """Glob string / path / list -> files (:func:`granxr.io.paths.expand`); ``boundingBox`` dropped.
 
     Examples
     --------
     >>> expand_vtk_paths(["b_20.vtk", "b_3.vtk", "b_boundingBox_3.vtk"])
-    ['b_3.vtk', 'b_20.vtk']
+    ['b_20.vtk', 'b_3.vtk']
     """
-    if isinstance(paths, (str, os.PathLike)):
-        text = os.fspath(paths)
-        items = sorted(glob.glob(text)) if glob.has_magic(text) else [text]
-        if not items:
-            raise FileNotFoundError(f"no files match {text!r}")
+    from granxr.io.paths import expand
+
+    if not isinstance(paths, (str, os.PathLike)) and not any(
+        glob.has_magic(os.fspath(p)) for p in paths
+    ):
+        items = [os.fspath(p) for p in paths]  # a list of files: read in the order given
     else:
-        items = []
-        for p in paths:
-            p = os.fspath(p)
-            items.extend(sorted(glob.glob(p)) if glob.has_magic(p) else [p])
+        items = expand(paths, what="VTK file").files
     items = [p for p in items if "boundingBox" not in os.path.basename(p)]
     if not items:
-        raise FileNotFoundError(f"no particle VTK files in {paths!r}")
-    return sorted(items, key=lambda p: (step_from_name(p) is None, step_from_name(p) or 0,
-                                        _natural_key(p)))
+        raise FileNotFoundError(f"no particle VTK files in {paths!r} (only boundingBox files)")
+    return items
 
 
 _POINTS = "__points__"
@@ -263,19 +247,25 @@ def _box_file(path: str) -> str | None:
     return None
 
 
-def _read_frame(path: str, step: int | None) -> _Frame:
-    """The frame index: ids and box only (no other array is parsed)."""
+def _read_frame(path: str, step: int | None, need_ids: bool = True) -> _Frame:
+    """The frame index: ids and box only (no other array is parsed).
+
+    Without ``need_ids`` (``align="row"``) a file without an ``id`` array is
+    read too; its ids are -1 (unknown).
+    """
     data = read_vtk(path, arrays={"id"}, geometry=False)
     particles, domain = _particle_part(data)
     ids = particles.point_data.get("id")
-    if ids is None:
+    if ids is None and not need_ids:
+        ids = np.full(particles.n_points, -1, np.int64)
+    elif ids is None:
         if particles.n_points:
             raise VTKFormatError("no 'id' array: particles cannot be followed between frames "
                                  "(dump the id column)", path=path)
         ids = np.zeros(0, np.int64)
     ids = ids.astype(np.int64).ravel()
     ordered = np.sort(ids)
-    if ordered.size and (ordered[1:] == ordered[:-1]).any():
+    if need_ids and ordered.size and (ordered[1:] == ordered[:-1]).any():
         raise VTKFormatError("duplicate particle ids in one frame", path=path)
     box = None
     if domain is not None:
@@ -402,6 +392,7 @@ def open_vtk_trajectory(
     chunks: dict | int | str | None = None,
     deck: str | os.PathLike | None = None,
     progress: bool | None = None,
+    align: str = "id",
 ) -> xr.Dataset:
     """Open a series of particle VTK files as a particles Dataset.
 
@@ -428,11 +419,16 @@ def open_vtk_trajectory(
         and ``boundary``); default: an ``in.*`` file found near the files.
     progress : bool, optional
         Show a progress bar while reading (default: the ``progress`` option).
+    align : {"id", "row"}
+        As in :func:`granxr.open_trajectory`: ``"id"`` aligns particles by
+        atom id; ``"row"`` makes ``particle`` the row in the file (padded to
+        the largest frame) with ``id(frame, particle)`` a variable (-1 for
+        files without an ``id`` array, which only this mode can read).
 
     Returns
     -------
     xarray.Dataset
-        dims ``frame``, ``particle`` (sorted union of ids), ``spatial``.
+        dims ``frame``, ``particle`` (sorted union of ids, or rows), ``spatial``.
 
     Raises
     ------
@@ -466,7 +462,9 @@ def open_vtk_trajectory(
         from tqdm.auto import tqdm
 
         iterator = tqdm(entries, desc="reading VTK frames", unit="frame")
-    frames = [_read_frame(p, s) for p, s in iterator]
+    if align not in ("id", "row"):
+        raise ValueError(f"align must be 'id' or 'row', not {align!r}")
+    frames = [_read_frame(p, s, need_ids=align == "id") for p, s in iterator]
     for k, fr in enumerate(frames):
         if fr.step < 0:
             fr.step = k
@@ -485,7 +483,7 @@ def open_vtk_trajectory(
 
             dt = timestep_from_log(logs[0])
 
-    ds = _assemble(frames, deck_order, columns)
+    ds = _assemble(frames, deck_order, columns, align)
     if dt is not None:
         ds = ds.assign_coords(time=("frame", ds.timestep.values * float(dt),
                                     {"units": "s", "long_name": "simulation time"}))
@@ -534,21 +532,32 @@ def _sorted_union(id_sets: list[np.ndarray]) -> np.ndarray:
     return ids[np.concatenate([[True], ids[1:] != ids[:-1]])] if ids.size else ids
 
 
-def _assemble(frames: list[_Frame], deck_order, keep) -> xr.Dataset:
+def _assemble(frames: list[_Frame], deck_order, keep, align: str = "id") -> xr.Dataset:
     n_frames = len(frames)
-    union = _sorted_union([fr.ids for fr in frames])
+    if align == "id":
+        union = _sorted_union([fr.ids for fr in frames])
+    else:
+        union = np.arange(max((fr.ids.size for fr in frames), default=0), dtype=np.int64)
     specs, dtypes = _schema(frames)
     by_name = {col: (name, comp) for col, name, comp in specs}
     names = _ordered(list(by_name), deck_order)
     if keep is not None:
-        missing = [c for c in keep if c not in names]
+        missing = [c for c in keep if c not in names and c != "id"]
         if missing:
             raise KeyError(f"columns {missing} are not in the VTK files (have {names})")
         names = [n for n in names if n in keep]
 
-    rows = [np.searchsorted(union, fr.ids) for fr in frames]
+    if align == "id":
+        rows = [np.searchsorted(union, fr.ids) for fr in frames]
+    else:
+        rows = [np.arange(fr.ids.size) for fr in frames]
+        ids = np.full((n_frames, union.size), INT_FILL, np.int64)
+        for k, fr in enumerate(frames):
+            ids[k, : fr.ids.size] = fr.ids
+        attrs = {**variable_attrs("id"), "comment": f"absent rows hold the fill value {INT_FILL}"}
+        data_vars_id = xr.Variable(("frame", "particle"), ids, attrs, {"_FillValue": INT_FILL})
     reader = _FrameArrays([fr.path for fr in frames])
-    data_vars = {}
+    data_vars = {} if align == "id" else {"id": data_vars_id}
     for name in names:
         info = column_info(name)
         sample = dtypes[name]
@@ -586,7 +595,8 @@ def _assemble(frames: list[_Frame], deck_order, keep) -> xr.Dataset:
                                       {"units": "m", "long_name": "box upper bound"})
     coords = {
         "particle": ("particle", union.astype(np.int64),
-                     {"cf_role": "trajectory_id", "long_name": "LIGGGHTS atom id"}),
+                     {"cf_role": "trajectory_id",
+                      "long_name": "LIGGGHTS atom id" if align == "id" else "row in frame"}),
         "frame": ("frame", np.arange(n_frames)),
         "timestep": ("frame", np.array([fr.step for fr in frames], np.int64),
                      {"long_name": "LIGGGHTS timestep"}),
