@@ -80,7 +80,7 @@ class Region:
 
     Regions are values: two regions of the same class and parameters are equal (and
     hash alike), so they can be fields of frozen dataclasses such as
-    :class:`granxr.simulation.Scene`.
+    :class:`granxr.simulation.scene.Scene`.
     """
 
     def _key(self) -> tuple:
