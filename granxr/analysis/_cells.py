@@ -157,7 +157,7 @@ def numpy_pairs(grid: Grid):
 def numba_available() -> bool:
     """True when numba can be imported."""
     try:
-        import numba  # noqa: F401
+        import numba  # noqa: F401  (optional third-party: the numpy kernels without it)
     except ImportError:
         return False
     return True

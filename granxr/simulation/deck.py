@@ -151,10 +151,9 @@ def _rayleigh_hertz_dt(scene: Scene, v_max: float) -> tuple[float, dict[str, flo
 def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
     """The time step the deck uses, and how it was found.
 
-    ``dt="auto"`` asks :func:`granxr.simulation.timestep.recommend_timestep` (or, if that
-    module is missing, the Rayleigh/Hertz estimate). A given ``dt`` is checked against
-    the same estimate and a ``UserWarning`` says when it is unsafe (more than 30 % of
-    the Rayleigh time or fewer than 10 steps per contact).
+    ``dt="auto"`` asks :func:`granxr.simulation.timestep.recommend_timestep`. A given
+    ``dt`` is checked against the Rayleigh/Hertz estimate and a ``UserWarning`` says when
+    it is unsafe (more than 30 % of the Rayleigh time or fewer than 10 steps per contact).
 
     Examples
     --------
@@ -163,21 +162,16 @@ def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
     >>> dt, info["source"]
     (1e-05, 'given')
     """
+    from granxr.simulation.timestep import recommend_timestep
+
     v_max = scene.estimated_v_max()
-    try:
-        from granxr.simulation.timestep import recommend_timestep
-    except ImportError:  # the contact-mechanics module is optional here
-        recommend_timestep = None
     if scene.dt == "auto":
-        if recommend_timestep is not None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # its overlap warning is about v_max, not us
-                dt, report = recommend_timestep(
-                    scene.type_materials(), scene.radii(), v_max, model=scene.contact.model
-                )
-            return float(dt), {"source": "recommend_timestep", "v_max": v_max, **dict(report)}
-        dt, report = _rayleigh_hertz_dt(scene, v_max)
-        return dt, {"source": "rayleigh_hertz", "v_max": v_max, **report}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # its overlap warning is about v_max, not us
+            dt, report = recommend_timestep(
+                scene.type_materials(), scene.radii(), v_max, model=scene.contact.model
+            )
+        return float(dt), {"source": "recommend_timestep", "v_max": v_max, **dict(report)}
     dt = float(scene.dt)
     _, report = _rayleigh_hertz_dt(scene, v_max)
     if dt > report["limit"]:

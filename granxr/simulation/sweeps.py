@@ -347,11 +347,8 @@ def _final_thermo(dirs, statuses, extra):
     import xarray as xr
 
     from granxr.errors import LogFormatError
+    from granxr.io.log import read_log
 
-    try:
-        from granxr.io.log import read_log
-    except ImportError:
-        return None
     rows: list[dict[str, float]] = []
     for d, status in zip(dirs, statuses, strict=False):
         row: dict[str, float] = {}
