@@ -308,6 +308,67 @@ def test_error_names_frame_and_line(tmp_path):
         open_contacts(path)
 
 
+MULTISPHERE = CONTACTS / "multisphere"
+
+
+@pytest.mark.parametrize("name", ["bodies_quat.local", "bodies.local"])
+@pytest.mark.parametrize("with_deck", [False, True])
+def test_per_body_multisphere_dump_is_refused(name, with_deck):
+    # real LIGGGHTS: `compute msq all multisphere property quat` etc., one row per clump
+    path = MULTISPHERE / name
+    deck = MULTISPHERE / "in.multisphere_bodies" if with_deck else None
+    with pytest.raises(LocalFormatError, match="per-body") as err:
+        open_contacts(path, deck=deck)
+    assert str(path) in str(err.value) and "multisphere" in str(err.value)
+    if with_deck and name == "bodies_quat.local":
+        assert "compute msq (multisphere property quat)" in str(err.value)
+
+
+def test_quaternion_columns_are_refused_unless_the_layout_is_given(tmp_path):
+    rows = [[0.9968, 0.0793, -0.0003, -0.0019]]
+    path = _write_local(tmp_path / "q.local", rows, 4)
+    with pytest.raises(LocalFormatError, match="a quaternion") as err:
+        open_contacts(path)
+    assert "position_j" in str(err.value) and str(path) in str(err.value)
+    # force + contactArea is a real 4-column compute: with the keywords it is read
+    ds = open_contacts(path, keywords="force contactArea")
+    np.testing.assert_allclose(ds.force.values[0], rows[0][:3])
+    assert float(ds.contact_area[0]) == rows[0][3]
+
+
+def test_vector_column_and_mixed_computes_are_refused(tmp_path):
+    head = ("ITEM: TIMESTEP\n500\nITEM: NUMBER OF ENTRIES\n1\nITEM: BOX BOUNDS ff ff ff\n"
+            "0 1\n0 1\n0 1\nITEM: ENTRIES ")
+    (tmp_path / "m.local").write_text(head + "c_msm \n0.00014 \n")
+    with pytest.raises(LocalFormatError, match=r"c_msm is a local vector"):
+        open_contacts(tmp_path / "m.local")
+    (tmp_path / "x.local").write_text(head + "c_a[1] c_b[1] \n1 2 \n")
+    with pytest.raises(LocalFormatError, match=r"columns of 2 computes \(a, b\)"):
+        open_contacts(tmp_path / "x.local", keywords="contactArea")
+
+
+def test_whole_vectors_of_a_guessed_layout_still_open(tmp_path):
+    # `dump local ... c_pgl[16] c_pgl[17] c_pgl[18]`: the force of a full compute
+    text = _write_local(tmp_path / "f.local", [[1, 2, 3]], 3).read_text()
+    text = text.replace("c_pgl[1] c_pgl[2] c_pgl[3]", "c_pgl[16] c_pgl[17] c_pgl[18]")
+    (tmp_path / "f.local").write_text(text)
+    ds = open_contacts(tmp_path / "f.local")
+    np.testing.assert_allclose(ds.force.values, [[1, 2, 3]])
+
+
+def _real_local_files():
+    return sorted(str(p.relative_to(DATA)) for p in DATA.rglob("*")
+                  if p.is_file() and "bad" not in p.parts and "multisphere" not in p.parts
+                  and b"ITEM: NUMBER OF ENTRIES" in p.read_bytes()[:200])
+
+
+@pytest.mark.parametrize("name", _real_local_files())
+def test_every_real_contact_dump_still_opens(name):
+    ds = open_contacts(DATA / name)
+    assert ds.sizes["contact"] > 0 and ds.attrs["contact_kind"] in ("pair", "wall")
+    assert "i" in ds
+
+
 def _write_local(path, rows, n_columns, step=1000):
     names = " ".join(f"c_pgl[{k}]" for k in range(1, n_columns + 1))
     text = (

@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from granxr.errors import LocalFormatError
+
 __all__ = ["contact_layout", "ALL_KEYWORDS", "DEFAULT_KEYWORDS"]
 
 # the order LIGGGHTS writes the groups in, whatever the order of the keywords
@@ -127,8 +129,18 @@ def n_history(keywords: Sequence[str], n_columns: int) -> int:
 
 @dataclass
 class Compute:
-    kind: str
+    kind: str  # "pair" or "wall"; for any other compute its style ("multisphere", ...)
     keywords: tuple[str, ...] | None
+
+
+CONTACT_STYLES = ("pair/gran/local", "wall/gran/local")
+# a column of a compute: c_ID[k] (local array) or c_ID (local vector)
+COMPUTE_COLUMN = re.compile(r"c_(\w+)(?:\[(\d+)\])?$")
+PER_BODY = (
+    "compute multisphere writes per-body (clump) data, one compute per property: xcm, vcm, "
+    "omega, ... as c_ID[1..3], quat as c_ID[1..4], masstotal or id_multisphere as c_ID; "
+    "one row per body, not per contact"
+)
 
 
 def deck_commands(deck: str | os.PathLike) -> list[list[str]]:
@@ -149,9 +161,9 @@ def computes_from_deck(deck) -> tuple[dict[str, Compute], list[list[str]]]:
     computes: dict[str, Compute] = {}
     dumps = []
     for words in deck_commands(deck):
-        if words[0] == "compute" and len(words) >= 4 and words[3] in (
-            "pair/gran/local", "wall/gran/local"
-        ):
+        if words[0] == "compute" and len(words) >= 4 and words[3] not in CONTACT_STYLES:
+            computes[words[1]] = Compute(words[3], tuple(words[4:]))
+        elif words[0] == "compute" and len(words) >= 4:
             kws = tuple(w for w in words[4:] if w in GROUP_SIZE) or None
             unknown = [w for w in words[4:] if w not in GROUP_SIZE]
             if unknown:
@@ -170,22 +182,36 @@ def computes_from_deck(deck) -> tuple[dict[str, Compute], list[list[str]]]:
 def compute_for_file(deck, path: str, columns: Sequence[str] | None) -> Compute | None:
     """The compute a file was written from, found by its column names or its dump command."""
     computes, dumps = computes_from_deck(deck)
-    ids = {m.group(1) for c in columns or () if (m := re.match(r"c_(\w+)\[\d+\]$", c))}
+    ids = {m.group(1) for c in columns or () if (m := COMPUTE_COLUMN.match(c))}
     if len(ids) == 1 and (cid := ids.pop()) in computes:
-        return computes[cid]
+        return _contact_compute(deck, path, cid, computes[cid])
     name = os.path.basename(path)
     for words in dumps:
         pattern = os.path.basename(words[4]).replace("%", "*")
         if fnmatch.fnmatch(name, pattern):
             cid = words[5] if words[3] == "local/gran/vtk" else None
             if cid is None:
-                m = re.match(r"c_(\w+)\[\d+\]$", words[5])
+                m = COMPUTE_COLUMN.match(words[5])
                 cid = m.group(1) if m else None
             if cid in computes:
-                return computes[cid]
-    if len(computes) == 1:
-        return next(iter(computes.values()))
+                return _contact_compute(deck, path, cid, computes[cid])
+    contact = [c for c in computes.values() if c.kind in ("pair", "wall")]
+    if len(contact) == 1:
+        return contact[0]
     return None
+
+
+def _contact_compute(deck, path: str, cid: str, compute: Compute) -> Compute:
+    """The compute, or a clear error when the deck says it is not a contact compute."""
+    if compute.kind in ("pair", "wall"):
+        return compute
+    style = " ".join((compute.kind, *(compute.keywords or ())))
+    why = f": {PER_BODY}" if compute.kind.startswith(("multisphere", "rigid")) else ""
+    raise LocalFormatError(
+        f"written from compute {cid} ({style}) of {deck}, not from pair/gran/local or "
+        f"wall/gran/local: not a contact dump{why}",
+        path=path,
+    )
 
 
 # -- without deck or keywords --------------------------------------------------
@@ -199,6 +225,81 @@ def guess_keywords(columns: Sequence[str], kind: str | None) -> tuple[str, tuple
     if total is not None and 22 <= total < 29:
         return kind or "pair", DEFAULT_KEYWORDS  # a compute without keywords
     return kind or "pair", ALL_KEYWORDS[:-1]  # all keywords but heatFlux: 29 + H columns
+
+
+def layout_for_columns(
+    columns: Sequence[str], kind: str, keywords: Sequence[str]
+) -> list[tuple[str, str | None]]:
+    """The compute layout a file with these columns is read with (history length from them)."""
+    total = total_columns(columns)
+    n_hist = 3 if total is None else n_history(keywords, total)
+    return contact_layout(keywords, kind=kind, n_history=n_hist)
+
+
+def check_contact_columns(
+    path: str, columns: Sequence[str], *, kind: str, keywords: Sequence[str], guessed: bool
+) -> None:
+    """Refuse the columns of a ``dump local`` that no contact compute writes.
+
+    A ``pair/gran/local`` or ``wall/gran/local`` compute is one local array:
+    its columns are ``c_ID[k]`` of one compute ``ID``. Columns of several
+    computes, or a local vector ``c_ID``, are what per-body ``compute
+    multisphere`` dumps look like. Without deck and keywords (``guessed``)
+    the layout is a guess, and a guess that would cut a 3-vector (four columns
+    ``c_ID[1..4]``, a quaternion: ``position_i`` and the x of ``position_j``)
+    is refused too; with a deck or keywords a subset of a vector is the user's
+    choice and is read (NaN for the components not written).
+
+    Raises
+    ------
+    granxr.errors.LocalFormatError
+        Naming the file and what its columns are.
+
+    Examples
+    --------
+    >>> check_contact_columns("pairs.local", ["index", "c_pgl[13]", "c_pgl[14]"],
+    ...                       kind="pair", keywords=ALL_KEYWORDS[:-1], guessed=True)
+    >>> quat = [f"c_msq[{k}]" for k in range(1, 5)]
+    >>> check_contact_columns("bodies.local", quat, kind="pair",
+    ...                       keywords=ALL_KEYWORDS[:-1], guessed=True)
+    Traceback (most recent call last):
+    ...
+    granxr.errors.LocalFormatError: bodies.local: columns c_msq[1] ... c_msq[4] ...
+    """
+    found = [(m.group(1), m.group(2), c) for c in columns if (m := COMPUTE_COLUMN.match(c))]
+    ids = list(dict.fromkeys(cid for cid, _, _ in found))
+    if len(ids) > 1:
+        raise LocalFormatError(
+            f"columns of {len(ids)} computes ({', '.join(ids)}): a contact dump has the columns "
+            f"of one pair/gran/local or wall/gran/local compute; {PER_BODY}",
+            path=path,
+        )
+    vectors = [c for _, k, c in found if k is None]
+    if vectors:
+        raise LocalFormatError(
+            f"column {vectors[0]} is a local vector (no [k]): pair/gran/local and "
+            f"wall/gran/local always write arrays c_ID[k]; {PER_BODY}",
+            path=path,
+        )
+    if not guessed or not found:
+        return
+    layout = layout_for_columns(columns, kind, keywords)
+    parts: dict[str, list[str]] = {}
+    for _, k, c in found:
+        if int(k) <= len(layout) and layout[int(k) - 1][1] in VEC:
+            parts.setdefault(layout[int(k) - 1][0], []).append(c)
+    cut = {var: cols for var, cols in parts.items() if len(cols) < len(VEC)}
+    if cut:
+        var, cols = next(iter(cut.items()))
+        quat = [int(k) for _, k, _ in found] == [1, 2, 3, 4]
+        what = "a quaternion, " if quat else ""
+        raise LocalFormatError(
+            f"columns {found[0][2]} ... {found[-1][2]} do not fit a contact compute: read "
+            f"without deck or keywords, {' '.join(cols)} would be only part of the vector "
+            f"{var}. This looks like a per-body dump ({what}{PER_BODY}); for a subset of a "
+            "pair/gran/local or wall/gran/local compute pass deck= or keywords=",
+            path=path,
+        )
 
 
 def total_columns(columns: Sequence[str]) -> int | None:

@@ -163,9 +163,7 @@ def _assemble(parts: dict, n: int) -> dict[str, np.ndarray]:
 
 
 def _frame_arrays(frame: _Frame, kind: str, keywords: Sequence[str]) -> dict[str, np.ndarray]:
-    total = lc.total_columns(frame.columns)
-    n_hist = 3 if total is None else lc.n_history(keywords, total)
-    layout = contact_layout(keywords, kind=kind, n_history=n_hist)
+    layout = lc.layout_for_columns(frame.columns, kind, keywords)
     parts = _decode_columns(frame, layout, prefix_ok=True)
     return _assemble(parts, frame.values.shape[0])
 
@@ -347,9 +345,11 @@ def open_contacts(
         if comp is not None:
             k = k or comp.kind
             kw = kw if kw is not None else (comp.keywords or DEFAULT_KEYWORDS)
-        if kw is None:
+        guessed = kw is None
+        if guessed:
             k, kw = lc.guess_keywords(columns, k)
         k = k or "pair"
+        lc.check_contact_columns(path, columns, kind=k, keywords=kw, guessed=guessed)
         for frame in frames:
             records.append(
                 (frame.timestep, path, frame.index, _frame_arrays(frame, k, kw),
