@@ -21,19 +21,31 @@ def monte_carlo_volume(region, lo, hi, n=400_000, seed=0):
     return region.contains_points(pts).mean() * np.prod(np.subtract(hi, lo))
 
 
+def assert_monte_carlo_volume(region, lo, hi, expected):
+    """The Monte Carlo volume agrees within 5 binomial sigma (fails for < 1e-6 of the seeds);
+    ``lo``/``hi`` hug the region so that 5 sigma stays below 3 % of the volume."""
+    box = np.prod(np.subtract(hi, lo))
+    p = expected / box
+    sigma = box * np.sqrt(p * (1 - p) / 400_000)
+    assert 5 * sigma < 0.03 * expected
+    assert monte_carlo_volume(region, lo, hi) == pytest.approx(expected, abs=5 * sigma)
+
+
 @pytest.mark.parametrize(
-    "region, expected",
+    "region, expected, lo, hi",
     [
-        (Box([0, 0, 0], [1, 2, 3]), 6.0),
-        (Sphere([0.1, -0.2, 0.3], 0.7), 4 / 3 * np.pi * 0.7**3),
-        (Cylinder([0, 0, 0], 0.5, "x", 2.0), np.pi * 0.25 * 2.0),
-        (Cylinder([0.2, 0.1, 0], 0.4, [1, 1, 1], 1.0), np.pi * 0.16),
+        (Box([0, 0, 0], [1, 2, 3]), 6.0, [-0.5] * 3, [1.5, 2.5, 3.5]),
+        (Sphere([0.1, -0.2, 0.3], 0.7), 4 / 3 * np.pi * 0.7**3, [-0.9, -1.2, -0.7],
+         [1.1, 0.8, 1.3]),
+        (Cylinder([0, 0, 0], 0.5, "x", 2.0), np.pi * 0.25 * 2.0, [-1.5, -0.8, -0.8],
+         [1.5, 0.8, 0.8]),
+        (Cylinder([0.2, 0.1, 0], 0.4, [1, 1, 1], 1.0), np.pi * 0.16, [-0.7, -0.8, -0.9],
+         [1.1, 1.0, 0.9]),
     ],
 )
-def test_exact_volume_and_monte_carlo_containment(region, expected):
+def test_exact_volume_and_monte_carlo_containment(region, expected, lo, hi):
     assert region.volume == pytest.approx(expected, rel=1e-12)
-    estimate = monte_carlo_volume(region, [-1.5, -1.5, -1.5], [3.5, 3.5, 3.5])
-    assert estimate == pytest.approx(expected, rel=0.03)
+    assert_monte_carlo_volume(region, lo, hi, expected)
 
 
 def test_combinations_follow_set_algebra():
@@ -41,9 +53,9 @@ def test_combinations_follow_set_algebra():
     b = Box([0, -2, -2], [2, 2, 2])
     lo, hi = [-2, -2, -2], [2, 2, 2]
     half_ball = 2 / 3 * np.pi
-    assert monte_carlo_volume(a & b, lo, hi) == pytest.approx(half_ball, rel=0.03)
-    assert monte_carlo_volume(a | b, lo, hi) == pytest.approx(32 + half_ball, rel=0.03)
-    assert monte_carlo_volume(b & ~a, lo, hi) == pytest.approx(32 - half_ball, rel=0.03)
+    assert_monte_carlo_volume(a & b, [-0.2, -1.2, -1.2], [1.2, 1.2, 1.2], half_ball)
+    assert_monte_carlo_volume(a | b, lo, hi, 32 + half_ball)
+    assert_monte_carlo_volume(b & ~a, lo, hi, 32 - half_ball)
     with pytest.raises(TypeError, match="closed-form"):
         _ = (a & b).volume
     with pytest.raises(TypeError):
