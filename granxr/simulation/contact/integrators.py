@@ -271,6 +271,13 @@ def integrate(system: TwoBody, state: State, dt, n_steps: int, integrator: str =
     return state, np.stack(vs)
 
 
+# The phases of one head-on collision, in the only order in which they can follow each other.
+# A phase arms its own events only; each terminal event either ends the solve or moves to a
+# later phase, so a collision has at most len(_PHASES) segments and no event is re-armed.
+_PHASES = ("contact", "elastic_loading", "plastic_loading", "unloading")
+_MAX_EVALUATIONS = 100_000
+
+
 def adaptive_normal_collision(
     kernel,
     v0: float,
@@ -278,20 +285,54 @@ def adaptive_normal_collision(
     rtol: float = 1e-12,
     atol_scale: float = 1e-14,
     max_time: float | None = None,
+    max_evaluations: int = _MAX_EVALUATIONS,
 ) -> dict[str, float]:
     """Event-located adaptive solve of one head-on collision (the ground truth).
 
     Solves m* d2(delta)/dt2 = -F_n(delta, d(delta)/dt) with DOP853 from first touch
     (delta = 0, approach speed ``v0``) and stops at separation: delta = 0 (or the JKR
     detachment overlap), or the force zero when limitForce holds the force at 0 from then on.
-    The Thornton-Ning load/unload switch is an event too, so no step straddles a kink.
+
+    The solve is a one-way sequence of phases, each a ``solve_ivp`` segment with its own
+    events: Hooke, Hertz, Kuwabara-Kono and JKR contacts are one segment; Thornton-Ning goes
+    elastic loading -> (yield) plastic loading -> (load reversal) unloading -> separation, so
+    no step straddles a kink and no event is armed again once it has fired (at most three
+    segments). A rebound turning point (d(delta)/dt crossing zero upwards) while the contact
+    holds is an adhesive capture: the unloading curve is conservative or dissipative, so the
+    bodies can never reach the detachment overlap; the solve ends there with
+    ``restitution = NaN`` and ``captured = True``.
+
+    Parameters
+    ----------
+    kernel : ContactKernel
+        A head-on kernel (``tangential=None``, ``rolling=None``) with scalar constants.
+    v0 : float
+        Approach speed [m/s].
+    rtol : float, default 1e-12
+        Relative tolerance of DOP853.
+    atol_scale : float, default 1e-14
+        Absolute tolerances as fractions of the overlap and speed scales.
+    max_time : float, optional
+        End of the solve [s] (default 200 Hertz/Hooke time scales); a collision that has
+        neither separated nor been captured by then gets ``restitution = NaN``.
+    max_evaluations : int, default 100000
+        Bound on the right-hand-side (force) evaluations of the whole solve.
 
     Returns
     -------
     dict
-        ``restitution``, ``contact_time`` (overlap duration), ``force_time`` (until the force
-        vanished: earlier with limitForce or plastic unloading), ``max_overlap``,
-        ``max_force``, ``nfev``.
+        ``restitution`` (NaN without separation), ``contact_time`` (overlap duration),
+        ``force_time`` (until the force vanished: earlier with limitForce or plastic
+        unloading), ``max_overlap``, ``max_force``, ``nfev``, ``captured`` (bool) and
+        ``segments`` (solver segments used).
+
+    Raises
+    ------
+    ContactModelError
+        For a non head-on kernel or bad settings, and when the solve does not progress:
+        more than ``max_evaluations`` force evaluations, a segment that does not advance in
+        time, a solver failure or more segments than phases. The message names the normal
+        law, the yield stress and yield overlap, the surface energy, ``v0`` and ``rtol``.
 
     Examples
     --------
@@ -299,6 +340,10 @@ def adaptive_normal_collision(
     >>> k = Hooke(radius=1e-3, youngs_modulus=1e8, restitution=0.5, tangential=None).kernel()
     >>> round(float(adaptive_normal_collision(k, 1.0)["restitution"]), 10)
     0.5
+    >>> adaptive_normal_collision(k, 1.0, max_evaluations=50)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    granxr.errors.ContactModelError: adaptive reference did not finish: more than 50 force ...
     """
     from scipy.integrate import solve_ivp
     from scipy.optimize import minimize_scalar
@@ -311,6 +356,14 @@ def adaptive_normal_collision(
     c = kernel.constants
     if any(isinstance(v, np.ndarray) and v.ndim for v in c.values()):
         raise ContactModelError("adaptive_normal_collision takes one collision (scalar constants)")
+    if not (math.isfinite(v0) and v0 > 0):
+        raise ContactModelError(f"v0 must be a positive speed, got {v0!r}")
+    if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int | np.integer):
+        raise ContactModelError(f"max_evaluations must be an integer, got {max_evaluations!r}")
+    if max_evaluations < 1:
+        raise ContactModelError(f"max_evaluations must be >= 1, got {max_evaluations!r}")
+    if max_time is not None and not (max_time > 0):
+        raise ContactModelError(f"max_time must be > 0, got {max_time!r}")
     m_eff = float(c["m_eff"])
     if kernel.normal == "hooke":
         scale_d = v0 * math.sqrt(m_eff / float(c["k_n"]))
@@ -329,6 +382,11 @@ def adaptive_normal_collision(
         hist["formed"][:] = True  # formed at first touch; the solve stops at detachment
     st = {"unloading": False, "d_max": 0.0, "nfev": 0}
 
+    def stalled(what):
+        return ContactModelError(
+            f"adaptive reference did not finish: {what} ({_describe(kernel, v0, rtol)})"
+        )
+
     def law(d, ddot, raw):
         h = dict(hist)
         if tn:
@@ -343,6 +401,8 @@ def adaptive_normal_collision(
 
     def rhs(_t, y):
         st["nfev"] += 1
+        if st["nfev"] > max_evaluations:
+            raise stalled(f"more than {max_evaluations} force evaluations, at t = {_t:.6g} s")
         return [y[1], -force(y[0], y[1]) / m_eff]
 
     def event(fun, direction, terminal=True):
@@ -351,18 +411,29 @@ def adaptive_normal_collision(
 
     sep = event(lambda _t, y: y[0] - d_floor, -1)
     peak = event(lambda _t, y: y[1], -1, terminal=tn)
+    capture = event(lambda _t, y: y[1], 1)  # turning point on the rebound: held by adhesion
     fzero = event(lambda _t, y: law(y[0], y[1], True)[0], -1)
-    yield_pt = event(lambda _t, y: y[0] - float(c["delta_y"]), 1) if tn else None
 
-    y0, t0, d_max, f_max, t_sep, v_sep = [0.0, v0], 0.0, 0.0, 0.0, None, None
-    while t0 < t_end:
-        if tn and st["unloading"]:
-            d_p = float(law(st["d_max"], 0.0, False)[1]["hist"]["delta_plastic"][0])
-            events = [sep, event(lambda _t, y, d_p=d_p: y[0] - d_p, -1)]
-        elif tn:
-            events = [sep, peak] + ([yield_pt] if y0[0] < float(c["delta_y"]) else [])
-        else:
-            events = [sep, peak] + ([fzero] if kernel.limit_force else [])
+    def arm(phase):
+        """The events of a phase and what each terminal one leads to."""
+        if phase == "contact":
+            events = [sep, peak, capture] + ([fzero] if kernel.limit_force else [])
+            return events, ["separated", None, "captured", "separated"]
+        if phase == "elastic_loading":
+            d_y = float(c["delta_y"])
+            yield_pt = event(lambda _t, y: y[0] - d_y, 1)
+            return [sep, peak, yield_pt], ["separated", "unloading", "plastic_loading"]
+        if phase == "plastic_loading":
+            return [sep, peak], ["separated", "unloading"]
+        d_p = float(law(st["d_max"], 0.0, False)[1]["hist"]["delta_plastic"][0])
+        end = event(lambda _t, y: y[0] - d_p, -1)
+        return [sep, end, capture], ["separated", "separated", "captured"]
+
+    phase = "elastic_loading" if tn else "contact"
+    y0, t0, d_max, f_max, outcome, segments = [0.0, v0], 0.0, 0.0, 0.0, "timeout", 0
+    for _ in _PHASES:
+        segments += 1
+        events, leads_to = arm(phase)
         sol = solve_ivp(
             rhs,
             (t0, t_end),
@@ -374,25 +445,34 @@ def adaptive_normal_collision(
             dense_output=True,
             first_step=1e-6 * t_scale,
         )
+        if sol.status == -1:
+            raise stalled(
+                f"the solver failed in phase {phase!r} at t = {sol.t[-1]:.6g} s: {sol.message}"
+            )
+        if not sol.t[-1] > t0:  # strict time progress: an event at the start is no segment
+            raise stalled(f"no time progress in phase {phase!r} from t = {t0:.6g} s")
         f_max = max(f_max, _max_force(sol, force, minimize_scalar))
         d_max = max(d_max, float(np.max(sol.y[0])))
-        for te, ye in zip(sol.t_events[1:2], sol.y_events[1:2], strict=True):
-            if len(te) and events[1] is peak:
-                d_max = max(d_max, float(ye[0][0]))
+        if len(sol.t_events[1]) and events[1] is peak:
+            d_max = max(d_max, float(sol.y_events[1][0][0]))
         fired = [i for i, te in enumerate(sol.t_events) if len(te) and events[i].terminal]
         if not fired:
-            break
+            break  # t_end reached: neither separated nor captured
         i = min(fired, key=lambda k: sol.t_events[k][0])
         t0, y0 = float(sol.t_events[i][0]), list(sol.y_events[i][0])
-        if events[i] is yield_pt:
-            continue
-        if events[i] is peak:  # Thornton-Ning: unload from here with the plastic history
+        nxt = leads_to[i]
+        if nxt in ("separated", "captured"):
+            outcome = nxt
+            break
+        if _PHASES.index(nxt) <= _PHASES.index(phase):  # one way only (never re-armed)
+            raise stalled(f"phase {nxt!r} after {phase!r}")
+        if nxt == "unloading":  # Thornton-Ning: unload from here with the plastic history
             st["unloading"], st["d_max"] = True, y0[0]
             d_max = max(d_max, y0[0])
-            continue
-        t_sep, v_sep = t0, y0[1]  # separation, limited-force zero or end of unloading
-        break
-    if t_sep is None:
+        phase = nxt
+    else:
+        raise stalled(f"more than {len(_PHASES)} segments")
+    if outcome != "separated":
         return {
             "restitution": float("nan"),
             "contact_time": float("nan"),
@@ -400,7 +480,10 @@ def adaptive_normal_collision(
             "max_overlap": d_max,
             "max_force": f_max,
             "nfev": st["nfev"],
+            "captured": outcome == "captured",
+            "segments": segments,
         }
+    t_sep, v_sep = t0, y0[1]  # separation, limited-force zero or end of unloading
     # after the force has vanished the bodies fly apart freely: the overlap ends later
     d_sep = max(y0[0], 0.0)
     t_overlap = t_sep + (d_sep / -v_sep if d_sep > 0 and v_sep < 0 else 0.0)
@@ -411,7 +494,30 @@ def adaptive_normal_collision(
         "max_overlap": d_max,
         "max_force": f_max,
         "nfev": st["nfev"],
+        "captured": False,
+        "segments": segments,
     }
+
+
+def _describe(kernel, v0, rtol):
+    """The settings of an adaptive solve that decide whether it progresses (for errors)."""
+    c = kernel.constants
+    parts = [f"normal law {kernel.normal!r}", f"features {'+'.join(kernel.features)}"]
+    for key, name, unit in (
+        ("yield_stress", "yield_stress", "Pa"),
+        ("delta_y", "delta_y", "m"),
+        ("w", "surface_energy", "J m-2"),
+        ("k_n", "k_n", "N m-1"),
+        ("restitution", "restitution", ""),
+    ):
+        if key == "yield_stress" and kernel.normal != "thornton_ning":
+            continue
+        if key in c:
+            parts.append(f"{name}={float(c[key]):.6g}" + (f" {unit}" if unit else ""))
+    if kernel.normal == "thornton_ning" and "w" not in c:
+        parts.append("surface_energy=0 J m-2")
+    parts += [f"v0={v0:.6g} m s-1", f"rtol={rtol:g}"]
+    return ", ".join(parts)
 
 
 def _max_force(sol, force, minimize_scalar):
