@@ -36,12 +36,14 @@ def test_fully_segregated_limits():
 
 
 def test_random_mixture_limits():
-    ds = mixture("random")
+    ds = mixture("random", frames=10)
     bins = 5
     n_per_cell = 20000 / bins**3
     intensity = segregation_intensity(ds, bins=bins, range=RANGE)
-    # binomial sampling: sigma^2 = p (1 - p) / n, so I = 1/n up to sampling noise
-    np.testing.assert_allclose(intensity * n_per_cell, 1.0, atol=0.25)
+    # binomial sampling: sigma^2 = p (1 - p) / n, so I = 1/n on average over realisations;
+    # one frame (125 cells) scatters by 0.16 (measured over 40 frames), the mean of 10 frames
+    # by 0.05: the tolerance 0.25 is 5 sigma
+    assert float((intensity * n_per_cell).mean()) == pytest.approx(1.0, abs=0.25)
     np.testing.assert_allclose(lacey_index(ds, bins=bins, range=RANGE), 1.0, atol=0.05)
 
 
