@@ -5,8 +5,12 @@ Every cache granxr keeps between calls is an :class:`LRUCache`:
 - :data:`FRAMES`, the parsed frames of dump and VTK particle series
   (:mod:`granxr.backend`, :mod:`granxr.io.vtk_particles`), bounded by the
   option ``cache_bytes`` (:class:`granxr.set_options`), read at every insertion;
-- small fixed-size caches of per-file parse structures in the VTK readers
-  (:mod:`granxr.io.vtk_legacy`, :mod:`granxr.io.vtk_xml`).
+- fixed-size caches: the frame indexes of dumps already opened in this process
+  (256 MiB, :mod:`granxr.io.index`) and per-file parse structures of the VTK
+  readers (4 and 32 MiB, :mod:`granxr.io.vtk_legacy`, :mod:`granxr.io.vtk_xml`).
+
+The one other thing kept between calls, the decompressed bytes of a ``.gz``/``.bz2``
+dump, is a single file per process (:mod:`granxr.io.index`).
 
 Examples
 --------

@@ -58,8 +58,7 @@ def _dump_bytes(ref, tmp_path: Path) -> bytes:
 
 def _forget_memory_index():
     """Drop the per-process index cache, as a new Python session would start."""
-    with gindex._MEMORY_LOCK:
-        gindex._MEMORY.clear()
+    gindex._MEMORY.clear()
 
 
 def _open(path, **kwargs):

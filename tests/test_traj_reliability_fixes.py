@@ -25,8 +25,7 @@ from granxr.testing import make_trajectory, write_dump
 
 
 def _forget():
-    with gindex._MEMORY_LOCK:
-        gindex._MEMORY.clear()
+    gindex._MEMORY.clear()
 
 
 @pytest.fixture

@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from granxr._atomic import atomic_path
+from granxr._cache import LRUCache
 from granxr.errors import DumpFormatError
 from granxr.io import dump
 from granxr.options import get_options
@@ -498,8 +499,12 @@ def _count_rows(arr: np.ndarray, start: int, stop: int) -> int:
 # ----------------------------------------------------------------------------
 # sidecar cache
 
-_MEMORY: dict[tuple, FileIndex] = {}
-_MEMORY_LOCK = threading.Lock()
+# indexes already built or loaded in this process, keyed by (path, size, mtime, columns)
+_MEMORY = LRUCache(max_bytes=256 << 20)
+
+
+def _index_nbytes(index: FileIndex) -> int:
+    return 1024 + sum(v.nbytes for v in vars(index).values() if isinstance(v, np.ndarray))
 
 
 _EDGE = 4096  # bytes of the start and the end of a file in its fingerprint
@@ -736,8 +741,7 @@ def index_file(
     key = (path, st.st_size, st.st_mtime_ns, tuple(binary_columns or ()))
     index = None
     if not refresh:
-        with _MEMORY_LOCK:
-            index = _MEMORY.get(key)
+        index = _MEMORY.get(key)
         if index is None and get_options()["index_cache"]:
             index = _load(path, st)
         if index is not None and binary_columns and tuple(binary_columns) != index.columns:
@@ -751,8 +755,7 @@ def index_file(
             index = _scan(path, _compression(path) if st.st_size else None, st)
         if get_options()["index_cache"]:
             _save(index)
-    with _MEMORY_LOCK:
-        _MEMORY[key] = index
+    _MEMORY.put(key, index, _index_nbytes(index))
     if index.truncated:
         warnings.warn(
             f"{path}: the last frame is incomplete (a run still writing?) and was left out; "
