@@ -263,8 +263,9 @@ def test_index_memory_does_not_grow_with_frames(tmp_path, monkeypatch):
     assert peaks[40] - peaks[4] < 8 * n * 6, peaks
 
 
-def test_running_union_equals_the_sorted_union():
-    rng = np.random.default_rng(0)
+@pytest.mark.parametrize("seed", range(5))
+def test_running_union_equals_the_sorted_union(seed):
+    rng = np.random.default_rng(seed)
     sets = [np.unique(rng.integers(0, 500, rng.integers(0, 300))) for _ in range(30)]
     expected = np.unique(np.concatenate(sets))
     np.testing.assert_array_equal(gindex._union(sets), expected)
