@@ -132,11 +132,16 @@ def test_chains_on_real_contacts_satisfy_the_criterion(real):
             sel = ch == cid
             assert len(np.unique(np.r_[one.i.values[sel], one.j.values[sel]])) >= 3
     assert (chain >= 0).sum() > 0
-    # independent of the row order
-    perm = np.random.default_rng(0).permutation(contacts.sizes["contact"])
-    shuffled = force_chains(contacts.isel(contact=perm)).values
-    same_partition = {}
-    for a, b in zip(chain.values[perm], shuffled, strict=True):
-        assert (a >= 0) == (b >= 0)
-        if a >= 0:
-            assert same_partition.setdefault(a, b) == b
+    # independent of the row order (5 shuffles): the same partition into chains in each frame
+    # (ids are numbered per frame, so a chain is identified by (frame, id))
+    frame = contacts["frame"].values
+    for seed in range(5):
+        perm = np.random.default_rng(seed).permutation(contacts.sizes["contact"])
+        shuffled = force_chains(contacts.isel(contact=perm)).values
+        same_partition = {}
+        for f, a, b in zip(frame[perm], chain.values[perm], shuffled, strict=True):
+            assert (a >= 0) == (b >= 0)
+            if a >= 0:
+                assert same_partition.setdefault((f, a), b) == b
+        # and distinct chains of a frame stay distinct
+        assert len({(f, b) for (f, _), b in same_partition.items()}) == len(same_partition)
