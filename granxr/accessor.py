@@ -162,11 +162,15 @@ class GranDatasetAccessor(_GranBase):
         skin: float = 0.0,
         backend: Literal["auto", "numba", "numpy"] = "auto",
         progress: bool | None = None,
+        among: xr.Dataset | Literal["all", "selection"] = "all",
     ) -> xr.Dataset:
-        """Particle pairs in contact; see :func:`granxr.analysis.neighbors.contacts`."""
+        """Particle pairs in contact (on a selection, also with particles outside it unless
+        ``among="selection"``); see :func:`granxr.analysis.neighbors.contacts`."""
         from granxr.analysis.neighbors import contacts
 
-        return contacts(self._obj, cutoff=cutoff, skin=skin, backend=backend, progress=progress)
+        return contacts(
+            self._obj, cutoff=cutoff, skin=skin, backend=backend, progress=progress, among=among,
+        )
 
     def overlaps(
         self,
@@ -174,11 +178,12 @@ class GranDatasetAccessor(_GranBase):
         skin: float = 0.0,
         backend: Literal["auto", "numba", "numpy"] = "auto",
         progress: bool | None = None,
+        among: xr.Dataset | Literal["all", "selection"] = "all",
     ) -> xr.DataArray:
         """Overlap of every touching pair; see :func:`granxr.analysis.neighbors.overlaps`."""
         from granxr.analysis.neighbors import overlaps
 
-        return overlaps(self._obj, skin=skin, backend=backend, progress=progress)
+        return overlaps(self._obj, skin=skin, backend=backend, progress=progress, among=among)
 
     def coordination(
         self,
@@ -186,11 +191,13 @@ class GranDatasetAccessor(_GranBase):
         cutoff: float | None = None,
         skin: float = 0.0,
         backend: Literal["auto", "numba", "numpy"] = "auto",
+        among: xr.Dataset | Literal["all", "selection"] = "all",
     ) -> xr.DataArray:
-        """Contacts per particle; see :func:`granxr.analysis.neighbors.coordination`."""
+        """Contacts per particle (on a selection, counted among all particles unless
+        ``among="selection"``); see :func:`granxr.analysis.neighbors.coordination`."""
         from granxr.analysis.neighbors import coordination
 
-        return coordination(self._obj, cutoff=cutoff, skin=skin, backend=backend)
+        return coordination(self._obj, cutoff=cutoff, skin=skin, backend=backend, among=among)
 
     def wall_contacts(self, walls: Plane | Sequence[Plane], *, skin: float = 0.0) -> xr.Dataset:
         """Contacts with primitive walls; see :func:`granxr.analysis.neighbors.wall_contacts`."""

@@ -158,6 +158,71 @@ def find_pairs(
 COINCIDENT_NORMAL = (0.0, 0.0, 1.0)
 
 
+
+def _neighbour_pool(ds: xr.Dataset, among) -> xr.Dataset | None:
+    """The Dataset whose particles are the neighbours, on ``ds``'s frames (None: ``ds``)."""
+    from granxr.analysis.select import parent_of
+
+    if isinstance(among, str):
+        if among == "selection":
+            return None
+        if among != "all":
+            raise ValueError(f"among must be 'all', 'selection' or a Dataset, got {among!r}")
+        pool = parent_of(ds)
+    elif isinstance(among, xr.Dataset):
+        pool = among
+    else:
+        raise TypeError("among must be 'all', 'selection' or a Dataset, "
+                        f"not {type(among).__name__}")
+    if pool is ds:
+        return None
+    if "frame" in ds.coords and "frame" in pool.dims:
+        want = ds["frame"].values
+        if "frame" not in pool.indexes or not np.isin(want, pool["frame"].values).all():
+            raise ValueError(
+                f"among: the neighbour Dataset has frames {pool['frame'].values.tolist()}, "
+                f"not all of this Dataset's frames {np.atleast_1d(want).tolist()}")
+        if "frame" not in ds.dims or not np.array_equal(pool["frame"].values, want):
+            pool = pool.sel(frame=want)
+    elif ("frame" in ds.dims) != ("frame" in pool.dims):
+        raise ValueError("among: the neighbour Dataset and this Dataset must both have frames "
+                         "(or both be one frame)")
+    if not np.isin(ds["particle"].values, pool["particle"].values).all():
+        raise ValueError("among: the neighbour Dataset lacks some of this Dataset's particles "
+                         "(give the Dataset the selection was made from)")
+    return pool
+
+
+def _selected_ids(ds: xr.Dataset) -> list[np.ndarray]:
+    """Ids of the particles present in ``ds``, per frame (one array for a single frame)."""
+    present = np.asarray(ds["x"].notnull().values)
+    if "id" in ds and "particle" in ds["id"].dims:
+        ids = np.asarray(ds["id"].values)
+    else:
+        ids = np.broadcast_to(ds["particle"].values, present.shape)
+    present = np.atleast_2d(present)
+    ids = np.atleast_2d(ids)
+    return [ids[k][present[k]] for k in range(present.shape[0])]
+
+
+def _restrict_contacts(c: xr.Dataset, ds: xr.Dataset) -> xr.Dataset:
+    """Contacts of ``c`` (found among a larger set) with at least one end present in ``ds``."""
+    import pandas as pd
+
+    chosen = _selected_ids(ds)
+    labels = np.atleast_1d(ds["frame"].values) if "frame" in ds.coords else np.arange(1)
+    step_of = pd.Index(labels).get_indexer(c["frame"].values)
+    keep = np.zeros(c.sizes["contact"], dtype=bool)
+    i, j = c["i"].values, c["j"].values
+    for k, ids in enumerate(chosen):
+        rows = np.flatnonzero(step_of == k)
+        keep[rows] = np.isin(i[rows], ids) | np.isin(j[rows], ids)
+    out = c.isel(contact=np.flatnonzero(keep))
+    counts = np.bincount(step_of[keep], minlength=c.sizes["step"]).astype(np.int64)
+    out["ncontacts"] = ("step", counts, dict(c["ncontacts"].attrs))
+    return out
+
+
 def _is_dask(var: xr.DataArray) -> bool:
     return var.chunks is not None
 
@@ -262,6 +327,7 @@ def contacts(
     skin: float = 0.0,
     backend: Literal["auto", "numba", "numpy"] = "auto",
     progress: bool | None = None,
+    among: xr.Dataset | Literal["all", "selection"] = "all",
 ) -> xr.Dataset:
     """Particle pairs in contact, every frame: the contacts Dataset (see the docs' data model).
 
@@ -283,6 +349,14 @@ def contacts(
         Pair-search kernel; see :func:`find_pairs`.
     progress : bool, optional
         Progress bar over frames (numpy-backed input; default: the global option).
+    among : {'all', 'selection'} or xarray.Dataset
+        Which particles count as neighbours. ``'all'`` (default): all particles
+        of the Dataset ``ds`` was selected from by
+        :func:`granxr.analysis.select.select` (``ds`` itself when it is not a
+        selection), so a selection keeps its contacts with particles outside
+        it. ``'selection'``: only the particles present in ``ds``. A Dataset:
+        its particles (it must hold ``ds``'s frames and particle ids). Only
+        pairs with at least one particle present in ``ds`` are returned.
 
     Returns
     -------
@@ -307,6 +381,12 @@ def contacts(
     """
     from granxr.options import progress_enabled
 
+    pool = _neighbour_pool(ds, among)
+    if pool is not None:
+        _check_inputs(ds, cutoff, skin)
+        found = contacts(pool, cutoff=cutoff, skin=skin, backend=backend, progress=progress,
+                         among="selection")
+        return _restrict_contacts(found, ds)
     has_radius = _check_inputs(ds, cutoff, skin)
     boundary = ds.attrs.get("boundary")
     frames = list(range(ds.sizes["frame"])) if "frame" in ds.dims else [None]
@@ -375,6 +455,7 @@ def overlaps(
     skin: float = 0.0,
     backend: Literal["auto", "numba", "numpy"] = "auto",
     progress: bool | None = None,
+    among: xr.Dataset | Literal["all", "selection"] = "all",
 ) -> xr.DataArray:
     """Overlap ``r_i + r_j - d`` of every touching pair (the seed's overlap histogram).
 
@@ -382,9 +463,10 @@ def overlaps(
     ----------
     ds : xarray.Dataset
         Particles Dataset with radii.
-    skin, backend, progress
-        As in :func:`contacts`. Overlaps use the radius criterion; for a distance
-        cutoff call ``contacts(cutoff=...)``.
+    skin, backend, progress, among
+        As in :func:`contacts` (on a selection, pairs with a particle outside it
+        count). Overlaps use the radius criterion; for a distance cutoff call
+        ``contacts(cutoff=...)``.
 
     Returns
     -------
@@ -398,7 +480,7 @@ def overlaps(
     >>> ov.name, bool((ov > 0).all())
     ('overlap', True)
     """
-    c = contacts(ds, skin=skin, backend=backend, progress=progress)
+    c = contacts(ds, skin=skin, backend=backend, progress=progress, among=among)
     return c["overlap"].assign_coords(i=c["i"], j=c["j"])
 
 
@@ -429,8 +511,15 @@ def coordination(
     cutoff: float | None = None,
     skin: float = 0.0,
     backend: Literal["auto", "numba", "numpy"] = "auto",
+    among: xr.Dataset | Literal["all", "selection"] = "all",
 ) -> xr.DataArray:
     """Number of contacts of each particle in each frame.
+
+    On a selection (:func:`granxr.analysis.select.select`) the contacts of the
+    selected particles with *all* particles are counted (``among="all"``),
+    so ``ds.gran.select(region).coordination()`` is the true coordination
+    number of the particles in the region; ``among="selection"`` counts only
+    contacts inside the selection.
 
     Parameters
     ----------
@@ -438,6 +527,11 @@ def coordination(
         Particles Dataset (numpy- or dask-backed).
     cutoff, skin, backend
         Contact criterion and kernel, as in :func:`contacts`.
+    among : {'all', 'selection'} or xarray.Dataset
+        Which particles count as neighbours, as in :func:`contacts`: ``'all'``
+        (the Dataset ``ds`` was selected from, or ``ds`` itself),
+        ``'selection'`` (the particles present in ``ds``) or a Dataset holding
+        ``ds``'s frames and particle ids.
 
     Returns
     -------
@@ -453,7 +547,27 @@ def coordination(
     >>> z = coordination(ds)
     >>> z.dims, bool(z.sum() == 2 * contacts(ds).sizes["contact"])
     (('frame', 'particle'), True)
+
+    A selection keeps the contacts of its particles with those outside it:
+
+    >>> from granxr.analysis.select import select
+    >>> low = select(ds, "z < 5e-3")
+    >>> zl = coordination(low)
+    >>> bool((zl.fillna(-1) == z.where(low.x.notnull()).fillna(-1)).all())
+    True
+    >>> bool((coordination(low, among="selection").fillna(-1) <= zl.fillna(-1)).all())
+    True
     """
+    pool = _neighbour_pool(ds, among)
+    if pool is not None:
+        _check_inputs(ds, cutoff, skin)
+        full = coordination(pool, cutoff=cutoff, skin=skin, backend=backend, among="selection")
+        full = full.reset_coords(drop=True).sel(particle=ds["particle"].values)
+        present = ds["x"].notnull().reset_coords(drop=True)
+        out = full.where(present).transpose(*ds["x"].dims)
+        out = out.assign_coords({k: v for k, v in ds["x"].coords.items() if k not in out.coords})
+        out.attrs = dict(full.attrs)
+        return out.rename("coordination")
     has_radius = _check_inputs(ds, cutoff, skin)
     names = ["x", "y", "z", "radius", "box_lo", "box_hi", "box_tilt"]
     core = {"x": ["particle"], "y": ["particle"], "z": ["particle"], "radius": ["particle"],

@@ -43,7 +43,9 @@ import xarray as xr
 from granxr.analysis.regions import Region
 from granxr.errors import QueryError
 
-__all__ = ["select", "query_mask", "iter_particles"]
+__all__ = ["select", "query_mask", "iter_particles", "parent_of"]
+
+PARENT_KEY = "granxr_parent"
 
 _BINOPS = {
     ast.Add: lambda a, b: a + b,
@@ -274,7 +276,12 @@ def select(ds: xr.Dataset, selection: Region | xr.DataArray | str, *,
     xarray.Dataset
         Same variables; unselected particles absent per frame (float → NaN,
         integer → the variable's ``_FillValue``); ``natoms`` counts the
-        selected particles. Lazy on dask unless ``drop=True``.
+        selected particles. Lazy on dask unless ``drop=True``. The Dataset
+        selected from is kept in ``encoding["granxr_parent"]`` (see
+        :func:`parent_of`): neighbour analyses of the selection
+        (:func:`~granxr.analysis.neighbors.coordination`, ``contacts``,
+        ``overlaps``) count neighbours among all its particles, not only the
+        selected ones (``among="selection"`` for the latter).
 
     Examples
     --------
@@ -300,7 +307,31 @@ def select(ds: xr.Dataset, selection: Region | xr.DataArray | str, *,
     if drop:
         keep = mask.any("frame") if "frame" in mask.dims else mask
         out = out.isel(particle=np.flatnonzero(np.asarray(keep.values)))
+    # the Dataset selected from (the first one, for a selection of a selection), so that
+    # neighbour analyses of the selection count neighbours among all particles
+    out.encoding[PARENT_KEY] = parent_of(ds)
     return out
+
+
+def parent_of(ds: xr.Dataset) -> xr.Dataset:
+    """The Dataset ``ds`` was selected from by :func:`select`, or ``ds`` itself.
+
+    :func:`select` keeps a reference to the Dataset it selected from in
+    ``encoding["granxr_parent"]`` (never written to files). It survives
+    ``isel``, ``sel``, ``copy``, ``compute``, ``chunk`` and picking variables,
+    and is lost by operations that drop a Dataset's encoding (``where``,
+    arithmetic, a NetCDF round trip).
+
+    Examples
+    --------
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=20, n_frames=2, seed=0)
+    >>> low = select(ds, "z < 5e-3")
+    >>> parent_of(low) is ds, parent_of(select(low, "x > 0")) is ds, parent_of(ds) is ds
+    (True, True, True)
+    """
+    parent = ds.encoding.get(PARENT_KEY)
+    return parent if isinstance(parent, xr.Dataset) else ds
 
 
 def iter_particles(ds: xr.Dataset) -> Iterator[xr.Dataset]:

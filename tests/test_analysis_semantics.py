@@ -1,0 +1,108 @@
+"""Analyses a PyGran user can trust (issue 18): selections keep their neighbours, MSD with
+late insertion, contact results on the trajectory's frames, mass-less centres of mass, and the
+RDF of a bed that fills part of its box. Real LIGGGHTS data: ``tests/data/traj/periodic_bed``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import granxr
+from granxr.analysis.select import parent_of, select
+from granxr.regions import Box
+
+BED = "traj/periodic_bed/dump.periodic_bed"
+# a column through the middle of the bed, cut by the periodic faces in y only
+COLUMN = Box([-0.005, -0.01, 0.0], [0.005, 0.01, 0.04])
+
+
+@pytest.fixture(scope="module")
+def bed():
+    return granxr.open_trajectory(Path(__file__).parent / "data" / BED).load()
+
+
+def _brute_contacts(frame: xr.Dataset) -> set[tuple[int, int]]:
+    """Touching pairs (ids) by O(N^2) minimum image over the periodic x and y."""
+    ok = frame.x.notnull().values
+    ids = frame.particle.values[ok]
+    pos = np.stack([frame[a].values[ok] for a in "xyz"], axis=1)
+    rad = frame.radius.values[ok]
+    length = (frame.box_hi - frame.box_lo).values
+    d = pos[None, :, :] - pos[:, None, :]
+    for k in (0, 1):  # boundary "pp pp fm"
+        d[..., k] -= length[k] * np.round(d[..., k] / length[k])
+    dist = np.sqrt((d**2).sum(-1))
+    touch = dist < rad[:, None] + rad[None, :]
+    a, b = np.nonzero(np.triu(touch, 1))
+    return {(int(ids[p]), int(ids[q])) for p, q in zip(a, b, strict=True)}
+
+
+def _count(pairs, ids) -> dict[int, int]:
+    out = dict.fromkeys(ids, 0)
+    for i, j in pairs:
+        for p in (i, j):
+            if p in out:
+                out[p] += 1
+    return out
+
+
+# -- 1. neighbours of a selection --------------------------------------------------------
+
+
+def test_selection_coordination_counts_neighbours_outside_it(bed):
+    sel = bed.gran.select(COLUMN)
+    assert parent_of(sel) is bed and parent_of(sel.isel(frame=-1)) is bed
+    last = bed.isel(frame=-1)
+    pairs = _brute_contacts(last)
+    inside = sel.particle.values[sel.x.isel(frame=-1).notnull().values]
+    want = _count(pairs, inside.tolist())
+    z = sel.gran.coordination().isel(frame=-1)
+    got = z.sel(particle=inside).values
+    np.testing.assert_array_equal(got, [want[int(p)] for p in inside])
+    assert int(z.notnull().sum()) == len(inside)  # reported for the selection only
+    # the true mean is what the whole bed gives its column particles, not the in-column count
+    only = sel.gran.coordination(among="selection").isel(frame=-1)
+    want_only = _count({p for p in pairs if p[0] in set(inside) and p[1] in set(inside)},
+                       inside.tolist())
+    np.testing.assert_array_equal(only.sel(particle=inside).values,
+                                  [want_only[int(p)] for p in inside])
+    assert float(only.mean()) < 0.95 * float(z.mean())
+    # the last frame on its own, an explicit parent, and a selection of a selection agree
+    np.testing.assert_array_equal(sel.isel(frame=-1).gran.coordination().values, z.values)
+    np.testing.assert_array_equal(
+        sel.gran.coordination(among=bed).isel(frame=-1).values, z.values)
+    twice = select(sel, "z < 0.01")
+    assert parent_of(twice) is bed
+    low = twice.x.isel(frame=-1).notnull().values
+    np.testing.assert_array_equal(twice.gran.coordination().isel(frame=-1).values[low],
+                                  z.values[low])
+
+
+def test_selection_contacts_keep_pairs_with_one_end_inside(bed):
+    sel = bed.gran.select(COLUMN, drop=True)
+    c = sel.gran.contacts()
+    last = bed.isel(frame=-1)
+    inside = set(sel.particle.values[sel.x.isel(frame=-1).notnull().values].tolist())
+    want = {p for p in _brute_contacts(last) if p[0] in inside or p[1] in inside}
+    frame = c.frame.values == bed.frame.values[-1]
+    got = set(zip(c.i.values[frame].tolist(), c.j.values[frame].tolist(), strict=True))
+    assert got == want
+    assert int(c.ncontacts.isel(step=-1)) == len(want)
+    assert int(c.ncontacts.sum()) == c.sizes["contact"]
+    ov = sel.gran.overlaps(among="selection")
+    last_ov = ov.frame.values == bed.frame.values[-1]
+    both = set(zip(ov.i.values[last_ov].tolist(), ov.j.values[last_ov].tolist(), strict=True))
+    assert both == {p for p in want if p[0] in inside and p[1] in inside} != want
+
+
+def test_among_checks_its_argument(bed):
+    sel = bed.gran.select(COLUMN)
+    with pytest.raises(ValueError, match="among must be"):
+        sel.gran.coordination(among="everything")
+    with pytest.raises(ValueError, match="frames"):
+        sel.gran.coordination(among=bed.isel(frame=[1, 2]))
+    with pytest.raises(ValueError, match="particles"):
+        sel.gran.coordination(among=bed.isel(particle=slice(0, 10)))
