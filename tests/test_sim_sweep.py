@@ -298,3 +298,33 @@ def test_run_result_statuses():
     assert info.value.returncode == -9 and info.value.workdir == "r"
     with pytest.raises(ValueError, match="status"):
         RunResult(**base, status="done")
+
+
+# --------------------------------------------------------------------------- numpy values
+
+
+def test_numpy_values_give_plain_parameters_and_clean_names():
+    scene = example_scene()
+    params = {RESTITUTION: np.linspace(0.5, 0.9, 2), "stages[0].steps": np.array([1000, 2000])}
+    combos = expand_parameters(scene, params, mode="zip")
+    assert combos == [{RESTITUTION: 0.5, "stages[0].steps": 1000},
+                      {RESTITUTION: 0.9, "stages[0].steps": 2000}]  # fmt: skip
+    assert all(type(c[RESTITUTION]) is float and type(c["stages[0].steps"]) is int for c in combos)
+    assert run_name({RESTITUTION: np.float64(0.3)}) == "restitution=0.3"
+    assert run_name({"seed": np.int64(7), "name": np.str_("a")}) == "seed=7_name=a"
+    with pytest.raises(SweepError, match="1-D"):
+        expand_parameters(scene, {RESTITUTION: np.ones((2, 2))})
+    with pytest.raises(SweepError, match="non-empty"):
+        expand_parameters(scene, {RESTITUTION: np.array([])})
+
+
+@pytest.mark.liggghts
+def test_a_sweep_over_numpy_arrays_runs(tmp_path):
+    params = {RESTITUTION: np.linspace(0.5, 0.9, 2), "stages[0].steps": np.array([1000, 2000])}
+    tree = sweep(example_scene(), params, mode="zip", root=tmp_path, progress=False)
+    ds = tree.ds
+    assert list(ds.status.values) == ["ok", "ok"]
+    assert list(ds.name.values) == ["restitution=0.5_steps=1000", "restitution=0.9_steps=2000"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == list(ds.name.values)
+    assert ds.restitution.dtype.kind == "f" and ds.steps.dtype.kind == "i"
+    assert list(tree["final"].ds.step.values) == [1000.0, 2000.0]

@@ -72,20 +72,23 @@ def expand_parameters(
 ) -> list[dict[str, Any]]:
     """Parameter sets of a sweep: the Cartesian product (``grid``) or element-wise (``zip``).
 
-    Every path is checked against ``scene`` (``SceneError`` for a wrong one).
+    Every path is checked against ``scene`` (``SceneError`` for a wrong one). Values may
+    be a list, a tuple or a 1-D numpy array; numpy scalars become plain Python numbers.
 
     Examples
     --------
+    >>> import numpy as np
     >>> from granxr.simulation.scene import example_scene
     >>> len(expand_parameters(example_scene(), {"seed": [1, 2], "dt": [1e-6, 2e-6, 3e-6]}))
     6
+    >>> expand_parameters(example_scene(), {"stages[0].steps": np.array([1000, 2000])})
+    [{'stages[0].steps': 1000}, {'stages[0].steps': 2000}]
     """
     if not params:
         raise SweepError("a sweep needs at least one parameter")
-    for path, values in params.items():
+    params = {path: _plain_values(path, values) for path, values in params.items()}
+    for path in params:
         scene.get_path(path)
-        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or not values:
-            raise SweepError(f"parameter {path!r} needs a non-empty list of values")
     keys = list(params)
     if mode == "grid":
         combos = itertools.product(*(params[k] for k in keys))
@@ -99,6 +102,21 @@ def expand_parameters(
     return [dict(zip(keys, c, strict=False)) for c in combos]
 
 
+def _plain_values(path: str, values: Any) -> list[Any]:
+    """The values of one parameter as a list of plain Python values (a 1-D numpy array
+    such as ``np.linspace(...)`` and numpy scalars such as ``np.float64`` included)."""
+    import numpy as np
+
+    if isinstance(values, np.ndarray):
+        if values.ndim != 1:
+            raise SweepError(f"parameter {path!r} needs a 1-D array of values, "
+                             f"got shape {values.shape}")  # fmt: skip
+        values = values.tolist()
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or not values:
+        raise SweepError(f"parameter {path!r} needs a non-empty list of values")
+    return [v.item() if isinstance(v, np.generic) else v for v in values]
+
+
 def run_name(combo: Mapping[str, Any]) -> str:
     """A directory name made from a parameter set; only ``[A-Za-z0-9_.=+-]`` survive.
 
@@ -108,10 +126,17 @@ def run_name(combo: Mapping[str, Any]) -> str:
     'friction=0.3_dt=1e-05'
     >>> run_name({"name": "../../etc"})
     'name=.._.._etc'
+    >>> import numpy as np
+    >>> run_name({"species[0].material.restitution": np.float64(0.3)})
+    'restitution=0.3'
     """
+    import numpy as np
+
     names = coordinate_names(list(combo))
     parts = []
     for path, value in combo.items():
+        if isinstance(value, np.generic):
+            value = value.item()
         text = repr(value) if isinstance(value, float) else str(value)
         parts.append(_NAME_CHAR.sub("_", f"{names[path]}={text}"))
     return "_".join(parts)
