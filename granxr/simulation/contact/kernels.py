@@ -314,6 +314,19 @@ def jkr_contact_radius(delta, c, iterations=30):
         if np.all(np.abs(a_new - a) <= 1e-15 * a):
             return a_new
         a = a_new
+    # the step test can stall at rounding level (slow, linear convergence near detachment):
+    # accept a residual at rounding level, refuse anything else
+    g = a * a / r - np.sqrt(coef * a) - delta
+    scale = a * a / r + np.sqrt(coef * a) + np.abs(delta)
+    bad = np.isfinite(delta) & (a > c["a_detach"]) & ~(np.abs(g) <= 1e-9 * scale)
+    if np.any(bad):
+        *values, bad = np.broadcast_arrays(delta, r, e, w, bad)
+        k = int(np.flatnonzero(bad.ravel())[0])
+        d_k, r_k, e_k, w_k = (float(v.ravel()[k]) for v in values)
+        raise ContactModelError(
+            f"JKR contact radius did not converge in {iterations} Newton iterations "
+            f"(delta={d_k:.6g} m, R*={r_k:.6g} m, E*={e_k:.6g} Pa, w={w_k:.6g} J m-2)"
+        )
     return a
 
 
@@ -415,6 +428,16 @@ def _tn_plastic_loading(delta, c):
             u = u_new
             break
         u = u_new
+    else:  # 50 passes without a rounding-level step: accept a small residual only
+        g = integral(u) - target
+        bad = np.isfinite(target) & ~(np.abs(g) <= 1e-9 * (np.abs(target) + np.abs(c["delta_y"])))
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[0])
+            raise ContactModelError(
+                "Thornton-Ning plastic loading curve did not converge in 50 Newton iterations "
+                f"(delta={float(np.ravel(delta)[k]):.6g} m, "
+                f"delta_y={float(np.ravel(np.broadcast_to(c['delta_y'], bad.shape))[k]):.6g} m)"
+            )
     return u * u - 2.0 * s * u
 
 

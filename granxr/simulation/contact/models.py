@@ -472,6 +472,13 @@ def _thornton_ning_adhesive_constants(c, w):
         a_y = a_y - step
         if np.all(np.abs(step) <= 1e-15 * a_y):
             break
+    else:  # 60 passes without a rounding-level step: accept a rounding-level residual only
+        h = 2.0 * e_eff * a_y / (math.pi * r_eff) - np.sqrt(k / a_y) - p_f
+        if np.any(~(np.abs(h) <= 1e-9 * (p_f + np.sqrt(k / a_y)))):
+            raise ContactModelError(
+                "ThorntonNing: the yield contact radius did not converge in 60 Newton "
+                f"iterations (yield_stress={c['yield_stress']!r}, surface_energy={w!r})"
+            )
     a_y = np.where(finite, a_y, np.inf)
     jkr = {"R_eff": r_eff, "E_eff": e_eff, "w": w}
     a_c = (9.0 * math.pi * w * r_eff**2 / (8.0 * e_eff)) ** (1.0 / 3.0)
@@ -642,6 +649,11 @@ def _damped_factor_scalar(beta: float) -> float:
         events=end,
         first_step=1e-6,
     )
+    if not len(sol.t_events[0]):  # the contact must end within 50 time units
+        raise ContactModelError(
+            "Hertz damped contact time: the overlap does not return to 0 within 50 elastic "
+            f"time units (beta={beta!r}: the restitution is too small)"
+        )
     t_damped = float(sol.t_events[0][0])
     x_max_el = (1.25) ** 0.4  # elastic x_max: x^2.5 = 5/4
     t_el = phys.HERTZ_TC_FACTOR * x_max_el
