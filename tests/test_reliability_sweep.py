@@ -27,6 +27,7 @@ import granxr
 from granxr.errors import SceneError
 from granxr.io.index import TruncatedFrameWarning
 from granxr.simulation import sweep
+from granxr.simulation.distributions import Lognormal
 from granxr.simulation.runner import MARKER, deck_digest, is_complete
 from granxr.simulation.scene import example_scene
 
@@ -53,6 +54,17 @@ def test_sweep_values_that_could_inject_are_refused_before_any_run(tmp_path, pat
     root = tmp_path / "runs"
     with pytest.raises(SceneError):
         sweep(example_scene(), {path: [value]}, root=root, progress=False)
+    assert not root.exists() or not any(root.iterdir()), "a run directory was made"
+
+
+@pytest.mark.parametrize(("mu", "sigma"), [(1000.0, 1.0), (-1000.0, 1.0), (0.0, 400.0)])
+def test_a_lognormal_radius_out_of_float_range_is_a_scene_error(tmp_path, mu, sigma):
+    with pytest.raises(SceneError, match="finite and > 0"):
+        Lognormal(mu, sigma)
+    root = tmp_path / "runs"
+    value = {"kind": "lognormal", "mu": mu, "sigma": sigma}
+    with pytest.raises(SceneError, match="Lognormal"):
+        sweep(example_scene(), {"species[0].radius": [value]}, root=root, progress=False)
     assert not root.exists() or not any(root.iterdir()), "a run directory was made"
 
 

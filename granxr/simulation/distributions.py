@@ -128,7 +128,8 @@ class Gaussian:
 class Lognormal:
     """Log-normal radius distribution: ``ln(r)`` has mean ``mu`` and std ``sigma``.
 
-    Written as five radius classes at ``exp(mu + k*sigma)`` (k = -2..2).
+    Written as five radius classes at ``exp(mu + k*sigma)`` (k = -2..2), which must all be
+    finite and > 0 (``mu`` is the log of a radius in m: ``Lognormal(1000, 1)`` is refused).
 
     Examples
     --------
@@ -136,6 +137,10 @@ class Lognormal:
     >>> radii, _ = Lognormal(math.log(0.001), 0.1).bins()
     >>> round(radii[2], 9)
     0.001
+    >>> Lognormal(1000, 1)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SceneError: Lognormal(mu=1000.0, sigma=1.0): the radius classes ... > 0 ...
     """
 
     mu: float
@@ -145,6 +150,13 @@ class Lognormal:
     def __post_init__(self) -> None:
         set_field(self, "mu", number(self.mu, "Lognormal.mu"))
         set_field(self, "sigma", number(self.sigma, "Lognormal.sigma", positive=True))
+        try:
+            radii = self.bins()[0]
+        except OverflowError:
+            radii = (math.inf,)
+        if not all(0 < r < math.inf for r in radii):
+            raise SceneError(f"{self!r}: the radius classes exp(mu + k*sigma), k = -2..2, must "
+                             "be finite and > 0 (mu is ln of a radius in m)")  # fmt: skip
 
     def bins(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Radii and number fractions written to the deck."""
