@@ -72,6 +72,16 @@ def _version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``granxr`` command with ``argv`` (default: ``sys.argv[1:]``).
+
+    Returns the exit status: 0 on success, 1 for a granxr error or a missing or unreadable
+    file (one line on stderr, no traceback), 2 without a command, 130 when interrupted.
+
+    Examples
+    --------
+    >>> main(["run", "no-such-scene.toml"])
+    1
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -81,6 +91,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except GranxrError as exc:
         print(f"granxr: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a missing or unreadable input file: one line, not a traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"granxr: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("granxr: interrupted", file=sys.stderr)

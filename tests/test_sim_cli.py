@@ -54,3 +54,24 @@ def test_bad_scene_file(tmp_path, capsys):
     (tmp_path / "s.toml").write_text("not toml [")
     assert main(["run", str(tmp_path / "s.toml")]) == 1
     assert "s.toml" in capsys.readouterr().err
+
+
+def test_a_missing_scene_file_is_one_line_not_a_traceback(tmp_path, capsys):
+    missing = tmp_path / "missing.toml"
+    for command in (["run", str(missing)], ["sweep", str(missing), "--param", "seed=1,2"]):
+        assert main(command) == 1
+        err = capsys.readouterr().err
+        assert err.splitlines() == [f"granxr: error: {missing}: No such file or directory"]
+
+
+def test_python_dash_m_granxr(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "granxr", "run", "missing.toml"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    assert done.stderr.strip() == "granxr: error: missing.toml: No such file or directory"
+    version = subprocess.run([sys.executable, "-m", "granxr", "--version"], capture_output=True,
+                             text=True, timeout=60)  # fmt: skip
+    assert version.returncode == 0 and version.stdout.startswith("granxr ")
