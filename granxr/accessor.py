@@ -353,10 +353,11 @@ class GranDatasetAccessor(_GranBase):
     def msd(
         self,
         *,
-        reference: int = 0,
+        reference: int | None = None,
         method: Literal["auto", "images", "minimum_image", "direct"] = "auto",
     ) -> xr.DataArray:
-        """Mean squared displacement; see :func:`granxr.analysis.temporal.msd`."""
+        """Mean squared displacement (from each particle's first frame unless ``reference=``);
+        see :func:`granxr.analysis.temporal.msd`."""
         from granxr.analysis.temporal import msd
 
         return msd(self._obj, reference=reference, method=method)

@@ -106,3 +106,39 @@ def test_among_checks_its_argument(bed):
         sel.gran.coordination(among=bed.isel(frame=[1, 2]))
     with pytest.raises(ValueError, match="particles"):
         sel.gran.coordination(among=bed.isel(particle=slice(0, 10)))
+
+
+# -- 2. MSD when particles are inserted after frame 0 --------------------------------------
+
+
+def test_msd_of_a_bed_whose_first_frame_is_empty(bed):
+    assert int(bed.natoms[0]) == 0  # LIGGGHTS wrote step 0 before the insertion
+    m = bed.gran.msd()
+    assert np.isnan(m.values[0]) and m.values[1] == 0.0
+    # brute force: unwrapped with the image flags, from frame 1 (where every grain appears)
+    length = (bed.box_hi - bed.box_lo).values[1]
+    pos = np.stack([bed[a].values + (bed[f"i{a}"].values * length[k] if k < 2 else 0)
+                    for k, a in enumerate("xyz")], axis=-1)
+    want = ((pos[1:] - pos[1]) ** 2).sum(-1).mean(-1)
+    np.testing.assert_allclose(m.values[1:], want, rtol=1e-12)
+    assert m.values[-1] > 1e-6  # the grains fell: not an empty answer
+    with pytest.warns(RuntimeWarning, match="reference frame 0.*empty"):
+        m0 = bed.gran.msd(reference=0)
+    assert np.isnan(m0.values).all()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_msd_measures_each_particle_from_its_first_frame(seed):
+    ds = granxr.testing.make_trajectory(n_particles=30, n_frames=4, seed=seed,
+                                        insert_over_time=True)  # straight lines
+    present = ds.x.notnull().values
+    first = present.argmax(axis=0)
+    t = ds.time.values
+    v2 = (ds.vx**2 + ds.vy**2 + ds.vz**2).values
+    want = [np.mean((v2[k] * (t[k] - t[first]) ** 2)[present[k]]) for k in range(4)]
+    np.testing.assert_allclose(granxr.analysis.temporal.msd(ds).values, want,
+                               rtol=1e-10, atol=1e-18)
+    late = granxr.analysis.temporal.msd(ds, reference=1)
+    assert late.values[1] == 0.0 and late.values[0] > 0  # backwards to frame 0 too
+    with pytest.raises(ValueError, match="reference"):
+        granxr.analysis.temporal.msd(ds, reference=4)

@@ -74,7 +74,7 @@ def test_msd_from_a_later_reference_and_without_image_flags():
 
 def test_msd_with_particles_appearing_and_a_gap():
     ds = make_trajectory(n_particles=30, n_frames=3, seed=1, insert_over_time=True)
-    m = msd(ds)
+    m = msd(ds, reference=0)  # a common reference: only the particles present in it count
     v2 = (ds.vx**2 + ds.vy**2 + ds.vz**2).isel(frame=0)[:10]  # the 10 present at frame 0
     np.testing.assert_allclose(m.values, float(v2.mean()) * ds.time.values**2, rtol=1e-10)
     # a particle absent in frame 2 of 4 drops out of the minimum-image MSD from then on

@@ -19,6 +19,7 @@ Examples
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any, Literal
 
@@ -81,17 +82,28 @@ def _step_displacements(ds: xr.Dataset) -> xr.DataArray:
 def msd(
     ds: xr.Dataset,
     *,
-    reference: int = 0,
+    reference: int | None = None,
     method: Literal["auto", "images", "minimum_image", "direct"] = "auto",
 ) -> xr.DataArray:
-    """Mean squared displacement from a reference frame, per frame.
+    """Mean squared displacement from each particle's reference position, per frame.
+
+    By default each particle's reference is the first frame it is present in,
+    so particles inserted after frame 0 (LIGGGHTS writes step 0 before the
+    insertion, often with no atoms) count from their insertion on. With
+    ``reference=k`` every particle is measured from frame ``k`` and only
+    particles present in frame ``k`` count. A result with no value at all
+    (no particle present in the reference frame and a later one) warns with a
+    ``RuntimeWarning`` (checked on numpy-backed data; a dask-backed result is
+    not computed to check it).
 
     Parameters
     ----------
     ds : xarray.Dataset
         Particles Dataset aligned by id (``particle`` follows one grain).
-    reference : int
-        Positional index of the reference frame.
+    reference : int, optional
+        Positional index of a common reference frame. Default: each
+        particle's first frame (the mean at frame k then mixes displacements
+        over different times when particles are inserted over time).
     method : {'auto', 'images', 'minimum_image', 'direct'}
         ``'images'``: unwrap with the image flags ``ix, iy, iz``.
         ``'minimum_image'``: add up minimum-image displacements between
@@ -136,11 +148,32 @@ def msd(
         pos = fr.coordinates(ds)
     # drop non-index coordinates: comparing lazy ones while aligning would compute them
     pos = [p.reset_coords(drop=True) for p in pos]
-    sq = sum((p - p.isel(frame=reference, drop=True)) ** 2 for p in pos)
+    if reference is None:
+        # each particle's first frame: present there and in no frame before
+        present = pos[0].notnull()
+        first = present & (present.astype(int).cumsum("frame") == 1)
+        refs = [p.where(first).sum("frame", min_count=1) for p in pos]
+        described = "first frame of each particle"
+    else:
+        n = ds.sizes["frame"]
+        if not -n <= int(reference) < n:
+            raise ValueError(f"reference must be a frame index in [{-n}, {n}), got {reference}")
+        refs = [p.isel(frame=int(reference), drop=True) for p in pos]
+        described = f"frame {int(reference)}"
+    sq = sum((p - r) ** 2 for p, r in zip(pos, refs, strict=True))
     out = sq.mean("particle", skipna=True)
     out.attrs.update(long_name="mean squared displacement", units="m2", method=method,
-                     reference_frame=int(reference))
+                     reference=described)
     out = out.drop_vars([c for c in out.coords if c not in ("frame",)], errors="ignore")
+    if out.chunks is None and not np.isfinite(out.values).any():
+        source = ds.attrs.get("source")
+        where = f"{source}: " if source else ""
+        warnings.warn(
+            f"{where}msd is NaN in every frame: "
+            + (f"no particle is present in the reference frame {int(reference)} (an empty "
+               "frame? reference=None measures each particle from its first frame)"
+               if reference is not None else "no particle is present in any frame"),
+            RuntimeWarning, stacklevel=2)
     return fr.frame_coords(ds, out.rename("msd"))
 
 
