@@ -39,7 +39,9 @@ __all__ = [
     "Region",
 ]
 
-# Anything that could smuggle a LIGGGHTS command into a deck line.
+# Anything that could smuggle a LIGGGHTS command into a deck line: these words as whole
+# tokens (LIGGGHTS splits a line at whitespace; "seashell" or "include_fines" is no command),
+# and these characters anywhere.
 _FORBIDDEN_WORDS = ("shell", "python", "include")
 _FORBIDDEN_CHARS = ("\n", "\r", "\x00", "#", "&", "$", '"', "'")
 _IDENTIFIER = re.compile(r"[A-Za-z0-9_]+")
@@ -47,6 +49,12 @@ _IDENTIFIER = re.compile(r"[A-Za-z0-9_]+")
 
 def check_text(value: str, what: str) -> str:
     """Refuse a string that could inject LIGGGHTS commands into a deck.
+
+    The deck writer writes identifiers as they are (they must match ``[A-Za-z0-9_]+``,
+    :func:`check_identifier`) and paths quoted; on top of that, a whole token (text
+    between whitespace) ``shell``, ``python`` or ``include`` (any case) is refused, as
+    is a newline, ``#``, ``&``, ``$`` or a quote anywhere. Words that merely contain
+    them (``seashell``, ``include_fines``, a folder ``include/`` in a path) are fine.
 
     Parameters
     ----------
@@ -63,38 +71,46 @@ def check_text(value: str, what: str) -> str:
     Raises
     ------
     DeckValueError
-        When it contains ``shell``, ``python``, ``include``, a newline, ``#``, ``&``,
-        ``$`` or a quote.
+        When it contains one of those tokens or characters.
 
     Examples
     --------
-    >>> check_text("hopper.stl", "mesh path")
-    'hopper.stl'
+    >>> check_text("meshes/include/seashell.stl", "mesh path")
+    'meshes/include/seashell.stl'
+    >>> check_text("x.stl include evil.in", "mesh path")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.DeckValueError: mesh path 'x.stl include evil.in' contains the LIGGGHTS command 'include', which is not allowed
     >>> check_text("x\\nshell rm -rf /", "mesh path")
     Traceback (most recent call last):
     ...
-    granxr.errors.DeckValueError: mesh path 'x\\nshell rm -rf /' contains 'shell', ...
-    """
+    granxr.errors.DeckValueError: mesh path 'x\\nshell rm -rf /' contains '\\n', which is not allowed
+    """  # noqa: E501
     if not isinstance(value, str):
         raise DeckValueError(f"{what} must be a string, got {value!r}")
-    lowered = value.lower()
-    for word in _FORBIDDEN_WORDS:
-        if word in lowered:
-            raise DeckValueError(f"{what} {value!r} contains {word!r}, which is not allowed")
     for char in _FORBIDDEN_CHARS:
         if char in value:
             raise DeckValueError(f"{what} {value!r} contains {char!r}, which is not allowed")
+    for token in value.lower().split():
+        if token in _FORBIDDEN_WORDS:
+            raise DeckValueError(
+                f"{what} {value!r} contains the LIGGGHTS command {token!r}, which is not allowed"
+            )
     return value
 
 
 def check_identifier(value: str, what: str) -> str:
-    """Check a name used as a LIGGGHTS ID (``[A-Za-z0-9_]+``, no command words).
+    """Check a name used as a LIGGGHTS ID (``[A-Za-z0-9_]+``, not a command word itself).
 
     Examples
     --------
-    >>> check_identifier("hopper_1", "mesh name")
-    'hopper_1'
-    """
+    >>> check_identifier("include_fines", "species name")
+    'include_fines'
+    >>> check_identifier("python", "species name")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.DeckValueError: species name 'python' contains the LIGGGHTS command 'python', which is not allowed
+    """  # noqa: E501
     check_text(value, what)
     if not _IDENTIFIER.fullmatch(value):
         raise DeckValueError(f"{what} {value!r} must match [A-Za-z0-9_]+")

@@ -4,9 +4,10 @@ The deck contains only what the scene uses: no mesh fixes without meshes, no
 cohesion or rolling-friction properties without those models, no
 ``characteristicVelocity`` unless the model is ``hooke``, no contact compute without
 a contacts output. Every value is validated on the way in: numbers must be finite,
-IDs match ``[A-Za-z0-9_]+``, mesh paths must exist and are written quoted, and any
-string that could smuggle a command (``shell``, ``python``, ``include``, newlines,
-``#``, ``&``, ``$``, quotes) raises :class:`granxr.errors.DeckValueError`.
+IDs match ``[A-Za-z0-9_]+``, mesh paths must exist and are written quoted (absolute),
+and any string that could smuggle a command (a whole token ``shell``, ``python`` or
+``include``; a newline, ``#``, ``&``, ``$`` or a quote anywhere) raises
+:class:`granxr.errors.DeckValueError`; ``seashell`` or ``include_fines`` are plain names.
 
 Mixing rule for pair properties
 -------------------------------
@@ -17,6 +18,14 @@ values, ``p_ij = (p_i + p_j) / 2``, so the diagonal is each material's own value
 Young's modulus and Poisson's ratio are ``peratomtype`` (LIGGGHTS combines them into
 the effective modulus itself); ``characteristicVelocity`` (Hooke only) is a single
 scalar: the largest of the materials' values.
+
+Stiff and soft materials
+------------------------
+In ``units si`` LIGGGHTS refuses a Young's modulus above 1e9 Pa unless the deck says
+``hard_particles yes`` (and below 5e6 Pa without ``soft_particles yes``). The deck
+writes each of these lines only when a material of the scene (species, walls or
+meshes) needs it, so :data:`granxr.params.glass` and :data:`~granxr.params.steel`
+run as they are and decks of in-range materials stay as they were.
 
 Seeds
 -----
@@ -52,6 +61,11 @@ from granxr.simulation.scene import (
 )
 
 __all__ = ["to_deck", "derive_seeds", "is_prime", "resolve_timestep", "output_files"]
+
+# LIGGGHTS 3.8 in units si: youngsModulus must lie in [5e6, 1e9] Pa unless the deck has
+# `soft_particles yes` / `hard_particles yes` (checked when the pair style reads it)
+_SI_SOFT_LIMIT = 5e6
+_SI_HARD_LIMIT = 1e9
 
 # columns of `compute pair/gran/local pos vel id force force_normal force_tangential
 # torque history contactArea delta`: fixed order, 32 with tangential history
@@ -314,12 +328,24 @@ def _header_section(scene: Scene, ntypes: int) -> list[str]:
         "newton off",
         "communicate single vel yes",
         "units si",
+        *_stiffness_lines(scene.type_materials()),
         "",
         _region_cmd("domain", scene.domain),
         f"create_box {ntypes} domain",
         f"neighbor {_num(max(scene.radii()))} bin",
         "neigh_modify delay 0",
     ]
+
+
+def _stiffness_lines(materials) -> list[str]:
+    """``hard_particles yes`` / ``soft_particles yes`` when a material needs it (else none)."""
+    moduli = [m.youngs_modulus for m in materials]
+    out = []
+    if max(moduli) > _SI_HARD_LIMIT:
+        out.append("hard_particles yes")
+    if min(moduli) < _SI_SOFT_LIMIT:
+        out.append("soft_particles yes")
+    return out
 
 
 def _materials_section(materials, contact) -> list[str]:
