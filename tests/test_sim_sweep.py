@@ -328,3 +328,27 @@ def test_a_sweep_over_numpy_arrays_runs(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == list(ds.name.values)
     assert ds.restitution.dtype.kind == "f" and ds.steps.dtype.kind == "i"
     assert list(tree["final"].ds.step.values) == [1000.0, 2000.0]
+
+
+@pytest.mark.liggghts
+def test_an_exception_in_analyze_keeps_the_sweep_and_is_recorded_for_its_run(tmp_path):
+    def analyze(result):
+        if "0.9" in result.workdir.name:
+            raise ZeroDivisionError("no grains in the region")
+        return {"atoms": float(result.log.Atoms[-1])}
+
+    params = {RESTITUTION: [0.5, 0.9]}
+    with pytest.warns(RuntimeWarning, match="restitution=0.9.*ZeroDivisionError"):
+        tree = sweep(example_scene(), params, root=tmp_path, analyze=analyze, progress=False)
+    ds = tree.ds
+    assert list(ds.status.values) == ["ok", "ok"]  # the runs themselves are fine
+    assert list(ds.analysis_error.values) == ["", "ZeroDivisionError: no grains in the region"]
+    atoms = tree["final"].ds.atoms.values
+    assert atoms[0] == 50.0 and np.isnan(atoms[1])
+    # errors="raise": the analysis error joins the group, the tree is still there (cached runs)
+    with pytest.warns(RuntimeWarning), pytest.raises(ExceptionGroup) as info:
+        sweep(example_scene(), params, root=tmp_path, analyze=analyze, errors="raise",
+              progress=False)  # fmt: skip
+    assert [type(e) for e in info.value.exceptions] == [ZeroDivisionError]
+    assert "restitution=0.9" in info.value.exceptions[0].__notes__[-1]
+    assert list(info.value.result.ds.status.values) == ["cached", "cached"]

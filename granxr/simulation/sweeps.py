@@ -24,6 +24,7 @@ import itertools
 import json
 import os
 import re
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -231,7 +232,10 @@ def sweep(
         ``analyze(result) -> {name: number}`` called (in this process) for every successful
         run with its :class:`~granxr.simulation.runner.RunResult`; the numbers join the
         ``final`` group, e.g. ``{"packing_fraction": ...}`` so that
-        ``tree["final"].packing_fraction.sel(restitution=0.7)`` works.
+        ``tree["final"].packing_fraction.sel(restitution=0.7)`` works. An exception in
+        ``analyze`` does not lose the sweep: it is recorded in that run's
+        ``analysis_error`` (with a warning; the run keeps its status, its numbers are NaN)
+        and, with ``errors="raise"``, joins the ``ExceptionGroup``.
     errors : {"report", "raise"}
         Report failures in the result's ``status`` (default), or, after every run has
         finished, raise an ``ExceptionGroup`` of :class:`~granxr.errors.SimulationError`
@@ -244,7 +248,8 @@ def sweep(
     xarray.DataTree
         The root Dataset has a ``run`` dimension, the parameters as coordinates (indexed,
         so ``.sel(restitution=0.7)`` works) and ``name``, ``status`` (``ok``, ``cached``,
-        ``failed``, ``timeout``), ``returncode``, ``error``, ``elapsed``, ``workdir``. The
+        ``failed``, ``timeout``), ``returncode``, ``error``, ``elapsed``, ``workdir`` (and,
+        with ``analyze``, ``analysis_error``: ``"ExceptionType: message"`` or ``""``). The
         ``final`` group holds each run's last thermo row (from ``log.liggghts``) and
         what ``analyze`` returned, on the same indexed ``run`` dimension.
 
@@ -297,14 +302,22 @@ def sweep(
             outcome[position[job.name]] = result
             bar.update(1)
 
-    extra = None
+    extra = analysis_errors = None
+    analysis_failures: list[tuple[str, Exception]] = []
     if analyze is not None:
-        extra = [_analyze(analyze, o) if o.ok else {} for o in outcome]
-    tree = _result_tree(combos, names, dirs, outcome, extra)
+        extra, analysis_failures = _analyze_all(analyze, names, outcome)
+        failures = dict(analysis_failures)
+        analysis_errors = [f"{type(failures[n]).__name__}: {failures[n]}" if n in failures
+                           else "" for n in names]  # fmt: skip
+    tree = _result_tree(combos, names, dirs, outcome, extra, analysis_errors)
     failed = [(n, o) for n, o in zip(names, outcome, strict=True) if not o.ok]
-    if failed and errors == "raise":
+    if (failed or analysis_failures) and errors == "raise":
         excs = [o.exception(f"run {n!r}: ") for n, o in failed]
-        group = ExceptionGroup(f"{len(failed)} of {len(combos)} sweep runs failed", excs)
+        excs += [exc for _, exc in analysis_failures]
+        message = f"{len(failed)} of {len(combos)} sweep runs failed"
+        if analysis_failures:
+            message += f", analyze failed for {len(analysis_failures)}"
+        group = ExceptionGroup(message, excs)
         group.result = tree
         raise group
     return tree
@@ -316,6 +329,25 @@ def _apply(scene: Scene, combo: Mapping[str, Any]) -> Scene:
     return scene
 
 
+def _analyze_all(analyze, names, outcome):
+    """``analyze`` on every completed run: its numbers per run, and ``(name, exception)``
+    for every run where it raised (the exception gets a note naming the run; a warning
+    says so; nothing is raised)."""
+    extra, failures = [], []
+    for name, result in zip(names, outcome, strict=True):
+        values: dict[str, float] = {}
+        if result.ok:
+            try:
+                values = _analyze(analyze, result)
+            except Exception as exc:  # the user's code: any error, recorded for this run
+                exc.add_note(f"analyze failed for sweep run {name!r} ({result.workdir})")
+                failures.append((name, exc))
+                warnings.warn(f"analyze failed for sweep run {name!r}: {type(exc).__name__}: "
+                              f"{exc}", RuntimeWarning, stacklevel=3)  # fmt: skip
+        extra.append(values)
+    return extra, failures
+
+
 def _analyze(analyze, result: RunResult) -> dict[str, float]:
     values = analyze(result)
     if not isinstance(values, Mapping):
@@ -323,7 +355,7 @@ def _analyze(analyze, result: RunResult) -> dict[str, float]:
     return {str(k): float(v) for k, v in values.items()}
 
 
-def _result_tree(combos, names, dirs, outcome, extra=None):
+def _result_tree(combos, names, dirs, outcome, extra=None, analysis_errors=None):
     import numpy as np
     import xarray as xr
 
@@ -351,6 +383,8 @@ def _result_tree(combos, names, dirs, outcome, extra=None):
         coords={"name": ("run", np.asarray(names)), **coords},
         attrs={"parameters": json.dumps(paths)},
     )  # fmt: skip
+    if analysis_errors is not None:
+        ds["analysis_error"] = ("run", np.asarray(analysis_errors, dtype=str))
     index = [coord_names[p] for p in paths]
     try:
         if len(index) == 1:
