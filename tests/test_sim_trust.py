@@ -97,3 +97,55 @@ def test_a_mesh_under_a_folder_named_include_runs_into_the_deck(tmp_path):
 def test_real_injections_are_still_refused(make):
     with pytest.raises(DeckValueError):
         make()
+
+
+# --------------------------------------------------------------------------- saved scenes
+
+
+def test_saved_mesh_paths_relative_under_the_folder_else_absolute(tmp_path):
+    from granxr.simulation.scene import load_scene
+
+    inside = tmp_path / "project" / "meshes"
+    inside.mkdir(parents=True)
+    (inside / "disc.stl").write_bytes((DATA / "face.stl").read_bytes())
+    scene = example_scene(meshes=(Mesh("disc", str(inside / "disc.stl"), scale=0.3),
+                                  Mesh("face", str(DATA / "face.stl"), wall=False)))  # fmt: skip
+    text = scene.save(tmp_path / "project" / "scene.toml").read_text()
+    assert 'path = "meshes/disc.stl"' in text
+    assert f'path = "{DATA / "face.stl"}"' in text
+    assert load_scene(tmp_path / "project" / "scene.toml") == scene
+    # the folder moved whole still loads; the absolute path still points at the same file
+    (tmp_path / "project").rename(tmp_path / "moved")
+    moved = load_scene(tmp_path / "moved" / "scene.toml")
+    assert moved.meshes[0].path == str(tmp_path / "moved" / "meshes" / "disc.stl")
+    assert moved.meshes[1].path == str(DATA / "face.stl")
+
+
+@pytest.mark.liggghts
+def test_a_saved_scene_runs_again_from_another_directory(tmp_path):
+    import subprocess
+    import sys
+
+    project = tmp_path / "project"
+    (project / "meshes").mkdir(parents=True)
+    (project / "meshes" / "disc.stl").write_bytes((DATA / "face.stl").read_bytes())
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    code = (
+        "from granxr.simulation.scene import Mesh, Stage, Output, example_scene\n"
+        "s = example_scene(meshes=(Mesh('disc', 'meshes/disc.stl', scale=0.3),),\n"
+        "    stages=(Stage('insert', 500, outputs=(Output('particles', 250),), name='fill'),))\n"
+        "s.save('scene.toml')\n"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=project, check=True)  # a relative path
+    granxr = [sys.executable, "-m", "granxr", "run", "--no-progress"]
+    first = subprocess.run([*granxr, "project/scene.toml", "--workdir", "runs/serial"],
+                           cwd=tmp_path, capture_output=True, text=True)  # fmt: skip
+    assert first.returncode == 0, first.stderr
+    saved = tmp_path / "runs" / "serial" / "scene.toml"
+    assert str(project / "meshes" / "disc.stl") in saved.read_text()  # outside: absolute
+    again = subprocess.run([*granxr, str(saved), "--workdir", "again"], cwd=elsewhere,
+                           capture_output=True, text=True)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    deck = (elsewhere / "again" / "in.granxr").read_text()
+    assert f'file "{project / "meshes" / "disc.stl"}"' in deck

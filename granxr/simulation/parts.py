@@ -185,15 +185,20 @@ class Motion:
 class Mesh:
     """An STL surface: a granular wall (``wall=True``) or an insertion face.
 
-    ``path`` must exist; ``scale``, ``translate`` (m) and ``rotate`` (axis vector,
+    ``path`` is kept absolute: a relative one is taken relative to the current
+    directory when the Mesh is made (in a TOML scene, relative to the TOML file's
+    folder, see :func:`~granxr.simulation.scene.load_scene`). It must exist when the
+    deck is written. ``scale``, ``translate`` (m) and ``rotate`` (axis vector,
     angle in degrees) are applied by LIGGGHTS on import. ``material=None`` uses the
     first species' material. ``stress=True`` makes it a ``mesh/surface/stress`` so
     mesh outputs can write wall stresses.
 
     Examples
     --------
-    >>> Mesh("hopper", "hopper.stl", scale=1e-3, stress=True).scale
-    0.001
+    >>> import os
+    >>> m = Mesh("hopper", "hopper.stl", scale=1e-3, stress=True)
+    >>> m.scale, m.path == os.path.join(os.getcwd(), "hopper.stl")
+    (0.001, True)
     """
 
     name: str
@@ -210,7 +215,7 @@ class Mesh:
         check_identifier(self.name, "mesh name")
         path = os.fspath(self.path)
         check_text(path, f"mesh {self.name!r} path")
-        set_field(self, "path", path)
+        set_field(self, "path", os.path.abspath(path))
         set_field(self, "scale", number(self.scale, "Mesh.scale", positive=True))
         set_field(self, "translate", vector(self.translate, "Mesh.translate"))
         if self.rotate is not None:

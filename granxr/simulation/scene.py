@@ -335,7 +335,8 @@ class Scene:
     def from_dict(cls, data: dict[str, Any], *, base_dir: str | os.PathLike | None = None) -> Scene:
         """Build a Scene from :meth:`to_dict` output (or a parsed TOML file).
 
-        Relative mesh paths are taken relative to ``base_dir`` when given.
+        Relative mesh paths are taken relative to ``base_dir`` when given (else to the
+        current directory).
 
         Examples
         --------
@@ -365,7 +366,11 @@ class Scene:
             raise SceneError(f"invalid scene description: {exc!r}") from None
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the scene as TOML (atomically).
+        """Write the scene as TOML (atomically), so that it loads and runs from anywhere.
+
+        A mesh path under the TOML file's folder is written relative to that folder
+        (the folder can be moved or copied whole); any other mesh path is written
+        absolute. :func:`load_scene` resolves relative paths against the file's folder.
 
         Examples
         --------
@@ -376,11 +381,23 @@ class Scene:
         >>> load_scene(s.save(p)) == s
         True
         """
-        return write_atomic(path, toml_dumps(self.to_dict()))
+        data = self.to_dict()
+        folder = os.path.abspath(os.path.dirname(os.path.abspath(path)))
+        for mesh in data.get("meshes", ()):
+            mesh["path"] = _saved_path(mesh["path"], folder)
+        return write_atomic(path, toml_dumps(data))
+
+
+def _saved_path(path: str, folder: str) -> str:
+    """``path`` (absolute) as a scene file in ``folder`` stores it: relative (with ``/``)
+    when it lies under ``folder``, else absolute."""
+    if os.path.commonpath([path, folder]) == folder:
+        return Path(os.path.relpath(path, folder)).as_posix()
+    return path
 
 
 def load_scene(path: str | os.PathLike) -> Scene:
-    """Read a scene from a TOML file; mesh paths are relative to the file.
+    """Read a scene from a TOML file; relative mesh paths are relative to the file's folder.
 
     Raises
     ------
