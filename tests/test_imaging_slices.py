@@ -125,7 +125,12 @@ def test_multi_frame_and_lazy():
     ds = make_trajectory(n_particles=40, n_frames=4, seed=0, insert_over_time=True)
     eager = slice_image(ds, 0.004, 0.006, resolution=2e-4)
     assert eager.dims == ("frame", "y", "x") and eager.shape == (4, 50, 50)
-    assert np.all(np.diff(eager.mean(("x", "y")).values) >= 0)  # more particles, more solid
+    # each frame is imaged on its own (particles move between frames: no monotonic trend)
+    for k in range(4):
+        np.testing.assert_array_equal(
+            eager.values[k], slice_image(ds.isel(frame=k), 0.004, 0.006, resolution=2e-4,
+                                         extent=[(0, 0.01), (0, 0.01)]).values)
+    assert eager.any()
     with dask.config.set(scheduler=_RaiseOnCompute()):
         # with extent/bounds given nothing is read (the defaults read the first frame's box)
         lazy = slice_image(ds.chunk({"frame": 2}), 0.004, 0.006, resolution=2e-4,

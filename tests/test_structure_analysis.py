@@ -190,16 +190,24 @@ def test_packing_fraction_skips_absent_particles_and_is_lazy():
 # -- RDF ------------------------------------------------------------------------------------
 
 
-def _check_ideal(g, low_bin=4, tol=0.06):
+def _check_ideal(g, low_bin=4, tol=0.06, mean_tol=0.01):
     mean = g.mean("frame").values[low_bin:]
     assert np.all(np.abs(mean - 1) < tol), mean
-    assert abs(mean.mean() - 1) < 0.01
+    assert abs(mean.mean() - 1) < mean_tol
 
 
-@pytest.mark.parametrize("boundary", ["pp pp pp", "ff ff ff", "pp ff pp", "pp pp fm"])
+# (per-bin, mean over bins) tolerances: 5 sigma of the scatter over 20 seeds (std of the mean
+# 0.0026 periodic, 0.007 with one wall, 0.014 with walls all round: in a finite box the pair
+# count at large r follows the box's global density fluctuations). No bias was seen (< 0.002).
+_IDEAL_TOL = {"pp pp pp": (0.06, 0.013), "ff ff ff": (0.1, 0.072), "pp ff pp": (0.06, 0.036),
+              "pp pp fm": (0.06, 0.034)}
+
+
+@pytest.mark.parametrize("boundary", list(_IDEAL_TOL))
 def test_rdf_of_ideal_gas_is_one(boundary):
     ds = gas(boundary=boundary, box=(0, 1, 0, 2, -1, 0))
-    _check_ideal(rdf(ds, r_max=0.45, bins=9), low_bin=2)
+    tol, mean_tol = _IDEAL_TOL[boundary]
+    _check_ideal(rdf(ds, r_max=0.45, bins=9), low_bin=2, tol=tol, mean_tol=mean_tol)
 
 
 def test_rdf_of_ideal_gas_in_triclinic_box():
