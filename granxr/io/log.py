@@ -34,6 +34,9 @@ _BREAKDOWN = re.compile(r"^(\w+)\s+time \(%\) =\s+(\S+)\s+\((\S+)\)")
 _MEMORY = ("Memory usage per processor", "Per MPI rank memory")
 _SKIP_PREFIXES = ("INFO:", " - ", "WARNING:")
 _INT = re.compile(r"^[+-]?\d+$")
+_INSERTED = re.compile(
+    r"^INFO: Particle insertion (\S+): inserted (\d+) particle templates .*at step (\d+)"
+)
 
 
 def _lines(path: str | os.PathLike) -> Iterator[tuple[int, str]]:
@@ -135,13 +138,14 @@ def _dedupe(names: list[str], path, line: int) -> list[str]:
     return out
 
 
-def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
+def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str, list[tuple[str, int, int]]]:
     with open(path, "rb") as fh:
         head = fh.read(4096)
     if b"\x00" in head:
         raise LogFormatError("binary or UTF-16 content, not a text log", path=str(path))
     blocks: list[_Block] = []
     messages: list[tuple[int, str]] = []
+    insertions: list[tuple[str, int, int]] = []
     version = ""
     dt = math.nan
     block: _Block | None = None
@@ -157,6 +161,11 @@ def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
             version = stripped
         if line.startswith(("WARNING", "ERROR")):
             messages.append((number, stripped))
+        elif line.startswith("INFO: Particle insertion"):
+            inserted = _INSERTED.match(line)
+            if inserted:
+                insertions.append((inserted.group(1), int(inserted.group(2)),
+                                   int(inserted.group(3))))  # fmt: skip
         if block is None:
             match = _TIMESTEP.match(line)
             if match and _float(match.group(1)) is not None:
@@ -242,7 +251,7 @@ def _parse(path) -> tuple[list[_Block], list[tuple[int, str]], str]:
         for k, token in enumerate(tokens):
             if block.integral[k] and not _INT.match(token):
                 block.integral[k] = False
-    return blocks, messages, version
+    return blocks, messages, version, insertions
 
 
 def read_log(path: str | os.PathLike) -> xr.Dataset:
@@ -275,6 +284,9 @@ def read_log(path: str | os.PathLike) -> xr.Dataset:
           A run that stopped without a ``Loop time`` line has NaN / -1 there.
         - dimension ``message``: ``message_text(message)``, the text of each
           ``WARNING``/``ERROR`` line and ``message_line(message)``.
+        - dimension ``insertion``: one entry per ``INFO: Particle insertion <fix>:
+          inserted N particle templates ... at step S`` line: ``insertion_fix``,
+          ``insertion_count`` (N) and ``insertion_step`` (S).
 
     Raises
     ------
@@ -290,7 +302,7 @@ def read_log(path: str | os.PathLike) -> xr.Dataset:
     ... Memory usage per processor = 4.8 Mbytes
     ...     Step    Atoms         KinEng
     ...        0        0              0
-    ... INFO: Particle insertion ins: inserted 10 particle templates
+    ... INFO: Particle insertion ins: inserted 10 particle templates (mass 1e-05) at step 1
     ...     1000       10          0.05
     ...     2000       10          0.06
     ... Loop time of 0.5 on 1 procs for 2000 steps with 10 atoms
@@ -302,8 +314,10 @@ def read_log(path: str | os.PathLike) -> xr.Dataset:
     0.06
     >>> ds.time.values.tolist()
     [0.0, 0.01, 0.02]
+    >>> int(ds.insertion_count.sum()), ds.insertion_step.values.tolist()
+    (10, [1])
     """
-    blocks, messages, version = _parse(path)
+    blocks, messages, version, insertions = _parse(path)
     blocks = [b for b in blocks if b.rows or b.loop is not None]
     if not blocks:
         raise LogFormatError("no thermo output found", path=str(path))
@@ -386,6 +400,13 @@ def read_log(path: str | os.PathLike) -> xr.Dataset:
         ),
         message_text=("message", np.asarray([m for _, m in messages], dtype=str)),
         message_line=("message", np.asarray([n for n, _ in messages], dtype=np.int64)),
+        insertion_fix=("insertion", np.asarray([f for f, _, _ in insertions], dtype=str)),
+        insertion_count=(
+            "insertion",
+            np.asarray([n for _, n, _ in insertions], dtype=np.int64),
+            {"long_name": "particles inserted"},
+        ),
+        insertion_step=("insertion", np.asarray([t for _, _, t in insertions], dtype=np.int64)),
     )
     coords["task"] = ("task", np.asarray(tasks, dtype=str))
     attrs = {"source": os.fspath(path), "format": "liggghts-log"}
