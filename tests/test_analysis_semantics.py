@@ -142,3 +142,57 @@ def test_msd_measures_each_particle_from_its_first_frame(seed):
     assert late.values[1] == 0.0 and late.values[0] > 0  # backwards to frame 0 too
     with pytest.raises(ValueError, match="reference"):
         granxr.analysis.temporal.msd(ds, reference=4)
+
+
+# -- 4. centre of mass and gyration without a mass column, inside the periodic box --------
+
+
+def test_center_of_mass_without_mass_column(bed):
+    from granxr.errors import MissingVariableError
+
+    assert "mass" not in bed
+    with pytest.raises(MissingVariableError, match="weights='volume'.*weights='number'") as err:
+        bed.gran.center_of_mass()
+    assert "periodic_bed" in str(err.value)
+    with pytest.raises(MissingVariableError, match="weights='volume'"):
+        bed.gran.radius_of_gyration()
+    # mass from a density variable and the radius: two densities, weighted by hand
+    rho = xr.where(bed.radius > 1.1e-3, 7800.0, 2500.0).where(bed.x.notnull())
+    heavy = bed.assign(density=rho)
+    m = (rho * 4 / 3 * np.pi * bed.radius**3).values[-1]
+    ok = np.isfinite(m)
+    z_want = np.sum(m[ok] * bed.z.values[-1][ok]) / np.sum(m[ok])
+    com = heavy.gran.center_of_mass().isel(frame=-1)
+    np.testing.assert_allclose(float(com.sel(spatial="z")), z_want, rtol=1e-12)
+    uniform = bed.assign(density=bed.radius * 0 + 2500.0)
+    np.testing.assert_allclose(uniform.gran.center_of_mass().values[1:],
+                               bed.gran.center_of_mass(weights="volume").values[1:], rtol=1e-12)
+    rg = uniform.gran.radius_of_gyration()
+    np.testing.assert_allclose(rg.values[1:], bed.gran.radius_of_gyration(weights="volume")
+                               .values[1:], rtol=1e-12)
+
+
+def test_unwrapped_center_of_mass_lies_in_the_periodic_box(bed):
+    lo, hi = bed.box_lo.values[-1], bed.box_hi.values[-1]
+    length = hi - lo
+    com = bed.gran.center_of_mass(weights="volume").values[1:]
+    assert np.all((com[:, :2] >= lo[:2]) & (com[:, :2] < hi[:2]))
+    # brute force: volume-weighted mean of the unwrapped positions, wrapped back along x and y
+    w = (bed.radius**3).values[1:]
+    for k, a in enumerate("xy"):
+        unwrapped = (bed[a] + bed[f"i{a}"] * length[k]).values[1:]
+        mean = np.sum(w * unwrapped, axis=1) / np.sum(w, axis=1)
+        np.testing.assert_allclose(com[:, k], lo[k] + np.mod(mean - lo[k], length[k]),
+                                   rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_center_of_mass_of_grains_many_images_away(seed):
+    ds = granxr.testing.make_trajectory(n_particles=40, n_frames=2, seed=seed,
+                                        boundary="pp pp pp")
+    far = ds.assign(ix=ds.ix + 7, iy=ds.iy - 3)  # every grain 7 and -3 boxes further away
+    com = far.gran.center_of_mass(weights="volume")
+    near = ds.gran.center_of_mass(weights="volume")
+    np.testing.assert_allclose(com.values, near.values, rtol=0, atol=1e-15)
+    lo, hi = ds.box_lo.values, ds.box_hi.values
+    assert np.all((com.values >= lo) & (com.values < hi))

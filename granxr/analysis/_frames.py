@@ -40,6 +40,7 @@ __all__ = [
     "per_frame",
     "coordinates",
     "particle_weights",
+    "particle_mass",
     "unwrapped",
     "frame_coords",
     "periodic_images",
@@ -247,7 +248,9 @@ def particle_weights(
     """Per-particle weights: ``mass``, ``volume`` (from ``radius``) or number (all 1).
 
     ``None`` and ``'number'`` weigh every present particle 1; absent
-    particles (NaN ``x``) get NaN. ``argument`` names the option in errors.
+    particles (NaN ``x``) get NaN. ``'mass'`` is :func:`particle_mass` (the
+    ``mass`` variable, else ``density`` times the sphere volume). ``argument``
+    names the option in errors.
 
     Examples
     --------
@@ -260,13 +263,46 @@ def particle_weights(
     if weights is None or weights == "number":
         return present.astype(float).where(present)
     if weights == "mass":
-        require_variables(ds, ["mass"], f"{what} with {argument}='mass'",
-                          hint=f"or use {argument}='volume'")
-        return ds["mass"].where(present)
+        return particle_mass(
+            ds, f"{what} with {argument}='mass'",
+            hint=f"or 'density' and 'radius'; or choose {argument}='volume' (uniform density) "
+                 f"or {argument}='number' (every particle 1)").where(present)
     if weights == "volume":
         require_variables(ds, ["radius"], f"{what} with {argument}='volume'")
         return (4.0 / 3.0 * np.pi * ds["radius"] ** 3).where(present)
     raise ValueError(f"{argument} must be 'number', 'mass', 'volume' or None, got {weights!r}")
+
+
+def particle_mass(
+    ds: xr.Dataset, what: str, *, density: float | None = None, hint: str | None = None
+) -> xr.DataArray:
+    """Per-particle mass: ``mass``, else density times the sphere volume ``4/3 pi radius^3``.
+
+    The density is the ``density`` argument, else the ``density`` variable
+    (a LIGGGHTS ``dump custom ... density`` column). Without ``mass`` and a
+    density (or without ``radius``) a
+    :class:`~granxr.errors.MissingVariableError` names what is missing;
+    ``hint`` says what else would do.
+
+    Examples
+    --------
+    >>> import xarray as xr
+    >>> ds = xr.Dataset({"radius": ("particle", [0.5]), "density": ("particle", [3.0])})
+    >>> round(float(particle_mass(ds, "demo")[0]), 6)  # 3 * 4/3 pi 0.5^3 = pi / 2
+    1.570796
+    >>> particle_mass(ds.drop_vars("density"), "demo", hint="or give density=")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.MissingVariableError: demo needs ['mass'] (missing), or give density=; \
+the Dataset has ['radius']
+    """
+    if "mass" in ds:
+        return ds["mass"]
+    rho = float(density) if density is not None else ds.get("density")
+    if rho is None:
+        require_variables(ds, ["mass"], what, hint=hint)
+    require_variables(ds, ["radius"], f"{what} (mass from density and radius)")
+    return rho * (4.0 / 3.0 * np.pi) * ds["radius"] ** 3
 
 
 def unwrapped(ds: xr.Dataset, unwrap: bool) -> list[xr.DataArray]:

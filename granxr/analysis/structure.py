@@ -45,6 +45,11 @@ __all__ = [
 ]
 
 
+def _wrap_frame(center, box_par, *, flags):
+    box = fr.make_box(box_par, flags)
+    return center if box is None else box.wrap(np.asarray(center, float)[None, :])[0]
+
+
 def center_of_mass(
     ds: xr.Dataset, *, weights: Literal["mass", "volume"] | None = "mass", unwrap: bool = True
 ) -> xr.DataArray:
@@ -55,15 +60,21 @@ def center_of_mass(
     ds : xarray.Dataset
         Particles Dataset with ``x``, ``y``, ``z`` and ``mass`` (or ``radius``).
     weights : {'mass', 'volume', None}
-        ``'mass'`` uses the ``mass`` variable, ``'volume'`` the sphere volumes
-        from ``radius``, ``None`` weighs every particle equally.
+        ``'mass'`` uses the ``mass`` variable, or, when the dump has none (most
+        LIGGGHTS dumps), ``density * 4/3 pi radius^3`` from the ``density`` and
+        ``radius`` variables; without either a
+        :class:`~granxr.errors.MissingVariableError` names the other choices.
+        ``'volume'`` weighs by the sphere volumes from ``radius`` (the centre
+        of mass for a uniform density), ``None`` weighs every particle equally.
     unwrap : bool
-        Add image flags (``ix``, ``iy``, ``iz``) along periodic dimensions first.
+        Add image flags (``ix``, ``iy``, ``iz``) along periodic dimensions first,
+        so a cluster split by a periodic face stays whole; the centre is then
+        wrapped back into the box along the periodic dimensions.
 
     Returns
     -------
     xarray.DataArray
-        ``(frame, spatial)``.
+        ``(frame, spatial)``, inside the box along periodic dimensions.
 
     Examples
     --------
@@ -78,6 +89,11 @@ def center_of_mass(
     parts = [(p * w).sum("particle") / total for p in pos]
     com = xr.concat(parts, dim="spatial").assign_coords(spatial=list(fr.AXES))
     com = com.transpose(*[d for d in com.dims if d != "spatial"], "spatial")
+    flags = fr.periodic(ds)
+    if unwrap and any(flags) and "box_lo" in ds and "box_hi" in ds:
+        com = fr.per_frame(_wrap_frame, [com, fr.box_params(ds)], [["spatial"], ["box_param"]],
+                           output_core_dims=["spatial"], output_sizes={"spatial": 3},
+                           kwargs={"flags": flags}).assign_coords(spatial=list(fr.AXES))
     com.attrs.update(long_name=f"centre of {weights or 'number'}",
                      units=ds["x"].attrs.get("units", "m"))
     return fr.frame_coords(ds, com.rename("center_of_mass"))
@@ -95,7 +111,9 @@ def radius_of_gyration(
     ds : xarray.Dataset
         Particles Dataset.
     weights : {'mass', 'volume', None}
-        As in :func:`center_of_mass`.
+        As in :func:`center_of_mass`: ``'mass'`` is the ``mass`` variable, else
+        ``density`` and ``radius``, else a
+        :class:`~granxr.errors.MissingVariableError` naming the other choices.
     unwrap : bool
         Add image flags along periodic dimensions first.
 

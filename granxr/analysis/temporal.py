@@ -178,12 +178,8 @@ def msd(
 
 
 def _mass(ds: xr.Dataset, density: float | None, what: str) -> xr.DataArray:
-    if "mass" in ds:
-        return ds["mass"]
-    if density is None:
-        fr.require_variables(ds, ["mass"], what, hint="or give density= with 'radius'")
-    fr.require_variables(ds, ["radius"], f"{what} with density")
-    return float(density) * 4.0 / 3.0 * np.pi * ds["radius"] ** 3
+    return fr.particle_mass(ds, what, density=density,
+                            hint="or a 'density' variable, or give density= (with 'radius')")
 
 
 def kinetic_energy(
