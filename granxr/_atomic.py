@@ -121,7 +121,24 @@ def default_dir_mode() -> int:
 # ------------------------------------------------------------------- files
 
 
-def _refuse_existing(target: Path, overwrite: bool) -> None:
+def refuse_existing(path: str | os.PathLike, overwrite: bool) -> None:
+    """Raise :class:`FileExistsError` naming ``path`` if it exists (a dangling symlink
+    too) and ``overwrite`` is false: the one existing-target rule of the writers.
+
+    :func:`atomic_path` applies it; a writer calls it too when it wants to refuse
+    before doing expensive work.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = tempfile.mkdtemp()
+    >>> refuse_existing(folder, overwrite=True)
+    >>> refuse_existing(folder, overwrite=False)
+    Traceback (most recent call last):
+    ...
+    FileExistsError: ... exists; pass overwrite=True to replace it
+    """
+    target = Path(path)
     if not overwrite and (target.exists() or target.is_symlink()):
         raise FileExistsError(f"{target} exists; pass overwrite=True to replace it")
 
@@ -198,14 +215,14 @@ def atomic_path(
     ('hello', ['a.txt'])
     """
     target = Path(path)
-    _refuse_existing(target, overwrite)
+    refuse_existing(target, overwrite)
     folder = _folder_of(target)
     fd, name = tempfile.mkstemp(prefix=f".{target.name}{TMP_TAG}", suffix=suffix, dir=folder)
     os.close(fd)
     tmp = Path(name)
     try:
         yield tmp
-        _refuse_existing(target, overwrite)  # someone may have created it meanwhile
+        refuse_existing(target, overwrite)  # someone may have created it meanwhile
         os.chmod(tmp, default_file_mode())  # mkstemp made it 0600
         os.replace(tmp, target)
     except BaseException:

@@ -486,11 +486,23 @@ class GranDataTreeAccessor(_GranBase):
 
     __slots__ = ()
 
-    def to_netcdf(self, path: str | os.PathLike, *, encoding: Mapping | None = None) -> Path:
+    def to_netcdf(
+        self,
+        path: str | os.PathLike,
+        *,
+        overwrite: bool = False,
+        compression: str | None = None,
+        complevel: int = 4,
+        encoding: Mapping | None = None,
+        progress: bool | None = None,
+    ) -> Path:
         """Write the system as NetCDF groups (atomic); see :func:`granxr.io.system.to_netcdf`."""
         from granxr.io.system import to_netcdf
 
-        return to_netcdf(self._obj, path, encoding=encoding)
+        return to_netcdf(
+            self._obj, path, overwrite=overwrite, compression=compression, complevel=complevel,
+            encoding=encoding, progress=progress,
+        )  # fmt: skip
 
     def at_timestep(self, timestep: int) -> xr.DataTree:
         """The parts of the system at one MD step; see :func:`granxr.io.system.at_timestep`."""

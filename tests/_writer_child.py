@@ -45,7 +45,9 @@ WRITERS = {
     "h5md": lambda ds, req: to_h5md(ds, req["target"], overwrite=True, progress=False),
     "vtk": lambda ds, req: to_vtk(ds, req["target"], overwrite=True, progress=False),
     "dump": lambda ds, req: to_dump(ds, req["target"], overwrite=True, progress=False),
-    "system": lambda ds, req: system.to_netcdf(granxr.open_system(particles=ds), req["target"]),
+    "system": lambda ds, req: system.to_netcdf(
+        granxr.open_system(particles=ds), req["target"], overwrite=True
+    ),
     "ingest": lambda ds, req: ingest(
         {"particles": ds}, req["target"], overwrite=True, progress=False
     ),

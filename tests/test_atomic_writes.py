@@ -91,8 +91,8 @@ def _image(seed: int) -> xr.DataArray:
     return xr.DataArray(rng.random((2, 4, 5)) > 0.5, dims=("z", "row", "col"))
 
 
-# name -> (target name, write(data_seed, target, overwrite)); ``overwrite=None``: the writer
-# has no such argument (it always replaces, as before)
+# name -> (target name, write(data_seed, target, overwrite)); every one refuses an existing
+# target unless overwrite is true
 def _traj(seed: int) -> xr.Dataset:
     return make_trajectory(n_particles=6, n_frames=3, seed=seed)
 
@@ -102,7 +102,10 @@ WRITERS = {
     "h5md": ("t.h5md", lambda d, t, o: to_h5md(d, t, overwrite=o, progress=False)),
     "vtk_export": ("vtk", lambda d, t, o: to_vtk(d, t, overwrite=o, progress=False)),
     "ingest": ("run.nc", lambda d, t, o: ingest({"particles": d}, t, overwrite=o, progress=False)),
-    "system": ("system.nc", lambda d, t, o: system.to_netcdf(granxr.open_system(particles=d), t)),
+    "system": (
+        "system.nc",
+        lambda d, t, o: system.to_netcdf(granxr.open_system(particles=d), t, overwrite=o),
+    ),
 }
 OTHER_WRITERS = {  # always replace; their data is not a trajectory
     "write_vtk": ("tri.vtp", lambda s, t: write_vtk(t, _vtk_data(s), format="xml", binary=True)),
@@ -183,7 +186,7 @@ def test_replacing_gives_the_usual_mode_too(tmp_path, umask, kind):
 # ----------------------------------------------------------------- refusal
 
 
-@pytest.mark.parametrize("kind", ["amber", "h5md", "vtk_export"])
+@pytest.mark.parametrize("kind", ["amber", "h5md", "vtk_export", "ingest", "system"])
 def test_exporters_refuse_an_existing_target(tmp_path, kind):
     _write(kind, tmp_path, seed=1)
     before = _listing(tmp_path)
@@ -192,15 +195,7 @@ def test_exporters_refuse_an_existing_target(tmp_path, kind):
     assert _listing(tmp_path) == before
 
 
-def test_ingest_refuses_with_its_own_error(tmp_path):
-    out = _write("ingest", tmp_path, seed=1)
-    before = out.read_bytes()
-    with pytest.raises(ExportError, match="exists"):
-        _write("ingest", tmp_path, seed=2, overwrite=False)
-    assert out.read_bytes() == before and os.listdir(tmp_path) == [out.name]
-
-
-@pytest.mark.parametrize("kind", sorted(OTHER_WRITERS) + ["system"])
+@pytest.mark.parametrize("kind", sorted(OTHER_WRITERS))
 def test_writers_without_overwrite_argument_still_replace(tmp_path, kind):
     out = _write(kind, tmp_path, seed=1)
     first = _listing(tmp_path)
@@ -273,7 +268,7 @@ def test_failure_midway_keeps_the_old_file(tmp_path, kind, existing):
     if existing:
         _write(kind, tmp_path, seed=1)
     before = _listing(tmp_path)
-    # synchronous: no dask task still running after the error (see the xfail test below)
+    # synchronous: no dask task still running after the error (see the threads test below)
     with pytest.raises(Boom), dask.config.set(scheduler="synchronous"):
         write(_failing(_traj(2)), tmp_path / name, True)
     assert _listing(tmp_path) == before  # the old file (or nothing), and no temporary
@@ -308,13 +303,10 @@ for attempt in range(5):  # the leftover depends on thread timing
 """
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known: with dask's threaded scheduler, write tasks still running after the error "
-    "reopen the temporary by name (netCDF4 mode 'a' creates it) after it was removed",
-)
 def test_system_failure_with_threads_leaves_no_temporary(tmp_path):
-    # in a child process: the straggling HDF5 writes must not overlap other tests' HDF5 calls
+    # the default scheduler is threaded here; the NetCDF writer computes on the synchronous
+    # one, so no write task is still running (and reopening the temporary) after the error.
+    # In a child process: a straggling HDF5 write must not overlap other tests' HDF5 calls
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
     done = subprocess.run(
         [sys.executable, "-c", _STRAGGLERS, str(tmp_path)],

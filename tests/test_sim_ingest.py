@@ -49,7 +49,7 @@ def test_ingest_a_run(run_dir, tmp_path):
     out = ingest(run_dir, tmp_path / "run.nc", progress=False)
     assert [p.name for p in tmp_path.iterdir()] == ["run.nc"]  # no temporary left behind
     tree = xr.open_datatree(out)
-    assert set(tree.children) == {"particles", "meshes", "contacts", "log"}
+    assert set(tree.children) == {"particles", "meshes", "contacts", "log", "alignment"}
     assert "scene_toml" in tree.attrs and 'name = "grain"' in tree.attrs["scene_toml"]
 
     parts = tree["particles"].ds
@@ -59,11 +59,12 @@ def test_ingest_a_run(run_dir, tmp_path):
     assert "timestep" in parts.coords and "time" in parts.coords
     for name in ("x", "z", "vx", "radius", "mass"):
         np.testing.assert_array_equal(parts[name].values, ref[name].values)
-    # integers stay integers on disk, absent particles carry the CF fill value
+    # integers stay integers (read back with the default decoding too: no _FillValue
+    # attribute, netCDF's default fill is the CF fill), absent particles carry the fill
+    assert parts["type"].dtype == ref["type"].dtype == np.int32
+    np.testing.assert_array_equal(parts["type"].values, ref["type"].values)
     raw = xr.open_datatree(out, mask_and_scale=False)["particles"].ds
-    assert raw["type"].dtype == ref["type"].dtype
-    np.testing.assert_array_equal(raw["type"].values, ref["type"].values)
-    assert raw["type"].attrs["_FillValue"] == ref["type"].encoding["_FillValue"]
+    assert "_FillValue" not in raw["type"].attrs
 
     contacts = tree["contacts"].ds
     ref_c = granxr.open_contacts([str(p) for p in sources["contacts"]], deck=str(sources["deck"]))
@@ -95,7 +96,7 @@ def test_ingest_refuses_to_overwrite_and_is_atomic(tmp_path):
     parts = granxr.testing.make_trajectory(n_particles=30, n_frames=5, seed=3)
     out = ingest({"particles": parts}, tmp_path / "a.nc", progress=False)
     before = out.read_bytes()
-    with pytest.raises(ExportError, match="exists"):
+    with pytest.raises(FileExistsError, match="exists; pass overwrite=True"):
         ingest({"particles": parts}, out, progress=False)
     # a source that fails half-way: the old file stays, no temporary is left
     boom = parts.copy()

@@ -78,7 +78,9 @@ def test_failed_write_leaves_the_old_file(chute, tmp_path):
     target = tmp_path / "system.nc"
     target.write_bytes(b"old")
     with pytest.raises(ValueError):
-        to_netcdf(chute, target, encoding={"/particles": {"x": {"no_such_option": 1}}})
+        to_netcdf(
+            chute, target, overwrite=True, encoding={"/particles": {"x": {"no_such_option": 1}}}
+        )
     assert target.read_bytes() == b"old"
     assert os.listdir(tmp_path) == ["system.nc"]
 

@@ -79,15 +79,29 @@ def per_particle_vars(ds: xr.Dataset, fmt: str = "this format") -> list[str]:
 # --------------------------------------------------------------- frame blocks
 
 
-def _frame_bounds(ds: xr.Dataset, names: Sequence[str], target_bytes: int) -> list[tuple[int, int]]:
-    n = ds.sizes["frame"]
+def frame_bounds(
+    ds: xr.Dataset, names: Sequence[str], target_bytes: int, dim: str = "frame"
+) -> list[tuple[int, int]]:
+    """``(start, stop)`` blocks along ``dim`` (frames, or contact rows) of about
+    ``target_bytes`` of the variables ``names`` each (dask-backed: their chunks).
+
+    Examples
+    --------
+    >>> import granxr
+    >>> ds = granxr.testing.make_trajectory(n_particles=4, n_frames=5, seed=0)
+    >>> frame_bounds(ds, ["x"], target_bytes=2 * 4 * 8)
+    [(0, 2), (2, 4), (4, 5)]
+    """
+    n = ds.sizes[dim]
     for name in names:  # dask-backed: follow the frame chunks (one compute per chunk)
-        chunks = ds[name].variable.chunks
+        chunks = ds.variables[name].chunks
         if chunks is not None:
-            sizes = chunks[ds[name].dims.index("frame")]
+            sizes = chunks[ds.variables[name].dims.index(dim)]
             edges = np.concatenate([[0], np.cumsum(sizes)])
             return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
-    per_frame = sum(ds[v].dtype.itemsize * ds[v].size // max(n, 1) for v in names) or 1
+    per_frame = sum(
+        ds.variables[v].dtype.itemsize * ds.variables[v].size // max(n, 1) for v in names
+    ) or 1
     step = max(1, target_bytes // per_frame)
     return [(a, min(a + step, n)) for a in range(0, n, step)]
 
@@ -106,7 +120,7 @@ def iter_frame_blocks(
     frame chunk), so a whole trajectory is never held in memory.
     """
     sub = ds[list(names)]
-    bounds = _frame_bounds(ds, names, target_bytes)
+    bounds = frame_bounds(ds, names, target_bytes)
     bar = None
     if progress_enabled(progress):
         from tqdm.auto import tqdm

@@ -98,12 +98,17 @@ def _info(args: argparse.Namespace) -> int:
 def _convert(args: argparse.Namespace) -> int:
     import sys
 
-    from granxr.io.netcdf import convert
+    from granxr.io.netcdf import convert, to_netcdf
 
     out = args.out
+    h5md = out.endswith(".h5md")
+    if args.compress and args.convention == "amber" and not h5md:
+        echo("granxr: error: --compress is not available with --convention amber "
+             "(AMBER files are NetCDF-3)", file=sys.stderr)  # fmt: skip
+        return 2
     targets = [out] + ([args.vtk] if args.vtk else [])
     existing = [t for t in targets if os.path.lexists(t)]
-    if existing and not args.overwrite:
+    if existing and not args.overwrite:  # before writing any of them
         echo(
             f"granxr: error: {', '.join(existing)} exists; pass --overwrite to replace it",
             file=sys.stderr,
@@ -112,36 +117,29 @@ def _convert(args: argparse.Namespace) -> int:
     overwrite = bool(args.overwrite)
     files = args.files[0] if len(args.files) == 1 else args.files
     progress = False if args.quiet else None
-    if args.vtk or out.endswith(".h5md") or args.convention == "amber":
-        import granxr
-
-        ds = granxr.open_trajectory(files, units=args.units, dt=args.dt)
-        if args.vtk:
-            from granxr.io.vtk_write import to_vtk
-
-            to_vtk(ds, args.vtk, progress=progress, overwrite=overwrite)
-        if out.endswith(".h5md"):
-            from granxr.io.h5md import to_h5md
-
-            to_h5md(ds, out, progress=progress, overwrite=overwrite)
-        elif args.convention == "amber":
-            from granxr.io.netcdf import to_netcdf
-
-            to_netcdf(ds, out, convention="amber", progress=progress, overwrite=overwrite)
-        else:
-            convert(
-                files, out, units=args.units, dt=args.dt, progress=progress, overwrite=overwrite
-            )
-    else:
+    if not (args.vtk or h5md or args.convention == "amber"):
         convert(
-            files,
-            out,
-            units=args.units,
-            dt=args.dt,
-            progress=progress,
-            compression="zlib" if args.compress else None,
-            overwrite=overwrite,
-        )
+            files, out, units=args.units, dt=args.dt, progress=progress,
+            compression="zlib" if args.compress else None, overwrite=overwrite,
+        )  # fmt: skip
+        return 0
+    import granxr
+
+    ds = granxr.open_trajectory(files, units=args.units, dt=args.dt)
+    if args.vtk:
+        from granxr.io.vtk_write import to_vtk
+
+        to_vtk(ds, args.vtk, progress=progress, overwrite=overwrite)
+    if h5md:
+        from granxr.io.h5md import to_h5md
+
+        to_h5md(ds, out, progress=progress, overwrite=overwrite,
+                compression="gzip" if args.compress else None)  # fmt: skip
+    elif args.convention == "amber":
+        to_netcdf(ds, out, convention="amber", progress=progress, overwrite=overwrite)
+    else:  # CF beside the VTK files: the same writer as convert
+        to_netcdf(ds, out, progress=progress, overwrite=overwrite,
+                  compression="zlib" if args.compress else None)  # fmt: skip
     return 0
 
 
@@ -163,7 +161,9 @@ def register(subparsers) -> None:
     conv.add_argument("--vtk", metavar="FOLDER", help="also write a .vtu per frame and a .pvd")
     conv.add_argument("--units", choices=("si", "micro", "cgs", "nano"), default="si")
     conv.add_argument("--dt", type=float, default=None, help="timestep size in seconds")
-    conv.add_argument("--compress", action="store_true", help="zlib-compress the NetCDF")
+    conv.add_argument(
+        "--compress", action="store_true", help="zlib-compress (CF NetCDF, or gzip for H5MD)"
+    )
     conv.add_argument(
         "--overwrite", action="store_true", help="replace output files that exist (else: refuse)"
     )

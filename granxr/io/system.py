@@ -19,8 +19,9 @@ a ``complete`` coordinate on its frame dimension (``frame`` for particles and
 meshes, ``step`` for contacts). The log, sampled every ``thermo`` steps, is not
 part of the alignment.
 
-:func:`to_netcdf` writes the tree as NetCDF-4 groups, atomically;
-``xr.open_datatree(path)`` reads it back identical.
+:func:`to_netcdf` writes the tree as NetCDF-4 groups, streamed and atomically
+(through :func:`granxr.io.netcdf.write_netcdf`); ``xr.open_datatree(path)`` reads it
+back identical.
 """
 
 from __future__ import annotations
@@ -32,8 +33,6 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
-
-from granxr._atomic import atomic_path
 
 __all__ = ["open_system", "to_netcdf", "at_timestep"]
 
@@ -153,7 +152,7 @@ def open_system(
         nodes[f"meshes/{name}"] = _with_time(_open("mesh", source, **kwargs), dt)
     if contacts is not None:
         kwargs = {"deck": deck, "progress": progress}
-        if isinstance(contacts, Mapping):
+        if isinstance(contacts, Mapping) and not isinstance(contacts, xr.Dataset):
             for name, source in contacts.items():
                 _check_name(name)
                 nodes[f"contacts/{name}"] = _with_time(_open("contacts", source, **kwargs), dt)
@@ -260,13 +259,25 @@ def at_timestep(tree: xr.DataTree, timestep: int) -> xr.DataTree:
 
 
 def to_netcdf(
-    tree: xr.DataTree, path: str | os.PathLike, *, encoding: Mapping | None = None
+    tree: xr.DataTree,
+    path: str | os.PathLike,
+    *,
+    overwrite: bool = False,
+    compression: str | None = None,
+    complevel: int = 4,
+    encoding: Mapping | None = None,
+    progress: bool | None = None,
 ) -> Path:
-    """Write a system tree as NetCDF-4 groups, atomically.
+    """Write a system tree as NetCDF-4 groups (streamed and atomic).
 
-    The file is written next to ``path`` under a temporary name and moved into
-    place, so a reader never sees half a file and a failed write leaves any old
-    file untouched.
+    Written by :func:`granxr.io.netcdf.write_netcdf`, the one NetCDF writer:
+    the parts are streamed in blocks of frames (a lazily opened run larger than
+    memory is never loaded whole), under a temporary name beside ``path`` that
+    is renamed when complete, so a reader never sees half a file and a failed
+    write leaves any old file untouched. Integer variables stay integers
+    (``type``, ``ix`` ... are written without a ``_FillValue`` attribute; the
+    ``comment`` that names the fill is kept), so ``xr.open_datatree`` gives back
+    the same tree.
 
     Parameters
     ----------
@@ -274,24 +285,27 @@ def to_netcdf(
         From :func:`open_system` (or any DataTree).
     path : path-like
         The ``.nc`` file.
+    overwrite : bool
+        Replace an existing ``path`` (atomically). Default: refuse it.
+    compression : {None, "zlib"}
+        Compress the variables along ``frame``.
+    complevel : int
+        zlib level when compressing.
     encoding : mapping, optional
-        Per-variable encoding keyed by group path, as for
-        :meth:`xarray.DataTree.to_netcdf` (``{"/particles": {"x": {"dtype": "f4"}}}``).
-        The engine is ``netcdf4``.
-
-    Notes
-    -----
-    Integer variables that mark absent particles with a fill value (``type``,
-    ``ix`` ... of a particles Dataset) are written without a ``_FillValue``
-    attribute: readers would otherwise turn them into float64 with NaN. The
-    values (``-2147483647`` for absent particles) and the variable's
-    ``comment`` that names the fill are kept, so ``xr.open_datatree`` gives
-    back the same integer arrays.
+        Extra per-variable encoding keyed by group path
+        (``{"/particles": {"x": {"dtype": "f4"}}}``).
+    progress : bool, optional
+        Progress bar over frames (default: the ``progress`` option).
 
     Returns
     -------
     pathlib.Path
         The file written.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` exists and ``overwrite`` is false.
 
     Examples
     --------
@@ -303,18 +317,9 @@ def to_netcdf(
     True
     >>> back.close()
     """
-    target = Path(path)
-    encoding = _int_fill_encoding(tree, encoding)
-    with atomic_path(target, overwrite=True) as tmp:  # to_netcdf always replaced the file
-        tree.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
-    return target
+    from granxr.io.netcdf import write_netcdf
 
-
-def _int_fill_encoding(tree: xr.DataTree, user: Mapping | None) -> dict:
-    encoding: dict[str, dict] = {k: dict(v) for k, v in (user or {}).items()}
-    for node in tree.subtree:
-        group = encoding.setdefault(node.path, {})
-        for name, var in node.to_dataset(inherit=False).variables.items():
-            if var.dtype.kind in "iu" and "_FillValue" in var.encoding:
-                group.setdefault(name, {}).setdefault("_FillValue", None)
-    return {k: v for k, v in encoding.items() if v}
+    return write_netcdf(
+        tree, path, overwrite=overwrite, compression=compression, complevel=complevel,
+        encoding=encoding, progress=progress,
+    )  # fmt: skip

@@ -112,9 +112,15 @@ def _sweep(args) -> int:
 
 
 def _ingest(args) -> int:
+    import sys
+
     from granxr.simulation.ingest import ingest
 
-    out = ingest(args.run_dir, args.out, overwrite=args.overwrite, compress=args.compress,
-                 progress=not args.no_progress)  # fmt: skip
+    try:
+        out = ingest(args.run_dir, args.out, overwrite=args.overwrite, compress=args.compress,
+                     progress=not args.no_progress)  # fmt: skip
+    except FileExistsError:
+        echo(f"granxr: error: {args.out} exists; pass --overwrite to replace it", file=sys.stderr)
+        return 1
     echo(f"wrote {out}")
     return 0
