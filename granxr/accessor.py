@@ -227,11 +227,14 @@ class GranDatasetAccessor(_GranBase):
         r_max: float | None = None,
         bins: int = 100,
         types: tuple[int, int] | None = None,
+        region: Any = None,
+        volume: float | None = None,
     ) -> xr.DataArray:
-        """Radial distribution function; see :func:`granxr.analysis.structure.rdf`."""
+        """Radial distribution function (density over the box, a ``region`` window or a
+        ``volume``); see :func:`granxr.analysis.structure.rdf`."""
         from granxr.analysis.structure import rdf
 
-        return rdf(self._obj, r_max=r_max, bins=bins, types=types)
+        return rdf(self._obj, r_max=r_max, bins=bins, types=types, region=region, volume=volume)
 
     def radius_of_gyration(
         self,

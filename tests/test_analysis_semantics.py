@@ -196,3 +196,66 @@ def test_center_of_mass_of_grains_many_images_away(seed):
     np.testing.assert_allclose(com.values, near.values, rtol=0, atol=1e-15)
     lo, hi = ds.box_lo.values, ds.box_hi.values
     assert np.all((com.values >= lo) & (com.values < hi))
+
+
+# -- 6. RDF of a bed that fills part of its box ---------------------------------------------
+
+BED_CORE = Box([-0.01, -0.01, 0.0], [0.01, 0.01, 0.015])  # below the bed's rough top (18 mm)
+
+
+def test_rdf_of_a_partly_filled_box_is_normalised_by_the_region(bed):
+    from granxr.analysis.rdf import _shell_integral
+
+    last = bed.isel(frame=-1)
+    edges = np.linspace(0, 0.008, 17)
+    over_box = last.gran.rdf(r_max=0.008, bins=16)
+    g = last.gran.rdf(r_max=0.008, bins=16, region=BED_CORE)
+    far = slice(0.005, None)  # 2.5 to 4 diameters: the structure has faded
+    assert float(over_box.sel(r=far).mean()) > 2.0  # the box is mostly empty
+    assert abs(float(g.sel(r=far).mean()) - 1.0) < 0.1
+    # brute force: pairs of centres inside the region, minimum image in x and y, normalised by
+    # the region's density with its floor and ceiling as walls (x and y span the periodic box)
+    inside = (last.z <= 0.015).values & last.x.notnull().values
+    pos = np.stack([last[a].values[inside] for a in "xyz"], axis=1)
+    d = pos[None] - pos[:, None]
+    d[..., :2] -= 0.02 * np.round(d[..., :2] / 0.02)
+    dist = np.sqrt((d**2).sum(-1))[np.triu_indices(len(pos), 1)]
+    counts = np.histogram(dist, bins=edges)[0]
+    n = len(pos)
+    volume = 0.02 * 0.02 * 0.015
+    expected = n * (n - 1) / 2 / volume * np.diff(_shell_integral(edges, [0.015]))
+    np.testing.assert_allclose(g.values, counts / expected, rtol=1e-12)
+    # volume= alone sets the density's volume and keeps the box's edge correction
+    v = last.gran.rdf(r_max=0.008, bins=16, volume=0.02 * 0.02 * 0.018)
+    np.testing.assert_allclose(v.values, over_box.values * 0.018 / 0.04, rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("boundary", ["ff ff ff", "pp pp ff"])
+def test_ideal_gas_in_part_of_a_box_gives_one_over_the_region(seed, boundary):
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 0.3])
+    if boundary == "ff ff ff":
+        lo, hi = np.array([0.1, 0.2, 0.0]), np.array([0.7, 0.9, 0.3])
+    p = rng.uniform(lo, hi, (1, 3000, 3))
+    gas = xr.Dataset({k: (("frame", "particle"), p[..., i]) for i, k in enumerate("xyz")},
+                     coords={"box_lo": (("frame", "spatial"), [[0.0, 0, 0]]),
+                             "box_hi": (("frame", "spatial"), [[1.0, 1, 1]])},
+                     attrs={"boundary": boundary})
+    g = granxr.analysis.rdf.rdf(gas, r_max=0.15, bins=5, region=Box(lo, hi))
+    np.testing.assert_allclose(g.values, 1.0, atol=0.08)
+    assert g.attrs["normalisation"].startswith("region")
+
+
+def test_rdf_region_and_volume_are_checked(bed):
+    from granxr.regions import Sphere
+
+    last = bed.isel(frame=-1)
+    with pytest.raises(ValueError, match="Box or Slab"):
+        last.gran.rdf(r_max=0.005, region=Sphere([0, 0, 0.01], 0.005))
+    with pytest.raises(ValueError, match="not both"):
+        last.gran.rdf(r_max=0.005, region=BED_CORE, volume=1e-6)
+    with pytest.raises(ValueError, match="volume"):
+        last.gran.rdf(r_max=0.005, volume=-1.0)
+    with pytest.raises(ValueError, match="outside the box"):
+        last.gran.rdf(r_max=0.005, region=Box([0.5, 0.5, 0.5], [0.6, 0.6, 0.6]))

@@ -17,11 +17,13 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import xarray as xr
 
 from granxr.analysis import _frames as fr
+from granxr.analysis import volumes as vol
 from granxr.analysis.geometry import SimulationBox
 
 __all__ = ["rdf"]
@@ -45,13 +47,38 @@ def _shell_integral(r: np.ndarray, wall_lengths: Sequence[float]) -> np.ndarray:
             - c3 * 2.0 * np.pi * r**6 / 3.0)
 
 
-def _rdf_frame(x, y, z, box_par, type_a, type_b, *, edges, periodic, same):
+def _window(box: SimulationBox | None, lo: np.ndarray, hi: np.ndarray) -> SimulationBox:
+    """The observation window ``[lo, hi]`` clipped to the box, periodic where it spans the box."""
+    if box is None:
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError("rdf: without a box (box_lo/box_hi) the region must be finite")
+        return SimulationBox.from_lohi(lo, hi, None, (False,) * 3)
+    if box.is_triclinic:
+        raise ValueError("rdf: region= needs an orthogonal box; this box is triclinic")
+    b_lo, b_hi = box.origin, box.origin + np.diag(box.vectors)
+    w_lo, w_hi = np.maximum(lo, b_lo), np.minimum(hi, b_hi)
+    if np.any(w_hi <= w_lo):
+        raise ValueError(f"rdf: the region [{lo.tolist()}, {hi.tolist()}] lies outside the box")
+    spans = tuple(bool(box.periodic[d] and lo[d] <= b_lo[d] and hi[d] >= b_hi[d])
+                  for d in range(3))
+    return SimulationBox.from_lohi(w_lo, w_hi, None, spans)
+
+
+def _rdf_frame(x, y, z, box_par, type_a, type_b, *, edges, periodic, same, window=None,
+               volume=None):
     """Pair histogram of one frame normalised by the ideal-gas expectation."""
     from granxr.analysis.neighbors import find_pairs
 
     pos = np.stack([x, y, z], axis=1)
     ok = np.all(np.isfinite(pos), axis=1)
     box = fr.make_box(box_par, periodic)
+    if window is not None:  # the region is the box: particles inside, its walls, its volume
+        box = _window(box, *window)
+        w_lo, w_hi = box.origin, box.origin + np.diag(box.vectors)
+        with np.errstate(invalid="ignore"):
+            inside = np.all([(pos[:, d] >= w_lo[d]) & (pos[:, d] <= w_hi[d])
+                             for d in range(3) if not box.periodic[d]], axis=0)
+        ok = ok & inside
     sel_a = ok & type_a
     sel_b = ok & type_b
     if same:
@@ -82,7 +109,8 @@ def _rdf_frame(x, y, z, box_par, type_a, type_b, *, edges, periodic, same):
     if walls and edges[-1] > min(walls):
         raise ValueError(f"r_max {edges[-1]:g} exceeds the shortest wall length {min(walls):g}: "
                          "the edge correction of the RDF holds only up to it")
-    expected = n_pairs / box.volume * np.diff(_shell_integral(edges, walls))
+    expected = n_pairs / (box.volume if volume is None else volume) * np.diff(
+        _shell_integral(edges, walls))
     return counts / expected
 
 
@@ -92,6 +120,8 @@ def rdf(
     r_max: float | None = None,
     bins: int = 100,
     types: tuple[int, int] | None = None,
+    region: Any = None,
+    volume: float | None = None,
 ) -> xr.DataArray:
     """Radial distribution function g(r) per frame, normalised so an ideal gas gives 1.
 
@@ -103,6 +133,16 @@ def rdf(
     so uniformly random points in a closed box also give g = 1 up to
     ``r_max <= min(wall lengths)`` (orthogonal boxes only: a triclinic box
     with non-periodic dimensions is refused).
+
+    The density is the number of particles over the volume they are spread
+    in: the box by default, so a bed that fills part of its box gives g(r)
+    tending to ``V_box / V_bed``, not 1. ``region=`` (a ``Box`` or ``Slab``
+    around the bed) makes the region the observation window: only particles
+    whose centres are inside it count (as reference particles and as
+    neighbours), its volume normalises the density, and its faces get the
+    same exact edge correction as the box's walls (a face on a periodic
+    dimension that the region spans is periodic). ``volume=`` only replaces
+    the volume of the density (the box's edge correction stays).
 
     Parameters
     ----------
@@ -117,6 +157,13 @@ def rdf(
         Number of equal-width bins in ``[0, r_max]``.
     types : (int, int), optional
         Partial RDF between particles of type ``a`` and type ``b``.
+    region : granxr.regions.Box or Slab, optional
+        Observation window, clipped to the box: particles inside it, its
+        volume and its faces' edge correction (``r_max`` at most its shortest
+        non-periodic length). Other shapes are refused (give ``volume=``).
+    volume : float, optional
+        Volume the particles are spread in (e.g. the bed's), instead of the
+        box's; not together with ``region``.
 
     Returns
     -------
@@ -130,12 +177,47 @@ def rdf(
     >>> g = rdf(ds, r_max=1.5, bins=5)  # first neighbours at 1.0, in the bin [0.9, 1.2)
     >>> g.isel(frame=0).round(2).values.tolist()
     [0.0, 0.0, 0.0, 1.45, 1.75]
+
+    A gas filling the lower fifth of a periodic box: g is about 5 over the box,
+    to 1 over the region it fills:
+
+    >>> import numpy as np, xarray as xr
+    >>> from granxr.regions import Box
+    >>> p = np.random.default_rng(0).uniform(0, 1, (1, 4000, 3)) * [1, 1, 0.2]
+    >>> gas = xr.Dataset({k: (("frame", "particle"), p[..., i]) for i, k in enumerate("xyz")},
+    ...                  coords={"box_lo": (("frame", "spatial"), [[0.0, 0, 0]]),
+    ...                          "box_hi": (("frame", "spatial"), [[1.0, 1, 1]])},
+    ...                  attrs={"boundary": "pp pp pp"})
+    >>> round(float(rdf(gas, r_max=0.02, bins=1)[0, 0]), 1)
+    4.9
+    >>> round(float(rdf(gas, r_max=0.1, bins=1, region=Box([0, 0, 0], [1, 1, 0.2]))[0, 0]), 2)
+    1.0
     """
     fr.require_variables(ds, fr.AXES, "rdf")
     periodic = fr.periodic(ds)
+    window = None
+    if region is not None and volume is not None:
+        raise ValueError("rdf: give region= or volume=, not both (the region has a volume)")
+    if region is not None:
+        kind = type(region).__name__
+        if kind not in ("Box", "Slab"):
+            raise ValueError(f"rdf: region= must be a Box or Slab (the edge correction is for "
+                             f"rectangular windows), got {kind}; give volume= instead")
+        shape, par = vol.region_shape(region)
+        if shape == "box":
+            window = (np.asarray(par["lo"], float), np.asarray(par["hi"], float))
+        else:
+            lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
+            lo[par["axis"]], hi[par["axis"]] = par["lo"], par["hi"]
+            window = (lo, hi)
+    if volume is not None and not (np.isfinite(volume) and volume > 0):
+        raise ValueError(f"volume must be a finite number > 0, got {volume!r}")
     if r_max is None:
         first = fr.first_box_params(ds, "rdf", hint="or give r_max=")
-        r_max = 0.25 * float(np.min(fr.make_box(first, periodic).widths))
+        first_box = fr.make_box(first, periodic)
+        if window is not None:
+            first_box = _window(first_box, *window)
+        r_max = 0.25 * float(np.min(first_box.widths))
     r_max = float(r_max)
     if not r_max > 0:
         raise ValueError(f"r_max must be > 0, got {r_max}")
@@ -157,10 +239,13 @@ def rdf(
         [["particle"]] * 3 + [["box_param"], ["particle"], ["particle"]],
         output_core_dims=["r"],
         output_sizes={"r": bins},
-        kwargs={"edges": edges, "periodic": periodic, "same": same},
+        kwargs={"edges": edges, "periodic": periodic, "same": same, "window": window,
+                "volume": None if volume is None else float(volume)},
     )
     g = g.assign_coords(r=("r", 0.5 * (edges[1:] + edges[:-1]),
                            {"units": ds["x"].attrs.get("units", "m"), "long_name": "distance"}))
     g.attrs.update(long_name="radial distribution function", units="1",
-                   r_edges=edges, types=str(types) if types is not None else "all")
+                   r_edges=edges, types=str(types) if types is not None else "all",
+                   normalisation=("region " + repr(region) if region is not None else
+                                  f"volume {volume!r}" if volume is not None else "box"))
     return fr.frame_coords(ds, g.rename("g"))
