@@ -365,7 +365,7 @@ def _jkr(ctx, c):
     d = ctx["delta"]
     formed_old = ctx["hist_in"].get("formed", np.zeros(d.shape, dtype=bool))
     formed = (formed_old | (d > 0.0)) & (d > c["delta_detach"])
-    a = jkr_contact_radius(np.where(formed, d, 0.0), c)
+    a = _jkr_radius(np.where(formed, d, 0.0), c["R_eff"], c["E_eff"], c["w"])  # w = 0: Hertz
     s_n = 2.0 * c["E_eff"] * a
     gamma_n = -2.0 * _SQRT_5_6 * c["beta"] * np.sqrt(s_n * c["m_eff"])
     f_el = jkr_force(a, c)
