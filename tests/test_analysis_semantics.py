@@ -11,6 +11,7 @@ import pytest
 import xarray as xr
 
 import granxr
+from granxr.analysis import neighbors as nb
 from granxr.analysis.select import parent_of, select
 from granxr.regions import Box
 
@@ -259,3 +260,28 @@ def test_rdf_region_and_volume_are_checked(bed):
         last.gran.rdf(r_max=0.005, volume=-1.0)
     with pytest.raises(ValueError, match="outside the box"):
         last.gran.rdf(r_max=0.005, region=Box([0.5, 0.5, 0.5], [0.6, 0.6, 0.6]))
+
+
+# -- 3. contact results on the trajectory's frames -----------------------------------------
+
+
+def test_contact_counts_per_frame_keep_empty_frames(bed):
+    ov = bed.gran.overlaps()
+    assert 0 not in set(ov.frame.values.tolist())  # frame 0 has no atoms, so no contacts
+    assert sorted(int(k) for k in ov.groupby("frame").groups) == [1, 2, 3, 4, 5]
+    n = nb.count_per_frame(ov)
+    assert n.dims == ("frame",) and n.frame.values.tolist() == bed.frame.values.tolist()
+    z = bed.gran.coordination().sum("particle")  # each contact counted at both ends
+    np.testing.assert_array_equal(2 * n.values, z.values)
+    with_steps = nb.count_per_frame(bed.gran.contacts(), bed)
+    xr.testing.assert_equal(n, with_steps.reset_coords(drop=True))
+    assert with_steps.timestep.values.tolist() == bed.timestep.values.tolist()
+    # a subset of frames, and the contacts Dataset's own per-step table agree
+    sub = bed.isel(frame=[0, 3, 5])
+    c = sub.gran.contacts()
+    m = nb.count_per_frame(c)
+    assert m.frame.values.tolist() == [0, 3, 5]
+    np.testing.assert_array_equal(m.values, c.ncontacts.values)
+    assert m.values[0] == 0
+    with pytest.raises(ValueError, match="not among frames"):
+        nb.count_per_frame(c, frames=[0, 1])

@@ -43,7 +43,8 @@ from granxr.analysis._frames import require_variables
 from granxr.analysis.geometry import SimulationBox, periodic_flags
 from granxr.analysis.regions import Plane
 
-__all__ = ["find_pairs", "contacts", "overlaps", "coordination", "wall_contacts"]
+__all__ = ["find_pairs", "contacts", "overlaps", "coordination", "wall_contacts",
+           "count_per_frame"]
 
 # Below this many points the numpy kernel is as fast and needs no JIT load.
 _NUMBA_MIN_POINTS = 4000
@@ -445,7 +446,8 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
     }
     criterion = f"distance < {cutoff!r}" if cutoff is not None else f"overlap > {-skin!r}"
     attrs = {"contact_kind": "pair", "criterion": criterion,
-             "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts"}
+             "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts",
+             "frames": np.asarray(frame_values, dtype=np.int64)}
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
@@ -481,7 +483,9 @@ def overlaps(
     ('overlap', True)
     """
     c = contacts(ds, skin=skin, backend=backend, progress=progress, among=among)
-    return c["overlap"].assign_coords(i=c["i"], j=c["j"])
+    out = c["overlap"].assign_coords(i=c["i"], j=c["j"])
+    out.attrs["frames"] = c.attrs["frames"]  # the trajectory's frames, for count_per_frame
+    return out
 
 
 def _coordination_block(x, y, z, radius, lo, hi, tilt, *, boundary, cutoff, skin, backend):
@@ -697,5 +701,79 @@ def wall_contacts(
             "spatial": ("spatial", np.array(["x", "y", "z"])),
         },
         attrs={"contact_kind": "wall", "walls": "; ".join(map(repr, walls)),
-               "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts"},
+               "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts",
+               "frames": np.asarray(frame_values, dtype=np.int64)},
     )
+
+
+def count_per_frame(contacts: xr.Dataset | xr.DataArray, frames=None) -> xr.DataArray:
+    """Contacts per frame on the trajectory's ``frame`` dimension, frames without any included.
+
+    ``contacts.groupby("frame")`` only has the frames that have contacts;
+    this count has every frame of the trajectory, with 0 where there are
+    none, so it aligns with per-particle results such as
+    ``coordination().mean("particle")``.
+
+    Parameters
+    ----------
+    contacts : xarray.Dataset or xarray.DataArray
+        A contact result with a ``frame(contact)`` coordinate:
+        :func:`contacts`, :func:`overlaps`, :func:`wall_contacts`, or a
+        contacts Dataset from :func:`granxr.open_contacts` (its ``step``
+        dimension has every frame), or a selection of their rows.
+    frames : xarray.Dataset or array-like, optional
+        The frames to count on: a particles Dataset (its ``frame`` coordinate
+        and ``timestep``) or the frame labels. Default: the frames recorded in
+        ``contacts.attrs["frames"]`` (analysis results), else ``0 ..
+        len(step) - 1`` for a contacts Dataset read from a file.
+
+    Returns
+    -------
+    xarray.DataArray
+        ``ncontacts(frame)``, int64.
+
+    Examples
+    --------
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=200, n_frames=3, seed=0)
+    >>> ov = overlaps(ds)
+    >>> few = ov.where(ov.frame != 1, drop=True)  # as if frame 1 had no contacts
+    >>> count_per_frame(few, ds).values.tolist() == [int((ov.frame == 0).sum()), 0,
+    ...                                               int((ov.frame == 2).sum())]
+    True
+    >>> sorted(int(k) for k in few.groupby("frame").groups)  # groupby drops the empty frame
+    [0, 2]
+    """
+    import pandas as pd
+
+    if "frame" not in contacts.coords or contacts["frame"].dims != ("contact",):
+        raise ValueError("count_per_frame needs a contact result with a frame(contact) "
+                         "coordinate (contacts, overlaps, wall_contacts, open_contacts)")
+    timestep = None
+    if isinstance(frames, xr.Dataset):
+        labels = np.atleast_1d(frames["frame"].values)
+        if "timestep" in frames.coords:
+            timestep = np.atleast_1d(frames["timestep"].values)
+    elif frames is not None:
+        labels = np.atleast_1d(np.asarray(frames))
+    elif "frames" in contacts.attrs:
+        labels = np.atleast_1d(np.asarray(contacts.attrs["frames"]))
+    elif "step" in contacts.dims:
+        labels = np.arange(contacts.sizes["step"])
+    else:
+        raise ValueError("count_per_frame: give frames= (the particles Dataset or its frame "
+                         "labels); this contact result does not record its frames")
+    if timestep is None and "step" in contacts.coords and contacts.sizes.get(
+            "step", -1) == len(labels):
+        timestep = contacts["step"].values
+    where = pd.Index(labels).get_indexer(np.asarray(contacts["frame"].values))
+    if (where < 0).any():
+        raise ValueError("count_per_frame: the contacts have frames "
+                         f"{sorted(set(contacts['frame'].values.tolist()) - set(labels.tolist()))}"
+                         " that are not among frames=")
+    counts = np.bincount(where, minlength=len(labels)).astype(np.int64)
+    coords = {"frame": labels}
+    if timestep is not None:
+        coords["timestep"] = ("frame", timestep)
+    return xr.DataArray(counts, dims="frame", coords=coords, name="ncontacts",
+                        attrs={"units": "1", "long_name": "contacts per frame"})
