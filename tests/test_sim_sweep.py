@@ -352,3 +352,53 @@ def test_an_exception_in_analyze_keeps_the_sweep_and_is_recorded_for_its_run(tmp
     assert [type(e) for e in info.value.exceptions] == [ZeroDivisionError]
     assert "restitution=0.9" in info.value.exceptions[0].__notes__[-1]
     assert list(info.value.result.ds.status.values) == ["cached", "cached"]
+
+
+# --------------------------------------------------------------------------- -partition faults
+
+
+def _loose_files(root: Path) -> list[str]:
+    """Files in a sweep root other than the run folders and the partition decks/outputs."""
+    return sorted(p.name for p in root.iterdir() if p.is_file() and (
+        not p.name.startswith("in.granxr-partition-") or ".screen" in p.name))  # fmt: skip
+
+
+@pytest.mark.liggghts
+def test_a_partition_error_is_the_runs_own_error_line(tmp_path):
+    # LIGGGHTS refuses `thermo 1000000000000` in the second partition
+    tree = sweep(example_scene(), {"thermo_every": [100, 10**12]}, partition=True, workers=2,
+                 root=tmp_path, progress=False)  # fmt: skip
+    ds = tree.ds
+    good, bad = (tmp_path / n for n in ds.name.values)
+    assert list(ds.status.values) == ["failed", "failed"]
+    refused = "ERROR: Illegal thermo command (./src/output.cpp:705)"
+    assert ds.error.values[1] == f"LIGGGHTS failed in {bad}: {refused}"
+    # the other partition was stopped by Open MPI's abort before its last step: it says why
+    assert ds.error.values[0].startswith(
+        f"the partition job was aborted by run {bad.name!r}: ERROR: Illegal thermo command")
+    assert all("exit status" not in e for e in ds.error.values)
+    assert all(code != 0 for code in ds.returncode.values)
+    # each partition's screen is its run's liggghts.out; nothing else is left in the root
+    assert refused in (bad / "liggghts.out").read_text(errors="replace")  # LIGGGHTS adds junk
+    assert "Processor partition = 0" in (good / "liggghts.out").read_text(errors="replace")
+    assert not (good / MARKER).exists() and not (bad / MARKER).exists()
+    assert _loose_files(tmp_path) == []
+    # fixed, the resumed sweep reruns both
+    tree = sweep(example_scene(), {"thermo_every": [100, 200]}, partition=True, workers=2,
+                 root=tmp_path, progress=False)  # fmt: skip
+    assert list(tree.ds.status.values) == ["ok", "ok"]
+    assert _loose_files(tmp_path) == []
+
+
+@pytest.mark.liggghts
+def test_a_partition_that_finished_is_not_marked_as_timed_out(tmp_path):
+    params = {"stages[0].steps": [1000, 5_000_000]}
+    tree = sweep(example_scene(), params, partition=True, workers=2, root=tmp_path, timeout=8,
+                 progress=False)  # fmt: skip
+    ds = tree.ds
+    assert list(ds.status.values) == ["ok", "timeout"]
+    assert (tmp_path / "steps=1000" / MARKER).exists()
+    assert not (tmp_path / "steps=5000000" / MARKER).exists()
+    assert "ran longer than 8 s" in ds.error.values[1]
+    assert tree["final"].ds.step.values[0] == 1000.0
+    assert _loose_files(tmp_path) == []

@@ -6,6 +6,10 @@ timeout kills with SIGKILL (LIGGGHTS ignores SIGTERM). Private to
 :mod:`granxr.simulation`: :mod:`~granxr.simulation.runner` and
 :mod:`~granxr.simulation.executors` use :func:`execute`.
 
+A sweep runs its processes in a named *scope* (:func:`process_scope`, set per thread):
+:func:`cancel_scope` (on Ctrl-C) kills every process of the scope and makes
+:func:`execute` refuse to start new ones there, so queued runs never start.
+
 Examples
 --------
 >>> import pathlib, sys, tempfile
@@ -18,6 +22,7 @@ Examples
 from __future__ import annotations
 
 import collections
+import contextlib
 import os
 import signal
 import subprocess
@@ -25,11 +30,92 @@ import threading
 import time
 from pathlib import Path
 
+from granxr.errors import SimulationError
 from granxr.options import progress_enabled
 
-__all__ = ["execute", "kill", "mpi_env"]
+__all__ = ["execute", "kill", "mpi_env", "process_scope", "cancel_scope", "release_scope"]
 
 _TAIL_LINES = 25
+
+
+class _Scope:
+    """The live processes of one sweep, and whether it was cancelled."""
+
+    def __init__(self) -> None:
+        self.procs: set[subprocess.Popen] = set()
+        self.cancelled = False
+        self.users = 0
+
+
+_SCOPES: dict[str, _Scope] = {}
+_SCOPES_LOCK = threading.Lock()  # guards _SCOPES and every scope's procs/cancelled
+_THREAD = threading.local()
+
+
+@contextlib.contextmanager
+def process_scope(name: str):
+    """Processes that :func:`execute` starts in this thread belong to the scope ``name``.
+
+    Examples
+    --------
+    >>> import pathlib, sys, tempfile
+    >>> with process_scope("doc-sweep"):
+    ...     execute([sys.executable, "-c", "pass"], pathlib.Path(tempfile.mkdtemp()),
+    ...             timeout=60, total=0, progress=False, screen="out.txt")[0]
+    0
+    """
+    with _SCOPES_LOCK:
+        scope = _SCOPES.setdefault(name, _Scope())
+        scope.users += 1
+    previous = getattr(_THREAD, "scope", None)
+    _THREAD.scope = scope
+    try:
+        yield scope
+    finally:
+        _THREAD.scope = previous
+        with _SCOPES_LOCK:
+            scope.users -= 1
+            if scope.users == 0 and not scope.cancelled:
+                _SCOPES.pop(name, None)
+
+
+def cancel_scope(name: str) -> int:
+    """Kill every live process of scope ``name`` (SIGKILL, whole sessions) and refuse to
+    start new ones in it; returns how many were killed. Safe to call from any thread, and
+    on a dask worker through ``client.run``.
+
+    Examples
+    --------
+    >>> import pathlib, sys, tempfile
+    >>> cancel_scope("doc-cancelled")
+    0
+    >>> with process_scope("doc-cancelled"):
+    ...     execute([sys.executable, "-c", "pass"], pathlib.Path(tempfile.mkdtemp()),
+    ...             timeout=60, total=0, progress=False, screen="out.txt")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SimulationError: the sweep was interrupted before this run started
+    >>> release_scope("doc-cancelled")
+    """
+    with _SCOPES_LOCK:
+        scope = _SCOPES.setdefault(name, _Scope())
+        scope.cancelled = True
+        procs = list(scope.procs)
+    kill(*procs)
+    return len(procs)
+
+
+def release_scope(name: str) -> None:
+    """Forget a cancelled scope once nothing can start in it any more.
+
+    Examples
+    --------
+    >>> release_scope("never-used")
+    """
+    with _SCOPES_LOCK:
+        scope = _SCOPES.get(name)
+        if scope is not None and scope.users == 0:
+            del _SCOPES[name]
 
 
 def mpi_env() -> dict[str, str]:
@@ -75,17 +161,23 @@ def execute(
 
     tail: collections.deque[str] = collections.deque(maxlen=_TAIL_LINES)
     errors: list[str] = []
+    scope: _Scope | None = getattr(_THREAD, "scope", None)
+    with _SCOPES_LOCK:  # a scope cancelled now or earlier either kills this process or refuses it
+        if scope is not None and scope.cancelled:
+            raise SimulationError("the sweep was interrupted before this run started")
+        proc = subprocess.Popen(
+            cmd,
+            cwd=workdir,
+            env=mpi_env(),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,  # its own process group: a kill reaches mpirun's children
+        )
+        if scope is not None:
+            scope.procs.add(proc)
     bar = tqdm(total=total or None, unit="step", desc=workdir.name,
                disable=not progress_enabled(progress), mininterval=0.5)  # fmt: skip
-    proc = subprocess.Popen(
-        cmd,
-        cwd=workdir,
-        env=mpi_env(),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,  # its own process group, so a kill reaches mpirun's children
-    )
 
     def pump() -> None:
         in_thermo = False
@@ -120,6 +212,9 @@ def execute(
         reader.join(timeout=10)
         proc.stdout.close()
         bar.close()
+        if scope is not None:
+            with _SCOPES_LOCK:
+                scope.procs.discard(proc)
     return returncode, "\n".join(tail), errors
 
 
@@ -144,8 +239,9 @@ def _session_members(sid: int) -> list[int]:
     return pids
 
 
-def kill(proc: subprocess.Popen) -> None:
-    """SIGKILL LIGGGHTS (it ignores SIGTERM): the process group and every session member.
+def kill(*procs: subprocess.Popen) -> None:
+    """SIGKILL LIGGGHTS (it ignores SIGTERM): each process group and every session member
+    (all of them first, then wait until they are gone).
 
     Examples
     --------
@@ -156,20 +252,20 @@ def kill(proc: subprocess.Popen) -> None:
     >>> proc.returncode
     -9
     """
-    members = _session_members(proc.pid)
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    for pid in members:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    proc.wait()
+    members: list[int] = []
+    for proc in procs:
+        mine = [p for p in _session_members(proc.pid) if p != proc.pid]
+        members += mine
+        for pid in (-proc.pid, *mine):  # -pid: the process group
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    for proc in procs:
+        proc.wait()
     # wait (briefly) until the ranks are really gone
     deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and any(_alive(p) for p in members if p != proc.pid):
+    while time.monotonic() < deadline and any(_alive(p) for p in members):
         time.sleep(0.02)
 
 

@@ -8,7 +8,10 @@
   :func:`merge_decks` into one with ``world`` variables.
 
 Each takes the same :class:`RunJob` list and yields ``(job, RunResult)`` as runs finish,
-never raising for a LIGGGHTS failure (it is in the result's ``status``).
+never raising for a LIGGGHTS failure (it is in the result's ``status``). Interrupted
+(Ctrl-C: ``KeyboardInterrupt``, or the generator closed early), each kills every LIGGGHTS
+process it started (whole process groups and sessions, so ``mpirun`` ranks too), starts
+no queued run, and then lets the exception go on; finished runs keep their markers.
 
 Examples
 --------
@@ -22,20 +25,24 @@ run 10
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import json
+import os
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from granxr._atomic import write_atomic
 from granxr.errors import SimulationError, SweepError
-from granxr.simulation._process import execute
+from granxr.simulation._process import cancel_scope, execute, process_scope, release_scope
 from granxr.simulation.runner import (
     DECK,
     LOG,
     MARKER,
+    SCREEN,
     RunResult,
     deck_digest,
     execute_run,
@@ -63,8 +70,11 @@ class RunJob:
     workdir: Path
 
 
-def run_job(job: RunJob, nprocs: int, timeout: float | None) -> RunResult:
+def run_job(job: RunJob, nprocs: int, timeout: float | None, scope: str | None = None) -> RunResult:
     """Run one job; a failure, even one before LIGGGHTS starts, is in the result.
+
+    ``scope`` names the sweep the LIGGGHTS process belongs to (see
+    :func:`granxr.simulation._process.cancel_scope`).
 
     Examples
     --------
@@ -76,8 +86,10 @@ def run_job(job: RunJob, nprocs: int, timeout: float | None) -> RunResult:
     """
     start = time.monotonic()
     try:
-        return execute_run(job.scene, job.workdir, nprocs=nprocs, timeout=timeout, progress=False)
-    except SimulationError as exc:  # LIGGGHTS could not even start
+        with process_scope(scope) if scope else contextlib.nullcontext():
+            return execute_run(job.scene, job.workdir, nprocs=nprocs, timeout=timeout,
+                               progress=False)  # fmt: skip
+    except SimulationError as exc:  # LIGGGHTS could not even start (or the sweep was stopped)
         return RunResult(
             workdir=Path(job.workdir), deck=Path(job.workdir) / DECK,
             returncode=exc.returncode if exc.returncode is not None else -1,
@@ -98,10 +110,20 @@ def run_local(
     """
     if not jobs:
         return
-    with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_job, job, nprocs, timeout): job for job in jobs}
+    scope = _scope_name()
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=workers)
+    futures = {pool.submit(run_job, job, nprocs, timeout, scope): job for job in jobs}
+    try:
         for fut in concurrent.futures.as_completed(futures):
             yield futures[fut], fut.result()
+    except BaseException:  # Ctrl-C or the caller stopped: no queued run starts, none runs on
+        for fut in futures:
+            fut.cancel()
+        cancel_scope(scope)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        release_scope(scope)
 
 
 def run_dask(
@@ -118,13 +140,33 @@ def run_dask(
         return
     from distributed import as_completed
 
+    scope = _scope_name()
     futures = {
-        client.submit(run_job, job, nprocs, timeout, pure=False,
+        client.submit(run_job, job, nprocs, timeout, scope, pure=False,
                       key=f"granxr-run-{job.name}-{time.time_ns()}"): job
         for job in jobs
     }  # fmt: skip
-    for fut in as_completed(list(futures)):
-        yield futures[fut], fut.result()
+    try:
+        for fut in as_completed(list(futures)):
+            yield futures[fut], fut.result()
+    except BaseException:  # Ctrl-C or the caller stopped: cancel queued tasks, kill running
+        _cancel_on_cluster(client, list(futures), scope)
+        raise
+
+
+def _scope_name() -> str:
+    return f"granxr-sweep-{os.getpid()}-{time.time_ns()}"
+
+
+def _cancel_on_cluster(client: Any, futures: list, scope: str) -> None:
+    """Cancel queued tasks and kill the scope's LIGGGHTS processes on every worker."""
+    try:
+        client.cancel(futures)
+        client.run(cancel_scope, scope)
+    except Exception as exc:  # the cluster itself is gone or unreachable: say so
+        warnings.warn(f"could not stop the sweep's runs on the dask cluster ({exc}); "
+                      "LIGGGHTS processes may still be running on its workers",
+                      RuntimeWarning, stacklevel=3)  # fmt: skip
 
 
 def run_partitioned(
@@ -193,13 +235,20 @@ def merge_decks(decks: Sequence[str]) -> str:
 
 
 def _partition_job(jobs: list[RunJob], root: Path, nprocs: int, timeout) -> list[RunResult]:
-    """All ``jobs`` as one LIGGGHTS job: -partition Nx{nprocs}, one log per run dir."""
+    """All ``jobs`` as one LIGGGHTS job: -partition Nx{nprocs}, log and screen per run dir.
+
+    A run is ``ok`` when its own log shows every stage's loop up to its last step and its
+    screen no error, whatever happened to the others (Open MPI stops the other partitions
+    of an aborted job with SIGTERM, on which LIGGGHTS ends its loop early and writes a
+    forced restart); a failed run's error is its own ``ERROR`` line, and a run stopped by
+    another's error says which one.
+    """
     n = len(jobs)
     decks = []
     for job in jobs:
         d, s, prefix = job.workdir, job.scene, f"{job.workdir.name}/"
         (d / "post").mkdir(parents=True, exist_ok=True)
-        for stale in (MARKER, LOG):
+        for stale in (MARKER, LOG, SCREEN):
             (d / stale).unlink(missing_ok=True)
         # each partition logs into its own run directory (the first line, so the
         # log holds the whole deck like a serial run)
@@ -209,34 +258,94 @@ def _partition_job(jobs: list[RunJob], root: Path, nprocs: int, timeout) -> list
     merged = merge_decks(decks)
     job_deck = f"in.granxr-partition-{jobs[0].workdir.name}"
     write_atomic(root / job_deck, merged)
-    partitions = ("-partition", f"{n}x{nprocs}", "-log", "none")
+    # partition k writes its screen to <job_deck>.screen.k; moved into its run dir after
+    partitions = ("-partition", f"{n}x{nprocs}", "-log", "none", "-screen", f"{job_deck}.screen")
     cmd = liggghts_command(job_deck, n * nprocs, log=None, extra=partitions)
     if n * nprocs == 1:  # -partition needs mpirun even for one process
         cmd = liggghts_command(job_deck, 2, log=None, extra=partitions)
         cmd[cmd.index("-np") + 1] = "1"
-    start = time.monotonic()
-    returncode, tail, error_lines = execute(
-        cmd, root, timeout=timeout, total=0, progress=False, screen=f"{job_deck}.out"
-    )
+    start, started = time.monotonic(), time.time()
+    try:
+        returncode, tail, error_lines = execute(
+            cmd, root, timeout=timeout, total=0, progress=False, screen=f"{job_deck}.out"
+        )
+    finally:  # also when interrupted: nothing of the job is left loose in the sweep root
+        _tidy_partition_files(jobs, root, job_deck, started)
     elapsed = time.monotonic() - start
+    own = [_first_error(job.workdir / SCREEN) or _first_error(job.workdir / LOG) for job in jobs]
+    culprit = next((k for k, e in enumerate(own) if e), None)
     results = []
-    for job in jobs:
+    for job, error in zip(jobs, own, strict=True):
         d, s = job.workdir, job.scene
         common = {"workdir": d, "deck": d / DECK, "elapsed": elapsed,
                   "outputs": find_outputs(d, s), "scene": s}  # fmt: skip
-        if returncode is not None and _loop_count(d / LOG) == len(s.stages):
+        if not error and _finished(d / LOG, s):  # it finished, whatever happened to the others
             info = {"status": "ok", "returncode": 0, "elapsed": elapsed, "nprocs": nprocs,
                     "deck_sha256": deck_digest(s.to_deck()), "partition": True}  # fmt: skip
             write_atomic(d / MARKER, json.dumps(info, indent=1))
             results.append(RunResult(returncode=0, **common))
+            continue
+        status = "failed"
+        if error:
+            what = f"LIGGGHTS failed in {d}: {error}"
+        elif returncode is None:
+            status, what = "timeout", (f"the partition job ran longer than {timeout} s and was "
+                                       "killed before this run finished")  # fmt: skip
+        elif culprit is not None:
+            what = (f"the partition job was aborted by run {jobs[culprit].name!r}: "
+                    f"{own[culprit]}")  # fmt: skip
         else:
-            what = error_lines[0] if error_lines else f"exit status {returncode}"
-            results.append(RunResult(
-                returncode=-9 if returncode is None else returncode,
-                status="timeout" if returncode is None else "failed",
-                error=f"partition job: {what}", log_tail=_tail(d / LOG) or tail, **common,
-            ))  # fmt: skip
+            what = "partition job: " + (error_lines[0] if error_lines else
+                                         f"exit status {returncode}")  # fmt: skip
+        code = -9 if returncode is None else (returncode or 1)
+        results.append(RunResult(returncode=code, status=status, error=what,
+                                 log_tail=_tail(d / SCREEN) or _tail(d / LOG) or tail,
+                                 **common))  # fmt: skip
     return results
+
+
+def _tidy_partition_files(jobs: list[RunJob], root: Path, job_deck: str, started: float) -> None:
+    """Partition k's screen file becomes run k's ``liggghts.out`` (the job's own screen file
+    joins ``<job_deck>.out``); the forced restart files LIGGGHTS writes into the root when
+    Open MPI aborts the job (SIGTERM) are removed."""
+    for k, job in enumerate(jobs):
+        screen = root / f"{job_deck}.screen.{k}"
+        if screen.exists():
+            os.replace(screen, job.workdir / SCREEN)
+    universe = root / f"{job_deck}.screen"  # the job's own screen: kept in <job_deck>.out
+    with contextlib.suppress(OSError):
+        text = universe.read_bytes()
+        if text:
+            with open(root / f"{job_deck}.out", "ab") as out:
+                out.write(text)
+        universe.unlink()
+    for path in root.glob("restart_forced_*"):
+        with contextlib.suppress(OSError):
+            if path.stat().st_mtime >= started - 1:
+                path.unlink()
+
+
+def _first_error(path: Path) -> str:
+    try:
+        with open(path, errors="replace") as f:
+            return next((line.strip() for line in f if line.lstrip().startswith("ERROR")), "")
+    except OSError:
+        return ""
+
+
+def _finished(log: Path, scene: Scene) -> bool:
+    """Every stage's loop is in ``log`` and its last thermo step is the scene's last step
+    (a loop ended early by SIGTERM still prints ``Loop time of``, with the planned steps)."""
+    from granxr.errors import LogFormatError
+    from granxr.io.log import read_log
+
+    if _loop_count(log) != len(scene.stages):
+        return False
+    try:
+        steps = read_log(log)["step"].values
+    except (OSError, LogFormatError):
+        return False
+    return len(steps) > 0 and int(steps[-1]) == scene.total_steps
 
 
 def _loop_count(log: Path) -> int:
