@@ -153,3 +153,13 @@ def test_evaluation_bound_raises_naming_the_parameters():
         _solve(TN, 1.0, max_time=0.0)
     with pytest.raises(ContactModelError, match="v0"):
         _solve(TN, float("nan"))
+
+
+# ---------------------------------------------------------------- issue 12: other loops
+def test_cell_grid_halving_loop_does_not_stop_on_an_int64_overflow():
+    from granxr.analysis._cells import _layout
+
+    n = 1_100_000  # 2n cells per dim would be (2.2e6)^3: past int64, np.prod wrapped negative
+    pts = np.random.default_rng(0).random((n, 3))
+    _, _, _, ncell = _layout(pts, np.zeros(3), np.eye(3), np.zeros(3, bool), 1e-9, np.ones(3))
+    assert 1 <= math.prod(int(c) for c in ncell) <= 2 * n

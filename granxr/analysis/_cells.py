@@ -16,6 +16,7 @@ when a dimension has only one or two cells.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +63,7 @@ def _layout(points, origin, vectors, periodic, cutoff, widths):
     for d in range(3):
         cells = np.floor(span[d] * widths[d] / cutoff) if cutoff > 0 else 1.0
         ncell[d] = int(min(max(cells, 1.0), limit))
-    while np.prod(ncell) > limit:
+    while math.prod(int(c) for c in ncell) > limit:  # Python ints: np.prod can overflow
         ncell = np.maximum(1, ncell // 2)
     span = np.where(span > 0, span, 1.0)
     return frac, lo, span, ncell
