@@ -163,3 +163,14 @@ def test_cell_grid_halving_loop_does_not_stop_on_an_int64_overflow():
     pts = np.random.default_rng(0).random((n, 3))
     _, _, _, ncell = _layout(pts, np.zeros(3), np.eye(3), np.zeros(3, bool), 1e-9, np.ones(3))
     assert 1 <= math.prod(int(c) for c in ncell) <= 2 * n
+
+
+def test_collide_step_loop_bound_is_validated_and_reported():
+    model = Hertz(restitution=0.5, tangential=None, **BASE)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ContactModelError, match="max_contact_times"):
+            collide(model, 1.0, max_contact_times=bad)
+    with pytest.warns(UserWarning, match="sticking"):  # stopped mid-contact: flagged
+        out = collide(model, 1.0, max_contact_times=0.3)
+    assert bool(out.stuck) and float(out.restitution) == 0.0
+    assert not bool(collide(model, 1.0, max_contact_times=2).stuck)

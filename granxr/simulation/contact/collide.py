@@ -67,7 +67,8 @@ def collide(
     gap : float or DataArray, optional
         Initial surface gap [m]; overrides ``phase`` (used to replay LIGGGHTS decks).
     max_contact_times : float, default 30
-        Give up (and flag ``stuck``) after this many reference contact times.
+        Give up (and flag ``stuck``) after this many reference contact times (and at most
+        10 million steps).
     record : bool, optional
         Keep per-step time series (default: for batches of at most 64 collisions).
     progress : bool, optional
@@ -112,6 +113,10 @@ def collide(
         )
     if dt is not None and steps_per_contact is not None:
         raise ContactModelError("give dt or steps_per_contact, not both")
+    if not (np.isfinite(max_contact_times) and max_contact_times > 0):  # bounds the step loop
+        raise ContactModelError(
+            f"max_contact_times must be a finite number > 0, got {max_contact_times!r}"
+        )
     if dt is None and steps_per_contact is None:
         steps_per_contact = 50.0
     args = {
