@@ -263,12 +263,17 @@ def test_bad_toml_names_the_file(tmp_path):
 @pytest.mark.liggghts
 def test_deck_runs_in_liggghts_unchanged(tmp_path):
     from granxr.simulation import run
+    from granxr.simulation.runner import RunWarning
 
     scene = hopper_scene()
-    result = run(scene, tmp_path / "hopper", progress=False)
+    # the 6 ms fill stage streams in fewer than the 300 grains asked for: said, not hidden
+    with pytest.warns(RunWarning, match="inserted .* of the 300 particles"):
+        result = run(scene, tmp_path / "hopper", progress=False)
+    assert result.status == "short_insertion" and not result.ok and result.complete
     assert (tmp_path / "hopper" / "in.granxr").read_text() == scene.to_deck()
     log = result.log
     assert int(log["step"][-1]) == 5000 and int(log["Atoms"][-1]) > 50
+    assert result.inserted == int(log["Atoms"][-1]) < 300 and result.lost == 0
     assert [p.name for p in result.outputs["particles"]][:2] == [
         "particles_fill.dump",
         "particles_flow_3000.vtk",

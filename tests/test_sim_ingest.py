@@ -26,8 +26,10 @@ def settling_scene():
             )),
         ),
     )  # fmt: skip
-    # dissipative and dense enough that grains rest on each other
+    # dissipative and dense enough that grains rest on each other; inserted below the disc
+    # (z = 22.5 mm): grains inserted across it are lost, and the run would not be ok
     scene = scene.replace_path("species[0].material.restitution", 0.2)
+    scene = scene.replace_path("insertion.region.hi", (0.008, 0.008, 0.02))
     return scene.replace_path("insertion.count", 200)
 
 

@@ -120,8 +120,10 @@ def test_failed_and_killed_runs_are_reported_and_resumed(tmp_path):
     bad = tmp_path / "bad.stl"
     shutil.copy(DATA / "face.stl", good)
     bad.write_text("solid broken\n  facet normal 0 0 1\n    outer loop\n      vertex 0 0\n")
-    # a small disc (the insertion face scaled to r = 4.5 mm at z = 22.5 mm) as a wall
+    # a small disc (the insertion face scaled to r = 4.5 mm at z = 22.5 mm) as a wall, the
+    # grains inserted below it (grains inserted across it are lost: the run would not be ok)
     scene = example_scene(meshes=(Mesh("disc", str(good), scale=0.3),))
+    scene = scene.replace_path("insertion.region.hi", (0.008, 0.008, 0.02))
     params = {"meshes[0].path": [str(good), str(bad), str(good), str(good)],
               "stages[0].steps": [3000, 3000, 4000, 2_000_000]}  # fmt: skip
     root = tmp_path / "runs"

@@ -27,7 +27,6 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import dataclasses
-import json
 import os
 import time
 import warnings
@@ -41,13 +40,13 @@ from granxr.simulation._process import cancel_scope, execute, process_scope, rel
 from granxr.simulation.runner import (
     DECK,
     LOG,
-    MARKER,
     SCREEN,
     RunResult,
-    deck_digest,
     execute_run,
     find_outputs,
+    finish_run,
     liggghts_command,
+    prepare_workdir,
 )
 from granxr.simulation.scene import Scene
 
@@ -247,9 +246,7 @@ def _partition_job(jobs: list[RunJob], root: Path, nprocs: int, timeout) -> list
     decks = []
     for job in jobs:
         d, s, prefix = job.workdir, job.scene, f"{job.workdir.name}/"
-        (d / "post").mkdir(parents=True, exist_ok=True)
-        for stale in (MARKER, LOG, SCREEN):
-            (d / stale).unlink(missing_ok=True)
+        prepare_workdir(d, s.to_deck())  # its marker, log, screen and old outputs go
         # each partition logs into its own run directory (the first line, so the
         # log holds the whole deck like a serial run)
         decks.append(f"log {prefix}{LOG}\n" + s.to_deck(output_prefix=prefix))
@@ -280,10 +277,10 @@ def _partition_job(jobs: list[RunJob], root: Path, nprocs: int, timeout) -> list
         common = {"workdir": d, "deck": d / DECK, "elapsed": elapsed,
                   "outputs": find_outputs(d, s), "scene": s}  # fmt: skip
         if not error and _finished(d / LOG, s):  # it finished, whatever happened to the others
-            info = {"status": "ok", "returncode": 0, "elapsed": elapsed, "nprocs": nprocs,
-                    "deck_sha256": deck_digest(s.to_deck()), "partition": True}  # fmt: skip
-            write_atomic(d / MARKER, json.dumps(info, indent=1))
-            results.append(RunResult(returncode=0, **common))
+            # ok, lost_particles or short_insertion, from its log; recorded
+            results.append(finish_run(d, s, s.to_deck(), nprocs=nprocs, status="ok",
+                                      returncode=0, elapsed=elapsed,
+                                      record={"partition": True}))  # fmt: skip
             continue
         status = "failed"
         if error:

@@ -1,16 +1,31 @@
 """Run LIGGGHTS on a scene or a deck in a working directory (:func:`run`).
 
 Every run, successful or not, is described by a :class:`RunResult` (status, return
-code, error line, log tail, elapsed time, paths); :func:`run` raises for a failed one,
-:func:`execute_run` (what sweeps use) returns it.
+code, error line, log tail, elapsed time, paths, the atom count over time, lost
+particles, LIGGGHTS' warnings); :func:`run` raises for a failed one, :func:`execute_run`
+(what sweeps use) returns it.
+
+A run owns its directory's outputs: before LIGGGHTS starts, the files the deck's
+``dump`` commands will write (``post/particles_fill.dump``, ``post/mesh_flow_*.vtk``,
+...), the log, the screen output and the marker of an earlier run there are removed, so
+a shorter rerun never mixes in an older run's frames. A deck that dumps outside its
+run directory is refused.
+
+A run that completed is ``ok`` only if it kept every particle it inserted and inserted
+as many as the scene asked for; otherwise its status is ``lost_particles`` or
+``short_insertion`` (``result.ok`` is False, ``result.complete`` True, and :func:`run`
+warns with :class:`RunWarning`). The counts come from the log: the thermo ``atoms``
+column and LIGGGHTS' insertion ``INFO`` lines (:func:`granxr.read_log`).
 
 The solver runs in a subprocess whose working directory is an argument (granxr
 never changes its own), with unbuffered output (``stdbuf -o0 -e0``) so LIGGGHTS'
 error text survives an ``MPI_Abort``; ``mpirun -np n`` is used when ``nprocs > 1``.
 The screen output is kept in ``liggghts.out`` next to ``log.liggghts``. A timeout
-kills the whole process group with SIGKILL (LIGGGHTS ignores SIGTERM). A
-successful run leaves a small ``.granxr-run.json`` marker, which is how sweeps know
-a run is complete.
+kills the whole process group with SIGKILL (LIGGGHTS ignores SIGTERM). A run that
+LIGGGHTS ran to the end leaves a small ``.granxr-run.json`` record (status, deck digest,
+``nprocs``, the LIGGGHTS and ``mpirun`` executables, atom counts, warnings); a failed,
+killed or unfinished run leaves none. A resume skips a run only when that record says
+``ok`` for the same deck, ``nprocs`` and executables (:func:`is_complete`).
 
 Examples
 --------
@@ -34,6 +49,7 @@ import re
 import shutil
 import signal
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +62,14 @@ __all__ = [
     "run",
     "execute_run",
     "RunResult",
+    "RunWarning",
+    "prepare_workdir",
+    "finish_run",
+    "cached_result",
+    "run_record",
+    "deck_outputs",
+    "solver_identity",
+    "COMPLETE",
     "liggghts_command",
     "is_complete",
     "deck_digest",
@@ -62,8 +86,18 @@ DECK = "in.granxr"
 LOG = "log.liggghts"
 SCREEN = "liggghts.out"
 MARKER = ".granxr-run.json"
-STATUSES = ("ok", "cached", "failed", "timeout")
+STATUSES = ("ok", "cached", "lost_particles", "short_insertion", "failed", "timeout")
+#: statuses of a run whose deck LIGGGHTS ran to the end
+COMPLETE = ("ok", "cached", "lost_particles", "short_insertion")
 _RUN_CMD = re.compile(r"^\s*run\s+(\d+)", re.MULTILINE)
+# dump ID group style N file ...
+_DUMP_CMD = re.compile(r"^\s*dump\s+\S+\s+\S+\s+(\S+)\s+\S+\s+(\S+)", re.MULTILINE)
+_VARIABLE = re.compile(r"\$(\{[^}]*\}|\([^)]*\)|[A-Za-z0-9_])")
+_SHORT_WARNING = "Less insertions than requested"
+
+
+class RunWarning(UserWarning):
+    """A run completed but lost particles or inserted fewer than asked (see its status)."""
 
 
 def liggghts_command(
@@ -121,12 +155,29 @@ class RunResult:
         Output files by kind (``particles``, ``mesh``, ``contacts``), in stage order.
     scene : Scene or None
         The scene, when the run was made from one.
-    status : {"ok", "cached", "failed", "timeout"}
-        ``cached``: a sweep found the run already complete with the same deck.
+    status : {"ok", "cached", "lost_particles", "short_insertion", "failed", "timeout"}
+        ``cached``: a sweep found the run already ``ok`` with the same deck, ``nprocs``
+        and executables. ``lost_particles``: the run completed but ended with fewer
+        particles than it had and inserted. ``short_insertion``: it completed with
+        every particle it inserted, but inserted fewer than the scene asked for (or
+        LIGGGHTS warned ``Less insertions than requested``).
     error : str
-        The first error line (empty when the run succeeded).
+        The first error line, or what a completed run that is not ``ok`` lacked
+        (empty for an ``ok`` run).
     log_tail : str
         The last lines LIGGGHTS printed, for a failed run.
+    atoms : xarray.DataArray or None
+        The atom count over the thermo steps (``atoms(step)``, from the log's thermo
+        output); ``None`` when the log has no ``atoms`` column.
+    inserted : int
+        Particles LIGGGHTS reported inserting (its insertion ``INFO`` lines).
+    requested : int or None
+        Particles the scene asked to insert (``None`` for a volume fraction or a deck).
+    lost : int
+        Particles lost: those present at the first thermo step plus those inserted
+        after it, minus those left at the end (at least every drop of ``atoms``).
+    warnings : tuple of str
+        Every ``WARNING:`` line LIGGGHTS wrote to the log.
 
     Examples
     --------
@@ -135,6 +186,8 @@ class RunResult:
     >>> result = run(example_scene(), tempfile.mkdtemp(), progress=False)
     >>> result.status, [p.name for p in result.files], int(result.log.Atoms[-1])
     ('ok', ['particles_fill.dump'], 50)
+    >>> result.inserted, result.requested, result.lost, int(result.atoms[-1]), result.warnings
+    (50, 50, 0, 50, ())
     >>> result.open()["particles"].sizes["frame"]
     7
     """
@@ -148,19 +201,32 @@ class RunResult:
     status: str = "ok"
     error: str = ""
     log_tail: str = ""
+    atoms: Any = None
+    inserted: int = 0
+    requested: int | None = None
+    lost: int = 0
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
             raise ValueError(f"RunResult.status must be one of {STATUSES}, got {self.status!r}")
+        self.warnings = tuple(self.warnings)
 
     @property
     def ok(self) -> bool:
-        """True for a run that completed (``ok`` or ``cached``)."""
+        """True for a run that completed as asked (``ok`` or ``cached``): it kept every
+        particle and inserted all it was asked to."""
         return self.status in ("ok", "cached")
 
+    @property
+    def complete(self) -> bool:
+        """True for a run whose deck LIGGGHTS ran to the end (``ok``, ``cached``,
+        ``lost_particles``, ``short_insertion``), trustworthy or not."""
+        return self.status in COMPLETE
+
     def exception(self, prefix: str = "") -> SimulationError | None:
-        """The error of a failed run (:class:`~granxr.errors.SimulationTimeout` for a
-        timeout), its message starting with ``prefix``; ``None`` for a completed run.
+        """The error of a run that is not ``ok`` (:class:`~granxr.errors.SimulationTimeout`
+        for a timeout), its message starting with ``prefix``; ``None`` for an ``ok`` run.
 
         Examples
         --------
@@ -176,7 +242,7 @@ class RunResult:
                    workdir=str(self.workdir))  # fmt: skip
 
     def raise_for_status(self) -> RunResult:
-        """Raise the run's error if it failed; return the result otherwise.
+        """Raise the run's error if it is not ``ok``; return the result otherwise.
 
         Examples
         --------
@@ -241,6 +307,8 @@ def system_inputs(outputs: dict[str, list[Path]]) -> dict[str, Any]:
 
 
 def _expand(workdir: Path, pattern: str) -> list[Path]:
+    if "%" in pattern or "$" in pattern:  # per-processor files or a variable: by name
+        return [Path(p) for p in sorted(glob.glob(_glob(workdir, pattern)))]
     if "*" not in pattern:
         p = workdir / pattern
         return [p] if p.exists() else []
@@ -254,8 +322,46 @@ def _expand(workdir: Path, pattern: str) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
+def _glob(workdir: Path, pattern: str) -> str:
+    """A glob for the files a LIGGGHTS dump file name may become (``*``: the step,
+    ``%``: the processor, a ``$`` variable: anything)."""
+    parts = re.split(r"(\*|%|" + _VARIABLE.pattern + ")", os.path.join(workdir, pattern))
+    # re.split keeps the separator (and the variable's inner group): odd items are wild
+    pieces, k = [], 0
+    while k < len(parts):
+        pieces.append(glob.escape(parts[k]))
+        if k + 1 < len(parts):
+            pieces.append("*")
+        k += 3
+    return "".join(pieces)
+
+
+def deck_outputs(deck: str) -> dict[str, list[str]]:
+    """The file names a deck's ``dump`` commands write, by kind (as written, ``*`` for
+    the step): ``local`` dumps are ``contacts``, ``mesh/*`` dumps ``mesh``, the rest
+    ``particles``.
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> deck_outputs(example_scene().to_deck())
+    {'particles': ['post/particles_fill.dump'], 'mesh': [], 'contacts': []}
+    """
+    found: dict[str, list[str]] = {"particles": [], "mesh": [], "contacts": []}
+    for style, name in _DUMP_CMD.findall(deck):
+        kind = "contacts" if style == "local" else "mesh" if style.startswith("mesh/") else (
+            "particles")  # fmt: skip
+        name = name.strip("\"'")
+        if name not in found[kind]:
+            found[kind].append(name)
+    return found
+
+
 def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
     """The output files of a run in ``workdir``, by kind, in stage order.
+
+    Without a scene, the files the ``dump`` commands of the run's deck
+    (``workdir/in.granxr``) write; without either, whatever is in ``post/``.
 
     Examples
     --------
@@ -269,7 +375,9 @@ def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
     workdir = Path(workdir)
     if scene is not None:
         patterns = output_files(scene)
-    else:  # a raw deck: whatever is in post/
+    elif (workdir / DECK).is_file():
+        patterns = deck_outputs((workdir / DECK).read_text())
+    else:  # a folder of outputs: whatever is in post/
         patterns = {"particles": [], "mesh": [], "contacts": []}
         for p in sorted((workdir / "post").glob("*")):
             kind = "contacts" if p.suffix == ".local" else "particles"
@@ -277,6 +385,44 @@ def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
     return {
         kind: [f for pat in pats for f in _expand(workdir, pat)] for kind, pats in patterns.items()
     }
+
+
+def prepare_workdir(workdir: str | os.PathLike, deck: str) -> Path:
+    """Make ``workdir`` ready for a new run of ``deck``: create it (and ``post/``), and
+    remove what an earlier run left that this one would write or be judged by: the
+    marker, the log, the screen output and every file matching the deck's ``dump``
+    file names (:func:`deck_outputs`).
+
+    Raises
+    ------
+    SimulationError
+        If the deck dumps outside ``workdir`` (the run could not own those files).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> (d / "post").mkdir()
+    >>> _ = (d / "post" / "particles_fill.dump").write_text("old run")
+    >>> _ = (d / "post" / "notes.txt").write_text("kept")
+    >>> sorted(p.name for p in prepare_workdir(d, example_scene().to_deck()).glob("post/*"))
+    ['notes.txt']
+    """
+    workdir = Path(workdir).absolute()
+    (workdir / "post").mkdir(parents=True, exist_ok=True)
+    root = os.path.realpath(workdir)
+    stale = [workdir / name for name in (MARKER, LOG, SCREEN)]
+    for pattern in (p for pats in deck_outputs(deck).values() for p in pats):
+        target = os.path.realpath(os.path.join(workdir, _VARIABLE.sub("x", pattern)))
+        if os.path.commonpath([target, root]) != root:
+            raise SimulationError(f"the deck for {workdir} dumps to {pattern!r}, outside "
+                                  "the run directory; a run owns its outputs: dump under it")
+        stale += [Path(p) for p in glob.glob(_glob(workdir, pattern))]
+    for path in stale:
+        if not path.is_dir():
+            path.unlink(missing_ok=True)
+    return workdir
 
 
 def _deck_text(scene_or_deck: Scene | str | os.PathLike) -> tuple[str, Scene | None]:
@@ -305,23 +451,74 @@ def deck_digest(deck: str) -> str:
     return hashlib.sha256(deck.encode()).hexdigest()
 
 
-def is_complete(workdir: str | os.PathLike, deck: str | None = None) -> bool:
-    """True if ``workdir`` holds a successful run (of ``deck``, when given).
+def solver_identity(nprocs: int) -> dict[str, str | None]:
+    """The executables a run with ``nprocs`` processes uses (real paths; ``None`` where
+    one is not used or not installed), as the run record keeps them.
+
+    Examples
+    --------
+    >>> solver_identity(1)["mpirun"] is None
+    True
+    """
+    def real(name: str) -> str | None:
+        path = shutil.which(name)
+        return os.path.realpath(path) if path else None
+
+    return {"liggghts": real("liggghts"), "mpirun": real("mpirun") if nprocs > 1 else None}
+
+
+def run_record(workdir: str | os.PathLike) -> dict[str, Any] | None:
+    """The record (``.granxr-run.json``) a completed run left in ``workdir``, or ``None``
+    (none completed there: never run, failed, timed out, killed, still running; or a
+    damaged record).
 
     Examples
     --------
     >>> import tempfile
-    >>> is_complete(tempfile.mkdtemp())
-    False
+    >>> run_record(tempfile.mkdtemp()) is None
+    True
     """
-    marker = Path(workdir) / MARKER
     try:
-        info = json.loads(marker.read_text())
+        info = json.loads((Path(workdir) / MARKER).read_text())
     except (OSError, ValueError):
+        return None
+    if not isinstance(info, dict) or info.get("status") not in STATUSES:
+        return None
+    return info
+
+
+def is_complete(
+    workdir: str | os.PathLike, deck: str | None = None, *, nprocs: int | None = None
+) -> bool:
+    """True if ``workdir`` holds an ``ok`` run (of ``deck`` and with ``nprocs`` processes
+    and the same LIGGGHTS and ``mpirun`` executables, when given).
+
+    A run that lost particles, inserted fewer than asked, failed or timed out is never
+    complete: a resume runs it again.
+
+    Examples
+    --------
+    >>> import json, tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> is_complete(d)
+    False
+    >>> record = {"status": "ok", "deck_sha256": deck_digest("run 1\\n"), "nprocs": 1}
+    >>> _ = (d / MARKER).write_text(json.dumps(record))
+    >>> is_complete(d, "run 1\\n"), is_complete(d, "run 1\\n", nprocs=2)
+    (True, False)
+    """
+    info = run_record(workdir)
+    if info is None or info.get("status") != "ok":
         return False
-    if not isinstance(info, dict) or info.get("status") != "ok":
+    if deck is not None and info.get("deck_sha256") != deck_digest(deck):
         return False
-    return deck is None or info.get("deck_sha256") == deck_digest(deck)
+    if nprocs is not None:
+        if info.get("nprocs") != nprocs:
+            return False
+        for name, path in solver_identity(nprocs).items():
+            if info.get(name, path) != path:  # recorded, and another executable now
+                return False
+    return True
 
 
 def run(
@@ -333,6 +530,9 @@ def run(
     progress: bool | None = None,
 ) -> RunResult:
     """Run LIGGGHTS on a scene (or deck) in ``workdir``.
+
+    The outputs an earlier run left in ``workdir`` that this deck writes are removed
+    first (see :func:`prepare_workdir`): the run's outputs are its own.
 
     Parameters
     ----------
@@ -352,12 +552,15 @@ def run(
     Returns
     -------
     RunResult
+        For a run that completed; its ``status`` is ``lost_particles`` or
+        ``short_insertion`` (and ``ok`` False) when it did not keep or insert every
+        particle, and then a :class:`RunWarning` says so.
 
     Raises
     ------
     SimulationError
         LIGGGHTS failed; carries ``returncode``, ``log_tail`` (its error text) and
-        ``workdir`` (kept, with the log).
+        ``workdir`` (kept, with the log). Also when the deck dumps outside ``workdir``.
     SimulationTimeout
         The run took longer than ``timeout`` and was killed.
 
@@ -369,9 +572,13 @@ def run(
     >>> result.outputs["particles"][0].name
     'particles_fill.dump'
     """
-    return execute_run(
-        scene_or_deck, workdir, nprocs=nprocs, timeout=timeout, progress=progress
-    ).raise_for_status()
+    result = execute_run(scene_or_deck, workdir, nprocs=nprocs, timeout=timeout,
+                         progress=progress)  # fmt: skip
+    if not result.complete:
+        result.raise_for_status()
+    if not result.ok:
+        warnings.warn(RunWarning(result.error), stacklevel=2)
+    return result
 
 
 def execute_run(
@@ -387,13 +594,14 @@ def execute_run(
     Returns
     -------
     RunResult
-        ``status`` ``ok``, ``failed`` or ``timeout``; a successful run also leaves the
-        ``.granxr-run.json`` marker.
+        ``status`` ``ok``, ``lost_particles``, ``short_insertion``, ``failed`` or
+        ``timeout``; a completed run's record (``.granxr-run.json``) says the same.
 
     Raises
     ------
     SimulationError
-        Only when LIGGGHTS cannot be started (not installed, missing deck file).
+        Only when LIGGGHTS cannot be started (not installed, missing deck file, a deck
+        that dumps outside ``workdir``).
 
     Examples
     --------
@@ -407,10 +615,7 @@ def execute_run(
     if isinstance(nprocs, bool) or not isinstance(nprocs, int) or nprocs < 1:
         raise ValueError(f"nprocs must be a positive integer, got {nprocs!r}")
     deck, scene = _deck_text(scene_or_deck)
-    workdir = Path(workdir).absolute()
-    (workdir / "post").mkdir(parents=True, exist_ok=True)
-    for stale in (MARKER, LOG, SCREEN):
-        (workdir / stale).unlink(missing_ok=True)
+    workdir = prepare_workdir(workdir, deck)
     write_atomic(workdir / DECK, deck)
     if scene is not None:
         scene.save(workdir / "scene.toml")
@@ -430,8 +635,49 @@ def execute_run(
         status, error = "failed", f"LIGGGHTS failed in {workdir}: {what}"
     else:
         status, error, tail = "ok", "", ""
-        info = {"status": "ok", "returncode": returncode, "elapsed": elapsed,
-                "nprocs": nprocs, "deck_sha256": deck_digest(deck)}  # fmt: skip
+    return finish_run(workdir, scene, deck, nprocs=nprocs, status=status, returncode=returncode,
+                      elapsed=elapsed, error=error, log_tail=tail)  # fmt: skip
+
+
+def finish_run(
+    workdir: Path,
+    scene: Scene | None,
+    deck: str,
+    *,
+    nprocs: int,
+    status: str,
+    returncode: int,
+    elapsed: float,
+    error: str = "",
+    log_tail: str = "",
+    record: dict[str, Any] | None = None,
+) -> RunResult:
+    """The result of a LIGGGHTS process that ended in ``workdir``, and its record.
+
+    ``status`` is what the process did (``ok``, ``failed``, ``timeout``); an ``ok`` run
+    becomes ``lost_particles`` or ``short_insertion`` when its log shows so, and every
+    ``WARNING:`` line of its log is kept. A completed run gets its record
+    (``.granxr-run.json``): the status, the deck digest, ``nprocs``, the executables
+    (:func:`solver_identity`), the counts and warnings, and ``record``'s items.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> r = finish_run(d, None, "run 1\\n", nprocs=1, status="failed", returncode=1,
+    ...                elapsed=0.1, error="LIGGGHTS failed: ERROR: x")
+    >>> r.status, run_record(d), is_complete(d)
+    ('failed', None, False)
+    """
+    # a killed or failed run's log may stop mid-row: it is counted only when LIGGGHTS
+    # ran the deck to the end
+    counts = _counts(workdir / LOG, scene) if status == "ok" else _no_counts(scene)
+    if status == "ok":
+        status, error = _judge(workdir, counts)
+    info = {"status": status, "returncode": returncode, "elapsed": elapsed, "nprocs": nprocs,
+            "deck_sha256": deck_digest(deck), **solver_identity(nprocs), "error": error,
+            **{k: v for k, v in counts.items() if k != "atoms"}, **(record or {})}  # fmt: skip
+    if status in COMPLETE:
         write_atomic(workdir / MARKER, json.dumps(info, indent=1))
     return RunResult(
         workdir=workdir,
@@ -442,8 +688,83 @@ def execute_run(
         scene=scene,
         status=status,
         error=error,
-        log_tail=tail,
+        log_tail=log_tail,
+        **counts,
     )
+
+
+def cached_result(workdir: str | os.PathLike, scene: Scene | None) -> RunResult:
+    """The result of an ``ok`` run found complete in ``workdir`` (status ``cached``),
+    from its record and log (a sweep's resume).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> d = run(example_scene(), tempfile.mkdtemp(), progress=False).workdir
+    >>> r = cached_result(d, example_scene())
+    >>> r.status, r.inserted, r.lost
+    ('cached', 50, 0)
+    """
+    workdir = Path(workdir)
+    counts = _counts(workdir / LOG, scene)
+    return RunResult(workdir=workdir, deck=workdir / DECK, returncode=0,
+                     elapsed=marker_elapsed(workdir), outputs=find_outputs(workdir, scene),
+                     scene=scene, status="cached", **counts)  # fmt: skip
+
+
+def _requested(scene: Scene | None) -> int | None:
+    """Particles the scene asks to insert (None when only a volume fraction says)."""
+    if scene is None:
+        return None
+    return scene.insertion.count
+
+
+def _no_counts(scene: Scene | None) -> dict[str, Any]:
+    return {"atoms": None, "inserted": 0, "requested": _requested(scene), "lost": 0,
+            "warnings": ()}  # fmt: skip
+
+
+def _counts(log_path: Path, scene: Scene | None) -> dict[str, Any]:
+    """Atom counts and warnings of a run from its log (io's :func:`granxr.read_log`)."""
+    from granxr.errors import LogFormatError
+    from granxr.io.log import read_log
+
+    counts = _no_counts(scene)
+    try:
+        log = read_log(log_path)
+    except (OSError, LogFormatError):
+        return counts
+    texts = [str(t) for t in log["message_text"].values]
+    counts["warnings"] = tuple(t for t in texts if t.startswith("WARNING"))
+    counts["inserted"] = int(log["insertion_count"].sum())
+    if "Atoms" not in log or not log.sizes["step"]:
+        return counts
+    atoms = log["Atoms"].rename("atoms")
+    values = atoms.values.astype(float)
+    later = log["insertion_step"].values > int(log["step"].values[0])
+    expected = values[0] + float(log["insertion_count"].values[later].sum())
+    drops = float((values[:-1] - values[1:]).clip(min=0).sum())
+    counts["atoms"] = atoms
+    counts["lost"] = int(max(expected - values[-1], drops, 0))
+    return counts
+
+
+def _judge(workdir: Path, counts: dict[str, Any]) -> tuple[str, str]:
+    """``(status, error)`` of a run LIGGGHTS completed, from its counts and warnings."""
+    if counts["lost"] > 0:
+        kept = "" if counts["atoms"] is None else f", {int(counts['atoms'].values[-1])} left"
+        return "lost_particles", (f"LIGGGHTS lost {counts['lost']} particles in {workdir} "
+                                  f"({counts['inserted']} inserted{kept})")  # fmt: skip
+    short = [w for w in counts["warnings"] if _SHORT_WARNING in w]
+    asked = counts["requested"]
+    if asked is not None and counts["inserted"] < asked:
+        return "short_insertion", (f"LIGGGHTS inserted {counts['inserted']} of the {asked} "
+                                   f"particles asked for in {workdir}")  # fmt: skip
+    if short:
+        return "short_insertion", f"LIGGGHTS inserted fewer particles than asked in {workdir}: " + (
+            short[0])  # fmt: skip
+    return "ok", ""
 
 
 def marker_elapsed(workdir: str | os.PathLike) -> float:

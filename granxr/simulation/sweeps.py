@@ -6,8 +6,9 @@ Each run gets its own directory under ``root``, named from its parameters
 (``mpirun -np P liggghts -partition Px1`` with ``variable ... world ...``): the three
 executors of :mod:`granxr.simulation.executors`, which all report each run as a
 :class:`~granxr.simulation.runner.RunResult`. A failed run keeps its log and does not
-stop the others; ``resume=True`` skips runs that already completed with the same
-deck, so killing a sweep loses no finished run.
+stop the others; ``resume=True`` skips runs that already completed ``ok`` with the
+same deck, ``nprocs`` and executables, so killing a sweep loses no finished run (a run
+that lost particles or inserted fewer than asked is run again, and reported again).
 
 Examples
 --------
@@ -33,12 +34,11 @@ from granxr.errors import SweepError
 from granxr.options import progress_enabled
 from granxr.simulation.executors import RunJob, merge_decks, run_dask, run_local, run_partitioned
 from granxr.simulation.runner import (
-    DECK,
+    COMPLETE,
     LOG,
     RunResult,
-    find_outputs,
+    cached_result,
     is_complete,
-    marker_elapsed,
 )
 from granxr.simulation.scene import Scene
 
@@ -218,7 +218,9 @@ def sweep(
     client : dask.distributed.Client, optional
         Run on this cluster instead of local processes (one task per run).
     resume : bool
-        Skip runs already complete with the same deck; rerun the others.
+        Skip runs already ``ok`` with the same deck, ``nprocs_per_run`` and LIGGGHTS /
+        ``mpirun`` executables; rerun the others (failed, timed out, lost particles,
+        short insertion, or never run).
     root : path
         The sweep directory; each run is ``root/<name from parameters>``.
     partition : bool
@@ -248,7 +250,9 @@ def sweep(
     xarray.DataTree
         The root Dataset has a ``run`` dimension, the parameters as coordinates (indexed,
         so ``.sel(restitution=0.7)`` works) and ``name``, ``status`` (``ok``, ``cached``,
-        ``failed``, ``timeout``), ``returncode``, ``error``, ``elapsed``, ``workdir`` (and,
+        ``lost_particles``, ``short_insertion``, ``failed``, ``timeout``; see
+        :class:`~granxr.simulation.runner.RunResult`), ``returncode``, ``error``, ``elapsed``,
+        ``workdir`` (and,
         with ``analyze``, ``analysis_error``: ``"ExceptionType: message"`` or ``""``). The
         ``final`` group holds each run's last thermo row (from ``log.liggghts``) and
         what ``analyze`` returned, on the same indexed ``run`` dimension.
@@ -278,10 +282,8 @@ def sweep(
     outcome: list[RunResult | None] = [None] * len(combos)
     todo = []
     for i, (d, deck) in enumerate(zip(dirs, decks, strict=False)):
-        if resume and is_complete(d, deck):
-            outcome[i] = RunResult(workdir=d, deck=d / DECK, returncode=0,
-                                   elapsed=marker_elapsed(d), outputs=find_outputs(d, scenes[i]),
-                                   scene=scenes[i], status="cached")  # fmt: skip
+        if resume and is_complete(d, deck, nprocs=nprocs_per_run):
+            outcome[i] = cached_result(d, scenes[i])
         else:
             todo.append(RunJob(names[i], scenes[i], dirs[i]))
     position = {n: i for i, n in enumerate(names)}
@@ -401,7 +403,8 @@ def _result_tree(combos, names, dirs, outcome, extra=None, analysis_errors=None)
 
 
 def _final_thermo(dirs, statuses, extra):
-    """Last thermo row of every successful run, on the ``run`` dimension (NaN elsewhere)."""
+    """Last thermo row of every completed run (trustworthy or not: see its status), on the
+    ``run`` dimension (NaN elsewhere)."""
     import numpy as np
     import xarray as xr
 
@@ -411,7 +414,7 @@ def _final_thermo(dirs, statuses, extra):
     rows: list[dict[str, float]] = []
     for d, status in zip(dirs, statuses, strict=False):
         row: dict[str, float] = {}
-        if status in ("ok", "cached"):
+        if status in COMPLETE:
             try:
                 log = read_log(d / LOG)
                 for name, var in log.data_vars.items():
