@@ -297,3 +297,32 @@ def test_changing_nprocs_reruns_and_the_record_names_the_executables(tmp_path):
     record = json.loads((root / "seed=3" / MARKER).read_text())
     (root / "seed=3" / MARKER).write_text(json.dumps({**record, "liggghts": "/other/liggghts"}))
     assert not is_complete(root / "seed=3", deck, nprocs=2)
+
+
+@pytest.mark.liggghts
+def test_ingest_marks_a_run_that_is_not_ok(tmp_path):
+    import xarray as xr
+
+    from granxr.simulation.ingest import ingest
+    from granxr.simulation.runner import execute_run
+
+    with pytest.warns(UserWarning, match="unsafe"):
+        lost = execute_run(_lost_scene(), tmp_path / "lost", progress=False)
+    assert lost.status == "lost_particles"
+    with xr.open_datatree(ingest(lost.workdir, tmp_path / "lost.nc", progress=False)) as tree:
+        assert tree.attrs["granxr_run_status"] == "lost_particles"
+        assert "lost 300 particles" in tree.attrs["granxr_run_error"]
+    short = execute_run(_pour(1000), tmp_path / "short", progress=False)
+    with xr.open_datatree(ingest(short.workdir, tmp_path / "short.nc", progress=False)) as tree:
+        assert tree.attrs["granxr_run_status"] == "short_insertion"
+        assert "Less insertions than requested" in tree.attrs["granxr_run_warnings"]
+    ok = execute_run(_pour(50), tmp_path / "ok", progress=False)
+    with xr.open_datatree(ingest(ok.workdir, tmp_path / "ok.nc", progress=False)) as tree:
+        assert tree.attrs["granxr_run_status"] == "ok"
+        assert "granxr_run_warnings" not in tree.attrs
+    # a run that stopped on an error leaves no record: its partial output is "incomplete"
+    bad = example_scene().to_deck().replace("run 3000", "run 3000\nfrobnicate 1")
+    failed = execute_run(bad, tmp_path / "failed", progress=False)
+    assert failed.status == "failed"
+    with xr.open_datatree(ingest(failed.workdir, tmp_path / "f.nc", progress=False)) as tree:
+        assert tree.attrs["granxr_run_status"] == "incomplete"

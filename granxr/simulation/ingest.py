@@ -41,7 +41,10 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
     """The files of a run directory, by part, for :func:`ingest` or ``open_system``.
 
     A run made by :func:`granxr.simulation.run` (with ``scene.toml``) lists exactly the
-    scene's outputs; any other directory uses what is in ``post/``.
+    scene's outputs; any other directory uses what is in ``post/``. ``run_status`` (and
+    ``run_warnings``, ``run_error``) come from the run's record: its status when it
+    completed (``ok``, ``lost_particles``, ``short_insertion``), ``incomplete`` for a
+    granxr run directory without one (failed, killed or still running).
 
     Examples
     --------
@@ -49,7 +52,7 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
     >>> run_sources(tempfile.mkdtemp())
     {}
     """
-    from granxr.simulation.runner import DECK, LOG, find_outputs
+    from granxr.simulation.runner import DECK, LOG, find_outputs, run_record
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -75,6 +78,13 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
         sources["deck"] = run_dir / DECK
     if scene is not None:
         sources["scene"] = (run_dir / "scene.toml").read_text()
+    record = run_record(run_dir)
+    if record is not None:
+        sources["run_status"] = record["status"]
+        sources["run_warnings"] = [str(w) for w in record.get("warnings", [])]
+        sources["run_error"] = str(record.get("error", ""))
+    elif (run_dir / DECK).exists():
+        sources["run_status"] = "incomplete"
     return sources
 
 
@@ -167,7 +177,10 @@ def ingest(
     The run is opened as :func:`granxr.open_system` does (repeated timesteps at
     stage boundaries written once) and streamed to the file, so the file is the
     same tree as ``open_system(...).to_netcdf`` writes, plus the run's attributes
-    (``source``, ``scene_toml``) on the root.
+    (``source``, ``scene_toml``) on the root, and how the run ended:
+    ``granxr_run_status`` (``ok``, ``lost_particles``, ``short_insertion`` or
+    ``incomplete``, see :func:`run_sources`), with ``granxr_run_error`` and
+    ``granxr_run_warnings`` (LIGGGHTS' ``WARNING:`` lines, one per line) when there are.
 
     Parameters
     ----------
@@ -230,6 +243,12 @@ def ingest(
         attrs["part_sources"] = tree.attrs["source"]
     if sources.get("scene"):
         attrs["scene_toml"] = str(sources["scene"])
+    if sources.get("run_status"):
+        attrs["granxr_run_status"] = str(sources["run_status"])
+        if sources.get("run_error"):
+            attrs["granxr_run_error"] = str(sources["run_error"])
+        if sources.get("run_warnings"):
+            attrs["granxr_run_warnings"] = "\n".join(sources["run_warnings"])
     tree.attrs = attrs
     return write_netcdf(
         tree, out, overwrite=overwrite, compression="zlib" if compress else None, complevel=1,
