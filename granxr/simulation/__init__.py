@@ -19,6 +19,8 @@ _LAZY = {
     "read_log": "granxr.io.log:read_log",
     "recommend_timestep": "granxr.simulation.timestep:recommend_timestep",
     "contact": "granxr.simulation.contact",
+    "calibrate": "granxr.simulation.calibration:calibrate",
+    "observables": "granxr.simulation.observables",
 }
 
 __all__ = ["run", "RunResult", "sweep", "ingest", *_LAZY]
