@@ -218,14 +218,16 @@ def execute(
     return returncode, "\n".join(tail), errors
 
 
-def _session_members(sid: int) -> list[int]:
-    """PIDs in session ``sid`` (Linux /proc): mpirun gives each rank its own process
-    group, so killing the group alone leaves the ranks running for a while."""
-    pids = []
+def _family(sid: int) -> list[int]:
+    """PIDs in session ``sid`` and all their descendants (Linux /proc): mpirun gives each
+    rank its own process group, and a serial LIGGGHTS (an Open MPI singleton) starts an
+    ``orted`` in a session of its own, so killing the group alone leaves them running."""
+    parent: dict[int, int] = {}
+    family: set[int] = set()
     try:
         entries = os.listdir("/proc")
     except OSError:
-        return pids
+        return []
     for entry in entries:
         if not entry.isdigit():
             continue
@@ -234,14 +236,21 @@ def _session_members(sid: int) -> list[int]:
                 fields = f.read().rsplit(b")", 1)[1].split()
         except OSError:
             continue
-        if len(fields) > 3 and int(fields[3]) == sid:  # field 6 of stat: session id
-            pids.append(int(entry))
-    return pids
+        if len(fields) > 3:  # fields 4 and 6 of stat: parent pid, session id
+            parent[int(entry)] = int(fields[1])
+            if int(fields[3]) == sid:
+                family.add(int(entry))
+    for _ in range(len(parent)):  # at most one pass per process: the tree is finite
+        more = {pid for pid, ppid in parent.items() if ppid in family} - family
+        if not more:
+            break
+        family |= more
+    return sorted(family)
 
 
 def kill(*procs: subprocess.Popen) -> None:
-    """SIGKILL LIGGGHTS (it ignores SIGTERM): each process group and every session member
-    (all of them first, then wait until they are gone).
+    """SIGKILL LIGGGHTS (it ignores SIGTERM): each process group, every session member and
+    their descendants (all of them first, then wait until they are gone).
 
     Examples
     --------
@@ -254,7 +263,7 @@ def kill(*procs: subprocess.Popen) -> None:
     """
     members: list[int] = []
     for proc in procs:
-        mine = [p for p in _session_members(proc.pid) if p != proc.pid]
+        mine = [p for p in _family(proc.pid) if p != proc.pid]
         members += mine
         for pid in (-proc.pid, *mine):  # -pid: the process group
             try:

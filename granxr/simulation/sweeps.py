@@ -21,6 +21,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import os
@@ -298,8 +299,11 @@ def sweep(
 
     from tqdm.auto import tqdm
 
-    with tqdm(total=len(combos), initial=len(combos) - len(todo), unit="run", desc="sweep",
-              disable=not progress_enabled(progress)) as bar:  # fmt: skip
+    # closing: on Ctrl-C (KeyboardInterrupt) here or in the executor, it kills every
+    # running LIGGGHTS and starts no queued run before the exception goes on
+    bar = tqdm(total=len(combos), initial=len(combos) - len(todo), unit="run", desc="sweep",
+               disable=not progress_enabled(progress))  # fmt: skip
+    with bar, contextlib.closing(finished):
         for job, result in finished:
             outcome[position[job.name]] = result
             bar.update(1)
