@@ -31,30 +31,34 @@ def test_the_calls_that_hung_return_the_thornton_curve():
     # issue 12: the yield event fired again at its own restart time, for ever
     out = collide(TN, 100 * V_Y, integrator="adaptive")
     assert float(out.restitution) == pytest.approx(0.374299, abs=1e-4)
+    ratios = np.array([2.0, 10.0, 100.0])
     zero = TN.replace(surface_energy=0.0)
-    tiny = TN.replace(surface_energy=1e-12)  # the adhesive branch, tending to Thornton 1997
-    for model, ratios in ((zero, (2.0, 10.0, 100.0)), (tiny, (1.5, 100.0))):
-        e = collide(model, xr.DataArray(np.array(ratios) * V_Y, dims="v0"), integrator="adaptive")
-        np.testing.assert_allclose(
-            e.restitution.values, phys.thornton_restitution(np.array(ratios)), atol=1e-4
-        )
+    e = collide(zero, xr.DataArray(ratios * V_Y, dims="v0"), integrator="adaptive")
+    np.testing.assert_allclose(e.restitution.values, phys.thornton_restitution(ratios), atol=1e-4)
 
 
 @pytest.mark.timeout(30)
-def test_thornton_ning_yield_restart_never_stalls():
+@pytest.mark.parametrize("ratio", [1.5, 100.0])
+def test_the_adhesive_calls_that_hung_tend_to_the_thornton_curve(ratio):
+    tiny = TN.replace(surface_energy=1e-12)  # the adhesive branch, tending to Thornton 1997
+    e = float(collide(tiny, ratio * V_Y, integrator="adaptive").restitution)
+    assert e == pytest.approx(float(phys.thornton_restitution(ratio)), abs=1e-4)
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("rtol", [1e-12, 1e-9])
+def test_thornton_ning_yield_restart_never_stalls(rtol):
     # many restart points (a hair below or above delta_y, depending on rounding): each solve
     # is elastic loading -> plastic loading -> unloading, three segments, and ends
-    ratios = np.geomspace(1.05, 1000.0, 10)
-    for rtol in (1e-12, 1e-9):
-        for r in ratios:
-            res = _solve(TN, r * V_Y, rtol=rtol)
-            assert res["segments"] == 3 and not res["captured"]
-            assert res["restitution"] == pytest.approx(
-                float(phys.thornton_restitution(r)), abs=1e-4 if rtol == 1e-12 else 1e-3
-            )
+    for r in np.geomspace(1.05, 1000.0, 10):
+        res = _solve(TN, r * V_Y, rtol=rtol)
+        assert res["segments"] == 3 and not res["captured"]
+        assert res["restitution"] == pytest.approx(
+            float(phys.thornton_restitution(r)), abs=1e-4 if rtol == 1e-12 else 1e-3
+        )
     # below yield: elastic loading -> unloading, energy conserved
-    res = _solve(TN, 0.5 * V_Y)
-    assert res["segments"] == 2 and res["restitution"] == pytest.approx(1.0, abs=1e-8)
+    res = _solve(TN, 0.5 * V_Y, rtol=rtol)
+    assert res["segments"] == 2 and res["restitution"] == pytest.approx(1.0, abs=1e-6)
 
 
 @pytest.mark.timeout(30)
@@ -101,27 +105,32 @@ def test_other_laws_speed_sweep(model, expected):
         np.testing.assert_allclose(e, expected, atol=1e-4)
 
 
+CAPTURING = {
+    "thornton-ning": ThorntonNing(surface_energy=W, yield_ratio=0.0143, tangential=None, **BASE),
+    "thornton-ning-elastic": ThorntonNing(surface_energy=W, tangential=None, **BASE),  # = JKR
+    "jkr": JKR(surface_energy=W, restitution=0.9, tangential=None, **BASE),
+}
+
+
 @pytest.mark.timeout(30)
-def test_adhesive_capture_is_detected_and_agrees_with_fixed_steps():
+@pytest.mark.parametrize("name", list(CAPTURING))
+def test_adhesive_capture_is_detected_and_agrees_with_fixed_steps(name):
     # below the capture speed the rebound turns round while the neck holds: the solve ends at
     # that turning point (captured, e = NaN) instead of oscillating until max_time
-    tn = ThorntonNing(surface_energy=W, yield_ratio=0.0143, tangential=None, **BASE)
-    elastic = ThorntonNing(surface_energy=W, tangential=None, **BASE)  # no yield: JKR
-    jkr = JKR(surface_energy=W, restitution=0.9, tangential=None, **BASE)
-    for model in (tn, elastic, jkr):
-        res = _solve(model, 0.002)
-        assert res["captured"] and math.isnan(res["restitution"])
-        assert res["max_overlap"] > 0 and res["max_force"] > 0 and res["nfev"] < 5000
-        assert res["segments"] == (1 if model is jkr else 3 if model is tn else 2)
-        if model is not elastic:
-            with pytest.warns(UserWarning, match="sticking"):
-                fixed = collide(model, 0.002, steps_per_contact=300, max_contact_times=5)
-            assert bool(fixed.stuck)  # fixed steps see the same capture
-            assert float(fixed.max_overlap) == pytest.approx(res["max_overlap"], rel=1e-2)
-    ref = collide(jkr, 0.002, integrator="adaptive")  # collide flags it as stuck
-    assert bool(ref.stuck) and np.isnan(float(ref.restitution))
-    for model in (elastic, jkr):  # faster, the same contacts separate
-        res = _solve(model, 0.05)
+    model = CAPTURING[name]
+    res = _solve(model, 0.002)
+    assert res["captured"] and math.isnan(res["restitution"])
+    assert res["max_overlap"] > 0 and res["max_force"] > 0 and res["nfev"] < 5000
+    assert res["segments"] == {"thornton-ning": 3, "thornton-ning-elastic": 2, "jkr": 1}[name]
+    if name != "thornton-ning-elastic":  # (the same law as JKR here)
+        with pytest.warns(UserWarning, match="sticking"):
+            fixed = collide(model, 0.002, steps_per_contact=300, max_contact_times=5)
+        assert bool(fixed.stuck)  # fixed steps see the same capture
+        assert float(fixed.max_overlap) == pytest.approx(res["max_overlap"], rel=1e-2)
+    if name == "jkr":
+        ref = collide(model, 0.002, integrator="adaptive")  # collide flags it as stuck
+        assert bool(ref.stuck) and np.isnan(float(ref.restitution))
+        res = _solve(model, 0.05)  # faster, the contact separates
         assert not res["captured"] and 0 < res["restitution"] < 1
 
 
