@@ -106,7 +106,8 @@ def _sweep(args) -> int:
     width = max(len(str(n)) for n in ds.name.values)
     for name, status, error in zip(ds.name.values, ds.status.values, ds.error.values, strict=True):
         echo(f"{name:<{width}}  {status:<7} {error}".rstrip())
-    failed = int(sum(s in ("failed", "timeout") for s in ds.status.values))
+    # lost_particles / short_insertion runs completed, but are not ok either
+    failed = int(sum(s not in ("ok", "cached") for s in ds.status.values))
     echo(f"{ds.sizes['run'] - failed} of {ds.sizes['run']} runs ok under {Path(args.root)}")
     return 1 if failed else 0
 
