@@ -3,11 +3,11 @@
 One synthetic trajectory (``granxr.testing.make_trajectory``, constant particle
 count so every peer can take it) is written, as medians of several repeats:
 
-* AMBER NetCDF: ``granxr.io.amber.write_amber`` (positions, velocities, forces,
+* AMBER NetCDF: ``granxr.io.export.amber.write_amber`` (positions, velocities, forces,
   float32) against MDAnalysis' ``NCDFWriter`` with the same content;
-* H5MD: ``granxr.io.h5md.to_h5md`` (same three vectors) against MDAnalysis'
+* H5MD: ``granxr.io.export.h5md.to_h5md`` (same three vectors) against MDAnalysis'
   ``H5MDWriter``;
-* VTK: ``granxr.io.vtk_write.to_vtk`` (every column, binary base64) against
+* VTK: ``granxr.io.vtk.write.to_vtk`` (every column, binary base64) against
   ``meshio.write`` of the same ``.vtu`` files (binary, uncompressed);
 * the granxr writers on the full Dataset, eager and dask-backed (peak traced
   memory shows the frame-by-frame writing);
@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from granxr.io.amber import write_amber
-from granxr.io.h5md import to_h5md
-from granxr.io.vtk_write import to_vtk
+from granxr.io.export.amber import write_amber
+from granxr.io.export.h5md import to_h5md
+from granxr.io.vtk.write import to_vtk
 from granxr.testing import make_trajectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

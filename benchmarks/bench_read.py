@@ -85,8 +85,9 @@ def median_time(fn, repeat: int) -> float:
 
 
 def clear_granxr_caches() -> None:
-    from granxr import _cache, backend
-    from granxr.io import index
+    from granxr import _cache
+    from granxr.io import backend
+    from granxr.io.dump import index
 
     _cache.FRAMES.clear()
     backend._TOUCHED.clear()
@@ -96,7 +97,7 @@ def clear_granxr_caches() -> None:
 def granxr_cases(path: Path) -> dict:
     """The granxr measurements, as callables (each starts from cleared caches)."""
     import granxr
-    from granxr.io.index import index_file, read_piece
+    from granxr.io.dump.index import index_file, read_piece
 
     def cold():
         clear_granxr_caches()
@@ -137,7 +138,7 @@ def granxr_cases(path: Path) -> dict:
 def pandas_full(path: Path) -> None:
     import pandas as pd
 
-    from granxr.io.index import index_file
+    from granxr.io.dump.index import index_file
 
     idx = index_file(path)
     with open(path, "rb") as fh:
@@ -224,7 +225,7 @@ def convert_peak_memory(path: Path) -> tuple[float, float]:
         "            return int(line.split()[1]) / 1024\n"
     )
     code = hwm + (
-        "import granxr.io.netcdf, granxr.io._dump_numba, netCDF4\n"
+        "import granxr.io.export.netcdf, granxr.io.dump._numba, netCDF4\n"
         "base = hwm()\n"
         "from granxr.cli import main\n"
         f"main(['convert', {str(path)!r}, {str(out)!r}, '--quiet'])\n"

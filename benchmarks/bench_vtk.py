@@ -36,7 +36,7 @@ SECTION = "## VTK reading"
 
 
 def make_frame(n: int, seed: int):
-    from granxr.io.vtk import VTKData
+    from granxr.io.vtk.model import VTKData
 
     rng = np.random.default_rng(seed)
     ids = (rng.permutation(n) + 1).astype(np.int32)
@@ -57,7 +57,7 @@ def make_frame(n: int, seed: int):
 
 
 def generate(folder: Path, n: int, frames: int) -> dict[str, list[Path]]:
-    from granxr.io.vtk import write_vtk
+    from granxr.io.vtk.model import write_vtk
 
     folder.mkdir(parents=True, exist_ok=True)
     out = {"legacy-ascii": [], "xml-zlib": []}
@@ -79,7 +79,7 @@ def generate(folder: Path, n: int, frames: int) -> dict[str, list[Path]]:
 
 
 def read_granxr(path: Path):
-    from granxr.io.vtk import read_vtk
+    from granxr.io.vtk.model import read_vtk
 
     d = read_vtk(path)
     return d.points, d.point_data
@@ -139,7 +139,7 @@ def time_reader(fn, files: list[Path], repeat: int) -> float | str:
 
 def time_series(files: list[Path], repeat: int) -> float:
     """The whole series into a loaded particles Dataset (id alignment included), per frame."""
-    from granxr.io.vtk_particles import open_vtk_trajectory
+    from granxr.io.vtk.particles import open_vtk_trajectory
 
     times = []
     for _ in range(repeat):

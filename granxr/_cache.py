@@ -3,14 +3,14 @@
 Every cache granxr keeps between calls is an :class:`LRUCache`:
 
 - :data:`FRAMES`, the parsed frames of dump and VTK particle series
-  (:mod:`granxr.backend`, :mod:`granxr.io.vtk_particles`), bounded by the
+  (:mod:`granxr.io.backend`, :mod:`granxr.io.vtk.particles`), bounded by the
   option ``cache_bytes`` (:class:`granxr.set_options`), read at every insertion;
 - fixed-size caches: the frame indexes of dumps already opened in this process
-  (256 MiB, :mod:`granxr.io.index`) and per-file parse structures of the VTK
-  readers (4 and 32 MiB, :mod:`granxr.io.vtk_legacy`, :mod:`granxr.io.vtk_xml`).
+  (256 MiB, :mod:`granxr.io.dump.index`) and per-file parse structures of the VTK
+  readers (4 and 32 MiB, :mod:`granxr.io.vtk.legacy`, :mod:`granxr.io.vtk.xml`).
 
 The one other thing kept between calls, the decompressed bytes of a ``.gz``/``.bz2``
-dump, is a single file per process (:mod:`granxr.io.index`).
+dump, is a single file per process (:mod:`granxr.io.dump.index`).
 
 Examples
 --------

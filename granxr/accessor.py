@@ -65,8 +65,8 @@ class GranDatasetAccessor(_GranBase):
         progress: bool | None = None,
     ) -> None:
         """Write NetCDF (``convention="cf"`` or ``"amber"``);
-        see :func:`granxr.io.netcdf.to_netcdf`."""
-        from granxr.io.netcdf import to_netcdf
+        see :func:`granxr.io.export.netcdf.to_netcdf`."""
+        from granxr.io.export.netcdf import to_netcdf
 
         return to_netcdf(
             self._obj, path, convention=convention, compression=compression, complevel=complevel,
@@ -83,8 +83,8 @@ class GranDatasetAccessor(_GranBase):
         label: str | None = None,
         progress: bool | None = None,
     ) -> None:
-        """Write a LIGGGHTS text dump; see :func:`granxr.io.dump_write.to_dump`."""
-        from granxr.io.dump_write import to_dump
+        """Write a LIGGGHTS text dump; see :func:`granxr.io.dump.write.to_dump`."""
+        from granxr.io.dump.write import to_dump
 
         return to_dump(
             self._obj, path, fmt=fmt, overwrite=overwrite, columns=columns, label=label,
@@ -102,8 +102,8 @@ class GranDatasetAccessor(_GranBase):
         compression: str | None = None,
         progress: bool | None = None,
     ) -> Path:
-        """Write H5MD 1.1; see :func:`granxr.io.h5md.to_h5md`."""
-        from granxr.io.h5md import to_h5md
+        """Write H5MD 1.1; see :func:`granxr.io.export.h5md.to_h5md`."""
+        from granxr.io.export.h5md import to_h5md
 
         return to_h5md(
             self._obj, path, overwrite=overwrite, units=units, group=group, author=author,
@@ -119,8 +119,8 @@ class GranDatasetAccessor(_GranBase):
         compress: bool = False,
         progress: bool | None = None,
     ) -> Path:
-        """Write a ``.vtu`` per frame and a ``.pvd``; see :func:`granxr.io.vtk_write.to_vtk`."""
-        from granxr.io.vtk_write import to_vtk
+        """Write a ``.vtu`` per frame and a ``.pvd``; see :func:`granxr.io.vtk.write.to_vtk`."""
+        from granxr.io.vtk.write import to_vtk
 
         return to_vtk(
             self._obj, folder, overwrite=overwrite, name=name, compress=compress, progress=progress,

@@ -310,7 +310,7 @@ def write_dump(
     >>> p.endswith(".gz")
     True
     """
-    from granxr.io.dump_write import atomic_open, frame_rows
+    from granxr.io.dump.write import atomic_open, frame_rows
 
     path = os.fspath(path)
     with atomic_open(path, overwrite=True) as fh:
@@ -418,7 +418,7 @@ def write_bin_dump(
     """
     import struct
 
-    from granxr.io.dump_write import atomic_open
+    from granxr.io.dump.write import atomic_open
 
     codes = {"p": 0, "f": 1, "s": 2, "m": 3}
     letters = ds.attrs.get("boundary", "pp pp pp").split()
@@ -495,7 +495,7 @@ def write_local_dump(
             table[:, 13] = rng.integers(500, 1000, n)
         for row in table:
             lines.append(" ".join(f"{v:g}" for v in row) + " ")
-    from granxr.io.dump_write import atomic_open
+    from granxr.io.dump.write import atomic_open
 
     with atomic_open(path, overwrite=True) as fh:
         fh.write("\n".join(lines) + "\n")

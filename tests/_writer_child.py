@@ -21,12 +21,12 @@ import traceback
 import granxr
 from granxr.cli import main as cli_main
 from granxr.io import system
-from granxr.io.amber import write_amber
-from granxr.io.dump_write import to_dump
-from granxr.io.h5md import to_h5md
-from granxr.io.index import index_file
-from granxr.io.netcdf import to_netcdf
-from granxr.io.vtk_write import to_vtk
+from granxr.io.dump.index import index_file
+from granxr.io.dump.write import to_dump
+from granxr.io.export.amber import write_amber
+from granxr.io.export.h5md import to_h5md
+from granxr.io.export.netcdf import to_netcdf
+from granxr.io.vtk.write import to_vtk
 from granxr.simulation.ingest import ingest
 from granxr.simulation.scene import write_atomic
 

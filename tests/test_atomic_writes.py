@@ -28,10 +28,10 @@ from granxr._atomic import (
 from granxr.analysis.imaging import write_images
 from granxr.errors import ExportError
 from granxr.io import system
-from granxr.io.amber import write_amber
-from granxr.io.h5md import to_h5md
-from granxr.io.vtk import VTK_TRIANGLE, VTKData, read_vtk, write_vtk
-from granxr.io.vtk_write import to_vtk
+from granxr.io.export.amber import write_amber
+from granxr.io.export.h5md import to_h5md
+from granxr.io.vtk.model import VTK_TRIANGLE, VTKData, read_vtk, write_vtk
+from granxr.io.vtk.write import to_vtk
 from granxr.simulation.ingest import ingest
 from granxr.simulation.scene import example_scene, write_atomic
 from granxr.testing import make_trajectory
@@ -394,7 +394,7 @@ def test_written_content_reads_back(tmp_path):
 def test_trajectory_writers_give_the_normal_mode(tmp_path, writer):
     import stat
 
-    from granxr.io import index as index_mod
+    from granxr.io.dump import index as index_mod
 
     ds = granxr.testing.make_trajectory(5, 2, seed=0)
     old = os.umask(0o022)

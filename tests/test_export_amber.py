@@ -10,7 +10,7 @@ import pytest
 import xarray as xr
 
 from granxr.errors import ExportError
-from granxr.io.amber import write_amber
+from granxr.io.export.amber import write_amber
 from granxr.testing import make_trajectory
 
 ANGSTROM = 1e10  # per metre
@@ -111,7 +111,7 @@ def test_other_unit_system_gives_the_same_file(tmp_path, growing):
 
 
 def test_triclinic_cell_matches_the_lammps_box():
-    from granxr.io.amber import _box_to_cell
+    from granxr.io.export.amber import _box_to_cell
 
     lo, hi, tilt = np.array([[0.0, 0, 0]]), np.array([[2.0, 3, 4]]), np.array([[0.5, 0.3, -0.2]])
     lengths, angles = _box_to_cell(lo, hi, tilt)
@@ -182,7 +182,7 @@ def test_refuses_to_overwrite(tmp_path, growing):
 
 
 def test_accessor_and_netcdf_dispatch(tmp_path, growing):
-    pytest.importorskip("granxr.io.netcdf")
+    pytest.importorskip("granxr.io.export.netcdf")
     out = growing.gran.to_netcdf(tmp_path / "acc.nc", convention="amber")
     with netCDF4.Dataset(out if out is not None else tmp_path / "acc.nc") as f:
         assert f.Conventions == "AMBER"

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from granxr.io.amber import write_amber
-from granxr.io.h5md import to_h5md
-from granxr.io.vtk_write import to_vtk
+from granxr.io.export.amber import write_amber
+from granxr.io.export.h5md import to_h5md
+from granxr.io.vtk.write import to_vtk
 from granxr.testing import make_trajectory
 
 WRITERS = {
@@ -71,9 +71,9 @@ _KILLED_SCRIPT = textwrap.dedent(
     import sys, time
     import dask, dask.array as dsa, numpy as np
     from granxr.testing import make_trajectory
-    from granxr.io.amber import write_amber
-    from granxr.io.h5md import to_h5md
-    from granxr.io.vtk_write import to_vtk
+    from granxr.io.export.amber import write_amber
+    from granxr.io.export.h5md import to_h5md
+    from granxr.io.vtk.write import to_vtk
 
     kind, target = sys.argv[1], sys.argv[2]
     writer = {"amber": write_amber, "h5md": to_h5md, "vtk": to_vtk}[kind]
@@ -129,7 +129,7 @@ def test_without_time_or_box(tmp_path, kind):
     out = writer(ds, tmp_path / name, progress=False)
     assert out.exists()
     if kind == "h5md":
-        from granxr.io.h5md import open_h5md
+        from granxr.io.export.h5md import open_h5md
 
         xr.testing.assert_identical(open_h5md(out), ds)
 
@@ -165,11 +165,11 @@ def test_empty_first_frame(tmp_path, kind):
         pipeline = ovito_io.import_file(str(out))
         assert [pipeline.compute(k).particles.count for k in range(4)] == ds.natoms.values.tolist()
     elif kind == "h5md":
-        from granxr.io.h5md import open_h5md
+        from granxr.io.export.h5md import open_h5md
 
         np.testing.assert_array_equal(open_h5md(out).x.values, ds.x.values)
     else:
-        from granxr.io.vtk import read_vtk
+        from granxr.io.vtk.model import read_vtk
 
         assert [b.data.n_points for b in read_vtk(out).blocks] == ds.natoms.values.tolist()
 

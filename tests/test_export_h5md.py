@@ -10,7 +10,7 @@ import pytest
 import xarray as xr
 
 from granxr.errors import ExportError, FormatError
-from granxr.io.h5md import open_h5md, to_h5md
+from granxr.io.export.h5md import open_h5md, to_h5md
 from granxr.testing import make_trajectory
 
 

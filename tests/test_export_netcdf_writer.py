@@ -1,4 +1,4 @@
-"""The one NetCDF writer (granxr.io.netcdf.write_netcdf) behind to_netcdf, convert,
+"""The one NetCDF writer (granxr.io.export.netcdf.write_netcdf) behind to_netcdf, convert,
 ``granxr convert``, open_system(...).to_netcdf and ingest: one rule for an existing
 target, integer dtypes kept, frames streamed in blocks."""
 
@@ -16,7 +16,7 @@ from xarray.core import indexing
 import granxr
 from granxr.cli import main
 from granxr.io import system
-from granxr.io.netcdf import convert, to_netcdf, write_netcdf
+from granxr.io.export.netcdf import convert, to_netcdf, write_netcdf
 from granxr.simulation.ingest import ingest
 from granxr.testing import make_trajectory, write_dump
 

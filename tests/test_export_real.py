@@ -16,7 +16,7 @@ import xarray as xr
 
 import granxr
 from granxr.cli import main
-from granxr.io.vtk import read_vtk
+from granxr.io.vtk.model import read_vtk
 
 DATA = Path(__file__).parent / "data" / "export"
 COUNTS = [300, 300, 600, 900]
@@ -115,7 +115,7 @@ def _cf_file(run, ds, name="cf.nc") -> Path:
 
 
 def test_native_cf_export_passes_the_cf_checker(run):
-    pytest.importorskip("granxr.io.netcdf")
+    pytest.importorskip("granxr.io.export.netcdf")
     ds = granxr.open_trajectory(run / "stream.dump")
     # the string coordinate `spatial` is checked separately below
     result = _cf_check(_cf_file(run, ds.drop_vars("spatial")))
@@ -124,7 +124,7 @@ def test_native_cf_export_passes_the_cf_checker(run):
 
 
 def test_native_cf_export_with_string_coordinate(run):
-    pytest.importorskip("granxr.io.netcdf")
+    pytest.importorskip("granxr.io.export.netcdf")
     ds = granxr.open_trajectory(run / "stream.dump")
     assert _errors(_cf_check(_cf_file(run, ds))) == {}
 

@@ -11,8 +11,8 @@ import pytest
 import xarray as xr
 
 from granxr.errors import ExportError
-from granxr.io.vtk import read_vtk
-from granxr.io.vtk_write import to_vtk
+from granxr.io.vtk.model import read_vtk
+from granxr.io.vtk.write import to_vtk
 from granxr.testing import make_trajectory
 
 
@@ -59,7 +59,7 @@ def test_meshio_reads_every_frame(tmp_path, growing, compress):
 
 
 def test_granxr_vtk_reader_reads_the_series(tmp_path, growing):
-    from granxr.io.vtk_particles import open_vtk_trajectory
+    from granxr.io.vtk.particles import open_vtk_trajectory
 
     pvd = to_vtk(growing, tmp_path / "out", progress=False)
     collection = read_vtk(pvd)
@@ -75,7 +75,7 @@ def test_granxr_vtk_reader_reads_the_series(tmp_path, growing):
 
 
 def test_triclinic_box_is_a_hexahedron(tmp_path):
-    from granxr.io.vtk_particles import open_vtk_trajectory
+    from granxr.io.vtk.particles import open_vtk_trajectory
 
     ds = make_trajectory(n_particles=5, n_frames=2, seed=1, tilt=(1e-3, 2e-4, -5e-4))
     pvd = to_vtk(ds, tmp_path / "tri", progress=False)

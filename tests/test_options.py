@@ -9,9 +9,9 @@ import pytest
 import xarray as xr
 
 import granxr
-from granxr import backend
 from granxr._cache import FRAMES, LRUCache
 from granxr.errors import OptionError
+from granxr.io import backend
 from granxr.testing import make_trajectory, write_dump
 
 DEFAULTS = granxr.get_options()
@@ -105,7 +105,7 @@ def test_integer_options_accept_numpy_integers():
 
 @pytest.mark.parametrize("how", ["call", "with"])
 def test_progress_option_turns_bars_off(dump, tmp_path, capsys, how):
-    from granxr.io.netcdf import convert
+    from granxr.io.export.netcdf import convert
 
     convert(dump, tmp_path / "on.nc")  # progress=None follows the option (default True)
     assert "converting on.nc" in capsys.readouterr().err

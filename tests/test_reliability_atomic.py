@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 import granxr
-from granxr.io.index import sidecar_path
+from granxr.io.dump.index import sidecar_path
 
 HELPER = Path(__file__).with_name("_writer_child.py")
 

@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 import granxr
-from granxr.io import index as gindex
-from granxr.io.index import TruncatedFrameWarning, index_file, sidecar_path
+from granxr.io.dump import index as gindex
+from granxr.io.dump.index import TruncatedFrameWarning, index_file, sidecar_path
 
 ITEM = b"ITEM: TIMESTEP"
 COLUMNS = ("x", "y", "z", "vx", "radius", "type")

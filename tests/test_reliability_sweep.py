@@ -25,7 +25,7 @@ import pytest
 
 import granxr
 from granxr.errors import SceneError
-from granxr.io.index import TruncatedFrameWarning
+from granxr.io.dump.index import TruncatedFrameWarning
 from granxr.simulation import sweep
 from granxr.simulation.distributions import Lognormal
 from granxr.simulation.runner import MARKER, deck_digest, is_complete

@@ -8,7 +8,7 @@ import xarray as xr
 
 import granxr
 from granxr.cli import main
-from granxr.io.netcdf import convert, to_netcdf
+from granxr.io.export.netcdf import convert, to_netcdf
 from granxr.testing import INT_FILL, make_trajectory, write_dump
 from granxr.units import SYSTEMS, conversion, to_units
 
@@ -128,7 +128,7 @@ def test_netcdf_of_lazy_corpus_and_streaming_convert_identical(tmp_path, data_di
 
 def test_amber_convention_is_delegated(tmp_path, monkeypatch):
     calls = []
-    import granxr.io.amber as amber
+    import granxr.io.export.amber as amber
 
     monkeypatch.setattr(amber, "write_amber", lambda ds, path, **kw: calls.append((path, kw)))
     to_netcdf(make_trajectory(2, 1), tmp_path / "a.nc", convention="amber", layout="compact")
@@ -178,8 +178,8 @@ def test_cli_convert_and_errors(tmp_path, capsys, data_dir):
 
 
 def test_dispatch_by_content(tmp_path, monkeypatch):
-    import granxr.io.h5md as h5md
-    import granxr.io.vtk_particles as vtkp
+    import granxr.io.export.h5md as h5md
+    import granxr.io.vtk.particles as vtkp
 
     seen = []
     def fake(name):

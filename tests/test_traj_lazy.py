@@ -12,9 +12,9 @@ import pytest
 import xarray as xr
 
 import granxr
-from granxr import backend
 from granxr._cache import FRAMES
-from granxr.io import index as index_mod
+from granxr.io import backend
+from granxr.io.dump import index as index_mod
 from granxr.testing import make_trajectory, write_dump
 
 

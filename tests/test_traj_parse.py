@@ -12,9 +12,9 @@ import xarray as xr
 
 import granxr
 from granxr.errors import DumpFormatError
-from granxr.io import dump
-from granxr.io.index import TruncatedFrameWarning, index_file
-from granxr.io.netcdf import to_netcdf
+from granxr.io.dump import text as dump
+from granxr.io.dump.index import TruncatedFrameWarning, index_file
+from granxr.io.export.netcdf import to_netcdf
 from granxr.testing import (
     INT_FILL,
     make_trajectory,

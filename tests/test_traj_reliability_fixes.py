@@ -19,8 +19,8 @@ import xarray as xr
 
 import granxr
 from granxr.errors import DumpFormatError
-from granxr.io import index as gindex
-from granxr.io.index import TruncatedFrameWarning, index_file, sidecar_path
+from granxr.io.dump import index as gindex
+from granxr.io.dump.index import TruncatedFrameWarning, index_file, sidecar_path
 from granxr.testing import make_trajectory, write_dump
 
 
@@ -222,7 +222,7 @@ def test_concurrent_truncation_in_a_subprocess_does_not_kill_python(tmp_path):
 import os, threading, time, warnings
 import granxr
 from granxr.errors import DumpFormatError
-from granxr.io.index import index_file
+from granxr.io.dump.index import index_file
 from granxr.testing import make_trajectory, write_dump
 path = {str(tmp_path / "big.dump")!r}
 make_trajectory(n_particles=20000, n_frames=40, seed=3).gran.to_dump(path)
@@ -309,7 +309,7 @@ def test_a_single_empty_file_is_still_an_error(tmp_path):
 
 @pytest.mark.parametrize("convention", ["cf", "amber"])
 def test_to_netcdf_refuses_an_existing_file_by_default(tmp_path, convention):
-    from granxr.io.netcdf import to_netcdf
+    from granxr.io.export.netcdf import to_netcdf
 
     ds = make_trajectory(n_particles=3, n_frames=2, seed=0)
     path = tmp_path / "a.nc"
@@ -323,7 +323,7 @@ def test_to_netcdf_refuses_an_existing_file_by_default(tmp_path, convention):
 
 
 def test_convert_refuses_an_existing_file_by_default(tmp_path):
-    from granxr.io.netcdf import convert
+    from granxr.io.export.netcdf import convert
 
     src = write_dump(make_trajectory(n_particles=3, n_frames=2, seed=0), tmp_path / "a.dump")
     out = tmp_path / "a.nc"
@@ -357,7 +357,7 @@ def test_cli_convert_needs_overwrite_to_replace(tmp_path, capsys):
 def test_cf_netcdf_label_coordinates_are_char_arrays(tmp_path):
     import netCDF4
 
-    from granxr.io.netcdf import to_netcdf
+    from granxr.io.export.netcdf import to_netcdf
 
     ds = make_trajectory(n_particles=5, n_frames=3, seed=2, tilt=(1e-3, -2e-4, 5e-4))
     path = tmp_path / "c.nc"
@@ -402,8 +402,8 @@ def test_triclinic_box_round_trip_is_exact(tmp_path, tilt, hi):
 
 
 def test_exact_bound_reader_and_writer_agree():
-    from granxr.io.dump import _unshift
-    from granxr.io.dump_write import _bound_text
+    from granxr.io.dump.text import _unshift
+    from granxr.io.dump.write import _bound_text
 
     rng = np.random.default_rng(1)
     for _ in range(2000):

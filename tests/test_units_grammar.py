@@ -6,7 +6,7 @@ import math
 import pytest
 
 import granxr.units as units
-from granxr.io import _export as ex
+from granxr.io.export import _common as ex
 from granxr.units import SYSTEMS, conversion, parse_units
 
 SPELLINGS = [

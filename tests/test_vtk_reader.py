@@ -1,4 +1,4 @@
-"""granxr.io.vtk.read_vtk: real LIGGGHTS files, round trips, bad input."""
+"""granxr.io.vtk.model.read_vtk: real LIGGGHTS files, round trips, bad input."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from granxr.errors import VTKFormatError
-from granxr.io.vtk import VTKData, read_vtk, sniff_vtk, write_vtk
+from granxr.io.vtk.model import VTKData, read_vtk, sniff_vtk, write_vtk
 
 DATA = Path(__file__).parent / "data" / "vtk"
 

@@ -32,7 +32,7 @@ def info_text(path) -> str:
     >>> print(info_text(p).splitlines()[1])
       frames: 2 (timesteps 0 .. 1000)
     """
-    from granxr.io.index import expand_paths, index_series
+    from granxr.io.dump.index import expand_paths, index_series
     from granxr.io.sniff import sniff
 
     first = expand_paths(path)[0][0]
@@ -98,7 +98,7 @@ def _info(args: argparse.Namespace) -> int:
 def _convert(args: argparse.Namespace) -> int:
     import sys
 
-    from granxr.io.netcdf import convert, to_netcdf
+    from granxr.io.export.netcdf import convert, to_netcdf
 
     out = args.out
     h5md = out.endswith(".h5md")
@@ -127,11 +127,11 @@ def _convert(args: argparse.Namespace) -> int:
 
     ds = granxr.open_trajectory(files, units=args.units, dt=args.dt)
     if args.vtk:
-        from granxr.io.vtk_write import to_vtk
+        from granxr.io.vtk.write import to_vtk
 
         to_vtk(ds, args.vtk, progress=progress, overwrite=overwrite)
     if h5md:
-        from granxr.io.h5md import to_h5md
+        from granxr.io.export.h5md import to_h5md
 
         to_h5md(ds, out, progress=progress, overwrite=overwrite,
                 compression="gzip" if args.compress else None)  # fmt: skip

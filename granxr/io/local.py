@@ -90,7 +90,7 @@ class _Frame:
 
 def _read_local_text(path: str) -> list[_Frame]:
     """Frames of a ``dump local`` text file, through the shared dump-local parser."""
-    from granxr.io.dump import read_local
+    from granxr.io.dump.text import read_local
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -171,7 +171,7 @@ def _frame_arrays(frame: _Frame, kind: str, keywords: Sequence[str]) -> dict[str
 def _vtk_frame_arrays(path: str, kind: str) -> tuple[int, dict]:
     """Arrays of one ``dump local/gran/vtk`` file (LINES cells, CELL_DATA per contact)."""
     from granxr.errors import VTKFormatError
-    from granxr.io.vtk import read_vtk
+    from granxr.io.vtk.model import read_vtk
 
     data = read_vtk(path)
     if data.kind == "multiblock":
@@ -223,7 +223,7 @@ def _expand(paths) -> list[str]:
 
 
 def _is_vtk(path: str) -> bool:
-    from granxr.io.vtk import sniff_vtk  # content, not extension
+    from granxr.io.vtk.model import sniff_vtk  # content, not extension
 
     return sniff_vtk(path) is not None
 
@@ -331,7 +331,7 @@ def open_contacts(
             comp = lc.compute_for_file(deck, path, None) if deck is not None else None
             k = kind or (comp.kind if comp else "pair")
             n, arrays = _vtk_frame_arrays(path, k)
-            from granxr.io.vtk_particles import step_from_name
+            from granxr.io.vtk.particles import step_from_name
 
             step = step_from_name(path)
             if step is None:

@@ -192,7 +192,7 @@ def sniff(path: str | os.PathLike) -> FileKind:
             return FileKind("stl", "binary")
     if text.startswith((b"LIGGGHTS (Version", b"LAMMPS (")):
         return FileKind("log")
-    from granxr.io.binary import looks_binary
+    from granxr.io.dump.binary import looks_binary
 
     if looks_binary(path):
         return FileKind("dump-bin")
@@ -329,7 +329,7 @@ def _polydata_kind(path: str, binary: bool) -> str:
 def _from_data(path: str) -> str:
     """Kind of an unstructured grid from its cells and arrays (one read of the geometry)."""
     from granxr.errors import VTKFormatError
-    from granxr.io.vtk import VTK_HEXAHEDRON, VTK_TRIANGLE, read_vtk
+    from granxr.io.vtk.model import VTK_HEXAHEDRON, VTK_TRIANGLE, read_vtk
 
     try:
         data = read_vtk(path, arrays={"id"})

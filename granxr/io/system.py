@@ -20,7 +20,7 @@ meshes, ``step`` for contacts). The log, sampled every ``thermo`` steps, is not
 part of the alignment.
 
 :func:`to_netcdf` writes the tree as NetCDF-4 groups, streamed and atomically
-(through :func:`granxr.io.netcdf.write_netcdf`); ``xr.open_datatree(path)`` reads it
+(through :func:`granxr.io.export.netcdf.write_netcdf`); ``xr.open_datatree(path)`` reads it
 back identical.
 """
 
@@ -270,7 +270,7 @@ def to_netcdf(
 ) -> Path:
     """Write a system tree as NetCDF-4 groups (streamed and atomic).
 
-    Written by :func:`granxr.io.netcdf.write_netcdf`, the one NetCDF writer:
+    Written by :func:`granxr.io.export.netcdf.write_netcdf`, the one NetCDF writer:
     the parts are streamed in blocks of frames (a lazily opened run larger than
     memory is never loaded whole), under a temporary name beside ``path`` that
     is renamed when complete, so a reader never sees half a file and a failed
@@ -317,7 +317,7 @@ def to_netcdf(
     True
     >>> back.close()
     """
-    from granxr.io.netcdf import write_netcdf
+    from granxr.io.export.netcdf import write_netcdf
 
     return write_netcdf(
         tree, path, overwrite=overwrite, compression=compression, complevel=complevel,

@@ -89,7 +89,7 @@ def open_trajectory(
     >>> bool(ds.x.isel(frame=0).isnull().sum() == 4)
     True
     """
-    from granxr.backend import open_dump_dataset
+    from granxr.io.backend import open_dump_dataset
     from granxr.io.paths import expand
     from granxr.io.sniff import TRAJECTORY, check_opener, sniff
     from granxr.units import SYSTEMS
@@ -116,7 +116,7 @@ def open_trajectory(
                 "runs over the ranks 0..P-1); granxr merges per-processor pieces only for "
                 "text and binary dumps (VTK: open the .pvtu/.pvtp master files)"
             )
-        from granxr.io.vtk_particles import open_vtk_trajectory
+        from granxr.io.vtk.particles import open_vtk_trajectory
 
         # refresh_index: a VTK series has no cached index (every open reads the files)
         return open_vtk_trajectory(
@@ -138,7 +138,7 @@ def open_trajectory(
 def _open_one_saved(path: str, kind: str, units: str, align: str, columns) -> xr.Dataset:
     """One H5MD or CF NetCDF file, lazily, in the requested units, checked against ``align``."""
     if kind == "h5md":
-        from granxr.io.h5md import open_h5md
+        from granxr.io.export.h5md import open_h5md
 
         ds = open_h5md(path, units=units, columns=None if columns is None else list(columns))
     else:

@@ -5,7 +5,7 @@ io layer (:func:`granxr.open_trajectory`, :func:`granxr.open_mesh`,
 :func:`granxr.open_contacts`, :func:`granxr.read_log`; this module parses nothing
 itself) into the tree of :func:`granxr.open_system` (groups ``/particles``,
 ``/meshes/<name>``, ``/contacts``, ``/log``, ``/alignment``), which
-:func:`granxr.io.netcdf.write_netcdf`, the one NetCDF writer, streams to the file
+:func:`granxr.io.export.netcdf.write_netcdf`, the one NetCDF writer, streams to the file
 in blocks of frames (contacts in blocks of rows), so memory does not grow with
 the length of the run. The file is written under a temporary name in the same
 folder and renamed when complete; integer columns stay integers. Read it back
@@ -190,7 +190,7 @@ def ingest(
         Dataset), ``meshes`` (``{name: paths or Dataset}``), ``contacts``, ``log``,
         ``deck``.
     out_nc : path
-        The NetCDF file to write (by :func:`granxr.io.netcdf.write_netcdf`).
+        The NetCDF file to write (by :func:`granxr.io.export.netcdf.write_netcdf`).
     overwrite : bool
         Replace an existing file, atomically. Default: refuse it.
     compress : bool
@@ -221,7 +221,7 @@ def ingest(
     'a.nc'
     """
     from granxr._atomic import refuse_existing
-    from granxr.io.netcdf import write_netcdf
+    from granxr.io.export.netcdf import write_netcdf
 
     out = Path(out_nc).absolute()
     refuse_existing(out, overwrite)  # before opening the run

@@ -1,6 +1,6 @@
 """numba byte parser for dump rows (imported only when a frame is parsed).
 
-The grammar and status codes are those of ``granxr.io.dump._python_parse``,
+The grammar and status codes are those of ``granxr.io.dump.text._python_parse``,
 which is the reference this kernel is tested against. Numbers with a mantissa
 below 2**53 and a decimal exponent within +-22 are converted exactly here
 (Clinger's fast path: one correctly rounded multiply or divide); anything

@@ -119,8 +119,8 @@ def columns_from_deck(path: str | os.PathLike) -> list[str] | None:
 
 
 def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None = None):
-    """Index a ``.bin`` dump (see :func:`granxr.io.index.index_file`)."""
-    from granxr.io.index import FileIndex, _RunningUnion, sorted_unique
+    """Index a ``.bin`` dump (see :func:`granxr.io.dump.index.index_file`)."""
+    from granxr.io.dump.index import FileIndex, _RunningUnion, sorted_unique
 
     if columns is None:
         columns = columns_from_deck(path)

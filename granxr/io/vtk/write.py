@@ -30,7 +30,7 @@ import xarray as xr
 
 from granxr._atomic import atomic_folder
 from granxr.errors import ExportError
-from granxr.io import _export as ex
+from granxr.io.export import _common as ex
 from granxr.options import progress_enabled
 
 __all__ = ["to_vtk"]

@@ -15,7 +15,7 @@ import numpy as np
 
 from granxr._cache import LRUCache
 from granxr.errors import VTKFormatError
-from granxr.io.vtk import (
+from granxr.io.vtk.model import (
     VTK_LINE,
     VTK_POLY_LINE,
     VTK_POLY_VERTEX,

@@ -53,7 +53,7 @@ import numpy as np
 from granxr._atomic import atomic_path
 from granxr._cache import LRUCache
 from granxr.errors import DumpFormatError
-from granxr.io import dump
+from granxr.io.dump import text as dump
 from granxr.options import get_options
 
 __all__ = [
@@ -490,7 +490,7 @@ def _union(sets: list[np.ndarray]) -> np.ndarray:
 def _count_rows(arr: np.ndarray, start: int, stop: int) -> int:
     kernel = dump._kernel()
     if kernel is not None:
-        from granxr.io._dump_numba import count_lines
+        from granxr.io.dump._numba import count_lines
 
         return int(count_lines(arr, start, stop))
     return sum(1 for raw in arr[start:stop].tobytes().split(b"\n") if raw.strip())
@@ -747,7 +747,7 @@ def index_file(
         if index is not None and binary_columns and tuple(binary_columns) != index.columns:
             index = None  # a .bin indexed with other column names
     if index is None:
-        from granxr.io import binary
+        from granxr.io.dump import binary
 
         if binary.looks_binary(path):
             index = binary.index_binary(path, st, columns=binary_columns)
@@ -778,7 +778,7 @@ def read_piece(index: FileIndex, frame: int, names: Sequence[str]) -> dict[str, 
     [1.0, 2.0, 3.0]
     """
     if index.compression == "bin":
-        from granxr.io import binary
+        from granxr.io.dump import binary
 
         return binary.read_bin_frame(index, frame, names)
     start, stop = int(index.offsets[frame]), int(index.ends[frame])

@@ -1,6 +1,6 @@
 """The xarray backend ``engine="liggghts"``: lazy particle Datasets from dumps.
 
-Three layers, as xarray recommends: a frame index (:mod:`granxr.io.index`),
+Three layers, as xarray recommends: a frame index (:mod:`granxr.io.dump.index`),
 one lazy :class:`DumpColumnArray` per dump column (it holds only the index and
 a column name, so it pickles to dask workers), and
 :class:`LiggghtsBackendEntrypoint`, which xarray finds through the
@@ -38,7 +38,7 @@ from xarray.core import indexing
 from granxr._cache import FRAMES
 from granxr.conventions import INT_FILL, column_info, variable_attrs
 from granxr.errors import DumpFormatError
-from granxr.io.index import SeriesIndex, index_series, read_series_frame
+from granxr.io.dump.index import SeriesIndex, index_series, read_series_frame
 from granxr.options import get_options
 
 __all__ = ["LiggghtsBackendEntrypoint", "DumpColumnArray", "open_dump_dataset"]
@@ -221,8 +221,8 @@ def open_dump_dataset(
     >>> sorted(ds.data_vars)
     ['box_hi', 'box_lo', 'radius', 'x']
     """
-    from granxr.io.binary import looks_binary
-    from granxr.io.index import expand_paths
+    from granxr.io.dump.binary import looks_binary
+    from granxr.io.dump.index import expand_paths
     from granxr.units import SYSTEMS, conversion
 
     if align not in ("id", "row"):

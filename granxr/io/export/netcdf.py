@@ -121,7 +121,7 @@ def _streamed(ds: xr.Dataset, block_bytes: int, bar) -> xr.Dataset:
     from dask.array import Array
     from dask.highlevelgraph import HighLevelGraph
 
-    from granxr.io._export import frame_bounds
+    from granxr.io.export._common import frame_bounds
 
     dim = next((d for d in STREAM_DIMS if d in ds.dims), None)
     if dim is None or ds.sizes[dim] == 0:
@@ -314,7 +314,7 @@ def to_netcdf(
         ``"cf"``: NetCDF4, the granxr data model (exact round trip), written by
         :func:`write_netcdf`.
         ``"amber"``: the AMBER convention read by OVITO, VMD, MDAnalysis and
-        ASE (see :func:`granxr.io.amber.write_amber`).
+        ASE (see :func:`granxr.io.export.amber.write_amber`).
     compression : {None, "zlib"}
         Compress frame chunks (off by default; see the module notes).
     complevel : int
@@ -322,7 +322,7 @@ def to_netcdf(
     overwrite : bool
         Replace an existing file (default: refuse it).
     float_type, layout : optional
-        ``convention="amber"`` only: passed to :func:`granxr.io.amber.write_amber`
+        ``convention="amber"`` only: passed to :func:`granxr.io.export.amber.write_amber`
         (its defaults when ``None``).
     progress : bool, optional
         Progress bar over frames (default: the ``progress`` option).
@@ -350,7 +350,7 @@ def to_netcdf(
         if v is not None
     }
     if convention == "amber":
-        from granxr.io.amber import write_amber
+        from granxr.io.export.amber import write_amber
 
         if compression is not None:
             raise TypeError("compression is for convention='cf' (AMBER files are NetCDF-3)")

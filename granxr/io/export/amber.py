@@ -26,7 +26,7 @@ import xarray as xr
 
 from granxr._atomic import atomic_path
 from granxr.errors import ExportError
-from granxr.io import _export as ex
+from granxr.io.export import _common as ex
 
 __all__ = ["write_amber"]
 

@@ -36,7 +36,7 @@ from xarray.core import indexing
 
 from granxr._atomic import atomic_path
 from granxr.errors import ExportError, FormatError
-from granxr.io import _export as ex
+from granxr.io.export import _common as ex
 
 __all__ = ["to_h5md", "open_h5md"]
 

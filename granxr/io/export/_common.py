@@ -2,8 +2,8 @@
 iteration over lazy Datasets, vector grouping and unit factors (their atomic
 writes are :mod:`granxr._atomic`).
 
-Private: the public writers are :func:`granxr.io.amber.write_amber`,
-:func:`granxr.io.h5md.to_h5md` and :func:`granxr.io.vtk_write.to_vtk`.
+Private: the public writers are :func:`granxr.io.export.amber.write_amber`,
+:func:`granxr.io.export.h5md.to_h5md` and :func:`granxr.io.vtk.write.to_vtk`.
 """
 
 from __future__ import annotations

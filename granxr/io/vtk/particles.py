@@ -43,8 +43,8 @@ Examples
 --------
 >>> import os, tempfile
 >>> import numpy as np
->>> from granxr.io.vtk import VTKData, write_vtk
->>> from granxr.io.vtk_particles import open_vtk_trajectory
+>>> from granxr.io.vtk.model import VTKData, write_vtk
+>>> from granxr.io.vtk.particles import open_vtk_trajectory
 >>> folder = tempfile.mkdtemp()
 >>> for step, ids in [(1000, [2, 1]), (2000, [3, 1, 2])]:
 ...     n = len(ids)
@@ -79,7 +79,7 @@ from granxr._cache import FRAMES
 from granxr.conventions import INT_FILL, column_info, variable_attrs
 from granxr.errors import VTKFormatError
 from granxr.io import paths as _paths
-from granxr.io.vtk import VTK_HEXAHEDRON, VTKData, file_key, read_vtk
+from granxr.io.vtk.model import VTK_HEXAHEDRON, VTKData, file_key, read_vtk
 
 __all__ = ["open_vtk_trajectory", "vtk_to_columns", "expand_vtk_paths", "step_from_name"]
 
@@ -439,7 +439,7 @@ def open_vtk_trajectory(
     --------
     See the module docstring for a complete example:
 
-    >>> from granxr.io.vtk_particles import step_from_name
+    >>> from granxr.io.vtk.particles import step_from_name
     >>> step_from_name("post/stream_35000.vtk")
     35000
     """
@@ -511,7 +511,7 @@ def _is_collection(path: str) -> bool:
 
 
 def _flavour(path: str) -> str:
-    from granxr.io.vtk import sniff_vtk
+    from granxr.io.vtk.model import sniff_vtk
 
     return sniff_vtk(path) or "legacy"
 

@@ -1,7 +1,7 @@
 """LIGGGHTS/LAMMPS text dumps (``dump custom`` and ``dump local``): headers and rows.
 
 This module knows the text layout and nothing else. The frame index
-(:mod:`granxr.io.index`) finds where frames start; this module parses one
+(:mod:`granxr.io.dump.index`) finds where frames start; this module parses one
 frame header (:func:`parse_header`) and the rows of one frame
 (:func:`parse_rows`), converting only the columns asked for.
 
@@ -382,7 +382,7 @@ def _kernel():
             except ImportError:
                 _KERNEL = False
             else:
-                from granxr.io import _dump_numba
+                from granxr.io.dump import _numba as _dump_numba
 
                 _KERNEL = _dump_numba.parse_block
     return _KERNEL or None
@@ -534,7 +534,7 @@ def _fix_slow_tokens(buf, colmap, out):
     bad = np.isnan(out)
     if not bad.any():
         return
-    from granxr.io import _dump_numba
+    from granxr.io.dump import _numba as _dump_numba
 
     outs, rows = np.nonzero(bad)
     order = np.lexsort((outs, rows))  # token_spans walks the rows in order
@@ -583,7 +583,7 @@ def read_frame(
     >>> f.timestep, f.count, sorted(f.values)
     (1000, 5, ['x'])
     """
-    from granxr.io.index import index_file, read_piece
+    from granxr.io.dump.index import index_file, read_piece
 
     index = index_file(path)
     nframes = len(index.timesteps)
@@ -635,7 +635,7 @@ def read_local(
     >>> [f.values.shape for f in read_local(path, columns=["c_pgl[13]", "c_pgl[14]"])]
     [(0, 2), (5, 2), (10, 2)]
     """
-    from granxr.io.index import index_file, read_piece
+    from granxr.io.dump.index import index_file, read_piece
 
     index = index_file(path)
     names = list(dict.fromkeys(index.columns)) if columns is None else list(columns)

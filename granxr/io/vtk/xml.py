@@ -20,7 +20,7 @@ import numpy as np
 
 from granxr._cache import LRUCache
 from granxr.errors import VTKFormatError
-from granxr.io.vtk import (
+from granxr.io.vtk.model import (
     VTK_LINE,
     VTK_POLY_LINE,
     VTK_POLY_VERTEX,
@@ -349,7 +349,7 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
 
 
 def _read_child(master: str, target: str, opts: dict) -> VTKData:
-    from granxr.io.vtk import read_vtk
+    from granxr.io.vtk.model import read_vtk
 
     if not os.path.exists(target):
         raise VTKFormatError(f"referenced file {target} does not exist", path=master)
@@ -377,7 +377,7 @@ def _read_blocks(path: str, parent: ET.Element, folder: str, read: bool,
 
 def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version: str,
                    opts: dict) -> VTKData:
-    from granxr.io.vtk import read_vtk
+    from granxr.io.vtk.model import read_vtk
 
     grid = root.find(ftype)
     if grid is None:
