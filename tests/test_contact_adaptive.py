@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -183,3 +184,22 @@ def test_collide_step_loop_bound_is_validated_and_reported():
         out = collide(model, 1.0, max_contact_times=0.3)
     assert bool(out.stuck) and float(out.restitution) == 0.0
     assert not bool(collide(model, 1.0, max_contact_times=2).stuck)
+
+
+def test_binary_frame_reader_refuses_a_chunk_length_that_steps_back(tmp_path):
+    import struct
+
+    from granxr.errors import DumpFormatError
+    from granxr.io.dump.binary import index_binary, read_bin_frame
+    from granxr.testing import make_trajectory, write_bin_dump
+
+    cols = ["id", "type", "x", "y", "z", "radius"]
+    path = write_bin_dump(make_trajectory(12, 2, seed=7), tmp_path / "d.bin", columns=cols)
+    idx = index_binary(path, os.stat(path), columns=cols)
+    assert read_bin_frame(idx, 1, ["x"])["x"].shape == (12,)
+    raw = bytearray((tmp_path / "d.bin").read_bytes())
+    raw[int(idx.offsets[1]) : int(idx.offsets[1]) + 4] = struct.pack("<i", -1)
+    (tmp_path / "d.bin").write_bytes(bytes(raw))  # changed after indexing, same size
+    with pytest.raises(DumpFormatError, match="bad chunk length") as err:
+        read_bin_frame(idx, 1, ["x"])
+    assert err.value.frame == 1 and "d.bin" in str(err.value)

@@ -120,7 +120,7 @@ def columns_from_deck(path: str | os.PathLike) -> list[str] | None:
 
 def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None = None):
     """Index a ``.bin`` dump (see :func:`granxr.io.dump.index.index_file`)."""
-    from granxr.io.dump.index import FileIndex, _RunningUnion, sorted_unique
+    from granxr.io.dump.model import FileIndex, RunningUnion, sorted_unique
 
     if columns is None:
         columns = columns_from_deck(path)
@@ -134,7 +134,7 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
     with open(path, "rb") as fh:
         buf = fh.read()
     offsets, ends, counts, steps, boxes, tilts = [], [], [], [], [], []
-    id_union = _RunningUnion()  # memory O(particles), not O(particles x frames)
+    id_union = RunningUnion()  # memory O(particles), not O(particles x frames)
     pos = 0
     boundary, triclinic, truncated = None, False, False
     frame = 0
@@ -229,8 +229,14 @@ def read_bin_frame(index, frame: int, names: Sequence[str]) -> dict[str, np.ndar
     size_one = len(index.columns)
     blocks, p = [], 0
     while p < len(buf):
-        (n,) = struct.unpack_from("<i", buf, p)
+        n = struct.unpack_from("<i", buf, p)[0] if p + 4 <= len(buf) else -1
         p += 4
+        if n < 0 or n % size_one or p + 8 * n > len(buf):  # n < 0 would step backwards
+            raise DumpFormatError(
+                "bad chunk length in binary frame (file changed since it was indexed?)",
+                path=index.path,
+                frame=frame,
+            )
         blocks.append(np.frombuffer(buf, "<f8", n, p).reshape(-1, size_one))
         p += 8 * n
     table = np.concatenate(blocks) if blocks else np.zeros((0, size_one))
