@@ -583,7 +583,8 @@ def calibrate(
         ``target_value``, ``target_sigma``, ``model_noise``, ``reachable`` per target;
         per iteration ``estimate``, ``lower``, ``upper`` (credible bounds) ``(iteration,
         parameter)``, ``predicted(iteration, target)``, ``runs(iteration)`` (cumulative),
-        ``ess(iteration)``; the posterior ``posterior_point(point, parameter)`` with
+        ``ess(iteration)``; the prior ``prior_low``, ``prior_high(parameter)``; the
+        posterior ``posterior_point(point, parameter)`` with
         ``posterior_weight(iteration, point)``. ``attrs["status"]``: ``converged``,
         ``budget`` or ``unreachable``; ``attrs["message"]`` says why.
 
@@ -715,6 +716,8 @@ def _unreachable(state: _State, paths) -> list[str]:
 
     mean, _, count = state.set_stats()
     ok = count > 0
+    if not ok.any():
+        return []
     noise = state.model_noise()
     names = coordinate_names(paths)
     out = []
@@ -771,6 +774,8 @@ def _result(state, history, paths, names, seeds, seed_path, method, status, mess
             "usable": ("run", np.array([r["usable"] for r in runs], dtype=np.int8),
                        {"long_name": "1 if the run counts, 0 if excluded"}),
             "observed": (("run", "target"), np.array([r["observed"] for r in runs])),
+            "prior_low": ("parameter", state.lows),
+            "prior_high": ("parameter", state.highs),
             "target_value": ("target", state.value),
             "target_sigma": ("target", state.sigma),
             "model_noise": ("target", noise,
@@ -806,8 +811,6 @@ def _result(state, history, paths, names, seeds, seed_path, method, status, mess
             "seed_path": seed_path,
             "root": str(root),
             "random_state": int(random_state),
-            "prior_low": np.asarray(state.lows),
-            "prior_high": np.asarray(state.highs),
         },
     )
     return ds
