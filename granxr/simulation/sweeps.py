@@ -195,6 +195,7 @@ def sweep(
     resume: bool = True,
     root: str | os.PathLike = "runs/",
     partition: bool = False,
+    backend: str | None = None,
     timeout: float | None = None,
     errors: str = "report",
     analyze: Any = None,
@@ -229,6 +230,12 @@ def sweep(
         (``mpirun -np workers*nprocs_per_run liggghts -partition {workers}x{nprocs_per_run}``).
         Only for runs whose decks differ in numbers alone; a LIGGGHTS error in one
         partition aborts the whole job (use local processes for fault isolation).
+    backend : {None, "local", "dask", "partition", "slurm"}
+        How the runs execute. ``None``: ``"partition"`` with ``partition=True``, ``"dask"``
+        with a ``client``, local processes otherwise. ``"slurm"``: one SLURM job array with a
+        task per run (``sbatch``; at most ``workers`` tasks at a time, each with
+        ``nprocs_per_run`` tasks for ``mpirun``), see :mod:`granxr.simulation.slurm`. A
+        ``backend`` that contradicts ``partition`` or ``client`` is a ``SweepError``.
     timeout : float, optional
         Seconds per run (for ``partition``: for the whole job) before SIGKILL.
     analyze : callable, optional
@@ -289,10 +296,15 @@ def sweep(
             todo.append(RunJob(names[i], scenes[i], dirs[i]))
     position = {n: i for i, n in enumerate(names)}
 
-    if partition:
+    backend = _backend(backend, client, partition)
+    if backend == "slurm":
+        from granxr.simulation.slurm import run_slurm
+
+        finished = run_slurm(todo, root, workers=workers, nprocs=nprocs_per_run, timeout=timeout)
+    elif backend == "partition":
         finished = run_partitioned(todo, root, workers=workers, nprocs=nprocs_per_run,
                                    timeout=timeout)  # fmt: skip
-    elif client is not None:
+    elif backend == "dask":
         finished = run_dask(todo, client, nprocs=nprocs_per_run, timeout=timeout)
     else:
         finished = run_local(todo, workers=workers, nprocs=nprocs_per_run, timeout=timeout)
@@ -327,6 +339,22 @@ def sweep(
         group.result = tree
         raise group
     return tree
+
+
+def _backend(backend: str | None, client: Any, partition: bool) -> str:
+    """The executor a sweep uses: ``backend``, or the one ``partition``/``client`` choose."""
+    implied = "partition" if partition else "dask" if client is not None else None
+    if backend is None:
+        return implied or "local"
+    if backend not in ("local", "dask", "partition", "slurm"):
+        raise SweepError(f"backend must be 'local', 'dask', 'partition' or 'slurm', "
+                         f"got {backend!r}")  # fmt: skip
+    if partition and backend != "partition":
+        raise SweepError(f"partition=True contradicts backend={backend!r}")
+    if (client is not None) != (backend == "dask"):
+        what = "needs a client" if client is None else "was given a client it does not use"
+        raise SweepError(f"backend={backend!r} {what}")
+    return backend
 
 
 def _apply(scene: Scene, combo: Mapping[str, Any]) -> Scene:
