@@ -10,7 +10,7 @@ Every cache granxr keeps between calls is an :class:`LRUCache`:
   readers (4 and 32 MiB, :mod:`granxr.io.vtk.legacy`, :mod:`granxr.io.vtk.xml`).
 
 The one other thing kept between calls, the decompressed bytes of a ``.gz``/``.bz2``
-dump, is a single file per process (:mod:`granxr.io.dump.index`).
+dump, is a single file per process (:mod:`granxr.io.dump.scan`).
 
 Examples
 --------

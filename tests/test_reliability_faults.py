@@ -26,6 +26,7 @@ import pytest
 
 import granxr
 from granxr.io.dump import index as gindex
+from granxr.io.dump import sidecar
 from granxr.io.dump.index import TruncatedFrameWarning, index_file, sidecar_path
 
 ITEM = b"ITEM: TIMESTEP"
@@ -476,7 +477,7 @@ def test_threads_building_the_same_sidecar_at_once(shared_dump, tmp_path):
         for name in ("offsets", "ends", "counts", "timesteps", "ids", "box"):
             np.testing.assert_array_equal(getattr(idx, name), getattr(expected, name))
     _forget_memory_index()
-    loaded = gindex._load(str(path), path.stat())
+    loaded = sidecar.load(str(path), path.stat())
     assert loaded is not None
     np.testing.assert_array_equal(loaded.offsets, expected.offsets)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
@@ -529,7 +530,7 @@ def test_processes_reading_and_indexing_the_same_file_at_once(shared_dump, tmp_p
     expected = f"{_digest(quiet)} 24"
     assert [out.strip() for out, _ in outputs] == [expected] * 3
     _forget_memory_index()
-    assert gindex._load(str(path), path.stat()) is not None
+    assert sidecar.load(str(path), path.stat()) is not None
     assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 

@@ -15,6 +15,8 @@ import granxr
 from granxr._cache import FRAMES
 from granxr.io import backend
 from granxr.io.dump import index as index_mod
+from granxr.io.dump import scan as dump_scan
+from granxr.io.dump import sidecar
 from granxr.testing import make_trajectory, write_dump
 
 
@@ -164,11 +166,11 @@ def test_time_from_dt_and_from_log(tmp_path, data_dir):
 def test_sidecar_reused_invalidated_and_refreshed(tmp_path, monkeypatch):
     ds = make_trajectory(5, 2, seed=3)
     path = write_dump(ds, tmp_path / "s.dump")
-    side = index_mod.sidecar_path(path)
+    side = sidecar.sidecar_path(path)
     index_mod._MEMORY.clear()
     scans = []
-    real = index_mod._scan
-    monkeypatch.setattr(index_mod, "_scan", lambda *a: scans.append(1) or real(*a))
+    real = dump_scan.scan_file
+    monkeypatch.setattr(dump_scan, "scan_file", lambda *a: scans.append(1) or real(*a))
     granxr.open_trajectory(path)
     assert os.path.exists(side) and len(scans) == 1
     index_mod._MEMORY.clear()
@@ -195,7 +197,7 @@ def test_read_only_folder_keeps_index_in_memory(tmp_path):
     try:
         ds = granxr.open_trajectory(path)
         assert ds.sizes["frame"] == 2
-        assert not os.path.exists(index_mod.sidecar_path(path))
+        assert not os.path.exists(sidecar.sidecar_path(path))
     finally:
         folder.chmod(stat.S_IRWXU)
 
@@ -212,7 +214,7 @@ def test_save_failure_falls_back_to_memory(tmp_path, monkeypatch):
     monkeypatch.setattr(granxr._atomic.tempfile, "mkstemp", refuse)
     index_mod._MEMORY.clear()
     ds = granxr.open_trajectory(path)
-    assert ds.sizes["frame"] == 2 and not os.path.exists(index_mod.sidecar_path(path))
+    assert ds.sizes["frame"] == 2 and not os.path.exists(sidecar.sidecar_path(path))
     assert granxr.open_trajectory(path).sizes["frame"] == 2  # in-memory index reused
 
 
@@ -225,6 +227,6 @@ def test_concurrent_index_builders(tmp_path):
             pool.map(lambda _: index_mod.index_file(path, refresh=True).n_frames, range(8))
         )
     assert results == [5] * 8
-    assert index_mod._load(path, os.stat(path)).n_frames == 5
+    assert sidecar.load(path, os.stat(path)).n_frames == 5
     leftovers = [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
     assert leftovers == []

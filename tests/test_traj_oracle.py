@@ -135,7 +135,7 @@ def test_corpus_changing_box_and_decreasing_n():
 
 
 def test_corpus_local_dumps():
-    from granxr.io.dump.text import read_local
+    from granxr.io.dump import read_local
 
     # MANIFEST: pairs.local 0:0, 5000:159, 10000:750 (32 columns c_pgl[1..32])
     frames = read_local(TRAJ / "contactModels/pairs.local")

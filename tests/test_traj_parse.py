@@ -12,6 +12,7 @@ import xarray as xr
 
 import granxr
 from granxr.errors import DumpFormatError
+from granxr.io.dump import read_frame, read_local
 from granxr.io.dump import text as dump
 from granxr.io.dump.index import TruncatedFrameWarning, index_file
 from granxr.io.export.netcdf import to_netcdf
@@ -210,10 +211,10 @@ def test_binary_dump_with_columns_from_caller_or_deck(tmp_path, data_dir):
 
 def test_local_dump_machinery(tmp_path, data_dir):
     path = write_local_dump(tmp_path / "p.local", n_frames=3, seed=2)
-    frames = dump.read_local(path)
+    frames = read_local(path)
     assert [f.values.shape for f in frames] == [(0, 32), (5, 32), (10, 32)]
     assert frames[2].columns[12] == "c_pgl[13]" and frames[1].timestep == 5000
-    real = dump.read_local(
+    real = read_local(
         data_dir / "traj/contactModels/pairs.local", columns=["c_pgl[13]", "c_pgl[14]"]
     )
     assert [len(f.values) for f in real] == [0, 159, 750]  # MANIFEST: 0:0, 5000:159, 10000:750
@@ -226,7 +227,7 @@ def test_local_dump_machinery(tmp_path, data_dir):
 def test_read_frame_projection(tmp_path):
     ds = make_trajectory(5, 3, seed=8)
     path = write_dump(ds, tmp_path / "f.dump")
-    frame = dump.read_frame(path, -1, columns=["radius"])
+    frame = read_frame(path, -1, columns=["radius"])
     assert frame.timestep == 2000 and list(frame.values) == ["radius"]
     np.testing.assert_array_equal(frame.values["radius"], ds.radius.values[-1])
 

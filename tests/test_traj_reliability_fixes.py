@@ -20,6 +20,9 @@ import xarray as xr
 import granxr
 from granxr.errors import DumpFormatError
 from granxr.io.dump import index as gindex
+from granxr.io.dump import model as dump_model
+from granxr.io.dump import scan as dump_scan
+from granxr.io.dump import sidecar
 from granxr.io.dump.index import TruncatedFrameWarning, index_file, sidecar_path
 from granxr.testing import make_trajectory, write_dump
 
@@ -40,8 +43,8 @@ def _rebuilt(path: Path, monkeypatch) -> gindex.FileIndex:
     """Index ``path`` again from its sidecar, counting scans: it must be rebuilt, not raise."""
     _forget()
     scans = []
-    real = gindex._scan
-    monkeypatch.setattr(gindex, "_scan", lambda *a: scans.append(1) or real(*a))
+    real = dump_scan.scan_file
+    monkeypatch.setattr(dump_scan, "scan_file", lambda *a: scans.append(1) or real(*a))
     idx = index_file(path)
     assert scans == [1], "the damaged sidecar was trusted"
     return idx
@@ -68,7 +71,7 @@ def test_truncated_sidecar_is_rebuilt(dump, monkeypatch, size):
     idx = _rebuilt(dump, monkeypatch)
     np.testing.assert_array_equal(idx.offsets, expected.offsets)
     _forget()
-    assert gindex._load(str(dump), dump.stat()) is not None  # and it was written again
+    assert sidecar.load(str(dump), dump.stat()) is not None  # and it was written again
 
 
 # --- 2. metadata of the wrong structure --------------------------------------------------------
@@ -145,7 +148,7 @@ def test_sidecar_with_inconsistent_arrays_is_rebuilt(dump, monkeypatch, name, ba
     expected = index_file(dump)
     _rewrite_sidecar(dump, **{name: bad(getattr(expected, name))})
     idx = _rebuilt(dump, monkeypatch)
-    for field in gindex._ARRAYS:
+    for field in sidecar.ARRAYS:
         np.testing.assert_array_equal(getattr(idx, field), getattr(expected, field))
 
 
@@ -201,13 +204,13 @@ def test_file_shrinking_while_indexed_is_an_error_not_a_crash(tmp_path, monkeypa
     ds = make_trajectory(n_particles=2000, n_frames=6, seed=2)
     path = tmp_path / "s.dump"
     ds.gran.to_dump(path)
-    real = gindex._Window.__init__
-    monkeypatch.setattr(gindex, "_BLOCK", 4096)
+    real = dump_scan._Window.__init__
+    monkeypatch.setattr(dump_scan, "_BLOCK", 4096)
 
     def shrinking(self, fh, size, name):
         real(self, _Shrinking(fh, name), size, name)
 
-    monkeypatch.setattr(gindex._Window, "__init__", shrinking)
+    monkeypatch.setattr(dump_scan._Window, "__init__", shrinking)
     with pytest.raises(DumpFormatError, match="changed while being read"):
         index_file(path, refresh=True)
 
@@ -246,7 +249,7 @@ except DumpFormatError as exc:
 
 def test_index_memory_does_not_grow_with_frames(tmp_path, monkeypatch):
     """The union of ids is folded frame by frame: peak memory is about one frame, not all."""
-    monkeypatch.setattr(gindex, "_BLOCK", 1 << 16)  # read blocks smaller than these files
+    monkeypatch.setattr(dump_scan, "_BLOCK", 1 << 16)  # read blocks smaller than these files
     n = 20000
     peaks = {}
     for frames in (4, 40):
@@ -268,8 +271,8 @@ def test_running_union_equals_the_sorted_union(seed):
     rng = np.random.default_rng(seed)
     sets = [np.unique(rng.integers(0, 500, rng.integers(0, 300))) for _ in range(30)]
     expected = np.unique(np.concatenate(sets))
-    np.testing.assert_array_equal(gindex._union(sets), expected)
-    assert gindex._union(sets).dtype == np.int64
+    np.testing.assert_array_equal(dump_model.union(sets), expected)
+    assert dump_model.union(sets).dtype == np.int64
 
 
 # --- 7. newest file of a series -----------------------------------------------------------------

@@ -90,7 +90,7 @@ class _Frame:
 
 def _read_local_text(path: str) -> list[_Frame]:
     """Frames of a ``dump local`` text file, through the shared dump-local parser."""
-    from granxr.io.dump.text import read_local
+    from granxr.io.dump.index import read_local
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

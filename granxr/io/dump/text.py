@@ -7,26 +7,27 @@ frame header (:func:`parse_header`) and the rows of one frame
 
 Public functions
 ----------------
-``read_frame(path, frame, *, columns=None) -> Frame``
-    One frame of a ``dump custom`` or ``dump local`` file, with its header.
-``read_local(path, *, columns=None, frames=None) -> list[LocalFrame]``
-    Every frame (or the chosen ``frames``) of a ``dump local`` file
-    (``ITEM: NUMBER OF ENTRIES`` / ``ITEM: ENTRIES c_pgl[1] ...``) as
-    ``LocalFrame(timestep, box_lo, box_hi, columns, values)`` where ``values``
-    is a 2-D float64 array, one row per entry, one column per name in
-    ``columns``. Uses the same cached frame index as particle dumps.
+``parse_header(buf, pos, *, path, frame) -> FrameHeader``
+    One frame header (timestep, count, box, boundary, column names).
 ``parse_rows(data, nrows, columns, wanted, *, path, frame, line) -> dict``
     The row parser itself (numba kernel when numba is installed, a plain
     NumPy/Python parser otherwise; both give the same numbers and errors).
 
+Reading whole frames goes through the frame index:
+:func:`granxr.io.dump.read_frame` and :func:`granxr.io.dump.read_local`
+(defined in :mod:`granxr.io.dump.index`).
+
 Examples
 --------
->>> import granxr, tempfile, os
->>> folder = tempfile.mkdtemp()
->>> path = granxr.testing.write_local_dump(os.path.join(folder, "pairs.local"), n_frames=2, seed=0)
->>> frames = read_local(path)
->>> [f.values.shape[1] for f in frames]
-[32, 32]
+>>> buf = b"ITEM: TIMESTEP\\n100\\nITEM: NUMBER OF ATOMS\\n1\\nITEM: BOX BOUNDS pp pp ff\\n"
+>>> buf += b"0 1\\n0 1\\n0 2\\nITEM: ATOMS id x\\n7 0.5\\n"
+>>> header = parse_header(buf, 0, path="t.dump", frame=0)
+>>> header.timestep, header.count, header.columns
+(100, 1, ('id', 'x'))
+>>> rows = parse_rows(buf[header.data_offset:], 1, header.columns, ["x"], path="t.dump",
+...                   frame=0, line=10)
+>>> rows["x"].tolist()
+[0.5]
 """
 
 from __future__ import annotations
@@ -51,8 +52,6 @@ __all__ = [
     "LocalFrame",
     "parse_header",
     "parse_rows",
-    "read_frame",
-    "read_local",
     "line_number",
 ]
 
@@ -550,109 +549,3 @@ def _fix_slow_tokens(buf, colmap, out):
     out[outs, rows] = [
         float(data[s:e]) for s, e in zip(starts.tolist(), ends.tolist(), strict=True)
     ]
-
-
-# ----------------------------------------------------------------------------
-# high-level reading
-
-
-def read_frame(
-    path: str | os.PathLike, frame: int, *, columns: Sequence[str] | None = None
-) -> Frame:
-    """Read one frame of a text dump (``dump custom`` or ``dump local``).
-
-    Parameters
-    ----------
-    path : path-like
-        The dump file (plain, ``.gz`` or ``.bz2``).
-    frame : int
-        Zero-based frame number (negative counts from the end).
-    columns : sequence of str, optional
-        Columns to convert (default: all, duplicates read once).
-
-    Returns
-    -------
-    Frame
-
-    Examples
-    --------
-    >>> import granxr, tempfile, os
-    >>> ds = granxr.testing.make_trajectory(n_particles=5, n_frames=3, seed=0)
-    >>> path = granxr.testing.write_dump(ds, os.path.join(tempfile.mkdtemp(), "t.dump"))
-    >>> f = read_frame(path, 1, columns=["x"])
-    >>> f.timestep, f.count, sorted(f.values)
-    (1000, 5, ['x'])
-    """
-    from granxr.io.dump.index import index_file, read_piece
-
-    index = index_file(path)
-    nframes = len(index.timesteps)
-    if not -nframes <= frame < nframes:
-        raise IndexError(f"frame {frame} out of range: {path} has {nframes} frames")
-    frame %= nframes
-    names = list(dict.fromkeys(index.columns)) if columns is None else list(columns)
-    values = read_piece(index, frame, names)
-    return Frame(
-        timestep=int(index.timesteps[frame]),
-        count=int(index.counts[frame]),
-        box_lo=index.box[frame, :, 0].copy(),
-        box_hi=index.box[frame, :, 1].copy(),
-        tilt=tuple(index.tilt[frame]) if index.triclinic else None,
-        boundary=index.boundary,
-        columns=index.columns,
-        values=values,
-    )
-
-
-def read_local(
-    path: str | os.PathLike,
-    *,
-    columns: Sequence[str] | None = None,
-    frames: Sequence[int] | None = None,
-) -> list[LocalFrame]:
-    """Read the frames of a ``dump local`` file (contacts, wall contacts, clump bodies).
-
-    Parameters
-    ----------
-    path : path-like
-        A ``dump local`` text file (``ITEM: NUMBER OF ENTRIES``).
-    columns : sequence of str, optional
-        Columns to convert, in the order wanted (default: all, as written).
-    frames : sequence of int, optional
-        Frame numbers to read (default: all).
-
-    Returns
-    -------
-    list of LocalFrame
-        ``values`` has shape ``(n_entries, len(columns))``; frames with no
-        entries give shape ``(0, len(columns))``.
-
-    Examples
-    --------
-    >>> import granxr, tempfile, os
-    >>> path = granxr.testing.write_local_dump(os.path.join(tempfile.mkdtemp(), "p.local"),
-    ...                                        n_frames=3, seed=1)
-    >>> [f.values.shape for f in read_local(path, columns=["c_pgl[13]", "c_pgl[14]"])]
-    [(0, 2), (5, 2), (10, 2)]
-    """
-    from granxr.io.dump.index import index_file, read_piece
-
-    index = index_file(path)
-    names = list(dict.fromkeys(index.columns)) if columns is None else list(columns)
-    selected = range(len(index.timesteps)) if frames is None else frames
-    result = []
-    for k in selected:
-        values = read_piece(index, k, names)
-        table = np.empty((int(index.counts[k]), len(names)))
-        for j, name in enumerate(names):
-            table[:, j] = values[name]
-        result.append(
-            LocalFrame(
-                timestep=int(index.timesteps[k]),
-                box_lo=index.box[k, :, 0].copy(),
-                box_hi=index.box[k, :, 1].copy(),
-                columns=tuple(names),
-                values=table,
-            )
-        )
-    return result
