@@ -138,65 +138,89 @@ def _path(path: str, what: str) -> str:
     return '"' + os.path.abspath(path) + '"'
 
 
-def _rayleigh_hertz_dt(scene: Scene, v_max: float) -> tuple[float, dict[str, float]]:
-    """Fallback estimate: 20 % of the Rayleigh time and 1/50 of the Hertz contact time
-    (reduced mass m* and radius R* of the smallest pair, at impact speed 2*v_max)."""
-    r_min = min(scene.radii())
-    t_r = math.inf
-    t_h = math.inf
-    mats = scene.type_materials()
-    for a in mats:
-        g = a.youngs_modulus / (2 * (1 + a.poisson_ratio))
-        t_r = min(
-            t_r, math.pi * r_min * math.sqrt(a.density / g) / (0.1631 * a.poisson_ratio + 0.8766)
-        )
-        for b in mats:
-            m_a = 4 / 3 * math.pi * r_min**3 * a.density
-            m_b = 4 / 3 * math.pi * r_min**3 * b.density
-            m_star = m_a * m_b / (m_a + m_b)
-            r_star = r_min / 2
-            e_star = 1 / ((1 - a.poisson_ratio**2) / a.youngs_modulus
-                          + (1 - b.poisson_ratio**2) / b.youngs_modulus)  # fmt: skip
-            t_h = min(t_h, 2.87 * (m_star**2 / (r_star * e_star**2 * 2 * v_max)) ** 0.2)
-    dt = min(0.2 * t_r, t_h / 50)
-    return dt, {"rayleigh_time": t_r, "contact_time": t_h, "limit": min(0.3 * t_r, t_h / 10)}
+def _timestep_parts(scene: Scene) -> dict[str, Any]:
+    """What the time-step rule sees of a scene: particle materials and radii, and the
+    materials of the parts particles touch (primitive walls and wall meshes), with names."""
+    type1 = scene.species[0].material  # a wall or mesh without a material has atom type 1
+    touching = [
+        *((f"wall {i} ({w.axis} {w.kind})", w.material) for i, w in enumerate(scene.walls)),
+        *((f"mesh {m.name!r}", m.material) for m in scene.meshes if m.wall),
+    ]
+    return {
+        "materials": [sp.material for sp in scene.species],
+        "radii": scene.radii(),
+        "walls": [mat if mat is not None else type1 for _, mat in touching],
+        "species_names": [sp.name for sp in scene.species],
+        "wall_names": [name for name, _ in touching],
+    }
+
+
+def _limiting_contact(parts: dict[str, Any], label) -> str:
+    """A report's ``limiting_pair`` in the scene's names."""
+
+    def particle(i_material: int, i_radius: int) -> str:
+        name, radius = parts["species_names"][i_material], parts["radii"][i_radius]
+        return f"species {name!r} (r = {radius:g} m)"
+
+    (a, b) = label
+    if b[0] == "wall":
+        return f"{particle(*a)} on {parts['wall_names'][b[1]]} (R* = r, m* = m)"
+    return f"{particle(*a)} against {particle(*b)}"
 
 
 def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
     """The time step the deck uses, and how it was found.
 
-    ``dt="auto"`` asks :func:`granxr.simulation.timestep.recommend_timestep`. A given
-    ``dt`` is checked against the Rayleigh/Hertz estimate and a ``UserWarning`` says when
-    it is unsafe (more than 30 % of the Rayleigh time or fewer than 10 steps per contact).
+    One rule gives both: the shortest contact time t_c (Hertz, or Hooke, with the reduced
+    mass and radius at ``scene.estimated_v_max()``) over every pair of particle species and
+    every species on every primitive wall and wall mesh (a flat partner of infinite mass:
+    R* = r, m* = m, the wall's material in the effective modulus; a wall without a material
+    is of the first species' material). ``dt="auto"`` is
+    :func:`granxr.simulation.timestep.recommend_timestep` (t_c / 136 for Hertz: an RMS
+    restitution error of 1e-3). A given ``dt`` is checked by
+    :func:`~granxr.simulation.timestep.check_timestep`: a ``UserWarning`` naming the limiting
+    contact says when dt > t_c / 17 (an RMS restitution error above 1e-2).
 
     Examples
     --------
     >>> from granxr.simulation.scene import example_scene
     >>> dt, info = resolve_timestep(example_scene())
-    >>> dt, info["source"]
-    (1e-05, 'given')
+    >>> dt, info["source"], info["ok"]
+    (1e-05, 'given', True)
+    >>> print(info["limit"])
+    species 'grain' (r = 0.001 m) against species 'grain' (r = 0.001 m)
     """
-    from granxr.simulation.timestep import recommend_timestep
+    from granxr.simulation.timestep import check_timestep, recommend_timestep
 
     v_max = scene.estimated_v_max()
-    if scene.dt == "auto":
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # its overlap warning is about v_max, not us
-            dt, report = recommend_timestep(
-                scene.type_materials(), scene.radii(), v_max, model=scene.contact.model
-            )
-        return float(dt), {"source": "recommend_timestep", "v_max": v_max, **dict(report)}
-    dt = float(scene.dt)
-    _, report = _rayleigh_hertz_dt(scene, v_max)
-    if dt > report["limit"]:
+    parts = _timestep_parts(scene)
+    args = (parts["materials"], parts["radii"], v_max)
+    with warnings.catch_warnings():
+        # recommend_timestep's overlap warning is about v_max; the check's is rephrased below
+        warnings.simplefilter("ignore")
+        dt_auto, report = recommend_timestep(
+            *args, walls=parts["walls"], model=scene.contact.model
+        )
+        if scene.dt == "auto":
+            dt = float(dt_auto)
+        else:
+            dt = float(scene.dt)
+            report = check_timestep(dt, *args, walls=parts["walls"], model=scene.contact.model)
+    limit = _limiting_contact(parts, report["limiting_pair"])
+    info = {"source": "recommend_timestep" if scene.dt == "auto" else "given", "v_max": v_max}
+    info.update(report, limit=limit, dt_auto=float(dt_auto))
+    if scene.dt != "auto" and not report["ok"]:
         warnings.warn(
-            f"dt={dt:g} s is unsafe for this scene: the Rayleigh time is "
-            f"{report['rayleigh_time']:.3g} s and the Hertz contact time at v_max={v_max:.3g} m/s "
-            f"is {report['contact_time']:.3g} s (keep dt below {report['limit']:.3g} s)",
+            f"dt={dt:g} s is unsafe for this scene: {report['steps_per_contact']:.2g} steps per "
+            f"contact of {limit} at {report['impact_speed']:.3g} m/s (v_max={v_max:.3g} m/s); "
+            f"keep dt <= {report['dt_max']:.3g} s = its contact time {report['contact_time']:.3g}"
+            f" s / {report['min_steps']:.3g} steps (an RMS restitution error of 1e-2); "
+            f'dt="auto" gives {dt_auto:.3g} s (1e-3); dt / T_Rayleigh = '
+            f"{report['fraction_rayleigh']:.3g} (reported, not a limit)",
             UserWarning,
             stacklevel=3,
         )
-    return dt, {"source": "given", "v_max": v_max, **report}
+    return dt, info
 
 
 def _region_cmd(rid: str, region: Box | Cylinder) -> str:

@@ -43,6 +43,7 @@ _INTEGRATOR_ALIASES = {
     "rk4": "rk4",
 }
 _MIN_STEPS = 5.0  # below 5 steps per contact energy gain (e > 1) is common whatever the accuracy
+_CHECK_ACCURACY = 1e-2  # check_timestep (and a Scene's given dt) warns above this COR error
 
 
 class TimestepAdvice(NamedTuple):
@@ -53,12 +54,19 @@ class TimestepAdvice(NamedTuple):
     dt : float
         Recommended time step [s].
     report : dict
-        ``contact_time`` [s] (shortest contact over all species pairs and walls, reduced mass,
-        at the largest impact speed), ``rayleigh_time`` [s] (shortest), ``steps_per_contact``
+        ``contact_time`` [s] (shortest contact over all species pairs and particle-wall
+        contacts, reduced mass, at the largest impact speed), ``rayleigh_time`` [s] (shortest,
+        over the particle species only; reported, not a limit), ``steps_per_contact``
         (N = contact_time / dt needed for ``accuracy``), ``fraction_rayleigh`` (dt / T_R),
-        ``max_overlap_ratio`` (elastic delta_max / R at that speed), ``impact_speed`` [m/s],
-        ``accuracy``, ``model``, ``integrator``, ``limiting_pair`` (indices into materials and
-        radii, or "wall").
+        ``max_overlap_ratio`` (elastic delta_max / R at that speed), ``impact_speed`` [m/s] (of
+        the limiting contact), ``accuracy``, ``model``, ``integrator``, ``limiting_pair``
+        ``limiting_contact`` (a sentence: which contact limits, its contact time, speed and
+        effective radius and mass) and ``criterion`` (the same, with the fraction of the
+        contact time used); ``contact_times`` maps the label of every contact considered to its
+        contact time [s]. ``limiting_pair`` is ``((i_material, i_radius), (j_material, j_radius))``
+        for two particles, ``((i_material, i_radius), ("wall", k))`` for a particle on the
+        ``k``-th of ``walls``, or ``((i_material, i_radius), "wall")`` for a particle on a wall
+        of its own material (``walls=None``).
     """
 
     dt: float
@@ -112,17 +120,20 @@ def recommend_timestep(
     radii: float | Iterable[float],
     v_max: float,
     *,
+    walls: Any = None,
     accuracy: float = 1e-3,
     model: str = "hertz",
     integrator: str = "liggghts",
 ) -> TimestepAdvice:
     """Recommend a DEM time step from the contact time at the largest impact speed.
 
-    For every pair of (material, radius) species, and for each species against a wall of its
-    own material, the contact time is computed with the reduced mass and radius (Hertz: elastic
+    For every pair of (material, radius) species, and for each species against each wall
+    material, the contact time is computed with the reduced mass and radius (Hertz: elastic
     closed form at the impact speed; Hooke: LIGGGHTS' spring from the characteristic
-    velocity). The shortest one is divided by the steps per contact that the integrator needs
-    for an RMS restitution error of ``accuracy``.
+    velocity). A wall is a flat partner of infinite mass: the effective radius and mass of a
+    particle-wall contact are the particle's own (R* = r, m* = m), the effective modulus
+    combines the particle and wall materials. The shortest contact time is divided by the
+    steps per contact that the integrator needs for an RMS restitution error of ``accuracy``.
 
     Parameters
     ----------
@@ -134,6 +145,9 @@ def recommend_timestep(
     v_max : float
         Largest particle speed [m/s]. Pair impacts are taken at a relative speed of
         ``2 * v_max`` (as LIGGGHTS does), wall impacts at ``v_max``.
+    walls : Material or sequence of Material, optional
+        Materials of the walls and meshes the particles touch (never particles themselves).
+        ``None`` (default): each species against a wall of its own material; ``()``: no walls.
     accuracy : float, default 1e-3
         Target RMS error of the coefficient of restitution.
     model : {"hertz", "hooke"}
@@ -164,8 +178,23 @@ def recommend_timestep(
     1.0
     >>> dt == report["contact_time"] / report["steps_per_contact"]
     True
+
+    A stiff floor under soft grains is a flat partner of infinite mass (R* = r, m* = m), not a
+    "particle" of the floor's material: the grain-grain contact still limits.
+
+    >>> steel = SimpleNamespace(youngs_modulus=2e11, poisson_ratio=0.3, density=8050.0)
+    >>> dt_floor, report = recommend_timestep(glass, 1e-3, 0.5, walls=[steel], accuracy=1e-2)
+    >>> dt_floor == dt, report["limiting_pair"]
+    (True, ((0, 0), (0, 0)))
+    >>> print(report["criterion"])  # doctest: +NORMALIZE_WHITESPACE
+    Hertz contact time 8.12e-05 s of particle (material 0, radius 0.001 m) against particle
+    (material 0, radius 0.001 m) at 1 m/s (reduced R* and m*) / 17 steps per contact
+    (RMS restitution error 0.01)
+    >>> round(report["contact_times"][((0, 0), ("wall", 0))] * 1e6, 1)  # grain on the floor
+    81.2
     """
     mats = _as_list(materials)
+    wall_mats = None if walls is None else _as_list(walls)
     rads = [float(r) for r in np.atleast_1d(np.asarray(radii, dtype=float)).ravel()]
     if not mats or not rads:
         raise ContactModelError("recommend_timestep needs at least one material and one radius")
@@ -178,12 +207,18 @@ def recommend_timestep(
         (im, ir, m, r) for (im, m), (ir, r) in itertools.product(enumerate(mats), enumerate(rads))
     ]
 
-    best = None  # (t_c, delta_max / R, label)
+    contacts = {}  # label -> (t_c, delta_max / R_min)
     for a, b in itertools.combinations_with_replacement(species, 2):
-        best = _shorter(best, _contact(a, b, 2.0 * v_max, kind), ((a[0], a[1]), (b[0], b[1])))
+        contacts[(a[0], a[1]), (b[0], b[1])] = _contact(a, b, 2.0 * v_max, kind)
     for a in species:
-        best = _shorter(best, _contact(a, None, v_max, kind), ((a[0], a[1]), "wall"))
-    t_c, overlap_ratio, label = best
+        if wall_mats is None:  # a wall of the particle's own material
+            contacts[(a[0], a[1]), "wall"] = _contact(a, None, v_max, kind)
+            continue
+        for k, w in enumerate(wall_mats):
+            contacts[(a[0], a[1]), ("wall", k)] = _contact(a, None, v_max, kind, w)
+    label = min(contacts, key=lambda lab: contacts[lab][0])  # the first of equal times
+    t_c = contacts[label][0]
+    overlap_ratio = max(ratio for _, ratio in contacts.values())
     t_r = min(
         float(phys.rayleigh_time(r, m.density, m.youngs_modulus, m.poisson_ratio))
         for _, _, m, r in species
@@ -197,18 +232,28 @@ def recommend_timestep(
             UserWarning,
             stacklevel=2,
         )
+    speed = v_max if _is_wall(label) else 2.0 * v_max
     report = {
         "contact_time": t_c,
         "rayleigh_time": t_r,
         "steps_per_contact": n,
         "fraction_rayleigh": dt / t_r,
         "max_overlap_ratio": overlap_ratio,
-        "impact_speed": 2.0 * v_max if label[1] != "wall" else v_max,
+        "impact_speed": speed,
         "accuracy": accuracy,
         "model": kind,
         "integrator": _integrator_kind(integrator),
         "limiting_pair": label,
+        "contact_times": {lab: t for lab, (t, _) in contacts.items()},
     }
+    report["limiting_contact"] = (
+        f"{kind.capitalize()} contact time {t_c:.3g} s of {_describe_pair(label, rads)} at "
+        f"{speed:.3g} m/s ({_partner_rule(label)})"
+    )
+    report["criterion"] = (
+        f"{report['limiting_contact']} / {n:.3g} steps per contact "
+        f"(RMS restitution error {accuracy:g})"
+    )
     return TimestepAdvice(dt, report)
 
 
@@ -218,35 +263,46 @@ def check_timestep(
     radii: float | Iterable[float],
     v_max: float,
     *,
+    walls: Any = None,
     model: str = "hertz",
-    min_steps: float = 20.0,
+    min_steps: float | None = None,
 ) -> dict[str, Any]:
-    """Check a given time step against the contact time at ``v_max`` and the Rayleigh time.
+    """Check a given time step against the rule of :func:`recommend_timestep`.
 
-    Warns when dt exceeds t_c / ``min_steps``, with t_c the shortest Hertz (or Hooke)
-    contact time computed with the reduced mass at the largest impact speed. The report
-    also gives LIGGGHTS' own ``check/timestep/gran`` Hertz fraction, which uses the particle
-    mass instead of the reduced mass (2^0.4 = 1.32 times too long for equal spheres).
+    The same contact times, pairs and walls as :func:`recommend_timestep` (t_c: the shortest
+    Hertz, or Hooke, contact time with the reduced mass at the largest impact speed); the
+    step is unsafe when dt > t_c / ``min_steps``. By default ``min_steps`` is the number of
+    steps per contact that LIGGGHTS' integrator needs for an RMS restitution error of 1e-2
+    (17 for Hertz, 36 for Hooke), so the limit is exactly ``recommend_timestep(...,
+    accuracy=1e-2).dt`` while ``dt="auto"`` uses the default accuracy 1e-3 (136 steps for
+    Hertz). The report also gives LIGGGHTS' own ``check/timestep/gran`` Hertz fraction, which
+    uses the particle mass instead of the reduced mass (2^0.4 = 1.32 times too long for equal
+    spheres), and the Rayleigh fraction (reported, not a limit: the Rayleigh time does not
+    depend on the impact speed).
 
     Parameters
     ----------
     dt : float
         Time step [s].
-    materials, radii, v_max, model
+    materials, radii, v_max, walls, model
         As for :func:`recommend_timestep`.
-    min_steps : float, default 20
-        Fewest acceptable steps per contact.
+    min_steps : float, optional
+        Fewest acceptable steps per contact (default: the steps for an RMS restitution
+        error of 1e-2, see :func:`steps_for_accuracy`).
 
     Returns
     -------
     dict
-        ``contact_time``, ``steps_per_contact`` (t_c / dt), ``fraction_rayleigh`` (dt / T_R),
-        ``rayleigh_time``, ``liggghts_fraction_hertz`` (what LIGGGHTS reports) and ``ok``.
+        ``contact_time``, ``steps_per_contact`` (t_c / dt), ``min_steps``, ``dt_max``
+        (t_c / min_steps), ``limiting_pair``, ``impact_speed`` and ``criterion`` (as in
+        :class:`TimestepAdvice`, for the limit), ``fraction_rayleigh`` (dt / T_R),
+        ``rayleigh_time``, ``liggghts_fraction_hertz`` (what LIGGGHTS reports) and ``ok``
+        (dt <= dt_max).
 
     Warns
     -----
     UserWarning
-        When dt > contact_time / min_steps.
+        When dt > dt_max; the message names the limiting contact and the rule.
 
     Examples
     --------
@@ -254,13 +310,26 @@ def check_timestep(
     >>> glass = SimpleNamespace(youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
     ...                         restitution=0.5, characteristic_velocity=1.0)
     >>> rep = check_timestep(1e-6, glass, 1e-3, 0.5)
-    >>> rep["ok"], round(rep["steps_per_contact"])
-    (True, 81)
+    >>> rep["ok"], round(rep["steps_per_contact"]), round(rep["min_steps"])
+    (True, 81, 17)
+    >>> rep["dt_max"] == recommend_timestep(glass, 1e-3, 0.5, accuracy=1e-2).dt
+    True
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the overlap warning belongs to recommend_timestep
-        _, rep = recommend_timestep(materials, radii, v_max, model=model)
+        if min_steps is None:
+            dt_max, rep = recommend_timestep(
+                materials, radii, v_max, walls=walls, model=model, accuracy=_CHECK_ACCURACY
+            )
+        else:
+            _, rep = recommend_timestep(materials, radii, v_max, walls=walls, model=model)
+            dt_max = rep["contact_time"] / min_steps
     t_c, t_r = rep["contact_time"], rep["rayleigh_time"]
+    n_min = t_c / dt_max
+    if min_steps is None:
+        criterion = rep["criterion"]
+    else:
+        criterion = f"{rep['limiting_contact']} / {min_steps:g} steps per contact"
     mats = _as_list(materials)
     rads = [float(r) for r in np.atleast_1d(np.asarray(radii, dtype=float)).ravel()]
     # LIGGGHTS: 2.87 (m_i^2 / (R* E*^2 v_rel))^(1/5), m_i the particle mass, v_rel = 2 v_max
@@ -282,18 +351,22 @@ def check_timestep(
         for m in mats
         for r in rads
     )
-    ok = dt <= t_c / min_steps
+    ok = dt <= dt_max
     if not ok:
         warnings.warn(
-            f"dt = {dt:.3g} s gives only {t_c / dt:.1f} steps per contact at v_max = {v_max} m/s "
-            f"(Hertz contact time {t_c:.3g} s with the reduced mass; want >= {min_steps:g}); "
-            f"dt / T_Rayleigh = {dt / t_r:.3f}",
+            f"dt = {dt:.3g} s gives only {t_c / dt:.1f} steps per contact at v_max = {v_max} m/s;"
+            f" the limit is {dt_max:.3g} s = {criterion}; dt / T_Rayleigh = {dt / t_r:.3f}",
             UserWarning,
             stacklevel=2,
         )
     return {
         "contact_time": t_c,
         "steps_per_contact": t_c / dt,
+        "min_steps": n_min,
+        "dt_max": dt_max,
+        "limiting_pair": rep["limiting_pair"],
+        "impact_speed": rep["impact_speed"],
+        "criterion": criterion,
         "rayleigh_time": t_r,
         "fraction_rayleigh": dt / t_r,
         "liggghts_fraction_hertz": dt / float(t_lig),
@@ -301,12 +374,14 @@ def check_timestep(
     }
 
 
-def _contact(a, b, speed, kind):
-    """Contact time and delta_max / R_min of species a against b (None: a wall of a's material)."""
+def _contact(a, b, speed, kind, wall=None):
+    """Contact time and delta_max / R_min of species a against species b, or (b None) against
+    a flat wall of infinite mass (R* = r, m* = m) of material ``wall`` (None: a's material)."""
     _, _, mat_a, r_a = a
     m_a = phys.sphere_mass(mat_a.density, r_a)
     if b is None:
-        mat_b, r_star, m_star, r_min = mat_a, r_a, m_a, r_a
+        mat_b = mat_a if wall is None else wall
+        r_star, m_star, r_min = r_a, m_a, r_a
     else:
         _, _, mat_b, r_b = b
         m_b = phys.sphere_mass(mat_b.density, r_b)
@@ -325,11 +400,26 @@ def _contact(a, b, speed, kind):
     return float(t_c), float(d_max / r_min)
 
 
-def _shorter(best, candidate, label):
-    t_c, ratio = candidate
-    if best is None or t_c < best[0]:
-        return (t_c, max(ratio, best[1]) if best else ratio, label)
-    return (best[0], max(ratio, best[1]), best[2])
+def _is_wall(label) -> bool:
+    return label[1] == "wall" or label[1][0] == "wall"
+
+
+def _describe_pair(label, radii) -> str:
+    """``label`` of a report in words (materials by index, radii in m)."""
+
+    def particle(im, ir):
+        return f"particle (material {im}, radius {radii[ir]:.3g} m)"
+
+    first = particle(*label[0])
+    if label[1] == "wall":
+        return f"{first} on a wall of its own material"
+    if label[1][0] == "wall":
+        return f"{first} on wall {label[1][1]}"
+    return f"{first} against {particle(*label[1])}"
+
+
+def _partner_rule(label) -> str:
+    return "R* = r, m* = m" if _is_wall(label) else "reduced R* and m*"
 
 
 def _as_list(materials) -> list:
