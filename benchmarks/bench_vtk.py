@@ -57,7 +57,7 @@ def make_frame(n: int, seed: int):
 
 
 def generate(folder: Path, n: int, frames: int) -> dict[str, list[Path]]:
-    from granxr.io.vtk.model import write_vtk
+    from granxr.io.vtk.generic import write_vtk
 
     folder.mkdir(parents=True, exist_ok=True)
     out = {"legacy-ascii": [], "xml-zlib": []}
@@ -79,7 +79,7 @@ def generate(folder: Path, n: int, frames: int) -> dict[str, list[Path]]:
 
 
 def read_granxr(path: Path):
-    from granxr.io.vtk.model import read_vtk
+    from granxr.io.vtk.generic import read_vtk
 
     d = read_vtk(path)
     return d.points, d.point_data

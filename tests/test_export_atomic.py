@@ -169,7 +169,7 @@ def test_empty_first_frame(tmp_path, kind):
 
         np.testing.assert_array_equal(open_h5md(out).x.values, ds.x.values)
     else:
-        from granxr.io.vtk.model import read_vtk
+        from granxr.io.vtk.generic import read_vtk
 
         assert [b.data.n_points for b in read_vtk(out).blocks] == ds.natoms.values.tolist()
 

@@ -16,7 +16,7 @@ import xarray as xr
 
 import granxr
 from granxr.cli import main
-from granxr.io.vtk.model import read_vtk
+from granxr.io.vtk.generic import read_vtk
 
 DATA = Path(__file__).parent / "data" / "export"
 COUNTS = [300, 300, 600, 900]

@@ -11,7 +11,7 @@ import pytest
 import xarray as xr
 
 from granxr.errors import ExportError
-from granxr.io.vtk.model import read_vtk
+from granxr.io.vtk.generic import read_vtk
 from granxr.io.vtk.write import to_vtk
 from granxr.testing import make_trajectory
 

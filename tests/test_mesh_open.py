@@ -14,7 +14,8 @@ from granxr.conventions import INT_FILL
 from granxr.errors import STLFormatError, VTKFormatError
 from granxr.io.mesh import _assemble, _from_vtk, triangle_geometry
 from granxr.io.stl import read_stl
-from granxr.io.vtk.model import VTKBlock, VTKData, read_vtk, write_vtk
+from granxr.io.vtk.generic import read_vtk, write_vtk
+from granxr.io.vtk.model import VTKBlock, VTKData
 
 DATA = Path(__file__).parent / "data" / "vtk"
 

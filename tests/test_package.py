@@ -67,3 +67,59 @@ def test_simulation_functions_are_not_shadowed_by_their_submodules():
     for name in ("run", "sweep", "ingest"):
         assert callable(getattr(simulation, name)), name
         assert getattr(simulation, name).__name__ == name
+
+
+def _io_import_graph() -> dict[str, set[str]]:
+    """granxr.io module -> the granxr.io modules it imports (top level and inside functions)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(granxr.__file__).parent
+    modules = {}
+    for path in (root / "io").rglob("*.py"):
+        parts = list(path.relative_to(root.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        modules[".".join(parts)] = path
+    graph = {}
+    for name, path in modules.items():
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                for alias in node.names:
+                    sub = f"{node.module}.{alias.name}"
+                    targets.add(sub if sub in modules else node.module)
+            elif isinstance(node, ast.Import):
+                targets.update(alias.name for alias in node.names)
+        graph[name] = {t for t in targets if t in modules and t != name}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Import cycles: a path back to its start, found by depth-first search."""
+    found, done = [], set()
+
+    def visit(node, path, on_path):
+        for nxt in sorted(graph[node]):
+            if nxt in on_path:
+                found.append(path[path.index(nxt):] + [nxt])
+            elif nxt not in done:
+                visit(nxt, [*path, nxt], on_path | {nxt})
+        done.add(node)
+
+    for start in sorted(graph):
+        if start not in done:
+            visit(start, [start], {start})
+    return found
+
+
+def test_cycle_finder_sees_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycles_in_io():
+    graph = _io_import_graph()
+    assert "granxr.io.dump.index" in graph and "granxr.io.vtk.xml" in graph
+    assert "granxr.io.dump.text" in graph["granxr.io.dump.index"]  # the edges are seen
+    assert _cycles(graph) == [], " ; ".join(" -> ".join(c) for c in _cycles(graph))

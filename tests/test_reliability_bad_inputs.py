@@ -40,7 +40,7 @@ def _read(kind: str, path: Path):
     if kind == "log":
         return granxr.read_log(path).load()
     if kind == "vtk":
-        from granxr.io.vtk.model import read_vtk
+        from granxr.io.vtk.generic import read_vtk
 
         return read_vtk(path)
     if kind == "stl":

@@ -10,7 +10,8 @@ import pytest
 
 import granxr
 from granxr.errors import VTKFormatError
-from granxr.io.vtk.model import VTKData, write_vtk
+from granxr.io.vtk.generic import write_vtk
+from granxr.io.vtk.model import VTKData
 from granxr.io.vtk.particles import expand_vtk_paths, open_vtk_trajectory, vtk_to_columns
 from granxr.testing import INT_FILL
 
@@ -240,7 +241,7 @@ def test_compute_and_fix_vectors_and_deck_order_match_text_dump(pattern):
     # a small LIGGGHTS run dumping `id type x y z c_cn c_str[1..3] f_avgv[1..3] vx vy vz radius
     # mass` as text, legacy VTK and .vtp; LIGGGHTS writes the VTK fields in its own order
     folder = DATA / "columns/post"
-    from granxr.io.vtk.model import read_vtk
+    from granxr.io.vtk.generic import read_vtk
 
     written = list(read_vtk(folder / pattern.replace("*", "2000")).point_data)
     assert written == ["id", "type", "mass", "v", "radius", "c_cn", "c_str[1-3]", "f_avgv[1-3]"]

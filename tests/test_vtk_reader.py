@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from granxr.errors import VTKFormatError
-from granxr.io.vtk.model import VTKData, read_vtk, sniff_vtk, write_vtk
+from granxr.io.vtk.generic import read_vtk, write_vtk
+from granxr.io.vtk.model import VTKData, sniff_vtk
 
 DATA = Path(__file__).parent / "data" / "vtk"
 

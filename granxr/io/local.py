@@ -171,7 +171,7 @@ def _frame_arrays(frame: _Frame, kind: str, keywords: Sequence[str]) -> dict[str
 def _vtk_frame_arrays(path: str, kind: str) -> tuple[int, dict]:
     """Arrays of one ``dump local/gran/vtk`` file (LINES cells, CELL_DATA per contact)."""
     from granxr.errors import VTKFormatError
-    from granxr.io.vtk.model import read_vtk
+    from granxr.io.vtk.generic import read_vtk
 
     data = read_vtk(path)
     if data.kind == "multiblock":

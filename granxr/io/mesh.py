@@ -36,7 +36,8 @@ Examples
 >>> import os, tempfile
 >>> import numpy as np
 >>> import granxr
->>> from granxr.io.vtk.model import VTKData, write_vtk
+>>> from granxr.io.vtk.generic import write_vtk
+>>> from granxr.io.vtk.model import VTKData
 >>> folder = tempfile.mkdtemp()
 >>> tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 1]], np.float32)
 >>> for step in (100, 200):
@@ -62,7 +63,8 @@ import xarray as xr
 
 from granxr.conventions import INT_FILL
 from granxr.errors import VTKFormatError
-from granxr.io.vtk.model import VTK_TRIANGLE, VTKData, read_vtk, sniff_vtk
+from granxr.io.vtk.generic import read_vtk
+from granxr.io.vtk.model import VTK_TRIANGLE, VTKData, sniff_vtk
 from granxr.io.vtk.particles import expand_vtk_paths, step_from_name
 
 __all__ = ["open_mesh", "triangle_geometry"]

@@ -329,7 +329,8 @@ def _polydata_kind(path: str, binary: bool) -> str:
 def _from_data(path: str) -> str:
     """Kind of an unstructured grid from its cells and arrays (one read of the geometry)."""
     from granxr.errors import VTKFormatError
-    from granxr.io.vtk.model import VTK_HEXAHEDRON, VTK_TRIANGLE, read_vtk
+    from granxr.io.vtk.generic import read_vtk
+    from granxr.io.vtk.model import VTK_HEXAHEDRON, VTK_TRIANGLE
 
     try:
         data = read_vtk(path, arrays={"id"})

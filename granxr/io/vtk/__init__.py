@@ -7,6 +7,7 @@ Modules: :mod:`~granxr.io.vtk.model` (data model, :func:`read_vtk`, :func:`write
 public names are re-exported here (``granxr.io.vtk.read_vtk``, ``write_vtk``, ...).
 """
 
-from granxr.io.vtk.model import VTKBlock, VTKData, read_vtk, sniff_vtk, write_vtk
+from granxr.io.vtk.generic import read_vtk, write_vtk
+from granxr.io.vtk.model import VTKBlock, VTKData, sniff_vtk
 
 __all__ = ["VTKBlock", "VTKData", "read_vtk", "sniff_vtk", "write_vtk"]

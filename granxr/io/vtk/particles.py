@@ -43,7 +43,8 @@ Examples
 --------
 >>> import os, tempfile
 >>> import numpy as np
->>> from granxr.io.vtk.model import VTKData, write_vtk
+>>> from granxr.io.vtk.generic import write_vtk
+>>> from granxr.io.vtk.model import VTKData
 >>> from granxr.io.vtk.particles import open_vtk_trajectory
 >>> folder = tempfile.mkdtemp()
 >>> for step, ids in [(1000, [2, 1]), (2000, [3, 1, 2])]:
@@ -79,7 +80,8 @@ from granxr._cache import FRAMES
 from granxr.conventions import INT_FILL, column_info, variable_attrs
 from granxr.errors import VTKFormatError
 from granxr.io import paths as _paths
-from granxr.io.vtk.model import VTK_HEXAHEDRON, VTKData, file_key, read_vtk
+from granxr.io.vtk.generic import read_vtk
+from granxr.io.vtk.model import VTK_HEXAHEDRON, VTKData, file_key
 
 __all__ = ["open_vtk_trajectory", "vtk_to_columns", "expand_vtk_paths", "step_from_name"]
 

@@ -286,9 +286,13 @@ def _split_appended(raw: bytes, path: str) -> tuple[bytes, tuple[int, int] | Non
 
 
 def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
-             geometry: bool | str = True) -> VTKData:
-    """Parse the bytes of an XML VTK file; see :func:`granxr.io.vtk.read_vtk`."""
-    opts = {"arrays": arrays, "geometry": geometry}
+             geometry: bool | str = True, read_child) -> VTKData:
+    """Parse the bytes of an XML VTK file; see :func:`granxr.io.vtk.read_vtk`.
+
+    ``read_child(path, arrays=..., geometry=...)`` reads the files a ``.vtm``, ``.pvd`` or
+    parallel master refers to (legacy or XML): the generic reader passes itself.
+    """
+    opts = {"arrays": arrays, "geometry": geometry, "read_child": read_child}
     key = file_key(path)
     parsed = _TREES.get(key)
     if parsed is None:
@@ -349,11 +353,17 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
 
 
 def _read_child(master: str, target: str, opts: dict) -> VTKData:
-    from granxr.io.vtk.model import read_vtk
-
     if not os.path.exists(target):
         raise VTKFormatError(f"referenced file {target} does not exist", path=master)
-    return read_vtk(target, **opts)
+    return _child_reader(opts)(target, **_child_opts(opts))
+
+
+def _child_reader(opts: dict):
+    return opts["read_child"]
+
+
+def _child_opts(opts: dict) -> dict:
+    return {k: v for k, v in opts.items() if k != "read_child"}
 
 
 def _read_blocks(path: str, parent: ET.Element, folder: str, read: bool,
@@ -377,8 +387,6 @@ def _read_blocks(path: str, parent: ET.Element, folder: str, read: bool,
 
 def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version: str,
                    opts: dict) -> VTKData:
-    from granxr.io.vtk.model import read_vtk
-
     grid = root.find(ftype)
     if grid is None:
         raise VTKFormatError(f"no <{ftype}> element", path=path)
@@ -392,7 +400,7 @@ def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version
         if not os.path.exists(target):
             warn_missing_piece(path, target)
             continue
-        pieces.append(read_vtk(target, **opts))
+        pieces.append(_child_reader(opts)(target, **_child_opts(opts)))
     if serial == "RectilinearGrid" and len(pieces) > 1:
         return _as_multiblock(path, pieces, version)
     if not pieces:  # every rank was empty: arrays as declared, with no values
