@@ -79,7 +79,7 @@ def test_unknown_command_error(tmp_path):
 
 @pytest.mark.parametrize("nprocs", [1, 2])
 def test_timeout_really_kills(tmp_path, nprocs):
-    scene = example_scene(stages=(Stage("run", 10**9),))
+    scene = example_scene(stages=(Stage("insert", 10**9),))
     start = time.monotonic()
     with pytest.raises(SimulationTimeout) as info:
         run(scene, tmp_path, nprocs=nprocs, timeout=1.5, progress=False)

@@ -307,15 +307,17 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     templates = _templates(scene)
     # seeds: one per particle template, one for the distribution, one for insertion
     seeds = derive_seeds(scene.seed, len(templates) + 2)
+    first_insert = _first_insert_stage(scene)
+    insertion = _insertion_lines(scene.insertion, seeds[-1], dt)
     sections = [
         _header_section(scene, len(materials)),
         _materials_section(materials, scene.contact),
         _pair_section(scene, model, dt),
         _walls_section(scene, model),
         _meshes_section(scene, model, wall_meshes),
-        _particles_section(scene, templates, seeds, dt),
+        _particles_section(scene, templates, seeds, insertion if first_insert == 0 else []),
         _thermo_section(scene),
-        _stages_section(scene, output_prefix, wall_meshes),
+        _stages_section(scene, output_prefix, wall_meshes, [] if first_insert == 0 else insertion),
     ]
     return "\n".join(line for section in sections for line in section) + "\n"
 
@@ -478,7 +480,27 @@ def _motion_spec(motion) -> str:
     return f"wiggle amplitude {_nums(motion.amplitude)} period {_num(motion.period)}"
 
 
-def _particles_section(scene: Scene, templates, seeds: list[int], dt: float) -> list[str]:
+def _first_insert_stage(scene: Scene) -> int:
+    """Index of the first ``insert`` stage; the insert stages must be one block."""
+    names = scene.stage_names()
+    inserts = [i for i, st in enumerate(scene.stages) if st.kind == "insert"]
+    if not inserts:
+        raise DeckValueError(
+            f"scene {scene.name!r} configures an insertion ({scene.insertion.kind}) but no stage "
+            f"has kind 'insert' (stages: {', '.join(names)}), so the deck cannot say when to "
+            "insert; make the stage that should insert kind='insert'"
+        )
+    gaps = [i for i in range(inserts[0], inserts[-1]) if scene.stages[i].kind != "insert"]
+    if gaps:
+        raise DeckValueError(
+            f"scene {scene.name!r}: stage {names[gaps[0]]!r} ({scene.stages[gaps[0]].kind}) lies "
+            f"between the insert stages {names[inserts[0]]!r} and {names[inserts[-1]]!r}; one "
+            "insertion cannot pause and resume, so the insert stages must follow each other"
+        )
+    return inserts[0]
+
+
+def _particles_section(scene: Scene, templates, seeds: list[int], insertion) -> list[str]:
     out = ["", "# particles"]
     for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds, strict=False):
         out.append(
@@ -491,7 +513,7 @@ def _particles_section(scene: Scene, templates, seeds: list[int], dt: float) -> 
     )
     pdd = "particledistribution/discrete/numberbased"
     out.append(f"fix pdd all {pdd} {seeds[-2]} {len(templates)} {pairs}")
-    return out + _insertion_lines(scene.insertion, seeds[-1], dt) + ["fix integrate all nve/sphere"]
+    return out + insertion + ["fix integrate all nve/sphere"]
 
 
 def _insertion_lines(ins, seed: int, dt: float) -> list[str]:
@@ -540,10 +562,12 @@ def _thermo_section(scene: Scene) -> list[str]:
     return out
 
 
-def _stages_section(scene: Scene, output_prefix: str, wall_meshes) -> list[str]:
+def _stages_section(scene: Scene, output_prefix: str, wall_meshes, insertion) -> list[str]:
+    """The stages; ``insertion`` (when the first insert stage is not stage 0) is written just
+    before the first insert stage's ``run``, so the stages before it insert nothing."""
     out: list[str] = []
     plan = _dump_plan(scene)
-    last_insert = max((i for i, st in enumerate(scene.stages) if st.kind == "insert"), default=None)
+    inserts = [i for i, st in enumerate(scene.stages) if st.kind == "insert"]
     for i, (name, stage) in enumerate(zip(scene.stage_names(), scene.stages, strict=True)):
         out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
         for _kind, dump_id, o in plan[i]:
@@ -554,8 +578,10 @@ def _stages_section(scene: Scene, output_prefix: str, wall_meshes) -> list[str]:
             else:
                 out += _dump_lines(dump_id, o, output_prefix + _output_path(dump_id, o),
                                    wall_meshes, scene.contact.tangential)  # fmt: skip
+        if insertion and i == inserts[0]:
+            out += ["# insertion starts with this stage", *insertion]
         out.append(f"run {stage.steps}")
-        if i == last_insert:
+        if i == inserts[-1]:
             out.append("unfix ins")
     return out
 

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from granxr.errors import ExportError
+from granxr.errors import ConcatError, ExportError
 
 __all__ = ["ingest", "run_sources"]
 
@@ -64,10 +64,8 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
         scene = load_scene(run_dir / "scene.toml")
     outputs = find_outputs(run_dir, scene)
     sources: dict[str, Any] = {}
-    particles = outputs["particles"]
-    text = [p for p in particles if p.suffix == ".dump"]
-    if text or particles:
-        sources["particles"] = text or particles
+    if outputs["particles"]:  # every stage's, text dumps and VTK series alike
+        sources["particles"] = outputs["particles"]
     if outputs["mesh"]:
         sources["meshes"] = {"walls": outputs["mesh"]}
     if outputs["contacts"]:
@@ -109,7 +107,7 @@ def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
     particles = sources.get("particles")
     if particles is not None:
         if not isinstance(particles, xr.Dataset):
-            particles = granxr.open_trajectory(as_list(particles), dt=dt)
+            particles = _open_particles(as_list(particles), dt)
         particles = _unique_frames(particles)
     meshes = {}
     for name, mesh in dict(sources.get("meshes") or {}).items():
@@ -129,6 +127,60 @@ def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
     return granxr.open_system(
         particles=particles, meshes=meshes or None, contacts=contacts, log=log, dt=dt
     )
+
+
+def _open_particles(paths: list[str], dt: float | None):
+    """Every particle output of a run as one Dataset.
+
+    Consecutive files of one format (a stage's text dump, a VTK series, or text dumps of
+    several stages) open together as :func:`granxr.open_trajectory` opens them; when the
+    stages switch format (stage 1 a text dump, stage 2 VTK), the outputs follow each other
+    along ``frame`` in step order (union of the particles, as for the files of one run).
+    Outputs whose variables differ cannot describe the same particles: ConcatError naming
+    both.
+    """
+    import granxr
+    from granxr.io.sniff import sniff
+    from granxr.io.trajectory import _concat_frames
+
+    groups: list[tuple[str, list[str]]] = []
+    for path in paths:
+        kind = sniff(path).kind
+        if groups and groups[-1][0] == kind:
+            groups[-1][1].append(path)
+        else:
+            groups.append((kind, [path]))
+    if len(groups) == 1:
+        return granxr.open_trajectory(paths, dt=dt)
+    # dask chunks keep the concatenation lazy (xr.concat would load lazily indexed arrays)
+    parts = [granxr.open_trajectory(files, dt=dt, chunks={"frame": 16}) for _, files in groups]
+    firsts = [files[0] for _, files in groups]
+    names = [sorted(n for n, v in ds.data_vars.items() if "particle" in v.dims) for ds in parts]
+    for k in range(1, len(parts)):
+        if names[k] != names[0]:
+            only_a = sorted(set(names[0]) - set(names[k]))
+            only_b = sorted(set(names[k]) - set(names[0]))
+            raise ConcatError(
+                f"particle outputs {firsts[0]} ({groups[0][0]}) and {firsts[k]} ({groups[k][0]}) "
+                f"have other variables (only in the first: {only_a or 'none'}; only in the "
+                f"second: {only_b or 'none'}), so they cannot be one trajectory; give the "
+                "stages' outputs the same columns, or open each with granxr.open_trajectory"
+            )
+    ds = _concat_frames(parts, firsts)
+    for name, var in parts[0].data_vars.items():  # an empty part may widen an int dtype
+        if ds[name].dtype != var.dtype and var.dtype.kind in "iu":
+            encoding = dict(ds[name].encoding)
+            ds[name] = ds[name].astype(var.dtype)
+            ds[name].encoding.update(encoding)
+    # per-frame coordinates (timestep, natoms, time) stay in memory, not dask
+    ds = ds.assign_coords(
+        {n: c.compute() for n, c in ds.coords.items() if c.chunks is not None and n != "frame"}
+    )
+    steps = np.asarray(ds["timestep"].values)
+    order = np.argsort(steps, kind="stable")
+    if not np.array_equal(order, np.arange(len(steps))):
+        ds = ds.isel(frame=order).assign_coords(frame=np.arange(len(steps)))
+    return ds
 
 
 def _first_of_each(steps: np.ndarray) -> np.ndarray | None:

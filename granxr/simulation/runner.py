@@ -273,16 +273,19 @@ class RunResult:
     def open(self):
         """The run as a DataTree (``/particles``, ``/meshes/walls``, ``/contacts``).
 
-        Uses :func:`granxr.open_system` on the run's outputs.
+        Opens the run's outputs as :func:`granxr.simulation.ingest.ingest` does (with
+        :func:`granxr.open_system`): every stage's particle output, text dumps and VTK
+        series alike, one after the other along ``frame``; a timestep that two stages both
+        wrote appears once.
         """
-        import granxr
+        from granxr.simulation.ingest import _open_system
 
         kwargs = system_inputs(self.outputs)
         if self.log_path.exists():
             kwargs["log"] = str(self.log_path)
         if self.deck.exists():
             kwargs["deck"] = str(self.deck)
-        return granxr.open_system(**kwargs)
+        return _open_system(kwargs)
 
 
 def system_inputs(outputs: dict[str, list[Path]]) -> dict[str, Any]:
@@ -291,14 +294,12 @@ def system_inputs(outputs: dict[str, list[Path]]) -> dict[str, Any]:
     Examples
     --------
     >>> from pathlib import Path
-    >>> system_inputs({"particles": [Path("post/p.dump")], "contacts": []})
-    {'particles': ['post/p.dump']}
+    >>> system_inputs({"particles": [Path("post/p.dump"), Path("post/p_100.vtk")], "contacts": []})
+    {'particles': ['post/p.dump', 'post/p_100.vtk']}
     """
     kwargs: dict[str, Any] = {}
-    particles = outputs.get("particles", [])
-    text = [str(p) for p in particles if p.suffix == ".dump"]
-    if text or particles:
-        kwargs["particles"] = text or [str(p) for p in particles]
+    if outputs.get("particles"):  # every stage's, text dumps and VTK series alike
+        kwargs["particles"] = [str(p) for p in outputs["particles"]]
     if outputs.get("mesh"):
         kwargs["meshes"] = {"walls": [str(p) for p in outputs["mesh"]]}
     if outputs.get("contacts"):
