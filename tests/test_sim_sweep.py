@@ -327,7 +327,7 @@ def test_a_sweep_over_numpy_arrays_runs(tmp_path):
     ds = tree.ds
     assert list(ds.status.values) == ["ok", "ok"]
     assert list(ds.name.values) == ["restitution=0.5_steps=1000", "restitution=0.9_steps=2000"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == list(ds.name.values)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["granxr-sweep.nc", *ds.name.values]
     assert ds.restitution.dtype.kind == "f" and ds.steps.dtype.kind == "i"
     assert list(tree["final"].ds.step.values) == [1000.0, 2000.0]
 
@@ -360,9 +360,10 @@ def test_an_exception_in_analyze_keeps_the_sweep_and_is_recorded_for_its_run(tmp
 
 
 def _loose_files(root: Path) -> list[str]:
-    """Files in a sweep root other than the run folders and the partition decks/outputs."""
-    return sorted(p.name for p in root.iterdir() if p.is_file() and (
-        not p.name.startswith("in.granxr-partition-") or ".screen" in p.name))  # fmt: skip
+    """Files in a sweep root other than the run folders, the partition decks/outputs and
+    the saved result tree."""
+    files = [p.name for p in root.iterdir() if p.is_file() and p.name != "granxr-sweep.nc"]
+    return sorted(n for n in files if not n.startswith("in.granxr-partition-") or ".screen" in n)
 
 
 @pytest.mark.liggghts

@@ -21,6 +21,7 @@ _LAZY = {
     "contact": "granxr.simulation.contact",
     "calibrate": "granxr.simulation.calibration:calibrate",
     "observables": "granxr.simulation.observables",
+    "open_sweep": "granxr.simulation.results:open_sweep",
 }
 
 __all__ = ["run", "RunResult", "sweep", "ingest", *_LAZY]

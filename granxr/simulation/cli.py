@@ -63,13 +63,15 @@ def register(subparsers) -> None:
     p.add_argument("--np-per-run", type=int, default=1, dest="nprocs_per_run")
     p.add_argument("--root", default="runs", help="sweep directory (default: runs)")
     p.add_argument("--partition", action="store_true", help="one LIGGGHTS -partition job")
+    p.add_argument("--backend", choices=("local", "partition", "slurm"),
+                   help="how runs execute (slurm: one job-array task per run, sbatch)")  # fmt: skip
     p.add_argument("--timeout", type=float, help="seconds per run")
     p.add_argument("--no-resume", action="store_true", help="rerun completed runs too")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_sweep)
 
-    p = subparsers.add_parser("ingest", help="a run's outputs into one NetCDF file")
-    p.add_argument("run_dir", help="run directory")
+    p = subparsers.add_parser("ingest", help="a run's (or a sweep's) outputs into one NetCDF file")
+    p.add_argument("run_dir", help="run directory, or a sweep root (all its runs, open_sweep)")
     p.add_argument("out", help="NetCDF file to write")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--compress", action="store_true", help="zlib compression")
@@ -100,6 +102,7 @@ def _sweep(args) -> int:
     params = dict(args.param)
     tree = sweep(scene, params, mode=args.mode, workers=args.workers,
                  nprocs_per_run=args.nprocs_per_run, root=args.root, partition=args.partition,
+                 backend=args.backend,
                  timeout=args.timeout, resume=not args.no_resume,
                  progress=not args.no_progress)  # fmt: skip
     ds = tree.ds
@@ -109,6 +112,7 @@ def _sweep(args) -> int:
     # lost_particles / short_insertion runs completed, but are not ok either
     failed = int(sum(s not in ("ok", "cached") for s in ds.status.values))
     echo(f"{ds.sizes['run'] - failed} of {ds.sizes['run']} runs ok under {Path(args.root)}")
+    echo(f"results: {Path(args.root) / 'granxr-sweep.nc'} (granxr.simulation.open_sweep)")
     return 1 if failed else 0
 
 
@@ -116,10 +120,13 @@ def _ingest(args) -> int:
     import sys
 
     from granxr.simulation.ingest import ingest
+    from granxr.simulation.results import SWEEP_FILE, ingest_sweep
 
+    # a sweep root (it holds the sweep's saved result tree): every run, on parameter dims
+    write = ingest_sweep if (Path(args.run_dir) / SWEEP_FILE).is_file() else ingest
     try:
-        out = ingest(args.run_dir, args.out, overwrite=args.overwrite, compress=args.compress,
-                     progress=not args.no_progress)  # fmt: skip
+        out = write(args.run_dir, args.out, overwrite=args.overwrite, compress=args.compress,
+                    progress=not args.no_progress)  # fmt: skip
     except FileExistsError:
         echo(f"granxr: error: {args.out} exists; pass --overwrite to replace it", file=sys.stderr)
         return 1

@@ -263,7 +263,9 @@ def sweep(
         ``workdir`` (and,
         with ``analyze``, ``analysis_error``: ``"ExceptionType: message"`` or ``""``). The
         ``final`` group holds each run's last thermo row (from ``log.liggghts``) and
-        what ``analyze`` returned, on the same indexed ``run`` dimension.
+        what ``analyze`` returned, on the same indexed ``run`` dimension. The tree is also
+        saved as ``root/granxr-sweep.nc`` (replacing the previous sweep's), which
+        :func:`~granxr.simulation.results.open_sweep` reads with the runs' data.
 
     Examples
     --------
@@ -328,6 +330,9 @@ def sweep(
         analysis_errors = [f"{type(failures[n]).__name__}: {failures[n]}" if n in failures
                            else "" for n in names]  # fmt: skip
     tree = _result_tree(combos, names, dirs, outcome, extra, analysis_errors)
+    from granxr.simulation.results import save_sweep
+
+    save_sweep(tree, root)  # root/granxr-sweep.nc, for open_sweep(root)
     failed = [(n, o) for n, o in zip(names, outcome, strict=True) if not o.ok]
     if (failed or analysis_failures) and errors == "raise":
         excs = [o.exception(f"run {n!r}: ") for n, o in failed]
