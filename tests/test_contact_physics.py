@@ -226,3 +226,44 @@ def test_bad_model_input():
         collide(Hertz(), 1.0, dt=1e-6, steps_per_contact=20)
     with pytest.raises(ContactModelError):
         ThorntonNing(surface_energy=-0.1).constants()  # a negative work of adhesion
+
+
+# ------------------------------------------------ damped Hertz contact time: one table for all e
+def _stratified_restitutions():
+    """e over LIGGGHTS' range 0.05 < e <= 1, refined toward both ends (e -> 0.05 and e -> 1)."""
+    ends = np.geomspace(1e-9, 0.1, 9)
+    return np.unique(np.concatenate([0.05 + ends, 1.0 - ends, np.linspace(0.06, 0.99, 12), [1.0]]))
+
+
+def test_hertz_damped_time_table_equals_the_ode_solve():
+    e = _stratified_restitutions()
+    beta = phys.log_beta(e)
+    table = phys.hertz_damped_time_factor(beta)  # one vectorised evaluation
+    for k, b in enumerate(beta):
+        factor, rebound = phys.hertz_damped_time_ode(float(b))
+        assert table[k] == pytest.approx(factor, rel=1e-12, abs=0), e[k]
+        # the solve itself: LIGGGHTS' damping is the exact calibration, so e comes back (to
+        # the ODE's global error, 2.3e-12 at e = 1 where the exact answer is known)
+        assert rebound == pytest.approx(e[k], abs=5e-12), e[k]
+    assert table[-1] == 1.0 and np.all(np.diff(table) < 1e-15)  # e = 1 elastic; damping lengthens
+    assert phys.hertz_damped_time_factor(float(beta[3])) == table[3]  # scalars alike
+
+
+def test_hertz_damped_time_below_the_table_is_refused():
+    with pytest.raises(ContactModelError, match="beta"):
+        phys.hertz_damped_time_factor(phys.log_beta(0.01))
+    with pytest.raises(ContactModelError, match="beta"):
+        phys.hertz_damped_time_factor(np.nan)
+
+
+def test_hertz_batch_of_1000_distinct_restitutions():
+    # was one ODE solve per distinct e (25 s for this batch); now one table evaluation
+    e = xr.DataArray(np.random.default_rng(0).uniform(0.2, 0.95, 1000), dims="c")
+    m = Hertz(restitution=e, tangential=None, **BASE)
+    out = collide(m, 1.0, steps_per_contact=20)
+    c = m.effective()
+    t_c = phys.hertz_contact_time(c["E_eff"], c["R_eff"], c["m_eff"], 1.0)
+    factor = phys.hertz_damped_time_factor(phys.log_beta(e.values))
+    np.testing.assert_allclose(out.dt.values, t_c * factor / 20, rtol=1e-15)
+    np.testing.assert_allclose(out.restitution, e, atol=0.02)  # N = 20: the scheme's error
+    assert len(out.attrs["model"]) < 200  # the batch is summarised, not printed

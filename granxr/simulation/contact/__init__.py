@@ -31,10 +31,15 @@ _LAZY = {
     "ContactKernel": "granxr.simulation.contact.kernels:ContactKernel",
     "INTEGRATORS": "granxr.simulation.contact.integrators:INTEGRATORS",
     "integrate": "granxr.simulation.contact.integrators:integrate",
-    "collide": "granxr.simulation.contact.collide:collide",
 }
 
-__all__ = list(_LAZY)
+__all__ = [*_LAZY, "collide"]
+
+# Bound eagerly: the submodule of the same name would otherwise replace a lazily resolved
+# ``collide`` function on this package as soon as anything imports
+# ``granxr.simulation.contact.collide`` (doctests, benchmarks), and ``contact.collide(...)``
+# would then call a module.
+from granxr.simulation.contact.collide import collide  # noqa: E402
 
 
 def __getattr__(name: str):

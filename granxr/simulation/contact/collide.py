@@ -522,21 +522,18 @@ def _to_dataset(out, series, template, model, integrator, wall, features):
     dims = () if template is None else template.dims
     shape = () if template is None else template.shape
     data = {}
-    for key, value in out.items():
-        arr = np.asarray(value).reshape(shape)
-        data[key] = xr.DataArray(arr, dims=dims)
+    for key, value in out.items():  # (dims, values) tuples: no alignment of 17 DataArrays
+        data[key] = (dims, np.asarray(value).reshape(shape))
     if series:
         n_steps = len(series)
         for key in series[0]:
             stacked = np.stack([np.broadcast_to(s[key], series[0][key].shape) for s in series])
             if stacked.ndim == 3:  # (step, batch, spatial)
                 arr = stacked.reshape((n_steps, *shape, 3))
-                data[key] = xr.DataArray(arr, dims=("step", *dims, "spatial"))
+                data[key] = (("step", *dims, "spatial"), arr)
             else:
-                data[key] = xr.DataArray(stacked.reshape((n_steps, *shape)), dims=("step", *dims))
-    ds = xr.Dataset(data)
-    if template is not None:
-        ds = ds.assign_coords(template.coords)
+                data[key] = (("step", *dims), stacked.reshape((n_steps, *shape)))
+    ds = xr.Dataset(data, coords=None if template is None else template.coords)
     if series:
         ds = ds.assign_coords(step=np.arange(len(series)), spatial=["x", "y", "z"])
         ds = ds.set_coords("time")  # so that series plot against time: .plot(x="time")

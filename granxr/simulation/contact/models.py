@@ -201,7 +201,10 @@ class ContactModel:
         return new
 
     def __repr__(self) -> str:
-        parts = [f"radius={self.radius!r}", f"restitution={self.material.restitution!r}"]
+        parts = [
+            f"radius={_short(self.radius)}",
+            f"restitution={_short(self.material.restitution)}",
+        ]
         for key in ("limit_force", "tangential", "rolling", "cohesion"):
             parts.append(f"{key}={getattr(self, key)!r}")
         return f"{type(self).__name__}({', '.join(parts)})"
@@ -384,7 +387,7 @@ class Hertz(ContactModel):
         c = self.effective(wall=wall)
         v0 = _numeric(v0)
         t_el = phys.hertz_contact_time(c["E_eff"], c["R_eff"], c["m_eff"], v0)
-        return t_el * _hertz_damped_time_factor(c["beta"])
+        return t_el * phys.hertz_damped_time_factor(c["beta"])
 
 
 class ThorntonNing(ContactModel):
@@ -600,62 +603,17 @@ SpringDashpot = Hooke
 HertzMindlin = Hertz
 
 
+def _short(value) -> str:
+    """repr of a number; batches (arrays, DataArrays) as their size and range only."""
+    if np.ndim(value) == 0:
+        return repr(value)
+    a = np.asarray(getattr(value, "values", value), dtype=float)
+    return f"<{a.size} values in [{a.min():.6g}, {a.max():.6g}]>"
+
+
 def _numeric(value):
     """Float or ndarray (DataArrays are flattened by collide before they get here)."""
     if hasattr(value, "values") and not isinstance(value, np.ndarray):
         value = value.values
     out = np.asarray(value, dtype=float)
     return float(out) if out.ndim == 0 else out
-
-
-def _hertz_damped_time_factor(beta):
-    """t_c(damped) / t_c(elastic) for LIGGGHTS/Tsuji-damped Hertz: a function of beta only."""
-    beta = np.asarray(beta, dtype=float)
-    uniq, inv = np.unique(np.round(beta, 15), return_inverse=True)
-    vals = np.array([_damped_factor_scalar(float(b)) for b in uniq])
-    out = vals[inv].reshape(beta.shape)
-    return float(out) if out.ndim == 0 else out
-
-
-_FACTOR_CACHE: dict[float, float] = {}
-
-
-def _damped_factor_scalar(beta: float) -> float:
-    # x'' = -x^1.5 - sqrt(5)|beta| x^0.25 x', x(0)=0, x'(0)=1 (delta in units of
-    # (m v0^2 / k_H)^(2/5)); the elastic contact time is 2*1.4716 * (15/16... ) in these units.
-    if beta == 0.0:
-        return 1.0
-    if beta in _FACTOR_CACHE:
-        return _FACTOR_CACHE[beta]
-    from scipy.integrate import solve_ivp
-
-    alpha = math.sqrt(5.0) * abs(beta)
-
-    def rhs(_t, y):
-        x = max(y[0], 0.0)
-        return [y[1], -(x**1.5) - alpha * x**0.25 * y[1]]
-
-    def end(_t, y):
-        return y[0]
-
-    end.terminal, end.direction = True, -1
-    sol = solve_ivp(
-        rhs,
-        (0.0, 50.0),
-        [0.0, 1.0],
-        method="DOP853",
-        rtol=1e-12,
-        atol=1e-14,
-        events=end,
-        first_step=1e-6,
-    )
-    if not len(sol.t_events[0]):  # the contact must end within 50 time units
-        raise ContactModelError(
-            "Hertz damped contact time: the overlap does not return to 0 within 50 elastic "
-            f"time units (beta={beta!r}: the restitution is too small)"
-        )
-    t_damped = float(sol.t_events[0][0])
-    x_max_el = (1.25) ** 0.4  # elastic x_max: x^2.5 = 5/4
-    t_el = phys.HERTZ_TC_FACTOR * x_max_el
-    _FACTOR_CACHE[beta] = t_damped / t_el
-    return _FACTOR_CACHE[beta]
