@@ -36,7 +36,7 @@ from xarray.backends import BackendArray, BackendEntrypoint
 from xarray.core import indexing
 
 from granxr._cache import FRAMES
-from granxr.conventions import INT_FILL, column_info, variable_attrs
+from granxr.conventions import column_info
 from granxr.errors import DumpFormatError
 from granxr.io.dump.index import SeriesIndex, index_series, read_series_frame
 from granxr.options import get_options
@@ -63,17 +63,14 @@ def _pool(threads: int):
 
 
 class _Source:
-    """Everything a worker needs to parse frames: index, alignment, columns, unit factors."""
+    """Everything a worker needs to parse frames: index, alignment, columns (values in SI)."""
 
-    def __init__(
-        self, series: SeriesIndex, align: str, names: list[str], factors: dict[str, float]
-    ):
+    def __init__(self, series: SeriesIndex, align: str, names: list[str]):
         self.series = series
         self.align = align
         self.names = names
-        self.factors = factors
         self.n_particles = len(series.ids) if align == "id" else int(series.counts.max(initial=0))
-        self.key = f"{series.token}|{align}|{sorted(factors.items())}"
+        self.key = f"{series.token}|{align}"
         ids = series.ids
         self._dense = bool(len(ids)) and int(ids[-1]) - int(ids[0]) + 1 == len(ids)
         self.frame_nbytes = self.n_particles * sum(self.dtype(n).itemsize for n in names)
@@ -135,8 +132,6 @@ class _Source:
             values = raw[name]
             if dtype.kind in "iu":
                 values = values.astype(dtype)
-            elif dtype.kind == "f" and self.factors.get(name, 1.0) != 1.0:
-                values = values * self.factors[name]
             full[pos] = values
             out[name] = full
         return out
@@ -182,24 +177,6 @@ class DumpColumnArray(BackendArray):
         return np.stack(rows)
 
 
-def _time_step_from_log(paths: Sequence[str]) -> float | None:
-    """The timestep size from a ``log.liggghts`` beside the dump (or one folder up)."""
-    from granxr.io.log import timestep_from_log
-
-    folder = os.path.dirname(os.path.abspath(paths[0]))
-    for candidate in (folder, os.path.dirname(folder)):
-        for name in ("log.liggghts", "log.lammps"):
-            log = os.path.join(candidate, name)
-            if os.path.isfile(log):
-                try:
-                    dt = timestep_from_log(log)
-                except Exception:  # a log we cannot read just gives no time
-                    dt = None
-                if dt:
-                    return float(dt)
-    return None
-
-
 def open_dump_dataset(
     paths,
     *,
@@ -212,6 +189,9 @@ def open_dump_dataset(
 ) -> xr.Dataset:
     """Lazy particles Dataset of text or ``.bin`` dumps; see :func:`granxr.open_trajectory`.
 
+    The Dataset is built by :func:`granxr.io.particles.particle_dataset`, as for
+    every particle reader.
+
     Examples
     --------
     >>> import granxr, tempfile, os
@@ -223,12 +203,9 @@ def open_dump_dataset(
     """
     from granxr.io.dump.binary import looks_binary
     from granxr.io.dump.index import expand_paths
-    from granxr.units import SYSTEMS, conversion
+    from granxr.io.particles import check_options, particle_dataset, select_columns
 
-    if align not in ("id", "row"):
-        raise ValueError(f"align must be 'id' or 'row', not {align!r}")
-    if units not in SYSTEMS:
-        raise ValueError(f"unknown unit system {units!r}; choose from {sorted(SYSTEMS)}")
+    check_options(units, align)
     files, _ = expand_paths(paths)
     binary = looks_binary(files[0])
     series = index_series(paths, refresh=refresh_index, binary_columns=columns if binary else None)
@@ -242,94 +219,34 @@ def open_dump_dataset(
     available = list(dict.fromkeys(series.columns))
     if align == "id" and "id" not in available:
         raise DumpFormatError("no 'id' column: open it with align='row'", path=str(files[0]))
-    if columns is None or binary:
-        names = [c for c in available if not (c == "id" and align == "id")]
-    else:
-        missing = [c for c in columns if c not in available]
-        if missing:
-            raise KeyError(
-                f"columns {missing} are not in {files[0]} (columns: {' '.join(available)})"
-            )
-        names = [c for c in dict.fromkeys(columns) if not (c == "id" and align == "id")]
-    drop = set(drop_variables or ())
-    names = [n for n in names if n not in drop]
-    if align == "row" and "id" not in names and "id" in available and "id" not in drop:
-        names.insert(0, "id")
-
-    factors, unit_strings = {}, {}
-    for name in names:
-        attrs = variable_attrs(name)
-        if "units" in attrs:
-            factors[name], unit_strings[name] = conversion(attrs["units"], units)
-    length_factor, length_units = conversion("m", units)
-    source = _Source(series, align, names, factors)
-
-    data_vars = {}
-    for name in names:
-        attrs = variable_attrs(name)
-        if name in unit_strings:
-            attrs["units"] = unit_strings[name]
-        array = indexing.LazilyIndexedArray(DumpColumnArray(source, name))
-        encoding = {"preferred_chunks": {"frame": 1}}
-        if column_info(name).is_int:
-            encoding["_FillValue"] = INT_FILL
-        data_vars[name] = xr.Variable(("frame", "particle"), array, attrs, encoding)
-    box_attrs = {"units": length_units}
-    data_vars["box_lo"] = xr.Variable(
-        ("frame", "spatial"),
-        series.box[:, :, 0] * length_factor,
-        {**box_attrs, "long_name": "box lower bound"},
+    # .bin: columns= names every column in file order (the format does not store them)
+    names = select_columns(
+        available,
+        None if binary else columns,
+        align=align,
+        where=str(files[0]),
+        drop=drop_variables or (),
     )
-    data_vars["box_hi"] = xr.Variable(
-        ("frame", "spatial"),
-        series.box[:, :, 1] * length_factor,
-        {**box_attrs, "long_name": "box upper bound"},
+    source = _Source(series, align, names)
+    particle = (
+        series.ids.astype(np.int64) if align == "id" else np.arange(source.n_particles)
     )
-    n_frames = series.n_frames
-    if align == "id":
-        particle = series.ids.astype(np.int64)
-        particle_attrs = {"cf_role": "trajectory_id", "long_name": "LIGGGHTS atom id"}
-    else:
-        particle = np.arange(source.n_particles, dtype=np.int64)
-        particle_attrs = {"cf_role": "trajectory_id", "long_name": "row in frame"}
-    coords = {
-        "particle": ("particle", particle, particle_attrs),
-        "frame": ("frame", np.arange(n_frames)),
-        "timestep": (
-            "frame",
-            series.timesteps.astype(np.int64),
-            {"long_name": "LIGGGHTS timestep"},
-        ),
-        "natoms": ("frame", series.counts.astype(np.int64), {"long_name": "atoms in frame"}),
-        "spatial": ("spatial", np.array(["x", "y", "z"])),
-    }
-    if dt is None:
-        dt = _time_step_from_log(files)
-    if dt is not None:
-        time_factor, time_units = conversion("s", units)
-        coords["time"] = (
-            "frame",
-            series.timesteps * float(dt) * time_factor,
-            {"units": time_units, "long_name": "simulation time"},
-        )
-    if series.tilt is not None:
-        data_vars["box_tilt"] = xr.Variable(
-            ("frame", "tilt"),
-            series.tilt * length_factor,
-            {"units": length_units, "long_name": "box tilt factors"},
-        )
-        coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]))
-    attrs = {
-        "source": ", ".join(os.fspath(f) for f in files),
-        "format": "liggghts-bin" if binary else "liggghts-dump",
-        "units_system": units,
-        "boundary": series.boundary,
-        "Conventions": "CF-1.11",
-        "featureType": "trajectory",
-    }
-    if series.label:
-        attrs["label"] = series.label
-    return xr.Dataset(data_vars, coords=coords, attrs=attrs)
+    return particle_dataset(
+        {name: DumpColumnArray(source, name) for name in names},
+        particle=particle,
+        align=align,
+        timesteps=series.timesteps,
+        natoms=series.counts,
+        box_lo=series.box[:, :, 0],
+        box_hi=series.box[:, :, 1],
+        box_tilt=series.tilt,
+        units=units,
+        dt=dt,
+        files=[os.fspath(f) for f in files],
+        format="liggghts-bin" if binary else "liggghts-dump",
+        boundary=series.boundary,
+        label=series.label or None,
+    )
 
 
 class LiggghtsBackendEntrypoint(BackendEntrypoint):

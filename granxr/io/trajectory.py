@@ -90,14 +90,11 @@ def open_trajectory(
     True
     """
     from granxr.io.backend import open_dump_dataset
+    from granxr.io.particles import check_options
     from granxr.io.paths import expand
     from granxr.io.sniff import TRAJECTORY, check_opener, sniff
-    from granxr.units import SYSTEMS
 
-    if align not in ("id", "row"):
-        raise ValueError(f"align must be 'id' or 'row', not {align!r}")
-    if units not in SYSTEMS:
-        raise ValueError(f"unknown unit system {units!r}; choose from {sorted(SYSTEMS)}")
+    check_options(units, align)
     found = expand(paths, what="particle file")
     files = found.files
     if isinstance(paths, (str, os.PathLike)) and os.path.isdir(paths):

@@ -1,7 +1,8 @@
 """Particle trajectories from VTK series (``dump custom/vtk``, ``atom/vtk``, ``custom/vtm``).
 
 :func:`open_vtk_trajectory` gives the same Dataset model as the text dump
-reader (dims ``frame``, ``particle``; see ``granxr.testing.make_trajectory``).
+reader (dims ``frame``, ``particle``; see ``granxr.testing.make_trajectory``):
+both are built by :func:`granxr.io.particles.particle_dataset`.
 ``granxr.open_trajectory`` hands VTK content here.
 
 What is undone from the VTK side
@@ -25,7 +26,8 @@ What is undone from the VTK side
   Without a box file the box is NaN.
 * ``timestep(frame)`` from the number in each file name (a ``.pvd``'s own
   ``timestep`` is a frame index, so the vtm/vtu names are used); ``time``
-  when ``dt=`` is given or a ``log.liggghts`` is found beside the deck.
+  when ``dt=`` is given or a ``log.liggghts`` is found beside the files or
+  one folder up.
 
 Precision: VTK stores positions as float32; ``x y z`` stay **float32** (their
 ``comment`` attribute says so) so nothing pretends to more digits than the
@@ -77,7 +79,7 @@ from xarray.backends import BackendArray
 from xarray.core import indexing
 
 from granxr._cache import FRAMES
-from granxr.conventions import INT_FILL, column_info, variable_attrs
+from granxr.conventions import INT_FILL, column_info
 from granxr.errors import VTKFormatError
 from granxr.io import paths as _paths
 from granxr.io.vtk.generic import read_vtk
@@ -407,13 +409,14 @@ def open_vtk_trajectory(
         sorted by the step in the file names; ``boundingBox`` files are used
         for the box, not as frames.
     units : {"si", "micro", "cgs", "nano"}
-        Unit system of the result (LIGGGHTS writes SI). Converting reads the
-        values at open unless ``chunks=`` is given (then it stays lazy).
+        Unit system of the result (LIGGGHTS writes SI); values are converted
+        when read.
     columns : sequence of str, optional
         Keep only these variables (dump names, e.g. ``["x", "y", "z", "radius"]``).
     dt : float, optional
         Timestep size in seconds; gives ``time(frame)``. Default: from a
-        ``log.liggghts`` found next to the files or up to two folders above.
+        ``log.liggghts`` (or ``log.lammps``) beside the files or one folder up,
+        as for text dumps.
     chunks : dict, int or str, optional
         Return dask-backed variables with these chunks (e.g. ``{"frame": 1}``).
     deck : str or path-like, optional
@@ -445,8 +448,10 @@ def open_vtk_trajectory(
     >>> step_from_name("post/stream_35000.vtk")
     35000
     """
+    from granxr.io.particles import check_options
     from granxr.options import progress_enabled
 
+    check_options(units, align)
     files = expand_vtk_paths(paths)
     entries: list[tuple[str, int | None]] = []
     if len(files) == 1 and _is_collection(files[0]):
@@ -464,8 +469,6 @@ def open_vtk_trajectory(
         from tqdm.auto import tqdm
 
         iterator = tqdm(entries, desc="reading VTK frames", unit="frame")
-    if align not in ("id", "row"):
-        raise ValueError(f"align must be 'id' or 'row', not {align!r}")
     frames = [_read_frame(p, s, need_ids=align == "id") for p, s in iterator]
     for k, fr in enumerate(frames):
         if fr.step < 0:
@@ -478,31 +481,9 @@ def open_vtk_trajectory(
         deck_order, boundary = _deck_order(d, [e[0] for e in entries])
         if deck_order is not None:
             break
-    if dt is None:
-        logs = _find_near(files, "log.liggghts")
-        if logs:
-            from granxr.io.log import timestep_from_log
-
-            dt = timestep_from_log(logs[0])
-
-    ds = _assemble(frames, deck_order, columns, align)
-    if dt is not None:
-        ds = ds.assign_coords(time=("frame", ds.timestep.values * float(dt),
-                                    {"units": "s", "long_name": "simulation time"}))
-    ds.attrs.update({
-        "source": ", ".join(dict.fromkeys(fr.path for fr in frames)),
-        "format": "vtk-" + ("xml" if _flavour(frames[0].path) == "xml" else "legacy"),
-        "units_system": "si",
-        "boundary": boundary or "",
-        "Conventions": "CF-1.11",
-        "featureType": "trajectory",
-    })
+    ds = _assemble(frames, deck_order, columns, align, units, dt, boundary)
     if chunks is not None:
         ds = ds.chunk(chunks)
-    if units != "si":  # dask stays lazy; without chunks= the values are read to convert them
-        from granxr.units import to_units
-
-        ds = to_units(ds, units)
     return ds
 
 
@@ -534,52 +515,44 @@ def _sorted_union(id_sets: list[np.ndarray]) -> np.ndarray:
     return ids[np.concatenate([[True], ids[1:] != ids[:-1]])] if ids.size else ids
 
 
-def _assemble(frames: list[_Frame], deck_order, keep, align: str = "id") -> xr.Dataset:
+def _assemble(frames: list[_Frame], deck_order, keep, align: str, units: str, dt,
+              boundary: str) -> xr.Dataset:
+    """The Dataset of a VTK series, built by :func:`granxr.io.particles.particle_dataset`."""
+    from granxr.io.particles import particle_dataset, select_columns
+
     n_frames = len(frames)
     if align == "id":
         union = _sorted_union([fr.ids for fr in frames])
-    else:
-        union = np.arange(max((fr.ids.size for fr in frames), default=0), dtype=np.int64)
-    specs, dtypes = _schema(frames)
-    by_name = {col: (name, comp) for col, name, comp in specs}
-    names = _ordered(list(by_name), deck_order)
-    if keep is not None:
-        missing = [c for c in keep if c not in names and c != "id"]
-        if missing:
-            raise KeyError(f"columns {missing} are not in the VTK files (have {names})")
-        names = [n for n in names if n in keep]
-
-    if align == "id":
         rows = [np.searchsorted(union, fr.ids) for fr in frames]
     else:
+        union = np.arange(max((fr.ids.size for fr in frames), default=0), dtype=np.int64)
         rows = [np.arange(fr.ids.size) for fr in frames]
-        ids = np.full((n_frames, union.size), INT_FILL, np.int64)
-        for k, fr in enumerate(frames):
-            ids[k, : fr.ids.size] = fr.ids
-        attrs = {**variable_attrs("id"), "comment": f"absent rows hold the fill value {INT_FILL}"}
-        data_vars_id = xr.Variable(("frame", "particle"), ids, attrs, {"_FillValue": INT_FILL})
+    specs, dtypes = _schema(frames)
+    by_name = {col: (name, comp) for col, name, comp in specs}
+    ordered = _ordered(list(by_name), deck_order)
+    available = (["id"] if align == "row" else []) + ordered
+    names = select_columns(available, keep, align=align, where="the VTK files")
+
     reader = _FrameArrays([fr.path for fr in frames])
-    data_vars = {} if align == "id" else {"id": data_vars_id}
+    variables, extra = {}, {}
     for name in names:
+        if name == "id":  # align="row": the ids of each row (-1 for files without ids)
+            ids = np.full((n_frames, union.size), INT_FILL, np.int64)
+            for k, fr in enumerate(frames):
+                ids[k, : fr.ids.size] = fr.ids
+            variables["id"] = ids
+            continue
         info = column_info(name)
         sample = dtypes[name]
         if info.is_int or sample.kind in "iu":
             dtype, fill = np.dtype(info.dtype if info.is_int else "int32"), INT_FILL
         elif name in ("x", "y", "z") and sample == np.float32:
             dtype, fill = np.dtype(np.float32), np.nan
+            extra[name] = {"comment": "single precision, as stored in the VTK file"}
         else:
             dtype, fill = np.dtype(np.float64), np.nan
         vtk_name, comp = by_name[name]
-        lazy = _ColumnArray(reader, vtk_name, comp, rows, union.size, dtype, fill)
-        attrs = variable_attrs(name)
-        if dtype.kind in "iu":
-            attrs["comment"] = f"absent particles hold the fill value {INT_FILL}"
-        elif dtype == np.float32:
-            attrs["comment"] = "single precision, as stored in the VTK file"
-        var = xr.Variable(("frame", "particle"), indexing.LazilyIndexedArray(lazy), attrs)
-        if dtype.kind in "iu":
-            var.encoding["_FillValue"] = INT_FILL
-        data_vars[name] = var
+        variables[name] = _ColumnArray(reader, vtk_name, comp, rows, union.size, dtype, fill)
 
     lo = np.full((n_frames, 3), np.nan)
     hi = np.full((n_frames, 3), np.nan)
@@ -591,23 +564,19 @@ def _assemble(frames: list[_Frame], deck_order, keep, align: str = "id") -> xr.D
         if fr.box[2] is not None:
             tilt = np.zeros((n_frames, 3)) if tilt is None else tilt
             tilt[k] = fr.box[2]
-    data_vars["box_lo"] = xr.Variable(("frame", "spatial"), lo,
-                                      {"units": "m", "long_name": "box lower bound"})
-    data_vars["box_hi"] = xr.Variable(("frame", "spatial"), hi,
-                                      {"units": "m", "long_name": "box upper bound"})
-    coords = {
-        "particle": ("particle", union.astype(np.int64),
-                     {"cf_role": "trajectory_id",
-                      "long_name": "LIGGGHTS atom id" if align == "id" else "row in frame"}),
-        "frame": ("frame", np.arange(n_frames)),
-        "timestep": ("frame", np.array([fr.step for fr in frames], np.int64),
-                     {"long_name": "LIGGGHTS timestep"}),
-        "natoms": ("frame", np.array([fr.ids.size for fr in frames], np.int64),
-                   {"long_name": "atoms in frame"}),
-        "spatial": ("spatial", np.array(["x", "y", "z"])),
-    }
-    if tilt is not None:
-        data_vars["box_tilt"] = xr.Variable(("frame", "tilt"), tilt,
-                                            {"units": "m", "long_name": "box tilt factors"})
-        coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]))
-    return xr.Dataset(data_vars, coords=coords)
+    return particle_dataset(
+        variables,
+        particle=union,
+        align=align,
+        timesteps=np.array([fr.step for fr in frames], np.int64),
+        natoms=np.array([fr.ids.size for fr in frames], np.int64),
+        box_lo=lo,
+        box_hi=hi,
+        box_tilt=tilt,
+        units=units,
+        dt=dt,
+        files=[fr.path for fr in frames],
+        format="vtk-" + ("xml" if _flavour(frames[0].path) == "xml" else "legacy"),
+        boundary=boundary or "",
+        extra_attrs=extra,
+    )
