@@ -11,9 +11,10 @@ PIP := $(PYTHON) -m pip
 PYTEST := $(PYTHON) -m pytest -q -p no:cacheprovider
 
 # Debian packages: the LIGGGHTS solver (with Open MPI), the udunits2 library the CF checker
-# needs, and the GL/X libraries OVITO's Python module loads (used to check AMBER exports).
+# needs, the GL/X libraries OVITO's Python module loads (used to check AMBER exports), and
+# SLURM with munge (tests/test_sim_slurm.py starts a one-node cluster).
 APT_PACKAGES := liggghts libudunits2-dev libegl1 libgl1 libglx0 libfontconfig1 libfreetype6 \
-	libxkbcommon0 libglib2.0-0 libx11-6 libxcb1
+	libxkbcommon0 libglib2.0-0 libx11-6 libxcb1 slurm-wlm munge
 
 # root runs apt-get itself; anyone else through sudo when it works without a password prompt
 # failing (sudo -n); otherwise the exact command is printed and the make goes on.

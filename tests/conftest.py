@@ -46,3 +46,28 @@ def pytest_collection_modifyitems(config, items):
 def data_dir() -> Path:
     """Folder of the small real LIGGGHTS files kept with the tests."""
     return DATA
+
+
+@pytest.fixture(scope="session")
+def slurm_cluster(tmp_path_factory):
+    """A one-node SLURM cluster (munged, slurmctld, slurmd; 2 CPUs) for the session, its
+    ``SLURM_CONF`` in the environment; stopped after the session. Skips only when SLURM
+    cannot be started and ``CI`` is unset (``tests/slurm_cluster.py``)."""
+    from slurm_cluster import ClusterUnavailable, start_cluster
+
+    try:
+        cluster = start_cluster(tmp_path_factory.mktemp("slurm"))
+    except ClusterUnavailable as exc:
+        if os.environ.get("CI"):
+            pytest.fail(f"SLURM is required in CI: {exc}")
+        pytest.skip(f"SLURM cannot be started here: {exc}")
+    previous = os.environ.get("SLURM_CONF")
+    os.environ["SLURM_CONF"] = str(cluster.conf)
+    try:
+        yield cluster
+    finally:
+        if previous is None:
+            os.environ.pop("SLURM_CONF", None)
+        else:
+            os.environ["SLURM_CONF"] = previous
+        cluster.stop()
