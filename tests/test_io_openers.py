@@ -182,3 +182,89 @@ def test_folder_is_expanded_to_its_particle_files(tmp_path):
     (tmp_path / "notes.txt").write_text("not a particle file\n")
     ds = granxr.open_trajectory(tmp_path)
     assert ds.timestep.values.tolist() == [7000, 70000]
+
+
+# every open_trajectory option is honoured by every reader, or refused with a clear error
+def _write_reader_file(kind, tmp_path):
+    ds = make_trajectory(n_particles=5, n_frames=3, seed=7, insert_over_time=True)
+    if kind == "dump":
+        return ds, write_dump(ds, tmp_path / "t.dump")
+    if kind == "vtk":
+        return ds, granxr.io.vtk.write.to_vtk(ds, tmp_path / "vtk", progress=False)
+    if kind == "h5md":
+        return ds, ds.gran.to_h5md(tmp_path / "t.h5md", progress=False)
+    path = tmp_path / "t.nc"
+    ds.gran.to_netcdf(path)
+    return ds, path
+
+
+READERS = ["dump", "vtk", "h5md", "netcdf"]
+
+
+@pytest.mark.parametrize("kind", READERS)
+def test_every_reader_honours_units_columns_chunks_dt(tmp_path, kind):
+    import granxr.io.vtk.write  # noqa: F401  (to_vtk)
+
+    ds, path = _write_reader_file(kind, tmp_path)
+    si = granxr.open_trajectory(path)
+    micro = granxr.open_trajectory(path, units="micro")
+    assert micro.x.attrs["units"] == "um" and micro.attrs["units_system"] == "micro"
+    np.testing.assert_allclose(micro.x.values, si.x.values * 1e6, rtol=1e-12)
+    np.testing.assert_allclose(micro.box_hi.values, si.box_hi.values * 1e6, rtol=1e-12)
+    np.testing.assert_allclose(si.x.values, ds.x.values, rtol=1e-12)
+    only = granxr.open_trajectory(path, columns=["x", "radius"])
+    assert sorted(n for n, v in only.data_vars.items() if "particle" in v.dims) == ["radius", "x"]
+    with pytest.raises(KeyError, match="nope"):
+        granxr.open_trajectory(path, columns=["x", "nope"])
+    lazy = granxr.open_trajectory(path, chunks={"frame": 1})
+    assert lazy.x.chunks[0] == (1, 1, 1)
+    np.testing.assert_array_equal(lazy.x.values, si.x.values)
+    timed = granxr.open_trajectory(path, dt=2e-5, units="micro")
+    np.testing.assert_allclose(timed.time.values, ds.timestep.values * 2e-5 * 1e6)
+    assert timed.time.attrs["units"] == "us"
+    fresh = granxr.open_trajectory(path, refresh_index=True)
+    xr.testing.assert_identical(fresh.load(), si.load())
+
+
+@pytest.mark.parametrize("kind", READERS)
+def test_every_reader_aligns_by_row_or_refuses(tmp_path, kind):
+    ds, path = _write_reader_file(kind, tmp_path)
+    if kind in ("h5md", "netcdf"):  # saved files are not re-aligned
+        with pytest.raises(ValueError, match="align='id'") as err:
+            granxr.open_trajectory(path, align="row")
+        assert str(path) in str(err.value)
+        return
+    rows = granxr.open_trajectory(path, align="row")
+    assert rows.particle.attrs["long_name"] == "row in frame"
+    assert rows.id.encoding["_FillValue"] == granxr.testing.INT_FILL
+    ids, x = rows.id.values, rows.x.values
+    for k in range(ds.sizes["frame"]):
+        present = ids[k] != granxr.testing.INT_FILL
+        expected = ds.particle.values[np.isfinite(ds.x.values[k])].tolist()
+        assert sorted(ids[k][present].tolist()) == expected
+        assert int(rows.natoms[k]) == int(present.sum())
+        np.testing.assert_allclose(x[k][present], ds.x.sel(particle=ids[k][present]).values[k])
+
+
+@pytest.mark.parametrize("kind", READERS)
+@pytest.mark.parametrize(("option", "value"), [("units", "furlong"), ("align", "rows")])
+def test_every_reader_refuses_a_bad_option(tmp_path, kind, option, value):
+    _, path = _write_reader_file(kind, tmp_path)
+    with pytest.raises(ValueError, match=repr(value)):
+        granxr.open_trajectory(path, **{option: value})
+
+
+def test_dump_and_vtk_readers_build_the_same_dataset(tmp_path):
+    # one builder: the same attrs, coordinates and encodings from a dump and its VTK export
+    import granxr.io.vtk.write  # noqa: F401
+
+    ds, dump = _write_reader_file("dump", tmp_path)
+    vtk = granxr.io.vtk.write.to_vtk(ds, tmp_path / "vtk", progress=False)
+    a = granxr.open_trajectory(dump, columns=["x", "type", "radius"], dt=1e-5, units="cgs")
+    b = granxr.open_trajectory(vtk, columns=["x", "type", "radius"], dt=1e-5, units="cgs")
+    for name in ("x", "type", "radius", "box_lo", "particle", "time", "timestep", "natoms"):
+        assert a[name].attrs == b[name].attrs, name
+        assert a[name].dtype == b[name].dtype, name
+        assert a[name].encoding.get("_FillValue") == b[name].encoding.get("_FillValue"), name
+    xr.testing.assert_allclose(a.drop_vars(["box_lo", "box_hi"]), b.drop_vars(["box_lo", "box_hi"]))
+    assert set(a.attrs) == set(b.attrs)
