@@ -28,7 +28,8 @@ from granxr._atomic import atomic_path
 from granxr.errors import VTKFormatError
 from granxr.io.vtk.legacy import read_legacy, write_legacy
 from granxr.io.vtk.model import VTKData, _sniff_bytes
-from granxr.io.vtk.xml import read_xml, write_xml
+from granxr.io.vtk.xml import read_xml
+from granxr.io.vtk.xml_write import write_xml
 
 __all__ = ["read_vtk", "write_vtk"]
 

@@ -1,14 +1,14 @@
 """XML VTK reader (``.vtu .vtp .vtr .vts``, ``.pvtu .pvtp .pvtr``, ``.vtm``, ``.pvd``).
 
-Used through :func:`granxr.io.vtk.read_vtk`. Raw appended data is cut out of
-the file before the XML is parsed (ElementTree cannot hold binary bytes), and
-each DataArray is decoded on its own: ascii text, inline base64, or appended
-raw/base64, with an optional zlib/lzma block header (``UInt32``/``UInt64``).
+Used through :func:`granxr.io.vtk.read_vtk`; the writer is :mod:`granxr.io.vtk.xml_write`.
+Raw appended data is cut out of the file before the XML is parsed (ElementTree
+cannot hold binary bytes), and each DataArray is decoded on its own: ascii
+text, inline base64, or appended raw/base64, with an optional zlib/lzma block
+header (``UInt32``/``UInt64``).
 """
 
 from __future__ import annotations
 
-import base64
 import binascii
 import lzma
 import os
@@ -564,103 +564,3 @@ def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
     out.point_data = _arrays(dec, piece.find("PointData"), n_points)
     out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)
     return out
-
-
-# -- writer (used for round-trip tests and benchmark data) ---------------------
-
-_XML_TYPES = {v: k for k, v in _TYPES.items() if k not in ("Char", "UChar")}
-
-
-def _xml_type(arr: np.ndarray) -> str:
-    return _XML_TYPES[arr.dtype.kind + str(arr.dtype.itemsize)]
-
-
-def write_xml(data: VTKData, *, encoding: str = "binary", compressor: str | None = "zlib",
-              header_type: str = "UInt32", appended: bool = False,
-              block_size: int = 32768) -> bytes:
-    """Serialise polydata / unstructured / rectilinear data to VTK XML bytes."""
-    ftype = {v: k for k, v in _SERIAL.items()}.get(data.kind)
-    if ftype is None or ftype == "StructuredGrid":
-        raise TypeError(f"cannot write {data.kind!r} as VTK XML")
-    hdt = np.dtype("<" + _TYPES[header_type])
-    blobs: list[bytes] = []
-    offset = [0]
-
-    def encode(arr: np.ndarray) -> bytes:
-        raw = np.ascontiguousarray(arr).astype(arr.dtype.newbyteorder("<")).tobytes()
-        if compressor:
-            chunks = [raw[i:i + block_size] for i in range(0, len(raw), block_size)] or [b""]
-            packed = [zlib.compress(c) for c in chunks] if raw else []
-            last = len(chunks[-1]) if raw else 0
-            header = np.array([len(packed), block_size, last, *map(len, packed)], hdt).tobytes()
-            return header, b"".join(packed)
-        return np.array([len(raw)], hdt).tobytes(), raw
-
-    def array_xml(name: str, arr: np.ndarray) -> str:
-        ncomp = 1 if arr.ndim == 1 else arr.shape[1]
-        head = f'<DataArray type="{_xml_type(arr)}" Name="{name}" NumberOfComponents="{ncomp}"'
-        if encoding == "ascii":
-            fmt = "%.17g" if arr.dtype.kind == "f" else "%d"
-            body = " ".join(fmt % v for v in np.ravel(arr))
-            return f'{head} format="ascii">\n{body}\n</DataArray>\n'
-        header, payload = encode(arr)
-        if appended:
-            blobs.append(header + payload)
-            off = offset[0]
-            offset[0] += len(header) + len(payload)
-            return f'{head} format="appended" offset="{off}"/>\n'
-        text = (base64.b64encode(header) + base64.b64encode(payload)).decode()
-        return f'{head} format="binary">\n{text}\n</DataArray>\n'
-
-    def cells_xml(tag: str, offsets: np.ndarray, conn: np.ndarray, types=None) -> str:
-        parts = [array_xml("connectivity", conn.astype(np.int64)),
-                 array_xml("offsets", offsets[1:].astype(np.int64))]
-        if types is not None:
-            parts.append(array_xml("types", types.astype(np.uint8)))
-        return f"<{tag}>\n{''.join(parts)}</{tag}>\n"
-
-    body = []
-    if data.kind == "rectilinear_grid":
-        dims = [c.size for c in data.coordinates]
-        extent = " ".join(f"0 {d - 1}" for d in dims)
-        body.append(f'<Piece Extent="{extent}">\n<Coordinates>\n')
-        body.extend(array_xml(f"c{k}", c) for k, c in enumerate(data.coordinates))
-        body.append("</Coordinates>\n")
-        grid_open = f'<RectilinearGrid WholeExtent="{extent}">\n'
-        n_cells = int(np.prod([max(d - 1, 1) for d in dims]))
-    else:
-        grid_open = f"<{ftype}>\n"
-        n_cells = data.n_cells
-        if data.kind == "unstructured_grid":
-            body.append(f'<Piece NumberOfPoints="{data.n_points}" NumberOfCells="{n_cells}">\n')
-        else:
-            kinds = data.cell_types
-            sets = {"Verts": np.isin(kinds, [VTK_VERTEX, VTK_POLY_VERTEX]),
-                    "Lines": np.isin(kinds, [VTK_LINE, VTK_POLY_LINE]),
-                    "Polys": np.isin(kinds, [VTK_TRIANGLE, VTK_QUAD, VTK_POLYGON]),
-                    "Strips": kinds == VTK_TRIANGLE_STRIP}
-            counts = " ".join(f'NumberOf{t}="{int(m.sum())}"' for t, m in sets.items())
-            body.append(f'<Piece NumberOfPoints="{data.n_points}" {counts}>\n')
-        body.append("<Points>\n" + array_xml("Points", data.points) + "</Points>\n")
-        if data.kind == "unstructured_grid":
-            body.append(cells_xml("Cells", data.offsets, data.connectivity, data.cell_types))
-        else:
-            sizes = np.diff(data.offsets)
-            for tag, mask in sets.items():
-                if not mask.any():
-                    continue
-                conn = np.concatenate([data.connectivity[s:s + k] for s, k in
-                                       zip(data.offsets[:-1][mask], sizes[mask], strict=True)])
-                body.append(cells_xml(tag, np.concatenate([[0], np.cumsum(sizes[mask])]), conn))
-    for tag, arrays in (("PointData", data.point_data), ("CellData", data.cell_data)):
-        body.append(f"<{tag}>\n" + "".join(array_xml(n, a) for n, a in arrays.items())
-                    + f"</{tag}>\n")
-    body.append("</Piece>\n")
-    comp = ' compressor="vtkZLibDataCompressor"' if (compressor and encoding != "ascii") else ""
-    head = (f'<?xml version="1.0"?>\n<VTKFile type="{ftype}" version="1.0" '
-            f'byte_order="LittleEndian" header_type="{header_type}"{comp}>\n{grid_open}')
-    text = head + "".join(body) + f"</{ftype}>\n"
-    if appended and blobs:
-        return (text + '<AppendedData encoding="raw">\n_').encode() + b"".join(blobs) + (
-            b"\n</AppendedData>\n</VTKFile>\n")
-    return (text + "</VTKFile>\n").encode()
