@@ -131,3 +131,31 @@ def test_check_timestep_walls_and_models():
     # no walls: only the pair
     _, none = recommend_timestep(SOFT, 1e-3, 1.0, walls=())
     assert list(none["contact_times"]) == [((0, 0), (0, 0))]
+
+
+@pytest.mark.parametrize("dt", ["auto", 1e-5, 1e-3])
+def test_deck_time_step_leaves_warning_filters_alone(monkeypatch, dt):
+    # sweeps write decks in worker threads, and catch_warnings is not thread-safe: one thread
+    # leaving it restores the filters under another (the overlap warning then escaped)
+    import sys
+
+    scene = example_scene(dt=dt)
+    callers = []
+
+    def recording(original):
+        def wrapper(*args, **kwargs):
+            callers.append(sys._getframe(1).f_code.co_filename)
+            return original(*args, **kwargs)
+
+        return wrapper
+
+    for name in ("catch_warnings", "simplefilter", "filterwarnings"):
+        monkeypatch.setattr(warnings, name, recording(getattr(warnings, name)))
+    if dt == 1e-3:  # the test suite turns warnings into errors (pyproject filterwarnings)
+        with pytest.raises(UserWarning, match="unsafe"):
+            resolve_timestep(scene)
+    else:
+        assert resolve_timestep(scene)[1]["source"] in ("given", "recommend_timestep")
+    monkeypatch.undo()
+    ours = [f for f in callers if f.endswith(("deck.py", "timestep.py"))]
+    assert ours == []

@@ -190,22 +190,21 @@ def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
     >>> print(info["limit"])
     species 'grain' (r = 0.001 m) against species 'grain' (r = 0.001 m)
     """
-    from granxr.simulation.timestep import check_timestep, recommend_timestep
+    # the warning-free forms of recommend_timestep / check_timestep: their overlap warning is
+    # about v_max, the unsafe-dt one is said below in the scene's names (and warning filters,
+    # which catch_warnings would change, are not thread-safe: sweeps write decks in threads)
+    from granxr.simulation.timestep import _advise, _check
 
     v_max = scene.estimated_v_max()
     parts = _timestep_parts(scene)
     args = (parts["materials"], parts["radii"], v_max)
-    with warnings.catch_warnings():
-        # recommend_timestep's overlap warning is about v_max; the check's is rephrased below
-        warnings.simplefilter("ignore")
-        dt_auto, report = recommend_timestep(
-            *args, walls=parts["walls"], model=scene.contact.model
-        )
-        if scene.dt == "auto":
-            dt = float(dt_auto)
-        else:
-            dt = float(scene.dt)
-            report = check_timestep(dt, *args, walls=parts["walls"], model=scene.contact.model)
+    common = {"walls": parts["walls"], "model": scene.contact.model}
+    dt_auto, report = _advise(*args, **common)
+    if scene.dt == "auto":
+        dt = float(dt_auto)
+    else:
+        dt = float(scene.dt)
+        report = _check(dt, *args, **common)
     limit = _limiting_contact(parts, report["limiting_pair"])
     info = {"source": "recommend_timestep" if scene.dt == "auto" else "given", "v_max": v_max}
     info.update(report, limit=limit, dt_auto=float(dt_auto))
@@ -289,7 +288,10 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     Raises
     ------
     DeckValueError
-        If a value is unsafe or invalid (see the module docstring).
+        If a value is unsafe or invalid (see the module docstring), or the stages cannot be
+        written faithfully: no ``insert`` stage, or a ``settle``/``run`` stage between two
+        ``insert`` stages (the insertion starts with the first ``insert`` stage and ends
+        after the last).
 
     Examples
     --------

@@ -193,6 +193,23 @@ def recommend_timestep(
     >>> round(report["contact_times"][((0, 0), ("wall", 0))] * 1e6, 1)  # grain on the floor
     81.2
     """
+    advice = _advise(materials, radii, v_max, walls=walls, accuracy=accuracy, model=model,
+                     integrator=integrator)  # fmt: skip
+    overlap_ratio = advice.report["max_overlap_ratio"]
+    if overlap_ratio > 0.1:
+        warnings.warn(
+            f"elastic overlap at v_max = {v_max} m/s reaches {overlap_ratio:.3g} of the radius "
+            "(> 0.1): the contact law is outside its range and particles may pass through",
+            UserWarning,
+            stacklevel=2,
+        )
+    return advice
+
+
+def _advise(
+    materials, radii, v_max, *, walls=None, accuracy=1e-3, model="hertz", integrator="liggghts"
+) -> TimestepAdvice:
+    """:func:`recommend_timestep` without its warning (safe in threads: no warning filters)."""
     mats = _as_list(materials)
     wall_mats = None if walls is None else _as_list(walls)
     rads = [float(r) for r in np.atleast_1d(np.asarray(radii, dtype=float)).ravel()]
@@ -225,13 +242,6 @@ def recommend_timestep(
     )
     n = steps_for_accuracy(accuracy, model=kind, integrator=integrator)
     dt = t_c / n
-    if overlap_ratio > 0.1:
-        warnings.warn(
-            f"elastic overlap at v_max = {v_max} m/s reaches {overlap_ratio:.3g} of the radius "
-            "(> 0.1): the contact law is outside its range and particles may pass through",
-            UserWarning,
-            stacklevel=2,
-        )
     speed = v_max if _is_wall(label) else 2.0 * v_max
     report = {
         "contact_time": t_c,
@@ -315,15 +325,27 @@ def check_timestep(
     >>> rep["dt_max"] == recommend_timestep(glass, 1e-3, 0.5, accuracy=1e-2).dt
     True
     """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the overlap warning belongs to recommend_timestep
-        if min_steps is None:
-            dt_max, rep = recommend_timestep(
-                materials, radii, v_max, walls=walls, model=model, accuracy=_CHECK_ACCURACY
-            )
-        else:
-            _, rep = recommend_timestep(materials, radii, v_max, walls=walls, model=model)
-            dt_max = rep["contact_time"] / min_steps
+    report = _check(dt, materials, radii, v_max, walls=walls, model=model, min_steps=min_steps)
+    if not report["ok"]:
+        t_c, dt_max = report["contact_time"], report["dt_max"]
+        warnings.warn(
+            f"dt = {dt:.3g} s gives only {t_c / dt:.1f} steps per contact at v_max = {v_max} m/s;"
+            f" the limit is {dt_max:.3g} s = {report['criterion']}; dt / T_Rayleigh = "
+            f"{report['fraction_rayleigh']:.3f}",
+            UserWarning,
+            stacklevel=2,
+        )
+    return report
+
+
+def _check(dt, materials, radii, v_max, *, walls=None, model="hertz", min_steps=None) -> dict:
+    """:func:`check_timestep` without its warning (safe in threads: no warning filters)."""
+    if min_steps is None:
+        dt_max, rep = _advise(materials, radii, v_max, walls=walls, model=model,
+                              accuracy=_CHECK_ACCURACY)  # fmt: skip
+    else:
+        _, rep = _advise(materials, radii, v_max, walls=walls, model=model)
+        dt_max = rep["contact_time"] / min_steps
     t_c, t_r = rep["contact_time"], rep["rayleigh_time"]
     n_min = t_c / dt_max
     if min_steps is None:
@@ -352,13 +374,6 @@ def check_timestep(
         for r in rads
     )
     ok = dt <= dt_max
-    if not ok:
-        warnings.warn(
-            f"dt = {dt:.3g} s gives only {t_c / dt:.1f} steps per contact at v_max = {v_max} m/s;"
-            f" the limit is {dt_max:.3g} s = {criterion}; dt / T_Rayleigh = {dt / t_r:.3f}",
-            UserWarning,
-            stacklevel=2,
-        )
     return {
         "contact_time": t_c,
         "steps_per_contact": t_c / dt,
