@@ -2,8 +2,9 @@
 
 Particles go to ``.vtu`` (UnstructuredGrid, one vertex cell per particle, so
 ParaView shows them in every representation), meshes (Datasets from
-:func:`granxr.open_mesh`) to ``.vtp`` (PolyData triangles). Arrays are
-written inline as base64 (``format="binary"``, the encoding LIGGGHTS itself
+:func:`granxr.open_mesh`) to ``.vtp`` (PolyData triangles). Every file is
+written by the one XML writer, :func:`granxr.io.vtk.xml_write.write_xml`:
+arrays inline as base64 (``format="binary"``, the encoding LIGGGHTS itself
 uses), uncompressed by default, zlib on request; positions and floats stay
 float64. Each file carries its simulation time as the ``TimeValue`` field
 that ParaView reads, and the ``.pvd`` lists the files with their real times
@@ -20,9 +21,7 @@ or a ``.vtu`` hexahedron for a triclinic box) that ParaView can show too.
 
 from __future__ import annotations
 
-import base64
 import os
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -31,160 +30,73 @@ import xarray as xr
 from granxr._atomic import atomic_folder
 from granxr.errors import ExportError
 from granxr.io.export import _common as ex
+from granxr.io.vtk.model import VTK_HEXAHEDRON, VTK_TRIANGLE, VTK_VERTEX, VTKData
+from granxr.io.vtk.xml_write import escape, write_xml
 from granxr.options import progress_enabled
 
 __all__ = ["to_vtk"]
 
-_VTK_TYPES = {
-    "f4": "Float32", "f8": "Float64", "i1": "Int8", "i2": "Int16", "i4": "Int32", "i8": "Int64",
-    "u1": "UInt8", "u2": "UInt16", "u4": "UInt32", "u8": "UInt64",
-}  # fmt: skip
-_VTK_VERTEX, _VTK_HEXAHEDRON = 1, 12
-_BLOCK = 1 << 15  # zlib block size (VTK's default)
-
-
-def _encode(arr: np.ndarray, compress: bool) -> str:
-    """base64 of VTK's binary layout: a UInt64 header, then the (compressed) bytes."""
-    raw = np.ascontiguousarray(arr).astype(arr.dtype.newbyteorder("<"), copy=False).tobytes()
-    if not compress:
-        return (
-            base64.b64encode(np.array([len(raw)], "<u8").tobytes()) + base64.b64encode(raw)
-        ).decode()
-    blocks = [raw[i : i + _BLOCK] for i in range(0, len(raw), _BLOCK)]
-    packed = [zlib.compress(b) for b in blocks]
-    last = len(blocks[-1]) if blocks else 0
-    header = np.array([len(packed), _BLOCK, last, *map(len, packed)], "<u8").tobytes()
-    return (base64.b64encode(header) + base64.b64encode(b"".join(packed))).decode()
-
-
-def _array(name: str | None, arr: np.ndarray, compress: bool, tuples: bool = False) -> str:
-    arr = np.asarray(arr)
-    if arr.dtype.kind == "b":
-        arr = arr.astype(np.uint8)
-    key = f"{arr.dtype.kind}{arr.dtype.itemsize}"
-    if key not in _VTK_TYPES:
-        arr, key = arr.astype(np.float64), "f8"
-    ncomp = 1 if arr.ndim == 1 else int(np.prod(arr.shape[1:]))
-    named = f' Name="{_xml_escape(name)}"' if name is not None else ""
-    extra = f' NumberOfTuples="{arr.shape[0]}"' if tuples else ""
-    comps = f' NumberOfComponents="{ncomp}"' if ncomp > 1 else ""  # scalars: VTK's default 1
-    flat = arr.reshape(arr.shape[0], ncomp) if arr.ndim > 1 else arr
-    return (
-        f'<DataArray type="{_VTK_TYPES[key]}"{named}{comps}{extra} '
-        f'format="binary">{_encode(flat, compress)}</DataArray>\n'
+def _xml(data: VTKData, compress: bool) -> bytes:
+    """One file through the one XML writer: inline base64, UInt64 headers, zlib on request."""
+    return write_xml(
+        data, encoding="binary", compressor="zlib" if compress else None, header_type="UInt64"
     )
 
 
-def _xml_escape(text: str) -> str:
-    return (
-        text.replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;").replace(">", "&gt;")
-    )
+def _clock_fields(time: float, step: int) -> dict[str, np.ndarray]:
+    """``TimeValue`` (what ParaView reads) and the LIGGGHTS ``timestep`` as field data."""
+    return {"TimeValue": np.array([time], np.float64), "timestep": np.array([step], np.int64)}
 
 
-def _header(kind: str, compress: bool) -> str:
-    comp = ' compressor="vtkZLibDataCompressor"' if compress else ""
-    return (
-        f'<?xml version="1.0"?>\n<VTKFile type="{kind}" version="1.0" byte_order="LittleEndian" '
-        f'header_type="UInt64"{comp}>\n<{kind}>\n'
-    )
-
-
-def _field(time: float, step: int, compress: bool) -> str:
-    return (
-        "<FieldData>\n"
-        + _array("TimeValue", np.array([time], np.float64), compress, tuples=True)
-        + _array("timestep", np.array([step], np.int64), compress, tuples=True)
-        + "</FieldData>\n"
-    )
-
-
-def _point_data(arrays: dict[str, np.ndarray], compress: bool) -> str:
-    scalars = next((n for n, a in arrays.items() if a.ndim == 1), None)
-    vectors = next((n for n, a in arrays.items() if a.ndim == 2 and a.shape[1] == 3), None)
-    attrs = (f' Scalars="{_xml_escape(scalars)}"' if scalars else "") + (
-        f' Vectors="{_xml_escape(vectors)}"' if vectors else ""
-    )
-    body = "".join(_array(n, a, compress) for n, a in arrays.items())
-    return attrs, body
-
-
-def _vtu(points, arrays, time, step, compress) -> str:
+def _vtu(points, arrays, time, step, compress) -> bytes:
     n = points.shape[0]
-    attrs, body = _point_data(arrays, compress)
-    return (
-        _header("UnstructuredGrid", compress)
-        + _field(time, step, compress)
-        + f'<Piece NumberOfPoints="{n}" NumberOfCells="{n}">\n'
-        + "<Points>\n" + _array(None, points, compress) + "</Points>\n"
-        + "<Cells>\n"
-        + _array("connectivity", np.arange(n, dtype=np.int64), compress)
-        + _array("offsets", np.arange(1, n + 1, dtype=np.int64), compress)
-        + _array("types", np.full(n, _VTK_VERTEX, np.uint8), compress)
-        + "</Cells>\n"
-        + f"<PointData{attrs}>\n{body}</PointData>\n"
-        + "</Piece>\n</UnstructuredGrid>\n</VTKFile>\n"
+    data = VTKData(
+        kind="unstructured_grid", path="", points=points,
+        connectivity=np.arange(n, dtype=np.int64), offsets=np.arange(n + 1, dtype=np.int64),
+        cell_types=np.full(n, VTK_VERTEX, np.uint8), point_data=arrays,
+        field_data=_clock_fields(time, step),
     )  # fmt: skip
+    return _xml(data, compress)
 
 
-def _vtp(points, point_arrays, cell_arrays, time, step, compress) -> str:
+def _vtp(points, point_arrays, cell_arrays, time, step, compress) -> bytes:
     n_cells = points.shape[0] // 3
-    p_attrs, p_body = _point_data(point_arrays, compress)
-    c_attrs, c_body = _point_data(cell_arrays, compress)
-    return (
-        _header("PolyData", compress)
-        + _field(time, step, compress)
-        + f'<Piece NumberOfPoints="{points.shape[0]}" NumberOfVerts="0" NumberOfLines="0" '
-        + f'NumberOfStrips="0" NumberOfPolys="{n_cells}">\n'
-        + "<Points>\n" + _array(None, points, compress) + "</Points>\n"
-        + "<Polys>\n"
-        + _array("connectivity", np.arange(3 * n_cells, dtype=np.int64), compress)
-        + _array("offsets", 3 * np.arange(1, n_cells + 1, dtype=np.int64), compress)
-        + "</Polys>\n"
-        + f"<PointData{p_attrs}>\n{p_body}</PointData>\n"
-        + f"<CellData{c_attrs}>\n{c_body}</CellData>\n"
-        + "</Piece>\n</PolyData>\n</VTKFile>\n"
+    data = VTKData(
+        kind="polydata", path="", points=points,
+        connectivity=np.arange(3 * n_cells, dtype=np.int64),
+        offsets=3 * np.arange(n_cells + 1, dtype=np.int64),
+        cell_types=np.full(n_cells, VTK_TRIANGLE, np.uint8),
+        point_data=point_arrays, cell_data=cell_arrays, field_data=_clock_fields(time, step),
     )  # fmt: skip
+    return _xml(data, compress)
 
 
-def _box_vtr(lo, hi, time, step, compress) -> str:
-    coords = "".join(
-        _array(f"{c}_coordinates", np.array([lo[k], hi[k]], np.float64), compress)
-        for k, c in enumerate("xyz")
-    )
-    extent = "0 1 0 1 0 1"
-    return (
-        _header("RectilinearGrid", compress).replace(
-            "<RectilinearGrid>", f'<RectilinearGrid WholeExtent="{extent}">'
-        )
-        + _field(time, step, compress)
-        + f'<Piece Extent="{extent}">\n<Coordinates>\n{coords}</Coordinates>\n'
-        + "<PointData>\n</PointData>\n<CellData>\n</CellData>\n</Piece>\n"
-        + "</RectilinearGrid>\n</VTKFile>\n"
-    )
+def _box_vtr(lo, hi, time, step, compress) -> bytes:
+    coords = tuple(np.array([lo[k], hi[k]], np.float64) for k in range(3))
+    data = VTKData(
+        kind="rectilinear_grid", path="", coordinates=coords, dimensions=(2, 2, 2),
+        field_data=_clock_fields(time, step),
+    )  # fmt: skip
+    return _xml(data, compress)
 
 
-def _box_hex(lo, hi, tilt, time, step, compress) -> str:
+def _box_hex(lo, hi, tilt, time, step, compress) -> bytes:
     """Triclinic box: one hexahedron with edge vectors a=(lx,0,0), b=(xy,ly,0), c=(xz,yz,lz)."""
     lx, ly, lz = hi - lo
     xy, xz, yz = tilt
     a, b, c = np.array([lx, 0, 0]), np.array([xy, ly, 0]), np.array([xz, yz, lz])
     corners = lo + np.array([0 * a, a, a + b, b, c, a + c, a + b + c, b + c])
-    return (
-        _header("UnstructuredGrid", compress)
-        + _field(time, step, compress)
-        + '<Piece NumberOfPoints="8" NumberOfCells="1">\n'
-        + "<Points>\n" + _array(None, corners.astype(np.float64), compress) + "</Points>\n"
-        + "<Cells>\n"
-        + _array("connectivity", np.arange(8, dtype=np.int64), compress)
-        + _array("offsets", np.array([8], np.int64), compress)
-        + _array("types", np.array([_VTK_HEXAHEDRON], np.uint8), compress)
-        + "</Cells>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n"
+    data = VTKData(
+        kind="unstructured_grid", path="", points=corners.astype(np.float64),
+        connectivity=np.arange(8, dtype=np.int64), offsets=np.array([0, 8], np.int64),
+        cell_types=np.array([VTK_HEXAHEDRON], np.uint8), field_data=_clock_fields(time, step),
     )  # fmt: skip
+    return _xml(data, compress)
 
 
 def _pvd(entries: list[tuple[float, str]]) -> str:
     rows = "".join(
-        f'<DataSet timestep="{t!r}" group="" part="0" file="{_xml_escape(f)}"/>\n'
+        f'<DataSet timestep="{t!r}" group="" part="0" file="{escape(f)}"/>\n'
         for t, f in entries
     )
     return (
@@ -329,7 +241,7 @@ def _write_particle_frames(ds, tmp: Path, stem: str, compress: bool, progress) -
                 )
             t, step = float(times[frame]), int(steps[frame])
             fname = f"{stem}_{labels[frame]}.vtu"
-            (tmp / fname).write_text(_vtu(points, arrays, t, step, compress), encoding="ascii")
+            (tmp / fname).write_bytes(_vtu(points, arrays, t, step, compress))
             entries.append((t, fname))
             if box is not None and np.isfinite(box[0][frame]).all():
                 lo, hi = box[0][frame], box[1][frame]
@@ -337,9 +249,7 @@ def _write_particle_frames(ds, tmp: Path, stem: str, compress: bool, progress) -
                     text, ext = _box_vtr(lo, hi, t, step, compress), "vtr"
                 else:
                     text, ext = _box_hex(lo, hi, box[2][frame], t, step, compress), "vtu"
-                (tmp / f"{stem}_boundingBox_{labels[frame]}.{ext}").write_text(
-                    text, encoding="ascii"
-                )
+                (tmp / f"{stem}_boundingBox_{labels[frame]}.{ext}").write_bytes(text)
     return entries
 
 
@@ -372,6 +282,6 @@ def _write_mesh_frames(ds, tmp: Path, stem: str, compress: bool, progress) -> li
         text = _vtp(
             points, point_arrays, cell_arrays, float(times[frame]), int(steps[frame]), compress
         )
-        (tmp / fname).write_text(text, encoding="ascii")
+        (tmp / fname).write_bytes(text)
         entries.append((float(times[frame]), fname))
     return entries

@@ -28,7 +28,7 @@ from granxr.io.vtk.model import (
     VTKData,
 )
 
-__all__ = ["write_xml"]
+__all__ = ["write_xml", "escape"]
 
 _XML_TYPES = {
     "i1": "Int8", "u1": "UInt8", "i2": "Int16", "u2": "UInt16", "i4": "Int32", "u4": "UInt32",
@@ -42,7 +42,14 @@ _FILE_TYPES = {
 }
 
 
-def _escape(text: str) -> str:
+def escape(text: str) -> str:
+    """``text`` as an XML attribute value (``&``, ``"``, ``<``, ``>`` escaped).
+
+    Examples
+    --------
+    >>> escape('a<"b">')
+    'a&lt;&quot;b&quot;&gt;'
+    """
     return (
         text.replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;").replace(">", "&gt;")
     )
@@ -128,10 +135,10 @@ def write_xml(
 
     def array_xml(name: str, arr: np.ndarray, tuples: bool = False) -> str:
         arr, vtk_type = _as_vtk(arr)
-        ncomp = 1 if arr.ndim == 1 else arr.shape[1]
-        head = (
-            f'<DataArray type="{vtk_type}" Name="{_escape(name)}" NumberOfComponents="{ncomp}"'
-            + (f' NumberOfTuples="{arr.shape[0]}"' if tuples else "")
+        # scalars: VTK's default of one component (meshio reads an explicit 1 as (n, 1))
+        comps = "" if arr.ndim == 1 else f' NumberOfComponents="{arr.shape[1]}"'
+        head = f'<DataArray type="{vtk_type}" Name="{escape(name)}"{comps}' + (
+            f' NumberOfTuples="{arr.shape[0]}"' if tuples else ""
         )
         if encoding == "ascii":
             fmt = "%.17g" if arr.dtype.kind == "f" else "%d"
@@ -158,8 +165,8 @@ def write_xml(
         vectors = next(
             (n for n, a in arrays.items() if np.ndim(a) == 2 and np.shape(a)[1] == 3), None
         )
-        active = (f' Scalars="{_escape(scalars)}"' if scalars else "") + (
-            f' Vectors="{_escape(vectors)}"' if vectors else ""
+        active = (f' Scalars="{escape(scalars)}"' if scalars else "") + (
+            f' Vectors="{escape(vectors)}"' if vectors else ""
         )
         body = "".join(array_xml(n, a) for n, a in arrays.items())
         return f"<{tag}{active}>\n{body}</{tag}>\n"
