@@ -66,10 +66,8 @@ True
 
 from __future__ import annotations
 
-import fnmatch
 import glob
 import os
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -82,23 +80,21 @@ from granxr._cache import FRAMES
 from granxr.conventions import INT_FILL, column_info
 from granxr.errors import VTKFormatError
 from granxr.io import paths as _paths
+from granxr.io.vtk._box import box_file, box_from
+from granxr.io.vtk._columns import (
+    POINTS,
+    column,
+    column_specs,
+    find_near,
+    order_columns,
+    read_deck_order,
+)
 from granxr.io.vtk.generic import read_vtk
-from granxr.io.vtk.model import VTK_HEXAHEDRON, VTKData, file_key
+from granxr.io.vtk.model import VTKData, file_key
 
 __all__ = ["open_vtk_trajectory", "vtk_to_columns", "expand_vtk_paths", "step_from_name"]
 
 step_from_name = _paths.step_from_name  # the one rule (granxr.io.paths), kept under this name
-
-_VECTORS = {
-    "v": "v", "f": "f", "omega": "omega", "i": "i", "tq": "tq", "angmom": "angmom", "mu": "mu",
-    "velocity_lin": "v", "velocity_ang": "omega", "force": "f", "torque": "tq",
-}
-_RENAMED = {"radii": "radius"}
-_RANGE = re.compile(r"^(.*)\[(\d+)-(\d+)\]$")
-_STEP = re.compile(r"(\d+)(?!.*\d)")
-_LEADING = ("mol", "type", "element", "proc")
-_BOX_EXTS = (".vtk", ".vtr", ".pvtr", ".vtu")
-
 
 @dataclass
 class _Frame:
@@ -130,35 +126,6 @@ def expand_vtk_paths(paths) -> list[str]:
     return items
 
 
-_POINTS = "__points__"
-
-
-def _column_specs(data: VTKData) -> list[tuple[str, str, int | None]]:
-    """(dump column, VTK array, component) for every column a particle file holds."""
-    specs: list[tuple[str, str, int | None]] = [(c, _POINTS, k) for k, c in enumerate("xyz")]
-    for name, arr in data.point_data.items():
-        if name == "id":
-            continue
-        if arr.ndim == 1:
-            specs.append((_RENAMED.get(name, name), name, None))
-            continue
-        k = arr.shape[1]
-        m = _RANGE.match(name)
-        if name in _VECTORS and k == 3:
-            names = [f"{_VECTORS[name]}{c}" for c in "xyz"]
-        elif m and int(m.group(3)) - int(m.group(2)) + 1 == k:
-            names = [f"{m.group(1)}[{j}]" for j in range(int(m.group(2)), int(m.group(3)) + 1)]
-        else:
-            names = [f"{name}[{j + 1}]" for j in range(k)]
-        specs.extend((col, name, j) for j, col in enumerate(names))
-    return specs
-
-
-def _column(data: VTKData, vtk_name: str, comp: int | None) -> np.ndarray:
-    arr = data.points if vtk_name == _POINTS else data.point_data[vtk_name]
-    return arr if comp is None else arr[:, comp]
-
-
 def vtk_to_columns(data: VTKData) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
     """Split a particle VTKData into ids and dump-style columns (``x``, ``vx``, ``c_s[1]``...).
 
@@ -180,7 +147,7 @@ def vtk_to_columns(data: VTKData) -> tuple[np.ndarray | None, dict[str, np.ndarr
     """
     ids = data.point_data.get("id")
     ids = None if ids is None else ids.astype(np.int64).ravel()
-    cols = {col: _column(data, name, comp) for col, name, comp in _column_specs(data)}
+    cols = {col: column(data, name, comp) for col, name, comp in column_specs(data)}
     return ids, cols
 
 
@@ -200,55 +167,6 @@ def _particle_part(data: VTKData) -> tuple[VTKData, VTKData | None]:
     if particles is None:  # an empty frame (e.g. the step-0 vtm has no Particles block)
         particles = VTKData(kind="unstructured_grid", path=data.path)
     return particles, domain
-
-
-def _box_from(data: VTKData):
-    if data.kind == "rectilinear_grid" and data.coordinates is not None:
-        lo = np.array([c.min() for c in data.coordinates], float)
-        hi = np.array([c.max() for c in data.coordinates], float)
-        return lo, hi, None
-    if data.n_points >= 8 and data.n_cells and data.cell_types[0] == VTK_HEXAHEDRON:
-        corners = data.points[data.connectivity[data.offsets[0] : data.offsets[0] + 8]]
-        return _triclinic_box(corners.astype(float), data.path)
-    raise VTKFormatError("not a bounding-box file (neither RECTILINEAR_GRID nor one hexahedron)",
-                         path=data.path)
-
-
-def _triclinic_box(corners: np.ndarray, path: str):
-    """lo, hi, tilt (xy, xz, yz) of a LAMMPS triclinic box from its 8 corners, any order.
-
-    The box is lo + i*a + j*b + k*c with a = (lx, 0, 0), b = (xy, ly, 0),
-    c = (xz, yz, lz): the corners are told apart by their z, then y, then x.
-    """
-    tol = 1e-9 * max(1.0, float(np.ptp(corners)))
-
-    def lowest(points: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
-        low = np.abs(points[:, axis] - points[:, axis].min()) <= tol
-        return points[low], points[~low]
-
-    bottom, top = lowest(corners, 2)
-    front, back = lowest(bottom, 1)
-    top_front, _ = lowest(top, 1)
-    if not (len(bottom) == len(top) == 4 and len(front) == 2 and len(top_front) == 2):
-        raise VTKFormatError("the bounding-box hexahedron is not a LAMMPS box", path=path)
-    lo = front[np.argmin(front[:, 0])]
-    a = front[np.argmax(front[:, 0])] - lo
-    b = back[np.argmin(back[:, 0])] - lo
-    c = top_front[np.argmin(top_front[:, 0])] - lo
-    return lo, lo + np.array([a[0], b[1], c[2]]), np.array([b[0], c[0], c[1]])
-
-
-def _box_file(path: str) -> str | None:
-    folder, name = os.path.split(path)
-    m = _STEP.search(name)
-    if not m:
-        return None
-    prefix = name[: m.start()]
-    for ext in _BOX_EXTS:
-        candidate = os.path.join(folder, f"{prefix}boundingBox_{m.group(1)}{ext}")
-        if os.path.exists(candidate):
-            return candidate
-    return None
 
 
 def _read_frame(path: str, step: int | None, need_ids: bool = True) -> _Frame:
@@ -273,11 +191,11 @@ def _read_frame(path: str, step: int | None, need_ids: bool = True) -> _Frame:
         raise VTKFormatError("duplicate particle ids in one frame", path=path)
     box = None
     if domain is not None:
-        box = _box_from(domain)
+        box = box_from(domain)
     else:
-        box_path = _box_file(path)
+        box_path = box_file(path)
         if box_path is not None:
-            box = _box_from(read_vtk(box_path))
+            box = box_from(read_vtk(box_path))
     return _Frame(path, step if step is not None else -1, ids, box)
 
 
@@ -298,12 +216,12 @@ class _FrameArrays:
         arr = FRAMES.get(key)
         if arr is not None:
             return arr
-        if vtk_name == _POINTS:
+        if vtk_name == POINTS:
             data = read_vtk(self.paths[frame], arrays=(), geometry="points")
         else:
             data = read_vtk(self.paths[frame], arrays={vtk_name}, geometry=False)
         particles, _ = _particle_part(data)
-        if vtk_name == _POINTS:
+        if vtk_name == POINTS:
             arr = particles.points
         else:
             arr = particles.point_data.get(vtk_name)
@@ -339,52 +257,6 @@ class _ColumnArray(BackendArray):
             out[i, self.rows[k]] = arr if self.comp is None else arr[:, self.comp]
         out = out[:, particle_key]
         return out[0] if np.ndim(frames) == 0 else out
-
-
-def _find_near(paths: Sequence[str], pattern: str) -> list[str]:
-    seen, found = set(), []
-    folder = os.path.dirname(os.path.abspath(paths[0]))
-    for _ in range(3):
-        for p in sorted(glob.glob(os.path.join(folder, pattern))):
-            if p not in seen and os.path.isfile(p):
-                seen.add(p)
-                found.append(p)
-        folder = os.path.dirname(folder)
-    return found
-
-
-def _deck_order(deck: str, files: Sequence[str]) -> tuple[list[str] | None, str | None]:
-    """Column order of the ``custom/vtk`` dump that wrote ``files`` (and the boundary)."""
-    try:
-        with open(deck, errors="replace") as f:
-            text = f.read()
-    except OSError:
-        return None, None
-    order = boundary = None
-    base = os.path.dirname(os.path.abspath(deck))
-    target = os.path.abspath(files[0])
-    for raw in text.splitlines():
-        tokens = raw.split("#", 1)[0].split()
-        if len(tokens) >= 4 and tokens[0] == "boundary":
-            boundary = " ".join(t if len(t) == 2 else t * 2 for t in tokens[1:4])
-        if len(tokens) >= 6 and tokens[0] == "dump" and tokens[3] in ("custom/vtk", "custom/vtm"):
-            pattern = os.path.join(base, tokens[5]).replace("%", "*")
-            if fnmatch.fnmatch(target, pattern) or fnmatch.fnmatch(
-                    target, os.path.splitext(pattern)[0] + ".*"):
-                args = tokens[6:]
-                if tokens[3] == "custom/vtm" and "particle_properties" in args:
-                    args = args[args.index("particle_properties") + 1:]
-                order = list(dict.fromkeys(a for a in args if a != "id"))
-    return order, boundary
-
-
-def _ordered(names: list[str], deck_order: list[str] | None) -> list[str]:
-    if deck_order:
-        known = [n for n in deck_order if n in names]
-        return known + [n for n in names if n not in known]
-    lead = [n for n in _LEADING if n in names]
-    pos = [n for n in "xyz" if n in names]
-    return lead + pos + [n for n in names if n not in lead and n not in pos]
 
 
 def open_vtk_trajectory(
@@ -475,10 +347,10 @@ def open_vtk_trajectory(
             fr.step = k
 
     decks = [os.fspath(deck)] if deck is not None else [
-        p for p in _find_near(files, "in.*") if not p.endswith((".orig", "~"))]
+        p for p in find_near(files, "in.*") if not p.endswith((".orig", "~"))]
     deck_order = boundary = None
     for d in decks:
-        deck_order, boundary = _deck_order(d, [e[0] for e in entries])
+        deck_order, boundary = read_deck_order(d, [e[0] for e in entries])
         if deck_order is not None:
             break
     ds = _assemble(frames, deck_order, columns, align, units, dt, boundary)
@@ -504,8 +376,8 @@ def _schema(frames: list[_Frame]) -> tuple[list[tuple[str, str, int | None]], di
     for fr in frames:
         if fr.ids.size:
             data, _ = _particle_part(read_vtk(fr.path))
-            specs = _column_specs(data)
-            return specs, {col: _column(data, name, comp).dtype for col, name, comp in specs}
+            specs = column_specs(data)
+            return specs, {col: column(data, name, comp).dtype for col, name, comp in specs}
     return [], {}
 
 
@@ -529,7 +401,7 @@ def _assemble(frames: list[_Frame], deck_order, keep, align: str, units: str, dt
         rows = [np.arange(fr.ids.size) for fr in frames]
     specs, dtypes = _schema(frames)
     by_name = {col: (name, comp) for col, name, comp in specs}
-    ordered = _ordered(list(by_name), deck_order)
+    ordered = order_columns(list(by_name), deck_order)
     available = (["id"] if align == "row" else []) + ordered
     names = select_columns(available, keep, align=align, where="the VTK files")
 
