@@ -86,11 +86,9 @@ def median_time(fn, repeat: int) -> float:
 
 def clear_granxr_caches() -> None:
     from granxr import _cache
-    from granxr.io import backend
     from granxr.io.dump import index
 
     _cache.FRAMES.clear()
-    backend._TOUCHED.clear()
     index._MEMORY.clear()
 
 

@@ -133,12 +133,11 @@ def test_cache_bytes_bounds_the_frame_cache(dump):
     unbounded = FRAMES.nbytes
     assert unbounded > 0
     FRAMES.clear()
-    backend._TOUCHED.clear()
-    for limit, kept in ((0, range(0, 1)), (unbounded // 3, range(1, 8))):
+    for limit, kept in ((0, range(0, 1)), (unbounded // 3, range(1, 9))):
         with granxr.set_options(cache_bytes=limit):
             ds = _load(dump)
             assert FRAMES.nbytes <= limit
-            assert len(FRAMES) in kept  # none, or some frames but not all 8
+            assert len(FRAMES) in kept  # none, or some (a read too large keeps single columns)
         xr.testing.assert_identical(ds, full)  # a small cache changes no value
         FRAMES.clear()
     np.testing.assert_allclose(full.x.values, reference.x.values)
@@ -166,7 +165,6 @@ def test_lru_cache_with_a_fixed_bound_ignores_the_option():
 def test_parse_threads_option_sets_the_pool_and_keeps_the_values(dump, threads):
     reference = _load(dump)
     FRAMES.clear()
-    backend._TOUCHED.clear()
     with granxr.set_options(parse_threads=threads):
         xr.testing.assert_identical(_load(dump), reference)
     if threads > 1:

@@ -38,20 +38,54 @@ def parse_log(monkeypatch):
 
     monkeypatch.setattr(index_mod, "read_piece", spy)
     FRAMES.clear()
-    backend._TOUCHED.clear()
     return calls
 
 
-def test_open_parses_no_frame_and_access_parses_only_what_is_touched(dump_path, parse_log):
+def test_open_parses_no_frame_and_access_parses_only_the_frames_touched(dump_path, parse_log):
     path, _ = dump_path
     ds = granxr.open_trajectory(path)
     assert parse_log == []  # only the index was read
     _ = ds.x.isel(frame=3).values
-    assert parse_log == [("t.dump", 3, ("x", "id"))]
+    every = ("x", "y", "z")  # a frame that fits the cache is parsed once for every column
+    assert [c[1] for c in parse_log] == [3]
+    assert set(every) <= set(parse_log[0][2]) and "id" in parse_log[0][2]
     _ = ds.x.isel(frame=3).values  # cached
+    _ = ds.vx.isel(frame=3).values  # parsed with x
     _ = ds.x.isel(frame=[3, 4]).values
     assert [c[1] for c in parse_log] == [3, 4]
+
+
+def test_a_read_larger_than_the_cache_converts_only_its_column(dump_path, parse_log):
+    path, _ = dump_path
+    ds = granxr.open_trajectory(path)
+    frame_bytes = ds.sizes["particle"] * 8 * len(ds.data_vars)
+    with granxr.set_options(cache_bytes=3 * frame_bytes):
+        _ = ds.x.values  # 6 frames: more than the cache holds
+    assert [c[1] for c in parse_log] == list(range(6))
     assert all(c[2] == ("x", "id") for c in parse_log)
+
+
+@pytest.mark.parametrize("select", [{}, {"frame": 2}, {"frame": [1, 4]}])
+def test_loading_every_variable_parses_each_frame_once(dump_path, monkeypatch, select):
+    path, ds0 = dump_path
+    from granxr.io.dump import text
+
+    calls = []
+    real = text.parse_rows
+
+    def counting(data, nrows, columns, wanted, **kw):
+        calls.append((kw.get("frame"), tuple(wanted)))
+        return real(data, nrows, columns, wanted, **kw)
+
+    ds = granxr.open_trajectory(path)
+    FRAMES.clear()
+    monkeypatch.setattr(text, "parse_rows", counting)
+    loaded = ds.isel(**select).load()
+    frames = np.atleast_1d(np.arange(6)[select.get("frame", slice(None))])
+    assert sorted(c[0] for c in calls) == sorted(frames.tolist())  # one parse per frame
+    assert all(set(ds0.data_vars) - {"box_lo", "box_hi"} <= set(c[1]) for c in calls)
+    for name in ds0.data_vars:
+        np.testing.assert_array_equal(loaded[name].values, ds0[name].isel(**select).values)
 
 
 def test_later_garbage_frames_are_not_parsed(tmp_path):
@@ -84,11 +118,10 @@ def test_column_projection_parses_only_requested(dump_path, parse_log):
     np.testing.assert_array_equal(ds.radius.values, ds0.radius.values)
 
 
-def test_full_load_parses_each_frame_at_most_twice(dump_path, parse_log):
+def test_full_load_parses_each_frame_once(dump_path, parse_log):
     path, ds0 = dump_path
     ds = granxr.open_trajectory(path).load()
-    per_frame = np.bincount([c[1] for c in parse_log])
-    assert per_frame.max() <= 2
+    assert sorted(c[1] for c in parse_log) == list(range(6))
     for name in ds0.data_vars:
         np.testing.assert_array_equal(ds[name].values, ds0[name].values)
 

@@ -7,11 +7,12 @@ a column name, so it pickles to dask workers), and
 ``xarray.backends`` entry point.
 
 Opening reads the frame index only. Reading a variable parses only the frames
-asked for and, the first time, only that column. When a second column of the
-same dump is read, the remaining columns of each frame are parsed in the same
-pass and kept in the bounded per-process frame cache (option ``cache_bytes``,
-:mod:`granxr._cache`), so loading a whole Dataset parses each frame about twice
-instead of once per column. Frames are parsed on ``parse_threads`` threads.
+asked for. When the frames of a read fit the bounded per-process frame cache
+(option ``cache_bytes``, :mod:`granxr._cache`) with every column of the Dataset,
+each frame's rows are parsed once for all those columns and kept there, so
+loading a whole Dataset (or one frame of it) parses each frame once; a read
+larger than the cache converts only the column asked for. Columns left out with
+``columns=`` are never converted. Frames are parsed on ``parse_threads`` threads.
 
 Examples
 --------
@@ -43,8 +44,8 @@ from granxr.options import get_options
 
 __all__ = ["LiggghtsBackendEntrypoint", "DumpColumnArray", "open_dump_dataset"]
 
-_TOUCHED: dict[str, set] = {}
 _LOCK = threading.RLock()
+_PARSING: dict[tuple, threading.Lock] = {}  # one lock per frame being parsed
 _POOL: list = []
 
 
@@ -87,28 +88,38 @@ class _Source:
         entry = FRAMES.get((self.key, frame))
         return entry.get(name) if entry is not None else None
 
-    def frame_column(self, frame: int, name: str) -> np.ndarray:
-        """Aligned values of one column in one frame (length ``n_particles``)."""
+    def frame_column(self, frame: int, name: str, span: int = 1) -> np.ndarray:
+        """Aligned values of one column in one frame (length ``n_particles``).
+
+        ``span`` is the number of frames the caller is reading: when that many
+        frames of every column fit the frame cache, the frame is parsed once for
+        all columns (the other variables of a Dataset load then come from the
+        cache); otherwise only ``name`` is converted.
+        """
         key = (self.key, frame)
         with _LOCK:
             entry = FRAMES.get(key)
             if entry is not None and name in entry:
                 return entry[name]
-            touched = _TOUCHED.setdefault(self.key, set())
-            touched.add(name)
-            # several columns are being read: parse the rest too, if the frame fits the cache
-            if len(touched) > 1 and self.frame_nbytes <= FRAMES.max_bytes:
-                want = [n for n in self.names if entry is None or n not in entry]
-                if name not in want:
-                    want.append(name)
-            else:
-                want = [name]
-        values = self._parse(frame, want)
-        with _LOCK:
-            entry = dict(FRAMES.get(key) or {})
-            for n, v in values.items():
-                entry.setdefault(n, v)
-            FRAMES.put(key, entry, sum(v.nbytes for v in entry.values()))
+            lock = _PARSING.setdefault(key, threading.Lock())
+        try:
+            with lock:  # a frame another thread is parsing is waited for, not parsed again
+                entry = FRAMES.get(key)
+                if entry is not None and name in entry:
+                    return entry[name]
+                if span * self.frame_nbytes <= FRAMES.max_bytes:
+                    want = [n for n in self.names if entry is None or n not in entry]
+                else:
+                    want = [name]
+                values = self._parse(frame, want)
+                with _LOCK:
+                    merged = dict(FRAMES.get(key) or {})
+                    for n, v in values.items():
+                        merged.setdefault(n, v)
+                    FRAMES.put(key, merged, sum(v.nbytes for v in merged.values()))
+        finally:
+            with _LOCK:
+                _PARSING.pop(key, None)
         return values[name]
 
     def _parse(self, frame: int, want: list[str]) -> dict[str, np.ndarray]:
@@ -159,13 +170,14 @@ class DumpColumnArray(BackendArray):
         columns = [self.source.cached(f, self.name) for f in wanted]
         missing = [k for k, c in enumerate(columns) if c is None]
         threads = get_options()["parse_threads"]
+        span = len(missing)
         if len(missing) > 1 and threads > 1:
             # the numba kernel releases the GIL: parse frames on several threads
             parsed = _pool(threads).map(
-                lambda k: self.source.frame_column(wanted[k], self.name), missing
+                lambda k: self.source.frame_column(wanted[k], self.name, span), missing
             )
         else:
-            parsed = (self.source.frame_column(wanted[k], self.name) for k in missing)
+            parsed = (self.source.frame_column(wanted[k], self.name, span) for k in missing)
         for k, column in zip(missing, parsed, strict=True):
             columns[k] = column
         rows = [c[pkey] for c in columns]
