@@ -24,6 +24,7 @@ _LAZY = {
     "open_trajectory": "granxr.io.trajectory:open_trajectory",
     "open_mesh": "granxr.io.mesh:open_mesh",
     "open_contacts": "granxr.io.local:open_contacts",
+    "open_bodies": "granxr.io.bodies:open_bodies",
     "open_system": "granxr.io.system:open_system",
     "read_log": "granxr.io.log:read_log",
     "concat": "granxr.analysis.concat:concat",
@@ -70,6 +71,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs only
         units,
     )
     from granxr.analysis.concat import concat
+    from granxr.io.bodies import open_bodies
     from granxr.io.local import open_contacts
     from granxr.io.log import read_log
     from granxr.io.mesh import open_mesh

@@ -163,13 +163,16 @@ class GranDatasetAccessor(_GranBase):
         backend: Literal["auto", "numba", "numpy"] = "auto",
         progress: bool | None = None,
         among: xr.Dataset | Literal["all", "selection"] = "all",
+        body: str | None = None,
     ) -> xr.Dataset:
         """Particle pairs in contact (on a selection, also with particles outside it unless
-        ``among="selection"``); see :func:`granxr.analysis.neighbors.contacts`."""
+        ``among="selection"``; ``body="mol"``: not inside one clump); see
+        :func:`granxr.analysis.neighbors.contacts`."""
         from granxr.analysis.neighbors import contacts
 
         return contacts(
             self._obj, cutoff=cutoff, skin=skin, backend=backend, progress=progress, among=among,
+            body=body,
         )
 
     def overlaps(
@@ -179,11 +182,14 @@ class GranDatasetAccessor(_GranBase):
         backend: Literal["auto", "numba", "numpy"] = "auto",
         progress: bool | None = None,
         among: xr.Dataset | Literal["all", "selection"] = "all",
+        body: str | None = None,
     ) -> xr.DataArray:
         """Overlap of every touching pair; see :func:`granxr.analysis.neighbors.overlaps`."""
         from granxr.analysis.neighbors import overlaps
 
-        return overlaps(self._obj, skin=skin, backend=backend, progress=progress, among=among)
+        return overlaps(
+            self._obj, skin=skin, backend=backend, progress=progress, among=among, body=body
+        )
 
     def coordination(
         self,
@@ -192,12 +198,29 @@ class GranDatasetAccessor(_GranBase):
         skin: float = 0.0,
         backend: Literal["auto", "numba", "numpy"] = "auto",
         among: xr.Dataset | Literal["all", "selection"] = "all",
+        body: str | None = None,
     ) -> xr.DataArray:
         """Contacts per particle (on a selection, counted among all particles unless
         ``among="selection"``); see :func:`granxr.analysis.neighbors.coordination`."""
         from granxr.analysis.neighbors import coordination
 
-        return coordination(self._obj, cutoff=cutoff, skin=skin, backend=backend, among=among)
+        return coordination(
+            self._obj, cutoff=cutoff, skin=skin, backend=backend, among=among, body=body
+        )
+
+    def body_coordination(
+        self,
+        *,
+        body: str = "mol",
+        cutoff: float | None = None,
+        skin: float = 0.0,
+        backend: Literal["auto", "numba", "numpy"] = "auto",
+    ) -> xr.DataArray:
+        """Bodies (clumps) or free spheres touching each body; see
+        :func:`granxr.analysis.neighbors.body_coordination`."""
+        from granxr.analysis.neighbors import body_coordination
+
+        return body_coordination(self._obj, body=body, cutoff=cutoff, skin=skin, backend=backend)
 
     def wall_contacts(self, walls: Plane | Sequence[Plane], *, skin: float = 0.0) -> xr.Dataset:
         """Contacts with primitive walls; see :func:`granxr.analysis.neighbors.wall_contacts`."""

@@ -43,8 +43,8 @@ from granxr.analysis._frames import require_variables
 from granxr.analysis.geometry import SimulationBox, periodic_flags
 from granxr.analysis.regions import Plane
 
-__all__ = ["find_pairs", "contacts", "overlaps", "coordination", "wall_contacts",
-           "count_per_frame"]
+__all__ = ["find_pairs", "contacts", "overlaps", "coordination", "body_coordination",
+           "wall_contacts", "count_per_frame"]
 
 # Below this many points the numpy kernel is as fast and needs no JIT load.
 _NUMBA_MIN_POINTS = 4000
@@ -329,6 +329,7 @@ def contacts(
     backend: Literal["auto", "numba", "numpy"] = "auto",
     progress: bool | None = None,
     among: xr.Dataset | Literal["all", "selection"] = "all",
+    body: str | None = None,
 ) -> xr.Dataset:
     """Particle pairs in contact, every frame: the contacts Dataset (see the docs' data model).
 
@@ -358,6 +359,12 @@ def contacts(
         it. ``'selection'``: only the particles present in ``ds``. A Dataset:
         its particles (it must hold ``ds``'s frames and particle ids). Only
         pairs with at least one particle present in ``ds`` are returned.
+    body : str, optional
+        A per-particle integer variable naming the rigid body (clump) each sphere
+        belongs to, e.g. ``"mol"`` (LIGGGHTS ``fix multisphere`` writes the body id
+        there). Pairs of two spheres of the same body (equal ids > 0) are left out:
+        they overlap by construction and are no contacts. Spheres with id 0 (or the
+        fill value) belong to no body.
 
     Returns
     -------
@@ -379,9 +386,21 @@ def contacts(
     (True, True)
     >>> bool((c.i < c.j).all())
     True
+
+    Spheres of one clump (same ``mol``) are not in contact with each other:
+
+    >>> ds["mol"] = ds["particle"] // 2 + 1  # bodies of two particles: ids 0-1, 2-3, ...
+    >>> cb = contacts(ds, body="mol")
+    >>> bool(((cb.i // 2) != (cb.j // 2)).all()), cb.sizes["contact"] <= c.sizes["contact"]
+    (True, True)
     """
     from granxr.options import progress_enabled
 
+    if body is not None:
+        _check_body(ds, body)
+        found = contacts(ds, cutoff=cutoff, skin=skin, backend=backend, progress=progress,
+                         among=among)
+        return _drop_intra_body(found, ds, body)
     pool = _neighbour_pool(ds, among)
     if pool is not None:
         _check_inputs(ds, cutoff, skin)
@@ -406,6 +425,72 @@ def contacts(
             args = tqdm(args, desc="contacts", unit="frame")
         results = [_frame_pairs(*a, *common) for a in args]
     return _assemble(ds, frames, results, has_radius, cutoff, skin)
+
+
+def _check_body(ds: xr.Dataset, body: str) -> None:
+    if not isinstance(body, str):
+        raise TypeError(f"body must be the name of a per-particle variable, got {body!r}")
+    require_variables(ds, [body], "clump-aware contacts",
+                      hint="write the 'mol' column in the particle dump")
+    if "particle" not in ds[body].dims:
+        raise ValueError(f"body: {body!r} must be a per-particle variable, has dims "
+                         f"{ds[body].dims}")
+
+
+def _body_lookup(ds: xr.Dataset, body: str):
+    """Per frame, sorted particle ids and their body ids (0 for none or missing)."""
+    frames = ds.sizes["frame"] if "frame" in ds.dims else None
+    ids = ds["id"] if "id" in ds and "particle" in ds["id"].dims else ds["particle"]
+    shape_like = ds["x"].reset_coords(drop=True)
+    values = np.asarray(ds[body].reset_coords(drop=True).broadcast_like(shape_like)
+                        .transpose(*shape_like.dims).values)
+    fill = ds[body].encoding.get("_FillValue", ds[body].attrs.get("_FillValue"))
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(values.astype(float))
+        if fill is not None:
+            bad |= values == fill
+        values = np.where(bad, 0, values).astype(np.int64)
+    ids_v = np.asarray(ids.reset_coords(drop=True).broadcast_like(shape_like)
+                       .transpose(*shape_like.dims).values)
+    out = []
+    for k in range(frames or 1):
+        i_k = ids_v[k] if frames is not None else ids_v
+        b_k = values[k] if frames is not None else values
+        order = np.argsort(i_k, kind="stable")
+        out.append((np.asarray(i_k)[order], b_k[order]))
+    return out
+
+
+def _bodies_of(lookup, frame_pos, i):
+    """Body id of particles ``i`` (one per contact) in frames ``frame_pos``."""
+    out = np.zeros(len(i), dtype=np.int64)
+    for k, (ids, bodies) in enumerate(lookup):
+        rows = np.flatnonzero(frame_pos == k)
+        if rows.size and ids.size:
+            at = np.clip(np.searchsorted(ids, i[rows]), 0, ids.size - 1)
+            out[rows] = np.where(ids[at] == i[rows], bodies[at], 0)
+    return out
+
+
+def _contact_frame_positions(c: xr.Dataset, ds: xr.Dataset) -> np.ndarray:
+    import pandas as pd
+
+    labels = np.atleast_1d(ds["frame"].values) if "frame" in ds.coords else np.arange(1)
+    return pd.Index(labels).get_indexer(c["frame"].values)
+
+
+def _drop_intra_body(c: xr.Dataset, ds: xr.Dataset, body: str) -> xr.Dataset:
+    """The contacts of ``c`` between different bodies (or spheres of no body)."""
+    lookup = _body_lookup(ds, body)
+    pos = _contact_frame_positions(c, ds)
+    bi = _bodies_of(lookup, pos, c["i"].values)
+    bj = _bodies_of(lookup, pos, c["j"].values)
+    keep = (bi == 0) | (bi != bj)
+    out = c.isel(contact=np.flatnonzero(keep))
+    out["ncontacts"] = ("step", np.bincount(pos[keep], minlength=c.sizes["step"])
+                        .astype(np.int64), dict(c["ncontacts"].attrs))
+    out.attrs["body"] = body
+    return out
 
 
 def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
@@ -458,6 +543,7 @@ def overlaps(
     backend: Literal["auto", "numba", "numpy"] = "auto",
     progress: bool | None = None,
     among: xr.Dataset | Literal["all", "selection"] = "all",
+    body: str | None = None,
 ) -> xr.DataArray:
     """Overlap ``r_i + r_j - d`` of every touching pair (the seed's overlap histogram).
 
@@ -465,10 +551,10 @@ def overlaps(
     ----------
     ds : xarray.Dataset
         Particles Dataset with radii.
-    skin, backend, progress, among
+    skin, backend, progress, among, body
         As in :func:`contacts` (on a selection, pairs with a particle outside it
-        count). Overlaps use the radius criterion; for a distance cutoff call
-        ``contacts(cutoff=...)``.
+        count; ``body="mol"`` leaves out pairs inside one clump). Overlaps use the
+        radius criterion; for a distance cutoff call ``contacts(cutoff=...)``.
 
     Returns
     -------
@@ -482,7 +568,7 @@ def overlaps(
     >>> ov.name, bool((ov > 0).all())
     ('overlap', True)
     """
-    c = contacts(ds, skin=skin, backend=backend, progress=progress, among=among)
+    c = contacts(ds, skin=skin, backend=backend, progress=progress, among=among, body=body)
     out = c["overlap"].assign_coords(i=c["i"], j=c["j"])
     out.attrs["frames"] = c.attrs["frames"]  # the trajectory's frames, for count_per_frame
     return out
@@ -516,6 +602,7 @@ def coordination(
     skin: float = 0.0,
     backend: Literal["auto", "numba", "numpy"] = "auto",
     among: xr.Dataset | Literal["all", "selection"] = "all",
+    body: str | None = None,
 ) -> xr.DataArray:
     """Number of contacts of each particle in each frame.
 
@@ -536,6 +623,10 @@ def coordination(
         (the Dataset ``ds`` was selected from, or ``ds`` itself),
         ``'selection'`` (the particles present in ``ds``) or a Dataset holding
         ``ds``'s frames and particle ids.
+    body : str, optional
+        Per-particle body (clump) id variable, e.g. ``"mol"``: contacts between
+        spheres of one body are not counted (see :func:`contacts`); computed from
+        :func:`contacts` (not lazy). Per body: :func:`body_coordination`.
 
     Returns
     -------
@@ -562,6 +653,9 @@ def coordination(
     >>> bool((coordination(low, among="selection").fillna(-1) <= zl.fillna(-1)).all())
     True
     """
+    if body is not None:
+        c = contacts(ds, cutoff=cutoff, skin=skin, backend=backend, among=among, body=body)
+        return _count_from_contacts(c, ds)
     pool = _neighbour_pool(ds, among)
     if pool is not None:
         _check_inputs(ds, cutoff, skin)
@@ -603,6 +697,101 @@ def coordination(
     out = out.transpose(*ds["x"].dims).rename("coordination")
     out.attrs = {"units": "1", "long_name": "contacts per particle"}
     return out
+
+
+def _count_from_contacts(c: xr.Dataset, ds: xr.Dataset) -> xr.DataArray:
+    """Contacts per particle from a contacts Dataset of ``ds`` (NaN where absent)."""
+    pos = _contact_frame_positions(c, ds)
+    particles = ds["particle"].values
+    nf = ds.sizes["frame"] if "frame" in ds.dims else 1
+    counts = np.zeros((nf, particles.size))
+    if "id" in ds and "particle" in ds["id"].dims:  # align="row": ids per row
+        lookup = _body_lookup(ds.assign(_row=ds["id"] * 0 + np.arange(particles.size)), "_row")
+        for end in ("i", "j"):
+            rows = _bodies_of(lookup, pos, c[end].values)
+            np.add.at(counts, (pos, rows), 1)
+    else:
+        for end in ("i", "j"):
+            np.add.at(counts, (pos, np.searchsorted(particles, c[end].values)), 1)
+    present = np.asarray(ds["x"].notnull().values).reshape(nf, particles.size)
+    counts = np.where(present, counts, np.nan)
+    dims = ds["x"].dims
+    out = xr.DataArray(counts.reshape(ds["x"].shape), dims=dims,
+                       coords={k: v for k, v in ds["x"].coords.items()},
+                       name="coordination")
+    out.attrs = {"units": "1", "long_name": "contacts per particle"}
+    if "body" in c.attrs:
+        out.attrs["body"] = c.attrs["body"]
+    return out
+
+
+def body_coordination(
+    ds: xr.Dataset,
+    *,
+    body: str = "mol",
+    cutoff: float | None = None,
+    skin: float = 0.0,
+    backend: Literal["auto", "numba", "numpy"] = "auto",
+) -> xr.DataArray:
+    """Number of other bodies (clumps, or single spheres) each body touches, per frame.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Particles Dataset with radii and the per-sphere body id ``body``.
+    body : str
+        The body id variable (``"mol"``: what ``fix multisphere`` writes). Spheres
+        with id 0 belong to no body; they count as neighbours but get no row.
+    cutoff, skin, backend
+        Contact criterion and kernel, as in :func:`contacts`.
+
+    Returns
+    -------
+    xarray.DataArray
+        ``(frame, body)`` float: how many distinct bodies or free spheres touch
+        the body, NaN where the body has no sphere in the frame. Coordinate
+        ``body``: the body ids (> 0) found in ``ds``, sorted.
+
+    Examples
+    --------
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=200, n_frames=2, seed=0)
+    >>> ds["mol"] = ds["particle"] // 2 + 1
+    >>> zb = body_coordination(ds)
+    >>> zb.dims, zb.body.values.tolist() == sorted(set(ds.mol.values.tolist()))
+    (('frame', 'body'), True)
+    >>> bool((zb <= 2 * coordination(ds, body="mol").max()).all())
+    True
+    """
+    _check_body(ds, body)
+    c = contacts(ds, cutoff=cutoff, skin=skin, backend=backend, body=body)
+    lookup = _body_lookup(ds, body)
+    pos = _contact_frame_positions(c, ds)
+    i, j = c["i"].values, c["j"].values
+    bi, bj = _bodies_of(lookup, pos, i), _bodies_of(lookup, pos, j)
+    # a neighbour is a body (its id) or a free sphere (minus its particle id)
+    ni, nj = np.where(bi > 0, bi, -i), np.where(bj > 0, bj, -j)
+    bodies = np.unique(np.concatenate([b[b > 0] for _, b in lookup] or [np.zeros(0, int)]))
+    nf = len(lookup)
+    # distinct (frame, body, neighbour) triples over both ends of every contact
+    both = np.concatenate([np.stack([pos, bi, nj]), np.stack([pos, bj, ni])], axis=1)
+    both = np.unique(both[:, both[1] > 0], axis=1)
+    counts = np.zeros((nf, bodies.size))
+    np.add.at(counts, (both[0], np.searchsorted(bodies, both[1])), 1)
+    present = np.zeros((nf, bodies.size), dtype=bool)
+    for k, (_, b) in enumerate(lookup):
+        present[k, np.searchsorted(bodies, np.unique(b[b > 0]))] = True
+    counts = np.where(present, counts, np.nan)
+    coords = {"body": ("body", bodies)}
+    dims = ("frame", "body") if "frame" in ds.dims else ("body",)
+    if "frame" in ds.dims:
+        coords["frame"] = ds["frame"].values
+        if "timestep" in ds.coords:
+            coords["timestep"] = ("frame", np.asarray(ds["timestep"].values))
+    data = counts if "frame" in ds.dims else counts[0]
+    return xr.DataArray(data, dims=dims, coords=coords, name="body_coordination",
+                        attrs={"units": "1", "long_name": "bodies touching the body",
+                               "body": body})
 
 
 def wall_contacts(

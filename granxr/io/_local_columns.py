@@ -139,7 +139,7 @@ COMPUTE_COLUMN = re.compile(r"c_(\w+)(?:\[(\d+)\])?$")
 PER_BODY = (
     "compute multisphere writes per-body (clump) data, one compute per property: xcm, vcm, "
     "omega, ... as c_ID[1..3], quat as c_ID[1..4], masstotal or id_multisphere as c_ID; "
-    "one row per body, not per contact"
+    "one row per body, not per contact (open it with granxr.open_bodies)"
 )
 
 
