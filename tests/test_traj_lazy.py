@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import pickle
 import stat
+from pathlib import Path
 
 import dask
 import numpy as np
@@ -106,6 +107,65 @@ def test_later_garbage_frames_are_not_parsed(tmp_path):
     np.testing.assert_array_equal(opened.x.isel(frame=0).values, ds.x.values[0])
     with pytest.raises(granxr.errors.DumpFormatError, match="garbage"):
         opened.x.isel(frame=2).values  # noqa: B018
+
+
+def _garbage_in(path, column):
+    """Replace every value of ``column`` in the dump with a token that is not a number."""
+    path = Path(path)
+    lines = path.read_text().splitlines()
+    header = [ln for ln in lines if ln.startswith("ITEM: ATOMS")][0].split()[2:]
+    col = header.index(column)
+    out, in_rows = [], False
+    for ln in lines:
+        if ln.startswith("ITEM:"):
+            in_rows = ln.startswith("ITEM: ATOMS")
+        elif in_rows and ln.strip():
+            parts = ln.split()
+            parts[col] = "garbage"
+            ln = " ".join(parts)
+        out.append(ln)
+    path.write_text("\n".join(out) + "\n")
+
+
+@pytest.mark.parametrize("bad", ["vx", "radius"])
+def test_a_column_not_asked_for_is_skipped_not_converted(tmp_path, bad):
+    ds0 = make_trajectory(20, 3, seed=4)
+    path = write_dump(ds0, tmp_path / "g.dump", shuffle=True)
+    _garbage_in(path, bad)
+    FRAMES.clear()
+    ds = granxr.open_trajectory(path, columns=["x", "z"]).load()
+    for name in ("x", "z"):
+        np.testing.assert_array_equal(ds[name].values, ds0[name].values)
+    # without columns=, the other variables still read; only the bad one fails, naming it
+    full = granxr.open_trajectory(path)
+    np.testing.assert_array_equal(full.x.isel(frame=1).values, ds0.x.values[1])
+    with pytest.raises(granxr.errors.DumpFormatError, match=f"garbage.*{bad}"):
+        full[bad].isel(frame=1).values  # noqa: B018
+
+
+def test_columns_reach_the_kernel_as_a_colmap_with_skips(dump_path, monkeypatch):
+    pytest.importorskip("numba")
+    from granxr.io.dump import text
+
+    path, ds0 = dump_path
+    real = text._kernel()
+    seen = []
+
+    def spy(buf, nrows, colmap, out, stop):
+        seen.append((colmap.copy(), stop))
+        return real(buf, nrows, colmap, out, stop)
+
+    ds = granxr.open_trajectory(path, columns=["x", "radius"])
+    FRAMES.clear()
+    monkeypatch.setattr(text, "_KERNEL", spy)
+    loaded = ds.isel(frame=2).load()
+    columns = list(index_mod.index_file(path).columns)
+    assert len(seen) == 1
+    colmap, stop = seen[0]
+    converted = sorted(columns[j] for j in np.flatnonzero(colmap >= 0))
+    assert converted == ["id", "radius", "x"]  # every other column is a -1: skipped
+    assert stop == max(columns.index(c) for c in converted)  # the rest of a row is not read
+    np.testing.assert_array_equal(loaded.radius.values, ds0.radius.values[2])
 
 
 def test_column_projection_parses_only_requested(dump_path, parse_log):

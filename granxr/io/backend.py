@@ -111,7 +111,13 @@ class _Source:
                     want = [n for n in self.names if entry is None or n not in entry]
                 else:
                     want = [name]
-                values = self._parse(frame, want)
+                try:
+                    values = self._parse(frame, want)
+                except DumpFormatError:
+                    if want == [name]:
+                        raise
+                    # a bad value in another column fails only the read of that column
+                    values = self._parse(frame, [name])
                 with _LOCK:
                     merged = dict(FRAMES.get(key) or {})
                     for n, v in values.items():
