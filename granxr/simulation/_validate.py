@@ -37,6 +37,9 @@ __all__ = [
     "scene_region",
     "region_table",
     "Region",
+    "check_command",
+    "check_column",
+    "THERMO_KEYWORDS",
 ]
 
 # Anything that could smuggle a LIGGGHTS command into a deck line: these words as whole
@@ -344,3 +347,106 @@ def _region_from_table(table: dict[str, Any], what: str) -> Region:
         if isinstance(exc, SceneError):
             raise type(exc)(f"{what}: {exc}") from None
         raise SceneError(f"{what}: {exc}") from None
+
+
+# -- the escape hatch: extra LIGGGHTS commands and compute/fix/variable columns ------------
+
+# commands that would take the run out of granxr's hands (control flow, the log read_log
+# reads, what granxr itself writes: units, box, time step via Stage.dt, thermo via
+# Scene.thermo_columns, runs via Stage.steps)
+_REFUSED_COMMANDS = (
+    "run", "rerun", "jump", "label", "next", "clear", "quit", "log", "units", "atom_style",
+    "create_box", "read_data", "read_restart", "read_dump", "timestep", "thermo_style",
+    "thermo_modify", "thermo", "boundary", "processors", "partition",
+)  # fmt: skip
+# variable styles that only compute (equal, atom: evaluated by LIGGGHTS' parser, no
+# file, environment or external code)
+_VARIABLE_STYLES = ("equal", "atom")
+_COLUMN = re.compile(r"[cfv]_[A-Za-z0-9_]+(\[[1-9][0-9]*\])?")
+THERMO_KEYWORDS = (
+    "step", "elapsed", "elaplong", "dt", "time", "cpu", "tpcpu", "spcpu", "cpuremain",
+    "atoms", "temp", "press", "pe", "ke", "etotal", "enthalpy", "vol", "lx", "ly", "lz",
+    "xlo", "xhi", "ylo", "yhi", "zlo", "zhi",
+)  # fmt: skip
+
+
+def check_command(value: str, what: str) -> str:
+    """Check one extra LIGGGHTS command of a stage (the scene's escape hatch).
+
+    On top of :func:`check_text` (no ``shell``, ``python``, ``include`` token, no ``$``
+    so no ``${...}``/``$(...)`` expansion, no quotes, ``#``, ``&`` or newline), the
+    command word must be a plain word and not one that takes the run out of granxr's
+    hands (``run``, ``jump``, ``log``, ``timestep``: use ``Stage.dt``, ``thermo_style``:
+    use ``Scene.thermo_columns``, ...), and a ``variable`` must be of style ``equal`` or
+    ``atom`` (no ``getenv``, ``file``, ``python``, ... styles).
+
+    Parameters
+    ----------
+    value : str
+        One command line (without newline).
+    what : str
+        Where it comes from (for the error message).
+
+    Returns
+    -------
+    str
+        The command with its whitespace normalised.
+
+    Raises
+    ------
+    DeckValueError
+        When the command is refused (naming it and why).
+
+    Examples
+    --------
+    >>> check_command("compute  ke all ke/atom", "stage 'run' extra_commands[0]")
+    'compute ke all ke/atom'
+    >>> check_command("variable h getenv HOME", "extra")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.DeckValueError: extra 'variable h getenv HOME': variable style 'getenv' is not allowed (only equal, atom)
+    """  # noqa: E501
+    check_text(value, what)
+    words = value.split()
+    if not words:
+        raise DeckValueError(f"{what} is empty")
+    command = words[0]
+    if not _IDENTIFIER.fullmatch(command):
+        raise DeckValueError(f"{what} {value!r}: {command!r} is no LIGGGHTS command word")
+    if command.lower() in _REFUSED_COMMANDS:
+        raise DeckValueError(
+            f"{what} {value!r}: the command {command!r} is not allowed in extra commands "
+            "(granxr writes it, or it would change the run's control flow or log)"
+        )
+    if command == "variable" and (len(words) < 3 or words[2] not in _VARIABLE_STYLES):
+        style = words[2] if len(words) >= 3 else "(none)"
+        raise DeckValueError(
+            f"{what} {value!r}: variable style {style!r} is not allowed "
+            f"(only {', '.join(_VARIABLE_STYLES)})"
+        )
+    return " ".join(words)
+
+
+def check_column(value: str, what: str, keywords: Sequence[str] = ()) -> str:
+    """Check a compute, fix or variable column (``c_ke``, ``f_avg[2]``, ``v_h``) or one of
+    ``keywords``.
+
+    Examples
+    --------
+    >>> check_column("f_Temp", "Output extra column"), check_column("press", "thermo",
+    ...                                                            THERMO_KEYWORDS)
+    ('f_Temp', 'press')
+    >>> check_column("c_ke[0]", "thermo")
+    Traceback (most recent call last):
+    ...
+    granxr.errors.DeckValueError: thermo 'c_ke[0]' must be c_ID, f_ID or v_name (optionally [k], k >= 1)
+    """  # noqa: E501
+    check_text(value, what)
+    if value in keywords:
+        return value
+    if not _COLUMN.fullmatch(value):
+        extra = f" or one of {', '.join(keywords)}" if keywords else ""
+        raise DeckValueError(
+            f"{what} {value!r} must be c_ID, f_ID or v_name (optionally [k], k >= 1){extra}"
+        )
+    return value
