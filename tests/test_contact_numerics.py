@@ -5,8 +5,9 @@ The restitution error of a discrete scheme depends on where in a time step the c
 Hooke has a band 1 - phase < ~0.17/N with an error of ~-0.70/N, RK4 on Hooke one of width
 ~0.34/N around phase 1/2 (where its midpoint stages enter the contact) with ~+-0.23/N. Random
 phase samples miss such bands by luck, so the orders here come from a deterministic
-quadrature over the phase (Gauss-Legendre panels graded geometrically toward 0, 1/2 and 1),
-and each order is checked both for the RMS over the phase and for the worst phase.
+quadrature over the phase (``granxr.simulation.contact.phases``: Gauss-Legendre panels graded
+geometrically toward 0, 1/2 and 1), and each order is checked both for the RMS over the phase
+and for the worst phase.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from granxr.errors import ContactModelError
 from granxr.simulation.contact import Hertz, Hooke, collide
+from granxr.simulation.contact.phases import phase_quadrature
 
 BASE = dict(
     radius=1e-3,
@@ -28,26 +31,6 @@ BASE = dict(
     tangential=None,
 )
 N = xr.DataArray([20, 40, 80, 160, 320], dims="N")
-
-
-def phase_quadrature(panels=16, ratio=1.5, smallest=1e-6, nodes=2):
-    """Nodes and weights (sum 1) of a composite Gauss-Legendre rule over the phase [0, 1).
-
-    ``panels`` uniform panels, plus panels graded geometrically (``ratio``, down to
-    ``smallest``) toward 0, 1/2 (both sides) and 1, ``nodes`` Gauss points per panel.
-    """
-    h = 1.0 / panels
-    count = int(np.ceil(np.log(h / 2 / smallest) / np.log(ratio))) + 1
-    graded = np.geomspace(smallest, h / 2, count)
-    edges = np.unique(
-        np.concatenate(
-            [np.linspace(0, 1, panels + 1), graded, 0.5 - graded, 0.5 + graded, 1 - graded]
-        )
-    )
-    x, w = np.polynomial.legendre.leggauss(nodes)
-    lo, hi = edges[:-1, None], edges[1:, None]
-    return ((lo + hi) / 2 + (hi - lo) / 2 * x).ravel(), ((hi - lo) / 2 * w).ravel()
-
 
 _nodes, _weights = phase_quadrature()
 PHASES = xr.DataArray(_nodes, dims="phase")  # 248 deterministic phases
@@ -171,19 +154,52 @@ def test_few_steps_never_nan_and_flagged(steps):
     assert bool(((out.restitution > 1) == out.energy_gain).all())
 
 
-def test_strong_damping_undershoots_and_sticks():
+def test_strong_damping_undershoots_and_is_flagged():
     # e = 0.06 at N = 10: LIGGGHTS' scheme undershoots by 50-88 % (reference measurement)
-    low = collide(Hooke(restitution=0.06, **BASE), 1.0, steps_per_contact=10, phase=PHASES)
+    with pytest.warns(UserWarning, match="below 0.9 of the exact restitution"):
+        low = collide(Hooke(restitution=0.06, **BASE), 1.0, steps_per_contact=10, phase=PHASES)
     assert np.all(np.isfinite(low.restitution.values)) and not bool(low.stuck.any())
     assert float(low.restitution.max()) < 0.5 * 0.06
-    # e = 0.01 at N = 10: numerically over-damped, no phase separates within 30 t_c
-    m = Hooke(restitution=0.01, **BASE)
+    assert bool(low.undershoot.all()) and not bool(low.few_steps.any())
+    np.testing.assert_allclose(low.restitution_exact, 0.06, rtol=1e-12)
+    # at N = 50 the undershoot is 12-17 %: still flagged; the predicted-velocity scheme is not
+    with pytest.warns(UserWarning, match="below 0.9"):
+        mid = collide(Hooke(restitution=0.06, **BASE), 1.0, steps_per_contact=50, phase=0.5)
+    assert bool(mid.undershoot)
+    conv = collide(Hooke(restitution=0.06, **BASE), 1.0, steps_per_contact=2000, phase=0.5,
+                   integrator="predicted")  # fmt: skip
+    assert not bool(conv.undershoot) and float(conv.restitution) == pytest.approx(0.06, abs=5e-4)
+    # below LIGGGHTS' floor (e = 0.01 sticks numerically at N = 10) the input is refused
+    with pytest.raises(ContactModelError, match="0.05 < coefficientRestitution <= 1 required"):
+        collide(Hooke(restitution=0.01, **BASE), 1.0, steps_per_contact=10)
+
+
+def test_no_separation_within_max_contact_times_is_stuck():
     with pytest.warns(UserWarning, match="did not separate"):
-        out = collide(m, 1.0, steps_per_contact=10, phase=PHASES, max_contact_times=30)
-    assert bool(out.stuck.all()) and np.all(np.isfinite(out.restitution.values))
-    # the predicted-velocity scheme separates and converges to the input value
-    conv = collide(m, 1.0, steps_per_contact=2000, phase=0.5, integrator="predicted")
-    assert not bool(conv.stuck) and float(conv.restitution) == pytest.approx(0.01, abs=5e-4)
+        out = collide(Hooke(restitution=0.5, **BASE), 1.0, steps_per_contact=10,
+                      phase=PHASES, max_contact_times=0.5)  # fmt: skip
+    assert bool(out.stuck.all()) and np.all(out.restitution.values == 0.0)
+    assert not bool(out.undershoot.any())  # stuck is its own flag
+
+
+def test_step_cap_is_an_error_not_a_silent_stop():
+    m = Hooke(restitution=0.5, **BASE)
+    with pytest.raises(ContactModelError, match="step cap"):
+        collide(m, 1.0, steps_per_contact=1e6, max_contact_times=30)  # 3e7 steps
+    out = collide(m, 1.0, steps_per_contact=1e4, max_contact_times=2, phase=0.5)
+    assert not bool(out.stuck) and float(out.restitution) == pytest.approx(0.5, abs=1e-4)
+
+
+def test_few_steps_flag_and_phase_scatter():
+    # N = 3 at e = 0.5: anything from 0.27 to 0.78 across the onset phase, flagged
+    with pytest.warns(UserWarning, match="fewer than 5 steps per contact"):
+        out = collide(Hooke(restitution=0.5, **BASE), 1.0, steps_per_contact=3, phase=PHASES)
+    assert float(out.restitution.min()) < 0.3 and float(out.restitution.max()) > 0.75
+    assert bool(out.few_steps.all())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # some phases still undershoot by > 10 % at N = 5.5
+        ok = collide(Hooke(restitution=0.5, **BASE), 1.0, steps_per_contact=5.5, phase=PHASES)
+    assert not bool(ok.few_steps.any())
 
 
 def test_high_speed_pass_through_is_guarded():
@@ -193,7 +209,80 @@ def test_high_speed_pass_through_is_guarded():
         out = collide(m, xr.DataArray([10.0, 200.0], dims="v0"), dt=dt)
     assert bool(out.large_overlap.isel(v0=0)) and not bool(out.pass_through.isel(v0=0))
     assert bool(out.pass_through.isel(v0=1))
-    assert np.all(np.isfinite(out.restitution.values))
+    assert np.isfinite(float(out.restitution.isel(v0=0)))
+    # through each other: no rebound, so no restitution, energy ratio or contact time
+    for key in ("restitution", "energy_ratio", "contact_time", "tangential_restitution"):
+        assert np.isnan(float(out[key].isel(v0=1))), key
+    assert float(out.max_overlap.isel(v0=1)) > 1e-3  # what happened is still reported
+
+
+BAD = [
+    ("youngs_modulus", {"youngs_modulus": np.nan}),
+    ("youngs_modulus", {"youngs_modulus": -1e8}),
+    ("youngs_modulus", {"youngs_modulus": 0.0}),
+    ("youngs_modulus", {"youngs_modulus": np.inf}),
+    ("radius", {"radius": 0.0}),
+    ("radius", {"radius": np.nan}),
+    ("density", {"density": -2500.0}),
+    ("density", {"density": np.inf}),
+    ("poisson_ratio", {"poisson_ratio": np.nan}),
+    ("poisson_ratio", {"poisson_ratio": 0.6}),
+    ("poisson_ratio", {"poisson_ratio": -0.1}),
+    ("restitution", {"restitution": np.nan}),
+    ("restitution", {"restitution": 0.05}),
+    ("restitution", {"restitution": 1.2}),
+]
+
+
+@pytest.mark.parametrize("model_cls", [Hooke, Hertz])
+@pytest.mark.parametrize(("name", "bad"), BAD)
+def test_bad_model_numbers_name_the_parameter(model_cls, name, bad):
+    values = {**BASE, **bad}
+    with pytest.raises(ContactModelError, match=name):
+        collide(model_cls(**values), 1.0, steps_per_contact=20)
+
+
+def test_liggghts_limits_in_its_words():
+    with pytest.raises(ContactModelError, match=r"0 <= poissonsRatio <= 0.5 required"):
+        collide(Hertz(**{**BASE, "poisson_ratio": 0.51}), 1.0)
+    with pytest.raises(ContactModelError, match=r"0.05 < coefficientRestitution <= 1 required"):
+        collide(Hertz(**{**BASE, "restitution": 0.0}), 1.0)
+    e = xr.DataArray([0.5, 0.04], dims="e")  # a batch names the offending values
+    with pytest.raises(ContactModelError, match=r"got \[0.04\]"):
+        collide(Hertz(restitution=e, **BASE), 1.0)
+    wall = {"youngs_modulus": 2e11, "poisson_ratio": 0.7}
+    with pytest.raises(ContactModelError, match="other poisson_ratio"):
+        collide(Hertz(radius=1e-3, other=wall, tangential=None), 1.0, wall=True)
+    assert float(collide(Hertz(**{**BASE, "poisson_ratio": 0.5}), 1.0).restitution) > 0
+
+
+@pytest.mark.parametrize(
+    ("name", "kwargs"),
+    [
+        ("phase", {"phase": np.nan}),
+        ("phase", {"phase": 1.0}),
+        ("phase", {"phase": -0.1}),
+        ("gap", {"gap": np.nan}),
+        ("gap", {"gap": -1e-6}),
+        ("gap", {"gap": np.inf}),
+        ("dt", {"dt": 0.0}),
+        ("dt", {"dt": -1e-6}),
+        ("dt", {"dt": np.nan}),
+        ("dt", {"dt": np.inf}),
+        ("steps_per_contact", {"steps_per_contact": 0.0}),
+        ("steps_per_contact", {"steps_per_contact": np.nan}),
+        ("steps_per_contact", {"steps_per_contact": np.inf}),
+        ("v0", {"v0": np.nan}),
+        ("v0", {"v0": 0.0}),
+        ("angle", {"angle": np.nan}),
+        ("angle", {"angle": np.pi / 2}),
+        ("spin", {"spin": np.inf}),
+    ],
+)
+def test_bad_collision_arguments_name_the_parameter(name, kwargs):
+    args = {"v0": 1.0, **kwargs}
+    with pytest.raises(ContactModelError, match=rf"^{name}"):
+        collide(Hertz(**BASE), **args)
 
 
 def test_large_overlap_flag_for_hertz_at_high_speed():

@@ -182,8 +182,11 @@ def test_few_steps_per_contact_never_nan(wall):
     v = xr.DataArray([0.003, 0.02, 0.5, 20.0], dims="v0")
     n = xr.DataArray([1, 2, 3, 5], dims="N")
     out = _quiet_collide(tn, v, steps_per_contact=n, wall=wall, max_contact_times=12)
-    for key in ("restitution", "energy_ratio", "max_overlap", "max_force"):
+    for key in ("max_overlap", "max_force"):
         assert np.all(np.isfinite(out[key].values)), key
+    # NaN only where the bodies went through each other (no rebound to report)
+    for key in ("restitution", "energy_ratio"):
+        assert np.array_equal(np.isnan(out[key].values), out.pass_through.values), key
     # the kernel on random overlaps and histories stays finite too
     rng = np.random.default_rng(7)
     k = tn.kernel(wall=wall)

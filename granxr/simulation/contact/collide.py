@@ -11,12 +11,16 @@ import xarray as xr
 
 from granxr.errors import ContactModelError
 from granxr.options import progress_enabled
+from granxr.simulation.contact import _physics as phys
 from granxr.simulation.contact import integrators as integ
 from granxr.simulation.contact.models import ContactModel, MaterialValues
 
 __all__ = ["collide"]
 
 _RECORD_LIMIT = 64  # record time series by default for batches up to this size
+_STEP_CAP = 10_000_000  # most steps one collision may need (refused above, never cut short)
+_FEW_STEPS = 5.0  # flag collisions with fewer steps per contact (dt > t_c / 5)
+_UNDERSHOOT = 0.9  # flag restitutions below this fraction of the force law's exact value
 
 
 def collide(
@@ -67,8 +71,8 @@ def collide(
     gap : float or DataArray, optional
         Initial surface gap [m]; overrides ``phase`` (used to replay LIGGGHTS decks).
     max_contact_times : float, default 30
-        Give up (and flag ``stuck``) after this many reference contact times (and at most
-        10 million steps).
+        Give up (and flag ``stuck``) after this many reference contact times. A batch that
+        would need more than 10 million steps for that is refused (``ContactModelError``).
     record : bool, optional
         Keep per-step time series (default: for batches of at most 64 collisions).
     progress : bool, optional
@@ -80,14 +84,19 @@ def collide(
     Returns
     -------
     xarray.Dataset
-        Outcomes on the broadcast dims: ``restitution`` (normal; 0 when ``stuck``),
-        ``tangential_restitution`` (contact-point slip ratio, NaN without initial slip),
-        ``contact_time`` [s] (overlap duration: exact onset, interpolated end),
-        ``force_time`` [s] (non-zero force; shorter with limitForce), ``contact_steps``,
-        ``max_overlap`` [m], ``max_force`` [N], ``energy_ratio`` (kinetic energy
-        after/before), ``dt`` [s], ``steps_per_contact``, ``force_evaluations`` (per
-        contact), and the flags ``energy_gain`` (e > 1), ``stuck`` (no separation),
-        ``large_overlap`` (delta/R > 0.1), ``pass_through`` (centres crossed). With
+        Outcomes on the broadcast dims: ``restitution`` (normal; 0 when ``stuck``, NaN on
+        ``pass_through``), ``restitution_exact`` (the force law's dt -> 0 value for Hooke and
+        Hertz without cohesion, NaN otherwise), ``tangential_restitution`` (contact-point
+        slip ratio, NaN without initial slip), ``contact_time`` [s] (overlap duration: exact
+        onset, interpolated end), ``force_time`` [s] (non-zero force; shorter with
+        limitForce), ``contact_steps``, ``max_overlap`` [m], ``max_force`` [N],
+        ``energy_ratio`` (kinetic energy after/before), ``dt`` [s], ``steps_per_contact``,
+        ``force_evaluations`` (per contact), and the flags ``energy_gain`` (e > 1),
+        ``stuck`` (no separation), ``large_overlap`` (delta/R > 0.1), ``pass_through``
+        (centres crossed: ``restitution``, ``tangential_restitution``, ``energy_ratio`` and
+        ``contact_time`` are NaN), ``few_steps`` (fewer than 5 steps per contact, dt > t_c/5:
+        the restitution then scatters by tens of percent over the onset phase) and
+        ``undershoot`` (restitution below 0.9 of ``restitution_exact``). With
         ``record``: per-step ``time``, ``overlap``, ``normal_force``, ``tangential_force``,
         ``position`` (x_i - x_j), ``v_i``, ``v_j`` (centre-of-mass frame, on dim
         ``spatial``), ``omega_i``, ``omega_j`` and ``kinetic_energy`` on dim ``step``.
@@ -95,8 +104,15 @@ def collide(
     Warns
     -----
     UserWarning
-        When any collision gains energy, sticks, overlaps by more than 10 % of a radius or
-        passes through.
+        When any collision is flagged (the warning counts each flag).
+
+    Raises
+    ------
+    ContactModelError
+        For NaN, infinite, zero or negative numbers (E, R, density, dt, steps per contact,
+        v0) and out-of-range ones (phase outside [0, 1), a negative gap, an angle of pi/2 or
+        more, Poisson's ratio outside [0, 0.5] and restitution outside (0.05, 1], LIGGGHTS'
+        own limits), naming the parameter; and when the step bound exceeds the cap.
 
     Examples
     --------
@@ -184,34 +200,49 @@ def _as_batch(value, batch):
 
 
 # ---------------------------------------------------------------------------- stepping
+def _require(name, value, ok, what):
+    """Raise ContactModelError naming the argument when any entry fails ``ok`` (NaN fails)."""
+    bad = ~ok
+    if np.any(bad):
+        shown = np.asarray(value, dtype=float)
+        shown = shown.tolist() if shown.ndim == 0 else shown[bad][:5].tolist()
+        raise ContactModelError(f"{name} must be {what}, got {shown!r}")
+
+
 def _initial(model, flat, wall, batch, backend="numpy"):
     v0 = _as_batch(flat["v0"], batch)
-    if np.any(~np.isfinite(v0) | (v0 <= 0)):
-        raise ContactModelError(f"v0 must be a positive speed, got {flat['v0']!r}")
+    _require("v0", v0, np.isfinite(v0) & (v0 > 0), "a finite speed > 0")
     angle = _as_batch(flat["angle"], batch)
+    _require(
+        "angle",
+        angle,
+        np.isfinite(angle) & (np.abs(angle) < np.pi / 2),
+        "finite and below pi/2 in size (the bodies must approach)",
+    )
+    spin = _as_batch(flat["spin"], batch)
+    _require("spin", spin, np.isfinite(spin), "finite")
     v_n, v_t = v0 * np.cos(angle), v0 * np.sin(angle)
-    if np.any(v_n <= 0):
-        raise ContactModelError("angle must be below pi/2 (the bodies must approach)")
     t_ref = _as_batch(model.contact_time(v_n, wall=wall), batch)
     if flat["dt"] is not None:
         dt = _as_batch(flat["dt"], batch)
+        _require("dt", dt, np.isfinite(dt) & (dt > 0), "a finite time step > 0")
     else:
         n = _as_batch(flat["steps_per_contact"], batch)
-        if np.any(~(n > 0)):
-            raise ContactModelError(
-                f"steps_per_contact must be > 0, got {flat['steps_per_contact']!r}"
-            )
+        _require("steps_per_contact", n, np.isfinite(n) & (n > 0), "a finite number > 0")
         dt = t_ref / n
-    if np.any(~(dt > 0)):
-        raise ContactModelError(f"dt must be > 0, got {flat['dt']!r}")
+        _require(
+            "dt (reference contact time / steps_per_contact)",
+            dt,
+            np.isfinite(dt) & (dt > 0),
+            "a finite time step > 0",
+        )
     if flat["gap"] is not None:
         gap = _as_batch(flat["gap"], batch)
+        _require("gap", gap, np.isfinite(gap) & (gap >= 0), "a finite surface gap >= 0")
     else:
         phase = _as_batch(flat["phase"], batch)
-        if np.any((phase < 0) | (phase >= 1)):
-            raise ContactModelError(f"phase must be in [0, 1), got {flat['phase']!r}")
+        _require("phase", phase, (phase >= 0) & (phase < 1), "in [0, 1)")
         gap = phase * v_n * dt
-    spin = _as_batch(flat["spin"], batch)
     head_on = not (np.any(v_t != 0) or np.any(spin != 0))
     if head_on:  # no slip and no spin: tangential and rolling forces vanish, skip them
         model = model.replace(tangential=None, rolling=None)
@@ -267,7 +298,15 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
     if integrator != "rk4":
         state = integ.prime(system, state)
     n_max = np.ceil((p["gap"] / p["v_n"] + max_contact_times * p["t_ref"]) / p["dt"]) + 2
-    n_max = np.minimum(n_max, 10_000_000).astype(np.int64)
+    if np.any(n_max > _STEP_CAP):  # the bound cannot be honoured: refuse before stepping
+        k = int(np.argmax(n_max))
+        raise ContactModelError(
+            f"collide would need {n_max[k]:.3g} steps (dt = {p['dt'][k]:.3g} s, gap = "
+            f"{p['gap'][k]:.3g} m, max_contact_times = {max_contact_times:g} reference contact "
+            f"times of {p['t_ref'][k]:.3g} s), more than the {_STEP_CAP:,} step cap: use a "
+            "larger dt, fewer steps_per_contact, a smaller gap or a smaller max_contact_times"
+        )
+    n_max = n_max.astype(np.int64)
 
     res = {
         k: np.zeros(batch)
@@ -363,26 +402,64 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
     with np.errstate(divide="ignore", invalid="ignore"):
         beta_t = np.where(slip0 != 0, -res["slip_after"] / np.where(slip0 != 0, slip0, 1.0), np.nan)
     contact_time = np.where(done & ~stuck & ~passed, res["t_end"] - t_on, np.nan)
-    contact_time = np.where(np.isnan(contact_time), steps_in * p["dt"], contact_time)
+    contact_time = np.where(np.isnan(contact_time) & ~passed, steps_in * p["dt"], contact_time)
     evals = integ.INTEGRATORS[integrator]
+    # the centres crossed: the bodies went through each other, there is no rebound to report
+    restitution = np.where(passed, np.nan, res["restitution"])
+    exact = _as_batch(_exact_restitution(kernel), batch)
+    steps_per_contact = p["t_ref"] / p["dt"]
     outcome = {
-        "restitution": res["restitution"],
-        "tangential_restitution": beta_t,
+        "restitution": restitution,
+        "restitution_exact": exact,
+        "tangential_restitution": np.where(passed, np.nan, beta_t),
         "contact_time": contact_time,
         "force_time": force_steps * p["dt"],
         "contact_steps": steps_in,
         "max_overlap": res["max_overlap"],
         "max_force": res["max_force"],
-        "energy_ratio": res["ke_after"] / ke0,
+        "energy_ratio": np.where(passed, np.nan, res["ke_after"] / ke0),
         "dt": p["dt"],
-        "steps_per_contact": p["t_ref"] / p["dt"],
+        "steps_per_contact": steps_per_contact,
         "force_evaluations": steps_in * evals,
-        "energy_gain": res["restitution"] > 1.0,
-        "stuck": stuck,
-        "large_overlap": res["max_overlap"] / _as_batch(c["R_i"], batch) > 0.1,
-        "pass_through": passed,
+        **_flags(restitution, exact, steps_per_contact, stuck, passed, res["max_overlap"], c),
     }
     return outcome, series, kernel.features
+
+
+def _flags(restitution, exact, steps_per_contact, stuck, passed, max_overlap, c):
+    """The per-collision flags (bool arrays), in the order ``_warn_flags`` reports them."""
+    batch = restitution.shape[0]
+    with np.errstate(invalid="ignore"):
+        return {
+            "energy_gain": restitution > 1.0,
+            "stuck": stuck,
+            "large_overlap": max_overlap / _as_batch(c["R_i"], batch) > 0.1,
+            "pass_through": passed,
+            "few_steps": steps_per_contact < _FEW_STEPS,
+            "undershoot": ~stuck & ~passed & (restitution < _UNDERSHOOT * exact),
+        }
+
+
+def _exact_restitution(kernel):
+    """The force law's exact restitution (dt -> 0, head-on), NaN where none is known.
+
+    Hooke: the linear spring-dashpot closed form (the force-zero one with limitForce); Hertz
+    with LIGGGHTS' damping: the input e (with limitForce the same force-zero value as the
+    linear spring-dashpot of that e). Cohesion, and the other laws, have no closed form here.
+    """
+    c = kernel.constants
+    if kernel.cohesion or kernel.normal not in ("hooke", "hertz"):
+        return np.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if kernel.normal == "hooke":
+            lsd = phys.lsd_outcomes(c["k_n"], c["gamma_n"], c["m_eff"])
+        else:  # an oscillator with the same e: w = 1, damping rate -ln(e)/pi
+            rate = -np.log(c["restitution"]) / np.pi
+            lsd = phys.lsd_outcomes(1.0 + rate * rate, 2.0 * rate, 1.0)
+            if not kernel.limit_force:
+                return c["restitution"]
+        key = "force_zero_restitution" if kernel.limit_force else "restitution"
+        return np.where(np.isfinite(lsd[key]), lsd[key], np.nan)
 
 
 def _normal_speed(state, wall):
@@ -440,11 +517,14 @@ def _adaptive(model, flat, wall, batch):
         res = integ.adaptive_normal_collision(one.kernel(wall=wall), float(v0[b]))
         for key in fields:
             fields[key][b] = res[key]
-    c = base.constants(wall=wall)
-    r_i = _as_batch(c["R_i"], batch)
+    kernel = base.kernel(wall=wall)
+    c = kernel.constants
     e = fields["restitution"]
+    exact = _as_batch(_exact_restitution(kernel), batch)
+    stuck = np.isnan(e)
     return {
         "restitution": e,
+        "restitution_exact": exact,
         "tangential_restitution": np.full(batch, np.nan),
         "contact_time": fields["contact_time"],
         "force_time": fields["force_time"],
@@ -452,10 +532,10 @@ def _adaptive(model, flat, wall, batch):
         "max_force": fields["max_force"],
         "energy_ratio": e * e,
         "force_evaluations": fields["nfev"],
-        "energy_gain": e > 1.0,
-        "stuck": np.isnan(e),
-        "large_overlap": fields["max_overlap"] / r_i > 0.1,
-        "pass_through": np.zeros(batch, dtype=bool),
+        # no time step: the step-count flag does not apply (NaN steps_per_contact is False)
+        **_flags(
+            e, exact, np.full(batch, np.nan), stuck, np.zeros(batch, bool), fields["max_overlap"], c
+        ),
     }
 
 
@@ -504,7 +584,10 @@ _ATTRS = {
     "energy_gain": ("flag: restitution > 1", "1"),
     "stuck": ("flag: no separation within max_contact_times", "1"),
     "large_overlap": ("flag: max overlap > 0.1 radius", "1"),
-    "pass_through": ("flag: the centres crossed", "1"),
+    "pass_through": ("flag: the centres crossed (outcomes NaN)", "1"),
+    "few_steps": ("flag: fewer than 5 steps per contact (dt > t_c / 5)", "1"),
+    "undershoot": ("flag: restitution below 0.9 of the force law's exact value", "1"),
+    "restitution_exact": ("exact restitution of the force law (dt -> 0; NaN if unknown)", "1"),
     "time": ("time", "s"),
     "overlap": ("overlap", "m"),
     "normal_force": ("normal force", "N"),
@@ -555,7 +638,9 @@ def _warn_flags(out):
         ("energy_gain", "gained energy (e > 1)"),
         ("stuck", "did not separate (sticking)"),
         ("large_overlap", "overlapped by more than 10% of the radius"),
-        ("pass_through", "passed through (centres crossed)"),
+        ("pass_through", "passed through (centres crossed; outcomes NaN)"),
+        ("few_steps", "had fewer than 5 steps per contact (dt > t_c / 5)"),
+        ("undershoot", "rebounded below 0.9 of the exact restitution"),
     ):
         n = int(np.count_nonzero(out[key]))
         if n:

@@ -225,6 +225,7 @@ class ContactModel:
         """
         mi, mj = self.material, self.other
         arr = _numeric
+        _check_inputs(self, wall)
         r_i = arr(self.radius)
         m_i = phys.sphere_mass(arr(mi.density), r_i)
         e_eff = phys.effective_modulus(
@@ -247,8 +248,6 @@ class ContactModel:
             m_j = phys.sphere_mass(arr(mj.density), r_j)
             r_eff, m_eff = phys.reduced(r_i, r_j), phys.reduced(m_i, m_j)
         e = arr(mi.restitution)
-        if np.any((e <= 0) | (e > 1)):
-            raise ContactModelError(f"restitution must be in (0, 1], got {mi.restitution!r}")
         return {
             "E_eff": e_eff,
             "G_eff": g_eff,
@@ -601,6 +600,53 @@ class KuwabaraKono(Hertz):
 
 SpringDashpot = Hooke
 HertzMindlin = Hertz
+
+
+def _bad_values(value, bad) -> str:
+    """The offending entries of ``value`` (all of a scalar, the first five of a batch)."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        return repr(float(a))
+    shown = a[np.broadcast_to(bad, a.shape)][:5]
+    more = int(np.count_nonzero(bad)) - shown.size
+    return repr(shown.tolist()) + (f" (and {more} more)" if more > 0 else "")
+
+
+def _check_inputs(model, wall):
+    """Refuse NaN, infinite, zero or negative numbers, and values LIGGGHTS refuses, by name."""
+
+    def positive(name, value):
+        a = np.asarray(_numeric(value), dtype=float)
+        bad = ~(np.isfinite(a) & (a > 0))
+        if np.any(bad):
+            raise ContactModelError(
+                f"{name} must be a finite number > 0, got {_bad_values(a, bad)}"
+            )
+
+    def liggghts_range(name, value, ok, rule):
+        a = np.asarray(_numeric(value), dtype=float)
+        bad = ~ok(a)
+        if np.any(bad):  # LIGGGHTS' own sanity check, in its words
+            raise ContactModelError(f"{name}: {rule} required, got {_bad_values(a, bad)}")
+
+    positive("radius", model.radius)
+    if not wall:
+        positive("other_radius", model.other_radius)
+    for which, mat in (("", model.material), ("other ", model.other)):
+        positive(f"{which}youngs_modulus", mat.youngs_modulus)
+        positive(f"{which}density", mat.density)
+        liggghts_range(
+            f"{which}poisson_ratio",
+            mat.poisson_ratio,
+            lambda a: (a >= 0) & (a <= 0.5),
+            "0 <= poissonsRatio <= 0.5",
+        )
+    liggghts_range(
+        "restitution",
+        model.material.restitution,
+        lambda a: (a > 0.05) & (a <= 1),
+        "0.05 < coefficientRestitution <= 1",
+    )
 
 
 def _short(value) -> str:
