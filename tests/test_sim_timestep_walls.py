@@ -21,6 +21,11 @@ pytestmark = pytest.mark.filterwarnings("ignore:elastic overlap:UserWarning")
 SOFT = params.glass.replace(youngs_modulus=5e6)  # example_scene's grains
 
 
+def steps(accuracy, **kw):
+    """The advice's steps per contact for the grains' own restitution (e = 0.9)."""
+    return steps_for_accuracy(accuracy, restitution=SOFT.restitution, **kw)
+
+
 def steel_floor_scene(**changes):
     sides = (Wall("plane", axis, position=p) for axis in "xy" for p in (-0.01, 0.01))
     walls = (Wall("plane", "z", position=0.0, material=params.steel), *sides)
@@ -50,9 +55,9 @@ def test_steel_floor_is_a_flat_partner_not_a_particle():
     pair = info["contact_times"][((0, 0), (0, 0))]
     assert pair == pytest.approx(hertz_on_rigid_flat(SOFT, 1e-3, v), rel=1e-4)
     assert pair <= floor and info["limiting_pair"] == ((0, 0), (0, 0))
-    assert dt == pytest.approx(pair / steps_for_accuracy(1e-3), rel=1e-12)
-    # about 1.8e-6 s, not the 4.2e-8 s of a grain against a "steel particle"
-    assert 1.5e-6 < dt < 2.2e-6
+    assert dt == pytest.approx(pair / steps(1e-3), rel=1e-12)
+    # about 7.8e-6 s at e = 0.9, not the 4.2e-8 s of a grain against a "steel particle"
+    assert 6e-6 < dt < 9e-6
     assert "steel" not in info["limit"] and "against species 'grain'" in info["limit"]
     # the floor's material does not make the advice stricter
     same, _ = resolve_timestep(example_scene(dt="auto"))
@@ -85,7 +90,7 @@ def test_auto_equals_the_advice(make):
     expected, _ = recommend_timestep([SOFT], [1e-3], scene.estimated_v_max(), walls=walls)
     assert dt == expected and info["source"] == "recommend_timestep"
     assert f"timestep {dt!r}\n" in scene.to_deck()
-    assert "136 steps per contact" in info["criterion"]
+    assert f"{steps(1e-3):.3g} steps per contact" in info["criterion"]
     assert info["criterion"].startswith("Hertz contact time")
 
 
@@ -93,14 +98,14 @@ def test_auto_equals_the_advice(make):
 @pytest.mark.parametrize("factor", [0.3, 1.0 - 1e-9, 1.0 + 1e-9, 1.5, 40.0])
 def test_warning_fires_exactly_above_the_same_rule(make, factor):
     _, auto = resolve_timestep(make(dt="auto"))
-    # the limit: the same contact time as dt="auto", 17 instead of 136 steps per contact
+    # the limit: the same contact time as dt="auto", fewer steps per contact (1e-2 vs 1e-3)
     limit, rule = recommend_timestep(
         [SOFT], [1e-3], auto["v_max"], walls=[w.material or SOFT for w in make().walls],
         accuracy=1e-2,
     )  # fmt: skip
     assert rule["contact_time"] == auto["contact_time"]
     assert limit / auto["dt_auto"] == pytest.approx(
-        steps_for_accuracy(1e-3) / steps_for_accuracy(1e-2)
+        steps(1e-3) / steps(1e-2)
     )
     dt = limit * factor
     with warnings.catch_warnings(record=True) as caught:
@@ -113,7 +118,7 @@ def test_warning_fires_exactly_above_the_same_rule(make, factor):
         msg = str(unsafe[0].message)
         # names the limiting contact, the criterion and both numbers of the one rule
         assert "species 'grain' (r = 0.001 m) against species 'grain'" in msg
-        assert f"keep dt <= {limit:.3g} s" in msg and "/ 17 steps" in msg
+        assert f"keep dt <= {limit:.3g} s" in msg and f"/ {steps(1e-2):.3g} steps" in msg
         assert f'dt="auto" gives {auto["dt_auto"]:.3g} s' in msg
         assert re.search(r"T_Rayleigh = [0-9.]+ \(reported, not a limit\)", msg)
 
@@ -121,10 +126,10 @@ def test_warning_fires_exactly_above_the_same_rule(make, factor):
 def test_check_timestep_walls_and_models():
     # a given min_steps keeps its meaning; the default is the steps for a 1e-2 COR error
     rep = check_timestep(1e-6, SOFT, 1e-3, 1.0, walls=[params.steel])
-    assert rep["min_steps"] == pytest.approx(steps_for_accuracy(1e-2))
+    assert rep["min_steps"] == pytest.approx(steps(1e-2))
     assert rep["limiting_pair"] == ((0, 0), (0, 0))
     hooke = check_timestep(1e-6, SOFT, 1e-3, 1.0, walls=[params.steel], model="hooke")
-    assert hooke["min_steps"] == pytest.approx(steps_for_accuracy(1e-2, model="hooke"))
+    assert hooke["min_steps"] == pytest.approx(steps(1e-2, model="hooke"))
     fixed = check_timestep(1e-6, SOFT, 1e-3, 1.0, walls=(), min_steps=50)
     assert fixed["dt_max"] == pytest.approx(fixed["contact_time"] / 50)
     assert "/ 50 steps per contact" in fixed["criterion"]

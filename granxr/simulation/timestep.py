@@ -22,19 +22,149 @@ from granxr.simulation.contact import _physics as phys
 
 __all__ = ["recommend_timestep", "TimestepAdvice", "steps_for_accuracy", "check_timestep"]
 
-# Steps per contact N that give an RMS COR error of 1e-2 / 1e-3 / 1e-4 over random contact-onset
-# phases (e_in = 0.5, the hardest common case), measured by benchmarks/bench_contact.py.
-# "euler" (symplectic Euler) gives the same collision outcome as the LIGGGHTS scheme.
-# (200 phases, E = 1e8 Pa, R = 1 mm, v = 1 m/s; rk4 steps cost 4 force evaluations each)
-_STEPS_TABLE: dict[tuple[str, str], tuple[float, float, float]] = {
-    ("hooke", "liggghts"): (36.0, 351.0, 3501.0),
-    ("hertz", "liggghts"): (17.0, 136.0, 1194.0),
-    ("hooke", "predicted"): (16.0, 58.0, 139.0),
-    ("hertz", "predicted"): (15.0, 65.0, 395.0),
-    ("hooke", "rk4"): (5.0, 23.0, 164.0),
-    ("hertz", "rk4"): (6.0, 37.0, 208.0),
+# Steps per contact N (per *reported* contact time: the elastic Hertz time for Hertz, LIGGGHTS'
+# spring-dashpot time for Hooke) that keep the restitution error over the contact-onset phase
+# (granxr.simulation.contact.phases: RMS or worst phase) at or below each of _ACCURACIES, for
+# each input restitution of _STEPS_RESTITUTIONS (rows), at every larger N measured. Made by
+# benchmarks/build_steps_table.py (its docstring says how: collide over the 248-node phase
+# quadrature on a ladder of N with ratio 1.06, errors against the exact restitution;
+# limitForce off). "euler" gives the same collision outcome as the LIGGGHTS scheme.
+_STEPS_RESTITUTIONS = (0.06, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 0.97, 1.0)
+_ACCURACIES = (1e-2, 10**-2.5, 1e-3, 10**-3.5, 1e-4)
+_STEPS_TABLE: dict[tuple[str, str, str], tuple[tuple[float, ...], ...]] = {
+    ("hooke", "liggghts", "rms"): (
+        (46.4, 140.4, 450.3, 1530.6, 4630.9),
+        (46.4, 140.4, 477.3, 1530.6, 4630.9),
+        (43.8, 132.5, 477.3, 1444.0, 4121.5),
+        (41.3, 132.5, 400.7, 1362.2, 4121.5),
+        (34.7, 111.2, 299.5, 1212.4, 3264.6),
+        (23.1, 74.0, 237.2, 806.3, 1932.3),
+        (10.2, 29.2, 83.1, 299.5, 906.0),
+        (9.1, 15.4, 34.7, 83.1, 299.5),
+        (8.1, 15.4, 26.0, 43.8, 74.0),
+    ),
+    ("hooke", "liggghts", "worst"): (
+        (62.1, 167.2, 677.0, 2048.3, 6197.2),
+        (74.0, 237.2, 806.3, 1932.3, 8293.2),
+        (78.4, 237.2, 906.0, 1932.3, 9318.2),
+        (74.0, 237.2, 906.0, 1932.3, 8293.2),
+        (62.1, 167.2, 638.7, 2439.5, 6197.2),
+        (43.8, 177.3, 505.9, 1444.0, 4368.8),
+        (19.4, 55.3, 177.3, 505.9, 1530.6),
+        (12.2, 26.0, 58.6, 177.3, 536.3),
+        (10.2, 17.3, 29.2, 62.1, 74.0),
+    ),
+    ("hooke", "predicted", "rms"): (
+        (17.3, 49.2, 148.9, 450.3, 1719.8),
+        (21.8, 62.1, 187.9, 677.0, 2048.3),
+        (29.2, 99.0, 317.4, 906.0, 3079.8),
+        (29.2, 99.0, 356.7, 1018.0, 3668.1),
+        (29.2, 99.0, 356.7, 1018.0, 3460.5),
+        (26.0, 62.1, 187.9, 760.7, 2585.9),
+        (10.2, 29.2, 83.1, 299.5, 906.0),
+        (9.1, 15.4, 29.2, 83.1, 299.5),
+        (8.1, 15.4, 26.0, 43.8, 74.0),
+    ),
+    ("hooke", "predicted", "worst"): (
+        (32.8, 105.0, 251.5, 960.3, 2905.5),
+        (41.3, 132.5, 400.7, 1362.2, 4121.5),
+        (55.3, 157.8, 536.3, 1932.3, 4908.7),
+        (65.9, 223.8, 717.6, 1932.3, 6963.1),
+        (65.9, 177.3, 568.4, 1932.3, 5515.5),
+        (41.3, 132.5, 400.7, 1530.6, 4121.5),
+        (20.6, 55.3, 157.8, 536.3, 1530.6),
+        (12.2, 26.0, 58.6, 157.8, 536.3),
+        (10.2, 17.3, 29.2, 62.1, 74.0),
+    ),
+    ("hooke", "rk4", "rms"): (
+        (7.7, 23.1, 83.1, 266.5, 906.0),
+        (11.5, 39.0, 117.9, 424.8, 1285.1),
+        (17.3, 58.6, 177.3, 568.4, 1823.0),
+        (19.4, 58.6, 187.9, 568.4, 2048.3),
+        (19.4, 58.6, 187.9, 568.4, 1823.0),
+        (12.9, 43.8, 117.9, 450.3, 1285.1),
+        (6.1, 17.3, 52.2, 167.2, 505.9),
+        (5.1, 10.2, 20.6, 52.2, 167.2),
+        (5.1, 9.1, 16.3, 29.2, 49.2),
+    ),
+    ("hooke", "rk4", "worst"): (
+        (15.4, 55.3, 157.8, 536.3, 1932.3),
+        (27.5, 78.4, 223.8, 717.6, 2905.5),
+        (41.3, 111.2, 400.7, 1143.8, 3888.2),
+        (41.3, 132.5, 400.7, 1362.2, 3888.2),
+        (41.3, 132.5, 400.7, 1143.8, 3888.2),
+        (27.5, 105.0, 251.5, 960.3, 2905.5),
+        (12.9, 32.8, 111.2, 400.7, 1143.8),
+        (8.1, 16.3, 41.3, 111.2, 400.7),
+        (7.2, 12.2, 23.1, 43.8, 74.0),
+    ),
+    ("hertz", "liggghts", "rms"): (
+        (23.1, 69.8, 223.8, 717.6, 2301.4),
+        (24.5, 78.4, 237.2, 760.7, 2439.5),
+        (24.5, 69.8, 237.2, 717.6, 2301.4),
+        (20.6, 62.1, 187.9, 602.5, 1823.0),
+        (15.4, 41.3, 125.0, 378.1, 1079.0),
+        (10.2, 27.5, 74.0, 199.2, 568.4),
+        (6.1, 12.2, 29.2, 78.4, 167.2),
+        (5.4, 8.1, 14.5, 34.7, 83.1),
+        (5.4, 8.1, 13.7, 23.1, 34.7),
+    ),
+    ("hertz", "liggghts", "worst"): (
+        (26.0, 78.4, 251.5, 760.7, 2301.4),
+        (29.2, 88.1, 282.5, 806.3, 2439.5),
+        (30.9, 88.1, 266.5, 854.7, 2439.5),
+        (30.9, 83.1, 223.8, 717.6, 2048.3),
+        (23.1, 58.6, 187.9, 505.9, 1530.6),
+        (15.4, 41.3, 93.4, 282.5, 806.3),
+        (8.1, 23.1, 49.2, 105.0, 282.5),
+        (7.2, 11.5, 27.5, 46.4, 140.4),
+        (6.1, 10.2, 14.5, 23.1, 39.0),
+    ),
+    ("hertz", "predicted", "rms"): (
+        (7.7, 15.4, 30.9, 69.8, 187.9),
+        (10.2, 20.6, 43.8, 111.2, 282.5),
+        (12.9, 29.2, 65.9, 157.8, 336.5),
+        (16.3, 30.9, 83.1, 187.9, 450.3),
+        (16.3, 34.7, 83.1, 211.1, 505.9),
+        (13.7, 29.2, 69.8, 125.0, 424.8),
+        (8.1, 15.4, 30.9, 78.4, 167.2),
+        (5.4, 9.1, 15.4, 36.8, 83.1),
+        (5.4, 8.1, 13.7, 23.1, 34.7),
+    ),
+    ("hertz", "predicted", "worst"): (
+        (10.2, 21.8, 58.6, 148.9, 317.4),
+        (11.5, 27.5, 58.6, 157.8, 568.4),
+        (18.3, 36.8, 111.2, 317.4, 760.7),
+        (20.6, 58.6, 125.0, 356.7, 806.3),
+        (21.8, 55.3, 125.0, 378.1, 1018.0),
+        (14.5, 43.8, 93.4, 317.4, 638.7),
+        (10.2, 20.6, 49.2, 148.9, 336.5),
+        (7.2, 12.2, 21.8, 49.2, 105.0),
+        (6.1, 10.2, 14.5, 23.1, 39.0),
+    ),
+    ("hertz", "rk4", "rms"): (
+        (3.2, 6.4, 17.3, 43.8, 105.0),
+        (3.6, 9.7, 24.5, 58.6, 157.8),
+        (5.7, 14.5, 36.8, 88.1, 199.2),
+        (6.1, 17.3, 43.8, 117.9, 282.5),
+        (7.7, 18.3, 49.2, 125.0, 299.5),
+        (6.1, 13.7, 30.9, 93.4, 223.8),
+        (4.3, 8.1, 18.3, 43.8, 99.0),
+        (4.3, 6.1, 9.1, 18.3, 43.8),
+        (4.3, 6.1, 8.1, 14.5, 23.1),
+    ),
+    ("hertz", "rk4", "worst"): (
+        (5.7, 16.3, 36.8, 93.4, 266.5),
+        (6.8, 21.8, 49.2, 148.9, 400.7),
+        (11.5, 32.8, 62.1, 211.1, 400.7),
+        (12.9, 32.8, 65.9, 211.1, 477.3),
+        (14.5, 36.8, 88.1, 187.9, 505.9),
+        (12.2, 27.5, 52.2, 140.4, 424.8),
+        (6.1, 14.5, 30.9, 65.9, 199.2),
+        (5.1, 8.1, 14.5, 39.0, 74.0),
+        (5.1, 7.2, 11.5, 15.4, 27.5),
+    ),
 }
-_ACCURACIES = (1e-2, 1e-3, 1e-4)
 _INTEGRATOR_ALIASES = {
     "liggghts": "liggghts",
     "verlet": "liggghts",
@@ -42,6 +172,8 @@ _INTEGRATOR_ALIASES = {
     "predicted": "predicted",
     "rk4": "rk4",
 }
+# the error is not monotone in N between the measured ladder points (a few %): 10 % more steps
+_MARGIN = 1.1
 _MIN_STEPS = 5.0  # below 5 steps per contact energy gain (e > 1) is common whatever the accuracy
 _CHECK_ACCURACY = 1e-2  # check_timestep (and a Scene's given dt) warns above this COR error
 
@@ -74,19 +206,35 @@ class TimestepAdvice(NamedTuple):
 
 
 def steps_for_accuracy(
-    accuracy: float, *, model: str = "hertz", integrator: str = "liggghts"
+    accuracy: float,
+    *,
+    model: str = "hertz",
+    integrator: str = "liggghts",
+    restitution: float = 0.5,
+    error: str = "rms",
 ) -> float:
-    """Steps per contact needed for an RMS restitution error of ``accuracy``.
+    """Steps per contact needed for a restitution error of ``accuracy`` at ``restitution``.
 
-    Interpolates the measured work-precision table log-log (power law between the 1e-2, 1e-3
-    and 1e-4 points, extrapolated with the end slope).
+    From the measured table (``_STEPS_TABLE``, built over the contact-onset phase by
+    ``benchmarks/build_steps_table.py``): interpolated log-log in the accuracy between the
+    measured 1e-2 ... 1e-4 (beyond them extrapolated with the end slope), and in the
+    restitution the larger of the two neighbouring measured rows (0.06, 0.1, 0.2, 0.3, 0.5,
+    0.7, 0.9, 0.97, 1; below 0.06 the 0.06 row), since the steps needed do not vary
+    monotonically with e (most near e = 0.1-0.3 for LIGGGHTS' scheme); then 10 % more, as
+    the error is not monotone in N between the measured points. N counts steps per
+    elastic Hertz contact time (Hertz) or per LIGGGHTS spring-dashpot contact time (Hooke),
+    the contact times :func:`recommend_timestep` reports.
 
     Parameters
     ----------
     accuracy : float
-        Target RMS error of the coefficient of restitution (absolute, e_in = 0.5).
+        Target absolute error of the coefficient of restitution.
     model : {"hertz", "hooke"}
     integrator : {"liggghts", "euler", "predicted", "rk4"}
+    restitution : float, default 0.5
+        Input coefficient of restitution, 0.05 < e <= 1 (LIGGGHTS' range).
+    error : {"rms", "worst"}, default "rms"
+        Bound the RMS error over the contact-onset phase, or the error of the worst phase.
 
     Returns
     -------
@@ -96,13 +244,30 @@ def steps_for_accuracy(
     Examples
     --------
     >>> round(steps_for_accuracy(1e-3, model="hertz"))
-    136
+    137
+    >>> round(steps_for_accuracy(1e-3, model="hertz", restitution=0.1))
+    261
+    >>> round(steps_for_accuracy(1e-3, model="hertz", error="worst"))
+    207
     """
-    key = (_normal_kind(model), _integrator_kind(integrator))
-    if not accuracy > 0:
-        raise ContactModelError(f"accuracy must be > 0, got {accuracy!r}")
+    key = (_normal_kind(model), _integrator_kind(integrator), _error_kind(error))
+    if not (isinstance(accuracy, int | float | np.floating) and accuracy > 0):
+        raise ContactModelError(f"accuracy must be a number > 0, got {accuracy!r}")
+    if not (0.05 < restitution <= 1):  # LIGGGHTS' own limit, in its words
+        raise ContactModelError(
+            f"restitution: 0.05 < coefficientRestitution <= 1 required, got {restitution!r}"
+        )
+    k = int(np.searchsorted(_STEPS_RESTITUTIONS, restitution))  # rows k-1, k bracket e
+    rows = {max(k - 1, 0), min(k, len(_STEPS_RESTITUTIONS) - 1)}
+    if k < len(_STEPS_RESTITUTIONS) and _STEPS_RESTITUTIONS[k] == restitution:
+        rows = {k}
+    return max(_steps_in_row(_STEPS_TABLE[key][r], accuracy) for r in rows)
+
+
+def _steps_in_row(row, accuracy):
+    """One restitution's steps at ``accuracy``: log-log interpolation over _ACCURACIES."""
     logs_a = np.log10(_ACCURACIES)[::-1]  # increasing
-    logs_n = np.log10(_STEPS_TABLE[key])[::-1]
+    logs_n = np.log10(row)[::-1]
     la = math.log10(accuracy)
     if la < logs_a[0]:
         slope = (logs_n[1] - logs_n[0]) / (logs_a[1] - logs_a[0])
@@ -112,7 +277,7 @@ def steps_for_accuracy(
         ln = logs_n[-1] + slope * (la - logs_a[-1])
     else:
         ln = float(np.interp(la, logs_a, logs_n))
-    return max(_MIN_STEPS, 10.0**ln)
+    return max(_MIN_STEPS, _MARGIN * 10.0**ln)
 
 
 def recommend_timestep(
@@ -124,6 +289,7 @@ def recommend_timestep(
     accuracy: float = 1e-3,
     model: str = "hertz",
     integrator: str = "liggghts",
+    error: str = "rms",
 ) -> TimestepAdvice:
     """Recommend a DEM time step from the contact time at the largest impact speed.
 
@@ -132,14 +298,17 @@ def recommend_timestep(
     closed form at the impact speed; Hooke: LIGGGHTS' spring from the characteristic
     velocity). A wall is a flat partner of infinite mass: the effective radius and mass of a
     particle-wall contact are the particle's own (R* = r, m* = m), the effective modulus
-    combines the particle and wall materials. The shortest contact time is divided by the
-    steps per contact that the integrator needs for an RMS restitution error of ``accuracy``.
+    combines the particle and wall materials. Each contact time is divided by the steps per
+    contact that the integrator needs for a restitution error of ``accuracy`` at that
+    contact's restitution (:func:`steps_for_accuracy`; the mean of the two materials' values,
+    as the deck writes LIGGGHTS' pair matrix; a wall without a ``restitution`` takes the
+    particle's), and the smallest step wins.
 
     Parameters
     ----------
     materials : Material or sequence of Material
-        Objects with ``youngs_modulus``, ``poisson_ratio``, ``density`` (and, for Hooke,
-        ``restitution`` and ``characteristic_velocity``), e.g. ``granxr.params.glass``.
+        Objects with ``youngs_modulus``, ``poisson_ratio``, ``density``, ``restitution``
+        (and, for Hooke, ``characteristic_velocity``), e.g. ``granxr.params.glass``.
     radii : float or sequence of float
         Particle radii [m]; every radius is combined with every material.
     v_max : float
@@ -149,11 +318,13 @@ def recommend_timestep(
         Materials of the walls and meshes the particles touch (never particles themselves).
         ``None`` (default): each species against a wall of its own material; ``()``: no walls.
     accuracy : float, default 1e-3
-        Target RMS error of the coefficient of restitution.
+        Target absolute error of the coefficient of restitution.
     model : {"hertz", "hooke"}
         Normal contact law (Thornton-Ning and JKR load like Hertz: use "hertz").
     integrator : {"liggghts", "euler", "predicted", "rk4"}
         Time integration scheme the step is for ("liggghts" is LIGGGHTS' velocity Verlet).
+    error : {"rms", "worst"}, default "rms"
+        Bound the RMS error over the contact-onset phase, or the worst phase's error.
 
     Returns
     -------
@@ -172,8 +343,8 @@ def recommend_timestep(
     >>> glass = SimpleNamespace(youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
     ...                         restitution=0.5, characteristic_velocity=1.0)
     >>> dt, report = recommend_timestep(glass, 1e-3, 0.5, accuracy=1e-2)
-    >>> round(report["steps_per_contact"])
-    17
+    >>> round(report["steps_per_contact"]), report["restitution"]
+    (17, 0.5)
     >>> round(report["contact_time"] / 8.118081e-5, 5)  # Hertz t_c at 1 m/s relative speed
     1.0
     >>> dt == report["contact_time"] / report["steps_per_contact"]
@@ -188,13 +359,13 @@ def recommend_timestep(
     (True, ((0, 0), (0, 0)))
     >>> print(report["criterion"])  # doctest: +NORMALIZE_WHITESPACE
     Hertz contact time 8.12e-05 s of particle (material 0, radius 0.001 m) against particle
-    (material 0, radius 0.001 m) at 1 m/s (reduced R* and m*) / 17 steps per contact
-    (RMS restitution error 0.01)
+    (material 0, radius 0.001 m) at 1 m/s (reduced R* and m*) / 16.9 steps per contact
+    (RMS restitution error 0.01 at e = 0.5)
     >>> round(report["contact_times"][((0, 0), ("wall", 0))] * 1e6, 1)  # grain on the floor
     81.2
     """
     advice = _advise(materials, radii, v_max, walls=walls, accuracy=accuracy, model=model,
-                     integrator=integrator)  # fmt: skip
+                     integrator=integrator, error=error)  # fmt: skip
     overlap_ratio = advice.report["max_overlap_ratio"]
     if overlap_ratio > 0.1:
         warnings.warn(
@@ -207,7 +378,15 @@ def recommend_timestep(
 
 
 def _advise(
-    materials, radii, v_max, *, walls=None, accuracy=1e-3, model="hertz", integrator="liggghts"
+    materials,
+    radii,
+    v_max,
+    *,
+    walls=None,
+    accuracy=1e-3,
+    model="hertz",
+    integrator="liggghts",
+    error="rms",
 ) -> TimestepAdvice:
     """:func:`recommend_timestep` without its warning (safe in threads: no warning filters)."""
     mats = _as_list(materials)
@@ -224,7 +403,7 @@ def _advise(
         (im, ir, m, r) for (im, m), (ir, r) in itertools.product(enumerate(mats), enumerate(rads))
     ]
 
-    contacts = {}  # label -> (t_c, delta_max / R_min)
+    contacts = {}  # label -> (t_c, delta_max / R_min, restitution)
     for a, b in itertools.combinations_with_replacement(species, 2):
         contacts[(a[0], a[1]), (b[0], b[1])] = _contact(a, b, 2.0 * v_max, kind)
     for a in species:
@@ -233,14 +412,21 @@ def _advise(
             continue
         for k, w in enumerate(wall_mats):
             contacts[(a[0], a[1]), ("wall", k)] = _contact(a, None, v_max, kind, w)
-    label = min(contacts, key=lambda lab: contacts[lab][0])  # the first of equal times
-    t_c = contacts[label][0]
-    overlap_ratio = max(ratio for _, ratio in contacts.values())
+    steps = {
+        lab: steps_for_accuracy(
+            accuracy, model=kind, integrator=integrator, restitution=e, error=error
+        )
+        for lab, (_, _, e) in contacts.items()
+    }
+    # the smallest step limits (the first of equal ones)
+    label = min(contacts, key=lambda lab: contacts[lab][0] / steps[lab])
+    t_c, _, e_limit = contacts[label]
+    overlap_ratio = max(ratio for _, ratio, _ in contacts.values())
     t_r = min(
         float(phys.rayleigh_time(r, m.density, m.youngs_modulus, m.poisson_ratio))
         for _, _, m, r in species
     )
-    n = steps_for_accuracy(accuracy, model=kind, integrator=integrator)
+    n = steps[label]
     dt = t_c / n
     speed = v_max if _is_wall(label) else 2.0 * v_max
     report = {
@@ -251,10 +437,12 @@ def _advise(
         "max_overlap_ratio": overlap_ratio,
         "impact_speed": speed,
         "accuracy": accuracy,
+        "error": _error_kind(error),
+        "restitution": e_limit,
         "model": kind,
         "integrator": _integrator_kind(integrator),
         "limiting_pair": label,
-        "contact_times": {lab: t for lab, (t, _) in contacts.items()},
+        "contact_times": {lab: t for lab, (t, _, _) in contacts.items()},
     }
     report["limiting_contact"] = (
         f"{kind.capitalize()} contact time {t_c:.3g} s of {_describe_pair(label, rads)} at "
@@ -262,7 +450,8 @@ def _advise(
     )
     report["criterion"] = (
         f"{report['limiting_contact']} / {n:.3g} steps per contact "
-        f"(RMS restitution error {accuracy:g})"
+        f"({'RMS' if error == 'rms' else 'worst-phase'} restitution error {accuracy:g} "
+        f"at e = {e_limit:.3g})"
     )
     return TimestepAdvice(dt, report)
 
@@ -283,10 +472,11 @@ def check_timestep(
     Hertz, or Hooke, contact time with the reduced mass at the largest impact speed); the
     step is unsafe when dt > t_c / ``min_steps``. By default ``min_steps`` is the number of
     steps per contact that LIGGGHTS' integrator needs for an RMS restitution error of 1e-2
-    (17 for Hertz, 36 for Hooke), so the limit is exactly ``recommend_timestep(...,
-    accuracy=1e-2).dt`` while ``dt="auto"`` uses the default accuracy 1e-3 (136 steps for
-    Hertz). The report also gives LIGGGHTS' own ``check/timestep/gran`` Hertz fraction, which
-    uses the particle mass instead of the reduced mass (2^0.4 = 1.32 times too long for equal
+    at the contact's restitution (17 for Hertz, 38 for Hooke at e = 0.5; 27 and 51 at
+    e = 0.1), so the limit is exactly ``recommend_timestep(..., accuracy=1e-2).dt`` while
+    ``dt="auto"`` uses the default accuracy 1e-3 (137 steps for Hertz at e = 0.5). The
+    report also gives LIGGGHTS' own ``check/timestep/gran`` Hertz fraction, which uses the
+    particle mass instead of the reduced mass (2^0.4 = 1.32 times too long for equal
     spheres), and the Rayleigh fraction (reported, not a limit: the Rayleigh time does not
     depend on the impact speed).
 
@@ -404,15 +594,27 @@ def _contact(a, b, speed, kind, wall=None):
     e_star = phys.effective_modulus(
         mat_a.youngs_modulus, mat_a.poisson_ratio, mat_b.youngs_modulus, mat_b.poisson_ratio
     )
+    rest = _pair_restitution(mat_a, mat_b)
     if kind == "hertz":
         t_c = phys.hertz_contact_time(e_star, r_star, m_star, speed)
         d_max = phys.hertz_max_overlap(e_star, r_star, m_star, speed)
     else:
         k = phys.hooke_stiffness(e_star, r_star, m_star, mat_a.characteristic_velocity)
-        gamma = phys.hooke_damping(k, m_star, mat_a.restitution)
+        gamma = phys.hooke_damping(k, m_star, rest)
         t_c = float(phys.lsd_outcomes(k, gamma, m_star)["contact_time"])
         d_max = speed * math.sqrt(m_star / k)  # elastic amplitude, an upper bound
-    return float(t_c), float(d_max / r_min)
+    return float(t_c), float(d_max / r_min), rest
+
+
+def _pair_restitution(mat_a, mat_b) -> float:
+    """The pair's restitution as the deck writes it (mean of both; a wall without one: a's)."""
+    e_a = getattr(mat_a, "restitution", None)
+    if e_a is None:
+        raise ContactModelError(
+            f"the time-step advice depends on the restitution: {mat_a!r} has no 'restitution'"
+        )
+    e_b = getattr(mat_b, "restitution", None)
+    return float(e_a) if e_b is None else 0.5 * (float(e_a) + float(e_b))
 
 
 def _is_wall(label) -> bool:
@@ -450,6 +652,12 @@ def _normal_kind(model: str) -> str:
     if name in ("hooke", "springdashpot", "spring_dashpot", "lsd"):
         return "hooke"
     raise ContactModelError(f"unknown model {model!r}; valid: 'hertz', 'hooke'")
+
+
+def _error_kind(error: str) -> str:
+    if error not in ("rms", "worst"):
+        raise ContactModelError(f"unknown error {error!r}; valid: 'rms', 'worst'")
+    return error
 
 
 def _integrator_kind(integrator: str) -> str:
