@@ -22,6 +22,7 @@ and paste the printed dict into ``granxr/simulation/timestep.py``.
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 
@@ -87,6 +88,11 @@ def needed(ns, err, accuracy):
     return float(ns[bad[-1] + 1])
 
 
+def up(n):
+    """Round up to 0.1 step (never below the measured N)."""
+    return math.ceil(n * 10 - 1e-9) / 10
+
+
 def main():
     table = {}
     for model_cls in (Hooke, Hertz):
@@ -94,8 +100,8 @@ def main():
             rows = {"rms": [], "worst": []}
             for e in RESTITUTIONS:
                 ns, rms, worst = curve(model_cls, integrator, e)
-                rows["rms"].append(tuple(round(needed(ns, rms, a), 1) for a in ACCURACIES))
-                rows["worst"].append(tuple(round(needed(ns, worst, a), 1) for a in ACCURACIES))
+                rows["rms"].append(tuple(up(needed(ns, rms, a)) for a in ACCURACIES))
+                rows["worst"].append(tuple(up(needed(ns, worst, a)) for a in ACCURACIES))
                 print(
                     model_cls.name,
                     integrator,
