@@ -60,7 +60,10 @@ from granxr.simulation.scene import (
     check_text,
 )
 
-__all__ = ["to_deck", "derive_seeds", "is_prime", "resolve_timestep", "output_files"]
+__all__ = [
+    "to_deck", "derive_seeds", "is_prime", "resolve_timestep", "output_files",
+    "stage_restart_file", "RESTART_EVERY_FILE",
+]  # fmt: skip
 
 # LIGGGHTS 3.8 in units si: youngsModulus must lie in [5e6, 1e9] Pa unless the deck has
 # `soft_particles yes` / `hard_particles yes` (checked when the pair style reads it)
@@ -479,7 +482,13 @@ def _motion_spec(motion) -> str:
             f"rotate origin {_nums(motion.origin)} axis {_nums(motion.axis)} "
             f"period {_num(motion.period)}"
         )
-    return f"wiggle amplitude {_nums(motion.amplitude)} period {_num(motion.period)}"
+    if motion.kind == "wiggle":
+        return f"wiggle amplitude {_nums(motion.amplitude)} period {_num(motion.period)}"
+    # LIGGGHTS 3.8 warns "requires only (10 + 2*$order) arguments" for a complete line
+    phase = _num(motion.phase or 0.0)
+    where = f"origin {_nums(motion.origin)} " if motion.kind == "vibrot" else ""
+    return (f"{motion.kind} {where}axis {_nums(motion.axis)} order 1 amplitude "
+            f"{_num(motion.amplitude)} phase {phase} period {_num(motion.period)}")  # fmt: skip
 
 
 def _first_insert_stage(scene: Scene) -> int:
@@ -567,9 +576,10 @@ def _thermo_section(scene: Scene) -> list[str]:
 def _stages_section(scene: Scene, output_prefix: str, wall_meshes, insertion) -> list[str]:
     """The stages; ``insertion`` (when the first insert stage is not stage 0) is written just
     before the first insert stage's ``run``, so the stages before it insert nothing."""
-    out: list[str] = []
+    out: list[str] = _restart_every_lines(scene, output_prefix)
     plan = _dump_plan(scene)
     inserts = [i for i, st in enumerate(scene.stages) if st.kind == "insert"]
+    actions = _StageActions(scene)
     for i, (name, stage) in enumerate(zip(scene.stage_names(), scene.stages, strict=True)):
         out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
         for _kind, dump_id, o in plan[i]:
@@ -580,12 +590,89 @@ def _stages_section(scene: Scene, output_prefix: str, wall_meshes, insertion) ->
             else:
                 out += _dump_lines(dump_id, o, output_prefix + _output_path(dump_id, o),
                                    wall_meshes, scene.contact.tangential)  # fmt: skip
+        out += actions.lines(name, stage)
         if insertion and i == inserts[0]:
             out += ["# insertion starts with this stage", *insertion]
         out.append(f"run {stage.steps}")
-        if i == inserts[-1]:
+        if inserts and i == inserts[-1]:
             out.append("unfix ins")
+        if scene.restart_at_stage_ends:
+            out.append(f"write_restart {output_prefix}{stage_restart_file(name)}")
     return out
+
+
+def stage_restart_file(stage_name: str) -> str:
+    """The restart file a stage writes at its end (``Scene.restart_at_stage_ends``).
+
+    Examples
+    --------
+    >>> stage_restart_file("fill")
+    'post/restart_fill.restart'
+    """
+    return f"post/restart_{stage_name}.restart"
+
+
+#: the restart files ``Scene.restart_every`` writes (``*``: the step)
+RESTART_EVERY_FILE = "post/restart.*"
+
+
+def _restart_every_lines(scene: Scene, output_prefix: str) -> list[str]:
+    if scene.restart_every is None:
+        return []
+    return ["", f"restart {scene.restart_every} {output_prefix}{RESTART_EVERY_FILE}"]
+
+
+class _StageActions:
+    """The deck lines of the staged actions (:class:`~granxr.simulation.parts.Stage`
+    ``remove``, ``stop_motion``, ``motion``, ``dt``, ``gravity``), stage after stage; it
+    tracks the fix IDs that are active (a mesh's motion, the mesh wall fix, gravity)."""
+
+    def __init__(self, scene: Scene) -> None:
+        from granxr.simulation.parts import wall_names
+
+        self.scene = scene
+        self.model = _model(scene.contact)
+        self.walls = dict(zip(wall_names(scene), range(len(scene.walls)), strict=True))
+        self.meshes = [m.name for m in scene.meshes if m.wall]
+        self.mesh_fix = "mesh_walls" if self.meshes else None
+        self.moves = {m.name: f"move_{m.name}" for m in scene.meshes if m.motion is not None}
+        self.gravity = any(scene.gravity)
+
+    def lines(self, name: str, stage) -> list[str]:
+        out: list[str] = []
+        removed = [p for p in stage.remove or () if p in self.meshes]
+        for part in stage.remove or ():
+            if part in self.walls:
+                out.append(f"unfix wall{self.walls.pop(part)}")
+        for mesh in (*removed, *(stage.stop_motion or ())):
+            if mesh in self.moves:
+                out.append(f"unfix {self.moves.pop(mesh)}")
+        if removed:
+            out.append(f"unfix {self.mesh_fix}")
+            self.meshes = [m for m in self.meshes if m not in removed]
+            out += [f"unfix {m}" for m in removed]
+            self.mesh_fix = None
+            if self.meshes:
+                self.mesh_fix = f"mesh_walls_{name}"
+                out.append(f"fix {self.mesh_fix} all wall/gran {self.model} mesh n_meshes "
+                           f"{len(self.meshes)} meshes {' '.join(self.meshes)}")  # fmt: skip
+        for mesh, motion in (stage.motion or {}).items():
+            if mesh in self.moves:
+                out.append(f"unfix {self.moves.pop(mesh)}")
+            self.moves[mesh] = f"move_{mesh}_{name}"
+            out.append(f"fix {self.moves[mesh]} all move/mesh mesh {mesh} "
+                       f"{_motion_spec(motion)}")  # fmt: skip
+        if stage.dt is not None:
+            out.append(f"timestep {_num(stage.dt)}")
+        if stage.gravity is not None:
+            if self.gravity:
+                out.append("unfix gravity")
+            g = math.sqrt(sum(c * c for c in stage.gravity))
+            self.gravity = g > 0
+            if self.gravity:
+                direction = _nums([c / g for c in stage.gravity])
+                out.append(f"fix gravity all gravity {_num(g)} vector {direction}")
+        return out
 
 
 def _signature(o) -> tuple:

@@ -45,6 +45,8 @@ __all__ = [
     "Contact",
     "Output",
     "Stage",
+    "check_stage_actions",
+    "wall_names",
     "PARTICLE_COLUMNS",
     "DEFAULT_PARTICLE_COLUMNS",
     "MESH_FIELDS",
@@ -146,39 +148,53 @@ class Insertion:
 @dataclasses.dataclass(frozen=True)
 class Motion:
     """Prescribed mesh motion: ``linear`` (``velocity``), ``rotate`` (``origin``,
-    ``axis``, ``period`` s) or ``wiggle`` (``amplitude`` vector, ``period`` s).
+    ``axis``, ``period`` s), ``wiggle`` (``amplitude`` vector, ``period`` s), or a
+    vibration: ``viblin`` (along ``axis``, ``amplitude`` m, ``period`` s, ``phase`` rad)
+    or ``vibrot`` (about ``axis`` through ``origin``, ``amplitude`` rad, ``period`` s,
+    ``phase`` rad): LIGGGHTS' ``fix move/mesh ... viblin/vibrot ... order 1``.
 
     Examples
     --------
     >>> Motion("rotate", origin=(0, 0, 0), axis=(0, 0, 1), period=2.0).period
     2.0
+    >>> Motion("viblin", axis=(0, 0, 1), amplitude=1e-3, period=0.01).amplitude
+    0.001
     """
 
     kind: str
     velocity: tuple[float, float, float] | None = None
     origin: tuple[float, float, float] | None = None
     axis: tuple[float, float, float] | None = None
-    amplitude: tuple[float, float, float] | None = None
+    amplitude: tuple[float, float, float] | float | None = None
     period: float | None = None
+    phase: float | None = None
 
     def __post_init__(self) -> None:
-        choice(self.kind, "Motion.kind", ("linear", "rotate", "wiggle"))
+        choice(self.kind, "Motion.kind", ("linear", "rotate", "wiggle", "viblin", "vibrot"))
         need = {
             "linear": ("velocity",),
             "rotate": ("origin", "axis", "period"),
             "wiggle": ("amplitude", "period"),
+            "viblin": ("axis", "amplitude", "period"),
+            "vibrot": ("origin", "axis", "amplitude", "period"),
         }[self.kind]
-        for name in ("velocity", "origin", "axis", "amplitude", "period"):
+        optional = ("phase",) if self.kind in ("viblin", "vibrot") else ()
+        for name in ("velocity", "origin", "axis", "amplitude", "period", "phase"):
             value = getattr(self, name)
             if name in need and value is None:
                 raise SceneError(f"Motion {self.kind!r} needs {name}")
-            if name not in need and value is not None:
+            if name not in need + optional and value is not None:
                 raise SceneError(f"Motion {self.kind!r} does not take {name}")
-            if value is not None:
-                if name == "period":
-                    set_field(self, name, number(value, "Motion.period", positive=True))
-                else:
-                    set_field(self, name, vector(value, f"Motion.{name}"))
+            if value is None:
+                continue
+            if name == "period":
+                set_field(self, name, number(value, "Motion.period", positive=True))
+            elif name == "phase" or (name == "amplitude" and self.kind != "wiggle"):
+                set_field(self, name, number(value, f"Motion.{name}"))
+            else:
+                set_field(self, name, vector(value, f"Motion.{name}"))
+        if self.axis is not None and not any(self.axis):
+            raise SceneError(f"Motion {self.kind!r} axis must not be zero")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,6 +258,9 @@ class Wall:
     --------
     >>> Wall("plane", "z", position=0.0).axis
     'z'
+
+    A ``name`` lets a stage remove the wall (:attr:`Stage.remove`); the deck's fix
+    stays ``wall<i>`` (its index in :attr:`Scene.walls`).
     """
 
     kind: str
@@ -250,8 +269,11 @@ class Wall:
     radius: float | None = None
     center: tuple[float, float] = (0.0, 0.0)
     material: Material | None = None
+    name: str | None = None
 
     def __post_init__(self) -> None:
+        if self.name is not None:
+            check_identifier(self.name, "wall name")
         choice(self.kind, "Wall.kind", ("plane", "cylinder"))
         choice(self.axis, "Wall.axis", ("x", "y", "z"))
         set_field(self, "center", vector(self.center, "Wall.center", 2))
@@ -331,20 +353,59 @@ class Stage:
     removed after the last one); ``settle`` and ``run`` just integrate. Each stage
     writes its own ``outputs``.
 
+    Staged actions, each applied just before the stage's ``run`` and kept by the later
+    stages: ``dt`` (a new ``timestep``), ``gravity`` (a new gravity vector; all zeros
+    switches gravity off), ``remove`` (names of walls and meshes to take out: ``unfix``,
+    e.g. a hopper stopper after filling), ``motion`` (mesh name -> :class:`Motion`:
+    starts, or replaces, that wall mesh's motion) and ``stop_motion`` (mesh names whose
+    motion stops). :class:`~granxr.simulation.scene.Scene` checks that the names exist.
+
     Examples
     --------
     >>> Stage("settle", 2000, outputs=(Output("particles", 500),)).steps
     2000
+    >>> st = Stage("run", 100, motion={"piston": {"kind": "linear", "velocity": (0, 0, -0.1)}},
+    ...            remove=("stopper",), gravity=(0, 0, -1.62), dt=2e-6)
+    >>> st.motion["piston"].velocity, st.remove, st.dt
+    ((0.0, 0.0, -0.1), ('stopper',), 2e-06)
     """
 
     kind: str
     steps: int
     outputs: tuple[Output, ...] = ()
     name: str | None = None
+    dt: float | None = None
+    gravity: tuple[float, float, float] | None = None
+    remove: tuple[str, ...] | None = None
+    motion: dict[str, Motion] | None = None
+    stop_motion: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         choice(self.kind, "Stage.kind", ("insert", "settle", "run"))
         integer(self.steps, "Stage.steps")
+        if self.dt is not None:
+            set_field(self, "dt", number(self.dt, "Stage.dt", positive=True))
+        if self.gravity is not None:
+            set_field(self, "gravity", vector(self.gravity, "Stage.gravity"))
+        for field in ("remove", "stop_motion"):
+            names = getattr(self, field)
+            if names is not None:
+                if isinstance(names, str):
+                    raise SceneError(f"Stage.{field} must be a sequence of names, got {names!r}")
+                names = tuple(check_identifier(n, f"Stage.{field} name") for n in names)
+                if len(set(names)) != len(names):
+                    raise SceneError(f"Stage.{field} names a part twice: {names}")
+                set_field(self, field, names)
+        if self.motion is not None:
+            if not isinstance(self.motion, dict):
+                raise SceneError("Stage.motion must map mesh names to Motion values")
+            motion = {}
+            for mesh, m in self.motion.items():
+                check_identifier(mesh, "Stage.motion mesh name")
+                motion[mesh] = Motion(**m) if isinstance(m, dict) else m
+                if not isinstance(motion[mesh], Motion):
+                    raise SceneError(f"Stage.motion[{mesh!r}] must be a Motion, got {m!r}")
+            set_field(self, "motion", motion)
         outputs = tuple(Output(**o) if isinstance(o, dict) else o for o in self.outputs)
         if not all(isinstance(o, Output) for o in outputs):
             raise SceneError("Stage.outputs must be Output values")
@@ -354,3 +415,65 @@ class Stage:
         set_field(self, "outputs", outputs)
         if self.name is not None:
             check_identifier(self.name, "stage name")
+
+
+def wall_names(scene) -> list[str]:
+    """The name of each primitive wall of ``scene``: its ``name``, else ``wall<i>``.
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> wall_names(example_scene())[:2]
+    ['wall0', 'wall1']
+    """
+    return [w.name or f"wall{i}" for i, w in enumerate(scene.walls)]
+
+
+def check_stage_actions(scene) -> None:
+    """Check the staged actions of ``scene`` (:class:`Stage` ``remove``, ``motion``,
+    ``stop_motion``) against its walls and meshes, in stage order.
+
+    Raises
+    ------
+    SceneError
+        For a name that is no wall or wall mesh (or one already removed), motion for a
+        removed mesh, stopping a mesh that does not move, or a mesh output once a mesh
+        is removed (LIGGGHTS' mesh dump lists every wall mesh).
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import example_scene
+    >>> s = example_scene(stages=(Stage("insert", 10), Stage("run", 10, remove=("wall9",))))
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SceneError: stage 'stage1' removes 'wall9', which is no wall or wall mesh of the scene (or was removed before)
+    """  # noqa: E501
+    walls = wall_names(scene)
+    meshes = [m.name for m in scene.meshes if m.wall]
+    taken = walls + [m.name for m in scene.meshes]
+    if len(set(taken)) != len(taken):
+        raise SceneError(f"wall and mesh names must differ from each other: {taken}")
+    present = set(walls) | set(meshes)
+    moving = {m.name for m in scene.meshes if m.motion is not None}
+    removed_mesh = False
+    for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
+        for part in stage.remove or ():
+            if part not in present:
+                raise SceneError(f"stage {name!r} removes {part!r}, which is no wall or wall "
+                                 "mesh of the scene (or was removed before)")
+            present.discard(part)
+            moving.discard(part)
+            removed_mesh = removed_mesh or part in meshes
+        for mesh in (*(stage.stop_motion or ()), *(stage.motion or {})):
+            if mesh not in meshes or mesh not in present:
+                raise SceneError(f"stage {name!r} moves or stops {mesh!r}, which is no wall "
+                                 "mesh of the scene at that stage")
+        for mesh in stage.stop_motion or ():
+            if mesh not in moving:
+                raise SceneError(f"stage {name!r} stops the motion of {mesh!r}, which does "
+                                 "not move then")
+            moving.discard(mesh)
+        moving |= set(stage.motion or {})
+        if removed_mesh and any(o.kind == "mesh" for o in stage.outputs):
+            raise SceneError(f"stage {name!r} has a mesh output after a wall mesh was "
+                             "removed; LIGGGHTS' mesh dump needs every wall mesh")

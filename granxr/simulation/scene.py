@@ -77,6 +77,7 @@ from granxr.simulation.parts import (
     Species,
     Stage,
     Wall,
+    check_stage_actions,
 )
 
 __all__ = [
@@ -146,6 +147,12 @@ class Scene:
         Thermo output interval (steps); it also feeds the progress bar.
     name : str
         A label (used for deck comments and run names).
+    restart_every : int, optional
+        Write a LIGGGHTS restart file every this many steps (``post/restart.<step>``).
+    restart_at_stage_ends : bool
+        Write a restart file at the end of every stage (``post/restart_<stage>.restart``).
+        Restart files let :func:`~granxr.simulation.restart.continue_run` go on after the
+        run and :func:`~granxr.simulation.restart.resume_run` pick up a killed run.
 
     Examples
     --------
@@ -168,6 +175,8 @@ class Scene:
     seed: int = 1
     thermo_every: int = 1000
     name: str = "scene"
+    restart_every: int | None = None
+    restart_at_stage_ends: bool = False
 
     def __post_init__(self) -> None:
         set_field(self, "domain", scene_region(self.domain, "Scene.domain"))
@@ -210,6 +219,11 @@ class Scene:
         if any(o.kind == "mesh" for st in self.stages for o in st.outputs):
             if not any(m.wall for m in self.meshes):
                 raise SceneError("a mesh output needs at least one wall mesh")
+        if self.restart_every is not None:
+            integer(self.restart_every, "Scene.restart_every")
+        if self.restart_at_stage_ends not in (True, False):
+            raise SceneError("Scene.restart_at_stage_ends must be True or False")
+        check_stage_actions(self)
 
     # -- derived values used by the deck writer and the time-step estimate
 
@@ -547,6 +561,8 @@ def _to_plain(obj: Any) -> Any:
         return out
     if isinstance(obj, tuple):
         return [_to_plain(v) for v in obj]
+    if isinstance(obj, dict):  # Stage.motion: mesh name -> Motion
+        return {k: _to_plain(v) for k, v in obj.items()}
     return obj
 
 

@@ -1,0 +1,175 @@
+"""Staged actions (issue 15, item 2): walls and meshes removed between stages, mesh motion
+started, changed and stopped at a stage (a piston, a vibrating plate), dt and gravity per
+stage; real LIGGGHTS runs checked on what the run wrote."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granxr.errors import SceneError
+from granxr.simulation import run
+from granxr.simulation.scene import (
+    Box,
+    Insertion,
+    Mesh,
+    Motion,
+    Output,
+    Scene,
+    Stage,
+    Wall,
+    example_scene,
+    load_scene,
+)
+
+FACE = Path(__file__).parent / "data" / "sim" / "face.stl"
+needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None, reason="no LIGGGHTS")
+# face.stl: a flat 24-gon (r = 15 mm) at z = 75 mm; halved and moved down: r = 7.5 mm, z = 29 mm
+PISTON = Mesh("piston", str(FACE), scale=0.5, translate=(0, 0, -0.0085))
+
+
+def piston_scene() -> Scene:
+    return example_scene(meshes=(PISTON,), stages=(
+        Stage("insert", 500, name="fill", outputs=(Output("mesh", 500),)),
+        Stage("run", 2000, name="press", outputs=(Output("mesh", 500),),
+              motion={"piston": Motion("linear", velocity=(0, 0, -0.2))}),
+        Stage("run", 1000, name="hold", stop_motion=("piston",), outputs=(Output("mesh", 500),)),
+        Stage("run", 1000, name="shake", dt=5e-6, outputs=(Output("mesh", 250),),
+              motion={"piston": Motion("viblin", axis=(0, 0, 1), amplitude=5e-4, period=0.005)}),
+    ))  # fmt: skip
+
+
+def stopper_scene() -> Scene:
+    walls = (Wall("plane", "z", position=0.0),
+             *(Wall("plane", axis, position=p) for axis in "xy" for p in (-0.01, 0.01)),
+             Wall("plane", "z", position=0.012, name="stopper"))  # fmt: skip
+    out = (Output("particles", 1000, columns=("id", "z", "vz", "radius")),)
+    return example_scene(
+        walls=walls,
+        insertion=Insertion("pack", region=Box((-0.008, -0.008, 0.014), (0.008, 0.008, 0.028)),
+                            count=30),
+        stages=(Stage("insert", 8000, name="fill", outputs=out),
+                Stage("run", 6000, name="release", remove=("stopper",), outputs=out),
+                Stage("run", 3000, name="lift", gravity=(0, 0, 9.81), outputs=out)),
+    )  # fmt: skip
+
+
+def test_staged_deck_lines():
+    deck = piston_scene().to_deck()
+    assert "fix move_piston_press all move/mesh mesh piston linear 0.0 0.0 -0.2" in deck
+    hold = deck.split("# stage hold")[1].split("# stage shake")[0]
+    assert "unfix move_piston_press" in hold and "move/mesh" not in hold
+    shake = deck.split("# stage shake")[1]
+    assert ("fix move_piston_shake all move/mesh mesh piston viblin axis 0.0 0.0 1.0 order 1 "
+            "amplitude 0.0005 phase 0.0 period 0.005") in shake  # fmt: skip
+    assert "timestep 5e-06" in shake
+    deck = stopper_scene().to_deck()
+    release = deck.split("# stage release")[1].split("# stage lift")[0]
+    assert "unfix wall5" in release
+    lift = deck.split("# stage lift")[1]
+    assert "unfix gravity\nfix gravity all gravity 9.81 vector 0.0 0.0 1.0" in lift
+    # nothing staged: no action lines
+    plain = example_scene().to_deck()
+    assert "unfix wall" not in plain and plain.count("timestep") == 1
+
+
+def test_staged_scene_round_trip(tmp_path):
+    for scene in (piston_scene(), stopper_scene()):
+        assert load_scene(scene.save(tmp_path / "s.toml")) == scene
+
+
+@pytest.mark.parametrize(
+    "stages, match",
+    [
+        ((Stage("insert", 10), Stage("run", 10, remove=("nothing",))), "removes 'nothing'"),
+        ((Stage("insert", 10, remove=("piston",)), Stage("run", 10, remove=("piston",))),
+         "removes 'piston'"),
+        ((Stage("insert", 10), Stage("run", 10, stop_motion=("piston",))), "does not move"),
+        ((Stage("insert", 10, remove=("piston",)),
+          Stage("run", 10, motion={"piston": Motion("linear", velocity=(0, 0, 1))})),
+         "no wall mesh"),
+        ((Stage("insert", 10, remove=("piston",), outputs=(Output("mesh", 5),)),),
+         "mesh output after"),
+    ],
+)  # fmt: skip
+def test_staged_actions_checked(stages, match):
+    with pytest.raises(SceneError, match=match):
+        example_scene(meshes=(PISTON,), stages=stages)
+
+
+def test_stage_action_values_checked():
+    with pytest.raises(SceneError, match="Stage.dt"):
+        Stage("run", 10, dt=-1.0)
+    with pytest.raises(SceneError, match="sequence of names"):
+        Stage("run", 10, remove="stopper")
+    with pytest.raises(SceneError, match="viblin.*needs axis"):
+        Motion("viblin", amplitude=1e-3, period=0.1)
+    with pytest.raises(SceneError, match="does not take phase"):
+        Motion("linear", velocity=(0, 0, 1), phase=0.5)
+
+
+@needs_liggghts
+def test_piston_press_hold_shake(tmp_path):
+    result = run(piston_scene(), tmp_path / "piston", progress=False)
+    assert result.status == "ok"
+    tree = result.open()
+    z = tree["meshes/walls"].points.sel(spatial="z").mean(["cell", "vertex"])
+    steps = z.timestep.values
+    zs = dict(zip(steps.tolist(), z.values.tolist(), strict=True))
+    assert zs[0] == pytest.approx(0.029) and zs[500] == pytest.approx(0.029)  # fill: still
+    assert zs[2500] == pytest.approx(0.029 - 0.2 * 2000 * 1e-5)  # press: 0.2 m/s for 20 ms
+    assert zs[3500] == pytest.approx(zs[2500])  # hold: stopped
+    shake = z.values[steps >= 3500]
+    assert np.ptp(shake) == pytest.approx(2 * 5e-4, rel=1e-3)  # peak to peak
+    assert zs[4500] == pytest.approx(zs[3500], abs=1e-9)  # one full period (1000 * 5e-6 s)
+    # dt per stage: LIGGGHTS' own log of each run
+    assert result.log["timestep"].values.tolist() == [1e-5, 1e-5, 1e-5, 5e-6]
+
+
+@needs_liggghts
+@pytest.mark.parametrize("seed", [7, 2])
+def test_stopper_removed_then_gravity_reversed(tmp_path, seed):
+    result = run(stopper_scene().replace(seed=seed), tmp_path / "stopper", progress=False)
+    assert result.status == "ok"
+    ds = result.open()["particles"]
+    bottom = (ds.z - ds.radius).min("particle")
+    at = dict(zip(ds.timestep.values.tolist(), bottom.values.tolist(), strict=True))
+    assert at[8000] >= 0.012 - 1e-4  # held by the stopper while filling
+    assert at[14000] < 0.012 - 0.002  # fell through once it was removed
+    # gravity reversed in the last stage (30 ms): the grains rise
+    assert float(ds.vz.isel(frame=-1).mean()) > 0.1
+    assert float(ds.z.isel(frame=-1).mean()) > float(ds.z.sel(frame=14).mean())
+
+
+@needs_liggghts
+@pytest.mark.parametrize("seed", [7, 3])
+def test_mesh_stopper_removed(tmp_path, seed):
+    # a stopper plate (r = 9.75 mm) at z = 12 mm under the grains, the piston above; the plate
+    # is removed after filling, the piston (moving) stays a wall
+    plate = Mesh("plate", str(FACE), scale=0.65, translate=(0, 0, -0.03675))
+    piston = Mesh("piston", str(FACE), scale=0.5, translate=(0, 0, -0.0085),
+                  motion=Motion("linear", velocity=(0, 0, -0.05)))  # fmt: skip
+    out = (Output("particles", 1000, columns=("id", "z", "radius")),)
+    scene = example_scene(
+        seed=seed,
+        meshes=(plate, piston),
+        insertion=Insertion("pack", region=Box((-0.004, -0.004, 0.014), (0.004, 0.004, 0.024)),
+                            count=15),
+        stages=(Stage("insert", 8000, name="fill", outputs=out),
+                Stage("run", 5000, name="release", remove=("plate",), outputs=out)),
+    )  # fmt: skip
+    deck = scene.to_deck()
+    release = deck.split("# stage release")[1]
+    assert release.index("unfix mesh_walls") < release.index("unfix plate")
+    assert ("fix mesh_walls_release all wall/gran model hertz tangential history mesh "
+            "n_meshes 1 meshes piston") in release  # fmt: skip
+    assert "unfix move_piston" not in release  # the piston keeps moving
+    result = run(scene, tmp_path / "plate", progress=False)
+    assert result.status == "ok"
+    ds = result.open()["particles"]
+    below = ((ds.z - ds.radius) < 0.012 - 1e-4).sum("particle")  # grains under the plate
+    at = dict(zip(ds.timestep.values.tolist(), below.values.tolist(), strict=True))
+    assert at[8000] <= 2 and at[13000] >= 13
