@@ -182,7 +182,10 @@ def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
     :func:`granxr.simulation.timestep.recommend_timestep` (t_c / 136 for Hertz: an RMS
     restitution error of 1e-3). A given ``dt`` is checked by
     :func:`~granxr.simulation.timestep.check_timestep`: a ``UserWarning`` naming the limiting
-    contact says when dt > t_c / 17 (an RMS restitution error above 1e-2).
+    contact says when dt > t_c / 17 (an RMS restitution error above 1e-2). For the normal
+    models given by stiffnesses (``hooke/hysteresis``, ``luding``, ``hooke/stiffness``,
+    ``hertz/stiffness``) there is no such rule: ``Scene.dt`` must be given and is used
+    unchecked (``info["checked"]`` is False; ``dt="auto"`` raises DeckValueError).
 
     Examples
     --------
@@ -199,6 +202,15 @@ def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
     from granxr.simulation.timestep import _advise, _check
 
     v_max = scene.estimated_v_max()
+    from granxr.simulation._models import DT_GIVEN_MODELS
+
+    if scene.contact.model in DT_GIVEN_MODELS:  # stiffness-given models: no t_c rule here
+        if scene.dt == "auto":
+            raise DeckValueError(
+                f"Contact model {scene.contact.model!r}: granxr has no contact-time rule for "
+                'it, so dt="auto" cannot be honoured; give Scene.dt'
+            )
+        return float(scene.dt), {"source": "given", "checked": False, "v_max": v_max}
     parts = _timestep_parts(scene)
     args = (parts["materials"], parts["radii"], v_max)
     common = {"walls": parts["walls"], "model": scene.contact.model}
@@ -318,8 +330,8 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
         _header_section(scene, len(materials)),
         _materials_section(materials, scene.contact),
         _pair_section(scene, model, dt),
-        _walls_section(scene, model),
-        _meshes_section(scene, model, wall_meshes),
+        _walls_section(scene, _model(scene.contact, wall=True)),
+        _meshes_section(scene, _model(scene.contact, wall=True), wall_meshes),
         _particles_section(scene, templates, seeds, insertion if first_insert == 0 else []),
         _thermo_section(scene),
         _stages_section(scene, output_prefix, wall_meshes, [] if first_insert == 0 else insertion),
@@ -331,9 +343,13 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
 # Each returns its lines; a section that starts with "" is separated by a blank line.
 
 
-def _model(contact) -> str:
+def _model(contact, *, wall: bool = False) -> str:
+    """The ``model ...`` arguments; a wall's leave out the cohesion models LIGGGHTS refuses
+    on walls (the capillary ones act between particles only)."""
+    from granxr.simulation._models import WALL_FREE_COHESION
+
     model = f"model {contact.model} tangential {contact.tangential}"
-    if contact.cohesion:
+    if contact.cohesion and not (wall and contact.cohesion in WALL_FREE_COHESION):
         model += f" cohesion {contact.cohesion}"
     if contact.rolling:
         model += f" rolling_friction {contact.rolling}"
@@ -392,7 +408,7 @@ def _materials_section(materials, contact) -> list[str]:
         "fix m_mu all property/global coefficientFriction peratomtypepair "
         + _pair_matrix(materials, "friction"),
     ]
-    if contact.model == "hooke":
+    if contact.model in ("hooke", "hooke/hysteresis"):
         vc = max(m.characteristic_velocity for m in materials)
         out.append(f"fix m_vc all property/global characteristicVelocity scalar {_num(vc)}")
     if contact.cohesion:
@@ -405,11 +421,14 @@ def _materials_section(materials, contact) -> list[str]:
             "fix m_mur all property/global coefficientRollingFriction peratomtypepair "
             + _pair_matrix(materials, "rolling_friction")
         )
-    if contact.rolling == "epsd2":
+    if contact.rolling in ("epsd", "epsd2", "epsd3", "luding"):
         out.append(
             "fix m_rd all property/global coefficientRollingViscousDamping peratomtypepair "
             + _pair_matrix(materials, "rolling_damping")
         )
+    from granxr.simulation._models import property_lines
+
+    out += property_lines(contact, len(materials), _num)  # Contact.properties, if any
     return out
 
 

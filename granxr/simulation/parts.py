@@ -291,14 +291,27 @@ class Wall:
 
 @dataclasses.dataclass(frozen=True)
 class Contact:
-    """The contact model: normal ``hertz``/``hooke``, tangential ``history``/``no_history``,
-    optional cohesion (``sjkr``, ``sjkr2``), rolling friction (``epsd2``, ``cdt``) and
-    LIGGGHTS' ``limitForce`` (particle pairs only; LIGGGHTS refuses it on walls).
+    """The contact model: normal ``model`` (``hertz``, ``hooke``, ``hooke/hysteresis``,
+    ``luding``, ``thornton_ning``, ``hooke/stiffness``, ``hertz/stiffness``), tangential
+    ``history``/``no_history``, optional cohesion (``sjkr``, ``sjkr2``,
+    ``easo/capillary/viscous``, ``washino/capillary/viscous``; the last two act between
+    particles only, walls are written without them as LIGGGHTS refuses them there), rolling
+    friction (``epsd``, ``epsd2``, ``epsd3``, ``cdt``, ``luding``) and LIGGGHTS'
+    ``limitForce`` (particle pairs only; LIGGGHTS refuses it on walls).
+
+    ``properties`` holds the values a chosen model reads beyond the species' materials,
+    under LIGGGHTS' ``fix property/global`` names (one number, written for every atom type
+    or pair; ``None`` when the model needs none), e.g. ``{"surfaceEnergy": 0.1,
+    "coefficientYieldRatio": 0.02}`` for ``thornton_ning``; every needed name must be given
+    and no other (see
+    ``docs/simulation.md``, "The full contact-model set").
 
     Examples
     --------
     >>> Contact("hooke", cohesion="sjkr").cohesion
     'sjkr'
+    >>> Contact("hertz", rolling="epsd3", properties={"rollingStiffness": 5}).properties
+    {'rollingStiffness': 5.0}
     """
 
     model: str = "hertz"
@@ -306,12 +319,18 @@ class Contact:
     cohesion: str | None = None
     rolling: str | None = None
     limit_force: bool = False
+    properties: dict[str, float] | None = None
 
     def __post_init__(self) -> None:
-        choice(self.model, "Contact.model", ("hertz", "hooke"))
+        from granxr.simulation import _models
+
+        choice(self.model, "Contact.model", _models.NORMAL_MODELS)
         choice(self.tangential, "Contact.tangential", ("history", "no_history"))
-        choice(self.cohesion, "Contact.cohesion", (None, "sjkr", "sjkr2"))
-        choice(self.rolling, "Contact.rolling", (None, "epsd2", "cdt"))
+        choice(self.cohesion, "Contact.cohesion", _models.COHESION_MODELS)
+        choice(self.rolling, "Contact.rolling", _models.ROLLING_MODELS)
+        values = _models.check_properties(
+            self.properties or {}, self.model, self.rolling, self.cohesion)  # fmt: skip
+        set_field(self, "properties", values or None)
         choice(self.limit_force, "Contact.limit_force", (True, False))
 
 

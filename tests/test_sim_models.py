@@ -1,0 +1,130 @@
+"""The full LIGGGHTS 3.8 contact-model set in the Scene (issue 15, item 3): every normal,
+rolling and cohesion model with its ``fix property/global`` values, validated, written into
+the deck only when used, and run for real."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granxr.errors import DeckValueError, SceneError
+from granxr.regions import Box
+from granxr.simulation.parts import Contact
+from granxr.simulation.scene import Insertion, Output, Scene, Stage, Wall, example_scene
+
+CAPILLARY = {
+    "surfaceLiquidContentInitial": 0.5, "surfaceTension": 0.07, "fluidViscosity": 0.001,
+    "contactAngle": 0.5, "minSeparationDistanceRatio": 1.01, "maxSeparationDistanceRatio": 1.1,
+}  # fmt: skip
+HYSTERESIS = {"coefficientMaxElasticStiffness": 1.5, "coefficientAdhesionStiffness": 0.1,
+              "coefficientPlasticityDepth": 0.5}  # fmt: skip
+LUDING = {"LoadingStiffness": 500.0, "UnloadingStiffness": 1000.0,
+          "coefficientAdhesionStiffness": 0.1, "coefficientPlasticityDepth": 0.5,
+          "pullOffForce": 0.0}  # fmt: skip
+STIFFNESS = {"kn": 500.0, "kt": 400.0, "gamman": 20.0, "gammat": 20.0}
+
+# (Contact arguments, dt or None for the scene's own 1e-5)
+CASES = {
+    "hooke/hysteresis": (dict(model="hooke/hysteresis", properties=HYSTERESIS), 2e-6),
+    "luding": (dict(model="luding", properties=LUDING), 2e-6),
+    "thornton_ning": (dict(model="thornton_ning", properties={
+        "surfaceEnergy": 0.0, "coefficientYieldRatio": 0.02}), None),
+    "hooke/stiffness": (dict(model="hooke/stiffness", properties=STIFFNESS), 2e-6),
+    "hertz/stiffness": (dict(model="hertz/stiffness", properties={**STIFFNESS, "kn": 1e6,
+                                                                  "kt": 8e5}), 2e-6),
+    "epsd": (dict(rolling="epsd"), None),
+    "epsd3": (dict(rolling="epsd3", properties={"rollingStiffness": 2.0}), None),
+    "rolling luding": (dict(rolling="luding", properties={"coeffRollingStiffness": 0.5}), None),
+    "easo": (dict(cohesion="easo/capillary/viscous", properties=CAPILLARY), None),
+    "washino": (dict(cohesion="washino/capillary/viscous", properties=CAPILLARY), None),
+}  # fmt: skip
+
+
+def model_scene(contact: dict, dt: float | None, steps: int = 4000) -> Scene:
+    """The example box, grains thrown down at 1 m/s so they hit the floor and each other."""
+    dt = dt or 1e-5
+    n = int(steps * 1e-5 / dt)
+    ins = Insertion("pack", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.028)),
+                    count=50, velocity=(0.0, 0.0, -1.0))  # fmt: skip
+    base = example_scene()
+    # a lid: a grain that bounces out of a fixed (f) boundary can crash LIGGGHTS' binning
+    walls = (*base.walls, Wall("plane", "z", position=0.03))
+    return base.replace(
+        contact=Contact(**contact), dt=dt, insertion=ins, walls=walls,
+        stages=(Stage("insert", n, outputs=(Output("particles", n // 20, columns=("id", "z")),),
+                      name="fill"),),
+    )  # fmt: skip
+
+
+def test_minimal_deck_has_no_model_property_lines():
+    deck = example_scene().to_deck()
+    for name in ("surfaceEnergy", "kn", "rollingStiffness", "LoadingStiffness",
+                 "surfaceTension", "coefficientRollingViscousDamping"):  # fmt: skip
+        assert name not in deck
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_each_model_writes_its_properties(case):
+    contact, dt = CASES[case]
+    scene = model_scene(contact, dt)
+    deck = scene.to_deck()
+    for name in contact.get("properties", {}):
+        assert f"property/global {name} " in deck
+    pair = next(line for line in deck.splitlines() if line.startswith("pair_style"))
+    wall = next(line for line in deck.splitlines() if "wall/gran" in line)
+    for key in ("model", "rolling", "cohesion"):
+        if key in contact:
+            assert contact[key] in pair
+    if "cohesion" in contact:  # LIGGGHTS refuses the capillary models on walls
+        assert "cohesion" not in wall
+    if contact.get("rolling") in ("epsd", "epsd3", "luding"):
+        assert "coefficientRollingViscousDamping" in deck
+    if contact.get("model") == "hooke/hysteresis":
+        assert "characteristicVelocity" in deck
+    # the scene survives TOML
+    assert Scene.from_dict(scene.to_dict()) == scene
+
+
+def test_property_tables_are_checked():
+    with pytest.raises(SceneError, match="needs properties surfaceEnergy, coefficientYieldRatio"):
+        Contact("thornton_ning")
+    with pytest.raises(SceneError, match="does not read properties kn"):
+        Contact("hertz", properties={"kn": 1.0})
+    with pytest.raises(SceneError, match=r"rollingStiffness.*must be >= 1, got 0.5"):
+        Contact(rolling="epsd3", properties={"rollingStiffness": 0.5})
+    with pytest.raises(SceneError, match=r"'kn'.*must be > 0"):
+        Contact("hooke/stiffness", properties={**STIFFNESS, "kn": 0.0})
+    with pytest.raises(SceneError, match="must be a number"):
+        Contact("hooke/stiffness", properties={**STIFFNESS, "kt": "1"})
+    with pytest.raises(SceneError, match="maxSeparationDistanceRatio must exceed"):
+        Contact(cohesion="easo/capillary/viscous",
+                properties={**CAPILLARY, "maxSeparationDistanceRatio": 1.005})
+    with pytest.raises(SceneError, match="Contact.model must be one of"):
+        Contact("hertz/mindlin")
+
+
+def test_stiffness_models_need_a_given_dt():
+    scene = model_scene(*CASES["luding"]).replace(dt="auto")
+    with pytest.raises(DeckValueError, match=r"'luding'.*give Scene.dt"):
+        scene.to_deck()
+    from granxr.simulation.deck import resolve_timestep
+
+    dt, info = resolve_timestep(model_scene(*CASES["luding"]))
+    assert dt == 2e-6 and info["checked"] is False
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("case", list(CASES))
+def test_each_model_runs_in_liggghts(case, tmp_path):
+    from granxr.simulation import run
+
+    result = run(model_scene(*CASES[case]), tmp_path, progress=False)
+    assert result.status == "ok", result.error
+    ds = result.open()["particles"].ds.load()
+    z = ds.z.isel(frame=slice(1, None)).values  # frame 0: step 0, before the insertion
+    # thrown down at 1 m/s from z <= 28 mm for 40 ms: grains reached the floor (r = 1 mm)
+    # and all 50 stay in the box (no model let them through or blew them apart)
+    assert ds.sizes["particle"] == 50 and np.all(np.isfinite(z))
+    assert 0.0 < z.min() < 0.0012 and z.max() < 0.03
+    assert np.all(z[-1] < 0.03)
+    assert int(result.log.Atoms[-1]) == 50
