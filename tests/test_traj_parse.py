@@ -75,6 +75,80 @@ def test_numba_kernel_matches_python_reference(seed):
     np.testing.assert_array_equal(dump.parse_rows(data, 50, cols, ["c1"])["c1"], exact)
 
 
+def _random_rows(seed, nrows=50):
+    rng = np.random.default_rng(seed)
+    values = rng.normal(0, 10.0 ** rng.integers(-12, 12, (nrows, 6)), (nrows, 6))
+    values[0, 0] = -0.0
+    fmts = ["%g", "%.17g", "%.12e", "%.3f", "%d", "%+.5E"]
+    lines = [
+        " ".join(f % v if f != "%d" else str(int(v)) for f, v in zip(fmts, row, strict=True))
+        + " \t\r"
+        for row in values
+    ]
+    lines.insert(nrows // 2, "   ")  # blank lines are ignored by every engine
+    return ("\n".join(lines) + "\n\n").encode()
+
+
+@pytest.mark.parametrize("validate", [True, False])
+@pytest.mark.parametrize("seed", range(4))
+def test_plain_engine_matches_python_reference(seed, validate):
+    data = _random_rows(seed)
+    cols = [f"c{k}" for k in range(6)]
+    for wanted in (cols, cols[1::2], ["c0"]):
+        plain = dump.parse_rows(data, 50, cols, wanted, engine="plain", validate=validate)
+        slow = dump.parse_rows(data, 50, cols, wanted, engine="python")
+        for name in wanted:
+            np.testing.assert_array_equal(plain[name], slow[name])
+            assert np.array_equal(np.signbit(plain[name]), np.signbit(slow[name]))
+    with pytest.raises(ValueError, match="engine"):
+        dump.parse_rows(data, 50, cols, cols, engine="fast")
+
+
+BAD_BLOCKS = [
+    (b"1 2 3\n4 5\n", "expected 3 values, found 2"),
+    (b"1 2 3\n4 5 6 7\n", "expected 3 values, found 4"),
+    (b"1 2 3 4\n5 6\n", "expected 3 values, found 4"),  # right total, wrong rows
+    (b"1 2 3\n4 5 1e\n", "cannot read '1e'"),
+    (b"1 2 3\n4 5 1_0\n", "cannot read '1_0'"),
+    (b"1 2 3\n4 5 --1\n", "cannot read '--1'"),
+    (b"1 2 3\n4 5 1.2.3\n", "cannot read '1.2.3'"),
+    (b"1 2 3\n4 5 nan\n", "non-finite value 'nan'"),
+    (b"1 2 3\n4 5 Infinity\n", "non-finite value 'Infinity'"),
+    (b"1 2 3\n", "NUMBER OF ATOMS/ENTRIES is 2 but the frame has 1 rows"),
+    (b"1 2 3\n4 5 6\n7 8 9\n", "more rows"),
+]
+
+
+@pytest.mark.parametrize(("block", "match"), BAD_BLOCKS)
+def test_every_engine_reports_the_same_error(block, match):
+    engines = ["plain", "python", None] + (["numba"] if dump._kernel() is not None else [])
+    messages = set()
+    for engine in engines:
+        with pytest.raises(DumpFormatError, match=match) as info:
+            dump.parse_rows(block, 2, ["a", "b", "c"], ["a", "c"], path="t.dump", frame=3,
+                            line=10, engine=engine)
+        messages.add(str(info.value))
+    assert len(messages) == 1
+
+
+def test_a_small_dump_reads_its_first_frame_without_numba(tmp_path):
+    import subprocess
+    import sys
+
+    ds = make_trajectory(200, 3, seed=2)
+    path = write_dump(ds, tmp_path / "small.dump")
+    code = (
+        "import sys, granxr; ds = granxr.open_trajectory(sys.argv[1]); "
+        "v = ds.isel(frame=-1).load(); "
+        "print('numba' in sys.modules, float(v.x.sum()))"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                         text=True, check=True)
+    loaded, total = out.stdout.split()
+    assert loaded == "False"
+    assert float(total) == float(ds.x.isel(frame=-1).sum())
+
+
 # ---------------------------------------------------------------------------
 # §4.1 quirks
 

@@ -10,8 +10,11 @@ Public functions
 ``parse_header(buf, pos, *, path, frame) -> FrameHeader``
     One frame header (timestep, count, box, boundary, column names).
 ``parse_rows(data, nrows, columns, wanted, *, path, frame, line) -> dict``
-    The row parser itself (numba kernel when numba is installed, a plain
-    NumPy/Python parser otherwise; both give the same numbers and errors).
+    The row parser itself: the numba kernel for large frames (once numba is
+    loaded in the process, every frame), ``bytes.split`` + ``float`` for small
+    frames before that (loading numba and its cached kernel costs ~0.5 s, more
+    than parsing the first ~2 MB this way) and when numba is missing; all give
+    the same numbers and errors as the reference ``_python_parse``.
 
 Reading whole frames goes through the frame index:
 :func:`granxr.io.dump.read_frame` and :func:`granxr.io.dump.read_local`
@@ -367,6 +370,47 @@ def _python_number(token: bytes) -> float | None:
 
 
 _KERNEL = None
+# Until numba is loaded in this process, frames up to _PLAIN_MAX_BYTES are parsed by the
+# plain path (~18 MB/s against ~250 MB/s, but loading numba and the kernel costs ~0.5 s),
+# as long as the plain path has parsed less than _PLAIN_BUDGET bytes in all (~0.1 s).
+_PLAIN_MAX_BYTES = 1 << 20
+_PLAIN_BUDGET = 2 << 20
+_PLAIN_USED = [0]
+_NUMBER_BYTES = b"0123456789.eE+-"
+_BLANK_BYTES = b" \t\r\n"
+
+
+def _plain_parse(buf: np.ndarray, nrows: int, colmap: np.ndarray, nout: int, validate: bool):
+    """Rows by ``bytes.split`` and ``float()`` (the plain path; exact, as ``float`` is).
+
+    Returns the ``(nout, nrows)`` values, or None when the frame holds anything
+    but numbers and blanks or a row or token is malformed: the caller then
+    parses with the kernel or the reference, which name the problem. Over
+    these bytes ``float()`` accepts exactly the kernel's grammar.
+    """
+    data = buf.tobytes()
+    if data.translate(None, _NUMBER_BYTES + _BLANK_BYTES):
+        return None
+    ncols = len(colmap)
+    tokens = data.split()
+    if len(tokens) != nrows * ncols:
+        return None
+    if validate and nrows:  # every non-blank line holds ncols tokens
+        newline = buf == 10
+        blank = np.ones(len(buf) + 1, dtype=bool)  # blank[k + 1]: byte k is a blank
+        blank[1:] = (buf == 32) | (buf == 9) | (buf == 13) | newline
+        starts = ~blank[1:] & blank[:-1]  # first bytes of tokens
+        per_line = np.bincount(np.cumsum(newline)[starts])
+        per_line = per_line[per_line > 0]
+        if len(per_line) != nrows or (per_line != ncols).any():
+            return None
+    out = np.empty((nout, nrows))
+    try:
+        for j in np.flatnonzero(colmap >= 0).tolist():
+            out[colmap[j]] = np.fromiter(map(float, tokens[j::ncols]), np.float64, nrows)
+    except ValueError:
+        return None
+    return out
 
 
 def _kernel():
@@ -443,8 +487,11 @@ def parse_rows(
         Names to convert; for duplicate names the first occurrence is used.
     path, frame, line : optional
         File name, frame number and line number of the first row, for errors.
-    engine : {"numba", "python"}, optional
-        Force a parser (default: numba when available).
+    engine : {"numba", "plain", "python"}, optional
+        Force a parser: the numba kernel, ``bytes.split`` + ``float``, or the
+        reference (default: plain for small frames until numba is loaded in the
+        process, numba otherwise when installed). Errors are always reported by
+        the kernel or the reference, so they do not depend on the engine.
     validate : bool
         Check the number of values of every row. The frame index does this once
         when it is built, so later reads skip the rest of a row after the last
@@ -472,6 +519,7 @@ def parse_rows(
     't.dump frame 0 (line 11): expected 2 values, found 1'
     """
     buf = np.frombuffer(data, dtype=np.uint8)
+    buf.flags.writeable = False  # one kernel specialisation for bytes and bytearray
     columns = list(columns)
     wanted = list(dict.fromkeys(wanted))
     colmap = np.full(len(columns), -1, dtype=np.int64)
@@ -505,7 +553,21 @@ def _strings(buf: np.ndarray, nrows: int, cols: list[int]) -> list[np.ndarray]:
 
 
 def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop):
-    kernel = None if engine == "python" else _kernel()
+    if engine not in (None, "numba", "plain", "python"):
+        raise ValueError(f"engine must be 'numba', 'plain' or 'python', got {engine!r}")
+    validate = stop >= len(colmap)
+    plain = engine == "plain" or (
+        engine is None
+        and _KERNEL is None
+        and len(buf) <= _PLAIN_MAX_BYTES
+        and _PLAIN_USED[0] + len(buf) <= _PLAIN_BUDGET
+    )
+    if plain:
+        _PLAIN_USED[0] += len(buf)
+        out = _plain_parse(buf, nrows, colmap, nout, validate)
+        if out is not None:
+            return out
+    kernel = None if engine in ("python", "plain") else _kernel()
     if engine == "numba" and kernel is None:
         raise RuntimeError("numba is not installed")
     if kernel is not None:
@@ -515,6 +577,10 @@ def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop):
             _fix_slow_tokens(buf, colmap, out)
             return out
     else:
+        if engine is None and not plain:  # no numba: the plain path, the reference for errors
+            out = _plain_parse(buf, nrows, colmap, nout, validate)
+            if out is not None:
+                return out
         status, row, col, found, out = _python_parse(buf, nrows, colmap, nout)
         if status == OK:
             return out
