@@ -107,3 +107,123 @@ def test_body_coordination_counts_distinct_neighbouring_bodies():
     assert zb.body.values.tolist() == [1, 2, 3]
     assert zb.isel(frame=0).values.tolist() == [1, 2, 2]
     assert zb.identical(ds.gran.body_coordination())
+
+
+# -- Scene clumps: deck and a real LIGGGHTS run --------------------------------------------
+
+N_BODIES = 60
+DIMER = ((-0.0008, 0.0, 0.0, 0.001), (0.0008, 0.0, 0.0, 0.001))
+
+
+def clump_scene(**changes):
+    from granxr import params
+    from granxr.regions import Box
+    from granxr.simulation.parts import Clump
+    from granxr.simulation.scene import Insertion, Output, Species, Stage, example_scene
+
+    glass = params.glass.replace(youngs_modulus=5e6)
+    columns = ("id", "type", "x", "y", "z", "radius", "mol")
+    base = dict(
+        species=(Species("dimer", glass, None, clump=Clump(DIMER, ntry=20000)),),
+        insertion=Insertion("pack", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.02)),
+                            count=N_BODIES, orientation="random"),
+        stages=(Stage("insert", 8000, name="fill", outputs=(
+            Output("particles", 4000, columns=columns), Output("bodies", 4000))),),
+    )
+    base.update(changes)
+    return example_scene(**base)
+
+
+def test_clump_scene_deck_lines():
+    deck = clump_scene().to_deck()
+    assert ("fix pts_dimer_0 all particletemplate/multisphere " in deck
+            and " nspheres 2 ntry 20000 spheres -0.0008 0.0 0.0 0.001 0.0008 0.0 0.0 0.001 type 1"
+            in deck)
+    assert "fix ms all multisphere" in deck and "nve/sphere" not in deck
+    assert " orientation random region insertion_region" in deck
+    assert "compute ms_quat all multisphere property quat" in deck
+    assert "c_ms_quat[4] c_ms_masstotal" in deck and "radius mol\n" in deck
+    from granxr.simulation.deck import output_files
+
+    assert output_files(clump_scene())["bodies"] == ["post/bodies_fill.local"]
+
+
+def test_clump_scene_checks():
+    from granxr import params
+    from granxr.errors import SceneError
+    from granxr.simulation.distributions import Constant
+    from granxr.simulation.parts import Clump, Output, Species, Stage
+
+    with pytest.raises(SceneError, match="largest sphere radius 0.001"):
+        Species("d", params.glass, Constant(0.002), clump=Clump(DIMER))
+    assert Species("d", params.glass, Constant(0.001), clump=Clump(DIMER)).radius.radius == 0.001
+    sphere = Species("s", params.glass, Constant(0.001))
+    with pytest.raises(SceneError, match="every species must be a clump"):
+        clump_scene(species=(*clump_scene().species, sphere))
+    with pytest.raises(SceneError, match="bodies output needs clump species"):
+        clump_scene(species=(sphere,))
+    with pytest.raises(SceneError, match="'mol' column"):
+        clump_scene(species=(sphere,), stages=(Stage("insert", 10, outputs=(
+            Output("particles", 5, columns=("id", "x", "y", "z", "mol")),)),))
+    with pytest.raises(SceneError, match="Clump sphere radius"):
+        Clump(((0, 0, 0, 0.0),))
+
+
+def test_clump_scene_round_trips_through_toml(tmp_path):
+    from granxr.simulation.scene import load_scene
+
+    scene = clump_scene()
+    assert load_scene(scene.save(tmp_path / "clumps.toml")) == scene
+
+
+@pytest.fixture(scope="module")
+def clump_run(tmp_path_factory):
+    from granxr.simulation import run
+
+    result = run(clump_scene(), tmp_path_factory.mktemp("clumps") / "run", progress=False)
+    assert result.status == "ok", result.error
+    return result
+
+
+def test_clump_run_bodies_and_spheres_agree(clump_run):
+    bodies = granxr.open_bodies(clump_run.outputs["bodies"])
+    spheres = granxr.open_trajectory(clump_run.outputs["particles"])
+    assert bodies.nbodies.values.tolist() == [0, N_BODIES, N_BODIES]
+    assert spheres.natoms.values.tolist() == [0, 2 * N_BODIES, 2 * N_BODIES]
+    mol = spheres.mol.isel(frame=-1).values
+    assert sorted(np.unique(mol).tolist()) == bodies.body.values.tolist()
+    assert all((mol == b).sum() == 2 for b in bodies.body.values)
+    # the centre of mass of a body is the mean of its two equal spheres
+    last = spheres.isel(frame=-1)
+    for b in bodies.body.values[:5]:
+        members = last.where(last.mol == b, drop=True)
+        centre = [float(members[c].mean()) for c in "xyz"]
+        # LIGGGHTS finds the centre by Monte Carlo (ntry points): within ~1 % of r
+        np.testing.assert_allclose(bodies.position.sel(body=b).isel(frame=-1), centre,
+                                   atol=5e-5)
+    # mass: density times the volume of two overlapping spheres (LIGGGHTS' Monte Carlo)
+    r, d = 0.001, 0.0016
+    volume = 2 * 4 / 3 * np.pi * r**3 - np.pi * (4 * r + d) * (2 * r - d) ** 2 / 12
+    np.testing.assert_allclose(bodies.mass.isel(frame=-1), 2500 * volume, rtol=0.03)
+    q = bodies.orientation.isel(frame=1)
+    np.testing.assert_allclose(np.sqrt((q**2).sum("quaternion")), 1.0, atol=1e-5)
+    assert np.unique(np.round(q.values, 6), axis=0).shape[0] == N_BODIES  # random orientations
+    # the system tree and ingest see the particles; the bodies file is listed apart
+    assert "mol" in clump_run.open()["particles"].ds
+
+
+def test_clump_run_contacts_exclude_the_pairs_inside_a_body(clump_run):
+    spheres = granxr.open_trajectory(clump_run.outputs["particles"]).isel(frame=[1, 2])
+    every = spheres.gran.contacts()
+    between = spheres.gran.contacts(body="mol")
+    # every dimer's two spheres overlap by 2r - d = 0.4 mm: one pair per body per frame
+    assert every.sizes["contact"] - between.sizes["contact"] == 2 * N_BODIES
+    last = spheres.isel(frame=-1)
+    mol = dict(zip(last.particle.values.tolist(), last.mol.values.tolist(), strict=True))
+    assert all(mol[i] != mol[j] for i, j in zip(between.i.values, between.j.values,
+                                                strict=True))
+    assert int(between.ncontacts.isel(step=-1)) > 0  # the settled dimers touch
+    zb = spheres.gran.body_coordination()
+    assert zb.sizes["body"] == N_BODIES and float(zb.isel(frame=-1).sum()) > 0
+    z = spheres.gran.coordination(body="mol")
+    assert float(z.isel(frame=-1).sum()) == 2 * int(between.ncontacts.isel(step=-1))

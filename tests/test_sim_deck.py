@@ -305,7 +305,8 @@ def test_outputs_continue_across_stages():
     from granxr.simulation.deck import output_files
 
     assert output_files(scene) == {"particles": ["post/particles_a.dump", "post/particles_c.dump"],
-                                   "mesh": [], "contacts": ["post/contacts_b.local"]}  # fmt: skip
+                                   "mesh": [], "contacts": ["post/contacts_b.local"],
+                                   "bodies": []}  # fmt: skip
 
 
 def _variant(kind):

@@ -592,13 +592,16 @@ def _thermo_section(scene: Scene) -> list[str]:
     return out
 
 
-def _stages_section(scene: Scene, output_prefix: str, wall_meshes, insertion) -> list[str]:
+def _stages_section(
+    scene: Scene, output_prefix: str, wall_meshes, insertion, actions=None
+) -> list[str]:
     """The stages; ``insertion`` (when the first insert stage is not stage 0) is written just
-    before the first insert stage's ``run``, so the stages before it insert nothing."""
+    before the first insert stage's ``run``, so the stages before it insert nothing.
+    ``actions(name, stage)`` gives a stage's action lines (default: the scene's own)."""
     out: list[str] = _restart_every_lines(scene, output_prefix)
     plan = _dump_plan(scene)
     inserts = [i for i, st in enumerate(scene.stages) if st.kind == "insert"]
-    actions = _StageActions(scene)
+    actions = actions or _StageActions(scene).lines
     for i, (name, stage) in enumerate(zip(scene.stage_names(), scene.stages, strict=True)):
         out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
         for _kind, dump_id, o in plan[i]:
@@ -609,7 +612,7 @@ def _stages_section(scene: Scene, output_prefix: str, wall_meshes, insertion) ->
             else:
                 out += _dump_lines(dump_id, o, output_prefix + _output_path(dump_id, o),
                                    wall_meshes, scene.contact.tangential)  # fmt: skip
-        out += actions.lines(name, stage)
+        out += actions(name, stage)
         if insertion and i == inserts[0]:
             out += ["# insertion starts with this stage", *insertion]
         out.append(f"run {stage.steps}")

@@ -24,6 +24,8 @@ from granxr.errors import SceneError
 from granxr.params import Material
 from granxr.simulation._validate import (
     Region,
+    check_column,
+    check_command,
     check_identifier,
     check_text,
     choice,
@@ -45,6 +47,7 @@ __all__ = [
     "Contact",
     "Output",
     "Stage",
+    "Clump",
     "check_stage_actions",
     "wall_names",
     "PARTICLE_COLUMNS",
@@ -55,13 +58,52 @@ __all__ = [
 # Per-atom columns a particles output may ask for (plain attributes, no computes).
 PARTICLE_COLUMNS = (
     "id", "type", "x", "y", "z", "ix", "iy", "iz", "vx", "vy", "vz", "fx", "fy", "fz",
-    "omegax", "omegay", "omegaz", "tqx", "tqy", "tqz", "radius", "diameter", "mass",
+    "omegax", "omegay", "omegaz", "tqx", "tqy", "tqz", "radius", "diameter", "mass", "mol",
 )  # fmt: skip
 DEFAULT_PARTICLE_COLUMNS = (
     "id", "type", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz",
     "omegax", "omegay", "omegaz", "radius", "mass",
 )  # fmt: skip
 MESH_FIELDS = ("id", "area", "vel", "stress", "stresscomponents", "owner")
+# what a ``bodies`` output writes: one compute multisphere per property (ids ms_<property>)
+BODY_PROPERTIES = ("id_multisphere", "xcm", "vcm", "omega", "quat", "masstotal")
+
+
+@dataclasses.dataclass(frozen=True)
+class Clump:
+    """A rigid multisphere particle (LIGGGHTS ``fix particletemplate/multisphere``):
+    ``spheres`` as ``(x, y, z, r)`` in the body frame (m), ``ntry`` Monte Carlo points
+    LIGGGHTS uses for its mass, centre and inertia. A species with a clump inserts clumps
+    (``fix multisphere`` integrates them; every species of the scene must then be one).
+
+    Examples
+    --------
+    >>> c = Clump(((0, 0, 0, 0.002), (0.002, 0, 0, 0.002)))
+    >>> c.nspheres, c.max_radius
+    (2, 0.002)
+    """
+
+    spheres: tuple[tuple[float, float, float, float], ...]
+    ntry: int = 100000
+
+    def __post_init__(self) -> None:
+        spheres = tuple(vector(s, "Clump sphere (x, y, z, r)", 4) for s in self.spheres)
+        if not spheres:
+            raise SceneError("a Clump needs at least one sphere")
+        for s in spheres:
+            number(s[3], "Clump sphere radius", positive=True)
+        set_field(self, "spheres", spheres)
+        integer(self.ntry, "Clump.ntry")
+
+    @property
+    def nspheres(self) -> int:
+        """Number of spheres."""
+        return len(self.spheres)
+
+    @property
+    def max_radius(self) -> float:
+        """The largest sphere radius."""
+        return max(s[3] for s in self.spheres)
 
 @dataclasses.dataclass(frozen=True)
 class Species:
@@ -78,12 +120,33 @@ class Species:
     material: Material
     radius: RadiusDistribution
     fraction: float = 1.0
+    clump: Clump | None = None
 
     def __post_init__(self) -> None:
         check_identifier(self.name, "species name")
         set_field(self, "material", material(self.material, f"species {self.name!r} material"))
+        if self.clump is not None:
+            _clump_species(self)
         set_field(self, "radius", radius_distribution(self.radius, f"species {self.name!r} radius"))
         set_field(self, "fraction", number(self.fraction, "Species.fraction", positive=True))
+
+
+def _clump_species(sp: Species) -> None:
+    """A clump species: its radius is the clump's largest sphere radius (None or that)."""
+    from granxr.simulation.distributions import Constant
+
+    clump = Clump(**sp.clump) if isinstance(sp.clump, dict) else sp.clump
+    if not isinstance(clump, Clump):
+        raise SceneError(f"species {sp.name!r} clump must be a Clump, got {sp.clump!r}")
+    set_field(sp, "clump", clump)
+    if sp.radius is not None:
+        given = radius_distribution(sp.radius, f"species {sp.name!r} radius")
+        if [float(r) for r in given.bins()[0]] != [clump.max_radius]:
+            raise SceneError(
+                f"species {sp.name!r} has a clump: its radius is the clump's largest sphere "
+                f"radius {clump.max_radius!r} (give radius=None), not {sp.radius!r}"
+            )
+    set_field(sp, "radius", Constant(clump.max_radius))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,10 +172,18 @@ class Insertion:
     extrude_length: float | None = None
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     insert_every: int | None = None
+    velocity_spread: tuple[float, float, float] | None = None
+    orientation: str | None = None
 
     def __post_init__(self) -> None:
         choice(self.kind, "Insertion.kind", ("pack", "rate", "stream"))
         set_field(self, "velocity", vector(self.velocity, "Insertion.velocity"))
+        if self.velocity_spread is not None:
+            spread = vector(self.velocity_spread, "Insertion.velocity_spread")
+            if any(v < 0 for v in spread):
+                raise SceneError(f"Insertion.velocity_spread must be >= 0, got {spread}")
+            set_field(self, "velocity_spread", spread)
+        choice(self.orientation, "Insertion.orientation", (None, "random"))
         if self.count is not None:
             integer(self.count, "Insertion.count")
         if self.insert_every is not None:
@@ -351,9 +422,18 @@ class Output:
     columns: tuple[str, ...] = DEFAULT_PARTICLE_COLUMNS
     format: str = "text"
     fields: tuple[str, ...] = ("id", "area")
+    extra_columns: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        choice(self.kind, "Output.kind", ("particles", "mesh", "contacts"))
+        choice(self.kind, "Output.kind", ("particles", "mesh", "contacts", "bodies"))
+        extra = tuple(check_column(c, "Output extra column") for c in self.extra_columns)
+        set_field(self, "extra_columns", extra)
+        if extra and (self.kind != "particles" or self.format != "text"):
+            raise SceneError("Output.extra_columns (compute/fix columns) need a particles "
+                             "output of format 'text'")
+        every = (*self.columns, *extra)
+        if len(set(every)) != len(every):
+            raise SceneError(f"Output columns repeat a name: {every}")
         integer(self.every, "Output.every")
         choice(self.format, "Output.format", ("text", "vtk"))
         set_field(self, "columns", tuple(self.columns))
@@ -398,6 +478,7 @@ class Stage:
     remove: tuple[str, ...] | None = None
     motion: dict[str, Motion] | None = None
     stop_motion: tuple[str, ...] | None = None
+    extra_commands: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         choice(self.kind, "Stage.kind", ("insert", "settle", "run"))
@@ -434,6 +515,11 @@ class Stage:
         set_field(self, "outputs", outputs)
         if self.name is not None:
             check_identifier(self.name, "stage name")
+        if isinstance(self.extra_commands, str):
+            raise SceneError("Stage.extra_commands must be a sequence of command lines")
+        set_field(self, "extra_commands", tuple(
+            check_command(c, f"stage {self.name or self.kind!r} extra_commands[{k}]")
+            for k, c in enumerate(self.extra_commands)))  # fmt: skip
 
 
 def wall_names(scene) -> list[str]:

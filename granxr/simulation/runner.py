@@ -77,6 +77,7 @@ __all__ = [
     "system_inputs",
     "marker_elapsed",
     "MARKER",
+    "PARTS",
     "DECK",
     "LOG",
     "SCREEN",
@@ -86,12 +87,18 @@ DECK = "in.granxr"
 LOG = "log.liggghts"
 SCREEN = "liggghts.out"
 MARKER = ".granxr-run.json"
+#: the record of a run's continuations (:mod:`granxr.simulation.restart`)
+PARTS = ".granxr-parts.json"
 STATUSES = ("ok", "cached", "lost_particles", "short_insertion", "failed", "timeout")
 #: statuses of a run whose deck LIGGGHTS ran to the end
 COMPLETE = ("ok", "cached", "lost_particles", "short_insertion")
 _RUN_CMD = re.compile(r"^\s*run\s+(\d+)", re.MULTILINE)
 # dump ID group style N file ...
 _DUMP_CMD = re.compile(r"^\s*dump\s+\S+\s+\S+\s+(\S+)\s+\S+\s+(\S+)", re.MULTILINE)
+# restart N file / write_restart file
+_RESTART_CMD = re.compile(r"^\s*(?:restart\s+\d+|write_restart)\s+(\S+)", re.MULTILINE)
+# a local dump of compute multisphere columns (granxr's ids ms_<property>): per-body data
+_BODIES_DUMP = re.compile(r"^\s*dump\s+\S+\s+\S+\s+local\s+\S+\s+(\S+)\s+c_ms_", re.MULTILINE)
 _VARIABLE = re.compile(r"\$(\{[^}]*\}|\([^)]*\)|[A-Za-z0-9_])")
 _SHORT_WARNING = "Less insertions than requested"
 
@@ -391,8 +398,9 @@ def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
 def prepare_workdir(workdir: str | os.PathLike, deck: str) -> Path:
     """Make ``workdir`` ready for a new run of ``deck``: create it (and ``post/``), and
     remove what an earlier run left that this one would write or be judged by: the
-    marker, the log, the screen output and every file matching the deck's ``dump``
-    file names (:func:`deck_outputs`).
+    marker, the log, the screen output, every file matching the deck's ``dump``
+    file names (:func:`deck_outputs`) and restart file names, and the record of
+    continuations (``.granxr-parts.json``; the ``part-<k>`` folders stay, unreferenced).
 
     Raises
     ------
@@ -413,8 +421,9 @@ def prepare_workdir(workdir: str | os.PathLike, deck: str) -> Path:
     workdir = Path(workdir).absolute()
     (workdir / "post").mkdir(parents=True, exist_ok=True)
     root = os.path.realpath(workdir)
-    stale = [workdir / name for name in (MARKER, LOG, SCREEN)]
-    for pattern in (p for pats in deck_outputs(deck).values() for p in pats):
+    stale = [workdir / name for name in (MARKER, LOG, SCREEN, PARTS)]
+    restarts = [p.strip("\"'") for p in _RESTART_CMD.findall(deck)]
+    for pattern in (*(p for pats in deck_outputs(deck).values() for p in pats), *restarts):
         target = os.path.realpath(os.path.join(workdir, _VARIABLE.sub("x", pattern)))
         if os.path.commonpath([target, root]) != root:
             raise SimulationError(f"the deck for {workdir} dumps to {pattern!r}, outside "

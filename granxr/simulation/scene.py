@@ -147,6 +147,12 @@ class Scene:
         Thermo output interval (steps); it also feeds the progress bar.
     name : str
         A label (used for deck comments and run names).
+    thermo_columns : tuple of str
+        Extra thermo columns after ``step atoms ke c_rke``: LIGGGHTS keywords (``press``,
+        ``time``, ... :data:`~granxr.simulation._validate.THERMO_KEYWORDS`) or compute, fix
+        and variable values (``c_ID``, ``f_ID[k]``, ``v_name``) defined by a stage's
+        ``extra_commands``; :func:`granxr.read_log` reads them back (LIGGGHTS prints
+        ``f_avg`` as ``avg``, cut to 8 characters).
     restart_every : int, optional
         Write a LIGGGHTS restart file every this many steps (``post/restart.<step>``).
     restart_at_stage_ends : bool
@@ -177,6 +183,7 @@ class Scene:
     name: str = "scene"
     restart_every: int | None = None
     restart_at_stage_ends: bool = False
+    thermo_columns: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         set_field(self, "domain", scene_region(self.domain, "Scene.domain"))
@@ -207,6 +214,7 @@ class Scene:
             set_field(self, "v_max", number(self.v_max, "Scene.v_max", positive=True))
         integer(self.seed, "Scene.seed", minimum=0)
         integer(self.thermo_every, "Scene.thermo_every")
+        _check_monitoring_and_clumps(self)
         check_identifier(self.name, "Scene.name")
         if self.insertion.kind == "stream":
             faces = {m.name: m for m in self.meshes}
@@ -400,6 +408,55 @@ class Scene:
         for mesh in data.get("meshes", ()):
             mesh["path"] = _saved_path(mesh["path"], folder)
         return write_atomic(path, toml_dumps(data))
+
+
+def _check_monitoring_and_clumps(scene: Scene) -> None:
+    """Scene-wide checks of thermo columns and multisphere clumps."""
+    from granxr.simulation._validate import THERMO_KEYWORDS, check_column
+
+    if isinstance(scene.thermo_columns, str):
+        raise SceneError("Scene.thermo_columns must be a sequence of column names")
+    columns = tuple(check_column(c, "Scene.thermo_columns", THERMO_KEYWORDS)
+                    for c in scene.thermo_columns)  # fmt: skip
+    if len(set(columns)) != len(columns) or {"step", "atoms", "ke"} & set(columns):
+        raise SceneError(f"Scene.thermo_columns repeats a column (step atoms ke c_rke are "
+                         f"always written): {columns}")
+    set_field(scene, "thermo_columns", columns)
+    # compute/fix/variable columns must name what the stages' extra commands define: the
+    # thermo ones the first stage's (the thermo line follows them), a dump's its stage's or
+    # an earlier one's
+    defined = {"c_rke"}
+    for k, stage in enumerate(scene.stages):
+        defined |= _defined_ids(stage.extra_commands)
+        named = [*(c for o in stage.outputs for c in o.extra_columns),
+                 *(columns if k == 0 else ())]  # fmt: skip
+        for column in named:
+            if column[:2] in ("c_", "f_", "v_") and column.split("[")[0] not in defined:
+                where = "Scene.thermo_columns" if column in columns else "Output.extra_columns"
+                raise SceneError(
+                    f"{where} {column!r}: no compute, fix or variable "
+                    f"{column[2:].split('[')[0]!r} is defined by the extra_commands of stage "
+                    f"{scene.stage_names()[k]!r} or before"
+                )
+    clumps = [sp.clump is not None for sp in scene.species]
+    if any(clumps) and not all(clumps):
+        raise SceneError("every species must be a clump when one is (fix multisphere "
+                         f"integrates the whole scene): clumps {clumps}")
+    outputs = [o for st in scene.stages for o in st.outputs]
+    if not any(clumps):
+        if any(o.kind == "bodies" for o in outputs):
+            raise SceneError("a bodies output needs clump species (Species.clump)")
+        if any("mol" in o.columns for o in outputs if o.kind == "particles"):
+            raise SceneError("the 'mol' column (body id) needs clump species (Species.clump)")
+        if scene.insertion.orientation is not None:
+            raise SceneError("Insertion.orientation needs clump species (Species.clump)")
+
+
+def _defined_ids(commands) -> set[str]:
+    """``c_ID``, ``f_ID``, ``v_NAME`` of the computes, fixes and variables ``commands`` make."""
+    prefix = {"compute": "c_", "fix": "f_", "variable": "v_"}
+    return {prefix[w[0]] + w[1] for w in (c.split() for c in commands)
+            if len(w) > 1 and w[0] in prefix}  # fmt: skip
 
 
 def _saved_path(path: str, folder: str) -> str:

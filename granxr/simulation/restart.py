@@ -1,0 +1,425 @@
+"""Restarts: go on after a run, pick up a killed run, and open a run with its parts as one.
+
+A scene with ``restart_every`` or ``restart_at_stage_ends`` (see
+:class:`~granxr.simulation.scene.Scene`) makes LIGGGHTS write restart files into the run's
+``post/``. From them:
+
+* :func:`continue_run` runs ``steps`` more steps after a completed run (a last stage like
+  the run's last one: same outputs), in ``<workdir>/part-1`` (then ``part-2``, ...);
+* :func:`resume_run` picks up a run that was killed (or timed out) from its last restart
+  file, not from step 0, and runs the rest of the scene in ``<workdir>/part-<k>``;
+* :func:`open_run` opens the run and its parts as one DataTree (``/particles`` and
+  ``/meshes/walls`` along ``frame``; a part starts at the step of its restart file, so
+  the frames an interrupted part wrote after that step are left out).
+
+A part's deck (``part-<k>/in.granxr``) reads the restart file (``read_restart``) instead
+of creating the box and inserting, writes the scene's materials, contact model, walls and
+meshes again (LIGGGHTS keeps atoms, contact history and mesh motion in the restart file,
+the fixes must be given again with the same IDs), replays the staged actions of the
+stages before the restart step (walls removed, motion changed, dt, gravity) and runs the
+stages from there; each part is a run directory of its own (deck, log, record, outputs).
+A restart inside or before the insert stages cannot continue an insertion, so a run
+killed then is not resumable (:func:`resume_point` is ``None``; run it again).
+
+Examples
+--------
+>>> import tempfile
+>>> from granxr.simulation.scene import example_scene
+>>> from granxr.simulation import run
+>>> d = run(example_scene(restart_at_stage_ends=True), tempfile.mkdtemp(), progress=False).workdir
+>>> part = continue_run(d, 1000, progress=False)
+>>> part.status, part.workdir.name, [int(s) for s, _ in restart_files(d)]
+('ok', 'part-1', [3000, 4000])
+>>> int(open_run(d)["particles"].timestep[-1])
+4000
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from granxr._atomic import write_atomic
+from granxr.errors import SimulationError
+from granxr.simulation.runner import (
+    DECK,
+    LOG,
+    PARTS,
+    RunResult,
+    execute_run,
+    find_outputs,
+    run_record,
+)
+from granxr.simulation.scene import Scene, Stage, load_scene
+
+__all__ = [
+    "continue_run",
+    "resume_run",
+    "resume_point",
+    "restart_files",
+    "restart_deck",
+    "open_run",
+    "PARTS",
+]
+
+_RESTART_EVERY = re.compile(r"restart\.(\d+)$")
+_STAGE_RESTART = re.compile(r"restart_([A-Za-z0-9_]+)\.restart$")
+
+
+def _parts(workdir: Path) -> list[dict[str, Any]]:
+    try:
+        parts = json.loads((workdir / PARTS).read_text())
+    except OSError:
+        return []
+    except ValueError:
+        raise SimulationError(f"{workdir / PARTS}: damaged parts record") from None
+    return parts if isinstance(parts, list) else []
+
+
+def _scene(workdir: Path) -> Scene:
+    path = workdir / "scene.toml"
+    if not path.is_file():
+        raise SimulationError(f"{workdir} has no scene.toml: only runs made from a Scene "
+                              "can be continued or resumed")  # fmt: skip
+    return load_scene(path)
+
+
+def _full_scene(workdir: Path) -> Scene:
+    """The run's scene with every continuation's stage appended (what has been asked)."""
+    scene = _scene(workdir)
+    extra = tuple(Stage(**p["stage"]) for p in _parts(workdir) if p.get("stage"))
+    return scene.replace(stages=scene.stages + extra) if extra else scene
+
+
+def _stage_ends(scene: Scene) -> dict[str, int]:
+    ends, step = {}, 0
+    for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
+        step += stage.steps
+        ends[name] = step
+    return ends
+
+
+def _segment_dirs(workdir: Path) -> list[Path]:
+    return [workdir, *(workdir / p["dir"] for p in _parts(workdir))]
+
+
+def restart_files(workdir: str | os.PathLike) -> list[tuple[int, Path]]:
+    """``(step, path)`` of the restart files of a run and its parts, by step.
+
+    The step of ``post/restart.<step>`` is in its name, that of a stage's
+    ``post/restart_<stage>.restart`` is the stage's last step. A file of a later part
+    replaces one of the same step from an earlier part.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> d = tempfile.mkdtemp()
+    >>> _ = example_scene(restart_every=1000).save(f"{d}/scene.toml")
+    >>> restart_files(d)  # nothing run yet
+    []
+    """
+    workdir = Path(workdir)
+    ends = _stage_ends(_full_scene(workdir))
+    found: dict[int, Path] = {}
+    for d in _segment_dirs(workdir):
+        for path in sorted((d / "post").glob("restart*")):
+            m, s = _RESTART_EVERY.search(path.name), _STAGE_RESTART.search(path.name)
+            if m:
+                found[int(m.group(1))] = path
+            elif s and s.group(1) in ends:
+                found[ends[s.group(1)]] = path
+    return sorted(found.items())
+
+
+def _last_logged_step(log: Path) -> int | None:
+    from granxr.errors import LogFormatError
+    from granxr.io.log import read_log
+
+    try:
+        steps = read_log(log)["step"].values
+    except (OSError, LogFormatError, KeyError):
+        return None
+    return int(steps.max()) if len(steps) else None
+
+
+def resume_point(workdir: str | os.PathLike) -> tuple[int, Path] | None:
+    """The restart file a killed run in ``workdir`` would resume from, or ``None``.
+
+    That is the latest restart file after the last insert stage and before the end, whose
+    step the log (of the run or of its last part) went past: LIGGGHTS may have been killed
+    while writing the newest one. ``None`` when the run completed, or no such file exists.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> d = tempfile.mkdtemp()
+    >>> _ = example_scene(restart_every=1000).save(f"{d}/scene.toml")
+    >>> resume_point(d) is None
+    True
+    """
+    workdir = Path(workdir)
+    scene = _full_scene(workdir)
+    last = _segment_dirs(workdir)[-1]
+    record = run_record(last)
+    if record is not None and record.get("status") != "failed":
+        return None  # the last segment completed
+    ends = _stage_ends(scene)
+    names = scene.stage_names()
+    inserts = [ends[names[i]] for i, st in enumerate(scene.stages) if st.kind == "insert"]
+    after = max(inserts, default=0)
+    logged = _last_logged_step(last / LOG)
+    usable = [(s, p) for s, p in restart_files(workdir)
+              if after <= s < scene.total_steps and logged is not None and s < logged]
+    return usable[-1] if usable else None
+
+
+def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
+    """The deck that runs ``scene`` from step ``step`` on, starting from ``restart``.
+
+    Raises
+    ------
+    granxr.errors.DeckValueError
+        If ``step`` is not after the last insert stage or not before the end.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from granxr.simulation.scene import example_scene, Stage
+    >>> s = example_scene(stages=(*example_scene().stages, Stage("run", 500, name="more")))
+    >>> restart = pathlib.Path(tempfile.mkdtemp()) / "restart_fill.restart"
+    >>> _ = restart.write_bytes(b"")  # as LIGGGHTS would write it at the end of "fill"
+    >>> deck = restart_deck(s, restart, 3000)
+    >>> f'read_restart "{restart}"' in deck, "insert/pack" in deck
+    (True, False)
+    >>> deck.count("\\nrun "), "run 500" in deck
+    (1, True)
+    """
+    from granxr.errors import DeckValueError
+    from granxr.simulation import deck as d
+
+    ends = _stage_ends(scene)
+    names = scene.stage_names()
+    inserts = [ends[names[i]] for i, st in enumerate(scene.stages) if st.kind == "insert"]
+    if step < max(inserts, default=0) or step >= scene.total_steps:
+        raise DeckValueError(
+            f"scene {scene.name!r}: a restart at step {step} cannot continue it (the insert "
+            f"stages end at step {max(inserts, default=0)}, the scene at {scene.total_steps})"
+        )
+    full = d.to_deck(scene)
+    # the head of the full deck, without box creation and insertion
+    head, _, _ = full.partition("\n# stage ")
+    kept = []
+    for line in head.splitlines():
+        if line.startswith("region domain "):
+            kept.append(f"read_restart {d._path(os.path.abspath(restart), 'restart file')}")
+        elif line.startswith(("create_box ", "region insertion_region ", "fix ins ",
+                              "fix pts_", "fix pdd ", "restart ")):  # fmt: skip
+            continue
+        else:
+            kept.append(line)
+    done = [i for i, n in enumerate(names) if ends[n] <= step]
+    first = len(done)
+    start = ends[names[first]] - scene.stages[first].steps
+    tail = list(scene.stages[first:])
+    tail[0] = dataclasses.replace(tail[0], steps=ends[names[first]] - step,
+                                  name=names[first])  # fmt: skip
+    replay = d._StageActions(scene)
+    lines = ["", f"# resumed at step {step} (stage {names[first]!r} began at step {start}); "
+             "the staged actions before it:"]  # fmt: skip
+    for i in done:
+        lines += replay.lines(names[i], scene.stages[i])
+    # the tail's stages, kinds "run" and without actions (their outputs decide its dumps);
+    # the actions come from the scene's stages, written from the replayed state
+    bare = dict(remove=None, motion=None, stop_motion=None, dt=None, gravity=None)
+    tail_scene = scene.replace(stages=tuple(
+        dataclasses.replace(st, name=n, kind="run", **bare)
+        for st, n in zip(tail, names[first:], strict=True)))  # fmt: skip
+    by_name = dict(zip(names, scene.stages, strict=True))
+    stages = d._stages_section(tail_scene, "", [m for m in scene.meshes if m.wall], [],
+                               lambda name, _st: replay.lines(name, by_name[name]))  # fmt: skip
+    return "\n".join(kept + lines + stages) + "\n"
+
+
+def _run_part(workdir: Path, deck: str, part: dict[str, Any], **kwargs: Any) -> RunResult:
+    parts = _parts(workdir)
+    k = len(parts) + 1
+    part = {"dir": f"part-{k}", **part}
+    write_atomic(workdir / PARTS, json.dumps([*parts, part], indent=1))
+    result = execute_run(deck, workdir / part["dir"], **kwargs)
+    return result
+
+
+def continue_run(
+    workdir: str | os.PathLike,
+    steps: int,
+    *,
+    nprocs: int = 1,
+    timeout: float | None = None,
+    progress: bool | None = None,
+) -> RunResult:
+    """Run ``steps`` more steps after a completed run (or its last continuation).
+
+    The new part (``<workdir>/part-<k>``) starts from the restart file the run wrote at
+    its last step and repeats the last stage's outputs; :func:`open_run` opens it with
+    the run.
+
+    Raises
+    ------
+    SimulationError
+        If the run (its last part) did not complete, or wrote no restart file at its
+        last step (give the scene ``restart_at_stage_ends=True``, or ``restart_every``
+        dividing the step count).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> from granxr.simulation import run
+    >>> d = run(example_scene(), tempfile.mkdtemp(), progress=False).workdir
+    >>> continue_run(d, 100)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SimulationError: ... wrote no restart file at its last step (3000); ...
+    """
+    from granxr.simulation._validate import integer
+
+    integer(steps, "steps")
+    workdir = Path(workdir).absolute()
+    scene = _full_scene(workdir)
+    last = _segment_dirs(workdir)[-1]
+    record = run_record(last)
+    if record is None:
+        raise SimulationError(f"the run in {last} did not complete; resume it "
+                              "(resume_run) before continuing it")  # fmt: skip
+    files = dict(restart_files(workdir))
+    end = scene.total_steps
+    if end not in files:
+        raise SimulationError(
+            f"the run in {workdir} wrote no restart file at its last step ({end}); give the "
+            "scene restart_at_stage_ends=True (or restart_every dividing the step count)"
+        )
+    stage = dataclasses.replace(scene.stages[-1], kind="run", steps=steps,
+                                name=f"part{len(_parts(workdir)) + 1}", remove=None,
+                                motion=None, stop_motion=None, dt=None, gravity=None)  # fmt: skip
+    full = scene.replace(stages=(*scene.stages, stage))
+    deck = restart_deck(full, files[end], end)
+    plain = {k: v for k, v in full.to_dict()["stages"][-1].items()}
+    return _run_part(workdir, deck, {"step": end, "restart": str(files[end]), "stage": plain},
+                     nprocs=nprocs, timeout=timeout, progress=progress)  # fmt: skip
+
+
+def resume_run(
+    workdir: str | os.PathLike,
+    *,
+    nprocs: int = 1,
+    timeout: float | None = None,
+    progress: bool | None = None,
+) -> RunResult:
+    """Pick up a run that was killed or timed out from its last restart file.
+
+    The rest of the scene runs in ``<workdir>/part-<k>`` (see :func:`resume_point` for
+    which restart file is used); :func:`open_run` opens the whole run.
+
+    Raises
+    ------
+    SimulationError
+        If the run completed, or there is no restart file to resume from.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> from granxr.simulation import run
+    >>> d = run(example_scene(), tempfile.mkdtemp(), progress=False).workdir
+    >>> resume_run(d)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SimulationError: nothing to resume in ...: the run completed, ...
+    """
+    workdir = Path(workdir).absolute()
+    point = resume_point(workdir)
+    if point is None:
+        raise SimulationError(
+            f"nothing to resume in {workdir}: the run completed, or it wrote no restart file "
+            "after its insert stages that its log went past (run it again)"
+        )
+    step, path = point
+    deck = restart_deck(_full_scene(workdir), path, step)
+    return _run_part(workdir, deck, {"step": step, "restart": str(path)},
+                     nprocs=nprocs, timeout=timeout, progress=progress)  # fmt: skip
+
+
+def open_run(workdir: str | os.PathLike):
+    """A run and its parts (:func:`continue_run`, :func:`resume_run`) as one DataTree.
+
+    ``/particles`` and ``/meshes/walls`` follow each other along ``frame`` (each part's
+    frames from its restart step on; a step two parts wrote appears once); ``/contacts``
+    joins every part's contacts. Each part's log stays in its directory
+    (:func:`granxr.read_log`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> from granxr.simulation import run
+    >>> d = run(example_scene(), tempfile.mkdtemp(), progress=False).workdir
+    >>> open_run(d)["particles"].sizes["frame"]
+    7
+    """
+    import numpy as np
+
+    from granxr.io.trajectory import _concat_frames
+    from granxr.simulation.ingest import _open_particles, _open_system, _unique_frames
+
+    workdir = Path(workdir).absolute()
+    dirs = _segment_dirs(workdir)
+    starts = [p["step"] for p in _parts(workdir)] + [None]
+    scene = _scene(workdir)
+    dt = None if any(st.dt is not None for st in scene.stages) else _dt(scene)
+    outputs = [find_outputs(d, scene if d == workdir else None) for d in dirs]
+    sources: dict[str, Any] = {}
+    for kind, key in (("particles", "particles"), ("mesh", "meshes")):
+        parts, files = [], []
+        for out, limit in zip(outputs, starts, strict=True):
+            paths = [str(p) for p in out[kind]]
+            if not paths:
+                continue
+            ds = _unique_frames(_open_particles(paths, dt) if kind == "particles"
+                                else _open_mesh(paths))  # fmt: skip
+            if limit is not None:
+                keep = np.flatnonzero(ds["timestep"].values <= limit)
+                ds = ds.isel(frame=keep)
+            parts.append(ds)
+            files.append(paths[0])
+        if parts:
+            ds = parts[0] if len(parts) == 1 else _concat_frames(parts, files)
+            if "frame" in ds.dims:
+                ds = ds.assign_coords(frame=np.arange(ds.sizes["frame"]))
+            sources[key] = ds if kind == "particles" else {"walls": ds}
+    contacts = [str(p) for out in outputs for p in out["contacts"]]
+    if contacts:
+        sources["contacts"] = contacts
+    if len(dirs) == 1 and (workdir / LOG).exists():
+        sources["log"] = str(workdir / LOG)
+    if (workdir / DECK).exists():
+        sources["deck"] = str(workdir / DECK)
+    return _open_system(sources)
+
+
+def _open_mesh(paths: list[str]):
+    import granxr
+
+    return granxr.open_mesh(paths)
+
+
+def _dt(scene: Scene) -> float:
+    from granxr.simulation.deck import resolve_timestep
+
+    return resolve_timestep(scene)[0]
+
