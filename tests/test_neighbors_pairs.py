@@ -85,7 +85,8 @@ def test_numpy_and_numba_agree_on_large_periodic_triclinic(backend):
     ref = find_pairs(points, box, 0.7, backend="numpy")
     i, j, d, v = find_pairs(points, box, 0.7, backend=backend, return_vectors=True)
     assert np.array_equal(i, ref[0]) and np.array_equal(j, ref[1])
-    assert np.allclose(d, ref[2])
+    assert np.array_equal(d, ref[2])  # the same bits: the numpy kernel does the same sums
+    assert np.array_equal(v, find_pairs(points, box, 0.7, backend="numpy", return_vectors=True)[3])
     # vectors are the minimum-image displacements x_j - x_i
     assert np.allclose(v, box.minimum_image(points[j] - points[i]))
     assert np.allclose(np.linalg.norm(v, axis=1), d)
@@ -195,6 +196,29 @@ def test_numba_is_not_imported_until_a_kernel_runs():
             "print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_auto_searches_with_numpy_until_the_budget_then_loads_numba():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from granxr.analysis import _cells\n"
+        "from granxr.analysis.neighbors import find_pairs\n"
+        "_cells._NUMPY_BUDGET = 12000\n"
+        "pts = np.random.default_rng(3).random((5000, 3)) * 20\n"
+        "ref = find_pairs(pts, None, 1.0, backend='numpy')\n"
+        "seen = []\n"
+        "for _ in range(3):\n"
+        "    got = find_pairs(pts, None, 1.0)\n"
+        "    assert all(np.array_equal(a, b) for a, b in zip(got, ref))\n"
+        "    seen.append('granxr.analysis._cells_numba' in sys.modules)\n"
+        "print(seen)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    expected = "[False, False, True]" if _cells.numba_available() else "[False, False, False]"
+    assert out.stdout.strip() == expected
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -17,6 +17,7 @@ when a dimension has only one or two cells.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,7 +86,10 @@ def prepare_grid(points: np.ndarray, origin, vectors, periodic, cutoff: float,
     counts = np.bincount(cell, minlength=int(np.prod(ncell)))
     start = np.zeros(len(counts) + 1, dtype=np.int64)
     np.cumsum(counts, out=start[1:])
-    wrapped = origin + frac[order] @ vectors  # periodic dims now inside the box
+    f, o = frac[order], np.asarray(origin, float)
+    # periodic dims now inside the box; the kernel's sum, term by term (the same bits)
+    wrapped = np.stack([o[d] + f[:, 0] * vectors[0, d] + f[:, 1] * vectors[1, d]
+                        + f[:, 2] * vectors[2, d] for d in range(3)], axis=1)
     return Grid(np.ascontiguousarray(wrapped), order.astype(np.int64), start, ncell,
                 periodic, vectors, float(cutoff))
 
@@ -138,9 +142,15 @@ def numpy_pairs(grid: Grid):
         if not offset.any():
             keep = b > a
             a, b = a[keep], b[keep]
-        image = (shift[cell_of[a]] @ grid.vectors) if grid.periodic.any() else 0.0
-        dr = pts[b] + image - pts[a]
-        d2 = np.einsum("ij,ij->i", dr, dr)
+        # the kernel's arithmetic, term by term, so both give the same bits
+        if grid.periodic.any():
+            s, v = shift[cell_of[a]].astype(float), grid.vectors
+            image = np.stack([s[:, 0] * v[0, d] + s[:, 1] * v[1, d] + s[:, 2] * v[2, d]
+                              for d in range(3)], axis=1)
+            dr = pts[b] - (pts[a] - image)
+        else:
+            dr = pts[b] - pts[a]
+        d2 = dr[:, 0] * dr[:, 0] + dr[:, 1] * dr[:, 1] + dr[:, 2] * dr[:, 2]
         close = d2 < cut2
         if grid.radii is not None:
             close &= d2 < (grid.radii[a] + grid.radii[b]) ** 2
@@ -153,6 +163,24 @@ def numpy_pairs(grid: Grid):
     swap = a > b
     dr[swap] *= -1.0
     return np.where(swap, b, a), np.where(swap, a, b), dr
+
+
+# Until the numba kernels are loaded in this process, the numpy kernel (2-4x slower, no
+# load: ~1 s with a warm JIT cache, ~12 s on a fresh install) searches the first
+# _NUMPY_BUDGET points of "auto" calls; both give the same bits, so the choice changes no result.
+_NUMPY_BUDGET = 300_000
+_NUMPY_USED = [0]
+
+
+def auto_numba(n: int, min_points: int) -> bool:
+    """Whether ``backend="auto"`` uses the numba kernels for a search over ``n`` points."""
+    if n < min_points:
+        return False
+    if "granxr.analysis._cells_numba" not in sys.modules:
+        if _NUMPY_USED[0] + n <= _NUMPY_BUDGET:
+            _NUMPY_USED[0] += n
+            return False
+    return numba_available()
 
 
 def numba_available() -> bool:

@@ -131,7 +131,7 @@ def find_pairs(
                 f"{'xyz'[d]} ({widths[d] / 2:g}); the minimum-image convention needs it smaller"
             )
     use_numba = backend == "numba" or (
-        backend == "auto" and n >= _NUMBA_MIN_POINTS and _cells.numba_available()
+        backend == "auto" and _cells.auto_numba(n, _NUMBA_MIN_POINTS)
     )
     grid = _cells.prepare_grid(pts, box.origin, box.vectors, box.periodic, cutoff, widths,
                                use_numba=use_numba)
@@ -147,7 +147,7 @@ def find_pairs(
         if sort and len(i):
             key = np.argsort(i * n + j, kind="stable")
             i, j, dr = i[key], j[key], dr[key]
-        distance = np.sqrt(np.einsum("ij,ij->i", dr, dr))
+        distance = np.sqrt(dr[:, 0] ** 2 + dr[:, 1] ** 2 + dr[:, 2] ** 2)  # as the kernel
     return (i, j, distance, dr) if return_vectors else (i, j, distance)
 
 
