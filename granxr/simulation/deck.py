@@ -52,6 +52,7 @@ import warnings
 from typing import Any
 
 from granxr.errors import DeckValueError
+from granxr.simulation.parts import BODY_PROPERTIES
 from granxr.simulation.scene import (
     Box,
     Cylinder,
@@ -262,9 +263,9 @@ def output_files(scene: Scene) -> dict[str, list[str]]:
     --------
     >>> from granxr.simulation.scene import example_scene
     >>> output_files(example_scene())
-    {'particles': ['post/particles_fill.dump'], 'mesh': [], 'contacts': []}
+    {'particles': ['post/particles_fill.dump'], 'mesh': [], 'contacts': [], 'bodies': []}
     """
-    files: dict[str, list[str]] = {"particles": [], "mesh": [], "contacts": []}
+    files: dict[str, list[str]] = {"particles": [], "mesh": [], "contacts": [], "bodies": []}
     for steps in _dump_plan(scene):
         for kind, dump_id, o in steps:
             if o is not None and not dump_id.startswith("="):
@@ -276,7 +277,7 @@ def _output_path(dump_id: str, out) -> str:
     # dump ids are "<kind>_<first stage>", e.g. post/particles_fill.dump
     if out.kind == "particles" and out.format == "text":
         return f"post/{dump_id}.dump"
-    if out.kind == "contacts":
+    if out.kind in ("contacts", "bodies"):
         return f"post/{dump_id}.local"
     return f"post/{dump_id}_*.vtk"
 
@@ -533,21 +534,40 @@ def _first_insert_stage(scene: Scene) -> int:
 def _particles_section(scene: Scene, templates, seeds: list[int], insertion) -> list[str]:
     out = ["", "# particles"]
     for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds, strict=False):
-        out.append(
-            f"fix {tid} all particletemplate/sphere {seed} atom_type {atom_type} "
-            f"density constant {_num(sp.material.density)} radius constant {_num(r)}"
-        )
+        out.append(_template_line(tid, seed, atom_type, sp, r))
     fraction_total = sum(sp.fraction for sp in scene.species)
     pairs = " ".join(
         f"{tid} {_num(sp.fraction / fraction_total * w)}" for tid, _, sp, _, w in templates
     )
     pdd = "particledistribution/discrete/numberbased"
     out.append(f"fix pdd all {pdd} {seeds[-2]} {len(templates)} {pairs}")
-    return out + insertion + ["fix integrate all nve/sphere"]
+    # clumps: fix multisphere integrates the bodies (every species is one, Scene checks)
+    integrate = "fix ms all multisphere" if _has_clumps(scene) else "fix integrate all nve/sphere"
+    return out + insertion + [integrate]
+
+
+def _has_clumps(scene: Scene) -> bool:
+    return any(sp.clump is not None for sp in scene.species)
+
+
+def _template_line(tid: str, seed: int, atom_type: int, sp, r: float) -> str:
+    """A species' particle template: a sphere of radius ``r``, or its multisphere clump."""
+    head = f"fix {tid} all particletemplate/"
+    density = f"atom_type {atom_type} density constant {_num(sp.material.density)}"
+    if sp.clump is None:
+        return f"{head}sphere {seed} {density} radius constant {_num(r)}"
+    spheres = " ".join(_nums(sphere) for sphere in sp.clump.spheres)
+    return (f"{head}multisphere {seed} {density} nspheres {sp.clump.nspheres} "
+            f"ntry {sp.clump.ntry} spheres {spheres} type 1")  # fmt: skip
 
 
 def _insertion_lines(ins, seed: int, dt: float) -> list[str]:
-    vel = f"vel constant {_nums(ins.velocity)}"
+    if ins.velocity_spread is None:
+        vel = f"vel constant {_nums(ins.velocity)}"
+    else:  # uniform in velocity +- spread, per component
+        vel = f"vel uniform {_nums(ins.velocity)} {_nums(ins.velocity_spread)}"
+    if ins.orientation is not None:
+        vel += f" orientation {ins.orientation}"
     if ins.kind == "pack":
         amount = (
             f"particles_in_region {ins.count}"
@@ -581,14 +601,16 @@ def _thermo_section(scene: Scene) -> list[str]:
     out = [
         "",
         "compute rke all erotate/sphere",
-        "thermo_style custom step atoms ke c_rke",
+        *([] if _thermo_deferred(scene) else _thermo_style(scene)[:1]),
         f"thermo {scene.thermo_every}",
-        "thermo_modify lost ignore norm no",
+        *([] if _thermo_deferred(scene) else _thermo_style(scene)[1:]),
     ]
     if any(o.kind == "contacts" for st in scene.stages for o in st.outputs):
         # LIGGGHTS: pair/gran/local must exist before the first run, and only once
         keywords = _CONTACT_KEYWORDS[scene.contact.tangential]
         out.append(f"compute contacts all pair/gran/local {keywords}")
+    if any(o.kind == "bodies" for st in scene.stages for o in st.outputs):
+        out += [f"compute ms_{p} all multisphere property {p}" for p in BODY_PROPERTIES]
     return out
 
 
@@ -604,6 +626,11 @@ def _stages_section(
     actions = actions or _StageActions(scene).lines
     for i, (name, stage) in enumerate(zip(scene.stage_names(), scene.stages, strict=True)):
         out += ["", f"# stage {name}: {stage.kind}, {stage.steps} steps"]
+        if stage.extra_commands:  # checked by Stage (granxr.simulation._validate)
+            out += ["# extra commands of this stage", *stage.extra_commands]
+        if i == 0 and _thermo_deferred(scene):  # its computes/fixes exist from here on
+            out += ["# thermo columns of the first stage's computes and fixes",
+                    *_thermo_style(scene)]
         for _kind, dump_id, o in plan[i]:
             if o is None:
                 out.append(f"undump {dump_id}")
@@ -698,7 +725,9 @@ class _StageActions:
 
 
 def _signature(o) -> tuple:
-    return (o.kind, o.columns, o.format, o.fields) if o.kind == "particles" else (o.kind, o.fields)
+    if o.kind == "particles":
+        return (o.kind, o.columns + o.extra_columns, o.format, o.fields)
+    return (o.kind, o.fields)
 
 
 def _dump_plan(scene: Scene) -> list[list[tuple[str, str, Any]]]:
@@ -713,7 +742,7 @@ def _dump_plan(scene: Scene) -> list[list[tuple[str, str, Any]]]:
     for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
         steps: list[tuple[str, str, Any]] = []
         wanted = {o.kind: o for o in stage.outputs}
-        for kind in ("particles", "mesh", "contacts"):
+        for kind in ("particles", "mesh", "contacts", "bodies"):
             o = wanted.get(kind)
             current = active.get(kind)
             if current is not None and (o is None or _signature(o) != current[1]):
@@ -736,15 +765,37 @@ def _dump_plan(scene: Scene) -> list[list[tuple[str, str, Any]]]:
 def _dump_lines(dump_id: str, o, path: str, wall_meshes, tangential: str) -> list[str]:
     if o.kind == "particles":
         style = "custom/vtk" if o.format == "vtk" else "custom"
-        lines = [f"dump {dump_id} all {style} {o.every} {path} {' '.join(o.columns)}"]
+        columns = " ".join(o.columns + o.extra_columns)
+        lines = [f"dump {dump_id} all {style} {o.every} {path} {columns}"]
         if o.format == "text":
             lines.append(f"dump_modify {dump_id} sort id")
         return lines
     if o.kind == "mesh":
         names = " ".join(m.name for m in wall_meshes)
         return [f"dump {dump_id} all mesh/vtk {o.every} {path} {' '.join(o.fields)} {names}"]
+    if o.kind == "bodies":  # one compute multisphere per property (_thermo_section)
+        cols = " ".join(_body_columns())
+        return [f"dump {dump_id} all local {o.every} {path} {cols}"]
     cols = " ".join(f"c_contacts[{k}]" for k in range(1, _CONTACT_COLUMNS[tangential] + 1))
     return [f"dump {dump_id} all local {o.every} {path} {cols}"]
+
+
+def _body_columns() -> list[str]:
+    sizes = {"xcm": 3, "vcm": 3, "omega": 3, "quat": 4}
+    return [f"c_ms_{p}" if p not in sizes else f"c_ms_{p}[{k}]"
+            for p in BODY_PROPERTIES for k in range(1, sizes.get(p, 1) + 1)]  # fmt: skip
+
+
+def _thermo_deferred(scene: Scene) -> bool:
+    """Thermo columns of computes/fixes/variables the first stage defines: LIGGGHTS checks
+    them when thermo_style is read, so the line goes after that stage's extra commands."""
+    return any(c[:2] in ("c_", "f_", "v_") for c in scene.thermo_columns)
+
+
+def _thermo_style(scene: Scene) -> list[str]:
+    # thermo_style resets thermo_modify: the two lines go together
+    return [" ".join(("thermo_style custom step atoms ke c_rke", *scene.thermo_columns)),
+            "thermo_modify lost ignore norm no"]
 
 
 def _check_prefix(prefix: str) -> None:

@@ -346,19 +346,22 @@ def _glob(workdir: Path, pattern: str) -> str:
 
 def deck_outputs(deck: str) -> dict[str, list[str]]:
     """The file names a deck's ``dump`` commands write, by kind (as written, ``*`` for
-    the step): ``local`` dumps are ``contacts``, ``mesh/*`` dumps ``mesh``, the rest
+    the step): ``local`` dumps are ``contacts`` (``bodies`` when their columns are
+    granxr's ``c_ms_*`` compute multisphere ones), ``mesh/*`` dumps ``mesh``, the rest
     ``particles``.
 
     Examples
     --------
     >>> from granxr.simulation.scene import example_scene
     >>> deck_outputs(example_scene().to_deck())
-    {'particles': ['post/particles_fill.dump'], 'mesh': [], 'contacts': []}
+    {'particles': ['post/particles_fill.dump'], 'mesh': [], 'contacts': [], 'bodies': []}
     """
-    found: dict[str, list[str]] = {"particles": [], "mesh": [], "contacts": []}
+    found: dict[str, list[str]] = {"particles": [], "mesh": [], "contacts": [], "bodies": []}
+    bodies = set(_BODIES_DUMP.findall(deck))
     for style, name in _DUMP_CMD.findall(deck):
         kind = "contacts" if style == "local" else "mesh" if style.startswith("mesh/") else (
             "particles")  # fmt: skip
+        kind = "bodies" if style == "local" and name in bodies else kind
         name = name.strip("\"'")
         if name not in found[kind]:
             found[kind].append(name)
@@ -376,7 +379,7 @@ def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
     >>> import tempfile
     >>> from granxr.simulation.scene import example_scene
     >>> find_outputs(tempfile.mkdtemp(), example_scene())  # nothing run yet
-    {'particles': [], 'mesh': [], 'contacts': []}
+    {'particles': [], 'mesh': [], 'contacts': [], 'bodies': []}
     """
     from granxr.simulation.deck import output_files
 
@@ -386,9 +389,10 @@ def find_outputs(workdir: Path, scene: Scene | None) -> dict[str, list[Path]]:
     elif (workdir / DECK).is_file():
         patterns = deck_outputs((workdir / DECK).read_text())
     else:  # a folder of outputs: whatever is in post/
-        patterns = {"particles": [], "mesh": [], "contacts": []}
+        patterns = {"particles": [], "mesh": [], "contacts": [], "bodies": []}
         for p in sorted((workdir / "post").glob("*")):
             kind = "contacts" if p.suffix == ".local" else "particles"
+            kind = "bodies" if kind == "contacts" and p.name.startswith("bodies_") else kind
             patterns[kind].append(str(p.relative_to(workdir)))
     return {
         kind: [f for pat in pats for f in _expand(workdir, pat)] for kind, pats in patterns.items()
