@@ -4,6 +4,7 @@ real LIGGGHTS runs compared with uninterrupted ones."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -175,3 +176,18 @@ def test_resume_keeps_mesh_motion(tmp_path):
     mesh = open_run(dead)["meshes/walls"]
     assert mesh.timestep.values.tolist() == ref.timestep.values.tolist()
     np.testing.assert_allclose(mesh.points.values, ref.points.values, rtol=0, atol=1e-12)
+
+
+def test_restart_deck_refuses_extra_commands_before_the_step(tmp_path):
+    restart = tmp_path / "r.restart"
+    restart.write_bytes(b"")
+    scene = staged()
+    stages = list(scene.stages)
+    if "extra_commands" not in {f.name for f in dataclasses.fields(Stage)}:
+        pytest.skip("Stage.extra_commands is not there")
+    stages[1] = dataclasses.replace(stages[1], extra_commands=("compute ke1 all ke",))
+    with pytest.raises(DeckValueError, match="extra commands"):
+        restart_deck(scene.replace(stages=tuple(stages)), restart, 2500)
+    # in the stage being resumed (or later) they are written as usual
+    deck = restart_deck(scene.replace(stages=tuple(stages)), restart, 1500)
+    assert "compute ke1 all ke" in deck

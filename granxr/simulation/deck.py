@@ -331,6 +331,7 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
         _header_section(scene, len(materials)),
         _materials_section(materials, scene.contact),
         _pair_section(scene, model, dt),
+        _heat_section(scene, len(materials)),
         _walls_section(scene, _model(scene.contact, wall=True)),
         _meshes_section(scene, _model(scene.contact, wall=True), wall_meshes),
         _particles_section(scene, templates, seeds, insertion if first_insert == 0 else []),
@@ -445,6 +446,41 @@ def _pair_section(scene: Scene, model: str, dt: float) -> list[str]:
         direction = _nums([c / g for c in scene.gravity])
         out.append(f"fix gravity all gravity {_num(g)} vector {direction}")
     return out
+
+
+def _heat_section(scene: Scene, ntypes: int) -> list[str]:
+    """Heat conduction (``Scene.heat``): per-type conductivity and capacity (a wall-only type
+    gets the first species' values, unused: walls exchange no heat), one initial
+    temperature (the first species'; different ones are set by :func:`_run_lines`)."""
+    heat = scene.heat
+    if heat is None:
+        return []
+    names = [s.name for s in scene.species]
+    out = ["", "# heat conduction between particles (per-atom temperature Temp, K)"]
+    for fix_id, prop, name in (("m_kth", "thermalConductivity", "conductivity"),
+                               ("m_cth", "thermalCapacity", "capacity")):  # fmt: skip
+        values = heat.values(name, names)
+        values += [values[0]] * (ntypes - len(values))
+        out.append(f"fix {fix_id} all property/global {prop} peratomtype {_nums(values)}")
+    t0 = heat.values("temperature", names)[0]
+    out.append(f"fix heat all heat/gran/conduction initial_temperature {_num(t0)}")
+    return out
+
+
+def _run_lines(scene: Scene, index: int, steps: int) -> list[str]:
+    """``run steps``; with per-species initial temperatures, the first insert stage (a pack
+    insertion, at its first step) runs 1 step, sets each species' temperature, then the rest
+    (the particles are inserted without overlap, so no heat flows in that step)."""
+    heat = scene.heat
+    temps = heat.values("temperature", [s.name for s in scene.species]) if heat else []
+    if len(set(temps)) < 2 or index != _first_insert_stage(scene):
+        return [f"run {steps}"]
+    if steps < 2:
+        raise DeckValueError(f"stage {scene.stage_names()[index]!r}: per-species initial "
+                             "temperatures need an insert stage of at least 2 steps")  # fmt: skip
+    out = ["run 1", "# initial temperature per species, set right after the pack insertion"]
+    out += [f"set type {k} property/atom Temp {_num(t)}" for k, t in enumerate(temps, 1)]
+    return [*out, f"run {steps - 1}"]
 
 
 def _walls_section(scene: Scene, model: str) -> list[str]:
@@ -642,7 +678,7 @@ def _stages_section(
         out += actions(name, stage)
         if insertion and i == inserts[0]:
             out += ["# insertion starts with this stage", *insertion]
-        out.append(f"run {stage.steps}")
+        out += _run_lines(scene, i, stage.steps)
         if inserts and i == inserts[-1]:
             out.append("unfix ins")
         if scene.restart_at_stage_ends:
@@ -680,7 +716,7 @@ class _StageActions:
         from granxr.simulation.parts import wall_names
 
         self.scene = scene
-        self.model = _model(scene.contact)
+        self.model = _model(scene.contact, wall=True)  # the mesh wall fix, rebuilt
         self.walls = dict(zip(wall_names(scene), range(len(scene.walls)), strict=True))
         self.meshes = [m.name for m in scene.meshes if m.wall]
         self.mesh_fix = "mesh_walls" if self.meshes else None

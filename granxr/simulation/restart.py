@@ -185,7 +185,9 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     Raises
     ------
     granxr.errors.DeckValueError
-        If ``step`` is not after the last insert stage or not before the end.
+        If ``step`` is not after the last insert stage or not before the end, or the scene
+        has heat conduction, clumps, or extra commands in a stage before ``step``
+        (a restart deck for them is not supported).
 
     Examples
     --------
@@ -205,6 +207,8 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
 
     ends = _stage_ends(scene)
     names = scene.stage_names()
+    _check_restartable(scene, [st for n, st in zip(names, scene.stages, strict=True)
+                               if ends[n] <= step])  # fmt: skip
     inserts = [ends[names[i]] for i, st in enumerate(scene.stages) if st.kind == "insert"]
     if step < max(inserts, default=0) or step >= scene.total_steps:
         raise DeckValueError(
@@ -244,6 +248,24 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     stages = d._stages_section(tail_scene, "", [m for m in scene.meshes if m.wall], [],
                                lambda name, _st: replay.lines(name, by_name[name]))  # fmt: skip
     return "\n".join(kept + lines + stages) + "\n"
+
+
+def _check_restartable(scene: Scene, done: list[Stage]) -> None:
+    """Refuse what a restart deck cannot honour (not verified against LIGGGHTS here):
+    heat conduction, multisphere clumps, and extra commands of the stages before the
+    restart step (their computes and fixes would have to be given again)."""
+    from granxr.errors import DeckValueError
+
+    what = []
+    if getattr(scene, "heat", None) is not None:
+        what.append("heat conduction (Scene.heat)")
+    if any(getattr(sp, "clump", None) is not None for sp in scene.species):
+        what.append("multisphere clumps (Species.clump)")
+    if any(getattr(st, "extra_commands", ()) for st in done):
+        what.append("extra commands in a stage before the restart step")
+    if what:
+        raise DeckValueError(f"scene {scene.name!r}: granxr cannot continue a run from a "
+                             f"restart file with {', '.join(what)}; run it whole")  # fmt: skip
 
 
 def _run_part(workdir: Path, deck: str, part: dict[str, Any], **kwargs: Any) -> RunResult:
