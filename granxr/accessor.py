@@ -410,6 +410,19 @@ class GranDatasetAccessor(_GranBase):
 
         return granular_temperature(self._obj, weights=weights, density=density)
 
+    def mean_temperature(
+        self,
+        *,
+        per_type: bool = False,
+        species: Sequence[str] | None = None,
+        variable: str = "f_Temp",
+    ) -> xr.DataArray:
+        """Mean particle temperature over time (all, or per type/species); see
+        :func:`granxr.analysis.thermal.mean_temperature`."""
+        from granxr.analysis.thermal import mean_temperature
+
+        return mean_temperature(self._obj, per_type=per_type, species=species, variable=variable)
+
     def flow_rate(self, plane: Any, *, density: float | None = None) -> xr.Dataset:
         """Mass and number flow through a plane; see :func:`granxr.analysis.temporal.flow_rate`."""
         from granxr.analysis.temporal import flow_rate

@@ -98,6 +98,9 @@ _TABLE: list[Column] = [
     Column("mass", "kg", "float64", "particle mass"),
     Column("density", "kg m-3", "float64", "particle density"),
     Column("q", "C", "float64", "charge"),
+    # fix heat/gran (LIGGGHTS): per-atom temperature and heat flow into the particle
+    Column("f_Temp", "K", "float64", "particle temperature"),
+    Column("f_heatFlux", "W", "float64", "heat flow into the particle"),
 ]
 
 #: name -> :class:`Column` for every known LIGGGHTS per-atom column.

@@ -45,6 +45,8 @@ __all__ = [
     "Mesh",
     "Wall",
     "Contact",
+    "Heat",
+    "HEAT_COLUMNS",
     "Output",
     "Stage",
     "Clump",
@@ -405,6 +407,76 @@ class Contact:
         choice(self.limit_force, "Contact.limit_force", (True, False))
 
 
+#: per-atom heat columns a particles output may ask for when the Scene has :class:`Heat`
+HEAT_COLUMNS = ("f_Temp", "f_heatFlux")
+
+
+@dataclasses.dataclass(frozen=True)
+class Heat:
+    """Heat conduction between particles: LIGGGHTS ``fix heat/gran/conduction`` with the
+    per-atom temperature ``Temp`` (K). ``conductivity`` (W m-1 K-1, LIGGGHTS
+    ``thermalConductivity``), ``capacity`` (J kg-1 K-1, ``thermalCapacity``) and the initial
+    ``temperature`` (K) are one number for every species or a table species name -> number.
+
+    Walls and meshes exchange no heat (LIGGGHTS' walls have no temperature unless asked,
+    which granxr does not model); an atom type that only a wall uses gets the first
+    species' values, which nothing reads. Different initial temperatures per species need a
+    ``pack`` insertion: the deck sets them (``set type ... property/atom Temp``) right after
+    the insertion step, before the particles can touch (they are inserted without overlap).
+    Dumps can then write ``f_Temp`` (K) and ``f_heatFlux`` (W).
+
+    Examples
+    --------
+    >>> h = Heat(conductivity=1.0, capacity=800.0, temperature={"hot": 400.0, "cold": 300.0})
+    >>> h.values("temperature", ["hot", "cold"])
+    [400.0, 300.0]
+    """
+
+    conductivity: float | dict[str, float]
+    capacity: float | dict[str, float]
+    temperature: float | dict[str, float] = 293.15
+
+    def __post_init__(self) -> None:
+        for name in ("conductivity", "capacity", "temperature"):
+            value = getattr(self, name)
+            what = f"Heat.{name}"
+            if isinstance(value, dict):
+                if not value:
+                    raise SceneError(f"{what} must not be an empty table")
+                clean = {check_identifier(k, f"{what} species"): number(v, f"{what}[{k!r}]",
+                                                                           positive=True)
+                         for k, v in value.items()}  # fmt: skip
+                set_field(self, name, clean)
+            else:
+                set_field(self, name, number(value, what, positive=True))
+
+    def values(self, name: str, species: list[str]) -> list[float]:
+        """``name`` (``conductivity``, ``capacity``, ``temperature``) per species, in order.
+
+        Raises
+        ------
+        SceneError
+            When a table misses a species or names one the scene does not have.
+
+        Examples
+        --------
+        >>> Heat(1.0, {"a": 500.0}).values("capacity", ["a", "b"])
+        Traceback (most recent call last):
+        ...
+        granxr.errors.SceneError: Heat.capacity has no value for species 'b'
+        """
+        value = getattr(self, name)
+        if not isinstance(value, dict):
+            return [value] * len(species)
+        unknown = sorted(set(value) - set(species))
+        if unknown:
+            raise SceneError(f"Heat.{name} names species {unknown} the scene does not have")
+        missing = [s for s in species if s not in value]
+        if missing:
+            raise SceneError(f"Heat.{name} has no value for species {missing[0]!r}")
+        return [value[s] for s in species]
+
+
 @dataclasses.dataclass(frozen=True)
 class Output:
     """One output of a stage, every ``every`` steps: ``particles`` (``dump custom``
@@ -439,7 +511,7 @@ class Output:
         set_field(self, "columns", tuple(self.columns))
         set_field(self, "fields", tuple(self.fields))
         for c in self.columns:
-            choice(c, "Output column", PARTICLE_COLUMNS)
+            choice(c, "Output column", (*PARTICLE_COLUMNS, *HEAT_COLUMNS))
         if self.kind == "particles" and "id" not in self.columns:
             raise SceneError("a particles output needs the 'id' column")
         for f in self.fields:

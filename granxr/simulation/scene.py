@@ -67,9 +67,11 @@ from granxr.simulation.distributions import (
 )
 from granxr.simulation.parts import (
     DEFAULT_PARTICLE_COLUMNS,
+    HEAT_COLUMNS,
     MESH_FIELDS,
     PARTICLE_COLUMNS,
     Contact,
+    Heat,
     Insertion,
     Mesh,
     Motion,
@@ -95,6 +97,7 @@ __all__ = [
     "Mesh",
     "Wall",
     "Contact",
+    "Heat",
     "Output",
     "Stage",
     "Scene",
@@ -129,6 +132,8 @@ class Scene:
         What is run, in order.
     contact : Contact
         The contact model.
+    heat : Heat, optional
+        Heat conduction between particles (per-atom temperature ``f_Temp``, K).
     meshes, walls : tuple
         STL meshes and primitive walls.
     boundary : str
@@ -183,6 +188,7 @@ class Scene:
     name: str = "scene"
     restart_every: int | None = None
     restart_at_stage_ends: bool = False
+    heat: Heat | None = None
     thermo_columns: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -214,6 +220,7 @@ class Scene:
             set_field(self, "v_max", number(self.v_max, "Scene.v_max", positive=True))
         integer(self.seed, "Scene.seed", minimum=0)
         integer(self.thermo_every, "Scene.thermo_every")
+        _check_heat(self)
         _check_monitoring_and_clumps(self)
         check_identifier(self.name, "Scene.name")
         if self.insertion.kind == "stream":
@@ -457,6 +464,30 @@ def _defined_ids(commands) -> set[str]:
     prefix = {"compute": "c_", "fix": "f_", "variable": "v_"}
     return {prefix[w[0]] + w[1] for w in (c.split() for c in commands)
             if len(w) > 1 and w[0] in prefix}  # fmt: skip
+
+
+def _check_heat(scene: Scene) -> None:
+    """Scene.heat against the species, the insertion and the heat columns of outputs."""
+    if isinstance(scene.heat, dict):
+        set_field(scene, "heat", Heat(**scene.heat))
+    heat = scene.heat
+    columns = {c for st in scene.stages for o in st.outputs for c in o.columns}
+    if heat is None:
+        used = sorted(columns & set(HEAT_COLUMNS))
+        if used:
+            raise SceneError(f"Output columns {used} need Scene.heat (heat conduction)")
+        return
+    if not isinstance(heat, Heat):
+        raise SceneError(f"Scene.heat must be a Heat, got {heat!r}")
+    names = [s.name for s in scene.species]
+    for name in ("conductivity", "capacity"):
+        heat.values(name, names)
+    if len(set(heat.values("temperature", names))) > 1 and scene.insertion.kind != "pack":
+        raise SceneError(
+            "different initial temperatures per species need a 'pack' insertion (the deck "
+            "sets them right after it); one temperature for all species works with any "
+            f"insertion, got {scene.insertion.kind!r}"
+        )
 
 
 def _saved_path(path: str, folder: str) -> str:

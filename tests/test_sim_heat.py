@@ -1,0 +1,120 @@
+"""Heat transfer (issue 15, item 4): ``Scene.heat`` writes ``fix heat/gran/conduction`` with
+per-type conductivity and capacity and per-species initial temperatures; dumps write
+``f_Temp`` (K), which granxr reads with its units; ``mean_temperature`` per species."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import granxr
+from granxr import params
+from granxr.analysis.thermal import mean_temperature
+from granxr.errors import SceneError
+from granxr.regions import Box
+from granxr.simulation.distributions import Constant
+from granxr.simulation.scene import Heat, Insertion, Output, Scene, Species, Stage, example_scene
+
+COLUMNS = ("id", "type", "z", "f_Temp", "f_heatFlux")
+
+
+def heat_scene(heat: Heat, steps: int = 8000, insertion: Insertion | None = None) -> Scene:
+    """Cold grains and hot grains (same glass, same size) poured into the example box."""
+    base = example_scene()
+    glass = params.glass.replace(youngs_modulus=5e6)
+    species = (base.species[0], Species("hot", glass, Constant(0.001)))
+    return base.replace(
+        species=species, heat=heat, insertion=insertion or base.insertion,
+        stages=(Stage("insert", steps, outputs=(Output("particles", 1000, columns=COLUMNS),),
+                      name="fill"),),
+    )  # fmt: skip
+
+
+HOT_COLD = Heat(conductivity=10.0, capacity={"grain": 10.0, "hot": 10.0},
+                temperature={"grain": 300.0, "hot": 400.0})  # fmt: skip
+
+
+def _lines(scene):
+    return scene.to_deck().splitlines()
+
+
+def test_heat_writes_its_fixes_and_sets_the_species_temperatures():
+    lines = _lines(heat_scene(HOT_COLD))
+    assert "fix m_kth all property/global thermalConductivity peratomtype 10.0 10.0" in lines
+    assert "fix m_cth all property/global thermalCapacity peratomtype 10.0 10.0" in lines
+    assert "fix heat all heat/gran/conduction initial_temperature 300.0" in lines
+    k = lines.index("run 1")
+    assert lines[k + 2:k + 5] == ["set type 1 property/atom Temp 300.0",
+                                  "set type 2 property/atom Temp 400.0", "run 7999"]
+    assert lines.index("fix heat all heat/gran/conduction initial_temperature 300.0") < k
+
+
+def test_one_temperature_needs_no_set_and_minimal_deck_has_no_heat():
+    lines = _lines(heat_scene(Heat(1.0, 800.0, 350.0)))
+    assert "fix heat all heat/gran/conduction initial_temperature 350.0" in lines
+    assert "run 8000" in lines and not any(x.startswith("set type") for x in lines)
+    assert not any("heat" in x or "thermal" in x for x in example_scene().to_deck().splitlines())
+
+
+def test_heat_values_are_checked():
+    with pytest.raises(SceneError, match=r"Heat.capacity has no value for species 'hot'"):
+        heat_scene(Heat(1.0, {"grain": 10.0}))
+    with pytest.raises(SceneError, match=r"names species \['sand'\]"):
+        heat_scene(Heat(1.0, 10.0, {"grain": 300.0, "hot": 400.0, "sand": 1.0}))
+    with pytest.raises(SceneError, match=r"Heat.conductivity must be > 0"):
+        Heat(0.0, 10.0)
+    with pytest.raises(SceneError, match=r"need Scene.heat"):
+        heat_scene(Heat(1.0, 10.0)).replace(heat=None)
+    rate = Insertion("rate", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.028)),
+                     count=20, rate=1000.0)  # fmt: skip
+    with pytest.raises(SceneError, match=r"need a 'pack' insertion.*'rate'"):
+        heat_scene(HOT_COLD, insertion=rate)
+    heat_scene(Heat(1.0, 10.0, 300.0), insertion=rate)  # one temperature: any insertion
+
+
+def test_heat_survives_toml(tmp_path):
+    scene = heat_scene(HOT_COLD)
+    assert Scene.from_dict(scene.to_dict()) == scene
+    path = scene.save(tmp_path / "scene.toml")
+    assert granxr.simulation.scene.load_scene(path) == scene
+
+
+def test_mean_temperature_skips_absent_particles():
+    import xarray as xr
+
+    fill = granxr.conventions.INT_FILL
+    ds = xr.Dataset(
+        {"f_Temp": (("frame", "particle"), [[np.nan, 400.0, 500.0], [300.0, 410.0, np.nan]],
+                    {"units": "K"}),
+         "type": (("frame", "particle"), [[fill, 2, 2], [1, 2, fill]])},
+        coords={"timestep": ("frame", [0, 10])},
+    )  # fmt: skip
+    assert mean_temperature(ds).values.tolist() == [450.0, 355.0]
+    per = mean_temperature(ds, species=["cold", "hot"])
+    assert per.dims == ("frame", "type") and per.attrs["units"] == "K"
+    assert per.sel(type=2).values.tolist() == [450.0, 410.0]
+    assert np.isnan(per.sel(type=1).values[0]) and per.sel(type=1).values[1] == 300.0
+    assert per.timestep.values.tolist() == [0, 10]
+    with pytest.raises(ValueError, match="species names 1 types"):
+        mean_temperature(ds, species=["cold"])
+
+
+@pytest.mark.liggghts
+def test_heat_flows_from_hot_to_cold_grains(tmp_path):
+    from granxr.simulation import run
+
+    result = run(heat_scene(HOT_COLD), tmp_path, progress=False)
+    assert result.status == "ok", result.error
+    ds = result.open()["particles"].ds.load()
+    assert ds.f_Temp.attrs["units"] == "K" and ds.f_heatFlux.attrs["units"] == "W"
+    per = ds.gran.mean_temperature(species=["grain", "hot"])
+    cold, hot = per.sel(type=1).values[1:], per.sel(type=2).values[1:]
+    # right after the insertion each species has its own temperature exactly
+    assert cold[0] == 300.0 and hot[0] == 400.0
+    # the grains settle into contact: the cold ones warm, the hot ones cool, monotonically
+    assert cold[-1] > 300.5 and hot[-1] < 399.5
+    assert np.all(np.diff(cold) >= 0) and np.all(np.diff(hot) <= 0)
+    # equal m c for every grain and adiabatic walls: the sum of temperatures is conserved
+    # (to the dump's 6 significant digits)
+    total = ds.f_Temp.isel(frame=slice(1, None)).sum("particle").values
+    np.testing.assert_allclose(total, total[0], rtol=1e-5)
