@@ -572,10 +572,18 @@ def _particles_section(scene: Scene, templates, seeds: list[int], insertion) -> 
     for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds, strict=False):
         out.append(_template_line(tid, seed, atom_type, sp, r))
     fraction_total = sum(sp.fraction for sp in scene.species)
+    if scene.fraction_basis == "mass":  # species mass fractions; classes weighted by w r^3
+        species_mass = {}
+        for _, _, sp, r, w in templates:
+            species_mass[sp.name] = species_mass.get(sp.name, 0.0) + w * r**3
+        weights = [sp.fraction / fraction_total * w * r**3 / species_mass[sp.name]
+                   for _, _, sp, r, w in templates]  # fmt: skip
+    else:
+        weights = [sp.fraction / fraction_total * w for _, _, sp, _, w in templates]
     pairs = " ".join(
-        f"{tid} {_num(sp.fraction / fraction_total * w)}" for tid, _, sp, _, w in templates
+        f"{tid} {_num(weight)}" for (tid, *_), weight in zip(templates, weights, strict=True)
     )
-    pdd = "particledistribution/discrete/numberbased"
+    pdd = f"particledistribution/discrete/{scene.fraction_basis}based"
     out.append(f"fix pdd all {pdd} {seeds[-2]} {len(templates)} {pairs}")
     # clumps: fix multisphere integrates the bodies (every species is one, Scene checks)
     integrate = "fix ms all multisphere" if _has_clumps(scene) else "fix integrate all nve/sphere"

@@ -158,6 +158,11 @@ class Scene:
         and variable values (``c_ID``, ``f_ID[k]``, ``v_name``) defined by a stage's
         ``extra_commands``; :func:`granxr.read_log` reads them back (LIGGGHTS prints
         ``f_avg`` as ``avg``, cut to 8 characters).
+    fraction_basis : {"number", "mass"}
+        What :attr:`Species.fraction` means: a number fraction (default;
+        ``particledistribution/discrete/numberbased``) or a mass fraction
+        (``.../massbased``; within a species the radius classes keep their number weights,
+        turned into mass weights by r^3).
     restart_every : int, optional
         Write a LIGGGHTS restart file every this many steps (``post/restart.<step>``).
     restart_at_stage_ends : bool
@@ -190,6 +195,7 @@ class Scene:
     restart_at_stage_ends: bool = False
     heat: Heat | None = None
     thermo_columns: tuple[str, ...] = ()
+    fraction_basis: str = "number"
 
     def __post_init__(self) -> None:
         set_field(self, "domain", scene_region(self.domain, "Scene.domain"))
@@ -429,6 +435,9 @@ def _check_monitoring_and_clumps(scene: Scene) -> None:
         raise SceneError(f"Scene.thermo_columns repeats a column (step atoms ke c_rke are "
                          f"always written): {columns}")
     set_field(scene, "thermo_columns", columns)
+    if scene.fraction_basis not in ("number", "mass"):
+        raise SceneError(f"Scene.fraction_basis must be 'number' or 'mass', got "
+                         f"{scene.fraction_basis!r}")
     # compute/fix/variable columns must name what the stages' extra commands define: the
     # thermo ones the first stage's (the thermo line follows them), a dump's its stage's or
     # an earlier one's
