@@ -192,6 +192,22 @@ def test_coordination_is_lazy_on_dask():
     xr.testing.assert_identical(z.compute(), coordination(ds))
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_numpy_inputs_give_what_the_dask_path_gives(seed):
+    # numpy-backed inputs skip apply_ufunc / assign_coords; the result must not change
+    ds = make_trajectory(n_particles=300, n_frames=3, seed=seed, boundary="pp pp ff",
+                         insert_over_time=True)
+    for sub in (ds, ds.isel(frame=1), ds.transpose("particle", "frame", ...)):
+        lazy = sub.chunk({"frame": 1}) if "frame" in sub.dims else sub.chunk()
+        xr.testing.assert_identical(coordination(sub), coordination(lazy).compute())
+        c = contacts(sub, progress=False)
+        ov = overlaps(sub, progress=False)
+        expected = c["overlap"].assign_coords(i=c["i"], j=c["j"])
+        expected.attrs["frames"] = c.attrs["frames"]
+        xr.testing.assert_identical(ov, expected)
+        np.testing.assert_array_equal(ov.attrs["frames"], c.attrs["frames"])
+
+
 def test_contacts_on_distributed_local_cluster():
     distributed = pytest.importorskip("distributed")
     ds = make_trajectory(n_particles=200, n_frames=4, seed=6, boundary="pp pp pp")

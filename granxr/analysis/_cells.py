@@ -101,11 +101,13 @@ def expected_pairs(grid: Grid) -> int:
     return int((counts * (counts - 1)).sum() / cell_volume * (2.0 / 3.0) * np.pi * grid.cutoff**3)
 
 
-def _neighbour_cells(grid: Grid, offset: np.ndarray):
-    """For every cell: the neighbour cell at ``offset`` (-1 if none) and its image shift."""
+def _neighbour_cells(grid: Grid, offset: np.ndarray, cells: np.ndarray):
+    """For every cell: the neighbour cell at ``offset`` (-1 if none) and its image shift.
+
+    ``cells`` holds the ``(3, ncells)`` integer coordinates of the cells.
+    """
     nx, ny, nz = (int(v) for v in grid.ncell)
-    cx, cy, cz = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
-    coords = [cx.ravel() + offset[0], cy.ravel() + offset[1], cz.ravel() + offset[2]]
+    coords = [cells[0] + offset[0], cells[1] + offset[1], cells[2] + offset[2]]
     valid = np.ones(nx * ny * nz, dtype=bool)
     shift = np.zeros((nx * ny * nz, 3), dtype=np.int64)
     for d, size in enumerate((nx, ny, nz)):
@@ -128,8 +130,10 @@ def numpy_pairs(grid: Grid):
     cell_of = np.repeat(np.arange(len(grid.start) - 1), np.diff(grid.start))
     out_a, out_b, out_dr = [], [], []
     cut2 = grid.cutoff * grid.cutoff
+    nx, ny, nz = (int(v) for v in grid.ncell)
+    cells = np.indices((nx, ny, nz)).reshape(3, -1)
     for offset in HALF_STENCIL:
-        target, shift = _neighbour_cells(grid, offset)
+        target, shift = _neighbour_cells(grid, offset, cells)
         tcell = target[cell_of]
         ok = tcell >= 0
         a_idx = np.arange(n)[ok]
@@ -170,16 +174,23 @@ def numpy_pairs(grid: Grid):
 # _NUMPY_BUDGET points of "auto" calls; both give the same bits, so the choice changes no result.
 _NUMPY_BUDGET = 300_000
 _NUMPY_USED = [0]
+_NUMBA_LOADED_MIN_POINTS = 100
 
 
 def auto_numba(n: int, min_points: int) -> bool:
-    """Whether ``backend="auto"`` uses the numba kernels for a search over ``n`` points."""
+    """Whether ``backend="auto"`` uses the numba kernels for a search over ``n`` points.
+
+    Once loaded they are faster from ~100 points on; before that, searches
+    under ``min_points`` points, and the first ``_NUMPY_BUDGET`` points in all,
+    go to the numpy kernel.
+    """
+    if "granxr.analysis._cells_numba" in sys.modules:
+        return n >= _NUMBA_LOADED_MIN_POINTS
     if n < min_points:
         return False
-    if "granxr.analysis._cells_numba" not in sys.modules:
-        if _NUMPY_USED[0] + n <= _NUMPY_BUDGET:
-            _NUMPY_USED[0] += n
-            return False
+    if _NUMPY_USED[0] + n <= _NUMPY_BUDGET:
+        _NUMPY_USED[0] += n
+        return False
     return numba_available()
 
 

@@ -224,8 +224,8 @@ def _restrict_contacts(c: xr.Dataset, ds: xr.Dataset) -> xr.Dataset:
     return out
 
 
-def _is_dask(var: xr.DataArray) -> bool:
-    return var.chunks is not None
+def _is_dask(var) -> bool:
+    return var.chunks is not None  # a DataArray or a Variable
 
 
 def _search_cutoff(radius: np.ndarray | None, cutoff: float | None, skin: float) -> float:
@@ -301,9 +301,11 @@ def _frame_args(ds: xr.Dataset, k: int | None, need_radius: bool):
     """Per-frame inputs of :func:`_frame_pairs` (numpy, or dask slices when chunked)."""
 
     def get(name):
-        if name not in ds:
+        if name not in ds.variables:
             return None
-        var = ds[name] if k is None or "frame" not in ds[name].dims else ds[name].isel(frame=k)
+        var = ds.variables[name]  # a Variable: no DataArray built per frame and name
+        if k is not None and "frame" in var.dims:
+            var = var.isel(frame=k)
         return var.data if _is_dask(var) else var.values
 
     ids = get("id") if "id" in ds and "particle" in ds["id"].dims else ds["particle"].values
@@ -411,7 +413,7 @@ def contacts(
     boundary = ds.attrs.get("boundary")
     frames = list(range(ds.sizes["frame"])) if "frame" in ds.dims else [None]
     args = [_frame_args(ds, k, has_radius) for k in frames]
-    lazy = any(_is_dask(ds[c]) for c in ("x", "y", "z"))
+    lazy = any(_is_dask(ds.variables[c]) for c in ("x", "y", "z"))
     common = (boundary, cutoff, skin, backend)
     if lazy:
         import dask
@@ -569,9 +571,12 @@ def overlaps(
     ('overlap', True)
     """
     c = contacts(ds, skin=skin, backend=backend, progress=progress, among=among, body=body)
-    out = c["overlap"].assign_coords(i=c["i"], j=c["j"])
-    out.attrs["frames"] = c.attrs["frames"]  # the trajectory's frames, for count_per_frame
-    return out
+    v = c.variables
+    attrs = dict(v["overlap"].attrs)
+    attrs["frames"] = c.attrs["frames"]  # the trajectory's frames, for count_per_frame
+    coords = {k: v[k] for k in ("frame", "timestep", "i", "j")}
+    return xr.DataArray(v["overlap"].data, dims=("contact",), coords=coords, name="overlap",
+                        attrs=attrs)
 
 
 def _coordination_block(x, y, z, radius, lo, hi, tilt, *, boundary, cutoff, skin, backend):
@@ -680,6 +685,21 @@ def coordination(
             cutoff=cutoff, skin=skin, backend=backend,
         )
 
+    if not any(_is_dask(ds.variables[n]) for n in use):  # numpy: no apply_ufunc machinery
+        lead = [d for d in ds["x"].dims if d != "particle"]
+        arrays = [ds.variables[n].transpose(*[d for d in lead if d in ds.variables[n].dims],
+                                            *core[n]).values for n in use]
+        for k, n in enumerate(use):  # broadcast per-frame inputs over the leading dims
+            missing = [d for d in lead if d not in ds.variables[n].dims]
+            if missing:
+                arrays[k] = np.broadcast_to(
+                    arrays[k], (*[ds.sizes[d] for d in lead], *arrays[k].shape[-1:]))
+        values = block(*arrays)
+        coords = {k: c for k, c in ds["x"].coords.items()}
+        return xr.DataArray(values, dims=(*lead, "particle"), coords=coords,
+                            name="coordination",
+                            attrs={"units": "1", "long_name": "contacts per particle"}
+                            ).transpose(*ds["x"].dims)
     inputs = [ds[n] for n in use]
     chunked = [v for v in inputs if _is_dask(v) and "frame" in v.dims]
     if chunked:  # one task per frame chunk of x: every input gets the same frame chunks
