@@ -109,7 +109,10 @@ class Clump:
 
 @dataclasses.dataclass(frozen=True)
 class Species:
-    """A kind of particle: its material, radius distribution and number fraction.
+    """A kind of particle: its material, radius distribution and number fraction
+    (a mass fraction with ``Scene.fraction_basis="mass"``). With a :class:`Clump` the
+    particles are rigid multisphere bodies; ``radius`` is then None (set to the clump's
+    largest sphere radius).
 
     Examples
     --------
@@ -157,6 +160,10 @@ class Insertion:
     ``volume_fraction``), ``rate`` (``count`` particles at ``rate`` per second into a
     region) or ``stream`` (``count`` at ``rate`` per second through the STL ``face``
     named in :attr:`Scene.meshes`, extruded by ``extrude_length``).
+
+    ``velocity_spread`` (m/s per component) draws each particle's velocity uniformly in
+    ``velocity +- velocity_spread`` (LIGGGHTS ``vel uniform``); ``orientation="random"``
+    inserts clumps in random orientations (only for :class:`Clump` species).
 
     Examples
     --------
@@ -481,7 +488,13 @@ class Heat:
 class Output:
     """One output of a stage, every ``every`` steps: ``particles`` (``dump custom``
     text with ``columns``, or ``vtk``), ``mesh`` (``dump mesh/vtk`` with ``fields`` of
-    the wall meshes) or ``contacts`` (``dump local`` of ``compute pair/gran/local``).
+    the wall meshes), ``contacts`` (``dump local`` of ``compute pair/gran/local``) or
+    ``bodies`` (``dump local`` of ``compute multisphere``: per clump id, centre, velocity,
+    angular velocity, quaternion and mass; read with :func:`granxr.open_bodies`).
+
+    ``extra_columns`` adds compute, fix and variable columns (``c_ke``, ``f_Temp``,
+    ``v_name``, ``c_ID[k]``) to a text particles output; what they name must be made by the
+    ``extra_commands`` of this stage or an earlier one (the Scene checks it).
 
     Examples
     --------
@@ -523,6 +536,12 @@ class Stage:
     """A block of ``steps`` time steps. ``insert`` stages keep the insertion active (it is
     removed after the last one); ``settle`` and ``run`` just integrate. Each stage
     writes its own ``outputs``.
+
+    ``extra_commands`` are LIGGGHTS command lines for what granxr does not model,
+    written at the start of the stage (before its dumps): each is checked by
+    :func:`~granxr.simulation._validate.check_command` (no ``shell``, ``include``,
+    ``python``, no ``$`` expansion, no quotes or ``#``; no ``run``, ``jump``, ``log``,
+    ``timestep``, ``thermo_style``, ...; variables of style ``equal`` or ``atom`` only).
 
     Staged actions, each applied just before the stage's ``run`` and kept by the later
     stages: ``dt`` (a new ``timestep``), ``gravity`` (a new gravity vector; all zeros
