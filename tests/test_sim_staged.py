@@ -4,13 +4,14 @@ stage; real LIGGGHTS runs checked on what the run wrote."""
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from granxr.errors import SceneError
+from granxr.errors import DeckValueError, SceneError
 from granxr.simulation import run
 from granxr.simulation.scene import (
     Box,
@@ -19,6 +20,7 @@ from granxr.simulation.scene import (
     Motion,
     Output,
     Scene,
+    Servo,
     Stage,
     Wall,
     example_scene,
@@ -77,7 +79,7 @@ def test_staged_deck_lines():
 
 
 def test_staged_scene_round_trip(tmp_path):
-    for scene in (piston_scene(), stopper_scene()):
+    for scene in (piston_scene(), stopper_scene(), servo_scene()):
         assert load_scene(scene.save(tmp_path / "s.toml")) == scene
 
 
@@ -173,3 +175,50 @@ def test_mesh_stopper_removed(tmp_path, seed):
     below = ((ds.z - ds.radius) < 0.012 - 1e-4).sum("particle")  # grains under the plate
     at = dict(zip(ds.timestep.values.tolist(), below.values.tolist(), strict=True))
     assert at[8000] <= 2 and at[13000] >= 13
+
+
+def servo_scene(target=-0.05) -> Scene:
+    # the piston as a servo wall: held still while the grains settle, started at "press"
+    # (it comes down at vel_max and holds 0.05 N), pressed harder (0.2 N) at "harder"
+    servo = Servo(target_force=target, axis=(0, 0, 1), com=(0, 0, 0.029), vel_max=0.2, kp=5.0)
+    out = (Output("mesh", 1000, fields=("id", "area", "stress")),)
+    piston = dataclasses.replace(PISTON, servo=servo)
+    return example_scene(meshes=(piston,), stages=(
+        Stage("insert", 6000, name="fill", outputs=out, servo={"piston": "stop"}),
+        Stage("run", 16000, name="press", outputs=out, servo={"piston": "start"}),
+        Stage("run", 4000, name="harder", outputs=out, servo={"piston": -0.2}),
+    ))  # fmt: skip
+
+
+def test_servo_deck_and_checks():
+    deck = servo_scene().to_deck()
+    assert ("fix piston all mesh/surface/stress/servo file" in deck and " com 0.0 0.0 0.029 "
+            "ctrlPV force axis 0.0 0.0 1.0 target_val -0.05 vel_max 0.2 kp 5.0\n" in deck)
+    assert "fix_modify piston servo/integrate stop" in deck.split("# stage fill")[1]
+    assert "fix_modify piston servo/target_val -0.2" in deck.split("# stage harder")[1]
+    servo = servo_scene().meshes[0].servo
+    with pytest.raises(SceneError, match="servo wall is a wall mesh without motion"):
+        dataclasses.replace(PISTON, servo=servo, motion=Motion("linear", velocity=(0, 0, 1)))
+    with pytest.raises(SceneError, match="no servo wall"):
+        example_scene(meshes=(PISTON,), stages=(Stage("insert", 10, servo={"piston": 1.0}),))
+    with pytest.raises(SceneError, match="or a servo wall"):
+        servo_scene().replace_path("stages[1].stop_motion", ("piston",))
+    fast = servo_scene().replace_path("meshes[0].servo.vel_max", 60.0)  # skin / 2 dt = 50
+    with pytest.raises(DeckValueError, match="vel_max"):
+        fast.to_deck()
+
+
+@needs_liggghts
+def test_servo_wall_holds_its_target_force(tmp_path):
+    result = run(servo_scene(), tmp_path / "servo", progress=False)
+    assert result.status == "ok"
+    walls = result.open()["meshes/walls"]
+    z = walls.points.sel(spatial="z").mean(["cell", "vertex"])
+    force = (walls.normal_stress_average * walls.area).sum("cell")
+    at = {int(s): (float(zz), float(f)) for s, zz, f in
+          zip(walls.timestep.values, z.values, force.values, strict=True)}  # fmt: skip
+    assert at[6000][0] == pytest.approx(0.029)  # stopped while filling
+    assert at[8000][0] == pytest.approx(0.029 - 0.2 * 2000 * 1e-5, abs=1e-5)  # at vel_max
+    assert at[22000][1] == pytest.approx(0.05, rel=0.05)  # holds the first target
+    assert at[26000][1] == pytest.approx(0.2, rel=0.05)  # and the second
+    assert at[26000][0] < at[22000][0]  # pressed further down

@@ -505,6 +505,7 @@ def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
     out = ["", "# STL meshes"]
     for mesh in scene.meshes:
         style = "mesh/surface/stress" if mesh.stress else "mesh/surface"
+        style = "mesh/surface/stress/servo" if mesh.servo is not None else style
         line = (
             f"fix {check_identifier(mesh.name, 'mesh name')} all {style} "
             f"file {_path(mesh.path, f'mesh {mesh.name!r} path')} "
@@ -516,6 +517,8 @@ def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
             line += f" move {_nums(mesh.translate)}"
         if mesh.rotate is not None:
             line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
+        if mesh.servo is not None:
+            line += _servo_keywords(scene, mesh)
         out.append(line)
     if wall_meshes:
         names = " ".join(m.name for m in wall_meshes)
@@ -528,6 +531,22 @@ def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
             out.append(f"fix move_{mesh.name} all move/mesh mesh {mesh.name} "
                        f"{_motion_spec(mesh.motion)}")  # fmt: skip
     return out
+
+
+def _servo_keywords(scene: Scene, mesh) -> str:
+    """The servo keywords of a servo mesh; LIGGGHTS needs ``vel_max`` < skin / (2 dt)."""
+    sv = mesh.servo
+    dt, _ = resolve_timestep(scene)
+    skin = max(scene.radii())  # the deck's neighbor skin
+    if sv.vel_max >= skin / (2 * dt):
+        raise DeckValueError(
+            f"mesh {mesh.name!r}: Servo.vel_max {sv.vel_max} m/s must be below the neighbour "
+            f"skin over 2 dt ({skin} m / (2 * {dt} s) = {skin / (2 * dt):.6g} m/s)"
+        )
+    gains = f" kp {_num(sv.kp)}" + (f" ki {_num(sv.ki)}" if sv.ki else "") + (
+        f" kd {_num(sv.kd)}" if sv.kd else "")  # fmt: skip
+    return (f" com {_nums(sv.com)} ctrlPV force axis {_nums(sv.axis)} target_val "
+            f"{_num(sv.target_force)} vel_max {_num(sv.vel_max)}{gains}")  # fmt: skip
 
 
 def _motion_spec(motion) -> str:
@@ -755,6 +774,11 @@ class _StageActions:
             self.moves[mesh] = f"move_{mesh}_{name}"
             out.append(f"fix {self.moves[mesh]} all move/mesh mesh {mesh} "
                        f"{_motion_spec(motion)}")  # fmt: skip
+        for mesh, value in (stage.servo or {}).items():
+            if value in ("stop", "start"):
+                out.append(f"fix_modify {mesh} servo/integrate {value}")
+            else:
+                out.append(f"fix_modify {mesh} servo/target_val {_num(value)}")
         if stage.dt is not None:
             out.append(f"timestep {_num(stage.dt)}")
         if stage.gravity is not None:

@@ -42,6 +42,7 @@ __all__ = [
     "Species",
     "Insertion",
     "Motion",
+    "Servo",
     "Mesh",
     "Wall",
     "Contact",
@@ -278,6 +279,40 @@ class Motion:
 
 
 @dataclasses.dataclass(frozen=True)
+class Servo:
+    """A servo wall: LIGGGHTS' ``fix mesh/surface/stress/servo`` moves the mesh along
+    ``axis`` (at most ``vel_max`` m/s) until the particles' force on it is ``target_force``
+    (N; LIGGGHTS' ``target_val``: a negative value moves the wall towards ``-axis`` and
+    presses with ``|target_force|``), by a PID controller (``kp``, ``ki``, ``kd``; LIGGGHTS'
+    defaults 0.01, 0, 0). ``com`` is the mesh's centre after its scale/move/rotate (m).
+    A stage can change the target or stop and restart the servo (:attr:`Stage.servo`).
+
+    Examples
+    --------
+    >>> Servo(target_force=-0.05, axis=(0, 0, 1), com=(0, 0, 0.029), vel_max=0.2).kp
+    0.01
+    """
+
+    target_force: float
+    axis: tuple[float, float, float]
+    com: tuple[float, float, float]
+    vel_max: float
+    kp: float = 0.01
+    ki: float = 0.0
+    kd: float = 0.0
+
+    def __post_init__(self) -> None:
+        set_field(self, "target_force", number(self.target_force, "Servo.target_force"))
+        set_field(self, "axis", vector(self.axis, "Servo.axis"))
+        if not any(self.axis):
+            raise SceneError("Servo.axis must not be zero")
+        set_field(self, "com", vector(self.com, "Servo.com"))
+        set_field(self, "vel_max", number(self.vel_max, "Servo.vel_max", positive=True))
+        for name in ("kp", "ki", "kd"):
+            set_field(self, name, number(getattr(self, name), f"Servo.{name}", nonneg=True))
+
+
+@dataclasses.dataclass(frozen=True)
 class Mesh:
     """An STL surface: a granular wall (``wall=True``) or an insertion face.
 
@@ -287,7 +322,8 @@ class Mesh:
     deck is written. ``scale``, ``translate`` (m) and ``rotate`` (axis vector,
     angle in degrees) are applied by LIGGGHTS on import. ``material=None`` uses the
     first species' material. ``stress=True`` makes it a ``mesh/surface/stress`` so
-    mesh outputs can write wall stresses.
+    mesh outputs can write wall stresses. ``servo`` (a :class:`Servo`) makes it a servo
+    wall (``mesh/surface/stress/servo``): LIGGGHTS moves it to hold a target force.
 
     Examples
     --------
@@ -306,6 +342,7 @@ class Mesh:
     motion: Motion | None = None
     wall: bool = True
     stress: bool = False
+    servo: Servo | None = None
 
     def __post_init__(self) -> None:
         check_identifier(self.name, "mesh name")
@@ -327,6 +364,14 @@ class Mesh:
             raise SceneError(f"Mesh.motion must be a Motion, got {self.motion!r}")
         if self.motion is not None and not self.wall:
             raise SceneError("only wall meshes can move")
+        if isinstance(self.servo, dict):
+            set_field(self, "servo", Servo(**self.servo))
+        if self.servo is not None:
+            if not isinstance(self.servo, Servo):
+                raise SceneError(f"Mesh.servo must be a Servo, got {self.servo!r}")
+            if self.motion is not None or not self.wall:
+                raise SceneError(f"mesh {self.name!r}: a servo wall is a wall mesh without "
+                                 "motion (LIGGGHTS moves it; no fix move/mesh with it)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -548,7 +593,9 @@ class Stage:
     switches gravity off), ``remove`` (names of walls and meshes to take out: ``unfix``,
     e.g. a hopper stopper after filling), ``motion`` (mesh name -> :class:`Motion`:
     starts, or replaces, that wall mesh's motion) and ``stop_motion`` (mesh names whose
-    motion stops). :class:`~granxr.simulation.scene.Scene` checks that the names exist.
+    motion stops), ``servo`` (servo mesh name -> a new target force in N, or ``"stop"`` /
+    ``"start"``: ``fix_modify target_val`` / ``integrate``).
+    :class:`~granxr.simulation.scene.Scene` checks that the names exist.
 
     Examples
     --------
@@ -569,6 +616,7 @@ class Stage:
     remove: tuple[str, ...] | None = None
     motion: dict[str, Motion] | None = None
     stop_motion: tuple[str, ...] | None = None
+    servo: dict[str, float | str] | None = None
     extra_commands: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -597,6 +645,18 @@ class Stage:
                 if not isinstance(motion[mesh], Motion):
                     raise SceneError(f"Stage.motion[{mesh!r}] must be a Motion, got {m!r}")
             set_field(self, "motion", motion)
+        if self.servo is not None:
+            if not isinstance(self.servo, dict):
+                raise SceneError("Stage.servo must map servo mesh names to a target force, "
+                                 "'stop' or 'start'")  # fmt: skip
+            servo = {}
+            for mesh, value in self.servo.items():
+                check_identifier(mesh, "Stage.servo mesh name")
+                if value in ("stop", "start"):
+                    servo[mesh] = value
+                else:
+                    servo[mesh] = number(value, f"Stage.servo[{mesh!r}] target force")
+            set_field(self, "servo", servo)
         outputs = tuple(Output(**o) if isinstance(o, dict) else o for o in self.outputs)
         if not all(isinstance(o, Output) for o in outputs):
             raise SceneError("Stage.outputs must be Output values")
@@ -651,6 +711,7 @@ def check_stage_actions(scene) -> None:
         raise SceneError(f"wall and mesh names must differ from each other: {taken}")
     present = set(walls) | set(meshes)
     moving = {m.name for m in scene.meshes if m.motion is not None}
+    servos = {m.name for m in scene.meshes if getattr(m, "servo", None) is not None}
     removed_mesh = False
     for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
         for part in stage.remove or ():
@@ -661,9 +722,13 @@ def check_stage_actions(scene) -> None:
             moving.discard(part)
             removed_mesh = removed_mesh or part in meshes
         for mesh in (*(stage.stop_motion or ()), *(stage.motion or {})):
-            if mesh not in meshes or mesh not in present:
+            if mesh not in meshes or mesh not in present or mesh in servos:
                 raise SceneError(f"stage {name!r} moves or stops {mesh!r}, which is no wall "
-                                 "mesh of the scene at that stage")
+                                 "mesh of the scene at that stage (or a servo wall)")
+        for mesh in getattr(stage, "servo", None) or {}:
+            if mesh not in servos or mesh not in present:
+                raise SceneError(f"stage {name!r} changes the servo {mesh!r}, which is no "
+                                 "servo wall of the scene at that stage")
         for mesh in stage.stop_motion or ():
             if mesh not in moving:
                 raise SceneError(f"stage {name!r} stops the motion of {mesh!r}, which does "

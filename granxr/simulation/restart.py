@@ -240,7 +240,7 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
         lines += replay.lines(names[i], scene.stages[i])
     # the tail's stages, kinds "run" and without actions (their outputs decide its dumps);
     # the actions come from the scene's stages, written from the replayed state
-    bare = dict(remove=None, motion=None, stop_motion=None, dt=None, gravity=None)
+    bare = dict(remove=None, motion=None, stop_motion=None, dt=None, gravity=None, servo=None)
     tail_scene = scene.replace(stages=tuple(
         dataclasses.replace(st, name=n, kind="run", **bare)
         for st, n in zip(tail, names[first:], strict=True)))  # fmt: skip
@@ -328,7 +328,8 @@ def continue_run(
         )
     stage = dataclasses.replace(scene.stages[-1], kind="run", steps=steps,
                                 name=f"part{len(_parts(workdir)) + 1}", remove=None,
-                                motion=None, stop_motion=None, dt=None, gravity=None)  # fmt: skip
+                                motion=None, stop_motion=None, dt=None, gravity=None,
+                                servo=None)  # fmt: skip
     full = scene.replace(stages=(*scene.stages, stage))
     deck = restart_deck(full, files[end], end)
     plain = {k: v for k, v in full.to_dict()["stages"][-1].items()}

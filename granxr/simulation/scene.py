@@ -76,6 +76,7 @@ from granxr.simulation.parts import (
     Mesh,
     Motion,
     Output,
+    Servo,
     Species,
     Stage,
     Wall,
@@ -94,6 +95,7 @@ __all__ = [
     "Species",
     "Insertion",
     "Motion",
+    "Servo",
     "Mesh",
     "Wall",
     "Contact",
@@ -301,6 +303,8 @@ class Scene:
         for m in self.meshes:
             if m.motion is not None and m.motion.velocity is not None:
                 v_in = max(v_in, math.sqrt(sum(c * c for c in m.motion.velocity)))
+            if m.servo is not None:
+                v_in = max(v_in, m.servo.vel_max)
         return max(math.sqrt(2.0 * g * _height(self.domain)) + v_in, 0.1)
 
     # -- editing, decks, files
