@@ -208,8 +208,25 @@ def test_clump_run_bodies_and_spheres_agree(clump_run):
     q = bodies.orientation.isel(frame=1)
     np.testing.assert_allclose(np.sqrt((q**2).sum("quaternion")), 1.0, atol=1e-5)
     assert np.unique(np.round(q.values, 6), axis=0).shape[0] == N_BODIES  # random orientations
-    # the system tree and ingest see the particles; the bodies file is listed apart
-    assert "mol" in clump_run.open()["particles"].ds
+    # the run's system tree has the bodies beside the particles, aligned on timestep
+    tree = clump_run.open()
+    assert "mol" in tree["particles"].ds
+    np.testing.assert_array_equal(tree["bodies"].ds.orientation, bodies.orientation)
+    assert bool(tree["alignment"].complete.all())
+    np.testing.assert_allclose(tree["bodies"].time.values, [0.0, 0.04, 0.08])
+
+
+def test_clump_run_ingests_to_netcdf_with_its_bodies(clump_run, tmp_path):
+    import xarray as xr
+
+    from granxr.simulation import ingest
+
+    out = ingest(clump_run.workdir, tmp_path / "clumps.nc", progress=False)
+    with xr.open_datatree(out) as back:
+        assert back["bodies"].ds.sizes == {"frame": 3, "body": N_BODIES, "spatial": 3,
+                                           "quaternion": 4}
+        np.testing.assert_array_equal(back["bodies"].ds.mass.values,
+                                      granxr.open_bodies(clump_run.outputs["bodies"]).mass)
 
 
 def test_clump_run_contacts_exclude_the_pairs_inside_a_body(clump_run):

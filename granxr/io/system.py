@@ -10,6 +10,7 @@ tree::
     /contacts         the contacts Dataset (granxr.open_contacts), or
     /contacts/<name>  several (pair and wall contacts)
     /log              the thermo Dataset (granxr.read_log)
+    /bodies           multisphere bodies (granxr.open_bodies), when given
     /alignment        the union of the parts' timesteps and which part has each
 
 The parts keep their own frames: a frame that exists in one part only is kept,
@@ -72,6 +73,10 @@ def _open(kind: str, source: _Source, **kwargs) -> xr.Dataset:
         from granxr.io.local import open_contacts
 
         return open_contacts(source, **kwargs)
+    if kind == "bodies":
+        from granxr.io.bodies import open_bodies
+
+        return open_bodies(source, **kwargs)
     from granxr.io.log import read_log
 
     return read_log(source)
@@ -92,6 +97,7 @@ def open_system(
     contacts: _Source | Mapping[str, _Source] | None = None,
     log: _Source | None = None,
     *,
+    bodies: _Source | None = None,
     deck: str | os.PathLike | None = None,
     dt: float | None = None,
     progress: bool | None = None,
@@ -111,9 +117,12 @@ def open_system(
     log : path or Dataset, optional
         The ``log.liggghts``, read with :func:`granxr.read_log`. Its
         timestep size fills ``time`` in the other parts unless ``dt`` is given.
+    bodies : path, glob, list or Dataset, optional
+        Per-body (multisphere clump) output, opened with :func:`granxr.open_bodies`
+        (with ``deck``): ``/bodies``, aligned on ``frame`` like the particles.
     deck : path, optional
         The input deck, passed to :func:`granxr.open_contacts` (the compute
-        keywords).
+        keywords) and :func:`granxr.open_bodies` (the compute properties).
     dt : float, optional
         Timestep size in seconds (default: from the log, when given).
     progress : bool, optional
@@ -122,8 +131,8 @@ def open_system(
     Returns
     -------
     xarray.DataTree
-        Groups ``/particles``, ``/meshes/<name>``, ``/contacts``, ``/log`` and
-        ``/alignment`` (see the module docstring).
+        Groups ``/particles``, ``/meshes/<name>``, ``/contacts``, ``/bodies``, ``/log``
+        and ``/alignment`` (see the module docstring).
 
     Examples
     --------
@@ -158,8 +167,11 @@ def open_system(
                 nodes[f"contacts/{name}"] = _with_time(_open("contacts", source, **kwargs), dt)
         else:
             nodes["contacts"] = _with_time(_open("contacts", contacts, **kwargs), dt)
+    if bodies is not None:
+        nodes["bodies"] = _with_time(_open("bodies", bodies, deck=deck), dt)
     if not nodes and log is None:
-        raise ValueError("open_system needs at least one of particles, meshes, contacts, log")
+        raise ValueError("open_system needs at least one of particles, meshes, contacts, "
+                         "bodies, log")
 
     aligned = {path: ds for path, ds in nodes.items() if _steps(ds) is not None}
     alignment = _alignment(aligned, dt)

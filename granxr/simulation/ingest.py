@@ -70,6 +70,8 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
         sources["meshes"] = {"walls": outputs["mesh"]}
     if outputs["contacts"]:
         sources["contacts"] = outputs["contacts"]
+    if outputs.get("bodies"):
+        sources["bodies"] = outputs["bodies"]
     if (run_dir / LOG).exists():
         sources["log"] = run_dir / LOG
     if (run_dir / DECK).exists():
@@ -122,10 +124,16 @@ def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
                 as_list(contacts), deck=None if deck is None else str(deck), progress=progress
             )
         contacts = _unique_contact_frames(contacts)
-    if particles is None and not meshes and contacts is None and log is None:
+    bodies = sources.get("bodies")
+    if bodies is not None:
+        if not isinstance(bodies, xr.Dataset):
+            bodies = granxr.open_bodies(as_list(bodies))  # granxr's ms_<property> computes
+        bodies = _unique_frames(bodies)
+    if particles is None and not meshes and contacts is None and bodies is None and log is None:
         return None
     return granxr.open_system(
-        particles=particles, meshes=meshes or None, contacts=contacts, log=log, dt=dt
+        particles=particles, meshes=meshes or None, contacts=contacts, log=log, dt=dt,
+        bodies=bodies,
     )
 
 

@@ -311,6 +311,8 @@ def system_inputs(outputs: dict[str, list[Path]]) -> dict[str, Any]:
         kwargs["meshes"] = {"walls": [str(p) for p in outputs["mesh"]]}
     if outputs.get("contacts"):
         kwargs["contacts"] = [str(p) for p in outputs["contacts"]]
+    if outputs.get("bodies"):
+        kwargs["bodies"] = [str(p) for p in outputs["bodies"]]
     return kwargs
 
 
