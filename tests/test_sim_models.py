@@ -128,3 +128,78 @@ def test_each_model_runs_in_liggghts(case, tmp_path):
     assert 0.0 < z.min() < 0.0012 and z.max() < 0.03
     assert np.all(z[-1] < 0.03)
     assert int(result.log.Atoms[-1]) == 50
+
+
+# --------------------------------------------------------------------------- two-body match
+
+TWO_SPHERES = """\
+atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+processors 1 1 1
+region reg block -0.01 0.01 -0.01 0.01 -0.01 0.01 units box
+create_box 1 reg
+neighbor 0.001 bin
+neigh_modify delay 0 every 1 check no
+fix m1 all property/global youngsModulus peratomtype 1e8
+fix m2 all property/global poissonsRatio peratomtype 0.3
+fix m3 all property/global coefficientRestitution peratomtypepair 1 0.5
+fix m4 all property/global coefficientFriction peratomtypepair 1 0.5
+fix m5 all property/global surfaceEnergy peratomtypepair 1 {w}
+fix m6 all property/global coefficientYieldRatio peratomtype {ratio}
+pair_style gran model thornton_ning tangential history
+pair_coeff * *
+timestep 2e-7
+create_atoms 1 single -0.00101 0 0 units box
+create_atoms 1 single 0.00101 0 0 units box
+set atom 1 diameter 0.002 density 2500
+set atom 2 diameter 0.002 density 2500
+group p1 id 1
+group p2 id 2
+velocity p1 set 0.5 0 0 units box
+velocity p2 set -0.5 0 0 units box
+fix integr all nve/sphere
+dump d all custom 1 out.dump id x vx fx
+dump_modify d sort id format "%d %.17e %.17e %.17e"
+thermo 100000
+run 1500
+"""
+
+
+def _two_sphere_trace(tmp_path, w, ratio):
+    import os
+    import subprocess
+
+    (tmp_path / "in.tn").write_text(TWO_SPHERES.format(w=w, ratio=ratio))
+    env = {**os.environ, "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+    subprocess.run(["liggghts", "-in", "in.tn", "-log", "log.tn", "-screen", "none"],
+                   cwd=tmp_path, check=True, timeout=120, env=env, stdin=subprocess.DEVNULL,
+                   capture_output=True)  # fmt: skip
+    lines = (tmp_path / "out.dump").read_text().splitlines()
+    starts = [i for i, line in enumerate(lines) if line.startswith("ITEM: ATOMS")]
+    return np.array([[[float(v) for v in lines[i + k].split()] for k in (1, 2)] for i in starts])
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize(("w", "ratio"), [(0.0, 0.005), (0.05, 0.02)],
+                         ids=["plastic", "adhesive"])  # fmt: skip
+def test_thornton_ning_two_spheres_match_liggghts(tmp_path, w, ratio):
+    from granxr.simulation.contact import ThorntonNing, ThorntonNingLIGGGHTS, collide
+
+    trace = _two_sphere_trace(tmp_path, w, ratio)  # (step, atom, [id, x, vx, fx])
+    values = dict(radius=1e-3, youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
+                  restitution=0.5, friction=0.5, surface_energy=w, yield_ratio=ratio,
+                  tangential=None)  # fmt: skip
+    out = collide(ThorntonNingLIGGGHTS(**values), 1.0, dt=2e-7, gap=2e-5, record=True)
+    n = min(out.sizes["step"], len(trace))
+    assert n > 1000 and np.abs(trace[:, 1, 3]).max() > 0.05  # the whole contact, real forces
+    # body i is LIGGGHTS atom 2 (at +x): its velocity, step by step
+    np.testing.assert_allclose(out.v_i.values[:n, 0], trace[:n, 1, 2], rtol=0, atol=1e-12)
+    e_liggghts = trace[-1, 1, 2] - trace[-1, 0, 2]  # relative speed after / before (1 m/s)
+    assert abs(float(out.restitution) - e_liggghts) < 1e-12
+    # granxr's exact Thornton-Ning is a different (dt -> 0) discretisation: not this curve
+    exact = collide(ThorntonNing(**values), 1.0, dt=2e-7, gap=2e-5)
+    assert abs(float(exact.restitution) - e_liggghts) > 1e-3

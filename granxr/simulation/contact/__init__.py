@@ -25,6 +25,7 @@ _LAZY = {
     "Hertz": "granxr.simulation.contact.models:Hertz",
     "HertzMindlin": "granxr.simulation.contact.models:Hertz",
     "ThorntonNing": "granxr.simulation.contact.models:ThorntonNing",
+    "ThorntonNingLIGGGHTS": "granxr.simulation.contact.thornton_ning_liggghts:ThorntonNingLIGGGHTS",
     "JKR": "granxr.simulation.contact.models:JKR",
     "KuwabaraKono": "granxr.simulation.contact.models:KuwabaraKono",
     "MaterialValues": "granxr.simulation.contact.models:MaterialValues",
