@@ -81,6 +81,9 @@ def test_monitoring_deck_lines_and_the_minimal_deck_unchanged():
         "fix a all print 1 'quoted'",
         "fix a all nve & run 10",
         "a.b all",
+        "fix out all ave/time 10 1 10 c_thermo_temp file /etc/cron.d/x",
+        "write_dump all custom ../../elsewhere.dump id",
+        "fix p all print 10 hello file ~/x.txt",
     ],
 )
 def test_extra_commands_refuse_what_could_escape(command):
@@ -90,9 +93,11 @@ def test_extra_commands_refuse_what_could_escape(command):
 
 def test_extra_command_words_inside_names_are_fine():
     st = Stage("run", 10, extra_commands=("compute  seashell_ke all ke/atom",
-                                          "variable include_h equal 2*step"))
+                                          "variable include_h equal 2*step",
+                                          "fix out all ave/time 10 1 10 c_rke file post/rke.txt"))
     assert st.extra_commands == ("compute seashell_ke all ke/atom",
-                                 "variable include_h equal 2*step")
+                                 "variable include_h equal 2*step",
+                                 "fix out all ave/time 10 1 10 c_rke file post/rke.txt")
 
 
 def test_columns_must_name_what_the_extra_commands_define():

@@ -377,8 +377,9 @@ def check_command(value: str, what: str) -> str:
     so no ``${...}``/``$(...)`` expansion, no quotes, ``#``, ``&`` or newline), the
     command word must be a plain word and not one that takes the run out of granxr's
     hands (``run``, ``jump``, ``log``, ``timestep``: use ``Stage.dt``, ``thermo_style``:
-    use ``Scene.thermo_columns``, ...), and a ``variable`` must be of style ``equal`` or
-    ``atom`` (no ``getenv``, ``file``, ``python``, ... styles).
+    use ``Scene.thermo_columns``, ...), a ``variable`` must be of style ``equal`` or
+    ``atom`` (no ``getenv``, ``file``, ``python``, ... styles), and a file a command
+    names must lie in the run's folder (no token starting with ``/`` or ``~``, no ``..``).
 
     Parameters
     ----------
@@ -417,6 +418,12 @@ def check_command(value: str, what: str) -> str:
         raise DeckValueError(
             f"{what} {value!r}: the command {command!r} is not allowed in extra commands "
             "(granxr writes it, or it would change the run's control flow or log)"
+        )
+    outside = [w for w in words[1:] if w.startswith(("/", "~")) or ".." in w.split("/")]
+    if outside:
+        raise DeckValueError(
+            f"{what} {value!r}: {outside[0]!r} points outside the run's folder; files of "
+            "extra commands are relative paths inside it (e.g. post/ke.txt)"
         )
     if command == "variable" and (len(words) < 3 or words[2] not in _VARIABLE_STYLES):
         style = words[2] if len(words) >= 3 else "(none)"
