@@ -94,7 +94,15 @@ def test_staged_scene_round_trip(tmp_path):
           Stage("run", 10, motion={"piston": Motion("linear", velocity=(0, 0, 1))})),
          "no wall mesh"),
         ((Stage("insert", 10, remove=("piston",), outputs=(Output("mesh", 5),)),),
-         "mesh output after"),
+         "mesh output while"),
+        ((Stage("insert", 10, outputs=(Output("mesh", 5),)), Stage("run", 10, add=("piston",))),
+         "mesh output while"),
+        ((Stage("insert", 10, add=("lid",)),), "adds 'lid'"),
+        ((Stage("insert", 10, add=("piston",)), Stage("run", 10, add=("piston",))),
+         "one stage only"),
+        ((Stage("insert", 10, add=("piston",), remove=("piston",)),), "removes 'piston'"),
+        ((Stage("insert", 10), Stage("run", 10, add=("piston",), remove=("piston",))),
+         "removes 'piston'"),
     ],
 )  # fmt: skip
 def test_staged_actions_checked(stages, match):
@@ -222,3 +230,37 @@ def test_servo_wall_holds_its_target_force(tmp_path):
     assert at[22000][1] == pytest.approx(0.05, rel=0.05)  # holds the first target
     assert at[26000][1] == pytest.approx(0.2, rel=0.05)  # and the second
     assert at[26000][0] < at[22000][0]  # pressed further down
+
+
+@needs_liggghts
+@pytest.mark.parametrize("kind", ["wall", "mesh"])
+def test_lid_added_when_gravity_reverses(tmp_path, kind):
+    # the stopper scene; at "lift" (gravity up) a lid appears at z = 28 mm, under the top of
+    # the domain (30 mm): a primitive plane or a mesh plate (r = 15 mm, it covers the box's
+    # corners). Without it the
+    # grains fly out of the domain (LIGGGHTS loses them); with it they gather under it.
+    scene = stopper_scene()
+    if kind == "wall":
+        scene = scene.replace(walls=(*scene.walls, Wall("plane", "z", position=0.028,
+                                                         name="lid")))  # fmt: skip
+    else:
+        scene = scene.replace(meshes=(Mesh("lid", str(FACE), translate=(0, 0, -0.047)),))
+    scene = scene.replace_path("stages[2].add", ("lid",)).replace_path("stages[2].steps", 5000)
+    deck = scene.to_deck()
+    before, lift = deck.split("# stage lift")
+    if kind == "wall":
+        assert "zplane 0.028" not in before and "fix wall6 all wall/gran" in lift
+    else:
+        assert "fix lid all mesh/surface" not in before
+        assert "fix mesh_walls_lift all wall/gran model hertz tangential history mesh " \
+               "n_meshes 1 meshes lid" in lift  # fmt: skip
+    result = run(scene, tmp_path / kind, progress=False)
+    assert result.status == "ok" and result.lost == 0
+    ds = result.open()["particles"]
+    top = (ds.z + ds.radius).max("particle")
+    at = dict(zip(ds.timestep.values.tolist(), top.values.tolist(), strict=True))
+    assert at[14000] < 0.027  # under where the lid will be
+    assert max(v for s, v in at.items() if s > 0) <= 0.028 + 1e-4  # never above it
+    mean_z = dict(zip(ds.timestep.values.tolist(), ds.z.mean("particle").values.tolist(),
+                      strict=True))  # fmt: skip
+    assert mean_z[19000] > mean_z[14000] + 0.005  # they rose towards it

@@ -487,39 +487,40 @@ def _walls_section(scene: Scene, model: str) -> list[str]:
     if not scene.walls:
         return []
     out = ["", "# primitive walls"]
-    for i, wall in enumerate(scene.walls):
-        if wall.kind == "plane":
-            geometry = f"{wall.axis}plane {_num(wall.position)}"
-        else:
-            geometry = f"{wall.axis}cylinder {_num(wall.radius)} {_nums(wall.center)}"
-        out.append(
-            f"fix wall{i} all wall/gran {model} primitive "
-            f"type {scene.type_of(wall.material)} {geometry}"
-        )
+    later = _added_later(scene)
+    for i, (name, wall) in enumerate(zip(_wall_names(scene), scene.walls, strict=True)):
+        if name not in later:
+            out.append(_wall_line(scene, i, wall, model))
     return out
+
+
+def _wall_line(scene: Scene, i: int, wall, model: str) -> str:
+    if wall.kind == "plane":
+        geometry = f"{wall.axis}plane {_num(wall.position)}"
+    else:
+        geometry = f"{wall.axis}cylinder {_num(wall.radius)} {_nums(wall.center)}"
+    return (f"fix wall{i} all wall/gran {model} primitive "
+            f"type {scene.type_of(wall.material)} {geometry}")  # fmt: skip
+
+
+def _wall_names(scene: Scene) -> list[str]:
+    from granxr.simulation.parts import wall_names
+
+    return wall_names(scene)
+
+
+def _added_later(scene: Scene) -> set[str]:
+    """Names of the walls and meshes a stage adds (``Stage.add``): not there before it."""
+    return {n for st in scene.stages for n in (getattr(st, "add", None) or ())}
 
 
 def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
     if not scene.meshes:
         return []
     out = ["", "# STL meshes"]
-    for mesh in scene.meshes:
-        style = "mesh/surface/stress" if mesh.stress else "mesh/surface"
-        style = "mesh/surface/stress/servo" if mesh.servo is not None else style
-        line = (
-            f"fix {check_identifier(mesh.name, 'mesh name')} all {style} "
-            f"file {_path(mesh.path, f'mesh {mesh.name!r} path')} "
-            f"type {scene.type_of(mesh.material)}"
-        )
-        if mesh.scale != 1.0:
-            line += f" scale {_num(mesh.scale)}"
-        if any(mesh.translate):
-            line += f" move {_nums(mesh.translate)}"
-        if mesh.rotate is not None:
-            line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
-        if mesh.servo is not None:
-            line += _servo_keywords(scene, mesh)
-        out.append(line)
+    later = _added_later(scene)  # meshes a stage adds come with that stage
+    out += [_mesh_line(scene, mesh) for mesh in scene.meshes if mesh.name not in later]
+    wall_meshes = [m for m in wall_meshes if m.name not in later]
     if wall_meshes:
         names = " ".join(m.name for m in wall_meshes)
         out.append(
@@ -531,6 +532,25 @@ def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
             out.append(f"fix move_{mesh.name} all move/mesh mesh {mesh.name} "
                        f"{_motion_spec(mesh.motion)}")  # fmt: skip
     return out
+
+
+def _mesh_line(scene: Scene, mesh) -> str:
+    style = "mesh/surface/stress" if mesh.stress else "mesh/surface"
+    style = "mesh/surface/stress/servo" if mesh.servo is not None else style
+    line = (
+        f"fix {check_identifier(mesh.name, 'mesh name')} all {style} "
+        f"file {_path(mesh.path, f'mesh {mesh.name!r} path')} "
+        f"type {scene.type_of(mesh.material)}"
+    )
+    if mesh.scale != 1.0:
+        line += f" scale {_num(mesh.scale)}"
+    if any(mesh.translate):
+        line += f" move {_nums(mesh.translate)}"
+    if mesh.rotate is not None:
+        line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
+    if mesh.servo is not None:
+        line += _servo_keywords(scene, mesh)
+    return line
 
 
 def _servo_keywords(scene: Scene, mesh) -> str:
@@ -740,14 +760,15 @@ class _StageActions:
     tracks the fix IDs that are active (a mesh's motion, the mesh wall fix, gravity)."""
 
     def __init__(self, scene: Scene) -> None:
-        from granxr.simulation.parts import wall_names
-
         self.scene = scene
         self.model = _model(scene.contact, wall=True)  # the mesh wall fix, rebuilt
-        self.walls = dict(zip(wall_names(scene), range(len(scene.walls)), strict=True))
-        self.meshes = [m.name for m in scene.meshes if m.wall]
+        later = _added_later(scene)
+        self.names = _wall_names(scene)
+        self.walls = {n: i for i, n in enumerate(self.names) if n not in later}
+        self.meshes = [m.name for m in scene.meshes if m.wall and m.name not in later]
         self.mesh_fix = "mesh_walls" if self.meshes else None
-        self.moves = {m.name: f"move_{m.name}" for m in scene.meshes if m.motion is not None}
+        self.moves = {m.name: f"move_{m.name}" for m in scene.meshes
+                      if m.motion is not None and m.name not in later}  # fmt: skip
         self.gravity = any(scene.gravity)
 
     def lines(self, name: str, stage) -> list[str]:
@@ -759,15 +780,29 @@ class _StageActions:
         for mesh in (*removed, *(stage.stop_motion or ())):
             if mesh in self.moves:
                 out.append(f"unfix {self.moves.pop(mesh)}")
-        if removed:
-            out.append(f"unfix {self.mesh_fix}")
-            self.meshes = [m for m in self.meshes if m not in removed]
+        added = [m for m in self.scene.meshes if m.name in (getattr(stage, "add", None) or ())]
+        for part in getattr(stage, "add", None) or ():
+            if part in self.names:
+                i = self.names.index(part)
+                self.walls[part] = i
+                out.append(_wall_line(self.scene, i, self.scene.walls[i], self.model))
+        if removed or added:
+            if self.mesh_fix is not None:
+                out.append(f"unfix {self.mesh_fix}")
             out += [f"unfix {m}" for m in removed]
+            out += [_mesh_line(self.scene, m) for m in added]
+            self.meshes = [m.name for m in self.scene.meshes if m.wall and (
+                m.name in self.meshes or m in added) and m.name not in removed]  # fmt: skip
             self.mesh_fix = None
             if self.meshes:
                 self.mesh_fix = f"mesh_walls_{name}"
                 out.append(f"fix {self.mesh_fix} all wall/gran {self.model} mesh n_meshes "
                            f"{len(self.meshes)} meshes {' '.join(self.meshes)}")  # fmt: skip
+            for m in added:
+                if m.motion is not None:
+                    self.moves[m.name] = f"move_{m.name}"
+                    out.append(f"fix move_{m.name} all move/mesh mesh {m.name} "
+                               f"{_motion_spec(m.motion)}")  # fmt: skip
         for mesh, motion in (stage.motion or {}).items():
             if mesh in self.moves:
                 out.append(f"unfix {self.moves.pop(mesh)}")

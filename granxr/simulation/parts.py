@@ -591,7 +591,8 @@ class Stage:
     Staged actions, each applied just before the stage's ``run`` and kept by the later
     stages: ``dt`` (a new ``timestep``), ``gravity`` (a new gravity vector; all zeros
     switches gravity off), ``remove`` (names of walls and meshes to take out: ``unfix``,
-    e.g. a hopper stopper after filling), ``motion`` (mesh name -> :class:`Motion`:
+    e.g. a hopper stopper after filling), ``add`` (names of walls and wall meshes that
+    only appear with this stage, e.g. a lid), ``motion`` (mesh name -> :class:`Motion`:
     starts, or replaces, that wall mesh's motion) and ``stop_motion`` (mesh names whose
     motion stops), ``servo`` (servo mesh name -> a new target force in N, or ``"stop"`` /
     ``"start"``: ``fix_modify target_val`` / ``integrate``).
@@ -614,6 +615,7 @@ class Stage:
     dt: float | None = None
     gravity: tuple[float, float, float] | None = None
     remove: tuple[str, ...] | None = None
+    add: tuple[str, ...] | None = None
     motion: dict[str, Motion] | None = None
     stop_motion: tuple[str, ...] | None = None
     servo: dict[str, float | str] | None = None
@@ -626,7 +628,7 @@ class Stage:
             set_field(self, "dt", number(self.dt, "Stage.dt", positive=True))
         if self.gravity is not None:
             set_field(self, "gravity", vector(self.gravity, "Stage.gravity"))
-        for field in ("remove", "stop_motion"):
+        for field in ("remove", "add", "stop_motion"):
             names = getattr(self, field)
             if names is not None:
                 if isinstance(names, str):
@@ -709,10 +711,12 @@ def check_stage_actions(scene) -> None:
     taken = walls + [m.name for m in scene.meshes]
     if len(set(taken)) != len(taken):
         raise SceneError(f"wall and mesh names must differ from each other: {taken}")
-    present = set(walls) | set(meshes)
-    moving = {m.name for m in scene.meshes if m.motion is not None}
+    added = [n for st in scene.stages for n in (st.add or ())]
+    if len(set(added)) != len(added):
+        raise SceneError(f"a wall or mesh can be added by one stage only: {added}")
+    present = (set(walls) | set(meshes)) - set(added)
+    moving = {m.name for m in scene.meshes if m.motion is not None and m.name not in added}
     servos = {m.name for m in scene.meshes if getattr(m, "servo", None) is not None}
-    removed_mesh = False
     for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
         for part in stage.remove or ():
             if part not in present:
@@ -720,7 +724,15 @@ def check_stage_actions(scene) -> None:
                                  "mesh of the scene (or was removed before)")
             present.discard(part)
             moving.discard(part)
-            removed_mesh = removed_mesh or part in meshes
+        for part in stage.add or ():
+            if part not in walls and part not in meshes:
+                raise SceneError(f"stage {name!r} adds {part!r}, which is no wall or wall "
+                                 "mesh of the scene")  # fmt: skip
+            if part in (stage.remove or ()):
+                raise SceneError(f"stage {name!r} both removes and adds {part!r}")
+            present.add(part)
+            if any(m.name == part and m.motion is not None for m in scene.meshes):
+                moving.add(part)
         for mesh in (*(stage.stop_motion or ()), *(stage.motion or {})):
             if mesh not in meshes or mesh not in present or mesh in servos:
                 raise SceneError(f"stage {name!r} moves or stops {mesh!r}, which is no wall "
@@ -735,6 +747,8 @@ def check_stage_actions(scene) -> None:
                                  "not move then")
             moving.discard(mesh)
         moving |= set(stage.motion or {})
-        if removed_mesh and any(o.kind == "mesh" for o in stage.outputs):
-            raise SceneError(f"stage {name!r} has a mesh output after a wall mesh was "
-                             "removed; LIGGGHTS' mesh dump needs every wall mesh")
+        missing = [m for m in meshes if m not in present]
+        if missing and any(o.kind == "mesh" for o in stage.outputs):
+            raise SceneError(f"stage {name!r} has a mesh output while the wall mesh(es) "
+                             f"{missing} are not there (removed before, or added later); "
+                             "LIGGGHTS' mesh dump needs every wall mesh")

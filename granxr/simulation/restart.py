@@ -240,7 +240,8 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
         lines += replay.lines(names[i], scene.stages[i])
     # the tail's stages, kinds "run" and without actions (their outputs decide its dumps);
     # the actions come from the scene's stages, written from the replayed state
-    bare = dict(remove=None, motion=None, stop_motion=None, dt=None, gravity=None, servo=None)
+    bare = dict(remove=None, add=None, motion=None, stop_motion=None, dt=None, gravity=None,
+                servo=None)
     tail_scene = scene.replace(stages=tuple(
         dataclasses.replace(st, name=n, kind="run", **bare)
         for st, n in zip(tail, names[first:], strict=True)))  # fmt: skip
@@ -327,7 +328,7 @@ def continue_run(
             "scene restart_at_stage_ends=True (or restart_every dividing the step count)"
         )
     stage = dataclasses.replace(scene.stages[-1], kind="run", steps=steps,
-                                name=f"part{len(_parts(workdir)) + 1}", remove=None,
+                                name=f"part{len(_parts(workdir)) + 1}", remove=None, add=None,
                                 motion=None, stop_motion=None, dt=None, gravity=None,
                                 servo=None)  # fmt: skip
     full = scene.replace(stages=(*scene.stages, stage))
