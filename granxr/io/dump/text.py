@@ -13,7 +13,7 @@ Public functions
     The row parser itself: the numba kernel for large frames (once numba is
     loaded in the process, every frame), ``bytes.split`` + ``float`` for small
     frames before that (loading numba and its cached kernel costs ~0.5 s, more
-    than parsing the first ~2 MB this way) and when numba is missing; all give
+    than parsing the first ~4 MB this way) and when numba is missing; all give
     the same numbers and errors as the reference ``_python_parse``.
 
 Reading whole frames goes through the frame index:
@@ -372,9 +372,11 @@ def _python_number(token: bytes) -> float | None:
 _KERNEL = None
 # Until numba is loaded in this process, frames up to _PLAIN_MAX_BYTES are parsed by the
 # plain path (~18 MB/s against ~250 MB/s, but loading numba and the kernel costs ~0.5 s),
-# as long as the plain path has parsed less than _PLAIN_BUDGET bytes in all (~0.1 s).
-_PLAIN_MAX_BYTES = 1 << 20
-_PLAIN_BUDGET = 2 << 20
+# as long as the plain path has parsed at most _PLAIN_BUDGET bytes in all (~0.2 s): a
+# process never loses more than that to the plain path, and one that reads less never
+# loads numba.
+_PLAIN_MAX_BYTES = 4 << 20
+_PLAIN_BUDGET = 4 << 20
 _PLAIN_USED = [0]
 _NUMBER_BYTES = b"0123456789.eE+-"
 _BLANK_BYTES = b" \t\r\n"
