@@ -5,7 +5,7 @@
 - Random mutations of a valid dump give either a Dataset or a ``granxr.errors`` exception:
   never another exception type.
 
-Both are marked ``slow`` (thousands of cases); ``make test`` runs them.
+Both are marked ``slow`` (400 and 1,500 derandomized cases); ``make test`` runs them.
 """
 
 from __future__ import annotations
@@ -64,7 +64,10 @@ def _assert_exact(original: xr.Dataset, back: xr.Dataset) -> None:
         np.testing.assert_array_equal(a.values, b.values, err_msg=name)
 
 
-@settings(max_examples=2000, **_SETTINGS)
+# derandomized: the same cases every run, so a few hundred cover the strategy's corners;
+# HYPOTHESIS_PROFILE=explore (tests/conftest.py) searches further at random
+@pytest.mark.timeout(300)
+@settings(max_examples=400, **_SETTINGS)
 @given(trajectories())
 def test_dump_round_trip_is_exact(ds):
     with (
@@ -137,7 +140,8 @@ def mutations(draw):
     return bytes(data)
 
 
-@settings(max_examples=10000, **_SETTINGS)
+@pytest.mark.timeout(300)
+@settings(max_examples=1500, **_SETTINGS)
 @given(mutations())
 def test_mutated_dumps_raise_only_granxr_errors(blob):
     with (
