@@ -18,8 +18,8 @@ CAPILLARY = {
 }  # fmt: skip
 HYSTERESIS = {"coefficientMaxElasticStiffness": 1.5, "coefficientAdhesionStiffness": 0.1,
               "coefficientPlasticityDepth": 0.5}  # fmt: skip
-LUDING = {"LoadingStiffness": 500.0, "UnloadingStiffness": 1000.0,
-          "coefficientAdhesionStiffness": 0.1, "coefficientPlasticityDepth": 0.5,
+LUDING = {"LoadingStiffness": 500.0, "UnloadingStiffness": 2.0,
+          "coefficientAdhesionStiffness": 0.1, "coefficientPlasticityDepth": 0.05,
           "pullOffForce": 0.0}  # fmt: skip
 STIFFNESS = {"kn": 500.0, "kt": 400.0, "gamman": 20.0, "gammat": 20.0}
 
@@ -203,3 +203,51 @@ def test_thornton_ning_two_spheres_match_liggghts(tmp_path, w, ratio):
     # granxr's exact Thornton-Ning is a different (dt -> 0) discretisation: not this curve
     exact = collide(ThorntonNing(**values), 1.0, dt=2e-7, gap=2e-5)
     assert abs(float(exact.restitution) - e_liggghts) > 1e-3
+
+
+LUDING_TWO = {"LoadingStiffness": 1000.0, "UnloadingStiffness": 2.0,
+              "coefficientPlasticityDepth": 0.05, "pullOffForce": 0.0}  # fmt: skip
+
+
+def _luding_deck(adhesion: float) -> str:
+    """The two-sphere deck with model luding (restitution 0.9, dt 1e-6 s)."""
+    props = {**LUDING_TWO, "coefficientAdhesionStiffness": adhesion}
+    lines = [line for line in TWO_SPHERES.splitlines()
+             if "surfaceEnergy" not in line and "coefficientYieldRatio" not in line]  # fmt: skip
+    deck = "\n".join(lines) + "\n"
+    extra = "".join(f"fix p_{k} all property/global {k} peratomtypepair 1 {v}\n"
+                    for k, v in props.items())  # fmt: skip
+    pair = "pair_style gran model "
+    return (deck.replace(pair + "thornton_ning", extra + pair + "luding")
+            .replace("coefficientRestitution peratomtypepair 1 0.5",
+                     "coefficientRestitution peratomtypepair 1 0.9")
+            .replace("timestep 2e-7", "timestep 1e-6").replace("run 1500", "run 600"))  # fmt: skip
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("adhesion", [0.0, 0.5], ids=["plastic", "adhesive"])
+def test_luding_two_spheres_match_liggghts(tmp_path, adhesion):
+    import os
+    import subprocess
+
+    from granxr.simulation.contact import LudingLIGGGHTS, collide
+
+    (tmp_path / "in.lu").write_text(_luding_deck(adhesion))
+    env = {**os.environ, "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+    subprocess.run(["liggghts", "-in", "in.lu", "-log", "log.lu", "-screen", "none"],
+                   cwd=tmp_path, check=True, timeout=120, env=env, stdin=subprocess.DEVNULL,
+                   capture_output=True)  # fmt: skip
+    lines = (tmp_path / "out.dump").read_text().splitlines()
+    starts = [i for i, line in enumerate(lines) if line.startswith("ITEM: ATOMS")]
+    trace = np.array([[[float(v) for v in lines[i + k].split()] for k in (1, 2)] for i in starts])
+    model = LudingLIGGGHTS(radius=1e-3, youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
+                           restitution=0.9, friction=0.5, loading_stiffness=1000.0,
+                           unloading_ratio=2.0, adhesion_ratio=adhesion, plasticity_depth=0.05,
+                           tangential=None)  # fmt: skip
+    out = collide(model, 1.0, dt=1e-6, gap=2e-5, record=True)
+    n = min(out.sizes["step"], len(trace))
+    assert n > 200 and np.abs(trace[:, 1, 3]).max() > 0.05
+    np.testing.assert_allclose(out.v_i.values[:n, 0], trace[:n, 1, 2], rtol=0, atol=1e-12)
+    e_liggghts = trace[-1, 1, 2] - trace[-1, 0, 2]
+    assert abs(float(out.restitution) - e_liggghts) < 1e-12
+    assert float(out.restitution) < 0.8  # plastic: well below the dashpot's 0.9

@@ -65,7 +65,8 @@ _NORMAL: dict[str, tuple[Property, ...]] = {
     ),
     "luding": (
         _p("LoadingStiffness", _PAIR, "k_1 (N m-1)", lo_open=True),
-        _p("UnloadingStiffness", _PAIR, "k_2 (N m-1)", lo_open=True),
+        _p("UnloadingStiffness", _PAIR, "k_2max / k_1 (unloading stiffness ratio)", lo=1.0,
+           lo_open=True),
         _p("coefficientAdhesionStiffness", _PAIR, "k_c / k_1 (adhesion stiffness ratio)"),
         _p("coefficientPlasticityDepth", _PAIR, "plasticity depth phi_f (fraction of R*)"),
         _p("pullOffForce", _PAIR, "pull-off force f_0 (N)"),

@@ -26,6 +26,7 @@ _LAZY = {
     "HertzMindlin": "granxr.simulation.contact.models:Hertz",
     "ThorntonNing": "granxr.simulation.contact.models:ThorntonNing",
     "ThorntonNingLIGGGHTS": "granxr.simulation.contact.thornton_ning_liggghts:ThorntonNingLIGGGHTS",
+    "LudingLIGGGHTS": "granxr.simulation.contact.luding_liggghts:LudingLIGGGHTS",
     "JKR": "granxr.simulation.contact.models:JKR",
     "KuwabaraKono": "granxr.simulation.contact.models:KuwabaraKono",
     "MaterialValues": "granxr.simulation.contact.models:MaterialValues",
