@@ -1,30 +1,35 @@
-"""Reading LIGGGHTS text dumps: granxr against pandas' C parser, OVITO, PyGran and MDAnalysis.
+"""Reading LIGGGHTS text dumps as a user meets it: fresh processes, peers in the same run.
 
-Generates (once) a dump of 100,000 particles x 50 frames x 19 columns in LIGGGHTS'
-own format (``%g``, unsorted rows, trailing spaces; about 700 MB) under
-``benchmarks/_data`` and times, as medians of several repeats:
+Generates (once) a dump in LIGGGHTS' own format (``%g``, unsorted rows whose order changes
+per frame, trailing spaces) under ``benchmarks/_data``; full size 100,000 particles x 50
+frames x 19 columns (~800 MB), ``--small`` 10,000 x 10 (~16 MB). Every case runs as a whole
+fresh process (``python -c``: interpreter, imports, numba or not, first use; as a script or a
+new notebook kernel meets it) and, beside it and labelled, warm in one process after a
+warm-up call. Rounds interleave the cases so changes in the machine's load hit all of them
+alike; the table gives medians with their min-max spread, MB/s, the ratio to OVITO's full
+read in the same run, and the fraction of ~1 GB/s per core (the best C++ float parsers) that
+is reached. Cases:
 
-* full read (every column of every frame),
-* one middle frame with the cached index, against the cost of parsing one frame,
-* 4 of 19 columns,
-* open cold (index built) and with the cached index (sidecar),
-* peak memory of ``granxr convert`` (a subprocess),
-
-and the same full read with each peer that is installed. Prints a markdown
-table (also written to ``benchmarks/_data/bench_read.md``).
+* granxr full read (``open_trajectory(p).load()``, frame index on disk), 4 of 19 columns,
+  the same read with the index rebuilt in the call (``refresh_index=True``), one middle frame,
+  and the row parser alone on one frame (warm: the floor of the middle-frame read);
+* peers, when installed: OVITO ``import_file`` + ``compute`` per frame, pandas' C parser per
+  frame (frame offsets from granxr's index, given to it), MDAnalysis ``LAMMPSDUMP``, PyGran;
+* the bare interpreter (``python -c pass``) and ``import granxr``, for what a process costs
+  before it reads anything;
+* peak memory of ``granxr convert`` (a subprocess).
 
 Usage::
 
-    python benchmarks/bench_read.py            # full size (~700 MB, several minutes)
-    python benchmarks/bench_read.py --small    # 10,000 x 10 frames, seconds
+    python benchmarks/bench_read.py                  # full size (several minutes)
+    python benchmarks/bench_read.py --small          # 10,000 x 10, about a minute
+    python benchmarks/bench_read.py --small --update-readme   # and rewrite its README section
 """
 
 from __future__ import annotations
 
 import argparse
-import io
 import os
-import statistics
 import subprocess
 import sys
 import time
@@ -38,6 +43,9 @@ import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers
 HERE = Path(__file__).parent
 DATA = HERE / "_data"
 COLUMNS = ("id type x y z ix iy iz vx vy vz fx fy fz omegax omegay omegaz radius mass").split()
+FOUR = ["x", "y", "z", "radius"]
+HEADING = "## Reading dumps"
+PARSER_LIMIT_MB_S = 1000.0  # ~1 GB/s per core: the best C++ float parsers
 
 
 def generate(path: Path, n: int, frames: int, seed: int = 0) -> None:
@@ -80,8 +88,8 @@ def generate(path: Path, n: int, frames: int, seed: int = 0) -> None:
     os.replace(tmp, path)
 
 
-def median_time(fn, repeat: int) -> float:
-    return _harness.median_time(fn, repeat)
+# ---------------------------------------------------------------------------
+# the cases: code for a fresh process, and a callable for the warm in-process figure
 
 
 def clear_granxr_caches() -> None:
@@ -92,121 +100,128 @@ def clear_granxr_caches() -> None:
     index._MEMORY.clear()
 
 
-def granxr_cases(path: Path) -> dict:
-    """The granxr measurements, as callables (each starts from cleared caches)."""
+def granxr_cases(path: Path, mid: int) -> dict[str, tuple[str, object]]:
+    """name -> (fresh-process code, warm callable or None)."""
     import granxr
     from granxr.io.dump.index import index_file, read_piece
 
-    def cold():
-        clear_granxr_caches()
-        granxr.open_trajectory(path, refresh_index=True)
+    p = str(path)
+    head = f"import granxr\np = {p!r}\n"
 
-    def cached():
-        clear_granxr_caches()
-        granxr.open_trajectory(path)
+    def warm(**kw):
+        def fn():
+            clear_granxr_caches()
+            ds = granxr.open_trajectory(path, **{k: v for k, v in kw.items() if k != "frame"})
+            (ds.isel(frame=kw["frame"]) if "frame" in kw else ds).load()
 
-    def full():
-        clear_granxr_caches()
-        granxr.open_trajectory(path).load()
+        return fn
 
-    def four():
-        clear_granxr_caches()
-        granxr.open_trajectory(path, columns=["x", "y", "z", "radius"]).load()
-
-    cold()  # builds the sidecar and loads the numba kernel
-    mid = index_file(path).n_frames // 2
-
-    def middle():
-        clear_granxr_caches()
-        granxr.open_trajectory(path).isel(frame=mid).load()
-
-    def one_frame_parse():
+    def parse_one():
         read_piece(index_file(path), mid, list(dict.fromkeys(COLUMNS)))
 
     return {
-        "full read": full,
-        "4 of 19 columns": four,
-        "one middle frame (cached index)": middle,
-        "parse one frame (all columns)": one_frame_parse,
-        "open, cold (index built)": cold,
-        "open, cached index": cached,
+        "granxr full read": (head + "granxr.open_trajectory(p).load()", warm()),
+        "granxr 4 of 19 columns": (
+            head + f"granxr.open_trajectory(p, columns={FOUR!r}).load()", warm(columns=FOUR)
+        ),
+        "granxr full read, index rebuilt in the call": (
+            head + "granxr.open_trajectory(p, refresh_index=True).load()",
+            warm(refresh_index=True),
+        ),
+        "granxr one middle frame": (
+            head + f"granxr.open_trajectory(p).isel(frame={mid}).load()", warm(frame=mid)
+        ),
+        "granxr row parser, one frame (all columns)": (None, parse_one),
     }
 
 
-def pandas_full(path: Path) -> None:
-    import pandas as pd
-
+def peer_cases(path: Path) -> dict[str, tuple[str, object] | str]:
+    """OVITO, pandas, MDAnalysis and PyGran when they import (else a note)."""
     from granxr.io.dump.index import index_file
 
     idx = index_file(path)
-    with open(path, "rb") as fh:
-        for k in range(idx.n_frames):
-            fh.seek(int(idx.offsets[k]))
-            data = fh.read(int(idx.ends[k] - idx.offsets[k]))
-            pd.read_csv(io.BytesIO(data), sep=" ", header=None, usecols=range(19), engine="c")
-
-
-def ovito_full(path: Path) -> None:
-    from ovito.io import import_file
-
-    pipeline = import_file(str(path), multiple_frames=True)
-    for k in range(pipeline.source.num_frames):
-        data = pipeline.compute(k)
-        np.asarray(data.particles.positions)
-
-
-def mdanalysis_full(path: Path) -> None:
-    import MDAnalysis as mda
-
-    u = mda.Universe(str(path), format="LAMMPSDUMP", dt=1.0)
-    for ts in u.trajectory:
-        np.asarray(ts.positions)
-
-
-def pygran_full(path: Path) -> None:
-    import contextlib
-
-    from pygran import analysis
-
-    with contextlib.redirect_stdout(io.StringIO()):  # PyGran prints while it reads
-        system = analysis.System(Particles=str(path))
-        for _ in system:
-            np.asarray(system.Particles.x)
-
-
-def peer_cases(path: Path) -> dict:
-    """pandas always; OVITO, MDAnalysis and PyGran when they import (else a note)."""
-    out: dict = {"pandas C parser": lambda: pandas_full(path)}
-    for name, fn, module in (
-        ("OVITO (import_file)", ovito_full, "ovito"),
-        ("MDAnalysis (LAMMPSDUMP)", mdanalysis_full, "MDAnalysis"),
-        ("PyGran 1.4 (analysis.System)", pygran_full, "pygran"),
-    ):
+    spans = [(int(a), int(b)) for a, b in zip(idx.offsets, idx.ends, strict=True)]
+    p = str(path)
+    code = {
+        "ovito": (
+            "import numpy as np\nfrom ovito.io import import_file\n"
+            f"pipe = import_file({p!r}, multiple_frames=True)\n"
+            "for k in range(pipe.source.num_frames):\n"
+            "    np.asarray(pipe.compute(k).particles.positions)\n"
+        ),
+        "pandas": (
+            "import io\nimport pandas as pd\n"
+            f"with open({p!r}, 'rb') as fh:\n"
+            f"    for a, b in {spans!r}:\n"
+            "        fh.seek(a)\n"
+            "        pd.read_csv(io.BytesIO(fh.read(b - a)), sep=' ', header=None,\n"
+            f"                    usecols=range({len(COLUMNS)}), engine='c')\n"
+        ),
+        "MDAnalysis": (
+            "import numpy as np\nimport MDAnalysis as mda\n"
+            f"u = mda.Universe({p!r}, format='LAMMPSDUMP', dt=1.0)\n"
+            "for ts in u.trajectory:\n"
+            "    np.asarray(ts.positions)\n"
+        ),
+        "pygran": (
+            "import contextlib, io\nimport numpy as np\nfrom pygran import analysis\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    system = analysis.System(Particles={p!r})\n"
+            "    for _ in system:\n"
+            "        np.asarray(system.Particles.x)\n"
+        ),
+    }
+    names = {
+        "ovito": "OVITO import_file + compute per frame",
+        "pandas": "pandas C parser per frame",
+        "MDAnalysis": "MDAnalysis LAMMPSDUMP",
+        "pygran": "PyGran analysis.System",
+    }
+    out: dict = {}
+    for module, name in names.items():
         try:
             __import__(module)
-        except Exception as exc:  # not installed or broken install
-            out[name] = f"not available ({type(exc).__name__}: {str(exc)[:60]})"
+        except Exception as exc:  # not installed or a broken install
+            out[name] = f"not available ({type(exc).__name__})"
             continue
-        out[name] = lambda fn=fn: fn(path)
+        src = code[module]
+        out[name] = (src, lambda src=src, module=module: exec(compile(src, module, "exec"), {}))
     return out
 
 
-def run_rounds(cases: dict, repeat: int) -> dict:
-    """Median time of each case; rounds interleave the cases so load changes hit all alike."""
+BASELINES = {
+    "python -c pass": "pass",
+    "import granxr": "import granxr",
+    "import granxr, open (index on disk)": None,  # filled in with the path
+}
+
+
+def run_rounds(cases: dict, rounds: int, fresh: bool) -> dict:
+    """Times of every case, rounds interleaving the cases: name -> list of s, or a note."""
     times: dict = {name: [] for name in cases}
-    for _ in range(repeat):
-        for name, fn in cases.items():
-            if isinstance(fn, str) or isinstance(times[name], str):
-                times[name] = fn if isinstance(fn, str) else times[name]
+    argv = [sys.executable, "-c"]
+    for _ in range(rounds):
+        for name, case in cases.items():
+            if isinstance(case, str) or isinstance(times[name], str):
+                times[name] = case if isinstance(case, str) else times[name]
+                continue
+            code, fn = case
+            if (code if fresh else fn) is None:
+                times[name] = "(warm only)" if fresh else "(fresh only)"
                 continue
             t0 = time.perf_counter()
             try:
-                fn()
+                if fresh:
+                    subprocess.run([*argv, code], check=True, capture_output=True)
+                else:
+                    fn()
             except Exception as exc:  # a peer that cannot read the file
-                times[name] = f"failed ({type(exc).__name__}: {str(exc)[:80]})"
+                err = getattr(exc, "stderr", b"") or b""
+                last = err.decode(errors="replace").strip().splitlines()[-1:] or [str(exc)]
+                times[name] = f"failed ({last[0][:80]})"
                 continue
             times[name].append(time.perf_counter() - t0)
-    return {k: (statistics.median(v) if isinstance(v, list) else v) for k, v in times.items()}
+    return {k: (_harness.spread(v) if isinstance(v, list) else v) for k, v in times.items()}
 
 
 def convert_peak_memory(path: Path) -> tuple[float, float]:
@@ -235,83 +250,201 @@ def convert_peak_memory(path: Path) -> tuple[float, float]:
     return peak, base
 
 
+# ---------------------------------------------------------------------------
+# the table
+
+
+def _s(t) -> str:
+    if isinstance(t, str):
+        return t
+    return f"{t.median:.3f} ({t.low:.3f}-{t.high:.3f})"
+
+
+def _ratio(ref, t) -> str:
+    if isinstance(ref, str) or isinstance(t, str) or ref is None:
+        return ""
+    return f"{ref.median / t.median:.2f}x"
+
+
+def _rate(mb: float, t) -> str:
+    return "" if isinstance(t, str) else f"{mb / t.median:.0f}"
+
+
+def _fraction(mb: float, t, cores: int) -> str:
+    if isinstance(t, str):
+        return ""
+    return f"{mb / t.median / (PARSER_LIMIT_MB_S * cores):.2f}"
+
+
+def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory) -> str:
+    size_mb, frames, n, rounds = meta["size_mb"], meta["frames"], meta["n"], meta["rounds"]
+    threads, ovito_name = meta["threads"], "OVITO import_file + compute per frame"
+    ovito_fresh, ovito_warm = fresh.get(ovito_name), warm.get(ovito_name)
+    frame_mb = size_mb / frames
+    lines = [
+        f"Dump: {n:,} particles x {frames} frames x {len(COLUMNS)} columns, {size_mb:.1f} MB "
+        f"(`%g`, unsorted rows). {rounds} interleaved rounds; medians (min-max) in seconds. "
+        "*Fresh*: a whole `python -c` process (interpreter, imports, first use); *warm*: the "
+        "same call again in one process. Ratios are to OVITO's full read of the same kind "
+        f"(fresh to fresh, warm to warm). \"of 1 GB/s\": MB/s over 1000 MB/s per core used "
+        f"(granxr parses on `parse_threads` = {threads} threads here; peers on one).",
+        "",
+        "| case | fresh (s) | fresh MB/s | fresh vs OVITO | warm (s) | warm MB/s | "
+        "warm vs OVITO | of 1 GB/s (fresh) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name in fresh:
+        one_frame = "middle" in name or "one frame" in name
+        mb = frame_mb if one_frame else size_mb
+        cores = threads if name.startswith("granxr") else 1
+        f, w = fresh[name], warm[name]
+        # a one-frame read is not compared with OVITO's full read
+        of, ow = (None, None) if one_frame else (ovito_fresh, ovito_warm)
+        lines.append(
+            f"| {name} | {_s(f)} | {_rate(mb, f)} | {_ratio(of, f)} | {_s(w)} | "
+            f"{_rate(mb, w)} | {_ratio(ow, w)} | {_fraction(mb, f, cores)} |"
+        )
+    for name, t in base.items():
+        lines.append(f"| {name} (no read) | {_s(t)} | | | | | | |")
+    peak, imports = memory
+    lines.append(
+        f"| `granxr convert` peak memory | {peak:.0f} MB | | | imports alone: {imports:.0f} MB; "
+        f"one frame = {n * len(COLUMNS) * 8 / 1e6:.0f} MB of float64 | | | |"
+    )
+    lines += ["", *notes(meta, fresh, warm, base)]
+    return "\n".join(lines)
+
+
+def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
+    """What the figures say against the targets of issue 17, computed from this run."""
+    out = []
+    ov = fresh.get("OVITO import_file + compute per frame")
+
+    def r(name, table=fresh):
+        t = table.get(name)
+        if isinstance(t, str) or t is None or isinstance(ov, str) or ov is None:
+            return None
+        return (ov.median if table is fresh else table["OVITO import_file + compute per frame"]
+                .median) / t.median
+
+    checks = [
+        ("full read", r("granxr full read"), 1.5),
+        ("index built in the same call", r("granxr full read, index rebuilt in the call"), 1.2),
+        ("4 of 19 columns", r("granxr 4 of 19 columns"), 3.0),
+    ]
+    parts = [
+        f"{what} {val:.2f}x OVITO (target >= {goal}x{'' if val >= goal else ', missed'})"
+        for what, val, goal in checks
+        if val is not None
+    ]
+    if parts:
+        out.append("Fresh processes against the targets: " + "; ".join(parts) + ".")
+    mid, one = warm.get("granxr one middle frame"), warm.get(
+        "granxr row parser, one frame (all columns)"
+    )
+    mid_fresh = fresh.get("granxr one middle frame")
+    imp = base.get("import granxr, open (index on disk)")
+    if not any(isinstance(v, str) or v is None for v in (mid, one, mid_fresh, imp)):
+        first_use = mid_fresh.median - imp.median
+        out.append(
+            f"One middle frame: warm {mid.median / one.median:.2f}x the parse of one frame "
+            f"(target <= 1.2x); in a fresh process it costs {first_use:.3f} s beyond "
+            f"`import granxr` + open ({first_use / one.median:.1f}x one warm parse: first use "
+            "included)."
+        )
+    full = fresh.get("granxr full read")
+    if not any(isinstance(v, str) or v is None for v in (full, imp, ov)):
+        out.append(
+            f"Before reading anything, `import granxr` + open (index on disk) took "
+            f"{imp.median:.2f} s of the fresh full read's {full.median:.2f} s (xarray, pandas "
+            f"and dask, which xarray imports when it builds its first Variable); the read "
+            f"itself, {full.median - imp.median:.2f} s, is "
+            f"{_ratio_of(ov.median, full.median - imp.median)} OVITO's whole fresh process."
+        )
+    spreads = [
+        (t.high - t.low) / t.median
+        for table in (fresh, warm)
+        for t in table.values()
+        if not isinstance(t, str) and t.median > 0
+    ]
+    if spreads:
+        out.append(
+            f"Noise: the spread (max-min over median) of a case was {min(spreads):.0%} to "
+            f"{max(spreads):.0%} in this run ({meta['load']}); compare ratios within the run, "
+            "not absolute MB/s between runs."
+        )
+    return out
+
+
+def _ratio_of(ref: float, t: float) -> str:
+    return f"{ref / t:.2f}x" if t > 0 else "n/a"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true", help="10,000 particles x 10 frames")
-    parser.add_argument("--repeat", type=int, default=None, help="repeats per case (median)")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median)")
+    parser.add_argument(
+        "--update-readme", action="store_true", help=f"rewrite '{HEADING}' in benchmarks/README.md"
+    )
     args = parser.parse_args()
     n, frames = (10_000, 10) if args.small else (100_000, 50)
-    repeat = args.repeat or (5 if args.small else 3)
     DATA.mkdir(exist_ok=True)
     path = DATA / f"bench_{n}x{frames}.dump"
     if not path.exists():
         t0 = time.perf_counter()
         generate(path, n, frames)
         print(f"generated {path.name} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-    size_mb = path.stat().st_size / 1e6
-    frame_mb = n * 19 * 8 / 1e6
+    import granxr
 
-    ours_cases, peer_fns = granxr_cases(path), peer_cases(path)
-    results = run_rounds({**ours_cases, **peer_fns}, repeat)
-    ours = {k: results[k] for k in ours_cases}
-    peers = {k: results[k] for k in peer_fns}
-    peak, base = convert_peak_memory(path)
-
-    ovito = peers.get("OVITO (import_file)")
-    lines = [
-        f"Dump: {n:,} particles x {frames} frames x 19 columns, {size_mb:.0f} MB "
-        f"(`%g`, unsorted rows). Medians of {repeat} interleaved rounds; measured while other "
-        "jobs ran (2 cores).",
-        "",
-        "| case | time (s) | MB/s | vs pandas full read | vs OVITO full read |",
-        "|---|---:|---:|---:|---:|",
-    ]
-    pandas_t = peers["pandas C parser"]
-
-    def row(name, t, mb=size_mb):
-        if isinstance(t, str):
-            return f"| {name} | {t} | | | |"
-        vs_pd = f"{pandas_t / t:.2f}x" if isinstance(pandas_t, float) else ""
-        vs_ov = f"{ovito / t:.2f}x" if isinstance(ovito, float) else "n/a"
-        return f"| {name} | {t:.3f} | {mb / t:.0f} | {vs_pd} | {vs_ov} |"
-
-    lines.append(row("granxr full read (`open_trajectory(p).load()`)", ours["full read"]))
-    lines.append(row("granxr 4 of 19 columns", ours["4 of 19 columns"]))
-    lines.append(
-        row(
-            "granxr one middle frame, cached index",
-            ours["one middle frame (cached index)"],
-            size_mb / frames,
-        )
+    granxr.open_trajectory(path)  # the index on disk (sidecar) for the "index on disk" cases
+    mid = frames // 2
+    cases = {**granxr_cases(path, mid), **peer_cases(path)}
+    base_cases = dict(BASELINES)
+    base_cases["import granxr, open (index on disk)"] = (
+        f"import granxr\ngranxr.open_trajectory({str(path)!r})"
     )
-    lines.append(
-        row(
-            "granxr parse one frame (all columns)",
-            ours["parse one frame (all columns)"],
-            size_mb / frames,
-        )
-    )
-    lines.append(
-        f"| granxr open, cold (index built) | {ours['open, cold (index built)']:.3f} | "
-        f"{size_mb / ours['open, cold (index built)']:.0f} | | |"
-    )
-    lines.append(f"| granxr open, cached index | {ours['open, cached index']:.4f} | | | |")
-    for name, t in peers.items():
-        lines.append(row(f"{name} full read", t))
-    lines.append(
-        f"| `granxr convert` peak memory | {peak:.0f} MB | | imports alone (numpy, xarray, "
-        f"netCDF4, numba kernel): {base:.0f} MB; one frame = {frame_mb:.0f} MB of float64 | |"
-    )
-    mid = ours["one middle frame (cached index)"] / ours["parse one frame (all columns)"]
-    lines.append("")
-    lines.append(
-        f"Middle frame / one-frame parse: {mid:.2f} (target <= 1.2). "
-        f"Convert peak: {peak:.0f} MB (target <= 3 frames + 200 MB = "
-        f"{3 * frame_mb + 200:.0f} MB)."
-    )
-    table = "\n".join(lines)
+    base_cases = {k: (v, None) for k, v in base_cases.items()}
+    load0 = os.getloadavg()[0]
+    fresh = run_rounds({**cases, **base_cases}, args.rounds, fresh=True)
+    base = {k: fresh.pop(k) for k in base_cases}
+    warm_cases = dict(cases)
+    for case in warm_cases.values():  # warm-up: numba, caches of the peers' imports
+        if not isinstance(case, str) and case[1] is not None:
+            try:
+                case[1]()
+            except Exception:  # reported by run_rounds
+                pass
+    warm = run_rounds(warm_cases, args.rounds, fresh=False)
+    memory = convert_peak_memory(path)
+    load1 = os.getloadavg()[0]
+    meta = {
+        "n": n,
+        "frames": frames,
+        "rounds": args.rounds,
+        "size_mb": path.stat().st_size / 1e6,
+        "threads": granxr.get_options()["parse_threads"],
+        "load": f"1-minute load average {load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores",
+    }
+    table = build_table(meta, fresh, warm, base, memory)
     (DATA / "bench_read.md").write_text(table + "\n")
     print(table)
+    if args.update_readme:
+        command = "python benchmarks/bench_read.py" + (" --small" if args.small else "")
+        _harness.update_readme(HEADING, readme_section(command, table))
+
+
+def readme_section(command: str, table: str) -> str:
+    return (
+        f"{HEADING}\n\n"
+        f"`{command}` (made this table; drop `--small` for 100,000 x 50, add "
+        "`--update-readme` to rewrite this section). The dump is generated into "
+        "`benchmarks/_data/` (not committed). Each case runs as a fresh process and, labelled, "
+        "warm in one process; pandas gets the frame offsets from granxr's index, so its figure "
+        "is its pure parsing speed. Peers are whatever is installed in the benchmark "
+        "environment (OVITO, pandas, MDAnalysis, PyGran).\n\n"
+        f"{table}\n"
+    )
 
 
 if __name__ == "__main__":
