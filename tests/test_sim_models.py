@@ -251,3 +251,40 @@ def test_luding_two_spheres_match_liggghts(tmp_path, adhesion):
     e_liggghts = trace[-1, 1, 2] - trace[-1, 0, 2]
     assert abs(float(out.restitution) - e_liggghts) < 1e-12
     assert float(out.restitution) < 0.8  # plastic: well below the dashpot's 0.9
+
+
+@pytest.mark.liggghts
+def test_hooke_stiffness_two_spheres_is_granxr_hooke(tmp_path):
+    # model hooke/stiffness: F = kn delta + m* gamman (approach speed); granxr's Hooke with
+    # k_n = kn and gamma_n = m* gamman is the same law
+    import os
+    import subprocess
+
+    from granxr.simulation.contact import Hooke, collide
+
+    kn, gamman = 1000.0, 500.0
+    props = {"kn": kn, "kt": kn, "gamman": gamman, "gammat": gamman}
+    lines = [line for line in TWO_SPHERES.splitlines()
+             if "surfaceEnergy" not in line and "coefficientYieldRatio" not in line]  # fmt: skip
+    extra = "".join(f"fix p_{k} all property/global {k} peratomtypepair 1 {v}\n"
+                    for k, v in props.items())  # fmt: skip
+    pair = "pair_style gran model "
+    deck = "\n".join(lines) + "\n"
+    deck = deck.replace(pair + "thornton_ning", extra + pair + "hooke/stiffness")
+    deck = deck.replace("timestep 2e-7", "timestep 1e-6").replace("run 1500", "run 600")
+    (tmp_path / "in.hs").write_text(deck)
+    env = {**os.environ, "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+    subprocess.run(["liggghts", "-in", "in.hs", "-log", "log.hs", "-screen", "none"],
+                   cwd=tmp_path, check=True, timeout=120, env=env, stdin=subprocess.DEVNULL,
+                   capture_output=True)  # fmt: skip
+    text = (tmp_path / "out.dump").read_text().splitlines()
+    starts = [i for i, line in enumerate(text) if line.startswith("ITEM: ATOMS")]
+    trace = np.array([[[float(v) for v in text[i + k].split()] for k in (1, 2)] for i in starts])
+    m_eff = 0.5 * 2500.0 * 4.0 / 3.0 * np.pi * 1e-9
+    model = Hooke(radius=1e-3, youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
+                  k_n=kn, gamma_n=m_eff * gamman, tangential=None)  # fmt: skip
+    out = collide(model, 1.0, dt=1e-6, gap=2e-5, record=True)
+    n = min(out.sizes["step"], len(trace))
+    assert n > 200 and np.abs(trace[:, 1, 3]).max() > 0.05
+    np.testing.assert_allclose(out.v_i.values[:n, 0], trace[:n, 1, 2], rtol=0, atol=1e-12)
+    assert abs(float(out.restitution) - (trace[-1, 1, 2] - trace[-1, 0, 2])) < 1e-12

@@ -78,14 +78,14 @@ _NORMAL: dict[str, tuple[Property, ...]] = {
     "hooke/stiffness": (
         _p("kn", _PAIR, "normal stiffness (N m-1)", lo_open=True),
         _p("kt", _PAIR, "tangential stiffness (N m-1)", lo_open=True),
-        _p("gamman", _PAIR, "normal damping (s-1, per unit mass)"),
-        _p("gammat", _PAIR, "tangential damping (s-1, per unit mass)"),
+        _p("gamman", _PAIR, "normal damping (s-1, times m*)"),
+        _p("gammat", _PAIR, "tangential damping (s-1, times m*)"),
     ),
     "hertz/stiffness": (
-        _p("kn", _PAIR, "normal stiffness (N m-3/2)", lo_open=True),
-        _p("kt", _PAIR, "tangential stiffness (N m-3/2)", lo_open=True),
-        _p("gamman", _PAIR, "normal damping (s-1, per unit mass)"),
-        _p("gammat", _PAIR, "tangential damping (s-1, per unit mass)"),
+        _p("kn", _PAIR, "normal stiffness (Pa: F = kn sqrt(R* delta) delta)", lo_open=True),
+        _p("kt", _PAIR, "tangential stiffness (Pa, times sqrt(R* delta))", lo_open=True),
+        _p("gamman", _PAIR, "normal damping (s-1 m-1, times m* sqrt(R* delta))"),
+        _p("gammat", _PAIR, "tangential damping (s-1 m-1, times m* sqrt(R* delta))"),
     ),
 }
 _ROLLING: dict[str | None, tuple[Property, ...]] = {
