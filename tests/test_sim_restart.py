@@ -191,3 +191,26 @@ def test_restart_deck_refuses_extra_commands_before_the_step(tmp_path):
     # in the stage being resumed (or later) they are written as usual
     deck = restart_deck(scene.replace(stages=tuple(stages)), restart, 1500)
     assert "compute ke1 all ke" in deck
+
+
+@needs_liggghts
+def test_resume_before_a_stage_insertion(tmp_path):
+    # the layered scene of test_sim_staged dies before its last stage: it resumes from step
+    # 9000 (10500 lies inside fines_rain, which inserts) and rains the fines in again. The
+    # particle templates' random state is not in the restart file, so the fines are placed
+    # otherwise than in one uninterrupted run: same counts and species, other positions.
+    from test_sim_staged import layered_scene
+
+    scene = layered_scene().replace(restart_every=1500)
+    ref = run(scene, tmp_path / "ref", progress=False).open()["particles"]
+    dead = died_before(scene, "settle", tmp_path / "dead")
+    assert resume_point(dead)[0] == 9000  # 10500 is inside fines_rain, which inserts
+    part = resume_run(dead, progress=False)
+    assert part.status == "ok"
+    assert "fix ins_fines_rain" in (part.workdir / "in.granxr").read_text()
+    ds = open_run(dead)["particles"]
+    assert ds.timestep.values.tolist() == ref.timestep.values.tolist()
+    before = ds.timestep.values <= 9000
+    np.testing.assert_allclose(ds.z.values[before], ref.z.values[before], rtol=0, atol=1e-12)
+    assert (ds.type.isel(frame=-1).values == ref.type.isel(frame=-1).values).all()
+    assert int(ds.z.isel(frame=-1).notnull().sum()) == 90

@@ -264,3 +264,59 @@ def test_lid_added_when_gravity_reverses(tmp_path, kind):
     mean_z = dict(zip(ds.timestep.values.tolist(), ds.z.mean("particle").values.tolist(),
                       strict=True))  # fmt: skip
     assert mean_z[19000] > mean_z[14000] + 0.005  # they rose towards it
+
+
+def layered_scene() -> Scene:
+    # 50 grains of two species poured; then a layer of 10 coarse grains (a pack insertion of
+    # that stage), then 30 fines rained in (a rate insertion of the next stage), then settling
+    from granxr import params
+    from granxr.simulation.scene import Constant, Species
+
+    glass = params.glass.replace(youngs_modulus=5e6)
+    species = (Species("fine", glass, Constant(0.0008)), Species("coarse", glass, Constant(0.0012)))
+    out = (Output("particles", 1000, columns=("id", "type", "z", "radius")),)
+    top = Box((-0.008, -0.008, 0.018), (0.008, 0.008, 0.028))
+    return example_scene(species=species, stages=(
+        Stage("insert", 6000, name="fill", outputs=out),
+        Stage("run", 3000, name="coarse_layer", outputs=out,
+              insertion=Insertion("pack", region=top, count=10, species=("coarse",))),
+        Stage("run", 3000, name="fines_rain", outputs=out,
+              insertion=Insertion("rate", region=top, count=30, rate=3000, species=("fine",))),
+        Stage("run", 2000, name="settle", outputs=out),
+    ))  # fmt: skip
+
+
+def test_stage_insertion_deck_and_checks(tmp_path):
+    deck = layered_scene().to_deck()
+    coarse = deck.split("# stage coarse_layer")[1].split("# stage fines_rain")[0]
+    assert "fix pdd_coarse_layer all particledistribution/discrete/numberbased" in coarse
+    assert " 1 pts_coarse_0 1.0\n" in coarse  # only the coarse template
+    assert "distributiontemplate pdd_coarse_layer" in coarse
+    assert coarse.index("run 3000") < coarse.index("unfix ins_coarse_layer")
+    # the scene's own seeds do not change with stage insertions
+    plain = layered_scene().replace(stages=layered_scene().stages[:1]).to_deck()
+    assert plain.split("# stage fill")[0] == deck.split("# stage fill")[0]
+    assert load_scene(layered_scene().save(tmp_path / "s.toml")) == layered_scene()
+    with pytest.raises(SceneError, match="no species"):
+        layered_scene().replace_path("stages[1].insertion.species", ("gravel",))
+    with pytest.raises(SceneError, match="for a stage's own insertion"):
+        layered_scene().replace_path("insertion.species", ("fine",))
+
+
+@needs_liggghts
+def test_stage_insertions_per_species(tmp_path):
+    result = run(layered_scene(), tmp_path / "layers", progress=False)
+    assert result.status == "ok"
+    assert (result.inserted, result.requested) == (90, 90)
+    ds = result.open()["particles"]
+
+    def counts(step):
+        frame = ds.isel(frame=int(np.flatnonzero(ds.timestep.values == step)[0]))
+        types = frame.type.values[~np.isnan(frame.z.values)]
+        return int((types == 1).sum()), int((types == 2).sum())
+
+    fine, coarse = counts(6000)
+    assert fine + coarse == 50
+    assert counts(9000) == (fine, coarse + 10)  # the coarse layer only
+    assert counts(12000) == (fine + 30, coarse + 10)  # then the fines
+    assert counts(14000) == counts(12000)  # nothing inserted while settling

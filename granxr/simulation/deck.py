@@ -644,7 +644,9 @@ def _template_line(tid: str, seed: int, atom_type: int, sp, r: float) -> str:
             f"ntry {sp.clump.ntry} spheres {spheres} type 1")  # fmt: skip
 
 
-def _insertion_lines(ins, seed: int, dt: float) -> list[str]:
+def _insertion_lines(
+    ins, seed: int, dt: float, fix="ins", region="insertion_region", pdd="pdd"
+) -> list[str]:
     if ins.velocity_spread is None:
         vel = f"vel constant {_nums(ins.velocity)}"
     else:  # uniform in velocity +- spread, per component
@@ -658,23 +660,23 @@ def _insertion_lines(ins, seed: int, dt: float) -> list[str]:
             else f"volumefraction_region {_num(ins.volume_fraction)}"
         )
         return [
-            _region_cmd("insertion_region", ins.region),
-            f"fix ins all insert/pack seed {seed} distributiontemplate pdd maxattempt 200 "
-            f"insert_every once overlapcheck yes all_in yes {vel} region insertion_region {amount}",
+            _region_cmd(region, ins.region),
+            f"fix {fix} all insert/pack seed {seed} distributiontemplate {pdd} maxattempt 200 "
+            f"insert_every once overlapcheck yes all_in yes {vel} region {region} {amount}",
         ]
     if ins.kind == "rate":
         # LIGGGHTS requires insert_every here; default: one batch per 5 ms of simulated time
         every = f" insert_every {ins.insert_every or max(1, round(0.005 / dt))}"
         return [
-            _region_cmd("insertion_region", ins.region),
-            f"fix ins all insert/rate/region seed {seed} distributiontemplate pdd "
+            _region_cmd(region, ins.region),
+            f"fix {fix} all insert/rate/region seed {seed} distributiontemplate {pdd} "
             f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
-            f"all_in yes {vel} region insertion_region",
+            f"all_in yes {vel} region {region}",
         ]
     every = f" insert_every {ins.insert_every}" if ins.insert_every else ""
     extrude = f" extrude_length {_num(ins.extrude_length)}" if ins.extrude_length else ""
     return [
-        f"fix ins all insert/stream seed {seed} distributiontemplate pdd "
+        f"fix {fix} all insert/stream seed {seed} distributiontemplate {pdd} "
         f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
         f"all_in no {vel} insertion_face {check_identifier(ins.face, 'face')}{extrude}"
     ]
@@ -728,6 +730,8 @@ def _stages_section(
         out += _run_lines(scene, i, stage.steps)
         if inserts and i == inserts[-1]:
             out.append("unfix ins")
+        if getattr(stage, "insertion", None) is not None:
+            out.append(f"unfix ins_{name}")
         if scene.restart_at_stage_ends:
             out.append(f"write_restart {output_prefix}{stage_restart_file(name)}")
     return out
@@ -770,6 +774,29 @@ class _StageActions:
         self.moves = {m.name: f"move_{m.name}" for m in scene.meshes
                       if m.motion is not None and m.name not in later}  # fmt: skip
         self.gravity = any(scene.gravity)
+        # seeds of the stages' insertions (a distribution and an insertion each), after the
+        # deck's own, so a scene without them keeps its seeds
+        own = len(_templates(scene)) + 2
+        names = [n for n, st in zip(scene.stage_names(), scene.stages, strict=True)
+                 if st.insertion is not None]  # fmt: skip
+        extra = derive_seeds(scene.seed, own + 2 * len(names))[own:]
+        self.seeds = {n: (extra[2 * k], extra[2 * k + 1]) for k, n in enumerate(names)}
+
+    def insertion_lines(self, name: str, ins) -> list[str]:
+        """A stage's own insertion: its distribution (the chosen species' templates in
+        their number fractions) and ``fix ins_<stage>``, removed after the stage's run."""
+        seed_pdd, seed_ins = self.seeds[name]
+        templates = [t for t in _templates(self.scene)
+                     if ins.species is None or t[2].name in ins.species]  # fmt: skip
+        total = sum(sp.fraction for sp in {t[2].name: t[2] for t in templates}.values())
+        pairs = " ".join(f"{tid} {_num(sp.fraction / total * w)}"
+                         for tid, _, sp, _, w in templates)  # fmt: skip
+        pdd = "particledistribution/discrete/numberbased"
+        dt, _ = resolve_timestep(self.scene)
+        return [f"# insertion of stage {name}",
+                f"fix pdd_{name} all {pdd} {seed_pdd} {len(templates)} {pairs}",
+                *_insertion_lines(ins, seed_ins, dt, fix=f"ins_{name}", pdd=f"pdd_{name}",
+                                  region=f"insertion_region_{name}")]  # fmt: skip
 
     def lines(self, name: str, stage) -> list[str]:
         out: list[str] = []
@@ -816,6 +843,8 @@ class _StageActions:
                 out.append(f"fix_modify {mesh} servo/target_val {_num(value)}")
         if stage.dt is not None:
             out.append(f"timestep {_num(stage.dt)}")
+        if stage.insertion is not None:
+            out += self.insertion_lines(name, stage.insertion)
         if stage.gravity is not None:
             if self.gravity:
                 out.append("unfix gravity")

@@ -162,6 +162,8 @@ class Insertion:
     region) or ``stream`` (``count`` at ``rate`` per second through the STL ``face``
     named in :attr:`Scene.meshes`, extruded by ``extrude_length``).
 
+    ``species`` (names) limits a stage's insertion (:attr:`Stage.insertion`) to those
+    species, in their number fractions.
     ``velocity_spread`` (m/s per component) draws each particle's velocity uniformly in
     ``velocity +- velocity_spread`` (LIGGGHTS ``vel uniform``); ``orientation="random"``
     inserts clumps in random orientations (only for :class:`Clump` species).
@@ -184,8 +186,14 @@ class Insertion:
     insert_every: int | None = None
     velocity_spread: tuple[float, float, float] | None = None
     orientation: str | None = None
+    species: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.species is not None:
+            if isinstance(self.species, str) or not self.species:
+                raise SceneError(f"Insertion.species must name species, got {self.species!r}")
+            set_field(self, "species", tuple(
+                check_identifier(n, "Insertion.species name") for n in self.species))  # fmt: skip
         choice(self.kind, "Insertion.kind", ("pack", "rate", "stream"))
         set_field(self, "velocity", vector(self.velocity, "Insertion.velocity"))
         if self.velocity_spread is not None:
@@ -595,7 +603,9 @@ class Stage:
     only appear with this stage, e.g. a lid), ``motion`` (mesh name -> :class:`Motion`:
     starts, or replaces, that wall mesh's motion) and ``stop_motion`` (mesh names whose
     motion stops), ``servo`` (servo mesh name -> a new target force in N, or ``"stop"`` /
-    ``"start"``: ``fix_modify target_val`` / ``integrate``).
+    ``"start"``: ``fix_modify target_val`` / ``integrate``), ``insertion`` (an
+    :class:`Insertion` of this stage only, besides the scene's: ``fix ins_<stage>``,
+    removed after the stage's run; its ``species`` may pick some species).
     :class:`~granxr.simulation.scene.Scene` checks that the names exist.
 
     Examples
@@ -619,6 +629,7 @@ class Stage:
     motion: dict[str, Motion] | None = None
     stop_motion: tuple[str, ...] | None = None
     servo: dict[str, float | str] | None = None
+    insertion: Insertion | None = None
     extra_commands: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -647,6 +658,10 @@ class Stage:
                 if not isinstance(motion[mesh], Motion):
                     raise SceneError(f"Stage.motion[{mesh!r}] must be a Motion, got {m!r}")
             set_field(self, "motion", motion)
+        if isinstance(self.insertion, dict):
+            set_field(self, "insertion", Insertion(**self.insertion))
+        if self.insertion is not None and not isinstance(self.insertion, Insertion):
+            raise SceneError(f"Stage.insertion must be an Insertion, got {self.insertion!r}")
         if self.servo is not None:
             if not isinstance(self.servo, dict):
                 raise SceneError("Stage.servo must map servo mesh names to a target force, "
@@ -747,6 +762,17 @@ def check_stage_actions(scene) -> None:
                                  "not move then")
             moving.discard(mesh)
         moving |= set(stage.motion or {})
+        ins = stage.insertion
+        if ins is not None and ins.kind == "stream":
+            faces = [m.name for m in scene.meshes if not m.wall]
+            if ins.face not in faces:
+                raise SceneError(f"stage {name!r}: insertion face {ins.face!r} is no mesh of "
+                                 "the scene with wall=False")  # fmt: skip
+        if ins is not None and ins.species is not None:
+            unknown = sorted(set(ins.species) - {sp.name for sp in scene.species})
+            if unknown:
+                raise SceneError(f"stage {name!r}: insertion species {unknown} are no species "
+                                 "of the scene")  # fmt: skip
         missing = [m for m in meshes if m not in present]
         if missing and any(o.kind == "mesh" for o in stage.outputs):
             raise SceneError(f"stage {name!r} has a mesh output while the wall mesh(es) "

@@ -150,9 +150,10 @@ def _last_logged_step(log: Path) -> int | None:
 def resume_point(workdir: str | os.PathLike) -> tuple[int, Path] | None:
     """The restart file a killed run in ``workdir`` would resume from, or ``None``.
 
-    That is the latest restart file after the last insert stage and before the end, whose
-    step the log (of the run or of its last part) went past: LIGGGHTS may have been killed
-    while writing the newest one. ``None`` when the run completed, or no such file exists.
+    That is the latest restart file at or after the end of the insert stages, before the
+    end and not inside a stage with an insertion of its own, whose step the log (of the run
+    or of its last part) went past: LIGGGHTS may have been killed while writing the newest
+    one. ``None`` when the run completed, or no such file exists.
 
     Examples
     --------
@@ -169,14 +170,29 @@ def resume_point(workdir: str | os.PathLike) -> tuple[int, Path] | None:
     record = run_record(last)
     if record is not None and record.get("status") != "failed":
         return None  # the last segment completed
-    ends = _stage_ends(scene)
-    names = scene.stage_names()
-    inserts = [ends[names[i]] for i, st in enumerate(scene.stages) if st.kind == "insert"]
-    after = max(inserts, default=0)
     logged = _last_logged_step(last / LOG)
     usable = [(s, p) for s, p in restart_files(workdir)
-              if after <= s < scene.total_steps and logged is not None and s < logged]
+              if _why_not(scene, s) is None and logged is not None and s < logged]  # fmt: skip
     return usable[-1] if usable else None
+
+
+def _why_not(scene: Scene, step: int) -> str | None:
+    """Why a restart at ``step`` cannot continue ``scene`` (None: it can). The scene's
+    insertion lives over its insert stages (it is not given again), so the step must be at
+    or after their end; a stage's own insertion cannot be cut either, so the step must not
+    lie inside such a stage (its start or end is fine)."""
+    ends = _stage_ends(scene)
+    names = scene.stage_names()
+    block = max((ends[n] for n, st in zip(names, scene.stages, strict=True)
+                 if st.kind == "insert"), default=0)  # fmt: skip
+    if step < block:
+        return f"the insert stages end at step {block}"
+    if step >= scene.total_steps:
+        return f"the scene ends at step {scene.total_steps}"
+    for n, st in zip(names, scene.stages, strict=True):
+        if st.insertion is not None and ends[n] - st.steps < step < ends[n]:
+            return f"stage {n!r} inserts from step {ends[n] - st.steps} to {ends[n]}"
+    return None
 
 
 def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
@@ -185,7 +201,8 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     Raises
     ------
     granxr.errors.DeckValueError
-        If ``step`` is not after the last insert stage or not before the end, or the scene
+        If ``step`` is before the end of the insert stages, inside a stage with its own
+        insertion, or not before the end of the scene; or if the scene
         has heat conduction, clumps, or extra commands in a stage before ``step``
         (a restart deck for them is not supported).
 
@@ -209,12 +226,10 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     names = scene.stage_names()
     _check_restartable(scene, [st for n, st in zip(names, scene.stages, strict=True)
                                if ends[n] <= step])  # fmt: skip
-    inserts = [ends[names[i]] for i, st in enumerate(scene.stages) if st.kind == "insert"]
-    if step < max(inserts, default=0) or step >= scene.total_steps:
-        raise DeckValueError(
-            f"scene {scene.name!r}: a restart at step {step} cannot continue it (the insert "
-            f"stages end at step {max(inserts, default=0)}, the scene at {scene.total_steps})"
-        )
+    why = _why_not(scene, step)
+    if why is not None:
+        raise DeckValueError(f"scene {scene.name!r}: a restart at step {step} cannot continue "
+                             f"it ({why})")  # fmt: skip
     full = d.to_deck(scene)
     # the head of the full deck, without box creation and insertion
     head, _, _ = full.partition("\n# stage ")
@@ -223,7 +238,7 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
         if line.startswith("region domain "):
             kept.append(f"read_restart {d._path(os.path.abspath(restart), 'restart file')}")
         elif line.startswith(("create_box ", "region insertion_region ", "fix ins ",
-                              "fix pts_", "fix pdd ", "restart ")):  # fmt: skip
+                              "restart ")):  # fmt: skip (templates stay: stage insertions)
             continue
         else:
             kept.append(line)
@@ -236,8 +251,8 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     replay = d._StageActions(scene)
     lines = ["", f"# resumed at step {step} (stage {names[first]!r} began at step {start}); "
              "the staged actions before it:"]  # fmt: skip
-    for i in done:
-        lines += replay.lines(names[i], scene.stages[i])
+    for i in done:  # without their insertions (those particles are in the restart file)
+        lines += replay.lines(names[i], dataclasses.replace(scene.stages[i], insertion=None))
     # the tail's stages, kinds "run" and without actions (their outputs decide its dumps);
     # the actions come from the scene's stages, written from the replayed state
     bare = dict(remove=None, add=None, motion=None, stop_motion=None, dt=None, gravity=None,

@@ -730,10 +730,13 @@ def cached_result(workdir: str | os.PathLike, scene: Scene | None) -> RunResult:
 
 
 def _requested(scene: Scene | None) -> int | None:
-    """Particles the scene asks to insert (None when only a volume fraction says)."""
+    """Particles the scene asks to insert, with its stages' own insertions (None when only
+    a volume fraction says)."""
     if scene is None:
         return None
-    return scene.insertion.count
+    counts = [ins.count for ins in (scene.insertion, *(st.insertion for st in scene.stages))
+              if ins is not None]  # fmt: skip
+    return None if None in counts else sum(counts)
 
 
 def _no_counts(scene: Scene | None) -> dict[str, Any]:

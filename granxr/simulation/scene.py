@@ -231,6 +231,9 @@ class Scene:
         _check_heat(self)
         _check_monitoring_and_clumps(self)
         check_identifier(self.name, "Scene.name")
+        if self.insertion.species is not None:
+            raise SceneError("Scene.insertion inserts every species; Insertion.species is "
+                             "for a stage's own insertion (Stage.insertion)")  # fmt: skip
         if self.insertion.kind == "stream":
             faces = {m.name: m for m in self.meshes}
             if self.insertion.face not in faces:
@@ -299,7 +302,9 @@ class Scene:
         if self.v_max is not None:
             return self.v_max
         g = math.sqrt(sum(c * c for c in self.gravity))
-        v_in = math.sqrt(sum(c * c for c in self.insertion.velocity))
+        v_in = max(math.sqrt(sum(c * c for c in ins.velocity))
+                   for ins in (self.insertion, *(st.insertion for st in self.stages))
+                   if ins is not None)  # fmt: skip
         for m in self.meshes:
             if m.motion is not None and m.motion.velocity is not None:
                 v_in = max(v_in, math.sqrt(sum(c * c for c in m.motion.velocity)))
