@@ -27,6 +27,7 @@ _LAZY = {
     "ThorntonNing": "granxr.simulation.contact.models:ThorntonNing",
     "ThorntonNingLIGGGHTS": "granxr.simulation.contact.thornton_ning_liggghts:ThorntonNingLIGGGHTS",
     "LudingLIGGGHTS": "granxr.simulation.contact.luding_liggghts:LudingLIGGGHTS",
+    "HookeHysteresisLIGGGHTS": "granxr.simulation.contact.luding_liggghts:HookeHysteresisLIGGGHTS",
     "JKR": "granxr.simulation.contact.models:JKR",
     "KuwabaraKono": "granxr.simulation.contact.models:KuwabaraKono",
     "MaterialValues": "granxr.simulation.contact.models:MaterialValues",

@@ -29,10 +29,11 @@ import math
 import numpy as np
 
 from granxr.errors import ContactModelError
+from granxr.simulation.contact import _physics as phys
 from granxr.simulation.contact import kernels as _kernels
 from granxr.simulation.contact.models import ContactModel
 
-__all__ = ["LudingLIGGGHTS"]
+__all__ = ["LudingLIGGGHTS", "HookeHysteresisLIGGGHTS"]
 
 
 class LudingLIGGGHTS(ContactModel):
@@ -103,9 +104,14 @@ def _stage_body(ctx, c):
     adhesive = np.where(big, f_big < -kc * d, (f_small < k1 * d) & ~(f_small > -kc * d))
     f_hys = np.where(big, np.where(adhesive, -kc * d, f_big),
                      np.where(f_small >= k1 * d, k1 * d, np.where(adhesive, -kc * d, f_small)))
-    new_max = np.where(adhesive, (k2 + kc) / (k2 - k1) * d, d_max)  # fmt: skip
+    if c.get("hysteresis"):  # hooke/hysteresis moves the stored maximum differently
+        back = 0.5 * (d + np.sqrt(d * d + 4.0 * ((k1 + kc) * d * lim / (k2max - k1))))
+    else:
+        back = (k2 + kc) / (k2 - k1) * d
+    new_max = np.where(adhesive, back, d_max)
     fn = f_hys + c["gamma"] * ctx["delta_dot"] + f0  # Fn_damping = -gamma v_n
-    fn = np.where((fn < 0.0) & (kc == 0) & (f0 == 0), 0.0, fn)  # LIGGGHTS' limitForce (on)
+    if not c.get("hysteresis"):  # luding: LIGGGHTS' limitForce, on by default
+        fn = np.where((fn < 0.0) & (kc == 0) & (f0 == 0), 0.0, fn)
     ctx["touch"] = touch
     ctx["fn"] = ctx["f_el"] = np.where(touch, fn, 0.0)
     ctx["hist"]["luding_delta_max"] = np.where(touch, new_max, 0.0)  # surfacesClose: reset
@@ -113,5 +119,48 @@ def _stage_body(ctx, c):
     ctx["gamma_t"] = c["gamma"] + np.zeros(n)
 
 
-_kernels._NORMAL.setdefault(LudingLIGGGHTS.name, _stage)
-_kernels._NORMAL_HISTORY.setdefault(LudingLIGGGHTS.name, ("luding_delta_max",))
+class HookeHysteresisLIGGGHTS(ContactModel):
+    """LIGGGHTS 3.8's ``hooke/hysteresis``: the same hysteretic spring as ``luding`` with
+    ``k_1`` the ``hooke`` stiffness (from ``characteristic_velocity``), ``k_2max = k_1 *
+    max_stiffness_ratio`` (``coefficientMaxElasticStiffness``), ``k_c = k_1 *
+    adhesion_ratio`` (``coefficientAdhesionStiffness``), ``plasticity_depth``
+    (``coefficientPlasticityDepth``), no pull-off force and no force limit, and its own rule
+    for the maximum overlap on the adhesive branch.
+
+    Examples
+    --------
+    >>> m = HookeHysteresisLIGGGHTS(radius=1e-3, youngs_modulus=1e8, characteristic_velocity=1.0)
+    >>> round(float(m.constants()["k1"]), 2)  # the hooke stiffness
+    6882.62
+    """
+
+    name = "hooke_hysteresis_liggghts"
+
+    def _extra_defaults(self):
+        return {"max_stiffness_ratio": 2.0, "adhesion_ratio": 0.0, "plasticity_depth": 0.05}
+
+    def constants(self, *, wall=False):
+        c = self.effective(wall=wall)
+        x = {k: np.asarray(v, dtype=float) for k, v in self.extra.items()}
+        if np.any(x["max_stiffness_ratio"] <= 1) or not all(np.all(np.isfinite(v))
+                                                             for v in x.values()):
+            raise ContactModelError("max_stiffness_ratio must be > 1 and every value finite, "
+                                    f"got {x!r}")  # fmt: skip
+        if np.any(x["adhesion_ratio"] < 0) or np.any(x["plasticity_depth"] < 0):
+            raise ContactModelError("adhesion_ratio and plasticity_depth must be >= 0")
+        k1 = phys.hooke_stiffness(c["E_eff"], c["R_eff"], c["m_eff"], c["v_char"])
+        k2max = k1 * x["max_stiffness_ratio"]
+        ln_e = np.log(c["restitution"])
+        c.update(k1=k1, k2max=k2max, kc=x["adhesion_ratio"] * k1, f0=0.0, hysteresis=True,
+                 delta_lim=(k2max / (k2max - k1)) * x["plasticity_depth"] * 2.0 * c["R_eff"],
+                 gamma=np.sqrt(4.0 * c["m_eff"] * k1 / (1.0 + (math.pi / ln_e) ** 2)))
+        return c
+
+    def contact_time(self, v0, *, wall=False):
+        c = self.constants(wall=wall)
+        return math.pi * np.sqrt(c["m_eff"] / c["k1"]) + 0.0 * np.asarray(v0)
+
+
+for _model in (LudingLIGGGHTS, HookeHysteresisLIGGGHTS):
+    _kernels._NORMAL.setdefault(_model.name, _stage)
+    _kernels._NORMAL_HISTORY.setdefault(_model.name, ("luding_delta_max",))
