@@ -22,6 +22,9 @@ _LAZY = {
     "calibrate": "granxr.simulation.calibration:calibrate",
     "observables": "granxr.simulation.observables",
     "open_sweep": "granxr.simulation.results:open_sweep",
+    "continue_run": "granxr.simulation.restart:continue_run",
+    "resume_run": "granxr.simulation.restart:resume_run",
+    "open_run": "granxr.simulation.restart:open_run",
 }
 
 __all__ = ["run", "RunResult", "sweep", "ingest", *_LAZY]
