@@ -326,3 +326,37 @@ def test_hooke_hysteresis_two_spheres_match_liggghts(tmp_path, adhesion):
     assert n > 150 and np.abs(trace[:, 1, 3]).max() > 0.05
     np.testing.assert_allclose(out.v_i.values[:n, 0], trace[:n, 1, 2], rtol=0, atol=1e-12)
     assert abs(float(out.restitution) - (trace[-1, 1, 2] - trace[-1, 0, 2])) < 1e-12
+
+
+@pytest.mark.liggghts
+def test_hertz_stiffness_two_spheres_match_liggghts(tmp_path):
+    import os
+    import subprocess
+
+    from granxr.simulation.contact import HertzStiffnessLIGGGHTS, collide
+
+    props = {"kn": 1e9, "kt": 8e8, "gamman": 2e8, "gammat": 2e8}
+    extra = "".join(f"fix p_{k} all property/global {k} peratomtypepair 1 {v}\n"
+                    for k, v in props.items())  # fmt: skip
+    lines = [line for line in TWO_SPHERES.splitlines()
+             if "surfaceEnergy" not in line and "coefficientYieldRatio" not in line]  # fmt: skip
+    pair = "pair_style gran model "
+    deck = "\n".join(lines) + "\n"
+    deck = deck.replace(pair + "thornton_ning", extra + pair + "hertz/stiffness")
+    deck = deck.replace("timestep 2e-7", "timestep 5e-7").replace("run 1500", "run 800")
+    (tmp_path / "in.hz").write_text(deck)
+    env = {**os.environ, "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+    subprocess.run(["liggghts", "-in", "in.hz", "-log", "log.hz", "-screen", "none"],
+                   cwd=tmp_path, check=True, timeout=120, env=env, stdin=subprocess.DEVNULL,
+                   capture_output=True)  # fmt: skip
+    text = (tmp_path / "out.dump").read_text().splitlines()
+    starts = [i for i, line in enumerate(text) if line.startswith("ITEM: ATOMS")]
+    trace = np.array([[[float(v) for v in text[i + k].split()] for k in (1, 2)] for i in starts])
+    model = HertzStiffnessLIGGGHTS(radius=1e-3, youngs_modulus=1e8, poisson_ratio=0.3,
+                                   density=2500.0, tangential=None, **props)  # fmt: skip
+    out = collide(model, 1.0, dt=5e-7, gap=2e-5, record=True)
+    n = min(out.sizes["step"], len(trace))
+    assert n > 90 and np.abs(trace[:, 1, 3]).max() > 0.05
+    np.testing.assert_allclose(out.v_i.values[:n, 0], trace[:n, 1, 2], rtol=0, atol=1e-12)
+    e = float(out.restitution)
+    assert abs(e - (trace[-1, 1, 2] - trace[-1, 0, 2])) < 1e-12 and 0.2 < e < 0.99

@@ -28,6 +28,7 @@ _LAZY = {
     "ThorntonNingLIGGGHTS": "granxr.simulation.contact.thornton_ning_liggghts:ThorntonNingLIGGGHTS",
     "LudingLIGGGHTS": "granxr.simulation.contact.luding_liggghts:LudingLIGGGHTS",
     "HookeHysteresisLIGGGHTS": "granxr.simulation.contact.luding_liggghts:HookeHysteresisLIGGGHTS",
+    "HertzStiffnessLIGGGHTS": "granxr.simulation.contact.stiffness_liggghts:HertzStiffnessLIGGGHTS",
     "JKR": "granxr.simulation.contact.models:JKR",
     "KuwabaraKono": "granxr.simulation.contact.models:KuwabaraKono",
     "MaterialValues": "granxr.simulation.contact.models:MaterialValues",
