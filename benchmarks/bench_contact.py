@@ -60,14 +60,14 @@ BASE = dict(
 N_LADDER = [3, 5, 7, 10, 14, 20, 28, 40, 56, 80, 113, 160, 226, 320, 452, 640, 905, 1280]
 N_LADDER += [1810, 2560, 3620, 5120]
 N_BATCH1 = [20, 80, 320, 1280]  # fixed-step points also timed one collision per call
-ORDER_FITS = ((20, 1280), (640, 5120))  # N ranges of the fitted orders
+ORDER_FITS = ((20, 320), (320, 1280))  # N ranges of the fitted orders
 INTEGRATORS = ["liggghts", "predicted", "rk4"]
 RTOLS = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12]
 REF_RTOL = 1e-13  # adaptive reference where no closed form exists; error estimate vs 1e-12
 KEYS = ("restitution", "contact_time", "max_overlap")
 PHASE_RULE = dict(panels=16, ratio=1.25, smallest=1e-6, nodes=2)
 TIMING_PHASE = 0.37  # onset phase of the one-collision timings
-FLAGS = ("energy_gain", "stuck", "large_overlap", "pass_through")
+FLAGS = ("energy_gain", "stuck", "large_overlap", "pass_through", "few_steps", "undershoot")
 
 
 def cases():
@@ -132,11 +132,22 @@ def _errors(values, ref, key):
     return np.where(np.isfinite(err), err, np.nan)
 
 
-def work_precision(repeat: int, n_ladder=N_LADDER):
+def work_precision(repeat: int, n_ladder=N_LADDER, fractions: int = 4):
+    """Errors per (case, integrator, N): over the onset phase and N's fractional part.
+
+    A point N is the set of steps per contact N + u, u = (j + 1/2) / ``fractions``: at an
+    integer N (contact time an integer number of steps) the onset and end errors of the
+    predicted and RK4 schemes on Hooke cancel, which no real contact relies on.
+    ``fractions=0`` measures the integer N alone.
+    """
     from granxr.simulation.contact import collide
 
     nodes, weights = _phases.phase_quadrature(**PHASE_RULE)
     phase = xr.DataArray(nodes, dims="phase")
+    offsets = (np.arange(fractions) + 0.5) / fractions if fractions else np.zeros(1)
+    phase_weights = weights
+    weights = np.broadcast_to(weights / offsets.size, (offsets.size, nodes.size))
+    size = weights.size
     rows, refs_all = [], {}
     for name, model in cases().items():
         refs = references(model)
@@ -152,7 +163,7 @@ def work_precision(repeat: int, n_ladder=N_LADDER):
                         return collide(
                             model,
                             1.0,
-                            steps_per_contact=n,
+                            steps_per_contact=xr.DataArray(n + offsets, dims="frac"),
                             phase=phase,
                             integrator=integ,
                             progress=False,
@@ -165,11 +176,13 @@ def work_precision(repeat: int, n_ladder=N_LADDER):
                     "case": name,
                     "integrator": integ,
                     "N": n,
-                    "wall_s": batch.median / phase.size,
-                    "wall_lo": batch.low / phase.size,
-                    "wall_hi": batch.high / phase.size,
-                    "evals": float((weights * out.force_evaluations.values).sum()),
-                    **{f"flag_{f}": int(out[f].sum()) for f in FLAGS},
+                    "wall_s": batch.median / size,
+                    "wall_lo": batch.low / size,
+                    "wall_hi": batch.high / size,
+                    "evals": float(
+                        (weights * out.force_evaluations.transpose("frac", "phase").values).sum()
+                    ),
+                    **{f"flag_{f}": int(out[f].sum()) for f in FLAGS if f in out},
                 }
                 if n in N_BATCH1:
 
@@ -189,7 +202,7 @@ def work_precision(repeat: int, n_ladder=N_LADDER):
                     t1 = _harness.time_repeats(one, repeat, warmup=1)
                     row.update(wall1_s=t1.median, wall1_lo=t1.low, wall1_hi=t1.high)
                 for key, (ref, _, _) in refs.items():
-                    err = _errors(out[key].values, ref, key)
+                    err = _errors(out[key].transpose("frac", "phase").values, ref, key)
                     row[f"{key}_nonfinite"] = int(np.isnan(err).sum())
                     err = np.where(np.isnan(err), 1.0, err)  # a missing outcome counts as 100 %
                     row[f"{key}_rms"] = float(np.sqrt((weights * err**2).sum()))
@@ -212,7 +225,7 @@ def work_precision(repeat: int, n_ladder=N_LADDER):
                 err = float(_errors(res[key], ref, key))
                 row.update({f"{key}_rms": abs(err), f"{key}_max": abs(err), f"{key}_bias": err})
             rows.append(row)
-    return rows, refs_all, (nodes, weights)
+    return rows, refs_all, (nodes, phase_weights)
 
 
 def steps_to_accuracy(rows, stat="rms", targets=(1e-2, 1e-3, 1e-4)):
@@ -605,7 +618,17 @@ def render(args, rows, refs, rule, steps, orders, kernels, timings, pyg, grx, pn
         f"panels graded geometrically by {PHASE_RULE['ratio']} down to "
         f"{PHASE_RULE['smallest']:.0e} toward phase 0, ½ and 1; it measures the narrow error "
         f"bands of width 0.17/N within {100 * band:.0f} % for N = 20…{int(ns[-1])}), and "
-        "reported as the RMS over the phase and the worst phase.",
+        "reported as the RMS over the phase and the worst phase. "
+        + (
+            f"Each point N also averages over the fractional part of the steps per contact: "
+            f"N + u for u = (j + ½)/{args.fractions}, j < {args.fractions} (RMS and worst over "
+            "both). At an integer N (the contact time an integer number of steps) the onset "
+            "and end errors of the predicted and RK4 schemes on Hooke cancel; contacts in a "
+            "simulation do not have integer N, and at N = 320 a fractional part of ¼ to ¾ "
+            "makes their RMS error 15 to 25 times larger than at N = 320 itself."
+            if args.fractions
+            else "Integer N only (`--fractions 0`): optimistic for predicted and RK4 on Hooke."
+        ),
         "",
         f"Measured on a shared 2-core machine while other engineers' jobs ran (load average "
         f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} at the start; Python "
@@ -672,17 +695,20 @@ def render(args, rows, refs, rule, steps, orders, kernels, timings, pyg, grx, pn
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Where these orders come from: the predicted scheme on Hooke errs by about −0.70/N for "
-        "contacts that start in the last ~0.17/N of a step (1 − phase ≲ 0.17/N), RK4 on Hooke "
-        "by ±0.23/N within ~0.17/N of phase ½ (where its midpoint stages enter the contact); "
-        "a band of width ∝ 1/N with an error ∝ 1/N makes the worst phase first order and the "
-        "RMS order 1.5. Random phase samples hit or miss these bands by luck (200 random "
-        "phases gave 2.1 and 1.1 for these two), hence the quadrature. For Hertz every "
-        "scheme loses order at the non-smooth onset (δ^{1/4} dashpot). In the diagrams, the "
-        "worst-phase t_c of rk4 is half a step off for contacts that start within a sliver "
-        "of a step boundary (1 − phase ≲ 1e-4 at N = 80, 1e-6 at N = 640, 1e-7 at "
-        "N = 2560); the quadrature's smallest panel (1e-6) stops resolving that sliver near "
-        "N ≈ 2000, where that curve drops.",
+        "Where these errors come from: at an integer N the predicted scheme on Hooke errs "
+        "by about −0.70/N only for contacts that start in the last ~0.17/N of a step "
+        "(1 − phase ≲ 0.17/N), RK4 on Hooke by ±0.23/N within ~0.17/N of phase ½ (where its "
+        "midpoint stages enter the contact); a band of width ∝ 1/N with an error ∝ 1/N "
+        "makes the worst phase first order and the RMS order 1.5 (`--fractions 0`, and "
+        "`tests/test_contact_numerics.py`, which uses N = 20, 40, …, 320). Away from integer "
+        "N these errors no longer cancel at the end of the contact, and the table above "
+        "gives the orders for that case. Random phase samples hit or miss the bands by luck "
+        "(200 random phases gave 2.1 and 1.1 for these two at integer N), hence the "
+        "quadrature. For Hertz every scheme loses order at the non-smooth onset (δ^{1/4} "
+        "dashpot). In the diagrams, the worst-phase t_c of rk4 is half a step off for "
+        "contacts that start within a sliver of a step boundary (1 − phase ≲ 1e-4 at "
+        "N = 80, 1e-6 at N = 640, 1e-7 at N = 2560, measured at integer N); the "
+        "quadrature's smallest panel (1e-6) stops resolving that sliver near N ≈ 2000.",
     ]
     flagged = []
     for flag in FLAGS:
@@ -705,7 +731,9 @@ def render(args, rows, refs, rule, steps, orders, kernels, timings, pyg, grx, pn
         r for r in rows if r["case"].startswith("Hertz e=1") and r["integrator"] != "adaptive"
     ]
     if elastic and all(r.get("flag_energy_gain") for r in elastic):
-        share = np.mean([r["flag_energy_gain"] / nodes.size for r in elastic])
+        share = np.mean(
+            [r["flag_energy_gain"] / (nodes.size * max(args.fractions, 1)) for r in elastic]
+        )
         lines[-1] += (
             f" The elastic case gains energy at every N (on average {100 * share:.0f} % of the "
             "phases: without damping the error changes sign with the phase)."
@@ -822,7 +850,13 @@ def main(argv=None) -> int:
         default=100,
         help="largest batch of adaptive solves (one solve per collision)",
     )
-    parser.add_argument("--max-n", type=int, default=N_LADDER[-1], help="cap of the N ladder")
+    parser.add_argument("--max-n", type=int, default=1280, help="cap of the N ladder")
+    parser.add_argument(
+        "--fractions",
+        type=int,
+        default=4,
+        help="fractional parts u of N averaged per point (N + (j + 1/2)/K); 0: integer N only",
+    )
     parser.add_argument("--pygran-python", default=os.environ.get("GRANXR_PYGRAN_PYTHON"))
     parser.add_argument("--update-readme", action="store_true")
     parser.add_argument("--figures", type=Path, default=STATIC, help="folder of the PNGs")
@@ -832,7 +866,7 @@ def main(argv=None) -> int:
         parser.error("--repeat and --adaptive-max-batch must be >= 1")
     load = os.getloadavg()
     ladder = [n for n in N_LADDER if n <= args.max_n]
-    rows, refs, rule = work_precision(args.repeat, ladder)
+    rows, refs, rule = work_precision(args.repeat, ladder, args.fractions)
     steps = {stat: steps_to_accuracy(rows, stat) for stat in ("rms", "max")}
     orders = {
         (stat, fit): observed_orders(rows, stat, lo=fit[0], hi=fit[1])
