@@ -48,6 +48,7 @@ def died_before(scene, stage: str, workdir):
                          progress=False)  # fmt: skip
     assert result.status == "failed"
     scene.save(result.workdir / "scene.toml")
+    (result.workdir / "in.granxr").write_text(deck)  # what a run of the scene had
     return result.workdir
 
 
@@ -214,3 +215,12 @@ def test_resume_before_a_stage_insertion(tmp_path):
     np.testing.assert_allclose(ds.z.values[before], ref.z.values[before], rtol=0, atol=1e-12)
     assert (ds.type.isel(frame=-1).values == ref.type.isel(frame=-1).values).all()
     assert int(ds.z.isel(frame=-1).notnull().sum()) == 90
+
+
+@needs_liggghts
+def test_resume_refuses_another_deck(tmp_path):
+    scene = staged(restart_every=500)
+    dead = died_before(scene, "more", tmp_path / "dead")
+    scene.replace(seed=99).save(dead / "scene.toml")  # the scene changed since
+    with pytest.raises(SimulationError, match="is not the deck of"):
+        resume_run(dead)

@@ -368,7 +368,8 @@ def resume_run(
     Raises
     ------
     SimulationError
-        If the run completed, or there is no restart file to resume from.
+        If the run completed, there is no restart file to resume from, or the run's deck
+        (``in.granxr``) is not its scene's (``scene.toml``).
 
     Examples
     --------
@@ -382,6 +383,11 @@ def resume_run(
     granxr.errors.SimulationError: nothing to resume in ...: the run completed, ...
     """
     workdir = Path(workdir).absolute()
+    scene = _scene(workdir)
+    deck = workdir / DECK
+    if not deck.is_file() or deck.read_text() != scene.to_deck():
+        raise SimulationError(f"{deck} is not the deck of {workdir / 'scene.toml'}: the "
+                              "restart files may be another run's; run it again")  # fmt: skip
     point = resume_point(workdir)
     if point is None:
         raise SimulationError(
