@@ -360,3 +360,57 @@ def test_hertz_stiffness_two_spheres_match_liggghts(tmp_path):
     np.testing.assert_allclose(out.v_i.values[:n, 0], trace[:n, 1, 2], rtol=0, atol=1e-12)
     e = float(out.restitution)
     assert abs(e - (trace[-1, 1, 2] - trace[-1, 0, 2])) < 1e-12 and 0.2 < e < 0.99
+
+
+OBLIQUE_PROPS = {
+    "luding": ("LoadingStiffness 1000.0", "UnloadingStiffness 2.0",
+               "coefficientAdhesionStiffness 0.0", "coefficientPlasticityDepth 0.05",
+               "pullOffForce 0.0"),
+    "thornton_ning": ("surfaceEnergy 0.0",),
+}  # fmt: skip
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("model", ["luding", "thornton_ning"])
+def test_oblique_collisions_match_liggghts(tmp_path, model):
+    # tangential history, its dashpot and the spins (mu = 0.5, v_t / v_n = 0.3)
+    import math
+    import os
+    import subprocess
+    from pathlib import Path
+
+    from granxr.simulation.contact import LudingLIGGGHTS, ThorntonNingLIGGGHTS, collide
+
+    deck = (Path(__file__).parent / "data" / "golden" / "in.oblique").read_text()
+    extra = "".join(f"fix p{k} all property/global {p.split()[0]} peratomtypepair 1 "
+                    f"{p.split()[1]}\n" for k, p in enumerate(OBLIQUE_PROPS[model]))  # fmt: skip
+    if model == "thornton_ning":
+        extra += "fix pyr all property/global coefficientYieldRatio peratomtype 0.005\n"
+    deck = deck.replace("pair_style gran model ${model} tangential history limitForce off",
+                        extra + f"pair_style gran model {model} tangential history")
+    (tmp_path / "in.obl").write_text(deck)
+    args = {"e": 0.5, "mu": 0.5, "dt": 5e-7, "x0": 0.00101, "vt1": -0.15, "vt2": 0.15, "n": 800}
+    cmd = ["liggghts", "-in", "in.obl", "-log", "log.obl", "-screen", "none"]
+    for key, value in args.items():
+        cmd += ["-var", key, str(value)]
+    env = {**os.environ, "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+    subprocess.run(cmd, cwd=tmp_path, check=True, timeout=120, env=env,
+                   stdin=subprocess.DEVNULL, capture_output=True)  # fmt: skip
+    text = (tmp_path / "out.dump").read_text().splitlines()
+    starts = [i for i, line in enumerate(text) if line.startswith("ITEM: ATOMS")]
+    trace = np.array([[[float(v) for v in text[i + k].split()] for k in (1, 2)] for i in starts])
+    common = dict(radius=1e-3, youngs_modulus=1e8, poisson_ratio=0.3, density=2500.0,
+                  restitution=0.5, friction=0.5)  # fmt: skip
+    m = (LudingLIGGGHTS(loading_stiffness=1000.0, unloading_ratio=2.0, plasticity_depth=0.05,
+                        **common)
+         if model == "luding" else
+         ThorntonNingLIGGGHTS(surface_energy=0.0, yield_ratio=0.005, **common))  # fmt: skip
+    out = collide(m, math.hypot(1.0, 0.3), angle=math.atan2(0.3, 1.0), dt=5e-7, gap=2e-5,
+                  record=True)  # fmt: skip
+    n = min(out.sizes["step"], len(trace))
+    w_max = np.abs(trace[:, :, 5]).max()
+    assert n > 300 and w_max > 10.0  # the contact spun the spheres up
+    # atom 2 (at +x) is body i: velocity (x, y) and spin, step by step
+    np.testing.assert_allclose(out.v_i.values[:n, :2], trace[:n, 1, 3:5], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(out.omega_i.values[:n], trace[:n, 1, 5], rtol=0,
+                               atol=1e-13 * w_max)  # fmt: skip
