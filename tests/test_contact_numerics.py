@@ -72,8 +72,8 @@ def test_phase_quadrature_is_exact_for_cubics_and_resolves_the_narrow_bands():
             assert w[band].sum() == pytest.approx(c, rel=0.1)
 
 
-# Orders measured with this quadrature (fit over N = 20..320; a finer rule with 2208 nodes
-# changes them by < 0.02). Tolerances: +-0.05 on each order.
+# Orders measured with this quadrature at integer N (fit over N = 20..320; a finer rule with
+# 2208 nodes changes them by < 0.02). Tolerances: +-0.05 on each order.
 def test_liggghts_scheme_is_first_order_with_damping_and_biased_low():
     r = order(Hooke(restitution=0.5, **BASE), "liggghts", 0.5)
     assert r["p_rms"] == pytest.approx(1.01, abs=0.05)  # measured 1.013
@@ -98,6 +98,27 @@ def test_predicted_velocity_on_hooke_is_order_one_and_a_half_rms_and_first_order
     assert np.all(np.diff(r["local_rms"]) < 0.03)  # measured 1.83, 1.73, 1.60, 1.54
     assert r["local_rms"][-1] == pytest.approx(1.55, abs=0.1)
     assert N.values[-1] ** 1.5 * r["rms"][-1] == pytest.approx(0.31, abs=0.03)
+
+
+@pytest.mark.parametrize("integrator", ["predicted", "rk4"])
+@pytest.mark.parametrize("fraction", [0.25, 0.5])
+def test_at_a_general_number_of_steps_per_contact_the_schemes_are_first_order(
+    integrator, fraction
+):
+    # the RMS order 1.5 above holds only at integer N, where the onset and end errors cancel;
+    # a fractional part of 1/4..3/4 leaves first order, RMS and worst phase alike
+    # (measured 1.01 / 1.06-1.10 predicted, 1.00 / 0.99-1.01 rk4)
+    n = N + fraction
+    out = collide(
+        Hooke(restitution=0.5, **BASE), 1.0, steps_per_contact=n, phase=PHASES,
+        integrator=integrator,
+    )
+    err = out.restitution - 0.5
+    rms = np.sqrt(phase_mean(err**2)).values
+    worst = np.abs(err).max("phase").values
+    logn = np.log(n.values)
+    assert -np.polyfit(logn, np.log(rms), 1)[0] == pytest.approx(1.0, abs=0.05)
+    assert -np.polyfit(logn, np.log(worst), 1)[0] == pytest.approx(1.05, abs=0.1)
 
 
 def test_symplectic_euler_gives_the_liggghts_outcome():
