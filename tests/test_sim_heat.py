@@ -118,3 +118,13 @@ def test_heat_flows_from_hot_to_cold_grains(tmp_path):
     # (to the dump's 6 significant digits)
     total = ds.f_Temp.isel(frame=slice(1, None)).sum("particle").values
     np.testing.assert_allclose(total, total[0], rtol=1e-5)
+
+
+def test_per_species_temperatures_refuse_stage_insertions():
+    ins = Insertion("pack", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.028)),
+                    count=10)  # fmt: skip
+    stages = (Stage("insert", 1000, name="fill"),
+              Stage("run", 1000, name="more", insertion=ins))  # fmt: skip
+    with pytest.raises(SceneError, match=r"stage insertions of \['more'\]"):
+        heat_scene(HOT_COLD).replace(stages=stages)
+    heat_scene(Heat(1.0, 10.0, 300.0)).replace(stages=stages)  # one temperature: fine

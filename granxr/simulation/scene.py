@@ -506,6 +506,15 @@ def _check_heat(scene: Scene) -> None:
             "sets them right after it); one temperature for all species works with any "
             f"insertion, got {scene.insertion.kind!r}"
         )
+    staged = [n for n, st in zip(scene.stage_names(), scene.stages, strict=True)
+              if getattr(st, "insertion", None) is not None]  # fmt: skip
+    if len(set(heat.values("temperature", names))) > 1 and staged:
+        raise SceneError(
+            "different initial temperatures per species are set right after the scene's "
+            f"insertion only; the stage insertions of {staged} would insert their grains at "
+            "the first species' temperature: give one temperature, or run those stages as "
+            "separate scenes"
+        )
 
 
 def _saved_path(path: str, folder: str) -> str:
