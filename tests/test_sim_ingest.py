@@ -28,7 +28,8 @@ def settling_scene():
     )  # fmt: skip
     # dissipative and dense enough that grains rest on each other; inserted below the disc
     # (z = 22.5 mm): grains inserted across it are lost, and the run would not be ok
-    scene = scene.replace_path("species[0].material.restitution", 0.2)
+    # (e = 0.3: at e = 0.2 the scene's dt = 1e-5 s is past the 1e-2 restitution-error limit)
+    scene = scene.replace_path("species[0].material.restitution", 0.3)
     scene = scene.replace_path("insertion.region.hi", (0.008, 0.008, 0.02))
     return scene.replace_path("insertion.count", 200)
 

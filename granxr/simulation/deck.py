@@ -180,10 +180,11 @@ def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
     every species on every primitive wall and wall mesh (a flat partner of infinite mass:
     R* = r, m* = m, the wall's material in the effective modulus; a wall without a material
     is of the first species' material). ``dt="auto"`` is
-    :func:`granxr.simulation.timestep.recommend_timestep` (t_c / 136 for Hertz: an RMS
-    restitution error of 1e-3). A given ``dt`` is checked by
-    :func:`~granxr.simulation.timestep.check_timestep`: a ``UserWarning`` naming the limiting
-    contact says when dt > t_c / 17 (an RMS restitution error above 1e-2). For the normal
+    :func:`granxr.simulation.timestep.recommend_timestep` (t_c over the steps for an RMS
+    restitution error of 1e-3 at the contact's restitution: 137 for Hertz at e = 0.5). A given
+    ``dt`` is checked by :func:`~granxr.simulation.timestep.check_timestep`: a ``UserWarning``
+    naming the limiting contact says when dt exceeds t_c over the steps for an RMS restitution
+    error of 1e-2 (17 for Hertz at e = 0.5). For the normal
     models given by stiffnesses (``hooke/hysteresis``, ``luding``, ``hooke/stiffness``,
     ``hertz/stiffness``) there is no such rule: ``Scene.dt`` must be given and is used
     unchecked (``info["checked"]`` is False; ``dt="auto"`` raises DeckValueError).
