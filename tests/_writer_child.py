@@ -1,4 +1,4 @@
-"""Helper process for ``test_reliability_atomic.py``: runs granxr writers so they can be killed.
+"""Helper process for ``test_atomic_writes.py``: runs granxr writers so they can be killed.
 
 It imports every writer once, then reads JSON requests from stdin, one per line::
 

@@ -1,4 +1,4 @@
-"""Regression tests of the trajectory layer's reliability fixes (docs/reliability.md known issues).
+"""Regression tests of the dump frame index and its sidecar (docs/reliability.md known issues).
 
 Each test failed before its fix: damaged or inconsistent sidecars, a partial next header, a file
 shrinking while it is indexed, index memory, the newest file of a series, the exact triclinic
