@@ -82,6 +82,7 @@ demo: install-demo
 # then the docs (-W).
 test: install
 	$(PYTHON) -m ruff check granxr tests benchmarks
+	$(PYTHON) -m ruff format --check granxr tests benchmarks
 	$(PYTEST) --durations=20
 	$(PYTEST) --doctest-modules granxr
 	$(PYTEST) --nbmake notebooks
@@ -101,6 +102,7 @@ docs: install
 
 lint: install
 	$(PYTHON) -m ruff check granxr tests benchmarks
+	$(PYTHON) -m ruff format --check granxr tests benchmarks
 
 clean-venv:
 	rm -rf $(VENV)

@@ -50,6 +50,7 @@ NOTES = (
 
 # ---------------------------------------------------------------- data ----
 
+
 def packing(n_target: int, seed: int = 0):
     """Jittered FCC packing, polydisperse radii; positions wrapped into [0, L)^3."""
     k = max(2, round((n_target / 4) ** (1 / 3)))
@@ -87,6 +88,7 @@ def touching(i, j, d, rad):
 
 # ---------------------------------------------------------------- tools ----
 
+
 def run_granxr(pos, rad, length, periodic):
     from granxr.analysis.geometry import SimulationBox
     from granxr.analysis.neighbors import find_pairs
@@ -109,9 +111,11 @@ def run_granxr_dataset(pos, rad, length, periodic):
     n = len(pos)
     ds = xr.Dataset(
         {c: (("frame", "particle"), pos[None, :, k]) for k, c in enumerate("xyz")}
-        | {"radius": (("frame", "particle"), rad[None]),
-           "box_lo": (("frame", "spatial"), np.zeros((1, 3))),
-           "box_hi": (("frame", "spatial"), length[None])},
+        | {
+            "radius": (("frame", "particle"), rad[None]),
+            "box_lo": (("frame", "spatial"), np.zeros((1, 3))),
+            "box_hi": (("frame", "spatial"), length[None]),
+        },
         coords={"particle": np.arange(n), "frame": [0]},
         attrs={"boundary": "pp pp pp" if periodic else "ff ff ff"},
     )
@@ -174,8 +178,12 @@ def run_freud(pos, rad, length, periodic):
         nl = aq.query(centred, {"r_max": cutoff, "exclude_ii": True}).toNeighborList()
         i, j = nl.query_point_indices, nl.point_indices
         half = i < j
-        return touching(i[half].astype(np.int64), j[half].astype(np.int64),
-                        nl.distances[half].astype(np.float64), rad)
+        return touching(
+            i[half].astype(np.int64),
+            j[half].astype(np.int64),
+            nl.distances[half].astype(np.float64),
+            rad,
+        )
 
     return go
 
@@ -226,8 +234,13 @@ def worker(n: int, periodic: bool, repeat: int, threads: int, tools: list[str]) 
             go = TOOLS[tool](pos, rad, length, periodic)
             first = go()  # warm-up: JIT load, imports, caches
             runners[tool] = go
-            results[tool] = {"pairs": int(len(first[0])), "digest": digest(*first),
-                             "n": len(pos), "times": [], "cpu": []}
+            results[tool] = {
+                "pairs": int(len(first[0])),
+                "digest": digest(*first),
+                "n": len(pos),
+                "times": [],
+                "cpu": [],
+            }
         except Exception as err:  # a peer that does not install or run: say so
             results[tool] = {"error": f"{type(err).__name__}: {err}"[:120]}
     for rnd in range(repeat):
@@ -246,8 +259,13 @@ def worker(n: int, periodic: bool, repeat: int, threads: int, tools: list[str]) 
 
 
 def spawn(n, periodic, repeat, threads, tools, timeout):
-    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads),
-               OVITO_THREAD_COUNT=str(threads), OPENBLAS_NUM_THREADS="1")
+    env = dict(
+        os.environ,
+        NUMBA_NUM_THREADS=str(threads),
+        OMP_NUM_THREADS=str(threads),
+        OVITO_THREAD_COUNT=str(threads),
+        OPENBLAS_NUM_THREADS="1",
+    )
     cmd = [sys.executable, __file__, "--worker", json.dumps([n, periodic, repeat, threads, tools])]
     if threads == 1 and shutil.which("taskset"):
         cmd = ["taskset", "-c", "0", *cmd]
@@ -262,6 +280,7 @@ def spawn(n, periodic, repeat, threads, tools, timeout):
 
 
 # ----------------------------------------------------------------- dask ----
+
 
 def frame_positions(n: int, k: int) -> np.ndarray:
     """Frame k of a lazily 'read' trajectory: the cached packing, jittered (runs in the task)."""
@@ -288,17 +307,25 @@ def dask_run(n: int, frames: int) -> list[str]:
     base, rad, length = packing(n)
 
     def lazy_ds(frames=frames):
-        parts = [da.from_delayed(dask.delayed(frame_positions)(n, k), base.shape, float)
-                 for k in range(frames)]
+        parts = [
+            da.from_delayed(dask.delayed(frame_positions)(n, k), base.shape, float)
+            for k in range(frames)
+        ]
         pos = da.stack(parts).rechunk({0: 1, 1: -1, 2: -1})
         return xr.Dataset(
             {c: (("frame", "particle"), pos[:, :, k]) for k, c in enumerate("xyz")}
-            | {"radius": (("frame", "particle"),
-                          da.broadcast_to(rad, (frames, len(rad))).rechunk({0: 1}))},
+            | {
+                "radius": (
+                    ("frame", "particle"),
+                    da.broadcast_to(rad, (frames, len(rad))).rechunk({0: 1}),
+                )
+            },
             coords={"frame": np.arange(frames), "particle": np.arange(len(rad))},
             attrs={"boundary": "pp pp pp"},
-        ).assign(box_lo=(("frame", "spatial"), np.zeros((frames, 3))),
-                 box_hi=(("frame", "spatial"), np.tile(length, (frames, 1))))
+        ).assign(
+            box_lo=(("frame", "spatial"), np.zeros((frames, 3))),
+            box_hi=(("frame", "spatial"), np.tile(length, (frames, 1))),
+        )
 
     # one thread per task everywhere: the speed-up is then the workers' own
     import numba
@@ -312,28 +339,38 @@ def dask_run(n: int, frames: int) -> list[str]:
         serial = lazy_ds().gran.coordination().compute()
     t_serial = time.perf_counter() - t0
     rows.append(f"| synchronous scheduler, 1 process, 1 thread | {t_serial:.2f} | 1.00 |")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
         client.run(_warm_up)  # load the JIT-compiled kernels in every worker first
         lazy_ds(4).gran.coordination().compute()  # and warm the scheduler and workers
         t0 = time.perf_counter()
         par = lazy_ds().gran.coordination().compute()
         t_dist = time.perf_counter() - t0
     assert np.array_equal(serial.values, par.values)
-    rows.append(f"| dask.distributed LocalCluster, 2 workers x 1 thread | {t_dist:.2f} | "
-                f"{t_serial / t_dist:.2f} |")
+    rows.append(
+        f"| dask.distributed LocalCluster, 2 workers x 1 thread | {t_dist:.2f} | "
+        f"{t_serial / t_dist:.2f} |"
+    )
     return rows
 
 
 # ----------------------------------------------------------------- main ----
 
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--pygran-max", type=int, default=100_000,
-                    help="largest size PyGran runs at (it loops over pairs in Python)")
+    ap.add_argument(
+        "--pygran-max",
+        type=int,
+        default=100_000,
+        help="largest size PyGran runs at (it loops over pairs in Python)",
+    )
     ap.add_argument("--dask-frames", type=int, default=50)
     ap.add_argument("--dask-particles", type=int, default=100_000)
     ap.add_argument("--timeout", type=int, default=900)
@@ -354,8 +391,11 @@ def main() -> None:
     plan, results = [], {}
     for n in args.sizes:
         for periodic in (False, True):
-            one_core = [t for t in TOOLS
-                        if not (t.startswith("PyGran") and (n > args.pygran_max or periodic))]
+            one_core = [
+                t
+                for t in TOOLS
+                if not (t.startswith("PyGran") and (n > args.pygran_max or periodic))
+            ]
             two_core = ["granxr find_pairs", "OVITO CutoffNeighborFinder"]
             for threads, tools in ((1, one_core), (2, two_core)):
                 got = spawn(n, periodic, args.repeat, threads, tools, args.timeout)
@@ -364,40 +404,60 @@ def main() -> None:
                     results[(n, periodic, tool, threads)] = got[tool]
                     print(n, periodic, tool, threads, got[tool], file=sys.stderr, flush=True)
 
-    lines.append("| N | box | tool | cores | ms | CPU ms | pairs | same pairs "
-                 "| time / granxr (1 core) | CPU / granxr |")
+    lines.append(
+        "| N | box | tool | cores | ms | CPU ms | pairs | same pairs "
+        "| time / granxr (1 core) | CPU / granxr |"
+    )
     lines.append("|---|---|---|---|---|---|---|---|---|---|")
     for n, periodic, tool, threads in plan:
         res = results[(n, periodic, tool, threads)]
         ref = results.get((n, periodic, "granxr find_pairs", 1), {})
         box = "periodic" if periodic else "walls"
         if "error" in res:
-            lines.append(f"| {n} | {box} | {tool} | {threads} | fails: {res['error']} "
-                         "| | | | | |")
+            lines.append(f"| {n} | {box} | {tool} | {threads} | fails: {res['error']} | | | | | |")
             continue
-        same = ("yes" if res["digest"] == ref.get("digest")
-                else f"**no** ({res['pairs'] - ref.get('pairs', 0):+d} pairs)")
+        same = (
+            "yes"
+            if res["digest"] == ref.get("digest")
+            else f"**no** ({res['pairs'] - ref.get('pairs', 0):+d} pairs)"
+        )
         ratio = res["median"] / ref["median"] if "median" in ref else float("nan")
-        cpu_ratio = (res["cpu_median"] / ref["cpu_median"]
-                     if threads == 1 and "cpu_median" in ref else float("nan"))
+        cpu_ratio = (
+            res["cpu_median"] / ref["cpu_median"]
+            if threads == 1 and "cpu_median" in ref
+            else float("nan")
+        )
         cpu = f"{res['cpu_median'] * 1e3:.1f}" if threads == 1 else "(2 threads)"
-        lines.append(f"| {res['n']} | {box} | {tool} | {threads} | {res['median'] * 1e3:.1f} | "
-                     f"{cpu} | {res['pairs']} | {same} | {ratio:.2f} | "
-                     + (f"{cpu_ratio:.2f} |" if threads == 1 else " |"))
+        lines.append(
+            f"| {res['n']} | {box} | {tool} | {threads} | {res['median'] * 1e3:.1f} | "
+            f"{cpu} | {res['pairs']} | {same} | {ratio:.2f} | "
+            + (f"{cpu_ratio:.2f} |" if threads == 1 else " |")
+        )
 
-    scaling = ["", "Scaling (granxr find_pairs, one core, walls): time per particle",
-               "", "| N | ms | ns / particle |", "|---|---|---|"]
+    scaling = [
+        "",
+        "Scaling (granxr find_pairs, one core, walls): time per particle",
+        "",
+        "| N | ms | ns / particle |",
+        "|---|---|---|",
+    ]
     for n in args.sizes:
         res = results.get((n, False, "granxr find_pairs", 1), {})
         if "median" in res:
-            scaling.append(f"| {res['n']} | {res['median'] * 1e3:.1f} | "
-                           f"{res['median'] / res['n'] * 1e9:.0f} |")
+            scaling.append(
+                f"| {res['n']} | {res['median'] * 1e3:.1f} | {res['median'] / res['n'] * 1e9:.0f} |"
+            )
     lines += scaling
     if args.dask_frames:
-        lines += ["", f"coordination() over {args.dask_frames} frames of "
-                  f"{packing(args.dask_particles)[0].shape[0]} particles (periodic), frames "
-                  "generated lazily per task:", "",
-                  "| scheduler | s | speed-up |", "|---|---|---|"]
+        lines += [
+            "",
+            f"coordination() over {args.dask_frames} frames of "
+            f"{packing(args.dask_particles)[0].shape[0]} particles (periodic), frames "
+            "generated lazily per task:",
+            "",
+            "| scheduler | s | speed-up |",
+            "|---|---|---|",
+        ]
         try:
             lines += dask_run(args.dask_particles, args.dask_frames)
         except Exception as err:  # report, do not hide
@@ -412,20 +472,34 @@ def main() -> None:
             versions.append(f"{mod} {getattr(m, '__version__', getattr(m, 'version', '?'))}")
         except Exception:
             versions.append(f"{mod} not installed")
-    command = "python benchmarks/bench_analysis.py " + " ".join(
-        a for a in sys.argv[1:] if a != "--update-readme") + " --update-readme"
-    section = "\n".join([
-        HEADING, "",
-        "Contacts (every pair with overlap > 0) in one frame of a dense polydisperse packing "
-        "(jittered FCC, ~6 contacts per grain); median of "
-        f"{args.repeat} runs after a warm-up (PyGran: 1 run), the tools of a row group "
-        "timed round-robin in one process; one-core rows pinned with `taskset -c 0`. "
-        "Measured while other jobs ran on the machine (2 cores, Python "
-        f"{platform.python_version()}; {', '.join(versions)}). 'same pairs' compares the "
-        "sorted (i, j) set with granxr's; 'CPU ms' is the process CPU time of the one-core "
-        "runs, less sensitive than wall time to the other jobs.", "",
-        "```", command, "```", "", *lines, "", NOTES, "",
-    ])
+    command = (
+        "python benchmarks/bench_analysis.py "
+        + " ".join(a for a in sys.argv[1:] if a != "--update-readme")
+        + " --update-readme"
+    )
+    section = "\n".join(
+        [
+            HEADING,
+            "",
+            "Contacts (every pair with overlap > 0) in one frame of a dense polydisperse packing "
+            "(jittered FCC, ~6 contacts per grain); median of "
+            f"{args.repeat} runs after a warm-up (PyGran: 1 run), the tools of a row group "
+            "timed round-robin in one process; one-core rows pinned with `taskset -c 0`. "
+            "Measured while other jobs ran on the machine (2 cores, Python "
+            f"{platform.python_version()}; {', '.join(versions)}). 'same pairs' compares the "
+            "sorted (i, j) set with granxr's; 'CPU ms' is the process CPU time of the one-core "
+            "runs, less sensitive than wall time to the other jobs.",
+            "",
+            "```",
+            command,
+            "```",
+            "",
+            *lines,
+            "",
+            NOTES,
+            "",
+        ]
+    )
     print(section)
     if args.update_readme:
         _harness.update_readme(HEADING, section)

@@ -65,9 +65,11 @@ def frame(points, radius, boundary):
     n = len(points)
     return xr.Dataset(
         {a: (dims, points[None, :, k]) for k, a in enumerate("xyz")}
-        | {"radius": (dims, np.broadcast_to(radius, (1, n)).copy()),
-           "box_lo": (("frame", "spatial"), [[0.0, 0.0, 0.0]]),
-           "box_hi": (("frame", "spatial"), [[1.0, 1.0, 1.0]])},
+        | {
+            "radius": (dims, np.broadcast_to(radius, (1, n)).copy()),
+            "box_lo": (("frame", "spatial"), [[0.0, 0.0, 0.0]]),
+            "box_hi": (("frame", "spatial"), [[1.0, 1.0, 1.0]]),
+        },
         coords={"particle": np.arange(1, n + 1), "frame": [0]},
         attrs={"boundary": boundary},
     )
@@ -77,9 +79,14 @@ def pygran_particles(points, radius):
     from pygran_analysis.core import Particles
 
     n = len(points)
-    data = {"x": points[:, 0].copy(), "y": points[:, 1].copy(), "z": points[:, 2].copy(),
-            "radius": np.broadcast_to(radius, n).astype(float).copy(),
-            "id": np.arange(1, n + 1), "type": np.ones(n)}
+    data = {
+        "x": points[:, 0].copy(),
+        "y": points[:, 1].copy(),
+        "z": points[:, 2].copy(),
+        "radius": np.broadcast_to(radius, n).astype(float).copy(),
+        "id": np.arange(1, n + 1),
+        "type": np.ones(n),
+    }
     return Particles(data=data, units="si")
 
 
@@ -117,8 +124,7 @@ def _bench_rdf_one(n, repeat, pygran_max):
     pts = rng.random((n, 3))
     r_max = (50 * 3 / (4 * np.pi * n)) ** (1 / 3)
     ds = frame(pts, 0.0, "pp pp pp")
-    t, g = timed(lambda ds=ds, r_max=r_max: rdf(ds, r_max=r_max, bins=100).values[0],
-                 repeat)
+    t, g = timed(lambda ds=ds, r_max=r_max: rdf(ds, r_max=r_max, bins=100).values[0], repeat)
     centres = 0.5 * (np.linspace(0, r_max, 101)[1:] + np.linspace(0, r_max, 101)[:-1])
     rows.append(("granxr", n, t, ideal_gas_error(g, centres, r_max), ""))
     base = t
@@ -134,8 +140,15 @@ def _bench_rdf_one(n, repeat, pygran_max):
             return np.array(calc.rdf)
 
         t, g = timed(run_freud, repeat)
-        rows.append((f"freud {freud.__version__}", n, t,
-                     ideal_gas_error(g, np.array(calc.bin_centers), r_max), ""))
+        rows.append(
+            (
+                f"freud {freud.__version__}",
+                n,
+                t,
+                ideal_gas_error(g, np.array(calc.bin_centers), r_max),
+                "",
+            )
+        )
     except Exception as exc:  # noqa: BLE001 - a failing peer is reported, not fatal
         rows.append(("freud", n, np.nan, np.nan, f"fails: {type(exc).__name__}: {exc}"))
     if n <= pygran_max:
@@ -150,14 +163,27 @@ def _bench_rdf_one(n, repeat, pygran_max):
                     return particles.computeRDF(rMax=r_max, npts=100, center=False)
 
             t, (g, radii, _) = timed(run_pygran, max(1, repeat // 2))
-            rows.append(("PyGran 1.4 computeRDF", n, t, ideal_gas_error(g, radii, r_max),
-                         "non-periodic, interior references"))
+            rows.append(
+                (
+                    "PyGran 1.4 computeRDF",
+                    n,
+                    t,
+                    ideal_gas_error(g, radii, r_max),
+                    "non-periodic, interior references",
+                )
+            )
         except Exception as exc:  # noqa: BLE001
-            rows.append(("PyGran 1.4", n, np.nan, np.nan,
-                         f"fails: {type(exc).__name__}: {exc}"))
+            rows.append(("PyGran 1.4", n, np.nan, np.nan, f"fails: {type(exc).__name__}: {exc}"))
     else:
-        rows.append(("PyGran 1.4 computeRDF", n, np.nan, np.nan,
-                     f"not run (O(N^2) numpy; > {pygran_max} particles)"))
+        rows.append(
+            (
+                "PyGran 1.4 computeRDF",
+                n,
+                np.nan,
+                np.nan,
+                f"not run (O(N^2) numpy; > {pygran_max} particles)",
+            )
+        )
     return [(*row, base) for row in rows]
 
 
@@ -169,8 +195,10 @@ def bench_slices(cases, repeat):
             pts = rng.random((n, 3))
             h = radius / 10
             ds = frame(pts, radius, "ff ff ff")
-            t, img = timed(lambda ds=ds, h=h: slice_image(ds.isel(frame=0), 0.5, 0.5,
-                                                          resolution=h).values, repeat)
+            t, img = timed(
+                lambda ds=ds, h=h: slice_image(ds.isel(frame=0), 0.5, 0.5, resolution=h).values,
+                repeat,
+            )
             base = t
             ours = float(img.mean())
             rows.append(("granxr slice_image", n, img.shape[0], t, ours, "", base))
@@ -184,17 +212,34 @@ def bench_slices(cases, repeat):
                 out = str(Path(tmp) / "pygran.png")
 
                 def run_pygran(particles=particles, h=h, size=size, out=out):
-                    imaging.slice(particles, 0.5, 0.5, "z", resol=h, size=(size, size),
-                                  output=out)
+                    imaging.slice(particles, 0.5, 0.5, "z", resol=h, size=(size, size), output=out)
                     return np.array(Image.open(out))
 
                 t, pic = timed(run_pygran, max(1, repeat // 2))
                 theirs = float((np.asarray(pic)[..., 0] > 0).mean())
-                rows.append(("PyGran 1.4 imaging.slice (shim)", n, size, t, theirs,
-                             "needs the translate shim", base))
+                rows.append(
+                    (
+                        "PyGran 1.4 imaging.slice (shim)",
+                        n,
+                        size,
+                        t,
+                        theirs,
+                        "needs the translate shim",
+                        base,
+                    )
+                )
             except Exception as exc:  # noqa: BLE001
-                rows.append(("PyGran 1.4 imaging.slice", n, img.shape[0], np.nan, np.nan,
-                             f"fails: {type(exc).__name__}: {exc}", base))
+                rows.append(
+                    (
+                        "PyGran 1.4 imaging.slice",
+                        n,
+                        img.shape[0],
+                        np.nan,
+                        np.nan,
+                        f"fails: {type(exc).__name__}: {exc}",
+                        base,
+                    )
+                )
     return rows
 
 
@@ -219,12 +264,19 @@ def work_precision(repeat):
         h = radius / per_radius
         errors, times = [], []
         for z, ex in zip(planes, exact, strict=True):
-            t, img = timed(lambda z=z, h=h: slice_image(ds, z, z, resolution=h).values,
-                           repeat)
+            t, img = timed(lambda z=z, h=h: slice_image(ds, z, z, resolution=h).values, repeat)
             errors.append(abs(float(img.mean()) - ex) / ex)
             times.append(t)
-        rows.append((per_radius, h, int(round(1 / h)), max(errors), float(np.mean(errors)),
-                     float(np.median(times))))
+        rows.append(
+            (
+                per_radius,
+                h,
+                int(round(1 / h)),
+                max(errors),
+                float(np.mean(errors)),
+                float(np.median(times)),
+            )
+        )
     return rows, exact
 
 
@@ -265,7 +317,8 @@ def markdown(rdf_rows, slice_rows, wp_rows, exact, command):
         "",
         "**Work–precision of slice_image** (800 non-overlapping spheres, R = 0.04, "
         "plane sections at z = 0.3, 0.5, 0.7 of a unit cube; exact solid area fractions "
-        + ", ".join(f"{e:.4f}" for e in exact) + ").",
+        + ", ".join(f"{e:.4f}" for e in exact)
+        + ").",
         "",
         "| pixels per radius | pixel size | image side (px) | max rel. error | "
         "mean rel. error | ms per image |",
@@ -285,12 +338,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--rdf-sizes", type=int, nargs="+", default=[10_000, 100_000])
-    parser.add_argument("--pygran-max", type=int, default=20_000,
-                        help="largest N for PyGran's O(N^2) RDF")
+    parser.add_argument(
+        "--pygran-max", type=int, default=20_000, help="largest N for PyGran's O(N^2) RDF"
+    )
     parser.add_argument("--update-readme", action="store_true")
     args = parser.parse_args(argv)
     command = "python benchmarks/bench_analysis_structure.py " + " ".join(
-        a for a in (argv if argv is not None else sys.argv[1:]))
+        a for a in (argv if argv is not None else sys.argv[1:])
+    )
     rdf_rows = bench_rdf(args.rdf_sizes, args.repeat, args.pygran_max)
     slice_rows = bench_slices([(20_000, 0.01), (200_000, 0.005)], args.repeat)
     wp_rows, exact = work_precision(args.repeat)

@@ -118,10 +118,14 @@ def main(argv=None) -> int:
         ratio = f"{grid_median / median:.1f}" if math.isfinite(median) else "-"
         wall = statistics.median(r[1] for r in results)
         covered = sum(r[2] for r in results)
-        lines.append(f"| calibrate method={method!r} | {_label(median, args.budget)} | "
-                     f"{_shown(needed)} | {ratio} | {wall:.1f} | {covered}/{len(results)} |")
-    lines.append(f"| full grid sweep (3 seeds per point) | {_label(grid_median, 120)} | "
-                 f"{_shown(grid)} | 1.0 | - | - |")
+        lines.append(
+            f"| calibrate method={method!r} | {_label(median, args.budget)} | "
+            f"{_shown(needed)} | {ratio} | {wall:.1f} | {covered}/{len(results)} |"
+        )
+    lines.append(
+        f"| full grid sweep (3 seeds per point) | {_label(grid_median, 120)} | "
+        f"{_shown(grid)} | 1.0 | - | - |"
+    )
     table = "\n".join(lines)
     print(table)
     if args.update_readme:

@@ -122,14 +122,16 @@ def granxr_cases(path: Path, mid: int) -> dict[str, tuple[str, object]]:
     return {
         "granxr full read": (head + "granxr.open_trajectory(p).load()", warm()),
         "granxr 4 of 19 columns": (
-            head + f"granxr.open_trajectory(p, columns={FOUR!r}).load()", warm(columns=FOUR)
+            head + f"granxr.open_trajectory(p, columns={FOUR!r}).load()",
+            warm(columns=FOUR),
         ),
         "granxr full read, index rebuilt in the call": (
             head + "granxr.open_trajectory(p, refresh_index=True).load()",
             warm(refresh_index=True),
         ),
         "granxr one middle frame": (
-            head + f"granxr.open_trajectory(p).isel(frame={mid}).load()", warm(frame=mid)
+            head + f"granxr.open_trajectory(p).isel(frame={mid}).load()",
+            warm(frame=mid),
         ),
         "granxr row parser, one frame (all columns)": (None, parse_one),
     }
@@ -286,7 +288,7 @@ def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory) -> str:
         f"(`%g`, unsorted rows). {rounds} interleaved rounds; medians (min-max) in seconds. "
         "*Fresh*: a whole `python -c` process (interpreter, imports, first use); *warm*: the "
         "same call again in one process. Ratios are to OVITO's full read of the same kind "
-        f"(fresh to fresh, warm to warm). \"of 1 GB/s\": MB/s over 1000 MB/s per core used "
+        f'(fresh to fresh, warm to warm). "of 1 GB/s": MB/s over 1000 MB/s per core used '
         f"(granxr parses on `parse_threads` = {threads} threads here; peers on one).",
         "",
         "| case | fresh (s) | fresh MB/s | fresh vs OVITO | warm (s) | warm MB/s | "
@@ -324,8 +326,9 @@ def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
         t = table.get(name)
         if isinstance(t, str) or t is None or isinstance(ov, str) or ov is None:
             return None
-        return (ov.median if table is fresh else table["OVITO import_file + compute per frame"]
-                .median) / t.median
+        return (
+            ov.median if table is fresh else table["OVITO import_file + compute per frame"].median
+        ) / t.median
 
     checks = [
         ("full read", r("granxr full read"), 1.5),
@@ -339,8 +342,9 @@ def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
     ]
     if parts:
         out.append("Fresh processes against the targets: " + "; ".join(parts) + ".")
-    mid, one = warm.get("granxr one middle frame"), warm.get(
-        "granxr row parser, one frame (all columns)"
+    mid, one = (
+        warm.get("granxr one middle frame"),
+        warm.get("granxr row parser, one frame (all columns)"),
     )
     mid_fresh = fresh.get("granxr one middle frame")
     imp = base.get("import granxr, open (index on disk)")

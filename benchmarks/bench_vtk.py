@@ -41,9 +41,12 @@ def make_frame(n: int, seed: int):
     rng = np.random.default_rng(seed)
     ids = (rng.permutation(n) + 1).astype(np.int32)
     return VTKData(
-        kind="polydata", path="",
+        kind="polydata",
+        path="",
         points=rng.uniform(-0.05, 0.05, (n, 3)).astype(np.float32),
-        connectivity=np.arange(n), offsets=np.arange(n + 1), cell_types=np.ones(n, np.uint8),
+        connectivity=np.arange(n),
+        offsets=np.arange(n + 1),
+        cell_types=np.ones(n, np.uint8),
         point_data={
             "id": ids,
             "type": rng.integers(1, 3, n).astype(np.int32),
@@ -101,8 +104,9 @@ def read_vtk_cpp(path: Path):
     out = reader.GetOutput()
     points = vtk_to_numpy(out.GetPoints().GetData())
     pd = out.GetPointData()
-    arrays = {pd.GetArrayName(i): vtk_to_numpy(pd.GetArray(i))
-              for i in range(pd.GetNumberOfArrays())}
+    arrays = {
+        pd.GetArrayName(i): vtk_to_numpy(pd.GetArray(i)) for i in range(pd.GetNumberOfArrays())
+    }
     if points.shape[0] == 0 or "id" not in arrays:
         raise RuntimeError("VTK read no data")
     return points, arrays
@@ -176,8 +180,10 @@ def run(args) -> str:
                 rows.append(f"| {flavour} | {mb:.1f} | {name} | {value} | | |")
                 continue
             ratio = f"{value / ref:.2f}" if isinstance(ref, float) else "n/a"
-            rows.append(f"| {flavour} | {mb:.1f} | {name} | {value * 1e3:.0f} | "
-                        f"{mb / value:.0f} | {ratio} |")
+            rows.append(
+                f"| {flavour} | {mb:.1f} | {name} | {value * 1e3:.0f} | "
+                f"{mb / value:.0f} | {ratio} |"
+            )
     try:
         import vtk
 
@@ -191,17 +197,20 @@ def run(args) -> str:
     except ImportError:
         meshio_version = "not installed"
     head = [
-        SECTION, "",
+        SECTION,
+        "",
         f"{args.particles} particles per frame, {args.frames} frames, median of "
         f"{args.repeat} passes over the series (time per frame, read into numpy arrays); "
         f"measured while other jobs ran on the machine ({os.cpu_count()} cores, "
         f"Python {platform.python_version()}, VTK {vtk_version}, meshio {meshio_version}).",
         "Ratio = time / VTK's C++ reader (lower is better). The last row per file is the "
-        "whole series opened as a particles Dataset (ids aligned), per frame.", "",
+        "whole series opened as a particles Dataset (ids aligned), per frame.",
+        "",
         "```",
         f"python benchmarks/bench_vtk.py --particles {args.particles} --frames {args.frames} "
         f"--repeat {args.repeat}" + (" --update-readme" if args.update_readme else ""),
-        "```", "",
+        "```",
+        "",
         "| file | MB/frame | reader | ms/frame | MB/s | ratio to VTK |",
         "|---|---|---|---|---|---|",
     ]

@@ -69,8 +69,15 @@ class GranDatasetAccessor(_GranBase):
         from granxr.io.export.netcdf import to_netcdf
 
         return to_netcdf(
-            self._obj, path, convention=convention, compression=compression, complevel=complevel,
-            overwrite=overwrite, float_type=float_type, layout=layout, progress=progress,
+            self._obj,
+            path,
+            convention=convention,
+            compression=compression,
+            complevel=complevel,
+            overwrite=overwrite,
+            float_type=float_type,
+            layout=layout,
+            progress=progress,
         )
 
     def to_dump(
@@ -87,7 +94,12 @@ class GranDatasetAccessor(_GranBase):
         from granxr.io.dump.write import to_dump
 
         return to_dump(
-            self._obj, path, fmt=fmt, overwrite=overwrite, columns=columns, label=label,
+            self._obj,
+            path,
+            fmt=fmt,
+            overwrite=overwrite,
+            columns=columns,
+            label=label,
             progress=progress,
         )
 
@@ -106,8 +118,14 @@ class GranDatasetAccessor(_GranBase):
         from granxr.io.export.h5md import to_h5md
 
         return to_h5md(
-            self._obj, path, overwrite=overwrite, units=units, group=group, author=author,
-            compression=compression, progress=progress,
+            self._obj,
+            path,
+            overwrite=overwrite,
+            units=units,
+            group=group,
+            author=author,
+            compression=compression,
+            progress=progress,
         )
 
     def to_vtk(
@@ -123,7 +141,12 @@ class GranDatasetAccessor(_GranBase):
         from granxr.io.vtk.write import to_vtk
 
         return to_vtk(
-            self._obj, folder, overwrite=overwrite, name=name, compress=compress, progress=progress,
+            self._obj,
+            folder,
+            overwrite=overwrite,
+            name=name,
+            compress=compress,
+            progress=progress,
         )
 
     # -- selection and concatenation ------------------------------------
@@ -171,7 +194,12 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.neighbors import contacts
 
         return contacts(
-            self._obj, cutoff=cutoff, skin=skin, backend=backend, progress=progress, among=among,
+            self._obj,
+            cutoff=cutoff,
+            skin=skin,
+            backend=backend,
+            progress=progress,
+            among=among,
             body=body,
         )
 
@@ -240,7 +268,10 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.forcechains import force_chains
 
         return force_chains(
-            self._obj, particles=particles, angle=angle, min_particles=min_particles,
+            self._obj,
+            particles=particles,
+            angle=angle,
+            min_particles=min_particles,
         )
 
     # -- structure and mixing -------------------------------------------
@@ -315,7 +346,13 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.structure import angle_of_repose
 
         return angle_of_repose(
-            self._obj, axis=axis, kind=kind, along=along, center=center, bins=bins, fit=fit,
+            self._obj,
+            axis=axis,
+            kind=kind,
+            along=along,
+            center=center,
+            bins=bins,
+            fit=fit,
         )
 
     def segregation_intensity(
@@ -333,7 +370,12 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.mixing import segregation_intensity
 
         return segregation_intensity(
-            self._obj, component=component, var=var, bins=bins, range=range, by=by,
+            self._obj,
+            component=component,
+            var=var,
+            bins=bins,
+            range=range,
+            by=by,
             min_count=min_count,
         )
 
@@ -353,8 +395,14 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.mixing import scale_of_segregation
 
         return scale_of_segregation(
-            self._obj, component=component, var=var, bins=bins, range=range, by=by,
-            min_count=min_count, r_bins=r_bins,
+            self._obj,
+            component=component,
+            var=var,
+            bins=bins,
+            range=range,
+            by=by,
+            min_count=min_count,
+            r_bins=r_bins,
         )
 
     def lacey_index(
@@ -371,7 +419,12 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.mixing import lacey_index
 
         return lacey_index(
-            self._obj, component=component, var=var, bins=bins, range=range, by=by,
+            self._obj,
+            component=component,
+            var=var,
+            bins=bins,
+            range=range,
+            by=by,
             min_count=min_count,
         )
 

@@ -574,8 +574,17 @@ def cubic_lattice(
         "box_lo": (("frame", "spatial"), np.broadcast_to(lo, (n_frames, 3)).copy(), {"units": "m"}),
         "box_hi": (("frame", "spatial"), np.broadcast_to(hi, (n_frames, 3)).copy(), {"units": "m"}),
     }
-    coords = {"particle": np.arange(1, count + 1), "frame": np.arange(n_frames),
-              "spatial": ["x", "y", "z"]}
-    return xr.Dataset(data, coords=coords,
-                      attrs={"boundary": boundary, "units_system": "si",
-                             "source": f"granxr.testing.cubic_lattice({kind!r})"})
+    coords = {
+        "particle": np.arange(1, count + 1),
+        "frame": np.arange(n_frames),
+        "spatial": ["x", "y", "z"],
+    }
+    return xr.Dataset(
+        data,
+        coords=coords,
+        attrs={
+            "boundary": boundary,
+            "units_system": "si",
+            "source": f"granxr.testing.cubic_lattice({kind!r})",
+        },
+    )

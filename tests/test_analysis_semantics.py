@@ -66,20 +66,22 @@ def test_selection_coordination_counts_neighbours_outside_it(bed):
     assert int(z.notnull().sum()) == len(inside)  # reported for the selection only
     # the true mean is what the whole bed gives its column particles, not the in-column count
     only = sel.gran.coordination(among="selection").isel(frame=-1)
-    want_only = _count({p for p in pairs if p[0] in set(inside) and p[1] in set(inside)},
-                       inside.tolist())
-    np.testing.assert_array_equal(only.sel(particle=inside).values,
-                                  [want_only[int(p)] for p in inside])
+    want_only = _count(
+        {p for p in pairs if p[0] in set(inside) and p[1] in set(inside)}, inside.tolist()
+    )
+    np.testing.assert_array_equal(
+        only.sel(particle=inside).values, [want_only[int(p)] for p in inside]
+    )
     assert float(only.mean()) < 0.95 * float(z.mean())
     # the last frame on its own, an explicit parent, and a selection of a selection agree
     np.testing.assert_array_equal(sel.isel(frame=-1).gran.coordination().values, z.values)
-    np.testing.assert_array_equal(
-        sel.gran.coordination(among=bed).isel(frame=-1).values, z.values)
+    np.testing.assert_array_equal(sel.gran.coordination(among=bed).isel(frame=-1).values, z.values)
     twice = select(sel, "z < 0.01")
     assert parent_of(twice) is bed
     low = twice.x.isel(frame=-1).notnull().values
-    np.testing.assert_array_equal(twice.gran.coordination().isel(frame=-1).values[low],
-                                  z.values[low])
+    np.testing.assert_array_equal(
+        twice.gran.coordination().isel(frame=-1).values[low], z.values[low]
+    )
 
 
 def test_selection_contacts_keep_pairs_with_one_end_inside(bed):
@@ -118,8 +120,13 @@ def test_msd_of_a_bed_whose_first_frame_is_empty(bed):
     assert np.isnan(m.values[0]) and m.values[1] == 0.0
     # brute force: unwrapped with the image flags, from frame 1 (where every grain appears)
     length = (bed.box_hi - bed.box_lo).values[1]
-    pos = np.stack([bed[a].values + (bed[f"i{a}"].values * length[k] if k < 2 else 0)
-                    for k, a in enumerate("xyz")], axis=-1)
+    pos = np.stack(
+        [
+            bed[a].values + (bed[f"i{a}"].values * length[k] if k < 2 else 0)
+            for k, a in enumerate("xyz")
+        ],
+        axis=-1,
+    )
     want = ((pos[1:] - pos[1]) ** 2).sum(-1).mean(-1)
     np.testing.assert_allclose(m.values[1:], want, rtol=1e-12)
     assert m.values[-1] > 1e-6  # the grains fell: not an empty answer
@@ -130,15 +137,17 @@ def test_msd_of_a_bed_whose_first_frame_is_empty(bed):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_msd_measures_each_particle_from_its_first_frame(seed):
-    ds = granxr.testing.make_trajectory(n_particles=30, n_frames=4, seed=seed,
-                                        insert_over_time=True)  # straight lines
+    ds = granxr.testing.make_trajectory(
+        n_particles=30, n_frames=4, seed=seed, insert_over_time=True
+    )  # straight lines
     present = ds.x.notnull().values
     first = present.argmax(axis=0)
     t = ds.time.values
     v2 = (ds.vx**2 + ds.vy**2 + ds.vz**2).values
     want = [np.mean((v2[k] * (t[k] - t[first]) ** 2)[present[k]]) for k in range(4)]
-    np.testing.assert_allclose(granxr.analysis.temporal.msd(ds).values, want,
-                               rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(
+        granxr.analysis.temporal.msd(ds).values, want, rtol=1e-10, atol=1e-18
+    )
     late = granxr.analysis.temporal.msd(ds, reference=1)
     assert late.values[1] == 0.0 and late.values[0] > 0  # backwards to frame 0 too
     with pytest.raises(ValueError, match="reference"):
@@ -166,11 +175,15 @@ def test_center_of_mass_without_mass_column(bed):
     com = heavy.gran.center_of_mass().isel(frame=-1)
     np.testing.assert_allclose(float(com.sel(spatial="z")), z_want, rtol=1e-12)
     uniform = bed.assign(density=bed.radius * 0 + 2500.0)
-    np.testing.assert_allclose(uniform.gran.center_of_mass().values[1:],
-                               bed.gran.center_of_mass(weights="volume").values[1:], rtol=1e-12)
+    np.testing.assert_allclose(
+        uniform.gran.center_of_mass().values[1:],
+        bed.gran.center_of_mass(weights="volume").values[1:],
+        rtol=1e-12,
+    )
     rg = uniform.gran.radius_of_gyration()
-    np.testing.assert_allclose(rg.values[1:], bed.gran.radius_of_gyration(weights="volume")
-                               .values[1:], rtol=1e-12)
+    np.testing.assert_allclose(
+        rg.values[1:], bed.gran.radius_of_gyration(weights="volume").values[1:], rtol=1e-12
+    )
 
 
 def test_unwrapped_center_of_mass_lies_in_the_periodic_box(bed):
@@ -183,14 +196,14 @@ def test_unwrapped_center_of_mass_lies_in_the_periodic_box(bed):
     for k, a in enumerate("xy"):
         unwrapped = (bed[a] + bed[f"i{a}"] * length[k]).values[1:]
         mean = np.sum(w * unwrapped, axis=1) / np.sum(w, axis=1)
-        np.testing.assert_allclose(com[:, k], lo[k] + np.mod(mean - lo[k], length[k]),
-                                   rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            com[:, k], lo[k] + np.mod(mean - lo[k], length[k]), rtol=0, atol=1e-15
+        )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_center_of_mass_of_grains_many_images_away(seed):
-    ds = granxr.testing.make_trajectory(n_particles=40, n_frames=2, seed=seed,
-                                        boundary="pp pp pp")
+    ds = granxr.testing.make_trajectory(n_particles=40, n_frames=2, seed=seed, boundary="pp pp pp")
     far = ds.assign(ix=ds.ix + 7, iy=ds.iy - 3)  # every grain 7 and -3 boxes further away
     com = far.gran.center_of_mass(weights="volume")
     near = ds.gran.center_of_mass(weights="volume")
@@ -239,10 +252,14 @@ def test_ideal_gas_in_part_of_a_box_gives_one_over_the_region(seed, boundary):
     if boundary == "ff ff ff":
         lo, hi = np.array([0.1, 0.2, 0.0]), np.array([0.7, 0.9, 0.3])
     p = rng.uniform(lo, hi, (1, 3000, 3))
-    gas = xr.Dataset({k: (("frame", "particle"), p[..., i]) for i, k in enumerate("xyz")},
-                     coords={"box_lo": (("frame", "spatial"), [[0.0, 0, 0]]),
-                             "box_hi": (("frame", "spatial"), [[1.0, 1, 1]])},
-                     attrs={"boundary": boundary})
+    gas = xr.Dataset(
+        {k: (("frame", "particle"), p[..., i]) for i, k in enumerate("xyz")},
+        coords={
+            "box_lo": (("frame", "spatial"), [[0.0, 0, 0]]),
+            "box_hi": (("frame", "spatial"), [[1.0, 1, 1]]),
+        },
+        attrs={"boundary": boundary},
+    )
     g = granxr.analysis.rdf.rdf(gas, r_max=0.15, bins=5, region=Box(lo, hi))
     np.testing.assert_allclose(g.values, 1.0, atol=0.08)
     assert g.attrs["normalisation"].startswith("region")

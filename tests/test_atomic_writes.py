@@ -54,6 +54,7 @@ from granxr.testing import make_trajectory
 
 # ---------------------------------------------------------------- from the atomic writes tests
 
+
 class Boom(RuntimeError):
     pass
 
@@ -327,7 +328,11 @@ def test_system_failure_with_threads_leaves_no_temporary(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
     done = subprocess.run(
         [sys.executable, "-c", _STRAGGLERS, str(tmp_path)],
-        capture_output=True, text=True, timeout=120, env=env, check=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        check=True,
     )
     assert done.stdout.split("\n")[:5] == [str(i) for i in range(5)], done.stdout
 

@@ -94,8 +94,9 @@ def test_different_boundaries_warn():
 
 
 def test_many_inputs_and_laziness():
-    parts = [make_trajectory(n_particles=3, n_frames=2, seed=s).chunk({"frame": 1})
-             for s in range(3)]
+    parts = [
+        make_trajectory(n_particles=3, n_frames=2, seed=s).chunk({"frame": 1}) for s in range(3)
+    ]
     with dask.config.set(scheduler=RaiseIfComputes()):
         out = concat(parts)
         assert out.x.chunks is not None

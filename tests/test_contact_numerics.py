@@ -102,15 +102,16 @@ def test_predicted_velocity_on_hooke_is_order_one_and_a_half_rms_and_first_order
 
 @pytest.mark.parametrize("integrator", ["predicted", "rk4"])
 @pytest.mark.parametrize("fraction", [0.25, 0.5])
-def test_at_a_general_number_of_steps_per_contact_the_schemes_are_first_order(
-    integrator, fraction
-):
+def test_at_a_general_number_of_steps_per_contact_the_schemes_are_first_order(integrator, fraction):
     # the RMS order 1.5 above holds only at integer N, where the onset and end errors cancel;
     # a fractional part of 1/4..3/4 leaves first order, RMS and worst phase alike
     # (measured 1.01 / 1.06-1.10 predicted, 1.00 / 0.99-1.01 rk4)
     n = N + fraction
     out = collide(
-        Hooke(restitution=0.5, **BASE), 1.0, steps_per_contact=n, phase=PHASES,
+        Hooke(restitution=0.5, **BASE),
+        1.0,
+        steps_per_contact=n,
+        phase=PHASES,
         integrator=integrator,
     )
     err = out.restitution - 0.5

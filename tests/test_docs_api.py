@@ -41,9 +41,7 @@ def test_documented_name_exists_and_has_an_example(kind, name):
     assert "Examples" in doc, f"{name} has no Examples section"
 
 
-@pytest.mark.parametrize(
-    "cls", [accessor.GranDatasetAccessor, accessor.GranDataArrayAccessor]
-)
+@pytest.mark.parametrize("cls", [accessor.GranDatasetAccessor, accessor.GranDataArrayAccessor])
 def test_every_accessor_method_is_in_the_reference(cls):
     listed = (API / "accessor.rst").read_text()
     prefix = "Dataset" if cls is accessor.GranDatasetAccessor else "DataArray"

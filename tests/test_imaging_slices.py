@@ -21,11 +21,17 @@ def spheres(centers, radii, box=(0.0, 1.0), boundary="ff ff ff"):
     dims = ("frame", "particle")
     n = c.shape[1]
     return xr.Dataset(
-        {"x": (dims, c[..., 0]), "y": (dims, c[..., 1]), "z": (dims, c[..., 2]),
-         "radius": (dims, np.asarray(radii, float).reshape(1, n)),
-         "box_lo": (("frame", "spatial"), [[box[0]] * 3]),
-         "box_hi": (("frame", "spatial"), [[box[1]] * 3])},
-        coords={"particle": np.arange(1, n + 1), "frame": [0]}, attrs={"boundary": boundary})
+        {
+            "x": (dims, c[..., 0]),
+            "y": (dims, c[..., 1]),
+            "z": (dims, c[..., 2]),
+            "radius": (dims, np.asarray(radii, float).reshape(1, n)),
+            "box_lo": (("frame", "spatial"), [[box[0]] * 3]),
+            "box_hi": (("frame", "spatial"), [[box[1]] * 3]),
+        },
+        coords={"particle": np.arange(1, n + 1), "frame": [0]},
+        attrs={"boundary": boundary},
+    )
 
 
 def brute_force_slice(ds, lo, hi, axis, h):
@@ -117,8 +123,9 @@ def test_voxelize_equals_brute_force_and_packing_fraction():
         inside |= (gx - p[0]) ** 2 + (gy - p[1]) ** 2 + (gz - p[2]) ** 2 <= rad**2
     np.testing.assert_array_equal(vox.values, inside)
     lattice = cubic_lattice("fcc", cells=2, spacing=1.0)
-    assert float(voxelize(lattice, 0.02).mean()) == pytest.approx(np.pi / (3 * np.sqrt(2)),
-                                                                  abs=0.01)
+    assert float(voxelize(lattice, 0.02).mean()) == pytest.approx(
+        np.pi / (3 * np.sqrt(2)), abs=0.01
+    )
 
 
 def test_multi_frame_and_lazy():
@@ -128,13 +135,17 @@ def test_multi_frame_and_lazy():
     # each frame is imaged on its own (particles move between frames: no monotonic trend)
     for k in range(4):
         np.testing.assert_array_equal(
-            eager.values[k], slice_image(ds.isel(frame=k), 0.004, 0.006, resolution=2e-4,
-                                         extent=[(0, 0.01), (0, 0.01)]).values)
+            eager.values[k],
+            slice_image(
+                ds.isel(frame=k), 0.004, 0.006, resolution=2e-4, extent=[(0, 0.01), (0, 0.01)]
+            ).values,
+        )
     assert eager.any()
     with dask.config.set(scheduler=_RaiseOnCompute()):
         # with extent/bounds given nothing is read (the defaults read the first frame's box)
-        lazy = slice_image(ds.chunk({"frame": 2}), 0.004, 0.006, resolution=2e-4,
-                           extent=[(0, 0.01), (0, 0.01)])
+        lazy = slice_image(
+            ds.chunk({"frame": 2}), 0.004, 0.006, resolution=2e-4, extent=[(0, 0.01), (0, 0.01)]
+        )
         lazy_vox = voxelize(ds.chunk({"frame": 2}), 5e-4, bounds=[(0, 0.01)] * 3)
     assert lazy.chunks is not None and lazy_vox.chunks is not None
     np.testing.assert_array_equal(lazy.values, eager.values)
@@ -175,8 +186,9 @@ def test_triclinic_periodic_images_shift_by_the_cell_vectors():
     # b vector (xy, ly, 0), not straight across
     ds = spheres([[0.5, 0.98, 0.5]], [0.08], boundary="pp pp pp")
     ds["box_tilt"] = (("frame", "tilt"), [[0.3, 0.0, 0.0]])
-    img = slice_image(ds.isel(frame=0), 0.5, 0.5, resolution=0.01,
-                      extent=[(-0.5, 1.5), (-0.5, 1.5)])
+    img = slice_image(
+        ds.isel(frame=0), 0.5, 0.5, resolution=0.01, extent=[(-0.5, 1.5), (-0.5, 1.5)]
+    )
     ys, xs = np.nonzero(img.sel(y=slice(-0.5, 0.5), x=slice(-0.5, 0.9)).values)
     low = img.sel(y=slice(-0.5, 0.5), x=slice(-0.5, 0.9))
     assert float(low.x.values[xs].mean()) == pytest.approx(0.5 - 0.3, abs=1e-9)  # centroid

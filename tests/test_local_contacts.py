@@ -186,13 +186,17 @@ def test_per_processor_files_of_one_step_are_merged(tmp_path):
     # with newton off a pair across the processor boundary is in both files
     def row(a, b):
         return [0, 0, 0, 1, 0, 0] + [0] * 6 + [a, b, 0] + [0] * 17
+
     _write_local(tmp_path / "pairs.0.local", [row(1, 2), row(3, 4)], 32, step=500)
     _write_local(tmp_path / "pairs.1.local", [row(4, 3), row(5, 6)], 32, step=500)
     with pytest.warns(UserWarning, match="repeat a pair"):
         ds = open_contacts(str(tmp_path / "pairs.*.local"))
     assert ds.step.values.tolist() == [500] and ds.ncontacts.values.tolist() == [3]
     assert list(zip(ds.i.values.tolist(), ds.j.values.tolist(), strict=True)) == [
-        (1, 2), (3, 4), (5, 6)]
+        (1, 2),
+        (3, 4),
+        (5, 6),
+    ]
     assert ds.frame.values.tolist() == [0, 0, 0]
 
 
@@ -235,18 +239,25 @@ def test_contact_layout_table():
     assert layout[18] == ("torque", "x") and layout[24] == ("contact_area", None)
     every = contact_layout(ALL_KEYWORDS)
     assert len(every) == 33 and every[30:] == [
-        ("contact_area", None), ("overlap", None), ("heat_flux", None)]
+        ("contact_area", None),
+        ("overlap", None),
+        ("heat_flux", None),
+    ]
     wall = contact_layout("force id vel pos", kind="wall")
     assert wall[0] == ("contact_point", "x") and wall[12:15] == [
-        ("wall", None), ("triangle", None), ("i", None)]
+        ("wall", None),
+        ("triangle", None),
+        ("i", None),
+    ]
     with pytest.raises(ValueError, match="unknown"):
         contact_layout("pos spin")
 
 
 def test_compute_without_keywords_in_the_deck(tmp_path):
     deck = tmp_path / "in.deck"
-    deck.write_text("compute pgl all pair/gran/local\ndump d all local 100 pairs.local c_pgl[1] &\n"
-                    "  c_pgl[2]\n")
+    deck.write_text(
+        "compute pgl all pair/gran/local\ndump d all local 100 pairs.local c_pgl[1] &\n  c_pgl[2]\n"
+    )
     row = [0, 0, 0, 1, 0, 0] + [0] * 6 + [1, 2, 0] + [3, 0, 0] + [0, 0, 0.5] + [7, 8, 9] + [4e-6]
     path = _write_local(tmp_path / "pairs.local", [row], 25)
     for ds in (open_contacts(path, deck=deck), open_contacts(path)):  # deck, or the column count
@@ -275,7 +286,8 @@ def test_swap_torque_from_force_and_positions(tmp_path):
     np.testing.assert_allclose(ds.torque.values[0], [0, 0, lever_2])
     np.testing.assert_allclose(ds.force.values[0], [2, -1, 0])
     no_geometry = open_contacts(
-        _write_local(tmp_path / "q.local", [row[6:]], 9), keywords="id force torque")
+        _write_local(tmp_path / "q.local", [row[6:]], 9), keywords="id force torque"
+    )
     assert bool(no_geometry.torque.isnull().all())  # unknown without the lever arms
 
 
@@ -337,8 +349,10 @@ def test_quaternion_columns_are_refused_unless_the_layout_is_given(tmp_path):
 
 
 def test_vector_column_and_mixed_computes_are_refused(tmp_path):
-    head = ("ITEM: TIMESTEP\n500\nITEM: NUMBER OF ENTRIES\n1\nITEM: BOX BOUNDS ff ff ff\n"
-            "0 1\n0 1\n0 1\nITEM: ENTRIES ")
+    head = (
+        "ITEM: TIMESTEP\n500\nITEM: NUMBER OF ENTRIES\n1\nITEM: BOX BOUNDS ff ff ff\n"
+        "0 1\n0 1\n0 1\nITEM: ENTRIES "
+    )
     (tmp_path / "m.local").write_text(head + "c_msm \n0.00014 \n")
     with pytest.raises(LocalFormatError, match=r"c_msm is a local vector"):
         open_contacts(tmp_path / "m.local")
@@ -357,9 +371,14 @@ def test_whole_vectors_of_a_guessed_layout_still_open(tmp_path):
 
 
 def _real_local_files():
-    return sorted(str(p.relative_to(DATA)) for p in DATA.rglob("*")
-                  if p.is_file() and "bad" not in p.parts and "multisphere" not in p.parts
-                  and b"ITEM: NUMBER OF ENTRIES" in p.read_bytes()[:200])
+    return sorted(
+        str(p.relative_to(DATA))
+        for p in DATA.rglob("*")
+        if p.is_file()
+        and "bad" not in p.parts
+        and "multisphere" not in p.parts
+        and b"ITEM: NUMBER OF ENTRIES" in p.read_bytes()[:200]
+    )
 
 
 @pytest.mark.parametrize("name", _real_local_files())

@@ -74,8 +74,12 @@ def _run(folder, deck):
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     subprocess.run(
         [shutil.which("liggghts") or "liggghts", "-in", "in.pairs", "-log", "log.liggghts"],
-        cwd=folder, env=env, check=True, timeout=120,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        cwd=folder,
+        env=env,
+        check=True,
+        timeout=120,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     return folder
 
@@ -98,8 +102,15 @@ def default_run(tmp_path_factory):
 
 def test_keywords_from_the_deck_decode_the_columns(run_dir):
     contacts = granxr.open_contacts(run_dir / "post" / "pairs.local", deck=run_dir / "in.pairs")
-    assert set(contacts.data_vars) >= {"position_i", "position_j", "i", "j", "periodic",
-                                       "force", "overlap"}
+    assert set(contacts.data_vars) >= {
+        "position_i",
+        "position_j",
+        "i",
+        "j",
+        "periodic",
+        "force",
+        "overlap",
+    }
     assert "force_normal" not in contacts and "history" not in contacts
     assert contacts.step.values.tolist() == [4000, 8000, 12000]
     assert int(contacts.ncontacts[-1]) > 100  # the bed has settled by then
@@ -138,7 +149,8 @@ def test_log_and_system(run_dir, tmp_path):
 
 def test_compute_without_keywords(default_run):
     contacts = granxr.open_contacts(
-        default_run / "post" / "pairs.local", deck=default_run / "in.pairs")
+        default_run / "post" / "pairs.local", deck=default_run / "in.pairs"
+    )
     assert {"torque", "history", "contact_area", "velocity_i"} <= set(contacts.data_vars)
     assert "overlap" not in contacts and "force_normal" not in contacts
     joined = attach_particles(contacts, granxr.open_trajectory(default_run / "post" / "dump.test"))
@@ -152,7 +164,8 @@ def test_compute_without_keywords(default_run):
 
 def test_geometric_pairs_are_the_liggghts_pairs(default_run):
     contacts = granxr.open_contacts(
-        default_run / "post" / "pairs.local", deck=default_run / "in.pairs")
+        default_run / "post" / "pairs.local", deck=default_run / "in.pairs"
+    )
     particles = granxr.open_trajectory(default_run / "post" / "dump.test")
     pairs = particles.gran.contacts(progress=False)
     # LIGGGHTS reports the pairs with r < r_i + r_j, as the cell-list search finds them

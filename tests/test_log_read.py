@@ -76,8 +76,13 @@ def test_timestep_from_real_log(data_dir):
 
 def test_timestep_changes_between_runs(tmp_path):
     text = (
-        "timestep 0.001\nrun 10\n" + HEADER + "Step Atoms\n0 10\n10 10\n" + LOOP.format(n=10)
-        + "timestep ${dt}\ntimestep 0.01\nrun 10\n" + HEADER + "Step Atoms\n10 10\n20 10\n"
+        "timestep 0.001\nrun 10\n"
+        + HEADER
+        + "Step Atoms\n0 10\n10 10\n"
+        + LOOP.format(n=10)
+        + "timestep ${dt}\ntimestep 0.01\nrun 10\n"
+        + HEADER
+        + "Step Atoms\n10 10\n20 10\n"
         + LOOP.format(n=10)
     )
     log = tmp_path / "log.liggghts"
@@ -115,8 +120,13 @@ def test_warnings_and_info_lines(tmp_path):
 
 def test_run_that_fails_in_setup(tmp_path):
     text = (
-        "run 10\n" + HEADER + "Step Atoms\n0 1\n10 1\n" + LOOP.format(n=10)
-        + "run 10\n" + HEADER + "ERROR: Lost atoms: original 1 current 0 (thermo.cpp:389)\n"
+        "run 10\n"
+        + HEADER
+        + "Step Atoms\n0 1\n10 1\n"
+        + LOOP.format(n=10)
+        + "run 10\n"
+        + HEADER
+        + "ERROR: Lost atoms: original 1 current 0 (thermo.cpp:389)\n"
     )
     log = tmp_path / "log.liggghts"
     log.write_text(text)
@@ -127,8 +137,14 @@ def test_run_that_fails_in_setup(tmp_path):
 
 def test_columns_change_between_runs(tmp_path):
     text = (
-        "run 1\n" + HEADER + "Step Atoms KinEng\n0 0 0\n1 5 0.5\n" + LOOP.format(n=1)
-        + "run 1\n" + HEADER + "Step Atoms Volume\n1 5 2.0\n2 5 2.0\n" + LOOP.format(n=1)
+        "run 1\n"
+        + HEADER
+        + "Step Atoms KinEng\n0 0 0\n1 5 0.5\n"
+        + LOOP.format(n=1)
+        + "run 1\n"
+        + HEADER
+        + "Step Atoms Volume\n1 5 2.0\n2 5 2.0\n"
+        + LOOP.format(n=1)
     )
     log = tmp_path / "log.liggghts"
     log.write_text(text)
@@ -170,8 +186,6 @@ def test_public_name():
 def _bad_logs(data_dir_path):
     manifest = json.loads((data_dir_path / "bad" / "manifest.json").read_text())
     return sorted(k for k, v in manifest["cases"].items() if v["kind"] == "log")
-
-
 
 
 @pytest.mark.parametrize("name", _bad_logs(DATA))

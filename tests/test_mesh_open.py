@@ -23,9 +23,15 @@ DATA = Path(__file__).parent / "data" / "vtk"
 def _mesh(triangles, **cell_data) -> VTKData:
     tri = np.asarray(triangles, np.float32)
     n = tri.shape[0]
-    return VTKData(kind="polydata", path="", points=tri.reshape(-1, 3),
-                   connectivity=np.arange(3 * n), offsets=np.arange(0, 3 * n + 1, 3),
-                   cell_types=np.full(n, 5, np.uint8), cell_data=cell_data)
+    return VTKData(
+        kind="polydata",
+        path="",
+        points=tri.reshape(-1, 3),
+        connectivity=np.arange(3 * n),
+        offsets=np.arange(0, 3 * n + 1, 3),
+        cell_types=np.full(n, 5, np.uint8),
+        cell_data=cell_data,
+    )
 
 
 def test_inclined_triangle_area_and_normal_are_3d():
@@ -72,7 +78,8 @@ def test_series_static_mesh_and_interpolated_point_data():
     faces = granxr.open_mesh(DATA / "chute_wear/post/meshall_100000.vtk")
     # interpolated vertex values smooth the face values but keep the overall level
     assert float(ds.gran.mean_pressure()[0]) == pytest.approx(
-        float(faces.gran.mean_pressure()[0]), rel=0.2)
+        float(faces.gran.mean_pressure()[0]), rel=0.2
+    )
     np.testing.assert_allclose(ds.points.values, faces.points.values)
 
 
@@ -81,8 +88,10 @@ def test_triangles_back_in_stl_order_by_meshid(tmp_path):
     tris = rng.random((6, 3, 3))
     order = rng.permutation(6)  # as an MPI run writes them, grouped by owner
     for step in (5, 15):
-        write_vtk(tmp_path / f"m_{step}.vtk", _mesh(
-            tris[order], meshid=order.astype(np.int32), wear=order * 1.0 + step))
+        write_vtk(
+            tmp_path / f"m_{step}.vtk",
+            _mesh(tris[order], meshid=order.astype(np.int32), wear=order * 1.0 + step),
+        )
     ds = granxr.open_mesh(str(tmp_path / "m_*.vtk"))
     np.testing.assert_allclose(ds.points.values, tris.astype(np.float32), rtol=1e-7)
     assert ds.meshid.values.tolist() == [list(range(6))] * 2
@@ -115,9 +124,13 @@ def test_mesh_stl_output_equals_vtk_output_and_input_times_scale():
 def test_moving_mesh_keeps_points_per_frame(tmp_path):
     tri = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float)
     for k in range(3):
-        write_vtk(tmp_path / f"mv_{k * 100}.vtp", _mesh(tri + [0, 0, 0.5 * k],
-                                                        v=np.array([[0, 0, 0.5]])),
-                  format="xml", binary=True, compressor="zlib")
+        write_vtk(
+            tmp_path / f"mv_{k * 100}.vtp",
+            _mesh(tri + [0, 0, 0.5 * k], v=np.array([[0, 0, 0.5]])),
+            format="xml",
+            binary=True,
+            compressor="zlib",
+        )
     ds = granxr.open_mesh(str(tmp_path / "mv_*.vtp"))
     assert ds.attrs["mesh_motion"] == "moving"
     assert ds.points.dims == ("frame", "cell", "vertex", "spatial")
@@ -128,8 +141,13 @@ def test_moving_mesh_keeps_points_per_frame(tmp_path):
 
 def test_wall_force_without_stress_components_uses_normal_part():
     tri = np.array([[[0, 0, 0], [2, 0, 0], [0, 2, 0]]], float)  # area 2, normal +z
-    ds = granxr.io.mesh._assemble([granxr.io.mesh._MeshFrame(
-        "mem", 0, tri, cell_data={"normal_stress_average": np.array([3.0])})])
+    ds = granxr.io.mesh._assemble(
+        [
+            granxr.io.mesh._MeshFrame(
+                "mem", 0, tri, cell_data={"normal_stress_average": np.array([3.0])}
+            )
+        ]
+    )
     force = wall_force(ds)
     assert force.values.tolist() == [[0.0, 0.0, 6.0]]
     assert "normal part only" in force.attrs["comment"]
@@ -166,9 +184,14 @@ def test_bad_mesh_series(tmp_path):
     with pytest.raises(VTKFormatError, match="2 triangles") as err:
         granxr.open_mesh(str(tmp_path / "a_*.vtk"))
     assert "a_2.vtk" in str(err.value)
-    quad = VTKData(kind="polydata", path="", points=np.zeros((4, 3), np.float32),
-                   connectivity=np.arange(4), offsets=np.array([0, 4]),
-                   cell_types=np.array([9], np.uint8))
+    quad = VTKData(
+        kind="polydata",
+        path="",
+        points=np.zeros((4, 3), np.float32),
+        connectivity=np.arange(4),
+        offsets=np.array([0, 4]),
+        cell_types=np.array([9], np.uint8),
+    )
     write_vtk(tmp_path / "q.vtk", quad)
     with pytest.raises(VTKFormatError, match="triangles"):
         granxr.open_mesh(tmp_path / "q.vtk")
@@ -182,8 +205,9 @@ def test_units_follow_the_dataset_unit_system():
     force = cgs.gran.wall_force()
     np.testing.assert_allclose(force.values, si.gran.wall_force().values * 1e5)  # N -> dyn
     assert force.attrs["units"] != "N"
-    np.testing.assert_allclose(cgs.gran.mean_pressure().values,
-                               si.gran.mean_pressure().values * 10.0)  # Pa -> dyn cm-2
+    np.testing.assert_allclose(
+        cgs.gran.mean_pressure().values, si.gran.mean_pressure().values * 10.0
+    )  # Pa -> dyn cm-2
 
 
 def test_mpi_run_triangles_back_in_stl_order_and_force_matches_thermo():
@@ -203,8 +227,9 @@ def test_mpi_run_triangles_back_in_stl_order_and_force_matches_thermo():
     log = (folder / "log.liggghts").read_text().splitlines()
     row = next(line.split() for line in log if line.split()[:1] == ["4000"])
     for ds in (legacy, pvtp):
-        np.testing.assert_allclose(ds.gran.wall_force().values[2], [float(v) for v in row[3:6]],
-                                   rtol=1e-6)
+        np.testing.assert_allclose(
+            ds.gran.wall_force().values[2], [float(v) for v in row[3:6]], rtol=1e-6
+        )
 
 
 def test_wall_velocity_written_only_once_the_mesh_moves_is_kept():
@@ -237,8 +262,10 @@ def test_integer_array_absent_in_some_frames_keeps_its_dtype(tmp_path):
     tri = np.zeros((2, 3, 3))
     tri[:, 1, 0] = tri[:, 2, 1] = 1
     write_vtk(tmp_path / "w_1.vtk", _mesh(tri, wear=np.array([1.0, 2.0])))
-    write_vtk(tmp_path / "w_2.vtk", _mesh(tri, wear=np.array([3.0, 4.0]),
-                                          owner=np.array([0, 1], np.int32)))
+    write_vtk(
+        tmp_path / "w_2.vtk",
+        _mesh(tri, wear=np.array([3.0, 4.0]), owner=np.array([0, 1], np.int32)),
+    )
     ds = granxr.open_mesh(str(tmp_path / "w_*.vtk"))
     assert ds.wear.values.tolist() == [[1.0, 2.0], [3.0, 4.0]]
     assert ds.owner.dtype == np.int32
@@ -258,8 +285,14 @@ def test_array_of_one_block_only_is_kept_for_its_cells():
     tri = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float)
     moving = _mesh(tri, v=np.array([[0.0, 0.0, 0.5]]), meshid=np.array([0], np.int32))
     still = _mesh(tri + 2, meshid=np.array([0], np.int32))
-    data = VTKData(kind="multiblock", path="", blocks=[
-        VTKBlock(name="lid", index=0, data=moving), VTKBlock(name="floor", index=1, data=still)])
+    data = VTKData(
+        kind="multiblock",
+        path="",
+        blocks=[
+            VTKBlock(name="lid", index=0, data=moving),
+            VTKBlock(name="floor", index=1, data=still),
+        ],
+    )
     ds = _assemble([_from_vtk("mem", data, 0, None)])
     assert ds.mesh.values.tolist() == ["lid", "floor"]
     assert ds.v.values[0, 0].tolist() == [0.0, 0.0, 0.5]

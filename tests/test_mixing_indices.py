@@ -31,8 +31,7 @@ def test_fully_segregated_limits():
     ds = mixture("segregated")
     for by in ("number", "volume"):
         np.testing.assert_allclose(segregation_intensity(ds, bins=4, range=RANGE, by=by), 1.0)
-        np.testing.assert_allclose(lacey_index(ds, bins=4, range=RANGE, by=by), 0.0,
-                                   atol=1e-12)
+        np.testing.assert_allclose(lacey_index(ds, bins=4, range=RANGE, by=by), 0.0, atol=1e-12)
 
 
 def test_random_mixture_limits():

@@ -48,8 +48,14 @@ def case(seed):
     rng = np.random.default_rng(seed)
     boundary = ["ff ff ff", "pp pp ff", "pp pp pp", "pp ff pp"][seed % 4]
     tilt = tuple(rng.uniform(-2e-3, 2e-3, 3)) if seed % 3 == 0 else None
-    return make_trajectory(n_particles=int(rng.integers(150, 350)), n_frames=2, seed=seed,
-                           boundary=boundary, tilt=tilt, insert_over_time=seed % 2 == 1)
+    return make_trajectory(
+        n_particles=int(rng.integers(150, 350)),
+        n_frames=2,
+        seed=seed,
+        boundary=boundary,
+        tilt=tilt,
+        insert_over_time=seed % 2 == 1,
+    )
 
 
 @pytest.mark.parametrize("seed", range(10))
@@ -60,9 +66,17 @@ def test_contacts_match_brute_force(seed):
     for f in range(ds.sizes["frame"]):
         expected = brute_contacts(ds, f, skin=skin)
         rows = c.where(c.frame == f, drop=True)
-        got = dict(zip(zip(rows.i.values.astype(int).tolist(), rows.j.values.astype(int).tolist(),
-                           strict=True),
-                       zip(rows.distance.values, rows.overlap.values, strict=True), strict=True))
+        got = dict(
+            zip(
+                zip(
+                    rows.i.values.astype(int).tolist(),
+                    rows.j.values.astype(int).tolist(),
+                    strict=True,
+                ),
+                zip(rows.distance.values, rows.overlap.values, strict=True),
+                strict=True,
+            )
+        )
         assert set(got) == set(expected)
         for key, (d, ov) in expected.items():
             assert got[key][0] == pytest.approx(d, rel=1e-10)
@@ -81,17 +95,29 @@ def test_cutoff_criterion_and_layout():
     assert c.frame.dims == ("contact",) and "timestep" in c.coords
     assert c.attrs["contact_kind"] == "pair"
     # periodic flag: the pairs whose plain centre difference is not the shortest image
-    pos = {int(p): np.array([ds[v].sel(particle=p).item(0) for v in "xyz"])
-           for p in np.unique(np.r_[c.i.values, c.j.values])}
-    plain = np.array([np.linalg.norm(pos[int(j)] - pos[int(i)])
-                      for i, j in zip(c.i.values, c.j.values, strict=True)])
+    pos = {
+        int(p): np.array([ds[v].sel(particle=p).item(0) for v in "xyz"])
+        for p in np.unique(np.r_[c.i.values, c.j.values])
+    }
+    plain = np.array(
+        [
+            np.linalg.norm(pos[int(j)] - pos[int(i)])
+            for i, j in zip(c.i.values, c.j.values, strict=True)
+        ]
+    )
     assert np.array_equal(c.periodic.values == 1, ~np.isclose(plain, c.distance.values))
 
 
 def _pair_ds(positions, radii, boundary="ff ff ff"):
     n = len(radii)
-    ds = make_trajectory(n_particles=n, n_frames=1, seed=0, boundary=boundary,
-                         columns=("x", "y", "z", "radius"), box=(-1, 2, -1, 2, -1, 2))
+    ds = make_trajectory(
+        n_particles=n,
+        n_frames=1,
+        seed=0,
+        boundary=boundary,
+        columns=("x", "y", "z", "radius"),
+        box=(-1, 2, -1, 2, -1, 2),
+    )
     pos = np.asarray(positions, float).reshape(1, n, 3)
     for k, c in enumerate("xyz"):
         ds[c].values[:] = pos[..., k]
@@ -143,8 +169,9 @@ def test_ids_not_in_row_order_still_give_i_less_than_j():
 
 
 def test_overlaps_and_coordination_agree_with_contacts():
-    ds = make_trajectory(n_particles=300, n_frames=3, seed=2, boundary="pp pp ff",
-                         insert_over_time=True)
+    ds = make_trajectory(
+        n_particles=300, n_frames=3, seed=2, boundary="pp pp ff", insert_over_time=True
+    )
     c = contacts(ds, progress=False)
     ov = overlaps(ds, progress=False)
     assert np.array_equal(ov.values, c.overlap.values) and "i" in ov.coords
@@ -152,8 +179,9 @@ def test_overlaps_and_coordination_agree_with_contacts():
     assert z.dims == ("frame", "particle")
     for f in range(3):
         rows = c.where(c.frame == f, drop=True)
-        counts = np.bincount(np.r_[rows.i.values, rows.j.values].astype(int),
-                             minlength=int(ds.particle.max()) + 1)[ds.particle.values]
+        counts = np.bincount(
+            np.r_[rows.i.values, rows.j.values].astype(int), minlength=int(ds.particle.max()) + 1
+        )[ds.particle.values]
         present = ds.x.isel(frame=f).notnull().values
         assert np.array_equal(z.isel(frame=f).values[present], counts[present])
         assert np.isnan(z.isel(frame=f).values[~present]).all()
@@ -175,9 +203,11 @@ def test_missing_radius_needs_cutoff():
 
 # ---- dask --------------------------------------------------------------------
 
+
 def test_contacts_on_dask_equal_numpy():
-    ds = make_trajectory(n_particles=300, n_frames=4, seed=5, boundary="pp pp pp",
-                         tilt=(1e-3, 0, 5e-4))
+    ds = make_trajectory(
+        n_particles=300, n_frames=4, seed=5, boundary="pp pp pp", tilt=(1e-3, 0, 5e-4)
+    )
     ref = contacts(ds, progress=False)
     got = contacts(ds.chunk({"frame": 1}))
     xr.testing.assert_identical(got, ref)
@@ -195,8 +225,9 @@ def test_coordination_is_lazy_on_dask():
 @pytest.mark.parametrize("seed", range(3))
 def test_numpy_inputs_give_what_the_dask_path_gives(seed):
     # numpy-backed inputs skip apply_ufunc / assign_coords; the result must not change
-    ds = make_trajectory(n_particles=300, n_frames=3, seed=seed, boundary="pp pp ff",
-                         insert_over_time=True)
+    ds = make_trajectory(
+        n_particles=300, n_frames=3, seed=seed, boundary="pp pp ff", insert_over_time=True
+    )
     for sub in (ds, ds.isel(frame=1), ds.transpose("particle", "frame", ...)):
         lazy = sub.chunk({"frame": 1}) if "frame" in sub.dims else sub.chunk()
         xr.testing.assert_identical(coordination(sub), coordination(lazy).compute())
@@ -211,9 +242,12 @@ def test_numpy_inputs_give_what_the_dask_path_gives(seed):
 def test_contacts_on_distributed_local_cluster():
     distributed = pytest.importorskip("distributed")
     ds = make_trajectory(n_particles=200, n_frames=4, seed=6, boundary="pp pp pp")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster, \
-            distributed.Client(cluster):
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster),
+    ):
         got = contacts(ds.chunk({"frame": 1}))
         z = coordination(ds.chunk({"frame": 2})).compute()
     xr.testing.assert_identical(got, contacts(ds, progress=False))
@@ -222,10 +256,10 @@ def test_contacts_on_distributed_local_cluster():
 
 # ---- walls -------------------------------------------------------------------
 
+
 def test_wall_contacts_against_direct_computation():
     ds = make_trajectory(n_particles=400, n_frames=2, seed=3)
-    walls = [Plane([0, 0, 0], "z"), Plane([0.01, 0, 0], [-1, 0, 0]),
-             Plane([0, 0, 5e-3], [0, 1, 1])]
+    walls = [Plane([0, 0, 0], "z"), Plane([0.01, 0, 0], [-1, 0, 0]), Plane([0, 0, 5e-3], [0, 1, 1])]
     wc = wall_contacts(ds, walls)
     expected = set()
     for f in range(2):
@@ -235,13 +269,13 @@ def test_wall_contacts_against_direct_computation():
             d = np.abs((pts - plane.point) @ plane.normal)
             for p in np.flatnonzero(one.radius.values - d > 0):
                 expected.add((f, int(one.particle[p]), w))
-    got = set(zip(wc.frame.values.tolist(), wc.i.values.tolist(), wc.wall.values.tolist(),
-                  strict=True))
+    got = set(
+        zip(wc.frame.values.tolist(), wc.i.values.tolist(), wc.wall.values.tolist(), strict=True)
+    )
     assert got == expected
     # the contact point lies on the wall plane, one distance away along the normal
     for w, plane in enumerate(walls):
         sel = wc.where(wc.wall == w, drop=True)
         assert np.allclose((sel.contact_point.values - plane.point) @ plane.normal, 0, atol=1e-15)
     assert np.all(wc.triangle.values == -1)
-    assert np.allclose(wc.overlap + wc.distance,
-                       ds.radius.isel(frame=0).sel(particle=wc.i).values)
+    assert np.allclose(wc.overlap + wc.distance, ds.radius.isel(frame=0).sel(particle=wc.i).values)

@@ -13,7 +13,8 @@ from granxr.analysis.forcechains import force_chains, particle_stress
 def make_contacts(i, j, normal, force, distance=None, frame=None):
     n = len(i)
     data = {
-        "i": ("contact", np.asarray(i)), "j": ("contact", np.asarray(j)),
+        "i": ("contact", np.asarray(i)),
+        "j": ("contact", np.asarray(j)),
         "normal": (("contact", "spatial"), np.asarray(normal, float)),
         "distance": ("contact", np.ones(n) if distance is None else np.asarray(distance, float)),
         "force": (("contact", "spatial"), np.asarray(force, float)),
@@ -48,9 +49,12 @@ def test_result_does_not_depend_on_which_particle_is_i():
 
 def test_bent_path_is_not_a_chain():
     # 1-2 along z, 2-3 along x: grain 2's principal direction cannot serve both
-    c = make_contacts([1, 2, 1, 2, 3], [2, 3, 11, 12, 13],
-                      [[0, 0, 1], [1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 1, 0]],
-                      [[0, 0, -1], [-1, 0, 0], [0, -0.01, 0], [0, -0.01, 0], [0, -0.01, 0]])
+    c = make_contacts(
+        [1, 2, 1, 2, 3],
+        [2, 3, 11, 12, 13],
+        [[0, 0, 1], [1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 1, 0]],
+        [[0, 0, -1], [-1, 0, 0], [0, -0.01, 0], [0, -0.01, 0], [0, -0.01, 0]],
+    )
     assert np.all(force_chains(c).values == -1)
 
 
@@ -86,8 +90,10 @@ def test_bad_arguments():
 @pytest.fixture
 def real(data_dir):
     path = data_dir / "neighbors"
-    return (granxr.open_contacts(path / "pairs.local", progress=False),
-            granxr.open_trajectory(path / "dump.newModels"))
+    return (
+        granxr.open_contacts(path / "pairs.local", progress=False),
+        granxr.open_trajectory(path / "dump.newModels"),
+    )
 
 
 def test_particle_stress_matches_liggghts_stress_atom(real):
@@ -97,8 +103,10 @@ def test_particle_stress_matches_liggghts_stress_atom(real):
     one = particles.sel(frame=particles.frame[particles.timestep == 5000].item(), particle=ids)
     # LIGGGHTS compute stress/atom: -(m v v + W), W the per-atom virial (pressure x volume)
     velocity = np.stack([one[v].values for v in ("vx", "vy", "vz")], axis=1)
-    virial = -np.stack([one[f"c_str[{k}]"].values for k in (1, 2, 3)], axis=1) \
+    virial = (
+        -np.stack([one[f"c_str[{k}]"].values for k in (1, 2, 3)], axis=1)
         - one.mass.values[:, None] * velocity**2
+    )
     mine = np.stack([stress[:, k, k] for k in range(3)], axis=1)
     rel = np.abs(mine - virial).max(axis=1) / np.abs(virial).max(axis=1)
     # dumps hold 6 digits and grains touching walls carry a wall virial we do not see
@@ -116,8 +124,9 @@ def test_chains_on_real_contacts_satisfy_the_criterion(real):
         ch = chain.values[rows]
         ids, stress = particle_stress(one)
         values, vectors = np.linalg.eigh(stress)
-        strong = dict(zip(ids.tolist(), (values[:, -1] > values[:, -1].mean()).tolist(),
-                          strict=True))
+        strong = dict(
+            zip(ids.tolist(), (values[:, -1] > values[:, -1].mean()).tolist(), strict=True)
+        )
         e1 = dict(zip(ids.tolist(), vectors[:, :, -1], strict=True))
         for k in np.flatnonzero(ch >= 0):
             a, b = int(one.i[k]), int(one.j[k])

@@ -142,12 +142,14 @@ def test_bad_input_raises():
 
 def test_tiny_cutoff_does_not_allocate_huge_grid():
     pts = np.random.default_rng(0).random((1000, 3)) * 1e3
-    grid = _cells.prepare_grid(pts, pts.min(0), np.diag(np.ptp(pts, 0)), [False] * 3, 1e-9,
-                               np.ptp(pts, 0))
+    grid = _cells.prepare_grid(
+        pts, pts.min(0), np.diag(np.ptp(pts, 0)), [False] * 3, 1e-9, np.ptp(pts, 0)
+    )
     assert np.prod(grid.ncell) <= 2 * len(pts)
 
 
 # ---- geometry ---------------------------------------------------------------
+
 
 def test_periodic_flags():
     assert periodic_flags("pp pp fm") == (True, True, False)
@@ -191,9 +193,11 @@ def test_numba_is_not_imported_until_a_kernel_runs():
     import subprocess
     import sys
 
-    code = ("import sys, granxr, granxr.regions, granxr.analysis.neighbors, "
-            "granxr.analysis.select, granxr.analysis.concat; "
-            "print('numba' in sys.modules)")
+    code = (
+        "import sys, granxr, granxr.regions, granxr.analysis.neighbors, "
+        "granxr.analysis.select, granxr.analysis.concat; "
+        "print('numba' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -228,8 +232,11 @@ def test_radii_criterion_inside_the_search(seed, backend):
     rng = np.random.default_rng(seed + 100)
     radii = rng.uniform(0.2, 0.5, len(points)) * cutoff
     i, j, d = find_pairs(points, box, 2 * radii.max(), radii=radii, backend=backend)
-    expected = {k for k, dist in brute_pairs(box.wrap(points), box, 2 * radii.max()).items()
-                if dist < radii[k[0]] + radii[k[1]]}
+    expected = {
+        k
+        for k, dist in brute_pairs(box.wrap(points), box, 2 * radii.max()).items()
+        if dist < radii[k[0]] + radii[k[1]]
+    }
     assert set(zip(i.tolist(), j.tolist(), strict=True)) == expected
     with pytest.raises(ValueError, match="radii"):
         find_pairs(points, box, cutoff, radii=radii[:-1])

@@ -11,8 +11,10 @@ import granxr
 @pytest.fixture
 def real(data_dir):
     path = data_dir / "neighbors"
-    return (granxr.open_trajectory(path / "dump.newModels"),
-            granxr.open_contacts(path / "pairs.local", progress=False))
+    return (
+        granxr.open_trajectory(path / "dump.newModels"),
+        granxr.open_contacts(path / "pairs.local", progress=False),
+    )
 
 
 def test_pairs_equal_liggghts_pair_gran_local(real):
@@ -21,8 +23,9 @@ def test_pairs_equal_liggghts_pair_gran_local(real):
     mine = particles.isel(frame=[frame]).gran.contacts(progress=False)
     ref = pairs.isel(contact=np.flatnonzero(pairs.timestep.values == 5000))
     key = list(zip(mine.i.values.tolist(), mine.j.values.tolist(), strict=True))
-    ref_key = list(zip(ref.i.values.astype(int).tolist(), ref.j.values.astype(int).tolist(),
-                       strict=True))
+    ref_key = list(
+        zip(ref.i.values.astype(int).tolist(), ref.j.values.astype(int).tolist(), strict=True)
+    )
     assert len(key) == 159 and sorted(key) == sorted(ref_key)
     order = np.argsort([ref_key.index(k) for k in key])
     # positions are dumped with 6 digits: overlaps agree to ~1e-7 m (they are ~1e-4 m)

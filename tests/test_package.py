@@ -102,7 +102,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     def visit(node, path, on_path):
         for nxt in sorted(graph[node]):
             if nxt in on_path:
-                found.append(path[path.index(nxt):] + [nxt])
+                found.append(path[path.index(nxt) :] + [nxt])
             elif nxt not in done:
                 visit(nxt, [*path, nxt], on_path | {nxt})
         done.add(node)

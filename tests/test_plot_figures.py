@@ -60,8 +60,9 @@ def test_snapshot_draws_circles_of_the_particle_radii():
     assert len(circles.get_offsets()) == 12
     # offsets in data units: (y, z) of the particles, drawn far (small x) to near
     order = np.argsort(frame.x.values)
-    np.testing.assert_allclose(circles.get_offsets(), np.stack(
-        [frame.y.values[order], frame.z.values[order]], axis=1))
+    np.testing.assert_allclose(
+        circles.get_offsets(), np.stack([frame.y.values[order], frame.z.values[order]], axis=1)
+    )
     np.testing.assert_allclose(circles._widths, frame.radius.values[order])  # half-widths
     np.testing.assert_allclose(circles.get_array(), frame.vz.values[order])
     slab = plot.snapshot(frame, slab=(0.0, 0.005))
@@ -82,7 +83,9 @@ def test_image_extent_in_physical_units():
 
 
 def test_importing_plot_does_not_import_matplotlib():
-    code = ("import sys, granxr, granxr.analysis.plot, granxr.analysis.imaging;"
-            "print('matplotlib' in sys.modules)")
+    code = (
+        "import sys, granxr, granxr.analysis.plot, granxr.analysis.imaging;"
+        "print('matplotlib' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -35,12 +35,24 @@ def assert_monte_carlo_volume(region, lo, hi, expected):
     "region, expected, lo, hi",
     [
         (Box([0, 0, 0], [1, 2, 3]), 6.0, [-0.5] * 3, [1.5, 2.5, 3.5]),
-        (Sphere([0.1, -0.2, 0.3], 0.7), 4 / 3 * np.pi * 0.7**3, [-0.9, -1.2, -0.7],
-         [1.1, 0.8, 1.3]),
-        (Cylinder([0, 0, 0], 0.5, "x", 2.0), np.pi * 0.25 * 2.0, [-1.5, -0.8, -0.8],
-         [1.5, 0.8, 0.8]),
-        (Cylinder([0.2, 0.1, 0], 0.4, [1, 1, 1], 1.0), np.pi * 0.16, [-0.7, -0.8, -0.9],
-         [1.1, 1.0, 0.9]),
+        (
+            Sphere([0.1, -0.2, 0.3], 0.7),
+            4 / 3 * np.pi * 0.7**3,
+            [-0.9, -1.2, -0.7],
+            [1.1, 0.8, 1.3],
+        ),
+        (
+            Cylinder([0, 0, 0], 0.5, "x", 2.0),
+            np.pi * 0.25 * 2.0,
+            [-1.5, -0.8, -0.8],
+            [1.5, 0.8, 0.8],
+        ),
+        (
+            Cylinder([0.2, 0.1, 0], 0.4, [1, 1, 1], 1.0),
+            np.pi * 0.16,
+            [-0.7, -0.8, -0.9],
+            [1.1, 1.0, 0.9],
+        ),
     ],
 )
 def test_exact_volume_and_monte_carlo_containment(region, expected, lo, hi):
@@ -82,7 +94,10 @@ def test_slab_and_plane_with_oblique_normals():
 def test_cylinder_from_bounds_like_liggghts():
     c = Cylinder.from_bounds("y", (0.5, 0.5), 0.25, 0.0, 2.0)  # x=0.5, z=0.5 axis along y
     assert c.contains_points([[0.5, 1.9, 0.7], [0.5, 2.1, 0.5], [0.8, 1, 0.5]]).tolist() == [
-        True, False, False]
+        True,
+        False,
+        False,
+    ]
     assert c.volume == pytest.approx(np.pi * 0.0625 * 2)
     with pytest.raises(ValueError, match="finite"):
         Cylinder.from_bounds("z", (0, 0), 1.0, 0.0, np.inf)
@@ -114,7 +129,8 @@ def test_contains_on_dataset_excludes_absent_particles_even_for_complements():
 def test_contains_is_lazy_on_dask():
     ds = make_trajectory(n_particles=50, n_frames=4, seed=1).chunk({"frame": 2})
     region = (Box([0, 0, 0], [0.005, 0.01, 0.01]) | Cylinder([0, 0, 0], 0.004)) & ~Slab(
-        "z", 0, 1e-3)
+        "z", 0, 1e-3
+    )
     with dask.config.set(scheduler=RaiseIfComputes()):
         mask = region.contains(ds)
         assert mask.chunks is not None

@@ -8,8 +8,12 @@ import importlib
 import pytest
 
 MODULES = [
-    "granxr.analysis.geometry", "granxr.analysis.neighbors", "granxr.analysis.regions",
-    "granxr.regions", "granxr.analysis.select", "granxr.analysis.concat",
+    "granxr.analysis.geometry",
+    "granxr.analysis.neighbors",
+    "granxr.analysis.regions",
+    "granxr.regions",
+    "granxr.analysis.select",
+    "granxr.analysis.concat",
     "granxr.analysis.forcechains",
 ]
 

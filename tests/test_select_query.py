@@ -22,8 +22,9 @@ class RaiseIfComputes:
 @pytest.fixture
 def ds():
     # a column around the z axis: box centred on it so the seed's cylinder query selects some
-    return make_trajectory(n_particles=400, n_frames=3, seed=0,
-                           box=(-1e-3, 1e-3, -1e-3, 1e-3, -2e-4, 1.2e-3))
+    return make_trajectory(
+        n_particles=400, n_frames=3, seed=0, box=(-1e-3, 1e-3, -1e-3, 1e-3, -2e-4, 1.2e-3)
+    )
 
 
 def test_seed_query_matches_numpy(ds):
@@ -44,13 +45,17 @@ def test_type_and_radius_query_binds_like_pandas(ds):
     mask = query_mask(ds, "type == 2 & radius > 4e-4")
     expected = (ds.type.values == 2) & (ds.radius.values > 4e-4)
     assert np.array_equal(mask.values, expected) and expected.any()
-    assert np.array_equal(query_mask(ds, "type == 1 | ~(radius > 4e-4)").values,
-                          (ds.type.values == 1) | ~(ds.radius.values > 4e-4))
-    assert np.array_equal(query_mask(ds, "0 <= z < 5e-4").values,
-                          (ds.z.values >= 0) & (ds.z.values < 5e-4))
-    assert np.array_equal(query_mask(ds, "sqrt(x**2 + y**2) < 5e-4 and abs(vz) > 0.1").values,
-                          (np.hypot(ds.x.values, ds.y.values) < 5e-4)
-                          & (np.abs(ds.vz.values) > 0.1))
+    assert np.array_equal(
+        query_mask(ds, "type == 1 | ~(radius > 4e-4)").values,
+        (ds.type.values == 1) | ~(ds.radius.values > 4e-4),
+    )
+    assert np.array_equal(
+        query_mask(ds, "0 <= z < 5e-4").values, (ds.z.values >= 0) & (ds.z.values < 5e-4)
+    )
+    assert np.array_equal(
+        query_mask(ds, "sqrt(x**2 + y**2) < 5e-4 and abs(vz) > 0.1").values,
+        (np.hypot(ds.x.values, ds.y.values) < 5e-4) & (np.abs(ds.vz.values) > 0.1),
+    )
 
 
 def test_backtick_names(ds):

@@ -42,8 +42,15 @@ def _fit(tmp_path, **kw):
     kw.setdefault("run_sweep", synthetic_sweep())
     kw.setdefault("targets", _target())
     kw.setdefault("parameters", PRIOR)
-    return calibrate(example_scene(), kw.pop("parameters"), kw.pop("targets"), None,
-                     root=tmp_path, progress=False, **kw)
+    return calibrate(
+        example_scene(),
+        kw.pop("parameters"),
+        kw.pop("targets"),
+        None,
+        root=tmp_path,
+        progress=False,
+        **kw,
+    )
 
 
 def _final(fit):

@@ -30,8 +30,9 @@ def test_open_bodies_reads_the_real_multisphere_dump_with_its_deck():
     assert ds.quaternion.values.tolist() == ["w", "x", "y", "z"]
     # frame 0 has no body: all NaN; the bodies of the file, row by row, afterwards
     assert bool(ds.position.isel(frame=0).isnull().all())
-    np.testing.assert_allclose(ds.position.sel(body=1, frame=1), [0.00973761, 0.0100094,
-                                                                  0.00760984])
+    np.testing.assert_allclose(
+        ds.position.sel(body=1, frame=1), [0.00973761, 0.0100094, 0.00760984]
+    )
     np.testing.assert_allclose(ds.mass.isel(frame=2), 0.000141518)
     norm = np.sqrt((ds.orientation.isel(frame=slice(1, None)) ** 2).sum("quaternion"))
     np.testing.assert_allclose(norm, 1.0, atol=1e-5)
@@ -44,7 +45,10 @@ def test_open_bodies_quaternion_only_file_matches_the_full_file():
     full = granxr.open_bodies(DATA / "bodies.local", deck=DECK)
     quat = granxr.open_bodies(DATA / "bodies_quat.local", deck=DECK)
     assert quat.attrs["body_ids"] == "row" and list(quat.data_vars) == [
-        "orientation", "box_lo", "box_hi"]
+        "orientation",
+        "box_lo",
+        "box_hi",
+    ]
     # no id column: bodies by row (the file's row order is the id order here)
     np.testing.assert_array_equal(quat.orientation.values[1:], full.orientation.values[1:])
 
@@ -61,11 +65,15 @@ def test_open_contacts_refusal_points_at_open_bodies():
 
 def test_open_bodies_refuses_a_wrong_component():
     with pytest.raises(LocalFormatError, match=r"c_msm.*property xcm has 3 component"):
-        granxr.open_bodies(DATA / "bodies.local", properties={
-            "msid": "id_multisphere", "msx": "xcm", "msq": "quat", "msm": "xcm"})
+        granxr.open_bodies(
+            DATA / "bodies.local",
+            properties={"msid": "id_multisphere", "msx": "xcm", "msq": "quat", "msm": "xcm"},
+        )
     with pytest.raises(LocalFormatError, match=r"c_msq\[4\].*property xcm has 3"):
-        granxr.open_bodies(DATA / "bodies.local", properties={
-            "msid": "id_multisphere", "msx": "xcm", "msq": "xcm", "msm": "masstotal"})
+        granxr.open_bodies(
+            DATA / "bodies.local",
+            properties={"msid": "id_multisphere", "msx": "xcm", "msq": "xcm", "msm": "masstotal"},
+        )
 
 
 # -- clump-aware contacts -----------------------------------------------------------------
@@ -78,8 +86,12 @@ def test_body_keyword_drops_exactly_the_pairs_inside_one_body(seed):
     every = contacts(ds)
     clump = contacts(ds, body="mol")
     mol = dict(zip(ds.particle.values.tolist(), ds.mol.values.tolist(), strict=True))
-    same = np.array([mol[i] == mol[j] and mol[i] > 0 for i, j in
-                     zip(every.i.values, every.j.values, strict=True)])
+    same = np.array(
+        [
+            mol[i] == mol[j] and mol[i] > 0
+            for i, j in zip(every.i.values, every.j.values, strict=True)
+        ]
+    )
     assert clump.sizes["contact"] == int((~same).sum())
     assert int(clump.ncontacts.sum()) == clump.sizes["contact"]
     np.testing.assert_array_equal(clump.i.values, every.i.values[~same])
@@ -125,10 +137,20 @@ def clump_scene(**changes):
     columns = ("id", "type", "x", "y", "z", "radius", "mol")
     base = dict(
         species=(Species("dimer", glass, None, clump=Clump(DIMER, ntry=20000)),),
-        insertion=Insertion("pack", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.02)),
-                            count=N_BODIES, orientation="random"),
-        stages=(Stage("insert", 8000, name="fill", outputs=(
-            Output("particles", 4000, columns=columns), Output("bodies", 4000))),),
+        insertion=Insertion(
+            "pack",
+            region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.02)),
+            count=N_BODIES,
+            orientation="random",
+        ),
+        stages=(
+            Stage(
+                "insert",
+                8000,
+                name="fill",
+                outputs=(Output("particles", 4000, columns=columns), Output("bodies", 4000)),
+            ),
+        ),
     )
     base.update(changes)
     return example_scene(**base)
@@ -136,9 +158,11 @@ def clump_scene(**changes):
 
 def test_clump_scene_deck_lines():
     deck = clump_scene().to_deck()
-    assert ("fix pts_dimer_0 all particletemplate/multisphere " in deck
-            and " nspheres 2 ntry 20000 spheres -0.0008 0.0 0.0 0.001 0.0008 0.0 0.0 0.001 type 1"
-            in deck)
+    assert (
+        "fix pts_dimer_0 all particletemplate/multisphere " in deck
+        and " nspheres 2 ntry 20000 spheres -0.0008 0.0 0.0 0.001 0.0008 0.0 0.0 0.001 type 1"
+        in deck
+    )
     assert "fix ms all multisphere" in deck and "nve/sphere" not in deck
     assert " orientation random region insertion_region" in deck
     assert "compute ms_quat all multisphere property quat" in deck
@@ -163,8 +187,16 @@ def test_clump_scene_checks():
     with pytest.raises(SceneError, match="bodies output needs clump species"):
         clump_scene(species=(sphere,))
     with pytest.raises(SceneError, match="'mol' column"):
-        clump_scene(species=(sphere,), stages=(Stage("insert", 10, outputs=(
-            Output("particles", 5, columns=("id", "x", "y", "z", "mol")),)),))
+        clump_scene(
+            species=(sphere,),
+            stages=(
+                Stage(
+                    "insert",
+                    10,
+                    outputs=(Output("particles", 5, columns=("id", "x", "y", "z", "mol")),),
+                ),
+            ),
+        )
     with pytest.raises(SceneError, match="Clump sphere radius"):
         Clump(((0, 0, 0, 0.0),))
 
@@ -199,8 +231,7 @@ def test_clump_run_bodies_and_spheres_agree(clump_run):
         members = last.where(last.mol == b, drop=True)
         centre = [float(members[c].mean()) for c in "xyz"]
         # LIGGGHTS finds the centre by Monte Carlo (ntry points): within ~1 % of r
-        np.testing.assert_allclose(bodies.position.sel(body=b).isel(frame=-1), centre,
-                                   atol=5e-5)
+        np.testing.assert_allclose(bodies.position.sel(body=b).isel(frame=-1), centre, atol=5e-5)
     # mass: density times the volume of two overlapping spheres (LIGGGHTS' Monte Carlo)
     r, d = 0.001, 0.0016
     volume = 2 * 4 / 3 * np.pi * r**3 - np.pi * (4 * r + d) * (2 * r - d) ** 2 / 12
@@ -223,10 +254,15 @@ def test_clump_run_ingests_to_netcdf_with_its_bodies(clump_run, tmp_path):
 
     out = ingest(clump_run.workdir, tmp_path / "clumps.nc", progress=False)
     with xr.open_datatree(out) as back:
-        assert back["bodies"].ds.sizes == {"frame": 3, "body": N_BODIES, "spatial": 3,
-                                           "quaternion": 4}
-        np.testing.assert_array_equal(back["bodies"].ds.mass.values,
-                                      granxr.open_bodies(clump_run.outputs["bodies"]).mass)
+        assert back["bodies"].ds.sizes == {
+            "frame": 3,
+            "body": N_BODIES,
+            "spatial": 3,
+            "quaternion": 4,
+        }
+        np.testing.assert_array_equal(
+            back["bodies"].ds.mass.values, granxr.open_bodies(clump_run.outputs["bodies"]).mass
+        )
 
 
 def test_clump_run_contacts_exclude_the_pairs_inside_a_body(clump_run):
@@ -237,8 +273,7 @@ def test_clump_run_contacts_exclude_the_pairs_inside_a_body(clump_run):
     assert every.sizes["contact"] - between.sizes["contact"] == 2 * N_BODIES
     last = spheres.isel(frame=-1)
     mol = dict(zip(last.particle.values.tolist(), last.mol.values.tolist(), strict=True))
-    assert all(mol[i] != mol[j] for i, j in zip(between.i.values, between.j.values,
-                                                strict=True))
+    assert all(mol[i] != mol[j] for i, j in zip(between.i.values, between.j.values, strict=True))
     assert int(between.ncontacts.isel(step=-1)) > 0  # the settled dimers touch
     zb = spheres.gran.body_coordination()
     assert zb.sizes["body"] == N_BODIES and float(zb.isel(frame=-1).sum()) > 0

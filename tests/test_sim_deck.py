@@ -382,8 +382,18 @@ def _golden_scene(name):
     }[name]()
 
 
-@pytest.mark.parametrize("name", ["example", "hopper", "hopper-prefix", "rate-rotate-sjkr2-cdt",
-                                  "pack-linear-lognormal-cylinder", "stages", "demo"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "example",
+        "hopper",
+        "hopper-prefix",
+        "rate-rotate-sjkr2-cdt",
+        "pack-linear-lognormal-cylinder",
+        "stages",
+        "demo",
+    ],
+)
 def test_example_decks_are_byte_identical(name):
     prefix = "r1/" if name.endswith("-prefix") else ""
     deck = _golden_scene(name).to_deck(output_prefix=prefix)

@@ -44,8 +44,11 @@ def test_heat_writes_its_fixes_and_sets_the_species_temperatures():
     assert "fix m_cth all property/global thermalCapacity peratomtype 10.0 10.0" in lines
     assert "fix heat all heat/gran/conduction initial_temperature 300.0" in lines
     k = lines.index("run 1")
-    assert lines[k + 2:k + 5] == ["set type 1 property/atom Temp 300.0",
-                                  "set type 2 property/atom Temp 400.0", "run 7999"]
+    assert lines[k + 2 : k + 5] == [
+        "set type 1 property/atom Temp 300.0",
+        "set type 2 property/atom Temp 400.0",
+        "run 7999",
+    ]
     assert lines.index("fix heat all heat/gran/conduction initial_temperature 300.0") < k
 
 

@@ -97,8 +97,10 @@ def test_property_tables_are_checked():
     with pytest.raises(SceneError, match="must be a number"):
         Contact("hooke/stiffness", properties={**STIFFNESS, "kt": "1"})
     with pytest.raises(SceneError, match="maxSeparationDistanceRatio must exceed"):
-        Contact(cohesion="easo/capillary/viscous",
-                properties={**CAPILLARY, "maxSeparationDistanceRatio": 1.005})
+        Contact(
+            cohesion="easo/capillary/viscous",
+            properties={**CAPILLARY, "maxSeparationDistanceRatio": 1.005},
+        )
     with pytest.raises(SceneError, match="Contact.model must be one of"):
         Contact("hertz/mindlin")
 
@@ -298,8 +300,12 @@ def test_hooke_hysteresis_two_spheres_match_liggghts(tmp_path, adhesion):
 
     from granxr.simulation.contact import HookeHysteresisLIGGGHTS, collide
 
-    props = {"characteristicVelocity": None, "coefficientMaxElasticStiffness": 2.0,
-             "coefficientAdhesionStiffness": adhesion, "coefficientPlasticityDepth": 0.05}
+    props = {
+        "characteristicVelocity": None,
+        "coefficientMaxElasticStiffness": 2.0,
+        "coefficientAdhesionStiffness": adhesion,
+        "coefficientPlasticityDepth": 0.05,
+    }
     extra = "fix p_vc all property/global characteristicVelocity scalar 1.0\n" + "".join(
         f"fix p_{k} all property/global {k} peratomtypepair 1 {v}\n"
         for k, v in props.items() if v is not None)  # fmt: skip
@@ -386,8 +392,10 @@ def test_oblique_collisions_match_liggghts(tmp_path, model):
                     f"{p.split()[1]}\n" for k, p in enumerate(OBLIQUE_PROPS[model]))  # fmt: skip
     if model == "thornton_ning":
         extra += "fix pyr all property/global coefficientYieldRatio peratomtype 0.005\n"
-    deck = deck.replace("pair_style gran model ${model} tangential history limitForce off",
-                        extra + f"pair_style gran model {model} tangential history")
+    deck = deck.replace(
+        "pair_style gran model ${model} tangential history limitForce off",
+        extra + f"pair_style gran model {model} tangential history",
+    )
     (tmp_path / "in.obl").write_text(deck)
     args = {"e": 0.5, "mu": 0.5, "dt": 5e-7, "x0": 0.00101, "vt1": -0.15, "vt2": 0.15, "n": 800}
     cmd = ["liggghts", "-in", "in.obl", "-log", "log.obl", "-screen", "none"]

@@ -50,12 +50,16 @@ def test_monitoring_deck_lines_and_the_minimal_deck_unchanged():
     i_thermo = body.index("thermo_style custom step atoms ke c_rke time c_kesum f_avg")
     assert i_cmd < i_thermo and body[i_thermo + 1] == "thermo_modify lost ignore norm no"
     assert body.index("compute ke all ke/atom") < next(
-        k for k, line in enumerate(body) if line.startswith("dump particles_fill"))
+        k for k, line in enumerate(body) if line.startswith("dump particles_fill")
+    )
     assert "radius mass c_ke v_zc\n" in deck
     # the same columns: one dump goes on in the second stage, after its extra command
     more = deck.split("# stage more")[1].splitlines()
-    assert more[1:4] == ["# extra commands of this stage", "variable g equal 2*step",
-                         "dump_modify particles_fill every 250"]
+    assert more[1:4] == [
+        "# extra commands of this stage",
+        "variable g equal 2*step",
+        "dump_modify particles_fill every 250",
+    ]
     # plain keywords only: the thermo line stays in the thermo section
     deck = example_scene(thermo_columns=("press", "time")).to_deck()
     assert "thermo_style custom step atoms ke c_rke press time\nthermo 100" in deck
@@ -92,24 +96,35 @@ def test_extra_commands_refuse_what_could_escape(command):
 
 
 def test_extra_command_words_inside_names_are_fine():
-    st = Stage("run", 10, extra_commands=("compute  seashell_ke all ke/atom",
-                                          "variable include_h equal 2*step",
-                                          "fix out all ave/time 10 1 10 c_rke file post/rke.txt"))
-    assert st.extra_commands == ("compute seashell_ke all ke/atom",
-                                 "variable include_h equal 2*step",
-                                 "fix out all ave/time 10 1 10 c_rke file post/rke.txt")
+    st = Stage(
+        "run",
+        10,
+        extra_commands=(
+            "compute  seashell_ke all ke/atom",
+            "variable include_h equal 2*step",
+            "fix out all ave/time 10 1 10 c_rke file post/rke.txt",
+        ),
+    )
+    assert st.extra_commands == (
+        "compute seashell_ke all ke/atom",
+        "variable include_h equal 2*step",
+        "fix out all ave/time 10 1 10 c_rke file post/rke.txt",
+    )
 
 
 def test_columns_must_name_what_the_extra_commands_define():
     with pytest.raises(SceneError, match=r"thermo_columns 'c_nope'.*stage 'fill'"):
         monitored_scene(thermo_columns=("c_nope",))
     with pytest.raises(SceneError, match=r"extra_columns 'f_x'"):
-        example_scene(stages=(Stage("insert", 10, outputs=(
-            Output("particles", 5, extra_columns=("f_x",)),)),))
+        example_scene(
+            stages=(Stage("insert", 10, outputs=(Output("particles", 5, extra_columns=("f_x",)),)),)
+        )
     # defined in a later stage than the thermo line needs
     with pytest.raises(SceneError, match="c_late"):
-        monitored_scene(thermo_columns=("c_late",), stages=(
-            Stage("insert", 10), Stage("run", 10, extra_commands=("compute late all ke",))))
+        monitored_scene(
+            thermo_columns=("c_late",),
+            stages=(Stage("insert", 10), Stage("run", 10, extra_commands=("compute late all ke",))),
+        )
     with pytest.raises(DeckValueError, match="must be c_ID"):
         example_scene(thermo_columns=("c_ke[0]",))
     with pytest.raises(SceneError, match="repeats"):
@@ -125,8 +140,10 @@ def test_columns_must_name_what_the_extra_commands_define():
 def test_monitored_scene_round_trips_through_toml(tmp_path):
     from granxr.simulation.scene import load_scene
 
-    scene = monitored_scene(fraction_basis="mass", insertion=Insertion(
-        "pack", region=REGION, count=50, velocity_spread=(0.1, 0.1, 0.0)))
+    scene = monitored_scene(
+        fraction_basis="mass",
+        insertion=Insertion("pack", region=REGION, count=50, velocity_spread=(0.1, 0.1, 0.0)),
+    )
     assert load_scene(scene.save(tmp_path / "s.toml")) == scene
 
 
@@ -158,10 +175,12 @@ def test_compute_and_variable_columns_are_read_from_the_dumps(monitored_run):
     ds = granxr.open_trajectory(monitored_run.outputs["particles"])
     assert ds.timestep.values.tolist() == [0, 500, 1000, 1250, 1500, 1750, 2000]
     ke = 0.5 * ds.mass * (ds.vx**2 + ds.vy**2 + ds.vz**2)
-    np.testing.assert_allclose(ds.c_ke.isel(frame=slice(1, None)),
-                               ke.isel(frame=slice(1, None)), rtol=1e-4, atol=1e-15)
-    np.testing.assert_allclose(ds.v_zc.isel(frame=slice(1, None)),
-                               2 * ds.z.isel(frame=slice(1, None)), rtol=1e-5)
+    np.testing.assert_allclose(
+        ds.c_ke.isel(frame=slice(1, None)), ke.isel(frame=slice(1, None)), rtol=1e-4, atol=1e-15
+    )
+    np.testing.assert_allclose(
+        ds.v_zc.isel(frame=slice(1, None)), 2 * ds.z.isel(frame=slice(1, None)), rtol=1e-5
+    )
 
 
 def test_mass_fractions_and_random_insertion_velocity_in_liggghts(tmp_path):
@@ -177,8 +196,10 @@ def test_mass_fractions_and_random_insertion_velocity_in_liggghts(tmp_path):
         stages=(Stage("insert", 20, outputs=(Output("particles", 10),)),),
     )  # fmt: skip
     deck = scene.to_deck()
-    assert ("particledistribution/discrete/massbased" in deck
-            and "vel uniform 0.0 0.0 -0.2 0.1 0.1 0.05" in deck)
+    assert (
+        "particledistribution/discrete/massbased" in deck
+        and "vel uniform 0.0 0.0 -0.2 0.1 0.1 0.05" in deck
+    )
     result = run(scene, tmp_path / "run", progress=False)
     assert result.status == "ok", result.error
     first = granxr.open_trajectory(result.outputs["particles"]).isel(frame=1)  # step 10
@@ -192,3 +213,9 @@ def test_mass_fractions_and_random_insertion_velocity_in_liggghts(tmp_path):
         v = first[comp].values
         assert np.all(np.abs(v - centre) <= spread + 2e-3), comp
         assert v.std() > 0.4 * spread, comp  # not constant: uniform's std is spread / sqrt(3)
+
+
+def test_granxr_columns_are_not_extra_columns():
+    # one way to ask for each column: the heat columns are granxr's (Output.columns)
+    with pytest.raises(SceneError, match="Output.columns"):
+        Output("particles", 100, extra_columns=("f_Temp",))

@@ -111,8 +111,13 @@ def test_continue_run_matches_one_long_run(tmp_path):
     assert steps.tolist() == list(range(0, 4501, 500))  # one trajectory, no step twice
     # the same 4500 steps in one run
     fill = scene.stages[0]
-    straight = example_scene(stages=(fill, Stage("run", 1000, outputs=fill.outputs, name="b"),
-                                     Stage("run", 500, outputs=fill.outputs, name="c")))
+    straight = example_scene(
+        stages=(
+            fill,
+            Stage("run", 1000, outputs=fill.outputs, name="b"),
+            Stage("run", 500, outputs=fill.outputs, name="c"),
+        )
+    )
     ref = run(straight, tmp_path / "b", progress=False).open()["particles"]
     assert ref.timestep.values.tolist() == steps.tolist()
     np.testing.assert_allclose(ds.z.values, ref.z.values, rtol=0, atol=1e-12)

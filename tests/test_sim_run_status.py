@@ -23,7 +23,9 @@ def _stiff_scene():
              *(Wall("plane", a, position=p, material=params.steel)
                for a in "xy" for p in (-0.01, 0.01)))  # fmt: skip
     return example_scene(
-        species=(Species("grain", params.glass, Constant(0.001)),), walls=walls, dt="auto",
+        species=(Species("grain", params.glass, Constant(0.001)),),
+        walls=walls,
+        dt="auto",
         stages=(Stage("insert", 2000, outputs=(Output("particles", 1000),), name="fill"),),
     )
 
@@ -35,8 +37,9 @@ def test_hard_particles_only_when_a_material_needs_it():
     assert deck.count("hard_particles yes\n") == 1
     assert deck.index("hard_particles yes") < deck.index("pair_style")
     # a stiff wall alone needs it too
-    steel_wall = example_scene(walls=(Wall("plane", "z", position=0.0, material=params.steel),),
-                               dt="auto")
+    steel_wall = example_scene(
+        walls=(Wall("plane", "z", position=0.0, material=params.steel),), dt="auto"
+    )
     assert "hard_particles yes" in steel_wall.to_deck()
     soft = example_scene(species=(Species("g", params.organic.replace(youngs_modulus=1e6),
                                           Constant(0.001)),))  # fmt: skip

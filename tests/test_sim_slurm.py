@@ -193,9 +193,15 @@ def test_dask_jobqueue_slurm_cluster_client(slurm_cluster, tmp_path):
     import distributed
 
     with (
-        dask_jobqueue.SLURMCluster(cores=1, processes=1, memory="512MB", walltime="00:10:00",
-                                   interface="lo", log_directory=str(tmp_path / "logs"),
-                                   python=sys.executable) as cluster,  # fmt: skip
+        dask_jobqueue.SLURMCluster(
+            cores=1,
+            processes=1,
+            memory="512MB",
+            walltime="00:10:00",
+            interface="lo",
+            log_directory=str(tmp_path / "logs"),
+            python=sys.executable,
+        ) as cluster,  # fmt: skip
         distributed.Client(cluster) as client,
     ):
         cluster.scale(jobs=1)

@@ -200,8 +200,11 @@ def servo_scene(target=-0.05) -> Scene:
 
 def test_servo_deck_and_checks():
     deck = servo_scene().to_deck()
-    assert ("fix piston all mesh/surface/stress/servo file" in deck and " com 0.0 0.0 0.029 "
-            "ctrlPV force axis 0.0 0.0 1.0 target_val -0.05 vel_max 0.2 kp 5.0\n" in deck)
+    assert (
+        "fix piston all mesh/surface/stress/servo file" in deck
+        and " com 0.0 0.0 0.029 ctrlPV force axis 0.0 0.0 1.0 target_val -0.05 vel_max 0.2 kp 5.0\n"
+        in deck
+    )
     assert "fix_modify piston servo/integrate stop" in deck.split("# stage fill")[1]
     assert "fix_modify piston servo/target_val -0.2" in deck.split("# stage harder")[1]
     servo = servo_scene().meshes[0].servo

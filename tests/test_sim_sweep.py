@@ -378,7 +378,8 @@ def test_a_partition_error_is_the_runs_own_error_line(tmp_path):
     assert ds.error.values[1] == f"LIGGGHTS failed in {bad}: {refused}"
     # the other partition was stopped by Open MPI's abort before its last step: it says why
     assert ds.error.values[0].startswith(
-        f"the partition job was aborted by run {bad.name!r}: ERROR: Illegal thermo command")
+        f"the partition job was aborted by run {bad.name!r}: ERROR: Illegal thermo command"
+    )
     assert all("exit status" not in e for e in ds.error.values)
     assert all(code != 0 for code in ds.returncode.values)
     # each partition's screen is its run's liggghts.out; nothing else is left in the root

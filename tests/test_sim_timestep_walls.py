@@ -104,9 +104,7 @@ def test_warning_fires_exactly_above_the_same_rule(make, factor):
         accuracy=1e-2,
     )  # fmt: skip
     assert rule["contact_time"] == auto["contact_time"]
-    assert limit / auto["dt_auto"] == pytest.approx(
-        steps(1e-3) / steps(1e-2)
-    )
+    assert limit / auto["dt_auto"] == pytest.approx(steps(1e-3) / steps(1e-2))
     dt = limit * factor
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -34,8 +34,15 @@ def raise_if_dask_computes():
 
 def gas(n=1000, frames=3, boundary="pp pp pp", tilt=None, seed=1, box=(0, 1, 0, 1, 0, 1)):
     """Uniform random points (an ideal gas) filling the (possibly triclinic) box."""
-    ds = make_trajectory(n_particles=n, n_frames=frames, seed=seed, box=box, boundary=boundary,
-                         tilt=tilt, columns=("x", "y", "z", "radius", "type"))
+    ds = make_trajectory(
+        n_particles=n,
+        n_frames=frames,
+        seed=seed,
+        box=box,
+        boundary=boundary,
+        tilt=tilt,
+        columns=("x", "y", "z", "radius", "type"),
+    )
     rng = np.random.default_rng(seed)
     frac = rng.random((frames, n, 3))
     lo = np.array(box[0::2])
@@ -64,8 +71,9 @@ SPHERE = 4.0 / 3.0 * np.pi
     ],
 )
 def test_sphere_box_volume_symmetric_parts(lo, hi, fraction):
-    v = volumes.sphere_box_volume(np.zeros((1, 3)), np.ones(1), np.array(lo, float),
-                                     np.array(hi, float))
+    v = volumes.sphere_box_volume(
+        np.zeros((1, 3)), np.ones(1), np.array(lo, float), np.array(hi, float)
+    )
     assert v[0] == pytest.approx(fraction * SPHERE, rel=1e-13, abs=1e-15)
 
 
@@ -157,8 +165,9 @@ def test_packing_fraction_cylinder_and_sphere_regions():
     expected = SPHERE * (1 - 0.75**1.5) / 2 / (np.pi * 0.25 * 3)
     assert got == pytest.approx(expected, rel=1e-12)
     sph = regions.Sphere((c[0] + 1, c[1], c[2]), 1.0)
-    assert float(packing_fraction(ds, sph)[0]) == pytest.approx((5 / 12 * np.pi) / SPHERE,
-                                                                rel=1e-12)
+    assert float(packing_fraction(ds, sph)[0]) == pytest.approx(
+        (5 / 12 * np.pi) / SPHERE, rel=1e-12
+    )
     with pytest.raises(TypeError, match="supports"):
         packing_fraction(ds, regions.Plane((0, 0, 0), "z"))
     with pytest.raises(ValueError, match="aligned"):
@@ -176,8 +185,9 @@ def test_packing_fraction_skips_absent_particles_and_is_lazy():
         f = ds.isel(frame=k)
         ok = f.x.notnull().values
         pos = np.stack([f.x.values[ok], f.y.values[ok], f.z.values[ok]], axis=1)
-        inside = volumes.sphere_box_volume(pos, f.radius.values[ok], np.zeros(3),
-                                              np.full(3, 0.01)).sum()
+        inside = volumes.sphere_box_volume(
+            pos, f.radius.values[ok], np.zeros(3), np.full(3, 0.01)
+        ).sum()
         assert float(eager[k]) == pytest.approx(inside / 1e-6, rel=1e-12)
     assert np.all(eager.values[1:] > eager.values[0])
     lazy_ds = ds.chunk({"frame": 2})
@@ -199,8 +209,12 @@ def _check_ideal(g, low_bin=4, tol=0.06, mean_tol=0.01):
 # (per-bin, mean over bins) tolerances: 5 sigma of the scatter over 20 seeds (std of the mean
 # 0.0026 periodic, 0.007 with one wall, 0.014 with walls all round: in a finite box the pair
 # count at large r follows the box's global density fluctuations). No bias was seen (< 0.002).
-_IDEAL_TOL = {"pp pp pp": (0.06, 0.013), "ff ff ff": (0.1, 0.072), "pp ff pp": (0.06, 0.036),
-              "pp pp fm": (0.06, 0.034)}
+_IDEAL_TOL = {
+    "pp pp pp": (0.06, 0.013),
+    "ff ff ff": (0.1, 0.072),
+    "pp ff pp": (0.06, 0.036),
+    "pp pp fm": (0.06, 0.034),
+}
 
 
 @pytest.mark.parametrize("boundary", list(_IDEAL_TOL))
@@ -249,7 +263,8 @@ def test_rdf_of_lattices_peaks_and_coordination(kind, shells):
         k = int(distance / 0.015)
         assert per_particle[k] == pytest.approx(count, rel=1e-9), (distance, found)
     assert sum(per_particle[edges[:-1] <= shells[-1][0]]) == pytest.approx(
-        sum(c for _, c in shells), rel=1e-9)
+        sum(c for _, c in shells), rel=1e-9
+    )
 
 
 def test_partial_rdf_between_types():
@@ -261,8 +276,9 @@ def test_partial_rdf_between_types():
 
 
 def test_rdf_lazy_and_with_absent_particles():
-    ds = make_trajectory(n_particles=300, n_frames=4, seed=4, boundary="pp pp pp",
-                         insert_over_time=True)
+    ds = make_trajectory(
+        n_particles=300, n_frames=4, seed=4, boundary="pp pp pp", insert_over_time=True
+    )
     eager = rdf(ds, r_max=0.002, bins=8)
     with raise_if_dask_computes():
         lazy = rdf(ds.chunk({"frame": 1}), r_max=0.002, bins=8)
@@ -297,15 +313,19 @@ def test_center_of_mass_and_gyration_of_a_cube():
 
 
 def test_center_of_mass_unwraps_image_flags():
-    ds = cubic_lattice("sc", cells=1, spacing=1.0, boundary="pp pp pp").isel(
-        particle=[0, 0]).assign_coords(particle=[1, 2])
+    ds = (
+        cubic_lattice("sc", cells=1, spacing=1.0, boundary="pp pp pp")
+        .isel(particle=[0, 0])
+        .assign_coords(particle=[1, 2])
+    )
     ds["x"] = (("frame", "particle"), [[0.95, 0.05]])
     for a, img in (("ix", [0, 1]), ("iy", [0, 0]), ("iz", [0, 0])):
         ds[a] = (("frame", "particle"), np.array([img], dtype=np.int32))
     # the pair straddles x = 1: its centre is at 1.0, wrapped back into the box [0, 1)
     assert float(center_of_mass(ds, weights=None).sel(spatial="x")[0]) == pytest.approx(0.0)
     assert float(center_of_mass(ds, weights=None, unwrap=False).sel(spatial="x")[0]) == (
-        pytest.approx(0.5))
+        pytest.approx(0.5)
+    )
 
 
 def test_center_of_mass_needs_mass_for_mass_weights():
@@ -327,7 +347,8 @@ def test_density_profiles_of_a_lattice():
     vf = density_profile(ds, "y", bins=7, quantity="volume_fraction")
     # exact slab split: the profile integrates to the packing fraction of the box
     assert float((vf * np.diff(vf.attrs["bin_edges"])).sum() / 2.0) == pytest.approx(
-        np.pi / 6, rel=1e-12)
+        np.pi / 6, rel=1e-12
+    )
     assert vf.dims == ("frame", "y_bin")
 
 
@@ -335,8 +356,9 @@ def test_density_profile_lazy():
     ds = make_trajectory(n_particles=100, n_frames=4, seed=0, insert_over_time=True)
     eager = density_profile(ds, "z", bins=5, quantity="volume_fraction")
     with raise_if_dask_computes():
-        lazy = density_profile(ds.chunk({"frame": 2}), "z", bins=5, range=(0, 0.01),
-                               quantity="volume_fraction")
+        lazy = density_profile(
+            ds.chunk({"frame": 2}), "z", bins=5, range=(0, 0.01), quantity="volume_fraction"
+        )
     np.testing.assert_allclose(lazy.compute().values, eager.values)
 
 
@@ -377,15 +399,16 @@ def test_packing_fraction_counts_triclinic_periodic_images():
     a_vec = np.array([1.0, 0.0, 0.0])
     image = center + a_vec
     whole = regions.Box(image - 0.15, image + 0.15)  # holds the image only
-    assert float(packing_fraction(ds, whole)[0]) * 0.3**3 == pytest.approx(SPHERE * 0.1**3,
-                                                                           rel=1e-12)
+    assert float(packing_fraction(ds, whole)[0]) * 0.3**3 == pytest.approx(
+        SPHERE * 0.1**3, rel=1e-12
+    )
     # straddling the face x = 0 (and its image x = 1): both pieces count
     cut = regions.Box((-0.05, 0.3, 0.3), (0.05, 0.7, 0.7))
-    pieces = sum(volumes.sphere_box_volume(p[None], np.array([0.1]), np.array(cut.lo),
-                                              np.array(cut.hi))[0]
-                 for p in (center, center - a_vec))
-    assert float(packing_fraction(ds, cut)[0]) * 0.1 * 0.4 * 0.4 == pytest.approx(pieces,
-                                                                                 rel=1e-12)
+    pieces = sum(
+        volumes.sphere_box_volume(p[None], np.array([0.1]), np.array(cut.lo), np.array(cut.hi))[0]
+        for p in (center, center - a_vec)
+    )
+    assert float(packing_fraction(ds, cut)[0]) * 0.1 * 0.4 * 0.4 == pytest.approx(pieces, rel=1e-12)
     # the b and c vectors carry the tilt: an image across the y face moves by (xy, ly, 0)
     near_y = center.copy()
     near_y[1] = 0.97
@@ -393,8 +416,9 @@ def test_packing_fraction_counts_triclinic_periodic_images():
         ds[a] = (("frame", "particle"), [[near_y[k]]])
     shifted = near_y - np.array([tilt[0], 1.0, 0.0])
     box_b = regions.Box(shifted - 0.15, shifted + 0.15)
-    expected = volumes.sphere_box_volume(shifted[None], np.array([0.1]), np.array(box_b.lo),
-                                            np.array(box_b.hi))[0]
+    expected = volumes.sphere_box_volume(
+        shifted[None], np.array([0.1]), np.array(box_b.lo), np.array(box_b.hi)
+    )[0]
     assert float(packing_fraction(ds, box_b)[0]) * 0.3**3 == pytest.approx(expected, rel=1e-12)
 
 
@@ -403,10 +427,12 @@ def test_slab_split_equals_the_dense_sum_and_one_axis_cuts_use_the_cap_formula()
     c = rng.uniform(-0.2, 1.2, 500)
     r = rng.uniform(0.01, 0.3, 500)
     edges = np.sort(np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 9)]))
-    dense = volumes.sphere_slab_volume(c[:, None], r[:, None], edges[None, :-1],
-                                          edges[None, 1:]).sum(axis=0)
-    np.testing.assert_allclose(volumes.sphere_slab_split(c, r, edges), dense, rtol=1e-12,
-                               atol=1e-15)
+    dense = volumes.sphere_slab_volume(
+        c[:, None], r[:, None], edges[None, :-1], edges[None, 1:]
+    ).sum(axis=0)
+    np.testing.assert_allclose(
+        volumes.sphere_slab_split(c, r, edges), dense, rtol=1e-12, atol=1e-15
+    )
     # the one-axis shortcut of the box volume agrees with the integral it replaces
     centers = np.array([[0.5, 0.5, 0.95], [0.5, 0.95, 0.95]])
     lo, hi = np.zeros(3), np.ones(3)

@@ -55,8 +55,9 @@ def test_rdf_of_the_packing_has_a_contact_peak(packing):
 
 def test_kinetic_energy_equals_liggghts_ke_atom(chute):
     ke = kinetic_energy(chute)
-    np.testing.assert_allclose(ke.translational.values, chute.c_ke.sum("particle").values,
-                               rtol=2e-5)
+    np.testing.assert_allclose(
+        ke.translational.values, chute.c_ke.sum("particle").values, rtol=2e-5
+    )
 
 
 def test_wall_collisions_on_the_chute_floor(chute):

@@ -31,7 +31,13 @@ def chute():
 
 def test_groups(chute):
     assert set(chute.groups) == {
-        "/", "/particles", "/meshes", "/meshes/chute", "/contacts", "/log", "/alignment",
+        "/",
+        "/particles",
+        "/meshes",
+        "/meshes/chute",
+        "/contacts",
+        "/log",
+        "/alignment",
     }
     assert chute["particles"].sizes["frame"] == 3
     assert chute["meshes/chute"].sizes["cell"] == 1616
@@ -100,8 +106,11 @@ def test_datasets_and_several_contact_groups():
     parts = granxr.testing.make_trajectory(n_particles=6, n_frames=2, seed=1)
     contacts = xr.Dataset(
         {"i": ("contact", [1]), "j": ("contact", [2])},
-        coords={"timestep": ("contact", [1000]), "step": ("step", [1000]),
-                "frame": ("contact", [0])},
+        coords={
+            "timestep": ("contact", [1000]),
+            "step": ("step", [1000]),
+            "frame": ("contact", [0]),
+        },
     ).assign(ncontacts=("step", [1]))
     tree = open_system(particles=parts, contacts={"pairs": contacts, "walls": contacts})
     assert {"/contacts/pairs", "/contacts/walls"} <= set(tree.groups)
@@ -148,7 +157,8 @@ def test_pair_join_on_a_synthetic_frame():
     d = pos[[index[b] for b in j]] - pos[[index[a] for a in i]]
     contacts = xr.Dataset(
         {
-            "i": ("contact", np.minimum(i, j)), "j": ("contact", np.maximum(i, j)),
+            "i": ("contact", np.minimum(i, j)),
+            "j": ("contact", np.maximum(i, j)),
             "distance": ("contact", np.linalg.norm(d, axis=1)),
             "force": (("contact", "spatial"), np.arange(9.0).reshape(3, 3)),
         },
@@ -159,7 +169,8 @@ def test_pair_join_on_a_synthetic_frame():
     np.testing.assert_allclose(joined.radius_j, r.sel(particle=contacts.j.values))
     np.testing.assert_allclose(
         joined.overlap_geometric,
-        r.sel(particle=contacts.i.values).values + r.sel(particle=contacts.j.values).values
+        r.sel(particle=contacts.i.values).values
+        + r.sel(particle=contacts.j.values).values
         - contacts.distance.values,
     )
     forces = particle_forces(contacts, parts)
@@ -177,8 +188,10 @@ def test_attach_forces_matches_pairs_either_way_round():
     sub = contacts.isel(contact=slice(0, 200, 3))
     # the geometric pairs list the same pairs, some the other way round, plus one unknown pair
     pairs = xr.Dataset(
-        {"i": ("contact", np.r_[sub.j.values[:10], sub.i.values[10:], 1]),
-         "j": ("contact", np.r_[sub.i.values[:10], sub.j.values[10:], 2])},
+        {
+            "i": ("contact", np.r_[sub.j.values[:10], sub.i.values[10:], 1]),
+            "j": ("contact", np.r_[sub.i.values[:10], sub.j.values[10:], 2]),
+        },
         coords={"timestep": ("contact", np.r_[sub.timestep.values, 5000])},
     )
     out = attach_forces(pairs, contacts)

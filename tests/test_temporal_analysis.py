@@ -39,8 +39,11 @@ def ballistic(n=40, frames=6, boundary="pp pp pp", tilt=None, seed=0, dt=0.01):
     data["box_hi"] = (("frame", "spatial"), np.ones((frames, 3)))
     if tilt is not None:
         data["box_tilt"] = (("frame", "tilt"), np.tile(tilt, (frames, 1)))
-    ds = xr.Dataset(data, coords={"particle": np.arange(1, n + 1), "frame": np.arange(frames),
-                                  "time": ("frame", t)}, attrs={"boundary": boundary})
+    ds = xr.Dataset(
+        data,
+        coords={"particle": np.arange(1, n + 1), "frame": np.arange(frames), "time": ("frame", t)},
+        attrs={"boundary": boundary},
+    )
     expected = (v**2).sum(axis=1).mean() * t**2
     return ds, expected
 
@@ -115,8 +118,13 @@ def test_kinetic_energy_exact_sums():
 
 
 def test_kinetic_energy_from_density_and_without_omega():
-    ds = make_trajectory(n_particles=5, n_frames=1, seed=0, density=2500.0,
-                         columns=("x", "y", "z", "vx", "vy", "vz", "radius"))
+    ds = make_trajectory(
+        n_particles=5,
+        n_frames=1,
+        seed=0,
+        density=2500.0,
+        columns=("x", "y", "z", "vx", "vy", "vz", "radius"),
+    )
     ke = kinetic_energy(ds, density=2500.0)
     assert "rotational" not in ke
     full = make_trajectory(n_particles=5, n_frames=1, seed=0, density=2500.0)
@@ -147,24 +155,33 @@ def _columns(z, boundary="ff ff ff", box=(0.0, 1.0), mass=None, dt=0.5):
     frames, n = z.shape
     dims = ("frame", "particle")
     ds = xr.Dataset(
-        {"x": (dims, np.full(z.shape, 0.5)), "y": (dims, np.full(z.shape, 0.5)), "z": (dims, z),
-         "mass": (dims, np.broadcast_to(mass if mass is not None else np.ones(n), z.shape)),
-         "radius": (dims, np.full(z.shape, 0.01)),
-         "box_lo": (("frame", "spatial"), np.tile([0.0, 0.0, box[0]], (frames, 1))),
-         "box_hi": (("frame", "spatial"), np.tile([1.0, 1.0, box[1]], (frames, 1)))},
-        coords={"particle": np.arange(1, n + 1), "frame": np.arange(frames),
-                "time": ("frame", np.arange(frames) * dt),
-                "timestep": ("frame", np.arange(frames) * 100)},
+        {
+            "x": (dims, np.full(z.shape, 0.5)),
+            "y": (dims, np.full(z.shape, 0.5)),
+            "z": (dims, z),
+            "mass": (dims, np.broadcast_to(mass if mass is not None else np.ones(n), z.shape)),
+            "radius": (dims, np.full(z.shape, 0.01)),
+            "box_lo": (("frame", "spatial"), np.tile([0.0, 0.0, box[0]], (frames, 1))),
+            "box_hi": (("frame", "spatial"), np.tile([1.0, 1.0, box[1]], (frames, 1))),
+        },
+        coords={
+            "particle": np.arange(1, n + 1),
+            "frame": np.arange(frames),
+            "time": ("frame", np.arange(frames) * dt),
+            "timestep": ("frame", np.arange(frames) * 100),
+        },
         attrs={"boundary": boundary},
     )
     return ds
 
 
 def test_flow_rate_counts_known_crossings_with_sign_and_mass():
-    z = [[0.9, 0.2, 0.6, np.nan],
-         [0.4, 0.3, 0.6, 0.8],   # particle 1 falls through z = 0.5; particle 4 appears
-         [0.3, 0.7, 0.4, 0.2],   # 2 goes up (-1 for a downward normal), 3 and 4 fall
-         [0.3, 0.7, np.nan, 0.1]]  # 3 leaves: not a crossing
+    z = [
+        [0.9, 0.2, 0.6, np.nan],
+        [0.4, 0.3, 0.6, 0.8],  # particle 1 falls through z = 0.5; particle 4 appears
+        [0.3, 0.7, 0.4, 0.2],  # 2 goes up (-1 for a downward normal), 3 and 4 fall
+        [0.3, 0.7, np.nan, 0.1],
+    ]  # 3 leaves: not a crossing
     ds = _columns(z, mass=np.array([1.0, 2.0, 4.0, 8.0]))
     down = flow_rate(ds, Plane([0, 0, 0.5], [0, 0, -1]))
     np.testing.assert_array_equal(down.number.values, [np.nan, 1.0, 1.0, 0.0])
@@ -184,8 +201,9 @@ def test_flow_rate_through_a_periodic_face():
     middle = flow_rate(ds, Plane([0, 0, 0.5], "z"))  # the wrap is not a crossing of z = 0.5
     np.testing.assert_allclose(middle.number.values[1:], [1.0, 0.0])
     walls = _columns(z)  # without periodicity the same numbers are a jump, not a crossing
-    np.testing.assert_allclose(flow_rate(walls, Plane([0, 0, 0.0], "z")).number.values[1:],
-                               [0.0, 0.0])
+    np.testing.assert_allclose(
+        flow_rate(walls, Plane([0, 0, 0.0], "z")).number.values[1:], [0.0, 0.0]
+    )
 
 
 def test_flow_rate_needs_a_clock_and_a_plane():

@@ -22,8 +22,9 @@ def raise_if_dask_computes():
 
 
 def _traj():
-    return make_trajectory(n_particles=80, n_frames=6, seed=5, boundary="pp pp ff",
-                           insert_over_time=True)
+    return make_trajectory(
+        n_particles=80, n_frames=6, seed=5, boundary="pp pp ff", insert_over_time=True
+    )
 
 
 CASES = {
@@ -41,11 +42,13 @@ CASES = {
     "radius_of_gyration": lambda ds: structure.radius_of_gyration(ds),
     "density_profile": lambda ds: structure.density_profile(ds, "z", bins=4, range=(0, 0.01)),
     "angle_of_repose": lambda ds: structure.angle_of_repose(ds, bins=5),
-    "segregation_intensity": lambda ds: mixing.segregation_intensity(ds, bins=2,
-                                                                     range=[(0, 0.01)] * 3),
+    "segregation_intensity": lambda ds: mixing.segregation_intensity(
+        ds, bins=2, range=[(0, 0.01)] * 3
+    ),
     "lacey_index": lambda ds: mixing.lacey_index(ds, bins=2, range=[(0, 0.01)] * 3),
-    "scale_of_segregation": lambda ds: mixing.scale_of_segregation(ds, bins=4,
-                                                                   range=[(0, 0.01)] * 3),
+    "scale_of_segregation": lambda ds: mixing.scale_of_segregation(
+        ds, bins=4, range=[(0, 0.01)] * 3
+    ),
 }
 
 
@@ -67,9 +70,12 @@ def test_lazy_and_equal_to_numpy(name):
 def test_on_a_local_cluster():
     distributed = pytest.importorskip("distributed")
     ds = _traj().chunk({"frame": 3})
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as cluster, \
-            distributed.Client(cluster):
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+        ) as cluster,
+        distributed.Client(cluster),
+    ):
         ke = temporal.kinetic_energy(ds).compute()
         g = structure.rdf(ds, r_max=0.003, bins=6).compute()
         phi = structure.packing_fraction(ds).compute()

@@ -182,6 +182,7 @@ def test_dispatch_by_content(tmp_path, monkeypatch):
     import granxr.io.vtk.particles as vtkp
 
     seen = []
+
     def fake(name):
         return lambda paths, **kw: seen.append((name, kw)) or xr.Dataset()
 
@@ -200,7 +201,11 @@ def test_dispatch_by_content(tmp_path, monkeypatch):
     granxr.open_trajectory(tmp_path / "t.h5", units="micro")
     assert [s[0] for s in seen] == ["vtk", "vtk", "h5md"]
     assert seen[0][1] == {
-        "units": "si", "columns": ["radius"], "dt": 1e-5, "chunks": None, "align": "id"
+        "units": "si",
+        "columns": ["radius"],
+        "dt": 1e-5,
+        "chunks": None,
+        "align": "id",
     }
     assert seen[2][1] == {"units": "micro", "columns": None}
 
@@ -220,8 +225,9 @@ def test_to_dump_read_by_ovito_and_pygran(tmp_path):
         data = pipeline.compute(k)
         ids = np.asarray(data.particles.identifiers)
         ref = ds.isel(frame=k).sel(particle=ids)
-        np.testing.assert_allclose(np.asarray(data.particles.positions)[:, 2], ref.z.values,
-                                   rtol=1e-15)  # OVITO's own float parser: within an ulp
+        np.testing.assert_allclose(
+            np.asarray(data.particles.positions)[:, 2], ref.z.values, rtol=1e-15
+        )  # OVITO's own float parser: within an ulp
     analysis = pytest.importorskip("pygran.analysis")
     system = analysis.System(Particles=str(path))
     counts = [system.Particles.natoms] + [system.Particles.natoms for _ in system]

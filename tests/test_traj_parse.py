@@ -125,8 +125,16 @@ def test_every_engine_reports_the_same_error(block, match):
     messages = set()
     for engine in engines:
         with pytest.raises(DumpFormatError, match=match) as info:
-            dump.parse_rows(block, 2, ["a", "b", "c"], ["a", "c"], path="t.dump", frame=3,
-                            line=10, engine=engine)
+            dump.parse_rows(
+                block,
+                2,
+                ["a", "b", "c"],
+                ["a", "c"],
+                path="t.dump",
+                frame=3,
+                line=10,
+                engine=engine,
+            )
         messages.add(str(info.value))
     assert len(messages) == 1
 
@@ -142,8 +150,9 @@ def test_a_small_dump_reads_its_first_frame_without_numba(tmp_path):
         "v = ds.isel(frame=-1).load(); "
         "print('numba' in sys.modules, float(v.x.sum()))"
     )
-    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
-                         text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(path)], capture_output=True, text=True, check=True
+    )
     loaded, total = out.stdout.split()
     assert loaded == "False"
     assert float(total) == float(ds.x.isel(frame=-1).sum())

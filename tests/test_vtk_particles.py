@@ -51,11 +51,15 @@ def test_packing_vtk_equals_text_dump_at_7000_and_70000():
 
 def test_insert_stream_legacy_and_pvtu_equal_sorted_text_dumps():
     text = granxr.open_trajectory(
-        [DATA / "insert_stream/post/sorted/dump.005000.liggghts",
-         DATA / "insert_stream/post/sorted/dump.100000.liggghts"])
+        [
+            DATA / "insert_stream/post/sorted/dump.005000.liggghts",
+            DATA / "insert_stream/post/sorted/dump.100000.liggghts",
+        ]
+    )
     legacy = open_vtk_trajectory(str(DATA / "insert_stream/post/stream_*.vtk"))
     assert _agree(text, legacy, ["x", "y", "z", "vx", "vy", "vz", "radius", "type"]).tolist() == [
-        5000]
+        5000
+    ]
     pvtu = open_vtk_trajectory(DATA / "insert_stream/post/pvtu/stream_100000.pvtu")
     assert _agree(text, pvtu, ["x", "y", "z", "vx", "vy", "vz", "radius"]).tolist() == [100000]
     # the shrinking m-boundary box comes from the mislabelled serial .pvtr companion
@@ -65,8 +69,25 @@ def test_insert_stream_legacy_and_pvtu_equal_sorted_text_dumps():
 def test_chute_vtk_equals_text_dump_and_field_order_from_deck():
     text = granxr.open_trajectory(DATA / "chute_wear/post/dump.chute.first_frame")
     vtk = open_vtk_trajectory(str(DATA / "chute_wear/post/chute_*.vtk"))
-    names = ["x", "y", "z", "ix", "iy", "iz", "vx", "vy", "vz", "fx", "fy", "fz",
-             "omegax", "omegay", "omegaz", "radius", "type"]
+    names = [
+        "x",
+        "y",
+        "z",
+        "ix",
+        "iy",
+        "iz",
+        "vx",
+        "vy",
+        "vz",
+        "fx",
+        "fy",
+        "fz",
+        "omegax",
+        "omegay",
+        "omegaz",
+        "radius",
+        "type",
+    ]
     assert _agree(text, vtk, names).tolist() == [5000]
     # the deck's `id type type x y z ix iy iz vx ...` order, duplicates read once
     assert list(vtk.data_vars) == ["type", *names[:-1], "box_lo", "box_hi"]
@@ -114,8 +135,11 @@ def test_empty_first_frame_and_natural_step_order(tmp_path):
     shutil.copy(DATA / "packing/post/packing_7000.vtk", tmp_path / "newModels_700.vtk")
     shutil.copy(DATA / "packing/post/packing_70000.vtk", tmp_path / "newModels_70.vtk")
     files = expand_vtk_paths(str(tmp_path / "newModels_*.vtk"))
-    assert [Path(f).name for f in files] == ["newModels_0.vtk", "newModels_70.vtk",
-                                             "newModels_700.vtk"]
+    assert [Path(f).name for f in files] == [
+        "newModels_0.vtk",
+        "newModels_70.vtk",
+        "newModels_700.vtk",
+    ]
     ds = open_vtk_trajectory(files)
     assert ds.natoms.values.tolist() == [0, 338, 338]
     assert ds.type.values[0].tolist() == [INT_FILL] * 338
@@ -125,25 +149,57 @@ def test_empty_first_frame_and_natural_step_order(tmp_path):
 def _frame(ids, **arrays):
     n = len(ids)
     rng = np.random.default_rng(len(ids))
-    return VTKData(kind="polydata", path="", points=rng.random((n, 3)).astype(np.float32),
-                   connectivity=np.arange(n), offsets=np.arange(n + 1),
-                   cell_types=np.ones(n, np.uint8),
-                   point_data={"id": np.asarray(ids, np.int32), **arrays})
+    return VTKData(
+        kind="polydata",
+        path="",
+        points=rng.random((n, 3)).astype(np.float32),
+        connectivity=np.arange(n),
+        offsets=np.arange(n + 1),
+        cell_types=np.ones(n, np.uint8),
+        point_data={"id": np.asarray(ids, np.int32), **arrays},
+    )
 
 
 def test_ranges_vectors_and_unknown_multicomponent_names():
-    d = _frame([1, 2], **{"c_str[1-3]": np.ones((2, 3)), "f_avgv[4-5]": np.ones((2, 2)),
-                          "tq": np.ones((2, 3)), "blob": np.ones((2, 2)), "f_Temp[0]": np.ones(2)})
+    d = _frame(
+        [1, 2],
+        **{
+            "c_str[1-3]": np.ones((2, 3)),
+            "f_avgv[4-5]": np.ones((2, 2)),
+            "tq": np.ones((2, 3)),
+            "blob": np.ones((2, 2)),
+            "f_Temp[0]": np.ones(2),
+        },
+    )
     ids, cols = vtk_to_columns(d)
     assert ids.tolist() == [1, 2]
-    assert list(cols) == ["x", "y", "z", "c_str[1]", "c_str[2]", "c_str[3]", "f_avgv[4]",
-                          "f_avgv[5]", "tqx", "tqy", "tqz", "blob[1]", "blob[2]", "f_Temp[0]"]
+    assert list(cols) == [
+        "x",
+        "y",
+        "z",
+        "c_str[1]",
+        "c_str[2]",
+        "c_str[3]",
+        "f_avgv[4]",
+        "f_avgv[5]",
+        "tqx",
+        "tqy",
+        "tqz",
+        "blob[1]",
+        "blob[2]",
+        "f_Temp[0]",
+    ]
 
 
 def test_series_options_units_columns_chunks(tmp_path):
     for step, ids in [(10, [5, 3]), (20, [3, 9, 5])]:
-        write_vtk(tmp_path / f"p_{step}.vtu", _frame(ids, radius=np.full(len(ids), 1e-3)),
-                  format="xml", binary=True, compressor="zlib")
+        write_vtk(
+            tmp_path / f"p_{step}.vtu",
+            _frame(ids, radius=np.full(len(ids), 1e-3)),
+            format="xml",
+            binary=True,
+            compressor="zlib",
+        )
     pattern = str(tmp_path / "p_*.vtu")
     ds = open_vtk_trajectory(pattern, dt=1e-4, columns=["x", "radius"], chunks={"frame": 1})
     assert ds.particle.values.tolist() == [3, 5, 9]
@@ -207,15 +263,26 @@ def test_opening_parses_only_ids_and_columns_load_on_access(tmp_path, monkeypatc
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_triclinic_bounding_box_hexahedron_in_any_corner_order(tmp_path, seed):
-    lo, lengths, (xy, xz, yz) = np.array([-0.05, -0.02, 0.0]), np.array([0.1, 0.04, 0.15]), (
-        0.02, -0.01, 0.005)
-    a, b, c = np.array([lengths[0], 0, 0]), np.array([xy, lengths[1], 0]), np.array(
-        [xz, yz, lengths[2]])
-    corners = np.array([lo + i * a + j * b + k * c for k in (0, 1) for j in (0, 1)
-                        for i in (0, 1)])
+    lo, lengths, (xy, xz, yz) = (
+        np.array([-0.05, -0.02, 0.0]),
+        np.array([0.1, 0.04, 0.15]),
+        (0.02, -0.01, 0.005),
+    )
+    a, b, c = (
+        np.array([lengths[0], 0, 0]),
+        np.array([xy, lengths[1], 0]),
+        np.array([xz, yz, lengths[2]]),
+    )
+    corners = np.array([lo + i * a + j * b + k * c for k in (0, 1) for j in (0, 1) for i in (0, 1)])
     corners = corners[np.random.default_rng(seed).permutation(8)]
-    box = VTKData(kind="unstructured_grid", path="", points=corners, connectivity=np.arange(8),
-                  offsets=np.array([0, 8]), cell_types=np.array([12], np.uint8))
+    box = VTKData(
+        kind="unstructured_grid",
+        path="",
+        points=corners,
+        connectivity=np.arange(8),
+        offsets=np.array([0, 8]),
+        cell_types=np.array([12], np.uint8),
+    )
     write_vtk(tmp_path / "tri_boundingBox_100.vtk", box)
     write_vtk(tmp_path / "tri_100.vtk", _frame([1, 2, 3]))
     ds = open_vtk_trajectory(tmp_path / "tri_100.vtk")

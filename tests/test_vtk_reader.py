@@ -19,37 +19,104 @@ DATA = Path(__file__).parent / "data" / "vtk"
 
 # (file, kind, n_points, n_cells, {array: shape}) as listed in the corpus MANIFESTs
 REAL_FILES = [
-    ("packing/post/packing_7000.vtk", "polydata", 338, 338,
-     {"id": (338,), "type": (338,), "i": (338, 3), "v": (338, 3), "f": (338, 3),
-      "radius": (338,), "omega": (338, 3)}),
-    ("packing/post/atomvtk_70000.vtk", "unstructured_grid", 338, 338,
-     {"radii": (338,), "id": (338,), "type": (338,), "proc": (338,), "mass": (338,),
-      "velocity_lin": (338, 3), "velocity_ang": (338, 3), "force": (338, 3)}),
+    (
+        "packing/post/packing_7000.vtk",
+        "polydata",
+        338,
+        338,
+        {
+            "id": (338,),
+            "type": (338,),
+            "i": (338, 3),
+            "v": (338, 3),
+            "f": (338, 3),
+            "radius": (338,),
+            "omega": (338, 3),
+        },
+    ),
+    (
+        "packing/post/atomvtk_70000.vtk",
+        "unstructured_grid",
+        338,
+        338,
+        {
+            "radii": (338,),
+            "id": (338,),
+            "type": (338,),
+            "proc": (338,),
+            "mass": (338,),
+            "velocity_lin": (338, 3),
+            "velocity_ang": (338, 3),
+            "force": (338, 3),
+        },
+    ),
     ("packing/post/packing_boundingBox_7000.vtk", "rectilinear_grid", 8, 0, {}),
     ("insert_stream/post/decomp_100000.vtk", "rectilinear_grid", 8, 0, {}),
     ("insert_stream/post/face_100000.vtk", "polydata", 258, 86, {"owner": (86,), "area": (86,)}),
-    ("insert_stream/post/pvtu/stream_100000.pvtu", "unstructured_grid", 1200, 1200,
-     {"id": (1200,), "type": (1200,), "v": (1200, 3), "radius": (1200,)}),
+    (
+        "insert_stream/post/pvtu/stream_100000.pvtu",
+        "unstructured_grid",
+        1200,
+        1200,
+        {"id": (1200,), "type": (1200,), "v": (1200, 3), "radius": (1200,)},
+    ),
     ("insert_stream/post/pvtu/stream_boundingBox_100000.pvtr", "rectilinear_grid", 8, 0, {}),
-    ("chute_wear/post/meshall_100000.vtk", "polydata", 4848, 1616,
-     {"normal_stress_average": (1616,), "shear_stress_average": (1616,), "stress": (1616, 3),
-      "meshid": (1616,), "wear": (1616,), "owner": (1616,), "area": (1616,),
-      "active_edges": (1616,), "active_corners": (1616,), "nneighs": (1616,)}),
-    ("chute_wear/post/meshinterp_100000.vtk", "polydata", 4848, 1616,
-     {"normal_stress_average": (4848,), "shear_stress_average": (4848,), "wear": (4848,)}),
+    (
+        "chute_wear/post/meshall_100000.vtk",
+        "polydata",
+        4848,
+        1616,
+        {
+            "normal_stress_average": (1616,),
+            "shear_stress_average": (1616,),
+            "stress": (1616, 3),
+            "meshid": (1616,),
+            "wear": (1616,),
+            "owner": (1616,),
+            "area": (1616,),
+            "active_edges": (1616,),
+            "active_corners": (1616,),
+            "nneighs": (1616,),
+        },
+    ),
+    (
+        "chute_wear/post/meshinterp_100000.vtk",
+        "polydata",
+        4848,
+        1616,
+        {"normal_stress_average": (4848,), "shear_stress_average": (4848,), "wear": (4848,)},
+    ),
     ("contactModels/post/newModels_0.vtk", "polydata", 0, 0, {}),
-    ("meshGran/post/vtu/meshGran_40000.vtu", "unstructured_grid", 500, 500,
-     {"id": (500,), "type": (500,), "v": (500, 3), "radius": (500,)}),
+    (
+        "meshGran/post/vtu/meshGran_40000.vtu",
+        "unstructured_grid",
+        500,
+        500,
+        {"id": (500,), "type": (500,), "v": (500, 3), "radius": (500,)},
+    ),
     ("meshGran/post/vtu/meshGran_boundingBox_40000.vtr", "rectilinear_grid", 8, 0, {}),
-    ("meshGran/post/vtm/meshGran_10000/meshGran_10000_2.vtp", "polydata", 46, 23,
-     {"id1": (23,), "id2": (23,), "force": (23, 3)}),
-    ("meshGran/post/vtm/meshGran_10000/meshGran_10000_0.vtp", "polydata", 276, 92,
-     {"meshid": (92,), "area": (92,)}),
+    (
+        "meshGran/post/vtm/meshGran_10000/meshGran_10000_2.vtp",
+        "polydata",
+        46,
+        23,
+        {"id1": (23,), "id2": (23,), "force": (23, 3)},
+    ),
+    (
+        "meshGran/post/vtm/meshGran_10000/meshGran_10000_0.vtp",
+        "polydata",
+        276,
+        92,
+        {"meshid": (92,), "area": (92,)},
+    ),
 ]
 
 
-@pytest.mark.parametrize(("name", "kind", "n_points", "n_cells", "arrays"), REAL_FILES,
-                         ids=[r[0].rsplit("/", 1)[-1] for r in REAL_FILES])
+@pytest.mark.parametrize(
+    ("name", "kind", "n_points", "n_cells", "arrays"),
+    REAL_FILES,
+    ids=[r[0].rsplit("/", 1)[-1] for r in REAL_FILES],
+)
 def test_real_liggghts_files_match_manifest(name, kind, n_points, n_cells, arrays):
     data = read_vtk(DATA / name)
     assert data.kind == kind
@@ -114,25 +181,42 @@ def test_multiblock_index_gaps_and_pvd():
 
 # -- round trips through the writer ------------------------------------------------------------
 
+
 def _sample(kind: str = "polydata", seed: int = 0) -> VTKData:
     rng = np.random.default_rng(seed)
     if kind == "unstructured_grid":
         n = 7
-        return VTKData(kind=kind, path="", points=rng.random((n, 3)).astype(np.float32),
-                       connectivity=np.arange(n), offsets=np.arange(n + 1),
-                       cell_types=np.ones(n, np.uint8),
-                       point_data={"id": rng.permutation(n).astype(np.int32) + 1,
-                                   "v": rng.normal(size=(n, 3)),
-                                   "c_str[1-3]": rng.normal(size=(n, 3))})
+        return VTKData(
+            kind=kind,
+            path="",
+            points=rng.random((n, 3)).astype(np.float32),
+            connectivity=np.arange(n),
+            offsets=np.arange(n + 1),
+            cell_types=np.ones(n, np.uint8),
+            point_data={
+                "id": rng.permutation(n).astype(np.int32) + 1,
+                "v": rng.normal(size=(n, 3)),
+                "c_str[1-3]": rng.normal(size=(n, 3)),
+            },
+        )
     # mixed polydata: 2 vertices, 1 line, 2 triangles, 1 quad (exercises every cell set)
     conn = np.array([0, 1, 2, 3, 0, 1, 2, 1, 2, 3, 0, 1, 2, 3])
     offsets = np.array([0, 1, 2, 4, 7, 10, 14])
     types = np.array([1, 1, 3, 5, 5, 9], np.uint8)
-    return VTKData(kind=kind, path="", points=rng.random((4, 3)).astype(np.float64),
-                   connectivity=conn, offsets=offsets, cell_types=types,
-                   point_data={"interp": rng.random(4)},
-                   cell_data={"wear": rng.random(6), "meshid": np.arange(6, dtype=np.int32),
-                              "stress": rng.normal(size=(6, 3))})
+    return VTKData(
+        kind=kind,
+        path="",
+        points=rng.random((4, 3)).astype(np.float64),
+        connectivity=conn,
+        offsets=offsets,
+        cell_types=types,
+        point_data={"interp": rng.random(4)},
+        cell_data={
+            "wear": rng.random(6),
+            "meshid": np.arange(6, dtype=np.int32),
+            "stress": rng.normal(size=(6, 3)),
+        },
+    )
 
 
 WRITE_OPTIONS = [
@@ -206,17 +290,21 @@ VECTORS vel double
 def test_pvtu_missing_and_absent_pieces(tmp_path):
     piece = _sample("unstructured_grid")
     write_vtk(tmp_path / "p_0.vtu", piece, format="xml", binary=True, compressor="zlib")
-    header = ('<VTKFile type="PUnstructuredGrid" version="0.1"><PUnstructuredGrid>'
-              '<PPointData><PDataArray type="Int32" Name="id"/>'
-              '<PDataArray type="Float64" Name="v" NumberOfComponents="3"/></PPointData>'
-              '<PPoints><PDataArray type="Float32" NumberOfComponents="3"/></PPoints>{}'
-              '</PUnstructuredGrid></VTKFile>')
-    (tmp_path / "two.pvtu").write_text(header.format(
-        '<Piece Source="p_0.vtu"/><Piece Source="p_0.vtu"/>'))
+    header = (
+        '<VTKFile type="PUnstructuredGrid" version="0.1"><PUnstructuredGrid>'
+        '<PPointData><PDataArray type="Int32" Name="id"/>'
+        '<PDataArray type="Float64" Name="v" NumberOfComponents="3"/></PPointData>'
+        '<PPoints><PDataArray type="Float32" NumberOfComponents="3"/></PPoints>{}'
+        "</PUnstructuredGrid></VTKFile>"
+    )
+    (tmp_path / "two.pvtu").write_text(
+        header.format('<Piece Source="p_0.vtu"/><Piece Source="p_0.vtu"/>')
+    )
     two = read_vtk(tmp_path / "two.pvtu")
     assert two.n_points == 14 and two.connectivity[7] == 7  # second piece renumbered
-    (tmp_path / "gone.pvtu").write_text(header.format(
-        '<Piece Source="p_0.vtu"/><Piece Source="p_1.vtu"/>'))
+    (tmp_path / "gone.pvtu").write_text(
+        header.format('<Piece Source="p_0.vtu"/><Piece Source="p_1.vtu"/>')
+    )
     with pytest.warns(UserWarning, match="p_1.vtu"):
         one = read_vtk(tmp_path / "gone.pvtu")
     assert one.n_points == 7
@@ -227,6 +315,7 @@ def test_pvtu_missing_and_absent_pieces(tmp_path):
 
 # -- bad input ---------------------------------------------------------------------------------
 
+
 def _write(tmp_path, name, content) -> Path:
     path = tmp_path / name
     path.write_bytes(content if isinstance(content, bytes) else content.encode())
@@ -236,20 +325,30 @@ def _write(tmp_path, name, content) -> Path:
 GOOD_LEGACY = (DATA / "packing/post/packing_7000.vtk").read_bytes()
 
 
-@pytest.mark.parametrize(("content", "message"), [
-    (GOOD_LEGACY[: len(GOOD_LEGACY) // 2], "expected"),
-    (GOOD_LEGACY.replace(b"POINTS 338 float", b"POINTS 339 float"), "expected 1017 values"),
-    (GOOD_LEGACY.replace(b"DATASET POLYDATA", b"DATASET STRUCTURED_BLOB"), "unknown"),
-    (GOOD_LEGACY.replace(b"radius 1 338 double", b"radius 1 337 double"), "337"),
-    (GOOD_LEGACY.replace(b"FIELD FieldData 7", b"FIELD FieldData 8"), "truncated FIELD"),
-    (b"hello world\n", "not a VTK file"),
-    (b"# vtk DataFile Version 5.1\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 float\n0 0 zz\n",
-     "non-numeric"),
-    (b"# vtk DataFile Version 5.1\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 float\n0 0 0\n"
-     b"VERTICES 2 1\nOFFSETS vtktypeint64\n0 1\nCONNECTIVITY vtktypeint64\n5\n", "outside"),
-    (b"# vtk DataFile Version 5.1\nx\nBINARY\nDATASET POLYDATA\nPOINTS 10 float\n\x00\x00",
-     "truncated binary"),
-])
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (GOOD_LEGACY[: len(GOOD_LEGACY) // 2], "expected"),
+        (GOOD_LEGACY.replace(b"POINTS 338 float", b"POINTS 339 float"), "expected 1017 values"),
+        (GOOD_LEGACY.replace(b"DATASET POLYDATA", b"DATASET STRUCTURED_BLOB"), "unknown"),
+        (GOOD_LEGACY.replace(b"radius 1 338 double", b"radius 1 337 double"), "337"),
+        (GOOD_LEGACY.replace(b"FIELD FieldData 7", b"FIELD FieldData 8"), "truncated FIELD"),
+        (b"hello world\n", "not a VTK file"),
+        (
+            b"# vtk DataFile Version 5.1\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 float\n0 0 zz\n",
+            "non-numeric",
+        ),
+        (
+            b"# vtk DataFile Version 5.1\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 float\n0 0 0\n"
+            b"VERTICES 2 1\nOFFSETS vtktypeint64\n0 1\nCONNECTIVITY vtktypeint64\n5\n",
+            "outside",
+        ),
+        (
+            b"# vtk DataFile Version 5.1\nx\nBINARY\nDATASET POLYDATA\nPOINTS 10 float\n\x00\x00",
+            "truncated binary",
+        ),
+    ],
+)
 def test_bad_legacy_input_names_the_file(tmp_path, content, message):
     path = _write(tmp_path, "bad.vtk", content)
     with pytest.raises(VTKFormatError, match=message) as err:
@@ -259,11 +358,13 @@ def test_bad_legacy_input_names_the_file(tmp_path, content, message):
 
 def _vtu(array_xml: str, compressor: bool = True) -> str:
     comp = ' compressor="vtkZLibDataCompressor"' if compressor else ""
-    return (f'<VTKFile type="UnstructuredGrid" version="0.1" header_type="UInt32"{comp}>'
-            '<UnstructuredGrid><Piece NumberOfPoints="1" NumberOfCells="0"><PointData>'
-            f"{array_xml}</PointData><Points>"
-            '<DataArray type="Float32" NumberOfComponents="3" format="ascii">0 0 0</DataArray>'
-            "</Points></Piece></UnstructuredGrid></VTKFile>")
+    return (
+        f'<VTKFile type="UnstructuredGrid" version="0.1" header_type="UInt32"{comp}>'
+        '<UnstructuredGrid><Piece NumberOfPoints="1" NumberOfCells="0"><PointData>'
+        f"{array_xml}</PointData><Points>"
+        '<DataArray type="Float32" NumberOfComponents="3" format="ascii">0 0 0</DataArray>'
+        "</Points></Piece></UnstructuredGrid></VTKFile>"
+    )
 
 
 def _zlib_array(payload: bytes, *, corrupt: bool = False) -> str:
@@ -274,20 +375,40 @@ def _zlib_array(payload: bytes, *, corrupt: bool = False) -> str:
     return (base64.b64encode(header) + base64.b64encode(packed)).decode()
 
 
-@pytest.mark.parametrize(("body", "message"), [
-    (_vtu('<DataArray type="Float64" Name="r" format="binary">'
-          + _zlib_array(np.float64([1.5]).tobytes()) + "</DataArray>"), None),
-    (_vtu('<DataArray type="Float64" Name="r" format="binary">'
-          + _zlib_array(np.float64([1.5]).tobytes(), corrupt=True) + "</DataArray>"),
-     "bad compressed"),
-    (_vtu('<DataArray type="Float64" Name="r" format="binary">AQAA!!!!AAAA</DataArray>'),
-     "bad base64"),
-    (_vtu('<DataArray type="Float64" Name="r" format="ascii">1 2</DataArray>', False),
-     "expected 1 tuples"),
-    (_vtu('<DataArray type="Float64" Name="r" format="ascii">1</DataArray>', False)[:150],
-     "malformed XML"),
-    ('<VTKFile type="ImageData"><ImageData/></VTKFile>', "unsupported VTK XML type"),
-])
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        (
+            _vtu(
+                '<DataArray type="Float64" Name="r" format="binary">'
+                + _zlib_array(np.float64([1.5]).tobytes())
+                + "</DataArray>"
+            ),
+            None,
+        ),
+        (
+            _vtu(
+                '<DataArray type="Float64" Name="r" format="binary">'
+                + _zlib_array(np.float64([1.5]).tobytes(), corrupt=True)
+                + "</DataArray>"
+            ),
+            "bad compressed",
+        ),
+        (
+            _vtu('<DataArray type="Float64" Name="r" format="binary">AQAA!!!!AAAA</DataArray>'),
+            "bad base64",
+        ),
+        (
+            _vtu('<DataArray type="Float64" Name="r" format="ascii">1 2</DataArray>', False),
+            "expected 1 tuples",
+        ),
+        (
+            _vtu('<DataArray type="Float64" Name="r" format="ascii">1</DataArray>', False)[:150],
+            "malformed XML",
+        ),
+        ('<VTKFile type="ImageData"><ImageData/></VTKFile>', "unsupported VTK XML type"),
+    ],
+)
 def test_bad_xml_input_names_the_file(tmp_path, body, message):
     path = _write(tmp_path, "bad.vtu", body)
     if message is None:  # the well-formed control case
@@ -333,20 +454,30 @@ def test_every_copied_vtk_and_stl_file_opens():
     assert len(files) >= 40
     for path in files:
         data = read_vtk(path)
-        assert data.kind in ("polydata", "unstructured_grid", "rectilinear_grid", "multiblock",
-                             "collection"), path
+        assert data.kind in (
+            "polydata",
+            "unstructured_grid",
+            "rectilinear_grid",
+            "multiblock",
+            "collection",
+        ), path
     stls = list(DATA.rglob("*.stl"))
     assert len(stls) >= 5
     for path in stls:
         assert read_stl(path).triangles.shape[0] > 0, path
 
 
-@pytest.mark.parametrize("path", [DATA / "packing/post/packing_7000.vtk",
-                                  DATA / "written_by_vtk/legacy51_binary.vtk",
-                                  DATA / "written_by_vtk/legacy42_binary.vtk",
-                                  DATA / "meshGran/post/vtu/meshGran_40000.vtu",
-                                  DATA / "written_by_vtk/xml_appended_zlib_32.vtp"],
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path",
+    [
+        DATA / "packing/post/packing_7000.vtk",
+        DATA / "written_by_vtk/legacy51_binary.vtk",
+        DATA / "written_by_vtk/legacy42_binary.vtk",
+        DATA / "meshGran/post/vtu/meshGran_40000.vtu",
+        DATA / "written_by_vtk/xml_appended_zlib_32.vtp",
+    ],
+    ids=lambda p: p.name,
+)
 def test_reading_selected_arrays_only(path):
     full = read_vtk(path)
     part = read_vtk(path, arrays={"id"}, geometry=False)
@@ -380,20 +511,32 @@ def test_structure_caches_follow_file_changes(tmp_path):
 
 
 @settings(max_examples=40, deadline=None)
-@given(n=st.integers(0, 40), seed=st.integers(0, 2**32 - 1),
-       options=st.sampled_from(WRITE_OPTIONS), kind=st.sampled_from(["polydata",
-                                                                    "unstructured_grid"]),
-       dtype=st.sampled_from(["i1", "u1", "i2", "u2", "i4", "u4", "i8", "f4", "f8"]))
+@given(
+    n=st.integers(0, 40),
+    seed=st.integers(0, 2**32 - 1),
+    options=st.sampled_from(WRITE_OPTIONS),
+    kind=st.sampled_from(["polydata", "unstructured_grid"]),
+    dtype=st.sampled_from(["i1", "u1", "i2", "u2", "i4", "u4", "i8", "f4", "f8"]),
+)
 def test_round_trip_property(tmp_path_factory, n, seed, options, kind, dtype):
     rng = np.random.default_rng(seed)
     points = rng.normal(size=(n, 3)).astype(np.float32)
     info = np.iinfo(dtype) if dtype[0] in "iu" else None
-    values = (rng.integers(info.min, info.max, size=(n, 2), endpoint=True, dtype=dtype)
-              if info else rng.normal(size=(n, 2)).astype(dtype))
-    data = VTKData(kind=kind, path="", points=points, connectivity=np.arange(n),
-                   offsets=np.arange(n + 1), cell_types=np.ones(n, np.uint8),
-                   point_data={"a": values, "b": values[:, 0].copy()},
-                   cell_data={"c": values[:, 1].copy()})
+    values = (
+        rng.integers(info.min, info.max, size=(n, 2), endpoint=True, dtype=dtype)
+        if info
+        else rng.normal(size=(n, 2)).astype(dtype)
+    )
+    data = VTKData(
+        kind=kind,
+        path="",
+        points=points,
+        connectivity=np.arange(n),
+        offsets=np.arange(n + 1),
+        cell_types=np.ones(n, np.uint8),
+        point_data={"a": values, "b": values[:, 0].copy()},
+        cell_data={"c": values[:, 1].copy()},
+    )
     path = tmp_path_factory.mktemp("rt") / "f.vtk"
     write_vtk(path, data, **options)
     back = read_vtk(path)

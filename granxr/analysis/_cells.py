@@ -24,8 +24,13 @@ import numpy as np
 
 # Half stencil: (0,0,0) plus the 13 offsets lexicographically greater than it.
 HALF_STENCIL = np.array(
-    [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
-     if (dx, dy, dz) >= (0, 0, 0)],
+    [
+        (dx, dy, dz)
+        for dx in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        for dz in (-1, 0, 1)
+        if (dx, dy, dz) >= (0, 0, 0)
+    ],
     dtype=np.int64,
 )
 
@@ -70,15 +75,24 @@ def _layout(points, origin, vectors, periodic, cutoff, widths):
     return frac, lo, span, ncell
 
 
-def prepare_grid(points: np.ndarray, origin, vectors, periodic, cutoff: float,
-                 widths: np.ndarray, *, use_numba: bool = False) -> Grid:
+def prepare_grid(
+    points: np.ndarray,
+    origin,
+    vectors,
+    periodic,
+    cutoff: float,
+    widths: np.ndarray,
+    *,
+    use_numba: bool = False,
+) -> Grid:
     """Wrap, bin and sort points for the pair kernels (numpy, or a numba counting sort)."""
     vectors = np.asarray(vectors, dtype=float)
     periodic = np.asarray(periodic, dtype=bool)
     frac, lo, span, ncell = _layout(points, origin, vectors, periodic, cutoff, widths)
     if use_numba:
-        order, start, wrapped = _kernels()[2](frac, lo, span, ncell, np.asarray(origin, float),
-                                              vectors)
+        order, start, wrapped = _kernels()[2](
+            frac, lo, span, ncell, np.asarray(origin, float), vectors
+        )
         return Grid(wrapped, order, start, ncell, periodic, vectors, float(cutoff))
     idx = np.clip(np.floor((frac - lo) / span * ncell).astype(np.int64), 0, ncell - 1)
     cell = (idx[:, 0] * ncell[1] + idx[:, 1]) * ncell[2] + idx[:, 2]
@@ -88,10 +102,22 @@ def prepare_grid(points: np.ndarray, origin, vectors, periodic, cutoff: float,
     np.cumsum(counts, out=start[1:])
     f, o = frac[order], np.asarray(origin, float)
     # periodic dims now inside the box; the kernel's sum, term by term (the same bits)
-    wrapped = np.stack([o[d] + f[:, 0] * vectors[0, d] + f[:, 1] * vectors[1, d]
-                        + f[:, 2] * vectors[2, d] for d in range(3)], axis=1)
-    return Grid(np.ascontiguousarray(wrapped), order.astype(np.int64), start, ncell,
-                periodic, vectors, float(cutoff))
+    wrapped = np.stack(
+        [
+            o[d] + f[:, 0] * vectors[0, d] + f[:, 1] * vectors[1, d] + f[:, 2] * vectors[2, d]
+            for d in range(3)
+        ],
+        axis=1,
+    )
+    return Grid(
+        np.ascontiguousarray(wrapped),
+        order.astype(np.int64),
+        start,
+        ncell,
+        periodic,
+        vectors,
+        float(cutoff),
+    )
 
 
 def expected_pairs(grid: Grid) -> int:
@@ -149,8 +175,10 @@ def numpy_pairs(grid: Grid):
         # the kernel's arithmetic, term by term, so both give the same bits
         if grid.periodic.any():
             s, v = shift[cell_of[a]].astype(float), grid.vectors
-            image = np.stack([s[:, 0] * v[0, d] + s[:, 1] * v[1, d] + s[:, 2] * v[2, d]
-                              for d in range(3)], axis=1)
+            image = np.stack(
+                [s[:, 0] * v[0, d] + s[:, 1] * v[1, d] + s[:, 2] * v[2, d] for d in range(3)],
+                axis=1,
+            )
             dr = pts[b] - (pts[a] - image)
         else:
             dr = pts[b] - pts[a]
@@ -227,8 +255,18 @@ def numba_pairs(grid: Grid, *, sort: bool = True):
     # structured packings beat the uniform-density estimate; learn from the last search
     cap = int(max(1.25, 1.1 * _LAST_RATIO) * expected / nchunks) + 256
     radii = np.empty(0) if grid.radii is None else grid.radii
-    args = (grid.points, radii, grid.order, grid.start, grid.ncell, grid.periodic, grid.vectors,
-            grid.cutoff * grid.cutoff, HALF_STENCIL, nchunks)
+    args = (
+        grid.points,
+        radii,
+        grid.order,
+        grid.start,
+        grid.ncell,
+        grid.periodic,
+        grid.vectors,
+        grid.cutoff * grid.cutoff,
+        HALF_STENCIL,
+        nchunks,
+    )
     i, j, dr, used = pair_kernel(*args, cap)
     if used.max() > cap:  # estimate too low: rerun with the exact size
         cap = int(used.max())

@@ -10,8 +10,23 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def scan_cell(c, points, radii, order, start, ncell, periodic, vectors, cut2, stencil,
-              k, limit, out_i, out_j, out_dr):
+def scan_cell(
+    c,
+    points,
+    radii,
+    order,
+    start,
+    ncell,
+    periodic,
+    vectors,
+    cut2,
+    stencil,
+    k,
+    limit,
+    out_i,
+    out_j,
+    out_dr,
+):
     # pairs of cell c with its half stencil, written from slot k while k < limit
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     p0, p1 = start[c], start[c + 1]
@@ -71,9 +86,9 @@ def scan_cell(c, points, radii, order, start, ncell, periodic, vectors, cut2, st
                     k += 1
     return k
 
+
 @numba.njit(cache=True, nogil=True, parallel=True)
-def pair_kernel(points, radii, order, start, ncell, periodic, vectors, cut2, stencil,
-                nchunks, cap):
+def pair_kernel(points, radii, order, start, ncell, periodic, vectors, cut2, stencil, nchunks, cap):
     # one pass; chunk ch of the cells writes into its own slice [ch*cap, (ch+1)*cap)
     ncells = ncell[0] * ncell[1] * ncell[2]
     out_i = np.empty(nchunks * cap, dtype=np.int64)
@@ -85,10 +100,26 @@ def pair_kernel(points, radii, order, start, ncell, periodic, vectors, cut2, ste
         limit = k + cap
         for c in range(ch * ncells // nchunks, (ch + 1) * ncells // nchunks):
             if start[c + 1] > start[c]:
-                k = scan_cell(c, points, radii, order, start, ncell, periodic, vectors, cut2,
-                              stencil, k, limit, out_i, out_j, out_dr)
+                k = scan_cell(
+                    c,
+                    points,
+                    radii,
+                    order,
+                    start,
+                    ncell,
+                    periodic,
+                    vectors,
+                    cut2,
+                    stencil,
+                    k,
+                    limit,
+                    out_i,
+                    out_j,
+                    out_dr,
+                )
         used[ch] = k - ch * cap
     return out_i, out_j, out_dr, used
+
 
 @numba.njit(cache=True, nogil=True)
 def bin_points(frac, lo, span, ncell, origin, vectors):
@@ -114,9 +145,14 @@ def bin_points(frac, lo, span, ncell, origin, vectors):
         slot[cell[p]] += 1
         order[q] = p
         for d in range(3):
-            wrapped[q, d] = (origin[d] + frac[p, 0] * vectors[0, d]
-                             + frac[p, 1] * vectors[1, d] + frac[p, 2] * vectors[2, d])
+            wrapped[q, d] = (
+                origin[d]
+                + frac[p, 0] * vectors[0, d]
+                + frac[p, 1] * vectors[1, d]
+                + frac[p, 2] * vectors[2, d]
+            )
     return order, start, wrapped
+
 
 @numba.njit(cache=True, nogil=True)
 def gather_sorted(i, j, dr, used, cap, n, sort):

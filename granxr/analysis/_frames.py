@@ -98,8 +98,12 @@ def require_variables(
     if missing:
         source = ds.attrs.get("source")
         raise MissingVariableError(
-            what, missing, [str(n) for n in ds.variables if n not in ds.dims],
-            path=None if source is None else str(source), hint=hint)
+            what,
+            missing,
+            [str(n) for n in ds.variables if n not in ds.dims],
+            path=None if source is None else str(source),
+            hint=hint,
+        )
 
 
 def periodic(ds: xr.Dataset) -> tuple[bool, bool, bool]:
@@ -129,8 +133,9 @@ def box_params(ds: xr.Dataset) -> xr.DataArray:
         return xr.concat([nan] * 9, dim="box_param")
     names = ["box_lo", "box_hi"] + (["box_tilt"] if "box_tilt" in ds else [])
     if all(ds[n].chunks is None for n in names) and all(
-            ds[n].dims in (("frame", "spatial"), ("frame", "tilt"), ("spatial",), ("tilt",))
-            for n in names):
+        ds[n].dims in (("frame", "spatial"), ("frame", "tilt"), ("spatial",), ("tilt",))
+        for n in names
+    ):
         values = [np.asarray(ds[n].values, dtype=float) for n in names]
         if len(values) == 2:
             values.append(np.zeros_like(values[0]))
@@ -198,20 +203,37 @@ def per_frame(
     [3.0, 8.0]
     """
     kwargs = kwargs or {}
-    loop_dims = [[d for d in a.dims if d not in core] for a, core in zip(arrays, core_dims,
-                                                                            strict=True)]
+    loop_dims = [
+        [d for d in a.dims if d not in core] for a, core in zip(arrays, core_dims, strict=True)
+    ]
     if all(a.chunks is None for a in arrays) and all(set(d) <= {"frame"} for d in loop_dims):
-        values = [a.transpose(*loop, *core).values
-                  for a, loop, core in zip(arrays, loop_dims, core_dims, strict=True)]
+        values = [
+            a.transpose(*loop, *core).values
+            for a, loop, core in zip(arrays, loop_dims, core_dims, strict=True)
+        ]
         framed = ["frame" in loop for loop in loop_dims]
         if not any(framed):
             out = np.asarray(func(*values, **kwargs), dtype=output_dtype)
             return xr.DataArray(out, dims=list(output_core_dims))
         n = next(a.sizes["frame"] for a, f in zip(arrays, framed, strict=True) if f)
-        out = np.stack([np.asarray(func(*[v[k] if f else v for v, f in
-                                          zip(values, framed, strict=True)], **kwargs),
-                                   dtype=output_dtype) for k in range(n)]) if n else np.empty(
-            (0, *[(output_sizes or {})[d] for d in output_core_dims]), dtype=output_dtype)
+        out = (
+            np.stack(
+                [
+                    np.asarray(
+                        func(
+                            *[v[k] if f else v for v, f in zip(values, framed, strict=True)],
+                            **kwargs,
+                        ),
+                        dtype=output_dtype,
+                    )
+                    for k in range(n)
+                ]
+            )
+            if n
+            else np.empty(
+                (0, *[(output_sizes or {})[d] for d in output_core_dims]), dtype=output_dtype
+            )
+        )
         first = next(a for a, f in zip(arrays, framed, strict=True) if f)
         coords = {k: c for k, c in first.coords.items() if set(c.dims) <= {"frame"}}
         return xr.DataArray(out, dims=["frame", *output_core_dims], coords=coords)
@@ -264,9 +286,11 @@ def particle_weights(
         return present.astype(float).where(present)
     if weights == "mass":
         return particle_mass(
-            ds, f"{what} with {argument}='mass'",
+            ds,
+            f"{what} with {argument}='mass'",
             hint=f"or 'density' and 'radius'; or choose {argument}='volume' (uniform density) "
-                 f"or {argument}='number' (every particle 1)").where(present)
+            f"or {argument}='number' (every particle 1)",
+        ).where(present)
     if weights == "volume":
         require_variables(ds, ["radius"], f"{what} with {argument}='volume'")
         return (4.0 / 3.0 * np.pi * ds["radius"] ** 3).where(present)
@@ -333,8 +357,10 @@ def unwrapped(ds: xr.Dataset, unwrap: bool) -> list[xr.DataArray]:
     ly = par.isel(box_param=4) - par.isel(box_param=1)
     lz = par.isel(box_param=5) - par.isel(box_param=2)
     xy, xz, yz = (tilt.isel(box_param=k) for k in range(3))
-    img = [ds[f"i{a}"].where(ds["x"].notnull()).astype(float) if flags[k]
-           else xr.zeros_like(ds["x"]) for k, a in enumerate(AXES)]
+    img = [
+        ds[f"i{a}"].where(ds["x"].notnull()).astype(float) if flags[k] else xr.zeros_like(ds["x"])
+        for k, a in enumerate(AXES)
+    ]
     ix, iy, iz = img
     return [pos[0] + ix * lx + iy * xy + iz * xz, pos[1] + iy * ly + iz * yz, pos[2] + iz * lz]
 
@@ -356,8 +382,9 @@ def frame_coords(ds: xr.Dataset, da: xr.DataArray) -> xr.DataArray:
     return da.assign_coords(keep)
 
 
-def periodic_images(pos: np.ndarray, rad: np.ndarray, box: SimulationBox | None,
-                    lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def periodic_images(
+    pos: np.ndarray, rad: np.ndarray, box: SimulationBox | None, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Spheres and their periodic images that reach into the bounding box [lo, hi].
 
     Works in fractional coordinates, one periodic dimension after the other,

@@ -72,8 +72,11 @@ def _check_frames(objs: Sequence[xr.Dataset]) -> None:
             )
         # compared only when loaded: checking dask-backed timesteps would compute them
         both = [d["timestep"] for d in (first, ds) if "timestep" in d.coords]
-        if (len(both) == 2 and all(t.chunks is None for t in both)
-                and not np.array_equal(both[0].values, both[1].values)):
+        if (
+            len(both) == 2
+            and all(t.chunks is None for t in both)
+            and not np.array_equal(both[0].values, both[1].values)
+        ):
             raise ConcatError(f"input {k} has other timesteps than input 0")
 
 
@@ -87,8 +90,7 @@ def _box_union(objs: Sequence[xr.Dataset]) -> dict[str, xr.DataArray]:
         lo = np.minimum(lo, ds["box_lo"].variable)
         hi = np.maximum(hi, ds["box_hi"].variable)
     tilts = [ds["box_tilt"] for ds in with_box if "box_tilt" in ds]
-    if tilts and (len(tilts) != len(with_box)
-                  or any(not t.equals(tilts[0]) for t in tilts[1:])):
+    if tilts and (len(tilts) != len(with_box) or any(not t.equals(tilts[0]) for t in tilts[1:])):
         raise ConcatError("inputs have different triclinic boxes (box_tilt); cannot form one box")
     out = {"box_lo": lo.copy(), "box_hi": hi.copy()}
     out["box_lo"].attrs = dict(with_box[0]["box_lo"].attrs)
@@ -160,8 +162,11 @@ def concat(
 
     boundaries = {ds.attrs.get("boundary") for ds in objs} - {None}
     if len(boundaries) > 1:
-        warnings.warn(f"inputs have different boundaries {sorted(boundaries)}; keeping the "
-                      f"first input's {objs[0].attrs.get('boundary')!r}", stacklevel=2)
+        warnings.warn(
+            f"inputs have different boundaries {sorted(boundaries)}; keeping the "
+            f"first input's {objs[0].attrs.get('boundary')!r}",
+            stacklevel=2,
+        )
 
     parts, seen_max, seen = [], None, set()
     for k, ds in enumerate(objs):
@@ -181,24 +186,36 @@ def concat(
         part = ds[names].reset_coords(drop=True)
         part = part.assign_coords(
             particle=("particle", new_ids, dict(ds["particle"].attrs)),
-            source=("particle", np.full(len(new_ids), k, dtype=np.int64),
-                    {"long_name": "index of the concatenated input"}),
+            source=(
+                "particle",
+                np.full(len(new_ids), k, dtype=np.int64),
+                {"long_name": "index of the concatenated input"},
+            ),
             original_id=("particle", original, {"long_name": "particle id in its input"}),
         )
         parts.append(part)
 
-    out = xr.concat(parts, dim="particle", data_vars="all", coords="different",
-                    compat="equals", join="outer", combine_attrs="override")
+    out = xr.concat(
+        parts,
+        dim="particle",
+        data_vars="all",
+        coords="different",
+        compat="equals",
+        join="outer",
+        combine_attrs="override",
+    )
     for name in names:  # keep integer fill values and attributes of the first input
         out[name].attrs = dict(objs[0][name].attrs)
         out[name].encoding = dict(objs[0][name].encoding)
     first = objs[0]
-    frame_coords = {n: c for n, c in first.coords.items()
-                    if "particle" not in c.dims and n not in out.coords}
+    frame_coords = {
+        n: c for n, c in first.coords.items() if "particle" not in c.dims and n not in out.coords
+    }
     out = out.assign_coords(frame_coords)
     if "natoms" in out.coords:
-        out = out.assign_coords(natoms=sum(ds["natoms"].variable for ds in objs
-                                           if "natoms" in ds.coords))
+        out = out.assign_coords(
+            natoms=sum(ds["natoms"].variable for ds in objs if "natoms" in ds.coords)
+        )
         out["natoms"].attrs = dict(first["natoms"].attrs)
     extra = {n: v for n, v in first.data_vars.items() if "particle" not in v.dims}
     extra.update(_box_union(objs))

@@ -184,8 +184,16 @@ def attach_forces(
         raise ValueError("attach_forces needs pair contacts (with 'j'), not wall contacts")
     if variables is None:
         variables = [
-            v for v in ("force", "force_normal", "force_tangential", "torque",
-                        "contact_area", "overlap") if v in contacts
+            v
+            for v in (
+                "force",
+                "force_normal",
+                "force_tangential",
+                "torque",
+                "contact_area",
+                "overlap",
+            )
+            if v in contacts
         ]
     src = _lookup(_pair_keys(contacts), _pair_keys(pairs))
     hit = src >= 0
@@ -265,16 +273,25 @@ def particle_forces(contacts: xr.Dataset, particles: xr.Dataset) -> xr.Dataset:
     reported = _reported_frames(contacts, particles)
     force[~reported] = np.nan
     count[~reported] = -1
-    coords = {"frame": particles.frame, "particle": particles.particle,
-              "spatial": ("spatial", np.asarray(["x", "y", "z"]))}
+    coords = {
+        "frame": particles.frame,
+        "particle": particles.particle,
+        "spatial": ("spatial", np.asarray(["x", "y", "z"])),
+    }
     if "timestep" in particles.coords:
         coords["timestep"] = particles.timestep
     return xr.Dataset(
         {
-            "contact_force": (("frame", "particle", "spatial"), force,
-                              {"units": "N", "long_name": "sum of the contact forces"}),
-            "n_contacts": (("frame", "particle"), count,
-                           {"units": "1", "long_name": "number of contacts (-1: no data)"}),
+            "contact_force": (
+                ("frame", "particle", "spatial"),
+                force,
+                {"units": "N", "long_name": "sum of the contact forces"},
+            ),
+            "n_contacts": (
+                ("frame", "particle"),
+                count,
+                {"units": "1", "long_name": "number of contacts (-1: no data)"},
+            ),
         },
         coords=coords,
     )

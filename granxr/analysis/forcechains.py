@@ -54,8 +54,12 @@ __all__ = ["force_chains", "particle_stress"]
 def _branch(contacts: xr.Dataset) -> np.ndarray:
     if "normal" in contacts and "distance" in contacts:
         return contacts["normal"].values * contacts["distance"].values[:, None]
-    require_variables(contacts, ["position_i", "position_j"], "force chains (branch vectors)",
-                      hint="or normal and distance")
+    require_variables(
+        contacts,
+        ["position_i", "position_j"],
+        "force chains (branch vectors)",
+        hint="or normal and distance",
+    )
     return contacts["position_j"].values - contacts["position_i"].values
 
 
@@ -96,14 +100,18 @@ def particle_stress(contacts: xr.Dataset, particles: xr.Dataset | None = None):
     >>> ids.tolist(), s[0].diagonal().tolist()
     ([1, 2], [3.0, 0.0, 0.0])
     """
-    require_variables(contacts, ["force"], "force chains",
-                      hint="from a dump local of compute pair/gran/local with the force keyword")
+    require_variables(
+        contacts,
+        ["force"],
+        "force chains",
+        hint="from a dump local of compute pair/gran/local with the force keyword",
+    )
     i = contacts["i"].values.astype(np.int64)
     j = contacts["j"].values.astype(np.int64)
     force = contacts["force"].values  # on particle i
     branch = _branch(contacts)  # centre i -> centre j
     ids, inv = np.unique(np.concatenate([i, j]), return_inverse=True)
-    pi, pj = inv[: len(i)], inv[len(i):]
+    pi, pj = inv[: len(i)], inv[len(i) :]
     frame = np.unique(contacts["frame"].values)[0] if "frame" in contacts.coords and len(i) else 0
     rad = _radii(particles, ids, frame)
     if rad is None:
@@ -230,12 +238,14 @@ def force_chains(
         frame = contacts["frame"].values
         for f in np.unique(frame):
             rows = np.flatnonzero(frame == f)
-            chain[rows] = _frame_chains(contacts.isel(contact=rows), particles, angle,
-                                        min_particles)
+            chain[rows] = _frame_chains(
+                contacts.isel(contact=rows), particles, angle, min_particles
+            )
     else:
         chain[:] = _frame_chains(contacts, particles, angle, min_particles)
     out = xr.DataArray(chain, dims="contact", coords=contacts["i"].coords, name="chain")
-    out.attrs = {"long_name": "force-chain id (-1: none)",
-                 "comment": f"Peters et al. 2005 criterion, angle {angle} deg, "
-                            f">= {min_particles} particles"}
+    out.attrs = {
+        "long_name": "force-chain id (-1: none)",
+        "comment": f"Peters et al. 2005 criterion, angle {angle} deg, >= {min_particles} particles",
+    }
     return out

@@ -262,9 +262,11 @@ class SimulationBox:
         a, b, c = self.vectors
         vol = self.volume
         return np.array(
-            [vol / np.linalg.norm(np.cross(b, c)),
-             vol / np.linalg.norm(np.cross(c, a)),
-             vol / np.linalg.norm(np.cross(a, b))]
+            [
+                vol / np.linalg.norm(np.cross(b, c)),
+                vol / np.linalg.norm(np.cross(c, a)),
+                vol / np.linalg.norm(np.cross(a, b)),
+            ]
         )
 
     def to_fractional(self, points: np.ndarray) -> np.ndarray:
@@ -302,8 +304,13 @@ class SimulationBox:
         frac[:, mask] -= np.round(frac[:, mask])
         best = frac @ self.vectors
         if self.is_triclinic:
-            shifts = np.array(np.meshgrid(*[[-1, 0, 1] if p else [0] for p in self.periodic],
-                                          indexing="ij")).reshape(3, -1).T
+            shifts = (
+                np.array(
+                    np.meshgrid(*[[-1, 0, 1] if p else [0] for p in self.periodic], indexing="ij")
+                )
+                .reshape(3, -1)
+                .T
+            )
             candidates = best[:, None, :] + (shifts @ self.vectors)[None, :, :]
             pick = np.argmin(np.einsum("nkd,nkd->nk", candidates, candidates), axis=1)
             best = candidates[np.arange(len(best)), pick]
@@ -367,8 +374,9 @@ def simulation_box(ds: xr.Dataset, frame: int = 0) -> SimulationBox | None:
         return np.asarray(var.values, dtype=float)
 
     tilt = one("box_tilt") if "box_tilt" in ds else None
-    return SimulationBox.from_lohi(one("box_lo"), one("box_hi"), tilt,
-                                   periodic_flags(ds.attrs.get("boundary")))
+    return SimulationBox.from_lohi(
+        one("box_lo"), one("box_hi"), tilt, periodic_flags(ds.attrs.get("boundary"))
+    )
 
 
 def positions(ds: xr.Dataset) -> xr.DataArray:
@@ -385,8 +393,13 @@ def positions(ds: xr.Dataset) -> xr.DataArray:
     from granxr.analysis._frames import require_variables  # _frames builds on this module
 
     require_variables(ds, _SPATIAL, "positions")
-    pos = xr.concat([ds[c].reset_coords(drop=True) for c in _SPATIAL], dim="spatial",
-                    coords="minimal", compat="override", join="exact")
+    pos = xr.concat(
+        [ds[c].reset_coords(drop=True) for c in _SPATIAL],
+        dim="spatial",
+        coords="minimal",
+        compat="override",
+        join="exact",
+    )
     pos = pos.transpose(*ds["x"].dims, "spatial").rename("position")
     pos = pos.assign_coords(ds["x"].coords).assign_coords(spatial=list(_SPATIAL))
     pos.attrs.update(units=ds["x"].attrs.get("units", "m"), long_name="particle position")

@@ -199,13 +199,25 @@ def slice_image(
         output_core_dims=[row, col],
         output_sizes={row: nv, col: nu},
         output_dtype=bool,
-        kwargs={"k": k, "u": u, "v": v, "lo": lo, "hi": hi,
-                "grid": ((ua, nu), (va, nv), h), "periodic": fr.periodic(ds)},
+        kwargs={
+            "k": k,
+            "u": u,
+            "v": v,
+            "lo": lo,
+            "hi": hi,
+            "grid": ((ua, nu), (va, nv), h),
+            "periodic": fr.periodic(ds),
+        },
     )
     units = ds["x"].attrs.get("units", "m")
     img = img.assign_coords({row: (row, cv, {"units": units}), col: (col, cu, {"units": units})})
-    img.attrs.update(long_name=f"solid in slab {lo:g} <= {fr.AXES[k]} <= {hi:g}", units="1",
-                     axis=fr.AXES[k], slab=(lo, hi), resolution=h)
+    img.attrs.update(
+        long_name=f"solid in slab {lo:g} <= {fr.AXES[k]} <= {hi:g}",
+        units="1",
+        axis=fr.AXES[k],
+        slab=(lo, hi),
+        resolution=h,
+    )
     return img.rename("solid")
 
 
@@ -215,8 +227,9 @@ def _voxel_frame(x, y, z, r, box_par, *, grid, periodic):
     pos, r = pos[ok], r[ok]
     (x0, nx), (y0, ny), (z0, nz), h = grid
     box = fr.make_box(box_par, periodic)
-    pos, r = fr.periodic_images(pos, r, box, np.array([x0, y0, z0]),
-                     np.array([x0 + nx * h, y0 + ny * h, z0 + nz * h]))
+    pos, r = fr.periodic_images(
+        pos, r, box, np.array([x0, y0, z0]), np.array([x0 + nx * h, y0 + ny * h, z0 + nz * h])
+    )
     # every sphere becomes one disc per voxel plane it crosses
     k_lo = np.clip(np.ceil((pos[:, 2] - r - z0) / h - 0.5), 0, nz).astype(np.int64)
     k_hi = np.clip(np.floor((pos[:, 2] + r - z0) / h - 0.5), -1, nz - 1).astype(np.int64)
@@ -271,12 +284,13 @@ def voxelize(
         output_core_dims=["z", "y", "x"],
         output_sizes=sizes,
         output_dtype=bool,
-        kwargs={"grid": tuple((e[0], n) for e, (_, n) in zip(ext, axes, strict=True)) + (h,),
-                "periodic": fr.periodic(ds)},
+        kwargs={
+            "grid": tuple((e[0], n) for e, (_, n) in zip(ext, axes, strict=True)) + (h,),
+            "periodic": fr.periodic(ds),
+        },
     )
     units = ds["x"].attrs.get("units", "m")
-    vox = vox.assign_coords({a: (a, axes[d][0], {"units": units})
-                             for d, a in enumerate(fr.AXES)})
+    vox = vox.assign_coords({a: (a, axes[d][0], {"units": units}) for d, a in enumerate(fr.AXES)})
     vox.attrs.update(long_name="solid voxels", units="1", resolution=h)
     return vox.rename("solid")
 

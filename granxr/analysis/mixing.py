@@ -44,15 +44,18 @@ __all__ = ["segregation_intensity", "lacey_index", "scale_of_segregation"]
 def _edges(ds: xr.Dataset, bins, range) -> list[np.ndarray]:
     counts = np.broadcast_to(np.asarray(bins), (3,))
     if range is None:
-        first = fr.first_box_params(ds, "mixing measures",
-                                    hint="or give range= (three (lo, hi) pairs)")
+        first = fr.first_box_params(
+            ds, "mixing measures", hint="or give range= (three (lo, hi) pairs)"
+        )
         range = [(first[k], first[3 + k]) for k in np.arange(3)]
     if len(range) != 3:
         raise ValueError(f"range must hold three (lo, hi) pairs, got {range!r}")
     if np.any(counts < 1):
         raise ValueError(f"bins must be >= 1, got {bins!r}")
-    return [np.linspace(float(lo), float(hi), int(n) + 1)
-            for (lo, hi), n in zip(range, counts, strict=True)]
+    return [
+        np.linspace(float(lo), float(hi), int(n) + 1)
+        for (lo, hi), n in zip(range, counts, strict=True)
+    ]
 
 
 def _cell_sums(x, y, z, a, w, edges):
@@ -142,11 +145,12 @@ def segregation_intensity(
     1.0
     """
     arrays = _component_arrays(ds, component, var, by)
-    out = _per_frame_scalar(_variance_frame, arrays,
-                            {"edges": _edges(ds, bins, range), "min_count": int(min_count),
-                             "what": "intensity"})
-    out.attrs.update(long_name="intensity of segregation", units="1", component=component,
-                     by=by)
+    out = _per_frame_scalar(
+        _variance_frame,
+        arrays,
+        {"edges": _edges(ds, bins, range), "min_count": int(min_count), "what": "intensity"},
+    )
+    out.attrs.update(long_name="intensity of segregation", units="1", component=component, by=by)
     return fr.frame_coords(ds, out.rename("segregation_intensity"))
 
 
@@ -181,9 +185,11 @@ def lacey_index(
     0.0
     """
     arrays = _component_arrays(ds, component, var, by)
-    out = _per_frame_scalar(_variance_frame, arrays,
-                            {"edges": _edges(ds, bins, range), "min_count": int(min_count),
-                             "what": "lacey"})
+    out = _per_frame_scalar(
+        _variance_frame,
+        arrays,
+        {"edges": _edges(ds, bins, range), "min_count": int(min_count), "what": "lacey"},
+    )
     out.attrs.update(long_name="Lacey mixing index", units="1", component=component, by=by)
     return fr.frame_coords(ds, out.rename("lacey_index"))
 
@@ -286,13 +292,19 @@ def scale_of_segregation(
     nr = int(r_bins) if r_bins is not None else max(2, int(np.ceil(0.5 * extent / step)))
     r_edges = (np.arange(nr + 1) + 0.5) * step  # first bin centred on one cell
     out = fr.per_frame(
-        _correlation_frame, arrays, [["particle"]] * len(arrays),
-        output_core_dims=["_r"], output_sizes={"_r": nr + 1},
+        _correlation_frame,
+        arrays,
+        [["particle"]] * len(arrays),
+        output_core_dims=["_r"],
+        output_sizes={"_r": nr + 1},
         kwargs={"edges": edges, "min_count": int(min_count), "r_edges": r_edges},
     )
     units = ds["x"].attrs.get("units", "m")
-    corr = out.isel(_r=slice(0, nr)).rename(_r="r").assign_coords(
-        r=("r", 0.5 * (r_edges[1:] + r_edges[:-1]), {"units": units}))
+    corr = (
+        out.isel(_r=slice(0, nr))
+        .rename(_r="r")
+        .assign_coords(r=("r", 0.5 * (r_edges[1:] + r_edges[:-1]), {"units": units}))
+    )
     corr.attrs.update(long_name="concentration correlation coefficient", units="1")
     scale = out.isel(_r=nr, drop=True)
     scale.attrs.update(long_name="scale of segregation", units=units)

@@ -43,8 +43,15 @@ from granxr.analysis._frames import require_variables
 from granxr.analysis.geometry import SimulationBox, periodic_flags
 from granxr.analysis.regions import Plane
 
-__all__ = ["find_pairs", "contacts", "overlaps", "coordination", "body_coordination",
-           "wall_contacts", "count_per_frame"]
+__all__ = [
+    "find_pairs",
+    "contacts",
+    "overlaps",
+    "coordination",
+    "body_coordination",
+    "wall_contacts",
+    "count_per_frame",
+]
 
 # Below this many points the numpy kernel is as fast and needs no JIT load.
 _NUMBA_MIN_POINTS = 4000
@@ -133,8 +140,9 @@ def find_pairs(
     use_numba = backend == "numba" or (
         backend == "auto" and _cells.auto_numba(n, _NUMBA_MIN_POINTS)
     )
-    grid = _cells.prepare_grid(pts, box.origin, box.vectors, box.periodic, cutoff, widths,
-                               use_numba=use_numba)
+    grid = _cells.prepare_grid(
+        pts, box.origin, box.vectors, box.periodic, cutoff, widths, use_numba=use_numba
+    )
     if radii is not None:
         radii = np.asarray(radii, dtype=np.float64)
         if radii.shape != (n,):
@@ -159,7 +167,6 @@ def find_pairs(
 COINCIDENT_NORMAL = (0.0, 0.0, 1.0)
 
 
-
 def _neighbour_pool(ds: xr.Dataset, among) -> xr.Dataset | None:
     """The Dataset whose particles are the neighbours, on ``ds``'s frames (None: ``ds``)."""
     from granxr.analysis.select import parent_of
@@ -173,8 +180,9 @@ def _neighbour_pool(ds: xr.Dataset, among) -> xr.Dataset | None:
     elif isinstance(among, xr.Dataset):
         pool = among
     else:
-        raise TypeError("among must be 'all', 'selection' or a Dataset, "
-                        f"not {type(among).__name__}")
+        raise TypeError(
+            f"among must be 'all', 'selection' or a Dataset, not {type(among).__name__}"
+        )
     if pool is ds:
         return None
     if "frame" in ds.coords and "frame" in pool.dims:
@@ -182,15 +190,20 @@ def _neighbour_pool(ds: xr.Dataset, among) -> xr.Dataset | None:
         if "frame" not in pool.indexes or not np.isin(want, pool["frame"].values).all():
             raise ValueError(
                 f"among: the neighbour Dataset has frames {pool['frame'].values.tolist()}, "
-                f"not all of this Dataset's frames {np.atleast_1d(want).tolist()}")
+                f"not all of this Dataset's frames {np.atleast_1d(want).tolist()}"
+            )
         if "frame" not in ds.dims or not np.array_equal(pool["frame"].values, want):
             pool = pool.sel(frame=want)
     elif ("frame" in ds.dims) != ("frame" in pool.dims):
-        raise ValueError("among: the neighbour Dataset and this Dataset must both have frames "
-                         "(or both be one frame)")
+        raise ValueError(
+            "among: the neighbour Dataset and this Dataset must both have frames "
+            "(or both be one frame)"
+        )
     if not np.isin(ds["particle"].values, pool["particle"].values).all():
-        raise ValueError("among: the neighbour Dataset lacks some of this Dataset's particles "
-                         "(give the Dataset the selection was made from)")
+        raise ValueError(
+            "among: the neighbour Dataset lacks some of this Dataset's particles "
+            "(give the Dataset the selection was made from)"
+        )
     return pool
 
 
@@ -236,8 +249,22 @@ def _search_cutoff(radius: np.ndarray | None, cutoff: float | None, skin: float)
     return float(2.0 * np.max(radius) + skin)
 
 
-def _frame_search(x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend, *,
-                  vectors: bool, sort: bool = True):
+def _frame_search(
+    x,
+    y,
+    z,
+    radius,
+    lo,
+    hi,
+    tilt,
+    boundary,
+    cutoff,
+    skin,
+    backend,
+    *,
+    vectors: bool,
+    sort: bool = True,
+):
     """One frame's pair search: present rows, and pairs (row positions) meeting the criterion."""
     pts = np.stack([np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)], axis=-1)
     present = np.all(np.isfinite(pts), axis=1)
@@ -249,14 +276,18 @@ def _frame_search(x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend
     rad = radius[rows] if radius is not None else None
     box = None
     if lo is not None and hi is not None:
-        box = SimulationBox.from_lohi(np.asarray(lo, float), np.asarray(hi, float),
-                                      None if tilt is None else np.asarray(tilt, float),
-                                      periodic_flags(boundary))
+        box = SimulationBox.from_lohi(
+            np.asarray(lo, float),
+            np.asarray(hi, float),
+            None if tilt is None else np.asarray(tilt, float),
+            periodic_flags(boundary),
+        )
     search = _search_cutoff(rad, cutoff, skin)
     # radius criterion (touching within the skin) is tested inside the search
     touch = None if cutoff is not None or rad is None else rad + 0.5 * skin
-    found = find_pairs(pts, box, search, backend=backend, return_vectors=vectors, radii=touch,
-                       sort=sort)
+    found = find_pairs(
+        pts, box, search, backend=backend, return_vectors=vectors, radii=touch, sort=sort
+    )
     a, b, dist = found[:3]
     vec = found[3] if vectors else None
     overlap = None if rad is None else rad[a] + rad[b] - dist
@@ -271,7 +302,8 @@ def _frame_search(x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend
 def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, backend):
     """Contacts of one frame as plain arrays (row filters, pair search, overlap test)."""
     pts, rows, box, a, b, dist, vec, overlap = _frame_search(
-        x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend, vectors=True)
+        x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend, vectors=True
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         normal = vec / dist[:, None]
     coincident = dist == 0
@@ -293,8 +325,14 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
         key = np.lexsort([j_id, i_id])
         i_id, j_id, dist, normal, periodic = (v[key] for v in (i_id, j_id, dist, normal, periodic))
         overlap = None if overlap is None else overlap[key]
-    return {"i": i_id.astype(np.int64), "j": j_id.astype(np.int64), "distance": dist,
-            "overlap": overlap, "normal": normal, "periodic": periodic.astype(np.int64)}
+    return {
+        "i": i_id.astype(np.int64),
+        "j": j_id.astype(np.int64),
+        "distance": dist,
+        "overlap": overlap,
+        "normal": normal,
+        "periodic": periodic.astype(np.int64),
+    }
 
 
 def _frame_args(ds: xr.Dataset, k: int | None, need_radius: bool):
@@ -310,8 +348,16 @@ def _frame_args(ds: xr.Dataset, k: int | None, need_radius: bool):
 
     ids = get("id") if "id" in ds and "particle" in ds["id"].dims else ds["particle"].values
     radius = get("radius") if need_radius else None
-    return (get("x"), get("y"), get("z"), radius, ids, get("box_lo"), get("box_hi"),
-            get("box_tilt"))
+    return (
+        get("x"),
+        get("y"),
+        get("z"),
+        radius,
+        ids,
+        get("box_lo"),
+        get("box_hi"),
+        get("box_tilt"),
+    )
 
 
 def _check_inputs(ds: xr.Dataset, cutoff: float | None, skin: float) -> bool:
@@ -400,14 +446,16 @@ def contacts(
 
     if body is not None:
         _check_body(ds, body)
-        found = contacts(ds, cutoff=cutoff, skin=skin, backend=backend, progress=progress,
-                         among=among)
+        found = contacts(
+            ds, cutoff=cutoff, skin=skin, backend=backend, progress=progress, among=among
+        )
         return _drop_intra_body(found, ds, body)
     pool = _neighbour_pool(ds, among)
     if pool is not None:
         _check_inputs(ds, cutoff, skin)
-        found = contacts(pool, cutoff=cutoff, skin=skin, backend=backend, progress=progress,
-                         among="selection")
+        found = contacts(
+            pool, cutoff=cutoff, skin=skin, backend=backend, progress=progress, among="selection"
+        )
         return _restrict_contacts(found, ds)
     has_radius = _check_inputs(ds, cutoff, skin)
     boundary = ds.attrs.get("boundary")
@@ -432,11 +480,13 @@ def contacts(
 def _check_body(ds: xr.Dataset, body: str) -> None:
     if not isinstance(body, str):
         raise TypeError(f"body must be the name of a per-particle variable, got {body!r}")
-    require_variables(ds, [body], "clump-aware contacts",
-                      hint="write the 'mol' column in the particle dump")
+    require_variables(
+        ds, [body], "clump-aware contacts", hint="write the 'mol' column in the particle dump"
+    )
     if "particle" not in ds[body].dims:
-        raise ValueError(f"body: {body!r} must be a per-particle variable, has dims "
-                         f"{ds[body].dims}")
+        raise ValueError(
+            f"body: {body!r} must be a per-particle variable, has dims {ds[body].dims}"
+        )
 
 
 def _body_lookup(ds: xr.Dataset, body: str):
@@ -444,16 +494,22 @@ def _body_lookup(ds: xr.Dataset, body: str):
     frames = ds.sizes["frame"] if "frame" in ds.dims else None
     ids = ds["id"] if "id" in ds and "particle" in ds["id"].dims else ds["particle"]
     shape_like = ds["x"].reset_coords(drop=True)
-    values = np.asarray(ds[body].reset_coords(drop=True).broadcast_like(shape_like)
-                        .transpose(*shape_like.dims).values)
+    values = np.asarray(
+        ds[body]
+        .reset_coords(drop=True)
+        .broadcast_like(shape_like)
+        .transpose(*shape_like.dims)
+        .values
+    )
     fill = ds[body].encoding.get("_FillValue", ds[body].attrs.get("_FillValue"))
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(values.astype(float))
         if fill is not None:
             bad |= values == fill
         values = np.where(bad, 0, values).astype(np.int64)
-    ids_v = np.asarray(ids.reset_coords(drop=True).broadcast_like(shape_like)
-                       .transpose(*shape_like.dims).values)
+    ids_v = np.asarray(
+        ids.reset_coords(drop=True).broadcast_like(shape_like).transpose(*shape_like.dims).values
+    )
     out = []
     for k in range(frames or 1):
         i_k = ids_v[k] if frames is not None else ids_v
@@ -489,8 +545,11 @@ def _drop_intra_body(c: xr.Dataset, ds: xr.Dataset, body: str) -> xr.Dataset:
     bj = _bodies_of(lookup, pos, c["j"].values)
     keep = (bi == 0) | (bi != bj)
     out = c.isel(contact=np.flatnonzero(keep))
-    out["ncontacts"] = ("step", np.bincount(pos[keep], minlength=c.sizes["step"])
-                        .astype(np.int64), dict(c["ncontacts"].attrs))
+    out["ncontacts"] = (
+        "step",
+        np.bincount(pos[keep], minlength=c.sizes["step"]).astype(np.int64),
+        dict(c["ncontacts"].attrs),
+    )
     out.attrs["body"] = body
     return out
 
@@ -500,8 +559,11 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
     frame_values = ds["frame"].values if "frame" in ds.coords else np.arange(len(frames))
     if "frame" not in ds.dims:
         frame_values = np.atleast_1d(frame_values if "frame" in ds.coords else 0)
-    steps = (np.atleast_1d(ds["timestep"].values) if "timestep" in ds.coords
-             else np.asarray(frame_values))
+    steps = (
+        np.atleast_1d(ds["timestep"].values)
+        if "timestep" in ds.coords
+        else np.asarray(frame_values)
+    )
 
     def cat(name, shape_tail=()):
         parts = [r[name] for r in results]
@@ -511,20 +573,35 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
 
     length_units = ds["x"].attrs.get("units", "m")
     data = {
-        "i": ("contact", cat("i").astype(np.int64),
-              {"long_name": "id of the first particle (i < j)"}),
+        "i": (
+            "contact",
+            cat("i").astype(np.int64),
+            {"long_name": "id of the first particle (i < j)"},
+        ),
         "j": ("contact", cat("j").astype(np.int64), {"long_name": "id of the second particle"}),
-        "distance": ("contact", cat("distance"),
-                     {"units": length_units, "long_name": "centre distance (shortest image)"}),
-        "normal": (("contact", "spatial"), cat("normal", (3,)).reshape(-1, 3),
-                   {"units": "1", "long_name": "unit normal from i to j"}),
-        "periodic": ("contact", cat("periodic").astype(np.int64),
-                     {"units": "1", "long_name": "1 if the pair spans a periodic boundary"}),
+        "distance": (
+            "contact",
+            cat("distance"),
+            {"units": length_units, "long_name": "centre distance (shortest image)"},
+        ),
+        "normal": (
+            ("contact", "spatial"),
+            cat("normal", (3,)).reshape(-1, 3),
+            {"units": "1", "long_name": "unit normal from i to j"},
+        ),
+        "periodic": (
+            "contact",
+            cat("periodic").astype(np.int64),
+            {"units": "1", "long_name": "1 if the pair spans a periodic boundary"},
+        ),
         "ncontacts": ("step", counts, {"long_name": "contacts per frame"}),
     }
     if has_radius:
-        data["overlap"] = ("contact", cat("overlap"),
-                           {"units": length_units, "long_name": "overlap r_i + r_j - distance"})
+        data["overlap"] = (
+            "contact",
+            cat("overlap"),
+            {"units": length_units, "long_name": "overlap r_i + r_j - distance"},
+        )
     coords = {
         "frame": ("contact", np.repeat(np.asarray(frame_values), counts)),
         "timestep": ("contact", np.repeat(steps, counts)),
@@ -532,9 +609,13 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
         "spatial": ("spatial", np.array(["x", "y", "z"])),
     }
     criterion = f"distance < {cutoff!r}" if cutoff is not None else f"overlap > {-skin!r}"
-    attrs = {"contact_kind": "pair", "criterion": criterion,
-             "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts",
-             "frames": np.asarray(frame_values, dtype=np.int64)}
+    attrs = {
+        "contact_kind": "pair",
+        "criterion": criterion,
+        "source": str(ds.attrs.get("source", "")),
+        "format": "granxr-contacts",
+        "frames": np.asarray(frame_values, dtype=np.int64),
+    }
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
@@ -575,8 +656,9 @@ def overlaps(
     attrs = dict(v["overlap"].attrs)
     attrs["frames"] = c.attrs["frames"]  # the trajectory's frames, for count_per_frame
     coords = {k: v[k] for k in ("frame", "timestep", "i", "j")}
-    return xr.DataArray(v["overlap"].data, dims=("contact",), coords=coords, name="overlap",
-                        attrs=attrs)
+    return xr.DataArray(
+        v["overlap"].data, dims=("contact",), coords=coords, name="overlap", attrs=attrs
+    )
 
 
 def _coordination_block(x, y, z, radius, lo, hi, tilt, *, boundary, cutoff, skin, backend):
@@ -584,14 +666,16 @@ def _coordination_block(x, y, z, radius, lo, hi, tilt, *, boundary, cutoff, skin
     shape = np.shape(x)
     n = shape[-1]
     nframes = int(np.prod(shape[:-1]))
-    flat = [None if v is None else np.asarray(v).reshape(nframes, np.shape(v)[-1])
-            for v in (x, y, z, radius, lo, hi, tilt)]
+    flat = [
+        None if v is None else np.asarray(v).reshape(nframes, np.shape(v)[-1])
+        for v in (x, y, z, radius, lo, hi, tilt)
+    ]
     out = np.full((nframes, n), np.nan)
     for f in range(nframes):
         xf, yf, zf, rf, lof, hif, tf = (None if v is None else v[f] for v in flat)
-        _, rows, _, a, b, _, _, _ = _frame_search(xf, yf, zf, rf, lof, hif, tf, boundary,
-                                                  cutoff, skin, backend, vectors=False,
-                                                  sort=False)
+        _, rows, _, a, b, _, _, _ = _frame_search(
+            xf, yf, zf, rf, lof, hif, tf, boundary, cutoff, skin, backend, vectors=False, sort=False
+        )
         counts = np.zeros(n)
         counts[rows] = np.bincount(a, minlength=len(rows)) + np.bincount(b, minlength=len(rows))
         present = np.zeros(n, dtype=bool)
@@ -673,41 +757,61 @@ def coordination(
         return out.rename("coordination")
     has_radius = _check_inputs(ds, cutoff, skin)
     names = ["x", "y", "z", "radius", "box_lo", "box_hi", "box_tilt"]
-    core = {"x": ["particle"], "y": ["particle"], "z": ["particle"], "radius": ["particle"],
-            "box_lo": ["spatial"], "box_hi": ["spatial"], "box_tilt": ["tilt"]}
+    core = {
+        "x": ["particle"],
+        "y": ["particle"],
+        "z": ["particle"],
+        "radius": ["particle"],
+        "box_lo": ["spatial"],
+        "box_hi": ["spatial"],
+        "box_tilt": ["tilt"],
+    }
     use = [n for n in names if n in ds and (n != "radius" or has_radius)]
     boundary = ds.attrs.get("boundary")  # not ds itself: the task must not carry the Dataset
 
     def block(*arrays):
         given = dict(zip(use, arrays, strict=True))
         return _coordination_block(
-            *(given.get(n) for n in names), boundary=boundary,
-            cutoff=cutoff, skin=skin, backend=backend,
+            *(given.get(n) for n in names),
+            boundary=boundary,
+            cutoff=cutoff,
+            skin=skin,
+            backend=backend,
         )
 
     if not any(_is_dask(ds.variables[n]) for n in use):  # numpy: no apply_ufunc machinery
         lead = [d for d in ds["x"].dims if d != "particle"]
-        arrays = [ds.variables[n].transpose(*[d for d in lead if d in ds.variables[n].dims],
-                                            *core[n]).values for n in use]
+        arrays = [
+            ds.variables[n]
+            .transpose(*[d for d in lead if d in ds.variables[n].dims], *core[n])
+            .values
+            for n in use
+        ]
         for k, n in enumerate(use):  # broadcast per-frame inputs over the leading dims
             missing = [d for d in lead if d not in ds.variables[n].dims]
             if missing:
                 arrays[k] = np.broadcast_to(
-                    arrays[k], (*[ds.sizes[d] for d in lead], *arrays[k].shape[-1:]))
+                    arrays[k], (*[ds.sizes[d] for d in lead], *arrays[k].shape[-1:])
+                )
         values = block(*arrays)
         coords = {k: c for k, c in ds["x"].coords.items()}
-        return xr.DataArray(values, dims=(*lead, "particle"), coords=coords,
-                            name="coordination",
-                            attrs={"units": "1", "long_name": "contacts per particle"}
-                            ).transpose(*ds["x"].dims)
+        return xr.DataArray(
+            values,
+            dims=(*lead, "particle"),
+            coords=coords,
+            name="coordination",
+            attrs={"units": "1", "long_name": "contacts per particle"},
+        ).transpose(*ds["x"].dims)
     inputs = [ds[n] for n in use]
     chunked = [v for v in inputs if _is_dask(v) and "frame" in v.dims]
     if chunked:  # one task per frame chunk of x: every input gets the same frame chunks
         frame_chunks = chunked[0].chunksizes["frame"]
-        inputs = [v.chunk({d: (frame_chunks if d == "frame" else -1) for d in v.dims})
-                  for v in inputs]
+        inputs = [
+            v.chunk({d: (frame_chunks if d == "frame" else -1) for d in v.dims}) for v in inputs
+        ]
     out = xr.apply_ufunc(
-        block, *inputs,
+        block,
+        *inputs,
         input_core_dims=[core[n] for n in use],
         output_core_dims=[["particle"]],
         dask="parallelized",
@@ -736,9 +840,12 @@ def _count_from_contacts(c: xr.Dataset, ds: xr.Dataset) -> xr.DataArray:
     present = np.asarray(ds["x"].notnull().values).reshape(nf, particles.size)
     counts = np.where(present, counts, np.nan)
     dims = ds["x"].dims
-    out = xr.DataArray(counts.reshape(ds["x"].shape), dims=dims,
-                       coords={k: v for k, v in ds["x"].coords.items()},
-                       name="coordination")
+    out = xr.DataArray(
+        counts.reshape(ds["x"].shape),
+        dims=dims,
+        coords={k: v for k, v in ds["x"].coords.items()},
+        name="coordination",
+    )
     out.attrs = {"units": "1", "long_name": "contacts per particle"}
     if "body" in c.attrs:
         out.attrs["body"] = c.attrs["body"]
@@ -809,9 +916,13 @@ def body_coordination(
         if "timestep" in ds.coords:
             coords["timestep"] = ("frame", np.asarray(ds["timestep"].values))
     data = counts if "frame" in ds.dims else counts[0]
-    return xr.DataArray(data, dims=dims, coords=coords, name="body_coordination",
-                        attrs={"units": "1", "long_name": "bodies touching the body",
-                               "body": body})
+    return xr.DataArray(
+        data,
+        dims=dims,
+        coords=coords,
+        name="body_coordination",
+        attrs={"units": "1", "long_name": "bodies touching the body", "body": body},
+    )
 
 
 def wall_contacts(
@@ -865,8 +976,11 @@ def wall_contacts(
         pick = pick.expand_dims("frame")
     pos = np.stack([np.asarray(pick[c].values, float) for c in ("x", "y", "z")], axis=-1)
     rad = np.asarray(pick["radius"].values, float)
-    ids = (np.asarray(pick["id"].values) if "id" in pick
-           else np.broadcast_to(ds["particle"].values, rad.shape))
+    ids = (
+        np.asarray(pick["id"].values)
+        if "id" in pick
+        else np.broadcast_to(ds["particle"].values, rad.shape)
+    )
     rows = []
     for w, plane in enumerate(walls):
         signed = (pos - plane.point) @ plane.normal
@@ -875,33 +989,55 @@ def wall_contacts(
         f, p = np.nonzero(hit)
         s = signed[f, p]
         normal = np.where((s > 0)[:, None], -plane.normal, plane.normal)
-        rows.append((f, p, np.full(len(f), w), np.abs(s), rad[f, p] - np.abs(s), normal,
-                     pos[f, p] + normal * np.abs(s)[:, None]))
+        rows.append(
+            (
+                f,
+                p,
+                np.full(len(f), w),
+                np.abs(s),
+                rad[f, p] - np.abs(s),
+                normal,
+                pos[f, p] + normal * np.abs(s)[:, None],
+            )
+        )
     f, p, wall, dist, overlap, normal, point = (
         np.concatenate(parts) for parts in zip(*rows, strict=True)
     )
     order = np.lexsort([wall, ids[f, p], f])
-    f, p, wall, dist, overlap, normal, point = (v[order] for v in
-                                                (f, p, wall, dist, overlap, normal, point))
-    frame_values = (np.atleast_1d(ds["frame"].values) if "frame" in ds.coords
-                    else np.arange(pos.shape[0]))
-    steps = (np.atleast_1d(ds["timestep"].values) if "timestep" in ds.coords
-             else frame_values)
+    f, p, wall, dist, overlap, normal, point = (
+        v[order] for v in (f, p, wall, dist, overlap, normal, point)
+    )
+    frame_values = (
+        np.atleast_1d(ds["frame"].values) if "frame" in ds.coords else np.arange(pos.shape[0])
+    )
+    steps = np.atleast_1d(ds["timestep"].values) if "timestep" in ds.coords else frame_values
     units = ds["x"].attrs.get("units", "m")
     return xr.Dataset(
         {
             "i": ("contact", ids[f, p].astype(np.int64), {"long_name": "particle id"}),
             "wall": ("contact", wall.astype(np.int64), {"long_name": "index of the wall plane"}),
-            "triangle": ("contact", np.full(len(f), -1, np.int64),
-                         {"long_name": "triangle id (-1: primitive wall)"}),
+            "triangle": (
+                "contact",
+                np.full(len(f), -1, np.int64),
+                {"long_name": "triangle id (-1: primitive wall)"},
+            ),
             "distance": ("contact", dist, {"units": units, "long_name": "centre to wall"}),
             "overlap": ("contact", overlap, {"units": units, "long_name": "radius - distance"}),
-            "normal": (("contact", "spatial"), normal,
-                       {"units": "1", "long_name": "unit normal particle to wall"}),
-            "contact_point": (("contact", "spatial"), point,
-                              {"units": units, "long_name": "foot of the centre on the wall"}),
-            "ncontacts": ("step", np.bincount(f, minlength=pos.shape[0]).astype(np.int64),
-                          {"long_name": "contacts per frame"}),
+            "normal": (
+                ("contact", "spatial"),
+                normal,
+                {"units": "1", "long_name": "unit normal particle to wall"},
+            ),
+            "contact_point": (
+                ("contact", "spatial"),
+                point,
+                {"units": units, "long_name": "foot of the centre on the wall"},
+            ),
+            "ncontacts": (
+                "step",
+                np.bincount(f, minlength=pos.shape[0]).astype(np.int64),
+                {"long_name": "contacts per frame"},
+            ),
         },
         coords={
             "frame": ("contact", frame_values[f]),
@@ -909,9 +1045,13 @@ def wall_contacts(
             "step": ("step", steps),
             "spatial": ("spatial", np.array(["x", "y", "z"])),
         },
-        attrs={"contact_kind": "wall", "walls": "; ".join(map(repr, walls)),
-               "source": str(ds.attrs.get("source", "")), "format": "granxr-contacts",
-               "frames": np.asarray(frame_values, dtype=np.int64)},
+        attrs={
+            "contact_kind": "wall",
+            "walls": "; ".join(map(repr, walls)),
+            "source": str(ds.attrs.get("source", "")),
+            "format": "granxr-contacts",
+            "frames": np.asarray(frame_values, dtype=np.int64),
+        },
     )
 
 
@@ -956,8 +1096,10 @@ def count_per_frame(contacts: xr.Dataset | xr.DataArray, frames=None) -> xr.Data
     import pandas as pd
 
     if "frame" not in contacts.coords or contacts["frame"].dims != ("contact",):
-        raise ValueError("count_per_frame needs a contact result with a frame(contact) "
-                         "coordinate (contacts, overlaps, wall_contacts, open_contacts)")
+        raise ValueError(
+            "count_per_frame needs a contact result with a frame(contact) "
+            "coordinate (contacts, overlaps, wall_contacts, open_contacts)"
+        )
     timestep = None
     if isinstance(frames, xr.Dataset):
         labels = np.atleast_1d(frames["frame"].values)
@@ -970,19 +1112,31 @@ def count_per_frame(contacts: xr.Dataset | xr.DataArray, frames=None) -> xr.Data
     elif "step" in contacts.dims:
         labels = np.arange(contacts.sizes["step"])
     else:
-        raise ValueError("count_per_frame: give frames= (the particles Dataset or its frame "
-                         "labels); this contact result does not record its frames")
-    if timestep is None and "step" in contacts.coords and contacts.sizes.get(
-            "step", -1) == len(labels):
+        raise ValueError(
+            "count_per_frame: give frames= (the particles Dataset or its frame "
+            "labels); this contact result does not record its frames"
+        )
+    if (
+        timestep is None
+        and "step" in contacts.coords
+        and contacts.sizes.get("step", -1) == len(labels)
+    ):
         timestep = contacts["step"].values
     where = pd.Index(labels).get_indexer(np.asarray(contacts["frame"].values))
     if (where < 0).any():
-        raise ValueError("count_per_frame: the contacts have frames "
-                         f"{sorted(set(contacts['frame'].values.tolist()) - set(labels.tolist()))}"
-                         " that are not among frames=")
+        raise ValueError(
+            "count_per_frame: the contacts have frames "
+            f"{sorted(set(contacts['frame'].values.tolist()) - set(labels.tolist()))}"
+            " that are not among frames="
+        )
     counts = np.bincount(where, minlength=len(labels)).astype(np.int64)
     coords = {"frame": labels}
     if timestep is not None:
         coords["timestep"] = ("frame", timestep)
-    return xr.DataArray(counts, dims="frame", coords=coords, name="ncontacts",
-                        attrs={"units": "1", "long_name": "contacts per frame"})
+    return xr.DataArray(
+        counts,
+        dims="frame",
+        coords=coords,
+        name="ncontacts",
+        attrs={"units": "1", "long_name": "contacts per frame"},
+    )

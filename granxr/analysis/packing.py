@@ -151,7 +151,8 @@ def density_profile(
     name = fr.AXES[k]
     if quantity not in ("number", "mass", "volume_fraction"):
         raise ValueError(
-            f"quantity must be 'number', 'mass' or 'volume_fraction', got {quantity!r}")
+            f"quantity must be 'number', 'mass' or 'volume_fraction', got {quantity!r}"
+        )
     extra = {"number": [], "mass": ["mass"], "volume_fraction": ["radius"]}[quantity]
     fr.require_variables(ds, [name, *extra], f"density_profile(quantity={quantity!r})")
     if np.ndim(bins) == 0:
@@ -176,8 +177,10 @@ def density_profile(
         kwargs={"axis": k, "edges": edges, "quantity": quantity, "periodic": fr.periodic(ds)},
     )
     units = {"number": "m-3", "mass": "kg m-3", "volume_fraction": "1"}[quantity]
-    prof = prof.assign_coords({dim: (dim, 0.5 * (edges[1:] + edges[:-1]),
-                                     {"units": ds[name].attrs.get("units", "m")})})
-    prof.attrs.update(long_name=f"{quantity.replace('_', ' ')} profile along {name}",
-                      units=units, bin_edges=edges)
+    prof = prof.assign_coords(
+        {dim: (dim, 0.5 * (edges[1:] + edges[:-1]), {"units": ds[name].attrs.get("units", "m")})}
+    )
+    prof.attrs.update(
+        long_name=f"{quantity.replace('_', ' ')} profile along {name}", units=units, bin_edges=edges
+    )
     return fr.frame_coords(ds, prof.rename(f"{quantity}_profile"))

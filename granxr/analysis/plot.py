@@ -132,14 +132,16 @@ def time_series(
     """
     ax = _axes(ax)
     if isinstance(data, xr.Dataset):
-        lines = [(str(name), data[name]) for name in data.data_vars
-                 if data[name].dims == ("frame",)]
+        lines = [
+            (str(name), data[name]) for name in data.data_vars if data[name].dims == ("frame",)
+        ]
         if not lines:
             raise ValueError("time_series needs (frame) variables in the Dataset")
     elif isinstance(data, xr.DataArray):
         if "frame" not in data.dims or data.ndim > 2:
             raise ValueError(
-                f"time_series needs a (frame) or (frame, other) array, got {data.dims}")
+                f"time_series needs a (frame) or (frame, other) array, got {data.dims}"
+            )
         if data.ndim == 1:
             lines = [(None, data)]
         else:
@@ -157,8 +159,11 @@ def time_series(
         label = given if given is not None and len(lines) == 1 else label
         ax.plot(np.asarray(line[x].values), np.asarray(line.values), label=label, **kwargs)
     ax.set_xlabel(_label(first[x], x))
-    ax.set_ylabel(_label(first) if len(lines) == 1 or isinstance(data, xr.DataArray)
-                  else first.attrs.get("units", ""))
+    ax.set_ylabel(
+        _label(first)
+        if len(lines) == 1 or isinstance(data, xr.DataArray)
+        else first.attrs.get("units", "")
+    )
     if len(lines) > 1:
         ax.legend()
     return ax
@@ -225,9 +230,16 @@ def snapshot(
     order = np.argsort(pos[keep, k])  # far first, near last (looking down the axis)
     p, r = pos[keep][order], radius[keep][order]
     ax = _axes(ax)
-    circles = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), units="xy",
-                                offsets=p[:, [u, v]], offset_transform=ax.transData,
-                                cmap=cmap, **kwargs)
+    circles = EllipseCollection(
+        2 * r,
+        2 * r,
+        np.zeros_like(r),
+        units="xy",
+        offsets=p[:, [u, v]],
+        offset_transform=ax.transData,
+        cmap=cmap,
+        **kwargs,
+    )
     if color is not None:
         values = np.asarray(ds[color].values, float)[keep][order]
         circles.set_array(values)
@@ -243,8 +255,7 @@ def snapshot(
     return ax
 
 
-def image(img: xr.DataArray, *, ax: Axes | None = None, cmap: str = "gray",
-          **kwargs: Any) -> Axes:
+def image(img: xr.DataArray, *, ax: Axes | None = None, cmap: str = "gray", **kwargs: Any) -> Axes:
     """Show a 2-D image (e.g. :func:`granxr.analysis.imaging.slice_image`) in physical units.
 
     Parameters
@@ -284,8 +295,14 @@ def image(img: xr.DataArray, *, ax: Axes | None = None, cmap: str = "gray",
         return float(c[0] - step / 2), float(c[-1] + step / 2)
 
     (x0, x1), (y0, y1) = bounds(col), bounds(row)
-    ax.imshow(np.asarray(img.values, float), origin="lower", extent=[x0, x1, y0, y1],
-              cmap=cmap, interpolation="nearest", **kwargs)
+    ax.imshow(
+        np.asarray(img.values, float),
+        origin="lower",
+        extent=[x0, x1, y0, y1],
+        cmap=cmap,
+        interpolation="nearest",
+        **kwargs,
+    )
     ax.set_xlabel(_label(img[col], col) if col in img.coords else col)
     ax.set_ylabel(_label(img[row], row) if row in img.coords else row)
     if "long_name" in img.attrs:

@@ -40,11 +40,18 @@ def _shell_integral(r: np.ndarray, wall_lengths: Sequence[float]) -> np.ndarray:
     """
     inv = [1.0 / L for L in wall_lengths]
     c1 = 0.5 * sum(inv)
-    c2 = 2.0 / (3.0 * np.pi) * sum(inv[a] * inv[b] for a in range(len(inv))
-                                   for b in range(a + 1, len(inv)))
+    c2 = (
+        2.0
+        / (3.0 * np.pi)
+        * sum(inv[a] * inv[b] for a in range(len(inv)) for b in range(a + 1, len(inv)))
+    )
     c3 = (1.0 / (4.0 * np.pi)) * float(np.prod(inv)) if len(inv) == 3 else 0.0
-    return (4.0 * np.pi * r**3 / 3.0 - c1 * np.pi * r**4 + c2 * 4.0 * np.pi * r**5 / 5.0
-            - c3 * 2.0 * np.pi * r**6 / 3.0)
+    return (
+        4.0 * np.pi * r**3 / 3.0
+        - c1 * np.pi * r**4
+        + c2 * 4.0 * np.pi * r**5 / 5.0
+        - c3 * 2.0 * np.pi * r**6 / 3.0
+    )
 
 
 def _window(box: SimulationBox | None, lo: np.ndarray, hi: np.ndarray) -> SimulationBox:
@@ -59,13 +66,13 @@ def _window(box: SimulationBox | None, lo: np.ndarray, hi: np.ndarray) -> Simula
     w_lo, w_hi = np.maximum(lo, b_lo), np.minimum(hi, b_hi)
     if np.any(w_hi <= w_lo):
         raise ValueError(f"rdf: the region [{lo.tolist()}, {hi.tolist()}] lies outside the box")
-    spans = tuple(bool(box.periodic[d] and lo[d] <= b_lo[d] and hi[d] >= b_hi[d])
-                  for d in range(3))
+    spans = tuple(bool(box.periodic[d] and lo[d] <= b_lo[d] and hi[d] >= b_hi[d]) for d in range(3))
     return SimulationBox.from_lohi(w_lo, w_hi, None, spans)
 
 
-def _rdf_frame(x, y, z, box_par, type_a, type_b, *, edges, periodic, same, window=None,
-               volume=None):
+def _rdf_frame(
+    x, y, z, box_par, type_a, type_b, *, edges, periodic, same, window=None, volume=None
+):
     """Pair histogram of one frame normalised by the ideal-gas expectation."""
     from granxr.analysis.neighbors import find_pairs
 
@@ -76,8 +83,14 @@ def _rdf_frame(x, y, z, box_par, type_a, type_b, *, edges, periodic, same, windo
         box = _window(box, *window)
         w_lo, w_hi = box.origin, box.origin + np.diag(box.vectors)
         with np.errstate(invalid="ignore"):
-            inside = np.all([(pos[:, d] >= w_lo[d]) & (pos[:, d] <= w_hi[d])
-                             for d in range(3) if not box.periodic[d]], axis=0)
+            inside = np.all(
+                [
+                    (pos[:, d] >= w_lo[d]) & (pos[:, d] <= w_hi[d])
+                    for d in range(3)
+                    if not box.periodic[d]
+                ],
+                axis=0,
+            )
         ok = ok & inside
     sel_a = ok & type_a
     sel_b = ok & type_b
@@ -104,13 +117,20 @@ def _rdf_frame(x, y, z, box_par, type_a, type_b, *, edges, periodic, same, windo
         counts = np.histogram(d, bins=edges)[0].astype(float)
     walls = [box.lengths[k] for k in range(3) if not box.periodic[k]]
     if walls and box.is_triclinic:
-        raise ValueError("rdf: the wall edge correction needs an orthogonal box; this triclinic "
-                         "box has non-periodic dimensions")
+        raise ValueError(
+            "rdf: the wall edge correction needs an orthogonal box; this triclinic "
+            "box has non-periodic dimensions"
+        )
     if walls and edges[-1] > min(walls):
-        raise ValueError(f"r_max {edges[-1]:g} exceeds the shortest wall length {min(walls):g}: "
-                         "the edge correction of the RDF holds only up to it")
-    expected = n_pairs / (box.volume if volume is None else volume) * np.diff(
-        _shell_integral(edges, walls))
+        raise ValueError(
+            f"r_max {edges[-1]:g} exceeds the shortest wall length {min(walls):g}: "
+            "the edge correction of the RDF holds only up to it"
+        )
+    expected = (
+        n_pairs
+        / (box.volume if volume is None else volume)
+        * np.diff(_shell_integral(edges, walls))
+    )
     return counts / expected
 
 
@@ -201,8 +221,10 @@ def rdf(
     if region is not None:
         kind = type(region).__name__
         if kind not in ("Box", "Slab"):
-            raise ValueError(f"rdf: region= must be a Box or Slab (the edge correction is for "
-                             f"rectangular windows), got {kind}; give volume= instead")
+            raise ValueError(
+                f"rdf: region= must be a Box or Slab (the edge correction is for "
+                f"rectangular windows), got {kind}; give volume= instead"
+            )
         shape, par = vol.region_shape(region)
         if shape == "box":
             window = (np.asarray(par["lo"], float), np.asarray(par["hi"], float))
@@ -239,13 +261,32 @@ def rdf(
         [["particle"]] * 3 + [["box_param"], ["particle"], ["particle"]],
         output_core_dims=["r"],
         output_sizes={"r": bins},
-        kwargs={"edges": edges, "periodic": periodic, "same": same, "window": window,
-                "volume": None if volume is None else float(volume)},
+        kwargs={
+            "edges": edges,
+            "periodic": periodic,
+            "same": same,
+            "window": window,
+            "volume": None if volume is None else float(volume),
+        },
     )
-    g = g.assign_coords(r=("r", 0.5 * (edges[1:] + edges[:-1]),
-                           {"units": ds["x"].attrs.get("units", "m"), "long_name": "distance"}))
-    g.attrs.update(long_name="radial distribution function", units="1",
-                   r_edges=edges, types=str(types) if types is not None else "all",
-                   normalisation=("region " + repr(region) if region is not None else
-                                  f"volume {volume!r}" if volume is not None else "box"))
+    g = g.assign_coords(
+        r=(
+            "r",
+            0.5 * (edges[1:] + edges[:-1]),
+            {"units": ds["x"].attrs.get("units", "m"), "long_name": "distance"},
+        )
+    )
+    g.attrs.update(
+        long_name="radial distribution function",
+        units="1",
+        r_edges=edges,
+        types=str(types) if types is not None else "all",
+        normalisation=(
+            "region " + repr(region)
+            if region is not None
+            else f"volume {volume!r}"
+            if volume is not None
+            else "box"
+        ),
+    )
     return fr.frame_coords(ds, g.rename("g"))

@@ -203,8 +203,9 @@ class Box(Region):
 
     def _inside(self, x, y, z):
         lo, hi = self.lo, self.hi
-        return ((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
-                & (z >= lo[2]) & (z <= hi[2]))
+        return (
+            (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]) & (z >= lo[2]) & (z <= hi[2])
+        )
 
     @property
     def volume(self) -> float:
@@ -270,8 +271,14 @@ class Cylinder(Region):
     [0.0, 0.0, 0.5]
     """
 
-    def __init__(self, center: Sequence[float], radius: float, axis: str | Sequence[float] = "z",
-                 height: float = np.inf, *old_style: Any) -> None:
+    def __init__(
+        self,
+        center: Sequence[float],
+        radius: float,
+        axis: str | Sequence[float] = "z",
+        height: float = np.inf,
+        *old_style: Any,
+    ) -> None:
         # a letter as centre or a fifth argument: the former scene Cylinder(dim, c, r, lo, hi)
         if isinstance(center, str) or old_style:
             raise TypeError(
@@ -290,8 +297,14 @@ class Cylinder(Region):
             )
 
     @classmethod
-    def from_bounds(cls, dim: str, center: Sequence[float], radius: float,
-                    lo: float = -np.inf, hi: float = np.inf) -> Cylinder:
+    def from_bounds(
+        cls,
+        dim: str,
+        center: Sequence[float],
+        radius: float,
+        lo: float = -np.inf,
+        hi: float = np.inf,
+    ) -> Cylinder:
         """LIGGGHTS ``region cylinder dim c1 c2 radius lo hi`` style construction."""
         if dim not in _AXES:
             raise ValueError(f"dim must be 'x', 'y' or 'z', got {dim!r}")
@@ -351,8 +364,10 @@ class Cylinder(Region):
         return np.pi * self.radius**2 * self.height
 
     def __repr__(self) -> str:
-        return (f"Cylinder(center={self.center.tolist()}, radius={self.radius!r}, "
-                f"axis={self.axis.tolist()}, height={self.height!r})")
+        return (
+            f"Cylinder(center={self.center.tolist()}, radius={self.radius!r}, "
+            f"axis={self.axis.tolist()}, height={self.height!r})"
+        )
 
 
 class Slab(Region):

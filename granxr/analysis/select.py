@@ -255,8 +255,9 @@ def _masked(var: xr.DataArray, mask: xr.DataArray) -> xr.DataArray:
     return var.where(mask, other=var.dtype.type()) if var.dtype.kind in "US" else var
 
 
-def select(ds: xr.Dataset, selection: Region | xr.DataArray | str, *,
-           drop: bool = False) -> xr.Dataset:
+def select(
+    ds: xr.Dataset, selection: Region | xr.DataArray | str, *, drop: bool = False
+) -> xr.Dataset:
     """Keep, in each frame, the particles inside a region / mask / query.
 
     Parameters

@@ -91,11 +91,17 @@ def center_of_mass(
     com = com.transpose(*[d for d in com.dims if d != "spatial"], "spatial")
     flags = fr.periodic(ds)
     if unwrap and any(flags) and "box_lo" in ds and "box_hi" in ds:
-        com = fr.per_frame(_wrap_frame, [com, fr.box_params(ds)], [["spatial"], ["box_param"]],
-                           output_core_dims=["spatial"], output_sizes={"spatial": 3},
-                           kwargs={"flags": flags}).assign_coords(spatial=list(fr.AXES))
-    com.attrs.update(long_name=f"centre of {weights or 'number'}",
-                     units=ds["x"].attrs.get("units", "m"))
+        com = fr.per_frame(
+            _wrap_frame,
+            [com, fr.box_params(ds)],
+            [["spatial"], ["box_param"]],
+            output_core_dims=["spatial"],
+            output_sizes={"spatial": 3},
+            kwargs={"flags": flags},
+        ).assign_coords(spatial=list(fr.AXES))
+    com.attrs.update(
+        long_name=f"centre of {weights or 'number'}", units=ds["x"].attrs.get("units", "m")
+    )
     return fr.frame_coords(ds, com.rename("center_of_mass"))
 
 
@@ -154,8 +160,7 @@ def _repose_frame(x, y, z, r, *, up, kind, along, center, bins, fit):
     height = pos[:, up] + r
     horizontal = [d for d in range(3) if d != up]
     if kind == "conical":
-        c = (np.asarray(center, float) if center is not None
-             else pos[:, horizontal].mean(axis=0))
+        c = np.asarray(center, float) if center is not None else pos[:, horizontal].mean(axis=0)
         dist = np.hypot(pos[:, horizontal[0]] - c[0], pos[:, horizontal[1]] - c[1])
     else:
         c = float(center) if center is not None else float(pos[:, along].mean())
@@ -235,8 +240,14 @@ def angle_of_repose(
         _repose_frame,
         [*fr.coordinates(ds), ds["radius"] if "radius" in ds else xr.zeros_like(ds["x"])],
         [["particle"]] * 4,
-        kwargs={"up": up, "kind": kind, "along": fr.axis_index(along), "center": center,
-                "bins": int(bins), "fit": tuple(fit)},
+        kwargs={
+            "up": up,
+            "kind": kind,
+            "along": fr.axis_index(along),
+            "center": center,
+            "bins": int(bins),
+            "fit": tuple(fit),
+        },
     )
     ang.attrs.update(long_name="angle of repose", units="degree")
     return fr.frame_coords(ds, ang.rename("angle_of_repose"))

@@ -131,8 +131,9 @@ def msd(
     if "id" in ds and "particle" in ds.dims:
         raise ValueError("msd needs a trajectory aligned by id (align='id'), not by row")
     if method not in ("auto", "images", "minimum_image", "direct"):
-        raise ValueError(f"method must be 'auto', 'images', 'minimum_image' or 'direct', "
-                         f"got {method!r}")
+        raise ValueError(
+            f"method must be 'auto', 'images', 'minimum_image' or 'direct', got {method!r}"
+        )
     periodic = any(fr.periodic(ds))
     has_images = all(f"i{a}" in ds for a in fr.AXES)
     if method == "auto":
@@ -162,24 +163,31 @@ def msd(
         described = f"frame {int(reference)}"
     sq = sum((p - r) ** 2 for p, r in zip(pos, refs, strict=True))
     out = sq.mean("particle", skipna=True)
-    out.attrs.update(long_name="mean squared displacement", units="m2", method=method,
-                     reference=described)
+    out.attrs.update(
+        long_name="mean squared displacement", units="m2", method=method, reference=described
+    )
     out = out.drop_vars([c for c in out.coords if c not in ("frame",)], errors="ignore")
     if out.chunks is None and not np.isfinite(out.values).any():
         source = ds.attrs.get("source")
         where = f"{source}: " if source else ""
         warnings.warn(
             f"{where}msd is NaN in every frame: "
-            + (f"no particle is present in the reference frame {int(reference)} (an empty "
-               "frame? reference=None measures each particle from its first frame)"
-               if reference is not None else "no particle is present in any frame"),
-            RuntimeWarning, stacklevel=2)
+            + (
+                f"no particle is present in the reference frame {int(reference)} (an empty "
+                "frame? reference=None measures each particle from its first frame)"
+                if reference is not None
+                else "no particle is present in any frame"
+            ),
+            RuntimeWarning,
+            stacklevel=2,
+        )
     return fr.frame_coords(ds, out.rename("msd"))
 
 
 def _mass(ds: xr.Dataset, density: float | None, what: str) -> xr.DataArray:
-    return fr.particle_mass(ds, what, density=density,
-                            hint="or a 'density' variable, or give density= (with 'radius')")
+    return fr.particle_mass(
+        ds, what, density=density, hint="or a 'density' variable, or give density= (with 'radius')"
+    )
 
 
 def kinetic_energy(
@@ -295,8 +303,10 @@ def _plane(plane: Any) -> tuple[np.ndarray, np.ndarray]:
     elif isinstance(plane, tuple | list) and len(plane) == 2:
         point, normal = plane
     else:
-        raise TypeError("plane must be a granxr.regions.Plane or a (point, normal) pair, "
-                        f"got {type(plane).__name__}")
+        raise TypeError(
+            "plane must be a granxr.regions.Plane or a (point, normal) pair, "
+            f"got {type(plane).__name__}"
+        )
     from granxr.analysis.regions import axis_vector
 
     return np.asarray(point, dtype=float).reshape(3), axis_vector(normal)
@@ -383,12 +393,19 @@ def flow_rate(ds: xr.Dataset, plane: Any, *, density: float | None = None) -> xr
     if "time" in ds.coords:
         clock, unit = ds["time"], "s-1"
     else:
-        fr.require_variables(ds, ["timestep"], "flow_rate (for the rates)",
-                             hint="or a 'time' coordinate")
+        fr.require_variables(
+            ds, ["timestep"], "flow_rate (for the rates)", hint="or a 'time' coordinate"
+        )
         clock, unit = ds["timestep"].astype(float), "timestep-1"
     interval = clock - clock.shift(frame=1)
-    out = xr.Dataset({"number": number, "mass": mass, "number_rate": number / interval,
-                      "mass_rate": mass / interval})
+    out = xr.Dataset(
+        {
+            "number": number,
+            "mass": mass,
+            "number_rate": number / interval,
+            "mass_rate": mass / interval,
+        }
+    )
     out["number"].attrs.update(units="1", long_name="net particles crossed since last frame")
     out["mass"].attrs.update(units="kg", long_name="net mass crossed since last frame")
     out["number_rate"].attrs.update(units=unit, long_name="particle flow rate")
@@ -438,13 +455,20 @@ def series(
     if "_FillValue" in da.encoding and np.issubdtype(da.dtype, np.integer):
         da = da.where(da != da.encoding["_FillValue"])
     if callable(reduce):
+
         def one(values):
             values = values[~np.isnan(values)] if values.dtype.kind == "f" else values
             return float(reduce(values))
 
-        out = xr.apply_ufunc(one, da.astype(float), input_core_dims=[["particle"]],
-                             vectorize=True, dask="parallelized", output_dtypes=[float],
-                             dask_gufunc_kwargs={"allow_rechunk": True})
+        out = xr.apply_ufunc(
+            one,
+            da.astype(float),
+            input_core_dims=[["particle"]],
+            vectorize=True,
+            dask="parallelized",
+            output_dtypes=[float],
+            dask_gufunc_kwargs={"allow_rechunk": True},
+        )
         name = getattr(reduce, "__name__", "custom")
     elif reduce in _REDUCERS:
         out = getattr(da, reduce)("particle")
@@ -508,8 +532,9 @@ def wall_collisions(
     if unknown:
         raise ValueError(f"unknown walls {unknown}; use {list(_WALL_NAMES)}")
     if not given:
-        fr.require_variables(ds, ["box_lo", "box_hi"], "wall_collisions",
-                             hint="or give walls (e.g. zmin=0.0)")
+        fr.require_variables(
+            ds, ["box_lo", "box_hi"], "wall_collisions", hint="or give walls (e.g. zmin=0.0)"
+        )
         flags = fr.periodic(ds)
         given = {}
         for k, a in enumerate(fr.AXES):
@@ -531,10 +556,12 @@ def wall_collisions(
         collisions_all.append((touching & before & ~was).sum("particle"))
     wall = xr.DataArray(names, dims="wall", name="wall")
     first = xr.DataArray(np.arange(ds.sizes["frame"]) == 0, dims="frame")
-    out = xr.Dataset({
-        "in_contact": xr.concat(touching_all, dim=wall),
-        "collisions": xr.concat(collisions_all, dim=wall).where(~first),
-    })
+    out = xr.Dataset(
+        {
+            "in_contact": xr.concat(touching_all, dim=wall),
+            "collisions": xr.concat(collisions_all, dim=wall).where(~first),
+        }
+    )
     out = out.transpose("frame", "wall")
     out["in_contact"].attrs.update(units="1", long_name="particles touching the wall")
     out["collisions"].attrs.update(units="1", long_name="new particle-wall contacts")

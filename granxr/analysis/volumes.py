@@ -106,8 +106,9 @@ def _disc_rectangle_area(x0, x1, y0, y1, rho):
 
 def _disc_disc_area(d, rho, rc):
     """Area of the intersection of two discs of radii rho and rc whose centres are d apart."""
-    d, rho, rc = np.broadcast_arrays(np.asarray(d, float), np.asarray(rho, float),
-                                     np.asarray(rc, float))
+    d, rho, rc = np.broadcast_arrays(
+        np.asarray(d, float), np.asarray(rho, float), np.asarray(rc, float)
+    )
     small = np.minimum(rho, rc)
     out = np.where(d <= np.abs(rc - rho), np.pi * small**2, 0.0)
     lens = (d > np.abs(rc - rho)) & (d < rho + rc)
@@ -133,8 +134,12 @@ def _integrate(area, radius, t_lo, t_hi, breaks):
     # fixed splits in phi keep complex singularities (tangencies just outside the sphere) far
     # from every piece relative to its length
     breaks = np.concatenate([breaks, radius[:, None] * _FIXED_SPLITS[None, :]], axis=1)
-    pts = np.sort(np.concatenate([t_lo[:, None], t_hi[:, None],
-                                  np.clip(breaks, t_lo[:, None], t_hi[:, None])], axis=1), axis=1)
+    pts = np.sort(
+        np.concatenate(
+            [t_lo[:, None], t_hi[:, None], np.clip(breaks, t_lo[:, None], t_hi[:, None])], axis=1
+        ),
+        axis=1,
+    )
     phi = np.arcsin(np.clip(pts / radius[:, None], -1.0, 1.0))
     a, b = phi[:, :-1, None], phi[:, 1:, None]
     p = a + (b - a) * _U
@@ -196,8 +201,9 @@ def sphere_box_volume(
         t_lo = np.clip(lo[2] - ct[:, 2], -rt, rt)
         t_hi = np.clip(hi[2] - ct[:, 2], -rt, rt)
         edges = np.stack([x0, x1, y0, y1], axis=1)
-        corners = np.sqrt(np.stack([x0**2 + y0**2, x0**2 + y1**2,
-                                    x1**2 + y0**2, x1**2 + y1**2], axis=1))
+        corners = np.sqrt(
+            np.stack([x0**2 + y0**2, x0**2 + y1**2, x1**2 + y0**2, x1**2 + y1**2], axis=1)
+        )
         breaks = np.concatenate([_heights(rt, edges), _heights(rt, corners)], axis=1)
         sl = (slice(None), None, None)
 
@@ -289,9 +295,7 @@ def sphere_cylinder_volume(
     return out
 
 
-def sphere_sphere_volume(
-    centers: Any, radius: Any, center: Any, big_radius: float
-) -> np.ndarray:
+def sphere_sphere_volume(centers: Any, radius: Any, center: Any, big_radius: float) -> np.ndarray:
     """Volume of each sphere inside the sphere (``center``, ``big_radius``) (closed form).
 
     Parameters
@@ -323,9 +327,12 @@ def sphere_sphere_volume(
     out = np.where(d <= np.abs(R - r), sphere_volume(small), 0.0)
     lens = (d > np.abs(R - r)) & (d < R + r)
     dl, rl = d[lens], r[lens]
-    out[lens] = (np.pi * (R + rl - dl) ** 2
-                 * (dl**2 + 2 * dl * rl - 3 * rl**2 + 2 * dl * R + 6 * rl * R - 3 * R**2)
-                 / (12 * dl))
+    out[lens] = (
+        np.pi
+        * (R + rl - dl) ** 2
+        * (dl**2 + 2 * dl * rl - 3 * rl**2 + 2 * dl * R + 6 * rl * R - 3 * R**2)
+        / (12 * dl)
+    )
     return out
 
 
@@ -373,11 +380,18 @@ def region_shape(region: Any) -> tuple[str, dict[str, Any]]:
         k, _ = _aligned_axis(region.axis, "Cylinder")
         center = np.asarray(region.center, float)
         half = float(getattr(region, "height", np.inf)) / 2.0
-        return "cylinder", {"axis": k, "center": center, "radius": float(region.radius),
-                            "lo": center[k] - half, "hi": center[k] + half}
+        return "cylinder", {
+            "axis": k,
+            "center": center,
+            "radius": float(region.radius),
+            "lo": center[k] - half,
+            "hi": center[k] + half,
+        }
     if kind == "sphere":
-        return "sphere", {"center": np.asarray(region.center, float),
-                          "radius": float(region.radius)}
+        return "sphere", {
+            "center": np.asarray(region.center, float),
+            "radius": float(region.radius),
+        }
     raise TypeError(
         f"packing_fraction supports None (the simulation box), Box, Slab, Cylinder and Sphere "
         f"regions, got {type(region).__name__}"
@@ -399,7 +413,10 @@ def _region_bounds(kind: str, par: dict[str, Any]) -> tuple[np.ndarray, np.ndarr
 
 
 def region_solid_volume(
-    pos: np.ndarray, rad: np.ndarray, kind: str, par: dict[str, Any],
+    pos: np.ndarray,
+    rad: np.ndarray,
+    kind: str,
+    par: dict[str, Any],
     box: SimulationBox | None,
 ) -> tuple[float, float]:
     """Solid volume inside the region and the region's volume, for one frame.
@@ -437,8 +454,10 @@ def region_solid_volume(
         if all(box.periodic):
             return float(sphere_volume(rad).sum()), box.volume
         if box.is_triclinic:
-            raise ValueError("packing_fraction(region=None) of a non-periodic triclinic box "
-                             "is not supported; give a Box region")
+            raise ValueError(
+                "packing_fraction(region=None) of a non-periodic triclinic box "
+                "is not supported; give a Box region"
+            )
         kind, par = "box", {"lo": box.origin, "hi": box.origin + box.lengths}
     if kind == "slab":
         if box is None:
@@ -451,8 +470,11 @@ def region_solid_volume(
         if box is None:
             raise ValueError("an infinite Cylinder region needs box_lo/box_hi for its length")
         k = par["axis"]
-        par = {**par, "lo": max(par["lo"], box.origin[k]),
-               "hi": min(par["hi"], box.origin[k] + box.lengths[k])}
+        par = {
+            **par,
+            "lo": max(par["lo"], box.origin[k]),
+            "hi": min(par["hi"], box.origin[k] + box.lengths[k]),
+        }
     pos, rad = periodic_images(pos, rad, box, *_region_bounds(kind, par))
     if kind == "box":
         lo, hi = par["lo"], par["hi"]
@@ -502,8 +524,9 @@ def sphere_slab_split(c: np.ndarray, r: np.ndarray, edges: np.ndarray) -> np.nda
     last = np.searchsorted(edges, c + r, side="left")  # first edge at or above the top
     full = 4.0 / 3.0 * np.pi * r**3
     top = last - 1
-    total = np.bincount(top[(top >= 0) & (top < nb)],
-                        weights=full[(top >= 0) & (top < nb)], minlength=nb)[:nb]
+    total = np.bincount(
+        top[(top >= 0) & (top < nb)], weights=full[(top >= 0) & (top < nb)], minlength=nb
+    )[:nb]
     count = np.maximum(last - first, 0)
     sphere = np.repeat(np.arange(len(r)), count)
     edge = np.repeat(first - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
@@ -514,4 +537,3 @@ def sphere_slab_split(c: np.ndarray, r: np.ndarray, edges: np.ndarray) -> np.nda
         ok = (b >= 0) & (b < nb)
         total += sign * np.bincount(b[ok], weights=below[ok], minlength=nb)[:nb]
     return total
-

@@ -43,8 +43,12 @@ def _units(ds: xr.Dataset, si_units: str) -> str:
 def _cells(ds: xr.Dataset, mesh: str | None) -> xr.Dataset:
     if mesh is None:
         return ds
-    require_variables(ds, ["mesh"], f"the triangles of mesh {mesh!r}",
-                      hint="a coordinate present only when several meshes were read")
+    require_variables(
+        ds,
+        ["mesh"],
+        f"the triangles of mesh {mesh!r}",
+        hint="a coordinate present only when several meshes were read",
+    )
     return ds.isel(cell=(ds["mesh"] == mesh).values)
 
 
@@ -100,14 +104,21 @@ def wall_force(
         comment = f"sum over triangles of {stress} x {area}"
     elif "normal_stress_average" in ds and "normal" in ds:
         force = (_cell_values(ds, "normal_stress_average") * a * ds["normal"]).sum("cell")
-        comment = ("normal part only: sum of normal_stress_average x area x normal "
-                   "(stress components were not dumped)")
+        comment = (
+            "normal part only: sum of normal_stress_average x area x normal "
+            "(stress components were not dumped)"
+        )
     else:
-        require_variables(ds, [stress], "wall_force",  # raises: stress is missing
-                          hint="or normal_stress_average and normal (dump mesh/vtk with "
-                               "'stresscomponents' or 'stress')")
+        require_variables(
+            ds,
+            [stress],
+            "wall_force",  # raises: stress is missing
+            hint="or normal_stress_average and normal (dump mesh/vtk with "
+            "'stresscomponents' or 'stress')",
+        )
     return force.rename("wall_force").assign_attrs(
-        units=_units(ds, "N"), long_name="force on the wall", comment=comment)
+        units=_units(ds, "N"), long_name="force on the wall", comment=comment
+    )
 
 
 def mean_pressure(
@@ -154,8 +165,13 @@ def mean_pressure(
     elif "stress" in ds and "normal" in ds:
         sigma = abs((_cell_values(ds, "stress") * ds["normal"]).sum("spatial"))
     else:
-        require_variables(ds, [stress], "mean_pressure",  # raises: stress is missing
-                          hint="or stress and normal (dump mesh/vtk with 'stress')")
+        require_variables(
+            ds,
+            [stress],
+            "mean_pressure",  # raises: stress is missing
+            hint="or stress and normal (dump mesh/vtk with 'stress')",
+        )
     pressure = (sigma * a).sum("cell") / a.sum("cell")
     return pressure.rename("mean_pressure").assign_attrs(
-        units=_units(ds, "Pa"), long_name="area-weighted mean normal stress")
+        units=_units(ds, "Pa"), long_name="area-weighted mean normal stress"
+    )

@@ -25,16 +25,34 @@ __all__ = ["contact_layout", "ALL_KEYWORDS", "DEFAULT_KEYWORDS"]
 
 # the order LIGGGHTS writes the groups in, whatever the order of the keywords
 ALL_KEYWORDS = (
-    "pos", "vel", "id", "force", "force_normal", "force_tangential",
-    "torque", "history", "contactArea", "delta", "heatFlux",
+    "pos",
+    "vel",
+    "id",
+    "force",
+    "force_normal",
+    "force_tangential",
+    "torque",
+    "history",
+    "contactArea",
+    "delta",
+    "heatFlux",
 )
 # what a compute with no keywords writes (compute_pair_gran_local.cpp: fn, ft,
 # delta and heat flux only on request)
 DEFAULT_KEYWORDS = ("pos", "vel", "id", "force", "torque", "history", "contactArea")
 # columns per group; None = history, whose length depends on the model
 GROUP_SIZE = {
-    "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3, "force_tangential": 3,
-    "torque": 3, "history": None, "contactArea": 1, "delta": 1, "heatFlux": 1,
+    "pos": 6,
+    "vel": 6,
+    "id": 3,
+    "force": 3,
+    "force_normal": 3,
+    "force_tangential": 3,
+    "torque": 3,
+    "history": None,
+    "contactArea": 1,
+    "delta": 1,
+    "heatFlux": 1,
 }
 # what each column of a group means: (variable, component or None)
 VEC = ("x", "y", "z")

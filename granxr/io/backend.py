@@ -246,9 +246,7 @@ def open_dump_dataset(
         drop=drop_variables or (),
     )
     source = _Source(series, align, names)
-    particle = (
-        series.ids.astype(np.int64) if align == "id" else np.arange(source.n_particles)
-    )
+    particle = series.ids.astype(np.int64) if align == "id" else np.arange(source.n_particles)
     return particle_dataset(
         {name: DumpColumnArray(source, name) for name in names},
         particle=particle,

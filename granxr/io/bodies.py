@@ -74,7 +74,9 @@ def _deck_properties(deck: str | os.PathLike) -> dict[str, str]:
     return {
         words[1]: words[5]
         for words in deck_commands(deck)
-        if words[0] == "compute" and len(words) >= 6 and words[3] == "multisphere"
+        if words[0] == "compute"
+        and len(words) >= 6
+        and words[3] == "multisphere"
         and words[4] == "property"
     }
 

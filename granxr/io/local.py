@@ -352,8 +352,16 @@ def open_contacts(
         lc.check_contact_columns(path, columns, kind=k, keywords=kw, guessed=guessed)
         for frame in frames:
             records.append(
-                (frame.timestep, path, frame.index, _frame_arrays(frame, k, kw),
-                 frame.box_lo, frame.box_hi, frame.values.shape[0], k)
+                (
+                    frame.timestep,
+                    path,
+                    frame.index,
+                    _frame_arrays(frame, k, kw),
+                    frame.box_lo,
+                    frame.box_hi,
+                    frame.values.shape[0],
+                    k,
+                )
             )
     return _build_dataset(records, files, sort=sort)
 

@@ -142,23 +142,29 @@ def _from_vtk(path: str, data: VTKData, step: int | None, block: str | None) -> 
                 parts.append(sub)
                 names.append(sub.mesh_names)
                 continue
-            if b.data.kind != "polydata" or not b.data.n_cells or not np.all(
-                    b.data.cell_types == VTK_TRIANGLE):
+            if (
+                b.data.kind != "polydata"
+                or not b.data.n_cells
+                or not np.all(b.data.cell_types == VTK_TRIANGLE)
+            ):
                 continue  # particles, contact lines, the domain box: not meshes
             parts.append(_from_vtk(path, b.data, step, None))
             names.append(np.full(b.data.n_cells, b.name, dtype=object))
         if not parts:
             wanted = f"a block named {block!r}" if block else "triangle mesh blocks"
-            raise VTKFormatError(f"no {wanted} (blocks: {[b.name for b in data.blocks]})",
-                                 path=path)
+            raise VTKFormatError(
+                f"no {wanted} (blocks: {[b.name for b in data.blocks]})", path=path
+            )
         return _concat(path, step, parts, np.concatenate(names))
     if data.n_cells and not np.all(data.cell_types == VTK_TRIANGLE):
         bad = sorted(set(data.cell_types.tolist()) - {VTK_TRIANGLE})
-        raise VTKFormatError(f"a mesh must be triangles (VTK cell type 5); found types {bad}",
-                             path=path)
+        raise VTKFormatError(
+            f"a mesh must be triangles (VTK cell type 5); found types {bad}", path=path
+        )
     tri = data.cell_array() if data.n_cells else np.zeros((0, 3), np.int64)
-    frame = _MeshFrame(path, step, data.points[tri].astype(np.float64) if tri.size else
-                       np.zeros((0, 3, 3)))
+    frame = _MeshFrame(
+        path, step, data.points[tri].astype(np.float64) if tri.size else np.zeros((0, 3, 3))
+    )
     frame.cell_data = dict(data.cell_data)
     for name, arr in data.point_data.items():
         frame.point_data[name] = arr[tri]
@@ -174,8 +180,9 @@ def _fill_dtype(dtype: np.dtype) -> tuple[np.dtype, float | int]:
     return np.promote_types(dtype, np.float32), np.nan
 
 
-def _union(path: str, what: str, arrays: list[dict[str, np.ndarray]],
-           counts: list[int]) -> tuple[dict[str, np.ndarray], dict[str, list[int]]]:
+def _union(
+    path: str, what: str, arrays: list[dict[str, np.ndarray]], counts: list[int]
+) -> tuple[dict[str, np.ndarray], dict[str, list[int]]]:
     """Concatenate same-named arrays of several parts, filling the parts that lack one.
 
     Returns the arrays (first axis: the parts one after the other) and, per
@@ -187,15 +194,22 @@ def _union(path: str, what: str, arrays: list[dict[str, np.ndarray]],
         have = [part[name] for part in arrays if name in part]
         trailing = {a.shape[1:] for a in have}
         if len(trailing) > 1:
-            raise VTKFormatError(f"{what} array {name!r} has different component counts "
-                                 f"{sorted(trailing)} in different frames or blocks", path=path)
+            raise VTKFormatError(
+                f"{what} array {name!r} has different component counts "
+                f"{sorted(trailing)} in different frames or blocks",
+                path=path,
+            )
         dtype = np.result_type(*have)
         missing = [k for k, part in enumerate(arrays) if name not in part]
         if missing:
             dtype, fill = _fill_dtype(dtype)
             blank = [np.full((n, *have[0].shape[1:]), fill, dtype) for n in counts]
-        out[name] = np.concatenate([part[name].astype(dtype, copy=False) if name in part
-                                    else blank[k] for k, part in enumerate(arrays)])
+        out[name] = np.concatenate(
+            [
+                part[name].astype(dtype, copy=False) if name in part else blank[k]
+                for k, part in enumerate(arrays)
+            ]
+        )
         if missing:
             absent[name] = missing
     return out, absent
@@ -218,7 +232,8 @@ def _read_frame(path: str, step: int | None, block: str | None) -> _MeshFrame:
         frame = _MeshFrame(path, step, stl.triangles)
         if len(stl.solids) > 1:
             frame.mesh_names = np.concatenate(
-                [np.full(b - a, name, dtype=object) for name, a, b in stl.solids])
+                [np.full(b - a, name, dtype=object) for name, a, b in stl.solids]
+            )
         return frame
     return _from_vtk(path, read_vtk(path), step, block)
 
@@ -329,26 +344,35 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
     n_cells = frames[0].triangles.shape[0]
     for fr in frames:
         if fr.triangles.shape[0] != n_cells:
-            raise VTKFormatError(f"{fr.triangles.shape[0]} triangles, but the first frame "
-                                 f"({frames[0].path}) has {n_cells}", path=fr.path)
+            raise VTKFormatError(
+                f"{fr.triangles.shape[0]} triangles, but the first frame "
+                f"({frames[0].path}) has {n_cells}",
+                path=fr.path,
+            )
     pts = np.stack([fr.triangles for fr in frames])  # (frame, cell, vertex, spatial)
     static = bool(np.all(pts == pts[:1]))
     data_vars: dict[str, xr.Variable] = {}
     geo_dims = ("cell",) if static else ("frame", "cell")
     geo_pts = pts[0] if static else pts
     area, normal = triangle_geometry(geo_pts)
-    data_vars["points"] = xr.Variable(geo_dims + ("vertex", "spatial"), geo_pts,
-                                      {"units": "m", "long_name": "triangle vertices"})
-    data_vars["area"] = xr.Variable(geo_dims, area,
-                                    {"units": "m2", "long_name": "triangle area (3D geometry)"})
-    data_vars["normal"] = xr.Variable(geo_dims + ("spatial",), normal,
-                                      {"units": "1", "long_name": "unit normal (right-hand rule)"})
+    data_vars["points"] = xr.Variable(
+        geo_dims + ("vertex", "spatial"), geo_pts, {"units": "m", "long_name": "triangle vertices"}
+    )
+    data_vars["area"] = xr.Variable(
+        geo_dims, area, {"units": "m2", "long_name": "triangle area (3D geometry)"}
+    )
+    data_vars["normal"] = xr.Variable(
+        geo_dims + ("spatial",),
+        normal,
+        {"units": "1", "long_name": "unit normal (right-hand rule)"},
+    )
 
     counts = [n_cells] * len(frames)
-    for attr, base_dims, what in (("cell_data", ("frame", "cell"), "cell"),
-                                  ("point_data", ("frame", "cell", "vertex"), "point")):
-        arrays, absent = _union(frames[0].path, what, [getattr(fr, attr) for fr in frames],
-                                counts)
+    for attr, base_dims, what in (
+        ("cell_data", ("frame", "cell"), "cell"),
+        ("point_data", ("frame", "cell", "vertex"), "point"),
+    ):
+        arrays, absent = _union(frames[0].path, what, [getattr(fr, attr) for fr in frames], counts)
         for name, flat in arrays.items():
             stacked = flat.reshape(len(frames), n_cells, *flat.shape[1:])
             out_name = "liggghts_area" if what == "cell" and name == "area" else name
@@ -364,8 +388,9 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
             if name in absent:
                 fill = "NaN" if stacked.dtype.kind == "f" else f"the fill value {INT_FILL}"
                 attrs["absent_frames"] = np.asarray(absent[name], np.int64)
-                attrs["comment"] = (f"not written in every frame: {fill} in the frames "
-                                    "listed in absent_frames")
+                attrs["comment"] = (
+                    f"not written in every frame: {fill} in the frames listed in absent_frames"
+                )
                 if stacked.dtype.kind == "i":
                     encoding["_FillValue"] = INT_FILL
             data_vars[out_name] = xr.Variable(dims, stacked, attrs, encoding)
@@ -379,13 +404,20 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
         "spatial": ("spatial", np.array(["x", "y", "z"])),
     }
     if frames[0].mesh_names is not None:
-        coords["mesh"] = ("cell", frames[0].mesh_names.astype(str),
-                          {"long_name": "mesh (block or solid) of the triangle"})
+        coords["mesh"] = (
+            "cell",
+            frames[0].mesh_names.astype(str),
+            {"long_name": "mesh (block or solid) of the triangle"},
+        )
     fmt = "stl" if frames[0].path.lower().endswith(".stl") else "vtk"
-    return xr.Dataset(data_vars, coords=coords, attrs={
-        "source": ", ".join(fr.path for fr in frames),
-        "format": fmt,
-        "units_system": "si",
-        "Conventions": "CF-1.11",
-        "mesh_motion": "static" if static else "moving",
-    })
+    return xr.Dataset(
+        data_vars,
+        coords=coords,
+        attrs={
+            "source": ", ".join(fr.path for fr in frames),
+            "format": fmt,
+            "units_system": "si",
+            "Conventions": "CF-1.11",
+            "mesh_motion": "static" if static else "moving",
+        },
+    )

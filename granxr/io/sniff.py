@@ -275,9 +275,21 @@ def _compressed(path: str, head: bytes) -> FileKind:
 _LEGACY_CELLS = re.compile(
     rb"^[ \t]*(VERTICES|POLYGONS|LINES|TRIANGLE_STRIPS|POINT_DATA|CELL_DATA)\b", re.M
 )
-_SIZES = {"float": 4, "double": 8, "int": 4, "unsigned_int": 4, "long": 8, "unsigned_long": 8,
-          "short": 2, "unsigned_short": 2, "char": 1, "unsigned_char": 1,
-          "vtktypeint64": 8, "vtktypeuint64": 8, "bit": 1}
+_SIZES = {
+    "float": 4,
+    "double": 8,
+    "int": 4,
+    "unsigned_int": 4,
+    "long": 8,
+    "unsigned_long": 8,
+    "short": 2,
+    "unsigned_short": 2,
+    "char": 1,
+    "unsigned_char": 1,
+    "vtktypeint64": 8,
+    "vtktypeuint64": 8,
+    "bit": 1,
+}
 
 
 def _legacy_vtk(path: str, head: bytes) -> FileKind:

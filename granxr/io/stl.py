@@ -110,20 +110,24 @@ def _read_ascii(path: str, raw: bytes) -> STLMesh:
     n_done = 0
     for k, m in enumerate(starts):
         stop = starts[k + 1].start() if k + 1 < len(starts) else len(raw)
-        chunk = raw[m.end():stop]
+        chunk = raw[m.end() : stop]
         name = (m.group(1) or b"").decode("latin-1").strip()
         try:
             verts = np.array(_VERTEX.findall(chunk), dtype=np.float64)
             norms = np.array(_NORMAL.findall(chunk), dtype=np.float64)
         except ValueError as err:
-            raise STLFormatError(f"solid {name!r}: non-numeric coordinates ({err})",
-                                 path=path) from None
+            raise STLFormatError(
+                f"solid {name!r}: non-numeric coordinates ({err})", path=path
+            ) from None
         n_facets = chunk.count(b"endfacet")
         if verts.shape[0] != 3 * n_facets or norms.shape[0] != n_facets:
             line = raw.count(b"\n", 0, m.start()) + 1
-            raise STLFormatError(f"solid {name!r}: {n_facets} facets but {verts.shape[0]} "
-                                 f"vertices and {norms.shape[0]} normals (truncated file?)",
-                                 path=path, line=line)
+            raise STLFormatError(
+                f"solid {name!r}: {n_facets} facets but {verts.shape[0]} "
+                f"vertices and {norms.shape[0]} normals (truncated file?)",
+                path=path,
+                line=line,
+            )
         if n_facets and b"endsolid" not in chunk:
             raise STLFormatError(f"solid {name!r} has no 'endsolid' (truncated file?)", path=path)
         triangles.append(verts.reshape(n_facets, 3, 3))
@@ -137,14 +141,18 @@ def _read_ascii(path: str, raw: bytes) -> STLMesh:
 
 def _read_binary(path: str, raw: bytes) -> STLMesh:
     if len(raw) < 84:
-        raise STLFormatError(f"not an STL file ({len(raw)} bytes, binary STL needs at least 84)",
-                             path=path)
+        raise STLFormatError(
+            f"not an STL file ({len(raw)} bytes, binary STL needs at least 84)", path=path
+        )
     n = int(np.frombuffer(raw, "<u4", count=1, offset=80)[0])
     if len(raw) < 84 + 50 * n:
-        raise STLFormatError(f"binary STL declares {n} facets but holds "
-                             f"{(len(raw) - 84) // 50} (truncated file?)", path=path)
+        raise STLFormatError(
+            f"binary STL declares {n} facets but holds {(len(raw) - 84) // 50} (truncated file?)",
+            path=path,
+        )
     rec = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
     facets = np.frombuffer(raw, rec, count=n, offset=84)
     name = raw[:80].split(b"\0")[0].decode("latin-1").strip()
-    return STLMesh(path, facets["v"].astype(np.float64), facets["normal"].astype(np.float64),
-                   [(name, 0, n)])
+    return STLMesh(
+        path, facets["v"].astype(np.float64), facets["normal"].astype(np.float64), [(name, 0, n)]
+    )

@@ -170,8 +170,9 @@ def open_system(
     if bodies is not None:
         nodes["bodies"] = _with_time(_open("bodies", bodies, deck=deck), dt)
     if not nodes and log is None:
-        raise ValueError("open_system needs at least one of particles, meshes, contacts, "
-                         "bodies, log")
+        raise ValueError(
+            "open_system needs at least one of particles, meshes, contacts, bodies, log"
+        )
 
     aligned = {path: ds for path, ds in nodes.items() if _steps(ds) is not None}
     alignment = _alignment(aligned, dt)

@@ -219,4 +219,3 @@ def _concat_frames(parts: list[xr.Dataset], files: list[str]) -> xr.Dataset:
     sources = (str(p.attrs.get("source", f)) for p, f in zip(parts, files, strict=True))
     out.attrs["source"] = ", ".join(sources)
     return out
-

@@ -58,15 +58,24 @@ _NORMAL: dict[str, tuple[Property, ...]] = {
     "hertz": (),
     "hooke": (),
     "hooke/hysteresis": (
-        _p("coefficientMaxElasticStiffness", _PAIR, "k_max / k_1 (unloading stiffness ratio)",
-           lo=1.0),
+        _p(
+            "coefficientMaxElasticStiffness",
+            _PAIR,
+            "k_max / k_1 (unloading stiffness ratio)",
+            lo=1.0,
+        ),
         _p("coefficientAdhesionStiffness", _PAIR, "k_c / k_1 (adhesion stiffness ratio)"),
         _p("coefficientPlasticityDepth", _PAIR, "plasticity depth phi_f (fraction of R*)"),
     ),
     "luding": (
         _p("LoadingStiffness", _PAIR, "k_1 (N m-1)", lo_open=True),
-        _p("UnloadingStiffness", _PAIR, "k_2max / k_1 (unloading stiffness ratio)", lo=1.0,
-           lo_open=True),
+        _p(
+            "UnloadingStiffness",
+            _PAIR,
+            "k_2max / k_1 (unloading stiffness ratio)",
+            lo=1.0,
+            lo_open=True,
+        ),
         _p("coefficientAdhesionStiffness", _PAIR, "k_c / k_1 (adhesion stiffness ratio)"),
         _p("coefficientPlasticityDepth", _PAIR, "plasticity depth phi_f (fraction of R*)"),
         _p("pullOffForce", _PAIR, "pull-off force f_0 (N)"),
@@ -93,20 +102,33 @@ _ROLLING: dict[str | None, tuple[Property, ...]] = {
     "cdt": (),
     "epsd": (),
     "epsd2": (),
-    "epsd3": (_p("rollingStiffness", _SCALAR, "rolling stiffness factor (LIGGGHTS: >= 1 in SI)",
-                 lo=1.0),),
+    "epsd3": (
+        _p("rollingStiffness", _SCALAR, "rolling stiffness factor (LIGGGHTS: >= 1 in SI)", lo=1.0),
+    ),
     "luding": (_p("coeffRollingStiffness", _PAIR, "rolling stiffness coefficient"),),
 }
 _CAPILLARY = (
-    _p("surfaceLiquidContentInitial", _SCALAR, "initial surface liquid content (LIGGGHTS: "
-       "per cent of the particle volume)"),
+    _p(
+        "surfaceLiquidContentInitial",
+        _SCALAR,
+        "initial surface liquid content (LIGGGHTS: per cent of the particle volume)",
+    ),
     _p("surfaceTension", _SCALAR, "liquid surface tension (N m-1)"),
     _p("fluidViscosity", _SCALAR, "liquid viscosity (Pa s)"),
     _p("contactAngle", _TYPE, "contact angle (rad)", hi=math.pi),
-    _p("minSeparationDistanceRatio", _SCALAR, "minimum separation / R* (viscous cut-off)",
-       lo_open=True),
-    _p("maxSeparationDistanceRatio", _SCALAR, "rupture distance factor (neighbor "
-       "contact_distance_factor)", lo=1.0, lo_open=True),
+    _p(
+        "minSeparationDistanceRatio",
+        _SCALAR,
+        "minimum separation / R* (viscous cut-off)",
+        lo_open=True,
+    ),
+    _p(
+        "maxSeparationDistanceRatio",
+        _SCALAR,
+        "rupture distance factor (neighbor contact_distance_factor)",
+        lo=1.0,
+        lo_open=True,
+    ),
 )
 _COHESION: dict[str | None, tuple[Property, ...]] = {
     None: (),

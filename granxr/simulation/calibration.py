@@ -128,8 +128,9 @@ class _GP:
             starts.append(np.clip(start, [b[0] for b in bounds], [b[1] for b in bounds]))
         best = None
         for p0 in starts:
-            res = minimize(self._nll, p0, method="L-BFGS-B", bounds=bounds,
-                           options={"maxiter": 100})
+            res = minimize(
+                self._nll, p0, method="L-BFGS-B", bounds=bounds, options={"maxiter": 100}
+            )
             if best is None or res.fun < best.fun:
                 best = res
         self._set(best.x)
@@ -418,8 +419,10 @@ def _check_inputs(scene, parameters, targets, seeds, seed_path, budget, batch, i
     if initial < 2:
         raise SweepError(f"initial must be at least 2 parameter sets, got {initial}")
     if budget < initial * len(seeds):
-        raise SweepError(f"budget={budget} runs is less than the initial design "
-                         f"({initial} sets x {len(seeds)} seeds = {initial * len(seeds)} runs)")
+        raise SweepError(
+            f"budget={budget} runs is less than the initial design "
+            f"({initial} sets x {len(seeds)} seeds = {initial * len(seeds)} runs)"
+        )
     if not 0 < credible < 1:
         raise SweepError(f"credible must be in (0, 1), got {credible!r}")
     if tol is not None and not (isinstance(tol, (int, float)) and tol > 0):
@@ -668,8 +671,10 @@ def calibrate(
             result = _result(state, history, paths, coordinate_names(paths), seeds, seed_path,
                              algo.name, "failed", message, credible, budget, root,
                              random_state)  # fmt: skip
-            exc = SweepError(f"calibrate: {message}; first error: "
-                             f"{state.runs[0]['error'] or state.runs[0]['status']}")
+            exc = SweepError(
+                f"calibrate: {message}; first error: "
+                f"{state.runs[0]['error'] or state.runs[0]['status']}"
+            )
             exc.result = result
             raise exc
         if tol is not None and len(history) > 1:
@@ -771,21 +776,30 @@ def _result(state, history, paths, names, seeds, seed_path, method, status, mess
             "run_status": ("run", np.array([r["status"] for r in runs], dtype=str)),
             "run_error": ("run", np.array([r["error"] for r in runs], dtype=str)),
             "run_workdir": ("run", np.array([r["workdir"] for r in runs], dtype=str)),
-            "usable": ("run", np.array([r["usable"] for r in runs], dtype=np.int8),
-                       {"long_name": "1 if the run counts, 0 if excluded"}),
+            "usable": (
+                "run",
+                np.array([r["usable"] for r in runs], dtype=np.int8),
+                {"long_name": "1 if the run counts, 0 if excluded"},
+            ),
             "observed": (("run", "target"), np.array([r["observed"] for r in runs])),
             "prior_low": ("parameter", state.lows),
             "prior_high": ("parameter", state.highs),
             "target_value": ("target", state.value),
             "target_sigma": ("target", state.sigma),
-            "model_noise": ("target", noise,
-                            {"long_name": "pooled standard deviation across seeds"}),
+            "model_noise": (
+                "target",
+                noise,
+                {"long_name": "pooled standard deviation across seeds"},
+            ),
             "reachable": ("target", reach.astype(np.int8)),
             "estimate": per_iter("estimate"),
             "lower": per_iter("lower"),
             "upper": per_iter("upper"),
-            "predicted": (("iteration", "target"), np.array([h["predicted"] for h in history]),
-                          {"long_name": "observables predicted at the estimate"}),
+            "predicted": (
+                ("iteration", "target"),
+                np.array([h["predicted"] for h in history]),
+                {"long_name": "observables predicted at the estimate"},
+            ),
             "runs": ("iteration", np.array([h["runs"] for h in history], dtype=np.int64)),
             "ess": ("iteration", np.array([h["ess"] for h in history])),
             "posterior_point": (("point", "parameter"), state.physical(points)),
@@ -806,8 +820,9 @@ def _result(state, history, paths, names, seeds, seed_path, method, status, mess
             "message": message,
             "credible": float(credible),
             "budget": int(budget),
-            "seeds": json.dumps([int(s) if isinstance(s, (int, np.integer)) else str(s)
-                                 for s in seeds]),  # fmt: skip
+            "seeds": json.dumps(
+                [int(s) if isinstance(s, (int, np.integer)) else str(s) for s in seeds]
+            ),  # fmt: skip
             "seed_path": seed_path,
             "root": str(root),
             "random_state": int(random_state),

@@ -525,8 +525,7 @@ def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
     if wall_meshes:
         names = " ".join(m.name for m in wall_meshes)
         out.append(
-            f"fix mesh_walls all wall/gran {model} mesh n_meshes {len(wall_meshes)} "
-            f"meshes {names}"
+            f"fix mesh_walls all wall/gran {model} mesh n_meshes {len(wall_meshes)} meshes {names}"
         )
     for mesh in wall_meshes:
         if mesh.motion is not None:
@@ -715,8 +714,10 @@ def _stages_section(
         if stage.extra_commands:  # checked by Stage (granxr.simulation._validate)
             out += ["# extra commands of this stage", *stage.extra_commands]
         if i == 0 and _thermo_deferred(scene):  # its computes/fixes exist from here on
-            out += ["# thermo columns of the first stage's computes and fixes",
-                    *_thermo_style(scene)]
+            out += [
+                "# thermo columns of the first stage's computes and fixes",
+                *_thermo_style(scene),
+            ]
         for _kind, dump_id, o in plan[i]:
             if o is None:
                 out.append(f"undump {dump_id}")
@@ -927,8 +928,10 @@ def _thermo_deferred(scene: Scene) -> bool:
 
 def _thermo_style(scene: Scene) -> list[str]:
     # thermo_style resets thermo_modify: the two lines go together
-    return [" ".join(("thermo_style custom step atoms ke c_rke", *scene.thermo_columns)),
-            "thermo_modify lost ignore norm no"]
+    return [
+        " ".join(("thermo_style custom step atoms ke c_rke", *scene.thermo_columns)),
+        "thermo_modify lost ignore norm no",
+    ]
 
 
 def _check_prefix(prefix: str) -> None:

@@ -37,6 +37,7 @@ from granxr.errors import ConcatError, ExportError
 
 __all__ = ["ingest", "run_sources"]
 
+
 def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
     """The files of a run directory, by part, for :func:`ingest` or ``open_system``.
 
@@ -132,7 +133,11 @@ def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
     if particles is None and not meshes and contacts is None and bodies is None and log is None:
         return None
     return granxr.open_system(
-        particles=particles, meshes=meshes or None, contacts=contacts, log=log, dt=dt,
+        particles=particles,
+        meshes=meshes or None,
+        contacts=contacts,
+        log=log,
+        dt=dt,
         bodies=bodies,
     )
 

@@ -87,8 +87,10 @@ def angle_of_repose(*, frame: int = -1, **kwargs: Any) -> Callable:
     >>> round(angle_of_repose()(ds))
     30
     """
-    return _Observable(f"angle_of_repose({kwargs})",
-                       lambda ds: _last(ds, frame).gran.angle_of_repose(**kwargs).values[-1])
+    return _Observable(
+        f"angle_of_repose({kwargs})",
+        lambda ds: _last(ds, frame).gran.angle_of_repose(**kwargs).values[-1],
+    )
 
 
 def packing_fraction(region: Any = None, *, frame: int = -1) -> Callable:
@@ -103,8 +105,10 @@ def packing_fraction(region: Any = None, *, frame: int = -1) -> Callable:
     >>> round(packing_fraction()(cubic_lattice("sc", cells=3)), 4)
     0.5236
     """
-    return _Observable(f"packing_fraction({region!r})",
-                       lambda ds: _last(ds, frame).gran.packing_fraction(region).values[-1])
+    return _Observable(
+        f"packing_fraction({region!r})",
+        lambda ds: _last(ds, frame).gran.packing_fraction(region).values[-1],
+    )
 
 
 def discharge_rate(plane: Any, *, quantity: str = "mass", start: int = 0,

@@ -108,6 +108,7 @@ class Clump:
         """The largest sphere radius."""
         return max(s[3] for s in self.spheres)
 
+
 @dataclasses.dataclass(frozen=True)
 class Species:
     """A kind of particle: its material, radius distribution and number fraction
@@ -378,8 +379,10 @@ class Mesh:
             if not isinstance(self.servo, Servo):
                 raise SceneError(f"Mesh.servo must be a Servo, got {self.servo!r}")
             if self.motion is not None or not self.wall:
-                raise SceneError(f"mesh {self.name!r}: a servo wall is a wall mesh without "
-                                 "motion (LIGGGHTS moves it; no fix move/mesh with it)")
+                raise SceneError(
+                    f"mesh {self.name!r}: a servo wall is a wall mesh without "
+                    "motion (LIGGGHTS moves it; no fix move/mesh with it)"
+                )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -545,9 +548,11 @@ class Output:
     ``bodies`` (``dump local`` of ``compute multisphere``: per clump id, centre, velocity,
     angular velocity, quaternion and mass; read with :func:`granxr.open_bodies`).
 
-    ``extra_columns`` adds compute, fix and variable columns (``c_ke``, ``f_Temp``,
+    ``extra_columns`` adds compute, fix and variable columns (``c_ke``, ``f_myfix``,
     ``v_name``, ``c_ID[k]``) to a text particles output; what they name must be made by the
-    ``extra_commands`` of this stage or an earlier one (the Scene checks it).
+    ``extra_commands`` of this stage or an earlier one (the Scene checks it). Columns granxr
+    itself defines, such as the heat columns ``f_Temp`` and ``f_heatFlux`` (with
+    ``Scene.heat``), go in ``columns``: one way to ask for each column.
 
     Examples
     --------
@@ -566,9 +571,17 @@ class Output:
         choice(self.kind, "Output.kind", ("particles", "mesh", "contacts", "bodies"))
         extra = tuple(check_column(c, "Output extra column") for c in self.extra_columns)
         set_field(self, "extra_columns", extra)
+        own = [c for c in extra if c in HEAT_COLUMNS]
+        if own:
+            raise SceneError(
+                f"Output.extra_columns {own}: granxr defines these with Scene.heat; put them in "
+                "Output.columns"
+            )
         if extra and (self.kind != "particles" or self.format != "text"):
-            raise SceneError("Output.extra_columns (compute/fix columns) need a particles "
-                             "output of format 'text'")
+            raise SceneError(
+                "Output.extra_columns (compute/fix columns) need a particles "
+                "output of format 'text'"
+            )
         every = (*self.columns, *extra)
         if len(set(every)) != len(every):
             raise SceneError(f"Output columns repeat a name: {every}")
@@ -735,8 +748,10 @@ def check_stage_actions(scene) -> None:
     for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
         for part in stage.remove or ():
             if part not in present:
-                raise SceneError(f"stage {name!r} removes {part!r}, which is no wall or wall "
-                                 "mesh of the scene (or was removed before)")
+                raise SceneError(
+                    f"stage {name!r} removes {part!r}, which is no wall or wall "
+                    "mesh of the scene (or was removed before)"
+                )
             present.discard(part)
             moving.discard(part)
         for part in stage.add or ():
@@ -750,16 +765,21 @@ def check_stage_actions(scene) -> None:
                 moving.add(part)
         for mesh in (*(stage.stop_motion or ()), *(stage.motion or {})):
             if mesh not in meshes or mesh not in present or mesh in servos:
-                raise SceneError(f"stage {name!r} moves or stops {mesh!r}, which is no wall "
-                                 "mesh of the scene at that stage (or a servo wall)")
+                raise SceneError(
+                    f"stage {name!r} moves or stops {mesh!r}, which is no wall "
+                    "mesh of the scene at that stage (or a servo wall)"
+                )
         for mesh in getattr(stage, "servo", None) or {}:
             if mesh not in servos or mesh not in present:
-                raise SceneError(f"stage {name!r} changes the servo {mesh!r}, which is no "
-                                 "servo wall of the scene at that stage")
+                raise SceneError(
+                    f"stage {name!r} changes the servo {mesh!r}, which is no "
+                    "servo wall of the scene at that stage"
+                )
         for mesh in stage.stop_motion or ():
             if mesh not in moving:
-                raise SceneError(f"stage {name!r} stops the motion of {mesh!r}, which does "
-                                 "not move then")
+                raise SceneError(
+                    f"stage {name!r} stops the motion of {mesh!r}, which does not move then"
+                )
             moving.discard(mesh)
         moving |= set(stage.motion or {})
         ins = stage.insertion
@@ -775,6 +795,8 @@ def check_stage_actions(scene) -> None:
                                  "of the scene")  # fmt: skip
         missing = [m for m in meshes if m not in present]
         if missing and any(o.kind == "mesh" for o in stage.outputs):
-            raise SceneError(f"stage {name!r} has a mesh output while the wall mesh(es) "
-                             f"{missing} are not there (removed before, or added later); "
-                             "LIGGGHTS' mesh dump needs every wall mesh")
+            raise SceneError(
+                f"stage {name!r} has a mesh output while the wall mesh(es) "
+                f"{missing} are not there (removed before, or added later); "
+                "LIGGGHTS' mesh dump needs every wall mesh"
+            )

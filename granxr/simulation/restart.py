@@ -237,8 +237,9 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     for line in head.splitlines():
         if line.startswith("region domain "):
             kept.append(f"read_restart {d._path(os.path.abspath(restart), 'restart file')}")
-        elif line.startswith(("create_box ", "region insertion_region ", "fix ins ",
-                              "restart ")):  # fmt: skip (templates stay: stage insertions)
+        elif line.startswith(
+            ("create_box ", "region insertion_region ", "fix ins ", "restart ")
+        ):  # fmt: skip (templates stay: stage insertions)
             continue
         else:
             kept.append(line)
@@ -255,8 +256,9 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
         lines += replay.lines(names[i], dataclasses.replace(scene.stages[i], insertion=None))
     # the tail's stages, kinds "run" and without actions (their outputs decide its dumps);
     # the actions come from the scene's stages, written from the replayed state
-    bare = dict(remove=None, add=None, motion=None, stop_motion=None, dt=None, gravity=None,
-                servo=None)
+    bare = dict(
+        remove=None, add=None, motion=None, stop_motion=None, dt=None, gravity=None, servo=None
+    )
     tail_scene = scene.replace(stages=tuple(
         dataclasses.replace(st, name=n, kind="run", **bare)
         for st, n in zip(tail, names[first:], strict=True)))  # fmt: skip
@@ -467,4 +469,3 @@ def _dt(scene: Scene) -> float:
     from granxr.simulation.deck import resolve_timestep
 
     return resolve_timestep(scene)[0]
-

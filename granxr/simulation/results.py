@@ -284,8 +284,11 @@ class _Arrangement:
         aligned = xr.align(*filled, join="outer", fill_value=fill)
         aligned = [_keep_ints(a, d) for a, d in zip(aligned, filled, strict=True)]
         if self.grid:
-            nested: Any = _nest(aligned, [self._cell(i) for i in range(self.n)],
-                                [len(self.levels[p]) for p in self.params])
+            nested: Any = _nest(
+                aligned,
+                [self._cell(i) for i in range(self.n)],
+                [len(self.levels[p]) for p in self.params],
+            )
             out = xr.combine_nested(nested, concat_dim=self.params, coords="different",
                                     compat="no_conflicts", join="outer", fill_value=fill,
                                     combine_attrs="drop_conflicts")  # fmt: skip

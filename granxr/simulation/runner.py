@@ -432,8 +432,10 @@ def prepare_workdir(workdir: str | os.PathLike, deck: str) -> Path:
     for pattern in (*(p for pats in deck_outputs(deck).values() for p in pats), *restarts):
         target = os.path.realpath(os.path.join(workdir, _VARIABLE.sub("x", pattern)))
         if os.path.commonpath([target, root]) != root:
-            raise SimulationError(f"the deck for {workdir} dumps to {pattern!r}, outside "
-                                  "the run directory; a run owns its outputs: dump under it")
+            raise SimulationError(
+                f"the deck for {workdir} dumps to {pattern!r}, outside "
+                "the run directory; a run owns its outputs: dump under it"
+            )
         stale += [Path(p) for p in glob.glob(_glob(workdir, pattern))]
     for path in stale:
         if not path.is_dir():
@@ -476,6 +478,7 @@ def solver_identity(nprocs: int) -> dict[str, str | None]:
     >>> solver_identity(1)["mpirun"] is None
     True
     """
+
     def real(name: str) -> str | None:
         path = shutil.which(name)
         return os.path.realpath(path) if path else None
@@ -799,5 +802,3 @@ def marker_elapsed(workdir: str | os.PathLike) -> float:
         return float(json.loads((Path(workdir) / MARKER).read_text()).get("elapsed", float("nan")))
     except (OSError, ValueError, TypeError, AttributeError):
         return float("nan")
-
-

@@ -441,12 +441,15 @@ def _check_monitoring_and_clumps(scene: Scene) -> None:
     columns = tuple(check_column(c, "Scene.thermo_columns", THERMO_KEYWORDS)
                     for c in scene.thermo_columns)  # fmt: skip
     if len(set(columns)) != len(columns) or {"step", "atoms", "ke"} & set(columns):
-        raise SceneError(f"Scene.thermo_columns repeats a column (step atoms ke c_rke are "
-                         f"always written): {columns}")
+        raise SceneError(
+            f"Scene.thermo_columns repeats a column (step atoms ke c_rke are "
+            f"always written): {columns}"
+        )
     set_field(scene, "thermo_columns", columns)
     if scene.fraction_basis not in ("number", "mass"):
-        raise SceneError(f"Scene.fraction_basis must be 'number' or 'mass', got "
-                         f"{scene.fraction_basis!r}")
+        raise SceneError(
+            f"Scene.fraction_basis must be 'number' or 'mass', got {scene.fraction_basis!r}"
+        )
     # compute/fix/variable columns must name what the stages' extra commands define: the
     # thermo ones the first stage's (the thermo line follows them), a dump's its stage's or
     # an earlier one's
@@ -465,8 +468,10 @@ def _check_monitoring_and_clumps(scene: Scene) -> None:
                 )
     clumps = [sp.clump is not None for sp in scene.species]
     if any(clumps) and not all(clumps):
-        raise SceneError("every species must be a clump when one is (fix multisphere "
-                         f"integrates the whole scene): clumps {clumps}")
+        raise SceneError(
+            "every species must be a clump when one is (fix multisphere "
+            f"integrates the whole scene): clumps {clumps}"
+        )
     outputs = [o for st in scene.stages for o in st.outputs]
     if not any(clumps):
         if any(o.kind == "bodies" for o in outputs):
@@ -579,6 +584,7 @@ def example_scene(**changes: Any) -> Scene:
 
 
 # --------------------------------------------------------------------------- helpers
+
 
 def _region_field(data: dict) -> dict:
     data = dict(data)

@@ -307,8 +307,10 @@ def run_slurm(
             if states is None:
                 silent += 1
                 if silent >= _MAX_SILENT:
-                    raise SweepError(f"the SLURM scheduler did not answer about job {job_id} "
-                                     f"for {_MAX_SILENT} polls in a row; it was cancelled")
+                    raise SweepError(
+                        f"the SLURM scheduler did not answer about job {job_id} "
+                        f"for {_MAX_SILENT} polls in a row; it was cancelled"
+                    )
             else:
                 silent = 0
                 for k in sorted(pending):
@@ -346,9 +348,11 @@ def _refuse_running(record: Path) -> None:
     states = job_states(job_id) or {}
     alive = sorted(k for k, s in states.items() if s.active)
     if alive:
-        raise SweepError(f"SLURM job {job_id} of an earlier sweep of {record.parent.parent} "
-                         f"still has {len(alive)} task(s) queued or running; wait for it or "
-                         f"cancel it (scancel {job_id}) before running the sweep again")
+        raise SweepError(
+            f"SLURM job {job_id} of an earlier sweep of {record.parent.parent} "
+            f"still has {len(alive)} task(s) queued or running; wait for it or "
+            f"cancel it (scancel {job_id}) before running the sweep again"
+        )
 
 
 def _cancel(scancel: str, job_id: str) -> None:

@@ -33,7 +33,6 @@ Examples
 True
 """
 
-
 from __future__ import annotations
 
 import glob
@@ -199,7 +198,6 @@ def expand_paths(paths) -> tuple[list[str], bool]:
     return found.files, found.merge
 
 
-
 def index_series(
     paths,
     *,
@@ -347,6 +345,7 @@ def read_series_frame(
 
 # ----------------------------------------------------------------------------
 # reading frames through the index
+
 
 def read_frame(
     path: str | os.PathLike, frame: int, *, columns: Sequence[str] | None = None

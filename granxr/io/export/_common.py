@@ -99,9 +99,9 @@ def frame_bounds(
             sizes = chunks[ds.variables[name].dims.index(dim)]
             edges = np.concatenate([[0], np.cumsum(sizes)])
             return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
-    per_frame = sum(
-        ds.variables[v].dtype.itemsize * ds.variables[v].size // max(n, 1) for v in names
-    ) or 1
+    per_frame = (
+        sum(ds.variables[v].dtype.itemsize * ds.variables[v].size // max(n, 1) for v in names) or 1
+    )
     step = max(1, target_bytes // per_frame)
     return [(a, min(a + step, n)) for a in range(0, n, step)]
 

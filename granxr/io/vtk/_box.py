@@ -28,8 +28,9 @@ def box_from(data: VTKData):
     if data.n_points >= 8 and data.n_cells and data.cell_types[0] == VTK_HEXAHEDRON:
         corners = data.points[data.connectivity[data.offsets[0] : data.offsets[0] + 8]]
         return triclinic_box(corners.astype(float), data.path)
-    raise VTKFormatError("not a bounding-box file (neither RECTILINEAR_GRID nor one hexahedron)",
-                         path=data.path)
+    raise VTKFormatError(
+        "not a bounding-box file (neither RECTILINEAR_GRID nor one hexahedron)", path=data.path
+    )
 
 
 def triclinic_box(corners: np.ndarray, path: str):

@@ -18,8 +18,17 @@ import numpy as np
 from granxr.io.vtk.model import VTKData
 
 _VECTORS = {
-    "v": "v", "f": "f", "omega": "omega", "i": "i", "tq": "tq", "angmom": "angmom", "mu": "mu",
-    "velocity_lin": "v", "velocity_ang": "omega", "force": "f", "torque": "tq",
+    "v": "v",
+    "f": "f",
+    "omega": "omega",
+    "i": "i",
+    "tq": "tq",
+    "angmom": "angmom",
+    "mu": "mu",
+    "velocity_lin": "v",
+    "velocity_ang": "omega",
+    "force": "f",
+    "torque": "tq",
 }
 _RENAMED = {"radii": "radius"}
 _RANGE = re.compile(r"^(.*)\[(\d+)-(\d+)\]$")
@@ -86,10 +95,11 @@ def read_deck_order(deck: str, files: Sequence[str]) -> tuple[list[str] | None, 
         if len(tokens) >= 6 and tokens[0] == "dump" and tokens[3] in ("custom/vtk", "custom/vtm"):
             pattern = os.path.join(base, tokens[5]).replace("%", "*")
             if fnmatch.fnmatch(target, pattern) or fnmatch.fnmatch(
-                    target, os.path.splitext(pattern)[0] + ".*"):
+                target, os.path.splitext(pattern)[0] + ".*"
+            ):
                 args = tokens[6:]
                 if tokens[3] == "custom/vtm" and "particle_properties" in args:
-                    args = args[args.index("particle_properties") + 1:]
+                    args = args[args.index("particle_properties") + 1 :]
                 order = list(dict.fromkeys(a for a in args if a != "id"))
     return order, boundary
 

@@ -94,13 +94,17 @@ def read_vtk(
         raw = f.read()
     flavour = _sniff_bytes(raw[:4096])
     if flavour is None:
-        raise VTKFormatError("not a VTK file (neither a legacy '# vtk DataFile' header nor "
-                             "an XML <VTKFile> element)", path=path)
+        raise VTKFormatError(
+            "not a VTK file (neither a legacy '# vtk DataFile' header nor "
+            "an XML <VTKFile> element)",
+            path=path,
+        )
     try:
         if flavour == "legacy":
             return read_legacy(path, raw, arrays=arrays, geometry=geometry)
-        return read_xml(path, raw, read_blocks=blocks, arrays=arrays, geometry=geometry,
-                        read_child=read_vtk)
+        return read_xml(
+            path, raw, read_blocks=blocks, arrays=arrays, geometry=geometry, read_child=read_vtk
+        )
     except VTKFormatError:
         raise
     except (ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError) as err:
@@ -164,9 +168,13 @@ def write_vtk(
     if format == "legacy":
         blob = write_legacy(data, binary=binary, version=version)
     elif format == "xml":
-        blob = write_xml(data, encoding="binary" if binary else "ascii",
-                         compressor=compressor if binary else None,
-                         header_type=header_type, appended=appended and binary)
+        blob = write_xml(
+            data,
+            encoding="binary" if binary else "ascii",
+            compressor=compressor if binary else None,
+            header_type=header_type,
+            appended=appended and binary,
+        )
     else:
         raise ValueError(f"format must be 'legacy' or 'xml', not {format!r}")
     with atomic_path(path, overwrite=True) as tmp:

@@ -32,12 +32,27 @@ from granxr.io.vtk.model import (
 __all__ = ["read_legacy"]
 
 _TYPES = {
-    "unsigned_char": "u1", "char": "i1", "unsigned_short": "u2", "short": "i2",
-    "unsigned_int": "u4", "int": "i4", "unsigned_long": "u8", "long": "i8",
-    "float": "f4", "double": "f8", "vtkidtype": "i4",
-    "vtktypeint8": "i1", "vtktypeuint8": "u1", "vtktypeint16": "i2", "vtktypeuint16": "u2",
-    "vtktypeint32": "i4", "vtktypeuint32": "u4", "vtktypeint64": "i8", "vtktypeuint64": "u8",
-    "vtktypefloat32": "f4", "vtktypefloat64": "f8",
+    "unsigned_char": "u1",
+    "char": "i1",
+    "unsigned_short": "u2",
+    "short": "i2",
+    "unsigned_int": "u4",
+    "int": "i4",
+    "unsigned_long": "u8",
+    "long": "i8",
+    "float": "f4",
+    "double": "f8",
+    "vtkidtype": "i4",
+    "vtktypeint8": "i1",
+    "vtktypeuint8": "u1",
+    "vtktypeint16": "i2",
+    "vtktypeuint16": "u2",
+    "vtktypeint32": "i4",
+    "vtktypeuint32": "u4",
+    "vtktypeint64": "i8",
+    "vtktypeuint64": "u8",
+    "vtktypefloat32": "f4",
+    "vtktypefloat64": "f8",
 }
 _KINDS = {
     "POLYDATA": "polydata",
@@ -58,8 +73,9 @@ _BLOCK_ENDS = LRUCache(max_bytes=4 << 20)
 class _Cursor:
     """Walks the file: text lines for headers, numeric blocks for data."""
 
-    def __init__(self, path: str, raw: bytes, pos: int, binary: bool,
-                 ends: dict[int, int] | None = None) -> None:
+    def __init__(
+        self, path: str, raw: bytes, pos: int, binary: bool, ends: dict[int, int] | None = None
+    ) -> None:
         self.path, self.raw, self.pos, self.binary = path, raw, pos, binary
         # block start -> start of the next header, remembered per file (see _BLOCK_ENDS)
         self.ends = {} if ends is None else ends
@@ -77,7 +93,7 @@ class _Cursor:
             end = raw.find(b"\n", self.pos)
             if end < 0:
                 end = n
-            text = raw[self.pos:end].strip()
+            text = raw[self.pos : end].strip()
             self.pos = end + 1
             if text:
                 return text.decode("latin-1")
@@ -96,7 +112,7 @@ class _Cursor:
         while self.pos < n:
             end = raw.find(b"\n", self.pos)
             end = n if end < 0 else end
-            text = raw[self.pos:end].strip()
+            text = raw[self.pos : end].strip()
             self.pos = end + 1
             if not text:
                 return
@@ -110,8 +126,11 @@ class _Cursor:
             big = dtype.newbyteorder(">")
             nbytes = n * big.itemsize
             if start + nbytes > len(self.raw):
-                raise self.fail(f"{what}: truncated binary data (need {nbytes} bytes, "
-                                f"{len(self.raw) - start} left)", start)
+                raise self.fail(
+                    f"{what}: truncated binary data (need {nbytes} bytes, "
+                    f"{len(self.raw) - start} left)",
+                    start,
+                )
             arr = np.frombuffer(self.raw, big, count=n, offset=start).astype(dtype)
             self.pos = start + nbytes
             return arr
@@ -199,7 +218,8 @@ def _poly_types(set_name: str, sizes: np.ndarray) -> np.ndarray:
         return np.where(sizes == 2, VTK_LINE, VTK_POLY_LINE).astype(np.uint8)
     if set_name == "POLYGONS":
         return np.select([sizes == 3, sizes == 4], [VTK_TRIANGLE, VTK_QUAD], VTK_POLYGON).astype(
-            np.uint8)
+            np.uint8
+        )
     return np.full(sizes.shape, VTK_TRIANGLE_STRIP, np.uint8)
 
 
@@ -209,8 +229,9 @@ def _split_header(raw: bytes, path: str):
     for _ in range(3):
         end = raw.find(b"\n", pos)
         if end < 0:
-            raise VTKFormatError("truncated legacy header (needs version, title and format lines)",
-                                 path=path)
+            raise VTKFormatError(
+                "truncated legacy header (needs version, title and format lines)", path=path
+            )
         lines.append(raw[pos:end].decode("latin-1").strip())
         pos = end + 1
     version_line, title, fmt = lines
@@ -218,8 +239,9 @@ def _split_header(raw: bytes, path: str):
     version = m.group(1) if m else ""
     fmt = fmt.upper()
     if fmt not in ("ASCII", "BINARY"):
-        raise VTKFormatError(f"third line must be ASCII or BINARY, found {fmt!r}",
-                             path=path, line=3)
+        raise VTKFormatError(
+            f"third line must be ASCII or BINARY, found {fmt!r}", path=path, line=3
+        )
     return version, title, fmt == "BINARY", pos
 
 
@@ -244,8 +266,10 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool | str = Tr
     else:
         kind = _KINDS.get(tokens[1].upper())
         if kind is None:
-            raise cur.fail(f"unknown or unsupported dataset type {tokens[1]!r} (supported: "
-                           f"{', '.join(_KINDS)})")
+            raise cur.fail(
+                f"unknown or unsupported dataset type {tokens[1]!r} (supported: "
+                f"{', '.join(_KINDS)})"
+            )
 
     out = VTKData(kind=kind, path=path, title=title, version=version)
     cell_sets: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -283,15 +307,18 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool | str = Tr
                 continue
             if nxt is not None and nxt.split()[0].upper() == "OFFSETS":
                 off_line = cur.line().split()
-                offsets = cur.values(a, off_line[1] if len(off_line) > 1 else "vtktypeint64",
-                                     f"{key} OFFSETS").astype(np.int64, copy=False)
+                offsets = cur.values(
+                    a, off_line[1] if len(off_line) > 1 else "vtktypeint64", f"{key} OFFSETS"
+                ).astype(np.int64, copy=False)
                 conn_line = cur.line()
                 if conn_line is None or conn_line.split()[0].upper() != "CONNECTIVITY":
                     raise cur.fail(
-                        f"{key}: expected CONNECTIVITY after OFFSETS, found {conn_line!r}")
+                        f"{key}: expected CONNECTIVITY after OFFSETS, found {conn_line!r}"
+                    )
                 ctoks = conn_line.split()
-                conn = cur.values(b, ctoks[1] if len(ctoks) > 1 else "vtktypeint64",
-                                  f"{key} CONNECTIVITY").astype(np.int64, copy=False)
+                conn = cur.values(
+                    b, ctoks[1] if len(ctoks) > 1 else "vtktypeint64", f"{key} CONNECTIVITY"
+                ).astype(np.int64, copy=False)
                 if a < 1 and b:
                     raise cur.fail(f"{key}: no offsets for {b} connectivity entries")
                 if a >= 1 and (offsets[0] != 0 or offsets[-1] != b or np.any(np.diff(offsets) < 0)):
@@ -348,15 +375,23 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool | str = Tr
                 name = _name(parts[0])
                 ncomp, ntup = _int(parts, 1, cur, header), _int(parts, 2, cur, header)
                 if target is not None and ntup != target_n:
-                    raise cur.fail(f"FIELD array {name!r} has {ntup} tuples but {target_name} "
-                                   f"declares {target_n}")
+                    raise cur.fail(
+                        f"FIELD array {name!r} has {ntup} tuples but {target_name} "
+                        f"declares {target_n}"
+                    )
                 if not wanted(name):
                     cur.skip(ncomp * ntup, parts[3], f"FIELD array {name!r}")
                     continue
                 values = cur.values(ncomp * ntup, parts[3], f"FIELD array {name!r}")
                 dest[name] = values.reshape(ntup, ncomp) if ncomp > 1 else values
-        elif key in ("SCALARS", "VECTORS", "NORMALS", "TENSORS", "TEXTURE_COORDINATES",
-                     "COLOR_SCALARS"):
+        elif key in (
+            "SCALARS",
+            "VECTORS",
+            "NORMALS",
+            "TENSORS",
+            "TEXTURE_COORDINATES",
+            "COLOR_SCALARS",
+        ):
             if target is None:
                 raise cur.fail(f"{key} before POINT_DATA/CELL_DATA")
             name = _name(tokens[1]) if len(tokens) > 1 else key.lower()
@@ -393,17 +428,29 @@ def read_legacy(path: str, raw: bytes, *, arrays=None, geometry: bool | str = Tr
     if geometry is not True:
         return out
     if target is out.point_data and target_n != out.n_points:
-        raise VTKFormatError(f"POINT_DATA declares {target_n} values for {out.n_points} points",
-                             path=path)
+        raise VTKFormatError(
+            f"POINT_DATA declares {target_n} values for {out.n_points} points", path=path
+        )
     for name, arr in out.cell_data.items():
         if out.kind in ("polydata", "unstructured_grid") and arr.shape[0] != out.n_cells:
-            raise VTKFormatError(f"CELL_DATA array {name!r} has {arr.shape[0]} values for "
-                                 f"{out.n_cells} cells", path=path)
+            raise VTKFormatError(
+                f"CELL_DATA array {name!r} has {arr.shape[0]} values for {out.n_cells} cells",
+                path=path,
+            )
     return out
 
 
-def _finish(out: VTKData, cur: _Cursor, cell_sets, cell_types, coords, dims, origin, spacing,
-            geometry: bool = True):
+def _finish(
+    out: VTKData,
+    cur: _Cursor,
+    cell_sets,
+    cell_types,
+    coords,
+    dims,
+    origin,
+    spacing,
+    geometry: bool = True,
+):
     path = out.path
     if out.kind == "polydata":
         offs, conns, types = [np.zeros(1, np.int64)], [], []
@@ -438,8 +485,9 @@ def _finish(out: VTKData, cur: _Cursor, cell_sets, cell_types, coords, dims, ori
         out.coordinates = tuple(coords)
         out.dimensions = tuple(int(c.size) for c in coords)
         if dims is not None and tuple(dims) != out.dimensions:
-            raise VTKFormatError(f"DIMENSIONS {dims} do not match coordinate counts "
-                                 f"{out.dimensions}", path=path)
+            raise VTKFormatError(
+                f"DIMENSIONS {dims} do not match coordinate counts {out.dimensions}", path=path
+            )
         gx, gy, gz = np.meshgrid(*coords, indexing="ij")
         out.points = np.stack([g.ravel(order="F") for g in (gx, gy, gz)], axis=1)
     elif out.kind == "structured_points":
@@ -453,20 +501,38 @@ def _finish(out: VTKData, cur: _Cursor, cell_sets, cell_types, coords, dims, ori
         out.points = np.stack([g.ravel(order="F") for g in (gx, gy, gz)], axis=1)
     elif out.kind == "structured_grid":
         out.dimensions = tuple(dims) if dims is not None else None
-    if out.connectivity.size and (out.connectivity.min() < 0
-                                  or out.connectivity.max() >= out.n_points):
-        raise VTKFormatError(f"cell connectivity refers to points outside 0..{out.n_points - 1}",
-                             path=path)
+    if out.connectivity.size and (
+        out.connectivity.min() < 0 or out.connectivity.max() >= out.n_points
+    ):
+        raise VTKFormatError(
+            f"cell connectivity refers to points outside 0..{out.n_points - 1}", path=path
+        )
 
 
 # -- writer (used for round-trip tests and benchmark data) ---------------------
 
-_TYPE_NAMES = {"u1": "unsigned_char", "i1": "char", "u2": "unsigned_short", "i2": "short",
-               "u4": "unsigned_int", "i4": "int", "u8": "vtktypeuint64", "i8": "vtktypeint64",
-               "f4": "float", "f8": "double"}
-_POLY_OF_TYPE = {VTK_VERTEX: "VERTICES", VTK_POLY_VERTEX: "VERTICES", VTK_LINE: "LINES",
-                 VTK_POLY_LINE: "LINES", VTK_TRIANGLE: "POLYGONS", VTK_QUAD: "POLYGONS",
-                 VTK_POLYGON: "POLYGONS", VTK_TRIANGLE_STRIP: "TRIANGLE_STRIPS"}
+_TYPE_NAMES = {
+    "u1": "unsigned_char",
+    "i1": "char",
+    "u2": "unsigned_short",
+    "i2": "short",
+    "u4": "unsigned_int",
+    "i4": "int",
+    "u8": "vtktypeuint64",
+    "i8": "vtktypeint64",
+    "f4": "float",
+    "f8": "double",
+}
+_POLY_OF_TYPE = {
+    VTK_VERTEX: "VERTICES",
+    VTK_POLY_VERTEX: "VERTICES",
+    VTK_LINE: "LINES",
+    VTK_POLY_LINE: "LINES",
+    VTK_TRIANGLE: "POLYGONS",
+    VTK_QUAD: "POLYGONS",
+    VTK_POLYGON: "POLYGONS",
+    VTK_TRIANGLE_STRIP: "TRIANGLE_STRIPS",
+}
 
 
 def _type_name(arr: np.ndarray) -> str:
@@ -485,16 +551,20 @@ def _block(arr: np.ndarray, binary: bool, per_line: int = 9) -> bytes:
     # shortest formats that round-trip exactly
     fmt = ("%.9g" if flat.dtype.itemsize == 4 else "%.17g") if flat.dtype.kind == "f" else "%d"
     pad = (-flat.size) % per_line
-    text = "\n".join(" ".join(fmt % v for v in row) for row in
-                     np.array_split(flat, max(1, (flat.size + pad) // per_line)))
+    text = "\n".join(
+        " ".join(fmt % v for v in row)
+        for row in np.array_split(flat, max(1, (flat.size + pad) // per_line))
+    )
     return text.encode() + b"\n"
 
 
 def write_legacy(data: VTKData, *, binary: bool = False, version: str = "5.1") -> bytes:
     """Serialise polydata / unstructured / rectilinear data to legacy VTK bytes."""
     classic = version != "5.1"
-    out = [f"# vtk DataFile Version {version}\n{data.title or 'written by granxr'}\n"
-           f"{'BINARY' if binary else 'ASCII'}\n".encode()]
+    out = [
+        f"# vtk DataFile Version {version}\n{data.title or 'written by granxr'}\n"
+        f"{'BINARY' if binary else 'ASCII'}\n".encode()
+    ]
     kinds = {v: k for k, v in _KINDS.items()}
     if data.kind not in ("polydata", "unstructured_grid", "rectilinear_grid"):
         raise TypeError(f"cannot write {data.kind!r} as legacy VTK")
@@ -524,21 +594,25 @@ def write_legacy(data: VTKData, *, binary: bool = False, version: str = "5.1") -
         out.append(_block(data.points, binary))
         if data.kind == "polydata":
             for keyword in _POLY_SETS:
-                sel = np.array([_POLY_OF_TYPE.get(int(t)) == keyword for t in data.cell_types],
-                               bool)
+                sel = np.array(
+                    [_POLY_OF_TYPE.get(int(t)) == keyword for t in data.cell_types], bool
+                )
                 if not sel.any():
                     continue
                 sizes = np.diff(data.offsets)[sel]
                 starts = data.offsets[:-1][sel]
-                conn = np.concatenate([data.connectivity[s:s + k] for s, k in
-                                       zip(starts, sizes, strict=True)])
+                conn = np.concatenate(
+                    [data.connectivity[s : s + k] for s, k in zip(starts, sizes, strict=True)]
+                )
                 cells(keyword, np.concatenate([[0], np.cumsum(sizes)]), conn)
         elif data.n_cells:
             cells("CELLS", data.offsets, data.connectivity)
             out.append(f"CELL_TYPES {data.n_cells}\n".encode())
             out.append(_block(data.cell_types.astype(np.int32), binary))
-    for section, arrays, n in (("POINT_DATA", data.point_data, data.n_points),
-                               ("CELL_DATA", data.cell_data, data.n_cells)):
+    for section, arrays, n in (
+        ("POINT_DATA", data.point_data, data.n_points),
+        ("CELL_DATA", data.cell_data, data.n_cells),
+    ):
         if not arrays:
             continue
         out.append(f"{section} {n}\nFIELD FieldData {len(arrays)}\n".encode())

@@ -109,8 +109,17 @@ import numpy as np
 
 from granxr.errors import VTKFormatError
 
-__all__ = ["VTKData", "VTKBlock", "sniff_vtk", "VTK_VERTEX", "VTK_LINE",
-           "VTK_TRIANGLE", "VTK_POLYGON", "VTK_QUAD", "VTK_HEXAHEDRON"]
+__all__ = [
+    "VTKData",
+    "VTKBlock",
+    "sniff_vtk",
+    "VTK_VERTEX",
+    "VTK_LINE",
+    "VTK_TRIANGLE",
+    "VTK_POLYGON",
+    "VTK_QUAD",
+    "VTK_HEXAHEDRON",
+]
 
 VTK_VERTEX = 1
 VTK_POLY_VERTEX = 2
@@ -211,7 +220,8 @@ class VTKData:
         k = int(sizes[0])
         if not np.all(sizes == k):
             raise ValueError(
-                f"{self.path}: cells have different sizes ({sizes.min()}..{sizes.max()})")
+                f"{self.path}: cells have different sizes ({sizes.min()}..{sizes.max()})"
+            )
         return self.connectivity.reshape(-1, k)
 
     def block(self, name: str) -> VTKBlock:
@@ -254,8 +264,6 @@ def _sniff_bytes(head: bytes) -> str | None:
     return None
 
 
-
-
 # -- helpers shared by the legacy and XML readers ------------------------------
 
 _PANDAS_MIN_BYTES = 256 * 1024
@@ -277,10 +285,16 @@ def parse_numbers(buf: bytes | str, dtype, *, path: str, what: str) -> np.ndarra
         # one value per line: pandas' C tokenizer is ~3x faster than numpy's text parser
         text = buf.replace(b"\t", b" ").replace(b"\r", b" ").replace(b" ", b"\n")
         try:
-            frame = pd.read_csv(io.BytesIO(text), header=None, names=["v"], engine="c",
-                                dtype=np.float64 if dtype.kind == "f" else dtype,
-                                na_values=["-nan", "nan", "-NaN", "NaN"], keep_default_na=False,
-                                skip_blank_lines=True)
+            frame = pd.read_csv(
+                io.BytesIO(text),
+                header=None,
+                names=["v"],
+                engine="c",
+                dtype=np.float64 if dtype.kind == "f" else dtype,
+                na_values=["-nan", "nan", "-NaN", "NaN"],
+                keep_default_na=False,
+                skip_blank_lines=True,
+            )
         except (ValueError, TypeError, OverflowError) as err:
             raise VTKFormatError(f"{what}: non-numeric data ({err})", path=path) from None
         values = frame["v"].to_numpy()

@@ -96,6 +96,7 @@ __all__ = ["open_vtk_trajectory", "vtk_to_columns", "expand_vtk_paths", "step_fr
 
 step_from_name = _paths.step_from_name  # the one rule (granxr.io.paths), kept under this name
 
+
 @dataclass
 class _Frame:
     path: str
@@ -161,8 +162,10 @@ def _particle_part(data: VTKData) -> tuple[VTKData, VTKData | None]:
             continue
         if b.name == "Domain" or b.data.kind == "rectilinear_grid":
             domain = domain or b.data
-        elif particles is None and (b.name == "Particles" or (
-                b.data.kind == "unstructured_grid" and "id" in b.data.point_data)):
+        elif particles is None and (
+            b.name == "Particles"
+            or (b.data.kind == "unstructured_grid" and "id" in b.data.point_data)
+        ):
             particles = b.data
     if particles is None:  # an empty frame (e.g. the step-0 vtm has no Particles block)
         particles = VTKData(kind="unstructured_grid", path=data.path)
@@ -182,8 +185,10 @@ def _read_frame(path: str, step: int | None, need_ids: bool = True) -> _Frame:
         ids = np.full(particles.n_points, -1, np.int64)
     elif ids is None:
         if particles.n_points:
-            raise VTKFormatError("no 'id' array: particles cannot be followed between frames "
-                                 "(dump the id column)", path=path)
+            raise VTKFormatError(
+                "no 'id' array: particles cannot be followed between frames (dump the id column)",
+                path=path,
+            )
         ids = np.zeros(0, np.int64)
     ids = ids.astype(np.int64).ravel()
     ordered = np.sort(ids)
@@ -233,8 +238,16 @@ class _FrameArrays:
 class _ColumnArray(BackendArray):
     """One dump column over (frame, particle), parsed from the files when indexed."""
 
-    def __init__(self, reader: _FrameArrays, vtk_name: str, comp: int | None,
-                 rows: list[np.ndarray], n_particles: int, dtype: np.dtype, fill) -> None:
+    def __init__(
+        self,
+        reader: _FrameArrays,
+        vtk_name: str,
+        comp: int | None,
+        rows: list[np.ndarray],
+        n_particles: int,
+        dtype: np.dtype,
+        fill,
+    ) -> None:
         self.reader, self.vtk_name, self.comp, self.rows = reader, vtk_name, comp, rows
         self.shape = (len(rows), n_particles)
         self.dtype = np.dtype(dtype)
@@ -242,7 +255,8 @@ class _ColumnArray(BackendArray):
 
     def __getitem__(self, key):
         return indexing.explicit_indexing_adapter(
-            key, self.shape, indexing.IndexingSupport.BASIC, self._getitem)
+            key, self.shape, indexing.IndexingSupport.BASIC, self._getitem
+        )
 
     def _getitem(self, key):
         frame_key, particle_key = key
@@ -346,8 +360,11 @@ def open_vtk_trajectory(
         if fr.step < 0:
             fr.step = k
 
-    decks = [os.fspath(deck)] if deck is not None else [
-        p for p in find_near(files, "in.*") if not p.endswith((".orig", "~"))]
+    decks = (
+        [os.fspath(deck)]
+        if deck is not None
+        else [p for p in find_near(files, "in.*") if not p.endswith((".orig", "~"))]
+    )
     deck_order = boundary = None
     for d in decks:
         deck_order, boundary = read_deck_order(d, [e[0] for e in entries])
@@ -387,8 +404,9 @@ def _sorted_union(id_sets: list[np.ndarray]) -> np.ndarray:
     return ids[np.concatenate([[True], ids[1:] != ids[:-1]])] if ids.size else ids
 
 
-def _assemble(frames: list[_Frame], deck_order, keep, align: str, units: str, dt,
-              boundary: str) -> xr.Dataset:
+def _assemble(
+    frames: list[_Frame], deck_order, keep, align: str, units: str, dt, boundary: str
+) -> xr.Dataset:
     """The Dataset of a VTK series, built by :func:`granxr.io.particles.particle_dataset`."""
     from granxr.io.particles import particle_dataset, select_columns
 

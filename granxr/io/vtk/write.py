@@ -36,6 +36,7 @@ from granxr.options import progress_enabled
 
 __all__ = ["to_vtk"]
 
+
 def _xml(data: VTKData, compress: bool) -> bytes:
     """One file through the one XML writer: inline base64, UInt64 headers, zlib on request."""
     return write_xml(
@@ -96,8 +97,7 @@ def _box_hex(lo, hi, tilt, time, step, compress) -> bytes:
 
 def _pvd(entries: list[tuple[float, str]]) -> str:
     rows = "".join(
-        f'<DataSet timestep="{t!r}" group="" part="0" file="{escape(f)}"/>\n'
-        for t, f in entries
+        f'<DataSet timestep="{t!r}" group="" part="0" file="{escape(f)}"/>\n' for t, f in entries
     )
     return (
         '<?xml version="1.0"?>\n'

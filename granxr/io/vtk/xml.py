@@ -40,9 +40,18 @@ from granxr.io.vtk.model import (
 __all__ = ["read_xml"]
 
 _TYPES = {
-    "Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
-    "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8",
-    "Char": "i1", "UChar": "u1",
+    "Int8": "i1",
+    "UInt8": "u1",
+    "Int16": "i2",
+    "UInt16": "u2",
+    "Int32": "i4",
+    "UInt32": "u4",
+    "Int64": "i8",
+    "UInt64": "u8",
+    "Float32": "f4",
+    "Float64": "f8",
+    "Char": "i1",
+    "UChar": "u1",
 }
 _SERIAL = {
     "UnstructuredGrid": "unstructured_grid",
@@ -53,8 +62,12 @@ _SERIAL = {
 _PARALLEL = {"P" + k: k for k in _SERIAL}
 # per-file structure keyed by file_key (path, size, mtime): a rewritten file is parsed afresh
 _TREES = LRUCache(max_bytes=32 << 20)
-_POLY_SETS = (("Verts", VTK_VERTEX, VTK_POLY_VERTEX), ("Lines", VTK_LINE, VTK_POLY_LINE),
-              ("Polys", None, None), ("Strips", VTK_TRIANGLE_STRIP, VTK_TRIANGLE_STRIP))
+_POLY_SETS = (
+    ("Verts", VTK_VERTEX, VTK_POLY_VERTEX),
+    ("Lines", VTK_LINE, VTK_POLY_LINE),
+    ("Polys", None, None),
+    ("Strips", VTK_TRIANGLE_STRIP, VTK_TRIANGLE_STRIP),
+)
 
 
 class _Decoder:
@@ -88,8 +101,9 @@ class _Decoder:
         fmt = el.get("format", "ascii")
         what = f"DataArray {name!r}"
         if fmt == "ascii":
-            values = parse_numbers(self.text(el), dtype.newbyteorder("="), path=self.path,
-                                   what=what)
+            values = parse_numbers(
+                self.text(el), dtype.newbyteorder("="), path=self.path, what=what
+            )
         elif fmt == "binary":
             blob = self._b64_payload(_no_spaces(self.text(el)), what)
             values = self._frombytes(blob, dtype, what)
@@ -100,8 +114,9 @@ class _Decoder:
         values = values.astype(dtype.newbyteorder("="), copy=False)
         if ncomp > 1:
             if values.size % ncomp:
-                raise self.fail(f"{what}: {values.size} values are not a multiple of "
-                                f"{ncomp} components")
+                raise self.fail(
+                    f"{what}: {values.size} values are not a multiple of {ncomp} components"
+                )
             values = values.reshape(-1, ncomp)
         if n_tuples is not None and values.shape[0] != n_tuples:
             raise self.fail(f"{what}: expected {n_tuples} tuples, found {values.shape[0]}")
@@ -109,8 +124,9 @@ class _Decoder:
 
     def _frombytes(self, blob: bytes, dtype: np.dtype, what: str) -> np.ndarray:
         if len(blob) % dtype.itemsize:
-            raise self.fail(f"{what}: {len(blob)} bytes are not a whole number of "
-                            f"{dtype.itemsize}-byte values")
+            raise self.fail(
+                f"{what}: {len(blob)} bytes are not a whole number of {dtype.itemsize}-byte values"
+            )
         return np.frombuffer(blob, dtype)
 
     # inline base64: VTK encodes the block header and the data separately
@@ -209,10 +225,12 @@ class _Decoder:
         if csizes.size != nblocks:
             raise self.fail(f"{what}: compression header lists {csizes.size} of {nblocks} blocks")
         if int(csizes.sum()) > len(body):
-            raise self.fail(f"{what}: truncated compressed data ({len(body)} of "
-                            f"{int(csizes.sum())} bytes)")
-        decompress = zlib.decompress if self.compressor == "vtkZLibDataCompressor" else (
-            lzma.decompress)
+            raise self.fail(
+                f"{what}: truncated compressed data ({len(body)} of {int(csizes.sum())} bytes)"
+            )
+        decompress = (
+            zlib.decompress if self.compressor == "vtkZLibDataCompressor" else (lzma.decompress)
+        )
         parts, pos = [], 0
         try:
             for c in csizes:
@@ -285,8 +303,15 @@ def _split_appended(raw: bytes, path: str) -> tuple[bytes, tuple[int, int] | Non
     return raw[:start] + b"<AppendedData/>" + rest, (underscore + 1, end), encoding
 
 
-def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
-             geometry: bool | str = True, read_child) -> VTKData:
+def read_xml(
+    path: str,
+    raw: bytes,
+    *,
+    read_blocks: bool = True,
+    arrays=None,
+    geometry: bool | str = True,
+    read_child,
+) -> VTKData:
     """Parse the bytes of an XML VTK file; see :func:`granxr.io.vtk.read_vtk`.
 
     ``read_child(path, arrays=..., geometry=...)`` reads the files a ``.vtm``, ``.pvd`` or
@@ -324,8 +349,11 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
         pieces = [_read_piece(dec, ftype, piece) for piece in grid.findall("Piece")]
         if ftype == "RectilinearGrid" and len(pieces) > 1:
             return _as_multiblock(path, pieces, version)
-        out = concat_pieces(path, _SERIAL[ftype], pieces) if pieces else VTKData(
-            kind=_SERIAL[ftype], path=path)
+        out = (
+            concat_pieces(path, _SERIAL[ftype], pieces)
+            if pieces
+            else VTKData(kind=_SERIAL[ftype], path=path)
+        )
         out.field_data = _field_data(dec, grid)
         out.version = version
         return out
@@ -335,8 +363,12 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
         top = root.find("vtkMultiBlockDataSet")
         if top is None:
             raise VTKFormatError("no <vtkMultiBlockDataSet> element", path=path)
-        return VTKData(kind="multiblock", path=path, version=version,
-                       blocks=_read_blocks(path, top, folder, read_blocks, opts))
+        return VTKData(
+            kind="multiblock",
+            path=path,
+            version=version,
+            blocks=_read_blocks(path, top, folder, read_blocks, opts),
+        )
     if ftype == "Collection":
         coll = root.find("Collection")
         if coll is None:
@@ -346,8 +378,9 @@ def read_xml(path: str, raw: bytes, *, read_blocks: bool = True, arrays=None,
             file = ds.get("file")
             target = os.path.join(folder, file) if file else None
             data = _read_child(path, target, opts) if (read_blocks and target) else None
-            blocks.append(VTKBlock(name=file or "", index=k, path=target, data=data,
-                                   attrs=dict(ds.attrib)))
+            blocks.append(
+                VTKBlock(name=file or "", index=k, path=target, data=data, attrs=dict(ds.attrib))
+            )
         return VTKData(kind="collection", path=path, version=version, blocks=blocks)
     raise VTKFormatError(f"unknown or unsupported VTK XML type {ftype!r}", path=path)
 
@@ -366,27 +399,31 @@ def _child_opts(opts: dict) -> dict:
     return {k: v for k, v in opts.items() if k != "read_child"}
 
 
-def _read_blocks(path: str, parent: ET.Element, folder: str, read: bool,
-                 opts: dict) -> list[VTKBlock]:
+def _read_blocks(
+    path: str, parent: ET.Element, folder: str, read: bool, opts: dict
+) -> list[VTKBlock]:
     blocks = []
     for k, child in enumerate(parent):
         index = int(child.get("index", k))
         name = child.get("name", "")
         if child.tag == "Block":  # nested multiblock
-            sub = VTKData(kind="multiblock", path=path,
-                          blocks=_read_blocks(path, child, folder, read, opts))
+            sub = VTKData(
+                kind="multiblock", path=path, blocks=_read_blocks(path, child, folder, read, opts)
+            )
             blocks.append(VTKBlock(name=name, index=index, data=sub, attrs=dict(child.attrib)))
         elif child.tag in ("DataSet", "Piece"):
             file = child.get("file")
             target = os.path.join(folder, file) if file else None
             data = _read_child(path, target, opts) if (read and target) else None
-            blocks.append(VTKBlock(name=name, index=index, path=target, data=data,
-                                   attrs=dict(child.attrib)))
+            blocks.append(
+                VTKBlock(name=name, index=index, path=target, data=data, attrs=dict(child.attrib))
+            )
     return blocks
 
 
-def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version: str,
-                   opts: dict) -> VTKData:
+def _read_parallel(
+    path: str, root: ET.Element, ftype: str, folder: str, version: str, opts: dict
+) -> VTKData:
     grid = root.find(ftype)
     if grid is None:
         raise VTKFormatError(f"no <{ftype}> element", path=path)
@@ -421,8 +458,9 @@ def _read_parallel(path: str, root: ET.Element, ftype: str, folder: str, version
 
 
 def _as_multiblock(path: str, pieces: list[VTKData], version: str) -> VTKData:
-    blocks = [VTKBlock(name=f"piece{k}", index=k, path=p.path, data=p)
-              for k, p in enumerate(pieces)]
+    blocks = [
+        VTKBlock(name=f"piece{k}", index=k, path=p.path, data=p) for k, p in enumerate(pieces)
+    ]
     return VTKData(kind="multiblock", path=path, version=version, blocks=blocks)
 
 
@@ -484,8 +522,9 @@ def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
         arrays = piece.findall("Coordinates/DataArray")
         if len(arrays) != 3:
             raise dec.fail(f"<Coordinates> needs 3 DataArrays, found {len(arrays)}")
-        coords = tuple(dec.array(a, dims[i]).astype(np.float64).ravel() for i, a in
-                       enumerate(arrays))
+        coords = tuple(
+            dec.array(a, dims[i]).astype(np.float64).ravel() for i, a in enumerate(arrays)
+        )
         out.coordinates, out.dimensions = coords, dims
         gx, gy, gz = np.meshgrid(*coords, indexing="ij")
         out.points = np.stack([g.ravel(order="F") for g in (gx, gy, gz)], axis=1)
@@ -500,8 +539,11 @@ def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
         # only the data arrays were asked for: stand-in points with the right shape, no cells
         dtype = np.dtype(_TYPES.get(pts.get("type", "Float32"), "f4") if pts is not None else "f4")
         out.points = np.broadcast_to(np.array(np.nan, dtype), (n_points, 3))
-        tags = ("NumberOfCells",) if ftype == "UnstructuredGrid" else tuple(
-            "NumberOf" + t for t, _, _ in _POLY_SETS)
+        tags = (
+            ("NumberOfCells",)
+            if ftype == "UnstructuredGrid"
+            else tuple("NumberOf" + t for t, _, _ in _POLY_SETS)
+        )
         n_cells = sum(_int_attr(dec, piece, t) for t in tags)
         out.point_data = _arrays(dec, piece.find("PointData"), n_points)
         out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)
@@ -516,8 +558,11 @@ def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
     elif n_points:
         raise dec.fail(f"<Piece> declares {n_points} points but has no <Points>")
     if dec.geometry == "points" and ftype != "StructuredGrid":  # points only, no cells
-        tags = ("NumberOfCells",) if ftype == "UnstructuredGrid" else tuple(
-            "NumberOf" + t for t, _, _ in _POLY_SETS)
+        tags = (
+            ("NumberOfCells",)
+            if ftype == "UnstructuredGrid"
+            else tuple("NumberOf" + t for t, _, _ in _POLY_SETS)
+        )
         n_cells = sum(_int_attr(dec, piece, t) for t in tags)
         out.point_data = _arrays(dec, piece.find("PointData"), n_points)
         out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)
@@ -558,8 +603,9 @@ def _read_piece(dec: _Decoder, ftype: str, piece: ET.Element) -> VTKData:
             raise dec.fail("<Piece> of a StructuredGrid needs an Extent of 6 integers") from None
         n_points = out.n_points
         n_cells = int(np.prod([max(d - 1, 1) for d in out.dimensions]))
-    if out.connectivity.size and (out.connectivity.min() < 0
-                                  or out.connectivity.max() >= out.n_points):
+    if out.connectivity.size and (
+        out.connectivity.min() < 0 or out.connectivity.max() >= out.n_points
+    ):
         raise dec.fail(f"cell connectivity refers to points outside 0..{out.n_points - 1}")
     out.point_data = _arrays(dec, piece.find("PointData"), n_points)
     out.cell_data = _arrays(dec, piece.find("CellData"), n_cells)

@@ -180,8 +180,9 @@ def write_xml(
         dims = [c.size for c in data.coordinates]
         extent = " ".join(f"0 {d - 1}" for d in dims)
         body.append(f'<Piece Extent="{extent}">\n<Coordinates>\n')
-        body.extend(array_xml(f"{c}_coordinates", a) for c, a in zip("xyz", data.coordinates,
-                                                                     strict=True))
+        body.extend(
+            array_xml(f"{c}_coordinates", a) for c, a in zip("xyz", data.coordinates, strict=True)
+        )
         body.append("</Coordinates>\n")
         grid_open = f'<RectilinearGrid WholeExtent="{extent}">\n'
     else:
@@ -208,17 +209,26 @@ def write_xml(
                 if mask.all():  # one kind of cell (a triangle mesh): the arrays as they are
                     offsets, conn = data.offsets - data.offsets[0], data.connectivity
                 else:
-                    conn = np.concatenate([data.connectivity[s : s + k] for s, k in
-                                           zip(data.offsets[:-1][mask], sizes[mask], strict=True)])
+                    conn = np.concatenate(
+                        [
+                            data.connectivity[s : s + k]
+                            for s, k in zip(data.offsets[:-1][mask], sizes[mask], strict=True)
+                        ]
+                    )
                     offsets = np.concatenate([[0], np.cumsum(sizes[mask])])
                 body.append(cells_xml(tag, offsets, conn))
     body.append(data_xml("PointData", data.point_data) + data_xml("CellData", data.cell_data))
     body.append("</Piece>\n")
     comp = ' compressor="vtkZLibDataCompressor"' if (compressor and encoding != "ascii") else ""
-    head = (f'<?xml version="1.0"?>\n<VTKFile type="{ftype}" version="1.0" '
-            f'byte_order="LittleEndian" header_type="{header_type}"{comp}>\n{grid_open}')
+    head = (
+        f'<?xml version="1.0"?>\n<VTKFile type="{ftype}" version="1.0" '
+        f'byte_order="LittleEndian" header_type="{header_type}"{comp}>\n{grid_open}'
+    )
     text = head + "".join(body) + f"</{ftype}>\n"
     if appended and blobs:
-        return (text + '<AppendedData encoding="raw">\n_').encode() + b"".join(blobs) + (
-            b"\n</AppendedData>\n</VTKFile>\n")
+        return (
+            (text + '<AppendedData encoding="raw">\n_').encode()
+            + b"".join(blobs)
+            + (b"\n</AppendedData>\n</VTKFile>\n")
+        )
     return (text + "</VTKFile>\n").encode()

@@ -66,8 +66,10 @@ class LudingLIGGGHTS(ContactModel):
             if not np.all(np.isfinite(v)):
                 raise ContactModelError(f"{k} must be finite, got {v!r}")
         if np.any(x["loading_stiffness"] <= 0) or np.any(x["unloading_ratio"] <= 1):
-            raise ContactModelError("loading_stiffness must be > 0 and unloading_ratio > 1, got "
-                                    f"{x['loading_stiffness']!r}, {x['unloading_ratio']!r}")
+            raise ContactModelError(
+                "loading_stiffness must be > 0 and unloading_ratio > 1, got "
+                f"{x['loading_stiffness']!r}, {x['unloading_ratio']!r}"
+            )
         if np.any(x["adhesion_ratio"] < 0) or np.any(x["plasticity_depth"] < 0):
             raise ContactModelError("adhesion_ratio and plasticity_depth must be >= 0")
         k1 = x["loading_stiffness"]
@@ -102,8 +104,11 @@ def _stage_body(ctx, c):
     f_big = k2 * (d - lim) + k1 * lim
     f_small = k2 * (d - d_max) + k1 * d_max
     adhesive = np.where(big, f_big < -kc * d, (f_small < k1 * d) & ~(f_small > -kc * d))
-    f_hys = np.where(big, np.where(adhesive, -kc * d, f_big),
-                     np.where(f_small >= k1 * d, k1 * d, np.where(adhesive, -kc * d, f_small)))
+    f_hys = np.where(
+        big,
+        np.where(adhesive, -kc * d, f_big),
+        np.where(f_small >= k1 * d, k1 * d, np.where(adhesive, -kc * d, f_small)),
+    )
     if c.get("hysteresis"):  # hooke/hysteresis moves the stored maximum differently
         back = 0.5 * (d + np.sqrt(d * d + 4.0 * ((k1 + kc) * d * lim / (k2max - k1))))
     else:
@@ -142,8 +147,9 @@ class HookeHysteresisLIGGGHTS(ContactModel):
     def constants(self, *, wall=False):
         c = self.effective(wall=wall)
         x = {k: np.asarray(v, dtype=float) for k, v in self.extra.items()}
-        if np.any(x["max_stiffness_ratio"] <= 1) or not all(np.all(np.isfinite(v))
-                                                             for v in x.values()):
+        if np.any(x["max_stiffness_ratio"] <= 1) or not all(
+            np.all(np.isfinite(v)) for v in x.values()
+        ):
             raise ContactModelError("max_stiffness_ratio must be > 1 and every value finite, "
                                     f"got {x!r}")  # fmt: skip
         if np.any(x["adhesion_ratio"] < 0) or np.any(x["plasticity_depth"] < 0):
@@ -151,9 +157,15 @@ class HookeHysteresisLIGGGHTS(ContactModel):
         k1 = phys.hooke_stiffness(c["E_eff"], c["R_eff"], c["m_eff"], c["v_char"])
         k2max = k1 * x["max_stiffness_ratio"]
         ln_e = np.log(c["restitution"])
-        c.update(k1=k1, k2max=k2max, kc=x["adhesion_ratio"] * k1, f0=0.0, hysteresis=True,
-                 delta_lim=(k2max / (k2max - k1)) * x["plasticity_depth"] * 2.0 * c["R_eff"],
-                 gamma=np.sqrt(4.0 * c["m_eff"] * k1 / (1.0 + (math.pi / ln_e) ** 2)))
+        c.update(
+            k1=k1,
+            k2max=k2max,
+            kc=x["adhesion_ratio"] * k1,
+            f0=0.0,
+            hysteresis=True,
+            delta_lim=(k2max / (k2max - k1)) * x["plasticity_depth"] * 2.0 * c["R_eff"],
+            gamma=np.sqrt(4.0 * c["m_eff"] * k1 / (1.0 + (math.pi / ln_e) ** 2)),
+        )
         return c
 
     def contact_time(self, v0, *, wall=False):
