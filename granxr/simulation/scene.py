@@ -37,21 +37,30 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import re
 from pathlib import Path
 from typing import Any
 
 from granxr._atomic import write_atomic
 from granxr.analysis.regions import Box, Cylinder
 from granxr.errors import SceneError
-from granxr.params import MATERIALS, Material
+from granxr.params import Material
+from granxr.simulation._scene_checks import _check_heat, _check_monitoring_and_clumps
+from granxr.simulation._scene_data import (
+    _get_field,
+    _height,
+    _index,
+    _parse_path,
+    _region_field,
+    _set_path,
+    _to_plain,
+    toml_dumps,
+)
 from granxr.simulation._validate import (
     Region,
     check_identifier,
     check_text,
     integer,
     number,
-    region_table,
     scene_region,
     set_field,
     tuple_of,
@@ -67,7 +76,6 @@ from granxr.simulation.distributions import (
 )
 from granxr.simulation.parts import (
     DEFAULT_PARTICLE_COLUMNS,
-    HEAT_COLUMNS,
     MESH_FIELDS,
     PARTICLE_COLUMNS,
     Contact,
@@ -432,96 +440,6 @@ class Scene:
         return write_atomic(path, toml_dumps(data))
 
 
-def _check_monitoring_and_clumps(scene: Scene) -> None:
-    """Scene-wide checks of thermo columns and multisphere clumps."""
-    from granxr.simulation._validate import THERMO_KEYWORDS, check_column
-
-    if isinstance(scene.thermo_columns, str):
-        raise SceneError("Scene.thermo_columns must be a sequence of column names")
-    columns = tuple(check_column(c, "Scene.thermo_columns", THERMO_KEYWORDS)
-                    for c in scene.thermo_columns)  # fmt: skip
-    if len(set(columns)) != len(columns) or {"step", "atoms", "ke"} & set(columns):
-        raise SceneError(
-            f"Scene.thermo_columns repeats a column (step atoms ke c_rke are "
-            f"always written): {columns}"
-        )
-    set_field(scene, "thermo_columns", columns)
-    if scene.fraction_basis not in ("number", "mass"):
-        raise SceneError(
-            f"Scene.fraction_basis must be 'number' or 'mass', got {scene.fraction_basis!r}"
-        )
-    # compute/fix/variable columns must name what the stages' extra commands define: the
-    # thermo ones the first stage's (the thermo line follows them), a dump's its stage's or
-    # an earlier one's
-    defined = {"c_rke"}
-    for k, stage in enumerate(scene.stages):
-        defined |= _defined_ids(stage.extra_commands)
-        named = [*(c for o in stage.outputs for c in o.extra_columns),
-                 *(columns if k == 0 else ())]  # fmt: skip
-        for column in named:
-            if column[:2] in ("c_", "f_", "v_") and column.split("[")[0] not in defined:
-                where = "Scene.thermo_columns" if column in columns else "Output.extra_columns"
-                raise SceneError(
-                    f"{where} {column!r}: no compute, fix or variable "
-                    f"{column[2:].split('[')[0]!r} is defined by the extra_commands of stage "
-                    f"{scene.stage_names()[k]!r} or before"
-                )
-    clumps = [sp.clump is not None for sp in scene.species]
-    if any(clumps) and not all(clumps):
-        raise SceneError(
-            "every species must be a clump when one is (fix multisphere "
-            f"integrates the whole scene): clumps {clumps}"
-        )
-    outputs = [o for st in scene.stages for o in st.outputs]
-    if not any(clumps):
-        if any(o.kind == "bodies" for o in outputs):
-            raise SceneError("a bodies output needs clump species (Species.clump)")
-        if any("mol" in o.columns for o in outputs if o.kind == "particles"):
-            raise SceneError("the 'mol' column (body id) needs clump species (Species.clump)")
-        if scene.insertion.orientation is not None:
-            raise SceneError("Insertion.orientation needs clump species (Species.clump)")
-
-
-def _defined_ids(commands) -> set[str]:
-    """``c_ID``, ``f_ID``, ``v_NAME`` of the computes, fixes and variables ``commands`` make."""
-    prefix = {"compute": "c_", "fix": "f_", "variable": "v_"}
-    return {prefix[w[0]] + w[1] for w in (c.split() for c in commands)
-            if len(w) > 1 and w[0] in prefix}  # fmt: skip
-
-
-def _check_heat(scene: Scene) -> None:
-    """Scene.heat against the species, the insertion and the heat columns of outputs."""
-    if isinstance(scene.heat, dict):
-        set_field(scene, "heat", Heat(**scene.heat))
-    heat = scene.heat
-    columns = {c for st in scene.stages for o in st.outputs for c in o.columns}
-    if heat is None:
-        used = sorted(columns & set(HEAT_COLUMNS))
-        if used:
-            raise SceneError(f"Output columns {used} need Scene.heat (heat conduction)")
-        return
-    if not isinstance(heat, Heat):
-        raise SceneError(f"Scene.heat must be a Heat, got {heat!r}")
-    names = [s.name for s in scene.species]
-    for name in ("conductivity", "capacity"):
-        heat.values(name, names)
-    if len(set(heat.values("temperature", names))) > 1 and scene.insertion.kind != "pack":
-        raise SceneError(
-            "different initial temperatures per species need a 'pack' insertion (the deck "
-            "sets them right after it); one temperature for all species works with any "
-            f"insertion, got {scene.insertion.kind!r}"
-        )
-    staged = [n for n, st in zip(scene.stage_names(), scene.stages, strict=True)
-              if getattr(st, "insertion", None) is not None]  # fmt: skip
-    if len(set(heat.values("temperature", names))) > 1 and staged:
-        raise SceneError(
-            "different initial temperatures per species are set right after the scene's "
-            f"insertion only; the stage insertions of {staged} would insert their grains at "
-            "the first species' temperature: give one temperature, or run those stages as "
-            "separate scenes"
-        )
-
-
 def _saved_path(path: str, folder: str) -> str:
     """``path`` (absolute) as a scene file in ``folder`` stores it: relative (with ``/``)
     when it lies under ``folder``, else absolute."""
@@ -581,145 +499,3 @@ def example_scene(**changes: Any) -> Scene:
         thermo_every=100,
     )  # fmt: skip
     return scene.replace(**changes) if changes else scene
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def _region_field(data: dict) -> dict:
-    data = dict(data)
-    if "region" in data:
-        data["region"] = scene_region(data["region"], "insertion region")
-    return data
-
-
-_PATH_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
-
-
-def _parse_path(path: str) -> list[tuple[str, int | None]]:
-    tokens = []
-    for part in str(path).split("."):
-        m = _PATH_TOKEN.fullmatch(part)
-        if not m:
-            raise SceneError(f"invalid parameter path {path!r} (e.g. 'species[0].radius.radius')")
-        tokens.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
-    return tokens
-
-
-def _height(region: Region) -> float:
-    """The z extent of a box, the axial length of a cylinder (for the free-fall speed)."""
-    if isinstance(region, Box):
-        return float(region.hi[2] - region.lo[2])
-    _, _, lo, hi = region.axis_bounds()
-    return hi - lo
-
-
-def _region_fields(region: Region) -> dict[str, Any]:
-    # a region's parameters as paths see them: its TOML table, sequences as tuples
-    table = region_table(region)
-    del table["kind"]
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
-
-
-def _get_field(obj: Any, name: str, path: str) -> Any:
-    if isinstance(obj, (Box, Cylinder)):
-        fields = _region_fields(obj)
-        if name not in fields:
-            raise SceneError(f"parameter path {path!r}: {type(obj).__name__} has no field "
-                             f"{name!r} (fields: {', '.join(fields)})")  # fmt: skip
-        return fields[name]
-    if not dataclasses.is_dataclass(obj) or name not in {f.name for f in dataclasses.fields(obj)}:
-        raise SceneError(f"parameter path {path!r}: {type(obj).__name__} has no field {name!r}")
-    return getattr(obj, name)
-
-
-def _index(seq: Any, index: int, path: str) -> Any:
-    if not isinstance(seq, tuple) or index >= len(seq):
-        raise SceneError(f"parameter path {path!r}: index {index} out of range")
-    return seq[index]
-
-
-def _set_path(obj: Any, tokens: list[tuple[str, int | None]], value: Any, path: str) -> Any:
-    (name, index), rest = tokens[0], tokens[1:]
-    child = _get_field(obj, name, path)
-    if index is not None:
-        items = list(child) if isinstance(child, tuple) else None
-        _index(child, index, path)
-        items[index] = _set_path(items[index], rest, value, path) if rest else value
-        new = tuple(items)
-    else:
-        if rest and child is None:
-            raise SceneError(f"parameter path {path!r}: {name!r} is not set")
-        new = _set_path(child, rest, value, path) if rest else value
-    if isinstance(obj, Material):
-        return obj.replace(**{name: new})
-    if isinstance(obj, (Box, Cylinder)):
-        return scene_region({**region_table(obj), name: new}, f"parameter path {path!r}")
-    return dataclasses.replace(obj, **{name: new})
-
-
-def _to_plain(obj: Any) -> Any:
-    if isinstance(obj, Material):
-        for name, m in MATERIALS.items():
-            if m == obj:
-                return name
-        return obj.to_dict()
-    if isinstance(obj, (Box, Cylinder)):
-        return region_table(obj)
-    if dataclasses.is_dataclass(obj):
-        out: dict[str, Any] = {}
-        kind = getattr(type(obj), "kind", None)
-        if isinstance(kind, str) and "kind" not in {f.name for f in dataclasses.fields(obj)}:
-            out["kind"] = kind
-        for f in dataclasses.fields(obj):
-            value = getattr(obj, f.name)
-            if value is None:
-                continue
-            if isinstance(obj, Mesh) and f.name == "rotate":
-                out["rotate"] = {"axis": list(value[0]), "angle": value[1]}
-                continue
-            out[f.name] = _to_plain(value)
-        return out
-    if isinstance(obj, tuple):
-        return [_to_plain(v) for v in obj]
-    if isinstance(obj, dict):  # Stage.motion: mesh name -> Motion
-        return {k: _to_plain(v) for k, v in obj.items()}
-    return obj
-
-
-def toml_dumps(data: dict[str, Any]) -> str:
-    """Serialise a :meth:`Scene.to_dict`-like ``dict`` as TOML (with :mod:`tomli_w`).
-
-    Read back with :mod:`tomllib` (:func:`load_scene`).
-
-    Raises
-    ------
-    SceneError
-        For a value TOML cannot hold, or a non-finite number.
-
-    Examples
-    --------
-    >>> print(toml_dumps({"a": 1, "b": {"c": "x"}}).strip())
-    a = 1
-    <BLANKLINE>
-    [b]
-    c = "x"
-    """
-    import tomli_w
-
-    _check_finite(data)
-    try:
-        return tomli_w.dumps(data)
-    except TypeError as exc:
-        raise SceneError(f"cannot write the scene as TOML: {exc}") from None
-
-
-def _check_finite(value: Any) -> None:
-    if isinstance(value, float) and not math.isfinite(value):
-        raise SceneError(f"cannot write non-finite number {value!r} to TOML")
-    if isinstance(value, dict):
-        for v in value.values():
-            _check_finite(v)
-    elif isinstance(value, (list, tuple)):
-        for v in value:
-            _check_finite(v)

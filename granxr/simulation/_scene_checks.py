@@ -1,0 +1,111 @@
+"""Scene-wide checks :class:`~granxr.simulation.scene.Scene` runs on construction: thermo
+columns, the computes/fixes/variables output columns name, multisphere clumps, and heat
+conduction against species, insertions and outputs.
+
+Examples
+--------
+>>> from granxr.simulation._scene_checks import _defined_ids
+>>> sorted(_defined_ids(["compute pe all pe/atom", "variable n equal 2"]))
+['c_pe', 'v_n']
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from granxr.errors import SceneError
+from granxr.simulation._validate import set_field
+from granxr.simulation.parts import HEAT_COLUMNS, Heat
+
+if TYPE_CHECKING:
+    from granxr.simulation.scene import Scene
+
+
+def _check_monitoring_and_clumps(scene: Scene) -> None:
+    """Scene-wide checks of thermo columns and multisphere clumps."""
+    from granxr.simulation._validate import THERMO_KEYWORDS, check_column
+
+    if isinstance(scene.thermo_columns, str):
+        raise SceneError("Scene.thermo_columns must be a sequence of column names")
+    columns = tuple(check_column(c, "Scene.thermo_columns", THERMO_KEYWORDS)
+                    for c in scene.thermo_columns)  # fmt: skip
+    if len(set(columns)) != len(columns) or {"step", "atoms", "ke"} & set(columns):
+        raise SceneError(
+            f"Scene.thermo_columns repeats a column (step atoms ke c_rke are "
+            f"always written): {columns}"
+        )
+    set_field(scene, "thermo_columns", columns)
+    if scene.fraction_basis not in ("number", "mass"):
+        raise SceneError(
+            f"Scene.fraction_basis must be 'number' or 'mass', got {scene.fraction_basis!r}"
+        )
+    # compute/fix/variable columns must name what the stages' extra commands define: the
+    # thermo ones the first stage's (the thermo line follows them), a dump's its stage's or
+    # an earlier one's
+    defined = {"c_rke"}
+    for k, stage in enumerate(scene.stages):
+        defined |= _defined_ids(stage.extra_commands)
+        named = [*(c for o in stage.outputs for c in o.extra_columns),
+                 *(columns if k == 0 else ())]  # fmt: skip
+        for column in named:
+            if column[:2] in ("c_", "f_", "v_") and column.split("[")[0] not in defined:
+                where = "Scene.thermo_columns" if column in columns else "Output.extra_columns"
+                raise SceneError(
+                    f"{where} {column!r}: no compute, fix or variable "
+                    f"{column[2:].split('[')[0]!r} is defined by the extra_commands of stage "
+                    f"{scene.stage_names()[k]!r} or before"
+                )
+    clumps = [sp.clump is not None for sp in scene.species]
+    if any(clumps) and not all(clumps):
+        raise SceneError(
+            "every species must be a clump when one is (fix multisphere "
+            f"integrates the whole scene): clumps {clumps}"
+        )
+    outputs = [o for st in scene.stages for o in st.outputs]
+    if not any(clumps):
+        if any(o.kind == "bodies" for o in outputs):
+            raise SceneError("a bodies output needs clump species (Species.clump)")
+        if any("mol" in o.columns for o in outputs if o.kind == "particles"):
+            raise SceneError("the 'mol' column (body id) needs clump species (Species.clump)")
+        if scene.insertion.orientation is not None:
+            raise SceneError("Insertion.orientation needs clump species (Species.clump)")
+
+
+def _defined_ids(commands) -> set[str]:
+    """``c_ID``, ``f_ID``, ``v_NAME`` of the computes, fixes and variables ``commands`` make."""
+    prefix = {"compute": "c_", "fix": "f_", "variable": "v_"}
+    return {prefix[w[0]] + w[1] for w in (c.split() for c in commands)
+            if len(w) > 1 and w[0] in prefix}  # fmt: skip
+
+
+def _check_heat(scene: Scene) -> None:
+    """Scene.heat against the species, the insertion and the heat columns of outputs."""
+    if isinstance(scene.heat, dict):
+        set_field(scene, "heat", Heat(**scene.heat))
+    heat = scene.heat
+    columns = {c for st in scene.stages for o in st.outputs for c in o.columns}
+    if heat is None:
+        used = sorted(columns & set(HEAT_COLUMNS))
+        if used:
+            raise SceneError(f"Output columns {used} need Scene.heat (heat conduction)")
+        return
+    if not isinstance(heat, Heat):
+        raise SceneError(f"Scene.heat must be a Heat, got {heat!r}")
+    names = [s.name for s in scene.species]
+    for name in ("conductivity", "capacity"):
+        heat.values(name, names)
+    if len(set(heat.values("temperature", names))) > 1 and scene.insertion.kind != "pack":
+        raise SceneError(
+            "different initial temperatures per species need a 'pack' insertion (the deck "
+            "sets them right after it); one temperature for all species works with any "
+            f"insertion, got {scene.insertion.kind!r}"
+        )
+    staged = [n for n, st in zip(scene.stage_names(), scene.stages, strict=True)
+              if getattr(st, "insertion", None) is not None]  # fmt: skip
+    if len(set(heat.values("temperature", names))) > 1 and staged:
+        raise SceneError(
+            "different initial temperatures per species are set right after the scene's "
+            f"insertion only; the stage insertions of {staged} would insert their grains at "
+            "the first species' temperature: give one temperature, or run those stages as "
+            "separate scenes"
+        )
