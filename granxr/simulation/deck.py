@@ -44,18 +44,41 @@ True
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 import re
-import warnings
-from typing import Any
 
 from granxr.errors import DeckValueError
+from granxr.simulation._deck_lines import (
+    _added_later,
+    _insertion_lines,
+    _mesh_line,
+    _model,
+    _motion_spec,
+    _region_cmd,
+    _templates,
+    _wall_line,
+    _wall_names,
+)
+from granxr.simulation._deck_stages import (
+    _CONTACT_KEYWORDS,
+    RESTART_EVERY_FILE,
+    _dump_lines,
+    _dump_plan,
+    _output_path,
+    _restart_every_lines,
+    _StageActions,
+    stage_restart_file,
+)
+from granxr.simulation._deck_values import (
+    _num,
+    _nums,
+    _path,  # noqa: F401 (restart.py uses deck._path)
+    derive_seeds,
+    is_prime,
+    resolve_timestep,
+)
 from granxr.simulation.parts import BODY_PROPERTIES
 from granxr.simulation.scene import (
-    Box,
-    Cylinder,
     Scene,
     check_identifier,
     check_text,
@@ -70,185 +93,6 @@ __all__ = [
 # `soft_particles yes` / `hard_particles yes` (checked when the pair style reads it)
 _SI_SOFT_LIMIT = 5e6
 _SI_HARD_LIMIT = 1e9
-
-# columns of `compute pair/gran/local pos vel id force force_normal force_tangential
-# torque history contactArea delta`: fixed order, 32 with tangential history
-# (LIGGGHTS refuses `history` without a tangential history model: 29 columns then)
-_CONTACT_KEYWORDS = {
-    "history": "pos vel id force force_normal force_tangential torque history contactArea delta",
-    "no_history": "pos vel id force force_normal force_tangential torque contactArea delta",
-}
-_CONTACT_COLUMNS = {"history": 32, "no_history": 29}
-
-
-def is_prime(n: int) -> bool:
-    """Deterministic primality test for the seed range (trial division).
-
-    Examples
-    --------
-    >>> [is_prime(n) for n in (10007, 10009, 10011)]
-    [True, True, False]
-    """
-    if n < 2:
-        return False
-    if n % 2 == 0:
-        return n == 2
-    for d in range(3, math.isqrt(n) + 1, 2):
-        if n % d == 0:
-            return False
-    return True
-
-
-def derive_seeds(seed: int, n: int) -> list[int]:
-    """``n`` distinct primes in (10000, 2**31) derived from one ``seed``.
-
-    Examples
-    --------
-    >>> seeds = derive_seeds(1, 3)
-    >>> all(s > 10000 and is_prime(s) for s in seeds), len(set(seeds)), derive_seeds(1, 3) == seeds
-    (True, 3, True)
-    """
-    out: list[int] = []
-    k = 0
-    while len(out) < n:
-        digest = hashlib.sha256(f"granxr-seed:{seed}:{k}".encode()).digest()
-        candidate = 10007 + int.from_bytes(digest[:4], "little") % (2**30)
-        while not is_prime(candidate):
-            candidate += 1
-        if candidate not in out:
-            out.append(candidate)
-        k += 1
-    return out
-
-
-def _num(value: Any, what: str = "value") -> str:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise DeckValueError(f"{what} must be a number, got {value!r}")
-    if isinstance(value, int):
-        return str(value)
-    if not math.isfinite(value):
-        raise DeckValueError(f"{what} must be finite, got {value!r}")
-    return repr(float(value))
-
-
-def _nums(values, what: str = "value") -> str:
-    return " ".join(_num(v, what) for v in values)
-
-
-def _path(path: str, what: str) -> str:
-    check_text(path, what)
-    if not os.path.isfile(path):
-        raise DeckValueError(f"{what} {path!r} does not exist")
-    return '"' + os.path.abspath(path) + '"'
-
-
-def _timestep_parts(scene: Scene) -> dict[str, Any]:
-    """What the time-step rule sees of a scene: particle materials and radii, and the
-    materials of the parts particles touch (primitive walls and wall meshes), with names."""
-    type1 = scene.species[0].material  # a wall or mesh without a material has atom type 1
-    touching = [
-        *((f"wall {i} ({w.axis} {w.kind})", w.material) for i, w in enumerate(scene.walls)),
-        *((f"mesh {m.name!r}", m.material) for m in scene.meshes if m.wall),
-    ]
-    return {
-        "materials": [sp.material for sp in scene.species],
-        "radii": scene.radii(),
-        "walls": [mat if mat is not None else type1 for _, mat in touching],
-        "species_names": [sp.name for sp in scene.species],
-        "wall_names": [name for name, _ in touching],
-    }
-
-
-def _limiting_contact(parts: dict[str, Any], label) -> str:
-    """A report's ``limiting_pair`` in the scene's names."""
-
-    def particle(i_material: int, i_radius: int) -> str:
-        name, radius = parts["species_names"][i_material], parts["radii"][i_radius]
-        return f"species {name!r} (r = {radius:g} m)"
-
-    (a, b) = label
-    if b[0] == "wall":
-        return f"{particle(*a)} on {parts['wall_names'][b[1]]} (R* = r, m* = m)"
-    return f"{particle(*a)} against {particle(*b)}"
-
-
-def resolve_timestep(scene: Scene) -> tuple[float, dict[str, Any]]:
-    """The time step the deck uses, and how it was found.
-
-    One rule gives both: the shortest contact time t_c (Hertz, or Hooke, with the reduced
-    mass and radius at ``scene.estimated_v_max()``) over every pair of particle species and
-    every species on every primitive wall and wall mesh (a flat partner of infinite mass:
-    R* = r, m* = m, the wall's material in the effective modulus; a wall without a material
-    is of the first species' material). ``dt="auto"`` is
-    :func:`granxr.simulation.timestep.recommend_timestep` (t_c over the steps for an RMS
-    restitution error of 1e-3 at the contact's restitution: 137 for Hertz at e = 0.5). A given
-    ``dt`` is checked by :func:`~granxr.simulation.timestep.check_timestep`: a ``UserWarning``
-    naming the limiting contact says when dt exceeds t_c over the steps for an RMS restitution
-    error of 1e-2 (17 for Hertz at e = 0.5). For the normal
-    models given by stiffnesses (``hooke/hysteresis``, ``luding``, ``hooke/stiffness``,
-    ``hertz/stiffness``) there is no such rule: ``Scene.dt`` must be given and is used
-    unchecked (``info["checked"]`` is False; ``dt="auto"`` raises DeckValueError).
-
-    Examples
-    --------
-    >>> from granxr.simulation.scene import example_scene
-    >>> dt, info = resolve_timestep(example_scene())
-    >>> dt, info["source"], info["ok"]
-    (1e-05, 'given', True)
-    >>> print(info["limit"])
-    species 'grain' (r = 0.001 m) against species 'grain' (r = 0.001 m)
-    """
-    # the warning-free forms of recommend_timestep / check_timestep: their overlap warning is
-    # about v_max, the unsafe-dt one is said below in the scene's names (and warning filters,
-    # which catch_warnings would change, are not thread-safe: sweeps write decks in threads)
-    from granxr.simulation.timestep import _advise, _check
-
-    v_max = scene.estimated_v_max()
-    from granxr.simulation._models import DT_GIVEN_MODELS
-
-    if scene.contact.model in DT_GIVEN_MODELS:  # stiffness-given models: no t_c rule here
-        if scene.dt == "auto":
-            raise DeckValueError(
-                f"Contact model {scene.contact.model!r}: granxr has no contact-time rule for "
-                'it, so dt="auto" cannot be honoured; give Scene.dt'
-            )
-        return float(scene.dt), {"source": "given", "checked": False, "v_max": v_max}
-    parts = _timestep_parts(scene)
-    args = (parts["materials"], parts["radii"], v_max)
-    common = {"walls": parts["walls"], "model": scene.contact.model}
-    dt_auto, report = _advise(*args, **common)
-    if scene.dt == "auto":
-        dt = float(dt_auto)
-    else:
-        dt = float(scene.dt)
-        report = _check(dt, *args, **common)
-    limit = _limiting_contact(parts, report["limiting_pair"])
-    info = {"source": "recommend_timestep" if scene.dt == "auto" else "given", "v_max": v_max}
-    info.update(report, limit=limit, dt_auto=float(dt_auto))
-    if scene.dt != "auto" and not report["ok"]:
-        warnings.warn(
-            f"dt={dt:g} s is unsafe for this scene: {report['steps_per_contact']:.2g} steps per "
-            f"contact of {limit} at {report['impact_speed']:.3g} m/s (v_max={v_max:.3g} m/s); "
-            f"keep dt <= {report['dt_max']:.3g} s = its contact time {report['contact_time']:.3g}"
-            f" s / {report['min_steps']:.3g} steps (an RMS restitution error of 1e-2); "
-            f'dt="auto" gives {dt_auto:.3g} s (1e-3); dt / T_Rayleigh = '
-            f"{report['fraction_rayleigh']:.3g} (reported, not a limit)",
-            UserWarning,
-            stacklevel=3,
-        )
-    return dt, info
-
-
-def _region_cmd(rid: str, region: Box | Cylinder) -> str:
-    if isinstance(region, Box):
-        lo, hi = region.lo, region.hi
-        coords = " ".join(f"{_num(a)} {_num(b)}" for a, b in zip(lo, hi, strict=False))
-        return f"region {rid} block {coords} units box"
-    dim, (c1, c2), lo, hi = region.axis_bounds()
-    return (
-        f"region {rid} cylinder {dim} {_num(c1)} {_num(c2)} {_num(region.radius)} "
-        f"{_num(lo)} {_num(hi)} units box"
-    )
 
 
 def _pair_matrix(materials, attr: str) -> str:
@@ -272,15 +116,6 @@ def output_files(scene: Scene) -> dict[str, list[str]]:
             if o is not None and not dump_id.startswith("="):
                 files[kind].append(_output_path(dump_id, o))
     return files
-
-
-def _output_path(dump_id: str, out) -> str:
-    # dump ids are "<kind>_<first stage>", e.g. post/particles_fill.dump
-    if out.kind == "particles" and out.format == "text":
-        return f"post/{dump_id}.dump"
-    if out.kind in ("contacts", "bodies"):
-        return f"post/{dump_id}.local"
-    return f"post/{dump_id}_*.vtk"
 
 
 def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
@@ -344,29 +179,6 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
 
 # --------------------------------------------------------------------------- deck sections
 # Each returns its lines; a section that starts with "" is separated by a blank line.
-
-
-def _model(contact, *, wall: bool = False) -> str:
-    """The ``model ...`` arguments; a wall's leave out the cohesion models LIGGGHTS refuses
-    on walls (the capillary ones act between particles only)."""
-    from granxr.simulation._models import WALL_FREE_COHESION
-
-    model = f"model {contact.model} tangential {contact.tangential}"
-    if contact.cohesion and not (wall and contact.cohesion in WALL_FREE_COHESION):
-        model += f" cohesion {contact.cohesion}"
-    if contact.rolling:
-        model += f" rolling_friction {contact.rolling}"
-    return model
-
-
-def _templates(scene: Scene) -> list[tuple[str, int, Any, float, float]]:
-    """``(template id, atom type, species, radius, weight)`` for every radius class."""
-    templates = []
-    for s_index, sp in enumerate(scene.species):
-        radii, weights = sp.radius.bins()
-        for k, (r, w) in enumerate(zip(radii, weights, strict=False)):
-            templates.append((f"pts_{sp.name}_{k}", s_index + 1, sp, r, w))
-    return templates
 
 
 def _header_section(scene: Scene, ntypes: int) -> list[str]:
@@ -495,26 +307,6 @@ def _walls_section(scene: Scene, model: str) -> list[str]:
     return out
 
 
-def _wall_line(scene: Scene, i: int, wall, model: str) -> str:
-    if wall.kind == "plane":
-        geometry = f"{wall.axis}plane {_num(wall.position)}"
-    else:
-        geometry = f"{wall.axis}cylinder {_num(wall.radius)} {_nums(wall.center)}"
-    return (f"fix wall{i} all wall/gran {model} primitive "
-            f"type {scene.type_of(wall.material)} {geometry}")  # fmt: skip
-
-
-def _wall_names(scene: Scene) -> list[str]:
-    from granxr.simulation.parts import wall_names
-
-    return wall_names(scene)
-
-
-def _added_later(scene: Scene) -> set[str]:
-    """Names of the walls and meshes a stage adds (``Stage.add``): not there before it."""
-    return {n for st in scene.stages for n in (getattr(st, "add", None) or ())}
-
-
 def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
     if not scene.meshes:
         return []
@@ -532,58 +324,6 @@ def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
             out.append(f"fix move_{mesh.name} all move/mesh mesh {mesh.name} "
                        f"{_motion_spec(mesh.motion)}")  # fmt: skip
     return out
-
-
-def _mesh_line(scene: Scene, mesh) -> str:
-    style = "mesh/surface/stress" if mesh.stress else "mesh/surface"
-    style = "mesh/surface/stress/servo" if mesh.servo is not None else style
-    line = (
-        f"fix {check_identifier(mesh.name, 'mesh name')} all {style} "
-        f"file {_path(mesh.path, f'mesh {mesh.name!r} path')} "
-        f"type {scene.type_of(mesh.material)}"
-    )
-    if mesh.scale != 1.0:
-        line += f" scale {_num(mesh.scale)}"
-    if any(mesh.translate):
-        line += f" move {_nums(mesh.translate)}"
-    if mesh.rotate is not None:
-        line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
-    if mesh.servo is not None:
-        line += _servo_keywords(scene, mesh)
-    return line
-
-
-def _servo_keywords(scene: Scene, mesh) -> str:
-    """The servo keywords of a servo mesh; LIGGGHTS needs ``vel_max`` < skin / (2 dt)."""
-    sv = mesh.servo
-    dt, _ = resolve_timestep(scene)
-    skin = max(scene.radii())  # the deck's neighbor skin
-    if sv.vel_max >= skin / (2 * dt):
-        raise DeckValueError(
-            f"mesh {mesh.name!r}: Servo.vel_max {sv.vel_max} m/s must be below the neighbour "
-            f"skin over 2 dt ({skin} m / (2 * {dt} s) = {skin / (2 * dt):.6g} m/s)"
-        )
-    gains = f" kp {_num(sv.kp)}" + (f" ki {_num(sv.ki)}" if sv.ki else "") + (
-        f" kd {_num(sv.kd)}" if sv.kd else "")  # fmt: skip
-    return (f" com {_nums(sv.com)} ctrlPV force axis {_nums(sv.axis)} target_val "
-            f"{_num(sv.target_force)} vel_max {_num(sv.vel_max)}{gains}")  # fmt: skip
-
-
-def _motion_spec(motion) -> str:
-    if motion.kind == "linear":
-        return f"linear {_nums(motion.velocity)}"
-    if motion.kind == "rotate":
-        return (
-            f"rotate origin {_nums(motion.origin)} axis {_nums(motion.axis)} "
-            f"period {_num(motion.period)}"
-        )
-    if motion.kind == "wiggle":
-        return f"wiggle amplitude {_nums(motion.amplitude)} period {_num(motion.period)}"
-    # LIGGGHTS 3.8 warns "requires only (10 + 2*$order) arguments" for a complete line
-    phase = _num(motion.phase or 0.0)
-    where = f"origin {_nums(motion.origin)} " if motion.kind == "vibrot" else ""
-    return (f"{motion.kind} {where}axis {_nums(motion.axis)} order 1 amplitude "
-            f"{_num(motion.amplitude)} phase {phase} period {_num(motion.period)}")  # fmt: skip
 
 
 def _first_insert_stage(scene: Scene) -> int:
@@ -644,44 +384,6 @@ def _template_line(tid: str, seed: int, atom_type: int, sp, r: float) -> str:
             f"ntry {sp.clump.ntry} spheres {spheres} type 1")  # fmt: skip
 
 
-def _insertion_lines(
-    ins, seed: int, dt: float, fix="ins", region="insertion_region", pdd="pdd"
-) -> list[str]:
-    if ins.velocity_spread is None:
-        vel = f"vel constant {_nums(ins.velocity)}"
-    else:  # uniform in velocity +- spread, per component
-        vel = f"vel uniform {_nums(ins.velocity)} {_nums(ins.velocity_spread)}"
-    if ins.orientation is not None:
-        vel += f" orientation {ins.orientation}"
-    if ins.kind == "pack":
-        amount = (
-            f"particles_in_region {ins.count}"
-            if ins.count is not None
-            else f"volumefraction_region {_num(ins.volume_fraction)}"
-        )
-        return [
-            _region_cmd(region, ins.region),
-            f"fix {fix} all insert/pack seed {seed} distributiontemplate {pdd} maxattempt 200 "
-            f"insert_every once overlapcheck yes all_in yes {vel} region {region} {amount}",
-        ]
-    if ins.kind == "rate":
-        # LIGGGHTS requires insert_every here; default: one batch per 5 ms of simulated time
-        every = f" insert_every {ins.insert_every or max(1, round(0.005 / dt))}"
-        return [
-            _region_cmd(region, ins.region),
-            f"fix {fix} all insert/rate/region seed {seed} distributiontemplate {pdd} "
-            f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
-            f"all_in yes {vel} region {region}",
-        ]
-    every = f" insert_every {ins.insert_every}" if ins.insert_every else ""
-    extrude = f" extrude_length {_num(ins.extrude_length)}" if ins.extrude_length else ""
-    return [
-        f"fix {fix} all insert/stream seed {seed} distributiontemplate {pdd} "
-        f"nparticles {ins.count} particlerate {_num(ins.rate)}{every} overlapcheck yes "
-        f"all_in no {vel} insertion_face {check_identifier(ins.face, 'face')}{extrude}"
-    ]
-
-
 def _thermo_section(scene: Scene) -> list[str]:
     out = [
         "",
@@ -737,187 +439,6 @@ def _stages_section(
         if scene.restart_at_stage_ends:
             out.append(f"write_restart {output_prefix}{stage_restart_file(name)}")
     return out
-
-
-def stage_restart_file(stage_name: str) -> str:
-    """The restart file a stage writes at its end (``Scene.restart_at_stage_ends``).
-
-    Examples
-    --------
-    >>> stage_restart_file("fill")
-    'post/restart_fill.restart'
-    """
-    return f"post/restart_{stage_name}.restart"
-
-
-#: the restart files ``Scene.restart_every`` writes (``*``: the step)
-RESTART_EVERY_FILE = "post/restart.*"
-
-
-def _restart_every_lines(scene: Scene, output_prefix: str) -> list[str]:
-    if scene.restart_every is None:
-        return []
-    return ["", f"restart {scene.restart_every} {output_prefix}{RESTART_EVERY_FILE}"]
-
-
-class _StageActions:
-    """The deck lines of the staged actions (:class:`~granxr.simulation.parts.Stage`
-    ``remove``, ``stop_motion``, ``motion``, ``dt``, ``gravity``), stage after stage; it
-    tracks the fix IDs that are active (a mesh's motion, the mesh wall fix, gravity)."""
-
-    def __init__(self, scene: Scene) -> None:
-        self.scene = scene
-        self.model = _model(scene.contact, wall=True)  # the mesh wall fix, rebuilt
-        later = _added_later(scene)
-        self.names = _wall_names(scene)
-        self.walls = {n: i for i, n in enumerate(self.names) if n not in later}
-        self.meshes = [m.name for m in scene.meshes if m.wall and m.name not in later]
-        self.mesh_fix = "mesh_walls" if self.meshes else None
-        self.moves = {m.name: f"move_{m.name}" for m in scene.meshes
-                      if m.motion is not None and m.name not in later}  # fmt: skip
-        self.gravity = any(scene.gravity)
-        # seeds of the stages' insertions (a distribution and an insertion each), after the
-        # deck's own, so a scene without them keeps its seeds
-        own = len(_templates(scene)) + 2
-        names = [n for n, st in zip(scene.stage_names(), scene.stages, strict=True)
-                 if st.insertion is not None]  # fmt: skip
-        extra = derive_seeds(scene.seed, own + 2 * len(names))[own:]
-        self.seeds = {n: (extra[2 * k], extra[2 * k + 1]) for k, n in enumerate(names)}
-
-    def insertion_lines(self, name: str, ins) -> list[str]:
-        """A stage's own insertion: its distribution (the chosen species' templates in
-        their number fractions) and ``fix ins_<stage>``, removed after the stage's run."""
-        seed_pdd, seed_ins = self.seeds[name]
-        templates = [t for t in _templates(self.scene)
-                     if ins.species is None or t[2].name in ins.species]  # fmt: skip
-        total = sum(sp.fraction for sp in {t[2].name: t[2] for t in templates}.values())
-        pairs = " ".join(f"{tid} {_num(sp.fraction / total * w)}"
-                         for tid, _, sp, _, w in templates)  # fmt: skip
-        pdd = "particledistribution/discrete/numberbased"
-        dt, _ = resolve_timestep(self.scene)
-        return [f"# insertion of stage {name}",
-                f"fix pdd_{name} all {pdd} {seed_pdd} {len(templates)} {pairs}",
-                *_insertion_lines(ins, seed_ins, dt, fix=f"ins_{name}", pdd=f"pdd_{name}",
-                                  region=f"insertion_region_{name}")]  # fmt: skip
-
-    def lines(self, name: str, stage) -> list[str]:
-        out: list[str] = []
-        removed = [p for p in stage.remove or () if p in self.meshes]
-        for part in stage.remove or ():
-            if part in self.walls:
-                out.append(f"unfix wall{self.walls.pop(part)}")
-        for mesh in (*removed, *(stage.stop_motion or ())):
-            if mesh in self.moves:
-                out.append(f"unfix {self.moves.pop(mesh)}")
-        added = [m for m in self.scene.meshes if m.name in (getattr(stage, "add", None) or ())]
-        for part in getattr(stage, "add", None) or ():
-            if part in self.names:
-                i = self.names.index(part)
-                self.walls[part] = i
-                out.append(_wall_line(self.scene, i, self.scene.walls[i], self.model))
-        if removed or added:
-            if self.mesh_fix is not None:
-                out.append(f"unfix {self.mesh_fix}")
-            out += [f"unfix {m}" for m in removed]
-            out += [_mesh_line(self.scene, m) for m in added]
-            self.meshes = [m.name for m in self.scene.meshes if m.wall and (
-                m.name in self.meshes or m in added) and m.name not in removed]  # fmt: skip
-            self.mesh_fix = None
-            if self.meshes:
-                self.mesh_fix = f"mesh_walls_{name}"
-                out.append(f"fix {self.mesh_fix} all wall/gran {self.model} mesh n_meshes "
-                           f"{len(self.meshes)} meshes {' '.join(self.meshes)}")  # fmt: skip
-            for m in added:
-                if m.motion is not None:
-                    self.moves[m.name] = f"move_{m.name}"
-                    out.append(f"fix move_{m.name} all move/mesh mesh {m.name} "
-                               f"{_motion_spec(m.motion)}")  # fmt: skip
-        for mesh, motion in (stage.motion or {}).items():
-            if mesh in self.moves:
-                out.append(f"unfix {self.moves.pop(mesh)}")
-            self.moves[mesh] = f"move_{mesh}_{name}"
-            out.append(f"fix {self.moves[mesh]} all move/mesh mesh {mesh} "
-                       f"{_motion_spec(motion)}")  # fmt: skip
-        for mesh, value in (stage.servo or {}).items():
-            if value in ("stop", "start"):
-                out.append(f"fix_modify {mesh} servo/integrate {value}")
-            else:
-                out.append(f"fix_modify {mesh} servo/target_val {_num(value)}")
-        if stage.dt is not None:
-            out.append(f"timestep {_num(stage.dt)}")
-        if stage.insertion is not None:
-            out += self.insertion_lines(name, stage.insertion)
-        if stage.gravity is not None:
-            if self.gravity:
-                out.append("unfix gravity")
-            g = math.sqrt(sum(c * c for c in stage.gravity))
-            self.gravity = g > 0
-            if self.gravity:
-                direction = _nums([c / g for c in stage.gravity])
-                out.append(f"fix gravity all gravity {_num(g)} vector {direction}")
-        return out
-
-
-def _signature(o) -> tuple:
-    if o.kind == "particles":
-        return (o.kind, o.columns + o.extra_columns, o.format, o.fields)
-    return (o.kind, o.fields)
-
-
-def _dump_plan(scene: Scene) -> list[list[tuple[str, str, Any]]]:
-    """Per stage, the dump commands before its ``run``: ``(kind, id, Output)`` to define,
-    ``(kind, "=id", Output)`` to continue (new interval), ``(kind, id, None)`` to undump.
-
-    An output that the next stage repeats (same columns/fields, any interval) stays one
-    dump in one file: LIGGGHTS then does not write the boundary step twice.
-    """
-    active: dict[str, tuple[str, tuple, int]] = {}
-    plan = []
-    for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
-        steps: list[tuple[str, str, Any]] = []
-        wanted = {o.kind: o for o in stage.outputs}
-        for kind in ("particles", "mesh", "contacts", "bodies"):
-            o = wanted.get(kind)
-            current = active.get(kind)
-            if current is not None and (o is None or _signature(o) != current[1]):
-                steps.append((kind, current[0], None))
-                del active[kind]
-                current = None
-            if o is None:
-                continue
-            if current is None:
-                dump_id = f"{kind}_{name}"
-                steps.append((kind, dump_id, o))
-                active[kind] = (dump_id, _signature(o), o.every)
-            elif o.every != current[2]:
-                steps.append((kind, "=" + current[0], o))
-                active[kind] = (current[0], current[1], o.every)
-        plan.append(steps)
-    return plan
-
-
-def _dump_lines(dump_id: str, o, path: str, wall_meshes, tangential: str) -> list[str]:
-    if o.kind == "particles":
-        style = "custom/vtk" if o.format == "vtk" else "custom"
-        columns = " ".join(o.columns + o.extra_columns)
-        lines = [f"dump {dump_id} all {style} {o.every} {path} {columns}"]
-        if o.format == "text":
-            lines.append(f"dump_modify {dump_id} sort id")
-        return lines
-    if o.kind == "mesh":
-        names = " ".join(m.name for m in wall_meshes)
-        return [f"dump {dump_id} all mesh/vtk {o.every} {path} {' '.join(o.fields)} {names}"]
-    if o.kind == "bodies":  # one compute multisphere per property (_thermo_section)
-        cols = " ".join(_body_columns())
-        return [f"dump {dump_id} all local {o.every} {path} {cols}"]
-    cols = " ".join(f"c_contacts[{k}]" for k in range(1, _CONTACT_COLUMNS[tangential] + 1))
-    return [f"dump {dump_id} all local {o.every} {path} {cols}"]
-
-
-def _body_columns() -> list[str]:
-    sizes = {"xcm": 3, "vcm": 3, "omega": 3, "quat": 4}
-    return [f"c_ms_{p}" if p not in sizes else f"c_ms_{p}[{k}]"
-            for p in BODY_PROPERTIES for k in range(1, sizes.get(p, 1) + 1)]  # fmt: skip
 
 
 def _thermo_deferred(scene: Scene) -> bool:
