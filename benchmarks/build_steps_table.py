@@ -1,4 +1,4 @@
-"""Build ``granxr.simulation.timestep._STEPS_TABLE``: steps per contact against restitution.
+"""Build ``granxr.simulation.timestep_table._STEPS_TABLE``: steps per contact against restitution.
 
 For each normal law (Hooke, Hertz), integrator (LIGGGHTS' velocity Verlet, predicted
 velocity, RK4) and input restitution e on a grid, the restitution error of ``collide`` is
@@ -17,7 +17,7 @@ Run (about 30 minutes on one core)::
 
     python benchmarks/build_steps_table.py > /tmp/steps_table.py
 
-and paste the printed dict into ``granxr/simulation/timestep.py``.
+and paste the printed dict into ``granxr/simulation/timestep_table.py``.
 """
 
 from __future__ import annotations
