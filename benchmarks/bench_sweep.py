@@ -118,7 +118,7 @@ def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
     rows = []
     paths = [str(p) for p in result.outputs["particles"]]
     particles_only = (
-        "from granxr.simulation.ingest import ingest\n"
+        "from granxr.simulation.ingestion import ingest\n"
         f"ingest({{'particles': {paths!r}}}, {str(work / 'p.nc')!r},"
         " overwrite=True, progress=False)"
     )
@@ -128,12 +128,12 @@ def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
         f"ds.to_netcdf({str(work / 'q.nc')!r})"
     )
     whole = (
-        "from granxr.simulation.ingest import ingest\n"
+        "from granxr.simulation.ingestion import ingest\n"
         f"ingest({str(run_dir)!r}, {str(work / 'a.nc')!r}, overwrite=True, progress=False)"
     )
     whole_loaded = (
         "import granxr\n"
-        "from granxr.simulation.ingest import run_sources\n"
+        "from granxr.simulation.ingestion import run_sources\n"
         f"s = run_sources({str(run_dir)!r})\n"
         "tree = granxr.open_system(particles=[str(p) for p in s['particles']],"
         " contacts=[str(p) for p in s['contacts']], log=str(s['log']), deck=str(s['deck']),"
@@ -141,7 +141,7 @@ def bench_ingest(frames: int, work: Path, repeat: int) -> list[tuple]:
         f"tree.to_netcdf({str(work / 'b.nc')!r})"
     )
     particle_mb = sum(os.path.getsize(p) for p in paths) / 1e6
-    baseline = peak_rss_mb("import granxr.simulation.ingest, granxr.io.trajectory, netCDF4")[1]
+    baseline = peak_rss_mb("import granxr.simulation.ingestion, granxr.io.trajectory, netCDF4")[1]
     cases = (
         ("particles: granxr ingest (streamed)", particles_only, particle_mb),
         ("particles: open_trajectory().load().to_netcdf", particles_loaded, particle_mb),

@@ -173,7 +173,7 @@ def run_demo(
     """
     import xarray as xr
 
-    from granxr.simulation.ingest import ingest
+    from granxr.simulation.ingestion import ingest
 
     say = report or (lambda message: None)
     out = Path(out).absolute()

@@ -27,7 +27,7 @@ from granxr.io.export.amber import write_amber
 from granxr.io.export.h5md import to_h5md
 from granxr.io.export.netcdf import to_netcdf
 from granxr.io.vtk.write import to_vtk
-from granxr.simulation.ingest import ingest
+from granxr.simulation.ingestion import ingest
 from granxr.simulation.scene import write_atomic
 
 

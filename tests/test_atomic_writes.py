@@ -48,7 +48,7 @@ from granxr.io.export.h5md import to_h5md
 from granxr.io.vtk.generic import read_vtk, write_vtk
 from granxr.io.vtk.model import VTK_TRIANGLE, VTKData
 from granxr.io.vtk.write import to_vtk
-from granxr.simulation.ingest import ingest
+from granxr.simulation.ingestion import ingest
 from granxr.simulation.scene import example_scene, write_atomic
 from granxr.testing import make_trajectory
 

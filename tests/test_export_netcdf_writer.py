@@ -17,7 +17,7 @@ import granxr
 from granxr.cli import main
 from granxr.io import system
 from granxr.io.export.netcdf import convert, to_netcdf, write_netcdf
-from granxr.simulation.ingest import ingest
+from granxr.simulation.ingestion import ingest
 from granxr.testing import make_trajectory, write_dump
 
 DATA = Path(__file__).parent / "data"

@@ -59,7 +59,7 @@ def test_synthetic_trajectory_is_seeded():
 
 
 def test_simulation_functions_are_not_shadowed_by_their_submodules():
-    import granxr.simulation.ingest  # noqa: F401
+    import granxr.simulation.ingestion  # noqa: F401
     import granxr.simulation.runner  # noqa: F401
     import granxr.simulation.sweeps  # noqa: F401
     from granxr import simulation

@@ -9,7 +9,7 @@ import xarray as xr
 
 import granxr
 from granxr.errors import ExportError
-from granxr.simulation.ingest import ingest, run_sources
+from granxr.simulation.ingestion import ingest, run_sources
 from granxr.simulation.scene import Mesh, Output, Stage, example_scene
 
 DATA = Path(__file__).parent / "data" / "sim"

@@ -237,7 +237,7 @@ def _vtk_scene(steps):
 def test_a_shorter_rerun_in_the_same_directory_ingests_only_its_own_steps(tmp_path):
     import xarray as xr
 
-    from granxr.simulation.ingest import ingest
+    from granxr.simulation.ingestion import ingest
     from granxr.simulation.runner import run
 
     d = tmp_path / "run"
@@ -306,7 +306,7 @@ def test_changing_nprocs_reruns_and_the_record_names_the_executables(tmp_path):
 def test_ingest_marks_a_run_that_is_not_ok(tmp_path):
     import xarray as xr
 
-    from granxr.simulation.ingest import ingest
+    from granxr.simulation.ingestion import ingest
     from granxr.simulation.runner import execute_run
 
     with pytest.warns(UserWarning, match="unsafe"):

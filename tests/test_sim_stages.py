@@ -141,7 +141,7 @@ def test_text_then_vtk_outputs_are_one_trajectory(text_then_vtk):
 
 @pytest.mark.liggghts
 def test_text_then_vtk_outputs_are_all_ingested(text_then_vtk, tmp_path):
-    from granxr.simulation.ingest import ingest
+    from granxr.simulation.ingestion import ingest
 
     out = ingest(text_then_vtk.workdir, tmp_path / "run.nc")
     saved = xr.open_datatree(out)["particles"].ds

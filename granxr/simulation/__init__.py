@@ -7,10 +7,9 @@ from __future__ import annotations
 
 import importlib
 
-# ``run`` and ``sweep`` live in ``runner`` and ``sweeps``, so the names are the functions only.
-# ``ingest`` is still also a submodule: binding the function here, after the submodule is
-# imported, keeps ``granxr.simulation.ingest`` the function whatever is imported later.
-from granxr.simulation.ingest import ingest
+# ``run``, ``sweep`` and ``ingest`` live in ``runner``, ``sweeps`` and ``ingestion``, so the
+# names are the functions only (no function shadows its own submodule).
+from granxr.simulation.ingestion import ingest
 from granxr.simulation.runner import RunResult, run
 from granxr.simulation.sweeps import sweep
 

@@ -119,7 +119,7 @@ def _sweep(args) -> int:
 def _ingest(args) -> int:
     import sys
 
-    from granxr.simulation.ingest import ingest
+    from granxr.simulation.ingestion import ingest
     from granxr.simulation.results import SWEEP_FILE, ingest_sweep
 
     # a sweep root (it holds the sweep's saved result tree): every run, on parameter dims

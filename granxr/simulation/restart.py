@@ -422,7 +422,7 @@ def open_run(workdir: str | os.PathLike):
     import numpy as np
 
     from granxr.io.trajectory import _concat_frames
-    from granxr.simulation.ingest import _open_particles, _open_system, _unique_frames
+    from granxr.simulation.ingestion import open_run_particles, open_run_system, unique_frames
 
     workdir = Path(workdir).absolute()
     dirs = _segment_dirs(workdir)
@@ -437,7 +437,7 @@ def open_run(workdir: str | os.PathLike):
             paths = [str(p) for p in out[kind]]
             if not paths:
                 continue
-            ds = _unique_frames(_open_particles(paths, dt) if kind == "particles"
+            ds = unique_frames(open_run_particles(paths, dt) if kind == "particles"
                                 else _open_mesh(paths))  # fmt: skip
             if limit is not None:
                 keep = np.flatnonzero(ds["timestep"].values <= limit)
@@ -456,7 +456,7 @@ def open_run(workdir: str | os.PathLike):
         sources["log"] = str(workdir / LOG)
     if (workdir / DECK).exists():
         sources["deck"] = str(workdir / DECK)
-    return _open_system(sources)
+    return open_run_system(sources)
 
 
 def _open_mesh(paths: list[str]):

@@ -365,10 +365,10 @@ def _thermo(log):
 
 def _run_system(run_dir: Path, status: str):
     """A run's system tree (particles with repeated stage-boundary frames once, log),
-    as :func:`~granxr.simulation.ingest.ingest` opens it; None without outputs. Output
+    as :func:`~granxr.simulation.ingestion.ingest` opens it; None without outputs. Output
     of a completed run that cannot be read raises; a failed run's is left out."""
     from granxr.errors import GranxrError
-    from granxr.simulation.ingest import _open_system, run_sources
+    from granxr.simulation.ingestion import open_run_system, run_sources
     from granxr.simulation.runner import COMPLETE
 
     if not run_dir.is_dir():
@@ -380,7 +380,7 @@ def _run_system(run_dir: Path, status: str):
     if not sources:
         return None
     try:
-        return _open_system(sources, progress=False)
+        return open_run_system(sources, progress=False)
     except (GranxrError, OSError):
         if status in COMPLETE:
             raise

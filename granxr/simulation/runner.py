@@ -280,19 +280,19 @@ class RunResult:
     def open(self):
         """The run as a DataTree (``/particles``, ``/meshes/walls``, ``/contacts``).
 
-        Opens the run's outputs as :func:`granxr.simulation.ingest.ingest` does (with
+        Opens the run's outputs as :func:`granxr.simulation.ingestion.ingest` does (with
         :func:`granxr.open_system`): every stage's particle output, text dumps and VTK
         series alike, one after the other along ``frame``; a timestep that two stages both
         wrote appears once.
         """
-        from granxr.simulation.ingest import _open_system
+        from granxr.simulation.ingestion import open_run_system
 
         kwargs = system_inputs(self.outputs)
         if self.log_path.exists():
             kwargs["log"] = str(self.log_path)
         if self.deck.exists():
             kwargs["deck"] = str(self.deck)
-        return _open_system(kwargs)
+        return open_run_system(kwargs)
 
 
 def _deck_text(scene_or_deck: Scene | str | os.PathLike) -> tuple[str, Scene | None]:

@@ -15,7 +15,7 @@ Examples
 --------
 >>> import tempfile, pathlib, xarray as xr
 >>> import granxr
->>> from granxr.simulation.ingest import ingest
+>>> from granxr.simulation.ingestion import ingest
 >>> tmp = pathlib.Path(tempfile.mkdtemp())
 >>> parts = granxr.testing.make_trajectory(n_particles=20, n_frames=4, seed=0)
 >>> out = ingest({"particles": parts}, tmp / "run.nc", progress=False)
@@ -89,7 +89,7 @@ def run_sources(run_dir: str | os.PathLike) -> dict[str, Any]:
     return sources
 
 
-def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
+def open_run_system(sources: Mapping[str, Any], progress: bool | None = False):
     """The run's system (:func:`granxr.open_system`) from its sources, repeated
     timesteps written once; None when there is nothing to ingest."""
     import xarray as xr
@@ -110,13 +110,13 @@ def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
     particles = sources.get("particles")
     if particles is not None:
         if not isinstance(particles, xr.Dataset):
-            particles = _open_particles(as_list(particles), dt)
-        particles = _unique_frames(particles)
+            particles = open_run_particles(as_list(particles), dt)
+        particles = unique_frames(particles)
     meshes = {}
     for name, mesh in dict(sources.get("meshes") or {}).items():
         if not isinstance(mesh, xr.Dataset):
             mesh = granxr.open_mesh(as_list(mesh), progress=progress)
-        meshes[name] = _unique_frames(mesh)
+        meshes[name] = unique_frames(mesh)
     contacts = sources.get("contacts")
     if contacts is not None:
         if not isinstance(contacts, xr.Dataset):
@@ -129,7 +129,7 @@ def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
     if bodies is not None:
         if not isinstance(bodies, xr.Dataset):
             bodies = granxr.open_bodies(as_list(bodies))  # granxr's ms_<property> computes
-        bodies = _unique_frames(bodies)
+        bodies = unique_frames(bodies)
     if particles is None and not meshes and contacts is None and bodies is None and log is None:
         return None
     return granxr.open_system(
@@ -142,7 +142,7 @@ def _open_system(sources: Mapping[str, Any], progress: bool | None = False):
     )
 
 
-def _open_particles(paths: list[str], dt: float | None):
+def open_run_particles(paths: list[str], dt: float | None):
     """Every particle output of a run as one Dataset.
 
     Consecutive files of one format (a stage's text dump, a VTK series, or text dumps of
@@ -202,7 +202,7 @@ def _first_of_each(steps: np.ndarray) -> np.ndarray | None:
     return None if len(first) == len(steps) else np.sort(first)
 
 
-def _unique_frames(ds):
+def unique_frames(ds):
     """Drop repeated timesteps (each stage's output starts with the step the previous
     stage's output ended with), keeping the first."""
     if "timestep" not in ds.coords or "frame" not in ds.dims:
@@ -296,7 +296,7 @@ def ingest(
     else:
         sources = run_sources(run_dir_or_paths)
         source_label = str(Path(run_dir_or_paths).absolute())
-    tree = _open_system(sources, progress)
+    tree = open_run_system(sources, progress)
     if tree is None:
         raise ExportError(f"nothing to ingest in {source_label}")
     attrs = {
