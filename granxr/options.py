@@ -174,3 +174,25 @@ def progress_enabled(progress: bool | None) -> bool:
     (False, True)
     """
     return _OPTIONS["progress"] if progress is None else bool(progress)
+
+
+def progress_bar(iterable: Any = None, **kwargs: Any) -> Any:
+    """A tqdm progress bar: the notebook widget where ipywidgets is installed, text otherwise.
+
+    ``tqdm.auto`` picks the widget in Jupyter and warns ``IProgress not found`` when
+    ipywidgets is missing; this picks the text bar then, without a warning. Every granxr
+    progress bar is made here (callers decide with :func:`progress_enabled` whether to show one).
+
+    Examples
+    --------
+    >>> bar = progress_bar(range(3), desc="frames", disable=True)
+    >>> list(bar)
+    [0, 1, 2]
+    """
+    import importlib.util
+
+    if importlib.util.find_spec("ipywidgets") is not None:
+        from tqdm.auto import tqdm
+    else:
+        from tqdm.std import tqdm
+    return tqdm(iterable, **kwargs)

@@ -268,3 +268,21 @@ def test_dump_and_vtk_readers_build_the_same_dataset(tmp_path):
         assert a[name].encoding.get("_FillValue") == b[name].encoding.get("_FillValue"), name
     xr.testing.assert_allclose(a.drop_vars(["box_lo", "box_hi"]), b.drop_vars(["box_lo", "box_hi"]))
     assert set(a.attrs) == set(b.attrs)
+
+
+@pytest.mark.parametrize("log_name", ["log.liggghts", "run.txt", "liggghts.out"])
+def test_time_comes_from_the_runs_log_whatever_its_name(tmp_path, log_name):
+    # a run logged with -log run.txt, or only its screen saved, still gives time
+    src = DATA / "traj" / "chute_wear"
+    shutil.copy(src / "dump.chute", tmp_path / "dump.chute")
+    shutil.copy(src / "log.liggghts", tmp_path / log_name)
+    (tmp_path / "notes.txt").write_text("not a log\n")
+    ds = granxr.open_trajectory(tmp_path / "dump.chute")
+    reference = granxr.open_trajectory(src / "dump.chute")
+    np.testing.assert_array_equal(ds["time"].values, reference["time"].values)
+
+
+def test_no_log_gives_no_time(tmp_path):
+    shutil.copy(DATA / "traj" / "chute_wear" / "dump.chute", tmp_path / "dump.chute")
+    (tmp_path / "notes.txt").write_text("not a log\n")
+    assert "time" not in granxr.open_trajectory(tmp_path / "dump.chute").coords

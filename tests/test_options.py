@@ -170,3 +170,36 @@ def test_parse_threads_option_sets_the_pool_and_keeps_the_values(dump, threads):
     if threads > 1:
         pid, size, pool = backend._POOL[0]
         assert (pid, size, pool._max_workers) == (os.getpid(), threads, threads)
+
+
+def test_progress_bar_is_text_without_ipywidgets(monkeypatch):
+    # tqdm.auto would warn "IProgress not found" in a notebook without ipywidgets
+    import importlib.util
+    import warnings
+
+    import tqdm.std
+
+    from granxr.options import progress_bar
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "ipywidgets" else real(name)
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        bar = progress_bar(range(2), disable=True)
+    assert type(bar) is tqdm.std.tqdm
+    assert list(bar) == [0, 1]
+
+
+def test_every_progress_bar_is_made_by_progress_bar():
+    # one way to make a bar: no module imports tqdm itself but granxr.options
+    from pathlib import Path
+
+    root = Path(granxr.__file__).parent
+    offenders = [
+        str(p.relative_to(root))
+        for p in root.rglob("*.py")
+        if p.name != "options.py" and "from tqdm" in p.read_text()
+    ]
+    assert offenders == []

@@ -333,7 +333,7 @@ def contacts(
         results = list(dask.compute(*tasks))
     else:
         if progress_enabled(progress) and len(args) > 1:
-            from tqdm.auto import tqdm
+            from granxr.options import progress_bar as tqdm
 
             args = tqdm(args, desc="contacts", unit="frame")
         results = [_frame_pairs(*a, *common) for a in args]

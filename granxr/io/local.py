@@ -320,7 +320,7 @@ def open_contacts(
     show = progress_enabled(progress) and len(files) > 1
     iterator = files
     if show:
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         iterator = tqdm(files, desc="contacts", unit="file")
 

@@ -326,7 +326,7 @@ def open_mesh(
     check_opener(entries[0][0], MESH)  # e.g. a text dump is not read as a binary STL
     iterator = entries
     if progress_enabled(progress) and len(entries) > 20:
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         iterator = tqdm(entries, desc="reading mesh frames", unit="frame")
     frames = [_read_frame(p, s, block) for p, s in iterator]

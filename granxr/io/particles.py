@@ -102,8 +102,12 @@ def select_columns(
 
 
 def timestep_near(files: Sequence[str]) -> float | None:
-    """The timestep size from a ``log.liggghts`` (or ``log.lammps``) beside the files or one up.
+    """The timestep size from the run's log beside the files or one folder up.
 
+    ``log.liggghts`` and ``log.lammps`` are looked for first; otherwise the log is found by
+    content (:func:`granxr.io.sniff.sniff`) among the other files of those two folders, names
+    with ``log`` in them first, at most :data:`LOG_SEARCH_FILES` files per folder, so a run
+    logged with ``-log run.txt`` (or its screen saved as ``liggghts.out``) still gives time.
     A log that cannot be read gives no time (None), as a missing one does.
 
     Examples
@@ -113,19 +117,40 @@ def timestep_near(files: Sequence[str]) -> float | None:
     True
     """
     from granxr.io.log import timestep_from_log
+    from granxr.io.sniff import sniff
 
+    def dt_of(log: str) -> float | None:
+        try:
+            dt = timestep_from_log(log)
+        except Exception:  # a log we cannot read just gives no time
+            return None
+        return float(dt) if dt else None
+
+    inputs = {os.path.abspath(f) for f in files}
     folder = os.path.dirname(os.path.abspath(files[0]))
-    for candidate in (folder, os.path.dirname(folder)):
+    folders = (folder, os.path.dirname(folder))
+    for candidate in folders:
         for name in ("log.liggghts", "log.lammps"):
             log = os.path.join(candidate, name)
-            if os.path.isfile(log):
-                try:
-                    dt = timestep_from_log(log)
-                except Exception:  # a log we cannot read just gives no time
-                    dt = None
-                if dt:
-                    return float(dt)
+            if os.path.isfile(log) and (dt := dt_of(log)):
+                return dt
+    for candidate in folders:
+        try:
+            names = sorted(os.listdir(candidate), key=lambda n: ("log" not in n.lower(), n))
+        except OSError:
+            continue
+        for name in names[:LOG_SEARCH_FILES]:
+            path = os.path.join(candidate, name)
+            if path in inputs or not os.path.isfile(path):
+                continue
+            if sniff(path).kind == "log" and (dt := dt_of(path)):
+                return dt
     return None
+
+
+#: Files per folder that :func:`timestep_near` sniffs for a log by content (bounded, so a
+#: folder of many dump files costs little).
+LOG_SEARCH_FILES = 64
 
 
 class ScaledArray(BackendArray):

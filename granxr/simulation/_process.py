@@ -157,7 +157,7 @@ def execute(
     ...         screen="out.txt")
     (1, 'ERROR: no atoms', ['ERROR: no atoms'])
     """
-    from tqdm.auto import tqdm
+    from granxr.options import progress_bar as tqdm
 
     tail: collections.deque[str] = collections.deque(maxlen=_TAIL_LINES)
     errors: list[str] = []

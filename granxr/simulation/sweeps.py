@@ -311,7 +311,7 @@ def sweep(
     else:
         finished = run_local(todo, workers=workers, nprocs=nprocs_per_run, timeout=timeout)
 
-    from tqdm.auto import tqdm
+    from granxr.options import progress_bar as tqdm
 
     # closing: on Ctrl-C (KeyboardInterrupt) here or in the executor, it kills every
     # running LIGGGHTS and starts no queued run before the exception goes on

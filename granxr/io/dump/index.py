@@ -239,7 +239,7 @@ def index_series(
     files, merge = expand_paths(paths)
     iterator = files
     if progress_enabled(progress) and len(files) > 20 and progress is not False:
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         iterator = tqdm(files, desc="indexing", unit="file")
     indexes = []

@@ -236,7 +236,7 @@ def to_dump(
         ds = to_units(ds, "si")
     frames = range(ds.sizes["frame"])
     if progress_enabled(progress) and (progress or len(frames) > 20):
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         frames = tqdm(frames, desc="writing dump", unit="frame")
     with atomic_open(path, overwrite=overwrite) as fh:

@@ -123,7 +123,7 @@ def iter_frame_blocks(
     bounds = frame_bounds(ds, names, target_bytes)
     bar = None
     if progress_enabled(progress):
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         bar = tqdm(total=ds.sizes["frame"], desc=desc, unit="frame")
     try:

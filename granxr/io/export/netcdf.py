@@ -253,7 +253,7 @@ def write_netcdf(
             raise ValueError(f"encoding for groups that are not in the tree: {sorted(unknown)}")
     bar = None
     if progress_enabled(progress):
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         total = sum(_stream_size(ds) for ds in parts.values())
         bar = tqdm(total=total, desc=desc or f"writing {target.name}", unit="frame")

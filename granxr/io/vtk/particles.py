@@ -352,7 +352,7 @@ def open_vtk_trajectory(
 
     iterator = entries
     if progress_enabled(progress) and len(entries) > 20:
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         iterator = tqdm(entries, desc="reading VTK frames", unit="frame")
     frames = [_read_frame(p, s, need_ids=align == "id") for p, s in iterator]

@@ -261,7 +261,7 @@ def _write_mesh_frames(ds, tmp: Path, stem: str, compress: bool, progress) -> li
     entries = []
     frames = range(n_frames)
     if progress_enabled(progress):
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         frames = tqdm(frames, desc="VTK", unit="frame")
     for frame in frames:

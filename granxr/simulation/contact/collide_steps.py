@@ -166,7 +166,7 @@ def _run(model, flat, wall, integrator, batch, max_contact_times, record, progre
     bar = None
     total = int(n_max.max())
     if progress_enabled(progress) and batch * total > 50_000_000:
-        from tqdm.auto import tqdm
+        from granxr.options import progress_bar as tqdm
 
         bar = tqdm(total=total, desc="collide", unit="step")
     k = 0
