@@ -231,9 +231,12 @@ def check_opener(path: str | os.PathLike, opener: str, kind: FileKind | None = N
     >>> try:
     ...     check_opener(p, MESH)
     ... except FormatError as err:
-    ...     print(str(err).split(": ", 1)[1].replace("; ", ";\\n"))
-    granxr.open_mesh cannot read it: it is a LIGGGHTS text dump (ITEM: ATOMS);
-    read it with granxr.open_trajectory
+    ...     reason = str(err).split(": ", 1)[1]
+    >>> what, fix = reason.split("; ")
+    >>> what
+    'granxr.open_mesh cannot read it: it is a LIGGGHTS text dump (ITEM: ATOMS)'
+    >>> fix
+    'read it with granxr.open_trajectory'
     """
     kind = kind or sniff(path)
     if opener in kind.openers or kind.kind == "unknown":

@@ -228,10 +228,11 @@ def property_lines(contact, ntypes: int, num) -> list[str]:
     >>> from granxr.simulation.parts import Contact
     >>> c = Contact("thornton_ning", properties={"surfaceEnergy": 0.1,
     ...                                          "coefficientYieldRatio": 0.02})
-    >>> for line in property_lines(c, 2, repr):
-    ...     print(line)
-    fix m_surfaceEnergy all property/global surfaceEnergy peratomtypepair 2 0.1 0.1 0.1 0.1
-    fix m_coefficientYieldRatio all property/global coefficientYieldRatio peratomtype 0.02 0.02
+    >>> lines = property_lines(c, 2, repr)
+    >>> lines[0]
+    'fix m_surfaceEnergy all property/global surfaceEnergy peratomtypepair 2 0.1 0.1 0.1 0.1'
+    >>> lines[1]
+    'fix m_coefficientYieldRatio all property/global coefficientYieldRatio peratomtype 0.02 0.02'
     """
     out = []
     for p in required_properties(contact.model, contact.rolling, contact.cohesion):
