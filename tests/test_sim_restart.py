@@ -184,19 +184,107 @@ def test_resume_keeps_mesh_motion(tmp_path):
     np.testing.assert_allclose(mesh.points.values, ref.points.values, rtol=0, atol=1e-12)
 
 
-def test_restart_deck_refuses_extra_commands_before_the_step(tmp_path):
+def test_restart_deck_gives_again_what_extra_commands_define(tmp_path):
     restart = tmp_path / "r.restart"
     restart.write_bytes(b"")
     scene = staged()
     stages = list(scene.stages)
-    if "extra_commands" not in {f.name for f in dataclasses.fields(Stage)}:
-        pytest.skip("Stage.extra_commands is not there")
-    stages[1] = dataclasses.replace(stages[1], extra_commands=("compute ke1 all ke",))
-    with pytest.raises(DeckValueError, match="extra commands"):
+    stages[1] = dataclasses.replace(
+        stages[1],
+        extra_commands=("compute ke1 all ke", "velocity all set 0.0 0.0 0.0", "variable h equal 2"),
+    )
+    stages[2] = dataclasses.replace(stages[2], extra_commands=(
+        "set type 1 density 2000.0", "fix visc all viscous 0.1", "unfix visc"))  # fmt: skip
+    scene = scene.replace(stages=tuple(stages))
+    # inside "last" (2000-3000): settle's and last's definitions again, in order, in the
+    # resumed stage; their velocity and set are in the restart file, not repeated
+    deck = restart_deck(scene, restart, 2500)
+    block = deck.split("# stage last:")[1].split("\nrun ")[0]
+    again = ["compute ke1 all ke", "variable h equal 2", "fix visc all viscous 0.1",
+             "unfix visc"]  # fmt: skip
+    lines = block.splitlines()
+    assert [x for x in lines if x in again] == again
+    assert "velocity all" not in deck and "set type 1" not in deck
+    # at the start of "last" its own commands run as written, velocity and set included
+    deck = restart_deck(scene, restart, 2000)
+    assert "set type 1 density 2000.0" in deck and "velocity all" not in deck
+    # a command granxr cannot place is refused, naming it
+    stages[1] = dataclasses.replace(stages[1], extra_commands=("atom_modify sort 0 0.0",))
+    with pytest.raises(DeckValueError, match=r"'atom_modify sort 0 0.0' of stage 'settle'"):
         restart_deck(scene.replace(stages=tuple(stages)), restart, 2500)
-    # in the stage being resumed (or later) they are written as usual
-    deck = restart_deck(scene.replace(stages=tuple(stages)), restart, 1500)
-    assert "compute ke1 all ke" in deck
+    deck = restart_deck(scene.replace(stages=tuple(stages)), restart, 1000)  # not yet run
+    assert "atom_modify sort 0 0.0" in deck
+
+
+def test_restart_deck_refuses_clumps(tmp_path):
+    from test_sim_clumps import clump_scene
+
+    restart = tmp_path / "r.restart"
+    restart.write_bytes(b"")
+    scene = clump_scene(stages=(Stage("insert", 1000, name="fill"), Stage("run", 500)))
+    with pytest.raises(DeckValueError, match="multisphere clumps.*keeps no fix multisphere"):
+        restart_deck(scene, restart, 1000)
+
+
+@needs_liggghts
+def test_resume_gives_extra_commands_again(tmp_path):
+    # settle defines a compute, a region and a group (kept in the restart file), last a
+    # variable and sets every velocity to zero at its start (in the restart file: not
+    # repeated when the run resumes inside last); more dumps the computes and the variable
+    cols = OUT[0].columns
+    more = (Output("particles", 500, columns=cols, extra_columns=("c_ke_at", "v_zz", "c_ke_low")),)
+    scene = example_scene(restart_every=500, stages=(
+        Stage("insert", 1000, outputs=OUT, name="fill"),
+        Stage("settle", 1000, outputs=OUT, name="settle", extra_commands=(
+            "compute ke_at all ke/atom", "region low block -0.01 0.01 -0.01 0.01 0.0 0.004",
+            "group low region low", "compute ke_low low ke/atom")),
+        Stage("run", 1000, outputs=OUT, name="last", extra_commands=(
+            "variable zz atom 2*z", "velocity all set 0.0 0.0 0.0")),
+        Stage("run", 1000, outputs=more, name="more"),
+    ))  # fmt: skip
+    ref = run(scene, tmp_path / "ref", progress=False)
+    dead = died_before(scene, "more", tmp_path / "dead")
+    assert resume_point(dead)[0] == 2500  # inside "last", after its velocity command
+    part = resume_run(dead, progress=False)
+    assert part.status == "ok", part.error
+    import granxr
+
+    a = granxr.open_trajectory(ref.workdir / "post" / "particles_more.dump").load()
+    b = granxr.open_trajectory(part.workdir / "post" / "particles_more.dump").load()
+    assert b.timestep.values.tolist() == [3000, 3500, 4000]
+    for name in ("z", "vz", "c_ke_at", "v_zz", "c_ke_low"):
+        assert float(abs(a[name]).max()) > 0
+        np.testing.assert_allclose(b[name].values, a[name].values, rtol=0, atol=1e-12)
+
+
+@needs_liggghts
+def test_resume_a_heat_run_keeps_its_temperatures(tmp_path):
+    # cold and hot grains (test_sim_heat); the run dies before "more" and resumes at the
+    # end of "fill" (step 2000): LIGGGHTS takes every grain's Temp from the restart file
+    # (fix heat/gran/conduction given again with its ID), not the initial temperatures
+    from test_sim_heat import HOT_COLD, heat_scene
+
+    out = (Output("particles", 500, columns=("id", "type", "z", "vz", "f_Temp")),)
+    scene = heat_scene(HOT_COLD).replace(restart_every=1000, stages=(
+        Stage("insert", 2000, outputs=out, name="fill"),
+        Stage("run", 1000, outputs=out, name="last"),
+        Stage("run", 1000, outputs=out, name="more"),
+    ))  # fmt: skip
+    ref = run(scene, tmp_path / "ref", progress=False).open()["particles"]
+    dead = died_before(scene, "more", tmp_path / "dead")
+    assert resume_point(dead)[0] == 2000
+    part = resume_run(dead, progress=False)
+    assert part.status == "ok", part.error
+    assert "set type" not in (part.workdir / "in.granxr").read_text()
+    ds = open_run(dead)["particles"]
+    assert ds.timestep.values.tolist() == ref.timestep.values.tolist()
+    temp = ds.f_Temp.values
+    np.testing.assert_allclose(temp, ref.f_Temp.values, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ds.z.values, ref.z.values, rtol=0, atol=1e-12)
+    # heat flowed after the restart step: neither the initial values nor those at 2000
+    after = ds.timestep.values > 2000
+    assert np.nanmax(np.abs(temp[after] - temp[ds.timestep.values == 2000])) > 0.1
+    assert not np.isin(temp[-1][~np.isnan(temp[-1])], (300.0, 400.0)).all()
 
 
 @needs_liggghts

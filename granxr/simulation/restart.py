@@ -16,8 +16,12 @@ A part's deck (``part-<k>/in.granxr``) reads the restart file (``read_restart``)
 of creating the box and inserting, writes the scene's materials, contact model, walls and
 meshes again (LIGGGHTS keeps atoms, contact history and mesh motion in the restart file,
 the fixes must be given again with the same IDs), replays the staged actions of the
-stages before the restart step (walls removed, motion changed, dt, gravity) and runs the
-stages from there; each part is a run directory of its own (deck, log, record, outputs).
+stages before the restart step (walls removed, motion changed, dt, gravity), gives again
+the computes, fixes, variables, regions and dumps their ``extra_commands`` defined (not
+their ``set`` or ``velocity``: the atoms in the file have them) and runs the stages from
+there; each part is a run directory of its own (deck, log, record, outputs). Heat scenes
+continue with every grain's temperature from the file; multisphere clumps cannot continue
+(LIGGGHTS 3.8 keeps no body state in a restart file).
 A restart inside or before the insert stages cannot continue an insertion, so a run
 killed then is not resumable (:func:`resume_point` is ``None``; run it again).
 
@@ -202,9 +206,12 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     ------
     granxr.errors.DeckValueError
         If ``step`` is before the end of the insert stages, inside a stage with its own
-        insertion, or not before the end of the scene; or if the scene
-        has heat conduction, clumps, or extra commands in a stage before ``step``
-        (a restart deck for them is not supported).
+        insertion, or not before the end of the scene; if the scene has multisphere clumps
+        (LIGGGHTS 3.8 keeps no body state in a restart file); or if an extra command run
+        before ``step`` is neither given again (computes, fixes, variables, regions, dumps,
+        neighbour settings and their un-commands) nor kept by the restart file (``set``,
+        ``velocity``, ``group``, ``create_atoms``, ``delete_atoms``, ``displace_atoms``:
+        not repeated).
 
     Examples
     --------
@@ -224,8 +231,10 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
 
     ends = _stage_ends(scene)
     names = scene.stage_names()
-    _check_restartable(scene, [st for n, st in zip(names, scene.stages, strict=True)
-                               if ends[n] <= step])  # fmt: skip
+    # the extra commands LIGGGHTS ran before the step: those of the stages that began before
+    ran = [(n, st.extra_commands) for n, st in zip(names, scene.stages, strict=True)
+           if ends[n] - st.steps < step]  # fmt: skip
+    _check_restartable(scene, ran)
     why = _why_not(scene, step)
     if why is not None:
         raise DeckValueError(f"scene {scene.name!r}: a restart at step {step} cannot continue "
@@ -247,8 +256,12 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     first = len(done)
     start = ends[names[first]] - scene.stages[first].steps
     tail = list(scene.stages[first:])
-    tail[0] = dataclasses.replace(tail[0], steps=ends[names[first]] - step,
-                                  name=names[first])  # fmt: skip
+    # the extra commands that ran before the step, given again (what they define) at the
+    # head of the first stage, in order; a stage resumed inside has run its own as well
+    again = [c for i in done for c in _reissued(scene.stages[i].extra_commands)]
+    own = tail[0].extra_commands if step == start else tuple(_reissued(tail[0].extra_commands))
+    tail[0] = dataclasses.replace(tail[0], steps=ends[names[first]] - step, name=names[first],
+                                  extra_commands=(*again, *own))  # fmt: skip
     replay = d._StageActions(scene)
     lines = ["", f"# resumed at step {step} (stage {names[first]!r} began at step {start}); "
              "the staged actions before it:"]  # fmt: skip
@@ -262,28 +275,58 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
     tail_scene = scene.replace(stages=tuple(
         dataclasses.replace(st, name=n, kind="run", **bare)
         for st, n in zip(tail, names[first:], strict=True)))  # fmt: skip
+    if scene.heat is not None:  # the temperatures are in the restart file: set none again
+        t0 = scene.heat.values("temperature", [s.name for s in scene.species])[0]
+        tail_scene = tail_scene.replace(heat=dataclasses.replace(scene.heat, temperature=t0))
     by_name = dict(zip(names, scene.stages, strict=True))
     stages = d._stages_section(tail_scene, "", [m for m in scene.meshes if m.wall], [],
                                lambda name, _st: replay.lines(name, by_name[name]))  # fmt: skip
     return "\n".join(kept + lines + stages) + "\n"
 
 
-def _check_restartable(scene: Scene, done: list[Stage]) -> None:
-    """Refuse what a restart deck cannot honour (not verified against LIGGGHTS here):
-    heat conduction, multisphere clumps, and extra commands of the stages before the
-    restart step (their computes and fixes would have to be given again)."""
+# What a part's deck does with the extra commands (Stage.extra_commands) that ran before its
+# restart step: a restart file keeps atoms (their per-atom values, velocities), groups and
+# the state of fixes given again with the same ID, but not the computes, fixes, variables,
+# regions, dumps and neighbour settings themselves, which are given again in order (their
+# un-commands too); the commands whose effect is in the atoms are not repeated.
+_REISSUED = frozenset({
+    "compute", "uncompute", "compute_modify", "fix", "unfix", "fix_modify", "variable",
+    "region", "dump", "undump", "dump_modify", "neigh_modify", "neighbor",
+})  # fmt: skip
+_KEPT_IN_RESTART = frozenset({
+    "set", "velocity", "group", "create_atoms", "delete_atoms", "displace_atoms",
+})  # fmt: skip
+
+
+def _reissued(commands: tuple[str, ...]) -> list[str]:
+    """The extra commands a part's deck gives again (see :data:`_REISSUED`)."""
+    return [c for c in commands if c.split()[0] in _REISSUED]
+
+
+def _check_restartable(scene: Scene, ran: list[tuple[str, tuple[str, ...]]]) -> None:
+    """Refuse what a restart deck cannot honour: multisphere clumps, and extra commands run
+    before the restart step (``ran``: stage name, commands) that are neither given again
+    nor kept by the restart file."""
     from granxr.errors import DeckValueError
 
-    what = []
-    if getattr(scene, "heat", None) is not None:
-        what.append("heat conduction (Scene.heat)")
     if any(getattr(sp, "clump", None) is not None for sp in scene.species):
-        what.append("multisphere clumps (Species.clump)")
-    if any(getattr(st, "extra_commands", ()) for st in done):
-        what.append("extra commands in a stage before the restart step")
-    if what:
-        raise DeckValueError(f"scene {scene.name!r}: granxr cannot continue a run from a "
-                             f"restart file with {', '.join(what)}; run it whole")  # fmt: skip
+        raise DeckValueError(
+            f"scene {scene.name!r}: granxr cannot continue a run of multisphere clumps "
+            "(Species.clump) from a restart file: LIGGGHTS 3.8 (PUBLIC) keeps no fix "
+            "multisphere body state in it (Multisphere::writeRestart/restart are stubs), and "
+            "a resumed clump run leaves an uninterrupted one within 100 steps; run it whole"
+        )
+    for name, commands in ran:
+        for command in commands:
+            word = command.split()[0]
+            if word not in _REISSUED and word not in _KEPT_IN_RESTART:
+                raise DeckValueError(
+                    f"scene {scene.name!r}: granxr cannot continue a run from a restart file "
+                    f"after the extra command {command!r} of stage {name!r}: it does not know "
+                    f"whether the restart file keeps the effect of {word!r} (it gives again "
+                    f"{', '.join(sorted(_REISSUED))}; it leaves out "
+                    f"{', '.join(sorted(_KEPT_IN_RESTART))}); run it whole"
+                )
 
 
 def _run_part(workdir: Path, deck: str, part: dict[str, Any], **kwargs: Any) -> RunResult:
