@@ -3,8 +3,9 @@
 The table is data, not code: :data:`COLUMNS` maps a column name exactly as
 LIGGGHTS writes it (``x``, ``vx``, ``radius``, ``type``...) to a
 :class:`Column`. Columns that are not in the table (``c_ke``, ``f_avgv[1]``,
-``v_foo``...) pass through as float64 with no ``units`` attribute. Users may
-extend the table with :func:`register_column`.
+``v_foo``...) pass through as float64 with no ``units`` attribute (and
+:func:`granxr.units.to_units` names them in a warning). Users may extend the
+table with :func:`register_column` (``units=`` or ``dimension=``).
 
 Units are UDUNITS strings in SI; :mod:`granxr.units` converts them.
 
@@ -108,35 +109,73 @@ COLUMNS: dict[str, Column] = {c.name: c for c in _TABLE}
 
 
 def register_column(
-    name: str, units: str | None, dtype: str = "float64", long_name: str | None = None
+    name: str,
+    units: str | None = None,
+    dtype: str = "float64",
+    long_name: str | None = None,
+    *,
+    dimension: str | None = None,
 ) -> Column:
     """Add (or replace) a column in the table, e.g. for a deck's own ``c_`` compute.
+
+    A column with units (given, or from ``dimension``) is read with them and converted
+    by ``units=`` of the openers and by :func:`granxr.units.to_units`; one without is
+    read as it is, and ``to_units`` names it in a :class:`granxr.errors.UnitsWarning`.
 
     Parameters
     ----------
     name : str
         Column name as LIGGGHTS writes it.
     units : str or None
-        UDUNITS string in SI.
+        UDUNITS string in SI (``"J"``, ``"N m"``, ``"kg m-3"``).
     dtype : {"float64", "int32", "int64", "str"}
         Storage type.
     long_name : str, optional
         Defaults to the name.
+    dimension : str, optional
+        The physical quantity instead of (or as well as) ``units``: a key of
+        :data:`granxr.units.DIMENSIONS` (``"energy"``, ``"force"``, ``"velocity"``...),
+        stored as its SI units.
 
     Returns
     -------
     Column
         The new entry.
 
+    Raises
+    ------
+    ValueError
+        For an unknown ``dtype`` or ``dimension``, a malformed ``units`` string, or
+        ``units`` and ``dimension`` of different dimensions.
+
     Examples
     --------
     >>> col = register_column("c_ke", "J", long_name="kinetic energy per atom")
     >>> column_info("c_ke").units
     'J'
+    >>> register_column("c_ke", dimension="energy").units
+    'J'
+    >>> register_column("c_ke", "N", dimension="energy")
+    Traceback (most recent call last):
+    ...
+    ValueError: register_column('c_ke'): units 'N' are not those of dimension 'energy' ('J')
     >>> _ = COLUMNS.pop("c_ke")
     """
+    from granxr.units import dimension_units, parse_units
+
     if dtype not in ("float64", "int32", "int64", "str"):
         raise ValueError(f"dtype must be float64, int32, int64 or str, not {dtype!r}")
+    if units is not None:
+        parse_units(units)  # a malformed string raises here, not at conversion
+    if dimension is not None:
+        si = dimension_units(dimension)
+        if units is None:
+            units = si
+        elif parse_units(units)[1:] != parse_units(si)[1:]:
+            raise ValueError(
+                f"register_column({name!r}): units {units!r} are not those of dimension "
+                f"{dimension!r} ({si!r})"
+            )
     col = Column(name, units, dtype, long_name or name)
     COLUMNS[name] = col
     return col

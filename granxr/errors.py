@@ -29,6 +29,7 @@ __all__ = [
     "QueryError",
     "ConcatError",
     "MissingVariableError",
+    "UnitsWarning",
 ]
 
 
@@ -256,3 +257,11 @@ def _rebuild_missing(cls, what, missing, available, path, hint):
 
 class OptionError(GranxrError, ValueError):
     """An unknown option name or an invalid value given to :class:`granxr.set_options`."""
+
+
+class UnitsWarning(UserWarning):
+    """Variables that a unit conversion left as they were (no units, or units it cannot read).
+
+    Issued with :func:`warnings.warn` by :func:`granxr.units.to_units`; the message names
+    the variables. A warning, not an error: the other variables are converted.
+    """

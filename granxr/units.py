@@ -1,25 +1,42 @@
-"""The four unit systems of granxr and conversion between them.
+"""The unit systems of granxr and conversion between them.
 
-=========  ======  ======  ======
-system     length  time    mass
-=========  ======  ======  ======
-``si``     m       s       kg
-``micro``  um      us      ug
-``cgs``    cm      s       g
-``nano``   nm      ns      ng
-=========  ======  ======  ======
+================  ======  ======  ======
+system            length  time    mass
+================  ======  ======  ======
+``si``            m       s       kg
+``micro``         um      us      ug
+``cgs``           cm      s       g
+``nano``          nm      ns      ng
+``micro_pygran``  um      s       ug
+``nano_pygran``   nm      s       ng
+================  ======  ======  ======
+
+**"micro" and "nano" mean different things in different tools.** granxr's ``micro``
+is um/us/ug and ``nano`` nm/ns/ng (time scaled with length, so a velocity in
+``um us-1`` has the same number as in ``m s-1``). PyGran's ``units('micro')`` keeps
+seconds: um/s/ug (velocities 1e6 times granxr's micro, forces 1e12 times), and its
+``nano`` is nm/s/ng; ``micro_pygran`` and ``nano_pygran`` are
+those systems, for numbers that match PyGran's. LIGGGHTS' (LAMMPS') ``units micro``
+is um/us/**pg** and ``units nano`` nm/ns/**ag** (attograms): granxr's micro and nano
+differ from them in mass (by 1e6 and 1e9). granxr reads dump values as SI (``units si``
+decks); values from a deck with another ``units`` are not rescaled on reading.
 
 Conversion works on the UDUNITS ``units`` string of each variable: the string is
 split into powers of base units (``"m s-1"`` is length / time, ``"N"`` is
 mass length / time²), so derived quantities (force, velocity, angular velocity,
-density, stress, energy...) convert consistently. Everything here is pure: no
-global state, inputs are never modified.
+density, stress, energy...) convert consistently. A float variable without units
+holds its values as read (SI); :func:`to_units` converts it when the column table
+knows its units (:func:`granxr.conventions.register_column`, by ``units=`` or by
+``dimension=``) and otherwise leaves it with a :class:`granxr.errors.UnitsWarning`
+naming it. Everything here is pure: no global state, inputs are never modified.
 
 Examples
 --------
 >>> from granxr.units import conversion
 >>> conversion("m s-1", "micro")
 (1.0, 'um us-1')
+>>> conversion("m s-1", "micro_pygran")
+(1000000.0, 'um s-1')
 >>> conversion("N", "cgs")
 (100000.0, 'g cm s-2')
 """
@@ -32,7 +49,15 @@ from typing import TypeVar
 
 import xarray as xr
 
-__all__ = ["SYSTEMS", "conversion", "parse_units", "round_factor", "to_units"]
+__all__ = [
+    "DIMENSIONS",
+    "SYSTEMS",
+    "conversion",
+    "dimension_units",
+    "parse_units",
+    "round_factor",
+    "to_units",
+]
 
 # base dimensions tracked: mass, length, angle (kept so 'rad s-1' stays readable), time
 _DIMS = ("M", "L", "rad", "T")
@@ -94,6 +119,34 @@ SYSTEMS: dict[str, dict[str, tuple[str, float]]] = {
     "micro": {"M": ("ug", 1e-9), "L": ("um", 1e-6), "T": ("us", 1e-6)},
     "cgs": {"M": ("g", 1e-3), "L": ("cm", 1e-2), "T": ("s", 1.0)},
     "nano": {"M": ("ng", 1e-12), "L": ("nm", 1e-9), "T": ("ns", 1e-9)},
+    # PyGran's own "micro" and "nano" (pygran_analysis.tools.conversion): seconds kept
+    "micro_pygran": {"M": ("ug", 1e-9), "L": ("um", 1e-6), "T": ("s", 1.0)},
+    "nano_pygran": {"M": ("ng", 1e-12), "L": ("nm", 1e-9), "T": ("s", 1.0)},
+}
+
+#: physical quantity -> its SI units: what ``register_column(name, dimension=...)`` accepts
+DIMENSIONS: dict[str, str] = {
+    "dimensionless": "1",
+    "length": "m",
+    "area": "m2",
+    "volume": "m3",
+    "time": "s",
+    "frequency": "s-1",
+    "mass": "kg",
+    "velocity": "m s-1",
+    "acceleration": "m s-2",
+    "angular velocity": "rad s-1",
+    "force": "N",
+    "torque": "N m",
+    "energy": "J",
+    "power": "W",
+    "pressure": "Pa",
+    "stress": "Pa",
+    "density": "kg m-3",
+    "momentum": "kg m s-1",
+    "angular momentum": "kg m2 s-1",
+    "moment of inertia": "kg m2",
+    "temperature": "K",
 }
 
 # SI names used when a result has exactly these dimensions
@@ -309,10 +362,54 @@ def conversion(units: str, system: str) -> tuple[float, str]:
     return round_factor(to_si / size), _format(dims, other, system)
 
 
-def _convert_variable(var: xr.Variable, system: str) -> xr.Variable:
+def dimension_units(dimension: str) -> str:
+    """SI units of a physical quantity named in :data:`DIMENSIONS`.
+
+    Parameters
+    ----------
+    dimension : str
+        A key of :data:`DIMENSIONS` (``"energy"``, ``"force"``, ``"velocity"``...).
+
+    Returns
+    -------
+    str
+        Its UDUNITS string in SI.
+
+    Raises
+    ------
+    ValueError
+        If the quantity is not in :data:`DIMENSIONS` (the message lists them).
+
+    Examples
+    --------
+    >>> dimension_units("energy"), dimension_units("angular velocity")
+    ('J', 'rad s-1')
+    >>> conversion(dimension_units("energy"), "micro")
+    (1000000000.0, 'ug um2 us-2')
+    """
+    if dimension not in DIMENSIONS:
+        raise ValueError(f"unknown dimension {dimension!r}; choose from {sorted(DIMENSIONS)}")
+    return DIMENSIONS[dimension]
+
+
+def _convert_variable(var: xr.Variable, system: str, name) -> tuple[xr.Variable, str | None]:
+    """One variable in ``system``, and why it was left as it is (None when it was not).
+
+    A float variable without units takes its units from the column table (its values
+    are as read, SI); without an entry there it is left alone and reported."""
     units = var.attrs.get("units")
+    attrs = var.attrs
     if not isinstance(units, str):
-        return var
+        if getattr(var.dtype, "kind", "") not in "fc":
+            return var, None  # counts, flags, indices, strings: nothing to scale
+        from granxr.conventions import column_info
+
+        units = column_info(str(name)).units
+        if units is None:
+            return var, None if system == "si" else "no units"
+        attrs = {**attrs, "units": units}
+    if _system_part(units) is None:
+        return var, f"units {units!r} not understood"
     factor, new_units = conversion(units, system)
     if factor == 1.0:
         out = var.copy(deep=False)
@@ -321,31 +418,63 @@ def _convert_variable(var: xr.Variable, system: str) -> xr.Variable:
         if getattr(var.dtype, "kind", "f") in "iu":
             data = data.astype("float64")
         out = var.copy(deep=False, data=data * factor)
-    out.attrs = {**var.attrs, "units": new_units}
-    return out
+    out.attrs = {**attrs, "units": new_units}
+    return out, None
+
+
+def _warn_unconverted(problems: dict, system: str) -> None:
+    if not problems:
+        return
+    import warnings
+
+    from granxr.errors import UnitsWarning
+
+    listed = "; ".join(f"{name} ({why})" for name, why in problems.items())
+    warnings.warn(
+        UnitsWarning(
+            f"to_units({system!r}) left {len(problems)} variable(s) as they were, not "
+            f"converted: {listed}. Declare a column with granxr.conventions.register_column("
+            "name, dimension=...) or units=..., or set the variable's attrs['units']"
+        ),
+        stacklevel=3,
+    )
 
 
 T = TypeVar("T", xr.Dataset, xr.DataArray)
 
 
 def to_units(obj: T, system: str) -> T:
-    """Express a Dataset or DataArray in one of the four unit systems.
+    """Express a Dataset or DataArray in one of granxr's unit systems.
 
     Every variable with a ``units`` attribute is scaled and gets the units
     string of the target system; ``attrs["units_system"]`` records the system.
-    Variables without units (unknown dump columns) are left alone.
+    A float variable without units (a dump column such as ``c_ke``) holds its
+    values as read (SI): it is converted when the column table knows its units
+    (:func:`granxr.conventions.register_column`, by ``units=`` or
+    ``dimension=``), and otherwise left as it is with a
+    :class:`granxr.errors.UnitsWarning` naming it (none for ``"si"``, where
+    there is nothing to convert). Integer and string variables without units
+    (counts, ids, flags) are left alone.
 
     Parameters
     ----------
     obj : xarray.Dataset or xarray.DataArray
         Data with UDUNITS ``units`` attributes (as granxr writes them).
-    system : {"si", "micro", "cgs", "nano"}
-        Target unit system.
+    system : str
+        Target unit system, a key of :data:`SYSTEMS`: ``"si"``, ``"micro"``
+        (um us ug), ``"cgs"``, ``"nano"`` (nm ns ng), ``"micro_pygran"``
+        (um s ug) or ``"nano_pygran"`` (nm s ng).
 
     Returns
     -------
     same type as ``obj``
         A new object; ``obj`` is not modified. Dask-backed data stays lazy.
+
+    Warns
+    -----
+    granxr.errors.UnitsWarning
+        Naming the float variables left unconverted: no units and no column-table
+        entry, or a ``units`` string that cannot be read.
 
     Examples
     --------
@@ -359,20 +488,45 @@ def to_units(obj: T, system: str) -> T:
     >>> back = to_units(micro, "si")
     >>> bool(abs(back.fx - ds.fx).max() < 1e-15)
     True
+
+    A column without units is named in a warning, or converted once declared:
+
+    >>> import warnings
+    >>> ke = ds.assign(c_ke=0.5 * ds.mass * ds.vx**2)
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     _ = to_units(ke, "micro")
+    >>> type(caught[0].message).__name__, "c_ke (no units)" in str(caught[0].message)
+    ('UnitsWarning', True)
+    >>> from granxr.conventions import COLUMNS, register_column
+    >>> _ = register_column("c_ke", dimension="energy")
+    >>> to_units(ke, "micro").c_ke.attrs["units"]
+    'ug um2 us-2'
+    >>> _ = COLUMNS.pop("c_ke")
     """
     _check_system(system)
+    problems: dict = {}
+
+    def convert(name, variable):
+        out, why = _convert_variable(variable, system, name)
+        if why is not None:
+            problems[str(name)] = why
+        return out
+
     if isinstance(obj, xr.DataArray):
-        variable = _convert_variable(obj.variable, system)
-        coords = {name: _convert_variable(c.variable, system) for name, c in obj.coords.items()}
+        variable = convert(obj.name, obj.variable)
+        coords = {name: convert(name, c.variable) for name, c in obj.coords.items()}
         out = xr.DataArray(variable, coords=coords, name=obj.name)
         out.attrs["units_system"] = system
+        _warn_unconverted(problems, system)
         return out
     if not isinstance(obj, xr.Dataset):
         raise TypeError(
             f"to_units expects an xarray Dataset or DataArray, not {type(obj).__name__}"
         )
-    coords = {name: _convert_variable(obj[name].variable, system) for name in obj.coords}
-    data_vars = {name: _convert_variable(obj[name].variable, system) for name in obj.data_vars}
+    coords = {name: convert(name, obj[name].variable) for name in obj.coords}
+    data_vars = {name: convert(name, obj[name].variable) for name in obj.data_vars}
     out = obj.assign_coords(coords).assign(data_vars)
     out.attrs = {**obj.attrs, "units_system": system}
+    _warn_unconverted(problems, system)
     return out

@@ -8,6 +8,7 @@ import xarray as xr
 
 import granxr
 from granxr.cli import main
+from granxr.errors import UnitsWarning
 from granxr.io.export.netcdf import convert, to_netcdf
 from granxr.testing import INT_FILL, make_trajectory, write_dump
 from granxr.units import SYSTEMS, conversion, to_units
@@ -21,9 +22,10 @@ def test_units_round_trip_and_derived_quantities(system):
     ds = make_trajectory(10, 2, seed=0)
     out = to_units(ds, system)
     assert out.attrs["units_system"] == system and ds.attrs["units_system"] == "si"  # pure
-    length = {"si": 1, "micro": 1e6, "cgs": 1e2, "nano": 1e9}[system]
-    mass = {"si": 1, "micro": 1e9, "cgs": 1e3, "nano": 1e12}[system]
-    time = {"si": 1, "micro": 1e6, "cgs": 1, "nano": 1e9}[system]
+    length = {"si": 1, "micro": 1e6, "cgs": 1e2, "nano": 1e9}[system.removesuffix("_pygran")]
+    mass = {"si": 1, "micro": 1e9, "cgs": 1e3, "nano": 1e12}[system.removesuffix("_pygran")]
+    time = {"si": 1, "micro": 1e6, "cgs": 1, "nano": 1e9}
+    time = 1 if system.endswith("_pygran") else time[system]  # PyGran's systems keep seconds
     np.testing.assert_allclose(out.x.values, ds.x.values * length, rtol=1e-14)
     np.testing.assert_allclose(out.vx.values, ds.vx.values * length / time, rtol=1e-14)
     np.testing.assert_allclose(out.fx.values, ds.fx.values * mass * length / time**2, rtol=1e-14)
@@ -121,7 +123,8 @@ def test_netcdf_of_lazy_corpus_and_streaming_convert_identical(tmp_path, data_di
     with xr.open_dataset(tmp_path / "a.nc") as a, xr.open_dataset(tmp_path / "b.nc") as b:
         xr.testing.assert_identical(a.load(), eager)
         xr.testing.assert_identical(b.load(), eager)
-    reopened = granxr.open_trajectory(tmp_path / "b.nc", units="cgs")  # NetCDF by content
+    with pytest.warns(UnitsWarning, match=r"c_ke \(no units\)"):  # c_ke: no units, kept
+        reopened = granxr.open_trajectory(tmp_path / "b.nc", units="cgs")  # NetCDF by content
     assert reopened.attrs["units_system"] == "cgs"
     np.testing.assert_allclose(reopened.x.values, eager.x.values * 100)
 
