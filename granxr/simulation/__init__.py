@@ -24,6 +24,8 @@ _LAZY = {
     "continue_run": "granxr.simulation.restart:continue_run",
     "resume_run": "granxr.simulation.restart:resume_run",
     "open_run": "granxr.simulation.restart:open_run",
+    "work_precision": "granxr.simulation.timestep_benchmark:work_precision",
+    "plot_work_precision": "granxr.simulation.timestep_benchmark:plot_work_precision",
 }
 
 __all__ = ["run", "RunResult", "sweep", "ingest", *_LAZY]
