@@ -3,6 +3,7 @@ LIGGGHTS (issue 15, item 5)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 import granxr
 from granxr.analysis.neighbors import body_coordination, contacts, coordination, overlaps
 from granxr.errors import LocalFormatError
+from granxr.simulation.parts import Output
 from granxr.testing import make_trajectory
 
 DATA = Path(__file__).parent / "data" / "contacts" / "multisphere"
@@ -182,8 +184,8 @@ def test_clump_scene_checks():
         Species("d", params.glass, Constant(0.002), clump=Clump(DIMER))
     assert Species("d", params.glass, Constant(0.001), clump=Clump(DIMER)).radius.radius == 0.001
     sphere = Species("s", params.glass, Constant(0.001))
-    with pytest.raises(SceneError, match="every species must be a clump"):
-        clump_scene(species=(*clump_scene().species, sphere))
+    mixed = clump_scene(species=(*clump_scene().species, sphere))  # clumps beside spheres
+    assert [sp.clump is None for sp in mixed.species] == [False, True]
     with pytest.raises(SceneError, match="bodies output needs clump species"):
         clump_scene(species=(sphere,))
     with pytest.raises(SceneError, match="'mol' column"):
@@ -279,3 +281,132 @@ def test_clump_run_contacts_exclude_the_pairs_inside_a_body(clump_run):
     assert zb.sizes["body"] == N_BODIES and float(zb.isel(frame=-1).sum()) > 0
     z = spheres.gran.coordination(body="mol")
     assert float(z.isel(frame=-1).sum()) == 2 * int(between.ncontacts.isel(step=-1))
+
+
+# -- clumps beside plain spheres (fix multisphere and fix nve/sphere in one scene) ------------
+
+N_MIXED = 40  # bodies: LIGGGHTS splits them by the number fractions, 20 dimers and 20 balls
+
+
+def mixed_scene(**changes):
+    from granxr.simulation.distributions import Constant
+    from granxr.simulation.parts import Species
+
+    base = clump_scene()
+    ball = Species("ball", base.species[0].material, Constant(0.001))
+    stage = dataclasses.replace(base.stages[0], steps=6000, outputs=(
+        Output("particles", 2000, columns=("id", "type", "x", "y", "z", "vz", "radius", "mol")),
+        Output("bodies", 2000)))  # fmt: skip
+    out = base.replace(
+        species=(base.species[0], ball),
+        insertion=dataclasses.replace(base.insertion, count=N_MIXED),
+        stages=(stage,),
+    )
+    return out.replace(**changes) if changes else out
+
+
+def test_mixed_scene_deck_writes_both_templates_and_both_integrators():
+    lines = mixed_scene().to_deck().splitlines()
+    (ms,) = [x for x in lines if "particletemplate/multisphere" in x]
+    (sphere,) = [x for x in lines if "particletemplate/sphere" in x]
+    assert "atom_type 1 " in ms and ms.endswith(" type 1")
+    assert sphere.startswith("fix pts_ball_0 all particletemplate/sphere ")
+    assert "atom_type 2 density constant 2500.0 radius constant 0.001" in sphere
+    (pdd,) = [x for x in lines if "particledistribution" in x]
+    assert pdd.endswith(" 2 pts_dimer_0 0.5 pts_ball_0 0.5")
+    # nve/sphere first: multisphere then sets each body's spheres from the body again
+    assert lines.index("fix integrate all nve/sphere") + 1 == lines.index("fix ms all multisphere")
+    # a clump-only scene keeps its one integrator
+    assert "nve/sphere" not in clump_scene().to_deck()
+
+
+def test_two_clump_species_get_consecutive_multisphere_types():
+    from granxr.simulation.parts import Clump, Species
+
+    base = mixed_scene()
+    trimer = Clump(((-0.0016, 0, 0, 0.001), (0, 0, 0, 0.001), (0.0016, 0, 0, 0.001)), ntry=20000)
+    scene = base.replace(species=(*base.species, Species("trimer", base.species[0].material,
+                                                         None, clump=trimer)))  # fmt: skip
+    templates = [x for x in scene.to_deck().splitlines() if "particletemplate/" in x]
+    assert [x.split()[-1] for x in templates if "multisphere" in x] == ["1", "2"]
+    assert [x.split()[1] for x in templates] == ["pts_dimer_0", "pts_ball_0", "pts_trimer_0"]
+
+
+def test_clumps_refuse_heat():
+    from granxr.errors import SceneError
+    from granxr.simulation.scene import Heat
+
+    with pytest.raises(SceneError, match=r"clump species \['dimer'\].*does not support heat"):
+        mixed_scene(heat=Heat(1.0, 10.0, 300.0))
+
+
+def test_contacts_treat_mol_minus_one_as_no_body():
+    # LIGGGHTS writes mol -1 for the free spheres of a mixed scene: touching free spheres
+    # are contacts, however many share the -1
+    ds = make_trajectory(n_particles=150, n_frames=2, seed=0)
+    every = contacts(ds)
+    ds["mol"] = (ds["particle"] * 0 - 1).astype(np.int32)
+    assert every.sizes["contact"] > 0
+    assert contacts(ds, body="mol").sizes["contact"] == every.sizes["contact"]
+    assert body_coordination(ds).sizes["body"] == 0
+
+
+@pytest.mark.liggghts
+def test_mixed_clumps_and_spheres_run(tmp_path):
+    from granxr.simulation import run
+
+    result = run(mixed_scene(), tmp_path / "run", progress=False)
+    assert result.status == "ok", result.error
+    ds = granxr.open_trajectory(result.outputs["particles"]).load()
+    bodies = granxr.open_bodies(result.outputs["bodies"])
+    last, first = ds.isel(frame=-1), ds.isel(frame=1)
+    balls = last.type == 2
+    n_balls = int(balls.sum())
+    n_dimers = bodies.sizes["body"]
+    assert n_dimers + n_balls == N_MIXED and n_dimers > 5 and n_balls > 5
+    assert ds.natoms.values.tolist() == [0, *[2 * n_dimers + n_balls] * 3]
+    # the free spheres have no body (mol -1), every body has its two spheres
+    assert set(last.mol.values[balls.values].tolist()) == {-1}
+    mol = last.mol.values[~balls.values]
+    assert sorted(set(mol.tolist())) == bodies.body.values.tolist()
+    assert all((mol == b).sum() == 2 for b in bodies.body.values)
+    # the free spheres fell and came to rest on the floor or on other grains (fix
+    # nve/sphere moved them: alone, fix multisphere leaves them where they were inserted)
+    z0, z1 = first.z.values[balls.values], last.z.values[balls.values]
+    assert (np.abs(z1 - z0) > 1e-4).sum() > n_balls // 2 and z1.mean() < z0.mean()
+    assert z1.max() < 0.008  # inserted up to z = 20 mm: all in the bed of a few layers
+    # the dimers stayed rigid: their two spheres 1.6 mm apart (fix nve/sphere ran first,
+    # so fix multisphere set the spheres from the bodies after it)
+    for b in bodies.body.values:
+        pair = last.where(last.mol == b, drop=True)
+        d = np.sqrt(sum(float(pair[c].diff("particle")[0]) ** 2 for c in "xyz"))
+        assert abs(d - 0.0016) < 2e-6
+    # contacts between the grains, without the pair inside each dimer
+    every = ds.isel(frame=[-1]).gran.contacts()
+    between = ds.isel(frame=[-1]).gran.contacts(body="mol")
+    assert every.sizes["contact"] - between.sizes["contact"] == n_dimers
+    ids = dict(zip(last.particle.values.tolist(), last.type.values.tolist(), strict=True))
+    kinds = {tuple(sorted((ids[i], ids[j])))
+             for i, j in zip(between.i.values, between.j.values, strict=True)}  # fmt: skip
+    assert (2, 2) in kinds or (1, 2) in kinds  # free spheres take part in contacts
+
+
+@pytest.mark.liggghts
+def test_nve_sphere_before_multisphere_leaves_a_clump_run_unchanged(tmp_path):
+    # the mixed deck's premise: with fix nve/sphere written before fix multisphere, the
+    # bodies move exactly as under fix multisphere alone (same dump, digit for digit)
+    from granxr.simulation import run
+
+    stage = dataclasses.replace(clump_scene().stages[0], steps=3000, outputs=(
+        Output("particles", 1000, columns=("id", "x", "y", "z", "vx", "vy", "vz")),))  # fmt: skip
+    deck = clump_scene(stages=(stage,)).to_deck()
+    both = deck.replace("fix ms all multisphere\n",
+                        "fix integrate all nve/sphere\nfix ms all multisphere\n")  # fmt: skip
+    assert both != deck
+    texts = []
+    for name, text in (("alone", deck), ("both", both)):
+        result = run(text, tmp_path / name, progress=False)
+        assert result.status == "ok", result.error
+        texts.append((tmp_path / name / "post" / "particles_fill.dump").read_text())
+    assert texts[0] == texts[1] and texts[0].count("ITEM: TIMESTEP") == 4
+    assert len(texts[0].splitlines()) > 3 * 2 * N_BODIES

@@ -32,7 +32,8 @@ def _check_body(ds: xr.Dataset, body: str) -> None:
 
 
 def _body_lookup(ds: xr.Dataset, body: str):
-    """Per frame, sorted particle ids and their body ids (0 for none or missing)."""
+    """Per frame, sorted particle ids and their body ids (0 for none or missing; LIGGGHTS
+    writes ``mol`` -1 for a free sphere beside clumps, which is none too)."""
     frames = ds.sizes["frame"] if "frame" in ds.dims else None
     ids = ds["id"] if "id" in ds and "particle" in ds["id"].dims else ds["particle"]
     shape_like = ds["x"].reset_coords(drop=True)
@@ -49,6 +50,7 @@ def _body_lookup(ds: xr.Dataset, body: str):
         if fill is not None:
             bad |= values == fill
         values = np.where(bad, 0, values).astype(np.int64)
+    values[values < 0] = 0  # -1: a sphere of no body
     ids_v = np.asarray(
         ids.reset_coords(drop=True).broadcast_like(shape_like).transpose(*shape_like.dims).values
     )

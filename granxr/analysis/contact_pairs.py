@@ -274,8 +274,8 @@ def contacts(
         A per-particle integer variable naming the rigid body (clump) each sphere
         belongs to, e.g. ``"mol"`` (LIGGGHTS ``fix multisphere`` writes the body id
         there). Pairs of two spheres of the same body (equal ids > 0) are left out:
-        they overlap by construction and are no contacts. Spheres with id 0 (or the
-        fill value) belong to no body.
+        they overlap by construction and are no contacts. Spheres with id <= 0 (LIGGGHTS
+        writes -1 for a plain sphere beside clumps) or the fill value belong to no body.
 
     Returns
     -------

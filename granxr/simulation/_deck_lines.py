@@ -59,6 +59,8 @@ def _wall_line(scene: Scene, i: int, wall, model: str) -> str:
         geometry = f"{wall.axis}plane {_num(wall.position)}"
     else:
         geometry = f"{wall.axis}cylinder {_num(wall.radius)} {_nums(wall.center)}"
+    if wall.temperature is not None:  # a hot (or cold) wall: Scene.heat
+        geometry += f" temperature {_num(wall.temperature)}"
     return (f"fix wall{i} all wall/gran {model} primitive "
             f"type {scene.type_of(wall.material)} {geometry}")  # fmt: skip
 
@@ -88,6 +90,8 @@ def _mesh_line(scene: Scene, mesh) -> str:
         line += f" move {_nums(mesh.translate)}"
     if mesh.rotate is not None:
         line += f" rotate axis {_nums(mesh.rotate[0])} angle {_num(mesh.rotate[1])}"
+    if mesh.temperature is not None:  # a mesh keyword, before the servo keywords
+        line += f" temperature {_num(mesh.temperature)}"
     if mesh.servo is not None:
         line += _servo_keywords(scene, mesh)
     return line

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from granxr.errors import SceneError
 from granxr.simulation._validate import set_field
-from granxr.simulation.parts import HEAT_COLUMNS, Heat
+from granxr.simulation.parts import HEAT_COLUMNS, Heat, wall_names
 
 if TYPE_CHECKING:
     from granxr.simulation.scene import Scene
@@ -55,12 +55,9 @@ def _check_monitoring_and_clumps(scene: Scene) -> None:
                     f"{column[2:].split('[')[0]!r} is defined by the extra_commands of stage "
                     f"{scene.stage_names()[k]!r} or before"
                 )
+    # clumps and plain spheres may mix: fix multisphere moves the bodies, fix nve/sphere the
+    # free spheres (the deck writes it first, so multisphere then sets its bodies' spheres)
     clumps = [sp.clump is not None for sp in scene.species]
-    if any(clumps) and not all(clumps):
-        raise SceneError(
-            "every species must be a clump when one is (fix multisphere "
-            f"integrates the whole scene): clumps {clumps}"
-        )
     outputs = [o for st in scene.stages for o in st.outputs]
     if not any(clumps):
         if any(o.kind == "bodies" for o in outputs):
@@ -84,13 +81,26 @@ def _check_heat(scene: Scene) -> None:
         set_field(scene, "heat", Heat(**scene.heat))
     heat = scene.heat
     columns = {c for st in scene.stages for o in st.outputs for c in o.columns}
+    hot = [*(f"wall {n!r}" for n, w in zip(wall_names(scene), scene.walls, strict=True)
+             if w.temperature is not None),
+           *(f"mesh {m.name!r}" for m in scene.meshes if m.temperature is not None)]  # fmt: skip
     if heat is None:
         used = sorted(columns & set(HEAT_COLUMNS))
         if used:
             raise SceneError(f"Output columns {used} need Scene.heat (heat conduction)")
+        if hot:
+            raise SceneError(
+                f"the temperature of {', '.join(hot)} needs Scene.heat (heat conduction)"
+            )
         return
     if not isinstance(heat, Heat):
         raise SceneError(f"Scene.heat must be a Heat, got {heat!r}")
+    clumps = [sp.name for sp in scene.species if sp.clump is not None]
+    if clumps:  # LIGGGHTS' fix multisphere documents it (3.8 runs it, with no body heat)
+        raise SceneError(
+            f"Scene.heat with clump species {clumps}: LIGGGHTS' fix multisphere does not "
+            "support heat transfer (each sphere of a body would keep its own temperature)"
+        )
     names = [s.name for s in scene.species]
     for name in ("conductivity", "capacity"):
         heat.values(name, names)

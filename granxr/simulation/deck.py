@@ -263,8 +263,10 @@ def _pair_section(scene: Scene, model: str, dt: float) -> list[str]:
 
 def _heat_section(scene: Scene, ntypes: int) -> list[str]:
     """Heat conduction (``Scene.heat``): per-type conductivity and capacity (a wall-only type
-    gets the first species' values, unused: walls exchange no heat), one initial
-    temperature (the first species'; different ones are set by :func:`_run_lines`)."""
+    gets the first species' values: LIGGGHTS uses its conductivity for the contacts with a
+    wall of fixed temperature, ``Wall``/``Mesh`` ``temperature``; other walls exchange no
+    heat), one initial temperature (the first species'; different ones are set by
+    :func:`_run_lines`)."""
     heat = scene.heat
     if heat is None:
         return []
@@ -348,8 +350,11 @@ def _first_insert_stage(scene: Scene) -> int:
 
 def _particles_section(scene: Scene, templates, seeds: list[int], insertion) -> list[str]:
     out = ["", "# particles"]
+    clump_species = [sp.name for sp in scene.species if sp.clump is not None]
     for (tid, atom_type, sp, r, _w), seed in zip(templates, seeds, strict=False):
-        out.append(_template_line(tid, seed, atom_type, sp, r))
+        # a multisphere template's type: 1, 2, ... per clump species (LIGGGHTS: consecutive)
+        ms_type = clump_species.index(sp.name) + 1 if sp.clump is not None else None
+        out.append(_template_line(tid, seed, atom_type, sp, r, ms_type))
     fraction_total = sum(sp.fraction for sp in scene.species)
     if scene.fraction_basis == "mass":  # species mass fractions; classes weighted by w r^3
         species_mass = {}
@@ -364,24 +369,40 @@ def _particles_section(scene: Scene, templates, seeds: list[int], insertion) -> 
     )
     pdd = f"particledistribution/discrete/{scene.fraction_basis}based"
     out.append(f"fix pdd all {pdd} {seeds[-2]} {len(templates)} {pairs}")
-    # clumps: fix multisphere integrates the bodies (every species is one, Scene checks)
-    integrate = "fix ms all multisphere" if _has_clumps(scene) else "fix integrate all nve/sphere"
-    return out + insertion + [integrate]
+    return out + insertion + _integrate_lines(scene)
+
+
+def _integrate_lines(scene: Scene) -> list[str]:
+    """Spheres: ``fix nve/sphere``; clumps: ``fix multisphere`` (it moves the bodies, and
+    leaves free spheres where they are). Clumps and spheres: both, ``nve/sphere`` first, so
+    that multisphere then sets every body's spheres from the body again (a clump run gives
+    the same trajectory, bit for bit, as with multisphere alone)."""
+    spheres = any(sp.clump is None for sp in scene.species)
+    if not _has_clumps(scene):
+        return ["fix integrate all nve/sphere"]
+    if not spheres:
+        return ["fix ms all multisphere"]
+    return [
+        "# clumps and spheres: nve/sphere moves the spheres, then multisphere the bodies",
+        "fix integrate all nve/sphere",
+        "fix ms all multisphere",
+    ]
 
 
 def _has_clumps(scene: Scene) -> bool:
     return any(sp.clump is not None for sp in scene.species)
 
 
-def _template_line(tid: str, seed: int, atom_type: int, sp, r: float) -> str:
-    """A species' particle template: a sphere of radius ``r``, or its multisphere clump."""
+def _template_line(tid: str, seed: int, atom_type: int, sp, r: float, ms_type=None) -> str:
+    """A species' particle template: a sphere of radius ``r``, or its multisphere clump
+    (of multisphere type ``ms_type``)."""
     head = f"fix {tid} all particletemplate/"
     density = f"atom_type {atom_type} density constant {_num(sp.material.density)}"
     if sp.clump is None:
         return f"{head}sphere {seed} {density} radius constant {_num(r)}"
     spheres = " ".join(_nums(sphere) for sphere in sp.clump.spheres)
     return (f"{head}multisphere {seed} {density} nspheres {sp.clump.nspheres} "
-            f"ntry {sp.clump.ntry} spheres {spheres} type 1")  # fmt: skip
+            f"ntry {sp.clump.ntry} spheres {spheres} type {ms_type or 1}")  # fmt: skip
 
 
 def _thermo_section(scene: Scene) -> list[str]:

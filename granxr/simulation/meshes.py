@@ -128,6 +128,9 @@ class Mesh:
     first species' material. ``stress=True`` makes it a ``mesh/surface/stress`` so
     mesh outputs can write wall stresses. ``servo`` (a :class:`Servo`) makes it a servo
     wall (``mesh/surface/stress/servo``): LIGGGHTS moves it to hold a target force.
+    ``temperature`` (K, needs :attr:`Scene.heat <granxr.simulation.scene.Scene.heat>`) holds
+    a wall mesh at that fixed temperature: it exchanges heat with the particles touching it
+    (LIGGGHTS' ``fix mesh/surface ... temperature``); without it the mesh is adiabatic.
 
     Examples
     --------
@@ -147,6 +150,7 @@ class Mesh:
     wall: bool = True
     stress: bool = False
     servo: Servo | None = None
+    temperature: float | None = None
 
     def __post_init__(self) -> None:
         check_identifier(self.name, "mesh name")
@@ -178,6 +182,10 @@ class Mesh:
                     f"mesh {self.name!r}: a servo wall is a wall mesh without "
                     "motion (LIGGGHTS moves it; no fix move/mesh with it)"
                 )
+        if self.temperature is not None:
+            if not self.wall:
+                raise SceneError(f"mesh {self.name!r}: only a wall mesh can have a temperature")
+            set_field(self, "temperature", _temperature(self.temperature, f"mesh {self.name!r}"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,9 +197,14 @@ class Wall:
     --------
     >>> Wall("plane", "z", position=0.0).axis
     'z'
+    >>> Wall("plane", "z", position=0.0, temperature=400.0).temperature
+    400.0
 
     A ``name`` lets a stage remove the wall (:attr:`Stage.remove`); the deck's fix
-    stays ``wall<i>`` (its index in :attr:`Scene.walls`).
+    stays ``wall<i>`` (its index in :attr:`Scene.walls`). ``temperature`` (K, needs
+    :attr:`Scene.heat <granxr.simulation.scene.Scene.heat>`) holds the wall at that fixed
+    temperature: it exchanges heat with the particles touching it (LIGGGHTS' ``fix wall/gran
+    ... temperature``); without it the wall is adiabatic.
     """
 
     kind: str
@@ -201,10 +214,14 @@ class Wall:
     center: tuple[float, float] = (0.0, 0.0)
     material: Material | None = None
     name: str | None = None
+    temperature: float | None = None
 
     def __post_init__(self) -> None:
         if self.name is not None:
             check_identifier(self.name, "wall name")
+        if self.temperature is not None:
+            what = f"wall {self.name!r}" if self.name else "wall"
+            set_field(self, "temperature", _temperature(self.temperature, what))
         choice(self.kind, "Wall.kind", ("plane", "cylinder"))
         choice(self.axis, "Wall.axis", ("x", "y", "z"))
         set_field(self, "center", vector(self.center, "Wall.center", 2))
@@ -218,3 +235,8 @@ class Wall:
             set_field(self, "radius", number(self.radius, "Wall.radius", positive=True))
         if self.material is not None:
             set_field(self, "material", material(self.material, "wall material"))
+
+
+def _temperature(value, what: str) -> float:
+    """A wall's fixed temperature: a finite number of kelvin above 0."""
+    return number(value, f"{what} temperature (K)", positive=True)

@@ -38,7 +38,8 @@ class Clump:
     """A rigid multisphere particle (LIGGGHTS ``fix particletemplate/multisphere``):
     ``spheres`` as ``(x, y, z, r)`` in the body frame (m), ``ntry`` Monte Carlo points
     LIGGGHTS uses for its mass, centre and inertia. A species with a clump inserts clumps
-    (``fix multisphere`` integrates them; every species of the scene must then be one).
+    (``fix multisphere`` integrates them; the plain sphere species of the same scene are
+    integrated by ``fix nve/sphere``, and LIGGGHTS writes ``mol`` -1 for them).
 
     Examples
     --------
