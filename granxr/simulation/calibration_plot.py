@@ -4,14 +4,10 @@ matplotlib is imported when a figure is drawn, never on ``import granxr``.
 
 Examples
 --------
->>> import tempfile, matplotlib
+>>> import matplotlib
 >>> matplotlib.use("Agg")
->>> from granxr.simulation.calibration import calibrate
->>> from granxr.simulation.calibration_synthetic import repose_angle, synthetic_sweep
->>> from granxr.simulation.scene import example_scene
->>> fit = calibrate(example_scene(), {"species[0].material.friction": (0.05, 1.0)},
-...                 {"angle": (float(repose_angle(0.4)), 0.5)}, analyze=None, budget=18,
-...                 root=tempfile.mkdtemp(), run_sweep=synthetic_sweep(), progress=False)
+>>> from granxr.simulation.calibration_synthetic import example_calibration
+>>> fit = example_calibration(0.4)
 >>> len(plot_convergence(fit, truth={"friction": 0.4})), len(plot_posterior(fit))
 (1, 1)
 """
@@ -27,16 +23,19 @@ import xarray as xr
 __all__ = ["plot_convergence", "plot_posterior"]
 
 
-def _axes(n: int, axes: Any):
+def _panels(fit: xr.Dataset, axes: Any) -> list[tuple[Any, str]]:
+    """``(axes, parameter name)`` pairs: one panel per parameter of ``fit``, on new axes or
+    on the ``axes`` given (one per parameter)."""
     import matplotlib.pyplot as plt
 
+    names = [str(p) for p in fit.parameter.values]
     if axes is None:
-        _, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.2), squeeze=False)
+        _, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.2), squeeze=False)
         axes = axes[0]
     axes = list(np.atleast_1d(axes))
-    if len(axes) != n:
-        raise ValueError(f"need {n} axes (one per parameter), got {len(axes)}")
-    return axes
+    if len(axes) != len(names):
+        raise ValueError(f"need {len(names)} axes (one per parameter), got {len(axes)}")
+    return list(zip(axes, names, strict=True))
 
 
 def plot_convergence(fit: xr.Dataset, *, truth: Mapping[str, float] | None = None,
@@ -58,22 +57,16 @@ def plot_convergence(fit: xr.Dataset, *, truth: Mapping[str, float] | None = Non
 
     Examples
     --------
-    >>> import tempfile, matplotlib
+    >>> import matplotlib
     >>> matplotlib.use("Agg")
-    >>> from granxr.simulation.calibration import calibrate
-    >>> from granxr.simulation.calibration_synthetic import synthetic_sweep
-    >>> from granxr.simulation.scene import example_scene
-    >>> fit = calibrate(example_scene(), {"species[0].material.friction": (0.05, 1.0)},
-    ...                 {"angle": (30.0, 0.5)}, analyze=None, budget=18,
-    ...                 root=tempfile.mkdtemp(), run_sweep=synthetic_sweep(), progress=False)
-    >>> ax, = plot_convergence(fit)
+    >>> from granxr.simulation.calibration_synthetic import example_calibration
+    >>> ax, = plot_convergence(example_calibration(0.4), truth={"friction": 0.4})
     >>> ax.get_xlabel()
     'LIGGGHTS runs'
     """
-    names = [str(p) for p in fit.parameter.values]
-    axes = _axes(len(names), axes)
+    panels = _panels(fit, axes)
     runs = fit.runs.values
-    for ax, name in zip(axes, names, strict=True):
+    for ax, name in panels:
         p = fit.sel(parameter=name)
         ax.fill_between(runs, p.lower.values, p.upper.values, alpha=0.3,
                         label=f"{fit.attrs.get('credible', 0.95):.0%} interval")  # fmt: skip
@@ -84,7 +77,7 @@ def plot_convergence(fit: xr.Dataset, *, truth: Mapping[str, float] | None = Non
         ax.set_xlabel("LIGGGHTS runs")
         ax.set_ylabel(name)
         ax.legend(fontsize="small")
-    return axes
+    return [ax for ax, _ in panels]
 
 
 def plot_posterior(fit: xr.Dataset, *, iteration: int = -1, bins: int = 40,
@@ -109,23 +102,17 @@ def plot_posterior(fit: xr.Dataset, *, iteration: int = -1, bins: int = 40,
 
     Examples
     --------
-    >>> import tempfile, matplotlib
-    >>> matplotlib.use("Agg")
-    >>> from granxr.simulation.calibration import calibrate
-    >>> from granxr.simulation.calibration_synthetic import synthetic_sweep
-    >>> from granxr.simulation.scene import example_scene
-    >>> fit = calibrate(example_scene(), {"species[0].material.friction": (0.05, 1.0)},
-    ...                 {"angle": (30.0, 0.5)}, analyze=None, budget=18,
-    ...                 root=tempfile.mkdtemp(), run_sweep=synthetic_sweep(), progress=False)
-    >>> ax, = plot_posterior(fit)
-    >>> ax.get_ylabel()
+    >>> import matplotlib.pyplot as plt
+    >>> plt.switch_backend("Agg")
+    >>> from granxr.simulation.calibration_synthetic import example_calibration
+    >>> fig, ax = plt.subplots()
+    >>> plot_posterior(example_calibration(0.3), iteration=0, axes=[ax])[0].get_ylabel()
     'posterior density'
     """
-    names = [str(p) for p in fit.parameter.values]
-    axes = _axes(len(names), axes)
+    panels = _panels(fit, axes)
     step = fit.isel(iteration=iteration)
     w = step.posterior_weight.values
-    for ax, name in zip(axes, names, strict=True):
+    for ax, name in panels:
         p = step.sel(parameter=name)
         lo, hi = float(p.prior_low), float(p.prior_high)
         ax.hist(fit.posterior_point.sel(parameter=name).values, bins=bins, range=(lo, hi),
@@ -140,4 +127,4 @@ def plot_posterior(fit: xr.Dataset, *, iteration: int = -1, bins: int = 40,
         ax.set_xlabel(name)
         ax.set_ylabel("posterior density")
         ax.legend(fontsize="small")
-    return axes
+    return [ax for ax, _ in panels]

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["repose_angle", "packing", "synthetic_model", "synthetic_sweep"]
+__all__ = ["repose_angle", "packing", "synthetic_model", "synthetic_sweep", "example_calibration"]
 
 
 def repose_angle(friction, rolling_friction=0.0, *, theta_max=38.0, mu0=0.25, roll=20.0):
@@ -142,3 +142,53 @@ def synthetic_sweep(model: Callable | None = None, *, seed_path: str = "seed") -
         return tree
 
     return run_sweep
+
+
+def example_calibration(friction: float = 0.4, *, budget: int = 18, root: Any = None,
+                        **kwargs: Any):  # fmt: skip
+    """A calibration of friction on the synthetic model, in about a second: for examples.
+
+    Calibrates ``species[0].material.friction`` of ``example_scene()`` from (0.05, 1.0) to
+    the angle :func:`repose_angle` gives at ``friction`` (sigma 0.5 degree), 3 seeds, with
+    :func:`synthetic_sweep`.
+
+    Parameters
+    ----------
+    friction : float
+        The friction the target angle is made with.
+    budget : int
+        Runs of the calibration.
+    root : path, optional
+        Where :func:`~granxr.simulation.calibrate` writes its result; by default a temporary
+        directory, removed once the result is in memory.
+    **kwargs
+        More arguments of :func:`~granxr.simulation.calibrate` (``method``, ``batch``...).
+
+    Returns
+    -------
+    xarray.Dataset
+        The :func:`~granxr.simulation.calibrate` result.
+
+    Examples
+    --------
+    >>> fit = example_calibration(0.3)
+    >>> int(fit.runs[-1]), fit.attrs["status"]
+    (18, 'budget')
+    """
+    import tempfile
+
+    from granxr.simulation.calibration import calibrate
+    from granxr.simulation.scene import example_scene
+
+    kwargs.setdefault("progress", False)
+    target = {"angle": (float(repose_angle(friction)), 0.5)}
+
+    def fit(folder):
+        return calibrate(example_scene(), {"species[0].material.friction": (0.05, 1.0)}, target,
+                         None, budget=budget, root=folder, run_sweep=synthetic_sweep(),
+                         **kwargs)  # fmt: skip
+
+    if root is not None:
+        return fit(root)
+    with tempfile.TemporaryDirectory(prefix="granxr-calibration-") as folder:
+        return fit(folder)
