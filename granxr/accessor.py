@@ -227,13 +227,21 @@ class GranDatasetAccessor(_GranBase):
         backend: Literal["auto", "numba", "numpy"] = "auto",
         among: xr.Dataset | Literal["all", "selection"] = "all",
         body: str | None = None,
+        by_type: bool = False,
     ) -> xr.DataArray:
         """Contacts per particle (on a selection, counted among all particles unless
-        ``among="selection"``); see :func:`granxr.analysis.neighbors.coordination`."""
+        ``among="selection"``; ``by_type=True``: per neighbour type, dim ``type_j``);
+        see :func:`granxr.analysis.neighbors.coordination`."""
         from granxr.analysis.neighbors import coordination
 
         return coordination(
-            self._obj, cutoff=cutoff, skin=skin, backend=backend, among=among, body=body
+            self._obj,
+            cutoff=cutoff,
+            skin=skin,
+            backend=backend,
+            among=among,
+            body=body,
+            by_type=by_type,
         )
 
     def body_coordination(
@@ -249,6 +257,21 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.neighbors import body_coordination
 
         return body_coordination(self._obj, body=body, cutoff=cutoff, skin=skin, backend=backend)
+
+    def overlap_filter(
+        self,
+        fraction: float,
+        *,
+        backend: Literal["auto", "numba", "numpy"] = "auto",
+        among: xr.Dataset | Literal["all", "selection"] = "all",
+        body: str | None = None,
+    ) -> xr.DataArray:
+        """Mask of the particles in no pair overlapping by more than ``fraction`` of the
+        reduced radius (PyGran's ``Neighbors.filter``);
+        see :func:`granxr.analysis.neighbors.overlap_filter`."""
+        from granxr.analysis.neighbors import overlap_filter
+
+        return overlap_filter(self._obj, fraction, backend=backend, among=among, body=body)
 
     def wall_contacts(self, walls: Plane | Sequence[Plane], *, skin: float = 0.0) -> xr.Dataset:
         """Contacts with primitive walls; see :func:`granxr.analysis.neighbors.wall_contacts`."""
@@ -311,6 +334,38 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.structure import center_of_mass
 
         return center_of_mass(self._obj, weights=weights, unwrap=unwrap)
+
+    def particle_volume(self) -> xr.DataArray:
+        """Sphere volume of each particle;
+        see :func:`granxr.analysis.properties.particle_volume`."""
+        from granxr.analysis.properties import particle_volume
+
+        return particle_volume(self._obj)
+
+    def particle_mass(self, *, density: float | None = None) -> xr.DataArray:
+        """Mass of each particle (``mass``, or density x volume);
+        see :func:`granxr.analysis.properties.particle_mass`."""
+        from granxr.analysis.properties import particle_mass
+
+        return particle_mass(self._obj, density=density)
+
+    def bounding_volume(
+        self,
+        *,
+        shape: Literal["box", "cylinder-x", "cylinder-y", "cylinder-z"] = "box",
+    ) -> xr.DataArray:
+        """Volume spanned by the particle centres per frame (PyGran's ``computeVolume``);
+        see :func:`granxr.analysis.properties.bounding_volume`."""
+        from granxr.analysis.properties import bounding_volume
+
+        return bounding_volume(self._obj, shape=shape)
+
+    def outer_radius(self, *, n: int = 100) -> xr.DataArray:
+        """Radius of the particle cloud (PyGran's ``computeRadius``);
+        see :func:`granxr.analysis.properties.outer_radius`."""
+        from granxr.analysis.properties import outer_radius
+
+        return outer_radius(self._obj, n=n)
 
     def packing_fraction(self, region: Any = None) -> xr.DataArray:
         """Solid volume fraction of a region (default the box), spheres cut exactly; see
@@ -557,6 +612,18 @@ class GranDatasetAccessor(_GranBase):
         from granxr.analysis.walls import mean_pressure
 
         return mean_pressure(self._obj, stress=stress, area=area, mesh=mesh)
+
+    def cell_average(
+        self,
+        variables: str | Sequence[str] | None = None,
+        *,
+        weights: str | None = "auto",
+    ) -> xr.Dataset:
+        """Volume- (or area-) weighted mean of cell data per frame (PyGran's
+        ``avgCellData``); see :func:`granxr.analysis.cell_data.cell_average`."""
+        from granxr.analysis.cell_data import cell_average
+
+        return cell_average(self._obj, variables, weights=weights)
 
 
 @xr.register_dataarray_accessor("gran")

@@ -46,7 +46,7 @@ def _norm(annotation):
 
 def test_every_documented_accessor_method_is_checked():
     names = {f"{cls.__name__}.{name}" for cls, name in METHODS}
-    assert len(names) == 37
+    assert len(names) == 43
     assert "GranDatasetAccessor.rdf" in names and "GranDataTreeAccessor.at_timestep" in names
 
 

@@ -65,6 +65,7 @@ def coordination(
     backend: Literal["auto", "numba", "numpy"] = "auto",
     among: xr.Dataset | Literal["all", "selection"] = "all",
     body: str | None = None,
+    by_type: bool = False,
 ) -> xr.DataArray:
     """Number of contacts of each particle in each frame.
 
@@ -89,11 +90,20 @@ def coordination(
         Per-particle body (clump) id variable, e.g. ``"mol"``: contacts between
         spheres of one body are not counted (see :func:`contacts`); computed from
         :func:`contacts` (not lazy). Per body: :func:`body_coordination`.
+    by_type : bool
+        Count contacts per type of the neighbour (PyGran's
+        ``Neighbors(..., binary=True).coon()``): the result gets a last dim
+        ``type_j`` (the ``type`` values of the neighbour pool, sorted) and
+        ``z.sel(type_j=2)`` is the number of type-2 particles touching each
+        particle; the sum over ``type_j`` is the plain count. Needs ``type``;
+        computed from :func:`contacts` (not lazy). PyGran counts neighbours
+        within ``2 * r_max`` of the centre: ``cutoff=2 * r_max`` gives its numbers.
 
     Returns
     -------
     xarray.DataArray
-        ``(frame, particle)`` float: the count, NaN where the particle is
+        ``(frame, particle)`` float (``(frame, particle, type_j)`` with
+        ``by_type=True``): the count, NaN where the particle is
         absent (so ``.mean("particle")`` is the mean coordination number).
         Lazy on dask: one task per frame chunk.
 
@@ -114,7 +124,20 @@ def coordination(
     True
     >>> bool((coordination(low, among="selection").fillna(-1) <= zl.fillna(-1)).all())
     True
+
+    Per type of the neighbour (a binary mixture: types 1 and 2):
+
+    >>> zt = coordination(ds.assign(type=ds.type * 0 + 1 + ds.particle % 2), by_type=True)
+    >>> zt.dims, zt.type_j.values.tolist(), bool((zt.sum("type_j") == z).all())
+    (('frame', 'particle', 'type_j'), [1, 2], True)
     """
+    if by_type:
+        from granxr.analysis._frames import require_variables
+
+        pool = _neighbour_pool(ds, among)
+        require_variables(pool if pool is not None else ds, ["type"], "coordination(by_type=True)")
+        c = contacts(ds, cutoff=cutoff, skin=skin, backend=backend, among=among, body=body)
+        return _count_by_type(c, ds, pool if pool is not None else ds)
     if body is not None:
         c = contacts(ds, cutoff=cutoff, skin=skin, backend=backend, among=among, body=body)
         return _count_from_contacts(c, ds)
@@ -223,6 +246,41 @@ def _count_from_contacts(c: xr.Dataset, ds: xr.Dataset) -> xr.DataArray:
     if "body" in c.attrs:
         out.attrs["body"] = c.attrs["body"]
     return out
+
+
+def _count_by_type(c: xr.Dataset, ds: xr.Dataset, pool: xr.Dataset) -> xr.DataArray:
+    """Contacts per particle of ``ds`` and per ``type`` of the neighbour (taken from ``pool``)."""
+    pos = _contact_frame_positions(c, ds)
+    shape = ds["x"].shape
+    nf = ds.sizes["frame"] if "frame" in ds.dims else 1
+    n = ds.sizes["particle"]
+    # row of each id per frame (+1, so that 0 means "not in ds"), and the type of each id
+    rows = _body_lookup(ds.assign(_row=ds["x"].notnull() * 0 + np.arange(1, n + 1)), "_row")
+    types = _body_lookup(pool, "type")
+    values = np.unique(np.concatenate([t for _, t in types] or [np.zeros(0, np.int64)]))
+    values = values[values != 0]  # 0: absent or fill
+    counts = np.zeros((nf, n, values.size))
+    for me, other in (("i", "j"), ("j", "i")):
+        row = _bodies_of(rows, pos, c[me].values) - 1
+        t_other = _bodies_of(types, pos, c[other].values)
+        kind = np.clip(np.searchsorted(values, t_other), 0, max(values.size - 1, 0))
+        ok = (row >= 0) & (t_other != 0)
+        np.add.at(counts, (pos[ok], row[ok], kind[ok]), 1)
+    present = np.asarray(ds["x"].notnull().transpose(*ds["x"].dims).values).reshape(nf, n)
+    counts = np.where(present[..., None], counts, np.nan)
+    dims = (*ds["x"].dims, "type_j")
+    coords = {k: v for k, v in ds["x"].coords.items()}
+    coords["type_j"] = ("type_j", values, {"long_name": "type of the neighbour"})
+    attrs = {"units": "1", "long_name": "contacts per particle with neighbours of type type_j"}
+    if "body" in c.attrs:
+        attrs["body"] = c.attrs["body"]
+    return xr.DataArray(
+        counts.reshape(*shape, values.size),
+        dims=dims,
+        coords=coords,
+        name="coordination",
+        attrs=attrs,
+    )
 
 
 def body_coordination(

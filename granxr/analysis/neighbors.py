@@ -23,7 +23,8 @@ This module is the public home of these names; the code lives in one module per 
 :mod:`~granxr.analysis.contact_pairs` (:func:`contacts`, :func:`overlaps`),
 :mod:`~granxr.analysis.coordination_numbers` (:func:`coordination`, :func:`body_coordination`),
 :mod:`~granxr.analysis.contact_walls` (:func:`wall_contacts`),
-:mod:`~granxr.analysis.contact_counts` (:func:`count_per_frame`), with the clump helpers in
+:mod:`~granxr.analysis.contact_counts` (:func:`count_per_frame`),
+:mod:`~granxr.analysis.overlap_filter` (:func:`overlap_filter`), with the clump helpers in
 ``granxr.analysis._bodies``.
 
 Examples
@@ -45,6 +46,7 @@ from granxr.analysis.contact_pairs import COINCIDENT_NORMAL as COINCIDENT_NORMAL
 from granxr.analysis.contact_pairs import contacts, overlaps
 from granxr.analysis.contact_walls import wall_contacts
 from granxr.analysis.coordination_numbers import body_coordination, coordination
+from granxr.analysis.overlap_filter import overlap_filter
 from granxr.analysis.pair_search import find_pairs
 
 __all__ = [
@@ -55,4 +57,5 @@ __all__ = [
     "body_coordination",
     "wall_contacts",
     "count_per_frame",
+    "overlap_filter",
 ]

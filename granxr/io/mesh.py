@@ -9,6 +9,12 @@ one Dataset:
 * ``points(frame, cell, vertex, spatial)``, or ``points(cell, vertex,
   spatial)`` when the mesh does not move (every frame has the same
   coordinates);
+* CFD-DEM grids of hexahedra (VTK cell type 12: an ``UNSTRUCTURED_GRID`` in a legacy
+  ``.vtk``, ASCII or binary, or a ``.vtu``) are read the same way, with ``vertex``
+  of size 8 (VTK's node order) and the cell ``volume`` (exact for the trilinear
+  cell, :func:`hexahedron_volume`) instead of ``area`` and ``normal``;
+  ``attrs["cell_type"]`` is ``"triangle"`` or ``"hexahedron"``. A file mixing
+  cell types is refused;
 * cell data as ``(frame, cell)`` or ``(frame, cell, spatial)`` for 3-vectors
   (``normal_stress_average``, ``shear_stress_average``, ``stress``, ``wear``,
   ``v``, ``meshid``, ``owner`` ...), point data (``output interpolate``) as
@@ -64,10 +70,12 @@ import xarray as xr
 from granxr.conventions import INT_FILL
 from granxr.errors import VTKFormatError
 from granxr.io.vtk.generic import read_vtk
-from granxr.io.vtk.model import VTK_TRIANGLE, VTKData, sniff_vtk
+from granxr.io.vtk.model import VTK_HEXAHEDRON, VTK_TRIANGLE, VTKData, sniff_vtk
 from granxr.io.vtk.particles import expand_vtk_paths, step_from_name
 
-__all__ = ["open_mesh", "triangle_geometry"]
+__all__ = ["open_mesh", "triangle_geometry", "hexahedron_volume"]
+
+_CELL_KINDS = {VTK_TRIANGLE: "triangle", VTK_HEXAHEDRON: "hexahedron"}
 
 _UNITS = {
     "normal_stress_average": ("Pa", "average normal stress on the element"),
@@ -88,10 +96,11 @@ _UNITS = {
 class _MeshFrame:
     path: str
     step: int | None
-    triangles: np.ndarray  # (n, 3, 3)
+    triangles: np.ndarray  # (n, k, 3): the vertices of each cell (k = 3, or 8 for hexahedra)
     cell_data: dict[str, np.ndarray] = field(default_factory=dict)  # (n,) / (n, k)
     point_data: dict[str, np.ndarray] = field(default_factory=dict)  # (n, 3) / (n, 3, k)
     mesh_names: np.ndarray | None = None  # (n,) block or solid name
+    cell_kind: str = "triangle"  # or "hexahedron"
 
 
 def triangle_geometry(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,6 +140,65 @@ def triangle_geometry(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * norm, normal
 
 
+# 2-point Gauss rule on [0, 1]^3 (exact for the trilinear Jacobian determinant)
+_GAUSS = 0.5 + np.array([-0.5, 0.5]) / np.sqrt(3.0)
+# VTK hexahedron nodes in the reference cube (VTK_HEXAHEDRON node order)
+_HEX_NODES = np.array(
+    [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]],
+    dtype=np.float64,
+)
+
+
+def hexahedron_volume(points: np.ndarray) -> np.ndarray:
+    """Volume of hexahedra (VTK cell type 12) from their 8 vertices.
+
+    The cell is VTK's trilinear hexahedron (nodes 0-3 one face, 4-7 the
+    opposite one, ``4 + k`` above ``k``); its volume, the integral of the
+    Jacobian determinant over the reference cube, is exact with a 2-point Gauss
+    rule per direction, also for skewed cells with non-planar faces. The sign
+    of the node order is dropped (either orientation gives a positive volume).
+
+    Parameters
+    ----------
+    points : array-like
+        ``(..., 8 vertices, 3 coordinates)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(...)`` volumes.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> cube = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
+    ...                  [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    >>> round(float(hexahedron_volume(cube * [2, 3, 4])), 12)
+    24.0
+    >>> sheared = cube.copy(); sheared[4:, 0] += 5.0  # a parallelepiped: base x height
+    >>> round(float(hexahedron_volume(sheared)), 12)
+    1.0
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.shape[-2:] != (8, 3):
+        raise ValueError(f"hexahedra need (..., 8, 3) vertices, got shape {p.shape}")
+    total = np.zeros(p.shape[:-2])
+    n = _HEX_NODES
+    for u in _GAUSS:
+        for v in _GAUSS:
+            for w in _GAUSS:
+                # derivatives of the 8 trilinear shape functions at (u, v, w)
+                fu = np.where(n[:, 0] == 1, 1.0, -1.0) * np.where(n[:, 1] == 1, v, 1 - v)
+                fu = fu * np.where(n[:, 2] == 1, w, 1 - w)
+                fv = np.where(n[:, 1] == 1, 1.0, -1.0) * np.where(n[:, 0] == 1, u, 1 - u)
+                fv = fv * np.where(n[:, 2] == 1, w, 1 - w)
+                fw = np.where(n[:, 2] == 1, 1.0, -1.0) * np.where(n[:, 0] == 1, u, 1 - u)
+                fw = fw * np.where(n[:, 1] == 1, v, 1 - v)
+                jac = np.stack([fu @ p, fv @ p, fw @ p], axis=-2)  # (..., 3, 3)
+                total += np.linalg.det(jac) / 8.0
+    return np.abs(total)
+
+
 def _from_vtk(path: str, data: VTKData, step: int | None, block: str | None) -> _MeshFrame:
     if data.kind in ("multiblock", "collection"):
         parts, names = [], []
@@ -156,14 +224,21 @@ def _from_vtk(path: str, data: VTKData, step: int | None, block: str | None) -> 
                 f"no {wanted} (blocks: {[b.name for b in data.blocks]})", path=path
             )
         return _concat(path, step, parts, np.concatenate(names))
-    if data.n_cells and not np.all(data.cell_types == VTK_TRIANGLE):
-        bad = sorted(set(data.cell_types.tolist()) - {VTK_TRIANGLE})
+    found = sorted(set(data.cell_types.tolist()))
+    if len(found) > 1 or (found and found[0] not in _CELL_KINDS):
         raise VTKFormatError(
-            f"a mesh must be triangles (VTK cell type 5); found types {bad}", path=path
+            "a mesh must be all triangles (VTK cell type 5) or all hexahedra (type 12); "
+            f"found types {found}",
+            path=path,
         )
-    tri = data.cell_array() if data.n_cells else np.zeros((0, 3), np.int64)
+    kind = _CELL_KINDS[found[0]] if found else "triangle"
+    k = 8 if kind == "hexahedron" else 3
+    tri = data.cell_array() if data.n_cells else np.zeros((0, k), np.int64)
     frame = _MeshFrame(
-        path, step, data.points[tri].astype(np.float64) if tri.size else np.zeros((0, 3, 3))
+        path,
+        step,
+        data.points[tri].astype(np.float64) if tri.size else np.zeros((0, k, 3)),
+        cell_kind=kind,
     )
     frame.cell_data = dict(data.cell_data)
     for name, arr in data.point_data.items():
@@ -286,7 +361,8 @@ def open_mesh(
     paths : str, path-like or list
         A glob (``"post/mesh_*.vtk"``), one file or a list: legacy or XML
         VTK mesh dumps, ``.vtm``/``.pvd`` multiblocks, ``mesh/stl`` output
-        or STL input meshes. Files are sorted by the step in their names.
+        or STL input meshes, or grids of hexahedra (legacy ``.vtk`` or ``.vtu``,
+        e.g. a CFD-DEM fluid mesh). Files are sorted by the step in their names.
     block : str, optional
         For multiblock files: read only the block with this name (``"cad"``);
         default: every triangle-mesh block, concatenated, with ``mesh(cell)``
@@ -304,7 +380,8 @@ def open_mesh(
     Raises
     ------
     granxr.errors.VTKFormatError, granxr.errors.STLFormatError
-        Malformed files, non-triangle cells, or frames whose triangle count differs.
+        Malformed files, cells other than triangles or hexahedra (or a mix), or
+        frames whose cell count or cell type differs.
 
     Examples
     --------
@@ -342,11 +419,13 @@ def open_mesh(
 
 def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
     n_cells = frames[0].triangles.shape[0]
+    kind = frames[0].cell_kind
     for fr in frames:
-        if fr.triangles.shape[0] != n_cells:
+        if fr.triangles.shape[0] != n_cells or fr.cell_kind != kind:
+            plural = {"triangle": "triangles", "hexahedron": "hexahedra"}
             raise VTKFormatError(
-                f"{fr.triangles.shape[0]} triangles, but the first frame "
-                f"({frames[0].path}) has {n_cells}",
+                f"{fr.triangles.shape[0]} {plural[fr.cell_kind]}, but the first frame "
+                f"({frames[0].path}) has {n_cells} {plural[kind]}",
                 path=fr.path,
             )
     pts = np.stack([fr.triangles for fr in frames])  # (frame, cell, vertex, spatial)
@@ -354,18 +433,27 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
     data_vars: dict[str, xr.Variable] = {}
     geo_dims = ("cell",) if static else ("frame", "cell")
     geo_pts = pts[0] if static else pts
-    area, normal = triangle_geometry(geo_pts)
     data_vars["points"] = xr.Variable(
-        geo_dims + ("vertex", "spatial"), geo_pts, {"units": "m", "long_name": "triangle vertices"}
+        geo_dims + ("vertex", "spatial"), geo_pts, {"units": "m", "long_name": f"{kind} vertices"}
     )
-    data_vars["area"] = xr.Variable(
-        geo_dims, area, {"units": "m2", "long_name": "triangle area (3D geometry)"}
-    )
-    data_vars["normal"] = xr.Variable(
-        geo_dims + ("spatial",),
-        normal,
-        {"units": "1", "long_name": "unit normal (right-hand rule)"},
-    )
+    derived = {"area": "liggghts_area"}  # a file's own array of a derived name is renamed
+    if kind == "hexahedron":
+        derived = {"volume": "file_volume"}
+        data_vars["volume"] = xr.Variable(
+            geo_dims,
+            hexahedron_volume(geo_pts),
+            {"units": "m3", "long_name": "hexahedron volume (trilinear cell)"},
+        )
+    else:
+        area, normal = triangle_geometry(geo_pts)
+        data_vars["area"] = xr.Variable(
+            geo_dims, area, {"units": "m2", "long_name": "triangle area (3D geometry)"}
+        )
+        data_vars["normal"] = xr.Variable(
+            geo_dims + ("spatial",),
+            normal,
+            {"units": "1", "long_name": "unit normal (right-hand rule)"},
+        )
 
     counts = [n_cells] * len(frames)
     for attr, base_dims, what in (
@@ -375,7 +463,7 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
         arrays, absent = _union(frames[0].path, what, [getattr(fr, attr) for fr in frames], counts)
         for name, flat in arrays.items():
             stacked = flat.reshape(len(frames), n_cells, *flat.shape[1:])
-            out_name = "liggghts_area" if what == "cell" and name == "area" else name
+            out_name = derived.get(name, name) if what == "cell" else name
             dims = base_dims
             if stacked.ndim == len(base_dims) + 1:
                 dims += ("spatial",) if stacked.shape[-1] == 3 else (f"{out_name}_component",)
@@ -400,7 +488,7 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
         "frame": ("frame", np.arange(len(frames))),
         "timestep": ("frame", np.array(steps, np.int64), {"long_name": "LIGGGHTS timestep"}),
         "cell": ("cell", np.arange(n_cells)),
-        "vertex": ("vertex", np.arange(3)),
+        "vertex": ("vertex", np.arange(pts.shape[2])),
         "spatial": ("spatial", np.array(["x", "y", "z"])),
     }
     if frames[0].mesh_names is not None:
@@ -419,5 +507,6 @@ def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:
             "units_system": "si",
             "Conventions": "CF-1.11",
             "mesh_motion": "static" if static else "moving",
+            "cell_type": kind,
         },
     )
