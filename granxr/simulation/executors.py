@@ -55,7 +55,9 @@ __all__ = ["RunJob", "run_job", "run_local", "run_dask", "run_partitioned", "mer
 
 @dataclasses.dataclass(frozen=True)
 class RunJob:
-    """One pending run of a sweep: its name, scene and directory.
+    """One pending run of a sweep: its name, scene and directory; ``resume``: the run died
+    and goes on from its last restart file (:func:`granxr.simulation.restart.resume_run`)
+    instead of starting from step 0.
 
     Examples
     --------
@@ -67,6 +69,7 @@ class RunJob:
     name: str
     scene: Scene
     workdir: Path
+    resume: bool = False
 
 
 def run_job(job: RunJob, nprocs: int, timeout: float | None, scope: str | None = None) -> RunResult:
@@ -86,6 +89,10 @@ def run_job(job: RunJob, nprocs: int, timeout: float | None, scope: str | None =
     start = time.monotonic()
     try:
         with process_scope(scope) if scope else contextlib.nullcontext():
+            if job.resume:
+                from granxr.simulation.restart import resume_run
+
+                return resume_run(job.workdir, nprocs=nprocs, timeout=timeout, progress=False)
             return execute_run(job.scene, job.workdir, nprocs=nprocs, timeout=timeout,
                                progress=False)  # fmt: skip
     except SimulationError as exc:  # LIGGGHTS could not even start (or the sweep was stopped)

@@ -64,6 +64,7 @@ __all__ = [
     "continue_run",
     "resume_run",
     "resume_point",
+    "resume_state",
     "restart_files",
     "restart_deck",
     "open_run",
@@ -141,11 +142,16 @@ def restart_files(workdir: str | os.PathLike) -> list[tuple[int, Path]]:
 
 
 def _last_logged_step(log: Path) -> int | None:
+    """The last whole thermo row's step of a (killed) run's log, or None."""
+    import warnings
+
     from granxr.errors import LogFormatError
     from granxr.io.log import read_log
 
     try:
-        steps = read_log(log)["step"].values
+        with warnings.catch_warnings():  # a killed run's last row is cut: left out, expected
+            warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
+            steps = read_log(log)["step"].values
     except (OSError, LogFormatError, KeyError):
         return None
     return int(steps.max()) if len(steps) else None
@@ -178,6 +184,51 @@ def resume_point(workdir: str | os.PathLike) -> tuple[int, Path] | None:
     usable = [(s, p) for s, p in restart_files(workdir)
               if _why_not(scene, s) is None and logged is not None and s < logged]  # fmt: skip
     return usable[-1] if usable else None
+
+
+def resume_state(
+    workdir: str | os.PathLike, deck: str, *, nprocs: int | None = None
+) -> tuple[str, int] | None:
+    """How a sweep takes up its run of ``deck`` in ``workdir`` (``resume=True``).
+
+    ``("cached", step)``: the run died and was resumed from the restart file of ``step``,
+    and its last part completed ``ok`` (with ``nprocs`` and the same executables);
+    ``("resume", step)``: it died and :func:`resume_run` can go on from the restart file of
+    ``step`` (:func:`resume_point`; its restart deck can be written); ``None``: neither
+    (never run, completed, another deck, continued by :func:`continue_run`, no usable
+    restart file): the sweep runs it from step 0.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> from granxr.simulation import run
+    >>> scene = example_scene(restart_every=1000)
+    >>> d = run(scene, tempfile.mkdtemp(), progress=False).workdir
+    >>> resume_state(d, scene.to_deck()) is None  # it completed
+    True
+    """
+    from granxr.errors import GranxrError
+    from granxr.simulation.runner import is_complete
+
+    workdir = Path(workdir).absolute()
+    try:
+        if (workdir / DECK).read_text() != deck:
+            return None
+        parts = _parts(workdir)
+        if any(p.get("stage") for p in parts):
+            return None  # continued after it completed: not the run of this deck alone
+        if parts:
+            last = workdir / parts[-1]["dir"]
+            if is_complete(last, (last / DECK).read_text(), nprocs=nprocs):
+                return "cached", int(parts[-1]["step"])
+        point = resume_point(workdir)
+        if point is None:
+            return None
+        restart_deck(_full_scene(workdir), point[1], point[0])  # refuses what it cannot
+    except (GranxrError, OSError, KeyError, TypeError, ValueError):
+        return None  # no scene, damaged records, a scene a restart deck refuses: run again
+    return "resume", point[0]
 
 
 def _why_not(scene: Scene, step: int) -> str | None:

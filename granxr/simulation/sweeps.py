@@ -8,7 +8,9 @@ executors of :mod:`granxr.simulation.executors`, which all report each run as a
 :class:`~granxr.simulation.runner.RunResult`. A failed run keeps its log and does not
 stop the others; ``resume=True`` skips runs that already completed ``ok`` with the
 same deck, ``nprocs`` and executables, so killing a sweep loses no finished run (a run
-that lost particles or inserted fewer than asked is run again, and reported again).
+that lost particles or inserted fewer than asked is run again, and reported again), and
+a killed run of a scene with restart files goes on from its last one
+(:func:`~granxr.simulation.restart.resume_run`) instead of from step 0.
 
 Examples
 --------
@@ -22,6 +24,7 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import json
 import os
@@ -34,9 +37,11 @@ from typing import Any
 from granxr.errors import SweepError
 from granxr.options import progress_enabled
 from granxr.simulation.executors import RunJob, merge_decks, run_dask, run_local, run_partitioned
+from granxr.simulation.restart import resume_state
 from granxr.simulation.runner import (
     COMPLETE,
     LOG,
+    PARTS,
     RunResult,
     cached_result,
     is_complete,
@@ -221,8 +226,12 @@ def sweep(
         Run on this cluster instead of local processes (one task per run).
     resume : bool
         Skip runs already ``ok`` with the same deck, ``nprocs_per_run`` and LIGGGHTS /
-        ``mpirun`` executables; rerun the others (failed, timed out, lost particles,
-        short insertion, or never run).
+        ``mpirun`` executables. A run of the same deck that died (killed, timed out,
+        failed) after writing a usable restart file (``Scene.restart_every`` or
+        ``restart_at_stage_ends``; see :func:`~granxr.simulation.restart.resume_state`)
+        goes on from it in ``<run>/part-<k>`` (local processes and dask; the
+        ``partition`` and ``slurm`` backends run it again from step 0); rerun the others
+        (lost particles, short insertion, no restart file, or never run).
     root : path
         The sweep directory; each run is ``root/<name from parameters>``.
     partition : bool
@@ -260,9 +269,12 @@ def sweep(
         so ``.sel(restitution=0.7)`` works) and ``name``, ``status`` (``ok``, ``cached``,
         ``lost_particles``, ``short_insertion``, ``failed``, ``timeout``; see
         :class:`~granxr.simulation.runner.RunResult`), ``returncode``, ``error``, ``elapsed``,
-        ``workdir`` (and,
+        ``workdir``, ``resumed_from`` (the step of the restart file a resumed run went on
+        from, -1 for a run from step 0; such a run's result is its last part's, opened
+        whole by :func:`~granxr.simulation.restart.open_run`) (and,
         with ``analyze``, ``analysis_error``: ``"ExceptionType: message"`` or ``""``). The
-        ``final`` group holds each run's last thermo row (from ``log.liggghts``) and
+        ``final`` group holds each run's last thermo row (from ``log.liggghts``, of the
+        last part for a resumed run) and
         what ``analyze`` returned, on the same indexed ``run`` dimension. The tree is also
         saved as ``root/granxr-sweep.nc`` (replacing the previous sweep's), which
         :func:`~granxr.simulation.results.open_sweep` reads with the runs' data.
@@ -289,16 +301,24 @@ def sweep(
     scenes = [_apply(scene, c) for c in combos]
     decks = [s.to_deck() for s in scenes]
 
+    backend = _backend(backend, client, partition)
     outcome: list[RunResult | None] = [None] * len(combos)
+    resumed: dict[int, int] = {}  # run -> step of the restart file it resumed from
     todo = []
     for i, (d, deck) in enumerate(zip(dirs, decks, strict=False)):
         if resume and is_complete(d, deck, nprocs=nprocs_per_run):
             outcome[i] = cached_result(d, scenes[i])
+            continue
+        # a run that died goes on from its last restart file (local processes and dask)
+        state = resume_state(d, deck, nprocs=nprocs_per_run) if resume else None
+        if state is not None and (state[0] == "cached" or backend in ("local", "dask")):
+            resumed[i] = state[1]
+        if state is not None and state[0] == "cached":
+            outcome[i] = dataclasses.replace(cached_result(_last_part(d), None), scene=scenes[i])
         else:
-            todo.append(RunJob(names[i], scenes[i], dirs[i]))
+            todo.append(RunJob(names[i], scenes[i], dirs[i], resume=i in resumed))
     position = {n: i for i, n in enumerate(names)}
 
-    backend = _backend(backend, client, partition)
     if backend == "slurm":
         from granxr.simulation.slurm import run_slurm
 
@@ -329,7 +349,7 @@ def sweep(
         failures = dict(analysis_failures)
         analysis_errors = [f"{type(failures[n]).__name__}: {failures[n]}" if n in failures
                            else "" for n in names]  # fmt: skip
-    tree = _result_tree(combos, names, dirs, outcome, extra, analysis_errors)
+    tree = _result_tree(combos, names, dirs, outcome, extra, analysis_errors, resumed)
     from granxr.simulation.results import save_sweep
 
     save_sweep(tree, root)  # root/granxr-sweep.nc, for open_sweep(root)
@@ -394,7 +414,13 @@ def _analyze(analyze, result: RunResult) -> dict[str, float]:
     return {str(k): float(v) for k, v in values.items()}
 
 
-def _result_tree(combos, names, dirs, outcome, extra=None, analysis_errors=None):
+def _last_part(workdir: Path) -> Path:
+    """The directory of a resumed run's last part (where its log and record are)."""
+    parts = json.loads((workdir / PARTS).read_text())
+    return workdir / parts[-1]["dir"]
+
+
+def _result_tree(combos, names, dirs, outcome, extra=None, analysis_errors=None, resumed=None):
     import numpy as np
     import xarray as xr
 
@@ -418,6 +444,10 @@ def _result_tree(combos, names, dirs, outcome, extra=None, analysis_errors=None)
             "elapsed": ("run", np.asarray([o.elapsed for o in outcome], dtype=float),
                         {"units": "s"}),
             "workdir": ("run", np.asarray([str(d) for d in dirs])),
+            "resumed_from": ("run", np.asarray([(resumed or {}).get(i, -1)
+                                                for i in range(len(dirs))], dtype=np.int64),
+                             {"long_name": "step of the restart file the run resumed from "
+                                           "(-1: it ran from step 0)"}),
         },
         coords={"name": ("run", np.asarray(names)), **coords},
         attrs={"parameters": json.dumps(paths)},
@@ -433,7 +463,10 @@ def _result_tree(combos, names, dirs, outcome, extra=None, analysis_errors=None)
     except (ValueError, TypeError):  # e.g. repeated values in zip mode: stay unindexed
         pass
     tree = xr.DataTree(ds)
-    final = _final_thermo(dirs, [o.status for o in outcome], extra)
+    # a resumed run's last thermo row is in its last part's log
+    logs = [_last_part(d) if i in (resumed or {}) and o.complete else d
+            for i, (d, o) in enumerate(zip(dirs, outcome, strict=True))]  # fmt: skip
+    final = _final_thermo(logs, [o.status for o in outcome], extra)
     if final is not None:
         tree["final"] = xr.DataTree(final)
     return tree
