@@ -4,6 +4,8 @@ per-type conductivity and capacity and per-species initial temperatures; dumps w
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -131,3 +133,98 @@ def test_per_species_temperatures_refuse_stage_insertions():
     with pytest.raises(SceneError, match=r"stage insertions of \['more'\]"):
         heat_scene(HOT_COLD).replace(stages=stages)
     heat_scene(Heat(1.0, 10.0, 300.0)).replace(stages=stages)  # one temperature: fine
+
+
+# -- walls and meshes at a fixed temperature --------------------------------------------------
+
+FACE = str(Path(__file__).parent / "data" / "sim" / "face.stl")
+HOT_FLOOR, WARM_SHELF = 400.0, 350.0
+
+
+def hot_wall_scene(**changes) -> Scene:
+    """Three floors, three heaps of grains at 300 K (10 K per J/kg: they warm fast): on the hot
+    primitive floor (400 K, 15 grains), on a warm mesh shelf at z = 13 mm (350 K, 10 grains)
+    and on an adiabatic mesh shelf at z = 26 mm (10 grains); face.stl is a flat 24-gon of
+    r = 15 mm at z = 75 mm."""
+    from granxr.simulation.scene import Mesh, Wall
+
+    base = example_scene()
+    walls = (Wall("plane", "z", position=0.0, temperature=HOT_FLOOR),
+             *(Wall("plane", a, position=p) for a in "xy" for p in (-0.02, 0.02)))  # fmt: skip
+    meshes = (Mesh("warm", FACE, translate=(0, 0, -0.062), temperature=WARM_SHELF),
+              Mesh("shelf", FACE, translate=(0, 0, -0.049)))  # fmt: skip
+
+    def region(z):
+        return Box((-0.008, -0.008, z), (0.008, 0.008, z + 0.008))
+
+    cols = ("id", "type", "z", "f_Temp")
+    out = (Output("particles", 500, columns=cols),)
+    scene = base.replace(
+        domain=Box((-0.02, -0.02, 0.0), (0.02, 0.02, 0.04)), walls=walls, meshes=meshes,
+        heat=Heat(conductivity=10.0, capacity=0.5, temperature=300.0),
+        insertion=Insertion("pack", region=region(0.002), count=15),
+        stages=(Stage("insert", 500, name="fill", outputs=out),
+                Stage("run", 500, name="middle", outputs=out,
+                      insertion=Insertion("pack", region=region(0.015), count=10)),
+                Stage("run", 6000, name="top", outputs=out,
+                      insertion=Insertion("pack", region=region(0.028), count=10))),
+    )  # fmt: skip
+    return scene.replace(**changes) if changes else scene
+
+
+def test_wall_and_mesh_temperatures_write_their_keywords():
+    lines = _lines(hot_wall_scene())
+    assert ("fix wall0 all wall/gran model hertz tangential history primitive type 1 zplane "
+            "0.0 temperature 400.0") in lines  # fmt: skip
+    (warm,) = [x for x in lines if x.startswith("fix warm all mesh/surface ")]
+    (shelf,) = [x for x in lines if x.startswith("fix shelf all mesh/surface ")]
+    assert warm.endswith(" move 0.0 0.0 -0.062 temperature 350.0")
+    assert "temperature" not in shelf
+    assert sum(" temperature " in x for x in lines if not x.startswith("#")) == 2
+    # the heat fix comes before the walls that exchange heat with the grains
+    heat = lines.index("fix heat all heat/gran/conduction initial_temperature 300.0")
+    assert heat < min(i for i, x in enumerate(lines) if "wall/gran" in x)
+    # no temperature, no keyword: the minimal decks stay as they were
+    assert not any(" temperature " in x and x[0] != "#" for x in _lines(heat_scene(HOT_COLD)))
+    scene = hot_wall_scene()
+    assert Scene.from_dict(scene.to_dict()) == scene
+
+
+def test_wall_temperatures_are_checked():
+    from granxr.simulation.scene import Mesh, Wall
+
+    with pytest.raises(SceneError, match=r"wall 'floor' temperature \(K\) must be > 0"):
+        Wall("plane", "z", position=0.0, name="floor", temperature=0.0)
+    with pytest.raises(SceneError, match=r"mesh 'warm' temperature \(K\) must be finite"):
+        Mesh("warm", FACE, temperature=float("inf"))
+    with pytest.raises(SceneError, match="only a wall mesh can have a temperature"):
+        Mesh("face", FACE, wall=False, temperature=300.0)
+    with pytest.raises(SceneError, match=r"temperature of wall 'wall0', mesh 'warm' needs Scene."
+                                         "heat"):  # fmt: skip
+        hot_wall_scene(heat=None, stages=(Stage("insert", 100),))
+
+
+@pytest.mark.liggghts
+def test_grains_on_hot_walls_warm_and_grains_on_an_adiabatic_shelf_do_not(tmp_path):
+    from granxr.simulation import run
+
+    result = run(hot_wall_scene(), tmp_path, progress=False)
+    assert result.status == "ok", result.error
+    ds = result.open()["particles"].ds.load()
+    z, ids = ds.z.isel(frame=-1).values, ds.particle.values
+    heaps = {"floor": ids[z < 0.013], "warm": ids[(z > 0.013) & (z < 0.026)],
+             "shelf": ids[z > 0.026]}  # fmt: skip
+    # each heap stayed on its floor (the ids: the scene's insertion, then each stage's)
+    assert [h.tolist() for h in heaps.values()] == [list(range(1, 16)), list(range(16, 26)),
+                                                   list(range(26, 36))]  # fmt: skip
+    for name, wall_t in (("floor", HOT_FLOOR), ("warm", WARM_SHELF)):
+        temp = ds.f_Temp.sel(particle=heaps[name])
+        mean = ds.sel(particle=heaps[name]).gran.mean_temperature().dropna("frame").values
+        assert mean[0] == 300.0  # inserted at 300 K, before touching the wall
+        # they warm, monotonically, towards the wall's temperature and never beyond it
+        assert np.all(np.diff(mean) >= 0)
+        assert mean[-1] - 300.0 > 0.25 * (wall_t - 300.0)
+        assert float(temp.max()) <= wall_t
+    # the grains on the adiabatic shelf touch no hot part: exactly 300 K throughout
+    shelf = ds.f_Temp.sel(particle=heaps["shelf"]).dropna("frame", how="all")
+    assert shelf.sizes["frame"] > 10 and bool((shelf == 300.0).all())
