@@ -27,7 +27,7 @@ from granxr.errors import MissingVariableError, VTKFormatError
 from granxr.io.mesh import hexahedron_volume
 from granxr.io.vtk.generic import write_vtk
 from granxr.io.vtk.model import VTK_HEXAHEDRON, VTKData
-from granxr.testing import hcp_lattice, make_trajectory
+from granxr.testing import hcp_lattice, make_trajectory, write_dump
 
 SEEDS = [0, 1, 2]
 
@@ -432,3 +432,20 @@ def test_hcp_lattice_has_pygran_hcp_neighbour_shells_and_differs_from_fcc():
         np.testing.assert_allclose(_shells(mine, k, box), _shells(pos, centre), rtol=1e-12)
     want = [1.0] * 12 + [np.sqrt(2)] * 6 + [np.sqrt(8 / 3)] * 2  # fcc has no sqrt(8/3) shell
     np.testing.assert_allclose(_shells(mine, 0, box), want, rtol=1e-12)
+
+
+def test_by_type_and_overlap_filter_agree_between_id_and_row_alignment(tmp_path):
+    ds = make_trajectory(n_particles=200, n_frames=2, seed=3, insert_over_time=True)
+    write_dump(ds, tmp_path / "t.dump")
+    by_id = granxr.open_trajectory(tmp_path / "t.dump")
+    by_row = granxr.open_trajectory(tmp_path / "t.dump", align="row")
+    z_id, z_row = coordination(by_id, by_type=True), coordination(by_row, by_type=True)
+    k_id, k_row = overlap_filter(by_id, 0.05), overlap_filter(by_row, 0.05)
+    for f in range(2):
+        rows = by_row.x.isel(frame=f).notnull().values
+        ids = by_row.id.isel(frame=f).values[rows]
+        want = z_id.isel(frame=f).sel(particle=ids).values
+        np.testing.assert_array_equal(z_row.isel(frame=f).values[rows], want)
+        kept = k_id.isel(frame=f).sel(particle=ids).values
+        np.testing.assert_array_equal(k_row.isel(frame=f).values[rows], kept)
+    assert int(k_id.sum()) < int(by_id.x.notnull().sum())
