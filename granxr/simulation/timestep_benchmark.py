@@ -668,6 +668,7 @@ def plot_work_precision(ds, observables: Sequence[str] | None = None, *, axes: A
     ('LIGGGHTS CPU time per run (s)', 'log', 'log')
     """
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
     names = list(observables) if observables is not None else json.loads(ds.attrs["observables"])
     for name in names:
@@ -675,7 +676,7 @@ def plot_work_precision(ds, observables: Sequence[str] | None = None, *, axes: A
             raise KeyError(f"{name!r} is not an observable of this result "
                            f"(it has {json.loads(ds.attrs['observables'])})")  # fmt: skip
     if axes is None:
-        _, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 3.6), squeeze=False,
+        _, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 5.4), squeeze=False,
                                layout="constrained")  # fmt: skip
         axes = axes[0]
     axes = list(np.atleast_1d(axes))
@@ -723,11 +724,14 @@ def plot_work_precision(ds, observables: Sequence[str] | None = None, *, axes: A
             ax.text(0.5, 0.5, "no nonzero error to draw", transform=ax.transAxes, ha="center")
         ax.set(xscale="log", yscale="log" if positive else "linear", title=name,
                xlabel="LIGGGHTS CPU time per run (s)", ylabel=f"|error| of {name}")  # fmt: skip
-        note = order.attrs.get("note", "")
-        if note:
-            ax.text(0.02, 0.02, _wrap(note), transform=ax.transAxes, fontsize=6, va="bottom",
-                    color="0.3")  # fmt: skip
-        ax.legend(fontsize=7)
+        # minor ticks at 2 and 5 only, labelled plainly: no overlapping labels
+        ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+        ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        # below the panel: the legend, titled with what the order test found
+        legend = ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2),
+                           title=_wrap(order.attrs.get("note", "")) or None,
+                           title_fontsize=6.5, frameon=False)  # fmt: skip
+        legend.get_title().set_color("0.3")
     return axes
 
 
