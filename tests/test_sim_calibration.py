@@ -10,24 +10,12 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from granxr import params
 from granxr.errors import SceneError, SweepError
 from granxr.simulation import observables
 from granxr.simulation.calibration import RESULT_FILE, calibrate
+from granxr.simulation.calibration_scenes import HEAP_CENTER, heap_scene
 from granxr.simulation.calibration_synthetic import repose_angle, synthetic_model, synthetic_sweep
-from granxr.simulation.scene import (
-    Box,
-    Constant,
-    Contact,
-    Cylinder,
-    Insertion,
-    Output,
-    Scene,
-    Species,
-    Stage,
-    Wall,
-    example_scene,
-)
+from granxr.simulation.scene import example_scene
 
 FRICTION = "species[0].material.friction"
 RESTITUTION = "species[0].material.restitution"
@@ -262,23 +250,6 @@ def test_a_killed_calibration_resumes_where_it_stopped(tmp_path):
     np.testing.assert_allclose(resumed.estimate.values, reference.estimate.values)
 
 
-def _heap():
-    grains = params.glass.replace(youngs_modulus=5e6, restitution=0.3, rolling_friction=0.3)
-    return Scene(
-        name="heap",
-        domain=Box((-0.04, -0.04, 0.0), (0.04, 0.04, 0.05)),
-        species=(Species("grain", grains, Constant(0.0015)),),
-        insertion=Insertion("rate", region=Cylinder.from_bounds("z", (0, 0), 0.012, 0.03, 0.048),
-                            count=180, rate=2500, velocity=(0, 0, -0.1)),
-        walls=(Wall("plane", "z", position=0.0),
-               *(Wall("plane", a, position=p) for a in "xy" for p in (-0.04, 0.04))),
-        contact=Contact("hertz", rolling="cdt"),
-        stages=(Stage("insert", 10000, name="pour"),
-                Stage("settle", 10000, name="rest", outputs=(Output("particles", 10000),))),
-        dt=1e-5, seed=1, thermo_every=5000,
-    )  # fmt: skip
-
-
 @pytest.mark.liggghts
 @pytest.mark.timeout(300)
 def test_liggghts_heap_friction_is_recovered_from_a_wide_prior(tmp_path):
@@ -287,8 +258,8 @@ def test_liggghts_heap_friction_is_recovered_from_a_wide_prior(tmp_path):
     and the interval excludes the low frictions whose heaps are visibly flatter."""
     from granxr.simulation import sweep
 
-    scene = _heap()
-    angle = {"angle": observables.angle_of_repose(center=(0.0, 0.0))}
+    scene = heap_scene()
+    angle = {"angle": observables.angle_of_repose(center=HEAP_CENTER)}
     made = sweep(scene, {FRICTION: [0.4] * 3, "seed": [101, 102, 103]}, mode="zip",
                  root=tmp_path / "target", analyze=observables.analyzer(angle),
                  progress=False)  # fmt: skip
