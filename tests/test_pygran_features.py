@@ -449,3 +449,15 @@ def test_by_type_and_overlap_filter_agree_between_id_and_row_alignment(tmp_path)
         kept = k_id.isel(frame=f).sel(particle=ids).values
         np.testing.assert_array_equal(k_row.isel(frame=f).values[rows], kept)
     assert int(k_id.sum()) < int(by_id.x.notnull().sum())
+
+
+def test_a_hexahedral_grid_is_sniffed_as_a_mesh_and_refused_by_open_trajectory(tmp_path):
+    from granxr.errors import FormatError
+    from granxr.io.sniff import sniff
+
+    path = tmp_path / "fluid.vtk"
+    path.write_text(_HAND_WRITTEN)
+    assert sniff(path).kind == "vtk-mesh"
+    refused = r"fluid\.vtk.*hexahedra\); read it with granxr.open_mesh"
+    with pytest.raises(FormatError, match=refused):
+        granxr.open_trajectory(path)

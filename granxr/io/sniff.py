@@ -15,7 +15,7 @@ Kinds (``FileKind.kind``):
 ``dump-bin``                  binary ``.bin`` dump (old LAMMPS layout, no magic string)
 ``vtk-particles``             particle VTK (legacy POLYDATA with VERTICES, XML with vertex cells,
                               ``dump atom/vtk``), also an empty frame (``POINTS 0``)
-``vtk-mesh``                  triangle mesh VTK (POLYGONS, or triangle cells)
+``vtk-mesh``                  triangle mesh VTK (POLYGONS, or triangle cells), hexahedral grid
 ``vtk-contacts``              ``dump local/gran/vtk`` (LINES: one line per contact)
 ``vtk-box``                   a ``boundingBox`` companion (2x2x2 rectilinear grid, one hexahedron)
 ``vtk-decomposition``         ``dump decomposition/vtk`` (rectilinear grid of processor cuts)
@@ -80,7 +80,7 @@ _WHAT = {
     "dump-bin": "a LIGGGHTS binary (.bin) dump",
     "dump-local": "a LIGGGHTS 'dump local' file (ITEM: ENTRIES: contacts or clump bodies)",
     "vtk-particles": "a particle VTK file (dump custom/vtk or atom/vtk)",
-    "vtk-mesh": "a triangle-mesh VTK file (dump mesh/vtk)",
+    "vtk-mesh": "a mesh VTK file (dump mesh/vtk triangles, or a grid of hexahedra)",
     "vtk-contacts": "a contact VTK file (dump local/gran/vtk: one line per contact)",
     "vtk-box": "a VTK boundingBox file (the simulation box of one particle frame; "
     "granxr reads it as box_lo/box_hi beside the particle file of the same step)",
@@ -356,6 +356,8 @@ def _from_data(path: str) -> str:
         return "vtk-particles"  # VTK_VERTEX / VTK_POLY_VERTEX cells, or an empty frame
     if types == {VTK_HEXAHEDRON} and data.n_cells == 1:
         return "vtk-box"
+    if types == {VTK_HEXAHEDRON}:
+        return "vtk-mesh"  # a grid of hexahedra (a CFD-DEM fluid mesh)
     if VTK_TRIANGLE in types:
         return "vtk-mesh"
     if types == {3}:
