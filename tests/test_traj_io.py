@@ -210,7 +210,13 @@ def test_dispatch_by_content(tmp_path, monkeypatch):
         "chunks": None,
         "align": "id",
     }
-    assert seen[2][1] == {"units": "micro", "columns": None}
+    assert seen[2][1] == {
+        "units": "micro",
+        "align": "id",
+        "columns": None,
+        "chunks": None,
+        "dt": None,
+    }
 
 
 # PyGran leaves the dump open when it is garbage collected

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 import xarray as xr
@@ -201,6 +201,7 @@ def open_dump_dataset(
     units: str = "si",
     align: str = "id",
     columns: Sequence[str] | None = None,
+    chunks: Mapping[str, int] | int | str | None = None,
     dt: float | None = None,
     refresh_index: bool = False,
     drop_variables: Iterable[str] | None = None,
@@ -262,6 +263,7 @@ def open_dump_dataset(
         format="liggghts-bin" if binary else "liggghts-dump",
         boundary=series.boundary,
         label=series.label or None,
+        chunks=chunks,
     )
 
 

@@ -1,16 +1,20 @@
 """The one builder of particle Datasets (DESIGN §2.1), shared by every particle reader.
 
-The dump backend (:mod:`granxr.io.backend`), the VTK series reader
-(:mod:`granxr.io.vtk.particles`) and the H5MD reader for files of other programs
-(:mod:`granxr.io.export.h5md_read`) each find their per-frame arrays (lazy
-``(frame, particle)`` arrays in SI, ids, timesteps, counts, box) and hand them to
-:func:`particle_dataset`, which makes the Dataset: the ``particle``, ``frame``,
-``timestep``, ``natoms``, ``spatial`` (and ``tilt``) coordinates, ``time`` from
-``dt`` or the LIGGGHTS log, ``box_lo``/``box_hi``/``box_tilt``, the variable
-attributes of :mod:`granxr.conventions`, the CF ``_FillValue`` of integer
-variables, the unit conversion (lazy: values are scaled when read) and the
-global attributes. :func:`check_options` and :func:`select_columns` are the
-checks of ``units``, ``align`` and ``columns`` that every reader makes the same way.
+Every particle reader finds its per-frame arrays and hands them to
+:func:`particle_dataset`: the dump backend (:mod:`granxr.io.backend`), the VTK
+series reader (:mod:`granxr.io.vtk.particles`), the H5MD reader
+(:mod:`granxr.io.export.h5md_read`) and the CF NetCDF reader
+(:mod:`granxr.io.export.netcdf_read`). The arrays are lazy ``(frame, particle)``
+arrays (or numpy), with ids, timesteps, counts, the box per frame and, for saved
+files, the stored times and attributes. :func:`particle_dataset` makes the
+Dataset: the ``particle``, ``frame``, ``timestep``, ``natoms``, ``spatial`` (and
+``tilt``) coordinates, ``time`` (from ``dt``, the stored times or the LIGGGHTS
+log), ``box_lo``/``box_hi``/``box_tilt``, the variable attributes (those of
+:mod:`granxr.conventions`, or a saved file's own), the CF ``_FillValue`` of
+integer variables, the unit conversion (lazy: values are scaled when read), the
+global attributes and the dask chunks. :func:`check_options`,
+:func:`select_columns` and :func:`saved_alignment` are the checks of ``units``,
+``align`` and ``columns`` that every reader makes the same way.
 
 Examples
 --------
@@ -36,7 +40,13 @@ from xarray.core import indexing
 
 from granxr.conventions import INT_FILL, variable_attrs
 
-__all__ = ["particle_dataset", "check_options", "select_columns", "timestep_near"]
+__all__ = [
+    "particle_dataset",
+    "check_options",
+    "select_columns",
+    "saved_alignment",
+    "timestep_near",
+]
 
 ALIGNS = ("id", "row")
 
@@ -99,6 +109,37 @@ def select_columns(
     if align == "row" and "id" in available and "id" not in names and "id" not in drop:
         names.insert(0, "id")
     return names
+
+
+def saved_alignment(path, has_id_variable: bool, align: str | None) -> str:
+    """The alignment a saved file (NetCDF, H5MD) holds; another one is refused.
+
+    A file with an ``id`` variable was written with ``align="row"``, one without
+    with ``align="id"``. granxr does not re-align saved files.
+
+    Raises
+    ------
+    ValueError
+        ``align`` is not None and not the file's alignment; the message names ``path``.
+
+    Examples
+    --------
+    >>> saved_alignment("t.nc", False, None)
+    'id'
+    >>> saved_alignment("t.nc", False, "row")
+    Traceback (most recent call last):
+    ...
+    ValueError: t.nc: the file holds particles aligned by 'id' (particle is the atom id); \
+granxr does not re-align saved files: open it with align='id'
+    """
+    written = "row" if has_id_variable else "id"
+    if align is not None and align != written:
+        raise ValueError(
+            f"{os.fspath(path)}: the file holds particles aligned by {written!r} "
+            f"({'id is a variable' if written == 'row' else 'particle is the atom id'}); "
+            f"granxr does not re-align saved files: open it with align={written!r}"
+        )
+    return written
 
 
 def timestep_near(files: Sequence[str]) -> float | None:
@@ -167,19 +208,59 @@ class ScaledArray(BackendArray):
         return (values * self.factor).astype(self.dtype, copy=False)
 
 
-def _variable(name: str, data, units: str, extra: Mapping | None) -> xr.Variable:
-    """One ``(frame, particle)`` variable in ``units``: attrs, fill and (lazy) conversion."""
+def _in_units(attrs: dict, units: str | None) -> float:
+    """Express ``attrs["units"]`` (the units the values are in) in ``units``; the factor."""
     from granxr.units import conversion
 
+    if units is None or not isinstance(attrs.get("units"), str):
+        return 1.0
+    factor, attrs["units"] = conversion(attrs["units"], units)
+    return factor
+
+
+def _scaled(values, factor: float) -> np.ndarray:
+    """A copy of small per-frame values (box, time) times ``factor`` (dtype kept if float)."""
+    values = np.array(values, dtype=None if np.asarray(values).dtype.kind == "f" else float)
+    return values * factor if factor != 1.0 else values
+
+
+def _integers(values) -> np.ndarray:
+    """Integer coordinate values (ids, steps, counts): their own integer dtype, else int64."""
+    values = np.asarray(values)
+    return values if values.dtype.kind in "iu" else values.astype(np.int64)
+
+
+def _unconverted(attrs: Mapping, units: str | None) -> str | None:
+    """Why a float variable stays as read in ``units`` (as :func:`granxr.units.to_units`)."""
+    from granxr.units import parse_units
+
+    if units is None:
+        return None
+    if not isinstance(attrs.get("units"), str):
+        return None if units == "si" else "no units"
+    try:
+        parse_units(attrs["units"])
+    except ValueError:
+        return f"units {attrs['units']!r} not understood"
+    return None
+
+
+def _variable(
+    name: str, data, units: str | None, stored: Mapping | None, extra: Mapping | None, fill
+) -> tuple[xr.Variable, str | None]:
+    """One ``(frame, particle)`` variable in ``units``: attrs, fill and (lazy) conversion,
+    and why it was left as read (None when it was converted or has nothing to convert)."""
     dtype = np.dtype(data.dtype)
-    attrs = variable_attrs(name)
-    factor = 1.0
-    if "units" in attrs:
-        factor, attrs["units"] = conversion(attrs["units"], units)
-    if dtype.kind in "iu":
-        factor = 1.0  # counts, flags and ids have no unit to convert
-        attrs.setdefault("comment", f"absent particles hold the fill value {INT_FILL}")
-    attrs.update(extra or {})
+    if stored is not None:  # a saved file's own attributes, exactly
+        attrs = dict(stored)
+    else:
+        attrs = {**variable_attrs(name), **(extra or {})}
+        if dtype.kind in "iu":
+            attrs.setdefault("comment", f"absent particles hold the fill value {fill}")
+    why = _unconverted(attrs, units) if dtype.kind == "f" else None
+    factor = _in_units(attrs, units) if why is None else 1.0
+    if dtype.kind != "f":
+        factor = 1.0  # counts, flags, ids and labels have no unit to convert
     if isinstance(data, np.ndarray):
         values = data * factor if factor != 1.0 else data
         array = values.astype(dtype, copy=False)
@@ -187,8 +268,24 @@ def _variable(name: str, data, units: str, extra: Mapping | None) -> xr.Variable
         array = indexing.LazilyIndexedArray(data if factor == 1.0 else ScaledArray(data, factor))
     encoding = {"preferred_chunks": {"frame": 1}}
     if dtype.kind in "iu":
-        encoding["_FillValue"] = INT_FILL
-    return xr.Variable(("frame", "particle"), array, attrs, encoding)
+        encoding["_FillValue"] = fill
+    return xr.Variable(("frame", "particle"), array, attrs, encoding), why
+
+
+def _warn_unconverted(problems: Mapping[str, str], units: str | None) -> None:
+    import warnings
+
+    from granxr.errors import UnitsWarning
+
+    listed = "; ".join(f"{name} ({why})" for name, why in problems.items())
+    warnings.warn(
+        UnitsWarning(
+            f"units={units!r}: {len(problems)} variable(s) left as read, not converted: "
+            f"{listed}. Declare a column with granxr.conventions.register_column(name, "
+            "dimension=...) or units=..."
+        ),
+        stacklevel=3,
+    )
 
 
 def particle_dataset(
@@ -197,44 +294,60 @@ def particle_dataset(
     particle: np.ndarray,
     align: str,
     timesteps: np.ndarray,
-    natoms: np.ndarray,
-    box_lo: np.ndarray,
-    box_hi: np.ndarray,
+    natoms: np.ndarray | None,
+    box_lo: np.ndarray | None,
+    box_hi: np.ndarray | None,
     box_tilt: np.ndarray | None = None,
-    units: str = "si",
+    units: str | None = "si",
     dt: float | None = None,
     files: Sequence[str],
     format: str,
     boundary: str = "",
     label: str | None = None,
     extra_attrs: Mapping[str, Mapping[str, str]] | None = None,
+    time: np.ndarray | None = None,
+    frame: np.ndarray | None = None,
+    var_attrs: Mapping[str, Mapping] | None = None,
+    fills: Mapping[str, int] | None = None,
+    global_attrs: Mapping | None = None,
+    order: Sequence[str] | None = None,
+    others: xr.Dataset | None = None,
+    chunks: Mapping[str, int] | int | str | None = None,
+    log: bool = True,
 ) -> xr.Dataset:
-    """Build a particles Dataset (DESIGN §2.1) from per-frame arrays in SI.
+    """Build a particles Dataset (DESIGN §2.1) from per-frame arrays.
+
+    Every value handed in is in the units its attributes name: the SI units of
+    :mod:`granxr.conventions` for the variables of a dump or VTK file, a saved
+    file's own units where ``var_attrs`` gives them. The result is in ``units``.
 
     Parameters
     ----------
     variables : mapping
-        Variable name -> ``(frame, particle)`` array in SI: a lazy
+        Variable name -> ``(frame, particle)`` array: a lazy
         :class:`xarray.backends.BackendArray` (read when indexed) or a numpy
-        array. Integer arrays hold :data:`granxr.conventions.INT_FILL` for
-        absent particles, float arrays NaN.
+        array. Integer arrays hold their fill (``fills``, default
+        :data:`granxr.conventions.INT_FILL`) for absent particles, float arrays NaN.
     particle : numpy.ndarray
         The ``particle`` coordinate: sorted atom ids (``align="id"``) or rows.
     align : {"id", "row"}
         Only names the ``particle`` coordinate (``long_name``).
-    timesteps, natoms : numpy.ndarray
-        Per frame: the LIGGGHTS timestep and the number of atoms.
-    box_lo, box_hi : numpy.ndarray
-        ``(frame, 3)`` box bounds in m (NaN when unknown).
+    timesteps : numpy.ndarray
+        The LIGGGHTS timestep of each frame.
+    natoms : numpy.ndarray or None
+        The number of atoms of each frame (None: a saved file without counts).
+    box_lo, box_hi : numpy.ndarray or None
+        ``(frame, 3)`` box bounds, in m unless ``var_attrs`` names their units
+        (NaN when unknown; None: a saved file without a box).
     box_tilt : numpy.ndarray, optional
-        ``(frame, 3)`` tilt factors xy, xz, yz in m (triclinic boxes only).
-    units : {"si", "micro", "cgs", "nano"}
-        Unit system of the result; float variables with units are scaled when read.
+        ``(frame, 3)`` tilt factors xy, xz, yz (triclinic boxes only).
+    units : {"si", "micro", "cgs", "nano"} or None
+        Unit system of the result; float variables with units are scaled when
+        read. None keeps the units the values are in.
     dt : float, optional
-        Timestep size in seconds; default: from a LIGGGHTS log near ``files``
-        (:func:`timestep_near`). Gives the ``time`` coordinate when known.
+        Timestep size in seconds: ``time = timestep * dt``. It wins over ``time``.
     files : sequence of str
-        The files read (attribute ``source``).
+        The files read (attribute ``source``; where the log is looked for).
     format : str
         Attribute ``format`` (``"liggghts-dump"``, ``"vtk-legacy"``, ...).
     boundary : str
@@ -242,7 +355,32 @@ def particle_dataset(
     label : str, optional
         Attribute ``label`` (a dump's ``ITEM:`` label), when there is one.
     extra_attrs : mapping, optional
-        Variable name -> attributes added to those of :mod:`granxr.conventions`.
+        Variable name -> attributes added to those of :mod:`granxr.conventions`
+        (a ``units`` entry names the units the values are in).
+    time : numpy.ndarray, optional
+        Stored time of each frame (in s, or the units ``var_attrs["time"]`` names).
+    frame : numpy.ndarray, optional
+        Stored ``frame`` coordinate (default ``0 .. F-1``).
+    var_attrs : mapping, optional
+        Name -> attributes of a variable or coordinate exactly as a saved file
+        stores them; they replace the attributes the builder would make.
+    fills : mapping, optional
+        Name -> fill value of an integer variable (default ``INT_FILL``).
+    global_attrs : mapping, optional
+        A saved file's global attributes, kept instead of those made from
+        ``files``, ``format``, ``boundary`` and ``label`` (``units_system``
+        becomes ``units``).
+    order : sequence of str, optional
+        Order of the variables and coordinates (a saved file's).
+    others : xarray.Dataset, optional
+        Variables of a saved file the builder does not make (per-frame
+        observables, per-particle constants), kept as stored (in ``units``).
+    chunks : mapping, int or "auto", optional
+        Dask chunks of the result (None: lazily indexed, not dask).
+    log : bool
+        With neither ``dt`` nor ``time``, take the timestep size from a LIGGGHTS
+        log near ``files`` (:func:`timestep_near`). Saved files pass False: their
+        time is what they store.
 
     Returns
     -------
@@ -257,60 +395,114 @@ def particle_dataset(
     ...     box_hi=np.ones((1, 3)), files=["mem"], format="example")
     >>> ds.type.encoding["_FillValue"] == INT_FILL, "time" in ds.coords
     (True, False)
-    """
-    from granxr.units import conversion
 
+    A saved file's own attributes and times, in its units (here micrometres):
+
+    >>> x = np.array([[1.5, 4.0]])
+    >>> ds = particle_dataset({"x": x}, particle=np.array([4, 7]), align="id",
+    ...     timesteps=np.array([5]), natoms=None, box_lo=None, box_hi=None,
+    ...     time=np.array([2.0]), var_attrs={"x": {"units": "um"}, "time": {"units": "us"}},
+    ...     files=["t.nc"], format="netcdf", log=False)
+    >>> ds.x.values.tolist(), ds.x.attrs, ds.time.values.tolist(), ds.time.attrs["units"]
+    ([[1.5e-06, 4e-06]], {'units': 'm'}, [2e-06], 's')
+    """
+    var_attrs = var_attrs or {}
     extra_attrs = extra_attrs or {}
-    data_vars = {
-        name: _variable(name, data, units, extra_attrs.get(name))
-        for name, data in variables.items()
-    }
-    length_factor, length_units = conversion("m", units)
-    lo = np.asarray(box_lo, float) * length_factor
-    hi = np.asarray(box_hi, float) * length_factor
-    data_vars["box_lo"] = xr.Variable(
-        ("frame", "spatial"), lo, {"units": length_units, "long_name": "box lower bound"}
-    )
-    data_vars["box_hi"] = xr.Variable(
-        ("frame", "spatial"), hi, {"units": length_units, "long_name": "box upper bound"}
-    )
+    fills = fills or {}
+
+    def made(name: str, default: dict) -> tuple[float, dict]:
+        """Attributes of a variable the builder makes (stored ones win), and its factor."""
+        attrs = dict(var_attrs[name]) if name in var_attrs else dict(default)
+        return _in_units(attrs, units), attrs
+
+    data_vars, problems = {}, {}
+    for name, data in variables.items():
+        fill = fills.get(name, INT_FILL)
+        data_vars[name], why = _variable(
+            name, data, units, var_attrs.get(name), extra_attrs.get(name), fill
+        )
+        if why is not None:
+            problems[name] = why
+    if problems:
+        _warn_unconverted(problems, units)
+    coords: dict = {}
+    if box_lo is not None and box_hi is not None:
+        for name, values, text in (
+            ("box_lo", box_lo, "box lower bound"),
+            ("box_hi", box_hi, "box upper bound"),
+        ):
+            factor, attrs = made(name, {"units": "m", "long_name": text})
+            data_vars[name] = xr.Variable(("frame", "spatial"), _scaled(values, factor), attrs)
+    if (box_lo is not None and box_hi is not None) or "spatial" in var_attrs:  # or stored
+        coords["spatial"] = ("spatial", np.array(["x", "y", "z"]), made("spatial", {})[1])
+    if box_tilt is not None:
+        factor, attrs = made("box_tilt", {"units": "m", "long_name": "box tilt factors"})
+        data_vars["box_tilt"] = xr.Variable(("frame", "tilt"), _scaled(box_tilt, factor), attrs)
+    if box_tilt is not None or "tilt" in var_attrs:
+        coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]), made("tilt", {})[1])
     long_name = "LIGGGHTS atom id" if align == "id" else "row in frame"
-    timesteps = np.asarray(timesteps).astype(np.int64)
-    coords = {
-        "particle": (
-            "particle",
-            np.asarray(particle).astype(np.int64),
-            {"cf_role": "trajectory_id", "long_name": long_name},
-        ),
-        "frame": ("frame", np.arange(timesteps.size)),
-        "timestep": ("frame", timesteps, {"long_name": "LIGGGHTS timestep"}),
-        "natoms": ("frame", np.asarray(natoms).astype(np.int64), {"long_name": "atoms in frame"}),
-        "spatial": ("spatial", np.array(["x", "y", "z"])),
-    }
-    if dt is None:
+    timesteps = _integers(timesteps)
+    coords["particle"] = (
+        "particle",
+        _integers(particle),
+        made("particle", {"cf_role": "trajectory_id", "long_name": long_name})[1],
+    )
+    frames = np.arange(timesteps.size) if frame is None else np.asarray(frame)
+    coords["frame"] = ("frame", frames, made("frame", {})[1])
+    coords["timestep"] = (
+        "frame",
+        timesteps,
+        made("timestep", {"long_name": "LIGGGHTS timestep"})[1],
+    )
+    if natoms is not None:
+        coords["natoms"] = (
+            "frame",
+            _integers(natoms),
+            made("natoms", {"long_name": "atoms in frame"})[1],
+        )
+    if dt is None and time is None and log:
         dt = timestep_near(files)
     if dt is not None:
-        time_factor, time_units = conversion("s", units)
+        from granxr.units import conversion
+
+        time_factor, time_units = conversion("s", units) if units else (1.0, "s")
         coords["time"] = (
             "frame",
             timesteps * float(dt) * time_factor,
             {"units": time_units, "long_name": "simulation time"},
         )
-    if box_tilt is not None:
-        data_vars["box_tilt"] = xr.Variable(
-            ("frame", "tilt"),
-            np.asarray(box_tilt, float) * length_factor,
-            {"units": length_units, "long_name": "box tilt factors"},
-        )
-        coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]))
-    attrs = {
-        "source": ", ".join(dict.fromkeys(os.fspath(f) for f in files)),
-        "format": format,
-        "units_system": units,
-        "boundary": boundary,
-        "Conventions": "CF-1.11",
-        "featureType": "trajectory",
-    }
-    if label:
-        attrs["label"] = label
-    return xr.Dataset(data_vars, coords=coords, attrs=attrs)
+    elif time is not None:
+        factor, attrs = made("time", {"units": "s", "long_name": "simulation time"})
+        coords["time"] = ("frame", _scaled(time, factor), attrs)
+    if others is not None:
+        if units is not None:
+            from granxr.units import to_units
+
+            others = to_units(others, units)
+        for name, var in others.variables.items():
+            (coords if name in others.coords else data_vars)[name] = var
+    if global_attrs is not None:
+        attrs = dict(global_attrs)
+        if units is not None:
+            attrs["units_system"] = units
+    else:
+        attrs = {
+            "source": ", ".join(dict.fromkeys(os.fspath(f) for f in files)),
+            "format": format,
+            "units_system": units,
+            "boundary": boundary,
+            "Conventions": "CF-1.11",
+            "featureType": "trajectory",
+        }
+        if units is None:  # the file's own units, whatever they are
+            del attrs["units_system"]
+        if label:
+            attrs["label"] = label
+    if order:
+        rank = {name: k for k, name in enumerate(order)}
+        data_vars = dict(sorted(data_vars.items(), key=lambda kv: rank.get(kv[0], len(rank))))
+        coords = dict(sorted(coords.items(), key=lambda kv: rank.get(kv[0], len(rank))))
+    ds = xr.Dataset(data_vars, coords=coords, attrs=attrs)
+    if chunks is not None:
+        ds = ds.chunk(dict(chunks) if isinstance(chunks, Mapping) else chunks)
+    return ds

@@ -120,67 +120,31 @@ def open_trajectory(
             paths, units=units, columns=columns, dt=dt, chunks=chunks, align=align
         )
     if kind.kind in ("h5md", "netcdf-cf"):
-        # refresh_index: these files are read directly, there is no index to rebuild
+        # refresh_index: saved files are read directly, there is no index to rebuild
         return _open_saved(files, kind.kind, units, align, columns, chunks, dt)
-    ds = open_dump_dataset(
-        paths, units=units, align=align, columns=columns, dt=dt, refresh_index=refresh_index
+    return open_dump_dataset(
+        paths,
+        units=units,
+        align=align,
+        columns=columns,
+        chunks=chunks,
+        dt=dt,
+        refresh_index=refresh_index,
     )
-    if chunks is not None:
-        if isinstance(chunks, Mapping):
-            chunks = dict(chunks)
-        ds = ds.chunk(chunks)
-    return ds
-
-
-def _open_one_saved(path: str, kind: str, units: str, align: str, columns) -> xr.Dataset:
-    """One H5MD or CF NetCDF file, lazily, in the requested units, checked against ``align``."""
-    if kind == "h5md":
-        from granxr.io.export.h5md import open_h5md
-
-        ds = open_h5md(path, units=units, columns=None if columns is None else list(columns))
-    else:
-        ds = xr.open_dataset(path)
-        if ds.attrs.get("units_system", "si") != units:
-            from granxr.units import to_units
-
-            ds = to_units(ds, units)
-    written = "row" if "id" in ds.data_vars else "id"
-    if written != align:
-        raise ValueError(
-            f"{path}: the file holds particles aligned by {written!r} "
-            f"({'id is a variable' if written == 'row' else 'particle is the atom id'}); "
-            f"granxr does not re-align saved files: open it with align={written!r}"
-        )
-    if columns is not None:
-        available = [n for n, v in ds.data_vars.items() if "particle" in v.dims]
-        missing = [c for c in columns if c not in available and not (c == "id" and align == "id")]
-        if missing:
-            raise KeyError(f"columns {missing} are not in {path} (columns: {' '.join(available)})")
-        keep = [n for n in ds.data_vars if n in columns or "particle" not in ds[n].dims]
-        if align == "row" and "id" in ds.data_vars and "id" not in keep:
-            keep.insert(0, "id")
-        ds = ds[keep]
-    return ds
 
 
 def _open_saved(files, kind, units, align, columns, chunks, dt) -> xr.Dataset:
-    """H5MD or CF NetCDF files, concatenated along ``frame`` in the order given."""
-    parts = [_open_one_saved(f, kind, units, align, columns) for f in files]
-    ds = parts[0] if len(parts) == 1 else _concat_frames(parts, files)
-    if dt is not None:
-        from granxr.units import conversion
+    """H5MD or CF NetCDF files, each built by the one builder, concatenated along ``frame``."""
+    if kind == "h5md":
+        from granxr.io.export.h5md import open_h5md as reader
+    else:
+        from granxr.io.export.netcdf_read import open_netcdf as reader
 
-        factor, time_units = conversion("s", units)
-        ds = ds.assign_coords(
-            time=(
-                "frame",
-                ds.timestep.values * float(dt) * factor,
-                {"units": time_units, "long_name": "simulation time"},
-            )
-        )
-    if chunks is not None:
-        ds = ds.chunk(dict(chunks) if isinstance(chunks, Mapping) else chunks)
-    return ds
+    columns = None if columns is None else list(columns)
+    parts = [
+        reader(f, units=units, align=align, columns=columns, chunks=chunks, dt=dt) for f in files
+    ]
+    return parts[0] if len(parts) == 1 else _concat_frames(parts, files)
 
 
 def _concat_frames(parts: list[xr.Dataset], files: list[str]) -> xr.Dataset:

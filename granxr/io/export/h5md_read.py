@@ -64,8 +64,10 @@ def open_h5md(
     path: str | os.PathLike,
     *,
     units: str | None = "si",
+    align: str | None = None,
     columns: list[str] | None = None,
-    chunks: dict | None = None,
+    chunks: dict | int | str | None = None,
+    dt: float | None = None,
     group: str | None = None,
 ) -> xr.Dataset:
     """Open an H5MD file as a particles Dataset (lazily).
@@ -77,7 +79,8 @@ def open_h5md(
     by id (the union of ids, NaN where absent), without one ``particle`` is
     ``1..N``. Per-particle values load on access (or as dask arrays with
     ``chunks``); a file whose columns are not one particle each (a compact
-    layout) is realigned in memory.
+    layout) is realigned in memory. The Dataset is built by
+    :func:`granxr.io.particles.particle_dataset`, as for every particle reader.
 
     Parameters
     ----------
@@ -86,11 +89,15 @@ def open_h5md(
     units : {"si", "micro", "cgs", "nano"} or None
         Unit system of the result (see :mod:`granxr.units`); None keeps the
         file's units.
+    align : {"id", "row"}, optional
+        Checked against the file's alignment (granxr does not re-align saved files).
     columns : list of str, optional
         Per-particle columns to read (e.g. ``["x", "y", "z", "radius"]``); all
         by default.
-    chunks : dict, optional
+    chunks : dict, int or "auto", optional
         Dask chunks, e.g. ``{"frame": 10}``.
+    dt : float, optional
+        Timestep size in seconds: ``time`` is recomputed as ``timestep * dt``.
     group : str, optional
         Particles group to read (default: the first one).
 
@@ -102,6 +109,10 @@ def open_h5md(
     ------
     FormatError
         The file is not H5MD or has no particles group with positions.
+    KeyError
+        A column in ``columns`` is not in the file.
+    ValueError
+        ``align`` is not the file's alignment, or ``units`` is unknown.
 
     Examples
     --------
@@ -118,10 +129,12 @@ def open_h5md(
     """
     import h5py
 
-    from granxr.units import SYSTEMS
+    from granxr.io.particles import check_options
 
-    if units is not None and units not in SYSTEMS:
-        raise ValueError(f"unknown unit system {units!r}; choose from {sorted(SYSTEMS)} or None")
+    if units is not None:
+        check_options(units, align or "id")
+    elif align is not None:
+        check_options("si", align)
     path = Path(path)
     try:
         f = h5py.File(path, "r")
@@ -134,46 +147,42 @@ def open_h5md(
         if gname not in f["particles"]:
             have = list(f["particles"])
             raise FormatError(f"no particles group {gname!r} (have {have})", path=str(path))
-        ds = _Reader(f, f["particles"][gname], path, units, columns).dataset()
-    if chunks is not None:
-        ds = ds.chunk(chunks)
-    return ds
+        return _Reader(f, f["particles"][gname], path, units, columns).dataset(align, dt, chunks)
 
 
 class _Reader:
-    """One pass over an open H5MD file that builds the Dataset."""
+    """One pass over an open H5MD file that finds the arrays the builder needs."""
 
     def __init__(self, f, pg, path: Path, system: str | None, columns) -> None:
         import h5py
 
         self.f, self.pg, self.path, self.system, self.columns = f, pg, path, system, columns
         self.meta = json.loads(f[META].attrs["json"]) if META in f else None
+        self.stored = {} if self.meta is None else self.meta["variables"]
+        # a granxr file in its own units is handed to the builder as it is (exact);
+        # nm-ps files and other programs' files are first expressed in SI
+        converted = f[META].attrs.get("units_conversion", "none") if META in f else None
+        self.to_si = system is not None and converted != "none"
+        self.converted = converted
         if not isinstance(pg.get("position"), h5py.Group) or "value" not in pg["position"]:
             raise FormatError(f"{pg.name} has no time-dependent position", path=str(path))
         self.n_frames, self.n_part = pg["position/value"].shape[:2]
 
-    # units: file units -> (factor, units of the result)
-    def _convert(self, file_units: str | None, name: str) -> tuple[float, str | None]:
-        from granxr.units import conversion
-
-        original = None
-        if self.meta is not None and name in self.meta["variables"]:
-            original = self.meta["variables"][name]["attrs"].get("units")
+    def _units(self, file_units: str | None, name: str) -> tuple[float, str | None]:
+        """(factor, units): how to read values stored in ``file_units`` for the builder."""
+        original = self.stored.get(name, {}).get("attrs", {}).get("units")
         if file_units is None:
             return 1.0, original
-        if self.system is None:
+        if not self.to_si:
             return 1.0, file_units
         try:
-            f_si, si = ex.si_units(file_units, prefer=original)
+            return ex.si_units(file_units, prefer=original)
         except ValueError:
-            f_si, si = 1.0, file_units
-        f_sys, new = conversion(si, self.system)
-        return float(f"{f_si * f_sys:.15g}"), new
+            return 1.0, file_units
 
-    def _attrs(self, name: str, units: str | None) -> dict:
-        attrs = {}
-        if self.meta is not None and name in self.meta["variables"]:
-            attrs = dict(self.meta["variables"][name]["attrs"])
+    def _attrs(self, name: str, units: str | None, default: dict) -> dict:
+        """A granxr file's stored attributes of ``name`` (another file's: ``default``)."""
+        attrs = dict(self.stored[name]["attrs"]) if name in self.stored else dict(default)
         if units is not None:
             attrs["units"] = units
         return attrs
@@ -199,75 +208,90 @@ class _Reader:
                 return particle, None
         return union.astype(np.int64), (ids, valid, union)
 
-    def dataset(self) -> xr.Dataset:
+    def _found(self) -> dict:
+        """Column -> (value dataset, component) of every per-particle element."""
         import h5py
 
-        pg, meta = self.pg, self.meta
-        particle, realign = self._particles()
-        data_vars, coords = {}, {}
-        for name, node in pg.items():
+        found = {}
+        for name, node in self.pg.items():
             if name in ("box", "id") or not isinstance(node, h5py.Group) or "value" not in node:
                 continue
             value = node["value"]
             if value.ndim not in (2, 3) or value.shape[:2] != (self.n_frames, self.n_part):
                 continue  # not per particle and frame
-            comps = self._element_columns(name, node)
-            for k, col in enumerate(comps):
-                if self.columns is not None and col not in self.columns:
-                    continue
-                factor, units = self._convert(value.attrs.get("unit"), col)
-                comp = k if value.ndim == 3 else None
-                arr = _H5Array(
-                    self.path, value.name, (self.n_frames, self.n_part), value.dtype, comp, factor
-                )
-                is_int = value.dtype.kind in "iu"
-                fill = value.fillvalue.item() if is_int else np.nan
-                if realign is not None:  # absent: NaN for floats, the CF int fill for ints
-                    fill = ex.INT_FILL if is_int else np.nan
-                    whole = arr[indexing.BasicIndexer((slice(None), slice(None)))]
-                    data = _realign(whole, realign, fill)
-                else:
-                    data = indexing.LazilyIndexedArray(arr)
-                var = xr.Variable(("frame", "particle"), data, self._attrs(col, units))
-                if is_int:
-                    var.encoding["_FillValue"] = fill
-                data_vars[col] = var
-        info = (meta or {}).get("variables", {}).get("id")
-        if info is not None and not info["coord"] and "id" in pg:  # align="row": id is a variable
-            value = pg["id/value"]
-            arr = _H5Array(self.path, value.name, (self.n_frames, self.n_part), value.dtype)
-            var = xr.Variable(("frame", "particle"), indexing.LazilyIndexedArray(arr))
-            var.attrs = self._attrs("id", None)
-            var.encoding["_FillValue"] = value.fillvalue.item()
-            data_vars["id"] = var
-        coords.update(self._clock())
-        coords["particle"] = xr.Variable("particle", particle, self._attrs("particle", None))
-        self._box(data_vars, coords)
-        ds = xr.Dataset(data_vars, coords=coords)
+            for k, col in enumerate(self._element_columns(name, node)):
+                found[col] = (value, k if value.ndim == 3 else None)
+        return found
+
+    def dataset(self, align: str | None, dt: float | None, chunks) -> xr.Dataset:
+        from granxr.conventions import variable_attrs
+        from granxr.io.particles import particle_dataset, saved_alignment, select_columns
+
+        pg, meta = self.pg, self.meta
+        particle, realign = self._particles()
+        shape = (self.n_frames, self.n_part)
+        found = self._found()
+        info = self.stored.get("id")
+        id_variable = info is not None and not info["coord"] and "id" in pg
+        written = saved_alignment(self.path, id_variable, align)
+        available = (["id"] if id_variable else []) + list(found)
+        rank = {name: k for k, name in enumerate(self.stored)}  # a granxr file: as written
+        available.sort(key=lambda name: rank.get(name, len(rank)))
+        names = select_columns(available, self.columns, align=written, where=str(self.path))
+        variables, fills, attrs = {}, {}, {}
+        for col in names:
+            if col == "id":  # align="row": id is a variable, with its own fill
+                value = pg["id/value"]
+                variables["id"] = _H5Array(self.path, value.name, shape, value.dtype)
+                fills["id"] = value.fillvalue.item()
+                attrs["id"] = self._attrs("id", None, {})
+                continue
+            value, comp = found[col]
+            factor, units = self._units(value.attrs.get("unit"), col)
+            arr = _H5Array(self.path, value.name, shape, value.dtype, comp, factor)
+            is_int = value.dtype.kind in "iu"
+            if is_int:
+                fills[col] = value.fillvalue.item()
+            if realign is not None:  # absent: NaN for floats, the CF int fill for ints
+                fills[col] = ex.INT_FILL if is_int else np.nan
+                whole = arr[indexing.BasicIndexer((slice(None), slice(None)))]
+                variables[col] = _realign(whole, realign, fills[col])
+            else:
+                variables[col] = arr
+            attrs[col] = self._attrs(col, units, {"long_name": variable_attrs(col)["long_name"]})
+        clock = self._clock(attrs)
+        box = self._box(attrs)
         if meta is not None:
-            # the original variables, in the original order (extra coords dropped)
-            order = [n for n in meta["variables"] if n in ds.variables]
-            order += [n for n in ds.data_vars if n not in order]
-            ds = xr.Dataset(
-                {n: ds[n].variable for n in order if n in ds.data_vars},
-                coords={n: ds[n].variable for n in order if n in ds.coords},
-                attrs=dict(meta["attrs"]),
-            )
-            converted = self.f[META].attrs.get("units_conversion", "none")
-            if self.system is None and converted != "none":
-                ds.attrs["units_system"] = converted
+            global_attrs = dict(meta["attrs"])
+            if self.system is None and self.converted != "none":
+                global_attrs["units_system"] = self.converted
         else:
-            kinds = [
-                b.decode() if isinstance(b, bytes) else str(b)
-                for b in pg["box"].attrs.get("boundary", [])
-            ]
-            if kinds:
-                ds.attrs["boundary"] = " ".join("pp" if k == "periodic" else "ff" for k in kinds)
-            ds.attrs["source"] = str(self.path)
-            ds.attrs["format"] = "h5md"
-        if self.system is not None:
-            ds.attrs["units_system"] = self.system
-        return ds
+            global_attrs = None
+        return particle_dataset(
+            variables,
+            particle=particle,
+            align=written,
+            **clock,
+            **box,
+            units=self.system,
+            dt=dt,
+            files=[str(self.path)],
+            format="h5md",
+            boundary=self._boundary(),
+            var_attrs=attrs,
+            fills=fills,
+            global_attrs=global_attrs,
+            order=names + [n for n in self.stored if n not in names],  # columns= order first
+            chunks=chunks,
+            log=False,
+        )
+
+    def _boundary(self) -> str:
+        kinds = [
+            b.decode() if isinstance(b, bytes) else str(b)
+            for b in self.pg["box"].attrs.get("boundary", [])
+        ]
+        return " ".join("pp" if k == "periodic" else "ff" for k in kinds)
 
     def _element_columns(self, name: str, node) -> list[str]:
         if "granxr_columns" in node.attrs:
@@ -280,53 +304,46 @@ class _Reader:
             return [f"{name}{c}" for c in "xyz"]
         return [name]
 
-    def _clock(self) -> dict:
+    def _clock(self, attrs: dict) -> dict:
+        """Steps, times, counts (and a granxr file's frame numbers) for the builder."""
         pos = self.pg["position"]
         steps = pos["step"][()]
         if np.ndim(steps) == 0:  # H5MD fixed-interval step
             steps = steps * np.arange(self.n_frames)
-        coords = {
-            "frame": xr.Variable("frame", np.arange(self.n_frames), self._attrs("frame", None)),
-            "timestep": xr.Variable(
-                "frame", np.asarray(steps, dtype=np.int64), self._attrs("timestep", None)
-            ),
-        }
+        clock = {"timesteps": np.asarray(steps, dtype=np.int64), "time": None, "natoms": None}
+        for name in ("particle", "frame", "timestep", "natoms"):
+            if name in self.stored:
+                attrs[name] = self._attrs(name, None, {})
+        if self.meta is not None and "frame" in self.f[META]:
+            clock["frame"] = self.f[META]["frame"][()]
         if "time" in pos:
             t = pos["time"]
             values = t[()] if t.ndim else t[()] * np.arange(self.n_frames)
-            factor, units = self._convert(t.attrs.get("unit"), "time")
-            coords["time"] = xr.Variable(
-                "frame", np.asarray(values, float) * factor, self._attrs("time", units)
-            )
+            factor, units = self._units(t.attrs.get("unit"), "time")
+            clock["time"] = np.asarray(values, float) * factor
+            attrs["time"] = self._attrs("time", units, {"long_name": "simulation time"})
+            attrs["time"].setdefault("units", "s")
         if "observables/natoms/value" in self.f:
-            counts = np.asarray(self.f["observables/natoms/value"][()], dtype=np.int64)
-            coords["natoms"] = xr.Variable("frame", counts, self._attrs("natoms", None))
-        return coords
+            clock["natoms"] = np.asarray(self.f["observables/natoms/value"][()], dtype=np.int64)
+        return clock
 
-    def _box(self, data_vars: dict, coords: dict) -> None:
+    def _box(self, attrs: dict) -> dict:
+        """``box_lo``, ``box_hi``, ``box_tilt`` (None where the file has none)."""
         box = self.pg["box"]
-        if self.meta is None or "spatial" in self.meta["variables"]:
-            coords["spatial"] = xr.Variable(
-                "spatial", np.array(["x", "y", "z"]), self._attrs("spatial", None)
-            )
+        out = {"box_lo": None, "box_hi": None, "box_tilt": None}
+        for name in ("spatial", "tilt"):
+            if name in self.stored:
+                attrs[name] = self._attrs(name, None, {})
         if self.meta is not None:  # the exact arrays granxr wrote (in file units)
             meta = self.f[META]
-            for name in ("box_lo", "box_hi", "box_tilt"):
+            for name in out:
                 if name in meta:
-                    dims = ("frame", "tilt") if name == "box_tilt" else ("frame", "spatial")
-                    factor, units = self._convert(meta[name].attrs.get("unit"), name)
-                    data_vars[name] = xr.Variable(
-                        dims,
-                        meta[name][()] * factor if factor != 1.0 else meta[name][()],
-                        self._attrs(name, units),
-                    )
-            if "tilt" in meta:
-                coords["tilt"] = xr.Variable(
-                    "tilt", meta["tilt"][()].astype("U"), self._attrs("tilt", None)
-                )
-            return
+                    factor, units = self._units(meta[name].attrs.get("unit"), name)
+                    out[name] = meta[name][()] * factor if factor != 1.0 else meta[name][()]
+                    attrs[name] = self._attrs(name, units, {})
+            return out
         if "edges" not in box:
-            return
+            return out
 
         def series(node, width):
             data = node["value"][()] if "value" in node else node[()]
@@ -334,7 +351,7 @@ class _Reader:
 
         edges_node = box["edges"]
         unit = (edges_node["value"] if "value" in edges_node else edges_node).attrs.get("unit")
-        factor, units = self._convert(unit, "box_lo")
+        factor, units = self._units(unit, "box_lo")
         raw = edges_node["value"][()] if "value" in edges_node else edges_node[()]
         triclinic = raw.shape[-2:] == (3, 3)
         edges = series(edges_node, (3, 3) if triclinic else (3,)) * factor
@@ -343,16 +360,19 @@ class _Reader:
             if "offset" in box
             else np.zeros((self.n_frames, 3))
         )
-        attrs = {"units": units} if units else {}
+        for name, text in (
+            ("box_lo", "box lower bound"),
+            ("box_hi", "box upper bound"),
+            ("box_tilt", "box tilt factors"),
+        ):
+            attrs[name] = {"long_name": text, **({"units": units} if units else {})}
         if triclinic:
             diag = np.stack([edges[:, 0, 0], edges[:, 1, 1], edges[:, 2, 2]], axis=1)
-            tilt = np.stack([edges[:, 1, 0], edges[:, 2, 0], edges[:, 2, 1]], axis=1)
-            data_vars["box_tilt"] = xr.Variable(("frame", "tilt"), tilt, attrs)
-            coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]))
+            out["box_tilt"] = np.stack([edges[:, 1, 0], edges[:, 2, 0], edges[:, 2, 1]], axis=1)
         else:
             diag = edges
-        data_vars["box_lo"] = xr.Variable(("frame", "spatial"), offset, attrs)
-        data_vars["box_hi"] = xr.Variable(("frame", "spatial"), offset + diag, attrs)
+        out["box_lo"], out["box_hi"] = offset, offset + diag
+        return out
 
 
 def _realign(values: np.ndarray, realign, fill) -> np.ndarray:

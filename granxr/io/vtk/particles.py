@@ -370,10 +370,7 @@ def open_vtk_trajectory(
         deck_order, boundary = read_deck_order(d, [e[0] for e in entries])
         if deck_order is not None:
             break
-    ds = _assemble(frames, deck_order, columns, align, units, dt, boundary)
-    if chunks is not None:
-        ds = ds.chunk(chunks)
-    return ds
+    return _assemble(frames, deck_order, columns, align, units, dt, boundary, chunks)
 
 
 def _is_collection(path: str) -> bool:
@@ -405,7 +402,7 @@ def _sorted_union(id_sets: list[np.ndarray]) -> np.ndarray:
 
 
 def _assemble(
-    frames: list[_Frame], deck_order, keep, align: str, units: str, dt, boundary: str
+    frames: list[_Frame], deck_order, keep, align: str, units: str, dt, boundary: str, chunks=None
 ) -> xr.Dataset:
     """The Dataset of a VTK series, built by :func:`granxr.io.particles.particle_dataset`."""
     from granxr.io.particles import particle_dataset, select_columns
@@ -469,4 +466,5 @@ def _assemble(
         format="vtk-" + ("xml" if _flavour(frames[0].path) == "xml" else "legacy"),
         boundary=boundary or "",
         extra_attrs=extra,
+        chunks=chunks,
     )
