@@ -274,3 +274,26 @@ def test_liggghts_heap_friction_is_recovered_from_a_wide_prior(tmp_path):
     assert (fit.run_status.values == "ok").all()
     assert float(last.lower) < 0.4 < float(last.upper)
     assert float(last.lower) > 0.1
+
+
+def test_the_bundled_real_calibration_of_the_notebook_is_a_valid_result():
+    """tests/data/calibration/heap.nc is what notebooks/10-calibration.ipynb shows without
+    LIGGGHTS: the heap calibrations it made with LIGGGHTS (12 runs each, all usable)."""
+    from pathlib import Path
+
+    path = Path(__file__).parent / "data" / "calibration" / "heap.nc"
+    assert path.stat().st_size < 200_000
+    with xr.open_datatree(path) as tree:
+        fits = {name: tree[name].to_dataset().load() for name in ("sliding", "rolling")}
+    for name, truth in (("sliding", 0.4), ("rolling", 0.3)):
+        fit = fits[name]
+        last = fit.isel(iteration=-1, parameter=0)
+        assert fit.attrs["method"] == "gp" and fit.attrs["status"] == "budget"
+        assert (fit.run_status.values == "ok").all() and int(fit.runs[-1]) == 12
+        assert float(last.lower) < truth < float(last.upper), name
+        np.testing.assert_allclose(fit.posterior_weight.sum("point"), 1.0, rtol=1e-5)
+    assert fits["sliding"].parameter.item() == "friction"
+    assert fits["rolling"].parameter.item() == "rolling_friction"
+    # the same target (heaps at friction 0.4, rolling friction 0.3) for both
+    assert fits["sliding"].target_value.item() == fits["rolling"].target_value.item()
+    assert float(fits["sliding"].isel(iteration=-1, parameter=0).lower) > 0.1
