@@ -422,3 +422,147 @@ def test_oblique_collisions_match_liggghts(tmp_path, model):
     np.testing.assert_allclose(out.v_i.values[:n, :2], trace[:n, 1, 3:5], rtol=0, atol=1e-13)
     np.testing.assert_allclose(out.omega_i.values[:n], trace[:n, 1, 5], rtol=0,
                                atol=1e-13 * w_max)  # fmt: skip
+
+
+# --------------------------------------------------------------------------- pair values
+
+
+def pair_scene(pairs=None, **changes) -> Scene:
+    """Two grain species (glass at e = 0.9, a softer one at e = 0.5) on a steel floor."""
+    from granxr import params
+    from granxr.simulation.distributions import Constant
+    from granxr.simulation.parts import Pair
+    from granxr.simulation.scene import Species
+
+    base = example_scene()
+    glass = params.glass.replace(youngs_modulus=5e6, restitution=0.9, friction=0.5)
+    soft = glass.replace(restitution=0.5, friction=0.3)
+    floor = Wall("plane", "z", position=0.0, material=params.steel, name="floor")
+    pairs = [Pair(**p) if isinstance(p, dict) else p for p in (pairs or ())]
+    fields = dict(
+        species=(Species("a", glass, Constant(0.001)), Species("b", soft, Constant(0.001))),
+        walls=(floor, *base.walls[1:]),
+        contact=Contact(pairs=pairs or None),
+        dt=2e-6,  # safe down to e = 0.1 (the time-step rule takes the pairs' restitution)
+    )
+    return base.replace(**{**fields, **changes})
+
+
+def _matrix(deck: str, name: str) -> list[float]:
+    line = next(x for x in deck.splitlines() if f"property/global {name} peratomtypepair" in x)
+    n, *values = line.split()[6:]
+    assert len(values) == int(n) ** 2
+    return [float(v) for v in values]
+
+
+def test_pair_values_replace_the_mixing_rule_in_the_matrices():
+    from granxr import params
+
+    e_steel, mu_steel = params.steel.restitution, params.steel.friction
+    mixed = pair_scene().to_deck()
+    assert _matrix(mixed, "coefficientRestitution") == [
+        0.9, 0.7, (0.9 + e_steel) / 2,
+        0.7, 0.5, (0.5 + e_steel) / 2,
+        (0.9 + e_steel) / 2, (0.5 + e_steel) / 2, e_steel,
+    ]  # fmt: skip
+    scene = pair_scene([dict(a="a", b="b", restitution=0.2, friction=0.1),
+                        dict(a="floor", b="b", restitution=0.4),
+                        dict(a="a", b="a", friction=0.05)])  # fmt: skip
+    deck = scene.to_deck()
+    assert _matrix(deck, "coefficientRestitution") == [
+        0.9, 0.2, (0.9 + e_steel) / 2,
+        0.2, 0.5, 0.4,
+        (0.9 + e_steel) / 2, 0.4, e_steel,
+    ]  # fmt: skip
+    assert _matrix(deck, "coefficientFriction") == [
+        0.05, 0.1, (0.5 + mu_steel) / 2,
+        0.1, 0.3, (0.3 + mu_steel) / 2,
+        (0.5 + mu_steel) / 2, (0.3 + mu_steel) / 2, mu_steel,
+    ]  # fmt: skip
+    assert "(or Contact.pairs)" in deck and "(or Contact.pairs)" not in mixed
+    # only the pair lines change
+    changed = [x for x, y in zip(deck.splitlines(), mixed.splitlines(), strict=True) if x != y]
+    assert len(changed) == 3 and all(x[0] == "#" or "peratomtypepair" in x for x in changed)
+    # the scene survives TOML, its pairs as a list of tables
+    assert Scene.from_dict(scene.to_dict()) == scene
+    from granxr.simulation._scene_data import toml_dumps
+
+    assert '{ a = "floor", b = "b", restitution = 0.4 }' in toml_dumps(scene.to_dict())
+
+
+def test_pair_values_are_checked():
+    from granxr import params
+    from granxr.simulation.parts import Pair
+
+    with pytest.raises(SceneError, match=r"Pair\('a', 'b'\).restitution must be in \(0, 1\]"):
+        Pair("a", "b", restitution=1.5)
+    with pytest.raises(SceneError, match=r"Pair\('a', 'b'\).friction must be >= 0"):
+        Pair("a", "b", friction=-0.1)
+    with pytest.raises(SceneError, match=r"Pair\('a', 'b'\) gives no value"):
+        Pair("a", "b")
+    with pytest.raises(SceneError, match="names a pair twice"):
+        Contact(pairs=[Pair("a", "b", friction=0.1), Pair("b", "a", friction=0.2)])
+    with pytest.raises(SceneError, match=r"'sand' is no species, wall or wall mesh"):
+        pair_scene([Pair("a", "sand", friction=0.1)])
+    # wall1 has no material: atom type 1, species a's; its pair would be a's own pair
+    with pytest.raises(SceneError, match=r"wall 'wall1' has the atom type of species 'a'"):
+        pair_scene([Pair("b", "wall1", friction=0.1)])
+    with pytest.raises(SceneError, match=r"rolling_friction: the deck writes no such matrix"):
+        pair_scene([Pair("a", "b", rolling_friction=0.1)])
+    rolling = pair_scene().replace(contact=Contact(
+        rolling="cdt", pairs=[Pair("a", "b", rolling_friction=0.1)]))  # fmt: skip
+    assert _matrix(rolling.to_deck(), "coefficientRollingFriction")[1] == 0.1
+    # two walls of one material are one atom type: their values must agree
+    steel = Wall("plane", "z", position=0.03, material=params.steel, name="lid")
+    walls = (*pair_scene().walls, steel)
+    with pytest.raises(SceneError, match=r"two restitution values for one pair.*0.3 and 0.4"):
+        pair_scene([Pair("a", "floor", restitution=0.3), Pair("a", "lid", restitution=0.4)],
+                   walls=walls)  # fmt: skip
+    pair_scene([Pair("a", "floor", restitution=0.3), Pair("a", "lid", restitution=0.3)],
+               walls=walls)  # fmt: skip
+
+
+def test_a_lower_pair_restitution_lowers_the_auto_time_step():
+    from granxr.simulation.deck import resolve_timestep
+    from granxr.simulation.parts import Pair
+
+    dt_mean, _ = resolve_timestep(pair_scene(dt="auto"))
+    dt_pair, info = resolve_timestep(pair_scene([Pair("a", "b", restitution=0.1)], dt="auto"))
+    assert dt_pair < dt_mean and info["restitution"] == pytest.approx(0.1)
+    # a higher pair value leaves the rule on the materials' own (lower) values
+    dt_high, _ = resolve_timestep(pair_scene([Pair("a", "b", restitution=0.95)], dt="auto"))
+    assert dt_high == dt_mean
+
+
+@pytest.mark.liggghts
+def test_a_grain_bounces_off_the_floor_with_the_pair_restitution(tmp_path):
+    # one grain of species a thrown onto the steel floor: it leaves with e times its impact
+    # speed, e the (a, floor) pair's 0.3, not the mixing rule's mean of glass and steel
+    from granxr import params
+    from granxr.simulation import run
+    from granxr.simulation.parts import Pair
+
+    e_pair = 0.3
+    ins = Insertion("pack", region=Box((-0.003, -0.003, 0.002), (0.003, 0.003, 0.006)),
+                    count=1, velocity=(0.0, 0.0, -1.0))  # fmt: skip
+    out = Output("particles", 10, columns=("id", "type", "z", "vz"))
+    scene = pair_scene([Pair("a", "floor", restitution=e_pair)], insertion=ins,
+                       species=pair_scene().species[:1],
+                       stages=(Stage("insert", 3000, name="drop", outputs=(out,)),))  # fmt: skip
+    e_mean = (0.9 + params.steel.restitution) / 2
+    assert abs(e_mean - e_pair) > 0.3
+    result = run(scene, tmp_path, progress=False)
+    assert result.status == "ok", result.error
+    ds = result.open()["particles"].ds.load()
+    assert ds.sizes["particle"] == 1 and int(ds.type.isel(frame=-1).item()) == 1
+    vz, z = ds.vz.isel(particle=0).values[1:], ds.z.isel(particle=0).values[1:]
+    # the speeds as the grain meets and leaves the floor (z = r = 1 mm: the contact lasts
+    # ~150 steps; inside it the damping force first speeds it up beyond the rebound speed)
+    start = int(np.argmax(z < 0.001))
+    end = start + int(np.argmax(z[start:] > 0.001))
+    assert 0 < start < end and vz[end] > 0
+    impact, rebound = -vz[start - 1], vz[end]
+    assert impact > 0.99
+    # granxr's Hertz on a wall at e = 0.3 gives 0.299 at this dt; gravity over the contact
+    # (~2e-4 s) and the 10-step dump interval cost a few 1e-3
+    assert rebound / impact == pytest.approx(e_pair, abs=0.01)

@@ -87,16 +87,32 @@ def _path(path: str, what: str) -> str:
 
 def _timestep_parts(scene: Scene) -> dict[str, Any]:
     """What the time-step rule sees of a scene: particle materials and radii, and the
-    materials of the parts particles touch (primitive walls and wall meshes), with names."""
+    materials of the parts particles touch (primitive walls and wall meshes), with names.
+    With explicit restitutions (``Contact.pairs``) each atom type's material takes the lowest
+    restitution of its pairs (a lower restitution needs more steps per contact: the rule
+    stays on the safe side for every pair)."""
     type1 = scene.species[0].material  # a wall or mesh without a material has atom type 1
     touching = [
         *((f"wall {i} ({w.axis} {w.kind})", w.material) for i, w in enumerate(scene.walls)),
         *((f"mesh {m.name!r}", m.material) for m in scene.meshes if m.wall),
     ]
+    from granxr.simulation._scene_checks import pair_values
+
+    explicit = pair_values(scene).get("restitution", {})
+
+    def lowered(material, atom_type: int):
+        given = [v for (i, j), v in explicit.items() if atom_type in (i, j)]
+        if not given or min(given) >= material.restitution:
+            return material
+        return material.replace(restitution=min(given))
+
     return {
-        "materials": [sp.material for sp in scene.species],
+        "materials": [lowered(sp.material, k) for k, sp in enumerate(scene.species)],
         "radii": scene.radii(),
-        "walls": [mat if mat is not None else type1 for _, mat in touching],
+        "walls": [
+            lowered(mat if mat is not None else type1, scene.type_of(mat) - 1)
+            for _, mat in touching
+        ],
         "species_names": [sp.name for sp in scene.species],
         "wall_names": [name for name, _ in touching],
     }

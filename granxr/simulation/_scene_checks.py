@@ -1,6 +1,7 @@
 """Scene-wide checks :class:`~granxr.simulation.scene.Scene` runs on construction: thermo
-columns, the computes/fixes/variables output columns name, multisphere clumps, and heat
-conduction against species, insertions and outputs.
+columns, the computes/fixes/variables output columns name, multisphere clumps, explicit pair
+values (``Contact.pairs``, :func:`pair_values`), and heat conduction against species,
+insertions, outputs and wall temperatures.
 
 Examples
 --------
@@ -64,8 +65,90 @@ def _check_monitoring_and_clumps(scene: Scene) -> None:
             raise SceneError("a bodies output needs clump species (Species.clump)")
         if any("mol" in o.columns for o in outputs if o.kind == "particles"):
             raise SceneError("the 'mol' column (body id) needs clump species (Species.clump)")
-        if scene.insertion.orientation is not None:
+        if getattr(scene.insertion, "orientation", None) is not None:
             raise SceneError("Insertion.orientation needs clump species (Species.clump)")
+    # the explicit pair values (Contact.pairs) against the species, walls and meshes
+    pair_values(scene)
+
+
+def _written_pair_values(contact) -> set[str]:
+    """The Material attributes whose ``peratomtypepair`` matrix the deck writes."""
+    written = {"restitution", "friction"}
+    if contact.cohesion:
+        written.add("cohesion_energy_density")
+    if contact.rolling:
+        written.add("rolling_friction")
+    if contact.rolling in ("epsd", "epsd2", "epsd3", "luding"):
+        written.add("rolling_damping")
+    return written
+
+
+def pair_values(scene: Scene) -> dict[str, dict[tuple[int, int], float]]:
+    """``Contact.pairs`` as matrix entries: Material attribute -> {(type i, type j): value}
+    (0-based atom types, i <= j); checked against the scene's species, walls and meshes.
+
+    Raises
+    ------
+    SceneError
+        For a name that is no species, wall or wall mesh; a wall or mesh of a species' atom
+        type (no material, or a species' material: its pair would be that species'); two
+        names of one type pair with different values; a value whose matrix the deck does not
+        write.
+
+    Examples
+    --------
+    >>> from granxr.simulation.scene import Contact, example_scene
+    >>> from granxr.simulation.parts import Pair
+    >>> s = example_scene()
+    >>> pair_values(s.replace(contact=Contact(pairs=[Pair("grain", "grain", friction=0.2)])))
+    {'friction': {(0, 0): 0.2}}
+    """
+    pairs = scene.contact.pairs or ()
+    if not pairs:
+        return {}
+    nspecies = len(scene.species)
+    types: dict[str, tuple[int, str]] = {sp.name: (k, f"species {sp.name!r}")
+                                         for k, sp in enumerate(scene.species)}  # fmt: skip
+    parts = [*(("wall", n, w.material) for n, w in zip(wall_names(scene), scene.walls,
+                                                        strict=True)),
+             *(("mesh", m.name, m.material) for m in scene.meshes if m.wall)]  # fmt: skip
+    for kind, name, mat in parts:
+        k = scene.type_of(mat) - 1
+        if name in types and types[name][0] != k:
+            raise SceneError(f"Contact.pairs: {name!r} names parts of different atom types")
+        types[name] = (k, f"{kind} {name!r}")
+    out: dict[str, dict[tuple[int, int], float]] = {}
+    written = _written_pair_values(scene.contact)
+    for pair in pairs:
+        ends = []
+        for name in (pair.a, pair.b):
+            if name not in types:
+                raise SceneError(f"Contact.pairs: {name!r} is no species, wall or wall mesh of "
+                                 f"the scene ({', '.join(types)})")  # fmt: skip
+            k, what = types[name]
+            if k < nspecies and not what.startswith("species"):
+                raise SceneError(
+                    f"Contact.pairs: {what} has the atom type of species "
+                    f"{scene.species[k].name!r} (no material, or a species' one), so its pair "
+                    "values would be that species' too: give it a material no species has"
+                )
+            ends.append(k)
+        key = (min(ends), max(ends))
+        for name, value in pair.values().items():
+            if name not in written:
+                raise SceneError(
+                    f"Pair({pair.a!r}, {pair.b!r}).{name}: the deck writes no such matrix for "
+                    f"this contact model (rolling values need Contact.rolling, "
+                    "cohesion_energy_density Contact.cohesion)"
+                )
+            table = out.setdefault(name, {})
+            if key in table and table[key] != value:
+                raise SceneError(
+                    f"Contact.pairs gives two {name} values for one pair of atom types "
+                    f"({pair.a!r}, {pair.b!r}): {table[key]} and {value}"
+                )
+            table[key] = value
+    return out
 
 
 def _defined_ids(commands) -> set[str]:

@@ -77,6 +77,7 @@ from granxr.simulation._deck_values import (
     is_prime,
     resolve_timestep,
 )
+from granxr.simulation._scene_checks import pair_values
 from granxr.simulation.parts import BODY_PROPERTIES
 from granxr.simulation.scene import (
     Scene,
@@ -95,9 +96,13 @@ _SI_SOFT_LIMIT = 5e6
 _SI_HARD_LIMIT = 1e9
 
 
-def _pair_matrix(materials, attr: str) -> str:
-    n = len(materials)
-    values = [(getattr(a, attr) + getattr(b, attr)) / 2 for a in materials for b in materials]
+def _pair_matrix(materials, attr: str, explicit=None) -> str:
+    """The ``n v11 v12 ...`` of a pair matrix: the mixing rule's means, except the entries
+    ``explicit`` gives (``{(i, j): value}``, 0-based types, i <= j: ``Contact.pairs``)."""
+    n, explicit = len(materials), explicit or {}
+    values = [explicit.get((min(i, j), max(i, j)),
+                           (getattr(a, attr) + getattr(b, attr)) / 2)
+              for i, a in enumerate(materials) for j, b in enumerate(materials)]  # fmt: skip
     return f"{n} {_nums(values, attr)}"
 
 
@@ -165,7 +170,7 @@ def to_deck(scene: Scene, *, output_prefix: str = "") -> str:
     insertion = _insertion_lines(scene.insertion, seeds[-1], dt)
     sections = [
         _header_section(scene, len(materials)),
-        _materials_section(materials, scene.contact),
+        _materials_section(materials, scene.contact, pair_values(scene)),
         _pair_section(scene, model, dt),
         _heat_section(scene, len(materials)),
         _walls_section(scene, _model(scene.contact, wall=True)),
@@ -210,18 +215,25 @@ def _stiffness_lines(materials) -> list[str]:
     return out
 
 
-def _materials_section(materials, contact) -> list[str]:
+def _materials_section(materials, contact, pairs=None) -> list[str]:
+    """The materials; ``pairs`` (:func:`~granxr.simulation._scene_checks.pair_values`) are the
+    explicit entries of the pair matrices."""
+    pairs = pairs or {}
+
+    def matrix(attr: str) -> str:
+        return _pair_matrix(materials, attr, pairs.get(attr))
+
     out = [
         "",
-        "# materials: one per atom type; pair values are arithmetic means",
+        "# materials: one per atom type; pair values are arithmetic means"
+        + (" (or Contact.pairs)" if pairs else ""),
         "fix m_E all property/global youngsModulus peratomtype "
         + _nums([m.youngs_modulus for m in materials]),
         "fix m_nu all property/global poissonsRatio peratomtype "
         + _nums([m.poisson_ratio for m in materials]),
         "fix m_e all property/global coefficientRestitution peratomtypepair "
-        + _pair_matrix(materials, "restitution"),
-        "fix m_mu all property/global coefficientFriction peratomtypepair "
-        + _pair_matrix(materials, "friction"),
+        + matrix("restitution"),
+        "fix m_mu all property/global coefficientFriction peratomtypepair " + matrix("friction"),
     ]
     if contact.model in ("hooke", "hooke/hysteresis"):
         vc = max(m.characteristic_velocity for m in materials)
@@ -229,17 +241,17 @@ def _materials_section(materials, contact) -> list[str]:
     if contact.cohesion:
         out.append(
             "fix m_coh all property/global cohesionEnergyDensity peratomtypepair "
-            + _pair_matrix(materials, "cohesion_energy_density")
+            + matrix("cohesion_energy_density")
         )
     if contact.rolling:
         out.append(
             "fix m_mur all property/global coefficientRollingFriction peratomtypepair "
-            + _pair_matrix(materials, "rolling_friction")
+            + matrix("rolling_friction")
         )
     if contact.rolling in ("epsd", "epsd2", "epsd3", "luding"):
         out.append(
             "fix m_rd all property/global coefficientRollingViscousDamping peratomtypepair "
-            + _pair_matrix(materials, "rolling_damping")
+            + matrix("rolling_damping")
         )
     from granxr.simulation._models import property_lines
 

@@ -42,6 +42,7 @@ __all__ = [
     "Mesh",
     "Wall",
     "Contact",
+    "Pair",
     "Heat",
     "HEAT_COLUMNS",
     "Output",
@@ -85,10 +86,16 @@ class Contact:
     and no other (see
     ``docs/simulation.md``, "The full contact-model set").
 
+    ``pairs`` (:class:`Pair` values) replaces the mixing rule's value of a pair matrix
+    (restitution, friction, ...) for the pairs it names (species, walls or meshes); the
+    pairs it does not name keep the arithmetic mean of the two materials' values.
+
     Examples
     --------
     >>> Contact("hooke", cohesion="sjkr").cohesion
     'sjkr'
+    >>> Contact(pairs=[Pair("grain", "floor", restitution=0.3)]).pairs[0].restitution
+    0.3
     >>> Contact("hertz", rolling="epsd3", properties={"rollingStiffness": 5}).properties
     {'rollingStiffness': 5.0}
     """
@@ -99,9 +106,20 @@ class Contact:
     rolling: str | None = None
     limit_force: bool = False
     properties: dict[str, float] | None = None
+    pairs: tuple[Pair, ...] | None = None
 
     def __post_init__(self) -> None:
         from granxr.simulation import _models
+
+        if self.pairs is not None:
+            pairs = tuple(Pair(**p) if isinstance(p, dict) else p for p in self.pairs)
+            if not pairs or not all(isinstance(p, Pair) for p in pairs):
+                raise SceneError(f"Contact.pairs must be Pair values, got {self.pairs!r}")
+            named = [frozenset((p.a, p.b)) for p in pairs]
+            if len(set(named)) != len(named):
+                raise SceneError("Contact.pairs names a pair twice (a pair is symmetric: "
+                                 "give (a, b) once, not also (b, a))")  # fmt: skip
+            set_field(self, "pairs", pairs)
 
         choice(self.model, "Contact.model", _models.NORMAL_MODELS)
         choice(self.tangential, "Contact.tangential", ("history", "no_history"))
@@ -111,6 +129,55 @@ class Contact:
             self.properties or {}, self.model, self.rolling, self.cohesion)  # fmt: skip
         set_field(self, "properties", values or None)
         choice(self.limit_force, "Contact.limit_force", (True, False))
+
+
+#: the :class:`Pair` values, as the Material attributes of the ``peratomtypepair`` matrices
+PAIR_VALUES = ("restitution", "friction", "rolling_friction", "rolling_damping",
+               "cohesion_energy_density")  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Pair:
+    """Explicit values of one pair of atom types in the ``peratomtypepair`` matrices, in
+    place of the mixing rule's mean: ``a`` and ``b`` name a species, a wall (its ``name``, or
+    ``wall<i>``) or a wall mesh; ``a == b`` sets a species' contacts with its own kind. The
+    values (``None``: the mean) are those of :class:`~granxr.params.Material`: restitution
+    in (0, 1], the others >= 0; each must be one the scene's deck writes (rolling values
+    need ``Contact.rolling``, the cohesion energy density ``Contact.cohesion``).
+    A pair is symmetric: (a, b) is (b, a).
+
+    Examples
+    --------
+    >>> Pair("grain", "floor", restitution=0.3, friction=0.2).friction
+    0.2
+    """
+
+    a: str
+    b: str
+    restitution: float | None = None
+    friction: float | None = None
+    rolling_friction: float | None = None
+    rolling_damping: float | None = None
+    cohesion_energy_density: float | None = None
+
+    def __post_init__(self) -> None:
+        for end in ("a", "b"):
+            check_identifier(getattr(self, end), f"Pair.{end}")
+        given = [name for name in PAIR_VALUES if getattr(self, name) is not None]
+        if not given:
+            raise SceneError(f"Pair({self.a!r}, {self.b!r}) gives no value (one of "
+                             f"{', '.join(PAIR_VALUES)})")  # fmt: skip
+        for name in given:
+            value = number(getattr(self, name), f"Pair({self.a!r}, {self.b!r}).{name}",
+                           nonneg=True)  # fmt: skip
+            if name == "restitution" and not 0.0 < value <= 1.0:
+                raise SceneError(f"Pair({self.a!r}, {self.b!r}).restitution must be in (0, 1], "
+                                 f"got {value!r}")  # fmt: skip
+            set_field(self, name, value)
+
+    def values(self) -> dict[str, float]:
+        """The values given (``{name: value}``, Material attribute names)."""
+        return {n: getattr(self, n) for n in PAIR_VALUES if getattr(self, n) is not None}
 
 
 #: per-atom heat columns a particles output may ask for when the Scene has :class:`Heat`
