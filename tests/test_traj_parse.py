@@ -292,6 +292,15 @@ def test_binary_dump_with_columns_from_caller_or_deck(tmp_path, data_dir):
     np.testing.assert_allclose(real.x.isel(frame=1).values, last.x.values, rtol=1e-5, atol=1e-6)
 
 
+def test_binary_and_text_index_check_ids_the_same_way(tmp_path):
+    # was: a .bin frame with the same id twice was indexed without a word (text: refused)
+    ds = make_trajectory(3, 2, seed=1).assign_coords(particle=[4, 4, 9])
+    cols = ["id", "x", "y", "z"]
+    path = write_bin_dump(ds, tmp_path / "dup.bin", columns=cols)
+    with pytest.raises(DumpFormatError, match="dup.bin frame 0.*duplicate atom ids"):
+        granxr.open_trajectory(path, columns=cols)
+
+
 def test_local_dump_machinery(tmp_path, data_dir):
     path = write_local_dump(tmp_path / "p.local", n_frames=3, seed=2)
     frames = read_local(path)

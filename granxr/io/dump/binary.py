@@ -120,7 +120,7 @@ def columns_from_deck(path: str | os.PathLike) -> list[str] | None:
 
 def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None = None):
     """Index a ``.bin`` dump (see :func:`granxr.io.dump.index.index_file`)."""
-    from granxr.io.dump.model import FileIndex, RunningUnion, sorted_unique
+    from granxr.io.dump.model import FileIndex, RunningUnion
 
     if columns is None:
         columns = columns_from_deck(path)
@@ -175,15 +175,15 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
             break
         total = sum(len(r) for r in rows) if id_col is not None else None
         if id_col is not None:
-            ids = np.concatenate(rows) if rows else np.zeros(0)
-            int_ids = ids.astype(np.int64)
             if total != h["natoms"]:
                 raise DumpFormatError(
                     f"natoms is {h['natoms']} but the chunks hold {total} rows",
                     path=path,
                     frame=frame,
                 )
-            id_union.add(sorted_unique(int_ids))
+            id_union.add_frame(
+                np.concatenate(rows) if rows else np.zeros(0), path=path, frame=frame
+            )
         boundary = boundary or h["boundary"]
         triclinic = triclinic or h["tilt"] is not None
         offsets.append(h["data"])

@@ -121,6 +121,32 @@ class RunningUnion:
         # two sorted runs: the stable sort (timsort) merges them in linear time
         self.union = sorted_unique(np.concatenate([union, ids]))
 
+    def add_frame(self, values: np.ndarray, *, path: str, frame: int, line: int | None = None):
+        """Fold in the ids of one frame as read (floats from the parser): checked to be
+        integers and distinct within the frame (:class:`DumpFormatError` naming file, frame
+        and line otherwise), so the text and the binary index accept the same frames.
+
+        Examples
+        --------
+        >>> running = RunningUnion()
+        >>> running.add_frame(np.array([3.0, 1.0]), path="d", frame=0)
+        >>> running.add_frame(np.array([2.0, 2.0]), path="d", frame=1)
+        Traceback (most recent call last):
+        ...
+        granxr.errors.DumpFormatError: d frame 1: duplicate atom ids in one frame
+        """
+        from granxr.errors import DumpFormatError
+
+        ids = values.astype(np.int64)
+        if not np.array_equal(ids, values):
+            raise DumpFormatError("atom ids are not integers", path=path, frame=frame, line=line)
+        unique = sorted_unique(ids)
+        if len(unique) != len(ids):
+            raise DumpFormatError(
+                "duplicate atom ids in one frame", path=path, frame=frame, line=line
+            )
+        self.add(unique)  # folded in now: memory O(particles), not O(particles x frames)
+
     def result(self) -> np.ndarray:
         return self.union.astype(np.int64, copy=False)
 

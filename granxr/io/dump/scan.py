@@ -30,7 +30,7 @@ import numpy as np
 
 from granxr.errors import DumpFormatError
 from granxr.io.dump import text as dump_text
-from granxr.io.dump.model import FileIndex, RunningUnion, sorted_unique
+from granxr.io.dump.model import FileIndex, RunningUnion
 
 __all__ = ["NoFrameYet", "compression_of", "read_range", "scan_file"]
 
@@ -299,17 +299,7 @@ def _scan_window(win: _Window, path: str, compression, st: os.stat_result) -> Fi
                     data, header.count, columns, ["id"], path=path, frame=frame, line=data_line
                 )["id"]
                 del data
-                int_ids = values.astype(np.int64)
-                if not np.array_equal(int_ids, values):
-                    raise DumpFormatError(
-                        "atom ids are not integers", path=path, frame=frame, line=data_line
-                    )
-                unique = sorted_unique(int_ids)
-                if len(unique) != len(int_ids):
-                    raise DumpFormatError(
-                        "duplicate atom ids in one frame", path=path, frame=frame, line=data_line
-                    )
-                ids.add(unique)  # folded in now: memory O(particles), not O(particles x frames)
+                ids.add_frame(values, path=path, frame=frame, line=data_line)
         finally:
             del arr  # the window may grow or shrink only without views on it
         headers.append(pos)
