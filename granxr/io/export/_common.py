@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Iterator, Sequence
+from typing import NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -74,6 +75,37 @@ def per_particle_vars(ds: xr.Dataset, fmt: str = "this format") -> list[str]:
             f"not written to {fmt} (not numeric): {', '.join(skipped)}", UserWarning, stacklevel=3
         )
     return names
+
+
+class ParticleColumns(NamedTuple):
+    """What a particle writer stores (:func:`particle_columns`)."""
+
+    names: list[str]  #: the numeric ``(frame, particle)`` variables, ``id`` included
+    groups: list[tuple[str, list[str], bool]]  #: ``(prefix, columns, is_int)`` without ``id``
+    wanted: list[str]  #: the variables to load per block of frames
+
+
+def particle_columns(ds: xr.Dataset, fmt: str) -> ParticleColumns:
+    """The per-particle variables a writer stores, grouped into 3-vectors.
+
+    The variables are those of :func:`per_particle_vars` (others are named in a
+    warning); every one but ``id`` is grouped by :func:`group_vectors`.
+
+    Examples
+    --------
+    >>> import granxr
+    >>> ds = granxr.testing.make_trajectory(n_particles=2, n_frames=1, seed=0)
+    >>> cols = particle_columns(ds[["x", "y", "z", "type"]], "this format")
+    >>> cols.groups, cols.wanted
+    ([('', ['x', 'y', 'z'], False), ('type', ['type'], True)], ['type', 'x', 'y', 'z'])
+    """
+    names = per_particle_vars(ds, fmt)
+    groups = [
+        (prefix, comps, ds[comps[0]].dtype.kind in "iu")
+        for prefix, comps in group_vectors([n for n in names if n != "id"])
+    ]
+    wanted = sorted({c for _, comps, _ in groups for c in comps} | ({"id"} & set(names)))
+    return ParticleColumns(names, groups, wanted)
 
 
 # --------------------------------------------------------------- frame blocks

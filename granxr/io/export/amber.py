@@ -89,9 +89,8 @@ class _Variable(NamedTuple):
     long_name: str | None
 
 
-def _plan_variable(ds, prefix, comps, ftype, ffill, ifill, path) -> _Variable:
+def _plan_variable(ds, prefix, comps, is_int, ftype, ffill, ifill, path) -> _Variable:
     name = _VECTOR_NAMES.get(prefix, prefix) if len(comps) == 3 else prefix
-    is_int = ds[comps[0]].dtype.kind in "iu"
     units = ex.units_of(ds, comps[0])
     target, factor = (None, 1.0) if is_int else _target_units(name, units)
     if name == "coordinates" and target != _LENGTH:
@@ -181,8 +180,8 @@ def write_amber(
     ffill = netCDF4.default_fillvals["f4" if ftype == np.float32 else "f8"]
     ifill = netCDF4.default_fillvals["i4"]
 
-    names = ex.per_particle_vars(ds, "AMBER NetCDF")
-    groups = [(p, c) for p, c in ex.group_vectors(names) if p not in ("id",)]
+    columns = ex.particle_columns(ds, "AMBER NetCDF")
+    names = columns.names
     counts = _atom_counts(ds)
     n_frames = ds.sizes["frame"]
     if layout not in ("compact", "aligned"):
@@ -193,7 +192,8 @@ def write_amber(
     n_atom = max(n_atom, 1)
 
     plan = [
-        _plan_variable(ds, prefix, comps, ftype, ffill, ifill, path) for prefix, comps in groups
+        _plan_variable(ds, prefix, comps, is_int, ftype, ffill, ifill, path)
+        for prefix, comps, is_int in columns.groups
     ]
 
     with atomic_path(path, overwrite=overwrite) as tmp:
@@ -213,8 +213,8 @@ def write_amber(
             idvar.long_name = "LIGGGHTS atom id"
             frame_vars = _create_frame_vars(nc, ds)
 
-            wanted = sorted({c for col in plan for c in col.comps} | ({"id"} & set(names)))
-            for start, block in ex.iter_frame_blocks(ds, wanted, progress=progress, desc="AMBER"):
+            blocks = ex.iter_frame_blocks(ds, columns.wanted, progress=progress, desc="AMBER")
+            for start, block in blocks:
                 _write_block(nc, ds, block, start, plan, n_atom, counts, path, layout)
             _fill_frame_vars(nc, ds, frame_vars, n_frames, counts)
             if nc.dimensions["frame"].size != n_frames:  # empty trailing frames

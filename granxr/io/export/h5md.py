@@ -148,11 +148,12 @@ def to_h5md(
         raise ExportError(
             f"{path}: units must be None or one of {sorted(_UNIT_SYSTEMS)}, not {units!r}"
         )
-    names = ex.per_particle_vars(ds, "H5MD")
+    columns = ex.particle_columns(ds, "H5MD")
+    names = columns.names
     n_frames, n_part = ds.sizes["frame"], ds.sizes["particle"]
 
     plan = []  # (element, columns, dtype, fill, units, factor)
-    for prefix, comps in ex.group_vectors([n for n in names if n != "id"]):
+    for prefix, comps, is_int in columns.groups:
         if len(comps) == 3:
             element = _ELEMENTS.get(prefix, prefix)
         else:
@@ -160,7 +161,6 @@ def to_h5md(
         if "/" in element:
             raise ExportError(f"{path}: column name {element!r} cannot be an HDF5 name")
         var = ds[comps[0]]
-        is_int = var.dtype.kind in "iub"
         src = ex.units_of(ds, comps[0]) if units else var.attrs.get("units")
         target, factor = (None, 1.0) if is_int else _target_units(src, units)
         fill = var.encoding.get("_FillValue", ex.INT_FILL) if is_int else np.nan
@@ -197,8 +197,8 @@ def to_h5md(
             values["id"] = _element(
                 pg, "id", step, time, (n_frames, n_part), np.int64, id_fill, None, kw
             )
-            wanted = sorted({c for _e, comps, *_ in plan for c in comps} | ({"id"} & set(names)))
-            for start, block in ex.iter_frame_blocks(ds, wanted, progress=progress, desc="H5MD"):
+            blocks = ex.iter_frame_blocks(ds, columns.wanted, progress=progress, desc="H5MD")
+            for start, block in blocks:
                 _write_block(ds, block, start, plan, values)
             _write_box(pg, ds, step, time, box_factor, box_units)
             nat = f.create_group("observables/natoms")
