@@ -19,6 +19,44 @@ def test_import_is_light():
     assert out.stdout.strip() == ""
 
 
+_HEAVY = ("dask", "scipy", "matplotlib", "netCDF4", "h5py", "numba")
+
+
+def _modules_after(code: str) -> list[str]:
+    """The heavy modules in ``sys.modules`` of a fresh interpreter after running ``code``."""
+    probe = f"import sys\n{code}\nprint(','.join(m for m in {_HEAVY!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    return [m for m in out.stdout.strip().split(",") if m]
+
+
+def test_import_and_small_open_leave_dask_scipy_numba_unimported(tmp_path):
+    # xarray asks "is this dask?" for every Variable; granxr answers without importing dask
+    import shutil
+    from pathlib import Path
+
+    src = Path(__file__).parent / "data" / "traj" / "packing" / "dump.packing"
+    path = shutil.copy(src, tmp_path / "dump.packing")
+    assert _modules_after("import granxr") == []
+    code = f"import granxr\nds = granxr.open_trajectory({str(path)!r}).load()\n"
+    code += "ds.gran.to_units('micro')"
+    assert _modules_after(code) == []
+
+
+def test_dask_is_still_recognised_after_the_deferral():
+    code = (
+        "import granxr, numpy as np, xarray as xr\n"
+        "ds = granxr.testing.make_trajectory(n_particles=6, n_frames=3, seed=0)\n"
+        "import dask.array as da\n"
+        "from xarray.namedarray.utils import is_duck_dask_array\n"
+        "v = xr.Variable(('a',), da.zeros(4, chunks=2))\n"
+        "assert is_duck_dask_array(v.data) and v.chunks == ((2, 2),)\n"
+        "ch = ds.chunk({'frame': 1})\n"
+        "assert ch['x'].chunks is not None and is_duck_dask_array(ch['x'].data)\n"
+        "assert ch.load().identical(ds)\n"
+    )
+    assert "dask" in _modules_after(code)
+
+
 def test_format_error_names_file_frame_line():
     err = errors.DumpFormatError("expected 19 values, found 17", path="t.dump", frame=7, line=9)
     assert str(err) == "t.dump frame 7 (line 9): expected 19 values, found 17"
