@@ -133,6 +133,8 @@ def _motion_spec(motion) -> str:
 def _insertion_lines(
     ins, seed: int, dt: float, fix="ins", region="insertion_region", pdd="pdd"
 ) -> list[str]:
+    if ins is None:  # a scene that starts from a start state alone (Scene.start)
+        return []
     if ins.velocity_spread is None:
         vel = f"vel constant {_nums(ins.velocity)}"
     else:  # uniform in velocity +- spread, per component

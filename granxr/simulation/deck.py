@@ -72,7 +72,7 @@ from granxr.simulation._deck_stages import (
 from granxr.simulation._deck_values import (
     _num,
     _nums,
-    _path,  # noqa: F401 (restart.py uses deck._path)
+    _path,  # restart.py uses deck._path
     derive_seeds,
     is_prime,
     resolve_timestep,
@@ -198,7 +198,8 @@ def _header_section(scene: Scene, ntypes: int) -> list[str]:
         *_stiffness_lines(scene.type_materials()),
         "",
         _region_cmd("domain", scene.domain),
-        f"create_box {ntypes} domain",
+        f"create_box {ntypes} domain" if scene.start is None  # else the start state's box
+        else f"read_data {_path(scene.start.path, 'start state data file')}",
         f"neighbor {_num(max(scene.radii()))} bin",
         "neigh_modify delay 0",
     ]
@@ -341,7 +342,10 @@ def _meshes_section(scene: Scene, model: str, wall_meshes) -> list[str]:
 
 
 def _first_insert_stage(scene: Scene) -> int:
-    """Index of the first ``insert`` stage; the insert stages must be one block."""
+    """Index of the first ``insert`` stage; the insert stages must be one block. ``None``
+    for a scene without insertion (it starts from ``Scene.start``)."""
+    if scene.insertion is None:
+        return None
     names = scene.stage_names()
     inserts = [i for i, st in enumerate(scene.stages) if st.kind == "insert"]
     if not inserts:

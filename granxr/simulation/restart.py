@@ -298,7 +298,7 @@ def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
         if line.startswith("region domain "):
             kept.append(f"read_restart {d._path(os.path.abspath(restart), 'restart file')}")
         elif line.startswith(
-            ("create_box ", "region insertion_region ", "fix ins ", "restart ")
+            ("create_box ", "read_data ", "region insertion_region ", "fix ins ", "restart ")
         ):  # fmt: skip (templates stay: stage insertions)
             continue
         else:

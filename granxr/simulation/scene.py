@@ -90,6 +90,7 @@ from granxr.simulation.parts import (
     Wall,
     check_stage_actions,
 )
+from granxr.simulation.start import StartState, check_start
 
 __all__ = [
     "Box",
@@ -110,6 +111,7 @@ __all__ = [
     "Heat",
     "Output",
     "Stage",
+    "StartState",
     "Scene",
     "load_scene",
     "example_scene",
@@ -136,8 +138,8 @@ class Scene:
         The simulation box (a cylinder gives its bounding box to ``create_box``).
     species : tuple of Species
         Particle kinds, one LIGGGHTS atom type each (in order).
-    insertion : Insertion
-        How the particles enter.
+    insertion : Insertion or None
+        How the particles enter (``None`` only with a ``start`` state: no insertion).
     stages : tuple of Stage
         What is run, in order.
     contact : Contact
@@ -179,6 +181,10 @@ class Scene:
         Write a restart file at the end of every stage (``post/restart_<stage>.restart``).
         Restart files let :func:`~granxr.simulation.restart.continue_run` go on after the
         run and :func:`~granxr.simulation.restart.resume_run` pick up a killed run.
+    start : StartState, optional
+        Start from the particles of a LIGGGHTS data file or a dump frame
+        (:class:`~granxr.simulation.start.StartState`: ``read_data`` instead of
+        ``create_box``) rather than from an empty box.
 
     Examples
     --------
@@ -206,6 +212,7 @@ class Scene:
     heat: Heat | None = None
     thermo_columns: tuple[str, ...] = ()
     fraction_basis: str = "number"
+    start: StartState | None = None
 
     def __post_init__(self) -> None:
         set_field(self, "domain", scene_region(self.domain, "Scene.domain"))
@@ -215,7 +222,7 @@ class Scene:
         unique([s.name for s in self.species], "species name")
         if isinstance(self.insertion, dict):
             set_field(self, "insertion", Insertion(**self.insertion))
-        if not isinstance(self.insertion, Insertion):
+        if not isinstance(self.insertion, Insertion) and self.insertion is not None:
             raise SceneError("Scene.insertion must be an Insertion")
         set_field(self, "stages", tuple_of(self.stages, Stage, "Scene.stages"))
         if not self.stages:
@@ -236,13 +243,14 @@ class Scene:
             set_field(self, "v_max", number(self.v_max, "Scene.v_max", positive=True))
         integer(self.seed, "Scene.seed", minimum=0)
         integer(self.thermo_every, "Scene.thermo_every")
+        check_start(self)  # before the checks that look at the insertion
         _check_heat(self)
         _check_monitoring_and_clumps(self)
         check_identifier(self.name, "Scene.name")
-        if self.insertion.species is not None:
+        if self.insertion is not None and self.insertion.species is not None:
             raise SceneError("Scene.insertion inserts every species; Insertion.species is "
                              "for a stage's own insertion (Stage.insertion)")  # fmt: skip
-        if self.insertion.kind == "stream":
+        if self.insertion is not None and self.insertion.kind == "stream":
             faces = {m.name: m for m in self.meshes}
             if self.insertion.face not in faces:
                 raise SceneError(f"insertion face {self.insertion.face!r} is not a Scene mesh")
@@ -310,9 +318,9 @@ class Scene:
         if self.v_max is not None:
             return self.v_max
         g = math.sqrt(sum(c * c for c in self.gravity))
-        v_in = max(math.sqrt(sum(c * c for c in ins.velocity))
-                   for ins in (self.insertion, *(st.insertion for st in self.stages))
-                   if ins is not None)  # fmt: skip
+        v_in = max((math.sqrt(sum(c * c for c in ins.velocity))
+                    for ins in (self.insertion, *(st.insertion for st in self.stages))
+                    if ins is not None), default=0.0)  # fmt: skip
         for m in self.meshes:
             if m.motion is not None and m.motion.velocity is not None:
                 v_in = max(v_in, math.sqrt(sum(c * c for c in m.motion.velocity)))
@@ -399,7 +407,8 @@ class Scene:
         try:
             data["domain"] = scene_region(data["domain"], "domain")
             data["species"] = tuple(Species(**s) for s in data.get("species", ()))
-            data["insertion"] = Insertion(**_region_field(data["insertion"]))
+            data["insertion"] = (Insertion(**_region_field(data["insertion"]))
+                                 if "insertion" in data else None)  # fmt: skip
             data["stages"] = tuple(Stage(**s) for s in data.get("stages", ()))
             meshes = []
             for m in data.get("meshes", ()):
