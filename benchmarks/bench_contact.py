@@ -141,8 +141,9 @@ def work_precision(repeat: int, n_ladder=N_LADDER, fractions: int = 4):
     ``fractions=0`` measures the integer N alone.
     """
     from granxr.simulation.contact import collide
+    from granxr.simulation.contact.phases import phase_quadrature
 
-    nodes, weights = _phases.phase_quadrature(**PHASE_RULE)
+    nodes, weights = phase_quadrature(**PHASE_RULE)  # the library's rule, graded by 1.25
     phase = xr.DataArray(nodes, dims="phase")
     offsets = (np.arange(fractions) + 0.5) / fractions if fractions else np.zeros(1)
     phase_weights = weights
@@ -612,8 +613,8 @@ def render(args, rows, refs, rule, steps, orders, kernels, timings, pyg, grx, pn
         "",
         "Two-sphere head-on collisions (E = 1e8 Pa, ν = 0.3, R = 1 mm, ρ = 2500 kg m⁻³, "
         "v = 1 m/s). Errors are integrated over the contact-onset phase with a deterministic "
-        f"quadrature of {nodes.size} phases (`benchmarks/_phases.py`, the rule of "
-        "`tests/test_contact_numerics.py`: composite Gauss–Legendre, "
+        f"quadrature of {nodes.size} phases (`granxr.simulation.contact.phases."
+        "phase_quadrature`: composite Gauss–Legendre, "
         f"{PHASE_RULE['nodes']} nodes per panel, {PHASE_RULE['panels']} uniform panels plus "
         f"panels graded geometrically by {PHASE_RULE['ratio']} down to "
         f"{PHASE_RULE['smallest']:.0e} toward phase 0, ½ and 1; it measures the narrow error "
