@@ -120,7 +120,7 @@ def columns_from_deck(path: str | os.PathLike) -> list[str] | None:
 
 def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None = None):
     """Index a ``.bin`` dump (see :func:`granxr.io.dump.index.index_file`)."""
-    from granxr.io.dump.model import FileIndex, RunningUnion
+    from granxr.io.dump.model import FileIndex, RunningUnion, frame_arrays
 
     if columns is None:
         columns = columns_from_deck(path)
@@ -209,12 +209,7 @@ def index_binary(path: str, st: os.stat_result, *, columns: Sequence[str] | None
         triclinic=triclinic,
         label=None,
         truncated=truncated,
-        offsets=np.array(offsets, np.int64),
-        ends=np.array(ends, np.int64),
-        counts=np.array(counts, np.int64),
-        timesteps=np.array(steps, np.int64),
-        box=np.array(boxes, float).reshape(-1, 3, 2),
-        tilt=np.array(tilts, float).reshape(-1, 3),
+        **frame_arrays(offsets, ends, counts, steps, boxes, tilts),
         ids=id_union.result(),
         first_lines=np.zeros(len(offsets), np.int64),
     )

@@ -93,6 +93,25 @@ class SeriesIndex:
         return [f.path for f in self.files]
 
 
+def frame_arrays(offsets, ends, counts, steps, boxes, tilts) -> dict[str, np.ndarray]:
+    """The per-frame lists of one pass over a file as the arrays of a :class:`FileIndex`.
+
+    Examples
+    --------
+    >>> arrays = frame_arrays([0], [9], [2], [100], [[(0, 1)] * 3], [(0.0, 0.0, 0.0)])
+    >>> arrays["box"].shape, arrays["timesteps"].dtype.name
+    ((1, 3, 2), 'int64')
+    """
+    return {
+        "offsets": np.array(offsets, np.int64),
+        "ends": np.array(ends, np.int64),
+        "counts": np.array(counts, np.int64),
+        "timesteps": np.array(steps, np.int64),
+        "box": np.array(boxes, float).reshape(-1, 3, 2),
+        "tilt": np.array(tilts, float).reshape(-1, 3),
+    }
+
+
 def sorted_unique(values: np.ndarray) -> np.ndarray:
     """Sorted distinct values (a sort and a mask: much faster than ``np.unique`` on ids)."""
     ordered = np.sort(values, kind="stable")

@@ -30,7 +30,7 @@ import numpy as np
 
 from granxr.errors import DumpFormatError
 from granxr.io.dump import text as dump_text
-from granxr.io.dump.model import FileIndex, RunningUnion
+from granxr.io.dump.model import FileIndex, RunningUnion, frame_arrays
 
 __all__ = ["NoFrameYet", "compression_of", "read_range", "scan_file"]
 
@@ -328,12 +328,7 @@ def _scan_window(win: _Window, path: str, compression, st: os.stat_result) -> Fi
         triclinic=triclinic,
         label=label,
         truncated=truncated,
-        offsets=np.array(offsets, np.int64),
-        ends=np.array(ends, np.int64),
-        counts=np.array(counts, np.int64),
-        timesteps=np.array(steps, np.int64),
-        box=np.array(boxes, float).reshape(-1, 3, 2),
-        tilt=np.array(tilts, float).reshape(-1, 3),
+        **frame_arrays(offsets, ends, counts, steps, boxes, tilts),
         ids=ids.result(),
         first_lines=np.array(first_lines, np.int64),
         headers=np.array(headers if compression is None else [], np.int64),
