@@ -128,6 +128,9 @@ def test_symplectic_euler_gives_the_liggghts_outcome():
     b = collide(m, 1.0, steps_per_contact=20, phase=PHASES, integrator="euler")
     # equal to round-off (up to 2.5e-14 over these phases: the update order differs)
     np.testing.assert_allclose(a.restitution, b.restitution, rtol=0, atol=1e-13)
+    # the same positions, so the same overlap duration (each step reports the state it ends
+    # in; Euler's contact time was one step longer when it reported its step start)
+    np.testing.assert_allclose(a.contact_time / a.dt, b.contact_time / b.dt, rtol=0, atol=1e-6)
 
 
 def test_rk4_orders_and_four_evaluations_per_step():
@@ -145,6 +148,28 @@ def test_rk4_orders_and_four_evaluations_per_step():
     assert h["rms"][-1] < 2e-5 and h["worst"][-1] < 1e-4  # measured 1.35e-5, 8.4e-5
     out = h["out"]
     assert np.all(out.force_evaluations / out.contact_steps == 4)
+
+
+@pytest.mark.parametrize("wall", [False, True])
+@pytest.mark.parametrize("e", [0.1, 0.5, 0.9])
+def test_rk4_contact_time_when_the_contact_starts_at_a_step_boundary(e, wall):
+    # contact starting a sliver after (1e-9) or before (1 - 1e-9) a step boundary, at integer
+    # N, ends a sliver from one as well. RK4's last stage (x + dt k3) may still overlap when
+    # the step-end overlap is already gone; when the contact flag came from that stage, the
+    # end was seen one step late and the contact time was 0.5 dt too long. Against the
+    # closed-form spring-dashpot overlap duration: within RK4's own error (< 0.02 dt here)
+    from granxr.simulation.contact import _physics as phys
+
+    m = Hooke(restitution=e, **BASE)
+    c = m.kernel(wall=wall).constants
+    t_c = float(phys.lsd_outcomes(c["k_n"], c["gamma_n"], c["m_eff"])["contact_time"])
+    phase = xr.DataArray([1e-9, 1 - 1e-9], dims="phase")
+    n = xr.DataArray([5.0, 10.0, 40.0, 100.0, 300.0], dims="N")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # e = 0.1 at N = 5 undershoots: flagged, not the point
+        out = collide(m, 1.0, steps_per_contact=n, phase=phase, integrator="rk4", wall=wall)
+    np.testing.assert_array_less(abs(out.contact_time - t_c) / out.dt, 0.02)
+    assert not bool(out.stuck.any() | out.pass_through.any())
 
 
 def test_batch_broadcasts_model_numbers_and_arguments():

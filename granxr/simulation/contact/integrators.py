@@ -5,8 +5,9 @@
 * ``"predicted"``: the same single force evaluation, with the dashpot fed the predicted
   velocity v(n+1/2) + dt/2 a(n) (second order for Hooke);
 * ``"euler"``: symplectic (semi-implicit) Euler, v += dt a(x, v); x += dt v;
-* ``"rk4"``: classical Runge-Kutta, four force evaluations per step (history as state; the
-  per-step forces reported are those of the last stage);
+* ``"rk4"``: classical Runge-Kutta, four force evaluations per step (history as state); the
+  forces and overlap a step reports are those at the state it ends in (evaluated once, and
+  reused as the next step's first stage), as for velocity Verlet;
 * ``"adaptive"``: event-located ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-12), the
   ground truth for head-on collisions (see :func:`adaptive_normal_collision`).
 
@@ -160,20 +161,19 @@ def _vv(system, s, dt, predicted):
 
 
 def _euler(system, s, dt):
-    a, al_i, al_j, out, delta = system.evaluate(s.x, s.v, s.w_i, s.w_j, s.hist, dt)
+    # the forces at (x, v) of the step start; evaluated at the end of the previous step (or
+    # by prime), so that what a step reports (forces, contact flag, overlap) is at the state
+    # it ends in, as for velocity Verlet. The history increment of those forces is the
+    # evaluation's own (dt), which prime's evaluation before any contact does not need.
+    if s.a is None:  # not primed
+        a, al_i, al_j, out, _ = system.evaluate(s.x, s.v, s.w_i, s.w_j, s.hist, dt)
+        hist = {**s.hist, **out.history}
+    else:
+        a, al_i, al_j, hist = s.a, s.al_i, s.al_j, s.hist
     v = s.v + dt * a
-    return State(
-        s.x + dt * v,
-        v,
-        s.w_i + dt * al_i,
-        s.w_j + dt * al_j,
-        {**s.hist, **out.history},
-        a,
-        al_i,
-        al_j,
-        out,
-        delta,
-    )
+    x, w_i, w_j = s.x + dt * v, s.w_i + dt * al_i, s.w_j + dt * al_j
+    a, al_i, al_j, out, delta = system.evaluate(x, v, w_i, w_j, hist, dt)
+    return State(x, v, w_i, w_j, {**hist, **out.history}, a, al_i, al_j, out, delta)
 
 
 _RATE_KEYS = ("xi", "m_roll")
@@ -187,7 +187,10 @@ def _rk4(system, s, dt):
         return v, a, al_i, al_j, out
 
     hist0 = dict(s.hist)
-    k1x, k1v, k1i, k1j, out1 = f(s.x, s.v, s.w_i, s.w_j, hist0)
+    if s.out is not None and s.a is not None:  # the previous step's end: this first stage
+        k1x, k1v, k1i, k1j, out1 = s.v, s.a, s.al_i, s.al_j, s.out
+    else:
+        k1x, k1v, k1i, k1j, out1 = f(s.x, s.v, s.w_i, s.w_j, hist0)
     hist0.update(out1.history)  # capped springs and updated maxima at the step start
     keys = [k for k in _RATE_KEYS if k in out1.rates]
 
@@ -216,8 +219,11 @@ def _rk4(system, s, dt):
         hist[k] = hist0[k] + w * (
             out1.rates[k] + 2 * k2[4].rates[k] + 2 * k3[4].rates[k] + k4[4].rates[k]
         )
-    # diagnostics at the new state come from the next step's first stage; report stage 4
-    return State(x, v, wi, wj, hist, None, None, None, k4[4], system.geometry(x)[0])
+    # forces, contact flag and overlap at the state the step ends in (not stage 4's, at
+    # x + dt k3, where a contact may still hold after the overlap at the step end is gone):
+    # the next step's first stage, evaluated here once
+    a, al_i, al_j, out, delta = system.evaluate(x, v, wi, wj, hist, 0.0)
+    return State(x, v, wi, wj, hist, a, al_i, al_j, out, delta)
 
 
 def step(system: TwoBody, state: State, dt, integrator: str = "liggghts") -> State:
