@@ -1,5 +1,5 @@
-"""CF NetCDF import: :func:`open_netcdf` (the particles files :func:`granxr.io.export.netcdf.
-to_netcdf` writes, exactly).
+"""CF NetCDF import: :func:`open_netcdf` reads the particles files that
+:func:`granxr.io.export.netcdf.to_netcdf` writes, exactly.
 
 ``granxr.open_trajectory("t.nc")`` reads through here. The file is opened lazily by
 xarray (CF decoding: NaN fills, char-array labels); each ``(frame, particle)``
@@ -111,8 +111,7 @@ def open_netcdf(
     >>> open_netcdf(path, units="micro", columns=["x"]).x.attrs["units"]
     'um'
     """
-    from granxr.io.particles import check_options, particle_dataset, saved_alignment
-    from granxr.io.particles import select_columns as select
+    from granxr.io.particles import check_options
 
     check_options(units, align or "id")
     where = os.fspath(path)
@@ -120,8 +119,18 @@ def open_netcdf(
         stored = xr.open_dataset(where)  # lazily: values are read on access
     except (OSError, ValueError) as err:
         raise FormatError(f"not a NetCDF file xarray can read ({err})", path=where) from None
+    try:
+        return _build(stored, where, units, align, columns, chunks, dt)
+    except Exception:
+        stored.close()  # nothing of it is handed out
+        raise
+
+
+def _build(stored: xr.Dataset, where: str, units, align, columns, chunks, dt) -> xr.Dataset:
+    from granxr.io.particles import particle_dataset, saved_alignment
+    from granxr.io.particles import select_columns as select
+
     if not {"frame", "particle"} <= set(stored.dims) or not _has(stored, "timestep"):
-        stored.close()
         raise FormatError(
             "not a particles file: granxr reads NetCDF with dims 'frame' and 'particle' "
             "and a 'timestep' coordinate",
