@@ -17,6 +17,7 @@ import os
 import numpy as np
 
 from granxr.cli import echo
+from granxr.units import SYSTEMS
 
 __all__ = ["register", "info_text"]
 
@@ -159,7 +160,7 @@ def register(subparsers) -> None:
     conv.add_argument("out", metavar="OUT", help="output file (.nc, or .h5md)")
     conv.add_argument("--convention", choices=("cf", "amber"), default="cf")
     conv.add_argument("--vtk", metavar="FOLDER", help="also write a .vtu per frame and a .pvd")
-    conv.add_argument("--units", choices=("si", "micro", "cgs", "nano"), default="si")
+    conv.add_argument("--units", choices=tuple(SYSTEMS), default="si")
     conv.add_argument("--dt", type=float, default=None, help="timestep size in seconds")
     conv.add_argument(
         "--compress", action="store_true", help="zlib-compress (CF NetCDF, or gzip for H5MD)"
