@@ -97,6 +97,16 @@ def test_a_killed_sweep_run_resumes_from_its_last_restart(tmp_path):
     for name in ("x", "z", "vz"):
         np.testing.assert_allclose(ds[name].values[-1], ref[name].values[-1], rtol=0, atol=1e-12)
     np.testing.assert_allclose(ds.z.values, ref.z.values, rtol=0, atol=1e-12)
+    # open_sweep opens the resumed run whole too: its trajectory and its thermo rows
+    from granxr.simulation.results import open_sweep
+
+    opened = open_sweep(root)
+    p = opened["particles"].ds.sel(steps=LONG)
+    kept = p.timestep.values >= 0
+    assert p.timestep.values[kept].tolist() == ref.timestep.values.tolist()
+    np.testing.assert_allclose(p.z.values[kept][-1], ref.z.values[-1], rtol=0, atol=1e-12)
+    ke = opened["log"].ds.KinEng.sel(steps=LONG).dropna("step")
+    assert int(ke.step.min()) == 0 and int(ke.step.max()) == 2000 + LONG
 
     # once more: both cached, the resumed one still says where it resumed from
     again = sweep(scene(), {"stages[2].steps": [1000, LONG]}, workers=1, root=root,

@@ -18,6 +18,10 @@ sweep can be opened again later, from another process, or after ``granxr sweep``
   or other particle ids; ``timestep``/``time`` gain the parameter dims where runs differ;
 * ``/log``: every run's thermo columns (``step`` dimension), stacked the same way.
 
+A run the sweep resumed from a restart file (``resumed_from``) is opened with its parts,
+as :func:`~granxr.simulation.restart.open_run` joins them: its whole trajectory, and its
+thermo rows, each part's from the step it took over at.
+
 A run that failed or never ran has NaN (and fill values) in ``/particles`` and ``/log``;
 its ``status`` says why.
 
@@ -363,6 +367,40 @@ def _thermo(log):
     return thermo.drop_vars([c for c in thermo.coords if thermo[c].dims != ("step",)])
 
 
+def _with_parts(run_dir: Path, sources: dict[str, Any]) -> dict[str, Any]:
+    """The sources of a run with parts (:mod:`granxr.simulation.restart`): its particles
+    as :func:`~granxr.simulation.restart.open_run` joins them, and its thermo rows, each
+    part's from the step it took over at."""
+    import warnings
+
+    import xarray as xr
+
+    from granxr.io.log import read_log
+    from granxr.simulation.restart import open_run
+    from granxr.simulation.runner import LOG, PARTS
+
+    parts = json.loads((run_dir / PARTS).read_text())
+    tree = open_run(run_dir)
+    out = dict(sources)
+    if "particles" in tree.children:
+        out["particles"] = tree["particles"].to_dataset()
+    dirs = [run_dir, *(run_dir / p["dir"] for p in parts)]
+    ends = [p["step"] for p in parts] + [None]
+    logs = []
+    for d, end in zip(dirs, ends, strict=True):
+        if not (d / LOG).is_file():
+            continue
+        with warnings.catch_warnings():  # a killed segment's last row is cut: left out
+            warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
+            log = _thermo(read_log(d / LOG))
+        if end is not None:
+            log = log.isel(step=(log["step"].values < end).nonzero()[0])
+        logs.append(log)
+    if logs:
+        out["log"] = xr.concat(logs, "step", join="outer") if len(logs) > 1 else logs[0]
+    return out
+
+
 def _run_system(run_dir: Path, status: str):
     """A run's system tree (particles with repeated stage-boundary frames once, log),
     as :func:`~granxr.simulation.ingestion.ingest` opens it; None without outputs. Output
@@ -379,6 +417,10 @@ def _run_system(run_dir: Path, status: str):
     sources = {k: sources[k] for k in ("particles", "log") if k in sources}
     if not sources:
         return None
+    from granxr.simulation.runner import PARTS
+
+    if (run_dir / PARTS).is_file():  # resumed (or continued): the run and its parts as one
+        sources = _with_parts(run_dir, sources)
     try:
         return open_run_system(sources, progress=False)
     except (GranxrError, OSError):
