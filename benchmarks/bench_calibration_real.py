@@ -2,31 +2,36 @@
 reaching the same accuracy, and its wall time on 2 workers against 1.
 
 The scene is :func:`granxr.simulation.calibration_scenes.heap_scene` (180 glass grains, the
-validation test's heap, about 1 s of one core per run). The target is the mean angle of
-repose of ``--target-seeds`` heaps poured at friction 0.4 (seeds 101, 102, ...), with the
-standard error of that mean as its sigma; the prior is friction in (0.05, 1.0).
+validation test's heap, about 1 s of one core per run). A target is the mean angle of repose
+of ``--target-seeds`` heaps poured at a known friction (``--truths``: 0.4, and 0.2 where
+the heap is more sensitive) with seeds 101, 102, ..., with the standard error of that mean
+as its sigma; the prior is friction in (0.05, 1.0).
 
 - ``calibrate`` (``method="gp"``, 3 seeds per set, 4 initial sets, 2 per iteration) runs up to
-  ``--budget`` runs, once per replicate (replicate ``r`` uses seeds ``3r+1..3r+3`` and
-  ``random_state=r``). Its runs needed for a tolerance is the number of runs after which the
-  estimate stays within the tolerance of 0.4 for every later iteration (``-``: not reached
-  within the budget).
+  ``--budget`` runs, once per replicate and target (replicate ``r`` uses seeds ``3r+1..3r+3``
+  and ``random_state=r``).
 - The grid sweep runs the finest grid (``--grid`` evenly spaced frictions x the same 3 seeds)
-  once per replicate; every coarser grid that is a subset of it (every k-th point) is
-  evaluated from those runs. A grid's estimate inverts the linear interpolation of its seed
-  mean angles (the friction where it comes closest to the target). Its runs needed is the
-  smallest ``3 n`` from which every larger subgrid, up to the finest, is within tolerance.
-- Wall time: replicate 0's calibration runs with ``workers=2`` (local processes, 2 LIGGGHTS
-  runs at a time) and again from scratch with ``workers=1``; the load average of the machine
-  is recorded beside each.
+  once per replicate, shared by every target; every coarser grid that is a subset of it
+  (every k-th point) is evaluated from those runs. A grid's posterior is the linear
+  interpolation of its seed mean angles under the same Gaussian likelihood as calibrate's
+  (variance sigma**2 + the pooled seed spread**2) on the uniform prior.
+- Accuracy, two criteria: the estimate (posterior mean) within ``tol`` of the known friction;
+  and the estimate and both 95 % bounds within ``tol`` of the reference posterior (the
+  finest grid with every replicate's seeds pooled), which is what a calibration can reach
+  when the heap cannot tell frictions apart. Runs needed = the runs after which the
+  criterion holds for every later iteration (GP) or every larger subgrid (grid).
+- Wall time: replicate 0's calibration of the first target runs with ``workers=2`` (local
+  processes, 2 LIGGGHTS runs at a time) and again from scratch with ``workers=1``; the load
+  average of the machine is recorded beside each.
 
-CPU: about (target seeds + replicates x (budget + 3 x grid) + budget) runs of about 1-1.5 s;
-the defaults (6 + 4 x (48 + 75) + 48 = 546 runs) take about 12-15 CPU minutes.
+CPU: replicates x 3 x grid + targets x (target seeds + replicates x budget) + budget runs
+of about 0.5 s of CPU; the defaults (375 + 2 x 306 + 60 = 1047 runs) take about 8-10 CPU
+minutes, well under the 30 the benchmark may take.
 
 Usage::
 
-    nice -n 5 python benchmarks/bench_calibration_real.py [--replicates 4] [--budget 48] \
-        [--grid 25] [--tol 0.05 0.1 0.15] [--root DIR] [--update-readme]
+    nice -n 5 python benchmarks/bench_calibration_real.py [--replicates 5] [--budget 60] \
+        [--grid 25] [--truths 0.4 0.2] [--tol 0.05 0.1] [--root DIR] [--update-readme]
 """
 
 from __future__ import annotations
@@ -79,10 +84,10 @@ def _load() -> str:
     return "/".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def make_target(root: Path, n_seeds: int) -> tuple[float, float, np.ndarray]:
+def make_target(root: Path, n_seeds: int, truth: float) -> tuple[float, float, np.ndarray]:
     seeds = [101 + k for k in range(n_seeds)]
-    tree = sweep(heap_scene(), {FRICTION: [TRUTH] * n_seeds, "seed": seeds}, mode="zip",
-                 root=root / "target", analyze=observables.analyzer(ANGLE), workers=2,
+    tree = sweep(heap_scene(), {FRICTION: [truth] * n_seeds, "seed": seeds}, mode="zip",
+                 root=root, analyze=observables.analyzer(ANGLE), workers=2,
                  progress=False)  # fmt: skip
     angles = tree["final"].angle.values
     if not (np.isin(tree.ds.status.values, ["ok", "cached"]).all() and np.isfinite(angles).all()):
@@ -137,48 +142,9 @@ def _label(n: float) -> str:
     return f"{n:.0f}" if math.isfinite(n) else "-"
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--replicates", type=int, default=4)
-    parser.add_argument("--budget", type=int, default=48)
-    parser.add_argument("--grid", type=int, default=25, help="points of the finest grid")
-    parser.add_argument("--target-seeds", type=int, default=6)
-    parser.add_argument("--tol", type=float, nargs="+", default=[0.05, 0.1, 0.15])
-    parser.add_argument("--root", type=Path, default=None,
-                        help="keep the runs here (default: a temporary directory)")  # fmt: skip
-    parser.add_argument("--update-readme", action="store_true")
-    args = parser.parse_args(argv)
-    if shutil.which("liggghts") is None:
-        parser.error("needs the liggghts executable on PATH")
-
-    tmp = None
-    if args.root is None:
-        tmp = tempfile.TemporaryDirectory(prefix="granxr-bench-cal-")
-        root = Path(tmp.name)
-    else:
-        root = args.root.absolute()
-    start_load, t_start = _load(), time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # grains lost over the open top are reported per run
-        mean, sigma, target_angles = make_target(root, args.target_seeds)
-        target = (mean, sigma)
-        fits, grids, walls = [], [], {}
-        for r in range(args.replicates):
-            for w in (2, 1) if r == 0 else (2,):
-                folder = root / (f"gp-{r}" if w == 2 else f"gp-{r}-1worker")
-                if r == 0:  # the timed calibrations start from scratch
-                    shutil.rmtree(folder, ignore_errors=True)
-                fit, wall, l0, l1 = run_calibration(folder, target, r, args.budget, w)
-                if w == 2:
-                    fits.append(fit)
-                else:
-                    same = np.allclose(fit.estimate.values, fits[0].estimate.values)
-                walls[w] = (wall, l0, l1, int(fit.runs[-1]))
-            grid, angles = run_grid(root / f"grid-{r}", r, args.grid)
-            grids.append(angles)
-    cpu = _cpu_minutes()
-    total_wall = time.perf_counter() - t_start
-
+def evaluate(truth, target, fits, grid, grids, tols):
+    """The runs-needed rows and the final-posterior rows of one target."""
+    mean, sigma = target
     # the reference: the posterior of the finest grid with every replicate's seeds pooled
     reference = grid_posterior(grid, np.hstack(grids), mean, sigma)
     histories = []  # per replicate: (GP runs, GP posteriors, grid runs, grid posteriors)
@@ -190,69 +156,143 @@ def main(argv=None) -> int:
         grid_runs = [3 * len(grid[s]) for s in sub]
         histories.append((f.runs.values, gp_post, grid_runs, grid_post))
     criteria = {
-        "estimate within tol of 0.4": lambda post: np.abs(post[:, 0] - TRUTH),
-        "estimate and 95 % bounds within tol of the reference posterior": (
+        f"estimate within tol of {truth}": lambda post: np.abs(post[:, 0] - truth),
+        "estimate and 95 % bounds within tol of the reference": (
             lambda post: np.abs(post - reference).max(axis=1)
         ),
     }
-    lines = ["| accuracy | tol | GP runs needed (median) | GP per replicate "
-             "| grid runs needed (median) | grid per replicate | grid / GP |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    rows = []
     for label, error in criteria.items():
-        for tol in args.tol:
+        for tol in tols:
             gp = [_stays_within(h[0], error(h[1]) <= tol) for h in histories]
             gr = [_stays_within(h[2], error(h[3]) <= tol) for h in histories]
             mg, mr = statistics.median(gp), statistics.median(gr)
             ratio = f"{mr / mg:.1f}" if math.isfinite(mg) and math.isfinite(mr) else "-"
-            lines.append(f"| {label} | {tol} | {_label(mg)} | {', '.join(map(_label, gp))} | "
-                         f"{_label(mr)} | {', '.join(map(_label, gr))} | {ratio} |")  # fmt: skip
-    table = "\n".join(lines)
-
-    fin = ["| replicate | GP after its budget: estimate [95 % interval] "
-           f"| finest grid ({len(grid)} points x 3 seeds) |", "|---|---|---|"]  # fmt: skip
+            rows.append(f"| {truth} | {label} | {tol} | {_label(mg)} | "
+                        f"{', '.join(map(_label, gp))} | {_label(mr)} | "
+                        f"{', '.join(map(_label, gr))} | {ratio} |")  # fmt: skip
+    finals = []
     for r, h in enumerate(histories):
         g, q = h[1][-1], h[3][-1]
-        fin.append(f"| {r} (seeds {', '.join(map(str, _seeds(r)))}) | {g[0]:.2f} "
-                   f"[{g[1]:.2f}, {g[2]:.2f}] | {q[0]:.2f} [{q[1]:.2f}, {q[2]:.2f}] |")  # fmt: skip
-    fin.append(f"| reference (all {3 * len(fits)} seeds pooled) | - | {reference[0]:.2f} "
-               f"[{reference[1]:.2f}, {reference[2]:.2f}] |")  # fmt: skip
-    finals = "\n".join(fin)
+        finals.append(f"| {truth} | {r} | {g[0]:.2f} [{g[1]:.2f}, {g[2]:.2f}] | "
+                      f"{q[0]:.2f} [{q[1]:.2f}, {q[2]:.2f}] |")  # fmt: skip
+    finals.append(f"| {truth} | reference (all {3 * len(fits)} seeds pooled) | - | "
+                  f"{reference[0]:.2f} [{reference[1]:.2f}, {reference[2]:.2f}] |")  # fmt: skip
+    return rows, finals
 
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--replicates", type=int, default=5)
+    parser.add_argument("--budget", type=int, default=60)
+    parser.add_argument("--grid", type=int, default=25, help="points of the finest grid")
+    parser.add_argument("--target-seeds", type=int, default=6)
+    parser.add_argument(
+        "--truths",
+        type=float,
+        nargs="+",
+        default=[TRUTH, 0.2],
+        help="frictions the targets are made with (the first is timed)",
+    )
+    parser.add_argument("--tol", type=float, nargs="+", default=[0.05, 0.1])
+    parser.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help="keep the runs here, and reuse them when run again (default: a "
+        "temporary directory); the timed calibrations always rerun",
+    )
+    parser.add_argument("--update-readme", action="store_true")
+    args = parser.parse_args(argv)  # fmt: skip
+    if shutil.which("liggghts") is None:
+        parser.error("needs the liggghts executable on PATH")
+
+    tmp = None
+    if args.root is None:
+        tmp = tempfile.TemporaryDirectory(prefix="granxr-bench-cal-")
+        root = Path(tmp.name)
+    else:
+        root = args.root.absolute()
+    start_load, t_start = _load(), time.perf_counter()
+    rows, finals, targets, walls = [], [], [], {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # grains lost over the open top are reported per run
+        grids = []
+        for r in range(args.replicates):
+            grid, angles = run_grid(root / f"grid-{r}", r, args.grid)
+            grids.append(angles)
+        for k, truth in enumerate(args.truths):
+            tag = "" if k == 0 else f"-mu{truth}"
+            mean, sigma, angles = make_target(root / f"target{tag}", args.target_seeds, truth)
+            targets.append((truth, mean, sigma, angles))
+            fits = []
+            for r in range(args.replicates):
+                timed = (2, 1) if k == 0 and r == 0 else (2,)
+                for w in timed:
+                    folder = root / (f"gp{tag}-{r}" if w == 2 else f"gp{tag}-{r}-1worker")
+                    if len(timed) > 1:  # the timed calibrations start from scratch
+                        shutil.rmtree(folder, ignore_errors=True)
+                    fit, wall, l0, l1 = run_calibration(folder, (mean, sigma), r, args.budget, w)
+                    if w == 2:
+                        fits.append(fit)
+                    else:
+                        same = np.allclose(fit.estimate.values, fits[0].estimate.values)
+                    if len(timed) > 1:
+                        walls[w] = (wall, l0, l1, int(fit.runs[-1]))
+            new_rows, new_finals = evaluate(truth, (mean, sigma), fits, grid, grids, args.tol)
+            rows += new_rows
+            finals += new_finals
+    cpu = _cpu_minutes()
+    total_wall = time.perf_counter() - t_start
+
+    table = "\n".join(
+        ["| target made at friction | accuracy | tol | GP runs needed (median) "
+         "| GP per replicate | grid runs needed (median) | grid per replicate | grid / GP |",
+         "|---|---|---|---|---|---|---|---|", *rows]
+    )  # fmt: skip
+    finals = "\n".join(
+        ["| target made at friction | replicate | GP after its budget: estimate [95 % interval] "
+         f"| finest grid ({len(grid)} points x 3 seeds) |", "|---|---|---|---|", *finals]
+    )  # fmt: skip
     w2, w1 = walls[2], walls[1]
     timing = (
-        "| calibration of replicate 0 | LIGGGHTS runs | wall time, s | load average before "
-        "(1/5/15 min) | after |\n|---|---|---|---|---|\n"
+        f"| calibration of replicate 0 (target at {args.truths[0]}) | LIGGGHTS runs "
+        "| wall time, s | load average before (1/5/15 min) | after |\n|---|---|---|---|---|\n"
         f"| workers=1 | {w1[3]} | {w1[0]:.0f} | {w1[1]} | {w1[2]} |\n"
         f"| workers=2 | {w2[3]} | {w2[0]:.0f} | {w2[1]} | {w2[2]} |\n\n"
         f"Speed-up on 2 workers: **{w1[0] / w2[0]:.2f}x** (same estimates with 1 and 2 "
         f"workers: {'yes' if same else 'no'})."
     )
+    made = "; ".join(
+        f"friction {t}: {m:.2f} deg, sigma {s:.2f} ({', '.join(f'{a:.1f}' for a in angles)})"
+        for t, m, s, angles in targets
+    )
     summary = (
-        f"Target: angle {mean:.2f} deg, sigma {sigma:.2f} (mean and standard error of "
-        f"{args.target_seeds} heaps at friction 0.4: "
-        f"{', '.join(f'{a:.1f}' for a in target_angles)}). {args.replicates} replicates, GP "
-        f"budget {args.budget} runs, finest grid {args.grid} points x 3 seeds. Whole "
-        f"benchmark: {total_wall / 60:.1f} min wall, {cpu:.1f} CPU min (this process and its "
-        f"LIGGGHTS children), load average {start_load} at the start, {_load()} at the end."
+        f"Targets (mean and standard error of {args.target_seeds} heaps, seeds 101 on): "
+        f"{made}. {args.replicates} replicates (seeds 3r+1..3r+3), GP budget {args.budget} "
+        f"runs, finest grid {args.grid} points x 3 seeds, shared by every target. This "
+        f"invocation: {total_wall / 60:.1f} min wall, {cpu:.1f} CPU min (this process and its "
+        f"LIGGGHTS children; runs reused from --root cost nothing), load average "
+        f"{start_load} at the start, {_load()} at the end."
     )
     out = f"{summary}\n\n{table}\n\n{finals}\n\n{timing}\n"
     print(out)
     if args.update_readme:
         header = "## Calibration on a real LIGGGHTS heap"
-        tols = " ".join(map(str, args.tol))
         cmd = (f"nice -n 5 python benchmarks/bench_calibration_real.py --replicates "
                f"{args.replicates} --budget {args.budget} --grid {args.grid} --target-seeds "
-               f"{args.target_seeds} --tol {tols} --update-readme")  # fmt: skip
+               f"{args.target_seeds} --truths {' '.join(map(str, args.truths))} "
+               f"--tol {' '.join(map(str, args.tol))} --update-readme")  # fmt: skip
         note = (
             f"{header}\n\n`heap_scene()` (180 glass grains, the validation test's heap), "
             "friction calibrated with `calibrate(method='gp')` from (0.05, 1.0) to the angle "
-            "of repose made at friction 0.4 with other seeds, against a full grid sweep "
-            "whose coarser grids are subsets of the finest (see the script's docstring for "
-            "the definitions). Runs needed = runs after which the estimate stays within the "
-            "tolerance of 0.4; '-' = not reached (within the budget, or the finest grid). "
-            f"Measured on a shared machine (2 cores, {os.cpu_count()} logical CPUs, "
-            f"Python {sys.version.split()[0]}): wall times are noisy, compare them within "
-            f"the run and beside the load average.\n\n```\n{cmd}\n```\n\n{out}"
+            "of repose made at a known friction with other seeds, against a full grid sweep "
+            "whose coarser grids are subsets of the finest (definitions in the script's "
+            "docstring). Runs needed = runs after which the criterion holds to the end; "
+            "'-' = not reached (within the budget, or the finest grid). Measured on a shared "
+            f"machine (2 cores, {os.cpu_count()} logical CPUs, Python "
+            f"{sys.version.split()[0]}): wall times are noisy, compare them within the run "
+            f"and beside the load average.\n\n```\n{cmd}\n```\n\n{out}"
         )
         _harness.update_readme(header, note)
     if tmp is not None:
