@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from typing import TypeVar
 
 import xarray as xr
@@ -422,7 +423,20 @@ def _convert_variable(var: xr.Variable, system: str, name) -> tuple[xr.Variable,
     return out, None
 
 
-def _warn_unconverted(problems: dict, system: str) -> None:
+def warn_unconverted(problems: Mapping[str, str], who: str, *, stacklevel: int = 3) -> None:
+    """Warn (:class:`granxr.errors.UnitsWarning`) that the variables in ``problems``
+    (name -> why) were left as they were; ``who`` names the call (``"to_units('cgs')"``,
+    ``"units='micro'"``). The one wording for :func:`to_units` and every reader.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     warn_unconverted({"c_ke": "no units"}, "to_units('cgs')")
+    >>> "c_ke (no units)" in str(caught[0].message)
+    True
+    """
     if not problems:
         return
     import warnings
@@ -432,11 +446,11 @@ def _warn_unconverted(problems: dict, system: str) -> None:
     listed = "; ".join(f"{name} ({why})" for name, why in problems.items())
     warnings.warn(
         UnitsWarning(
-            f"to_units({system!r}) left {len(problems)} variable(s) as they were, not "
-            f"converted: {listed}. Declare a column with granxr.conventions.register_column("
-            "name, dimension=...) or units=..., or set the variable's attrs['units']"
+            f"{who}: {len(problems)} variable(s) left as they were, not converted: {listed}. "
+            "Declare a column with granxr.conventions.register_column(name, dimension=...) "
+            "or units=..., or set the variable's attrs['units']"
         ),
-        stacklevel=3,
+        stacklevel=stacklevel,
     )
 
 
@@ -518,7 +532,7 @@ def to_units(obj: T, system: str) -> T:
         coords = {name: convert(name, c.variable) for name, c in obj.coords.items()}
         out = xr.DataArray(variable, coords=coords, name=obj.name)
         out.attrs["units_system"] = system
-        _warn_unconverted(problems, system)
+        warn_unconverted(problems, f"to_units({system!r})")
         return out
     if not isinstance(obj, xr.Dataset):
         raise TypeError(
@@ -528,5 +542,5 @@ def to_units(obj: T, system: str) -> T:
     data_vars = {name: convert(name, obj[name].variable) for name in obj.data_vars}
     out = obj.assign_coords(coords).assign(data_vars)
     out.attrs = {**obj.attrs, "units_system": system}
-    _warn_unconverted(problems, system)
+    warn_unconverted(problems, f"to_units({system!r})")
     return out

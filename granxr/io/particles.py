@@ -272,22 +272,6 @@ def _variable(
     return xr.Variable(("frame", "particle"), array, attrs, encoding), why
 
 
-def _warn_unconverted(problems: Mapping[str, str], units: str | None) -> None:
-    import warnings
-
-    from granxr.errors import UnitsWarning
-
-    listed = "; ".join(f"{name} ({why})" for name, why in problems.items())
-    warnings.warn(
-        UnitsWarning(
-            f"units={units!r}: {len(problems)} variable(s) left as read, not converted: "
-            f"{listed}. Declare a column with granxr.conventions.register_column(name, "
-            "dimension=...) or units=..."
-        ),
-        stacklevel=3,
-    )
-
-
 def particle_dataset(
     variables: Mapping[str, BackendArray | np.ndarray],
     *,
@@ -424,7 +408,9 @@ def particle_dataset(
         if why is not None:
             problems[name] = why
     if problems:
-        _warn_unconverted(problems, units)
+        from granxr.units import warn_unconverted
+
+        warn_unconverted(problems, f"units={units!r}")
     coords: dict = {}
     if box_lo is not None and box_hi is not None:
         for name, values, text in (
