@@ -114,8 +114,13 @@ def measured_error(model_cls, e, v0, dt, wall, error):
 
 @pytest.mark.parametrize("model_cls", [Hooke, Hertz])
 @pytest.mark.parametrize("e", [0.1, 0.5, 0.9])
-@pytest.mark.parametrize(("error", "accuracy"), [("rms", 1e-3), ("worst", 10**-2.5)])
+@pytest.mark.parametrize(
+    ("error", "accuracy"), [("rms", 1e-3), ("worst", 1e-2), ("worst", 10**-2.5), ("worst", 1e-3)]
+)
 def test_advice_meets_the_accuracy_for_pairs_and_walls(model_cls, e, error, accuracy):
+    # worst phase at 1e-2 for Hertz at e = 0.9 needs ~10 steps per contact: the error is a
+    # sawtooth in N (teeth just below whole steps per contact), which the table's ladder
+    # resolves below 30 steps (a 1.06 ladder advised 8.9 steps, with an error of 1.2e-2)
     mat = material()
     mat.restitution = e
     v_max = 0.5

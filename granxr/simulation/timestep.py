@@ -122,7 +122,7 @@ def recommend_timestep(
     ...                         restitution=0.5, characteristic_velocity=1.0)
     >>> dt, report = recommend_timestep(glass, 1e-3, 0.5, accuracy=1e-2)
     >>> round(report["steps_per_contact"]), report["restitution"]
-    (17, 0.5)
+    (16, 0.5)
     >>> round(report["contact_time"] / 8.118081e-5, 5)  # Hertz t_c at 1 m/s relative speed
     1.0
     >>> dt == report["contact_time"] / report["steps_per_contact"]
@@ -137,7 +137,7 @@ def recommend_timestep(
     (True, ((0, 0), (0, 0)))
     >>> print(report["criterion"])  # doctest: +NORMALIZE_WHITESPACE
     Hertz contact time 8.12e-05 s of particle (material 0, radius 0.001 m) against particle
-    (material 0, radius 0.001 m) at 1 m/s (reduced R* and m*) / 16.9 steps per contact
+    (material 0, radius 0.001 m) at 1 m/s (reduced R* and m*) / 16.3 steps per contact
     (RMS restitution error 0.01 at e = 0.5)
     >>> round(report["contact_times"][((0, 0), ("wall", 0))] * 1e6, 1)  # grain on the floor
     81.2
@@ -250,7 +250,7 @@ def check_timestep(
     Hertz, or Hooke, contact time with the reduced mass at the largest impact speed); the
     step is unsafe when dt > t_c / ``min_steps``. By default ``min_steps`` is the number of
     steps per contact that LIGGGHTS' integrator needs for an RMS restitution error of 1e-2
-    at the contact's restitution (17 for Hertz, 38 for Hooke at e = 0.5; 27 and 51 at
+    at the contact's restitution (16 for Hertz, 38 for Hooke at e = 0.5; 27 and 51 at
     e = 0.1), so the limit is exactly ``recommend_timestep(..., accuracy=1e-2).dt`` while
     ``dt="auto"`` uses the default accuracy 1e-3 (137 steps for Hertz at e = 0.5). The
     report also gives LIGGGHTS' own ``check/timestep/gran`` Hertz fraction, which uses the
@@ -289,7 +289,7 @@ def check_timestep(
     ...                         restitution=0.5, characteristic_velocity=1.0)
     >>> rep = check_timestep(1e-6, glass, 1e-3, 0.5)
     >>> rep["ok"], round(rep["steps_per_contact"]), round(rep["min_steps"])
-    (True, 81, 17)
+    (True, 81, 16)
     >>> rep["dt_max"] == recommend_timestep(glass, 1e-3, 0.5, accuracy=1e-2).dt
     True
     """
