@@ -9,7 +9,8 @@ option                    meaning                                               
                           when ``False``)
 ``cache_bytes``           bytes of parsed frames kept per process, over all frame    1 GiB
                           caches (dump and VTK series); ``0`` keeps none
-``parse_threads``         threads that parse the frames of one dump read             min(4, CPUs)
+``parse_threads``         threads that parse the frames (or one large frame's rows)  min(4, CPUs)
+                          of one dump read
 ========================  =========================================================  ==========
 
 Examples
@@ -113,8 +114,9 @@ class set_options:  # noqa: N801  (a function-like name, as xarray.set_options)
         (dump and VTK series readers share it); ``0`` keeps none. Lowering it
         evicts the least recently used frames at the next read.
     parse_threads : int, optional
-        Number of threads that parse the frames of one dump read in parallel
-        (``1``: parse in the calling thread).
+        Number of threads that parse the frames of one dump read in parallel,
+        or the rows of one large frame (2 MiB or more) read on its own, cut
+        into chunks at line ends (``1``: parse in the calling thread).
 
     Raises
     ------

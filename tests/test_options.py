@@ -9,9 +9,9 @@ import pytest
 import xarray as xr
 
 import granxr
+from granxr import _threads
 from granxr._cache import FRAMES, LRUCache
 from granxr.errors import OptionError
-from granxr.io import backend
 from granxr.testing import make_trajectory, write_dump
 
 DEFAULTS = granxr.get_options()
@@ -168,7 +168,7 @@ def test_parse_threads_option_sets_the_pool_and_keeps_the_values(dump, threads):
     with granxr.set_options(parse_threads=threads):
         xr.testing.assert_identical(_load(dump), reference)
     if threads > 1:
-        pid, size, pool = backend._POOL[0]
+        pid, size, pool = _threads._POOLS["frames"]
         assert (pid, size, pool._max_workers) == (os.getpid(), threads, threads)
 
 

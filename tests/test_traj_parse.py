@@ -75,7 +75,7 @@ def test_numba_kernel_matches_python_reference(seed):
     np.testing.assert_array_equal(dump.parse_rows(data, 50, cols, ["c1"])["c1"], exact)
 
 
-def _random_rows(seed, nrows=50):
+def _random_rows(seed, nrows=50, blank=True):
     rng = np.random.default_rng(seed)
     values = rng.normal(0, 10.0 ** rng.integers(-12, 12, (nrows, 6)), (nrows, 6))
     values[0, 0] = -0.0
@@ -85,7 +85,8 @@ def _random_rows(seed, nrows=50):
         + " \t\r"
         for row in values
     ]
-    lines.insert(nrows // 2, "   ")  # blank lines are ignored by every engine
+    if blank:
+        lines.insert(nrows // 2, "   ")  # blank lines are ignored by every engine
     return ("\n".join(lines) + "\n\n").encode()
 
 
@@ -457,3 +458,141 @@ def test_no_warning_on_clean_open(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         granxr.open_trajectory(path).load()
+
+
+# ---------------------------------------------------------------------------
+# one large frame's rows parsed on several threads
+
+
+def _needs_kernel():
+    if dump._kernel() is None:
+        pytest.skip("numba is not installed (or GRANXR_NO_NUMBA is set)")
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_row_chunks_cover_the_frame_and_end_at_line_ends(seed, monkeypatch):
+    monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", 1)
+    buf = np.frombuffer(_random_rows(seed, nrows=20), dtype=np.uint8)
+    for threads in (1, 2, 3, 4, 7):
+        chunks = dump.row_chunks(buf, threads)
+        assert 1 <= len(chunks) <= threads
+        assert chunks[0][0] == 0 and chunks[-1][1] == len(buf)
+        for (a, b), (c, _) in zip(chunks[:-1], chunks[1:], strict=True):
+            assert a < b == c and buf[b - 1] == 10
+    assert len(dump.row_chunks(buf, 2)) == 2
+    monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", len(buf))
+    assert dump.row_chunks(buf, 4) == [(0, len(buf))]  # below 2 x 1 MiB: one thread
+
+
+@pytest.mark.parametrize("validate", [True, False])
+@pytest.mark.parametrize("seed", range(3))
+def test_a_split_at_every_byte_gives_the_one_thread_values(seed, validate):
+    # every place a chunk boundary can be asked for (inside a number, on a blank, a
+    # blank line, \r before \n, the last line without \n): the values of one thread
+    _needs_kernel()
+    data = _random_rows(seed, nrows=12, blank=False).rstrip(b"\n")  # last row without its \n
+    buf = np.frombuffer(data, dtype=np.uint8)
+    buf.flags.writeable = False
+    cols = [f"c{k}" for k in range(6)]
+    wanted = ["c3", "c1", "c5"]
+    colmap = np.full(6, -1, dtype=np.int64)
+    colmap[[3, 1, 5]] = [0, 1, 2]
+    stop = 6 if validate else 5
+    oracle = dump.parse_rows(data, 12, cols, wanted, engine="python")
+    one = dump.parse_rows(data, 12, cols, wanted, engine="numba", validate=validate)
+    kernel = dump._kernel()
+    for target in range(1, len(buf) + 1):
+        cut = dump._line_end_after(buf, target)
+        assert cut == len(buf) or buf[cut - 1] == 10
+        assert 10 not in buf[target - 1 : cut - 1]  # the first line end at or after target-1
+        chunks = [(0, cut), (cut, len(buf))] if cut < len(buf) else [(0, len(buf))]
+        out = np.full((3, 12), -7.0)
+        assert dump._parse_chunks(kernel, buf, chunks, 12, colmap, out, stop)
+        dump._fix_slow_tokens(buf, colmap, out)
+        for k, name in enumerate(wanted):
+            np.testing.assert_array_equal(out[k], one[name])
+            np.testing.assert_array_equal(out[k], oracle[name])
+            assert np.array_equal(np.signbit(out[k]), np.signbit(oracle[name]))
+
+
+@pytest.mark.parametrize("threads", [2, 3, 4])
+@pytest.mark.parametrize("seed", range(2))
+def test_parse_rows_on_threads_matches_one_thread_and_the_reference(seed, threads, monkeypatch):
+    # without blank lines the chunks are parsed side by side; a blank line (LIGGGHTS
+    # writes none) shows as a chunk with a row too few, and the frame is parsed on one thread
+    _needs_kernel()
+    monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", 64)
+    cols = [f"c{k}" for k in range(6)]
+    for blank in (False, True):
+        data = _random_rows(seed, nrows=300, blank=blank)
+        oracle = dump.parse_rows(data, 300, cols, cols, engine="python")
+        buf = np.frombuffer(data, np.uint8)
+        chunks = dump.row_chunks(buf, threads)
+        assert len(chunks) == threads
+        out = np.empty((6, 300))
+        side_by_side = dump._parse_chunks(dump._kernel(), buf, chunks, 300, np.arange(6), out, 6)
+        assert side_by_side is not blank
+        for validate in (True, False):
+            split = dump.parse_rows(
+                data, 300, cols, cols[::-1], engine="numba", validate=validate, threads=threads
+            )
+            for name in cols:
+                np.testing.assert_array_equal(split[name], oracle[name])
+
+
+@pytest.mark.parametrize(("block", "match"), BAD_BLOCKS)
+def test_errors_on_threads_are_those_of_one_thread(block, match, monkeypatch):
+    _needs_kernel()
+    good = b"".join(b"%d %d %d\n" % (k, k, k) for k in range(40))
+    data = good + block  # the bad rows in the last chunk
+    nrows = 40 + 2
+    kwargs = {"path": "t.dump", "frame": 3, "line": 10, "engine": "numba"}
+    with pytest.raises(DumpFormatError, match=match.split(" is ")[0]) as one:
+        dump.parse_rows(data, nrows, ["a", "b", "c"], ["a", "c"], **kwargs)
+    monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", 16)
+    with pytest.raises(DumpFormatError) as split:
+        dump.parse_rows(data, nrows, ["a", "b", "c"], ["a", "c"], threads=3, **kwargs)
+    assert str(split.value) == str(one.value)
+
+
+def test_two_threads_parse_two_chunks_at_the_same_time(monkeypatch):
+    # each chunk's kernel call waits at a barrier for the other: run one after the
+    # other, they would time out
+    import threading
+
+    _needs_kernel()
+    kernel = dump._kernel()
+    barrier = threading.Barrier(2, timeout=20)
+    seen = []
+
+    def meeting(buf, nrows, colmap, out, stop, row0):
+        seen.append((threading.get_ident(), row0, nrows))
+        barrier.wait()
+        return kernel(buf, nrows, colmap, out, stop, row0)
+
+    data = b"".join(b"%04d %04d.5\n" % (k, k) for k in range(1000))  # rows of one length
+    monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", len(data) // 2)
+    monkeypatch.setattr(dump, "_KERNEL", meeting)
+    with granxr.set_options(parse_threads=2):
+        values = dump.parse_rows(data, 1000, ["id", "x"], ["x"], engine="numba", threads=2)
+    np.testing.assert_array_equal(values["x"], np.arange(1000) + 0.5)
+    assert len({ident for ident, _, _ in seen}) == 2
+    assert sorted((row0, n) for _, row0, n in seen) == [(0, 500), (500, 500)]
+
+
+@pytest.mark.parametrize("align", ["id", "row"])
+def test_one_frame_read_on_two_threads_is_the_one_thread_read(tmp_path, align, monkeypatch):
+    _needs_kernel()
+    ds = make_trajectory(400, 3, seed=5)
+    path = write_dump(ds, tmp_path / "t.dump", shuffle=True, seed=1)
+    monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", 256)
+    results = []
+    for threads in (1, 2):
+        with granxr.set_options(parse_threads=threads, cache_bytes=0):
+            opened = granxr.open_trajectory(path, align=align)
+            results.append(opened.isel(frame=1).load())  # one frame: its rows split
+            results.append(opened.load())  # all frames side by side
+    assert results[0].identical(results[2]) and results[1].identical(results[3])
+    np.testing.assert_array_equal(results[2].x.values, results[3].x.values[1])
+    if align == "id":  # and the values written (%.17g round-trips)
+        np.testing.assert_array_equal(results[3].x.values, ds.x.values)

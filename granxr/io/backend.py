@@ -37,6 +37,7 @@ from xarray.backends import BackendArray, BackendEntrypoint
 from xarray.core import indexing
 
 from granxr._cache import FRAMES
+from granxr._threads import thread_pool
 from granxr.conventions import column_info
 from granxr.errors import DumpFormatError
 from granxr.io.dump.index import SeriesIndex, index_series, read_series_frame
@@ -46,21 +47,6 @@ __all__ = ["LiggghtsBackendEntrypoint", "DumpColumnArray", "open_dump_dataset"]
 
 _LOCK = threading.RLock()
 _PARSING: dict[tuple, threading.Lock] = {}  # one lock per frame being parsed
-_POOL: list = []
-
-
-def _pool(threads: int):
-    """One small thread pool per process (option ``parse_threads``) for parsing frames."""
-    with _LOCK:
-        # a forked worker needs its own pool, a changed option a new one
-        if not _POOL or _POOL[0][:2] != (os.getpid(), threads):
-            from concurrent.futures import ThreadPoolExecutor
-
-            if _POOL and _POOL[0][0] == os.getpid():
-                _POOL[0][2].shutdown(wait=False)  # work already queued still finishes
-            pool = ThreadPoolExecutor(threads, thread_name_prefix="granxr")
-            _POOL[:] = [(os.getpid(), threads, pool)]
-        return _POOL[0][2]
 
 
 class _Source:
@@ -88,13 +74,14 @@ class _Source:
         entry = FRAMES.get((self.key, frame))
         return entry.get(name) if entry is not None else None
 
-    def frame_column(self, frame: int, name: str, span: int = 1) -> np.ndarray:
+    def frame_column(self, frame: int, name: str, span: int = 1, threads: int = 1) -> np.ndarray:
         """Aligned values of one column in one frame (length ``n_particles``).
 
         ``span`` is the number of frames the caller is reading: when that many
         frames of every column fit the frame cache, the frame is parsed once for
         all columns (the other variables of a Dataset load then come from the
-        cache); otherwise only ``name`` is converted.
+        cache); otherwise only ``name`` is converted. ``threads`` splits the
+        frame's rows (a frame read on its own).
         """
         key = (self.key, frame)
         with _LOCK:
@@ -112,12 +99,12 @@ class _Source:
                 else:
                     want = [name]
                 try:
-                    values = self._parse(frame, want)
+                    values = self._parse(frame, want, threads)
                 except DumpFormatError:
                     if want == [name]:
                         raise
                     # a bad value in another column fails only the read of that column
-                    values = self._parse(frame, [name])
+                    values = self._parse(frame, [name], threads)
                 with _LOCK:
                     merged = dict(FRAMES.get(key) or {})
                     for n, v in values.items():
@@ -128,11 +115,11 @@ class _Source:
                 _PARSING.pop(key, None)
         return values[name]
 
-    def _parse(self, frame: int, want: list[str]) -> dict[str, np.ndarray]:
+    def _parse(self, frame: int, want: list[str], threads: int = 1) -> dict[str, np.ndarray]:
         need = list(want)
         if self.align == "id" and "id" not in need:
             need.append("id")
-        raw = read_series_frame(self.series, frame, need)
+        raw = read_series_frame(self.series, frame, need, threads=threads)
         n = int(self.series.counts[frame])
         if self.align == "id":
             ids = raw["id"].astype(np.int64)
@@ -179,11 +166,13 @@ class DumpColumnArray(BackendArray):
         span = len(missing)
         if len(missing) > 1 and threads > 1:
             # the numba kernel releases the GIL: parse frames on several threads
-            parsed = _pool(threads).map(
+            parsed = thread_pool("frames", threads).map(
                 lambda k: self.source.frame_column(wanted[k], self.name, span), missing
             )
-        else:
-            parsed = (self.source.frame_column(wanted[k], self.name, span) for k in missing)
+        else:  # one frame (or one thread): its rows are split among the threads
+            parsed = (
+                self.source.frame_column(wanted[k], self.name, span, threads) for k in missing
+            )
         for k, column in zip(missing, parsed, strict=True):
             columns[k] = column
         rows = [c[pkey] for c in columns]

@@ -107,12 +107,13 @@ def _number(buf, pos, end, pow10):
 
 
 @njit(cache=True, nogil=True)
-def parse_block(buf, nrows, colmap, out, stop_col):
-    """Parse ``nrows`` rows of ``len(colmap)`` tokens into ``out[colmap[j], row]`` (-1: skip).
+def parse_block(buf, nrows, colmap, out, stop_col, row0):
+    """Parse ``nrows`` rows of ``len(colmap)`` tokens into ``out[colmap[j], row0 + row]``.
 
-    After column ``stop_col`` the rest of a row is skipped without counting
-    its values (pass ``len(colmap)`` to check every row's length).
-    Returns ``(status, row, col, found)``.
+    ``colmap[j] = -1`` skips column ``j``. After column ``stop_col`` the rest of
+    a row is skipped without counting its values (pass ``len(colmap)`` to check
+    every row's length). ``row0`` places the rows of one chunk of a frame into
+    the frame's ``out``. Returns ``(status, row, col, found)``.
     """
     pow10 = _POW10
     end = buf.shape[0]
@@ -151,7 +152,7 @@ def parse_block(buf, nrows, colmap, out, stop_col):
                 value, pos, ok = _number(buf, pos, end, pow10)
                 if not ok:
                     return BAD_NUMBER, row, col, 0
-                out[oc, row] = value
+                out[oc, row0 + row] = value
             col += 1
         if col < ncols:
             return TOO_FEW_VALUES, row, col, col

@@ -142,8 +142,12 @@ def index_file(
     return index
 
 
-def read_piece(index: FileIndex, frame: int, names: Sequence[str]) -> dict[str, np.ndarray]:
+def read_piece(
+    index: FileIndex, frame: int, names: Sequence[str], *, threads: int = 1
+) -> dict[str, np.ndarray]:
     """Parse the named columns of one frame of one file (file order of rows).
+
+    ``threads`` splits a large text frame's rows (:func:`granxr.io.dump.text.parse_rows`).
 
     Examples
     --------
@@ -166,6 +170,7 @@ def read_piece(index: FileIndex, frame: int, names: Sequence[str]) -> dict[str, 
         frame=frame,
         line=int(index.first_lines[frame]),
         validate=False,  # row lengths were checked when the index was built
+        threads=threads,
     )
 
 
@@ -334,10 +339,12 @@ def _refuse_pieces(indexes: list[FileIndex]) -> None:
 
 
 def read_series_frame(
-    series: SeriesIndex, frame: int, names: Sequence[str]
+    series: SeriesIndex, frame: int, names: Sequence[str], *, threads: int = 1
 ) -> dict[str, np.ndarray]:
     """Parse the named columns of one series frame (per-processor pieces concatenated)."""
-    parts = [read_piece(series.files[i], k, names) for i, k in series.pieces[frame]]
+    parts = [
+        read_piece(series.files[i], k, names, threads=threads) for i, k in series.pieces[frame]
+    ]
     if len(parts) == 1:
         return parts[0]
     return {name: np.concatenate([p[name] for p in parts]) for name in names}
@@ -380,7 +387,7 @@ def read_frame(
         raise IndexError(f"frame {frame} out of range: {path} has {nframes} frames")
     frame %= nframes
     names = list(dict.fromkeys(index.columns)) if columns is None else list(columns)
-    values = read_piece(index, frame, names)
+    values = read_piece(index, frame, names, threads=get_options()["parse_threads"])
     return Frame(
         timestep=int(index.timesteps[frame]),
         count=int(index.counts[frame]),

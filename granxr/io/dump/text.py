@@ -55,6 +55,7 @@ __all__ = [
     "LocalFrame",
     "parse_header",
     "parse_rows",
+    "row_chunks",
     "line_number",
 ]
 
@@ -474,6 +475,7 @@ def parse_rows(
     line: int | None = None,
     engine: str | None = None,
     validate: bool = True,
+    threads: int = 1,
 ) -> dict[str, np.ndarray]:
     """Parse the rows of one frame, converting only the ``wanted`` columns.
 
@@ -498,6 +500,11 @@ def parse_rows(
         Check the number of values of every row. The frame index does this once
         when it is built, so later reads skip the rest of a row after the last
         wanted column.
+    threads : int
+        Threads for the numba kernel: a frame of at least ``2 x`` 1 MiB is cut
+        at line ends into up to ``threads`` chunks of at least 1 MiB, parsed side
+        by side (the kernel releases the GIL). The values are the same for any
+        number of threads; errors are those of one thread.
 
     Returns
     -------
@@ -540,7 +547,9 @@ def parse_rows(
     stop = (
         len(columns) if validate or string_cols else int(np.flatnonzero(colmap >= 0).max(initial=0))
     )
-    out = _run(buf, nrows, kernel_map, len(wanted), columns, path, frame, line, engine, stop)
+    out = _run(
+        buf, nrows, kernel_map, len(wanted), columns, path, frame, line, engine, stop, threads
+    )
     result = {name: out[k] for k, name in enumerate(wanted)}
     if string_cols:
         strings = _strings(buf, nrows, [j for _, j in string_cols])
@@ -554,7 +563,7 @@ def _strings(buf: np.ndarray, nrows: int, cols: list[int]) -> list[np.ndarray]:
     return [np.array([ln[j].decode() for ln in lines[:nrows]], dtype=str) for j in cols]
 
 
-def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop):
+def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop, threads=1):
     if engine not in (None, "numba", "plain", "python"):
         raise ValueError(f"engine must be 'numba', 'plain' or 'python', got {engine!r}")
     validate = stop >= len(colmap)
@@ -574,7 +583,11 @@ def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop):
         raise RuntimeError("numba is not installed")
     if kernel is not None:
         out = np.empty((nout, nrows))  # one contiguous row per column
-        status, row, col, found = kernel(buf, nrows, colmap, out, stop)
+        chunks = row_chunks(buf, threads)
+        if len(chunks) > 1 and _parse_chunks(kernel, buf, chunks, nrows, colmap, out, stop):
+            status = OK
+        else:  # one thread (also for a frame the chunks found wrong: its error, as always)
+            status, row, col, found = kernel(buf, nrows, colmap, out, stop, 0)
         if status == OK:
             _fix_slow_tokens(buf, colmap, out)
             return out
@@ -589,6 +602,90 @@ def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop):
     msg, offset = _describe(buf, status, row, col, found, columns, nrows)
     where = None if line is None else line + line_number(buf, offset) - 1
     raise DumpFormatError(msg, path=path, frame=frame, line=where)
+
+
+# a chunk of a frame parsed on its own thread holds at least this many bytes
+_CHUNK_MIN_BYTES = 1 << 20
+
+
+def row_chunks(buf: np.ndarray, threads: int) -> list[tuple[int, int]]:
+    """Cut a frame's bytes at line ends into up to ``threads`` chunks of similar size.
+
+    Each chunk but the last ends just after a ``\\n``; none is shorter than
+    ``_CHUNK_MIN_BYTES`` (1 MiB) unless it is the only one. The chunks cover
+    ``buf`` exactly, in order.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> buf = np.frombuffer(b"1 2\\n3 4\\n5 6\\n", dtype=np.uint8)
+    >>> row_chunks(buf, 2)  # 12 bytes: too small to split
+    [(0, 12)]
+    """
+    size = len(buf)
+    n = max(1, min(int(threads), size // _CHUNK_MIN_BYTES))
+    bounds = [0]
+    for k in range(1, n):
+        cut = _line_end_after(buf, max(k * size // n, bounds[-1] + 1))
+        if cut >= size:
+            break
+        bounds.append(cut)
+    bounds.append(size)
+    return list(zip(bounds[:-1], bounds[1:], strict=True))
+
+
+def _line_end_after(buf: np.ndarray, target: int) -> int:
+    """The offset just after the ``\\n`` that ends the line holding byte ``target - 1``
+    (``len(buf)`` if that line has no ``\\n``)."""
+    size, width = len(buf), 256
+    while True:  # the window grows on every pass and stops at the end of buf
+        hits = np.flatnonzero(buf[target - 1 : target - 1 + width] == 10)
+        if len(hits):
+            return target + int(hits[0])
+        if target - 1 + width >= size:
+            return size
+        width *= 4
+
+
+def _parse_chunks(kernel, buf, chunks, nrows, colmap, out, stop) -> bool:
+    """Parse ``chunks`` of ``buf`` side by side into ``out``; False if any is not clean.
+
+    Two passes on the ``"rows"`` pool, the calling thread taking the first chunk:
+    count the rows of each chunk (their offsets in ``out``), then parse each into
+    its rows. A chunk's rows are counted as its line ends (LIGGGHTS writes no blank
+    lines inside a frame); each chunk is then parsed with exactly that many rows, so
+    a wrong count (a blank line) shows as a chunk with too few or too many rows.
+    False when the counts do not add up to ``nrows`` or a chunk reports any problem:
+    the caller then parses the frame on one thread, which names the problem exactly
+    as always (and parses a frame with blank lines).
+    """
+    from granxr._threads import thread_pool
+    from granxr.options import get_options
+
+    pool = thread_pool("rows", get_options()["parse_threads"])
+
+    def side_by_side(task):
+        rest = [pool.submit(task, k) for k in range(1, len(chunks))]
+        return [task(0), *(f.result() for f in rest)]
+
+    def count(k):
+        start, end = chunks[k]
+        if k == len(chunks) - 1:  # trailing blanks are not rows; a last line without \\n is
+            while end > start and buf[end - 1] in _BLANK_BYTES:
+                end -= 1  # one byte per pass, down to start at most
+            return int(np.count_nonzero(buf[start:end] == 10)) + (end > start)
+        return int(np.count_nonzero(buf[start:end] == 10))  # ends with \\n
+
+    counts = side_by_side(count)
+    if sum(counts) != nrows:
+        return False
+    row0 = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
+
+    def parse(k):
+        start, stop_byte = chunks[k]
+        return kernel(buf[start:stop_byte], counts[k], colmap, out, stop, row0[k])[0]
+
+    return all(status == OK for status in side_by_side(parse))
 
 
 def _fix_slow_tokens(buf, colmap, out):
