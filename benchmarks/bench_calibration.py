@@ -136,9 +136,8 @@ def main(argv=None) -> int:
             f"measured while other jobs ran on the machine (2 cores, {os.cpu_count()} logical "
             f"CPUs, Python {sys.version.split()[0]}). '-' = not reached within the budget "
             "(or the 40-point grid). The ratio is grid runs over calibration runs (medians). "
-            "A real tiny LIGGGHTS scene was not benchmarked here (the machine is shared); with "
-            "heap runs of about 1 s on 2 workers, the wall time is about runs / 2 seconds "
-            "plus granxr's time per calibration.\n\n"
+            "Real LIGGGHTS heaps: the section 'Calibration on a real LIGGGHTS heap' "
+            "(benchmarks/bench_calibration_real.py).\n\n"
             f"```\npython benchmarks/bench_calibration.py --replicates {args.replicates} "
             f"--tol {args.tol} --budget {args.budget} --update-readme\n```\n\n{table}\n"
         )
