@@ -240,3 +240,94 @@ def test_radii_criterion_inside_the_search(seed, backend):
     assert set(zip(i.tolist(), j.tolist(), strict=True)) == expected
     with pytest.raises(ValueError, match="radii"):
         find_pairs(points, box, cutoff, radii=radii[:-1])
+
+
+# ---------------------------------------------------------------------------
+# the numba kernels on several threads
+
+
+def test_chunk_bounds_balance_points_not_cells():
+    rng = np.random.default_rng(4)
+    counts = rng.integers(0, 9, 500)
+    counts[:300] = 0  # a settled bed: the first cells are empty
+    start = np.concatenate([[0], np.cumsum(counts)])
+    for nchunks in (1, 2, 3, 4):
+        bounds = _cells.chunk_bounds(start, nchunks)
+        assert len(bounds) == nchunks + 1 and bounds[0] == 0 and bounds[-1] == 500
+        assert np.all(np.diff(bounds) >= 0)
+        points = np.diff(start[bounds])
+        assert points.sum() == start[-1]
+        assert points.max() <= start[-1] / nchunks + counts.max()  # off by one cell at most
+
+
+@pytest.mark.skipif(not _cells.numba_available(), reason="numba is not installed")
+@pytest.mark.parametrize("periodic", ["pp pp pp", "ff ff ff", "pp ff pp"])
+@pytest.mark.parametrize("seed", range(3))
+def test_two_threads_find_the_one_thread_pairs_in_the_same_order(seed, periodic):
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has fewer than 2 threads here (NUMBA_NUM_THREADS)")
+    rng = np.random.default_rng(seed)
+    box = SimulationBox.from_lohi([0, 0, 0], [6, 5, 4], [0.5, -0.4, 0.3], periodic)
+    points = box.to_cartesian(rng.random((3000, 3)) ** [1, 1, 3])  # denser at the bottom
+    radii = rng.uniform(0.1, 0.25, len(points))
+    ref = find_pairs(points, box, 0.5, backend="numpy", return_vectors=True)
+    ref_r = find_pairs(points, box, 0.5, radii=radii, backend="numpy", return_vectors=True)
+    before = numba.get_num_threads()
+    try:
+        got = {}
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            got[threads] = (
+                find_pairs(points, box, 0.5, backend="numba", return_vectors=True),
+                find_pairs(points, box, 0.5, radii=radii, backend="numba", return_vectors=True),
+            )
+    finally:
+        numba.set_num_threads(before)
+    for threads in (1, 2):
+        for mine, oracle in zip(got[threads], (ref, ref_r), strict=True):
+            for a, b in zip(mine, oracle, strict=True):
+                assert np.array_equal(a, b)  # same pairs, same order, same bits
+
+
+@pytest.mark.skipif(not _cells.numba_available(), reason="numba is not installed")
+@pytest.mark.parametrize("nchunks", [2, 3, 5])
+def test_the_cells_split_into_chunks_that_each_do_their_share(nchunks):
+    # the prange kernel with the cells cut into chunks: each chunk finds its own
+    # pairs, and together (compacted, sorted) they are the one-chunk result
+    from granxr.analysis import _cells_numba as kernels
+
+    rng = np.random.default_rng(nchunks)
+    box = SimulationBox.from_lohi([0, 0, 0], [5, 5, 5], None, "pp ff pp")
+    points = box.to_cartesian(rng.random((2000, 3)))
+    grid = _cells.prepare_grid(
+        points, box.origin, box.vectors, box.periodic, 0.4, box.widths, use_numba=True
+    )
+    args = (
+        grid.points,
+        np.empty(0),
+        grid.order,
+        grid.start,
+        grid.ncell,
+        grid.periodic,
+        grid.vectors,
+        0.16,
+        _cells.HALF_STENCIL,
+    )
+    cap = 20000
+    whole = kernels.gather_sorted(
+        *_cells_pairs(kernels, args, _cells.chunk_bounds(grid.start, 1), cap), cap, 2000, True
+    )
+    i, j, dr, used = _cells_pairs(kernels, args, _cells.chunk_bounds(grid.start, nchunks), cap)
+    assert len(used) == nchunks and np.all(used > 0) and used.max() < 0.7 * used.sum()
+    split = kernels.gather_sorted(i, j, dr, used, cap, 2000, True)
+    for a, b in zip(split, whole, strict=True):
+        assert np.array_equal(a, b)
+    unsorted = kernels.gather_sorted(i, j, dr, used, cap, 2000, False)
+    pairs = sorted(zip(unsorted[0].tolist(), unsorted[1].tolist(), strict=True))
+    assert pairs == list(zip(whole[0].tolist(), whole[1].tolist(), strict=True))
+
+
+def _cells_pairs(kernels, args, bounds, cap):
+    return kernels.pair_kernel(*args, bounds, cap)

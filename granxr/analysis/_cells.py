@@ -241,6 +241,26 @@ def _kernels():
     return k.pair_kernel, k.gather_sorted, k.bin_points
 
 
+def chunk_bounds(start: np.ndarray, nchunks: int) -> np.ndarray:
+    """Cell boundaries of ``nchunks`` runs of cells holding about as many points each.
+
+    The work of a chunk grows with its points, not its cells (a settled bed leaves
+    cells empty), so the runs are cut where the running point count crosses
+    ``k * N / nchunks``. Returns ``nchunks + 1`` ascending int64 cell numbers from 0
+    to the number of cells (empty chunks are allowed).
+
+    Examples
+    --------
+    >>> start = np.array([0, 0, 0, 5, 6, 10])  # 5 cells: 0, 0, 5, 1, 4 points
+    >>> chunk_bounds(start, 2).tolist()
+    [0, 3, 5]
+    """
+    ncells = len(start) - 1
+    targets = np.arange(1, nchunks) * (start[-1] / nchunks)
+    inner = np.searchsorted(start[1:], targets, side="left") + 1  # cells up to the crossing
+    return np.concatenate([[0], np.minimum(inner, ncells), [ncells]]).astype(np.int64)
+
+
 def numba_pairs(grid: Grid, *, sort: bool = True):
     """Pairs within the cutoff from the compiled kernel: ``(i, j, distance, dr)``.
 
@@ -250,7 +270,8 @@ def numba_pairs(grid: Grid, *, sort: bool = True):
 
     global _LAST_RATIO
     pair_kernel, gather_sorted, _ = _kernels()
-    nchunks = max(1, numba.get_num_threads())
+    bounds = chunk_bounds(grid.start, max(1, numba.get_num_threads()))
+    nchunks = len(bounds) - 1
     expected = max(expected_pairs(grid), 1)
     # structured packings beat the uniform-density estimate; learn from the last search
     cap = int(max(1.25, 1.1 * _LAST_RATIO) * expected / nchunks) + 256
@@ -265,7 +286,7 @@ def numba_pairs(grid: Grid, *, sort: bool = True):
         grid.vectors,
         grid.cutoff * grid.cutoff,
         HALF_STENCIL,
-        nchunks,
+        bounds,
     )
     i, j, dr, used = pair_kernel(*args, cap)
     if used.max() > cap:  # estimate too low: rerun with the exact size

@@ -88,9 +88,10 @@ def scan_cell(
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def pair_kernel(points, radii, order, start, ncell, periodic, vectors, cut2, stencil, nchunks, cap):
-    # one pass; chunk ch of the cells writes into its own slice [ch*cap, (ch+1)*cap)
-    ncells = ncell[0] * ncell[1] * ncell[2]
+def pair_kernel(points, radii, order, start, ncell, periodic, vectors, cut2, stencil, bounds, cap):
+    # one pass; chunk ch (cells bounds[ch]:bounds[ch + 1]) writes into its own slice
+    # [ch*cap, (ch+1)*cap); the chunks run side by side (prange)
+    nchunks = bounds.shape[0] - 1
     out_i = np.empty(nchunks * cap, dtype=np.int64)
     out_j = np.empty(nchunks * cap, dtype=np.int64)
     out_dr = np.empty((nchunks * cap, 3), dtype=np.float64)
@@ -98,7 +99,7 @@ def pair_kernel(points, radii, order, start, ncell, periodic, vectors, cut2, ste
     for ch in numba.prange(nchunks):
         k = ch * cap
         limit = k + cap
-        for c in range(ch * ncells // nchunks, (ch + 1) * ncells // nchunks):
+        for c in range(bounds[ch], bounds[ch + 1]):
             if start[c + 1] > start[c]:
                 k = scan_cell(
                     c,
@@ -154,29 +155,44 @@ def bin_points(frac, lo, span, ncell, origin, vectors):
     return order, start, wrapped
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def gather_sorted(i, j, dr, used, cap, n, sort):
-    # compact the chunk slices; optionally order by (i, j): counting sort on i,
-    # insertion sort on j inside each (short) run of equal i
-    total = used.sum()
+    # compact the chunk slices; optionally order by (i, j): a stable counting sort
+    # on i, then an insertion sort on j inside each (short) run of equal i. Each
+    # chunk counts and places its own pairs (chunk by chunk inside a run, as one
+    # pass over the slices in order would), the runs are sorted and the output
+    # rows written independently: all side by side (prange), the same bits for
+    # any number of threads.
+    nch = len(used)
+    offsets = np.zeros(nch + 1, dtype=np.int64)
+    for ch in range(nch):
+        offsets[ch + 1] = offsets[ch] + used[ch]
+    total = offsets[nch]
     src = np.empty(total, dtype=np.int64)
-    m = 0
-    for ch in range(len(used)):
-        for k in range(ch * cap, ch * cap + used[ch]):
-            src[m] = k
-            m += 1
-    if sort:
-        counts = np.zeros(n + 1, dtype=np.int64)
-        for k in src:
-            counts[i[k] + 1] += 1
+    if not sort:
+        for ch in numba.prange(nch):
+            for q in range(used[ch]):
+                src[offsets[ch] + q] = ch * cap + q
+    else:
+        hist = np.zeros((nch, n), dtype=np.int64)
+        for ch in numba.prange(nch):
+            for k in range(ch * cap, ch * cap + used[ch]):
+                hist[ch, i[k]] += 1
+        counts = np.empty(n + 1, dtype=np.int64)  # counts[v]: first slot of the run of i == v
+        slot = np.empty((nch, n), dtype=np.int64)  # next slot of chunk ch in that run
+        running = 0
         for v in range(n):
-            counts[v + 1] += counts[v]
-        perm = np.empty(total, dtype=np.int64)
-        slot = counts[:-1].copy()
-        for k in src:
-            perm[slot[i[k]]] = k
-            slot[i[k]] += 1
-        for v in range(n):
+            counts[v] = running
+            for ch in range(nch):
+                slot[ch, v] = running
+                running += hist[ch, v]
+        counts[n] = running
+        for ch in numba.prange(nch):
+            for k in range(ch * cap, ch * cap + used[ch]):
+                src[slot[ch, i[k]]] = k
+                slot[ch, i[k]] += 1
+        perm = src
+        for v in numba.prange(n):
             for p in range(counts[v] + 1, counts[v + 1]):
                 item = perm[p]
                 q = p - 1
@@ -184,12 +200,11 @@ def gather_sorted(i, j, dr, used, cap, n, sort):
                     perm[q + 1] = perm[q]
                     q -= 1
                 perm[q + 1] = item
-        src = perm
     oi = np.empty(total, dtype=np.int64)
     oj = np.empty(total, dtype=np.int64)
     odr = np.empty((total, 3), dtype=np.float64)
     dist = np.empty(total, dtype=np.float64)
-    for m in range(total):
+    for m in numba.prange(total):
         k = src[m]
         oi[m] = i[k]
         oj[m] = j[k]
