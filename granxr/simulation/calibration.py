@@ -15,7 +15,9 @@ seeds is the model noise. Two methods are available:
 
 ``benchmarks/bench_calibration.py`` measures both on a closed-form forward model; the GP
 reaches a given accuracy with several times fewer runs, hence the default
-(``docs/calibration.md`` has the table).
+(``docs/calibration.md`` has the table). On a tiny real LIGGGHTS heap
+(``benchmarks/bench_calibration_real.py``), whose angle is noisy against its range,
+the GP needs as many runs as a grid sweep or more (grid / GP 0.4-0.9).
 
 Runs complete with the same deck are cached by the sweep, and the choice of the next runs
 is deterministic (``random_state``), so a killed calibration re-run with the same ``root``

@@ -5,7 +5,7 @@ benchmark and the calibration notebook share it.
 cylinder onto a floor inside a 8 cm box and lets them rest; one run takes about a second of
 one core. Its angle of repose (``observables.angle_of_repose(center=(0.0, 0.0))``) grows
 with sliding friction from about 1.5 degrees at 0.05 to about 10 at 0.4 and saturates above
-(about 12 at 1.0), with a spread of 1-2 degrees across seeds: a heap this small tells low
+(about 12 at 1.0), with a spread of 1-3 degrees across seeds: a heap this small tells low
 frictions apart well and high ones poorly (``docs/calibration.md``).
 
 Examples
