@@ -234,11 +234,25 @@ def main(argv=None) -> int:
     table = "\n".join([*lig, "", *read])
     print(table)
     if args.update_readme:
-        _update_readme(table, args.repeat, load_before, load_after)
+        _update_readme(table, args.repeat, load_before, load_after, _commit())
     return 0
 
 
-def _update_readme(table: str, repeat: int, before, after) -> None:
+def _commit() -> str:
+    """The granxr commit measured (``git rev-parse``; "an unknown commit" outside a clone)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
+                         capture_output=True, text=True)  # fmt: skip
+    dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "granxr"],
+                           capture_output=True, text=True)  # fmt: skip
+    if out.returncode or not out.stdout.strip():
+        return "an unknown commit"
+    return out.stdout.strip() + (" with local changes" if dirty.stdout.strip() else "")
+
+
+def _update_readme(table: str, repeat: int, before, after, commit: str) -> None:
     header = "## Skipping unused features"
     load = " / ".join(f"{x:.2f}" for x in before), " / ".join(f"{x:.2f}" for x in after)
     note = (
@@ -246,7 +260,9 @@ def _update_readme(table: str, repeat: int, before, after) -> None:
         f"Medians of {repeat} repeats (reads: of {max(repeat, 5)}), variants interleaved, "
         f"measured while other jobs ran on the machine (2 cores, {os.cpu_count()} logical "
         f"CPUs; load average 1/5/15 min {load[0]} before, {load[1]} after; LIGGGHTS 3.8, "
-        f"Python {sys.version.split()[0]}), under `nice -n 5`. Time per particle-step is "
+        f"Python {sys.version.split()[0]}, granxr at {commit}), under `nice -n 5`. A ratio "
+        "whose min-max range overlaps the minimal deck's is not distinguishable from 1 here. "
+        "Time per particle-step is "
         "LIGGGHTS' `Loop time` of the measured stage over steps x grains: a dense granular "
         f"gas of {' and '.join(map(str, COUNTS))} glass grains (R = 1 mm, E = 5 MPa, periodic "
         f"box, no gravity, volume fraction {VOLUME_FRACTION}, {PARTICLE_STEPS:,} "
