@@ -213,3 +213,62 @@ def test_dask_jobqueue_slurm_cluster_client(slurm_cluster, tmp_path):
     assert len(jobs) == 1 and None not in jobs  # the worker ran as a SLURM job
     for name in ("seed=1", "seed=2"):
         assert run_record(tmp_path / "runs" / name)["status"] == "ok"
+
+
+RESUME_CHILD = f"""
+import sys
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from test_sim_sweep_resume import LONG, scene
+from granxr.simulation import sweep
+sweep(scene(), {{"stages[2].steps": [1000, LONG]}}, root=sys.argv[1], backend="slurm",
+      workers=2, progress=False)
+"""
+
+
+def test_a_killed_run_resumes_from_its_restart_file_in_its_array_task(slurm_cluster, tmp_path):
+    from test_sim_sweep_resume import LONG, _logged_step, scene
+
+    from granxr.io.log import read_log
+    from granxr.simulation.restart import open_run
+
+    root = tmp_path / "runs"
+    long = root / f"steps={LONG}"
+    child = subprocess.Popen([sys.executable, "-c", RESUME_CHILD, str(root)])
+    try:
+        deadline = time.monotonic() + 90
+        # the long run's LIGGGHTS is killed in stage b, past the restart file of a (2000)
+        while time.monotonic() < deadline and _logged_step(long / "log.liggghts") < 2500:
+            assert child.poll() is None, "the sweep ended before its run was killed"
+            time.sleep(0.02)
+        pids = [p for p in _liggghts_in(long) if os.readlink(f"/proc/{p}/cwd") == str(long)]
+        assert pids, "the long run's LIGGGHTS was not found"
+        for pid in pids:
+            os.kill(pid, signal.SIGKILL)
+        child.wait(timeout=90)
+    finally:
+        child.kill()
+        child.wait()
+    killed_at = _logged_step(long / "log.liggghts")
+    assert 2500 <= killed_at < 2000 + LONG
+    assert run_record(long) is None
+    assert json.loads((long / RESULT).read_text())["status"] == "failed"
+
+    tree = sweep(scene(), {"stages[2].steps": [1000, LONG]}, root=root, backend="slurm",
+                 workers=2, progress=False,
+                 analyze=lambda r: {"frames": r.open()["particles"].sizes["frame"]})  # fmt: skip
+    assert [str(s) for s in tree.ds.status.values] == ["cached", "ok"]
+    assert tree.ds.resumed_from.values.tolist() == [-1, 2000]
+    job = _job(root)
+    assert job["runs"] == [long.name]  # only the killed run was submitted, with --resume
+    assert "--resume" in (root / SLURM_DIR / "job.sbatch").read_text()
+    task = json.loads((long / RESULT).read_text())
+    assert task["slurm_job"].startswith(job["job_id"] + "_") and task["status"] == "ok"
+    assert task["workdir"] == str(long / "part-1")
+    log = read_log(long / "part-1" / "log.liggghts")
+    assert int(log["step"].values[0]) == 2000 and int(log["step"].values[-1]) == 2000 + LONG
+    assert "read_restart" in (long / "part-1" / "in.granxr").read_text()
+    assert float(tree["final"].ds.step.values[1]) == 2000 + LONG
+    # analyze saw the whole run: every frame from step 0, as an uninterrupted run writes them
+    steps = open_run(long)["particles"].timestep.values
+    assert steps.tolist() == list(range(0, 2000 + LONG + 1, 500))
+    assert tree["final"].ds.frames.values.tolist() == [7, len(steps)]

@@ -5,6 +5,7 @@ is past a restart file; ``sweep(resume=True)`` then resumes that run through
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -126,3 +127,101 @@ def test_resume_state_of_runs_that_cannot_resume(tmp_path):
     (tmp_path / "noscene").mkdir()
     (tmp_path / "noscene" / "in.granxr").write_text(deck)
     assert resume_state(tmp_path / "noscene", deck) is None  # no scene.toml, no restarts
+
+
+# the partition backend: two runs in one LIGGGHTS job (-partition 2x1), a third queued
+SHORT, PLONG = 1000, LONG
+PARTITION = {"stages[2].steps": [SHORT, PLONG, PLONG], "seed": [1, 1, 2]}
+PARTITION_SWEEP = f"""
+import sys
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from test_sim_sweep_resume import PARTITION, scene
+from granxr.simulation import sweep
+sweep(scene(), PARTITION, mode="zip", workers=2, partition=True, root=sys.argv[1],
+      progress=False)
+"""
+
+
+def _descendants(pid: int) -> list[int]:
+    """``pid`` and every process below it (Linux /proc)."""
+    parent = {}
+    for entry in Path("/proc").iterdir():
+        try:
+            stat = (entry / "stat").read_bytes().rsplit(b")", 1)[1].split()
+            parent[int(entry.name)] = int(stat[1])
+        except (OSError, ValueError, IndexError):
+            continue
+    family, grew = {pid}, True
+    while grew:
+        more = {p for p, pp in parent.items() if pp in family} - family
+        family |= more
+        grew = bool(more)
+    return sorted(family)
+
+
+def _kill_all(pid: int) -> None:
+    """What a crash of the node does: the sweep and every process it started, stopped at
+    once (none can react) and then killed."""
+    family = _descendants(pid)
+    for sig in (signal.SIGSTOP, signal.SIGKILL):
+        for p in family:
+            try:
+                os.kill(p, sig)
+            except ProcessLookupError:
+                pass
+
+
+def _frames(result):
+    return {"frames": result.open()["particles"].sizes["frame"],
+            "rows": result.log.sizes["step"]}  # fmt: skip
+
+
+@pytest.mark.liggghts
+@pytest.mark.timeout(120)
+def test_partition_sweep_resumes_killed_runs_outside_the_merged_job(tmp_path):
+    root = tmp_path / "runs"
+    short, long, fresh = (root / f"steps={n}_seed={s}" for n, s in
+                          zip(PARTITION["stages[2].steps"], PARTITION["seed"], strict=True))
+    proc = subprocess.Popen([sys.executable, "-c", PARTITION_SWEEP, str(root)])
+    try:
+        deadline = time.monotonic() + 90
+        # both partitions of the first job past the restart file at the end of a (2000)
+        while time.monotonic() < deadline and min(
+            _logged_step(short / "log.liggghts"), _logged_step(long / "log.liggghts")
+        ) < 2500:
+            assert proc.poll() is None, "the sweep ended before it was killed"
+            time.sleep(0.02)
+        _kill_all(proc.pid)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    killed_at = _logged_step(long / "log.liggghts")
+    assert 2500 <= killed_at < 2000 + PLONG, "the long run was not killed partway"
+    assert not (fresh / "log.liggghts").exists()  # the queued run never started
+    time.sleep(0.5)
+    assert _logged_step(long / "log.liggghts") == killed_at  # nothing runs on
+
+    tree = sweep(scene(), PARTITION, mode="zip", workers=2, partition=True, root=root,
+                 analyze=_frames, progress=False)  # fmt: skip
+    assert list(tree.ds.status.values) == ["ok", "ok", "ok"]
+    assert tree.ds.resumed_from.values.tolist() == [2000, 2000, -1]
+    for d, n in ((short, SHORT), (long, PLONG)):  # resumed alone, from the restart file
+        log = read_log(d / "part-1" / "log.liggghts")
+        assert int(log["step"].values[0]) == 2000 and int(log["step"].values[-1]) == 2000 + n
+        assert "read_restart" in (d / "part-1" / "in.granxr").read_text()
+        assert "-partition" not in (d / "part-1" / "liggghts.out").read_text()
+    # the run that never started ran in a partition job of its own, from step 0
+    job = root / f"in.granxr-partition-{fresh.name}"
+    assert job.exists() and "read_restart" not in job.read_text()
+    assert int(read_log(fresh / "log.liggghts")["step"].values[0]) == 0
+    assert not (fresh / PARTS).exists()
+    # analyze sees the resumed run whole: the frames and thermo rows of an uninterrupted run
+    final = tree["final"].ds
+    assert final.frames.values.tolist() == [(2000 + n) / 500 + 1 for n in (SHORT, PLONG, PLONG)]
+    assert final.rows.values[1] == final.rows.values[2]
+    np.testing.assert_array_equal(
+        open_run(long)["particles"].timestep.values,
+        open_run(fresh)["particles"].timestep.values,
+    )

@@ -182,13 +182,19 @@ def run_partitioned(
 
     Only for runs whose decks differ in numbers alone (:func:`merge_decks` raises
     :class:`~granxr.errors.SweepError` otherwise); a LIGGGHTS error in one partition
-    aborts its whole job. ``timeout`` is per job.
+    aborts its whole job. ``timeout`` is per job. A job that goes on from a restart file
+    (``resume``) has a deck of its own (:func:`~granxr.simulation.restart.restart_deck`),
+    so it is not merged: it runs as :func:`run_local` runs it (``workers`` at a time,
+    ``timeout`` per run), before the partition jobs.
 
     Examples
     --------
     >>> list(run_partitioned([], Path("runs"), workers=2, nprocs=1, timeout=None))
     []
     """
+    yield from run_local([j for j in jobs if j.resume], workers=workers, nprocs=nprocs,
+                         timeout=timeout)  # fmt: skip
+    jobs = [j for j in jobs if not j.resume]
     for start in range(0, len(jobs), workers):
         batch = list(jobs[start : start + workers])
         yield from zip(batch, _partition_job(batch, Path(root), nprocs, timeout), strict=True)

@@ -68,6 +68,7 @@ __all__ = [
     "restart_files",
     "restart_deck",
     "open_run",
+    "run_thermo",
     "PARTS",
 ]
 
@@ -501,8 +502,8 @@ def open_run(workdir: str | os.PathLike):
 
     ``/particles`` and ``/meshes/walls`` follow each other along ``frame`` (each part's
     frames from its restart step on; a step two parts wrote appears once); ``/contacts``
-    joins every part's contacts. Each part's log stays in its directory
-    (:func:`granxr.read_log`).
+    joins every part's contacts; ``/log`` holds the thermo rows of the run and its parts
+    (:func:`run_thermo`). Each part's log file stays in its directory.
 
     Examples
     --------
@@ -548,9 +549,54 @@ def open_run(workdir: str | os.PathLike):
         sources["contacts"] = contacts
     if len(dirs) == 1 and (workdir / LOG).exists():
         sources["log"] = str(workdir / LOG)
+    elif len(dirs) > 1:
+        thermo = run_thermo(workdir)
+        if thermo is not None:
+            sources["log"] = thermo
     if (workdir / DECK).exists():
         sources["deck"] = str(workdir / DECK)
     return open_run_system(sources)
+
+
+def run_thermo(workdir: str | os.PathLike):
+    """The thermo rows of a run and its parts as one Dataset on ``step`` (``None``: no log).
+
+    Each segment's rows (variables on ``step`` only) up to the step the next part took
+    over at, so a step two parts wrote appears once, from the later part; a killed
+    segment's cut last row is left out.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> from granxr.simulation import run
+    >>> d = run(example_scene(), tempfile.mkdtemp(), progress=False).workdir
+    >>> int(run_thermo(d)["step"][-1])
+    3000
+    """
+    import warnings
+
+    import xarray as xr
+
+    from granxr.io.log import read_log
+    from granxr.simulation.results import _thermo
+
+    workdir = Path(workdir).absolute()
+    ends = [p["step"] for p in _parts(workdir)] + [None]
+    logs = []
+    for d, end in zip(_segment_dirs(workdir), ends, strict=True):
+        if not (d / LOG).is_file():
+            continue
+        with warnings.catch_warnings():  # a killed segment's last row is cut: left out
+            warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
+            log = read_log(d / LOG)
+        log = _thermo(log)
+        if end is not None:
+            log = log.isel(step=(log["step"].values < end).nonzero()[0])
+        logs.append(log)
+    if not logs:
+        return None
+    return xr.concat(logs, "step", join="outer") if len(logs) > 1 else logs[0]
 
 
 def _open_mesh(paths: list[str]):

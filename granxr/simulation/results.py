@@ -371,33 +371,15 @@ def _with_parts(run_dir: Path, sources: dict[str, Any]) -> dict[str, Any]:
     """The sources of a run with parts (:mod:`granxr.simulation.restart`): its particles
     as :func:`~granxr.simulation.restart.open_run` joins them, and its thermo rows, each
     part's from the step it took over at."""
-    import warnings
+    from granxr.simulation.restart import open_run, run_thermo
 
-    import xarray as xr
-
-    from granxr.io.log import read_log
-    from granxr.simulation.restart import open_run
-    from granxr.simulation.runner import LOG, PARTS
-
-    parts = json.loads((run_dir / PARTS).read_text())
     tree = open_run(run_dir)
     out = dict(sources)
     if "particles" in tree.children:
         out["particles"] = tree["particles"].to_dataset()
-    dirs = [run_dir, *(run_dir / p["dir"] for p in parts)]
-    ends = [p["step"] for p in parts] + [None]
-    logs = []
-    for d, end in zip(dirs, ends, strict=True):
-        if not (d / LOG).is_file():
-            continue
-        with warnings.catch_warnings():  # a killed segment's last row is cut: left out
-            warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
-            log = _thermo(read_log(d / LOG))
-        if end is not None:
-            log = log.isel(step=(log["step"].values < end).nonzero()[0])
-        logs.append(log)
-    if logs:
-        out["log"] = xr.concat(logs, "step", join="outer") if len(logs) > 1 else logs[0]
+    thermo = run_thermo(run_dir)
+    if thermo is not None:
+        out["log"] = thermo
     return out
 
 

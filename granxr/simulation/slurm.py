@@ -16,6 +16,10 @@ How a sweep runs on SLURM:
   run does (``liggghts -in in.granxr``, ``mpirun -np n liggghts ...`` when ``n > 1``),
   judges it from its log and leaves the same completion record (``.granxr-run.json``),
   so ``resume=True`` skips it whichever executor ran it;
+* a run that died after a usable restart file (a job with ``resume``) is not prepared
+  again (its log and restart files stay): its task runs with ``--resume`` and goes on
+  from the restart file as a local run does (:func:`~granxr.simulation.restart.resume_run`,
+  in ``<run dir>/part-<k>``, whose record and log judge it);
 * the task's outcome is also written to ``<run dir>/.granxr-slurm-result.json``; the
   scheduler's output of task ``k`` goes to ``<root>/.granxr-slurm/<jobid>_<k>.out``;
 * the submitting process polls the scheduler (``scontrol show job``; ``sacct`` once a
@@ -186,6 +190,10 @@ def sbatch_script(
     task = [target, "--nprocs", str(nprocs)]
     if timeout is not None:
         task += ["--timeout", repr(float(timeout))]
+    if any(job.resume for job in jobs):  # per task: go on from a restart file, or not
+        lines += ["RESUME=(", *(f"  {'--resume' if job.resume else '--no-resume'}"
+                                for job in jobs), ")"]  # fmt: skip
+        task.append('"${RESUME[$SLURM_ARRAY_TASK_ID]}"')
     lines += [f"exec {shlex.quote(python)} -m granxr.simulation.slurm \\", "  " + " ".join(task)]
     return "\n".join(lines) + "\n"
 
@@ -282,9 +290,11 @@ def run_slurm(
     folder.mkdir(parents=True, exist_ok=True)
     _refuse_running(folder / "job.json")
     for job in jobs:
+        (job.workdir / RESULT).unlink(missing_ok=True)
+        if job.resume:  # its deck, scene, log and restart files stay: the task goes on
+            continue
         deck = job.scene.to_deck()
         prepare_workdir(job.workdir, deck)  # the task prepares it again; this is for the record
-        (job.workdir / RESULT).unlink(missing_ok=True)
         write_atomic(job.workdir / DECK, deck)
         job.scene.save(job.workdir / "scene.toml")
     script = folder / "job.sbatch"
@@ -369,16 +379,22 @@ def _cancel(scancel: str, job_id: str) -> None:
 
 def _task_result(job: RunJob, job_id: str, k: int, state: TaskState, folder: Path) -> RunResult:
     """A task's RunResult: from what the task wrote (its run's status, judged from the log)
-    and, when the scheduler ended it first, from the scheduler's state."""
+    and, when the scheduler ended it first, from the scheduler's state. A resumed run's
+    result is that of the part the task ran (``workdir`` in what it wrote)."""
     d, scene = job.workdir, job.scene
     task = f"SLURM job {job_id}_{k}"
     try:
         info = json.loads((d / RESULT).read_text())
     except (OSError, ValueError):
         info = None
+    if isinstance(info, dict) and job.resume:
+        part = Path(str(info.get("workdir", d)))
+        if part.name.startswith("part-") and part.parent.resolve() == d.resolve():
+            d = d / part.name  # the part in which the task resumed the run
     if isinstance(info, dict) and info.get("status") in COMPLETE:
         return dataclasses.replace(
-            cached_result(d, scene), status=info["status"], returncode=int(info["returncode"]),
+            cached_result(d, scene if d == job.workdir else None), scene=scene,
+            status=info["status"], returncode=int(info["returncode"]),
             elapsed=float(info["elapsed"]), error=str(info.get("error", "")),
         )  # fmt: skip
     if isinstance(info, dict) and state.state in ("COMPLETED", "FAILED", "UNKNOWN", ""):
@@ -393,7 +409,8 @@ def _task_result(job: RunJob, job_id: str, k: int, state: TaskState, folder: Pat
         tail = _tail(d / SCREEN) or _tail(folder / f"{job_id}_{k}.out")
     return RunResult(workdir=d, deck=d / DECK, returncode=returncode,
                      elapsed=float((info or {}).get("elapsed", float("nan"))),
-                     outputs=find_outputs(d, scene), scene=scene, status=status, error=error,
+                     outputs=find_outputs(d, scene if d == job.workdir else None),
+                     scene=scene, status=status, error=error,
                      log_tail=tail)  # fmt: skip
 
 
@@ -404,9 +421,13 @@ def _tail(path: Path, n: int = 25) -> str:
         return ""
 
 
-def run_task(workdir: str | os.PathLike, nprocs: int, timeout: float | None = None) -> RunResult:
+def run_task(
+    workdir: str | os.PathLike, nprocs: int, timeout: float | None = None, resume: bool = False
+) -> RunResult:
     """The body of one array task: run the scene in ``workdir`` as a local run does and
-    write its outcome to ``workdir/.granxr-slurm-result.json``.
+    write its outcome to ``workdir/.granxr-slurm-result.json``; with ``resume``, go on
+    from the run's last restart file instead (:func:`~granxr.simulation.restart.resume_run`,
+    in ``workdir/part-<k>``, the ``workdir`` of the outcome).
 
     The deck the submitter wrote (``in.granxr``) must be the deck of ``scene.toml``: a
     run is never judged against another deck than the one the sweep asked for.
@@ -436,8 +457,9 @@ def run_task(workdir: str | os.PathLike, nprocs: int, timeout: float | None = No
                            elapsed=time.monotonic() - start, outputs={}, status="failed",
                            error=f"{type(exc).__name__}: {exc}")  # fmt: skip
     else:
-        result = run_job(RunJob(workdir.name, scene, workdir), nprocs, timeout)
+        result = run_job(RunJob(workdir.name, scene, workdir, resume=resume), nprocs, timeout)
     info = {"status": result.status, "returncode": result.returncode,
+            "workdir": str(result.workdir),
             "elapsed": result.elapsed, "error": result.error, "log_tail": result.log_tail,
             "slurm_job": _slurm_task_id(), "host": os.uname().nodename}  # fmt: skip
     write_atomic(workdir / RESULT, json.dumps(info, indent=1))
@@ -450,8 +472,9 @@ def _slurm_task_id() -> str | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m granxr.simulation.slurm RUN_DIR --nprocs N [--timeout S]``: one array
-    task (:func:`run_task`); exit status 0 for a run LIGGGHTS completed, 1 otherwise.
+    """``python -m granxr.simulation.slurm RUN_DIR --nprocs N [--timeout S] [--resume]``:
+    one array task (:func:`run_task`); exit status 0 for a run LIGGGHTS completed, 1
+    otherwise.
 
     Examples
     --------
@@ -463,8 +486,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("workdir")
     parser.add_argument("--nprocs", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=None)
+    parser.add_argument("--resume", action=argparse.BooleanOptionalAction, default=False)
     args = parser.parse_args(argv)
-    return 0 if run_task(args.workdir, args.nprocs, args.timeout).complete else 1
+    result = run_task(args.workdir, args.nprocs, args.timeout, resume=args.resume)
+    return 0 if result.complete else 1
 
 
 if __name__ == "__main__":

@@ -229,8 +229,8 @@ def sweep(
         ``mpirun`` executables. A run of the same deck that died (killed, timed out,
         failed) after writing a usable restart file (``Scene.restart_every`` or
         ``restart_at_stage_ends``; see :func:`~granxr.simulation.restart.resume_state`)
-        goes on from it in ``<run>/part-<k>`` (local processes and dask; the
-        ``partition`` and ``slurm`` backends run it again from step 0); rerun the others
+        goes on from it in ``<run>/part-<k>`` (with ``partition``, as a local process
+        outside the partition jobs; with ``slurm``, in its array task); rerun the others
         (lost particles, short insertion, no restart file, or never run).
     root : path
         The sweep directory; each run is ``root/<name from parameters>``.
@@ -270,8 +270,10 @@ def sweep(
         ``lost_particles``, ``short_insertion``, ``failed``, ``timeout``; see
         :class:`~granxr.simulation.runner.RunResult`), ``returncode``, ``error``, ``elapsed``,
         ``workdir``, ``resumed_from`` (the step of the restart file a resumed run went on
-        from, -1 for a run from step 0; such a run's result is its last part's, opened
-        whole by :func:`~granxr.simulation.restart.open_run`) (and,
+        from, -1 for a run from step 0, whichever ``backend`` ran it; such a run's
+        result, also the one ``analyze`` gets, is the whole run: its ``open()`` and
+        ``log`` are :func:`~granxr.simulation.restart.open_run`'s and
+        :func:`~granxr.simulation.restart.run_thermo`'s, its status its last part's) (and,
         with ``analyze``, ``analysis_error``: ``"ExceptionType: message"`` or ``""``). The
         ``final`` group holds each run's last thermo row (from ``log.liggghts``, of the
         last part for a resumed run) and
@@ -309,9 +311,9 @@ def sweep(
         if resume and is_complete(d, deck, nprocs=nprocs_per_run):
             outcome[i] = cached_result(d, scenes[i])
             continue
-        # a run that died goes on from its last restart file (local processes and dask)
+        # a run that died goes on from its last restart file (with every executor)
         state = resume_state(d, deck, nprocs=nprocs_per_run) if resume else None
-        if state is not None and (state[0] == "cached" or backend in ("local", "dask")):
+        if state is not None:
             resumed[i] = state[1]
         if state is not None and state[0] == "cached":
             outcome[i] = dataclasses.replace(cached_result(_last_part(d), None), scene=scenes[i])
@@ -342,6 +344,8 @@ def sweep(
             outcome[position[job.name]] = result
             bar.update(1)
 
+    for i in resumed:  # a resumed run's result is its last part's: seen whole from here on
+        outcome[i] = _whole_run(dirs[i], outcome[i])
     extra = analysis_errors = None
     analysis_failures: list[tuple[str, Exception]] = []
     if analyze is not None:
@@ -412,6 +416,51 @@ def _analyze(analyze, result: RunResult) -> dict[str, float]:
     if not isinstance(values, Mapping):
         raise SweepError(f"analyze must return a mapping of numbers, got {type(values).__name__}")
     return {str(k): float(v) for k, v in values.items()}
+
+
+@dataclasses.dataclass
+class _WholeRun(RunResult):
+    """A run the sweep resumed from a restart file, seen whole (what ``analyze`` and the
+    caller get): ``workdir``, ``deck`` and ``outputs`` are the run's (its directory, its
+    deck, the files of the run and of every part), :meth:`open` and :attr:`log` its whole
+    trajectory and thermo rows (:func:`~granxr.simulation.restart.open_run`,
+    :func:`~granxr.simulation.restart.run_thermo`); the status, return code, error,
+    counts, warnings and :attr:`log_path` are those of its last part (``part``), which
+    ran to the end."""
+
+    part: Path | None = None
+
+    @property
+    def log_path(self) -> Path:
+        return (self.part or self.workdir) / LOG
+
+    @property
+    def log(self):
+        from granxr.simulation.restart import run_thermo
+
+        return run_thermo(self.workdir)
+
+    def open(self):
+        from granxr.simulation.restart import open_run
+
+        return open_run(self.workdir)
+
+
+def _whole_run(workdir: Path, result: RunResult) -> RunResult:
+    """The resumed run in ``workdir`` whole, from its last part's ``result`` (unchanged when
+    the resume did not get to run a part: the result is the run directory's own)."""
+    from granxr.simulation.restart import _segment_dirs
+    from granxr.simulation.runner import DECK, find_outputs
+
+    if result.workdir.parent != workdir:
+        return result
+    outputs: dict[str, list[Path]] = {}
+    for d in _segment_dirs(workdir):
+        for kind, paths in find_outputs(d, result.scene if d == workdir else None).items():
+            outputs.setdefault(kind, []).extend(paths)
+    fields = {f.name: getattr(result, f.name) for f in dataclasses.fields(RunResult)}
+    return _WholeRun(**{**fields, "workdir": workdir, "deck": workdir / DECK,
+                        "outputs": outputs}, part=result.workdir)  # fmt: skip
 
 
 def _last_part(workdir: Path) -> Path:
