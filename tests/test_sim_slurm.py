@@ -218,7 +218,7 @@ def test_dask_jobqueue_slurm_cluster_client(slurm_cluster, tmp_path):
 RESUME_CHILD = f"""
 import sys
 sys.path.insert(0, {str(Path(__file__).parent)!r})
-from test_sim_sweep_resume import LONG, scene
+from test_sim_sweep_resume import FINE as LONG, fine_scene as scene
 from granxr.simulation import sweep
 sweep(scene(), {{"stages[2].steps": [1000, LONG]}}, root=sys.argv[1], backend="slurm",
       workers=2, progress=False)
@@ -226,7 +226,9 @@ sweep(scene(), {{"stages[2].steps": [1000, LONG]}}, root=sys.argv[1], backend="s
 
 
 def test_a_killed_run_resumes_from_its_restart_file_in_its_array_task(slurm_cluster, tmp_path):
-    from test_sim_sweep_resume import LONG, _logged_step, scene
+    from test_sim_sweep_resume import FINE as LONG
+    from test_sim_sweep_resume import _logged_step
+    from test_sim_sweep_resume import fine_scene as scene
 
     from granxr.io.log import read_log
     from granxr.simulation.restart import open_run

@@ -129,15 +129,25 @@ def test_resume_state_of_runs_that_cannot_resume(tmp_path):
     assert resume_state(tmp_path / "noscene", deck) is None  # no scene.toml, no restarts
 
 
+# LIGGGHTS writes its log in blocks of about 4 kB: with a thermo row every 20 steps a block
+# holds about 1000 steps, so a run of FINE steps in stage b is seen (and killed) partway
+FINE = 8000
+
+
+def fine_scene():
+    """:func:`scene` with a thermo row every 20 steps."""
+    return scene().replace(thermo_every=20)
+
+
 # the partition backend: two runs in one LIGGGHTS job (-partition 2x1), a third queued
-SHORT, PLONG = 1000, LONG
+SHORT, PLONG = 1000, FINE
 PARTITION = {"stages[2].steps": [SHORT, PLONG, PLONG], "seed": [1, 1, 2]}
 PARTITION_SWEEP = f"""
 import sys
 sys.path.insert(0, {str(Path(__file__).parent)!r})
-from test_sim_sweep_resume import PARTITION, scene
+from test_sim_sweep_resume import PARTITION, fine_scene
 from granxr.simulation import sweep
-sweep(scene(), PARTITION, mode="zip", workers=2, partition=True, root=sys.argv[1],
+sweep(fine_scene(), PARTITION, mode="zip", workers=2, partition=True, root=sys.argv[1],
       progress=False)
 """
 
@@ -171,6 +181,13 @@ def _kill_all(pid: int) -> None:
                 pass
 
 
+def _job_decks(root: Path) -> dict[str, int]:
+    """The partition job decks in a sweep root (``in.granxr-partition-<first run>``), with
+    their modification times."""
+    return {p.name: p.stat().st_mtime_ns for p in sorted(root.glob("in.granxr-partition-*"))
+            if (root / p.name.removeprefix("in.granxr-partition-")).is_dir()}  # fmt: skip
+
+
 def _frames(result):
     return {"frames": result.open()["particles"].sizes["frame"],
             "rows": result.log.sizes["step"]}  # fmt: skip
@@ -202,8 +219,10 @@ def test_partition_sweep_resumes_killed_runs_outside_the_merged_job(tmp_path):
     assert not (fresh / "log.liggghts").exists()  # the queued run never started
     time.sleep(0.5)
     assert _logged_step(long / "log.liggghts") == killed_at  # nothing runs on
+    jobs = _job_decks(root)
+    assert list(jobs) == [f"in.granxr-partition-{short.name}"]  # the killed job's deck
 
-    tree = sweep(scene(), PARTITION, mode="zip", workers=2, partition=True, root=root,
+    tree = sweep(fine_scene(), PARTITION, mode="zip", workers=2, partition=True, root=root,
                  analyze=_frames, progress=False)  # fmt: skip
     assert list(tree.ds.status.values) == ["ok", "ok", "ok"]
     assert tree.ds.resumed_from.values.tolist() == [2000, 2000, -1]
@@ -211,10 +230,11 @@ def test_partition_sweep_resumes_killed_runs_outside_the_merged_job(tmp_path):
         log = read_log(d / "part-1" / "log.liggghts")
         assert int(log["step"].values[0]) == 2000 and int(log["step"].values[-1]) == 2000 + n
         assert "read_restart" in (d / "part-1" / "in.granxr").read_text()
-        assert "-partition" not in (d / "part-1" / "liggghts.out").read_text()
-    # the run that never started ran in a partition job of its own, from step 0
-    job = root / f"in.granxr-partition-{fresh.name}"
-    assert job.exists() and "read_restart" not in job.read_text()
+    # the run that never started ran in a partition job of its own, from step 0; the
+    # killed job was not run again
+    after, new = _job_decks(root), f"in.granxr-partition-{fresh.name}"
+    assert new in after and after == {**jobs, new: after[new]}
+    assert "read_restart" not in (root / new).read_text()
     assert int(read_log(fresh / "log.liggghts")["step"].values[0]) == 0
     assert not (fresh / PARTS).exists()
     # analyze sees the resumed run whole: the frames and thermo rows of an uninterrupted run
