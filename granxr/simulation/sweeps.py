@@ -246,11 +246,13 @@ def sweep(
         ``nprocs_per_run`` tasks for ``mpirun``), see :mod:`granxr.simulation.slurm`. A
         ``backend`` that contradicts ``partition`` or ``client`` is a ``SweepError``.
     timeout : float, optional
-        Seconds per run (for ``partition``: for the whole job) before SIGKILL.
+        Seconds per run (for ``partition``: for the whole job; a resumed run's own) before
+        SIGKILL.
     analyze : callable, optional
         ``analyze(result) -> {name: number}`` called (in this process) for every successful
-        run with its :class:`~granxr.simulation.runner.RunResult`; the numbers join the
-        ``final`` group, e.g. ``{"packing_fraction": ...}`` so that
+        run with its :class:`~granxr.simulation.runner.RunResult` (a resumed run's whole:
+        ``result.open()`` has every frame from step 0, see ``resumed_from``); the numbers
+        join the ``final`` group, e.g. ``{"packing_fraction": ...}`` so that
         ``tree["final"].packing_fraction.sel(restitution=0.7)`` works. An exception in
         ``analyze`` does not lose the sweep: it is recorded in that run's
         ``analysis_error`` (with a warning; the run keeps its status, its numbers are NaN)
