@@ -1,16 +1,18 @@
 """Reading LIGGGHTS text dumps as a user meets it: fresh processes, peers in the same run.
 
 Generates (once) a dump in LIGGGHTS' own format (``%g``, unsorted rows whose order changes
-per frame, trailing spaces) under ``benchmarks/_data``; full size 100,000 particles x 50
-frames x 19 columns (~800 MB), ``--small`` 10,000 x 10 (~16 MB). Every case runs as a whole
-fresh process (``python -c``: interpreter, imports, numba or not, first use; as a script or a
-new notebook kernel meets it) and, beside it and labelled, warm in one process after a
-warm-up call. Rounds interleave the cases so changes in the machine's load hit all of them
-alike; the table gives medians with their min-max spread, MB/s, the ratio to OVITO's full
-read in the same run, and the fraction of ~1 GB/s per core (the best C++ float parsers) that
-is reached. Cases:
+per frame, trailing spaces) under ``benchmarks/_data``: ``--size issue`` (the default) 40,000
+particles x 20 frames x 15 columns (~116 MB, the size of issue 17), ``--size full`` 100,000 x
+50 x 19 (~800 MB), ``--size small`` (or ``--small``) 10,000 x 10 x 19 (~16 MB). Every case
+runs as a whole fresh process (``python -c``: interpreter, imports, numba or not, first use;
+as a script or a new notebook kernel meets it; Python's bytecode cached as an installed
+package has it, in ``benchmarks/_data/pycache``) and, beside it and labelled, warm in one
+process after a warm-up call. Rounds interleave the cases so changes in the machine's load
+hit all of them alike; the table gives medians with their min-max spread, MB/s, the ratio to
+OVITO's full read in the same run, and the fraction of ~1 GB/s per core (the best C++ float
+parsers) that is reached. Cases:
 
-* granxr full read (``open_trajectory(p).load()``, frame index on disk), 4 of 19 columns,
+* granxr full read (``open_trajectory(p).load()``, frame index on disk), 4 of the columns,
   the same read with the index rebuilt in the call (``refresh_index=True``), one middle frame,
   and the row parser alone on one frame (warm: the floor of the middle-frame read);
 * peers, when installed: OVITO ``import_file`` + ``compute`` per frame, pandas' C parser per
@@ -21,9 +23,10 @@ is reached. Cases:
 
 Usage::
 
-    python benchmarks/bench_read.py                  # full size (several minutes)
+    python benchmarks/bench_read.py                  # issue size, 116 MB (a few minutes)
+    python benchmarks/bench_read.py --size full      # 100,000 x 50 x 19 (~800 MB)
     python benchmarks/bench_read.py --small          # 10,000 x 10, about a minute
-    python benchmarks/bench_read.py --small --update-readme   # and rewrite its README section
+    python benchmarks/bench_read.py --update-readme  # and rewrite its README section
 """
 
 from __future__ import annotations
@@ -43,12 +46,19 @@ import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers
 HERE = Path(__file__).parent
 DATA = HERE / "_data"
 COLUMNS = ("id type x y z ix iy iz vx vy vz fx fy fz omegax omegay omegaz radius mass").split()
+COLUMNS15 = [c for c in COLUMNS if c not in ("ix", "iy", "iz", "mass")]
+SIZES = {  # particles, frames, columns
+    "small": (10_000, 10, COLUMNS),
+    "issue": (40_000, 20, COLUMNS15),
+    "full": (100_000, 50, COLUMNS),
+}
+INTS = ("id", "type", "ix", "iy", "iz")
 FOUR = ["x", "y", "z", "radius"]
 HEADING = "## Reading dumps"
 PARSER_LIMIT_MB_S = 1000.0  # ~1 GB/s per core: the best C++ float parsers
 
 
-def generate(path: Path, n: int, frames: int, seed: int = 0) -> None:
+def generate(path: Path, n: int, frames: int, columns=COLUMNS, seed: int = 0) -> None:
     """Write a LIGGGHTS-like dump (``%g``, unsorted rows whose order changes per frame)."""
     rng = np.random.default_rng(seed)
     tmp = path.with_suffix(".tmp")
@@ -73,18 +83,15 @@ def generate(path: Path, n: int, frames: int, seed: int = 0) -> None:
             fh.write(
                 f"ITEM: TIMESTEP\n{1000 * (k + 1)}\nITEM: NUMBER OF ATOMS\n{n}\n"
                 "ITEM: BOX BOUNDS ff ff ff\n0 0.1\n0 0.1\n0 0.1\n"
-                f"ITEM: ATOMS {' '.join(COLUMNS)} \n"
+                f"ITEM: ATOMS {' '.join(columns)} \n"
             )
-            row = "%d %d " + "%g " * 3 + "%d %d %d " + "%g " * 11 + "\n"
-            table = np.column_stack(cols)
-            ints = table[:, [0, 1, 5, 6, 7]].astype(int).tolist()
-            floats = table.tolist()
-            fh.write(
-                "".join(
-                    row % (i[0], i[1], f[2], f[3], f[4], i[2], i[3], i[4], *f[8:])
-                    for i, f in zip(ints, floats, strict=True)
-                )
-            )
+            keep = [COLUMNS.index(c) for c in columns]
+            row = "".join("%d " if c in INTS else "%g " for c in columns) + "\n"
+            table = np.column_stack([cols[j] for j in keep])
+            ints = [k for k, c in enumerate(columns) if c in INTS]
+            values = table.astype(object)
+            values[:, ints] = table[:, ints].astype(int)
+            fh.write("".join(row % tuple(r) for r in values.tolist()))
     os.replace(tmp, path)
 
 
@@ -100,7 +107,7 @@ def clear_granxr_caches() -> None:
     index._MEMORY.clear()
 
 
-def granxr_cases(path: Path, mid: int) -> dict[str, tuple[str, object]]:
+def granxr_cases(path: Path, mid: int, columns) -> dict[str, tuple[str, object]]:
     """name -> (fresh-process code, warm callable or None)."""
     import granxr
     from granxr.io.dump.index import index_file, read_piece
@@ -117,11 +124,11 @@ def granxr_cases(path: Path, mid: int) -> dict[str, tuple[str, object]]:
         return fn
 
     def parse_one():
-        read_piece(index_file(path), mid, list(dict.fromkeys(COLUMNS)))
+        read_piece(index_file(path), mid, list(dict.fromkeys(columns)))
 
     return {
         "granxr full read": (head + "granxr.open_trajectory(p).load()", warm()),
-        "granxr 4 of 19 columns": (
+        f"granxr 4 of {len(columns)} columns": (
             head + f"granxr.open_trajectory(p, columns={FOUR!r}).load()",
             warm(columns=FOUR),
         ),
@@ -137,7 +144,7 @@ def granxr_cases(path: Path, mid: int) -> dict[str, tuple[str, object]]:
     }
 
 
-def peer_cases(path: Path) -> dict[str, tuple[str, object] | str]:
+def peer_cases(path: Path, columns) -> dict[str, tuple[str, object] | str]:
     """OVITO, pandas, MDAnalysis and PyGran when they import (else a note)."""
     from granxr.io.dump.index import index_file
 
@@ -157,7 +164,7 @@ def peer_cases(path: Path) -> dict[str, tuple[str, object] | str]:
             f"    for a, b in {spans!r}:\n"
             "        fh.seek(a)\n"
             "        pd.read_csv(io.BytesIO(fh.read(b - a)), sep=' ', header=None,\n"
-            f"                    usecols=range({len(COLUMNS)}), engine='c')\n"
+            f"                    usecols=range({len(columns)}), engine='c')\n"
         ),
         "MDAnalysis": (
             "import numpy as np\nimport MDAnalysis as mda\n"
@@ -202,6 +209,9 @@ def run_rounds(cases: dict, rounds: int, fresh: bool) -> dict:
     """Times of every case, rounds interleaving the cases: name -> list of s, or a note."""
     times: dict = {name: [] for name in cases}
     argv = [sys.executable, "-c"]
+    # bytecode cached, as an installed package has it (not in the checkout: under _data)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = str(DATA / "pycache")
     for _ in range(rounds):
         for name, case in cases.items():
             if isinstance(case, str) or isinstance(times[name], str):
@@ -214,7 +224,7 @@ def run_rounds(cases: dict, rounds: int, fresh: bool) -> dict:
             t0 = time.perf_counter()
             try:
                 if fresh:
-                    subprocess.run([*argv, code], check=True, capture_output=True)
+                    subprocess.run([*argv, code], check=True, capture_output=True, env=env)
                 else:
                     fn()
             except Exception as exc:  # a peer that cannot read the file
@@ -280,11 +290,12 @@ def _fraction(mb: float, t, cores: int) -> str:
 
 def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory) -> str:
     size_mb, frames, n, rounds = meta["size_mb"], meta["frames"], meta["n"], meta["rounds"]
+    ncols = meta["columns"]
     threads, ovito_name = meta["threads"], "OVITO import_file + compute per frame"
     ovito_fresh, ovito_warm = fresh.get(ovito_name), warm.get(ovito_name)
     frame_mb = size_mb / frames
     lines = [
-        f"Dump: {n:,} particles x {frames} frames x {len(COLUMNS)} columns, {size_mb:.1f} MB "
+        f"Dump: {n:,} particles x {frames} frames x {ncols} columns, {size_mb:.1f} MB "
         f"(`%g`, unsorted rows). {rounds} interleaved rounds; medians (min-max) in seconds. "
         "*Fresh*: a whole `python -c` process (interpreter, imports, first use); *warm*: the "
         "same call again in one process. Ratios are to OVITO's full read of the same kind "
@@ -311,7 +322,7 @@ def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory) -> str:
     peak, imports = memory
     lines.append(
         f"| `granxr convert` peak memory | {peak:.0f} MB | | | imports alone: {imports:.0f} MB; "
-        f"one frame = {n * len(COLUMNS) * 8 / 1e6:.0f} MB of float64 | | | |"
+        f"one frame = {n * ncols * 8 / 1e6:.0f} MB of float64 | | | |"
     )
     lines += ["", *notes(meta, fresh, warm, base)]
     return "\n".join(lines)
@@ -333,7 +344,7 @@ def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
     checks = [
         ("full read", r("granxr full read"), 1.5),
         ("index built in the same call", r("granxr full read, index rebuilt in the call"), 1.2),
-        ("4 of 19 columns", r("granxr 4 of 19 columns"), 3.0),
+        (f"4 of {meta['columns']} columns", r(f"granxr 4 of {meta['columns']} columns"), 3.0),
     ]
     parts = [
         f"{what} {val:.2f}x OVITO (target >= {goal}x{'' if val >= goal else ', missed'})"
@@ -360,8 +371,8 @@ def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
     if not any(isinstance(v, str) or v is None for v in (full, imp, ov)):
         out.append(
             f"Before reading anything, `import granxr` + open (index on disk) took "
-            f"{imp.median:.2f} s of the fresh full read's {full.median:.2f} s (xarray, pandas "
-            f"and dask, which xarray imports when it builds its first Variable); the read "
+            f"{imp.median:.2f} s of the fresh full read's {full.median:.2f} s (mostly xarray "
+            f"and the pandas it imports; dask and scipy stay unimported); the read "
             f"itself, {full.median - imp.median:.2f} s, is "
             f"{_ratio_of(ov.median, full.median - imp.median)} OVITO's whole fresh process."
         )
@@ -386,24 +397,29 @@ def _ratio_of(ref: float, t: float) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--small", action="store_true", help="10,000 particles x 10 frames")
+    parser.add_argument(
+        "--size", choices=sorted(SIZES), default="issue", help="issue: 40,000 x 20 x 15 (116 MB)"
+    )
+    parser.add_argument("--small", action="store_true", help="the same as --size small")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median)")
     parser.add_argument(
         "--update-readme", action="store_true", help=f"rewrite '{HEADING}' in benchmarks/README.md"
     )
     args = parser.parse_args()
-    n, frames = (10_000, 10) if args.small else (100_000, 50)
+    size = "small" if args.small else args.size
+    n, frames, columns = SIZES[size]
     DATA.mkdir(exist_ok=True)
-    path = DATA / f"bench_{n}x{frames}.dump"
+    suffix = "" if len(columns) == len(COLUMNS) else f"x{len(columns)}"
+    path = DATA / f"bench_{n}x{frames}{suffix}.dump"
     if not path.exists():
         t0 = time.perf_counter()
-        generate(path, n, frames)
+        generate(path, n, frames, columns)
         print(f"generated {path.name} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     import granxr
 
     granxr.open_trajectory(path)  # the index on disk (sidecar) for the "index on disk" cases
     mid = frames // 2
-    cases = {**granxr_cases(path, mid), **peer_cases(path)}
+    cases = {**granxr_cases(path, mid, columns), **peer_cases(path, columns)}
     base_cases = dict(BASELINES)
     base_cases["import granxr, open (index on disk)"] = (
         f"import granxr\ngranxr.open_trajectory({str(path)!r})"
@@ -425,6 +441,7 @@ def main() -> None:
     meta = {
         "n": n,
         "frames": frames,
+        "columns": len(columns),
         "rounds": args.rounds,
         "size_mb": path.stat().st_size / 1e6,
         "threads": granxr.get_options()["parse_threads"],
@@ -434,14 +451,16 @@ def main() -> None:
     (DATA / "bench_read.md").write_text(table + "\n")
     print(table)
     if args.update_readme:
-        command = "python benchmarks/bench_read.py" + (" --small" if args.small else "")
+        command = "python benchmarks/bench_read.py" + ("" if size == "issue" else f" --size {size}")
+        if os.nice(0) > 0:  # the run was niced: say so with the command
+            command = f"nice -n {os.nice(0)} {command}"
         _harness.update_readme(HEADING, readme_section(command, table))
 
 
 def readme_section(command: str, table: str) -> str:
     return (
         f"{HEADING}\n\n"
-        f"`{command}` (made this table; drop `--small` for 100,000 x 50, add "
+        f"`{command}` (made this table; `--size full` for 100,000 x 50 x 19, add "
         "`--update-readme` to rewrite this section). The dump is generated into "
         "`benchmarks/_data/` (not committed). Each case runs as a fresh process and, labelled, "
         "warm in one process; pandas gets the frame offsets from granxr's index, so its figure "
