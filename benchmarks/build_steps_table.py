@@ -20,7 +20,7 @@ elastic Hertz time for Hertz (collide's damped time / the damping factor), the L
 spring-dashpot time for Hooke. The error is against the exact restitution (e itself: Tsuji
 damping for Hertz, the linear spring-dashpot for Hooke; limitForce off).
 
-Run (the whole table: about 30 minutes on one core)::
+Run (the whole table: about 5 minutes of wall time on a shared two-core machine)::
 
     python benchmarks/build_steps_table.py --write
 
@@ -30,7 +30,7 @@ the table is printed). A subset is rebuilt with ``--model``, ``--integrator`` an
 measures the ladder only up to M steps (>= 30) and rebuilds only the entries that can
 change: an entry above the last measured ladder point (+ 0.1) comes from a ladder point
 above it, which the finer low-N ladder does not touch, so it is kept. The entries below 30
-steps after the low-N refinement (all rows, a few minutes)::
+steps after the low-N refinement (all rows; it gave the same table as a whole rebuild)::
 
     python benchmarks/build_steps_table.py --below 40 --write
 """
