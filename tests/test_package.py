@@ -22,39 +22,36 @@ def test_import_is_light():
 _HEAVY = ("dask", "scipy", "matplotlib", "netCDF4", "h5py", "numba")
 
 
-def _modules_after(code: str) -> list[str]:
-    """The heavy modules in ``sys.modules`` of a fresh interpreter after running ``code``."""
-    probe = f"import sys\n{code}\nprint(','.join(m for m in {_HEAVY!r} if m in sys.modules))"
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
-    return [m for m in out.stdout.strip().split(",") if m]
-
-
 def test_import_and_small_open_leave_dask_scipy_numba_unimported(tmp_path):
-    # xarray asks "is this dask?" for every Variable; granxr answers without importing dask
+    # xarray asks "is this dask?" for every Variable; granxr answers without importing
+    # dask until dask is used, and dask arrays made afterwards are still dask arrays
     import shutil
     from pathlib import Path
 
     src = Path(__file__).parent / "data" / "traj" / "packing" / "dump.packing"
     path = shutil.copy(src, tmp_path / "dump.packing")
-    assert _modules_after("import granxr") == []
-    code = f"import granxr\nds = granxr.open_trajectory({str(path)!r}).load()\n"
-    code += "ds.gran.to_units('micro')"
-    assert _modules_after(code) == []
-
-
-def test_dask_is_still_recognised_after_the_deferral():
-    code = (
-        "import granxr, numpy as np, xarray as xr\n"
-        "ds = granxr.testing.make_trajectory(n_particles=6, n_frames=3, seed=0)\n"
-        "import dask.array as da\n"
-        "from xarray.namedarray.utils import is_duck_dask_array\n"
-        "v = xr.Variable(('a',), da.zeros(4, chunks=2))\n"
-        "assert is_duck_dask_array(v.data) and v.chunks == ((2, 2),)\n"
-        "ch = ds.chunk({'frame': 1})\n"
-        "assert ch['x'].chunks is not None and is_duck_dask_array(ch['x'].data)\n"
-        "assert ch.load().identical(ds)\n"
-    )
-    assert "dask" in _modules_after(code)
+    heavy = f"print(','.join(m for m in {_HEAVY!r} if m in sys.modules))"
+    lines = [
+        "import sys",
+        "import granxr",
+        heavy,
+        f"ds = granxr.open_trajectory({str(path)!r}).load()",
+        "ds.gran.to_units('micro')",
+        heavy,
+        "import dask.array as da, xarray as xr",
+        "from xarray.namedarray.utils import is_duck_dask_array",
+        "v = xr.Variable(('a',), da.zeros(4, chunks=2))",
+        "assert is_duck_dask_array(v.data) and v.chunks == ((2, 2),)",
+        "ch = ds.chunk({'frame': 1})",
+        "assert ch['x'].chunks is not None and is_duck_dask_array(ch['x'].data)",
+        "assert ch.load().identical(ds)",
+        heavy,
+    ]
+    code = "\n".join(lines)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    after_import, after_open, after_dask = out.stdout.split("\n")[:3]
+    assert after_import == "" and after_open == ""
+    assert "dask" in after_dask.split(",")
 
 
 def test_format_error_names_file_frame_line():
