@@ -243,3 +243,25 @@ def test_contacts_dataset_is_one_group_and_streams_along_contact(tmp_path):
     out = ingest({"particles": parts, "contacts": contacts}, tmp_path / "i.nc", progress=False)
     with xr.open_datatree(out) as back:
         xr.testing.assert_identical(back["contacts"].ds, tree["contacts"].ds)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_frame_particle_string_variable_round_trips(tmp_path, seed):
+    # was: "chunksizes must be a sequence with the same length as dimensions"
+    ds = make_trajectory(n_particles=5, n_frames=3, seed=seed, insert_over_time=True)
+    rng = np.random.default_rng(seed)
+    names = rng.choice(np.array(["Si", "Fé", "Al2O3"], dtype=object), ds.x.shape)
+    ds["element"] = (("frame", "particle"), np.where(np.isfinite(ds.x.values), names, ""))
+    ds["label"] = ("particle", np.array([f"p{k}" for k in ds.particle.values]))  # "<U" text
+    out = write_netcdf(ds, tmp_path / "s.nc", progress=False, block_bytes=1)
+    with xr.open_dataset(out) as back:
+        xr.testing.assert_identical(back.load(), ds)
+        width = max(len(v.encode()) for v in names.ravel().tolist())  # "Fé": 3 bytes
+        assert back.element.encoding["chunksizes"] == (1, 5, width)  # one frame per chunk
+    # a dump's text column, read lazily, through to_netcdf and back through the reader
+    dump = write_dump(ds.drop_vars("label"), tmp_path / "t.dump")
+    lazy = granxr.open_trajectory(dump)
+    lazy.gran.to_netcdf(tmp_path / "t.nc", progress=False)
+    again = granxr.open_trajectory(tmp_path / "t.nc")
+    assert again.element.dtype == object
+    xr.testing.assert_identical(again.load(), lazy.load())

@@ -18,8 +18,10 @@ one set of rules:
 - **Dtypes are kept.** Integer variables (``type``, ``mol``, ``ix`` ...) are
   written without a ``_FillValue`` attribute: their fill value (-2147483647) is
   netCDF's default fill for 32-bit integers, which CF readers treat as
-  missing, while xarray reads the integers back unchanged. String labels are
-  fixed-length char arrays (CF 2.2). ``xr.open_dataset`` /
+  missing, while xarray reads the integers back unchanged. Text (labels, a
+  dump's ``element`` column) is written as fixed-length char arrays (CF 2.2),
+  as wide as the longest value: so text variables are read whole once before
+  writing (not streamed), then written with the rest. ``xr.open_dataset`` /
   ``xr.open_datatree`` of the file is identical to what was written.
 
 CF files follow DESIGN §2.1 as it is: dims ``frame`` (unlimited) and
@@ -63,13 +65,28 @@ STREAM_DIMS = ("frame", "contact")
 BLOCK_BYTES = 32 << 20
 
 
-def _is_text(var: xr.Variable) -> bool:
-    if var.dtype.kind == "U":
-        return True
-    if var.dtype.kind != "O":
-        return False
-    values = np.asarray(var.values).ravel()
-    return all(isinstance(v, str) for v in values.tolist())
+def _text_width(var: xr.Variable) -> int | None:
+    """Bytes of the longest UTF-8 value of a text variable (at least 1); None if not text.
+
+    This is the length of the ``string<N>`` dimension of the CF char array xarray writes.
+    """
+    if var.dtype.kind not in "UO":
+        return None
+    values = np.asarray(var.values).ravel().tolist()
+    if var.dtype.kind == "O" and not all(isinstance(v, str) for v in values):
+        return None
+    return max((len(v.encode("utf-8")) for v in values), default=0) or 1
+
+
+def _with_text_loaded(ds: xr.Dataset) -> xr.Dataset:
+    """``ds`` with its text variables in memory, read once (their width is needed first)."""
+    names = [n for n, v in ds.variables.items() if v.dtype.kind in "UO" and n not in ds.dims]
+    if not names:
+        return ds
+    out = ds.copy(deep=False)  # new Variable objects: loading them leaves ``ds`` lazy
+    for name in names:
+        out.variables[name].load()
+    return out
 
 
 def _encoding(ds: xr.Dataset, compression: str | None, complevel: int) -> dict:
@@ -81,12 +98,15 @@ def _encoding(ds: xr.Dataset, compression: str | None, complevel: int) -> dict:
         if var.dtype.kind in "iu" and name not in ds.dims:
             # netCDF's default fill is our fill: no attribute, so xarray keeps the ints
             enc["_FillValue"] = None
-        if _is_text(var):
+        width = _text_width(var)
+        if width is not None:
             # CF (2.2) has no variable-length strings: a fixed-length char array with a
             # ``string<N>`` dimension and ``_Encoding``, which xarray decodes back to str
             enc["dtype"] = "S1"
         if "frame" in var.dims and var.ndim > 1:
-            enc["chunksizes"] = tuple(1 if d == "frame" else max(1, ds.sizes[d]) for d in var.dims)
+            sizes = [1 if d == "frame" else max(1, ds.sizes[d]) for d in var.dims]
+            # a char array's chunks span its string<N> dimension too
+            enc["chunksizes"] = tuple(sizes + ([width] if width is not None else []))
             if compression == "zlib":
                 enc.update(zlib=True, complevel=complevel)
         encoding[name] = enc
@@ -245,9 +265,12 @@ def write_netcdf(
         raise ValueError(f"compression must be None or 'zlib', not {compression!r}")
     refuse_existing(target, overwrite)  # before any work; atomic_path checks again
     if isinstance(obj, xr.Dataset):
-        parts = {"/": _clean(obj)}
+        parts = {"/": _with_text_loaded(_clean(obj))}
     else:
-        parts = {node.path: _clean(node.to_dataset(inherit=False)) for node in obj.subtree}
+        parts = {
+            node.path: _with_text_loaded(_clean(node.to_dataset(inherit=False)))
+            for node in obj.subtree
+        }
         unknown = set(encoding or {}) - set(parts)
         if unknown:
             raise ValueError(f"encoding for groups that are not in the tree: {sorted(unknown)}")
