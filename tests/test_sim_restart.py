@@ -21,7 +21,7 @@ from granxr.simulation.restart import (
     resume_point,
     resume_run,
 )
-from granxr.simulation.runner import PARTS, execute_run, prepare_workdir
+from granxr.simulation.runner import PARTS, execute_run, prepare_workdir, run_record
 from granxr.simulation.scene import Output, Stage, example_scene
 
 needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None, reason="no LIGGGHTS")
@@ -103,6 +103,8 @@ def test_continue_run_matches_one_long_run(tmp_path):
     first = run(scene, tmp_path / "a", progress=False)
     part = continue_run(first.workdir, 1000, progress=False)
     assert part.status == "ok" and part.workdir == tmp_path / "a" / "part-1"
+    assert (part.inserted, part.requested, part.lost, int(part.atoms.step[-1])) == (
+        50, 50, 0, 4000)  # fmt: skip
     assert [s for s, _ in restart_files(first.workdir)] == [3000, 4000]
     part2 = continue_run(first.workdir, 500, progress=False)
     assert part2.workdir.name == "part-2"
@@ -145,6 +147,10 @@ def test_resume_a_run_that_died(tmp_path):
     part = resume_run(dead, progress=False)
     assert part.status == "ok" and part.workdir == dead / "part-1"
     assert json.loads((dead / PARTS).read_text())[0]["step"] == 2500
+    # the counts are the whole run's: its insertion before it died, atoms from step 0
+    assert (part.inserted, part.requested, part.lost) == (50, 50, 0)
+    assert int(part.atoms.step[0]) == 0 and int(part.atoms.step[-1]) == 4000
+    assert run_record(part.workdir)["inserted"] == 50
     assert resume_point(dead) is None  # complete now
     with pytest.raises(SimulationError, match="nothing to resume"):
         resume_run(dead)
@@ -153,6 +159,32 @@ def test_resume_a_run_that_died(tmp_path):
     # resumed, with settle's dt and gravity replayed: the same trajectory as one run
     np.testing.assert_allclose(ds.z.values, ref.z.values, rtol=0, atol=1e-12)
     np.testing.assert_allclose(ds.vx.values, ref.vx.values, rtol=0, atol=1e-12)
+
+
+@needs_liggghts
+def test_a_resumed_run_that_lost_grains_before_its_restart_is_not_ok(tmp_path):
+    # "cut" deletes the grains above z = 4 mm (the count drops) before the restart at 2000;
+    # the part alone keeps every grain it read, the whole run did not
+    cut = ("region top block -0.01 0.01 -0.01 0.01 0.004 0.03", "delete_atoms region top")
+    scene = example_scene(restart_every=500, stages=(
+        Stage("insert", 1000, outputs=OUT, name="fill"),
+        Stage("run", 500, outputs=OUT, name="cut", extra_commands=cut),
+        Stage("run", 1000, outputs=OUT, name="last"),
+        Stage("run", 500, outputs=OUT, name="more"),
+    ))  # fmt: skip
+    dead = died_before(scene, "more", tmp_path / "dead")
+    assert resume_point(dead)[0] == 2000
+    part = resume_run(dead, progress=False)
+    left = int(part.atoms[-1])
+    assert 0 < left < 50 and int(part.atoms.step[0]) == 0
+    assert (part.inserted, part.requested, part.lost) == (50, 50, 50 - left)
+    assert part.status == "lost_particles" and not part.ok and part.complete
+    assert f"lost {50 - left} particles" in part.error
+    assert run_record(part.workdir)["status"] == "lost_particles"
+    # the part's own log shows no loss: the judgement is the whole run's
+    from granxr.simulation.runner import _counts
+
+    assert _counts(part.workdir / "log.liggghts", None)["lost"] == 0
 
 
 @needs_liggghts

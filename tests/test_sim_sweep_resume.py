@@ -190,7 +190,8 @@ def _job_decks(root: Path) -> dict[str, int]:
 
 def _frames(result):
     return {"frames": result.open()["particles"].sizes["frame"],
-            "rows": result.log.sizes["step"]}  # fmt: skip
+            "rows": result.log.sizes["step"], "inserted": result.inserted,
+            "lost": result.lost, "first_atoms_step": int(result.atoms.step[0])}  # fmt: skip
 
 
 @pytest.mark.liggghts
@@ -241,6 +242,9 @@ def test_partition_sweep_resumes_killed_runs_outside_the_merged_job(tmp_path):
     final = tree["final"].ds
     assert final.frames.values.tolist() == [(2000 + n) / 500 + 1 for n in (SHORT, PLONG, PLONG)]
     assert final.rows.values[1] == final.rows.values[2]
+    # and counts it whole: the 50 grains the run inserted before it was killed, from step 0
+    assert final.inserted.values.tolist() == [50, 50, 50] and final.lost.values.tolist() == [0] * 3
+    assert final.first_atoms_step.values.tolist() == [0, 0, 0]
     np.testing.assert_array_equal(
         open_run(long)["particles"].timestep.values,
         open_run(fresh)["particles"].timestep.values,

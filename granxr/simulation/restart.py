@@ -69,6 +69,7 @@ __all__ = [
     "restart_deck",
     "open_run",
     "run_thermo",
+    "run_counts",
     "PARTS",
 ]
 
@@ -381,12 +382,90 @@ def _check_restartable(scene: Scene, ran: list[tuple[str, tuple[str, ...]]]) -> 
                 )
 
 
+def run_counts(workdir: str | os.PathLike) -> dict[str, Any]:
+    """The counts of a run and its parts as one run (what a :class:`RunResult` holds).
+
+    ``atoms``: the thermo ``Atoms`` over every part's steps (:func:`run_thermo`);
+    ``inserted``: the insertions of every part up to the step the next part took over at
+    (those an interrupted part made after it are made again, or not, by the next part);
+    ``requested``: what the run's scene and its continuations ask for; ``lost``: the
+    particles at the first thermo step plus those inserted after it, minus those left at the
+    last (at least every drop of ``atoms``, across parts too); ``warnings``: every part's.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from granxr.simulation.scene import example_scene
+    >>> from granxr.simulation import run
+    >>> d = run(example_scene(restart_at_stage_ends=True), tempfile.mkdtemp(),
+    ...         progress=False).workdir
+    >>> part = continue_run(d, 500, progress=False)
+    >>> c = run_counts(d)
+    >>> c["inserted"], c["requested"], c["lost"], int(c["atoms"].step[-1])
+    (50, 50, 0, 3500)
+    """
+    import warnings
+
+    import numpy as np
+
+    from granxr.errors import LogFormatError
+    from granxr.io.log import read_log
+    from granxr.simulation.runner import _tally
+
+    workdir = Path(workdir).absolute()
+    ends = [p["step"] for p in _parts(workdir)] + [None]
+    steps, counts, messages = [], [], []
+    for d, end in zip(_segment_dirs(workdir), ends, strict=True):
+        try:
+            with warnings.catch_warnings():  # a killed part's last row is cut: left out
+                warnings.filterwarnings("ignore", ".*last thermo row is incomplete",
+                                        UserWarning)  # fmt: skip
+                log = read_log(d / LOG)
+        except (OSError, LogFormatError):
+            continue
+        keep = slice(None) if end is None else log["insertion_step"].values <= end
+        steps.append(log["insertion_step"].values[keep])
+        counts.append(log["insertion_count"].values[keep])
+        messages += [str(t) for t in log["message_text"].values if str(t).startswith("WARNING")]
+    thermo = run_thermo(workdir)
+    atoms = thermo["Atoms"] if thermo is not None and "Atoms" in thermo else None
+    if atoms is not None:
+        atoms = atoms.dropna("step")
+    return _tally(_full_scene(workdir), atoms, np.concatenate(steps or [[]]),
+                  np.concatenate(counts or [[]]), tuple(messages))  # fmt: skip
+
+
+def _as_whole(workdir: Path, result: RunResult) -> RunResult:
+    """``result`` (of a part, or the run's last part) with the counts of the whole run in
+    ``workdir`` and, when it completed, its status judged on them (``cached`` stays
+    ``cached`` when the whole run is ``ok``)."""
+    from granxr.simulation.runner import _judge
+
+    if not result.complete:
+        return result
+    counts = run_counts(workdir)
+    status, error = _judge(workdir, counts)
+    if status == "ok" and result.status == "cached":
+        status = "cached"
+    return dataclasses.replace(result, status=status, error=error, **counts)
+
+
 def _run_part(workdir: Path, deck: str, part: dict[str, Any], **kwargs: Any) -> RunResult:
+    """Run a part; its result and record say what the whole run did (its counts and
+    status), so a part that completed a run which lost grains before it is not ``ok``."""
+    from granxr.simulation.runner import MARKER
+
     parts = _parts(workdir)
     k = len(parts) + 1
     part = {"dir": f"part-{k}", **part}
     write_atomic(workdir / PARTS, json.dumps([*parts, part], indent=1))
-    result = execute_run(deck, workdir / part["dir"], **kwargs)
+    result = _as_whole(workdir, execute_run(deck, workdir / part["dir"], **kwargs))
+    record = run_record(result.workdir)
+    if record is not None:
+        record.update(status=result.status, error=result.error, inserted=result.inserted,
+                      requested=result.requested, lost=result.lost,
+                      warnings=list(result.warnings), counts="whole run")  # fmt: skip
+        write_atomic(result.workdir / MARKER, json.dumps(record, indent=1))
     return result
 
 
@@ -403,6 +482,13 @@ def continue_run(
     The new part (``<workdir>/part-<k>``) starts from the restart file the run wrote at
     its last step and repeats the last stage's outputs; :func:`open_run` opens it with
     the run.
+
+    Returns
+    -------
+    RunResult
+        The part's (``workdir``, deck, outputs, log), with the whole run's counts
+        (:func:`run_counts`) and its status judged on them (the part's record says the
+        same).
 
     Raises
     ------
@@ -461,6 +547,14 @@ def resume_run(
 
     The rest of the scene runs in ``<workdir>/part-<k>`` (see :func:`resume_point` for
     which restart file is used); :func:`open_run` opens the whole run.
+
+    Returns
+    -------
+    RunResult
+        The part's (``workdir``, deck, outputs, log), with the whole run's counts
+        (:func:`run_counts`: ``inserted`` by the run before it died too, ``lost`` from
+        step 0) and its status judged on them: a run that lost grains before the restart
+        step is ``lost_particles``, not ``ok`` (the part's record says the same).
 
     Raises
     ------

@@ -522,20 +522,33 @@ def _counts(log_path: Path, scene: Scene | None) -> dict[str, Any]:
     from granxr.errors import LogFormatError
     from granxr.io.log import read_log
 
-    counts = _no_counts(scene)
     try:
         log = read_log(log_path)
     except (OSError, LogFormatError):
-        return counts
+        return _no_counts(scene)
     texts = [str(t) for t in log["message_text"].values]
-    counts["warnings"] = tuple(t for t in texts if t.startswith("WARNING"))
-    counts["inserted"] = int(log["insertion_count"].sum())
-    if "Atoms" not in log or not log.sizes["step"]:
+    atoms = log["Atoms"] if "Atoms" in log else None
+    return _tally(scene, atoms, log["insertion_step"].values, log["insertion_count"].values,
+                  tuple(t for t in texts if t.startswith("WARNING")))  # fmt: skip
+
+
+def _tally(scene: Scene | None, atoms: Any, insertion_steps: Any, insertion_counts: Any,
+           warnings: tuple[str, ...]) -> dict[str, Any]:  # fmt: skip
+    """The counts of a run (one log, or a run and its parts as one) from its thermo
+    ``Atoms`` on ``step`` (or None), the steps and counts of its insertions, and its
+    warnings: lost are those present at the first thermo step plus those inserted after it,
+    minus those left at the end (at least every drop of ``atoms``)."""
+    import numpy as np
+
+    counts = _no_counts(scene)
+    counts["warnings"] = tuple(warnings)
+    counts["inserted"] = int(np.sum(insertion_counts))
+    if atoms is None or not atoms.sizes["step"]:
         return counts
-    atoms = log["Atoms"].rename("atoms")
+    atoms = atoms.rename("atoms")
     values = atoms.values.astype(float)
-    later = log["insertion_step"].values > int(log["step"].values[0])
-    expected = values[0] + float(log["insertion_count"].values[later].sum())
+    later = np.asarray(insertion_steps) > int(atoms["step"].values[0])
+    expected = values[0] + float(np.asarray(insertion_counts)[later].sum())
     drops = float((values[:-1] - values[1:]).clip(min=0).sum())
     counts["atoms"] = atoms
     counts["lost"] = int(max(expected - values[-1], drops, 0))

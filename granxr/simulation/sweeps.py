@@ -275,7 +275,8 @@ def sweep(
         from, -1 for a run from step 0, whichever ``backend`` ran it; such a run's
         result, also the one ``analyze`` gets, is the whole run: its ``open()`` and
         ``log`` are :func:`~granxr.simulation.restart.open_run`'s and
-        :func:`~granxr.simulation.restart.run_thermo`'s, its status its last part's) (and,
+        :func:`~granxr.simulation.restart.run_thermo`'s, its counts and status the whole
+        run's, :func:`~granxr.simulation.restart.run_counts`) (and,
         with ``analyze``, ``analysis_error``: ``"ExceptionType: message"`` or ``""``). The
         ``final`` group holds each run's last thermo row (from ``log.liggghts``, of the
         last part for a resumed run) and
@@ -426,9 +427,11 @@ class _WholeRun(RunResult):
     caller get): ``workdir``, ``deck`` and ``outputs`` are the run's (its directory, its
     deck, the files of the run and of every part), :meth:`open` and :attr:`log` its whole
     trajectory and thermo rows (:func:`~granxr.simulation.restart.open_run`,
-    :func:`~granxr.simulation.restart.run_thermo`); the status, return code, error,
-    counts, warnings and :attr:`log_path` are those of its last part (``part``), which
-    ran to the end."""
+    :func:`~granxr.simulation.restart.run_thermo`); its counts (``atoms``, ``inserted``,
+    ``requested``, ``lost``, ``warnings``) are the whole run's
+    (:func:`~granxr.simulation.restart.run_counts`) and its status is judged on them; the
+    return code, elapsed time and :attr:`log_path` are those of its last part (``part``),
+    which ran to the end."""
 
     part: Path | None = None
 
@@ -451,11 +454,12 @@ class _WholeRun(RunResult):
 def _whole_run(workdir: Path, result: RunResult) -> RunResult:
     """The resumed run in ``workdir`` whole, from its last part's ``result`` (unchanged when
     the resume did not get to run a part: the result is the run directory's own)."""
-    from granxr.simulation.restart import _segment_dirs
+    from granxr.simulation.restart import _as_whole, _segment_dirs
     from granxr.simulation.runner import DECK, find_outputs
 
     if result.workdir.parent != workdir:
         return result
+    result = _as_whole(workdir, result)  # a part cached, or run by any executor
     outputs: dict[str, list[Path]] = {}
     for d in _segment_dirs(workdir):
         for kind, paths in find_outputs(d, result.scene if d == workdir else None).items():
