@@ -33,9 +33,9 @@ def parse_log(monkeypatch):
     calls = []
     real = index_mod.read_piece
 
-    def spy(index, frame, names):
+    def spy(index, frame, names, **kwargs):
         calls.append((os.path.basename(index.path), frame, tuple(names)))
-        return real(index, frame, names)
+        return real(index, frame, names, **kwargs)
 
     monkeypatch.setattr(index_mod, "read_piece", spy)
     FRAMES.clear()
@@ -151,9 +151,9 @@ def test_columns_reach_the_kernel_as_a_colmap_with_skips(dump_path, monkeypatch)
     real = text._kernel()
     seen = []
 
-    def spy(buf, nrows, colmap, out, stop):
+    def spy(buf, nrows, colmap, out, stop, row0):
         seen.append((colmap.copy(), stop))
-        return real(buf, nrows, colmap, out, stop)
+        return real(buf, nrows, colmap, out, stop, row0)
 
     ds = granxr.open_trajectory(path, columns=["x", "radius"])
     FRAMES.clear()
