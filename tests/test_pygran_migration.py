@@ -12,6 +12,7 @@ that every row of the table has its test here, and no test a row that is gone.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import io
 import math
@@ -85,6 +86,16 @@ def assert_broken(cell: str, error: type[BaseException], call, *args, **kwargs) 
     name = type(info.value).__name__
     quoted = f"`{name}`" if error is RecursionError else f"{name}: {info.value}"
     assert quoted in _table()[cell], quoted
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _collect_pygran_files():
+    """Collect PyGran's open files before the module ends: left for later, their
+    ResourceWarning surfaces in another module's test (where it is an error)."""
+    yield
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gc.collect()
 
 
 @pytest.fixture(scope="module")
