@@ -14,12 +14,9 @@ import importlib
 from typing import TYPE_CHECKING
 
 from granxr import accessor as _accessor  # noqa: F401  (registers the .gran accessor)
-from granxr._xarray_lazy import defer_dask_import as _defer_dask_import
 from granxr.options import get_options, set_options
 
 __version__ = "0.1.0"
-
-_defer_dask_import()  # xarray imports dask (and scipy) only once dask is used
 
 # Public names resolved on first use, so `import granxr` stays fast and needs
 # none of the heavy optional parts (numba, matplotlib, LIGGGHTS, MPI).
