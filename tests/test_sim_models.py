@@ -566,3 +566,86 @@ def test_a_grain_bounces_off_the_floor_with_the_pair_restitution(tmp_path):
     # granxr's Hertz on a wall at e = 0.3 gives 0.299 at this dt; gravity over the contact
     # (~2e-4 s) and the 10-step dump interval cost a few 1e-3
     assert rebound / impact == pytest.approx(e_pair, abs=0.01)
+
+
+def test_pair_properties_replace_the_contact_value_in_their_matrix():
+    from granxr.simulation.parts import Pair
+    from granxr.simulation.scene import Scene
+
+    plain = Contact("hooke/stiffness", properties=STIFFNESS)
+    contact = Contact("hooke/stiffness", properties=STIFFNESS, pairs=[
+        Pair("a", "floor", properties={"kn": 50}), Pair("a", "b", friction=0.1)])  # fmt: skip
+    scene = pair_scene(contact=contact, dt=1e-5)
+    deck = scene.to_deck()
+    # types a, b, floor: only the (a, floor) entries of kn change; kt keeps its one value
+    assert _matrix(deck, "kn") == [500, 500, 50, 500, 500, 500, 50, 500, 500]
+    assert _matrix(deck, "kt") == [400.0] * 9
+    mixed = pair_scene(contact=plain, dt=1e-5).to_deck()
+    changed = [x for x, y in zip(deck.splitlines(), mixed.splitlines(), strict=True) if x != y]
+    assert len(changed) == 3 and all(x[0] == "#" or "peratomtypepair" in x for x in changed)
+    assert Scene.from_dict(scene.to_dict()) == scene
+    from granxr.simulation._scene_data import toml_dumps
+
+    assert '{ a = "a", b = "floor", properties = { kn = 50.0 } }' in toml_dumps(scene.to_dict())
+    thornton = {"surfaceEnergy": 0.0, "coefficientYieldRatio": 0.02}
+    tn = pair_scene(contact=Contact("thornton_ning", properties=thornton, pairs=[
+        Pair("a", "a", properties={"surfaceEnergy": 0.2})])).to_deck()  # fmt: skip
+    assert _matrix(tn, "surfaceEnergy") == [0.2] + [0.0] * 8
+
+
+def test_pair_properties_are_checked():
+    from granxr.simulation.parts import Pair
+
+    def contact(model, props, pair_props):
+        return Contact(model, properties=props, pairs=[Pair("a", "b", properties=pair_props)])
+
+    thornton = {"surfaceEnergy": 0.0, "coefficientYieldRatio": 0.02}
+    with pytest.raises(SceneError, match=r"'coefficientYieldRatio'\] is a peratomtype prop"):
+        contact("thornton_ning", thornton, {"coefficientYieldRatio": 0.1})
+    with pytest.raises(SceneError, match=r"\['rollingStiffness'\] is a scalar property"):
+        Contact(rolling="epsd3", properties={"rollingStiffness": 2.0},
+                pairs=[Pair("a", "b", properties={"rollingStiffness": 3.0})])  # fmt: skip
+    with pytest.raises(SceneError, match=r"\['kn'\]: contact model thornton_ning does not"):
+        contact("thornton_ning", thornton, {"kn": 5.0})
+    with pytest.raises(SceneError, match=r"\['kn'\]: contact model hertz does not read it; it"
+                                         " reads none"):
+        Contact(pairs=[Pair("a", "b", properties={"kn": 5.0})])
+    # the bounds of Contact.properties, named for the pair
+    with pytest.raises(SceneError, match=r"Pair\('a', 'b'\).properties: .*\['kn'\].* > 0"):
+        contact("hooke/stiffness", STIFFNESS, {"kn": 0.0})
+    with pytest.raises(SceneError, match=r"\['UnloadingStiffness'\].* > 1"):
+        contact("luding", LUDING, {"UnloadingStiffness": 1.0})
+    with pytest.raises(SceneError, match=r"properties\['kn'\] must be finite"):
+        Pair("a", "b", properties={"kn": float("inf")})
+    with pytest.raises(SceneError, match="non-empty table"):
+        Pair("a", "b", properties={})
+    with pytest.raises(SceneError, match=r"kn: the deck writes no such matrix|does not read"):
+        pair_scene([Pair("a", "b", properties={"kn": 5.0})])
+
+
+@pytest.mark.liggghts
+def test_grains_rest_on_the_floor_with_their_pair_stiffness(tmp_path):
+    # hooke/stiffness: kn = 500 N/m for every pair but (a, floor), 50 N/m; a layer of grains
+    # of both species dropped on the steel floor comes to rest (damped) at an overlap of
+    # m g / kn with it: ten times deeper for species a than for b
+    from granxr.simulation import run
+    from granxr.simulation.parts import Pair
+
+    props = {**STIFFNESS, "gamman": 1e4, "gammat": 1e4}
+    contact = Contact("hooke/stiffness", properties=props,
+                      pairs=[Pair("a", "floor", properties={"kn": 50.0})])  # fmt: skip
+    ins = Insertion("pack", region=Box((-0.008, -0.008, 0.0015), (0.008, 0.008, 0.0045)),
+                    count=12)  # fmt: skip
+    out = Output("particles", 1000, columns=("id", "type", "z", "mass"))
+    scene = pair_scene(contact=contact, insertion=ins, dt=1e-5,
+                       stages=(Stage("insert", 6000, name="drop", outputs=(out,)),))  # fmt: skip
+    result = run(scene, tmp_path, progress=False)
+    assert result.status == "ok", result.error
+    last = result.open()["particles"].ds.isel(frame=-1).load()
+    overlap = 0.001 - last.z.values
+    mg = last.mass.values * 9.81
+    on_floor = (overlap > 0) & (overlap < 1e-4)  # touching the floor, not on another grain
+    for t, kn in ((1, 50.0), (2, 500.0)):
+        mine = on_floor & (last.type.values == t)
+        assert mine.sum() >= 2
+        np.testing.assert_allclose(overlap[mine], mg[mine] / kn, rtol=0.02)

@@ -218,10 +218,12 @@ def check_properties(values: Mapping[str, Any], model: str, rolling: str | None,
     return out
 
 
-def property_lines(contact, ntypes: int, num) -> list[str]:
+def property_lines(contact, ntypes: int, num, pairs=None) -> list[str]:
     """The deck's ``fix property/global`` lines of ``contact.properties`` (none without).
 
-    ``num`` formats a number as the deck writes it.
+    ``num`` formats a number as the deck writes it; ``pairs`` (property name ->
+    ``{(i, j): value}``, 0-based types, i <= j: the ``properties`` of ``Contact.pairs``)
+    replaces the entries of a ``peratomtypepair`` matrix it names.
 
     Examples
     --------
@@ -242,6 +244,9 @@ def property_lines(contact, ntypes: int, num) -> list[str]:
         elif p.style == _TYPE:
             values = "peratomtype " + " ".join([v] * ntypes)
         else:
-            values = f"peratomtypepair {ntypes} " + " ".join([v] * (ntypes * ntypes))
+            given = (pairs or {}).get(p.name, {})
+            values = f"peratomtypepair {ntypes} " + " ".join(
+                num(given[(min(i, j), max(i, j))]) if (min(i, j), max(i, j)) in given else v
+                for i in range(ntypes) for j in range(ntypes))  # fmt: skip
         out.append(f"fix m_{p.name} all property/global {p.name} {values}")
     return out

@@ -72,8 +72,14 @@ def _check_monitoring_and_clumps(scene: Scene) -> None:
 
 
 def _written_pair_values(contact) -> set[str]:
-    """The Material attributes whose ``peratomtypepair`` matrix the deck writes."""
+    """The Material attributes whose ``peratomtypepair`` matrix the deck writes, and the
+    ``peratomtypepair`` properties of the contact's models (LIGGGHTS names)."""
+    from granxr.simulation._models import required_properties
+
     written = {"restitution", "friction"}
+    written |= {p.name for p in required_properties(contact.model, contact.rolling,
+                                                    contact.cohesion)
+                if p.style == "peratomtypepair"}  # fmt: skip
     if contact.cohesion:
         written.add("cohesion_energy_density")
     if contact.rolling:
@@ -84,8 +90,9 @@ def _written_pair_values(contact) -> set[str]:
 
 
 def pair_values(scene: Scene) -> dict[str, dict[tuple[int, int], float]]:
-    """``Contact.pairs`` as matrix entries: Material attribute -> {(type i, type j): value}
-    (0-based atom types, i <= j); checked against the scene's species, walls and meshes.
+    """``Contact.pairs`` as matrix entries: Material attribute (or, for a Pair's
+    ``properties``, the LIGGGHTS property name) -> {(type i, type j): value} (0-based atom
+    types, i <= j); checked against the scene's species, walls and meshes.
 
     Raises
     ------
@@ -134,7 +141,7 @@ def pair_values(scene: Scene) -> dict[str, dict[tuple[int, int], float]]:
                 )
             ends.append(k)
         key = (min(ends), max(ends))
-        for name, value in pair.values().items():
+        for name, value in {**pair.values(), **(pair.properties or {})}.items():
             if name not in written:
                 raise SceneError(
                     f"Pair({pair.a!r}, {pair.b!r}).{name}: the deck writes no such matrix for "

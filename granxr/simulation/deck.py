@@ -256,7 +256,7 @@ def _materials_section(materials, contact, pairs=None) -> list[str]:
         )
     from granxr.simulation._models import property_lines
 
-    out += property_lines(contact, len(materials), _num)  # Contact.properties, if any
+    out += property_lines(contact, len(materials), _num, pairs)  # Contact.properties, if any
     return out
 
 

@@ -19,6 +19,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 from granxr.errors import SceneError
 from granxr.simulation._validate import (
@@ -88,7 +89,10 @@ class Contact:
 
     ``pairs`` (:class:`Pair` values) replaces the mixing rule's value of a pair matrix
     (restitution, friction, ...) for the pairs it names (species, walls or meshes); the
-    pairs it does not name keep the arithmetic mean of the two materials' values.
+    pairs it does not name keep the arithmetic mean of the two materials' values. A
+    ``Pair``'s ``properties`` replace the ``properties`` value of a ``peratomtypepair``
+    property (``surfaceEnergy``, ``kn``, ...) for its pair, checked like it; a
+    ``peratomtype`` or ``scalar`` one has no pair entries and is refused there.
 
     Examples
     --------
@@ -98,7 +102,18 @@ class Contact:
     0.3
     >>> Contact("hertz", rolling="epsd3", properties={"rollingStiffness": 5}).properties
     {'rollingStiffness': 5.0}
-    """
+    >>> c = Contact("thornton_ning", properties={"surfaceEnergy": 0.1,
+    ...             "coefficientYieldRatio": 0.02},
+    ...             pairs=[Pair("grain", "grain", properties={"surfaceEnergy": 0.3})])
+    >>> c.pairs[0].properties
+    {'surfaceEnergy': 0.3}
+    >>> Contact("thornton_ning", properties={"surfaceEnergy": 0.1,
+    ...         "coefficientYieldRatio": 0.02},
+    ...         pairs=[Pair("a", "b", properties={"coefficientYieldRatio": 0.1})])
+    Traceback (most recent call last):
+    ...
+    granxr.errors.SceneError: Pair('a', 'b').properties['coefficientYieldRatio'] is a peratomtype property of thornton_ning: it has no per-pair values (give it in Contact.properties)
+    """  # noqa: E501
 
     model: str = "hertz"
     tangential: str = "history"
@@ -129,6 +144,37 @@ class Contact:
             self.properties or {}, self.model, self.rolling, self.cohesion)  # fmt: skip
         set_field(self, "properties", values or None)
         choice(self.limit_force, "Contact.limit_force", (True, False))
+        for pair in self.pairs or ():
+            self._check_pair_properties(pair, values)
+
+    def _check_pair_properties(self, pair: Pair, values: dict[str, float]) -> None:
+        """A Pair's properties: ``peratomtypepair`` ones the models read, within their
+        bounds (:func:`~granxr.simulation._models.check_properties` on the contact's values
+        with the pair's in place)."""
+        from granxr.simulation import _models
+
+        if not pair.properties:
+            return
+        what = " + ".join(str(m) for m in (self.model, self.rolling, self.cohesion) if m)
+        styles = {p.name: p.style for p in
+                  _models.required_properties(self.model, self.rolling, self.cohesion)}
+        for name in pair.properties:
+            if name not in styles:
+                raise SceneError(
+                    f"Pair({pair.a!r}, {pair.b!r}).properties[{name!r}]: contact model {what} "
+                    f"does not read it; it reads {', '.join(styles) or 'none'}"
+                )
+            if styles[name] != "peratomtypepair":
+                raise SceneError(
+                    f"Pair({pair.a!r}, {pair.b!r}).properties[{name!r}] is a {styles[name]} "
+                    f"property of {what}: it has no per-pair values (give it in "
+                    "Contact.properties)"
+                )
+        try:
+            _models.check_properties({**values, **pair.properties}, self.model, self.rolling,
+                                     self.cohesion)  # fmt: skip
+        except SceneError as exc:
+            raise SceneError(f"Pair({pair.a!r}, {pair.b!r}).properties: {exc}") from None
 
 
 #: the :class:`Pair` values, as the Material attributes of the ``peratomtypepair`` matrices
@@ -144,12 +190,18 @@ class Pair:
     values (``None``: the mean) are those of :class:`~granxr.params.Material`: restitution
     in (0, 1], the others >= 0; each must be one the scene's deck writes (rolling values
     need ``Contact.rolling``, the cohesion energy density ``Contact.cohesion``).
+    ``properties`` gives the pair's values of the contact model's ``peratomtypepair``
+    properties (:attr:`Contact.properties` names, e.g. ``{"surfaceEnergy": 0.3}`` or
+    ``{"kn": 2e3}``) in place of the one :attr:`Contact.properties` value; the
+    :class:`Contact` checks them against its models and their bounds.
     A pair is symmetric: (a, b) is (b, a).
 
     Examples
     --------
     >>> Pair("grain", "floor", restitution=0.3, friction=0.2).friction
     0.2
+    >>> Pair("grain", "floor", properties={"kn": 2000}).properties
+    {'kn': 2000.0}
     """
 
     a: str
@@ -159,14 +211,24 @@ class Pair:
     rolling_friction: float | None = None
     rolling_damping: float | None = None
     cohesion_energy_density: float | None = None
+    properties: dict[str, float] | None = None
 
     def __post_init__(self) -> None:
         for end in ("a", "b"):
             check_identifier(getattr(self, end), f"Pair.{end}")
+        if self.properties is not None:
+            if not isinstance(self.properties, Mapping) or not self.properties:
+                raise SceneError(f"Pair({self.a!r}, {self.b!r}).properties must be a non-empty "
+                                 f"table of name = number, got {self.properties!r}")  # fmt: skip
+            props = {}
+            for name, value in self.properties.items():
+                check_identifier(name, f"Pair({self.a!r}, {self.b!r}).properties name")
+                props[name] = number(value, f"Pair({self.a!r}, {self.b!r}).properties[{name!r}]")
+            set_field(self, "properties", props)
         given = [name for name in PAIR_VALUES if getattr(self, name) is not None]
-        if not given:
+        if not given and not self.properties:
             raise SceneError(f"Pair({self.a!r}, {self.b!r}) gives no value (one of "
-                             f"{', '.join(PAIR_VALUES)})")  # fmt: skip
+                             f"{', '.join(PAIR_VALUES)}, or properties)")  # fmt: skip
         for name in given:
             value = number(getattr(self, name), f"Pair({self.a!r}, {self.b!r}).{name}",
                            nonneg=True)  # fmt: skip
