@@ -228,3 +228,96 @@ def test_grains_on_hot_walls_warm_and_grains_on_an_adiabatic_shelf_do_not(tmp_pa
     # the grains on the adiabatic shelf touch no hot part: exactly 300 K throughout
     shelf = ds.f_Temp.sel(particle=heaps["shelf"]).dropna("frame", how="all")
     assert shelf.sizes["frame"] > 10 and bool((shelf == 300.0).all())
+
+
+# -- the conductivity of a wall ---------------------------------------------------------------
+
+
+def conducting_floor_scene(conductivity: float | None, **changes) -> Scene:
+    """15 grains (300 K, conductivity 10) on a steel floor at 400 K, whose atom type has
+    ``conductivity`` (None: the grains' 10, the first species')."""
+    from granxr.simulation.scene import Wall
+
+    base = example_scene()
+    floor = Wall("plane", "z", position=0.0, material=params.steel, temperature=400.0,
+                 conductivity=conductivity, name="floor")  # fmt: skip
+    out = (Output("particles", 250, columns=("id", "type", "z", "f_Temp")),)
+    scene = base.replace(
+        walls=(floor, *base.walls[1:]), heat=Heat(conductivity=10.0, capacity=100.0,
+                                                  temperature=300.0),
+        insertion=Insertion("pack", region=Box((-0.008, -0.008, 0.002), (0.008, 0.008, 0.01)),
+                            count=15),
+        stages=(Stage("insert", 5000, name="fill", outputs=out),),
+    )  # fmt: skip
+    return scene.replace(**changes) if changes else scene
+
+
+def test_wall_conductivity_sets_its_atom_type():
+    line = "fix m_kth all property/global thermalConductivity peratomtype "
+    assert line + "10.0 100.0" in _lines(conducting_floor_scene(100.0))
+    assert line + "10.0 10.0" in _lines(conducting_floor_scene(None))  # the first species'
+    # the capacity of the wall's type stays the first species' (a wall has no heat balance)
+    assert ("fix m_cth all property/global thermalCapacity peratomtype 100.0 100.0"
+            in _lines(conducting_floor_scene(100.0)))  # fmt: skip
+    scene = conducting_floor_scene(100.0)
+    assert Scene.from_dict(scene.to_dict()) == scene
+    # a mesh's too; no conductivity, no change: the other heat decks stay as they were
+    from granxr.simulation.scene import Mesh
+
+    mesh = Mesh("plate", FACE, translate=(0, 0, -0.06), material=params.steel.replace(
+        poisson_ratio=0.25), temperature=350.0, conductivity=0.5)  # fmt: skip
+    # (types: species, then the materials of meshes and walls as Scene.type_materials orders them)
+    assert line + "10.0 0.5 100.0" in _lines(conducting_floor_scene(100.0, meshes=(mesh,)))
+
+
+def test_wall_conductivities_are_checked():
+    from granxr.simulation.scene import Mesh, Wall
+
+    with pytest.raises(SceneError, match=r"wall 'f' conductivity \(W m-1 K-1\) must be > 0"):
+        Wall("plane", "z", position=0.0, name="f", material=params.steel, temperature=400.0,
+             conductivity=0.0)  # fmt: skip
+    with pytest.raises(SceneError, match=r"wall 'f': a conductivity needs a temperature"):
+        Wall("plane", "z", position=0.0, name="f", material=params.steel, conductivity=5.0)
+    with pytest.raises(SceneError, match=r"mesh 'm': a conductivity needs a material"):
+        Mesh("m", FACE, temperature=400.0, conductivity=5.0)
+    # a species' material: the species' atom type, whose conductivity is Heat's
+    glass = example_scene().species[0].material
+    with pytest.raises(SceneError, match=r"wall 'floor': its material is species 'grain'"):
+        conducting_floor_scene(None, walls=(Wall("plane", "z", position=0.0, material=glass,
+                                                 temperature=400.0, conductivity=5.0,
+                                                 name="floor"),))  # fmt: skip
+    # two hot walls of one material share their type's one conductivity
+    lid = Wall("plane", "z", position=0.03, material=params.steel, temperature=300.0,
+               name="lid")  # fmt: skip
+    with pytest.raises(SceneError, match=r"wall 'lid' and wall 'floor' are one atom type.*"
+                                         r"None and 100.0"):  # fmt: skip
+        scene = conducting_floor_scene(100.0)
+        conducting_floor_scene(100.0, walls=(*scene.walls, lid))
+    scene = conducting_floor_scene(100.0)
+    adiabatic = Wall("plane", "z", position=0.03, material=params.steel, name="lid")
+    conducting_floor_scene(100.0, walls=(*scene.walls, adiabatic))  # exchanges no heat: fine
+
+
+@pytest.mark.liggghts
+def test_a_better_conducting_floor_warms_the_grains_faster(tmp_path):
+    # the same grains on the same hot floor (heat does not move them: the same contacts in
+    # every run); LIGGGHTS' contact conductance is 4 k_p k_w / (k_p + k_w) sqrt(A): with the
+    # grains' k_p = 10, a floor of k_w = 100 passes 10 times the heat of one of k_w = 1
+    from granxr.simulation import run
+
+    gained = {}
+    for k in (1.0, 100.0, None, 10.0):
+        result = run(conducting_floor_scene(k), tmp_path / str(k), progress=False)
+        assert result.status == "ok", result.error
+        temp = result.open()["particles"].ds.f_Temp.load()
+        assert float(temp.min()) >= 300.0 and float(temp.max()) <= 400.0
+        gained[k] = (temp - 300.0).sum("particle").values  # K summed over the grains
+    assert gained[1.0][-1] > 0
+    # the heat taken in grows as the conductance, 10 times, while the grains are cold (below
+    # 1% of the 100 K step, the same driving difference in both runs; from 0.1 K on: f_Temp
+    # is written to 1e-3 K)
+    early = (gained[1.0] > 0.1) & (gained[100.0] < 0.01 * 100 * 15)
+    assert early.sum() >= 5
+    np.testing.assert_allclose(gained[100.0][early] / gained[1.0][early], 10.0, rtol=0.05)
+    # no conductivity is the first species' 10: the same run as conductivity=10
+    np.testing.assert_array_equal(gained[None], gained[10.0])

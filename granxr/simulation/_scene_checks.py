@@ -158,6 +158,54 @@ def pair_values(scene: Scene) -> dict[str, dict[tuple[int, int], float]]:
     return out
 
 
+def wall_conductivities(scene: Scene) -> dict[int, float]:
+    """The thermal conductivities walls and wall meshes give their atom types
+    (``Wall``/``Mesh`` ``conductivity``): {0-based atom type: W m-1 K-1}.
+
+    Raises
+    ------
+    SceneError
+        For a part whose material is a species' (its conductivity would be that species'
+        too), or two parts of one atom type (one material) that exchange heat with different
+        conductivities (one given, one not: the type has only one).
+
+    Examples
+    --------
+    >>> from granxr import params
+    >>> from granxr.simulation.scene import Heat, Wall, example_scene
+    >>> floor = Wall("plane", "z", position=0.0, material=params.steel, temperature=400.0,
+    ...              conductivity=50.0)
+    >>> wall_conductivities(example_scene(walls=(floor,), heat=Heat(1.0, 800.0)))
+    {1: 50.0}
+    """
+    nspecies = len(scene.species)
+    parts = [*((f"wall {n!r}", w) for n, w in zip(wall_names(scene), scene.walls, strict=True)),
+             *((f"mesh {m.name!r}", m) for m in scene.meshes if m.wall)]  # fmt: skip
+    given: dict[int, tuple[str, float | None]] = {}
+    out: dict[int, float] = {}
+    for what, part in parts:
+        if part.temperature is None:
+            continue  # adiabatic: its type's conductivity is not used for it
+        k = scene.type_of(part.material) - 1
+        value = part.conductivity
+        if value is not None and k < nspecies:
+            raise SceneError(
+                f"{what}: its material is species {scene.species[k].name!r}'s, so its "
+                "conductivity would be that species' too: give it a material no species has"
+            )
+        if k >= nspecies and k in given and given[k][1] != value:
+            other, v = given[k]
+            raise SceneError(
+                f"{what} and {other} are one atom type (one material) and exchange heat, so "
+                f"they share one conductivity: got {value} and {v} (None: the first "
+                "species')"
+            )
+        given.setdefault(k, (what, value))
+        if value is not None:
+            out[k] = value
+    return out
+
+
 def _defined_ids(commands) -> set[str]:
     """``c_ID``, ``f_ID``, ``v_NAME`` of the computes, fixes and variables ``commands`` make."""
     prefix = {"compute": "c_", "fix": "f_", "variable": "v_"}
@@ -174,6 +222,8 @@ def _check_heat(scene: Scene) -> None:
     hot = [*(f"wall {n!r}" for n, w in zip(wall_names(scene), scene.walls, strict=True)
              if w.temperature is not None),
            *(f"mesh {m.name!r}" for m in scene.meshes if m.temperature is not None)]  # fmt: skip
+    if heat is not None:
+        wall_conductivities(scene)
     if heat is None:
         used = sorted(columns & set(HEAT_COLUMNS))
         if used:

@@ -276,19 +276,22 @@ def _pair_section(scene: Scene, model: str, dt: float) -> list[str]:
 
 def _heat_section(scene: Scene, ntypes: int) -> list[str]:
     """Heat conduction (``Scene.heat``): per-type conductivity and capacity (a wall-only type
-    gets the first species' values: LIGGGHTS uses its conductivity for the contacts with a
-    wall of fixed temperature, ``Wall``/``Mesh`` ``temperature``; other walls exchange no
-    heat), one initial temperature (the first species'; different ones are set by
-    :func:`_run_lines`)."""
+    gets its walls' ``conductivity`` or else the first species' values: LIGGGHTS uses its
+    conductivity for the contacts with a wall of fixed temperature, ``Wall``/``Mesh``
+    ``temperature``; other walls exchange no heat), one initial temperature (the first
+    species'; different ones are set by :func:`_run_lines`)."""
+    from granxr.simulation._scene_checks import wall_conductivities
+
     heat = scene.heat
     if heat is None:
         return []
     names = [s.name for s in scene.species]
+    walls = {"conductivity": wall_conductivities(scene), "capacity": {}}
     out = ["", "# heat conduction between particles (per-atom temperature Temp, K)"]
     for fix_id, prop, name in (("m_kth", "thermalConductivity", "conductivity"),
                                ("m_cth", "thermalCapacity", "capacity")):  # fmt: skip
         values = heat.values(name, names)
-        values += [values[0]] * (ntypes - len(values))
+        values += [walls[name].get(k, values[0]) for k in range(len(values), ntypes)]
         out.append(f"fix {fix_id} all property/global {prop} peratomtype {_nums(values)}")
     t0 = heat.values("temperature", names)[0]
     out.append(f"fix heat all heat/gran/conduction initial_temperature {_num(t0)}")

@@ -131,6 +131,9 @@ class Mesh:
     ``temperature`` (K, needs :attr:`Scene.heat <granxr.simulation.scene.Scene.heat>`) holds
     a wall mesh at that fixed temperature: it exchanges heat with the particles touching it
     (LIGGGHTS' ``fix mesh/surface ... temperature``); without it the mesh is adiabatic.
+    ``conductivity`` (W m-1 K-1, needs ``temperature`` and a ``material`` no species has) is
+    the thermal conductivity of its atom type, which LIGGGHTS combines with the particle's
+    for the heat flow through a contact (without it: the first species' conductivity).
 
     Examples
     --------
@@ -138,6 +141,10 @@ class Mesh:
     >>> m = Mesh("hopper", "hopper.stl", scale=1e-3, stress=True)
     >>> m.scale, m.path == os.path.join(os.getcwd(), "hopper.stl")
     (0.001, True)
+    >>> from granxr import params
+    >>> Mesh("plate", "plate.stl", material=params.steel, temperature=350.0,
+    ...      conductivity=50.0).conductivity
+    50.0
     """
 
     name: str
@@ -151,6 +158,7 @@ class Mesh:
     stress: bool = False
     servo: Servo | None = None
     temperature: float | None = None
+    conductivity: float | None = None
 
     def __post_init__(self) -> None:
         check_identifier(self.name, "mesh name")
@@ -186,6 +194,7 @@ class Mesh:
             if not self.wall:
                 raise SceneError(f"mesh {self.name!r}: only a wall mesh can have a temperature")
             set_field(self, "temperature", _temperature(self.temperature, f"mesh {self.name!r}"))
+        _check_conductivity(self, f"mesh {self.name!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,12 +208,19 @@ class Wall:
     'z'
     >>> Wall("plane", "z", position=0.0, temperature=400.0).temperature
     400.0
+    >>> from granxr import params
+    >>> Wall("plane", "z", position=0.0, temperature=400.0, conductivity=50.0,
+    ...      material=params.steel).conductivity
+    50.0
 
     A ``name`` lets a stage remove the wall (:attr:`Stage.remove`); the deck's fix
     stays ``wall<i>`` (its index in :attr:`Scene.walls`). ``temperature`` (K, needs
     :attr:`Scene.heat <granxr.simulation.scene.Scene.heat>`) holds the wall at that fixed
     temperature: it exchanges heat with the particles touching it (LIGGGHTS' ``fix wall/gran
-    ... temperature``); without it the wall is adiabatic.
+    ... temperature``); without it the wall is adiabatic. ``conductivity`` (W m-1 K-1, needs
+    ``temperature`` and a ``material`` no species has) is the thermal conductivity of its atom
+    type, which LIGGGHTS combines with the particle's for the heat flow through a contact
+    (without it: the first species' conductivity).
     """
 
     kind: str
@@ -215,13 +231,15 @@ class Wall:
     material: Material | None = None
     name: str | None = None
     temperature: float | None = None
+    conductivity: float | None = None
 
     def __post_init__(self) -> None:
         if self.name is not None:
             check_identifier(self.name, "wall name")
+        what = f"wall {self.name!r}" if self.name else "wall"
         if self.temperature is not None:
-            what = f"wall {self.name!r}" if self.name else "wall"
             set_field(self, "temperature", _temperature(self.temperature, what))
+        _check_conductivity(self, what)
         choice(self.kind, "Wall.kind", ("plane", "cylinder"))
         choice(self.axis, "Wall.axis", ("x", "y", "z"))
         set_field(self, "center", vector(self.center, "Wall.center", 2))
@@ -240,3 +258,21 @@ class Wall:
 def _temperature(value, what: str) -> float:
     """A wall's fixed temperature: a finite number of kelvin above 0."""
     return number(value, f"{what} temperature (K)", positive=True)
+
+
+def _check_conductivity(part, what: str) -> None:
+    """A wall's or mesh's thermal conductivity: > 0, only with a fixed temperature (an
+    adiabatic part exchanges no heat) and a material of its own (the scene checks that no
+    species has it: :func:`~granxr.simulation._scene_checks.wall_conductivities`)."""
+    if part.conductivity is None:
+        return
+    value = number(part.conductivity, f"{what} conductivity (W m-1 K-1)", positive=True)
+    if part.temperature is None:
+        raise SceneError(f"{what}: a conductivity needs a temperature (without one it is "
+                         "adiabatic and exchanges no heat)")  # fmt: skip
+    if part.material is None:
+        raise SceneError(
+            f"{what}: a conductivity needs a material (the conductivity is its atom type's; "
+            "without a material it has the first species' type)"
+        )
+    set_field(part, "conductivity", value)

@@ -254,9 +254,10 @@ class Heat:
     ``temperature`` (K) are one number for every species or a table species name -> number.
 
     Walls and meshes exchange no heat unless they have a fixed ``temperature``
-    (:class:`Wall`, :class:`Mesh`); an atom type that only a wall uses gets the first
-    species' values (LIGGGHTS reads its conductivity for the contacts with such a wall,
-    with the particle's). Different initial temperatures per species need a
+    (:class:`Wall`, :class:`Mesh`); an atom type that only a wall uses gets the
+    ``conductivity`` its walls give (``Wall(..., conductivity=)``, ``Mesh(...)``) or else
+    the first species' values (LIGGGHTS reads its conductivity for the contacts with such a
+    wall, with the particle's). Different initial temperatures per species need a
     ``pack`` insertion: the deck sets them (``set type ... property/atom Temp``) right after
     the insertion step, before the particles can touch (they are inserted without overlap).
     Dumps can then write ``f_Temp`` (K) and ``f_heatFlux`` (W).
