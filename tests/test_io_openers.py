@@ -165,6 +165,116 @@ def test_several_h5md_files_are_concatenated_along_frame(tmp_path):
     assert out.time.values.tolist() == pytest.approx((ds.timestep.values * 1e-5).tolist())
 
 
+def _eager_concat(parts):
+    # the join before it was lazy (xr.concat of each file's Dataset, which read every value):
+    # the reference the lazy join must equal
+    fill = {
+        n: v.encoding.get("_FillValue", granxr.testing.INT_FILL)
+        for n, v in parts[0].data_vars.items()
+        if v.dtype.kind in "iu"
+    }
+    sources = ", ".join(p.attrs["source"] for p in parts)
+    out = xr.concat(
+        [p.drop_vars("frame") for p in parts], dim="frame", join="outer", data_vars="minimal",
+        coords="minimal", compat="override", combine_attrs="override", fill_value=fill,
+    )  # fmt: skip
+    for name, value in fill.items():
+        out[name].encoding["_FillValue"] = value
+    out = out.assign_coords(frame=("frame", np.arange(out.sizes["frame"])))
+    out.attrs["source"] = sources
+    return out
+
+
+def _three_files(tmp_path, suffix, align, seed):
+    """Five frames of a run with inserted particles in three files (2, 2, 1 frames); each
+    file holds only the particles it has (the union grows), plus a per-frame observable."""
+    ds0 = make_trajectory(n_particles=6, n_frames=5, seed=seed, insert_over_time=True)
+    ds = granxr.open_trajectory(write_dump(ds0, tmp_path / "t.dump"), align=align).load()
+    ds["energy"] = ("frame", np.arange(5.0) * seed, {"units": "J"})
+    files = []
+    for k, frames in enumerate([[0, 1], [2, 3], [4]]):
+        part = ds.isel(frame=frames)
+        if align == "id":
+            part = part.isel(particle=np.flatnonzero(np.isfinite(part.x).any("frame").values))
+        else:
+            part = part.isel(particle=slice(0, int(part.natoms.max())))
+        path = tmp_path / f"run{k}{suffix}"
+        if suffix == ".nc":
+            part.gran.to_netcdf(path, progress=False)
+        else:
+            part.gran.to_h5md(path, progress=False)
+        files.append(str(path))
+    return files
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+@pytest.mark.parametrize("align", ["id", "row"])
+@pytest.mark.parametrize("suffix", [".nc", ".h5md"])
+def test_several_saved_files_are_joined_lazily_and_equal_the_eager_concat(
+    tmp_path, monkeypatch, suffix, align, seed
+):
+    # was: xr.concat of the files' Datasets, which read every value of every file on open
+    from granxr.io.export import h5md_read, netcdf_read
+    from granxr.io.export.h5md import open_h5md
+    from granxr.io.export.netcdf_read import open_netcdf
+
+    files = _three_files(tmp_path, suffix, align, seed)
+    reader = open_netcdf if suffix == ".nc" else open_h5md
+    for options in ({}, {"units": "micro", "columns": ["x", "type"]}, {"dt": 1e-5}):
+        ref = _eager_concat([reader(f, align=align, **options).load() for f in files])
+        got = granxr.open_trajectory(files, align=align, **options)
+        assert list(got.variables) == list(ref.variables), options
+        for name, var in ref.variables.items():
+            other = got.variables[name]
+            assert (other.dims, other.dtype, other.attrs) == (var.dims, var.dtype, var.attrs)
+            assert repr(other.encoding) == repr(var.encoding), (options, name)  # NaN fills
+        assert got.attrs == ref.attrs
+        xr.testing.assert_identical(got.load(), ref)
+
+    x = _eager_concat([reader(f, align=align).load() for f in files]).x.values
+    reads = []  # (file, frame key within it) of every per-particle read
+    if suffix == ".nc":
+        array, real = netcdf_read._StoredArray, netcdf_read._StoredArray._raw
+
+        def counting(self, key):
+            reads.append((self.variable.encoding["source"], key[0]))
+            return real(self, key)
+    else:
+        array, real = h5md_read._H5Array, h5md_read._H5Array._raw
+
+        def counting(self, key):
+            reads.append((self.path, key[0]))
+            return real(self, key)
+
+    monkeypatch.setattr(array, "_raw", counting)
+    lazy = granxr.open_trajectory(files, align=align)
+    assert reads == []  # opening reads no per-particle value
+    where = {0: (0, 0), 1: (0, 1), 2: (1, 0), 3: (1, 1), 4: (2, 0)}  # frame: file, its frame
+    for k, (i, local) in where.items():
+        reads.clear()
+        values = lazy.isel(frame=k).x.values
+        assert [r[0] for r in reads] == [files[i]], k  # one read, of file i only
+        assert np.arange(3)[reads[0][1]].tolist() in (local, [local]), k  # of frame k only
+        np.testing.assert_array_equal(values, x[k], strict=True)
+    reads.clear()
+    chunked = granxr.open_trajectory(files, align=align, chunks={"frame": 2})
+    assert chunked.x.chunks[0] == (2, 2, 1) and reads == []  # chunks span the files
+    np.testing.assert_array_equal(chunked.x[::-2].values, x[::-2], strict=True)
+    assert sorted({r[0] for r in reads}) == sorted(files)
+
+
+def test_saved_files_of_another_layout_are_refused_naming_the_file(tmp_path):
+    ds = make_trajectory(n_particles=4, n_frames=2, seed=1)
+    ds.gran.to_netcdf(tmp_path / "run1.nc")
+    ds.drop_vars("vx").gran.to_netcdf(tmp_path / "run2.nc")
+    with pytest.raises(FormatError, match=r"run2\.nc: variables .* differ"):
+        granxr.open_trajectory([tmp_path / "run1.nc", tmp_path / "run2.nc"])
+    ds.assign(q=ds.x.expand_dims(k=2, axis=2)).gran.to_netcdf(tmp_path / "run3.nc")
+    ds.assign(q=ds.x).gran.to_netcdf(tmp_path / "run4.nc")
+    with pytest.raises(FormatError, match=r"run4\.nc: q has dims \('frame', 'particle'\)"):
+        granxr.open_trajectory([tmp_path / "run3.nc", tmp_path / "run4.nc"])
+
+
 def test_saved_files_refuse_an_alignment_they_do_not_hold(tmp_path):
     ds = make_trajectory(n_particles=3, n_frames=2, seed=0)
     path = tmp_path / "t.nc"

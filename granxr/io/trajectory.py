@@ -15,7 +15,10 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 
+import numpy as np
 import xarray as xr
+from xarray.backends import BackendArray
+from xarray.core import indexing
 
 __all__ = ["open_trajectory"]
 
@@ -134,41 +137,102 @@ def open_trajectory(
 
 
 def _open_saved(files, kind, units, align, columns, chunks, dt) -> xr.Dataset:
-    """H5MD or CF NetCDF files, each built by the one builder, concatenated along ``frame``."""
+    """H5MD or CF NetCDF files, each built by the one builder, joined lazily along ``frame``."""
     if kind == "h5md":
         from granxr.io.export.h5md import open_h5md as reader
     else:
         from granxr.io.export.netcdf_read import open_netcdf as reader
 
     columns = None if columns is None else list(columns)
-    parts = [
-        reader(f, units=units, align=align, columns=columns, chunks=chunks, dt=dt) for f in files
-    ]
-    return parts[0] if len(parts) == 1 else _concat_frames(parts, files)
+    if len(files) == 1:
+        return reader(files[0], units=units, align=align, columns=columns, chunks=chunks, dt=dt)
+    # each file lazily (not dask), joined by frame-mapping arrays, chunked once as a whole
+    parts = [reader(f, units=units, align=align, columns=columns, dt=dt) for f in files]
+    out = _concat_frames(parts, files)
+    if chunks is not None:
+        out = out.chunk(dict(chunks) if isinstance(chunks, Mapping) else chunks)
+    return out
+
+
+class _FramesArray(BackendArray):
+    """One variable of several files as one lazy array along ``frame``.
+
+    Frame ``k`` is read from the file that holds it (``parts[i]``, a lazily indexed
+    :class:`xarray.Variable` of one file, dims ``(frame, particle, ...)``), only when
+    asked for; its particles go to their columns of the union (``columns[i]``), the
+    particles a file does not have hold ``fill``. Picklable when the parts are.
+    """
+
+    def __init__(self, parts, columns, n_particles: int, dtype, fill):
+        self.parts, self.columns, self.fill = parts, columns, fill
+        self.starts = np.cumsum([0] + [p.shape[0] for p in parts])
+        self.shape = (int(self.starts[-1]), n_particles, *parts[0].shape[2:])
+        self.dtype = np.dtype(dtype)
+
+    def __getitem__(self, key: indexing.ExplicitIndexer) -> np.ndarray:
+        return indexing.explicit_indexing_adapter(
+            key, self.shape, indexing.IndexingSupport.OUTER, self._raw
+        )
+
+    def _raw(self, key: tuple) -> np.ndarray:
+        frames = np.arange(self.shape[0])[key[0]]
+        wanted = np.atleast_1d(frames)
+        out = np.full((wanted.size, *self.shape[1:]), self.fill, dtype=self.dtype)
+        owner = np.searchsorted(self.starts, wanted, side="right") - 1
+        for i in np.unique(owner):  # one read per file, of its frames asked for only
+            rows = np.flatnonzero(owner == i)
+            part = self.parts[i]  # lazily indexed: only these frames are read
+            values = part.isel(frame=wanted[rows] - self.starts[i]).values
+            out[np.ix_(rows, self.columns[i])] = values
+        out = out[(slice(None), *key[1:])]  # outer indexing: each key a slice, int or 1-D
+        return out[0] if np.ndim(frames) == 0 else out
 
 
 def _concat_frames(parts: list[xr.Dataset], files: list[str]) -> xr.Dataset:
-    """Datasets of one run, one after the other along ``frame`` (union of particles)."""
-    import numpy as np
+    """Datasets of one run, one after the other along ``frame`` (union of particles).
 
+    The ``(frame, particle, ...)`` variables that are not dask-backed stay lazy
+    (:class:`_FramesArray`): a frame is read from its file when asked for. The rest
+    (box, steps, times, per-frame observables; dask-backed variables, which stay
+    lazy there; Datasets without particles, such as meshes) is joined by
+    :func:`xarray.concat`.
+    """
     from granxr.conventions import INT_FILL
+    from granxr.errors import FormatError
 
     names = set(parts[0].data_vars)
     for ds, path in zip(parts[1:], files[1:], strict=True):
         if set(ds.data_vars) != names:
-            raise ValueError(
-                f"{path}: variables {sorted(ds.data_vars)} differ from "
-                f"{sorted(names)} of {files[0]}; files of one run are concatenated along frame"
+            raise FormatError(
+                f"variables {sorted(ds.data_vars)} differ from {sorted(names)} of "
+                f"{files[0]}; files of one run are concatenated along frame",
+                path=path,
             )
     fill = {
         n: v.encoding.get("_FillValue", INT_FILL)
         for n, v in parts[0].data_vars.items()
         if v.dtype.kind in "iu"
     }
-    parts = [ds.drop_vars("frame") if "frame" in ds.coords else ds for ds in parts]
+    order = [n for n in parts[0].variables if n != "frame"] + ["frame"]
+    big = [  # dask-backed variables are joined lazily by xr.concat itself
+        n
+        for n, v in parts[0].variables.items()
+        if v.dims[:2] == ("frame", "particle")
+        and all(n not in ds.variables or ds[n].chunks is None for ds in parts)
+    ]
+    for ds, path in zip(parts[1:], files[1:], strict=True):
+        for name in big:
+            dims = ds[name].dims if name in ds.variables else None
+            if dims != parts[0][name].dims:
+                raise FormatError(
+                    f"{name} has dims {dims}, not {parts[0][name].dims} as in {files[0]}; "
+                    "files of one run are concatenated along frame",
+                    path=path,
+                )
+    light = [ds.drop_vars(["frame", *big], errors="ignore") for ds in parts]
     extra = {"fill_value": fill} if fill else {}
     out = xr.concat(
-        parts,
+        light,
         dim="frame",
         join="outer",
         data_vars="minimal",
@@ -177,9 +241,52 @@ def _concat_frames(parts: list[xr.Dataset], files: list[str]) -> xr.Dataset:
         combine_attrs="override",
         **extra,
     )
-    for name, value in fill.items():  # the CF fill stays declared, so a round trip is exact
-        out[name].encoding["_FillValue"] = value
+    lazy = {}
+    if big:
+        union = out.get_index("particle")
+        columns = [union.get_indexer(ds.get_index("particle")) for ds in parts]
+    for name in big:
+        first = parts[0][name].variable
+        # a file without some of the particles is filled as xarray.concat fills it
+        dtypes = [
+            _fill(ds[name].dtype, fill.get(name))[0] if cols.size < union.size else ds[name].dtype
+            for ds, cols in zip(parts, columns, strict=True)
+        ]
+        dtype = np.result_type(*dtypes)
+        value = _fill(dtype, fill.get(name))[1]
+        variables = [ds[name].variable for ds in parts]
+        array = _FramesArray(variables, columns, union.size, dtype, value)
+        encoding = dict(first.encoding)
+        if name in fill:  # the CF fill stays declared, so a round trip is exact
+            encoding["_FillValue"] = fill[name]
+        lazy[name] = xr.Variable(
+            first.dims, indexing.LazilyIndexedArray(array), dict(first.attrs), encoding
+        )
+    for name, value in fill.items():
+        if name in out.variables:
+            out[name].encoding["_FillValue"] = value
     out = out.assign_coords(frame=("frame", np.arange(out.sizes["frame"])))
+    coords = set(out.coords) | {n for n in big if n in parts[0].coords}
+    every = {**out.variables, **lazy}
+    out = xr.Dataset(
+        {n: every[n] for n in order if n not in coords},
+        coords={n: every[n] for n in order if n in coords},
+        attrs=out.attrs,
+    )
     sources = (str(p.attrs.get("source", f)) for p, f in zip(parts, files, strict=True))
     out.attrs["source"] = ", ".join(sources)
     return out
+
+
+def _fill(dtype: np.dtype, fill) -> tuple[np.dtype, object]:
+    """(dtype, value) for particles a file does not have, as :func:`xarray.concat` fills
+    them: integers their CF fill (without one: NaN, as floats), floats NaN, times NaT,
+    anything else NaN (as objects)."""
+    dtype = np.dtype(dtype)
+    if dtype.kind in "iu":
+        return (dtype, fill) if fill is not None else (np.dtype("float64"), np.nan)
+    if dtype.kind in "fc":
+        return dtype, np.nan
+    if dtype.kind in "mM":
+        return dtype, np.array("NaT", dtype)
+    return np.dtype(object), np.nan
