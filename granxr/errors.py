@@ -29,6 +29,7 @@ __all__ = [
     "QueryError",
     "ConcatError",
     "MissingVariableError",
+    "UnitsError",
     "UnitsWarning",
 ]
 
@@ -257,6 +258,14 @@ def _rebuild_missing(cls, what, missing, available, path, hint):
 
 class OptionError(GranxrError, ValueError):
     """An unknown option name or an invalid value given to :class:`granxr.set_options`."""
+
+
+class UnitsError(GranxrError, ValueError):
+    """The unit system of a run's output is ambiguous or contradicted.
+
+    For example, ``open_trajectory(..., source_units="si")`` on a dump whose LIGGGHTS log
+    says ``units cgs``; the message names the files and the line.
+    """
 
 
 class UnitsWarning(UserWarning):

@@ -1,15 +1,17 @@
 """The unit systems of granxr and conversion between them.
 
-================  ======  ======  ======
-system            length  time    mass
-================  ======  ======  ======
-``si``            m       s       kg
-``micro``         um      us      ug
-``cgs``           cm      s       g
-``nano``          nm      ns      ng
-``micro_pygran``  um      s       ug
-``nano_pygran``   nm      s       ng
-================  ======  ======  ======
+==================  ======  ======  ======
+system              length  time    mass
+==================  ======  ======  ======
+``si``              m       s       kg
+``micro``           um      us      ug
+``cgs``             cm      s       g
+``nano``            nm      ns      ng
+``micro_pygran``    um      s       ug
+``nano_pygran``     nm      s       ng
+``micro_liggghts``  um      us      pg
+``nano_liggghts``   nm      ns      ag
+==================  ======  ======  ======
 
 **"micro" and "nano" mean different things in different tools.** granxr's ``micro``
 is um/us/ug and ``nano`` nm/ns/ng (time scaled with length, so a velocity in
@@ -18,17 +20,25 @@ seconds: um/s/ug (velocities 1e6 times granxr's micro, forces 1e12 times), and i
 ``nano`` is nm/s/ng; ``micro_pygran`` and ``nano_pygran`` are
 those systems, for numbers that match PyGran's. LIGGGHTS' (LAMMPS') ``units micro``
 is um/us/**pg** and ``units nano`` nm/ns/**ag** (attograms): granxr's micro and nano
-differ from them in mass (by 1e6 and 1e9). granxr reads dump values as SI (``units si``
-decks); values from a deck with another ``units`` are not rescaled on reading.
+differ from them in mass (by 1e6 and 1e9); ``micro_liggghts`` and ``nano_liggghts`` are
+LIGGGHTS' systems. :data:`LIGGGHTS_UNITS` maps a deck's ``units`` style to the system its
+output is in; the readers find it in the run's log (``source_units``, see
+:func:`granxr.open_trajectory`) and label the values with it.
 
 Conversion works on the UDUNITS ``units`` string of each variable: the string is
 split into powers of base units (``"m s-1"`` is length / time, ``"N"`` is
 mass length / time²), so derived quantities (force, velocity, angular velocity,
-density, stress, energy...) convert consistently. A float variable without units
-holds its values as read (SI); :func:`to_units` converts it when the column table
-knows its units (:func:`granxr.conventions.register_column`, by ``units=`` or by
-``dimension=``) and otherwise leaves it with a :class:`granxr.errors.UnitsWarning`
-naming it. Everything here is pure: no global state, inputs are never modified.
+density, stress, energy...) convert consistently.
+
+**A variable without a ``units`` attribute** holds its values in the unit system its own
+``attrs["units_system"]`` names, else in its Dataset's ``attrs["units_system"]`` (a
+DataArray: its own attrs; SI when neither says). That is the one rule of
+:func:`to_units`, the readers and the exporters (:func:`conversion_of`): such a variable
+is converted when the column table knows its SI units
+(:func:`granxr.conventions.register_column`, by ``units=`` or by ``dimension=``), and
+otherwise left as it is, marked with its own ``units_system`` and named in a
+:class:`granxr.errors.UnitsWarning`. Everything here is pure: no global state, inputs are
+never modified.
 
 Examples
 --------
@@ -52,8 +62,10 @@ import xarray as xr
 
 __all__ = [
     "DIMENSIONS",
+    "LIGGGHTS_UNITS",
     "SYSTEMS",
     "conversion",
+    "conversion_of",
     "dimension_units",
     "parse_units",
     "round_factor",
@@ -123,6 +135,18 @@ SYSTEMS: dict[str, dict[str, tuple[str, float]]] = {
     # PyGran's own "micro" and "nano" (pygran_analysis.tools.conversion): seconds kept
     "micro_pygran": {"M": ("ug", 1e-9), "L": ("um", 1e-6), "T": ("s", 1.0)},
     "nano_pygran": {"M": ("ng", 1e-12), "L": ("nm", 1e-9), "T": ("s", 1.0)},
+    # LIGGGHTS' (LAMMPS') own "units micro" and "units nano": picograms, attograms
+    "micro_liggghts": {"M": ("pg", 1e-15), "L": ("um", 1e-6), "T": ("us", 1e-6)},
+    "nano_liggghts": {"M": ("ag", 1e-21), "L": ("nm", 1e-9), "T": ("ns", 1e-9)},
+}
+
+#: a LIGGGHTS deck's ``units`` style -> the system of :data:`SYSTEMS` its output is in
+#: (``lj``, ``real``, ``metal``, ``electron`` are not physical systems granxr reads)
+LIGGGHTS_UNITS: dict[str, str] = {
+    "si": "si",
+    "cgs": "cgs",
+    "micro": "micro_liggghts",
+    "nano": "nano_liggghts",
 }
 
 #: physical quantity -> its SI units: what ``register_column(name, dimension=...)`` accepts
@@ -393,34 +417,88 @@ def dimension_units(dimension: str) -> str:
     return DIMENSIONS[dimension]
 
 
-def _convert_variable(var: xr.Variable, system: str, name) -> tuple[xr.Variable, str | None]:
-    """One variable in ``system``, and why it was left as it is (None when it was not).
+def conversion_of(
+    name, attrs: Mapping, target: str, system: str = "si", *, kind: str = "f"
+) -> tuple[float, dict, str | None]:
+    """How one variable converts to ``target``: factor, new attributes, and why not.
 
-    A float variable without units takes its units from the column table (its values
-    are as read, SI); without an entry there it is left alone and reported."""
-    units = var.attrs.get("units")
-    attrs = var.attrs
+    The one rule for what a variable means (module docstring): its ``units``
+    attribute; without one, the column table's SI units of ``name`` in the
+    system its own ``attrs["units_system"]`` names, else in ``system`` (its
+    Dataset's). :func:`to_units`, the particle readers and the exporters all ask here.
+
+    Parameters
+    ----------
+    name : hashable
+        The variable's name (looked up in :mod:`granxr.conventions` when it has no units).
+    attrs : mapping
+        Its attributes (not modified).
+    target : str
+        The system to express it in, a key of :data:`SYSTEMS`.
+    system : str
+        The system of its Dataset (``attrs["units_system"]`` there; SI by default).
+    kind : str
+        Its dtype kind: integers without units (counts, ids, flags) have nothing to scale.
+
+    Returns
+    -------
+    factor : float
+        Multiply the values by this (1.0 when left as they are).
+    attrs : dict
+        The attributes after conversion (``units`` in ``target``), or, for a variable
+        left as it is, its attributes with its own ``units_system`` recorded.
+    why : str or None
+        Why it is left as it is (``"no units"``, ``"units '...' not understood"``),
+        None when it converts or has nothing to convert.
+
+    Examples
+    --------
+    >>> conversion_of("x", {"units": "cm"}, "si")
+    (0.01, {'units': 'm'}, None)
+    >>> conversion_of("vx", {}, "si", "cgs")  # no units: the column's, in the Dataset's system
+    (0.01, {'units': 'm s-1'}, None)
+    >>> conversion_of("c_thing", {}, "micro", "cgs")
+    (1.0, {'units_system': 'cgs'}, 'no units')
+    >>> conversion_of("c_thing", {}, "si", "si")
+    (1.0, {}, None)
+    """
+    attrs = dict(attrs)
+    own = attrs.get("units_system", system)
+    units = attrs.get("units")
     if not isinstance(units, str):
-        if getattr(var.dtype, "kind", "") not in "fc":
-            return var, None  # counts, flags, indices, strings: nothing to scale
+        if kind not in "fc":
+            return 1.0, attrs, None  # counts, flags, indices, strings: nothing to scale
         from granxr.conventions import column_info
 
-        units = column_info(str(name)).units
-        if units is None:
-            return var, None if system == "si" else "no units"
-        attrs = {**attrs, "units": units}
+        known = column_info(str(name)).units
+        if known is None or own not in SYSTEMS:
+            if own == target:
+                return 1.0, attrs, None
+            return 1.0, {**attrs, "units_system": own}, "no units"
+        units = conversion(known, own)[1]
     if _system_part(units) is None:
-        return var, f"units {units!r} not understood"
-    factor, new_units = conversion(units, system)
+        return 1.0, attrs, f"units {units!r} not understood"
+    factor, new_units = conversion(units, target)
+    attrs.pop("units_system", None)  # the units string says it all now
+    attrs["units"] = new_units
+    return factor, attrs, None
+
+
+def _convert_variable(
+    var: xr.Variable, target: str, name, system: str
+) -> tuple[xr.Variable, str | None]:
+    """One variable in ``target`` (:func:`conversion_of`), and why it was left as it is."""
+    kind = getattr(var.dtype, "kind", "")
+    factor, attrs, why = conversion_of(name, var.attrs, target, system, kind=kind)
     if factor == 1.0:
         out = var.copy(deep=False)
     else:
         data = var.data
-        if getattr(var.dtype, "kind", "f") in "iu":
+        if kind in "iu":
             data = data.astype("float64")
         out = var.copy(deep=False, data=data * factor)
-    out.attrs = {**attrs, "units": new_units}
-    return out, None
+    out.attrs = attrs
+    return out, why
 
 
 def warn_unconverted(problems: Mapping[str, str], who: str, *, stacklevel: int = 3) -> None:
@@ -463,11 +541,13 @@ def to_units(obj: T, system: str) -> T:
     Every variable with a ``units`` attribute is scaled and gets the units
     string of the target system; ``attrs["units_system"]`` records the system.
     A float variable without units (a dump column such as ``c_ke``) holds its
-    values as read (SI): it is converted when the column table knows its units
-    (:func:`granxr.conventions.register_column`, by ``units=`` or
-    ``dimension=``), and otherwise left as it is with a
-    :class:`granxr.errors.UnitsWarning` naming it (none for ``"si"``, where
-    there is nothing to convert). Integer and string variables without units
+    values in its own ``attrs["units_system"]``, else in the object's
+    (``obj.attrs["units_system"]``, SI when absent; the one rule of
+    :func:`conversion_of`): it is converted when the column table knows its
+    units (:func:`granxr.conventions.register_column`, by ``units=`` or
+    ``dimension=``), and otherwise left as it is, its own ``units_system``
+    recorded, with a :class:`granxr.errors.UnitsWarning` naming it (none when
+    it is already in ``system``). Integer and string variables without units
     (counts, ids, flags) are left alone.
 
     Parameters
@@ -520,9 +600,10 @@ def to_units(obj: T, system: str) -> T:
     """
     _check_system(system)
     problems: dict = {}
+    own = obj.attrs.get("units_system", "si") if isinstance(obj, (xr.Dataset, xr.DataArray)) else ""
 
     def convert(name, variable):
-        out, why = _convert_variable(variable, system, name)
+        out, why = _convert_variable(variable, system, name, own)
         if why is not None:
             problems[str(name)] = why
         return out
@@ -531,7 +612,8 @@ def to_units(obj: T, system: str) -> T:
         variable = convert(obj.name, obj.variable)
         coords = {name: convert(name, c.variable) for name, c in obj.coords.items()}
         out = xr.DataArray(variable, coords=coords, name=obj.name)
-        out.attrs["units_system"] = system
+        if str(obj.name) not in problems:  # else its values are still in its own system
+            out.attrs["units_system"] = system
         warn_unconverted(problems, f"to_units({system!r})")
         return out
     if not isinstance(obj, xr.Dataset):

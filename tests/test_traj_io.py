@@ -22,10 +22,12 @@ def test_units_round_trip_and_derived_quantities(system):
     ds = make_trajectory(10, 2, seed=0)
     out = to_units(ds, system)
     assert out.attrs["units_system"] == system and ds.attrs["units_system"] == "si"  # pure
-    length = {"si": 1, "micro": 1e6, "cgs": 1e2, "nano": 1e9}[system.removesuffix("_pygran")]
-    mass = {"si": 1, "micro": 1e9, "cgs": 1e3, "nano": 1e12}[system.removesuffix("_pygran")]
+    base = system.removesuffix("_pygran").removesuffix("_liggghts")
+    length = {"si": 1, "micro": 1e6, "cgs": 1e2, "nano": 1e9}[base]
+    mass = {"si": 1, "micro": 1e9, "cgs": 1e3, "nano": 1e12}[base]
+    mass = {"micro_liggghts": 1e15, "nano_liggghts": 1e21}.get(system, mass)  # LIGGGHTS: pg, ag
     time = {"si": 1, "micro": 1e6, "cgs": 1, "nano": 1e9}
-    time = 1 if system.endswith("_pygran") else time[system]  # PyGran's systems keep seconds
+    time = 1 if system.endswith("_pygran") else time[base]  # PyGran's systems keep seconds
     np.testing.assert_allclose(out.x.values, ds.x.values * length, rtol=1e-14)
     np.testing.assert_allclose(out.vx.values, ds.vx.values * length / time, rtol=1e-14)
     np.testing.assert_allclose(out.fx.values, ds.fx.values * mass * length / time**2, rtol=1e-14)
@@ -209,6 +211,7 @@ def test_dispatch_by_content(tmp_path, monkeypatch):
         "dt": 1e-5,
         "chunks": None,
         "align": "id",
+        "source_units": None,
     }
     assert seen[2][1] == {
         "units": "micro",

@@ -42,20 +42,38 @@ def require_particles(ds: xr.Dataset, path: str | os.PathLike) -> None:
 
 
 def units_of(ds: xr.Dataset, name: str) -> str | None:
-    """UDUNITS string of a variable: its ``units`` attribute, else the column's SI
-    units from :mod:`granxr.conventions` expressed in ``attrs["units_system"]``."""
+    """UDUNITS string of a variable: its ``units`` attribute, else what a variable
+    without units means (:func:`granxr.units.conversion_of`, the one rule of
+    ``to_units`` too): the column's SI units from :mod:`granxr.conventions` in the
+    variable's own ``attrs["units_system"]``, else the Dataset's. None when unknown.
+
+    Examples
+    --------
+    >>> import granxr
+    >>> ds = granxr.testing.make_trajectory(n_particles=2, n_frames=1, seed=0)
+    >>> cgs = ds.gran.to_units("cgs")
+    >>> _ = cgs.vx.attrs.pop("units")
+    >>> units_of(cgs, "vx")
+    'cm s-1'
+    >>> cgs["c_thing"] = cgs.x.copy(data=ds.x.values)  # values still in metres ...
+    >>> cgs.c_thing.attrs = {"units_system": "si"}  # ... and marked so (as readers do)
+    >>> units_of(cgs, "c_thing") is None, units_of(cgs, "box_lo")
+    (True, 'cm')
+    """
     units = ds[name].attrs.get("units")
     if isinstance(units, str):
         return units
-    from granxr.conventions import column_info
-    from granxr.units import SYSTEMS, conversion
+    from granxr.units import SYSTEMS, conversion, conversion_of
 
-    known = {"box_lo": "m", "box_hi": "m", "box_tilt": "m", "time": "s"}
-    units = known.get(name) or column_info(name).units
     system = ds.attrs.get("units_system", "si")
-    if units is None or system not in SYSTEMS:
-        return units
-    return conversion(units, system)[1]
+    own = ds[name].attrs.get("units_system", system)
+    known = {"box_lo": "m", "box_hi": "m", "box_tilt": "m", "time": "s"}
+    if name in known and own in SYSTEMS:
+        return conversion(known[name], own)[1]
+    if own not in SYSTEMS:
+        return None
+    _, attrs, why = conversion_of(name, ds[name].attrs, own, system, kind=ds[name].dtype.kind)
+    return attrs.get("units") if why is None else None
 
 
 def per_particle_vars(ds: xr.Dataset, fmt: str = "this format") -> list[str]:
