@@ -194,6 +194,7 @@ def open_dump_dataset(
     dt: float | None = None,
     refresh_index: bool = False,
     drop_variables: Iterable[str] | None = None,
+    source_units: str | None = None,
 ) -> xr.Dataset:
     """Lazy particles Dataset of text or ``.bin`` dumps; see :func:`granxr.open_trajectory`.
 
@@ -213,7 +214,7 @@ def open_dump_dataset(
     from granxr.io.dump.index import expand_paths
     from granxr.io.particles import check_options, particle_dataset, select_columns
 
-    check_options(units, align)
+    check_options(units, align, source_units)
     files, _ = expand_paths(paths)
     binary = looks_binary(files[0])
     series = index_series(paths, refresh=refresh_index, binary_columns=columns if binary else None)
@@ -253,13 +254,14 @@ def open_dump_dataset(
         boundary=series.boundary,
         label=series.label or None,
         chunks=chunks,
+        source_units=source_units,
     )
 
 
 class LiggghtsBackendEntrypoint(BackendEntrypoint):
     """``xr.open_dataset(path, engine="liggghts")`` for LIGGGHTS text and binary dumps.
 
-    Extra keyword arguments: ``units``, ``align``, ``columns``, ``dt``,
+    Extra keyword arguments: ``units``, ``source_units``, ``align``, ``columns``, ``dt``,
     ``refresh_index`` (as in :func:`granxr.open_trajectory`).
     """
 
@@ -269,6 +271,7 @@ class LiggghtsBackendEntrypoint(BackendEntrypoint):
         "filename_or_obj",
         "drop_variables",
         "units",
+        "source_units",
         "align",
         "columns",
         "dt",
@@ -285,10 +288,12 @@ class LiggghtsBackendEntrypoint(BackendEntrypoint):
         columns=None,
         dt=None,
         refresh_index: bool = False,
+        source_units: str | None = None,
     ) -> xr.Dataset:
         return open_dump_dataset(
             filename_or_obj,
             units=units,
+            source_units=source_units,
             align=align,
             columns=columns,
             dt=dt,

@@ -24,9 +24,10 @@ import xarray as xr
 
 from granxr.errors import LogFormatError
 
-__all__ = ["read_log", "timestep_from_log"]
+__all__ = ["read_log", "timestep_from_log", "units_from_log"]
 
 _TIMESTEP = re.compile(r"^\s*timestep\s+(\S+)")
+_UNITS = re.compile(r"^\s*units\s+([A-Za-z]\w*)\s*(?:#.*)?$")
 _LOOP = re.compile(
     r"^Loop time of\s+(\S+)\s+on\s+(\d+)\s+procs\s+for\s+(\d+)\s+steps\s+with\s+(\d+)\s+atoms"
 )
@@ -103,6 +104,55 @@ def timestep_from_log(path: str | os.PathLike) -> float | None:
         )
         return None
     return values[0]
+
+
+def units_from_log(path: str | os.PathLike) -> tuple[str, int] | None:
+    """The ``units`` style a LIGGGHTS log (or input deck) sets, and its line.
+
+    LIGGGHTS echoes the deck into its log, so ``units cgs`` there is the run's unit
+    system. A ``units ${u}`` line (a variable) is not a style; LIGGGHTS echoes its
+    substituted copy after it.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``log.liggghts`` (any name) or an input deck.
+
+    Returns
+    -------
+    (str, int) or None
+        The style as written (``"si"``, ``"cgs"``, ``"micro"``, ``"lj"``, ...) and its
+        one-based line; None when the file sets none (LIGGGHTS' default is ``lj``, and
+        a run that starts with ``read_restart`` has the units of its restart file).
+
+    Raises
+    ------
+    granxr.errors.UnitsError
+        The file sets different styles (the message names both lines).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> log = pathlib.Path(tempfile.mkdtemp()) / "log.liggghts"
+    >>> _ = log.write_text("units ${u}\\nunits\\tcgs\\nregion r block 0 1 0 1 0 1 units box\\n")
+    >>> units_from_log(log)
+    ('cgs', 2)
+    """
+    from granxr.errors import UnitsError
+
+    found: tuple[str, int] | None = None
+    for number, line in _lines(path):
+        match = _UNITS.match(line)
+        if match is None:
+            continue
+        if found is not None and match.group(1) != found[0]:
+            raise UnitsError(
+                f"{os.fspath(path)}: sets different unit styles ('units {found[0]}' at line "
+                f"{found[1]}, 'units {match.group(1)}' at line {number}); say which one the "
+                "files are in with source_units="
+            )
+        found = found or (match.group(1), number)
+    return found
 
 
 class _Block:

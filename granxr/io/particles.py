@@ -31,7 +31,7 @@ Examples
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import xarray as xr
@@ -45,29 +45,36 @@ __all__ = [
     "check_options",
     "select_columns",
     "saved_alignment",
+    "source_units_near",
     "timestep_near",
 ]
 
 ALIGNS = ("id", "row")
 
 
-def check_options(units: str, align: str) -> None:
-    """Refuse an unknown unit system or alignment (``ValueError``), as every reader does.
+def check_options(units: str, align: str, source_units: str | None = None) -> None:
+    """Refuse an unknown unit system, alignment or ``source_units`` style (``ValueError``),
+    as every reader does.
 
     Examples
     --------
-    >>> check_options("si", "id")
+    >>> check_options("si", "id", source_units="cgs")
     >>> check_options("si", "rows")
     Traceback (most recent call last):
     ...
     ValueError: align must be 'id' or 'row', not 'rows'
     """
-    from granxr.units import SYSTEMS
+    from granxr.units import LIGGGHTS_UNITS, SYSTEMS
 
     if align not in ALIGNS:
         raise ValueError(f"align must be 'id' or 'row', not {align!r}")
     if units not in SYSTEMS:
         raise ValueError(f"unknown unit system {units!r}; choose from {sorted(SYSTEMS)}")
+    if source_units is not None and source_units not in LIGGGHTS_UNITS:
+        raise ValueError(
+            f"source_units must be the LIGGGHTS 'units' style of the run, one of "
+            f"{sorted(LIGGGHTS_UNITS)}, not {source_units!r}"
+        )
 
 
 def select_columns(
@@ -142,6 +149,31 @@ granxr does not re-align saved files: open it with align='id'
     return written
 
 
+def _logs_near(files: Sequence[str]) -> Iterator[str]:
+    """Candidate run logs near ``files``, in the order :func:`timestep_near` describes."""
+    from granxr.io.sniff import sniff
+
+    inputs = {os.path.abspath(f) for f in files}
+    folder = os.path.dirname(os.path.abspath(files[0]))
+    folders = (folder, os.path.dirname(folder))
+    for candidate in folders:
+        for name in ("log.liggghts", "log.lammps"):
+            log = os.path.join(candidate, name)
+            if os.path.isfile(log):
+                yield log
+    for candidate in folders:
+        try:
+            names = sorted(os.listdir(candidate), key=lambda n: ("log" not in n.lower(), n))
+        except OSError:
+            continue
+        for name in names[:LOG_SEARCH_FILES]:
+            path = os.path.join(candidate, name)
+            if path in inputs or not os.path.isfile(path) or name in ("log.liggghts", "log.lammps"):
+                continue
+            if sniff(path).kind == "log":
+                yield path
+
+
 def timestep_near(files: Sequence[str]) -> float | None:
     """The timestep size from the run's log beside the files or one folder up.
 
@@ -149,7 +181,8 @@ def timestep_near(files: Sequence[str]) -> float | None:
     content (:func:`granxr.io.sniff.sniff`) among the other files of those two folders, names
     with ``log`` in them first, at most :data:`LOG_SEARCH_FILES` files per folder, so a run
     logged with ``-log run.txt`` (or its screen saved as ``liggghts.out``) still gives time.
-    A log that cannot be read gives no time (None), as a missing one does.
+    A log that cannot be read gives no time (None), as a missing one does. The value is in
+    the time unit of the run's ``units`` style (:func:`source_units_near`).
 
     Examples
     --------
@@ -158,35 +191,130 @@ def timestep_near(files: Sequence[str]) -> float | None:
     True
     """
     from granxr.io.log import timestep_from_log
-    from granxr.io.sniff import sniff
 
-    def dt_of(log: str) -> float | None:
+    for log in _logs_near(files):
         try:
             dt = timestep_from_log(log)
         except Exception:  # a log we cannot read just gives no time
-            return None
-        return float(dt) if dt else None
-
-    inputs = {os.path.abspath(f) for f in files}
-    folder = os.path.dirname(os.path.abspath(files[0]))
-    folders = (folder, os.path.dirname(folder))
-    for candidate in folders:
-        for name in ("log.liggghts", "log.lammps"):
-            log = os.path.join(candidate, name)
-            if os.path.isfile(log) and (dt := dt_of(log)):
-                return dt
-    for candidate in folders:
-        try:
-            names = sorted(os.listdir(candidate), key=lambda n: ("log" not in n.lower(), n))
-        except OSError:
             continue
-        for name in names[:LOG_SEARCH_FILES]:
-            path = os.path.join(candidate, name)
-            if path in inputs or not os.path.isfile(path):
-                continue
-            if sniff(path).kind == "log" and (dt := dt_of(path)):
-                return dt
+        if dt:
+            return float(dt)
     return None
+
+
+def source_units_near(files: Sequence[str], source_units: str | None = None) -> tuple[str, str]:
+    """The LIGGGHTS ``units`` style the files were written in, and where it comes from.
+
+    The run's log (found as for :func:`timestep_near`) echoes the deck's ``units``
+    line; without a log that sets one, the input decks (``in.*``) beside the files or
+    one folder up are read, when they agree. ``source_units`` (the option of
+    :func:`granxr.open_trajectory`) must agree with what they say; without either, the
+    files are read as SI. A run in ``units lj`` (LIGGGHTS' reduced units: the deck's
+    own numbers) is read as SI with a :class:`granxr.errors.UnitsWarning`, unless
+    ``source_units`` names the system of those numbers.
+
+    Parameters
+    ----------
+    files : sequence of str
+        The files read.
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The style the caller says the files are in.
+
+    Returns
+    -------
+    style : str
+        A key of :data:`granxr.units.LIGGGHTS_UNITS`.
+    origin : str
+        Where it comes from: ``"log <path> (line <n>)"``, ``"deck <path> (line <n>)"``,
+        ``"source_units="``, or ``"assumed: ..."`` (nothing beside the files says).
+
+    Raises
+    ------
+    granxr.errors.UnitsError
+        The log (or deck) says another style than ``source_units``, decks disagree, or
+        the run is in a style granxr does not read (``real``, ``metal``, ``electron``).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> run = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (run / "log.liggghts").write_text("LIGGGHTS (Version 3.8.0)\\nunits cgs\\n")
+    >>> source_units_near([str(run / "dump.t")])[0]
+    'cgs'
+    >>> source_units_near([tempfile.mkdtemp() + "/dump.t"], "micro")
+    ('micro', 'source_units=')
+    """
+    import glob
+
+    from granxr.errors import UnitsError, UnitsWarning
+    from granxr.io.log import units_from_log
+    from granxr.units import LIGGGHTS_UNITS
+
+    said: tuple[str, str] | None = None
+    for log in _logs_near(files):
+        try:
+            found = units_from_log(log)
+        except UnitsError:
+            raise
+        except Exception:  # a log we cannot read says nothing
+            continue
+        if found is not None:
+            said = (found[0], f"log {log} (line {found[1]})")
+            break
+    if said is None:
+        folder = os.path.dirname(os.path.abspath(files[0]))
+        decks = {}
+        for candidate in (folder, os.path.dirname(folder)):
+            for deck in sorted(glob.glob(os.path.join(candidate, "in.*")))[:LOG_SEARCH_FILES]:
+                try:
+                    found = units_from_log(deck) if os.path.isfile(deck) else None
+                except UnitsError:
+                    raise
+                except Exception:
+                    found = None
+                if found is not None:
+                    decks[deck] = found
+        styles = {style for style, _ in decks.values()}
+        if len(styles) > 1 and source_units not in styles:
+            listed = ", ".join(f"{d}: units {s}" for d, (s, _) in decks.items())
+            raise UnitsError(
+                f"{files[0]}: the input decks beside it set different unit styles ({listed}); "
+                "say which one the files are in with source_units="
+            )
+        for deck, (style, line) in decks.items():
+            if len(styles) == 1 or style == source_units:
+                said = (style, f"deck {deck} (line {line})")
+                break
+    if said is None:
+        if source_units is not None:
+            return source_units, "source_units="
+        return "si", "assumed: no LIGGGHTS log or input deck beside the files sets units"
+    style, origin = said
+    if source_units is not None:
+        if style not in (source_units, "lj"):
+            raise UnitsError(
+                f"{files[0]}: source_units={source_units!r}, but the run's {origin} says "
+                f"'units {style}'; drop source_units= or correct it"
+            )
+        return source_units, "source_units=" if style == "lj" else origin
+    if style == "lj":
+        import warnings
+
+        warnings.warn(
+            UnitsWarning(
+                f"{files[0]}: the run's {origin} says 'units lj' (LIGGGHTS' reduced units: "
+                "the deck's own numbers); its values are read as SI. Pass source_units= "
+                "(si, cgs, micro, nano) to name the system those numbers are in"
+            ),
+            stacklevel=4,
+        )
+        return "si", f"assumed: the run's {origin} says 'units lj'"
+    if style not in LIGGGHTS_UNITS:
+        raise UnitsError(
+            f"{files[0]}: the run's {origin} says 'units {style}'; granxr reads runs in "
+            f"{', '.join(sorted(LIGGGHTS_UNITS))} (pass source_units= if the values are in one)"
+        )
+    return style, origin
 
 
 #: Files per folder that :func:`timestep_near` sniffs for a log by content (bounded, so a
@@ -230,37 +358,37 @@ def _integers(values) -> np.ndarray:
     return values if values.dtype.kind in "iu" else values.astype(np.int64)
 
 
-def _unconverted(attrs: Mapping, units: str | None) -> str | None:
-    """Why a float variable stays as read in ``units`` (as :func:`granxr.units.to_units`)."""
-    from granxr.units import parse_units
-
-    if units is None:
-        return None
-    if not isinstance(attrs.get("units"), str):
-        return None if units == "si" else "no units"
-    try:
-        parse_units(attrs["units"])
-    except ValueError:
-        return f"units {attrs['units']!r} not understood"
-    return None
-
-
 def _variable(
-    name: str, data, units: str | None, stored: Mapping | None, extra: Mapping | None, fill
+    name: str,
+    data,
+    units: str | None,
+    stored: Mapping | None,
+    extra: Mapping | None,
+    fill,
+    source: str,
+    plain: str,
 ) -> tuple[xr.Variable, str | None]:
     """One ``(frame, particle)`` variable in ``units``: attrs, fill and (lazy) conversion,
-    and why it was left as read (None when it was converted or has nothing to convert)."""
+    and why it was left as read (None when it was converted or has nothing to convert).
+
+    A column of a LIGGGHTS file is labelled with its units in ``source`` (the run's
+    system); a variable without units is in ``plain`` (:func:`granxr.units.conversion_of`).
+    """
+    from granxr.units import conversion, conversion_of
+
     dtype = np.dtype(data.dtype)
     if stored is not None:  # a saved file's own attributes, exactly
         attrs = dict(stored)
     else:
-        attrs = {**variable_attrs(name), **(extra or {})}
+        attrs = dict(variable_attrs(name))
+        if source != "si" and isinstance(attrs.get("units"), str):
+            attrs["units"] = conversion(attrs["units"], source)[1]  # what the run wrote
+        attrs.update(extra or {})
         if dtype.kind in "iu":
             attrs.setdefault("comment", f"absent particles hold the fill value {fill}")
-    why = _unconverted(attrs, units) if dtype.kind == "f" else None
-    factor = _in_units(attrs, units) if why is None else 1.0
-    if dtype.kind != "f":
-        factor = 1.0  # counts, flags, ids and labels have no unit to convert
+    why, factor = None, 1.0
+    if dtype.kind == "f" and units is not None:  # counts, flags, ids, labels: no unit
+        factor, attrs, why = conversion_of(name, attrs, units, plain)
     if isinstance(data, np.ndarray):
         values = data * factor if factor != 1.0 else data
         array = values.astype(dtype, copy=False)
@@ -298,12 +426,14 @@ def particle_dataset(
     others: xr.Dataset | None = None,
     chunks: Mapping[str, int] | int | str | None = None,
     log: bool = True,
+    source_units: str | None = None,
 ) -> xr.Dataset:
     """Build a particles Dataset (DESIGN §2.1) from per-frame arrays.
 
-    Every value handed in is in the units its attributes name: the SI units of
-    :mod:`granxr.conventions` for the variables of a dump or VTK file, a saved
-    file's own units where ``var_attrs`` gives them. The result is in ``units``.
+    Every value handed in is in the units its attributes name: the units of
+    :mod:`granxr.conventions` in the run's system (:func:`source_units_near`) for
+    the variables of a dump or VTK file, a saved file's own units where
+    ``var_attrs`` gives them. The result is in ``units``.
 
     Parameters
     ----------
@@ -362,9 +492,13 @@ def particle_dataset(
     chunks : mapping, int or "auto", optional
         Dask chunks of the result (None: lazily indexed, not dask).
     log : bool
-        With neither ``dt`` nor ``time``, take the timestep size from a LIGGGHTS
-        log near ``files`` (:func:`timestep_near`). Saved files pass False: their
-        time is what they store.
+        The files are a LIGGGHTS run's own output: find its unit system
+        (:func:`source_units_near`) and, with neither ``dt`` nor ``time``, its
+        timestep size (:func:`timestep_near`) in its log. Saved files pass False:
+        their units and time are what they store.
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The LIGGGHTS ``units`` style of the run (checked against its log); only
+        with ``log=True``.
 
     Returns
     -------
@@ -390,9 +524,25 @@ def particle_dataset(
     >>> ds.x.values.tolist(), ds.x.attrs, ds.time.values.tolist(), ds.time.attrs["units"]
     ([[1.5e-06, 4e-06]], {'units': 'm'}, [2e-06], 's')
     """
+    from granxr.units import LIGGGHTS_UNITS, conversion
+
     var_attrs = var_attrs or {}
     extra_attrs = extra_attrs or {}
     fills = fills or {}
+    style = origin = None
+    if log:  # a run's own files: the system LIGGGHTS wrote them in
+        style, origin = source_units_near(files, source_units)
+    elif source_units is not None:
+        from granxr.errors import UnitsError
+
+        raise UnitsError(
+            f"{files[0]}: source_units= is for LIGGGHTS output; a saved file ({format}) "
+            "carries its own units"
+        )
+    source = LIGGGHTS_UNITS[style] if style else "si"
+    # the system of variables without units: a saved file's, else the run's
+    plain = source if global_attrs is None else global_attrs.get("units_system", "si")
+    length = conversion("m", source)[1]
 
     def made(name: str, default: dict) -> tuple[float, dict]:
         """Attributes of a variable the builder makes (stored ones win), and its factor."""
@@ -403,7 +553,7 @@ def particle_dataset(
     for name, data in variables.items():
         fill = fills.get(name, INT_FILL)
         data_vars[name], why = _variable(
-            name, data, units, var_attrs.get(name), extra_attrs.get(name), fill
+            name, data, units, var_attrs.get(name), extra_attrs.get(name), fill, source, plain
         )
         if why is not None:
             problems[name] = why
@@ -417,12 +567,12 @@ def particle_dataset(
             ("box_lo", box_lo, "box lower bound"),
             ("box_hi", box_hi, "box upper bound"),
         ):
-            factor, attrs = made(name, {"units": "m", "long_name": text})
+            factor, attrs = made(name, {"units": length, "long_name": text})
             data_vars[name] = xr.Variable(("frame", "spatial"), _scaled(values, factor), attrs)
     if (box_lo is not None and box_hi is not None) or "spatial" in var_attrs:  # or stored
         coords["spatial"] = ("spatial", np.array(["x", "y", "z"]), made("spatial", {})[1])
     if box_tilt is not None:
-        factor, attrs = made("box_tilt", {"units": "m", "long_name": "box tilt factors"})
+        factor, attrs = made("box_tilt", {"units": length, "long_name": "box tilt factors"})
         data_vars["box_tilt"] = xr.Variable(("frame", "tilt"), _scaled(box_tilt, factor), attrs)
     if box_tilt is not None or "tilt" in var_attrs:
         coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]), made("tilt", {})[1])
@@ -446,12 +596,12 @@ def particle_dataset(
             _integers(natoms),
             made("natoms", {"long_name": "atoms in frame"})[1],
         )
+    dt_units = "s"  # dt= is in seconds; the log's timestep in the run's time unit
     if dt is None and time is None and log:
         dt = timestep_near(files)
+        dt_units = conversion("s", source)[1]
     if dt is not None:
-        from granxr.units import conversion
-
-        time_factor, time_units = conversion("s", units) if units else (1.0, "s")
+        time_factor, time_units = conversion(dt_units, units) if units else (1.0, dt_units)
         coords["time"] = (
             "frame",
             timesteps * float(dt) * time_factor,
@@ -464,7 +614,7 @@ def particle_dataset(
         if units is not None:
             from granxr.units import to_units
 
-            others = to_units(others, units)
+            others = to_units(others.assign_attrs(units_system=plain), units)
         for name, var in others.variables.items():
             (coords if name in others.coords else data_vars)[name] = var
     if global_attrs is not None:
@@ -482,6 +632,9 @@ def particle_dataset(
         }
         if units is None:  # the file's own units, whatever they are
             del attrs["units_system"]
+        if style is not None:
+            attrs["source_units"] = style
+            attrs["source_units_from"] = origin
         if label:
             attrs["label"] = label
     if order:

@@ -32,6 +32,7 @@ def open_trajectory(
     chunks: Mapping[str, int] | int | str | None = None,
     dt: float | None = None,
     refresh_index: bool = False,
+    source_units: str | None = None,
 ) -> xr.Dataset:
     """Open LIGGGHTS particle output as a lazy Dataset (dims ``frame``, ``particle``).
 
@@ -48,7 +49,8 @@ def open_trajectory(
         natural sort), ``"post/dump.%.*.txt"`` (one file per processor, merged
         into one frame), or a list of files of one run.
     units : {"si", "micro", "cgs", "nano"}
-        Unit system of the returned values (LIGGGHTS output is read as SI).
+        Unit system of the returned values (any key of :data:`granxr.units.SYSTEMS`),
+        converted from the run's own system (``source_units``).
     align : {"id", "row"}
         ``"id"``: ``particle`` is the sorted union of atom ids, so
         ``ds.sel(particle=42)`` follows one grain. ``"row"``: ``particle`` is
@@ -65,6 +67,14 @@ def open_trajectory(
         ``log.liggghts`` beside the dump (or one folder up) when it is there.
     refresh_index : bool
         Rebuild the cached frame index.
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The LIGGGHTS ``units`` style of the run that wrote the files (``micro``
+        is LIGGGHTS' um/us/pg, ``nano`` nm/ns/ag). Default: the ``units`` line
+        the run's log echoes (found as for ``dt``), else the input decks
+        (``in.*``) beside the files, else SI (LIGGGHTS' default ``lj`` is read as
+        SI with a :class:`granxr.errors.UnitsWarning`). Attributes
+        ``source_units`` and ``source_units_from`` say which and why. Saved files
+        (H5MD, NetCDF) carry their own units and refuse it.
 
     Returns
     -------
@@ -77,6 +87,9 @@ def open_trajectory(
     ------
     granxr.errors.DumpFormatError
         Malformed dump (the message names file, frame and line).
+    granxr.errors.UnitsError
+        ``source_units`` differs from the run's log (or deck), or the run's style is
+        not one granxr reads.
     FileNotFoundError
         No file matches.
 
@@ -97,7 +110,7 @@ def open_trajectory(
     from granxr.io.paths import expand
     from granxr.io.sniff import TRAJECTORY, check_opener, sniff
 
-    check_options(units, align)
+    check_options(units, align, source_units)
     found = expand(paths, what="particle file")
     files = found.files
     if isinstance(paths, (str, os.PathLike)) and os.path.isdir(paths):
@@ -120,9 +133,22 @@ def open_trajectory(
 
         # refresh_index: a VTK series has no cached index (every open reads the files)
         return open_vtk_trajectory(
-            paths, units=units, columns=columns, dt=dt, chunks=chunks, align=align
+            paths,
+            units=units,
+            columns=columns,
+            dt=dt,
+            chunks=chunks,
+            align=align,
+            source_units=source_units,
         )
     if kind.kind in ("h5md", "netcdf-cf"):
+        if source_units is not None:
+            from granxr.errors import UnitsError
+
+            raise UnitsError(
+                f"{first}: source_units={source_units!r} is for LIGGGHTS output; a saved "
+                f"file ({kind.kind}) carries its own units (open it without source_units=)"
+            )
         # refresh_index: saved files are read directly, there is no index to rebuild
         return _open_saved(files, kind.kind, units, align, columns, chunks, dt)
     return open_dump_dataset(
@@ -133,6 +159,7 @@ def open_trajectory(
         chunks=chunks,
         dt=dt,
         refresh_index=refresh_index,
+        source_units=source_units,
     )
 
 

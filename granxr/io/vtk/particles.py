@@ -283,6 +283,7 @@ def open_vtk_trajectory(
     deck: str | os.PathLike | None = None,
     progress: bool | None = None,
     align: str = "id",
+    source_units: str | None = None,
 ) -> xr.Dataset:
     """Open a series of particle VTK files as a particles Dataset.
 
@@ -295,8 +296,7 @@ def open_vtk_trajectory(
         sorted by the step in the file names; ``boundingBox`` files are used
         for the box, not as frames.
     units : {"si", "micro", "cgs", "nano"}
-        Unit system of the result (LIGGGHTS writes SI); values are converted
-        when read.
+        Unit system of the result; values are converted when read.
     columns : sequence of str, optional
         Keep only these variables (dump names, e.g. ``["x", "y", "z", "radius"]``).
     dt : float, optional
@@ -315,6 +315,9 @@ def open_vtk_trajectory(
         atom id; ``"row"`` makes ``particle`` the row in the file (padded to
         the largest frame) with ``id(frame, particle)`` a variable (-1 for
         files without an ``id`` array, which only this mode can read).
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The run's LIGGGHTS ``units`` style, as in :func:`granxr.open_trajectory`
+        (default: from the run's log, else SI).
 
     Returns
     -------
@@ -337,7 +340,7 @@ def open_vtk_trajectory(
     from granxr.io.particles import check_options
     from granxr.options import progress_enabled
 
-    check_options(units, align)
+    check_options(units, align, source_units)
     files = expand_vtk_paths(paths)
     entries: list[tuple[str, int | None]] = []
     if len(files) == 1 and _is_collection(files[0]):
@@ -370,7 +373,7 @@ def open_vtk_trajectory(
         deck_order, boundary = read_deck_order(d, [e[0] for e in entries])
         if deck_order is not None:
             break
-    return _assemble(frames, deck_order, columns, align, units, dt, boundary, chunks)
+    return _assemble(frames, deck_order, columns, align, units, dt, boundary, chunks, source_units)
 
 
 def _is_collection(path: str) -> bool:
@@ -402,7 +405,15 @@ def _sorted_union(id_sets: list[np.ndarray]) -> np.ndarray:
 
 
 def _assemble(
-    frames: list[_Frame], deck_order, keep, align: str, units: str, dt, boundary: str, chunks=None
+    frames: list[_Frame],
+    deck_order,
+    keep,
+    align: str,
+    units: str,
+    dt,
+    boundary: str,
+    chunks=None,
+    source_units: str | None = None,
 ) -> xr.Dataset:
     """The Dataset of a VTK series, built by :func:`granxr.io.particles.particle_dataset`."""
     from granxr.io.particles import particle_dataset, select_columns
@@ -467,4 +478,5 @@ def _assemble(
         boundary=boundary or "",
         extra_attrs=extra,
         chunks=chunks,
+        source_units=source_units,
     )
