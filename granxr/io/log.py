@@ -27,7 +27,7 @@ from granxr.errors import LogFormatError
 __all__ = ["read_log", "timestep_from_log", "units_from_log"]
 
 _TIMESTEP = re.compile(r"^\s*timestep\s+(\S+)")
-_UNITS = re.compile(r"^\s*units\s+([A-Za-z]\w*)\s*(?:#.*)?$")
+_UNITS = re.compile(rb"^[ \t]*units[ \t]+([A-Za-z]\w*)[ \t]*(?:#[^\n]*)?\r?$", re.MULTILINE)
 _LOOP = re.compile(
     r"^Loop time of\s+(\S+)\s+on\s+(\d+)\s+procs\s+for\s+(\d+)\s+steps\s+with\s+(\d+)\s+atoms"
 )
@@ -138,20 +138,29 @@ def units_from_log(path: str | os.PathLike) -> tuple[str, int] | None:
     >>> units_from_log(log)
     ('cgs', 2)
     """
+    import mmap
+
     from granxr.errors import UnitsError
 
     found: tuple[str, int] | None = None
-    for number, line in _lines(path):
-        match = _UNITS.match(line)
-        if match is None:
-            continue
-        if found is not None and match.group(1) != found[0]:
-            raise UnitsError(
-                f"{os.fspath(path)}: sets different unit styles ('units {found[0]}' at line "
-                f"{found[1]}, 'units {match.group(1)}' at line {number}); say which one the "
-                "files are in with source_units="
-            )
-        found = found or (match.group(1), number)
+    with open(path, "rb") as fh:
+        if os.fstat(fh.fileno()).st_size == 0:
+            return None
+        # one regex pass over the mapped bytes: a long log costs a scan, not a parse
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as text:
+            for match in _UNITS.finditer(text):
+                style = match.group(1).decode("ascii")
+                if found is not None and style == found[0]:
+                    continue
+                number = text[: match.start()].count(b"\n") + 1
+                if found is None:
+                    found = (style, number)
+                else:
+                    raise UnitsError(
+                        f"{os.fspath(path)}: sets different unit styles ('units {found[0]}' "
+                        f"at line {found[1]}, 'units {style}' at line {number}); say which "
+                        "one the files are in with source_units="
+                    )
     return found
 
 
