@@ -129,14 +129,19 @@ def _frame_search(
     sort: bool = True,
 ):
     """One frame's pair search: present rows, and pairs (row positions) meeting the criterion."""
-    pts = np.stack([np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)], axis=-1)
-    present = np.all(np.isfinite(pts), axis=1)
+    x, y, z = (np.asarray(v, float) for v in (x, y, z))
+    present = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
     if radius is not None:
         radius = np.asarray(radius, float)
         present &= np.isfinite(radius)
-    rows = np.flatnonzero(present)
-    pts = pts[rows]
-    rad = radius[rows] if radius is not None else None
+    pts = np.stack([x, y, z], axis=-1)
+    rad = radius
+    if present.all():  # the usual frame: no copies of the points and radii
+        rows = np.arange(len(present))
+    else:
+        rows = np.flatnonzero(present)
+        pts = pts[rows]
+        rad = radius[rows] if radius is not None else None
     box = None
     if lo is not None and hi is not None:
         box = SimulationBox.from_lohi(
@@ -174,12 +179,17 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
         normal[coincident] = COINCIDENT_NORMAL
     # a pair is periodic when its shortest image is not the plain difference of centres
     if box is not None and any(box.periodic) and len(a):
-        shift = vec - (pts[b] - pts[a])
+        shift = np.empty_like(vec)  # vec - (pts[b] - pts[a]), gathered column by column
+        for d in range(3):
+            column = pts[:, d]
+            np.subtract(vec[:, d], column[b] - column[a], out=shift[:, d])
         tol = 1e-9 * max(float(np.abs(pts).max()), 1.0)
         periodic = np.einsum("ij,ij->i", shift, shift) > tol * tol
     else:
         periodic = np.zeros(len(a), dtype=bool)
-    row_ids = np.asarray(ids)[rows]
+    row_ids = np.asarray(ids)
+    if len(rows) != len(row_ids):
+        row_ids = row_ids[rows]
     i_id, j_id = row_ids[a], row_ids[b]
     swap = i_id > j_id  # ids need not be in row order (align="row")
     if swap.any():
@@ -189,8 +199,8 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
         i_id, j_id, dist, normal, periodic = (v[key] for v in (i_id, j_id, dist, normal, periodic))
         overlap = None if overlap is None else overlap[key]
     return {
-        "i": i_id.astype(np.int64),
-        "j": j_id.astype(np.int64),
+        "i": i_id.astype(np.int64, copy=False),
+        "j": j_id.astype(np.int64, copy=False),
         "distance": dist,
         "overlap": overlap,
         "normal": normal,
@@ -355,16 +365,20 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
         parts = [r[name] for r in results]
         if not parts:
             return np.empty((0, *shape_tail))
-        return np.concatenate(parts)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)  # one frame: no copy
 
     length_units = ds["x"].attrs.get("units", "m")
     data = {
         "i": (
             "contact",
-            cat("i").astype(np.int64),
+            cat("i").astype(np.int64, copy=False),
             {"long_name": "id of the first particle (i < j)"},
         ),
-        "j": ("contact", cat("j").astype(np.int64), {"long_name": "id of the second particle"}),
+        "j": (
+            "contact",
+            cat("j").astype(np.int64, copy=False),
+            {"long_name": "id of the second particle"},
+        ),
         "distance": (
             "contact",
             cat("distance"),
@@ -377,7 +391,7 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
         ),
         "periodic": (
             "contact",
-            cat("periodic").astype(np.int64),
+            cat("periodic").astype(np.int64, copy=False),
             {"units": "1", "long_name": "1 if the pair spans a periodic boundary"},
         ),
         "ncontacts": ("step", counts, {"long_name": "contacts per frame"}),
