@@ -546,6 +546,94 @@ def test_dask_process_workers_read_the_same_file(shared_dump, tmp_path):
     assert _digest(busy) == _digest(quiet)
 
 
+def _subset(ref, **isel):
+    """``ref.isel(**isel)`` with its ``natoms`` counted again (the dump writer uses it)."""
+    part = ref.isel(**isel)
+    return part.assign_coords(natoms=part.x.notnull().sum("particle"))
+
+
+def _one_frame_task(path, frame: int):
+    """The dask array of one frame of ``x`` (its graph: the lazy column and one getitem)."""
+    ds = granxr.open_trajectory(path, dt=1e-5, chunks={"frame": 1})
+    return ds.x.data.blocks[frame], ds
+
+
+@pytest.mark.parametrize("gap", [False, True])
+def test_a_lazy_frame_task_pickles_as_file_and_frame(shared_dump, tmp_path, gap):
+    """A task that reads a frame pickles to the file's index (paths, per-frame offsets), not
+    to data: as small for 3000 particles as for 30 (the 3000 ids were 2 x 24 kB of it), and
+    it reads the same values in the process that unpickles it."""
+    cloudpickle = pytest.importorskip("cloudpickle")
+    path, ref = shared_dump
+    if gap:  # ids 1..1000 and 2001..3000: two runs
+        ref = _subset(ref, particle=np.r_[0:1000, 2000:3000])
+        path = Path(granxr.testing.write_dump(ref, tmp_path / "gap.dump", shuffle=True))
+    tiny = granxr.testing.write_dump(_subset(ref, particle=slice(0, 30)), tmp_path / "tiny.dump")
+    task, ds = _one_frame_task(path, 7)
+    blob = cloudpickle.dumps(task)
+    tiny_blob = cloudpickle.dumps(_one_frame_task(tiny, 7)[0])
+    assert len(blob) - len(tiny_blob) < 1000, (len(blob), len(tiny_blob))
+    granxr._cache.FRAMES.clear()
+    back = cloudpickle.loads(blob)
+    np.testing.assert_array_equal(back.compute(scheduler="synchronous"), ref.x.values[7:8])
+    np.testing.assert_array_equal(back.compute(scheduler="synchronous"), task.compute())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_packed_ids_unpack_to_the_same_array(seed):
+    from granxr.io.backend import _pack_ids, _unpack_ids
+
+    rng = np.random.default_rng(seed)
+    cases = [
+        np.arange(1, 5001),
+        np.unique(rng.integers(0, 10**6, 3000)),  # many gaps: kept as an array
+        np.concatenate([np.arange(1, 400), np.arange(900, 2000), [5000]]),
+        np.arange(3, 9, dtype=np.int32),
+        np.array([7]),
+        np.zeros(0, np.int64),
+    ]
+    for ids in cases:
+        packed = _pack_ids(ids)
+        back = _unpack_ids(_pickle_roundtrip(packed))
+        assert back.dtype == ids.dtype
+        np.testing.assert_array_equal(back, ids)
+    assert not isinstance(_pack_ids(cases[0]), np.ndarray)  # one run, packed
+    assert isinstance(_pack_ids(cases[1]), np.ndarray)
+
+
+def _pickle_roundtrip(obj):
+    import pickle
+
+    return pickle.loads(pickle.dumps(obj))
+
+
+@pytest.mark.timeout(60)
+def test_a_local_cluster_parses_on_its_workers(shared_dump, tmp_path, monkeypatch):
+    """coordination() over the frames of a dump on LocalCluster(processes=True, 2 workers):
+    the same numbers as one process, and the client parses nothing (its parser raises)."""
+    distributed = pytest.importorskip("distributed")
+    ref = _subset(shared_dump[1], frame=slice(0, 4), particle=slice(0, 400))
+    path = granxr.testing.write_dump(ref, tmp_path / "small.dump", shuffle=True)
+    ds = granxr.open_trajectory(path, dt=1e-5, chunks={"frame": 1})
+    with dask.config.set(scheduler="synchronous"):
+        quiet = ds.gran.coordination().compute()
+    assert float(quiet.sum()) > 0
+    granxr._cache.FRAMES.clear()
+
+    def no_parse_here(*args, **kwargs):
+        raise AssertionError("the client parsed a frame")
+
+    monkeypatch.setattr("granxr.io.backend.read_series_frame", no_parse_here)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster),
+    ):
+        busy = ds.gran.coordination().compute()
+    np.testing.assert_array_equal(busy.values, quiet.values)
+
+
 def test_no_granxr_module_unpickles_files():
     """Every ``np.load`` in the package passes ``allow_pickle=False``; nothing uses pickle,
     marshal or shelve to read files (dask pickling of objects in memory is not file input)."""

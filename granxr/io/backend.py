@@ -27,6 +27,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 from collections.abc import Iterable, Mapping, Sequence
@@ -49,8 +50,66 @@ _LOCK = threading.RLock()
 _PARSING: dict[tuple, threading.Lock] = {}  # one lock per frame being parsed
 
 
+def _pack_ids(ids: np.ndarray):
+    """Sorted distinct ids as runs of consecutive values ``(dtype, starts, lengths)``.
+
+    LIGGGHTS ids are mostly ``1..N`` (one run), so a lazy array pickles to dask workers
+    as the file and its frame offsets, not as ``N`` ids. Ids with many gaps stay an array.
+
+    Examples
+    --------
+    >>> packed = _pack_ids(np.array([1, 2, 3, 7, 8]))
+    >>> packed[1].tolist(), packed[2].tolist()
+    ([1, 7], [3, 2])
+    >>> _unpack_ids(packed).tolist()
+    [1, 2, 3, 7, 8]
+    """
+    ids = np.asarray(ids)
+    if ids.ndim != 1 or ids.dtype.kind not in "iu" or len(ids) < 2:
+        return ids
+    breaks = np.flatnonzero(np.diff(ids) != 1) + 1
+    if 4 * len(breaks) > len(ids):
+        return ids
+    first = np.concatenate([[0], breaks])
+    lengths = np.diff(np.concatenate([first, [len(ids)]]))
+    return (ids.dtype.str, ids[first].astype(np.int64), lengths.astype(np.int64))
+
+
+def _unpack_ids(packed) -> np.ndarray:
+    """The id array :func:`_pack_ids` packed (the same values and dtype)."""
+    if isinstance(packed, np.ndarray):
+        return packed
+    dtype, starts, lengths = packed
+    offset = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+    return (np.arange(int(lengths.sum()), dtype=np.int64) + offset).astype(np.dtype(dtype))
+
+
 class _Source:
-    """Everything a worker needs to parse frames: index, alignment, columns (values in SI)."""
+    """Everything a worker needs to parse frames: index, alignment, columns (values in SI).
+
+    It pickles as the files' index (paths, frame offsets, counts, boxes) with the particle
+    ids packed into runs (:func:`_pack_ids`): a dask task that reads a frame carries the
+    file and the frame, not data.
+    """
+
+    def __getstate__(self) -> dict:
+        series = self.series
+        state = dict(self.__dict__)
+        state["series"] = dataclasses.replace(
+            series,
+            ids=_pack_ids(series.ids),
+            files=[dataclasses.replace(f, ids=_pack_ids(f.ids)) for f in series.files],
+        )
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        series = state["series"]
+        state["series"] = dataclasses.replace(
+            series,
+            ids=_unpack_ids(series.ids),
+            files=[dataclasses.replace(f, ids=_unpack_ids(f.ids)) for f in series.files],
+        )
+        self.__dict__.update(state)
 
     def __init__(self, series: SeriesIndex, align: str, names: list[str]):
         self.series = series
