@@ -130,8 +130,11 @@ def test_resume_state_of_runs_that_cannot_resume(tmp_path):
 
 
 # LIGGGHTS writes its log in blocks of about 4 kB: with a thermo row every 20 steps a block
-# holds about 1000 steps, so a run of FINE steps in stage b is seen (and killed) partway
-FINE = 8000
+# holds about 1000 steps, so a run of FINE steps in stage b is seen (and killed) partway.
+# On an idle machine LIGGGHTS runs these 50 grains at ~150 steps per ms, and the killer sees
+# a log past 2500 only some 1000 steps (or, for two partitions, the slower one's) later:
+# FINE is long enough that the run is still going when it is killed
+FINE = 32000
 
 
 def fine_scene():

@@ -44,6 +44,7 @@ import dataclasses
 import json
 import os
 import re
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -143,17 +144,29 @@ def restart_files(workdir: str | os.PathLike) -> list[tuple[int, Path]]:
     return sorted(found.items())
 
 
-def _last_logged_step(log: Path) -> int | None:
-    """The last whole thermo row's step of a (killed) run's log, or None."""
+_CUT_LOG_LOCK = threading.Lock()
+
+
+def _read_cut_log(path: Path):
+    """:func:`granxr.read_log` of a log whose last row a kill may have cut (that row is left
+    out, without read_log's warning: expected here). ``warnings.catch_warnings`` changes the
+    process's filters, so threads (a sweep resumes runs side by side) take turns here: one
+    thread leaving it would otherwise drop the filter of another still inside."""
     import warnings
 
-    from granxr.errors import LogFormatError
     from granxr.io.log import read_log
 
+    with _CUT_LOG_LOCK, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
+        return read_log(path)
+
+
+def _last_logged_step(log: Path) -> int | None:
+    """The last whole thermo row's step of a (killed) run's log, or None."""
+    from granxr.errors import LogFormatError
+
     try:
-        with warnings.catch_warnings():  # a killed run's last row is cut: left out, expected
-            warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
-            steps = read_log(log)["step"].values
+        steps = _read_cut_log(log)["step"].values
     except (OSError, LogFormatError, KeyError):
         return None
     return int(steps.max()) if len(steps) else None
@@ -404,12 +417,9 @@ def run_counts(workdir: str | os.PathLike) -> dict[str, Any]:
     >>> c["inserted"], c["requested"], c["lost"], int(c["atoms"].step[-1])
     (50, 50, 0, 3500)
     """
-    import warnings
-
     import numpy as np
 
     from granxr.errors import LogFormatError
-    from granxr.io.log import read_log
     from granxr.simulation.runner import _tally
 
     workdir = Path(workdir).absolute()
@@ -417,10 +427,7 @@ def run_counts(workdir: str | os.PathLike) -> dict[str, Any]:
     steps, counts, messages = [], [], []
     for d, end in zip(_segment_dirs(workdir), ends, strict=True):
         try:
-            with warnings.catch_warnings():  # a killed part's last row is cut: left out
-                warnings.filterwarnings("ignore", ".*last thermo row is incomplete",
-                                        UserWarning)  # fmt: skip
-                log = read_log(d / LOG)
+            log = _read_cut_log(d / LOG)  # a killed part's last row is cut: left out
         except (OSError, LogFormatError):
             continue
         keep = slice(None) if end is None else log["insertion_step"].values <= end
@@ -668,11 +675,8 @@ def run_thermo(workdir: str | os.PathLike):
     >>> int(run_thermo(d)["step"][-1])
     3000
     """
-    import warnings
-
     import xarray as xr
 
-    from granxr.io.log import read_log
     from granxr.simulation.results import _thermo
 
     workdir = Path(workdir).absolute()
@@ -681,10 +685,7 @@ def run_thermo(workdir: str | os.PathLike):
     for d, end in zip(_segment_dirs(workdir), ends, strict=True):
         if not (d / LOG).is_file():
             continue
-        with warnings.catch_warnings():  # a killed segment's last row is cut: left out
-            warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
-            log = read_log(d / LOG)
-        log = _thermo(log)
+        log = _thermo(_read_cut_log(d / LOG))  # a killed segment's last row is cut: left out
         if end is not None:
             log = log.isel(step=(log["step"].values < end).nonzero()[0])
         logs.append(log)
