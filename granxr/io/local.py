@@ -235,6 +235,8 @@ def open_contacts(
     keywords: Sequence[str] | str | None = None,
     kind: str | None = None,
     sort: bool = True,
+    units: str = "si",
+    source_units: str | None = None,
     progress: bool | None = None,
 ) -> xr.Dataset:
     """Open contact output (``dump local`` text or ``dump local/gran/vtk``) as a Dataset.
@@ -263,6 +265,15 @@ def open_contacts(
     sort : bool
         Sort the contacts of each frame by ``(i, j)`` (walls: ``(i, wall,
         triangle)``). LIGGGHTS writes them in memory order.
+    units : {"si", "micro", "cgs", "nano"}
+        Unit system of the result. The files hold the numbers of the run's own
+        ``units`` style (``units cgs``: cm, dyn): it is found in the run's log (or
+        ``in.*`` deck) beside the files or one folder up, as for particles
+        (:func:`granxr.io.particles.source_units_near`), else SI, and said in
+        ``attrs["source_units"]`` and ``attrs["source_units_from"]``.
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The run's ``units`` style, when no log or deck beside the files says it
+        (checked against them: a disagreement is a :class:`granxr.errors.UnitsError`).
     progress : bool, optional
         Progress bar over the files (default: the global option).
 
@@ -288,6 +299,9 @@ def open_contacts(
     ------
     granxr.errors.LocalFormatError
         Malformed files, naming file, frame and line.
+    granxr.errors.UnitsError
+        ``source_units`` differs from the run's log (or deck), or the run's style is one
+        granxr does not read.
 
     Examples
     --------
@@ -317,6 +331,9 @@ def open_contacts(
         check_opener(files[0], CONTACTS)  # a particle dump is not read as "contacts"
     if kind is not None and kind not in ("pair", "wall"):
         raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
+    from granxr.io.particles import check_options, in_run_units
+
+    check_options(units, "id", source_units)
     show = progress_enabled(progress) and len(files) > 1
     iterator = files
     if show:
@@ -363,7 +380,8 @@ def open_contacts(
                     k,
                 )
             )
-    return _build_dataset(records, files, sort=sort)
+    # the numbers of the run's own units: labelled so, then expressed in `units`
+    return in_run_units(_build_dataset(records, files, sort=sort), files, source_units, units)
 
 
 def _build_dataset(records, files, *, sort: bool) -> xr.Dataset:

@@ -352,6 +352,7 @@ def open_mesh(
     *,
     block: str | None = None,
     units: str = "si",
+    source_units: str | None = None,
     progress: bool | None = None,
 ) -> xr.Dataset:
     """Open a wall-mesh series (or one mesh file) as a mesh Dataset.
@@ -368,7 +369,15 @@ def open_mesh(
         default: every triangle-mesh block, concatenated, with ``mesh(cell)``
         telling them apart.
     units : {"si", "micro", "cgs", "nano"}
-        Unit system of the result (LIGGGHTS writes SI).
+        Unit system of the result. The files hold the numbers of the run's own
+        ``units`` style (``units cgs``: centimetres, dyn/cm2): it is found in the run's
+        log (or ``in.*`` deck) beside the files or one folder up, as for particles
+        (:func:`granxr.io.particles.source_units_near`), else SI, and said in
+        ``attrs["source_units"]`` and ``attrs["source_units_from"]``.
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The run's ``units`` style, when no log or deck beside the files says it (it is
+        checked against them: a disagreement is a :class:`granxr.errors.UnitsError`).
+        An input STL is taken to be in the run's units (a deck's ``scale`` is not applied).
     progress : bool, optional
         Progress bar for long series (default: the ``progress`` option).
 
@@ -382,6 +391,9 @@ def open_mesh(
     granxr.errors.VTKFormatError, granxr.errors.STLFormatError
         Malformed files, cells other than triangles or hexahedra (or a mix), or
         frames whose cell count or cell type differs.
+    granxr.errors.UnitsError
+        ``source_units`` differs from the run's log (or deck), or the run's style is one
+        granxr does not read.
 
     Examples
     --------
@@ -395,8 +407,10 @@ def open_mesh(
     >>> granxr.open_mesh(p).area.values.tolist()
     [2.0]
     """
+    from granxr.io.particles import check_options, in_run_units
     from granxr.options import progress_enabled
 
+    check_options(units, "id", source_units)
     entries = _entries(paths)
     from granxr.io.sniff import MESH, check_opener
 
@@ -409,12 +423,8 @@ def open_mesh(
     frames = [_read_frame(p, s, block) for p, s in iterator]
     for fr in frames:
         _stl_order(fr)
-    ds = _assemble(frames)
-    if units != "si":
-        from granxr.units import to_units
-
-        ds = to_units(ds, units)
-    return ds
+    # the numbers of the run's own units: labelled so, then expressed in `units`
+    return in_run_units(_assemble(frames), [fr.path for fr in frames], source_units, units)
 
 
 def _assemble(frames: Sequence[_MeshFrame]) -> xr.Dataset:

@@ -46,6 +46,7 @@ __all__ = [
     "select_columns",
     "saved_alignment",
     "source_units_near",
+    "in_run_units",
     "timestep_near",
 ]
 
@@ -315,6 +316,62 @@ def source_units_near(files: Sequence[str], source_units: str | None = None) -> 
             f"{', '.join(sorted(LIGGGHTS_UNITS))} (pass source_units= if the values are in one)"
         )
     return style, origin
+
+
+def in_run_units(
+    ds: xr.Dataset, files: Sequence[str], source_units: str | None = None, units: str | None = "si"
+) -> xr.Dataset:
+    """A Dataset read from a LIGGGHTS run's files, labelled in the run's units, in ``units``.
+
+    The readers of meshes and contacts build their Dataset with the values as the files
+    hold them and ``units`` attributes in SI; the run's system (:func:`source_units_near`,
+    the same rule as for particles) relabels them (``m`` becomes ``cm`` for ``units cgs``),
+    ``attrs`` get ``units_system``, ``source_units`` and ``source_units_from``, and the
+    result is converted to ``units`` (:func:`granxr.units.to_units`; None keeps the run's).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Fresh from a reader (its attributes are relabelled in place).
+    files : sequence of str
+        The files read (where the log or deck is looked for).
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The run's ``units`` style, checked against its log (:func:`source_units_near`).
+    units : str or None
+        The unit system of the result.
+
+    Returns
+    -------
+    xarray.Dataset
+
+    Raises
+    ------
+    granxr.errors.UnitsError
+        As :func:`source_units_near`.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> ds = xr.Dataset({"points": ("cell", [2.0], {"units": "m"})})
+    >>> files = [tempfile.mkdtemp() + "/wall.vtk"]
+    >>> out = in_run_units(ds, files, "cgs")
+    >>> out.points.values.tolist(), out.points.attrs["units"], out.attrs["source_units"]
+    ([0.02], 'm', 'cgs')
+    >>> in_run_units(ds, files, "cgs", units=None).points.attrs["units"]
+    'cm'
+    """
+    from granxr.units import LIGGGHTS_UNITS, conversion, to_units
+
+    style, origin = source_units_near(files, source_units)
+    system = LIGGGHTS_UNITS[style]
+    if system != "si":
+        for variable in ds.variables.values():
+            if isinstance(variable.attrs.get("units"), str):
+                variable.attrs["units"] = conversion(variable.attrs["units"], system)[1]
+    ds.attrs.update(units_system=system, source_units=style, source_units_from=origin)
+    if units is not None and units != system:
+        ds = to_units(ds, units)
+    return ds
 
 
 #: Files per folder that :func:`timestep_near` sniffs for a log by content (bounded, so a
