@@ -1,19 +1,31 @@
-"""Contacts benchmark: granxr against scipy cKDTree, OVITO, freud and PyGran (same run, medians).
+"""Contacts and per-frame analyses as a user meets them: granxr against OVITO, scipy, freud.
 
-Dense packings are generated (jittered FCC lattice of polydisperse spheres, ~6
-contacts per grain) and cached in ``benchmarks/_data/``. Every tool runs in its
-own subprocess (pinned to one core with ``taskset`` for the one-core rows),
-finds every pair with ``overlap = r_i + r_j - d > 0`` and returns them as
-``i < j``; the sorted pair sets are compared by digest against granxr's.
+Part 1, contacts in one frame of a dense polydisperse packing (jittered FCC, ~6 contacts per
+grain; ``--particles``, default 100,000), walls and periodic, on one core (``taskset -c 0``,
+every thread pool at 1): granxr's bare pair search (``find_pairs``) and ``ds.gran.contacts()``
+beside OVITO's ``CutoffNeighborFinder``, scipy's ``cKDTree.query_pairs`` and freud's
+``AABBQuery`` (when installed). Each tool is timed
+
+* warm, in one process per box after four warm-up calls (JIT load, imports, caches), the
+  tools round-robin so load changes hit all alike; and
+* as a whole fresh process (``python -c``: interpreter, imports, the packing loaded, one
+  call), rounds interleaving the tools, beside a process that only loads the packing.
+
+Every tool returns its touching pairs (``r_i + r_j - d > 0``) as ``i < j``; the sorted pair
+set is compared with the numpy oracle (``find_pairs(..., backend="numpy")``) and the run
+stops (AssertionError) if a granxr pair set differs.
+
+Part 2, ``coordination()`` over the frames of a large dump (bench_read.py's full size:
+100,000 particles x 50 frames x 19 columns, ~800 MB, generated once in ``benchmarks/_data``)
+opened with ``chunks={"frame": 1}``, so that every task parses its frame from the file on the
+worker: one process (dask's synchronous scheduler) against ``dask.distributed.LocalCluster``
+with 1 and 2 worker processes of one thread, all columns and the 4 it needs (``columns=``),
+rounds interleaved, results checked equal. The machine's load average is printed with it.
 
 Usage::
 
-    python benchmarks/bench_analysis.py --sizes 10000 100000 1000000 --repeat 5 \\
-        --dask-frames 50 --update-readme
-
-Peers that are not importable (or fail) are reported as such in the table. Run
-it from a Python environment that has them (``pip install ovito freud-analysis
-pygran``); granxr itself must be importable.
+    nice -n 5 python benchmarks/bench_analysis.py --update-readme
+    python benchmarks/bench_analysis.py --particles 10000 --rounds 2 --dask-frames 6  # quick
 """
 
 from __future__ import annotations
@@ -23,7 +35,6 @@ import hashlib
 import json
 import os
 import shutil
-import statistics
 import subprocess
 import sys
 import time
@@ -36,17 +47,14 @@ import _harness  # noqa: E402  (the benchmarks' shared timing and README helpers
 
 HERE = Path(__file__).resolve().parent
 DATA = HERE / "_data"
-README = HERE / "README.md"
 HEADING = "## Neighbours"
-
-
-NOTES = (
-    "Notes: freud computes in float32, so a few pairs at exactly touching distance differ "
-    "('+0 pairs' = same count, different set), and it has no pair queries in non-periodic "
-    "boxes; PyGran's Neighbors has no periodic boundaries and loops over pairs in Python, "
-    "so it runs only at the smaller sizes with walls. The dask rows compare one process "
-    "with two worker processes on a machine whose two cores were shared with other jobs."
-)
+ONE_CORE_ENV = {
+    "NUMBA_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OVITO_THREAD_COUNT": "1",
+}
 
 # ---------------------------------------------------------------- data ----
 
@@ -188,22 +196,15 @@ def run_freud(pos, rad, length, periodic):
     return go
 
 
-def run_pygran(pos, rad, length, periodic):
-    if periodic:
-        raise RuntimeError("PyGran Neighbors has no periodic boundaries")
-    from types import SimpleNamespace
+def run_oracle(pos, rad, length, periodic):
+    from granxr.analysis.geometry import SimulationBox
+    from granxr.analysis.neighbors import find_pairs
 
-    from pygran_analysis.equilibrium import Neighbors
-
-    particles = SimpleNamespace(x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], radius=rad)
+    box = SimulationBox.from_lohi([0, 0, 0], length, None, (periodic,) * 3)
 
     def go():
-        nb = Neighbors(particles)
-        ov = nb._overlaps  # rows (overlap, i, j) of pairs with d <= r_i + r_j
-        i = ov[:, 1].astype(np.int64)
-        j = ov[:, 2].astype(np.int64)
-        keep = ov[:, 0].astype(float) > 0
-        return np.minimum(i, j)[keep], np.maximum(i, j)[keep]
+        i, j, _ = find_pairs(pos, box, 2 * rad.max(), radii=rad, backend="numpy")
+        return i, j
 
     return go
 
@@ -211,292 +212,296 @@ def run_pygran(pos, rad, length, periodic):
 TOOLS = {
     "granxr find_pairs": run_granxr,
     "granxr ds.gran.contacts()": run_granxr_dataset,
-    "scipy cKDTree.query_pairs": run_ckdtree,
     "OVITO CutoffNeighborFinder": run_ovito,
+    "scipy cKDTree.query_pairs": run_ckdtree,
     "freud AABBQuery": run_freud,
-    "PyGran 1.4 Neighbors": run_pygran,
 }
+GRANXR = ("granxr find_pairs", "granxr ds.gran.contacts()")
+WARMUP = 4  # "auto" searches the first 300,000 points with numpy before loading numba
 
 
-def worker(n: int, periodic: bool, repeat: int, threads: int, tools: list[str]) -> dict:
-    """Time several tools in one process, round-robin, so load changes hit all alike."""
-    if any(t.startswith("freud") for t in tools):
-        try:
-            import freud
-
-            freud.parallel.set_num_threads(threads)
-        except ImportError:
-            pass
+def warm_worker(n: int, periodic: bool, rounds: int) -> dict:
+    """Warm in-process timings of every tool, round-robin; digests of their pair sets."""
     pos, rad, length = packing(n)
-    results, runners = {}, {}
-    for tool in tools:
+    oracle = run_oracle(pos, rad, length, periodic)()
+    out = {"oracle": digest(*oracle), "oracle_pairs": int(len(oracle[0])), "n": len(pos)}
+    runners = {}
+    for tool, make in TOOLS.items():
         try:
-            go = TOOLS[tool](pos, rad, length, periodic)
-            first = go()  # warm-up: JIT load, imports, caches
+            go = make(pos, rad, length, periodic)
+            for _ in range(WARMUP):
+                found = go()
             runners[tool] = go
-            results[tool] = {
-                "pairs": int(len(first[0])),
-                "digest": digest(*first),
-                "n": len(pos),
-                "times": [],
-                "cpu": [],
-            }
+            out[tool] = {"digest": digest(*found), "pairs": int(len(found[0])), "times": []}
         except Exception as err:  # a peer that does not install or run: say so
-            results[tool] = {"error": f"{type(err).__name__}: {err}"[:120]}
-    for rnd in range(repeat):
+            out[tool] = {"error": f"{type(err).__name__}: {err}"[:100]}
+    for _ in range(rounds):
         for tool, go in runners.items():
-            if tool.startswith("PyGran") and rnd > 0:
-                continue  # one run: it loops over pairs in Python
-            t0, c0 = time.perf_counter(), time.process_time()
+            t0 = time.perf_counter()
             go()
-            results[tool]["times"].append(time.perf_counter() - t0)
-            results[tool]["cpu"].append(time.process_time() - c0)
-    for res in results.values():
-        if "times" in res:
-            res["median"] = statistics.median(res.pop("times"))
-            res["cpu_median"] = statistics.median(res.pop("cpu"))
-    return results
+            out[tool]["times"].append(time.perf_counter() - t0)
+    return out
 
 
-def spawn(n, periodic, repeat, threads, tools, timeout):
-    env = dict(
-        os.environ,
-        NUMBA_NUM_THREADS=str(threads),
-        OMP_NUM_THREADS=str(threads),
-        OVITO_THREAD_COUNT=str(threads),
-        OPENBLAS_NUM_THREADS="1",
-    )
-    cmd = [sys.executable, __file__, "--worker", json.dumps([n, periodic, repeat, threads, tools])]
-    if threads == 1 and shutil.which("taskset"):
-        cmd = ["taskset", "-c", "0", *cmd]
-    try:
-        out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {t: {"error": f"over {timeout} s"} for t in tools}
+def pinned(cmd: list[str]) -> list[str]:
+    return ["taskset", "-c", "0", *cmd] if shutil.which("taskset") else cmd
+
+
+def spawn_warm(n: int, periodic: bool, rounds: int, timeout: int) -> dict:
+    cmd = pinned([sys.executable, __file__, "--worker", json.dumps([n, periodic, rounds])])
+    env = dict(os.environ, **ONE_CORE_ENV)
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
     if out.returncode != 0:
-        last = (out.stderr.strip().splitlines() or ["?"])[-1]
-        return {t: {"error": last[:120]} for t in tools}
+        raise RuntimeError(f"warm worker failed: {out.stderr.strip()[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def fresh_code(n: int, periodic: bool, tool: str | None) -> str:
+    """A whole process: pin to core 0, load the packing, call the tool once (None: no call)."""
+    call = "" if tool is None else f"B.TOOLS[{tool!r}](pos, rad, length, {periodic!r})()\n"
+    return (
+        "import os, sys\n"
+        "os.sched_setaffinity(0, {0})\n"
+        f"sys.path.insert(0, {str(HERE)!r})\n"
+        "import bench_analysis as B\n"
+        f"pos, rad, length = B.packing({n})\n" + call
+    )
+
+
+def contacts_part(n: int, rounds: int, timeout: int) -> list[str]:
+    """Part 1: the table rows (warm and fresh, walls and periodic)."""
+    packing(n)  # generated once, before anything is timed
+    load = [os.getloadavg()[0]]
+    warm = {p: spawn_warm(n, p, rounds, timeout) for p in (False, True)}
+    for periodic, res in warm.items():
+        for tool in GRANXR:  # the benchmark's own check: granxr finds the oracle's pairs
+            assert res[tool].get("digest") == res["oracle"], (periodic, tool, res[tool])
+    saved = {k: os.environ.get(k) for k in ONE_CORE_ENV}
+    os.environ.update(ONE_CORE_ENV)  # inherited by the fresh processes
+    try:
+        cases = [(p, t) for p in (False, True) for t in TOOLS if "error" not in warm[p][t]]
+        codes = {(p, t): fresh_code(n, p, t) for p, t in cases}
+        codes[(None, None)] = fresh_code(n, False, None)
+        for code in codes.values():  # bytecode and page cache, not counted
+            _harness.time_fresh_process(code, 1, warmup=0)
+        fresh = {key: [] for key in codes}
+        for _ in range(rounds):
+            for key, code in codes.items():
+                fresh[key].append(_harness.time_fresh_process(code, 1, warmup=0).median)
+            load.append(os.getloadavg()[0])
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    base = _harness.spread(fresh[(None, None)])
+    rows = [
+        f"Contacts in one frame of {warm[False]['n']:,} particles, one core; load average "
+        f"{min(load):.1f}-{max(load):.1f} during the run (2 cores, shared). A fresh process "
+        f"that only imports numpy and loads the packing takes {base.median:.2f} s "
+        f"({base.low:.2f}-{base.high:.2f}); 'fresh - that' is the tool's own first call "
+        "with its imports.",
+        "",
+        "| box | tool | warm ms, median (min-max) | speed vs OVITO, warm | fresh process s "
+        "(min-max) | fresh - that, s | pairs | same pairs as the numpy oracle |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for periodic in (False, True):
+        res = warm[periodic]
+        box = "periodic" if periodic else "walls"
+        ovito = res["OVITO CutoffNeighborFinder"]
+        t_ovito = _harness.spread(ovito["times"]).median if "times" in ovito else float("nan")
+        for tool in TOOLS:
+            r = res[tool]
+            if "error" in r:
+                rows.append(f"| {box} | {tool} | not run: {r['error']} | | | | | |")
+                continue
+            w = _harness.spread(r["times"])
+            f = _harness.spread(fresh[(periodic, tool)])
+            same = (
+                "yes"
+                if r["digest"] == res["oracle"]
+                else (f"**no** ({r['pairs'] - res['oracle_pairs']:+d} pairs)")
+            )
+            rows.append(
+                f"| {box} | {tool} | {w.ms()} | {t_ovito / w.median:.2f}x | "
+                f"{f.median:.2f} ({f.low:.2f}-{f.high:.2f}) | {f.median - base.median:.2f} | "
+                f"{r['pairs']} | {same} |"
+            )
+    return rows
 
 
 # ----------------------------------------------------------------- dask ----
 
-
-def frame_positions(n: int, k: int) -> np.ndarray:
-    """Frame k of a lazily 'read' trajectory: the cached packing, jittered (runs in the task)."""
-    base, _, length = packing(n)
-    rng = np.random.default_rng(1000 + k)
-    return np.mod(base + rng.normal(0, 0.005, base.shape), length)
+FOUR = ["x", "y", "z", "radius"]
 
 
-def _warm_up() -> None:
+def _warm_worker_kernels(path: str) -> None:
+    """Load the parse and pair kernels in a worker (as a long-lived cluster has them)."""
+    import granxr
     from granxr.analysis.neighbors import find_pairs
 
     find_pairs(np.random.default_rng(0).random((5000, 3)), None, 0.05, backend="numba")
+    granxr.open_trajectory(path)["x"].isel(frame=0).load()
+    _clear_frames()
 
 
-def dask_run(n: int, frames: int) -> list[str]:
-    """coordination() over many frames: one process vs dask.distributed, 2 workers."""
+def _clear_frames() -> None:
+    from granxr import _cache
+
+    _cache.FRAMES.clear()
+
+
+def _frames_cached() -> int:
+    from granxr import _cache
+
+    return len(_cache.FRAMES)
+
+
+def big_dump() -> Path:
+    import bench_read
+
+    n, frames, columns = bench_read.SIZES["full"]
+    path = DATA / f"bench_{n}x{frames}.dump"
+    if not path.exists():
+        DATA.mkdir(exist_ok=True)
+        bench_read.generate(path, n, frames, columns)
+    return path
+
+
+def dask_part(frames: int, rounds: int) -> list[str]:
+    """Part 2: coordination() over dump frames, one process vs LocalCluster of 1 and 2 workers."""
     import dask
-    import dask.array as da
     import distributed
-    import xarray as xr
 
-    import granxr  # noqa: F401
+    import granxr
 
-    base, rad, length = packing(n)
-
-    def lazy_ds(frames=frames):
-        parts = [
-            da.from_delayed(dask.delayed(frame_positions)(n, k), base.shape, float)
-            for k in range(frames)
-        ]
-        pos = da.stack(parts).rechunk({0: 1, 1: -1, 2: -1})
-        return xr.Dataset(
-            {c: (("frame", "particle"), pos[:, :, k]) for k, c in enumerate("xyz")}
-            | {
-                "radius": (
-                    ("frame", "particle"),
-                    da.broadcast_to(rad, (frames, len(rad))).rechunk({0: 1}),
-                )
-            },
-            coords={"frame": np.arange(frames), "particle": np.arange(len(rad))},
-            attrs={"boundary": "pp pp pp"},
-        ).assign(
-            box_lo=(("frame", "spatial"), np.zeros((frames, 3))),
-            box_hi=(("frame", "spatial"), np.tile(length, (frames, 1))),
-        )
-
-    # one thread per task everywhere: the speed-up is then the workers' own
+    path = big_dump()
+    granxr.open_trajectory(path)  # the frame index on disk before anything is timed
+    os.environ.update(ONE_CORE_ENV)  # one thread per task, inherited by the workers
     import numba
 
     numba.set_num_threads(1)
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by the worker processes
-    rows = []
-    with dask.config.set(scheduler="synchronous"):
-        lazy_ds(2).gran.coordination().compute()  # warm-up
-        t0 = time.perf_counter()
-        serial = lazy_ds().gran.coordination().compute()
-    t_serial = time.perf_counter() - t0
-    rows.append(f"| synchronous scheduler, 1 process, 1 thread | {t_serial:.2f} | 1.00 |")
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as client,
-    ):
-        client.run(_warm_up)  # load the JIT-compiled kernels in every worker first
-        lazy_ds(4).gran.coordination().compute()  # and warm the scheduler and workers
-        t0 = time.perf_counter()
-        par = lazy_ds().gran.coordination().compute()
-        t_dist = time.perf_counter() - t0
-    assert np.array_equal(serial.values, par.values)
-    rows.append(
-        f"| dask.distributed LocalCluster, 2 workers x 1 thread | {t_dist:.2f} | "
-        f"{t_serial / t_dist:.2f} |"
-    )
+
+    def analysis(columns, nframes=frames):
+        ds = granxr.open_trajectory(path, chunks={"frame": 1}, columns=columns)
+        return ds.isel(frame=slice(0, nframes)).gran.coordination()
+
+    results, times, parsed = {}, {}, {}
+    load = [os.getloadavg()[0]]
+    clusters = {
+        k: distributed.LocalCluster(
+            n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        for k in (1, 2)
+    }
+    clients = {k: distributed.Client(c, set_as_default=False) for k, c in clusters.items()}
+    try:
+        for client in clients.values():
+            client.run(_warm_worker_kernels, str(path))
+            analysis(FOUR, 2).compute(scheduler=client)
+        with dask.config.set(scheduler="synchronous"):
+            _warm_worker_kernels(str(path))
+            analysis(FOUR, 2).compute()
+        configs = ["1 process (synchronous)", "LocalCluster 1 worker", "LocalCluster 2 workers"]
+        for _ in range(rounds):
+            for label, columns in (("all 19 columns", None), ("4 columns", FOUR)):
+                for config in configs:
+                    key = (label, config)
+                    if config.startswith("1 process"):
+                        _clear_frames()
+                        t0 = time.perf_counter()
+                        with dask.config.set(scheduler="synchronous"):
+                            z = analysis(columns).compute()
+                        times.setdefault(key, []).append(time.perf_counter() - t0)
+                        _clear_frames()
+                    else:
+                        client = clients[1 if "1 worker" in config else 2]
+                        client.run(_clear_frames)
+                        t0 = time.perf_counter()
+                        z = analysis(columns).compute(scheduler=client)
+                        times.setdefault(key, []).append(time.perf_counter() - t0)
+                        parsed[key] = sum(client.run(_frames_cached).values())
+                        client.run(_clear_frames)
+                    ref = results.setdefault(label, z.values)
+                    assert np.array_equal(ref, z.values, equal_nan=True), key
+                    load.append(os.getloadavg()[0])
+    finally:
+        for client in clients.values():
+            client.close()
+        for cluster in clusters.values():
+            cluster.close()
+    rows = [
+        f"coordination() over {frames} frames of a {path.stat().st_size / 1e6:.0f} MB dump "
+        "(100,000 particles x 19 columns, `chunks={'frame': 1}`: each task parses its frame "
+        f"from the file on its worker); {rounds} interleaved rounds; load average "
+        f"{min(load):.1f}-{max(load):.1f} during the run (2 cores, shared). 'frames parsed' "
+        "counts the frames in the workers' caches after the run (a frame whose variables "
+        "ran on both workers is parsed on both).",
+        "",
+        "| columns opened | scheduler | s, median (min-max) | speed-up vs 1 process | "
+        "frames parsed |",
+        "|---|---|---|---|---|",
+    ]
+    for label in ("all 19 columns", "4 columns"):
+        one = _harness.spread(times[(label, "1 process (synchronous)")]).median
+        for config in configs:
+            t = _harness.spread(times[(label, config)])
+            rows.append(
+                f"| {label} | {config} | {t.median:.2f} ({t.low:.2f}-{t.high:.2f}) | "
+                f"{one / t.median:.2f} | {parsed.get((label, config), frames)} |"
+            )
     return rows
 
 
 # ----------------------------------------------------------------- main ----
 
 
+def versions() -> str:
+    import platform
+
+    found = [f"Python {platform.python_version()}"]
+    for mod in ("numpy", "scipy", "numba", "ovito", "freud", "dask", "distributed"):
+        try:
+            m = __import__(mod)
+            found.append(f"{mod} {getattr(m, '__version__', getattr(m, 'version', '?'))}")
+        except Exception:
+            found.append(f"{mod} not installed")
+    return ", ".join(found)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument(
-        "--pygran-max",
-        type=int,
-        default=100_000,
-        help="largest size PyGran runs at (it loops over pairs in Python)",
-    )
-    ap.add_argument("--dask-frames", type=int, default=50)
-    ap.add_argument("--dask-particles", type=int, default=100_000)
+    ap.add_argument("--particles", type=int, default=100_000)
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds (median)")
+    ap.add_argument("--dask-frames", type=int, default=50, help="0: no dask part")
+    ap.add_argument("--dask-rounds", type=int, default=3)
     ap.add_argument("--timeout", type=int, default=900)
     ap.add_argument("--update-readme", action="store_true")
-    ap.add_argument("--dask-only", action="store_true", help="only the dask run (no README)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        n, periodic, repeat, threads, tools = json.loads(args.worker)
-        print(json.dumps(worker(n, periodic, repeat, threads, tools)))
+        n, periodic, rounds = json.loads(args.worker)
+        print(json.dumps(warm_worker(n, periodic, rounds)))
         return
-
-    if args.dask_only:
-        print("\n".join(dask_run(args.dask_particles, args.dask_frames)))
-        return
-
-    lines = []
-    plan, results = [], {}
-    for n in args.sizes:
-        for periodic in (False, True):
-            one_core = [
-                t
-                for t in TOOLS
-                if not (t.startswith("PyGran") and (n > args.pygran_max or periodic))
-            ]
-            two_core = ["granxr find_pairs", "OVITO CutoffNeighborFinder"]
-            for threads, tools in ((1, one_core), (2, two_core)):
-                got = spawn(n, periodic, args.repeat, threads, tools, args.timeout)
-                for tool in tools:
-                    plan.append((n, periodic, tool, threads))
-                    results[(n, periodic, tool, threads)] = got[tool]
-                    print(n, periodic, tool, threads, got[tool], file=sys.stderr, flush=True)
-
-    lines.append(
-        "| N | box | tool | cores | ms | CPU ms | pairs | same pairs "
-        "| time / granxr (1 core) | CPU / granxr |"
-    )
-    lines.append("|---|---|---|---|---|---|---|---|---|---|")
-    for n, periodic, tool, threads in plan:
-        res = results[(n, periodic, tool, threads)]
-        ref = results.get((n, periodic, "granxr find_pairs", 1), {})
-        box = "periodic" if periodic else "walls"
-        if "error" in res:
-            lines.append(f"| {n} | {box} | {tool} | {threads} | fails: {res['error']} | | | | | |")
-            continue
-        same = (
-            "yes"
-            if res["digest"] == ref.get("digest")
-            else f"**no** ({res['pairs'] - ref.get('pairs', 0):+d} pairs)"
-        )
-        ratio = res["median"] / ref["median"] if "median" in ref else float("nan")
-        cpu_ratio = (
-            res["cpu_median"] / ref["cpu_median"]
-            if threads == 1 and "cpu_median" in ref
-            else float("nan")
-        )
-        cpu = f"{res['cpu_median'] * 1e3:.1f}" if threads == 1 else "(2 threads)"
-        lines.append(
-            f"| {res['n']} | {box} | {tool} | {threads} | {res['median'] * 1e3:.1f} | "
-            f"{cpu} | {res['pairs']} | {same} | {ratio:.2f} | "
-            + (f"{cpu_ratio:.2f} |" if threads == 1 else " |")
-        )
-
-    scaling = [
-        "",
-        "Scaling (granxr find_pairs, one core, walls): time per particle",
-        "",
-        "| N | ms | ns / particle |",
-        "|---|---|---|",
-    ]
-    for n in args.sizes:
-        res = results.get((n, False, "granxr find_pairs", 1), {})
-        if "median" in res:
-            scaling.append(
-                f"| {res['n']} | {res['median'] * 1e3:.1f} | {res['median'] / res['n'] * 1e9:.0f} |"
-            )
-    lines += scaling
+    rows = contacts_part(args.particles, args.rounds, args.timeout)
     if args.dask_frames:
-        lines += [
-            "",
-            f"coordination() over {args.dask_frames} frames of "
-            f"{packing(args.dask_particles)[0].shape[0]} particles (periodic), frames "
-            "generated lazily per task:",
-            "",
-            "| scheduler | s | speed-up |",
-            "|---|---|---|",
-        ]
-        try:
-            lines += dask_run(args.dask_particles, args.dask_frames)
-        except Exception as err:  # report, do not hide
-            lines.append(f"| dask run failed: {type(err).__name__}: {err} | | |")
-
-    import platform
-
-    versions = []
-    for mod in ("numpy", "scipy", "numba", "ovito", "freud", "pygran"):
-        try:
-            m = __import__(mod)
-            versions.append(f"{mod} {getattr(m, '__version__', getattr(m, 'version', '?'))}")
-        except Exception:
-            versions.append(f"{mod} not installed")
-    command = (
-        "python benchmarks/bench_analysis.py "
-        + " ".join(a for a in sys.argv[1:] if a != "--update-readme")
-        + " --update-readme"
-    )
+        rows += ["", *dask_part(args.dask_frames, args.dask_rounds)]
+    argv = [a for a in sys.argv[1:] if a != "--update-readme"]
+    command = "nice -n 5 python benchmarks/bench_analysis.py " + " ".join(argv)
     section = "\n".join(
         [
             HEADING,
             "",
-            "Contacts (every pair with overlap > 0) in one frame of a dense polydisperse packing "
-            "(jittered FCC, ~6 contacts per grain); median of "
-            f"{args.repeat} runs after a warm-up (PyGran: 1 run), the tools of a row group "
-            "timed round-robin in one process; one-core rows pinned with `taskset -c 0`. "
-            "Measured while other jobs ran on the machine (2 cores, Python "
-            f"{platform.python_version()}; {', '.join(versions)}). 'same pairs' compares the "
-            "sorted (i, j) set with granxr's; 'CPU ms' is the process CPU time of the one-core "
-            "runs, less sensitive than wall time to the other jobs.",
+            "Made by `benchmarks/bench_analysis.py` (its docstring says what each row times) "
+            f"on a shared 2-core machine ({versions()}). Ratios compare rows of the same run.",
             "",
             "```",
-            command,
+            command.strip() + " --update-readme",
             "```",
             "",
-            *lines,
-            "",
-            NOTES,
+            *rows,
             "",
         ]
     )
