@@ -91,6 +91,59 @@ def _with_time(ds: xr.Dataset, dt: float | None) -> xr.Dataset:
     return ds.assign_coords(time=(dim, steps * dt, {"units": "s", "long_name": "time"}))
 
 
+def _log_style(log: str | os.PathLike, source_units: str | None) -> str | None:
+    """The run's ``units`` style from its log (``source_units`` when it sets none).
+
+    The rules of :func:`granxr.io.particles.source_units_near` for one given log:
+    ``units lj`` is read as SI (None: the members say), ``source_units`` must agree.
+    """
+    from granxr.errors import UnitsError
+    from granxr.io.log import units_from_log
+    from granxr.units import LIGGGHTS_UNITS
+
+    found = units_from_log(log)
+    if found is None or found[0] == "lj":
+        return source_units
+    style, line = found
+    origin = f"log {os.fspath(log)} (line {line})"
+    if source_units is not None and style != source_units:
+        raise UnitsError(
+            f"{os.fspath(log)}: source_units={source_units!r}, but the run's {origin} says "
+            f"'units {style}'; drop source_units= or correct it"
+        )
+    if style not in LIGGGHTS_UNITS:
+        raise UnitsError(
+            f"{os.fspath(log)}: the run's {origin} says 'units {style}'; granxr reads runs in "
+            f"{', '.join(sorted(LIGGGHTS_UNITS))} (pass source_units= if the values are in one)"
+        )
+    return style
+
+
+def _assumed(ds: xr.Dataset) -> bool:
+    """The member was read as SI because nothing beside its files says its units."""
+    return str(ds.attrs.get("source_units_from", "")).startswith("assumed")
+
+
+def _saved(kind: str, source: _Source) -> bool:
+    """An already opened Dataset or a saved file (NetCDF, H5MD): it carries its own units."""
+    if isinstance(source, xr.Dataset):
+        return True
+    if kind != "particles" or (isinstance(source, (str, os.PathLike)) and os.path.isdir(source)):
+        return False
+    from granxr.io.paths import expand
+    from granxr.io.sniff import sniff
+
+    return sniff(expand(source, what="particle file").files[0]).kind in ("h5md", "netcdf-cf")
+
+
+def _seconds(dt: float, style: str | None) -> float:
+    """A timestep size in the time unit of the run's ``units`` style, in seconds."""
+    from granxr.units import LIGGGHTS_UNITS, conversion
+
+    system = LIGGGHTS_UNITS[style] if style is not None else "si"
+    return float(dt) * conversion(conversion("s", system)[1], "si")[0]
+
+
 def open_system(
     particles: _Source | None = None,
     meshes: Mapping[str, _Source] | None = None,
@@ -100,6 +153,7 @@ def open_system(
     bodies: _Source | None = None,
     deck: str | os.PathLike | None = None,
     dt: float | None = None,
+    source_units: str | None = None,
     progress: bool | None = None,
 ) -> xr.DataTree:
     """Open the particles, wall meshes, contacts and log of one run as a DataTree.
@@ -116,7 +170,9 @@ def open_system(
         (``{"pairs": ..., "walls": ...}``) gives ``/contacts/<name>``.
     log : path or Dataset, optional
         The ``log.liggghts``, read with :func:`granxr.read_log`. Its
-        timestep size fills ``time`` in the other parts unless ``dt`` is given.
+        timestep size (in the time unit of the run's ``units`` style: µs for
+        ``units micro``) fills ``time``, in seconds, in the other parts unless ``dt``
+        is given.
     bodies : path, glob, list or Dataset, optional
         Per-body (multisphere clump) output, opened with :func:`granxr.open_bodies`
         (with ``deck``): ``/bodies``, aligned on ``frame`` like the particles.
@@ -125,6 +181,12 @@ def open_system(
         keywords) and :func:`granxr.open_bodies` (the compute properties).
     dt : float, optional
         Timestep size in seconds (default: from the log, when given).
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The run's LIGGGHTS ``units`` style. Default: the ``units`` line of ``log``, else
+        what the members' own logs or decks say (:func:`granxr.io.particles.source_units_near`).
+        Every member read from files is opened in it (so the parts, all in SI, were
+        converted from the same system); a member read as SI only because nothing beside
+        its files said so is read again in the run's style.
     progress : bool, optional
         Progress bars while reading (default: the global option).
 
@@ -133,6 +195,12 @@ def open_system(
     xarray.DataTree
         Groups ``/particles``, ``/meshes/<name>``, ``/contacts``, ``/bodies``, ``/log``
         and ``/alignment`` (see the module docstring).
+
+    Raises
+    ------
+    granxr.errors.UnitsError
+        The members (or the log, or ``source_units``) say different ``units`` styles;
+        the message names both.
 
     Examples
     --------
@@ -146,27 +214,67 @@ def open_system(
     >>> tree["alignment"].present.sel(part="meshes/wall").values.tolist()
     [False, True, True]
     """
-    if dt is None and log is not None and not isinstance(log, xr.Dataset):
-        from granxr.io.log import timestep_from_log
+    from granxr.io.particles import check_options
 
-        dt = timestep_from_log(log)
+    check_options("si", "id", source_units)
+    style, log_dt = source_units, None
+    if log is not None and not isinstance(log, xr.Dataset):
+        style = _log_style(log, source_units)
+        if dt is None:
+            from granxr.io.log import timestep_from_log
 
-    nodes: dict[str, xr.Dataset] = {}
+            log_dt = timestep_from_log(log)  # in the run's time unit
+
+    members: dict[str, tuple[str, _Source, dict]] = {}  # node -> (kind, source, kwargs)
     if particles is not None:
-        kwargs = {} if dt is None or isinstance(particles, xr.Dataset) else {"dt": dt}
-        nodes["particles"] = _with_time(_open("particles", particles, **kwargs), dt)
+        members["particles"] = ("particles", particles, {} if dt is None else {"dt": dt})
     for name, source in (meshes or {}).items():
         _check_name(name)
-        kwargs = {} if isinstance(source, xr.Dataset) else {"progress": progress}
-        nodes[f"meshes/{name}"] = _with_time(_open("mesh", source, **kwargs), dt)
+        members[f"meshes/{name}"] = ("mesh", source, {"progress": progress})
     if contacts is not None:
         kwargs = {"deck": deck, "progress": progress}
         if isinstance(contacts, Mapping) and not isinstance(contacts, xr.Dataset):
             for name, source in contacts.items():
                 _check_name(name)
-                nodes[f"contacts/{name}"] = _with_time(_open("contacts", source, **kwargs), dt)
+                members[f"contacts/{name}"] = ("contacts", source, kwargs)
         else:
-            nodes["contacts"] = _with_time(_open("contacts", contacts, **kwargs), dt)
+            members["contacts"] = ("contacts", contacts, kwargs)
+    # every member in the run's units: the first one that knows them tells the others
+    nodes: dict[str, xr.Dataset] = {}
+    said: tuple[str, str] | None = None  # (style, who says it)
+    if style is not None:
+        said = (style, "source_units=" if source_units is not None else f"the log {log}")
+    saved = {path: _saved(kind, source) for path, (kind, source, _) in members.items()}
+    for path, (kind, source, kwargs) in members.items():
+        if saved[path]:
+            nodes[path] = _open(kind, source, **kwargs)
+        else:
+            nodes[path] = _open(kind, source, source_units=style, **kwargs)
+        found = nodes[path].attrs.get("source_units")
+        if found is None or (_assumed(nodes[path]) and not saved[path]):
+            continue
+        if said is None:
+            style, said = found, (found, path)
+        elif found != said[0]:
+            from granxr.errors import UnitsError
+
+            raise UnitsError(
+                f"open_system: {path} is in 'units {found}' "
+                f"({nodes[path].attrs.get('source_units_from', 'its attrs')}), but "
+                f"{said[1]} says 'units {said[0]}'; the parts of one run share its units "
+                "(pass source_units= or open the parts from the same run)"
+            )
+    for path, (kind, source, kwargs) in members.items():
+        if style is not None and not saved[path] and _assumed(nodes[path]):
+            nodes[path] = _open(kind, source, source_units=style, **kwargs)  # read again
+    if log_dt is not None:
+        dt = _seconds(log_dt, style)
+        if particles is not None and not saved["particles"]:
+            # the log given wins over the one found beside the dump (same time, in s)
+            steps = _steps(nodes["particles"])
+            time = (steps * dt, {"units": "s", "long_name": "simulation time"})
+            nodes["particles"] = nodes["particles"].assign_coords(time=("frame", *time))
+    nodes = {path: _with_time(ds, dt) for path, ds in nodes.items()}
     if bodies is not None:
         nodes["bodies"] = _with_time(_open("bodies", bodies, deck=deck), dt)
     if not nodes and log is None:
