@@ -25,6 +25,9 @@ one Dataset:
 * ``timestep(frame)`` from the step in the file names (a frame index for
   files without one, e.g. an input STL); ``mesh(cell)`` names the block or
   solid when several meshes are read together.
+* values in ``units`` (SI by default), converted from the run's own ``units`` style
+  (``units cgs``: cm), found beside the files as for particles
+  (:func:`granxr.io.particles.in_run_units`) or given by ``source_units=``.
 
 Triangles are put back in STL order by ``meshid`` when it was dumped and is
 unique (MPI runs write triangles grouped by owner rank); without ``meshid``
