@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import granxr
-from granxr.errors import UnitsError
+from granxr.errors import UnitsError, UnitsWarning
 from granxr.testing import make_trajectory, write_dump
 
 LOG_HEAD = "LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled 2026-01-01)\n"
@@ -94,6 +94,20 @@ def test_cgs_mesh_and_contacts_are_labelled_and_converted(tmp_path, seed):
     np.testing.assert_allclose(contacts.overlap.values, [1e-4, 1e-4], rtol=1e-15)
     np.testing.assert_allclose(contacts.distance.values, [0.19e-2] * 2, rtol=1e-15)
     np.testing.assert_allclose(raw.gran.to_units("si").force, contacts.force, rtol=1e-15)
+
+
+def test_contact_history_has_no_units_and_is_named_when_not_converted(tmp_path):
+    post = _synthetic_run(tmp_path, "units cgs\n")
+    text = (post / "pairs.local").read_text().replace("0 0 0 0.19 0 0 3 8 0 5 0 0 0.01", "")
+    head = text.split("ITEM: ENTRIES")[0]
+    columns = " ".join(f"c_p[{k}]" for k in range(1, 7))
+    (post / "hist.local").write_text(f"{head}ITEM: ENTRIES {columns}\n3 8 0 0.5 0 0\n")
+    with pytest.warns(UnitsWarning, match="history"):
+        si = granxr.open_contacts(post / "hist.local", keywords="id history")
+    assert "units" not in si.history.attrs and si.history.attrs["units_system"] == "cgs"
+    assert si.history.values[0].tolist() == [0.5, 0.0, 0.0]  # as written: not guessed
+    own = granxr.open_contacts(post / "hist.local", keywords="id history", units="cgs")
+    assert "units_system" not in own.history.attrs and own.attrs["units_system"] == "cgs"
 
 
 def test_an_si_run_is_unchanged_and_source_units_is_checked(tmp_path):

@@ -65,7 +65,9 @@ _ATTRS = {
     "force_normal": ("N", "normal contact force on particle i"),
     "force_tangential": ("N", "tangential contact force on particle i"),
     "torque": ("N m", "contact torque on particle i"),
-    "history": ("1", "contact history values (tangential spring for tangential history)"),
+    # no units: what the values are depends on the contact models (a tangential history
+    # is the spring's elongation, a length), so a conversion names it instead of guessing
+    "history": ("", "contact history values (tangential spring for tangential history)"),
     "contact_area": ("m2", "contact area"),
     "overlap": ("m", "overlap (delta); > 0 means touching"),
     "heat_flux": ("W", "conductive heat flux of the contact"),
