@@ -336,6 +336,18 @@ def contacts_part(n: int, rounds: int, timeout: int) -> list[str]:
 
 FOUR = ["x", "y", "z", "radius"]
 
+NOTES = (
+    "Notes: a fresh process's first `contacts()` on one 100k frame runs the numpy kernel (`ba"
+    'ckend="auto"` loads the numba kernels only after 300,000 points of searches in a process'
+    "), so the fresh rows show imports plus that kernel, the warm rows the numba one. freud c"
+    "omputes in float32 (a few pairs at exactly touching distance may differ) and has no pair"
+    " queries in non-periodic boxes; PyGran is no longer timed here (its pair loop is in Pyth"
+    "on: seconds per 100k frame). In the dask rows the four variables of a frame are four tas"
+    "ks, which the scheduler spreads over both workers, so a frame is often parsed on both ('"
+    "frames parsed' above 50) and its columns then travel between them; with the other jobs o"
+    "n the two cores that leaves two workers slower than one process."
+)
+
 
 def _warm_worker_kernels(path: str) -> None:
     """Load the parse and pair kernels in a worker (as a long-lived cluster has them)."""
@@ -502,6 +514,8 @@ def main() -> None:
             "```",
             "",
             *rows,
+            "",
+            NOTES,
             "",
         ]
     )
