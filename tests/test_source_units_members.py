@@ -314,3 +314,38 @@ def test_a_real_cgs_run_with_a_mesh_and_contacts_equals_the_si_run(real_runs):
     for path in ("particles", "meshes/floor", "contacts/pairs", "alignment"):
         np.testing.assert_allclose(cgs[path].time, si[path].time, rtol=1e-15)
     np.testing.assert_allclose(si["particles"].time[-1], 3000 * 1e-5, rtol=1e-15)
+
+
+BODIES = """\
+ITEM: TIMESTEP
+{step}
+ITEM: NUMBER OF ENTRIES
+1
+ITEM: BOX BOUNDS ff ff ff
+0 2
+0 2
+0 2
+ITEM: ENTRIES c_ms_xcm[1] c_ms_xcm[2] c_ms_xcm[3] c_ms_masstotal
+1.5 0.5 0.25 2.0
+"""
+
+
+@pytest.mark.parametrize("style, metres, kilograms", [("cgs", 1e-2, 1e-3), ("si", 1.0, 1.0)])
+def test_bodies_are_read_in_the_runs_units_alone_and_in_a_system(tmp_path, style, metres,
+                                                                 kilograms):  # fmt: skip
+    post = tmp_path / "post"
+    post.mkdir()
+    (tmp_path / "log.liggghts").write_text(LOG_HEAD + f"units {style}\n")
+    path = post / "bodies0.local"
+    path.write_text(BODIES.format(step=0))
+    ds = granxr.open_bodies(path)
+    assert ds.attrs["source_units"] == style
+    np.testing.assert_allclose(ds.position.values[0, 0], np.array([1.5, 0.5, 0.25]) * metres)
+    np.testing.assert_allclose(ds.mass.values[0, 0], 2.0 * kilograms)
+    kept = granxr.open_bodies(path, units=style)  # in the run's own units: as written
+    np.testing.assert_allclose(kept.position.values[0, 0], [1.5, 0.5, 0.25])
+    other = "si" if style == "cgs" else "cgs"
+    with pytest.raises(UnitsError):
+        granxr.open_bodies(path, source_units=other)
+    tree = granxr.open_system(bodies=path)
+    np.testing.assert_allclose(tree["bodies"].ds.position.values, ds.position.values)

@@ -117,6 +117,8 @@ def open_bodies(
     *,
     deck: str | os.PathLike | None = None,
     properties: Mapping[str, str] | None = None,
+    units: str = "si",
+    source_units: str | None = None,
 ) -> xr.Dataset:
     """Open per-body ``dump local`` output of ``compute multisphere`` as a body Dataset.
 
@@ -130,6 +132,13 @@ def open_bodies(
     properties : mapping, optional
         ``{compute id: property}`` (``{"msx": "xcm", "msq": "quat"}``), on top of the deck.
         Compute ids ``ms_<property>`` (``ms_xcm``) need neither.
+    units : {"si", "micro", "cgs", "nano"}
+        Unit system of the result. The files hold the numbers of the run's own
+        ``units`` style, found as for particles and contacts
+        (:func:`granxr.io.particles.source_units_near`), else SI.
+    source_units : {"si", "cgs", "micro", "nano"}, optional
+        The run's ``units`` style, when no log or deck beside the files says it
+        (checked against them: a disagreement is a :class:`granxr.errors.UnitsError`).
 
     Returns
     -------
@@ -160,8 +169,10 @@ def open_bodies(
     ('row', [[nan, nan, nan, nan], [1.0, 0.0, 0.0, 0.0]])
     """
     from granxr.io.dump.index import read_local
+    from granxr.io.particles import check_options, in_run_units
     from granxr.io.paths import expand
 
+    check_options(units, "id", source_units)
     files = expand(paths, what="body file").files
     props = dict(_deck_properties(deck)) if deck is not None else {}
     props.update(properties or {})
@@ -195,7 +206,7 @@ def open_bodies(
         raise LocalFormatError("no complete frame", path=files[0])
     frames.sort(key=lambda f: int(f.timestep))
     cols, colmap = layout
-    return _build(frames, colmap, files)
+    return in_run_units(_build(frames, colmap, files), files, source_units, units)
 
 
 def _build(frames, colmap, files) -> xr.Dataset:

@@ -239,6 +239,8 @@ def open_system(
                 members[f"contacts/{name}"] = ("contacts", source, kwargs)
         else:
             members["contacts"] = ("contacts", contacts, kwargs)
+    if bodies is not None:
+        members["bodies"] = ("bodies", bodies, {"deck": deck})
     # every member in the run's units: the first one that knows them tells the others
     nodes: dict[str, xr.Dataset] = {}
     said: tuple[str, str] | None = None  # (style, who says it)
@@ -275,8 +277,6 @@ def open_system(
             time = (steps * dt, {"units": "s", "long_name": "simulation time"})
             nodes["particles"] = nodes["particles"].assign_coords(time=("frame", *time))
     nodes = {path: _with_time(ds, dt) for path, ds in nodes.items()}
-    if bodies is not None:
-        nodes["bodies"] = _with_time(_open("bodies", bodies, deck=deck), dt)
     if not nodes and log is None:
         raise ValueError(
             "open_system needs at least one of particles, meshes, contacts, bodies, log"
