@@ -626,7 +626,7 @@ def test_a_local_cluster_parses_on_its_workers(shared_dump, tmp_path, monkeypatc
     monkeypatch.setattr("granxr.io.backend.read_series_frame", no_parse_here)
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
         ) as cluster,
         distributed.Client(cluster),
     ):

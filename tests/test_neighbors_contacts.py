@@ -244,7 +244,7 @@ def test_contacts_on_distributed_local_cluster():
     ds = make_trajectory(n_particles=200, n_frames=4, seed=6, boundary="pp pp pp")
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
         ) as cluster,
         distributed.Client(cluster),
     ):

@@ -53,7 +53,7 @@ elif executor == "dask":
     import distributed
     warnings.simplefilter("ignore")
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                       dashboard_address=None)
+                                       dashboard_address=":0")
     kwargs["client"] = distributed.Client(cluster)
 print("ready", flush=True)
 try:

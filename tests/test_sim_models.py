@@ -607,8 +607,11 @@ def test_pair_properties_are_checked():
                 pairs=[Pair("a", "b", properties={"rollingStiffness": 3.0})])  # fmt: skip
     with pytest.raises(SceneError, match=r"\['kn'\]: contact model thornton_ning does not"):
         contact("thornton_ning", thornton, {"kn": 5.0})
-    with pytest.raises(SceneError, match=r"\['kn'\]: contact model hertz does not read it; it"
-                                         " reads none"):
+    with pytest.raises(
+        SceneError,
+        match=r"\['kn'\]: contact model hertz does not read it; it"
+        " reads none",
+    ):
         Contact(pairs=[Pair("a", "b", properties={"kn": 5.0})])
     # the bounds of Contact.properties, named for the pair
     with pytest.raises(SceneError, match=r"Pair\('a', 'b'\).properties: .*\['kn'\].* > 0"):

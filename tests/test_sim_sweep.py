@@ -164,7 +164,7 @@ def test_sweep_on_a_dask_local_cluster(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # cluster start-up chatter is not ours
         cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                           dashboard_address=None)  # fmt: skip
+                                           dashboard_address=":0")  # fmt: skip
         client = distributed.Client(cluster)
     try:
         tree = sweep(example_scene(), {RESTITUTION: [0.4, 0.8]}, client=client, root=tmp_path,

@@ -201,15 +201,19 @@ def _frames(result):
 @pytest.mark.timeout(120)
 def test_partition_sweep_resumes_killed_runs_outside_the_merged_job(tmp_path):
     root = tmp_path / "runs"
-    short, long, fresh = (root / f"steps={n}_seed={s}" for n, s in
-                          zip(PARTITION["stages[2].steps"], PARTITION["seed"], strict=True))
+    short, long, fresh = (
+        root / f"steps={n}_seed={s}"
+        for n, s in zip(PARTITION["stages[2].steps"], PARTITION["seed"], strict=True)
+    )
     proc = subprocess.Popen([sys.executable, "-c", PARTITION_SWEEP, str(root)])
     try:
         deadline = time.monotonic() + 90
         # both partitions of the first job past the restart file at the end of a (2000)
-        while time.monotonic() < deadline and min(
-            _logged_step(short / "log.liggghts"), _logged_step(long / "log.liggghts")
-        ) < 2500:
+        while (
+            time.monotonic() < deadline
+            and min(_logged_step(short / "log.liggghts"), _logged_step(long / "log.liggghts"))
+            < 2500
+        ):
             assert proc.poll() is None, "the sweep ended before it was killed"
             time.sleep(0.02)
         _kill_all(proc.pid)

@@ -209,7 +209,7 @@ def test_dask_distributed_local_cluster(dump_path):
     path, ds0 = dump_path
     with (
         distributed.LocalCluster(
-            n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+            n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0"
         ) as cluster,
         distributed.Client(cluster),
     ):

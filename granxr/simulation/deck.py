@@ -198,7 +198,8 @@ def _header_section(scene: Scene, ntypes: int) -> list[str]:
         *_stiffness_lines(scene.type_materials()),
         "",
         _region_cmd("domain", scene.domain),
-        f"create_box {ntypes} domain" if scene.start is None  # else the start state's box
+        f"create_box {ntypes} domain"
+        if scene.start is None  # else the start state's box
         else f"read_data {_path(scene.start.path, 'start state data file')}",
         f"neighbor {_num(max(scene.radii()))} bin",
         "neigh_modify delay 0",

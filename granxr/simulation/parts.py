@@ -156,8 +156,10 @@ class Contact:
         if not pair.properties:
             return
         what = " + ".join(str(m) for m in (self.model, self.rolling, self.cohesion) if m)
-        styles = {p.name: p.style for p in
-                  _models.required_properties(self.model, self.rolling, self.cohesion)}
+        styles = {
+            p.name: p.style
+            for p in _models.required_properties(self.model, self.rolling, self.cohesion)
+        }
         for name in pair.properties:
             if name not in styles:
                 raise SceneError(
