@@ -261,13 +261,6 @@ def make_trajectory(
 # synthetic files
 
 
-def _row_order(ds: xr.Dataset, frame: int, shuffle: bool, seed: int) -> np.ndarray | None:
-    if not shuffle:
-        return None
-    n = int(ds["natoms"].values[frame])
-    return np.random.default_rng([seed, frame]).permutation(n)
-
-
 def write_dump(
     ds: xr.Dataset,
     path: str | os.PathLike,
@@ -315,8 +308,10 @@ def write_dump(
     path = os.fspath(path)
     with atomic_open(path, overwrite=True) as fh:
         for k in range(ds.sizes["frame"]):
-            order = _row_order(ds, k, shuffle, seed)
-            for chunk in frame_rows(ds, k, fmt=fmt, order=order, label=label, columns=columns):
+            shuffle_seed = [seed, k] if shuffle else None
+            for chunk in frame_rows(
+                ds, k, fmt=fmt, shuffle_seed=shuffle_seed, label=label, columns=columns
+            ):
                 fh.write(chunk)
     return path
 

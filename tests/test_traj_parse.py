@@ -5,6 +5,7 @@ from __future__ import annotations
 import bz2
 import gzip
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -596,3 +597,19 @@ def test_one_frame_read_on_two_threads_is_the_one_thread_read(tmp_path, align, m
     np.testing.assert_array_equal(results[2].x.values, results[3].x.values[1])
     if align == "id":  # and the values written (%.17g round-trips)
         np.testing.assert_array_equal(results[3].x.values, ds.x.values)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_shuffled_dump_of_a_particle_subset_round_trips(tmp_path, seed):
+    # the shuffle permutes the rows present, not the stale natoms of the whole Dataset
+    from granxr.testing import make_trajectory, write_dump
+
+    ds = make_trajectory(n_particles=12, n_frames=3, seed=seed)
+    sub = ds.isel(particle=[1, 4, 5, 9])
+    path = write_dump(sub, tmp_path / "sub.dump", shuffle=True, seed=seed)
+    back = granxr.open_trajectory(path).load()
+    assert back.sizes["particle"] == 4
+    np.testing.assert_array_equal(back.particle.values, sub.particle.values)
+    np.testing.assert_allclose(back.x.values, sub.x.values, rtol=1e-15)
+    rows = [int(line.split()[0]) for line in Path(path).read_text().splitlines()[9:13]]
+    assert sorted(rows) == sub.particle.values.tolist()

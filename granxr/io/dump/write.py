@@ -115,12 +115,14 @@ def frame_rows(
     *,
     fmt: str = "%.17g",
     order: np.ndarray | None = None,
+    shuffle_seed: Sequence[int] | int | None = None,
     label: str | None = None,
     columns: Sequence[str] | None = None,
 ) -> Iterator[str]:
     """Text of one frame, in chunks (header first, then rows in id order or ``order``).
 
-    ``order`` (a permutation of the present rows) lets the test helpers write
+    ``order`` (a permutation of the present rows), or ``shuffle_seed`` (a random
+    permutation of them drawn from that seed), lets the test helpers write
     unsorted frames like LIGGGHTS does by default.
     """
     names = list(columns) if columns is not None else dump_columns(ds)
@@ -132,6 +134,8 @@ def frame_rows(
         idx, ids = idx[sort], ids[sort]
     else:
         ids = np.asarray(ds["particle"].values)[idx].astype(np.int64)
+    if order is None and shuffle_seed is not None:  # the rows present, not natoms (a subset)
+        order = np.random.default_rng(shuffle_seed).permutation(idx.size)
     if order is not None:
         idx, ids = idx[order], ids[order]
     step = int(ds["timestep"].values[frame]) if "timestep" in ds.coords else frame
