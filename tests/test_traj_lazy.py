@@ -186,6 +186,36 @@ def test_full_load_parses_each_frame_once(dump_path, parse_log):
         np.testing.assert_array_equal(ds[name].values, ds0[name].values)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("units", ["si", "micro"])
+def test_a_dask_chunk_parses_each_frame_once_for_all_variables(tmp_path, parse_log, seed, units):
+    """Computing every variable of a frame chunk parses each of its frames once (one read
+    task per chunk, the variables index into it), with no frame cache to lean on; the
+    values, dtypes, chunks, attributes and encodings are those of the lazy Dataset."""
+    ds0 = make_trajectory(40, 5, seed=seed, insert_over_time=True)
+    path = write_dump(ds0, tmp_path / "t.dump", shuffle=True)
+    with granxr.set_options(cache_bytes=0):
+        ds = granxr.open_trajectory(path, units=units, chunks={"frame": 2})
+        assert len(ds.data_vars) > 5
+        FRAMES.clear()
+        parse_log.clear()
+        part = ds.isel(frame=slice(0, 2)).compute(scheduler="threads")
+        assert sorted(c[1] for c in parse_log) == [0, 1]  # once per frame, not per variable
+        parse_log.clear()
+        ds.isel(frame=4).compute(scheduler="synchronous")
+        assert [c[1] for c in parse_log] == [4]  # frames not asked for are not read
+        lazy = granxr.open_trajectory(path, units=units)
+        for name, var in lazy.data_vars.items():
+            if "particle" not in var.dims:
+                continue
+            assert ds[name].chunks == ((2, 2, 1), (40,))
+            assert ds[name].dtype == var.dtype
+            assert ds[name].attrs == var.attrs
+            assert ds[name].encoding == var.encoding
+            np.testing.assert_array_equal(part[name].values, var.values[:2])
+            np.testing.assert_array_equal(ds[name].values, var.values)
+
+
 def test_pickle_roundtrip_of_lazy_dataset(dump_path):
     path, ds0 = dump_path
     ds = granxr.open_trajectory(path)

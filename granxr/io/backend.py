@@ -174,6 +174,66 @@ class _Source:
                 _PARSING.pop(key, None)
         return values[name]
 
+    def frame_columns(self, frame: int, threads: int = 1) -> dict[str, np.ndarray | Exception]:
+        """Every column of the Dataset in one frame, its rows parsed once for all of them.
+
+        Columns in the frame cache are taken from it; the rest are parsed together (and
+        kept in the cache when they fit). A column whose values are bad holds its
+        :class:`~granxr.errors.DumpFormatError` instead, so it fails only the read of that
+        column.
+        """
+        key = (self.key, frame)
+        with _LOCK:
+            entry = dict(FRAMES.get(key) or {})
+            if all(n in entry for n in self.names):
+                return entry
+            lock = _PARSING.setdefault(key, threading.Lock())
+        try:
+            with lock:  # a frame another thread is parsing is waited for, not parsed again
+                entry = dict(FRAMES.get(key) or {})
+                want = [n for n in self.names if n not in entry]
+                if want:
+                    try:
+                        values: dict = self._parse(frame, want, threads)
+                    except DumpFormatError:
+                        values = {}
+                        for name in want:  # find the bad column(s); the others are kept
+                            try:
+                                values.update(self._parse(frame, [name], threads))
+                            except DumpFormatError as error:
+                                values[name] = error
+                    entry.update(values)
+                    good = {n: v for n, v in entry.items() if isinstance(v, np.ndarray)}
+                    with _LOCK:
+                        FRAMES.put(key, good, sum(v.nbytes for v in good.values()))
+        finally:
+            with _LOCK:
+                _PARSING.pop(key, None)
+        return entry
+
+    def frame_block(self, start: int, stop: int, threads: int = 1) -> dict:
+        """Every column of frames ``start .. stop - 1`` as ``(frames, particle)`` arrays.
+
+        Each frame is parsed once for all the columns (:meth:`frame_columns`); a column
+        with a bad value holds its :class:`~granxr.errors.DumpFormatError`.
+        """
+        frames = range(start, stop)
+        if len(frames) > 1 and threads > 1:  # the numba kernel releases the GIL
+            rows = list(thread_pool("frames", threads).map(self.frame_columns, frames))
+        else:  # one frame (or one thread): its rows are split among the threads
+            rows = [self.frame_columns(f, threads) for f in frames]
+        out: dict = {}
+        for name in self.names:
+            values = [r[name] for r in rows]
+            error = next((v for v in values if isinstance(v, Exception)), None)
+            if error is not None:
+                out[name] = error
+            elif values:
+                out[name] = np.stack(values)
+            else:
+                out[name] = np.zeros((0, self.n_particles), self.dtype(name))
+        return out
+
     def _parse(self, frame: int, want: list[str], threads: int = 1) -> dict[str, np.ndarray]:
         need = list(want)
         if self.align == "id" and "id" not in need:
@@ -243,6 +303,61 @@ class DumpColumnArray(BackendArray):
         return np.stack(rows)
 
 
+def _read_block(source: _Source, start: int, stop: int) -> dict:
+    """The dask task that reads a frame chunk: every column, each frame parsed once."""
+    return source.frame_block(start, stop, get_options()["parse_threads"])
+
+
+def _take_block(block: dict, name: str, p0: int, p1: int, factor: float) -> np.ndarray:
+    """The dask task of one variable's chunk: its column of a read chunk, in its units."""
+    values = block[name]
+    if isinstance(values, Exception):
+        raise values
+    values = values[:, p0:p1]
+    if factor != 1.0:
+        return (values * factor).astype(values.dtype, copy=False)
+    return values
+
+
+def _share_frame_reads(ds: xr.Dataset, lazy: xr.Dataset, source: _Source) -> xr.Dataset:
+    """Give the dump variables of the dask-chunked ``ds`` one read task per frame chunk.
+
+    ``lazy`` is the same Dataset before chunking (its variables name their column and
+    unit factor). Each frame chunk is one task that parses its frames once for every
+    column (:func:`_read_block`); each variable's chunk is a cheap task indexing into it,
+    so the scheduler runs a chunk's variables where its frames were parsed. Values,
+    dtypes, chunks, attributes and encodings are those of ``ds``.
+    """
+    import dask.array as da
+    from dask.base import tokenize
+
+    read = "granxr-read-" + tokenize(source.key, source.names, source.n_particles)
+    for name, variable in lazy.variables.items():
+        wrapped = getattr(variable._data, "array", None)
+        factor = getattr(wrapped, "factor", 1.0)
+        column = getattr(wrapped, "array", wrapped)
+        if not isinstance(column, DumpColumnArray) or column.source is not source:
+            continue
+        chunked = ds.variables[name]
+        if chunked.dims != ("frame", "particle") or chunked.chunks is None:
+            continue
+        chunks = chunked.data.chunks
+        fbounds = np.concatenate([[0], np.cumsum(chunks[0])]).astype(int)
+        pbounds = np.concatenate([[0], np.cumsum(chunks[1])]).astype(int)
+        out = f"{read}-{column.name}-" + tokenize(read, column.name, factor, chunks)
+        graph: dict = {}
+        for i in range(len(chunks[0])):
+            f0, f1 = int(fbounds[i]), int(fbounds[i + 1])
+            block = (read, f0, f1)
+            graph[block] = (_read_block, source, f0, f1)
+            for j in range(len(chunks[1])):
+                p0, p1 = int(pbounds[j]), int(pbounds[j + 1])
+                graph[(out, i, j)] = (_take_block, block, column.name, p0, p1, factor)
+        data = da.Array(graph, out, chunks=chunks, dtype=chunked.dtype)
+        ds[name] = chunked.copy(deep=False, data=data)
+    return ds
+
+
 def open_dump_dataset(
     paths,
     *,
@@ -297,7 +412,7 @@ def open_dump_dataset(
     )
     source = _Source(series, align, names)
     particle = series.ids.astype(np.int64) if align == "id" else np.arange(source.n_particles)
-    return particle_dataset(
+    lazy = particle_dataset(
         {name: DumpColumnArray(source, name) for name in names},
         particle=particle,
         align=align,
@@ -312,9 +427,13 @@ def open_dump_dataset(
         format="liggghts-bin" if binary else "liggghts-dump",
         boundary=series.boundary,
         label=series.label or None,
-        chunks=chunks,
         source_units=source_units,
     )
+    if chunks is None:
+        return lazy
+    # the builder's chunking, then one read task per frame chunk for all the columns
+    ds = lazy.chunk(dict(chunks) if isinstance(chunks, Mapping) else chunks)
+    return _share_frame_reads(ds, lazy, source)
 
 
 class LiggghtsBackendEntrypoint(BackendEntrypoint):
