@@ -44,22 +44,29 @@ import dataclasses
 import json
 import os
 import re
-import threading
 from pathlib import Path
 from typing import Any
 
 from granxr._atomic import write_atomic
 from granxr.errors import SimulationError
+from granxr.simulation._restart_deck import _why_not, restart_deck
+from granxr.simulation._restart_join import open_run, run_counts, run_thermo
+from granxr.simulation._restart_records import (
+    _full_scene,
+    _parts,
+    _read_cut_log,
+    _scene,
+    _segment_dirs,
+    _stage_ends,
+)
 from granxr.simulation.runner import (
     DECK,
     LOG,
     PARTS,
     RunResult,
     execute_run,
-    find_outputs,
     run_record,
 )
-from granxr.simulation.scene import Scene, Stage, load_scene
 
 __all__ = [
     "continue_run",
@@ -76,43 +83,6 @@ __all__ = [
 
 _RESTART_EVERY = re.compile(r"restart\.(\d+)$")
 _STAGE_RESTART = re.compile(r"restart_([A-Za-z0-9_]+)\.restart$")
-
-
-def _parts(workdir: Path) -> list[dict[str, Any]]:
-    try:
-        parts = json.loads((workdir / PARTS).read_text())
-    except OSError:
-        return []
-    except ValueError:
-        raise SimulationError(f"{workdir / PARTS}: damaged parts record") from None
-    return parts if isinstance(parts, list) else []
-
-
-def _scene(workdir: Path) -> Scene:
-    path = workdir / "scene.toml"
-    if not path.is_file():
-        raise SimulationError(f"{workdir} has no scene.toml: only runs made from a Scene "
-                              "can be continued or resumed")  # fmt: skip
-    return load_scene(path)
-
-
-def _full_scene(workdir: Path) -> Scene:
-    """The run's scene with every continuation's stage appended (what has been asked)."""
-    scene = _scene(workdir)
-    extra = tuple(Stage(**p["stage"]) for p in _parts(workdir) if p.get("stage"))
-    return scene.replace(stages=scene.stages + extra) if extra else scene
-
-
-def _stage_ends(scene: Scene) -> dict[str, int]:
-    ends, step = {}, 0
-    for name, stage in zip(scene.stage_names(), scene.stages, strict=True):
-        step += stage.steps
-        ends[name] = step
-    return ends
-
-
-def _segment_dirs(workdir: Path) -> list[Path]:
-    return [workdir, *(workdir / p["dir"] for p in _parts(workdir))]
 
 
 def restart_files(workdir: str | os.PathLike) -> list[tuple[int, Path]]:
@@ -142,23 +112,6 @@ def restart_files(workdir: str | os.PathLike) -> list[tuple[int, Path]]:
             elif s and s.group(1) in ends:
                 found[ends[s.group(1)]] = path
     return sorted(found.items())
-
-
-_CUT_LOG_LOCK = threading.Lock()
-
-
-def _read_cut_log(path: Path):
-    """:func:`granxr.read_log` of a log whose last row a kill may have cut (that row is left
-    out, without read_log's warning: expected here). ``warnings.catch_warnings`` changes the
-    process's filters, so threads (a sweep resumes runs side by side) take turns here: one
-    thread leaving it would otherwise drop the filter of another still inside."""
-    import warnings
-
-    from granxr.io.log import read_log
-
-    with _CUT_LOG_LOCK, warnings.catch_warnings():
-        warnings.filterwarnings("ignore", ".*last thermo row is incomplete", UserWarning)
-        return read_log(path)
 
 
 def _last_logged_step(log: Path) -> int | None:
@@ -244,202 +197,6 @@ def resume_state(
     except (GranxrError, OSError, KeyError, TypeError, ValueError):
         return None  # no scene, damaged records, a scene a restart deck refuses: run again
     return "resume", point[0]
-
-
-def _why_not(scene: Scene, step: int) -> str | None:
-    """Why a restart at ``step`` cannot continue ``scene`` (None: it can). The scene's
-    insertion lives over its insert stages (it is not given again), so the step must be at
-    or after their end; a stage's own insertion cannot be cut either, so the step must not
-    lie inside such a stage (its start or end is fine)."""
-    ends = _stage_ends(scene)
-    names = scene.stage_names()
-    block = max((ends[n] for n, st in zip(names, scene.stages, strict=True)
-                 if st.kind == "insert"), default=0)  # fmt: skip
-    if step < block:
-        return f"the insert stages end at step {block}"
-    if step >= scene.total_steps:
-        return f"the scene ends at step {scene.total_steps}"
-    for n, st in zip(names, scene.stages, strict=True):
-        if st.insertion is not None and ends[n] - st.steps < step < ends[n]:
-            return f"stage {n!r} inserts from step {ends[n] - st.steps} to {ends[n]}"
-    return None
-
-
-def restart_deck(scene: Scene, restart: str | os.PathLike, step: int) -> str:
-    """The deck that runs ``scene`` from step ``step`` on, starting from ``restart``.
-
-    Raises
-    ------
-    granxr.errors.DeckValueError
-        If ``step`` is before the end of the insert stages, inside a stage with its own
-        insertion, or not before the end of the scene; if the scene has multisphere clumps
-        (LIGGGHTS 3.8 keeps no body state in a restart file); or if an extra command run
-        before ``step`` is neither given again (computes, fixes, variables, regions, dumps,
-        neighbour settings and their un-commands) nor kept by the restart file (``set``,
-        ``velocity``, ``group``, ``create_atoms``, ``delete_atoms``, ``displace_atoms``:
-        not repeated).
-
-    Examples
-    --------
-    >>> import pathlib, tempfile
-    >>> from granxr.simulation.scene import example_scene, Stage
-    >>> s = example_scene(stages=(*example_scene().stages, Stage("run", 500, name="more")))
-    >>> restart = pathlib.Path(tempfile.mkdtemp()) / "restart_fill.restart"
-    >>> _ = restart.write_bytes(b"")  # as LIGGGHTS would write it at the end of "fill"
-    >>> deck = restart_deck(s, restart, 3000)
-    >>> f'read_restart "{restart}"' in deck, "insert/pack" in deck
-    (True, False)
-    >>> deck.count("\\nrun "), "run 500" in deck
-    (1, True)
-    """
-    from granxr.errors import DeckValueError
-    from granxr.simulation import deck as d
-
-    ends = _stage_ends(scene)
-    names = scene.stage_names()
-    # the extra commands LIGGGHTS ran before the step: those of the stages that began before
-    ran = [(n, st.extra_commands) for n, st in zip(names, scene.stages, strict=True)
-           if ends[n] - st.steps < step]  # fmt: skip
-    _check_restartable(scene, ran)
-    why = _why_not(scene, step)
-    if why is not None:
-        raise DeckValueError(f"scene {scene.name!r}: a restart at step {step} cannot continue "
-                             f"it ({why})")  # fmt: skip
-    full = d.to_deck(scene)
-    # the head of the full deck, without box creation and insertion
-    head, _, _ = full.partition("\n# stage ")
-    kept = []
-    for line in head.splitlines():
-        if line.startswith("region domain "):
-            kept.append(f"read_restart {d._path(os.path.abspath(restart), 'restart file')}")
-        elif line.startswith(
-            ("create_box ", "read_data ", "region insertion_region ", "fix ins ", "restart ")
-        ):  # fmt: skip (templates stay: stage insertions)
-            continue
-        else:
-            kept.append(line)
-    done = [i for i, n in enumerate(names) if ends[n] <= step]
-    first = len(done)
-    start = ends[names[first]] - scene.stages[first].steps
-    tail = list(scene.stages[first:])
-    # the extra commands that ran before the step, given again (what they define) at the
-    # head of the first stage, in order; a stage resumed inside has run its own as well
-    again = [c for i in done for c in _reissued(scene.stages[i].extra_commands)]
-    own = tail[0].extra_commands if step == start else tuple(_reissued(tail[0].extra_commands))
-    tail[0] = dataclasses.replace(tail[0], steps=ends[names[first]] - step, name=names[first],
-                                  extra_commands=(*again, *own))  # fmt: skip
-    replay = d._StageActions(scene)
-    lines = ["", f"# resumed at step {step} (stage {names[first]!r} began at step {start}); "
-             "the staged actions before it:"]  # fmt: skip
-    for i in done:  # without their insertions (those particles are in the restart file)
-        lines += replay.lines(names[i], dataclasses.replace(scene.stages[i], insertion=None))
-    # the tail's stages, kinds "run" and without actions (their outputs decide its dumps);
-    # the actions come from the scene's stages, written from the replayed state
-    bare = dict(
-        remove=None, add=None, motion=None, stop_motion=None, dt=None, gravity=None, servo=None
-    )
-    tail_scene = scene.replace(stages=tuple(
-        dataclasses.replace(st, name=n, kind="run", **bare)
-        for st, n in zip(tail, names[first:], strict=True)))  # fmt: skip
-    if scene.heat is not None:  # the temperatures are in the restart file: set none again
-        t0 = scene.heat.values("temperature", [s.name for s in scene.species])[0]
-        tail_scene = tail_scene.replace(heat=dataclasses.replace(scene.heat, temperature=t0))
-    by_name = dict(zip(names, scene.stages, strict=True))
-    stages = d._stages_section(tail_scene, "", [m for m in scene.meshes if m.wall], [],
-                               lambda name, _st: replay.lines(name, by_name[name]))  # fmt: skip
-    return "\n".join(kept + lines + stages) + "\n"
-
-
-# What a part's deck does with the extra commands (Stage.extra_commands) that ran before its
-# restart step: a restart file keeps atoms (their per-atom values, velocities), groups and
-# the state of fixes given again with the same ID, but not the computes, fixes, variables,
-# regions, dumps and neighbour settings themselves, which are given again in order (their
-# un-commands too); the commands whose effect is in the atoms are not repeated.
-_REISSUED = frozenset({
-    "compute", "uncompute", "compute_modify", "fix", "unfix", "fix_modify", "variable",
-    "region", "dump", "undump", "dump_modify", "neigh_modify", "neighbor",
-})  # fmt: skip
-_KEPT_IN_RESTART = frozenset({
-    "set", "velocity", "group", "create_atoms", "delete_atoms", "displace_atoms",
-})  # fmt: skip
-
-
-def _reissued(commands: tuple[str, ...]) -> list[str]:
-    """The extra commands a part's deck gives again (see :data:`_REISSUED`)."""
-    return [c for c in commands if c.split()[0] in _REISSUED]
-
-
-def _check_restartable(scene: Scene, ran: list[tuple[str, tuple[str, ...]]]) -> None:
-    """Refuse what a restart deck cannot honour: multisphere clumps, and extra commands run
-    before the restart step (``ran``: stage name, commands) that are neither given again
-    nor kept by the restart file."""
-    from granxr.errors import DeckValueError
-
-    if any(getattr(sp, "clump", None) is not None for sp in scene.species):
-        raise DeckValueError(
-            f"scene {scene.name!r}: granxr cannot continue a run of multisphere clumps "
-            "(Species.clump) from a restart file: LIGGGHTS 3.8 (PUBLIC) keeps no fix "
-            "multisphere body state in it (Multisphere::writeRestart/restart are stubs), and "
-            "a resumed clump run leaves an uninterrupted one within 100 steps; run it whole"
-        )
-    for name, commands in ran:
-        for command in commands:
-            word = command.split()[0]
-            if word not in _REISSUED and word not in _KEPT_IN_RESTART:
-                raise DeckValueError(
-                    f"scene {scene.name!r}: granxr cannot continue a run from a restart file "
-                    f"after the extra command {command!r} of stage {name!r}: it does not know "
-                    f"whether the restart file keeps the effect of {word!r} (it gives again "
-                    f"{', '.join(sorted(_REISSUED))}; it leaves out "
-                    f"{', '.join(sorted(_KEPT_IN_RESTART))}); run it whole"
-                )
-
-
-def run_counts(workdir: str | os.PathLike) -> dict[str, Any]:
-    """The counts of a run and its parts as one run (what a :class:`RunResult` holds).
-
-    ``atoms``: the thermo ``Atoms`` over every part's steps (:func:`run_thermo`);
-    ``inserted``: the insertions of every part up to the step the next part took over at
-    (those an interrupted part made after it are made again, or not, by the next part);
-    ``requested``: what the run's scene and its continuations ask for; ``lost``: the
-    particles at the first thermo step plus those inserted after it, minus those left at the
-    last (at least every drop of ``atoms``, across parts too); ``warnings``: every part's.
-
-    Examples
-    --------
-    >>> import tempfile
-    >>> from granxr.simulation.scene import example_scene
-    >>> from granxr.simulation import run
-    >>> d = run(example_scene(restart_at_stage_ends=True), tempfile.mkdtemp(),
-    ...         progress=False).workdir
-    >>> part = continue_run(d, 500, progress=False)
-    >>> c = run_counts(d)
-    >>> c["inserted"], c["requested"], c["lost"], int(c["atoms"].step[-1])
-    (50, 50, 0, 3500)
-    """
-    import numpy as np
-
-    from granxr.errors import LogFormatError
-    from granxr.simulation.runner import _tally
-
-    workdir = Path(workdir).absolute()
-    ends = [p["step"] for p in _parts(workdir)] + [None]
-    steps, counts, messages = [], [], []
-    for d, end in zip(_segment_dirs(workdir), ends, strict=True):
-        try:
-            log = _read_cut_log(d / LOG)  # a killed part's last row is cut: left out
-        except (OSError, LogFormatError):
-            continue
-        keep = slice(None) if end is None else log["insertion_step"].values <= end
-        steps.append(log["insertion_step"].values[keep])
-        counts.append(log["insertion_count"].values[keep])
-        messages += [str(t) for t in log["message_text"].values if str(t).startswith("WARNING")]
-    thermo = run_thermo(workdir)
-    atoms = thermo["Atoms"] if thermo is not None and "Atoms" in thermo else None
-    if atoms is not None:
-        atoms = atoms.dropna("step")
-    return _tally(_full_scene(workdir), atoms, np.concatenate(steps or [[]]),
-                  np.concatenate(counts or [[]]), tuple(messages))  # fmt: skip
 
 
 def _as_whole(workdir: Path, result: RunResult) -> RunResult:
@@ -596,111 +353,3 @@ def resume_run(
     deck = restart_deck(_full_scene(workdir), path, step)
     return _run_part(workdir, deck, {"step": step, "restart": str(path)},
                      nprocs=nprocs, timeout=timeout, progress=progress)  # fmt: skip
-
-
-def open_run(workdir: str | os.PathLike):
-    """A run and its parts (:func:`continue_run`, :func:`resume_run`) as one DataTree.
-
-    ``/particles`` and ``/meshes/walls`` follow each other along ``frame`` (each part's
-    frames from its restart step on; a step two parts wrote appears once); ``/contacts``
-    joins every part's contacts; ``/log`` holds the thermo rows of the run and its parts
-    (:func:`run_thermo`). Each part's log file stays in its directory.
-
-    Examples
-    --------
-    >>> import tempfile
-    >>> from granxr.simulation.scene import example_scene
-    >>> from granxr.simulation import run
-    >>> d = run(example_scene(), tempfile.mkdtemp(), progress=False).workdir
-    >>> open_run(d)["particles"].sizes["frame"]
-    7
-    """
-    import numpy as np
-
-    from granxr.io.trajectory import _concat_frames
-    from granxr.simulation.ingestion import open_run_particles, open_run_system, unique_frames
-
-    workdir = Path(workdir).absolute()
-    dirs = _segment_dirs(workdir)
-    starts = [p["step"] for p in _parts(workdir)] + [None]
-    scene = _scene(workdir)
-    dt = None if any(st.dt is not None for st in scene.stages) else _dt(scene)
-    outputs = [find_outputs(d, scene if d == workdir else None) for d in dirs]
-    sources: dict[str, Any] = {}
-    for kind, key in (("particles", "particles"), ("mesh", "meshes")):
-        parts, files = [], []
-        for out, limit in zip(outputs, starts, strict=True):
-            paths = [str(p) for p in out[kind]]
-            if not paths:
-                continue
-            ds = unique_frames(open_run_particles(paths, dt) if kind == "particles"
-                                else _open_mesh(paths))  # fmt: skip
-            if limit is not None:
-                keep = np.flatnonzero(ds["timestep"].values <= limit)
-                ds = ds.isel(frame=keep)
-            parts.append(ds)
-            files.append(paths[0])
-        if parts:
-            ds = parts[0] if len(parts) == 1 else _concat_frames(parts, files)
-            if "frame" in ds.dims:
-                ds = ds.assign_coords(frame=np.arange(ds.sizes["frame"]))
-            sources[key] = ds if kind == "particles" else {"walls": ds}
-    contacts = [str(p) for out in outputs for p in out["contacts"]]
-    if contacts:
-        sources["contacts"] = contacts
-    if len(dirs) == 1 and (workdir / LOG).exists():
-        sources["log"] = str(workdir / LOG)
-    elif len(dirs) > 1:
-        thermo = run_thermo(workdir)
-        if thermo is not None:
-            sources["log"] = thermo
-    if (workdir / DECK).exists():
-        sources["deck"] = str(workdir / DECK)
-    return open_run_system(sources)
-
-
-def run_thermo(workdir: str | os.PathLike):
-    """The thermo rows of a run and its parts as one Dataset on ``step`` (``None``: no log).
-
-    Each segment's rows (variables on ``step`` only) up to the step the next part took
-    over at, so a step two parts wrote appears once, from the later part; a killed
-    segment's cut last row is left out.
-
-    Examples
-    --------
-    >>> import tempfile
-    >>> from granxr.simulation.scene import example_scene
-    >>> from granxr.simulation import run
-    >>> d = run(example_scene(), tempfile.mkdtemp(), progress=False).workdir
-    >>> int(run_thermo(d)["step"][-1])
-    3000
-    """
-    import xarray as xr
-
-    from granxr.simulation.results import _thermo
-
-    workdir = Path(workdir).absolute()
-    ends = [p["step"] for p in _parts(workdir)] + [None]
-    logs = []
-    for d, end in zip(_segment_dirs(workdir), ends, strict=True):
-        if not (d / LOG).is_file():
-            continue
-        log = _thermo(_read_cut_log(d / LOG))  # a killed segment's last row is cut: left out
-        if end is not None:
-            log = log.isel(step=(log["step"].values < end).nonzero()[0])
-        logs.append(log)
-    if not logs:
-        return None
-    return xr.concat(logs, "step", join="outer") if len(logs) > 1 else logs[0]
-
-
-def _open_mesh(paths: list[str]):
-    import granxr
-
-    return granxr.open_mesh(paths)
-
-
-def _dt(scene: Scene) -> float:
-    from granxr.simulation.deck import resolve_timestep
-
-    return resolve_timestep(scene)[0]
