@@ -7,6 +7,11 @@ parameters written out (so ``ds.gran.rdf?`` and type checkers see them;
 logic and no state. Each function is imported inside its method so that
 ``import granxr`` stays fast.
 
+The Dataset accessor composes its methods by area: units and export in
+``granxr/_accessor_export.py``, selection and neighbours in
+``granxr/_accessor_neighbours.py``, the rest (structure, mixing, temporal, imaging,
+meshes) here.
+
 Examples
 --------
 >>> import granxr
@@ -21,15 +26,16 @@ from typing import TYPE_CHECKING, Any
 
 import xarray as xr
 
+from granxr._accessor_export import _ExportMethods
+from granxr._accessor_neighbours import _NeighbourMethods
+
 if TYPE_CHECKING:
     import os
-    from collections.abc import Callable, Iterator, Mapping, Sequence
+    from collections.abc import Callable, Mapping, Sequence
     from pathlib import Path
     from typing import Literal
 
     import numpy as np
-
-    from granxr.analysis.regions import Plane, Region
 
 
 class _GranBase:
@@ -40,262 +46,10 @@ class _GranBase:
 
 
 @xr.register_dataset_accessor("gran")
-class GranDatasetAccessor(_GranBase):
+class GranDatasetAccessor(_ExportMethods, _NeighbourMethods, _GranBase):
     """DEM analysis and export for particle, mesh and contact Datasets (``ds.gran``)."""
 
     __slots__ = ()
-
-    # -- units and export -----------------------------------------------
-    def to_units(self, system: str) -> xr.Dataset:
-        """Convert to a unit system; see :func:`granxr.units.to_units`."""
-        from granxr.units import to_units
-
-        return to_units(self._obj, system)
-
-    def to_netcdf(
-        self,
-        path: str | os.PathLike,
-        *,
-        convention: str = "cf",
-        compression: str | None = None,
-        complevel: int = 4,
-        overwrite: bool = False,
-        float_type: str | None = None,
-        layout: str | None = None,
-        progress: bool | None = None,
-    ) -> None:
-        """Write NetCDF (``convention="cf"`` or ``"amber"``);
-        see :func:`granxr.io.export.netcdf.to_netcdf`."""
-        from granxr.io.export.netcdf import to_netcdf
-
-        return to_netcdf(
-            self._obj,
-            path,
-            convention=convention,
-            compression=compression,
-            complevel=complevel,
-            overwrite=overwrite,
-            float_type=float_type,
-            layout=layout,
-            progress=progress,
-        )
-
-    def to_dump(
-        self,
-        path: str | os.PathLike,
-        *,
-        fmt: str = "%.17g",
-        overwrite: bool = False,
-        columns: Sequence[str] | None = None,
-        label: str | None = None,
-        progress: bool | None = None,
-    ) -> None:
-        """Write a LIGGGHTS text dump; see :func:`granxr.io.dump.write.to_dump`."""
-        from granxr.io.dump.write import to_dump
-
-        return to_dump(
-            self._obj,
-            path,
-            fmt=fmt,
-            overwrite=overwrite,
-            columns=columns,
-            label=label,
-            progress=progress,
-        )
-
-    def to_h5md(
-        self,
-        path: str | os.PathLike,
-        *,
-        overwrite: bool = False,
-        units: str | None = None,
-        group: str = "all",
-        author: str = "unknown",
-        compression: str | None = None,
-        progress: bool | None = None,
-    ) -> Path:
-        """Write H5MD 1.1; see :func:`granxr.io.export.h5md.to_h5md`."""
-        from granxr.io.export.h5md import to_h5md
-
-        return to_h5md(
-            self._obj,
-            path,
-            overwrite=overwrite,
-            units=units,
-            group=group,
-            author=author,
-            compression=compression,
-            progress=progress,
-        )
-
-    def to_vtk(
-        self,
-        folder: str | os.PathLike,
-        *,
-        overwrite: bool = False,
-        name: str | None = None,
-        compress: bool = False,
-        progress: bool | None = None,
-    ) -> Path:
-        """Write a ``.vtu`` per frame and a ``.pvd``; see :func:`granxr.io.vtk.write.to_vtk`."""
-        from granxr.io.vtk.write import to_vtk
-
-        return to_vtk(
-            self._obj,
-            folder,
-            overwrite=overwrite,
-            name=name,
-            compress=compress,
-            progress=progress,
-        )
-
-    # -- selection and concatenation ------------------------------------
-    def select(self, selection: Region | xr.DataArray | str, *, drop: bool = False) -> xr.Dataset:
-        """Keep, per frame, particles in a region / mask / query string (``drop`` removes the
-        never-selected); see :func:`granxr.analysis.select.select`."""
-        from granxr.analysis.select import select
-
-        return select(self._obj, selection, drop=drop)
-
-    def concat(
-        self,
-        b: xr.Dataset,
-        *,
-        mode: Literal["+", "+="] = "+",
-        ids: Literal["offset", "error"] = "offset",
-    ) -> xr.Dataset:
-        """Concatenate along ``particle`` (PyGran ``+`` / ``+=``, id-clash rule ``ids``); see
-        :func:`granxr.analysis.concat.concat_pair`."""
-        from granxr.analysis.concat import concat_pair
-
-        return concat_pair(self._obj, b, mode=mode, ids=ids)
-
-    def iter_particles(self) -> Iterator[xr.Dataset]:
-        """Iterate over the particles of one frame (slow path); see
-        :func:`granxr.analysis.select.iter_particles`."""
-        from granxr.analysis.select import iter_particles
-
-        return iter_particles(self._obj)
-
-    # -- neighbours -----------------------------------------------------
-    def contacts(
-        self,
-        *,
-        cutoff: float | None = None,
-        skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
-        progress: bool | None = None,
-        among: xr.Dataset | Literal["all", "selection"] = "all",
-        body: str | None = None,
-    ) -> xr.Dataset:
-        """Particle pairs in contact (on a selection, also with particles outside it unless
-        ``among="selection"``; ``body="mol"``: not inside one clump); see
-        :func:`granxr.analysis.neighbors.contacts`."""
-        from granxr.analysis.neighbors import contacts
-
-        return contacts(
-            self._obj,
-            cutoff=cutoff,
-            skin=skin,
-            backend=backend,
-            progress=progress,
-            among=among,
-            body=body,
-        )
-
-    def overlaps(
-        self,
-        *,
-        skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
-        progress: bool | None = None,
-        among: xr.Dataset | Literal["all", "selection"] = "all",
-        body: str | None = None,
-    ) -> xr.DataArray:
-        """Overlap of every touching pair; see :func:`granxr.analysis.neighbors.overlaps`."""
-        from granxr.analysis.neighbors import overlaps
-
-        return overlaps(
-            self._obj, skin=skin, backend=backend, progress=progress, among=among, body=body
-        )
-
-    def coordination(
-        self,
-        *,
-        cutoff: float | None = None,
-        skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
-        among: xr.Dataset | Literal["all", "selection"] = "all",
-        body: str | None = None,
-        by_type: bool = False,
-    ) -> xr.DataArray:
-        """Contacts per particle (on a selection, counted among all particles unless
-        ``among="selection"``; ``by_type=True``: per neighbour type, dim ``type_j``);
-        see :func:`granxr.analysis.neighbors.coordination`."""
-        from granxr.analysis.neighbors import coordination
-
-        return coordination(
-            self._obj,
-            cutoff=cutoff,
-            skin=skin,
-            backend=backend,
-            among=among,
-            body=body,
-            by_type=by_type,
-        )
-
-    def body_coordination(
-        self,
-        *,
-        body: str = "mol",
-        cutoff: float | None = None,
-        skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
-    ) -> xr.DataArray:
-        """Bodies (clumps) or free spheres touching each body; see
-        :func:`granxr.analysis.neighbors.body_coordination`."""
-        from granxr.analysis.neighbors import body_coordination
-
-        return body_coordination(self._obj, body=body, cutoff=cutoff, skin=skin, backend=backend)
-
-    def overlap_filter(
-        self,
-        fraction: float,
-        *,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
-        among: xr.Dataset | Literal["all", "selection"] = "all",
-        body: str | None = None,
-    ) -> xr.DataArray:
-        """Mask of the particles in no pair overlapping by more than ``fraction`` of the
-        reduced radius (PyGran's ``Neighbors.filter``);
-        see :func:`granxr.analysis.neighbors.overlap_filter`."""
-        from granxr.analysis.neighbors import overlap_filter
-
-        return overlap_filter(self._obj, fraction, backend=backend, among=among, body=body)
-
-    def wall_contacts(self, walls: Plane | Sequence[Plane], *, skin: float = 0.0) -> xr.Dataset:
-        """Contacts with primitive walls; see :func:`granxr.analysis.neighbors.wall_contacts`."""
-        from granxr.analysis.neighbors import wall_contacts
-
-        return wall_contacts(self._obj, walls, skin=skin)
-
-    def force_chains(
-        self,
-        *,
-        particles: xr.Dataset | None = None,
-        angle: float = 45.0,
-        min_particles: int = 3,
-    ) -> xr.DataArray:
-        """Force-chain id per contact of a contacts Dataset (Peters et al. 2005); see
-        :func:`granxr.analysis.forcechains.force_chains`."""
-        from granxr.analysis.forcechains import force_chains
-
-        return force_chains(
-            self._obj,
-            particles=particles,
-            angle=angle,
-            min_particles=min_particles,
-        )
 
     # -- structure and mixing -------------------------------------------
     def rdf(

@@ -19,7 +19,7 @@ CLASSES = [
 METHODS = [
     (cls, name)
     for cls in CLASSES
-    for name, member in vars(cls).items()
+    for name, member in inspect.getmembers(cls)  # with the methods of its mixins
     if inspect.isfunction(member) and not name.startswith("_")
 ]
 
@@ -80,5 +80,8 @@ def test_method_forwards_the_object_and_every_parameter_by_name(cls, name):
 
 
 def test_no_string_dispatch():
-    source = inspect.getsource(accessor)
-    assert "importlib" not in source and "_call(" not in source
+    modules = {inspect.getmodule(getattr(cls, name)) for cls, name in METHODS}
+    assert accessor in modules  # and the private modules of the mixins it composes
+    for module in modules:
+        source = inspect.getsource(module)
+        assert "importlib" not in source and "_call(" not in source

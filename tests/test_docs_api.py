@@ -45,7 +45,7 @@ def test_documented_name_exists_and_has_an_example(kind, name):
 def test_every_accessor_method_is_in_the_reference(cls):
     listed = (API / "accessor.rst").read_text()
     prefix = "Dataset" if cls is accessor.GranDatasetAccessor else "DataArray"
-    methods = [n for n, v in vars(cls).items() if callable(v) and not n.startswith("_")]
+    methods = [n for n, v in inspect.getmembers(cls) if callable(v) and not n.startswith("_")]
     assert methods
     for name in methods:
         assert f"{prefix}.gran.{name}" in listed, name
