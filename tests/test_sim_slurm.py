@@ -201,6 +201,7 @@ def test_dask_jobqueue_slurm_cluster_client(slurm_cluster, tmp_path):
             interface="lo",
             log_directory=str(tmp_path / "logs"),
             python=sys.executable,
+            scheduler_options={"dashboard_address": ":0"},  # 8787 may be taken
         ) as cluster,  # fmt: skip
         distributed.Client(cluster) as client,
     ):
