@@ -342,10 +342,10 @@ NOTES = (
     "), so the fresh rows show imports plus that kernel, the warm rows the numba one. freud c"
     "omputes in float32 (a few pairs at exactly touching distance may differ) and has no pair"
     " queries in non-periodic boxes; PyGran is no longer timed here (its pair loop is in Pyth"
-    "on: seconds per 100k frame). In the dask rows the four variables of a frame are four tas"
-    "ks, which the scheduler spreads over both workers, so a frame is often parsed on both ('"
-    "frames parsed' above 50) and its columns then travel between them; with the other jobs o"
-    "n the two cores that leaves two workers slower than one process."
+    "on: seconds per 100k frame). In the dask rows each frame chunk has one read task that p"
+    "arses the frame once for all the variables opened, and each variable's chunk takes its c"
+    "olumn from it, so a frame is parsed on one worker ('frames parsed' = 50). The 1-process "
+    "row already parses a frame's rows on 2 threads (`parse_threads`), so it uses both cores too."
 )
 
 
@@ -449,8 +449,8 @@ def dask_part(frames: int, rounds: int) -> list[str]:
         "(100,000 particles x 19 columns, `chunks={'frame': 1}`: each task parses its frame "
         f"from the file on its worker); {rounds} interleaved rounds; load average "
         f"{min(load):.1f}-{max(load):.1f} during the run (2 cores, shared). 'frames parsed' "
-        "counts the frames in the workers' caches after the run (a frame whose variables "
-        "ran on both workers is parsed on both).",
+        "counts the frames in the workers' caches after the run (one read task per frame "
+        "chunk: each frame is parsed on one worker).",
         "",
         "| columns opened | scheduler | s, median (min-max) | speed-up vs 1 process | "
         "frames parsed |",
