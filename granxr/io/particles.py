@@ -185,6 +185,18 @@ def _scaled(values, factor: float) -> np.ndarray:
     return values * factor if factor != 1.0 else values
 
 
+def _var(dims, values, attrs=None, encoding=None) -> xr.Variable:
+    """A Variable of an ndarray or a lazily indexed array, built on xarray's fast path.
+
+    xarray's general path tests every new Variable for a masked dask array, which
+    imports ``dask.array`` (and scipy.sparse): ~0.45 s of a fresh process that only
+    reads a dump. Our values are never masked, object or datetime arrays.
+    """
+    if not isinstance(values, indexing.LazilyIndexedArray):
+        values = np.asarray(values)
+    return xr.Variable(dims, values, attrs, encoding, fastpath=True)
+
+
 def _integers(values) -> np.ndarray:
     """Integer coordinate values (ids, steps, counts): their own integer dtype, else int64."""
     values = np.asarray(values)
@@ -230,7 +242,7 @@ def _variable(
     encoding = {"preferred_chunks": {"frame": 1}}
     if dtype.kind in "iu":
         encoding["_FillValue"] = fill
-    return xr.Variable(("frame", "particle"), array, attrs, encoding), why
+    return _var(("frame", "particle"), array, attrs, encoding), why
 
 
 def particle_dataset(
@@ -401,30 +413,30 @@ def particle_dataset(
             ("box_hi", box_hi, "box upper bound"),
         ):
             factor, attrs = made(name, {"units": length, "long_name": text})
-            data_vars[name] = xr.Variable(("frame", "spatial"), _scaled(values, factor), attrs)
+            data_vars[name] = _var(("frame", "spatial"), _scaled(values, factor), attrs)
     if (box_lo is not None and box_hi is not None) or "spatial" in var_attrs:  # or stored
-        coords["spatial"] = ("spatial", np.array(["x", "y", "z"]), made("spatial", {})[1])
+        coords["spatial"] = _var("spatial", np.array(["x", "y", "z"]), made("spatial", {})[1])
     if box_tilt is not None:
         factor, attrs = made("box_tilt", {"units": length, "long_name": "box tilt factors"})
-        data_vars["box_tilt"] = xr.Variable(("frame", "tilt"), _scaled(box_tilt, factor), attrs)
+        data_vars["box_tilt"] = _var(("frame", "tilt"), _scaled(box_tilt, factor), attrs)
     if box_tilt is not None or "tilt" in var_attrs:
-        coords["tilt"] = ("tilt", np.array(["xy", "xz", "yz"]), made("tilt", {})[1])
+        coords["tilt"] = _var("tilt", np.array(["xy", "xz", "yz"]), made("tilt", {})[1])
     long_name = "LIGGGHTS atom id" if align == "id" else "row in frame"
     timesteps = _integers(timesteps)
-    coords["particle"] = (
+    coords["particle"] = _var(
         "particle",
         _integers(particle),
         made("particle", {"cf_role": "trajectory_id", "long_name": long_name})[1],
     )
     frames = np.arange(timesteps.size) if frame is None else np.asarray(frame)
-    coords["frame"] = ("frame", frames, made("frame", {})[1])
-    coords["timestep"] = (
+    coords["frame"] = _var("frame", frames, made("frame", {})[1])
+    coords["timestep"] = _var(
         "frame",
         timesteps,
         made("timestep", {"long_name": "LIGGGHTS timestep"})[1],
     )
     if natoms is not None:
-        coords["natoms"] = (
+        coords["natoms"] = _var(
             "frame",
             _integers(natoms),
             made("natoms", {"long_name": "atoms in frame"})[1],
@@ -435,14 +447,14 @@ def particle_dataset(
         dt_units = conversion("s", source)[1]
     if dt is not None:
         time_factor, time_units = conversion(dt_units, units) if units else (1.0, dt_units)
-        coords["time"] = (
+        coords["time"] = _var(
             "frame",
             timesteps * float(dt) * time_factor,
             {"units": time_units, "long_name": "simulation time"},
         )
     elif time is not None:
         factor, attrs = made("time", {"units": "s", "long_name": "simulation time"})
-        coords["time"] = ("frame", _scaled(time, factor), attrs)
+        coords["time"] = _var("frame", _scaled(time, factor), attrs)
     if others is not None:
         if units is not None:
             from granxr.units import to_units
