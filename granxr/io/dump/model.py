@@ -113,7 +113,23 @@ def frame_arrays(offsets, ends, counts, steps, boxes, tilts) -> dict[str, np.nda
 
 
 def sorted_unique(values: np.ndarray) -> np.ndarray:
-    """Sorted distinct values (a sort and a mask: much faster than ``np.unique`` on ids)."""
+    """Sorted distinct values (much faster than ``np.unique`` on ids).
+
+    Integer ids in a range at most a few times their number (LIGGGHTS' usual 1..N, in any
+    order) are marked in a table of that range, O(N); anything else is sorted and masked.
+
+    Examples
+    --------
+    >>> sorted_unique(np.array([5, 3, 5, 4])).tolist(), sorted_unique(np.array([9, 1])).tolist()
+    ([3, 4, 5], [1, 9])
+    """
+    values = np.asarray(values)
+    if values.dtype.kind in "iu" and len(values) > 1:
+        lo, hi = int(values.min()), int(values.max())
+        if hi - lo < 4 * len(values):
+            present = np.zeros(hi - lo + 1, bool)
+            present[values - lo] = True
+            return (np.flatnonzero(present) + lo).astype(values.dtype, copy=False)
     ordered = np.sort(values, kind="stable")
     if len(ordered) < 2:
         return ordered
