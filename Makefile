@@ -62,12 +62,15 @@ _python-venv:
 
 venv: $(PYTHON)
 
-# Reinstalled when pyproject.toml changes (the stamp is older than it).
-$(VENV)/.installed-test: pyproject.toml | $(PYTHON)
+# Reinstalled when pyproject.toml, setup.py or the C row parser change (the stamp is older than
+# one of them): the editable install compiles granxr/io/dump/_rows.c in place (without a C
+# compiler it goes on, and dumps are parsed by the plain Python parser).
+BUILD_INPUTS := pyproject.toml setup.py granxr/io/dump/_rows.c
+$(VENV)/.installed-test: $(BUILD_INPUTS) | $(PYTHON)
 	$(PIP) install -q -e '.[test,docs]'
 	@touch $@
 
-$(VENV)/.installed-demo: pyproject.toml | $(PYTHON)
+$(VENV)/.installed-demo: $(BUILD_INPUTS) | $(PYTHON)
 	$(PIP) install -q -e .
 	@touch $@
 

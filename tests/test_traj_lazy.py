@@ -144,11 +144,12 @@ def test_a_column_not_asked_for_is_skipped_not_converted(tmp_path, bad):
 
 
 def test_columns_reach_the_kernel_as_a_colmap_with_skips(dump_path, monkeypatch):
-    pytest.importorskip("numba")
     from granxr.io.dump import text
 
     path, ds0 = dump_path
     real = text._kernel()
+    if real is None:
+        pytest.skip("the C row parser is not built (or GRANXR_NO_C_PARSER is set)")
     seen = []
 
     def spy(buf, nrows, colmap, out, stop, row0):

@@ -52,9 +52,8 @@ def _write(tmp_path, text, name="t.dump"):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_numba_kernel_matches_python_reference(seed):
-    if dump._kernel() is None:
-        pytest.skip("numba is not installed (or GRANXR_NO_NUMBA is set)")
+def test_c_kernel_matches_python_reference(seed):
+    _needs_kernel()
     rng = np.random.default_rng(seed)
     values = rng.normal(0, 10.0 ** rng.integers(-12, 12, (50, 6)), (50, 6))
     values[0, 0] = -0.0
@@ -67,7 +66,7 @@ def test_numba_kernel_matches_python_reference(seed):
         )
     data = ("\n".join(lines) + "\n").encode()
     cols = [f"c{k}" for k in range(6)]
-    fast = dump.parse_rows(data, 50, cols, cols[::2], engine="numba")
+    fast = dump.parse_rows(data, 50, cols, cols[::2], engine="c")
     slow = dump.parse_rows(data, 50, cols, cols[::2], engine="python")
     for name in cols[::2]:
         np.testing.assert_array_equal(fast[name], slow[name])
@@ -123,7 +122,7 @@ BAD_BLOCKS = [
 
 @pytest.mark.parametrize(("block", "match"), BAD_BLOCKS)
 def test_every_engine_reports_the_same_error(block, match):
-    engines = ["plain", "python", None] + (["numba"] if dump._kernel() is not None else [])
+    engines = ["plain", "python", None] + (["c"] if dump._kernel() is not None else [])
     messages = set()
     for engine in engines:
         with pytest.raises(DumpFormatError, match=match) as info:
@@ -466,8 +465,9 @@ def test_no_warning_on_clean_open(tmp_path):
 
 
 def _needs_kernel():
+    # CI builds the C kernel (tests/test_dump_kernel.py fails there when it does not load)
     if dump._kernel() is None:
-        pytest.skip("numba is not installed (or GRANXR_NO_NUMBA is set)")
+        pytest.skip("the C row parser is not built (or GRANXR_NO_C_PARSER is set)")
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -500,7 +500,7 @@ def test_a_split_at_every_byte_gives_the_one_thread_values(seed, validate):
     colmap[[3, 1, 5]] = [0, 1, 2]
     stop = 6 if validate else 5
     oracle = dump.parse_rows(data, 12, cols, wanted, engine="python")
-    one = dump.parse_rows(data, 12, cols, wanted, engine="numba", validate=validate)
+    one = dump.parse_rows(data, 12, cols, wanted, engine="c", validate=validate)
     kernel = dump._kernel()
     for target in range(1, len(buf) + 1):
         cut = dump._line_end_after(buf, target)
@@ -535,7 +535,7 @@ def test_parse_rows_on_threads_matches_one_thread_and_the_reference(seed, thread
         assert side_by_side is not blank
         for validate in (True, False):
             split = dump.parse_rows(
-                data, 300, cols, cols[::-1], engine="numba", validate=validate, threads=threads
+                data, 300, cols, cols[::-1], engine="c", validate=validate, threads=threads
             )
             for name in cols:
                 np.testing.assert_array_equal(split[name], oracle[name])
@@ -547,7 +547,7 @@ def test_errors_on_threads_are_those_of_one_thread(block, match, monkeypatch):
     good = b"".join(b"%d %d %d\n" % (k, k, k) for k in range(40))
     data = good + block  # the bad rows in the last chunk
     nrows = 40 + 2
-    kwargs = {"path": "t.dump", "frame": 3, "line": 10, "engine": "numba"}
+    kwargs = {"path": "t.dump", "frame": 3, "line": 10, "engine": "c"}
     with pytest.raises(DumpFormatError, match=match.split(" is ")[0]) as one:
         dump.parse_rows(data, nrows, ["a", "b", "c"], ["a", "c"], **kwargs)
     monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", 16)
@@ -575,7 +575,7 @@ def test_two_threads_parse_two_chunks_at_the_same_time(monkeypatch):
     monkeypatch.setattr(dump, "_CHUNK_MIN_BYTES", len(data) // 2)
     monkeypatch.setattr(dump, "_KERNEL", meeting)
     with granxr.set_options(parse_threads=2):
-        values = dump.parse_rows(data, 1000, ["id", "x"], ["x"], engine="numba", threads=2)
+        values = dump.parse_rows(data, 1000, ["id", "x"], ["x"], engine="c", threads=2)
     np.testing.assert_array_equal(values["x"], np.arange(1000) + 0.5)
     assert len({ident for ident, _, _ in seen}) == 2
     assert sorted((row0, n) for _, row0, n in seen) == [(0, 500), (500, 500)]

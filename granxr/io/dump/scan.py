@@ -336,9 +336,8 @@ def _scan_window(win: _Window, path: str, compression, st: os.stat_result) -> Fi
 
 
 def _count_rows(arr: np.ndarray, start: int, stop: int) -> int:
-    kernel = dump_text._kernel()
-    if kernel is not None:
-        from granxr.io.dump._numba import count_lines
+    if dump_text._kernel() is not None:  # the C kernel is built (and not turned off)
+        from granxr.io.dump._ckernel import count_lines
 
-        return int(count_lines(arr, start, stop))
+        return count_lines(arr, start, stop)
     return sum(1 for raw in arr[start:stop].tobytes().split(b"\n") if raw.strip())

@@ -12,11 +12,10 @@ Public functions
 ``parse_header(buf, pos, *, path, frame) -> FrameHeader``
     One frame header (timestep, count, box, boundary, column names).
 ``parse_rows(data, nrows, columns, wanted, *, path, frame, line) -> dict``
-    The row parser itself: the numba kernel for large frames (once numba is
-    loaded in the process, every frame), ``bytes.split`` + ``float`` for small
-    frames before that (loading numba and its cached kernel costs ~0.5 s, more
-    than parsing the first ~4 MB this way) and when numba is missing; all give
-    the same numbers and errors as the reference ``_python_parse``.
+    The row parser itself: the C kernel (``granxr/io/dump/_rows.c``, built at
+    install and loaded with ctypes by ``_ckernel.py``), or ``bytes.split`` +
+    ``float`` when it was not built (no compiler) or ``GRANXR_NO_C_PARSER`` is
+    set; both give the same numbers and errors as the reference ``_python_parse``.
 
 Reading whole frames goes through the frame index:
 :func:`granxr.io.dump.read_frame` and :func:`granxr.io.dump.read_local`
@@ -105,14 +104,14 @@ class LocalFrame:
 # ----------------------------------------------------------------------------
 # row parsing
 
-# status codes shared by the numba kernel and the reference parser
+# status codes shared by the C kernel (_rows.c) and the reference parser
 OK, TOO_FEW_VALUES, TOO_MANY_VALUES, BAD_NUMBER, TOO_FEW_ROWS, TOO_MANY_ROWS = range(6)
 
 
 def _python_parse(buf: np.ndarray, nrows: int, colmap: np.ndarray, nout: int):
     """Reference parser: plain Python/NumPy, exact (uses ``float()``).
 
-    Returns ``(status, row, col, found, out)`` like the numba kernel.
+    Returns ``(status, row, col, found, out)`` like the C kernel.
     """
     ncols = len(colmap)
     out = np.empty((nout, nrows))  # one contiguous row per column
@@ -157,14 +156,6 @@ def _python_number(token: bytes) -> float | None:
 
 
 _KERNEL = None
-# Until numba is loaded in this process, frames up to _PLAIN_MAX_BYTES are parsed by the
-# plain path (~18 MB/s against ~250 MB/s, but loading numba and the kernel costs ~0.5 s),
-# as long as the plain path has parsed at most _PLAIN_BUDGET bytes in all (~0.2 s): a
-# process never loses more than that to the plain path, and one that reads less never
-# loads numba.
-_PLAIN_MAX_BYTES = 4 << 20
-_PLAIN_BUDGET = 4 << 20
-_PLAIN_USED = [0]
 _NUMBER_BYTES = b"0123456789.eE+-"
 _BLANK_BYTES = b" \t\r\n"
 
@@ -172,9 +163,9 @@ _BLANK_BYTES = b" \t\r\n"
 def _plain_parse(buf: np.ndarray, nrows: int, colmap: np.ndarray, nout: int, validate: bool):
     """Rows by ``bytes.split`` and ``float()`` (the plain path; exact, as ``float`` is).
 
-    Returns the ``(nout, nrows)`` values, or None when the frame holds anything
-    but numbers and blanks or a row or token is malformed: the caller then
-    parses with the kernel or the reference, which name the problem. Over
+    Used when the C kernel is not built. Returns the ``(nout, nrows)`` values, or
+    None when the frame holds anything but numbers and blanks or a row or token is
+    malformed: the caller then parses with the reference, which names the problem. Over
     these bytes ``float()`` accepts exactly the kernel's grammar.
     """
     data = buf.tobytes()
@@ -203,20 +194,17 @@ def _plain_parse(buf: np.ndarray, nrows: int, colmap: np.ndarray, nout: int, val
 
 
 def _kernel():
-    """The compiled numba row parser, or None when numba is not installed."""
+    """The C row parser (``_ckernel.parse_block``), or None when it is not built.
+
+    ``GRANXR_NO_C_PARSER`` set to anything but ``""`` or ``"0"`` when it is first
+    asked for turns it off for the process (the plain parser is then used).
+    """
     global _KERNEL
     if _KERNEL is None:
-        if os.environ.get("GRANXR_NO_NUMBA"):
-            _KERNEL = False
-        else:
-            try:
-                import numba  # noqa: F401  (optional third-party: the plain parser without it)
-            except ImportError:
-                _KERNEL = False
-            else:
-                from granxr.io.dump import _numba as _dump_numba
+        from granxr.io.dump import _ckernel
 
-                _KERNEL = _dump_numba.parse_block
+        off = os.environ.get("GRANXR_NO_C_PARSER", "") not in ("", "0")
+        _KERNEL = False if off or _ckernel.load() is None else _ckernel.parse_block
     return _KERNEL or None
 
 
@@ -277,17 +265,17 @@ def parse_rows(
         Names to convert; for duplicate names the first occurrence is used.
     path, frame, line : optional
         File name, frame number and line number of the first row, for errors.
-    engine : {"numba", "plain", "python"}, optional
-        Force a parser: the numba kernel, ``bytes.split`` + ``float``, or the
-        reference (default: plain for small frames until numba is loaded in the
-        process, numba otherwise when installed). Errors are always reported by
-        the kernel or the reference, so they do not depend on the engine.
+    engine : {"c", "plain", "python"}, optional
+        Force a parser: the C kernel (a ``RuntimeError`` when it is not built),
+        ``bytes.split`` + ``float``, or the reference (default: the C kernel when
+        built, else plain). Errors are always reported by the kernel or the
+        reference, so they do not depend on the engine.
     validate : bool
         Check the number of values of every row. The frame index does this once
         when it is built, so later reads skip the rest of a row after the last
         wanted column.
     threads : int
-        Threads for the numba kernel: a frame of at least ``2 x`` 1 MiB is cut
+        Threads for the C kernel: a frame of at least ``2 x`` 1 MiB is cut
         at line ends into up to ``threads`` chunks of at least 1 MiB, parsed side
         by side (the kernel releases the GIL). The values are the same for any
         number of threads; errors are those of one thread.
@@ -350,23 +338,14 @@ def _strings(buf: np.ndarray, nrows: int, cols: list[int]) -> list[np.ndarray]:
 
 
 def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop, threads=1):
-    if engine not in (None, "numba", "plain", "python"):
-        raise ValueError(f"engine must be 'numba', 'plain' or 'python', got {engine!r}")
-    validate = stop >= len(colmap)
-    plain = engine == "plain" or (
-        engine is None
-        and _KERNEL is None
-        and len(buf) <= _PLAIN_MAX_BYTES
-        and _PLAIN_USED[0] + len(buf) <= _PLAIN_BUDGET
-    )
-    if plain:
-        _PLAIN_USED[0] += len(buf)
-        out = _plain_parse(buf, nrows, colmap, nout, validate)
-        if out is not None:
-            return out
-    kernel = None if engine in ("python", "plain") else _kernel()
-    if engine == "numba" and kernel is None:
-        raise RuntimeError("numba is not installed")
+    if engine not in (None, "c", "plain", "python"):
+        raise ValueError(f"engine must be 'c', 'plain' or 'python', got {engine!r}")
+    kernel = _kernel() if engine in (None, "c") else None
+    if engine == "c" and kernel is None:
+        raise RuntimeError(
+            "engine='c': the C row parser granxr.io.dump._rows is not built (no C compiler "
+            "at install time) or GRANXR_NO_C_PARSER is set"
+        )
     if kernel is not None:
         out = np.empty((nout, nrows))  # one contiguous row per column
         chunks = row_chunks(buf, threads)
@@ -378,8 +357,8 @@ def _run(buf, nrows, colmap, nout, columns, path, frame, line, engine, stop, thr
             _fix_slow_tokens(buf, colmap, out)
             return out
     else:
-        if engine is None and not plain:  # no numba: the plain path, the reference for errors
-            out = _plain_parse(buf, nrows, colmap, nout, validate)
+        if engine != "python":  # no C kernel: the plain path, the reference for errors
+            out = _plain_parse(buf, nrows, colmap, nout, stop >= len(colmap))
             if out is not None:
                 return out
         status, row, col, found, out = _python_parse(buf, nrows, colmap, nout)
@@ -436,7 +415,8 @@ def _line_end_after(buf: np.ndarray, target: int) -> int:
 def _parse_chunks(kernel, buf, chunks, nrows, colmap, out, stop) -> bool:
     """Parse ``chunks`` of ``buf`` side by side into ``out``; False if any is not clean.
 
-    Two passes on the ``"rows"`` pool, the calling thread taking the first chunk:
+    Two passes on the ``"rows"`` pool, the calling thread taking the first chunk
+    (the C kernel runs without the GIL, so the chunks parse at the same time):
     count the rows of each chunk (their offsets in ``out``), then parse each into
     its rows. A chunk's rows are counted as its line ends (LIGGGHTS writes no blank
     lines inside a frame); each chunk is then parsed with exactly that many rows, so
@@ -484,7 +464,7 @@ def _fix_slow_tokens(buf, colmap, out):
     bad = np.isnan(out)
     if not bad.any():
         return
-    from granxr.io.dump import _numba as _dump_numba
+    from granxr.io.dump import _ckernel
 
     outs, rows = np.nonzero(bad)
     order = np.lexsort((outs, rows))  # token_spans walks the rows in order
@@ -493,9 +473,9 @@ def _fix_slow_tokens(buf, colmap, out):
     for j, k in enumerate(colmap):
         if k >= 0:
             inverse[k] = j
-    starts, ends = _dump_numba.token_spans(
-        buf, rows.astype(np.int64), inverse[outs].astype(np.int64)
-    )
+    starts, ends = _ckernel.token_spans(buf, rows, inverse[outs])
+    if (starts < 0).any():  # the kernel marked a token it then cannot find: a bug
+        raise RuntimeError("the C row parser lost a token it marked for re-parsing")
     data = buf.tobytes()
     out[outs, rows] = [
         float(data[s:e]) for s, e in zip(starts.tolist(), ends.tolist(), strict=True)
