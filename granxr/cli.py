@@ -35,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name in _COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     _register_demo(sub)
+    _register_compile_kernels(sub)
     return parser
 
 
@@ -62,6 +63,37 @@ def _demo(args) -> int:
         report=echo,
         progress=True,
     )
+    return 0
+
+
+def _register_compile_kernels(sub) -> None:
+    compile_kernels = sub.add_parser(
+        "compile-kernels",
+        help="compile the numba kernels (pair search, contact models) into numba's cache, so "
+        "their first use in a new process loads them instead (run once after an install)",
+    )
+    compile_kernels.set_defaults(func=_compile_kernels)
+
+
+def _compile_kernels(args) -> int:
+    import time
+
+    from granxr.analysis import _cells
+
+    if not _cells.numba_available():
+        echo("granxr: error: numba is not installed: no kernels to compile", file=sys.stderr)
+        return 1
+    from granxr.simulation.contact import _numba_kernels
+
+    for area, compile_area in (
+        ("pair search", _cells.compile_kernels),
+        ("contact models", _numba_kernels.compile_kernels),
+    ):
+        start = time.perf_counter()
+        done = compile_area()
+        counts = {what: list(done.values()).count(what) for what in sorted(set(done.values()))}
+        summary = ", ".join(f"{n} {what}" for what, n in counts.items())
+        echo(f"{area}: {len(done)} kernels ({summary}) in {time.perf_counter() - start:.1f} s")
     return 0
 
 

@@ -86,12 +86,14 @@ def prepare_grid(
     use_numba: bool = False,
 ) -> Grid:
     """Wrap, bin and sort points for the pair kernels (numpy, or a numba counting sort)."""
-    vectors = np.asarray(vectors, dtype=float)
-    periodic = np.asarray(periodic, dtype=bool)
+    # fresh writable copies: a read-only box array (a frozen region, a read-only view) would
+    # make numba compile a second specialisation of every kernel it reaches
+    vectors = np.array(vectors, dtype=np.float64, order="C")
+    periodic = np.array(periodic, dtype=np.bool_)
     frac, lo, span, ncell = _layout(points, origin, vectors, periodic, cutoff, widths)
     if use_numba:
         order, start, wrapped = _kernels()[2](
-            frac, lo, span, ncell, np.asarray(origin, float), vectors
+            frac, lo, span, ncell, np.array(origin, dtype=np.float64), vectors
         )
         return Grid(wrapped, order, start, ncell, periodic, vectors, float(cutoff))
     idx = np.clip(np.floor((frac - lo) / span * ncell).astype(np.int64), 0, ncell - 1)
@@ -294,3 +296,59 @@ def numba_pairs(grid: Grid, *, sort: bool = True):
         i, j, dr, used = pair_kernel(*args, cap)
     _LAST_RATIO = float(used.sum()) / expected
     return gather_sorted(i, j, dr, used, cap, len(grid.points), sort)
+
+
+def compile_kernels() -> dict[str, str]:
+    """Compile the numba cell-list kernels into numba's on-disk cache, or load them from it.
+
+    Runs the numba pair search once on a small periodic, polydisperse set, so every kernel
+    the search calls gets the one specialisation (argument types) that
+    :func:`~granxr.analysis.neighbors.find_pairs` uses, written to numba's cache (the
+    ``__pycache__`` folder beside ``_cells_numba.py``, or ``NUMBA_CACHE_DIR``). A later
+    process then loads the compiled code instead of compiling it (seconds). ``granxr
+    compile-kernels`` calls this after an install; nothing else needs to.
+
+    Returns
+    -------
+    dict
+        Kernel name to ``"compiled"`` (compiled now and written to the cache), ``"loaded"``
+        (read from the cache) or ``"in memory"`` (already used in this process).
+
+    Raises
+    ------
+    ImportError
+        numba is not installed (the numpy kernels need no compiling).
+
+    Examples
+    --------
+    >>> from granxr.analysis import _cells
+    >>> sorted(_cells.compile_kernels())
+    ['bin_points', 'gather_sorted', 'pair_kernel']
+    """
+    global _LAST_RATIO
+    from granxr._numba_cache import cache_counts, outcome
+    from granxr.analysis import _cells_numba as k
+
+    dispatchers = {
+        "bin_points": k.bin_points,
+        "pair_kernel": k.pair_kernel,
+        "gather_sorted": k.gather_sorted,
+    }
+    before = {name: cache_counts(d) for name, d in dispatchers.items()}
+    ratio = _LAST_RATIO  # the warm-up must not size the buffers of the next real search
+    try:
+        pts = np.random.default_rng(0).random((64, 3)) * 2.0
+        grid = prepare_grid(
+            pts,
+            np.zeros(3),
+            2.0 * np.eye(3),
+            (True, False, True),
+            0.6,
+            np.full(3, 2.0),
+            use_numba=True,
+        )
+        grid.radii = np.full(len(pts), 0.3)
+        numba_pairs(grid, sort=True)
+    finally:
+        _LAST_RATIO = ratio
+    return {name: outcome(d, before[name]) for name, d in dispatchers.items()}

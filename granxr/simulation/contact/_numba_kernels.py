@@ -2,17 +2,22 @@
 
 The numpy stages in :mod:`~granxr.simulation.contact.kernels` stay the reference (tests compare
 both). Each combination of (law, limitForce, wall) is compiled once, with the flags as
-compile-time constants, so the loop body contains only the physics the scene uses.
+compile-time constants, so the loop body contains only the physics the scene uses, and kept in
+numba's on-disk cache (filled after an install by ``granxr compile-kernels``:
+:func:`compile_kernels`).
 Imported only when ``ContactKernel(..., backend="numba")`` is asked for.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from functools import cache
 
 import numba
 import numpy as np
+
+from granxr._numba_cache import cache_counts, outcome
 
 _SQRT_5_6 = 0.91287092917527685576161630466800355658790782499663875
 
@@ -21,9 +26,13 @@ HOOKE, HERTZ = 0, 1
 
 @cache
 def compiled(law: int, limit_force: bool, wall: bool, tangential_damping: bool):
-    """The fused kernel for one combination (compiled on first use, cached)."""
+    """The fused kernel for one combination (compiled on first use, cached).
 
-    @numba.njit(cache=False, fastmath=False)
+    On disk too: numba keys a closure's cache entry on the values it closes over, so each
+    combination has its own entry.
+    """
+
+    @numba.njit(cache=True, fastmath=False)
     def kernel(
         delta,
         normal,
@@ -138,7 +147,7 @@ def run(kernel, delta, normal, v_rel, omega_i, omega_j, history, dt):
     c = kernel.constants
 
     def arr(x):
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+        return _f64(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
 
     if kernel.normal == "hooke":
         law, c1, c2, c3, c4 = HOOKE, c["k_n"], c["gamma_n"], c["k_t"], c["gamma_t"]
@@ -153,14 +162,14 @@ def run(kernel, delta, normal, v_rel, omega_i, omega_j, history, dt):
     xi = np.empty((n, 3))
     slip = np.empty((n, 3))
     xi_in = history.get("xi")
-    xi_in = np.zeros((n, 3)) if xi_in is None else np.ascontiguousarray(xi_in, dtype=float)
+    xi_in = np.zeros((n, 3)) if xi_in is None else _f64(xi_in)
     r_j = c["R_i"] if kernel.wall else c["R_j"]
     fn(
-        np.ascontiguousarray(delta, dtype=float),
-        np.ascontiguousarray(normal, dtype=float),
-        np.ascontiguousarray(v_rel, dtype=float),
-        np.ascontiguousarray(omega_i, dtype=float),
-        np.ascontiguousarray(omega_j, dtype=float),
+        _f64(delta),
+        _f64(normal),
+        _f64(v_rel),
+        _f64(omega_i),
+        _f64(omega_j),
         xi_in,
         arr(np.ravel(dt) if np.ndim(dt) else dt),
         arr(c1),
@@ -182,3 +191,61 @@ def run(kernel, delta, normal, v_rel, omega_i, omega_j, history, dt):
     if kernel.wall:
         torque_j[:] = 0.0
     return KernelOutput(force, torque_i, torque_j, fn_out, touch, {"xi": xi}, {"xi": slip})
+
+
+def _f64(x):
+    """A C-contiguous, writable float64 array of ``x`` (a copy only when needed).
+
+    One argument type per kernel input: a read-only array (a broadcast constant, a read-only
+    view) would otherwise compile a second specialisation.
+    """
+    return np.require(np.asarray(x, dtype=np.float64), requirements=["C", "W"])
+
+
+def compile_kernels() -> dict[str, str]:
+    """Compile every fused contact kernel into numba's on-disk cache, or load it from it.
+
+    Each of the 16 combinations of (Hooke or Hertz, limitForce, wall, tangential damping)
+    gets the one specialisation :func:`run` calls, so a later process loads it instead of
+    compiling it (about a second each). ``granxr compile-kernels`` calls this after an install.
+
+    Returns
+    -------
+    dict
+        ``"hertz+limit_force+wall+damping"``-style names (the flags that are on) to
+        ``"compiled"`` (compiled now and written to the cache), ``"loaded"`` (read from the
+        cache) or ``"in memory"`` (already used in this process).
+
+    Examples
+    --------
+    >>> from granxr.simulation.contact import _numba_kernels
+    >>> done = _numba_kernels.compile_kernels()
+    >>> len(done), done["hertz+limit_force+damping"] in ("compiled", "loaded", "in memory")
+    (16, True)
+    """
+    n = 2
+    per_contact = np.ones(n)  # delta, dt, the constants: (n,)
+    per_vector = np.zeros((n, 3))  # normal, velocities, history: (n, 3)
+    done = {}
+    for law, limit_force, wall, damping in itertools.product(
+        (HOOKE, HERTZ), (False, True), (False, True), (False, True)
+    ):
+        fn = compiled(law, limit_force, wall, damping)
+        before = cache_counts(fn)
+        fn(
+            per_contact,  # delta
+            *[per_vector] * 5,  # normal, v_rel, w_i, w_j, xi_in
+            *[per_contact] * 9,  # dt, c1, c2, c3, c4, mu, r_i, r_j, m_eff
+            *[np.empty((n, 3)) for _ in range(3)],  # force, torque_i, torque_j
+            np.empty(n),  # fn_out
+            np.empty(n, dtype=np.bool_),  # touch_out
+            np.empty((n, 3)),  # xi_out
+            np.empty((n, 3)),  # slip_out
+        )
+        flags = [("hooke", "hertz")[law]] + [
+            name
+            for name, on in (("limit_force", limit_force), ("wall", wall), ("damping", damping))
+            if on
+        ]
+        done["+".join(flags)] = outcome(fn, before)
+    return done
