@@ -75,6 +75,7 @@ $(VENV)/.installed-demo: $(BUILD_INPUTS) | $(PYTHON)
 	@touch $@
 
 install: system-deps $(VENV)/.installed-test
+	$(PYTHON) -m granxr.cli compile-kernels
 
 install-demo: liggghts $(VENV)/.installed-demo
 
