@@ -1,16 +1,16 @@
 """Reading LIGGGHTS text dumps as a user meets it: fresh processes, peers in the same run.
 
-Generates (once) a dump in LIGGGHTS' own format (``%g``, unsorted rows whose order changes
-per frame, trailing spaces) under ``benchmarks/_data``: ``--size issue`` (the default) 40,000
-particles x 20 frames x 15 columns (~116 MB, the size of issue 17), ``--size full`` 100,000 x
-50 x 19 (~800 MB), ``--size small`` (or ``--small``) 10,000 x 10 x 19 (~16 MB). Every case
-runs as a whole fresh process (``python -c``: interpreter, imports, numba or not, first use;
-as a script or a new notebook kernel meets it; Python's bytecode cached as an installed
-package has it, in ``benchmarks/_data/pycache``) and, beside it and labelled, warm in one
-process after a warm-up call. Rounds interleave the cases so changes in the machine's load
-hit all of them alike; the table gives medians with their min-max spread, MB/s, the ratio to
-OVITO's full read in the same run, and the fraction of ~1 GB/s per core (the best C++ float
-parsers) that is reached. Cases:
+Generates (once) a dump in LIGGGHTS' own format (``%g``, unsorted rows whose order changes per
+frame, trailing spaces) under ``benchmarks/_data``: ``--size issue`` (the default) 40,000
+particles x 20 frames x 15 columns (~116 MB, the size of issue 17), ``--size full`` 100,000 x 50
+x 19 (~800 MB), ``--size small`` (or ``--small``) 10,000 x 10 x 19 (~16 MB). Every case runs as
+a whole fresh process (``python -c``: interpreter, imports, loading the C row parser, first use;
+as a script or a new notebook kernel meets it; Python's bytecode cached as an installed package
+has it, in ``benchmarks/_data/pycache``) and, beside it and labelled, warm in one process after
+a warm-up call. Rounds interleave the cases so changes in the machine's load hit all of them
+alike; the table gives medians with their min-max spread, MB/s, the ratio to OVITO's full read
+in the same run, and the fraction of ~1 GB/s per core (the best C++ float parsers) that is
+reached. Cases:
 
 * granxr full read (``open_trajectory(p).load()``, frame index on disk), 4 of the columns,
   the same read with the index rebuilt in the call (``refresh_index=True``), one middle frame,
@@ -250,7 +250,7 @@ def convert_peak_memory(path: Path) -> tuple[float, float]:
         "            return int(line.split()[1]) / 1024\n"
     )
     code = hwm + (
-        "import granxr.io.export.netcdf, granxr.io.dump._numba, netCDF4\n"
+        "import granxr.io.export.netcdf, granxr.io.dump._ckernel, netCDF4\n"
         "base = hwm()\n"
         "from granxr.cli import main\n"
         f"main(['convert', {str(path)!r}, {str(out)!r}, '--quiet'])\n"
@@ -429,7 +429,7 @@ def main() -> None:
     fresh = run_rounds({**cases, **base_cases}, args.rounds, fresh=True)
     base = {k: fresh.pop(k) for k in base_cases}
     warm_cases = dict(cases)
-    for case in warm_cases.values():  # warm-up: numba, caches of the peers' imports
+    for case in warm_cases.values():  # warm-up: the parser, caches of the peers' imports
         if not isinstance(case, str) and case[1] is not None:
             try:
                 case[1]()
