@@ -211,6 +211,12 @@ def test_every_status_code_and_the_argument_checks():
     for raw, expected in cases.items():
         buf = np.frombuffer(raw, np.uint8)
         assert _ckernel.parse_block(buf, 2, colmap, np.zeros((2, 2)), 2, 0) == expected, raw
+    # a skipped token is stepped over up to the next blank, eight bytes at a time (control
+    # and non-ASCII bytes are part of it), also where fewer than eight bytes are left
+    for raw in (b"ab\x01cdefghijklmnop\xc3\xa9 2.5\n", b"\x01\x02\x03 2.5", b"abcdefghij 2.5 \r"):
+        out = np.zeros((1, 1))
+        status = _ckernel.parse_block(np.frombuffer(raw, np.uint8), 1, np.array([-1, 0]), out, 2, 0)
+        assert status == (dump.OK, 1, 0, 0) and out[0, 0] == 2.5, raw
     buf = np.frombuffer(b"1 2\n", np.uint8)
     with pytest.raises(ValueError, match="fit"):
         _ckernel.parse_block(buf, 1, colmap, np.zeros((2, 3)), 2, 3)  # row0 + nrows > 3

@@ -50,37 +50,87 @@ typedef struct {
     int64_t result[4]; /* status, row, col, found */
 } Block;
 
-/* One number at p; the caller guarantees that an LF follows somewhere at or after p
- * (every loop stops at a byte that is not a digit, so no bounds checks are needed).
- * Returns the byte after the token, or NULL for a bad token. */
-static inline const uint8_t *number(const uint8_t *p, double *value) {
+#if defined(__GNUC__)
+#define INLINE static inline __attribute__((always_inline))
+#else
+#define INLINE static inline
+#endif
+
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__ && defined(__GNUC__)
+#define SWAR 1 /* eight bytes at a time (the first byte of the eight is the lowest) */
+#else
+#define SWAR 0
+#endif
+
+#if SWAR
+#define ONES 0x0101010101010101ULL
+#define HIGHS 0x8080808080808080ULL
+#endif
+
+/* The run of digits at p: mant = mant * 10**k + its value (wrapping when the run is
+ * long: the caller counts the digits), *count += k. Stops at the first non-digit, which
+ * is before the block's end (an LF follows). A plain loop: its predicted branches let the
+ * CPU run ahead (eight-digit word versions measured slower: each pointer advance waits for
+ * the word's arithmetic). */
+INLINE const uint8_t *digits(const uint8_t *p, uint64_t *mant, int64_t *count) {
+    uint64_t m = *mant;
+    const uint8_t *start = p;
+    for (;;) {
+        unsigned d = DIGIT(*p);
+        if (d >= 10)
+            break;
+        m = m * 10 + d;
+        p++;
+    }
+    *mant = m;
+    *count += p - start;
+    return p;
+}
+
+/* The end of the token at p: the first blank or LF (which is before end). */
+INLINE const uint8_t *skip_token(const uint8_t *p, const uint8_t *end) {
+#if SWAR
+    while (end - p >= 8) {
+        uint64_t v;
+        memcpy(&v, p, 8);
+        uint64_t low = (v - 0x21 * ONES) & ~v & HIGHS; /* first byte < 0x21 exactly */
+        if (low == 0) {
+            p += 8;
+            continue;
+        }
+        p += __builtin_ctzll(low) >> 3;
+        if (IS_DELIM(*p))
+            return p;
+        p++; /* another control byte: part of the token */
+    }
+#else
+    (void)end;
+#endif
+    while (!IS_DELIM(*p))
+        p++;
+    return p;
+}
+
+/* One number at p; the caller guarantees that an LF follows (every loop stops at a
+ * byte that is not a digit, so no bounds checks are needed). Returns the byte after the token, or NULL
+ * for a bad token. */
+INLINE const uint8_t *number(const uint8_t *p, double *value) {
     int neg = 0;
     if (*p == '-' || *p == '+') {
         neg = *p == '-';
         p++;
     }
     uint64_t mant = 0;
-    const uint8_t *start = p;
-    while (DIGIT(*p) < 10) {
-        mant = mant * 10 + DIGIT(*p);
-        p++;
-    }
-    int64_t ndig = p - start;
-    int64_t nfrac = 0;
+    int64_t ndig = 0, nfrac = 0;
+    p = digits(p, &mant, &ndig);
     if (*p == '.') {
-        p++;
-        const uint8_t *frac = p;
-        while (DIGIT(*p) < 10) {
-            mant = mant * 10 + DIGIT(*p);
-            p++;
-        }
-        nfrac = p - frac;
+        p = digits(p + 1, &mant, &nfrac);
         ndig += nfrac;
     }
     if (ndig == 0)
         return NULL;
     int64_t exp10 = -nfrac;
-    if (*p == 'e' || *p == 'E') {
+    if ((*p | 0x20) == 'e') { /* e or E */
         p++;
         int eneg = 0;
         if (*p == '-' || *p == '+') {
@@ -88,15 +138,18 @@ static inline const uint8_t *number(const uint8_t *p, double *value) {
             p++;
         }
         const uint8_t *estart = p;
-        int64_t e = 0;
-        while (DIGIT(*p) < 10) {
-            if (e < 100000)
-                e = e * 10 + DIGIT(*p);
-            p++;
-        }
-        if (p == estart)
+        uint64_t e = 0;
+        int64_t edig = 0;
+        p = digits(p, &e, &edig);
+        if (edig == 0)
             return NULL;
-        exp10 += eneg ? -e : e;
+        if (edig > 7) { /* again, capped (beyond +-22 the caller re-parses anyway) */
+            e = 0;
+            for (const uint8_t *q = estart; q < p; q++)
+                if (e < 100000)
+                    e = e * 10 + DIGIT(*q);
+        }
+        exp10 += eneg ? -(int64_t)e : (int64_t)e;
     }
     if (!IS_DELIM(*p)) /* the token must end here */
         return NULL;
@@ -107,7 +160,7 @@ static inline const uint8_t *number(const uint8_t *p, double *value) {
     } else if (mant == 0) {
         v = 0.0;
     } else if (mant < TWO53 && exp10 >= -22 && exp10 <= 22) {
-        v = (double)mant;
+        v = (double)mant; /* exact; then one correctly rounded operation */
         v = exp10 >= 0 ? v * POW10[exp10] : v / POW10[-exp10];
     } else {
         *value = NAN; /* exact re-parse by the caller */
@@ -149,15 +202,14 @@ static int lines(Block *b, const uint8_t *p, const uint8_t *end) {
                 return 0;
             }
             if (col > stop_col) { /* nothing more wanted in this row */
-                while (*p != '\n')
-                    p++;
+                const uint8_t *lf = memchr(p, '\n', (size_t)(end - p));
+                p = lf; /* there is one: the block ends with an LF */
                 col = ncols;
                 break;
             }
             int64_t oc = colmap[col];
             if (oc < 0) {
-                while (!IS_DELIM(*p))
-                    p++;
+                p = skip_token(p, end);
             } else {
                 double v;
                 const uint8_t *q = number(p, &v);
