@@ -200,7 +200,8 @@ def numpy_pairs(grid: Grid):
 
 
 # Until the numba kernels are loaded in this process, the numpy kernel (2-4x slower, no
-# load: ~1 s with a warm JIT cache, ~12 s on a fresh install) searches the first
+# load: ~0.6 s from numba's cache, which `granxr compile-kernels` fills after an install;
+# ~9 s compiling them where it has not) searches the first
 # _NUMPY_BUDGET points of "auto" calls; both give the same bits, so the choice changes no result.
 _NUMPY_BUDGET = 300_000
 _NUMPY_USED = [0]
