@@ -101,7 +101,16 @@ def _restrict_contacts(c: xr.Dataset, ds: xr.Dataset) -> xr.Dataset:
 
 
 def _is_dask(var) -> bool:
-    return var.chunks is not None  # a DataArray or a Variable
+    """Whether a Variable (or DataArray) holds a dask array (``.chunks`` set)."""
+    if type(getattr(var, "_data", None)) is np.ndarray:  # the usual case, without the
+        return False  # runtime protocol check behind .chunks (~30 us a call)
+    return var.chunks is not None
+
+
+def _var(dims, values, attrs=None) -> xr.Variable:
+    """An output Variable of a numpy array on xarray's fast path (no dask.array import, no
+    checks for masked, object or datetime arrays: ours are plain numeric or string arrays)."""
+    return xr.Variable(dims, np.asarray(values), attrs, fastpath=True)
 
 
 def _search_cutoff(radius: np.ndarray | None, cutoff: float | None, skin: float) -> float:
@@ -179,10 +188,9 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
         normal[coincident] = COINCIDENT_NORMAL
     # a pair is periodic when its shortest image is not the plain difference of centres
     if box is not None and any(box.periodic) and len(a):
-        shift = np.empty_like(vec)  # vec - (pts[b] - pts[a]), gathered column by column
-        for d in range(3):
-            column = pts[:, d]
-            np.subtract(vec[:, d], column[b] - column[a], out=shift[:, d])
+        shift = np.take(pts, b, axis=0)  # vec - (pts[b] - pts[a]), gathered row by row
+        shift -= np.take(pts, a, axis=0)
+        np.subtract(vec, shift, out=shift)
         tol = 1e-9 * max(float(np.abs(pts).max()), 1.0)
         periodic = np.einsum("ij,ij->i", shift, shift) > tol * tol
     else:
@@ -211,15 +219,21 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
 def _frame_args(ds: xr.Dataset, k: int | None, need_radius: bool):
     """Per-frame inputs of :func:`_frame_pairs` (numpy, or dask slices when chunked)."""
 
+    variables = ds.variables  # Variables: no DataArray built per frame and name
+
     def get(name):
-        if name not in ds.variables:
+        if name not in variables:
             return None
-        var = ds.variables[name]  # a Variable: no DataArray built per frame and name
+        var = variables[name]
         if k is not None and "frame" in var.dims:
             var = var.isel(frame=k)
         return var.data if _is_dask(var) else var.values
 
-    ids = get("id") if "id" in ds and "particle" in ds["id"].dims else ds["particle"].values
+    ids = (
+        get("id")
+        if "id" in variables and "particle" in variables["id"].dims
+        else variables["particle"].values
+    )
     radius = get("radius") if need_radius else None
     return (
         get("x"),
@@ -352,11 +366,12 @@ def contacts(
 
 def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
     counts = np.array([len(r["i"]) for r in results], dtype=np.int64)
-    frame_values = ds["frame"].values if "frame" in ds.coords else np.arange(len(frames))
+    variables = ds.variables  # no DataArray built for a coordinate's values
+    frame_values = variables["frame"].values if "frame" in ds.coords else np.arange(len(frames))
     if "frame" not in ds.dims:
         frame_values = np.atleast_1d(frame_values if "frame" in ds.coords else 0)
     steps = (
-        np.atleast_1d(ds["timestep"].values)
+        np.atleast_1d(variables["timestep"].values)
         if "timestep" in ds.coords
         else np.asarray(frame_values)
     )
@@ -367,7 +382,7 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
             return np.empty((0, *shape_tail))
         return parts[0] if len(parts) == 1 else np.concatenate(parts)  # one frame: no copy
 
-    length_units = ds["x"].attrs.get("units", "m")
+    length_units = variables["x"].attrs.get("units", "m")
     data = {
         "i": (
             "contact",
@@ -408,6 +423,8 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
         "step": ("step", steps),
         "spatial": ("spatial", np.array(["x", "y", "z"])),
     }
+    data = {name: _var(*spec) for name, spec in data.items()}
+    coords = {name: _var(*spec) for name, spec in coords.items()}
     criterion = f"distance < {cutoff!r}" if cutoff is not None else f"overlap > {-skin!r}"
     attrs = {
         "contact_kind": "pair",

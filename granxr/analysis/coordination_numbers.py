@@ -175,29 +175,32 @@ def coordination(
             backend=backend,
         )
 
-    if not any(_is_dask(ds.variables[n]) for n in use):  # numpy: no apply_ufunc machinery
-        lead = [d for d in ds["x"].dims if d != "particle"]
-        arrays = [
-            ds.variables[n]
-            .transpose(*[d for d in lead if d in ds.variables[n].dims], *core[n])
-            .values
-            for n in use
-        ]
+    variables = ds.variables
+    if not any(_is_dask(variables[n]) for n in use):  # numpy: no apply_ufunc machinery
+        x_dims = variables["x"].dims
+        lead = [d for d in x_dims if d != "particle"]
+        arrays = []
+        for n in use:
+            var = variables[n]
+            order = (*[d for d in lead if d in var.dims], *core[n])
+            arrays.append((var if var.dims == order else var.transpose(*order)).values)
         for k, n in enumerate(use):  # broadcast per-frame inputs over the leading dims
-            missing = [d for d in lead if d not in ds.variables[n].dims]
+            missing = [d for d in lead if d not in variables[n].dims]
             if missing:
                 arrays[k] = np.broadcast_to(
                     arrays[k], (*[ds.sizes[d] for d in lead], *arrays[k].shape[-1:])
                 )
         values = block(*arrays)
-        coords = {k: c for k, c in ds["x"].coords.items()}
+        dims = (*lead, "particle")
+        if dims != x_dims:  # x with particle not last: the counts in x's order
+            values = np.transpose(values, [dims.index(d) for d in x_dims])
+        attrs = {"units": "1", "long_name": "contacts per particle"}
+        # x's coordinates with their indexes (none rebuilt); a Variable on the fast path
         return xr.DataArray(
-            values,
-            dims=(*lead, "particle"),
-            coords=coords,
+            xr.Variable(x_dims, values, attrs, fastpath=True),
+            coords=ds["x"].coords,
             name="coordination",
-            attrs={"units": "1", "long_name": "contacts per particle"},
-        ).transpose(*ds["x"].dims)
+        )
     inputs = [ds[n] for n in use]
     chunked = [v for v in inputs if _is_dask(v) and "frame" in v.dims]
     if chunked:  # one task per frame chunk of x: every input gets the same frame chunks

@@ -29,7 +29,7 @@ __all__ = ["find_pairs"]
 
 
 # Below this many points the numpy kernel is as fast and needs no JIT load.
-_NUMBA_MIN_POINTS = 4000
+_NUMBA_MIN_POINTS = 100
 
 
 def find_pairs(
