@@ -279,3 +279,61 @@ def test_wall_contacts_against_direct_computation():
         assert np.allclose((sel.contact_point.values - plane.point) @ plane.normal, 0, atol=1e-15)
     assert np.all(wc.triangle.values == -1)
     assert np.allclose(wc.overlap + wc.distance, ds.radius.isel(frame=0).sel(particle=wc.i).values)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_periodic_flag_shortcut_equals_the_full_test(seed):
+    # _spans_periodic tests |vec - (x_j - x_i)| > tol only where it can pass; the flags
+    # must equal that test on every pair: triclinic boxes, points outside the box (unwrapped
+    # by whole box vectors or a little) and points at the faces
+    from granxr.analysis.contact_pairs import _spans_periodic
+    from granxr.analysis.geometry import SimulationBox
+    from granxr.analysis.neighbors import find_pairs
+
+    rng = np.random.default_rng(seed)
+    lengths = rng.uniform(0.8, 1.2, 3)
+    periodic = [(True, True, True), (True, False, True), (False, True, False)][seed % 3]
+    tilt = rng.uniform(-0.3, 0.3, 3) * lengths[[0, 0, 1]] if seed % 2 else None
+    box = SimulationBox.from_lohi(-lengths / 2, lengths / 2, tilt, periodic)
+    frac = rng.random((1500, 3))
+    frac[:200] = rng.choice([0.0, 1e-12, 1 - 1e-12, 1e-7], size=(200, 3))  # at the faces
+    frac[200:500] += rng.integers(-2, 3, (300, 3)) * np.array(periodic)  # unwrapped images
+    frac[500:600] += rng.normal(0, 1e-3, (100, 3))  # just outside
+    points = box.to_cartesian(frac)
+    a, b, dist, vec = find_pairs(points, box, 0.1, return_vectors=True, backend="numpy")
+    shift = vec - (points[b] - points[a])
+    tol = 1e-9 * max(float(np.abs(points).max()), 1.0)
+    full = np.einsum("ij,ij->i", shift, shift) > tol * tol
+    assert 0 < full.sum() < len(a)
+    np.testing.assert_array_equal(_spans_periodic(points, box, a, b, vec, dist), full)
+
+
+def _general_path(obj):
+    """The same object built by xarray's general constructors from plain values."""
+    if isinstance(obj, xr.DataArray):
+        return _general_path(obj.to_dataset(name="_")).rename({"_": obj.name})[obj.name]
+    coords = {k: (v.dims, v.values, v.attrs) for k, v in obj.coords.items()}
+    data = {k: (v.dims, v.values, v.attrs) for k, v in obj.data_vars.items()}
+    return xr.Dataset(data, coords=coords, attrs=obj.attrs)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_fast_path_outputs_equal_the_general_constructors(seed):
+    # contacts() builds its Variables on xarray's fast path and coordination() wraps x's
+    # coordinates as they are: dims, dtypes, attrs, coordinates and indexes as xarray's
+    # general constructors give them
+    ds = make_trajectory(n_particles=300, n_frames=2, seed=seed, boundary="pp pp ff")
+    for sub in (ds, ds.isel(frame=1), ds.transpose("particle", "frame", ...)):
+        for out in (
+            contacts(sub, progress=False),
+            coordination(sub),
+            overlaps(sub, progress=False),
+        ):
+            ref = _general_path(out)
+            xr.testing.assert_identical(out, ref)
+            assert dict(out.xindexes).keys() == dict(ref.xindexes).keys()
+            if isinstance(out, xr.DataArray):
+                out, ref = out.to_dataset(name="_"), ref.to_dataset(name="_")
+            for name, var in ref.variables.items():
+                assert out.variables[name].dtype == var.dtype, name
+                assert out.variables[name].dims == var.dims, name

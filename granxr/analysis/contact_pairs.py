@@ -176,6 +176,46 @@ def _frame_search(
     return pts, rows, box, a, b, dist, vec, overlap
 
 
+# fractional margin for the rounding of the kernel's wrap (~1e-16): far above it, far below a cell
+_WRAP_EPS = 1e-6
+
+
+def _spans_periodic(pts, box, a, b, vec, dist) -> np.ndarray:
+    """Per pair: its shortest image is not the plain difference of centres (``periodic``).
+
+    The test is ``|vec - (pts[b] - pts[a])| > tol``. It runs only on the pairs that can
+    pass it: when both points lie inside the box and one of them is farther than the
+    pair's distance from every periodic face, the shortest image is the plain
+    difference (the kernel's wrap changes no coordinate beyond rounding, far below
+    ``tol``), so the test would give False.
+    """
+    tol = 1e-9 * max(float(np.abs(pts).max()), 1.0)
+    inv = np.linalg.inv(box.vectors)
+    reach = float(dist.max())
+    widths = box.widths
+    inside = np.ones(len(pts), dtype=bool)
+    deep = np.ones(len(pts), dtype=bool)
+    for d in range(3):
+        if box.periodic[d]:
+            f = np.zeros(len(pts))  # fractional coordinate d (one term in an orthogonal box)
+            for k in np.flatnonzero(inv[:, d]):
+                f += (pts[:, k] - box.origin[k]) * inv[k, d]
+            face = np.minimum(f, 1.0 - f)  # fractional distance to the nearer face d
+            inside &= face > _WRAP_EPS
+            deep &= face > reach / widths[d] + _WRAP_EPS
+    code = inside.astype(np.int8) + (inside & deep)  # 0 outside, 1 inside, 2 deep inside
+    ca, cb = code[a], code[b]
+    plain = (ca > 0) & (cb > 0) & (ca + cb > 2)
+    periodic = np.zeros(len(a), dtype=bool)
+    test = np.flatnonzero(~plain)
+    if len(test):
+        shift = np.take(pts, b[test], axis=0)  # vec - (pts[b] - pts[a]), row by row
+        shift -= np.take(pts, a[test], axis=0)
+        np.subtract(vec[test], shift, out=shift)
+        periodic[test] = np.einsum("ij,ij->i", shift, shift) > tol * tol
+    return periodic
+
+
 def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, backend):
     """Contacts of one frame as plain arrays (row filters, pair search, overlap test)."""
     pts, rows, box, a, b, dist, vec, overlap = _frame_search(
@@ -186,13 +226,8 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
     coincident = dist == 0
     if coincident.any():
         normal[coincident] = COINCIDENT_NORMAL
-    # a pair is periodic when its shortest image is not the plain difference of centres
     if box is not None and any(box.periodic) and len(a):
-        shift = np.take(pts, b, axis=0)  # vec - (pts[b] - pts[a]), gathered row by row
-        shift -= np.take(pts, a, axis=0)
-        np.subtract(vec, shift, out=shift)
-        tol = 1e-9 * max(float(np.abs(pts).max()), 1.0)
-        periodic = np.einsum("ij,ij->i", shift, shift) > tol * tol
+        periodic = _spans_periodic(pts, box, a, b, vec, dist)
     else:
         periodic = np.zeros(len(a), dtype=bool)
     row_ids = np.asarray(ids)
