@@ -337,3 +337,21 @@ def test_fast_path_outputs_equal_the_general_constructors(seed):
             for name, var in ref.variables.items():
                 assert out.variables[name].dtype == var.dtype, name
                 assert out.variables[name].dims == var.dims, name
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_consecutive_and_scattered_ids_give_the_same_pairs(seed):
+    # consecutive rising ids take the pairs' rows plus the first id (no gather); scattered
+    # and falling ids map rows through the ids: the same contacts either way
+    ds = make_trajectory(n_particles=300, n_frames=1, seed=seed, boundary="pp pp ff")
+    base = contacts(ds, progress=False)
+    for offset, scale in ((1, 1), (7, 3), (10_000, -1)):
+        other = contacts(ds.assign_coords(particle=ds.particle * scale + offset), progress=False)
+        ends = np.sort(np.stack([base.i.values, base.j.values]) * scale + offset, axis=0)
+        key = np.lexsort([ends[1], ends[0]])
+        np.testing.assert_array_equal(other.i.values, ends[0][key])
+        np.testing.assert_array_equal(other.j.values, ends[1][key])
+        np.testing.assert_array_equal(other.distance.values, base.distance.values[key])
+        np.testing.assert_array_equal(other.periodic.values, base.periodic.values[key])
+        sign = 1.0 if scale > 0 else -1.0
+        np.testing.assert_array_equal(other.normal.values, sign * base.normal.values[key])

@@ -221,21 +221,27 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
     pts, rows, box, a, b, dist, vec, overlap = _frame_search(
         x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend, vectors=True
     )
-    with np.errstate(invalid="ignore", divide="ignore"):
-        normal = vec / dist[:, None]
-    coincident = dist == 0
-    if coincident.any():
-        normal[coincident] = COINCIDENT_NORMAL
     if box is not None and any(box.periodic) and len(a):
         periodic = _spans_periodic(pts, box, a, b, vec, dist)
     else:
         periodic = np.zeros(len(a), dtype=bool)
+    with np.errstate(invalid="ignore", divide="ignore"):  # vec is the search's own array
+        normal = np.divide(vec, dist[:, None], out=vec)
+    coincident = dist == 0
+    if coincident.any():
+        normal[coincident] = COINCIDENT_NORMAL
     row_ids = np.asarray(ids)
     if len(rows) != len(row_ids):
         row_ids = row_ids[rows]
-    i_id, j_id = row_ids[a], row_ids[b]
-    swap = i_id > j_id  # ids need not be in row order (align="row")
-    if swap.any():
+    # ids rising with the row (align="id": sorted ids) keep the pairs' order: i < j already
+    rising = len(row_ids) < 2 or bool((row_ids[1:] > row_ids[:-1]).all())
+    if rising and len(row_ids) and row_ids[-1] - row_ids[0] == len(row_ids) - 1:
+        first = int(row_ids[0])  # a Python int: the sum keeps int64
+        i_id, j_id = a + first, b + first  # consecutive ids: no gather
+    else:
+        i_id, j_id = row_ids[a], row_ids[b]
+    swap = None if rising else i_id > j_id  # ids need not be in row order (align="row")
+    if swap is not None and swap.any():
         i_id, j_id = np.where(swap, j_id, i_id), np.where(swap, i_id, j_id)
         normal[swap] *= -1.0
         key = np.lexsort([j_id, i_id])

@@ -66,6 +66,13 @@ __all__ = [
 _SPATIAL = ("x", "y", "z")
 
 
+def _cross(u: list[float], v: list[float]) -> np.ndarray:
+    """``np.cross(u, v)`` of two 3-vectors, term by term as numpy computes it (same bits)."""
+    return np.array(
+        [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+    )
+
+
 def periodic_flags(boundary: str | None) -> tuple[bool, bool, bool]:
     """Periodic flag per dimension from a LIGGGHTS boundary string.
 
@@ -259,13 +266,13 @@ class SimulationBox:
     @property
     def widths(self) -> np.ndarray:
         """Perpendicular widths: distance between opposite faces, per edge vector."""
-        a, b, c = self.vectors
+        a, b, c = self.vectors.tolist()  # np.cross's arithmetic, without its per-call cost
         vol = self.volume
         return np.array(
             [
-                vol / np.linalg.norm(np.cross(b, c)),
-                vol / np.linalg.norm(np.cross(c, a)),
-                vol / np.linalg.norm(np.cross(a, b)),
+                vol / np.linalg.norm(_cross(b, c)),
+                vol / np.linalg.norm(_cross(c, a)),
+                vol / np.linalg.norm(_cross(a, b)),
             ]
         )
 
