@@ -22,10 +22,18 @@ worker: one process (dask's synchronous scheduler) against ``dask.distributed.Lo
 with 1 and 2 worker processes of one thread, all columns and the 4 it needs (``columns=``),
 rounds interleaved, results checked equal. The machine's load average is printed with it.
 
+Part 3, per-call time of the per-frame analyses a user calls most (``contacts()``,
+``overlaps()``, ``coordination()``, ``kinetic_energy()``, ``granular_temperature()``,
+``center_of_mass()``, ``radius_of_gyration()``, ``density_profile('z')``,
+``packing_fraction()``) on small real LIGGGHTS frames kept with the tests (827 and 634
+particles), warm, on one core, beside OVITO and cKDTree searching the same frame's touching
+pairs (checked equal to granxr's).
+
 Usage::
 
     nice -n 5 python benchmarks/bench_analysis.py --update-readme
     python benchmarks/bench_analysis.py --particles 10000 --rounds 2 --dask-frames 6  # quick
+    python benchmarks/bench_analysis.py --no-contacts --dask-frames 0  # part 3 only
 """
 
 from __future__ import annotations
@@ -467,6 +475,192 @@ def dask_part(frames: int, rounds: int) -> list[str]:
     return rows
 
 
+# ---------------------------------------------------------- small frames ----
+
+REPO = HERE.parent
+# small real LIGGGHTS frames kept with the tests: (file, frame)
+SMALL_FRAMES = {
+    "chute_wear frame 6 (ff ff ff)": ("tests/data/traj/chute_wear/dump.chute", 6),
+    "periodic_bed frame 5 (pp pp fm)": ("tests/data/traj/periodic_bed/dump.periodic_bed", 5),
+}
+NEIGHBOUR_CALLS = ("contacts()", "overlaps()", "coordination()")
+SMALL_CALLS = (
+    *NEIGHBOUR_CALLS,
+    "kinetic_energy()",
+    "granular_temperature()",
+    "center_of_mass()",
+    "radius_of_gyration()",
+    "density_profile('z')",
+    "packing_fraction()",
+)
+
+
+def small_frame(path: str, k: int):
+    """One frame of a small real dump, loaded (numpy-backed), and its touching pairs' inputs."""
+    import granxr
+
+    return granxr.open_trajectory(REPO / path).isel(frame=k).load()
+
+
+def small_calls(frame, backend: str) -> dict:
+    """Per-frame ``.gran`` analyses of a session (those the frame lacks inputs for: left out)."""
+    from granxr.errors import MissingVariableError
+
+    g = frame.gran
+    calls = {
+        "contacts()": lambda: g.contacts(backend=backend, progress=False),
+        "overlaps()": lambda: g.overlaps(backend=backend, progress=False),
+        "coordination()": lambda: g.coordination(backend=backend),
+        "kinetic_energy()": g.kinetic_energy,
+        "granular_temperature()": g.granular_temperature,
+        "center_of_mass()": g.center_of_mass,
+        "radius_of_gyration()": g.radius_of_gyration,
+        "density_profile('z')": lambda: g.density_profile("z"),
+        "packing_fraction()": g.packing_fraction,
+    }
+    usable = {}
+    for name, call in calls.items():
+        try:
+            call()
+        except MissingVariableError:
+            continue
+        usable[name] = call
+    return usable
+
+
+def small_peers(frame) -> dict:
+    """OVITO and cKDTree searching the same frame's touching pairs (particle ids, i < j)."""
+    from granxr.analysis.geometry import periodic_flags
+
+    keep = np.isfinite(frame["x"].values)
+    pos = np.stack([frame[c].values[keep] for c in "xyz"], axis=1)
+    rad = frame["radius"].values[keep]
+    ids = frame["particle"].values[keep]
+    lo, hi = frame["box_lo"].values, frame["box_hi"].values
+    pbc = periodic_flags(frame.attrs.get("boundary"))
+    cutoff = 2 * rad.max()
+    peers = {}
+    try:
+        from ovito.data import CutoffNeighborFinder, DataCollection
+
+        data = DataCollection()
+        data.create_cell(np.column_stack([np.diag(hi - lo), lo]), pbc=pbc)
+        data.create_particles(count=len(pos)).create_property("Position", data=pos)
+
+        def ovito():
+            idx, vec = CutoffNeighborFinder(cutoff, data).find_all()
+            half = idx[:, 0] < idx[:, 1]
+            i, j = touching(*idx[half].T, np.linalg.norm(vec[half], axis=1), rad)
+            return ids[i], ids[j]
+
+        peers["OVITO CutoffNeighborFinder"] = ovito
+    except Exception as err:  # a peer that does not install or run: say so
+        peers["OVITO CutoffNeighborFinder"] = f"{type(err).__name__}: {err}"[:80]
+    if any(pbc):  # cKDTree wraps every dimension or none
+        peers["scipy cKDTree.query_pairs"] = "not run: cKDTree has no mixed boundaries"
+    else:
+        from scipy.spatial import cKDTree
+
+        def ckdtree():
+            pairs = cKDTree(pos).query_pairs(cutoff, output_type="ndarray")
+            i, j = pairs[:, 0], pairs[:, 1]
+            i, j = touching(i, j, np.linalg.norm(pos[j] - pos[i], axis=1), rad)
+            return ids[i], ids[j]
+
+        peers["scipy cKDTree.query_pairs"] = ckdtree
+    return peers
+
+
+def small_worker(calls: int, rounds: int) -> dict:
+    """Warm per-call times on the small frames: granxr (numba kernels loaded; the numpy kernel
+    that serves a process's first 300,000 points of searches) and the peers, round-robin."""
+    from granxr.analysis import _cells
+
+    _cells.compile_kernels()  # load the numba kernels (a long session has them)
+    out = {}
+    for label, (path, k) in SMALL_FRAMES.items():
+        frame = small_frame(path, k)
+        runners = {}
+        for name, call in small_calls(frame, "auto").items():
+            runners[("granxr", name)] = call
+        for name, call in small_calls(frame, "numpy").items():
+            if name in NEIGHBOUR_CALLS:
+                runners[("granxr numpy kernel", name)] = call
+        c = runners[("granxr", "contacts()")]()
+        res = {"n": int(np.isfinite(frame["x"].values).sum()), "times": {}, "same": {}}
+        res["pairs"] = int(c.sizes["contact"])
+        mine = digest(c.i.values, c.j.values)
+        for peer, go in small_peers(frame).items():
+            if isinstance(go, str):
+                res["same"][peer] = go
+                continue
+            runners[(peer, "contacts()")] = go
+            res["same"][peer] = digest(*go()) == mine
+        for _ in range(3):  # warm-up: imports, caches
+            for go in runners.values():
+                go()
+        times = {key: [] for key in runners}
+        for _ in range(rounds):
+            for key, go in runners.items():
+                t0 = time.perf_counter()
+                for _ in range(calls):
+                    go()
+                times[key].append((time.perf_counter() - t0) / calls)
+        res["times"] = {f"{tool}|{name}": t for (tool, name), t in times.items()}
+        out[label] = res
+    out["numba"] = "granxr.analysis._cells_numba" in sys.modules
+    return out
+
+
+def small_part(calls: int, rounds: int, timeout: int) -> list[str]:
+    """Part 3: per-call ms of the per-frame analyses on small real frames, warm."""
+    cmd = pinned([sys.executable, __file__, "--small-worker", json.dumps([calls, rounds])])
+    env = dict(os.environ, **ONE_CORE_ENV)
+    load = [os.getloadavg()[0]]
+    run = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    load.append(os.getloadavg()[0])
+    if run.returncode != 0:
+        raise RuntimeError(f"small-frame worker failed: {run.stderr.strip()[-2000:]}")
+    res = json.loads(run.stdout.strip().splitlines()[-1])
+    frames = [label for label in SMALL_FRAMES]
+    rows = [
+        f"Per-call time of the per-frame analyses on small real frames ({', '.join(frames)}; "
+        f"{', '.join(str(res[f]['n']) for f in frames)} particles), warm, in one process on "
+        f"one core: medians of {rounds} interleaved rounds of {calls} calls each (min-max "
+        f"over the rounds); load average {min(load):.1f}-{max(load):.1f} (2 cores, shared). "
+        "'granxr' is `frame.gran.<call>` with the numba kernels loaded (a session after its "
+        "first 300,000 points of searches); 'numpy kernel' is the search a process starts "
+        'with (`backend="numpy"`, the same results). Peers search the same frame\'s touching '
+        "pairs (a cell says so when they differ from granxr's).",
+        "",
+        "| call | tool | " + " | ".join(f"{f}, ms" for f in frames) + " |",
+        "|---|---|" + "---|" * len(frames),
+    ]
+    keys = list(res[frames[0]]["times"])
+    for f in frames[1:]:
+        keys += [k for k in res[f]["times"] if k not in keys]
+    keys.sort(key=lambda k: (SMALL_CALLS.index(k.split("|")[1]), k.split("|")[0] != "granxr"))
+    for key in keys:
+        tool, name = key.split("|")
+        cells = []
+        for f in frames:
+            t = res[f]["times"].get(key)
+            same = res[f]["same"].get(tool)
+            if t is None:
+                text = same if str(same).startswith("not run") else f"not run: {same}"
+                cells.append(text if isinstance(same, str) else "-")
+                continue
+            s = _harness.spread(t)
+            mark = "" if same in (None, True) else " (**other pairs**)"
+            cells.append(f"{s.median * 1e3:.2f} ({s.low * 1e3:.2f}-{s.high * 1e3:.2f}){mark}")
+        rows.append(f"| {name} | {tool} | " + " | ".join(cells) + " |")
+    for f in frames:
+        for peer, same in res[f]["same"].items():
+            if isinstance(same, str) and not same.startswith("not run"):
+                rows.append(f"| contacts() | {peer} | not run on {f}: {same} | |")
+    return rows
+
+
 # ----------------------------------------------------------------- main ----
 
 
@@ -489,17 +683,26 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds (median)")
     ap.add_argument("--dask-frames", type=int, default=50, help="0: no dask part")
     ap.add_argument("--dask-rounds", type=int, default=3)
+    ap.add_argument("--no-contacts", action="store_true", help="leave out part 1")
+    ap.add_argument("--small-rounds", type=int, default=7, help="part 3 rounds; 0: no part 3")
+    ap.add_argument("--small-calls", type=int, default=50, help="part 3 calls per round")
     ap.add_argument("--timeout", type=int, default=900)
     ap.add_argument("--update-readme", action="store_true")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--small-worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         n, periodic, rounds = json.loads(args.worker)
         print(json.dumps(warm_worker(n, periodic, rounds)))
         return
-    rows = contacts_part(args.particles, args.rounds, args.timeout)
+    if args.small_worker:
+        print(json.dumps(small_worker(*json.loads(args.small_worker))))
+        return
+    rows = [] if args.no_contacts else contacts_part(args.particles, args.rounds, args.timeout)
     if args.dask_frames:
         rows += ["", *dask_part(args.dask_frames, args.dask_rounds)]
+    if args.small_rounds:
+        rows += ["", *small_part(args.small_calls, args.small_rounds, args.timeout)]
     argv = [a for a in sys.argv[1:] if a != "--update-readme"]
     command = "nice -n 5 python benchmarks/bench_analysis.py " + " ".join(argv)
     section = "\n".join(
