@@ -267,3 +267,27 @@ def test_hertz_batch_of_1000_distinct_restitutions():
     np.testing.assert_allclose(out.dt.values, t_c * factor / 20, rtol=1e-15)
     np.testing.assert_allclose(out.restitution, e, atol=0.02)  # N = 20: the scheme's error
     assert len(out.attrs["model"]) < 200  # the batch is summarised, not printed
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_tangential_damping_off_removes_the_dashpot_for_every_normal_law(seed):
+    """tangential_damping=False: the tangential force is the spring alone (LIGGGHTS' off).
+
+    With zero history the spring is zero, so the tangential force must vanish; with the
+    dashpot on it is -gamma_t v_slip, not zero. (Before, only Hooke honoured the flag.)
+    """
+    rng = np.random.default_rng(seed)
+    n = 50
+    normal = np.tile([0.0, 0.0, 1.0], (n, 1))
+    v_rel = np.column_stack([rng.normal(0, 0.1, (n, 2)), np.zeros(n)])  # tangential only
+    delta = rng.uniform(1e-7, 1e-5, n)
+    zeros = np.zeros((n, 3))
+    base = dict(radius=1e-3, youngs_modulus=1e8, friction=0.5, characteristic_velocity=1.0)
+    for cls in (Hooke, Hertz):
+        forces = {}
+        for damping in (True, False):
+            kernel = cls(tangential_damping=damping, **base).kernel()
+            out = kernel(delta, normal, v_rel, zeros, zeros, kernel.new_history(n), 0.0)
+            forces[damping] = out.force[:, :2]
+        assert np.abs(forces[True]).min() > 0, cls.__name__
+        np.testing.assert_array_equal(forces[False], 0.0)

@@ -87,8 +87,6 @@ def test_contact_kernels_cover_every_combination_the_models_use(wall):
                 a = m.kernel(wall=wall)(*args, 1e-6)
                 b = m.kernel(wall=wall, backend="numba")(*args, 1e-6)
                 assert len(dispatcher.signatures) == 1
-                if cls is Hertz and not damping:
-                    continue  # the numpy Hertz stage keeps its tangential dashpot: not an oracle
                 assert np.array_equal(a.touching, b.touching)
                 for x, y in (
                     (a.force, b.force),

@@ -175,6 +175,8 @@ class ContactKernel:
         """Normal force only (normal law, limitForce, cohesion): (F_n, touching, ctx)."""
         ctx = {"delta": delta, "delta_dot": delta_dot, "hist_in": history, "hist": {}}
         self._normal_stage(ctx, self.constants)
+        if not self.tangential_damping and "gamma_t" in ctx:  # LIGGGHTS tangential_damping off
+            ctx["gamma_t"] = 0.0 * ctx["gamma_t"]
         ctx["fn_raw"] = ctx["fn"]
         for stage in self._scalar_stages:
             stage(ctx, self.constants)
