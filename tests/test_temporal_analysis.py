@@ -245,3 +245,58 @@ def test_wall_collisions_of_a_bouncing_particle():
     np.testing.assert_allclose(boxed.collision_rate.sel(wall="zmax").values[1:], [0, 0, 0, 2])
     with pytest.raises(ValueError, match="unknown walls"):
         wall_collisions(ds, floor=0.0)
+
+
+def _dataarray_reference(ds, weights):
+    """kinetic_energy and granular_temperature by DataArray arithmetic (aligned, coordinates
+    merged), as they were written before they ran on Variables."""
+    m = ds["mass"]
+    v2 = ds["vx"] ** 2 + ds["vy"] ** 2 + ds["vz"] ** 2
+    trans = (0.5 * m * v2).sum("particle", skipna=True)
+    w2 = ds["omegax"] ** 2 + ds["omegay"] ** 2 + ds["omegaz"] ** 2
+    rot = (0.5 * (0.4 * m * ds["radius"] ** 2) * w2).sum("particle", skipna=True)
+    present = ds["vx"].notnull()
+    w = m.where(present) if weights == "mass" else present.astype(float).where(present)
+    total = w.sum("particle")
+    fluct = 0
+    for c in ("vx", "vy", "vz"):
+        mean = (ds[c] * w).sum("particle") / total
+        fluct = fluct + ((ds[c] - mean) ** 2 * w).sum("particle")
+    frame = {k: v for k, v in ds.coords.items() if v.dims == ("frame",)}
+    return (
+        (trans + 0).assign_coords(frame),
+        rot.assign_coords(frame),
+        (fluct / (3.0 * total)).assign_coords(frame),
+    )
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_energy_and_temperature_on_variables_equal_dataarray_arithmetic(seed):
+    # the two run on Variables (no alignment: the operands share the Dataset's coordinates);
+    # values, dims and coordinates must be those of the DataArray arithmetic
+    ds = make_trajectory(n_particles=150, n_frames=3, seed=seed, insert_over_time=True)
+    ds = ds.assign({f"omega{c}": ds[f"v{c}"] * 50.0 for c in "xyz"})
+    for sub in (
+        ds,
+        ds.isel(frame=2),
+        ds.transpose("particle", "frame", ...),
+        ds.chunk({"frame": 1}),
+    ):
+        ke = kinetic_energy(sub)
+        trans, rot, _ = _dataarray_reference(sub, None)
+        for name, ref in (("translational", trans), ("rotational", rot)):
+            got = ke[name].compute()
+            np.testing.assert_array_equal(got.values, ref.values)
+            assert got.dims == ref.dims and set(got.coords) == set(ref.coords)
+            xr.testing.assert_equal(got, ref)  # coordinates' values too
+        np.testing.assert_array_equal(ke.total.values, (trans + rot).values)
+        assert ke.translational.attrs["long_name"] == "translational kinetic energy"
+        only = kinetic_energy(sub, rotational=False)
+        assert only.translational.attrs["long_name"] == "translational kinetic energy"
+        assert only.total.attrs["long_name"] == "total kinetic energy"
+        for weights in (None, "mass"):
+            got = granular_temperature(sub, weights=weights).compute()
+            ref = _dataarray_reference(sub, weights)[2]
+            np.testing.assert_array_equal(got.values, ref.values)
+            assert got.dims == ref.dims and set(got.coords) == set(ref.coords)
+            xr.testing.assert_equal(got, ref)

@@ -230,22 +230,38 @@ def kinetic_energy(
     has_omega = all(w in ds for w in omegas)
     if rotational is None:
         rotational = has_omega and "radius" in ds
-    out = {}
-    v2 = ds["vx"] ** 2 + ds["vy"] ** 2 + ds["vz"] ** 2
-    out["translational"] = (0.5 * m * v2).sum("particle", skipna=True)
-    out["translational"].attrs.update(units="J", long_name="translational kinetic energy")
+    v, mv = ds.variables, m.variable  # arithmetic on Variables: see _summed_coords
+    v2 = v["vx"] ** 2 + v["vy"] ** 2 + v["vz"] ** 2
+    out = {"translational": (0.5 * mv * v2).sum("particle", skipna=True)}
+    operands = [v["vx"], v["vy"], v["vz"], mv]
     total = out["translational"]
     if rotational:
         fr.require_variables(ds, [*omegas, "radius"], "kinetic_energy(rotational=True)")
-        w2 = ds["omegax"] ** 2 + ds["omegay"] ** 2 + ds["omegaz"] ** 2
-        inertia = 0.4 * m * ds["radius"] ** 2
+        w2 = v["omegax"] ** 2 + v["omegay"] ** 2 + v["omegaz"] ** 2
+        inertia = 0.4 * mv * v["radius"] ** 2
         out["rotational"] = (0.5 * inertia * w2).sum("particle", skipna=True)
-        out["rotational"].attrs.update(units="J", long_name="rotational kinetic energy")
+        operands += [v[w] for w in omegas] + [v["radius"]]
         total = total + out["rotational"]
     out["total"] = total
-    out["total"].attrs.update(units="J", long_name="total kinetic energy")
-    result = xr.Dataset(out)
-    return result.assign_coords({k: v for k, v in ds.coords.items() if v.dims == ("frame",)})
+    for key, var in out.items():
+        out[key] = var.copy(deep=False)  # total may be translational itself: own attrs
+        out[key].attrs = {"units": "J", "long_name": f"{key} kinetic energy"}
+    return xr.Dataset(out, coords=_summed_coords(ds, operands))
+
+
+def _summed_coords(ds: xr.Dataset, operands) -> dict:
+    """The coordinates of ``ds`` that arithmetic on its DataArrays and a sum over ``particle``
+    would keep (those of an operand without ``particle``), for results computed on Variables.
+
+    The operands all come from ``ds``, so they share its indexes: the DataArrays' alignment
+    would change nothing and costs ~0.3 ms an operation on a small frame.
+    """
+    dims = [set(op.dims) for op in operands]
+    return {
+        k: var
+        for k, var in ds.coords.variables.items()
+        if "particle" not in var.dims and any(set(var.dims) <= d for d in dims)
+    }
 
 
 def granular_temperature(
@@ -280,9 +296,13 @@ def granular_temperature(
     0.3333333333333333
     """
     fr.require_variables(ds, ["vx", "vy", "vz"], "granular_temperature")
-    present = ds["vx"].notnull()
+    v = ds.variables  # arithmetic on Variables: see _summed_coords
+    present = v["vx"].notnull()
+    operands = [v["vx"], v["vy"], v["vz"]]
     if weights == "mass":
-        w = _mass(ds, density, "granular_temperature").where(present)
+        m = _mass(ds, density, "granular_temperature").variable
+        operands.append(m)
+        w = m.where(present)
     elif weights is None:
         w = present.astype(float).where(present)
     else:
@@ -290,11 +310,11 @@ def granular_temperature(
     total = w.sum("particle")
     fluct = 0
     for c in ("vx", "vy", "vz"):
-        mean = (ds[c] * w).sum("particle") / total
-        fluct = fluct + ((ds[c] - mean) ** 2 * w).sum("particle")
+        mean = (v[c] * w).sum("particle") / total
+        fluct = fluct + ((v[c] - mean) ** 2 * w).sum("particle")
     temp = fluct / (3.0 * total)
-    temp.attrs.update(units="m2 s-2", long_name="granular temperature")
-    return fr.frame_coords(ds, temp.rename("granular_temperature"))
+    temp.attrs = {"units": "m2 s-2", "long_name": "granular temperature"}
+    return xr.DataArray(temp, coords=_summed_coords(ds, operands), name="granular_temperature")
 
 
 def _plane(plane: Any) -> tuple[np.ndarray, np.ndarray]:
