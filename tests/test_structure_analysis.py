@@ -441,3 +441,26 @@ def test_slab_split_equals_the_dense_sum_and_one_axis_cuts_use_the_cap_formula()
     assert got[0] == pytest.approx(SPHERE * 0.1**3 - cap_out, rel=1e-13)
     # the two-axis case (integrated) loses the two caps but gets back their common corner
     assert SPHERE * 0.1**3 - 2 * cap_out < got[1] < SPHERE * 0.1**3 - cap_out
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_centre_and_gyration_on_variables_equal_dataarray_arithmetic(seed):
+    # both run on Variables (the operands share the Dataset's coordinates): values, dims and
+    # coordinates must be those of the DataArray arithmetic they replaced
+    ds = make_trajectory(n_particles=150, n_frames=3, seed=seed, insert_over_time=True)
+    for sub in (ds, ds.isel(frame=1), ds.transpose("particle", ...), ds.chunk({"frame": 1})):
+        for weights in ("mass", None):
+            w = sub["mass"].where(sub.x.notnull()) if weights else sub.x.notnull() * 1.0
+            w = w.where(sub.x.notnull())
+            pos = [sub[c] for c in "xyz"]
+            parts = [(p * w).sum("particle") / w.sum("particle") for p in pos]
+            ref = xr.concat(parts, dim="spatial").assign_coords(spatial=list("xyz"))
+            ref = ref.transpose(*[d for d in ref.dims if d != "spatial"], "spatial")
+            got = center_of_mass(sub, weights=weights, unwrap=False).compute()
+            xr.testing.assert_equal(got, ref)
+            np.testing.assert_array_equal(got.values, ref.values)
+            sq = sum(((p - c) ** 2 * w).sum("particle") for p, c in zip(pos, parts, strict=True))
+            ref_rg = np.sqrt(sq / w.sum("particle"))
+            got_rg = radius_of_gyration(sub, weights=weights, unwrap=False).compute()
+            xr.testing.assert_equal(got_rg, ref_rg)
+            np.testing.assert_array_equal(got_rg.values, ref_rg.values)

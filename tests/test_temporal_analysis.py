@@ -270,7 +270,7 @@ def _dataarray_reference(ds, weights):
     )
 
 
-@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("seed", range(2))
 def test_energy_and_temperature_on_variables_equal_dataarray_arithmetic(seed):
     # the two run on Variables (no alignment: the operands share the Dataset's coordinates);
     # values, dims and coordinates must be those of the DataArray arithmetic

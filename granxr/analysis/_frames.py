@@ -365,6 +365,30 @@ def unwrapped(ds: xr.Dataset, unwrap: bool) -> list[xr.DataArray]:
     return [pos[0] + ix * lx + iy * xy + iz * xz, pos[1] + iy * ly + iz * yz, pos[2] + iz * lz]
 
 
+def summed_coords(ds: xr.Dataset, operands) -> dict:
+    """The coordinates of ``ds`` that arithmetic on its DataArrays and a sum over ``particle``
+    would keep (those of an operand, without ``particle``), for results computed on Variables.
+
+    The operands all come from ``ds``, so they share its indexes: the DataArrays' alignment
+    and coordinate merge would change nothing and cost ~0.3 ms an operation on a small frame.
+
+    Examples
+    --------
+    >>> from granxr.testing import make_trajectory
+    >>> ds = make_trajectory(n_particles=3, n_frames=2)
+    >>> sorted(summed_coords(ds, [ds.variables["x"]])) == sorted(
+    ...     ds["x"].sum("particle").coords
+    ... )
+    True
+    """
+    dims = [set(op.dims) for op in operands]
+    return {
+        k: var
+        for k, var in ds.coords.variables.items()
+        if "particle" not in var.dims and any(set(var.dims) <= d for d in dims)
+    }
+
+
 def frame_coords(ds: xr.Dataset, da: xr.DataArray) -> xr.DataArray:
     """Carry the per-frame coordinates (timestep, time, natoms) onto a result.
 

@@ -85,10 +85,14 @@ def center_of_mass(
     """
     w = fr.particle_weights(ds, weights, "center_of_mass")
     pos = fr.unwrapped(ds, unwrap)
-    total = w.sum("particle")
-    parts = [(p * w).sum("particle") / total for p in pos]
-    com = xr.concat(parts, dim="spatial").assign_coords(spatial=list(fr.AXES))
+    wv = w.variable  # arithmetic on Variables: see fr.summed_coords
+    total = wv.sum("particle")
+    parts = [(p.variable * wv).sum("particle") / total for p in pos]
+    com = xr.Variable.concat(parts, dim="spatial")
     com = com.transpose(*[d for d in com.dims if d != "spatial"], "spatial")
+    coords = fr.summed_coords(ds, [w, *pos])
+    coords["spatial"] = ("spatial", list(fr.AXES))
+    com = xr.DataArray(com, coords=coords)
     flags = fr.periodic(ds)
     if unwrap and any(flags) and "box_lo" in ds and "box_hi" in ds:
         com = fr.per_frame(
@@ -137,13 +141,14 @@ def radius_of_gyration(
     """
     w = fr.particle_weights(ds, weights, "radius_of_gyration")
     pos = fr.unwrapped(ds, unwrap)
-    total = w.sum("particle")
+    wv = w.variable  # arithmetic on Variables: see fr.summed_coords
+    total = wv.sum("particle")
     sq = None
     for p in pos:
-        c = (p * w).sum("particle") / total
-        term = ((p - c) ** 2 * w).sum("particle")
+        c = (p.variable * wv).sum("particle") / total
+        term = ((p.variable - c) ** 2 * wv).sum("particle")
         sq = term if sq is None else sq + term
-    rg = np.sqrt(sq / total)
+    rg = xr.DataArray(np.sqrt(sq / total), coords=fr.summed_coords(ds, [w, *pos]))
     rg.attrs.update(long_name="radius of gyration", units=ds["x"].attrs.get("units", "m"))
     return fr.frame_coords(ds, rg.rename("radius_of_gyration"))
 

@@ -230,7 +230,7 @@ def kinetic_energy(
     has_omega = all(w in ds for w in omegas)
     if rotational is None:
         rotational = has_omega and "radius" in ds
-    v, mv = ds.variables, m.variable  # arithmetic on Variables: see _summed_coords
+    v, mv = ds.variables, m.variable  # arithmetic on Variables: see fr.summed_coords
     v2 = v["vx"] ** 2 + v["vy"] ** 2 + v["vz"] ** 2
     out = {"translational": (0.5 * mv * v2).sum("particle", skipna=True)}
     operands = [v["vx"], v["vy"], v["vz"], mv]
@@ -246,22 +246,7 @@ def kinetic_energy(
     for key, var in out.items():
         out[key] = var.copy(deep=False)  # total may be translational itself: own attrs
         out[key].attrs = {"units": "J", "long_name": f"{key} kinetic energy"}
-    return xr.Dataset(out, coords=_summed_coords(ds, operands))
-
-
-def _summed_coords(ds: xr.Dataset, operands) -> dict:
-    """The coordinates of ``ds`` that arithmetic on its DataArrays and a sum over ``particle``
-    would keep (those of an operand without ``particle``), for results computed on Variables.
-
-    The operands all come from ``ds``, so they share its indexes: the DataArrays' alignment
-    would change nothing and costs ~0.3 ms an operation on a small frame.
-    """
-    dims = [set(op.dims) for op in operands]
-    return {
-        k: var
-        for k, var in ds.coords.variables.items()
-        if "particle" not in var.dims and any(set(var.dims) <= d for d in dims)
-    }
+    return xr.Dataset(out, coords=fr.summed_coords(ds, operands))
 
 
 def granular_temperature(
@@ -296,7 +281,7 @@ def granular_temperature(
     0.3333333333333333
     """
     fr.require_variables(ds, ["vx", "vy", "vz"], "granular_temperature")
-    v = ds.variables  # arithmetic on Variables: see _summed_coords
+    v = ds.variables  # arithmetic on Variables: see fr.summed_coords
     present = v["vx"].notnull()
     operands = [v["vx"], v["vy"], v["vz"]]
     if weights == "mass":
@@ -314,7 +299,7 @@ def granular_temperature(
         fluct = fluct + ((v[c] - mean) ** 2 * w).sum("particle")
     temp = fluct / (3.0 * total)
     temp.attrs = {"units": "m2 s-2", "long_name": "granular temperature"}
-    return xr.DataArray(temp, coords=_summed_coords(ds, operands), name="granular_temperature")
+    return xr.DataArray(temp, coords=fr.summed_coords(ds, operands), name="granular_temperature")
 
 
 def _plane(plane: Any) -> tuple[np.ndarray, np.ndarray]:
