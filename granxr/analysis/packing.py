@@ -162,15 +162,17 @@ def density_profile(
         edges = np.linspace(range[0], range[1], int(bins) + 1)
     else:
         edges = np.asarray(bins, dtype=float)
+    pos = ds[name]
+    var = pos.variable  # the fill-ins built on Variables and given pos's coordinates
     if quantity == "mass":
         w = ds["mass"]
     else:
-        w = xr.ones_like(ds[name]).where(ds[name].notnull())
-    rad = ds["radius"] if quantity == "volume_fraction" else xr.zeros_like(ds[name])
+        w = pos.copy(data=xr.ones_like(var).where(var.notnull()).data)
+    rad = ds["radius"] if quantity == "volume_fraction" else pos.copy(data=xr.zeros_like(var).data)
     dim = f"{name}_bin"
     prof = fr.per_frame(
         _profile_frame,
-        [ds[name], rad, w, fr.box_params(ds)],
+        [pos, rad, w, fr.box_params(ds)],
         [["particle"]] * 3 + [["box_param"]],
         output_core_dims=[dim],
         output_sizes={dim: len(edges) - 1},
