@@ -150,8 +150,8 @@ def _frame_search(
         rows = np.arange(len(present))
     else:
         rows = np.flatnonzero(present)
-        pts = pts[rows]
-        rad = radius[rows] if radius is not None else None
+        pts = np.take(pts, rows, axis=0)
+        rad = np.take(radius, rows) if radius is not None else None
     box = None
     if lo is not None and hi is not None:
         box = SimulationBox.from_lohi(
@@ -168,7 +168,7 @@ def _frame_search(
     )
     a, b, dist = found[:3]
     vec = found[3] if vectors else None
-    overlap = None if rad is None else rad[a] + rad[b] - dist
+    overlap = None if rad is None else np.take(rad, a) + np.take(rad, b) - dist
     if touch is not None:
         keep = overlap > -skin  # d^2 < R^2 and d < R can differ in the last bit
         if not keep.all():
@@ -205,14 +205,14 @@ def _spans_periodic(pts, box, a, b, vec, dist) -> np.ndarray:
             inside &= face > _WRAP_EPS
             deep &= face > reach / widths[d] + _WRAP_EPS
     code = inside.astype(np.int8) + (inside & deep)  # 0 outside, 1 inside, 2 deep inside
-    ca, cb = code[a], code[b]
+    ca, cb = np.take(code, a), np.take(code, b)  # np.take: 2-4x faster than fancy indexing
     plain = (ca > 0) & (cb > 0) & (ca + cb > 2)
     periodic = np.zeros(len(a), dtype=bool)
     test = np.flatnonzero(~plain)
     if len(test):
-        shift = np.take(pts, b[test], axis=0)  # vec - (pts[b] - pts[a]), row by row
-        shift -= np.take(pts, a[test], axis=0)
-        np.subtract(vec[test], shift, out=shift)
+        shift = np.take(pts, np.take(b, test), axis=0)  # vec - (pts[b] - pts[a]), row by row
+        shift -= np.take(pts, np.take(a, test), axis=0)
+        np.subtract(np.take(vec, test, axis=0), shift, out=shift)
         periodic[test] = np.einsum("ij,ij->i", shift, shift) > tol * tol
     return periodic
 
@@ -240,7 +240,7 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
         first = int(row_ids[0])  # a Python int: the sum keeps int64
         i_id, j_id = a + first, b + first  # consecutive ids: no gather
     else:
-        i_id, j_id = row_ids[a], row_ids[b]
+        i_id, j_id = np.take(row_ids, a), np.take(row_ids, b)
     swap = None if rising else i_id > j_id  # ids need not be in row order (align="row")
     if swap is not None and swap.any():
         i_id, j_id = np.where(swap, j_id, i_id), np.where(swap, i_id, j_id)

@@ -122,7 +122,7 @@ def find_pairs(
         radii = np.asarray(radii, dtype=np.float64)
         if radii.shape != (n,):
             raise ValueError(f"radii must have shape ({n},), got {radii.shape}")
-        grid.radii = np.ascontiguousarray(radii[grid.order])
+        grid.radii = np.take(radii, grid.order)  # np.take: a fresh contiguous array
     if use_numba:
         i, j, distance, dr = _cells.numba_pairs(grid, sort=sort)
     else:
