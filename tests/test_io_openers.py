@@ -396,3 +396,14 @@ def test_no_log_gives_no_time(tmp_path):
     shutil.copy(DATA / "traj" / "chute_wear" / "dump.chute", tmp_path / "dump.chute")
     (tmp_path / "notes.txt").write_text("not a log\n")
     assert "time" not in granxr.open_trajectory(tmp_path / "dump.chute").coords
+
+
+def test_is_log_agrees_with_sniff_on_every_bundled_file():
+    """The log search's cheap test says "log" exactly where sniff does (all of tests/data)."""
+    from granxr.io.sniff import is_log
+
+    files = sorted(p for p in DATA.rglob("*") if p.is_file())
+    assert len(files) > 50
+    logs = [p for p in files if sniff(p).kind == "log"]
+    assert logs, "tests/data holds LIGGGHTS logs"
+    assert [p for p in files if is_log(p)] == logs

@@ -25,7 +25,7 @@ __all__ = ["LOG_SEARCH_FILES", "in_run_units", "source_units_near", "timestep_ne
 
 def _logs_near(files: Sequence[str]) -> Iterator[str]:
     """Candidate run logs near ``files``, in the order :func:`timestep_near` describes."""
-    from granxr.io.sniff import sniff
+    from granxr.io.sniff import is_log
 
     inputs = {os.path.abspath(f) for f in files}
     folder = os.path.dirname(os.path.abspath(files[0]))
@@ -44,7 +44,7 @@ def _logs_near(files: Sequence[str]) -> Iterator[str]:
             path = os.path.join(candidate, name)
             if path in inputs or not os.path.isfile(path) or name in ("log.liggghts", "log.lammps"):
                 continue
-            if sniff(path).kind == "log":
+            if is_log(path):
                 yield path
 
 
@@ -52,7 +52,7 @@ def timestep_near(files: Sequence[str]) -> float | None:
     """The timestep size from the run's log beside the files or one folder up.
 
     ``log.liggghts`` and ``log.lammps`` are looked for first; otherwise the log is found by
-    content (:func:`granxr.io.sniff.sniff`) among the other files of those two folders, names
+    content (:func:`granxr.io.sniff.is_log`) among the other files of those two folders, names
     with ``log`` in them first, at most :data:`LOG_SEARCH_FILES` files per folder, so a run
     logged with ``-log run.txt`` (or its screen saved as ``liggghts.out``) still gives time.
     A log that cannot be read gives no time (None), as a missing one does. The value is in

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 
 from granxr.errors import FormatError
 
-__all__ = ["FileKind", "sniff", "check_opener", "TRAJECTORY", "MESH", "CONTACTS"]
+__all__ = ["FileKind", "sniff", "is_log", "check_opener", "TRAJECTORY", "MESH", "CONTACTS"]
 
 TRAJECTORY = "granxr.open_trajectory"
 MESH = "granxr.open_mesh"
@@ -55,6 +55,8 @@ CONTACTS = "granxr.open_contacts"
 LOG = "granxr.read_log"
 
 _HEAD = 4096
+_LOG_STARTS = (b"LIGGGHTS (Version", b"LAMMPS (")  # a log's first line (sniff and is_log)
+_LEADING_BLANKS = b"\xef\xbb\xbf \t\r\n"  # a BOM and blanks before a file's first word
 _OPENERS = {
     "dump": (TRAJECTORY,),
     "dump-bin": (TRAJECTORY,),
@@ -134,6 +136,31 @@ class FileKind:
         return _WHAT[self.kind]
 
 
+def is_log(path: str | os.PathLike) -> bool:
+    """Whether a file starts with a LIGGGHTS or LAMMPS log's banner line, as :func:`sniff`'s
+    ``"log"`` kind does, reading less.
+
+    One open and a 256-byte read, where :func:`sniff` reads 4 KiB and tests every format
+    (and opens the file again to test for a binary dump): the run's log is looked for
+    among the files beside every dump that is opened.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = os.path.join(tempfile.mkdtemp(), "run.txt")
+    >>> with open(p, "w") as f:
+    ...     _ = f.write("LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0)\\nunits si\\n")
+    >>> is_log(p), sniff(p).kind
+    (True, 'log')
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(256)
+    except (OSError, TypeError):
+        return False
+    return head.lstrip(_LEADING_BLANKS).startswith(_LOG_STARTS)
+
+
 def sniff(path: str | os.PathLike) -> FileKind:
     """Say what a file is from its content, and which granxr opener reads it.
 
@@ -173,7 +200,7 @@ def sniff(path: str | os.PathLike) -> FileKind:
     path = os.fspath(path)
     if head[:2] == b"\x1f\x8b" or head[:3] == b"BZh":
         return _compressed(path, head)
-    text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
+    text = head.lstrip(_LEADING_BLANKS)
     if text.startswith(b"ITEM:"):
         return FileKind(_dump_kind(head))
     if text.startswith((b"# vtk DataFile", b"# vtk datafile")):
@@ -190,7 +217,7 @@ def sniff(path: str | os.PathLike) -> FileKind:
         n = int.from_bytes(head[80:84], "little")
         if size == 84 + 50 * n:
             return FileKind("stl", "binary")
-    if text.startswith((b"LIGGGHTS (Version", b"LAMMPS (")):
+    if text.startswith(_LOG_STARTS):
         return FileKind("log")
     from granxr.io.dump.binary import looks_binary
 
