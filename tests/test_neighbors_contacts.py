@@ -355,3 +355,29 @@ def test_consecutive_and_scattered_ids_give_the_same_pairs(seed):
         np.testing.assert_array_equal(other.periodic.values, base.periodic.values[key])
         sign = 1.0 if scale > 0 else -1.0
         np.testing.assert_array_equal(other.normal.values, sign * base.normal.values[key])
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_dimension_order_does_not_matter(seed):
+    # a transposed Dataset (particle before frame; frame last) gives the same contacts,
+    # overlaps and coordination, also for a selection (its neighbours among the parent's)
+    ds = make_trajectory(n_particles=200, n_frames=3, seed=seed, boundary="pp pp ff")
+    sub = ds.gran.select(f"z > {float(ds.z.median())!r}")
+    for data in (ds, sub):
+        for order in (("particle", "frame", ...), (..., "frame")):
+            flipped = data.transpose(*order)
+            assert flipped["x"].dims[0] == "particle"
+            for among in ("all", "selection"):
+                xr.testing.assert_identical(
+                    contacts(flipped, progress=False, among=among),
+                    contacts(data, progress=False, among=among),
+                )
+                xr.testing.assert_identical(
+                    overlaps(flipped, progress=False, among=among),
+                    overlaps(data, progress=False, among=among),
+                )
+                c = coordination(flipped, among=among)
+                assert c.dims == flipped["x"].dims
+                xr.testing.assert_identical(
+                    c.transpose("frame", "particle"), coordination(data, among=among)
+                )

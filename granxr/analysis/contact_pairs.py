@@ -72,9 +72,11 @@ def _neighbour_pool(ds: xr.Dataset, among) -> xr.Dataset | None:
 
 def _selected_ids(ds: xr.Dataset) -> list[np.ndarray]:
     """Ids of the particles present in ``ds``, per frame (one array for a single frame)."""
-    present = np.asarray(ds["x"].notnull().values)
+    # (frame, particle) whatever the Dataset's dimension order (``ds.transpose(...)``)
+    order = [d for d in ("frame", "particle") if d in ds["x"].dims]
+    present = np.asarray(ds["x"].notnull().transpose(*order).values)
     if "id" in ds and "particle" in ds["id"].dims:
-        ids = np.asarray(ds["id"].values)
+        ids = np.asarray(ds["id"].transpose(*[d for d in order if d in ds["id"].dims]).values)
     else:
         ids = np.broadcast_to(ds["particle"].values, present.shape)
     present = np.atleast_2d(present)
