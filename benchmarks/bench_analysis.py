@@ -25,9 +25,9 @@ rounds interleaved, results checked equal. The machine's load average is printed
 Part 3, per-call time of the per-frame analyses a user calls most (``contacts()``,
 ``overlaps()``, ``coordination()``, ``kinetic_energy()``, ``granular_temperature()``,
 ``center_of_mass()``, ``radius_of_gyration()``, ``density_profile('z')``,
-``packing_fraction()``) on small real LIGGGHTS frames kept with the tests (827 and 634
-particles), warm, on one core, beside OVITO and cKDTree searching the same frame's touching
-pairs (checked equal to granxr's).
+``packing_fraction()``, ``rdf()``, ``select()`` of a query string) on small real LIGGGHTS
+frames kept with the tests (827 and 634 particles), warm, on one core, beside OVITO and
+cKDTree searching the same frame's touching pairs (checked equal to granxr's).
 
 Usage::
 
@@ -492,6 +492,8 @@ SMALL_CALLS = (
     "radius_of_gyration()",
     "density_profile('z')",
     "packing_fraction()",
+    "rdf()",
+    "select('z > median')",
 )
 
 
@@ -507,6 +509,7 @@ def small_calls(frame, backend: str) -> dict:
     from granxr.errors import MissingVariableError
 
     g = frame.gran
+    query = f"z > {float(np.nanmedian(frame['z'].values))!r}"
     calls = {
         "contacts()": lambda: g.contacts(backend=backend, progress=False),
         "overlaps()": lambda: g.overlaps(backend=backend, progress=False),
@@ -517,6 +520,8 @@ def small_calls(frame, backend: str) -> dict:
         "radius_of_gyration()": g.radius_of_gyration,
         "density_profile('z')": lambda: g.density_profile("z"),
         "packing_fraction()": g.packing_fraction,
+        "rdf()": g.rdf,
+        "select('z > median')": lambda: g.select(query),
     }
     usable = {}
     for name, call in calls.items():
