@@ -1,5 +1,6 @@
-"""compile_kernels (``granxr compile-kernels``): each numba kernel gets the one specialisation
-the real calls use, a new process loads it from numba's cache, and results equal numpy."""
+"""compile_kernels (``granxr compile-kernels``): each numba contact kernel gets the one
+specialisation the real calls use, a new process loads it from numba's cache, results equal
+numpy; the C pair search kernels are reported loaded (nothing to compile)."""
 
 from __future__ import annotations
 
@@ -26,29 +27,26 @@ def read_only(a):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_search_kernels_have_one_signature_that_real_searches_reuse(seed):
-    from granxr.analysis import _cells_numba as kernels
-
+def test_search_kernels_are_reported_and_real_searches_equal_numpy(seed):
+    # the pair search is C (compiled at install): compile-kernels only reports it loaded
     done = _cells.compile_kernels()
-    assert set(done) == {"bin_points", "pair_kernel", "gather_sorted"}
-    assert set(done.values()) <= OUTCOMES
-    dispatchers = [getattr(kernels, name) for name in done]
-    signatures = [list(d.signatures) for d in dispatchers]
-    assert [len(s) for s in signatures] == [1, 1, 1]
+    assert set(done) == {"bin_points", "pair_scan", "gather"}
+    assert set(done.values()) == {"loaded" if _cells.c_available() else "not built"}
+    if not _cells.c_available():
+        return
     rng = np.random.default_rng(seed)
     box = SimulationBox.from_lohi([0, 0, 0], [4, 3, 5], [0.3, -0.2, 0.1], "pp ff pp")
-    # read-only inputs (a frozen box, a read-only view) must not compile another version
+    # read-only inputs (a frozen box, a read-only view) work as writeable ones
     box = SimulationBox(read_only(box.origin), read_only(box.vectors), box.periodic)
     points = read_only(box.to_cartesian(rng.random((500, 3))))
     radii = read_only(rng.uniform(0.1, 0.3, 500))
     for kwargs in ({}, {"radii": radii}, {"sort": False}):
-        got = find_pairs(points, box, 0.6, backend="numba", return_vectors=True, **kwargs)
+        got = find_pairs(points, box, 0.6, backend="c", return_vectors=True, **kwargs)
         ref = find_pairs(points, box, 0.6, backend="numpy", return_vectors=True, **kwargs)
         if kwargs.get("sort") is False:  # the same pairs, each in its kernel's order
             got, ref = ([a[np.lexsort((r[1], r[0]))] for a in r] for r in (got, ref))
         for a, b in zip(got, ref, strict=True):
             assert np.array_equal(a, b)
-    assert [list(d.signatures) for d in dispatchers] == signatures
 
 
 @pytest.mark.parametrize("wall", [False, True])
@@ -99,7 +97,6 @@ def test_contact_kernels_cover_every_combination_the_models_use(wall):
 
 
 def test_a_new_process_loads_every_kernel_from_the_cache():
-    _cells.compile_kernels()  # compiled (and written to the cache) at the latest here
     from granxr.simulation.contact import _numba_kernels
 
     _numba_kernels.compile_kernels()
@@ -111,7 +108,9 @@ def test_a_new_process_loads_every_kernel_from_the_cache():
     )
     lines = out.stdout.splitlines()
     assert [line.split(" in ")[0] for line in lines] == [
-        "pair search: 3 kernels (3 loaded)",
+        "pair search: 3 kernels (3 loaded)"
+        if _cells.c_available()
+        else "pair search: 3 kernels (3 not built)",
         "contact models: 16 kernels (16 loaded)",
     ]
 

@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+import granxr
 from granxr.analysis import _cells
 from granxr.analysis.geometry import (
     SimulationBox,
@@ -17,7 +18,7 @@ from granxr.analysis.geometry import (
 )
 from granxr.analysis.neighbors import find_pairs
 
-BACKENDS = ["numpy"] + (["numba"] if _cells.numba_available() else [])
+BACKENDS = ["numpy"] + (["c"] if _cells.c_available() else [])
 
 
 def brute_pairs(points, box, cutoff):
@@ -78,7 +79,7 @@ def test_free_space_and_sorted_output(backend):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_numpy_and_numba_agree_on_large_periodic_triclinic(backend):
+def test_numpy_and_c_agree_on_large_periodic_triclinic(backend):
     rng = np.random.default_rng(11)
     box = SimulationBox.from_lohi([0, 0, 0], [10, 8, 6], [2.0, -1.0, 1.5], "pp pp pp")
     points = box.to_cartesian(rng.random((6000, 3)))
@@ -189,40 +190,19 @@ def test_wrap_puts_points_in_cell_along_periodic_dims_only():
     assert box.volume == pytest.approx(8.0)
 
 
-def test_numba_is_not_imported_until_a_kernel_runs():
+def test_a_pair_search_does_not_import_numba():
     import subprocess
     import sys
 
     code = (
-        "import sys, granxr, granxr.regions, granxr.analysis.neighbors, "
-        "granxr.analysis.select, granxr.analysis.concat; "
+        "import sys, numpy as np, granxr, granxr.regions, granxr.analysis.neighbors, "
+        "granxr.analysis.select, granxr.analysis.concat\n"
+        "from granxr.analysis.neighbors import find_pairs\n"
+        "find_pairs(np.random.default_rng(0).random((3000, 3)), None, 0.1)\n"
         "print('numba' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
-
-
-def test_auto_searches_with_numpy_until_the_budget_then_loads_numba():
-    import subprocess
-    import sys
-
-    code = (
-        "import sys, numpy as np\n"
-        "from granxr.analysis import _cells\n"
-        "from granxr.analysis.neighbors import find_pairs\n"
-        "_cells._NUMPY_BUDGET = 12000\n"
-        "pts = np.random.default_rng(3).random((5000, 3)) * 20\n"
-        "ref = find_pairs(pts, None, 1.0, backend='numpy')\n"
-        "seen = []\n"
-        "for _ in range(3):\n"
-        "    got = find_pairs(pts, None, 1.0)\n"
-        "    assert all(np.array_equal(a, b) for a, b in zip(got, ref))\n"
-        "    seen.append('granxr.analysis._cells_numba' in sys.modules)\n"
-        "print(seen)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    expected = "[False, False, True]" if _cells.numba_available() else "[False, False, False]"
-    assert out.stdout.strip() == expected
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -243,7 +223,7 @@ def test_radii_criterion_inside_the_search(seed, backend):
 
 
 # ---------------------------------------------------------------------------
-# the numba kernels on several threads
+# the C kernels, on several threads
 
 
 def test_chunk_bounds_balance_points_not_cells():
@@ -260,74 +240,151 @@ def test_chunk_bounds_balance_points_not_cells():
         assert points.max() <= start[-1] / nchunks + counts.max()  # off by one cell at most
 
 
-@pytest.mark.skipif(not _cells.numba_available(), reason="numba is not installed")
-@pytest.mark.parametrize("periodic", ["pp pp pp", "ff ff ff", "pp ff pp"])
-@pytest.mark.parametrize("seed", range(3))
-def test_two_threads_find_the_one_thread_pairs_in_the_same_order(seed, periodic):
-    import numba
+needs_c = pytest.mark.skipif(not _cells.c_available(), reason="the C pair search is not built")
 
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("numba has fewer than 2 threads here (NUMBA_NUM_THREADS)")
+
+def test_the_c_kernel_is_built_and_used(monkeypatch):
+    # CI must run the compiled kernel: a silently broken build fails here
+    import os
+
+    if not _cells.c_available() and not os.environ.get("CI"):
+        pytest.skip("the C pair search is not built (no compiler) and CI is unset")
+    assert _cells.c_available()
+    called = []
+    real = _cells.c_pairs
+    monkeypatch.setattr(_cells, "c_pairs", lambda *a, **k: called.append(1) or real(*a, **k))
+    find_pairs(np.random.default_rng(0).random((50, 3)), None, 0.2)  # backend='auto'
+    assert called == [1]
+
+
+def test_without_the_extension_auto_is_numpy_and_c_is_an_error(monkeypatch):
+    from granxr.analysis import _pairs_c
+
+    points = np.random.default_rng(1).random((300, 3))
+    ref = find_pairs(points, None, 0.2, backend="numpy", return_vectors=True)
+    monkeypatch.setattr(_pairs_c, "_LIB", [None])
+    assert not _cells.c_available()
+    got = find_pairs(points, None, 0.2, return_vectors=True)
+    assert all(np.array_equal(a, b) for a, b in zip(got, ref, strict=True))
+    for backend in ("c", "numba"):
+        with pytest.raises(RuntimeError, match="not built"):
+            find_pairs(points, None, 0.2, backend=backend)
+    with pytest.raises(ValueError, match="backend"):
+        find_pairs(points, None, 0.2, backend="fortran")
+
+
+def _random_frame(seed):
+    """A random set (N from 0 to ~400, some tiny) in a random box, maybe with radii."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 3)) if seed % 10 == 0 else int(rng.integers(2, 400))
+    lengths = rng.uniform(0.6, 1.4, 3)
+    periodic = tuple(bool(p) for p in rng.random(3) < 0.6)
+    tilt = rng.uniform(-0.3, 0.3, 3) * lengths[[0, 0, 1]] if seed % 2 else None
+    box = SimulationBox.from_lohi(-lengths / 2, lengths / 2, tilt, periodic)
+    # denser at the bottom (empty cells at the top); some points outside the box
+    points = box.to_cartesian(rng.random((n, 3)) ** [1, 1, 3]) + rng.normal(0, 0.05, (n, 3))
+    cutoff = float(rng.uniform(0.05, 0.5) * box.widths.min())
+    radii = None
+    if seed % 3 == 0:
+        radii = rng.uniform(0.1, 0.5, n) * cutoff
+        cutoff = 2 * float(radii.max()) if n else cutoff
+    return points, box, cutoff, radii
+
+
+@needs_c
+@pytest.mark.parametrize("seed", range(40))
+def test_c_equals_the_numpy_oracle_bit_for_bit(seed, monkeypatch):
+    points, box, cutoff, radii = _random_frame(seed)
+    monkeypatch.setattr(_cells, "_C_THREAD_MIN_POINTS", 0)  # split even these small sets
+    for sort in (True, False):
+        ref = find_pairs(
+            points, box, cutoff, radii=radii, sort=sort, backend="numpy", return_vectors=True
+        )
+        for threads in (1, 2, 3):
+            with granxr.set_options(parse_threads=threads):
+                got = find_pairs(
+                    points, box, cutoff, radii=radii, sort=sort, backend="c", return_vectors=True
+                )
+            if not sort:  # the same rows, each kernel in its own order
+                ref_s, got_s = ([a[np.lexsort((r[1], r[0]))] for a in r] for r in (ref, got))
+            else:
+                ref_s, got_s = ref, got
+            for a, b in zip(got_s, ref_s, strict=True):
+                assert a.dtype == b.dtype and np.array_equal(a, b)  # same pairs, same bits
+        if not sort:  # unsorted: cell by cell, whatever the number of threads
+            with granxr.set_options(parse_threads=1):
+                one = find_pairs(points, box, cutoff, radii=radii, sort=False, backend="c")
+            for a, b in zip(got[:3], one, strict=True):
+                assert np.array_equal(a, b)
+
+
+@needs_c
+@pytest.mark.parametrize("periodic", ["pp pp pp", "ff ff ff", "pp ff pp"])
+@pytest.mark.parametrize("seed", range(2))
+def test_two_threads_find_the_one_thread_pairs_in_the_same_order(seed, periodic):
     rng = np.random.default_rng(seed)
     box = SimulationBox.from_lohi([0, 0, 0], [6, 5, 4], [0.5, -0.4, 0.3], periodic)
     points = box.to_cartesian(rng.random((3000, 3)) ** [1, 1, 3])  # denser at the bottom
     radii = rng.uniform(0.1, 0.25, len(points))
     ref = find_pairs(points, box, 0.5, backend="numpy", return_vectors=True)
     ref_r = find_pairs(points, box, 0.5, radii=radii, backend="numpy", return_vectors=True)
-    before = numba.get_num_threads()
-    try:
-        got = {}
-        for threads in (1, 2):
-            numba.set_num_threads(threads)
-            got[threads] = (
-                find_pairs(points, box, 0.5, backend="numba", return_vectors=True),
-                find_pairs(points, box, 0.5, radii=radii, backend="numba", return_vectors=True),
-            )
-    finally:
-        numba.set_num_threads(before)
-    for threads in (1, 2):
-        for mine, oracle in zip(got[threads], (ref, ref_r), strict=True):
-            for a, b in zip(mine, oracle, strict=True):
-                assert np.array_equal(a, b)  # same pairs, same order, same bits
-
-
-@pytest.mark.skipif(not _cells.numba_available(), reason="numba is not installed")
-@pytest.mark.parametrize("nchunks", [2, 3, 5])
-def test_the_cells_split_into_chunks_that_each_do_their_share(nchunks):
-    # the prange kernel with the cells cut into chunks: each chunk finds its own
-    # pairs, and together (compacted, sorted) they are the one-chunk result
-    from granxr.analysis import _cells_numba as kernels
-
-    rng = np.random.default_rng(nchunks)
-    box = SimulationBox.from_lohi([0, 0, 0], [5, 5, 5], None, "pp ff pp")
-    points = box.to_cartesian(rng.random((2000, 3)))
     grid = _cells.prepare_grid(
-        points, box.origin, box.vectors, box.periodic, 0.4, box.widths, use_numba=True
+        points, box.origin, box.vectors, box.periodic, 0.5, box.widths, use_c=True
     )
-    args = (
-        grid.points,
-        np.empty(0),
-        grid.order,
-        grid.start,
-        grid.ncell,
-        grid.periodic,
-        grid.vectors,
-        0.16,
-        _cells.HALF_STENCIL,
-    )
-    cap = 20000
-    whole = kernels.gather_sorted(
-        *_cells_pairs(kernels, args, _cells.chunk_bounds(grid.start, 1), cap), cap, 2000, True
-    )
-    i, j, dr, used = _cells_pairs(kernels, args, _cells.chunk_bounds(grid.start, nchunks), cap)
-    assert len(used) == nchunks and np.all(used > 0) and used.max() < 0.7 * used.sum()
-    split = kernels.gather_sorted(i, j, dr, used, cap, 2000, True)
-    for a, b in zip(split, whole, strict=True):
+    for sort in (True, False):
+        one = _cells.c_pairs(grid, sort=sort, threads=1)
+        for threads in (2, 3):
+            assert all(
+                np.array_equal(a, b)
+                for a, b in zip(_cells.c_pairs(grid, sort=sort, threads=threads), one, strict=True)
+            )
+    for oracle, kwargs in ((ref, {}), (ref_r, {"radii": radii})):
+        got = find_pairs(points, box, 0.5, backend="c", return_vectors=True, **kwargs)
+        for a, b in zip(got, oracle, strict=True):
+            assert np.array_equal(a, b)  # same pairs, same order, same bits
+
+
+@needs_c
+def test_a_low_estimate_reruns_with_the_exact_size(monkeypatch):
+    rng = np.random.default_rng(7)
+    points = rng.random((4000, 3)) ** [1, 1, 4]  # far denser than the uniform estimate
+    ref = find_pairs(points, None, 0.08, backend="numpy", return_vectors=True)
+    from granxr.analysis import _pairs_c
+
+    calls = []
+    real = _pairs_c._scan
+    monkeypatch.setattr(_pairs_c, "_scan", lambda *a: calls.append(len(a[6])) or real(*a))
+    monkeypatch.setattr(_cells, "_LAST_RATIO", 1e-6)
+    monkeypatch.setattr(_cells, "expected_pairs", lambda grid: 10)  # a far too small buffer
+    got = find_pairs(points, None, 0.08, backend="c", return_vectors=True)
+    assert len(calls) == 2 and calls[1] == len(ref[0]) > calls[0]
+    for a, b in zip(got, ref, strict=True):
         assert np.array_equal(a, b)
-    unsorted = kernels.gather_sorted(i, j, dr, used, cap, 2000, False)
-    pairs = sorted(zip(unsorted[0].tolist(), unsorted[1].tolist(), strict=True))
-    assert pairs == list(zip(whole[0].tolist(), whole[1].tolist(), strict=True))
 
 
-def _cells_pairs(kernels, args, bounds, cap):
-    return kernels.pair_kernel(*args, bounds, cap)
+@needs_c
+def test_the_c_functions_check_their_arguments():
+    from granxr.analysis import _pairs_c
+
+    points = np.random.default_rng(2).random((20, 3))
+    grid = _cells.prepare_grid(points, np.zeros(3), np.eye(3), (True,) * 3, 0.3, np.ones(3))
+    n = _cells.HALF_STENCIL
+    out = np.empty(5, np.int64), np.empty(5, np.int64), np.empty((5, 3))
+    ncells = len(grid.start) - 1
+    with pytest.raises(ValueError, match="cells"):
+        _pairs_c.pair_scan(grid, n, 0, ncells + 1, *out)
+    with pytest.raises(TypeError, match="out_dr"):
+        _pairs_c.pair_scan(grid, n, 0, ncells, out[0], out[1], np.empty((5, 3), np.float32))
+    with pytest.raises(TypeError, match="stencil"):
+        _pairs_c.pair_scan(grid, n.astype(np.int32), 0, ncells, *out)
+    with pytest.raises(ValueError, match="stencil"):
+        _pairs_c.pair_scan(grid, 2 * n, 0, ncells, *out)
+    bad = _cells.Grid(**{**grid.__dict__, "start": grid.start[::-1].copy()})
+    with pytest.raises(ValueError, match="start"):
+        _pairs_c.pair_scan(bad, n, 0, ncells, *out)
+    with pytest.raises(ValueError, match="within"):  # an i beyond the n rows sorted
+        _pairs_c.gather(np.array([0, 7]), np.array([1, 8]), np.zeros((2, 3)), [2], 2, 5, True)
+    with pytest.raises(ValueError, match="used"):
+        _pairs_c.gather(np.array([0, 7]), np.array([1, 8]), np.zeros((2, 3)), [3], 2, 9, True)
+    with pytest.raises(ValueError, match="ncell"):
+        _pairs_c.bin_points(points, np.zeros(3), np.ones(3), [0, 1, 1], np.zeros(3), np.eye(3))

@@ -1,8 +1,10 @@
-"""Cell-list pair search kernels (plain numpy and numba).
+"""Cell-list pair search kernels (plain numpy and C).
 
 Both kernels take the same prepared grid (:func:`prepare_grid`) and return the
-same unsorted pairs; the numpy one is the test oracle and the fallback when
-numba is not installed. numba is imported only when a numba kernel is first used.
+same pairs, bit for bit; the numpy one is the test oracle and the fallback when
+the C extension ``granxr.analysis._pairs`` was not built (no compiler at install
+time). The C kernels (:mod:`granxr.analysis._pairs_c`) load with ctypes in a few
+milliseconds and scan the cells of one frame on ``parse_threads`` threads.
 
 How the grid works: particles are binned in *fractional* coordinates of the
 (possibly triclinic) box. Along dimension ``d`` a cell spans ``1 / n_d`` in
@@ -17,7 +19,6 @@ when a dimension has only one or two cells.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,18 +84,16 @@ def prepare_grid(
     cutoff: float,
     widths: np.ndarray,
     *,
-    use_numba: bool = False,
+    use_c: bool = False,
 ) -> Grid:
-    """Wrap, bin and sort points for the pair kernels (numpy, or a numba counting sort)."""
-    # fresh writable copies: a read-only box array (a frozen region, a read-only view) would
-    # make numba compile a second specialisation of every kernel it reaches
+    """Wrap, bin and sort points for the pair kernels (numpy, or the C counting sort)."""
     vectors = np.array(vectors, dtype=np.float64, order="C")
     periodic = np.array(periodic, dtype=np.bool_)
     frac, lo, span, ncell = _layout(points, origin, vectors, periodic, cutoff, widths)
-    if use_numba:
-        order, start, wrapped = _kernels()[2](
-            frac, lo, span, ncell, np.array(origin, dtype=np.float64), vectors
-        )
+    if use_c:
+        from granxr.analysis import _pairs_c
+
+        order, start, wrapped = _pairs_c.bin_points(frac, lo, span, ncell, origin, vectors)
         return Grid(wrapped, order, start, ncell, periodic, vectors, float(cutoff))
     idx = np.clip(np.floor((frac - lo) / span * ncell).astype(np.int64), 0, ncell - 1)
     cell = (idx[:, 0] * ncell[1] + idx[:, 1]) * ncell[2] + idx[:, 2]
@@ -199,49 +198,25 @@ def numpy_pairs(grid: Grid):
     return np.where(swap, b, a), np.where(swap, a, b), dr
 
 
-# Until the numba kernels are loaded in this process, the numpy kernel (2-4x slower, no
-# load: ~0.6 s from numba's cache, which `granxr compile-kernels` fills after an install;
-# ~9 s compiling them where it has not) searches the first
-# _NUMPY_BUDGET points of "auto" calls; both give the same bits, so the choice changes no result.
-_NUMPY_BUDGET = 300_000
-_NUMPY_USED = [0]
-_NUMBA_LOADED_MIN_POINTS = 100
+def c_available() -> bool:
+    """True when the C pair search (the extension ``granxr.analysis._pairs``) is built.
 
-
-def auto_numba(n: int, min_points: int) -> bool:
-    """Whether ``backend="auto"`` uses the numba kernels for a search over ``n`` points.
-
-    Once loaded they are faster from ~100 points on; before that, searches
-    under ``min_points`` points, and the first ``_NUMPY_BUDGET`` points in all,
-    go to the numpy kernel.
+    Examples
+    --------
+    >>> isinstance(c_available(), bool)
+    True
     """
-    if "granxr.analysis._cells_numba" in sys.modules:
-        return n >= _NUMBA_LOADED_MIN_POINTS
-    if n < min_points:
-        return False
-    if _NUMPY_USED[0] + n <= _NUMPY_BUDGET:
-        _NUMPY_USED[0] += n
-        return False
-    return numba_available()
+    from granxr.analysis import _pairs_c
+
+    return _pairs_c.load() is not None
 
 
-def numba_available() -> bool:
-    """True when numba can be imported."""
-    try:
-        import numba  # noqa: F401  (optional third-party: the numpy kernels without it)
-    except ImportError:
-        return False
-    return True
+# Below this many points one thread scans all cells (a thread hand-off costs more than the
+# scan it would halve); from it on the cells are split among ``parse_threads`` threads.
+_C_THREAD_MIN_POINTS = 20_000
 
-
-# pairs found / pairs expected in the previous numba search (sizes the next buffer)
+# pairs found / pairs expected in the previous C search (sizes the next buffer)
 _LAST_RATIO = 1.0
-
-
-def _kernels():
-    from granxr.analysis import _cells_numba as k
-
-    return k.pair_kernel, k.gather_sorted, k.bin_points
 
 
 def chunk_bounds(start: np.ndarray, nchunks: int) -> np.ndarray:
@@ -264,92 +239,96 @@ def chunk_bounds(start: np.ndarray, nchunks: int) -> np.ndarray:
     return np.concatenate([[0], np.minimum(inner, ncells), [ncells]]).astype(np.int64)
 
 
-def numba_pairs(grid: Grid, *, sort: bool = True):
-    """Pairs within the cutoff from the compiled kernel: ``(i, j, distance, dr)``.
+def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None):
+    """Pairs within the cutoff from the C kernels: ``(i, j, distance, dr)``.
 
-    Same pairs as :func:`numpy_pairs`; sorted by ``(i, j)`` when ``sort``.
+    The same pairs and bits as :func:`numpy_pairs` (sorted by ``(i, j)`` when ``sort``;
+    unsorted, cell by cell). The cells are cut into ``threads`` runs of about as many points
+    (:func:`chunk_bounds`; default: the option ``parse_threads`` from
+    ``_C_THREAD_MIN_POINTS`` points on, else 1), each scanned on its own thread (ctypes
+    releases the GIL) into its own slice of the output, and the slices joined in cell order:
+    the result does not depend on the number of threads.
+
+    Examples
+    --------
+    >>> pts = np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]])
+    >>> if c_available():
+    ...     grid = prepare_grid(pts, np.zeros(3), 3.5 * np.eye(3), (False,) * 3, 1.0,
+    ...                         np.full(3, 3.5), use_c=True)
+    ...     i, j, d, dr = c_pairs(grid, threads=2)
+    ...     assert (i.tolist(), j.tolist(), d.tolist()) == ([0], [1], [0.5])
     """
-    import numba
+    from granxr.analysis import _pairs_c
 
     global _LAST_RATIO
-    pair_kernel, gather_sorted, _ = _kernels()
-    bounds = chunk_bounds(grid.start, max(1, numba.get_num_threads()))
-    nchunks = len(bounds) - 1
+    n = len(grid.points)
+    if threads is None:
+        from granxr.options import get_options
+
+        threads = get_options()["parse_threads"] if n >= _C_THREAD_MIN_POINTS else 1
+    threads = max(1, int(threads))
+    periodic, radii = _pairs_c.check_grid(grid)
+    bounds = chunk_bounds(grid.start, threads)
+    nch = len(bounds) - 1
     expected = max(expected_pairs(grid), 1)
     # structured packings beat the uniform-density estimate; learn from the last search
-    cap = int(max(1.25, 1.1 * _LAST_RATIO) * expected / nchunks) + 256
-    radii = np.empty(0) if grid.radii is None else grid.radii
-    args = (
-        grid.points,
-        radii,
-        grid.order,
-        grid.start,
-        grid.ncell,
-        grid.periodic,
-        grid.vectors,
-        grid.cutoff * grid.cutoff,
-        HALF_STENCIL,
-        bounds,
-    )
-    i, j, dr, used = pair_kernel(*args, cap)
-    if used.max() > cap:  # estimate too low: rerun with the exact size
-        cap = int(used.max())
-        i, j, dr, used = pair_kernel(*args, cap)
-    _LAST_RATIO = float(used.sum()) / expected
-    return gather_sorted(i, j, dr, used, cap, len(grid.points), sort)
+    cap = int(max(1.25, 1.1 * _LAST_RATIO) * expected / nch) + 256
+    for _ in range(2):  # a second pass only when the estimate was low, then with exact sizes
+        out_i = np.empty(nch * cap, dtype=np.int64)
+        out_j = np.empty(nch * cap, dtype=np.int64)
+        out_dr = np.empty((nch * cap, 3), dtype=np.float64)
+
+        def scan(ch, cap=cap, out_i=out_i, out_j=out_j, out_dr=out_dr):
+            part = slice(ch * cap, (ch + 1) * cap)
+            c0, c1 = int(bounds[ch]), int(bounds[ch + 1])
+            return _pairs_c._scan(
+                grid, periodic, radii, HALF_STENCIL, c0, c1, out_i[part], out_j[part], out_dr[part]
+            )
+
+        if nch == 1:
+            used = [scan(0)]
+        else:
+            from granxr._threads import thread_pool
+
+            used = list(thread_pool("pairs", nch).map(scan, range(nch)))
+        if max(used) <= cap:
+            break
+        cap = max(used)
+    _LAST_RATIO = float(sum(used)) / expected
+    return _pairs_c.gather(out_i, out_j, out_dr, used, cap, n, sort)
+
+
+def numba_available() -> bool:
+    """True when numba can be imported (it compiles the contact kernels; not the pair search).
+
+    Examples
+    --------
+    >>> isinstance(numba_available(), bool)
+    True
+    """
+    try:
+        import numba  # noqa: F401  (optional third-party: the numpy contact kernels without it)
+    except ImportError:
+        return False
+    return True
 
 
 def compile_kernels() -> dict[str, str]:
-    """Compile the numba cell-list kernels into numba's on-disk cache, or load them from it.
+    """Report the C pair search kernels for ``granxr compile-kernels``: there is nothing to compile.
 
-    Runs the numba pair search once on a small periodic, polydisperse set, so every kernel
-    the search calls gets the one specialisation (argument types) that
-    :func:`~granxr.analysis.neighbors.find_pairs` uses, written to numba's cache (the
-    ``__pycache__`` folder beside ``_cells_numba.py``, or ``NUMBA_CACHE_DIR``). A later
-    process then loads the compiled code instead of compiling it (seconds). ``granxr
-    compile-kernels`` calls this after an install; nothing else needs to.
+    The pair search kernels are C, compiled when granxr is installed (``setup.py``) and
+    loaded with ctypes in a few milliseconds at first use; this loads them.
 
     Returns
     -------
     dict
-        Kernel name to ``"compiled"`` (compiled now and written to the cache), ``"loaded"``
-        (read from the cache) or ``"in memory"`` (already used in this process).
-
-    Raises
-    ------
-    ImportError
-        numba is not installed (the numpy kernels need no compiling).
+        Kernel name to ``"loaded"`` (the extension ``granxr.analysis._pairs`` is built) or
+        ``"not built"`` (no compiler at install time: the numpy kernel searches instead).
 
     Examples
     --------
-    >>> from granxr.analysis import _cells
-    >>> sorted(_cells.compile_kernels())
-    ['bin_points', 'gather_sorted', 'pair_kernel']
+    >>> sorted(compile_kernels())
+    ['bin_points', 'gather', 'pair_scan']
     """
-    global _LAST_RATIO
-    from granxr._numba_cache import cache_counts, outcome
-    from granxr.analysis import _cells_numba as k
-
-    dispatchers = {
-        "bin_points": k.bin_points,
-        "pair_kernel": k.pair_kernel,
-        "gather_sorted": k.gather_sorted,
-    }
-    before = {name: cache_counts(d) for name, d in dispatchers.items()}
-    ratio = _LAST_RATIO  # the warm-up must not size the buffers of the next real search
-    try:
-        pts = np.random.default_rng(0).random((64, 3)) * 2.0
-        grid = prepare_grid(
-            pts,
-            np.zeros(3),
-            2.0 * np.eye(3),
-            (True, False, True),
-            0.6,
-            np.full(3, 2.0),
-            use_numba=True,
-        )
-        grid.radii = np.full(len(pts), 0.3)
-        numba_pairs(grid, sort=True)
-    finally:
-        _LAST_RATIO = ratio
-    return {name: outcome(d, before[name]) for name, d in dispatchers.items()}
+    state = "loaded" if c_available() else "not built"
+    return dict.fromkeys(("bin_points", "pair_scan", "gather"), state)

@@ -28,16 +28,12 @@ from granxr.analysis.geometry import SimulationBox
 __all__ = ["find_pairs"]
 
 
-# Below this many points the numpy kernel is as fast and needs no JIT load.
-_NUMBA_MIN_POINTS = 100
-
-
 def find_pairs(
     positions: np.ndarray,
     box: SimulationBox | None,
     cutoff: float,
     *,
-    backend: Literal["auto", "numba", "numpy"] = "auto",
+    backend: Literal["auto", "c", "numpy", "numba"] = "auto",
     sort: bool = True,
     return_vectors: bool = False,
     radii: np.ndarray | None = None,
@@ -54,8 +50,12 @@ def find_pairs(
     cutoff : float
         Pairs with distance ``< cutoff`` are returned. In periodic dimensions
         it must not exceed half the perpendicular box width.
-    backend : {'auto', 'numba', 'numpy'}
-        ``'auto'`` uses numba when installed and ``N`` is large.
+    backend : {'auto', 'c', 'numpy', 'numba'}
+        ``'c'``: the compiled C kernel (built at install time; the cells of a large frame
+        are scanned on ``parse_threads`` threads); ``'numpy'``: the plain numpy kernel
+        (the reference); both give the same pairs and bits. ``'auto'`` uses C when it is
+        built, numpy otherwise. ``'numba'`` is an alias of ``'c'`` (the former compiled
+        kernel's name).
     sort : bool
         Sort the pairs by ``(i, j)`` (deterministic output).
     return_vectors : bool
@@ -77,6 +77,8 @@ def find_pairs(
     ValueError
         Non-finite positions, a negative cutoff, or a cutoff larger than half
         a periodic width.
+    RuntimeError
+        ``backend='c'`` when the C extension was not built.
 
     Examples
     --------
@@ -94,8 +96,14 @@ def find_pairs(
         raise ValueError(f"cutoff must be a finite number >= 0, got {cutoff}")
     if not np.all(np.isfinite(pts)):
         raise ValueError("positions contain NaN or inf; drop absent particles before the search")
-    if backend not in ("auto", "numba", "numpy"):
-        raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
+    if backend not in ("auto", "c", "numpy", "numba"):
+        raise ValueError(f"backend must be 'auto', 'c' or 'numpy', got {backend!r}")
+    if backend in ("c", "numba") and not _cells.c_available():
+        raise RuntimeError(
+            f"backend={backend!r}: the C pair search granxr.analysis._pairs is not built (no C "
+            "compiler at install time); use backend='numpy' or 'auto'"
+        )
+    use_c = backend in ("c", "numba") or (backend == "auto" and _cells.c_available())
     n = len(pts)
     empty = (np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0))
     if n < 2 or cutoff == 0:
@@ -112,19 +120,16 @@ def find_pairs(
                 f"cutoff {cutoff:g} exceeds half the periodic box width along "
                 f"{'xyz'[d]} ({widths[d] / 2:g}); the minimum-image convention needs it smaller"
             )
-    use_numba = backend == "numba" or (
-        backend == "auto" and _cells.auto_numba(n, _NUMBA_MIN_POINTS)
-    )
     grid = _cells.prepare_grid(
-        pts, box.origin, box.vectors, box.periodic, cutoff, widths, use_numba=use_numba
+        pts, box.origin, box.vectors, box.periodic, cutoff, widths, use_c=use_c
     )
     if radii is not None:
         radii = np.asarray(radii, dtype=np.float64)
         if radii.shape != (n,):
             raise ValueError(f"radii must have shape ({n},), got {radii.shape}")
         grid.radii = np.take(radii, grid.order)  # np.take: a fresh contiguous array
-    if use_numba:
-        i, j, distance, dr = _cells.numba_pairs(grid, sort=sort)
+    if use_c:
+        i, j, distance, dr = _cells.c_pairs(grid, sort=sort)
     else:
         i, j, dr = _cells.numpy_pairs(grid)
         if sort and len(i):

@@ -1,0 +1,228 @@
+/* The cell-list pair search kernels of granxr (loaded with ctypes by
+ * granxr/analysis/_pairs_c.py).
+ *
+ * Plain C99 with no Python API but the empty module init at the end (so that setuptools can
+ * build this file as the extension module granxr.analysis._pairs). Same results, bit for bit,
+ * as the numpy oracle in granxr/analysis/_cells.py: the same arithmetic in the same order
+ * (dx = points[b] - (points[a] - image), d2 = dx*dx + dy*dy + dz*dz, the radii test
+ * d2 < (r_a + r_b)^2), which needs -ffp-contract=off (no fused multiply-adds) and no
+ * -ffast-math.
+ *
+ * The callers (_pairs_c.py) check every array's dtype, shape and contiguity; these functions
+ * never write outside the sizes they are given.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h> /* first, as Python asks; used only by the module init at the end */
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+/* Counting sort of n points by cell. frac (n, 3) fractional coordinates; lo, span (3); ncell
+ * (3); origin (3); vectors (3, 3) rows. Writes cell (n, scratch), start (ncells + 1), order
+ * (n: original row of each sorted point) and wrapped (n, 3: Cartesian, sorted by cell). */
+void granxr_bin_points(int64_t n, const double *frac, const double *lo, const double *span,
+                       const int64_t *ncell, const double *origin, const double *vectors,
+                       int64_t *cell, int64_t *start, int64_t *order, double *wrapped) {
+    const int64_t ny = ncell[1], nz = ncell[2];
+    const int64_t ncells = ncell[0] * ny * nz;
+    memset(start, 0, (size_t)(ncells + 1) * sizeof(int64_t));
+    for (int64_t p = 0; p < n; p++) {
+        int64_t idx[3];
+        for (int d = 0; d < 3; d++) {
+            double v = floor((frac[3 * p + d] - lo[d]) / span[d] * (double)ncell[d]);
+            if (!(v > 0.0)) {
+                idx[d] = 0;
+            } else if (v > (double)(ncell[d] - 1)) {
+                idx[d] = ncell[d] - 1;
+            } else {
+                idx[d] = (int64_t)v;
+            }
+        }
+        cell[p] = (idx[0] * ny + idx[1]) * nz + idx[2];
+        start[cell[p] + 1] += 1;
+    }
+    for (int64_t c = 0; c < ncells; c++) {
+        start[c + 1] += start[c];
+    }
+    /* place the points, using start[c] as the next slot of cell c; afterwards start[c] holds
+     * the first slot of cell c + 1, so shift it back by one cell */
+    for (int64_t p = 0; p < n; p++) {
+        int64_t q = start[cell[p]]++;
+        const double *f = frac + 3 * p;
+        order[q] = p;
+        for (int d = 0; d < 3; d++) {
+            wrapped[3 * q + d] =
+                origin[d] + f[0] * vectors[d] + f[1] * vectors[3 + d] + f[2] * vectors[6 + d];
+        }
+    }
+    memmove(start + 1, start, (size_t)ncells * sizeof(int64_t));
+    start[0] = 0;
+}
+
+/* Pairs of the cells c0 <= c < c1 with their half stencil (nstencil offsets, (0,0,0) first
+ * or anywhere), closer than sqrt(cut2) (and than r_a + r_b when nradii > 0). Pair k is
+ * written to out_i[k], out_j[k], out_dr[3k..3k+2] while k < limit (original rows, i < j,
+ * dr = x_j - x_i); returns the number of pairs found (may exceed limit: nothing is written
+ * past it). Order: cell by cell, stencil offset by offset, a then b ascending. */
+int64_t granxr_pair_scan(const double *points, const double *radii, int64_t nradii,
+                         const int64_t *order, const int64_t *start, const int64_t *ncell,
+                         const uint8_t *periodic, const double *vectors, double cut2,
+                         const int64_t *stencil, int64_t nstencil, int64_t c0, int64_t c1,
+                         int64_t limit, int64_t *out_i, int64_t *out_j, double *out_dr) {
+    const int64_t nx = ncell[0], ny = ncell[1], nz = ncell[2];
+    int64_t k = 0;
+    for (int64_t c = c0; c < c1; c++) {
+        const int64_t p0 = start[c], p1 = start[c + 1];
+        if (p1 <= p0) {
+            continue;
+        }
+        const int64_t cx = c / (ny * nz), cy = (c / nz) % ny, cz = c % nz;
+        for (int64_t s = 0; s < nstencil; s++) {
+            const int64_t ox = stencil[3 * s], oy = stencil[3 * s + 1], oz = stencil[3 * s + 2];
+            int64_t tx = cx + ox, ty = cy + oy, tz = cz + oz;
+            int64_t sx = 0, sy = 0, sz = 0;
+            /* floor division (the neighbour is at most one cell outside) */
+            if (periodic[0]) {
+                sx = tx < 0 ? -((nx - 1 - tx) / nx) : tx / nx;
+                tx -= sx * nx;
+            } else if (tx < 0 || tx >= nx) {
+                continue;
+            }
+            if (periodic[1]) {
+                sy = ty < 0 ? -((ny - 1 - ty) / ny) : ty / ny;
+                ty -= sy * ny;
+            } else if (ty < 0 || ty >= ny) {
+                continue;
+            }
+            if (periodic[2]) {
+                sz = tz < 0 ? -((nz - 1 - tz) / nz) : tz / nz;
+                tz -= sz * nz;
+            } else if (tz < 0 || tz >= nz) {
+                continue;
+            }
+            const int64_t t = (tx * ny + ty) * nz + tz;
+            const int64_t q0 = start[t], q1 = start[t + 1];
+            if (q0 == q1) {
+                continue;
+            }
+            const double fx = (double)sx, fy = (double)sy, fz = (double)sz;
+            const double ix = fx * vectors[0] + fy * vectors[3] + fz * vectors[6];
+            const double iy = fx * vectors[1] + fy * vectors[4] + fz * vectors[7];
+            const double iz = fx * vectors[2] + fy * vectors[5] + fz * vectors[8];
+            const int same = ox == 0 && oy == 0 && oz == 0;
+            for (int64_t a = p0; a < p1; a++) {
+                const double ax = points[3 * a] - ix;
+                const double ay = points[3 * a + 1] - iy;
+                const double az = points[3 * a + 2] - iz;
+                for (int64_t b = same ? a + 1 : q0; b < q1; b++) {
+                    const double dx = points[3 * b] - ax;
+                    const double dy = points[3 * b + 1] - ay;
+                    const double dz = points[3 * b + 2] - az;
+                    const double d2 = dx * dx + dy * dy + dz * dz;
+                    if (!(d2 < cut2)) {
+                        continue;
+                    }
+                    if (nradii > 0) {
+                        const double r = radii[a] + radii[b];
+                        if (!(d2 < r * r)) {
+                            continue;
+                        }
+                    }
+                    if (k < limit) {
+                        int64_t i = order[a], j = order[b];
+                        double sign = 1.0;
+                        if (i > j) {
+                            const int64_t tmp = i;
+                            i = j;
+                            j = tmp;
+                            sign = -1.0;
+                        }
+                        out_i[k] = i;
+                        out_j[k] = j;
+                        out_dr[3 * k] = sign * dx;
+                        out_dr[3 * k + 1] = sign * dy;
+                        out_dr[3 * k + 2] = sign * dz;
+                    }
+                    k++;
+                }
+            }
+        }
+    }
+    return k;
+}
+
+/* Compact nch chunk slices (chunk ch: rows ch*cap .. ch*cap + used[ch] of i, j, dr) into oi,
+ * oj, dist, odr (total = sum(used) rows), in chunk order or, when sort, ordered by (i, j): a
+ * stable counting sort on i (i < n), then an insertion sort on j inside each run of equal i.
+ * Scratch: counts (n + 1), src (total). dist = sqrt(dx*dx + dy*dy + dz*dz). Returns 0, or
+ * -1 (nothing written to the outputs) when sorting and an i is not within 0..n-1. */
+int64_t granxr_gather(const int64_t *i, const int64_t *j, const double *dr, const int64_t *used,
+                   int64_t nch, int64_t cap, int64_t n, int sort, int64_t *counts, int64_t *src,
+                   int64_t *oi, int64_t *oj, double *dist, double *odr) {
+    int64_t total = 0;
+    for (int64_t ch = 0; ch < nch; ch++) {
+        total += used[ch];
+    }
+    if (!sort) {
+        int64_t m = 0;
+        for (int64_t ch = 0; ch < nch; ch++) {
+            for (int64_t q = 0; q < used[ch]; q++) {
+                src[m++] = ch * cap + q;
+            }
+        }
+    } else {
+        memset(counts, 0, (size_t)(n + 1) * sizeof(int64_t));
+        for (int64_t ch = 0; ch < nch; ch++) {
+            for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
+                if (i[k] < 0 || i[k] >= n) {
+                    return -1;
+                }
+                counts[i[k] + 1] += 1;
+            }
+        }
+        for (int64_t v = 0; v < n; v++) {
+            counts[v + 1] += counts[v];
+        }
+        /* counts[v]: next slot of the run of i == v; afterwards the first slot of run v + 1 */
+        for (int64_t ch = 0; ch < nch; ch++) {
+            for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
+                src[counts[i[k]]++] = k;
+            }
+        }
+        int64_t first = 0;
+        for (int64_t v = 0; v < n; v++) {
+            const int64_t end = counts[v];
+            for (int64_t p = first + 1; p < end; p++) {
+                const int64_t item = src[p];
+                int64_t q = p - 1;
+                while (q >= first && j[src[q]] > j[item]) {
+                    src[q + 1] = src[q];
+                    q--;
+                }
+                src[q + 1] = item;
+            }
+            first = end;
+        }
+    }
+    for (int64_t m = 0; m < total; m++) {
+        const int64_t k = src[m];
+        const double x = dr[3 * k], y = dr[3 * k + 1], z = dr[3 * k + 2];
+        oi[m] = i[k];
+        oj[m] = j[k];
+        odr[3 * m] = x;
+        odr[3 * m + 1] = y;
+        odr[3 * m + 2] = z;
+        dist[m] = sqrt(x * x + y * y + z * z);
+    }
+    return 0;
+}
+
+/* An empty module, so that setuptools builds this file as granxr.analysis._pairs; granxr
+ * loads the functions above with ctypes (which releases the GIL around each call). */
+
+static struct PyModuleDef pairs_module = {PyModuleDef_HEAD_INIT, "_pairs",
+                                          "granxr's C pair search kernels (used through ctypes)",
+                                          -1, NULL};
+
+PyMODINIT_FUNC PyInit__pairs(void) { return PyModule_Create(&pairs_module); }

@@ -1,0 +1,278 @@
+"""The C pair search kernels (``granxr/analysis/_pairs.c``), loaded with ctypes.
+
+The extension module ``granxr.analysis._pairs`` is built at install time (``setup.py``,
+optional: without a compiler the numpy kernel of :mod:`granxr.analysis._cells` searches).
+Its file is loaded with :class:`ctypes.CDLL` in a few milliseconds (no JIT, nothing to
+compile at first use), and its calls release the GIL, so the cells of one frame are scanned
+on threads side by side.
+
+The arithmetic is the numpy oracle's, term by term, so both give the same bits. Every
+argument is checked here (dtype, contiguity, shape, bounds) before its pointer reaches C.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+
+import numpy as np
+
+__all__ = ["bin_points", "check_grid", "gather", "load", "pair_scan"]
+
+_LIB: list = []  # [CDLL or None] once load() has run
+
+
+def load():
+    """The loaded C library, or None when the extension was not built (no compiler).
+
+    Examples
+    --------
+    >>> lib = load()
+    >>> lib is None or callable(lib.granxr_pair_scan)
+    True
+    """
+    if not _LIB:
+        _LIB.append(_open())
+    return _LIB[0]
+
+
+def _open():
+    try:
+        spec = importlib.util.find_spec("granxr.analysis._pairs")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith((".so", ".pyd", ".dylib")):
+        return None
+    try:
+        lib = ctypes.CDLL(spec.origin)
+    except OSError:
+        return None
+    i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+    lib.granxr_bin_points.restype = None
+    lib.granxr_bin_points.argtypes = [i64] + [ptr] * 10
+    lib.granxr_pair_scan.restype = i64
+    lib.granxr_pair_scan.argtypes = [ptr, ptr, i64, ptr, ptr, ptr, ptr, ptr, f64, ptr, i64]
+    lib.granxr_pair_scan.argtypes += [i64, i64, i64, ptr, ptr, ptr]
+    lib.granxr_gather.restype = i64
+    lib.granxr_gather.argtypes = [ptr, ptr, ptr, ptr, i64, i64, i64, ctypes.c_int] + [ptr] * 6
+    return lib
+
+
+def _lib():
+    lib = load()
+    if lib is None:
+        raise RuntimeError("the C pair search granxr.analysis._pairs is not built")
+    return lib
+
+
+def _check(name, arr, dtype, shape):
+    """``arr`` as the C-contiguous ``dtype`` array of ``shape`` the C code reads."""
+    if not (
+        isinstance(arr, np.ndarray)
+        and arr.dtype == dtype
+        and arr.flags.c_contiguous
+        and arr.shape == shape
+    ):
+        got = getattr(arr, "dtype", type(arr).__name__), getattr(arr, "shape", None)
+        raise TypeError(
+            f"{name} must be a C-contiguous {np.dtype(dtype)} array of shape {shape}, "
+            f"got {got[0]} with shape {got[1]}"
+        )
+    return arr
+
+
+def bin_points(frac, lo, span, ncell, origin, vectors):
+    """Counting sort of points by cell: ``(order, start, wrapped)``, as the numpy oracle bins.
+
+    ``frac`` (N, 3) fractional coordinates, ``lo`` and ``span`` (3,) their range, ``ncell``
+    (3,) cells per dimension (each >= 1), ``origin`` (3,) and ``vectors`` (3, 3) the box.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> if load() is not None:
+    ...     frac = np.array([[0.9, 0.1, 0.1], [0.1, 0.1, 0.1]])
+    ...     order, start, pts = bin_points(frac, np.zeros(3), np.ones(3),
+    ...                                    np.array([2, 1, 1]), np.zeros(3), np.eye(3))
+    ...     assert order.tolist() == [1, 0] and start.tolist() == [0, 1, 2]
+    """
+    frac = np.ascontiguousarray(frac, dtype=np.float64)
+    if frac.ndim != 2 or frac.shape[1] != 3:
+        raise ValueError(f"frac must have shape (N, 3), got {frac.shape}")
+    n = len(frac)
+    ncell = _check("ncell", np.ascontiguousarray(ncell, dtype=np.int64), np.int64, (3,))
+    if ncell.min() < 1:
+        raise ValueError(f"ncell must be >= 1 in every dimension, got {ncell.tolist()}")
+    lo = _check("lo", np.ascontiguousarray(lo, dtype=np.float64), np.float64, (3,))
+    span = _check("span", np.ascontiguousarray(span, dtype=np.float64), np.float64, (3,))
+    origin = _check("origin", np.ascontiguousarray(origin, dtype=np.float64), np.float64, (3,))
+    vectors = np.ascontiguousarray(vectors, dtype=np.float64)
+    _check("vectors", vectors, np.float64, (3, 3))
+    ncells = int(ncell[0]) * int(ncell[1]) * int(ncell[2])
+    cell = np.empty(n, dtype=np.int64)
+    start = np.empty(ncells + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    wrapped = np.empty((n, 3), dtype=np.float64)
+    _lib().granxr_bin_points(
+        n,
+        frac.ctypes.data,
+        lo.ctypes.data,
+        span.ctypes.data,
+        ncell.ctypes.data,
+        origin.ctypes.data,
+        vectors.ctypes.data,
+        cell.ctypes.data,
+        start.ctypes.data,
+        order.ctypes.data,
+        wrapped.ctypes.data,
+    )
+    return order, start, wrapped
+
+
+def check_grid(grid):
+    """Check a grid's arrays for the C scan: ``(periodic as uint8, radii or empty)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from granxr.analysis import _cells
+    >>> grid = _cells.prepare_grid(np.zeros((2, 3)), np.zeros(3), np.eye(3), (True,) * 3,
+    ...                            0.4, np.ones(3))
+    >>> periodic, radii = check_grid(grid)
+    >>> periodic.tolist(), radii.shape
+    ([1, 1, 1], (0,))
+    """
+    n = len(grid.points)
+    ncell = _check("grid.ncell", grid.ncell, np.int64, (3,))
+    ncells = int(ncell[0]) * int(ncell[1]) * int(ncell[2])
+    _check("grid.points", grid.points, np.float64, (n, 3))
+    _check("grid.order", grid.order, np.int64, (n,))
+    _check("grid.start", grid.start, np.int64, (ncells + 1,))
+    _check("grid.vectors", grid.vectors, np.float64, (3, 3))
+    periodic = np.ascontiguousarray(grid.periodic, dtype=np.uint8)
+    _check("grid.periodic", periodic, np.uint8, (3,))
+    radii = np.empty(0) if grid.radii is None else grid.radii
+    if grid.radii is not None:
+        _check("grid.radii", radii, np.float64, (n,))
+    if grid.start[0] != 0 or grid.start[-1] != n or np.any(np.diff(grid.start) < 0):
+        raise ValueError("grid.start must rise from 0 to the number of points")
+    if n and (grid.order.min() < 0 or grid.order.max() >= n):
+        raise ValueError("grid.order must hold rows 0..N-1")
+    return periodic, radii
+
+
+def pair_scan(grid, stencil, c0, c1, out_i, out_j, out_dr):
+    """Scan the cells ``c0 <= c < c1`` of ``grid`` (a :class:`~granxr.analysis._cells.Grid`).
+
+    Writes the first ``len(out_i)`` pairs found into ``out_i``, ``out_j`` (original rows,
+    ``i < j``) and ``out_dr`` (``x_j - x_i``), and returns how many pairs there are (more
+    than fit means: call again with larger outputs).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from granxr.analysis import _cells
+    >>> if load() is not None:
+    ...     pts = np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]])
+    ...     grid = _cells.prepare_grid(pts, np.zeros(3), 3.5 * np.eye(3), (False,) * 3, 1.0,
+    ...                                np.full(3, 3.5))
+    ...     i, j, dr = np.empty(4, np.int64), np.empty(4, np.int64), np.empty((4, 3))
+    ...     k = pair_scan(grid, _cells.HALF_STENCIL, 0, len(grid.start) - 1, i, j, dr)
+    ...     assert k == 1 and (i[0], j[0]) == (0, 1) and dr[0].tolist() == [0.5, 0.0, 0.0]
+    """
+    periodic, radii = check_grid(grid)
+    stencil = _check("stencil", stencil, np.int64, (len(stencil), 3))
+    if len(stencil) and np.abs(stencil).max() > 1:
+        raise ValueError("stencil offsets must be -1, 0 or 1")
+    ncells = len(grid.start) - 1
+    c0, c1 = int(c0), int(c1)
+    if not 0 <= c0 <= c1 <= ncells:
+        raise ValueError(f"cells {c0}..{c1} are not within 0..{ncells}")
+    limit = len(out_i)
+    for name, arr, dtype, shape in (
+        ("out_i", out_i, np.int64, (limit,)),
+        ("out_j", out_j, np.int64, (limit,)),
+        ("out_dr", out_dr, np.float64, (limit, 3)),
+    ):
+        _check(name, arr, dtype, shape)
+        if not arr.flags.writeable:
+            raise TypeError(f"{name} must be writeable")
+    return _scan(grid, periodic, radii, stencil, c0, c1, out_i, out_j, out_dr)
+
+
+def _scan(grid, periodic, radii, stencil, c0, c1, out_i, out_j, out_dr):
+    """:func:`pair_scan` on arguments already checked (:func:`check_grid`)."""
+    limit = len(out_i)
+    return int(
+        _lib().granxr_pair_scan(
+            grid.points.ctypes.data,
+            radii.ctypes.data,
+            len(radii),
+            grid.order.ctypes.data,
+            grid.start.ctypes.data,
+            grid.ncell.ctypes.data,
+            periodic.ctypes.data,
+            grid.vectors.ctypes.data,
+            float(grid.cutoff) * float(grid.cutoff),
+            stencil.ctypes.data,
+            len(stencil),
+            c0,
+            c1,
+            limit,
+            out_i.ctypes.data,
+            out_j.ctypes.data,
+            out_dr.ctypes.data,
+        )
+    )
+
+
+def gather(i, j, dr, used, cap, n, sort):
+    """Compact chunk slices into ``(i, j, distance, dr)``, ordered by ``(i, j)`` when ``sort``.
+
+    Chunk ``ch`` holds ``used[ch]`` pairs in rows ``ch * cap ...`` of ``i``, ``j``, ``dr``;
+    the ``i`` values must be below ``n``. Unsorted, the pairs keep chunk order.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> if load() is not None:
+    ...     i, j = np.array([1, 9, 0, 0]), np.array([2, 9, 3, 1])
+    ...     dr = np.arange(12.0).reshape(4, 3)
+    ...     oi, oj, d, odr = gather(i, j, dr, np.array([1, 2]), 2, 3, True)
+    ...     assert oi.tolist() == [0, 0, 1] and oj.tolist() == [1, 3, 2]
+    """
+    used = np.ascontiguousarray(used, dtype=np.int64)
+    cap, n = int(cap), int(n)
+    nch = len(used)
+    size = nch * cap
+    _check("i", i, np.int64, (size,))
+    _check("j", j, np.int64, (size,))
+    _check("dr", dr, np.float64, (size, 3))
+    if nch and (used.min() < 0 or used.max() > cap):
+        raise ValueError(f"used must be within 0..{cap} (cap)")
+    total = int(used.sum())
+    counts = np.empty(n + 1, dtype=np.int64)
+    src = np.empty(total, dtype=np.int64)
+    oi = np.empty(total, dtype=np.int64)
+    oj = np.empty(total, dtype=np.int64)
+    dist = np.empty(total, dtype=np.float64)
+    odr = np.empty((total, 3), dtype=np.float64)
+    status = _lib().granxr_gather(
+        i.ctypes.data,
+        j.ctypes.data,
+        dr.ctypes.data,
+        used.ctypes.data,
+        nch,
+        cap,
+        n,
+        1 if sort else 0,
+        counts.ctypes.data,
+        src.ctypes.data,
+        oi.ctypes.data,
+        oj.ctypes.data,
+        dist.ctypes.data,
+        odr.ctypes.data,
+    )
+    if status:
+        raise ValueError(f"the pairs' i must be within 0..{n - 1} to sort them")
+    return oi, oj, dist, odr
