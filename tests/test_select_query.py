@@ -140,3 +140,44 @@ def test_iter_particles_one_frame():
     assert float(first.x) == float(ds.x.isel(frame=1, particle=0))
     with pytest.raises(ValueError, match="one frame"):
         next(iter_particles(ds))
+
+
+def _assert_same_selection(out, ref):
+    xr.testing.assert_identical(out, ref)
+    assert list(out.variables) == list(ref.variables)
+    for name, var in ref.variables.items():
+        got = out.variables[name]
+        assert got.dims == var.dims and got.dtype == var.dtype, name
+        assert got.encoding == var.encoding, name
+        assert (got.chunks is None) == (var.chunks is None), name
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_masking_on_variables_equals_the_dataarray_path(seed, monkeypatch):
+    # the fast path (the mask shares the Dataset's coordinates: Variables masked by numpy's
+    # where, one update) gives what masking each DataArray gives, whatever the input's shape
+    import granxr.analysis.select as sel
+
+    base = make_trajectory(n_particles=80, n_frames=3, seed=seed, boundary="pp ff pp")
+    base["flag"] = base["x"] > 0  # a boolean variable stays as it is
+    base["x32"] = base["x"].astype(np.float32)
+    base["label"] = ("particle", np.array([f"p{k}" for k in range(base.sizes["particle"])]))
+    query = f"z > {float(base.z.median())!r} & type == 1"
+    region = Slab("z", float(base.z.quantile(0.2)), float(base.z.quantile(0.7)))
+    inputs = [
+        base,
+        base.isel(frame=1),
+        base.transpose("particle", "frame", ...),
+        base.chunk(frame=2),
+    ]
+    for k, data in enumerate(inputs):
+        for selection in (query, region, data["y"] < 0):
+            drop = k == 0 and isinstance(selection, str)
+            assert sel._shares_coords(sel._mask_for(data, selection), data)
+            out = select(data, selection, drop=drop)
+            with monkeypatch.context() as m:
+                m.setattr(sel, "_shares_coords", lambda mask, ds: False)
+                ref = select(data, selection, drop=drop)
+            _assert_same_selection(out, ref)
+            if data.chunks:
+                _assert_same_selection(out.compute(), ref.compute())

@@ -255,6 +255,53 @@ def _masked(var: xr.DataArray, mask: xr.DataArray) -> xr.DataArray:
     return var.where(mask, other=var.dtype.type()) if var.dtype.kind in "US" else var
 
 
+def _shares_coords(mask: xr.DataArray, ds: xr.Dataset) -> bool:
+    """Whether ``mask`` has only coordinates of ``ds`` (the same) and its dims' sizes and
+    indexes: masking ``ds``'s DataArrays by it would align and merge nothing."""
+    if not isinstance(mask, xr.DataArray) or any(
+        d not in ds.dims or ds.sizes[d] != n for d, n in mask.sizes.items()
+    ):
+        return False
+    own = ds.variables
+    if any((d in own) != (d in mask.coords) for d in mask.dims):
+        return False
+    return all(
+        k in ds.coords and (var is own[k] or var.identical(own[k]))
+        for k, var in mask.coords.variables.items()
+    )
+
+
+def _where(var: xr.Variable, cond: xr.Variable, other: Any) -> xr.Variable:
+    """``var.where(cond, other)`` (``other`` of ``var``'s dtype): numpy's where on numpy data
+    (cond broadcast to ``var``'s dims), xarray's otherwise."""
+    if type(var._data) is not np.ndarray or type(cond._data) is not np.ndarray:
+        return var.where(cond, other=other)
+    c = cond.transpose(*[d for d in var.dims if d in cond.dims]).values
+    c = c.reshape([var.sizes[d] if d in cond.dims else 1 for d in var.dims])
+    return xr.Variable(var.dims, np.where(c, var.values, other), fastpath=True)
+
+
+def _masked_variable(var: xr.Variable, cond: xr.Variable) -> xr.Variable:
+    """:func:`_masked` on Variables (the same values, dims, dtype, attrs and encoding)."""
+    if var.dtype.kind not in "iufUS":
+        return var
+    if np.issubdtype(var.dtype, np.integer):
+        fill = var.encoding.get("_FillValue", var.attrs.get("_FillValue"))
+        if fill is None:
+            from granxr.testing import INT_FILL as fill
+        out = _where(var, cond, var.dtype.type(fill))
+        out.encoding = dict(var.encoding)
+        out.encoding.setdefault("_FillValue", fill)
+    elif np.issubdtype(var.dtype, np.floating):
+        out = _where(var, cond, np.array(np.nan, dtype=var.dtype))
+        out.encoding = {}
+    else:
+        out = var.where(cond, other=var.dtype.type())
+        out.encoding = {}
+    out.attrs = dict(var.attrs)
+    return out
+
+
 def select(
     ds: xr.Dataset, selection: Region | xr.DataArray | str, *, drop: bool = False
 ) -> xr.Dataset:
@@ -298,10 +345,20 @@ def select(
     present = ds["x"].notnull() if "x" in ds else True
     mask = mask & present
     out = ds.copy()
-    for name, var in ds.data_vars.items():
-        if "particle" in var.dims and set(mask.dims) <= set(var.dims):
-            out[name] = _masked(var, mask)
-            out[name].attrs = dict(var.attrs)
+    if _shares_coords(mask, ds):  # no alignment to do: mask the Variables, one update
+        cond = mask.variable
+        out.update(
+            {
+                name: _masked_variable(var, cond)
+                for name, var in ((n, ds.variables[n]) for n in ds.data_vars)
+                if "particle" in var.dims and set(cond.dims) <= set(var.dims)
+            }
+        )
+    else:
+        for name, var in ds.data_vars.items():
+            if "particle" in var.dims and set(mask.dims) <= set(var.dims):
+                out[name] = _masked(var, mask)
+                out[name].attrs = dict(var.attrs)
     if "natoms" in out.coords and "frame" in mask.dims:
         out = out.assign_coords(natoms=mask.sum("particle").astype(np.int64))
         out["natoms"].attrs = dict(ds["natoms"].attrs)
