@@ -295,7 +295,7 @@ def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None):
             break
         cap = max(used)
     _LAST_RATIO = float(sum(used)) / expected
-    return _pairs_c.gather(out_i, out_j, out_dr, used, cap, n, sort)
+    return _pairs_c.gather(out_i, out_j, out_dr, used, cap, n, sort, threads=nch)
 
 
 def numba_available() -> bool:

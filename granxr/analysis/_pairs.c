@@ -152,60 +152,18 @@ int64_t granxr_pair_scan(const double *points, const double *radii, int64_t nrad
     return k;
 }
 
-/* Compact nch chunk slices (chunk ch: rows ch*cap .. ch*cap + used[ch] of i, j, dr) into oi,
- * oj, dist, odr (total = sum(used) rows), in chunk order or, when sort, ordered by (i, j): a
- * stable counting sort on i (i < n), then an insertion sort on j inside each run of equal i.
- * Scratch: counts (n + 1), src (total). dist = sqrt(dx*dx + dy*dy + dz*dz). Returns 0, or
- * -1 (nothing written to the outputs) when sorting and an i is not within 0..n-1. */
-int64_t granxr_gather(const int64_t *i, const int64_t *j, const double *dr, const int64_t *used,
-                   int64_t nch, int64_t cap, int64_t n, int sort, int64_t *counts, int64_t *src,
-                   int64_t *oi, int64_t *oj, double *dist, double *odr) {
-    int64_t total = 0;
-    for (int64_t ch = 0; ch < nch; ch++) {
-        total += used[ch];
-    }
-    if (!sort) {
-        int64_t m = 0;
-        for (int64_t ch = 0; ch < nch; ch++) {
-            for (int64_t q = 0; q < used[ch]; q++) {
-                src[m++] = ch * cap + q;
-            }
-        }
-    } else {
-        memset(counts, 0, (size_t)(n + 1) * sizeof(int64_t));
-        for (int64_t ch = 0; ch < nch; ch++) {
-            for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
-                if (i[k] < 0 || i[k] >= n) {
-                    return -1;
-                }
-                counts[i[k] + 1] += 1;
-            }
-        }
-        for (int64_t v = 0; v < n; v++) {
-            counts[v + 1] += counts[v];
-        }
-        /* counts[v]: next slot of the run of i == v; afterwards the first slot of run v + 1 */
-        for (int64_t ch = 0; ch < nch; ch++) {
-            for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
-                src[counts[i[k]]++] = k;
-            }
-        }
-        int64_t first = 0;
-        for (int64_t v = 0; v < n; v++) {
-            const int64_t end = counts[v];
-            for (int64_t p = first + 1; p < end; p++) {
-                const int64_t item = src[p];
-                int64_t q = p - 1;
-                while (q >= first && j[src[q]] > j[item]) {
-                    src[q + 1] = src[q];
-                    q--;
-                }
-                src[q + 1] = item;
-            }
-            first = end;
-        }
-    }
-    for (int64_t m = 0; m < total; m++) {
+/* The gather: the chunk slices (chunk ch: rows ch*cap .. ch*cap + used[ch] - 1 of i, j, dr)
+ * joined into oi, oj, dist, odr, in chunk order or, when sorted, ordered by (i, j): a stable
+ * counting sort on i, then an insertion sort on j inside each run of equal i. The sorted
+ * gather is split by ranges v0 <= i < v1 of i values, each done by two calls (so that the
+ * ranges can run side by side): granxr_count_range, then, once every range's count is known
+ * (base: the pairs of the ranges before), granxr_place_range. dist = sqrt(dx*dx + dy*dy +
+ * dz*dz). */
+
+static void write_rows(const int64_t *i, const int64_t *j, const double *dr, const int64_t *src,
+                       int64_t m0, int64_t m1, int64_t *oi, int64_t *oj, double *dist,
+                       double *odr) {
+    for (int64_t m = m0; m < m1; m++) {
         const int64_t k = src[m];
         const double x = dr[3 * k], y = dr[3 * k + 1], z = dr[3 * k + 2];
         oi[m] = i[k];
@@ -215,7 +173,77 @@ int64_t granxr_gather(const int64_t *i, const int64_t *j, const double *dr, cons
         odr[3 * m + 2] = z;
         dist[m] = sqrt(x * x + y * y + z * z);
     }
-    return 0;
+}
+
+/* Count the pairs with v0 <= i < v1 into counts[v - v0 + 1] (counts: v1 - v0 + 1, zeroed
+ * here). Returns their number, or -1 when an i is not within 0..n-1. */
+int64_t granxr_count_range(const int64_t *i, const int64_t *used, int64_t nch, int64_t cap,
+                           int64_t n, int64_t v0, int64_t v1, int64_t *counts) {
+    int64_t total = 0;
+    memset(counts, 0, (size_t)(v1 - v0 + 1) * sizeof(int64_t));
+    for (int64_t ch = 0; ch < nch; ch++) {
+        for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
+            const int64_t v = i[k];
+            if (v < 0 || v >= n) {
+                return -1;
+            }
+            if (v >= v0 && v < v1) {
+                counts[v - v0 + 1] += 1;
+                total++;
+            }
+        }
+    }
+    return total;
+}
+
+/* Sorted rows base .. base + (pairs of the range) - 1 of the outputs: the pairs with
+ * v0 <= i < v1, counted by granxr_count_range into counts (overwritten here). src: the
+ * output's source rows (all ranges' rows; this range writes only its own). */
+void granxr_place_range(const int64_t *i, const int64_t *j, const double *dr,
+                        const int64_t *used, int64_t nch, int64_t cap, int64_t v0, int64_t v1,
+                        int64_t *counts, int64_t base, int64_t *src, int64_t *oi, int64_t *oj,
+                        double *dist, double *odr) {
+    const int64_t nv = v1 - v0;
+    counts[0] = base;
+    for (int64_t v = 0; v < nv; v++) {
+        counts[v + 1] += counts[v];
+    }
+    const int64_t end = counts[nv];
+    /* counts[v]: next slot of the run of i == v0 + v; afterwards the first slot of the next */
+    for (int64_t ch = 0; ch < nch; ch++) {
+        for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
+            const int64_t v = i[k];
+            if (v >= v0 && v < v1) {
+                src[counts[v - v0]++] = k;
+            }
+        }
+    }
+    int64_t first = base;
+    for (int64_t v = 0; v < nv; v++) {
+        const int64_t stop = counts[v];
+        for (int64_t p = first + 1; p < stop; p++) {
+            const int64_t item = src[p];
+            int64_t q = p - 1;
+            while (q >= first && j[src[q]] > j[item]) {
+                src[q + 1] = src[q];
+                q--;
+            }
+            src[q + 1] = item;
+        }
+        first = stop;
+    }
+    write_rows(i, j, dr, src, base, end, oi, oj, dist, odr);
+}
+
+/* Unsorted: the used[ch] rows of chunk ch to output rows base .. (chunk order). src: scratch
+ * of the output's length. */
+void granxr_copy_chunk(const int64_t *i, const int64_t *j, const double *dr, int64_t cap,
+                       int64_t ch, int64_t used, int64_t base, int64_t *src, int64_t *oi,
+                       int64_t *oj, double *dist, double *odr) {
+    for (int64_t q = 0; q < used; q++) {
+        src[base + q] = ch * cap + q;
+    }
+    write_rows(i, j, dr, src, base, base + used, oi, oj, dist, odr);
 }
 
 /* An empty module, so that setuptools builds this file as granxr.analysis._pairs; granxr

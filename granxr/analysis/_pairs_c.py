@@ -53,8 +53,12 @@ def _open():
     lib.granxr_pair_scan.restype = i64
     lib.granxr_pair_scan.argtypes = [ptr, ptr, i64, ptr, ptr, ptr, ptr, ptr, f64, ptr, i64]
     lib.granxr_pair_scan.argtypes += [i64, i64, i64, ptr, ptr, ptr]
-    lib.granxr_gather.restype = i64
-    lib.granxr_gather.argtypes = [ptr, ptr, ptr, ptr, i64, i64, i64, ctypes.c_int] + [ptr] * 6
+    lib.granxr_count_range.restype = i64
+    lib.granxr_count_range.argtypes = [ptr, ptr, i64, i64, i64, i64, i64, ptr]
+    lib.granxr_place_range.restype = None
+    lib.granxr_place_range.argtypes = [ptr] * 4 + [i64] * 4 + [ptr, i64] + [ptr] * 5
+    lib.granxr_copy_chunk.restype = None
+    lib.granxr_copy_chunk.argtypes = [ptr, ptr, ptr, i64, i64, i64, i64] + [ptr] * 5
     return lib
 
 
@@ -226,11 +230,13 @@ def _scan(grid, periodic, radii, stencil, c0, c1, out_i, out_j, out_dr):
     )
 
 
-def gather(i, j, dr, used, cap, n, sort):
+def gather(i, j, dr, used, cap, n, sort, threads=1):
     """Compact chunk slices into ``(i, j, distance, dr)``, ordered by ``(i, j)`` when ``sort``.
 
     Chunk ``ch`` holds ``used[ch]`` pairs in rows ``ch * cap ...`` of ``i``, ``j``, ``dr``;
-    the ``i`` values must be below ``n``. Unsorted, the pairs keep chunk order.
+    the ``i`` values must be below ``n``. Unsorted, the pairs keep chunk order. With
+    ``threads > 1`` the work is split (sorted: by ranges of ``i``; unsorted: by chunk) and
+    done on that many threads; the result is the same.
 
     Examples
     --------
@@ -241,8 +247,9 @@ def gather(i, j, dr, used, cap, n, sort):
     ...     oi, oj, d, odr = gather(i, j, dr, np.array([1, 2]), 2, 3, True)
     ...     assert oi.tolist() == [0, 0, 1] and oj.tolist() == [1, 3, 2]
     """
+    lib = _lib()
     used = np.ascontiguousarray(used, dtype=np.int64)
-    cap, n = int(cap), int(n)
+    cap, n, threads = int(cap), int(n), max(1, int(threads))
     nch = len(used)
     size = nch * cap
     _check("i", i, np.int64, (size,))
@@ -251,28 +258,49 @@ def gather(i, j, dr, used, cap, n, sort):
     if nch and (used.min() < 0 or used.max() > cap):
         raise ValueError(f"used must be within 0..{cap} (cap)")
     total = int(used.sum())
-    counts = np.empty(n + 1, dtype=np.int64)
     src = np.empty(total, dtype=np.int64)
     oi = np.empty(total, dtype=np.int64)
     oj = np.empty(total, dtype=np.int64)
     dist = np.empty(total, dtype=np.float64)
     odr = np.empty((total, 3), dtype=np.float64)
-    status = _lib().granxr_gather(
-        i.ctypes.data,
-        j.ctypes.data,
-        dr.ctypes.data,
-        used.ctypes.data,
-        nch,
-        cap,
-        n,
-        1 if sort else 0,
-        counts.ctypes.data,
-        src.ctypes.data,
-        oi.ctypes.data,
-        oj.ctypes.data,
-        dist.ctypes.data,
-        odr.ctypes.data,
-    )
-    if status:
+    outs = (src.ctypes.data, oi.ctypes.data, oj.ctypes.data, dist.ctypes.data, odr.ctypes.data)
+    ins = (i.ctypes.data, j.ctypes.data, dr.ctypes.data)
+
+    def run(tasks, jobs):
+        if len(jobs) == 1 or threads == 1:
+            return [tasks(job) for job in jobs]
+        from granxr._threads import thread_pool
+
+        return list(thread_pool("pairs", threads).map(tasks, jobs))
+
+    if not sort:
+        bases = np.concatenate([[0], np.cumsum(used)[:-1]]).astype(np.int64)
+
+        def copy(ch):
+            lib.granxr_copy_chunk(*ins, cap, ch, int(used[ch]), int(bases[ch]), *outs)
+
+        run(copy, range(nch))
+        return oi, oj, dist, odr
+    edges = [n * t // threads for t in range(threads + 1)]
+    ranges = [(edges[t], edges[t + 1]) for t in range(threads)]
+    counts = [np.empty(v1 - v0 + 1, dtype=np.int64) for v0, v1 in ranges]
+
+    def count(t):
+        v0, v1 = ranges[t]
+        return lib.granxr_count_range(
+            i.ctypes.data, used.ctypes.data, nch, cap, n, v0, v1, counts[t].ctypes.data
+        )
+
+    found = run(count, range(threads))
+    if min(found) < 0:
         raise ValueError(f"the pairs' i must be within 0..{n - 1} to sort them")
+    bases = np.concatenate([[0], np.cumsum(found)[:-1]]).astype(np.int64)
+
+    def place(t):
+        v0, v1 = ranges[t]
+        lib.granxr_place_range(
+            *ins, used.ctypes.data, nch, cap, v0, v1, counts[t].ctypes.data, int(bases[t]), *outs
+        )
+
+    run(place, range(threads))
     return oi, oj, dist, odr
