@@ -103,6 +103,22 @@ def test_sphere_box_volume_is_additive_over_sub_boxes():
     np.testing.assert_allclose(parts, whole, rtol=1e-11, atol=1e-15)
 
 
+@pytest.mark.parametrize("seed", range(2))
+def test_disc_rectangle_area_shares_terms_bit_for_bit(seed):
+    # the rectangle area evaluates the terms its four quadrants share once: the same bits as
+    # the sum of the four quadrants, also at the disc's rim, outside it and for rho = 0
+    rng = np.random.default_rng(seed)
+    shape = (40, 6, 16)
+    rho = rng.uniform(0, 1, shape) * rng.choice([0.0, 1.0, 1e-3], shape, p=[0.1, 0.8, 0.1])
+    x0, y0 = rng.uniform(-1.5, 0.5, (2, *shape))
+    x1, y1 = x0 + rng.uniform(0, 2, shape), y0 + rng.uniform(0, 2, shape)
+    x0[0], y1[1], x1[2] = -rho[0], rho[1], 0.0  # on the rim, on a diameter
+    q = volumes._disc_quadrant
+    ref = q(x1, y1, rho) - q(x0, y1, rho) - q(x1, y0, rho) + q(x0, y0, rho)
+    out = volumes._disc_rectangle_area(x0, x1, y0, y1, rho)
+    assert out.tobytes() == ref.tobytes()
+
+
 def test_sphere_box_volume_matches_monte_carlo():
     rng = np.random.default_rng(7)
     pts = rng.uniform(-1, 1, (1_000_000, 3))
@@ -350,6 +366,17 @@ def test_density_profiles_of_a_lattice():
         np.pi / 6, rel=1e-12
     )
     assert vf.dims == ("frame", "y_bin")
+
+
+@pytest.mark.parametrize("boundary", ["ff ff ff", "pp pp ff"])
+def test_volume_fraction_profile_of_a_frame_without_particles(boundary):
+    # a frame before the first insertion is all zeros (it raised a casting error)
+    ds = make_trajectory(n_particles=30, n_frames=2, seed=1, boundary=boundary)
+    ds["x"][0] = np.nan
+    vf = density_profile(ds, "x", bins=5, quantity="volume_fraction")
+    assert vf.dtype == float
+    np.testing.assert_array_equal(vf.values[0], 0.0)
+    assert vf.values[1].sum() > 0
 
 
 def test_density_profile_lazy():

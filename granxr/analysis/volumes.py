@@ -79,7 +79,8 @@ def _antideriv(x: np.ndarray, rho: np.ndarray) -> np.ndarray:
 
 
 def _disc_quadrant(X: np.ndarray, Y: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """Area of the disc (centre 0, radius rho) with x <= X and y <= Y."""
+    """Area of the disc (centre 0, radius rho) with x <= X and y <= Y (the definition
+    :func:`_disc_rectangle_area` evaluates, its shared terms once; tests compare the bits)."""
     Xc = np.clip(X, -rho, rho)
     Yc = np.clip(Y, -rho, rho)
     w = np.sqrt(np.maximum(rho**2 - Yc**2, 0.0))  # |x| where the line y = Y meets the circle
@@ -99,9 +100,44 @@ def _disc_quadrant(X: np.ndarray, Y: np.ndarray, rho: np.ndarray) -> np.ndarray:
 
 
 def _disc_rectangle_area(x0, x1, y0, y1, rho):
-    """Area of the disc (centre 0, radius rho) inside [x0, x1] x [y0, y1]."""
-    q = _disc_quadrant
-    return q(x1, y1, rho) - q(x0, y1, rho) - q(x1, y0, rho) + q(x0, y0, rho)
+    """Area of the disc (centre 0, radius rho) inside [x0, x1] x [y0, y1].
+
+    The four :func:`_disc_quadrant` terms, with what they share (``F(-rho)``; per ``Y``: its
+    clip, ``w``, ``F(w)``, ``F(-w)``; per ``X``: its clip) evaluated once: the same
+    operations on the same values, so the same bits.
+    """
+
+    rho2 = rho**2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        positive = rho > 0
+        safe = np.where(positive, rho, 1.0)
+
+    def F(x):  # _antideriv(x, rho), its rho terms evaluated once (np.clip is max then min)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = np.sqrt(np.maximum(rho2 - x**2, 0.0))
+            ratio = np.where(positive, np.minimum(np.maximum(x / safe, -1.0), 1.0), 0.0)
+        return 0.5 * (x * s + rho2 * np.arcsin(ratio))
+
+    f_neg_rho = F(-rho)
+    xc = {0: np.clip(x0, -rho, rho), 1: np.clip(x1, -rho, rho)}
+    per_y = {}
+    for key, Y in ((0, y0), (1, y1)):
+        Yc = np.clip(Y, -rho, rho)
+        w = np.sqrt(np.maximum(rho2 - Yc**2, 0.0))
+        per_y[key] = (Yc, w, Yc >= 0, F(w), F(-w))
+
+    def q(kx, ky):
+        Xc = xc[kx]
+        Yc, w, upper, f_w, f_neg_w = per_y[ky]
+        left_hi = np.minimum(Xc, -w)
+        left = np.where(upper, 2.0 * (F(left_hi) - f_neg_rho), 0.0)
+        mid_hi = np.clip(Xc, -w, w)
+        mid = Yc * (mid_hi + w) + F(mid_hi) - f_neg_w
+        right_hi = np.maximum(Xc, w)
+        right = np.where(upper, 2.0 * (F(right_hi) - f_w), 0.0)
+        return left + mid + right
+
+    return q(1, 1) - q(0, 1) - q(1, 0) + q(0, 0)
 
 
 def _disc_disc_area(d, rho, rc):
@@ -526,7 +562,7 @@ def sphere_slab_split(c: np.ndarray, r: np.ndarray, edges: np.ndarray) -> np.nda
     top = last - 1
     total = np.bincount(
         top[(top >= 0) & (top < nb)], weights=full[(top >= 0) & (top < nb)], minlength=nb
-    )[:nb]
+    )[:nb].astype(float, copy=False)  # float also without spheres (bincount: int64 then)
     count = np.maximum(last - first, 0)
     sphere = np.repeat(np.arange(len(r)), count)
     edge = np.repeat(first - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
