@@ -471,6 +471,36 @@ def test_slab_split_equals_the_dense_sum_and_one_axis_cuts_use_the_cap_formula()
 
 
 @pytest.mark.parametrize("seed", range(2))
+def test_particle_sum_is_xarrays_sum_bit_for_bit(seed):
+    # fr.particle_sum runs xarray's own NaN-skipping sum without its dispatch: same bits,
+    # dims and dtype (NaN, all-NaN rows, particle first or last, float32, 1-D)
+    from granxr.analysis import _frames
+
+    rng = np.random.default_rng(seed)
+    data = rng.normal(size=(4, 301)) * 10.0 ** rng.integers(-8, 8, (4, 301))
+    data[rng.random(data.shape) < 0.2] = np.nan
+    data[2] = np.nan
+    for var in (
+        xr.Variable(("frame", "particle"), data),
+        xr.Variable(("particle", "frame"), data.T.copy()),
+        xr.Variable(("frame", "particle"), data.astype(np.float32)),
+        xr.Variable(("particle",), data[0]),
+    ):
+        got, ref = _frames.particle_sum(var), var.sum("particle")
+        assert got.dims == ref.dims and got.dtype == ref.dtype and got.attrs == ref.attrs
+        assert got.values.tobytes() == ref.values.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_gyration_of_unwrapped_positions_has_only_its_own_attrs(seed):
+    # the image flags' attrs ("absent particles hold the fill value ...") do not leak onto it
+    ds = make_trajectory(n_particles=60, n_frames=2, seed=seed, boundary="pp pp ff")
+    for weights in ("mass", None):
+        rg = radius_of_gyration(ds, weights=weights)
+        assert rg.attrs == {"long_name": "radius of gyration", "units": "m"}
+
+
+@pytest.mark.parametrize("seed", range(2))
 def test_centre_and_gyration_on_variables_equal_dataarray_arithmetic(seed):
     # both run on Variables (the operands share the Dataset's coordinates): values, dims and
     # coordinates must be those of the DataArray arithmetic they replaced

@@ -42,6 +42,7 @@ __all__ = [
     "particle_weights",
     "particle_mass",
     "unwrapped",
+    "particle_sum",
     "frame_coords",
     "periodic_images",
 ]
@@ -281,20 +282,31 @@ def particle_weights(
     >>> particle_weights(ds, None, "demo").values.tolist()
     [[1.0, 1.0, 1.0]]
     """
-    present = ds["x"].notnull()
+    # computed on Variables (the operands share ds's coordinates: see summed_coords), then
+    # given the coordinates of ds that the DataArray arithmetic would have kept
+    x = ds.variables["x"]
+    present = x.notnull()
     if weights is None or weights == "number":
-        return present.astype(float).where(present)
-    if weights == "mass":
-        return particle_mass(
+        w, operands = present.astype(float).where(present), [x]
+    elif weights == "mass":
+        m = particle_mass(
             ds,
             f"{what} with {argument}='mass'",
             hint=f"or 'density' and 'radius'; or choose {argument}='volume' (uniform density) "
             f"or {argument}='number' (every particle 1)",
-        ).where(present)
-    if weights == "volume":
+        ).variable
+        w, operands = m.where(present), [m, x]
+    elif weights == "volume":
         require_variables(ds, ["radius"], f"{what} with {argument}='volume'")
-        return (4.0 / 3.0 * np.pi * ds["radius"] ** 3).where(present)
-    raise ValueError(f"{argument} must be 'number', 'mass', 'volume' or None, got {weights!r}")
+        r = ds.variables["radius"]
+        w, operands = (4.0 / 3.0 * np.pi * r**3).where(present), [r, x]
+    else:
+        raise ValueError(f"{argument} must be 'number', 'mass', 'volume' or None, got {weights!r}")
+    dims = [set(op.dims) for op in operands]
+    coords = {
+        k: var for k, var in ds.coords.variables.items() if any(set(var.dims) <= d for d in dims)
+    }
+    return xr.DataArray(w, coords=coords)
 
 
 def particle_mass(
@@ -387,6 +399,26 @@ def summed_coords(ds: xr.Dataset, operands) -> dict:
         for k, var in ds.coords.variables.items()
         if "particle" not in var.dims and any(set(var.dims) <= d for d in dims)
     }
+
+
+def particle_sum(var: xr.Variable) -> xr.Variable:
+    """``var.sum("particle")`` (NaN skipped) of a Variable: on numpy float data xarray's own
+    arithmetic (``sum(where(isnull, 0, data))`` along the axis) without its dispatch.
+
+    Examples
+    --------
+    >>> import numpy as np, xarray as xr
+    >>> v = xr.Variable(("frame", "particle"), [[1.0, np.nan], [2.0, 3.0]])
+    >>> particle_sum(v).values.tolist(), particle_sum(v).dims
+    ([1.0, 5.0], ('frame',))
+    """
+    data = var._data
+    if type(data) is not np.ndarray or data.dtype.kind != "f":
+        return var.sum("particle")
+    axis = var.dims.index("particle")
+    total = np.sum(np.where(np.isnan(data), np.zeros_like(data), data), axis=axis)
+    dims = var.dims[:axis] + var.dims[axis + 1 :]
+    return xr.Variable(dims, np.asarray(total), fastpath=True)
 
 
 def frame_coords(ds: xr.Dataset, da: xr.DataArray) -> xr.DataArray:

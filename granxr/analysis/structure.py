@@ -86,8 +86,8 @@ def center_of_mass(
     w = fr.particle_weights(ds, weights, "center_of_mass")
     pos = fr.unwrapped(ds, unwrap)
     wv = w.variable  # arithmetic on Variables: see fr.summed_coords
-    total = wv.sum("particle")
-    parts = [(p.variable * wv).sum("particle") / total for p in pos]
+    total = fr.particle_sum(wv)
+    parts = [fr.particle_sum(p.variable * wv) / total for p in pos]
     com = xr.Variable.concat(parts, dim="spatial")
     com = com.transpose(*[d for d in com.dims if d != "spatial"], "spatial")
     coords = fr.summed_coords(ds, [w, *pos])
@@ -142,11 +142,11 @@ def radius_of_gyration(
     w = fr.particle_weights(ds, weights, "radius_of_gyration")
     pos = fr.unwrapped(ds, unwrap)
     wv = w.variable  # arithmetic on Variables: see fr.summed_coords
-    total = wv.sum("particle")
+    total = fr.particle_sum(wv)
     sq = None
     for p in pos:
-        c = (p.variable * wv).sum("particle") / total
-        term = ((p.variable - c) ** 2 * wv).sum("particle")
+        c = fr.particle_sum(p.variable * wv) / total
+        term = fr.particle_sum((p.variable - c) ** 2 * wv)
         sq = term if sq is None else sq + term
     rg = xr.DataArray(np.sqrt(sq / total), coords=fr.summed_coords(ds, [w, *pos]))
     rg.attrs.update(long_name="radius of gyration", units=ds["x"].attrs.get("units", "m"))

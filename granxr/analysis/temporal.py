@@ -292,11 +292,11 @@ def granular_temperature(
         w = present.astype(float).where(present)
     else:
         raise ValueError(f"weights must be 'mass' or None, got {weights!r}")
-    total = w.sum("particle")
+    total = fr.particle_sum(w)
     fluct = 0
     for c in ("vx", "vy", "vz"):
-        mean = (v[c] * w).sum("particle") / total
-        fluct = fluct + ((v[c] - mean) ** 2 * w).sum("particle")
+        mean = fr.particle_sum(v[c] * w) / total
+        fluct = fluct + fr.particle_sum((v[c] - mean) ** 2 * w)
     temp = fluct / (3.0 * total)
     temp.attrs = {"units": "m2 s-2", "long_name": "granular temperature"}
     return xr.DataArray(temp, coords=fr.summed_coords(ds, operands), name="granular_temperature")
