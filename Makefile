@@ -62,10 +62,11 @@ _python-venv:
 
 venv: $(PYTHON)
 
-# Reinstalled when pyproject.toml, setup.py or the C row parser change (the stamp is older than
-# one of them): the editable install compiles granxr/io/dump/_rows.c in place (without a C
-# compiler it goes on, and dumps are parsed by the plain Python parser).
-BUILD_INPUTS := pyproject.toml setup.py granxr/io/dump/_rows.c
+# Reinstalled when pyproject.toml, setup.py or the C sources change (the stamp is older than
+# one of them): the editable install compiles granxr/io/dump/_rows.c and
+# granxr/analysis/_pairs.c in place (without a C compiler it goes on, and dumps are parsed by
+# the plain Python parser, pairs searched by the numpy kernel).
+BUILD_INPUTS := pyproject.toml setup.py granxr/io/dump/_rows.c granxr/analysis/_pairs.c
 $(VENV)/.installed-test: $(BUILD_INPUTS) | $(PYTHON)
 	$(PIP) install -q -e '.[test,docs]'
 	@touch $@

@@ -9,8 +9,9 @@ minimum-image vectors ``x_j - x_i``. Works on plain numpy arrays; ``box`` is a
 ``None`` for free space. Every pair closer than ``cutoff`` (strictly) is
 returned; in periodic dimensions the cutoff may be at most half the box's
 perpendicular width (minimum-image convention), so each pair has at most one
-image within it. A compiled numba kernel is used when numba is installed and
-the set is large; the plain numpy kernel gives identical pairs.
+image within it. A compiled C kernel is used when it was built at install time
+(on ``parse_threads`` threads for large sets); the plain numpy kernel gives
+identical pairs.
 
 Dataset level
 -------------
