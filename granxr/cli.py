@@ -69,8 +69,9 @@ def _demo(args) -> int:
 def _register_compile_kernels(sub) -> None:
     compile_kernels = sub.add_parser(
         "compile-kernels",
-        help="compile the numba kernels (pair search, contact models) into numba's cache, so "
-        "their first use in a new process loads them instead (run once after an install)",
+        help="compile the numba contact-model kernels into numba's cache, so their first use "
+        "in a new process loads them instead (run once after an install); the C pair search "
+        "is only loaded and reported",
     )
     compile_kernels.set_defaults(func=_compile_kernels)
 
