@@ -50,6 +50,14 @@ __all__ = [
 AXES = ("x", "y", "z")
 
 
+def _is_lazy(var: xr.Variable) -> bool:
+    """Whether a Variable holds a chunked (dask) array; numpy data is told at once, without
+    the runtime protocol check behind ``.chunks`` (~30 us a call)."""
+    if type(var._data) is np.ndarray:
+        return False
+    return var.chunks is not None
+
+
 def axis_index(axis: str | int) -> int:
     """Index 0, 1, 2 of an axis given as ``'x'``, ``'y'``, ``'z'`` or as the index.
 
@@ -133,14 +141,15 @@ def box_params(ds: xr.Dataset) -> xr.DataArray:
         nan = xr.full_like(like, np.nan, dtype=float)
         return xr.concat([nan] * 9, dim="box_param")
     names = ["box_lo", "box_hi"] + (["box_tilt"] if "box_tilt" in ds else [])
-    if all(ds[n].chunks is None for n in names) and all(
-        ds[n].dims in (("frame", "spatial"), ("frame", "tilt"), ("spatial",), ("tilt",))
+    own = ds.variables  # Variables: no DataArray built per name
+    if all(not _is_lazy(own[n]) for n in names) and all(
+        own[n].dims in (("frame", "spatial"), ("frame", "tilt"), ("spatial",), ("tilt",))
         for n in names
     ):
-        values = [np.asarray(ds[n].values, dtype=float) for n in names]
+        values = [np.asarray(own[n].values, dtype=float) for n in names]
         if len(values) == 2:
             values.append(np.zeros_like(values[0]))
-        frame_dims = ["frame"] if "frame" in ds["box_lo"].dims else []
+        frame_dims = ["frame"] if "frame" in own["box_lo"].dims else []
         return xr.DataArray(np.concatenate(values, axis=-1), dims=[*frame_dims, "box_param"])
     parts = [ds["box_lo"].rename(spatial="box_param"), ds["box_hi"].rename(spatial="box_param")]
     if "box_tilt" in ds:
@@ -207,9 +216,11 @@ def per_frame(
     loop_dims = [
         [d for d in a.dims if d not in core] for a, core in zip(arrays, core_dims, strict=True)
     ]
-    if all(a.chunks is None for a in arrays) and all(set(d) <= {"frame"} for d in loop_dims):
-        values = [
-            a.transpose(*loop, *core).values
+    if not any(_is_lazy(a.variable) for a in arrays) and all(
+        set(d) <= {"frame"} for d in loop_dims
+    ):
+        values = [  # on the Variables (the same values, without the DataArrays' coordinates)
+            a.variable.transpose(*loop, *core).values
             for a, loop, core in zip(arrays, loop_dims, core_dims, strict=True)
         ]
         framed = ["frame" in loop for loop in loop_dims]
@@ -434,7 +445,7 @@ def frame_coords(ds: xr.Dataset, da: xr.DataArray) -> xr.DataArray:
     """
     if "frame" not in da.dims:
         return da
-    keep = {k: v for k, v in ds.coords.items() if v.dims == ("frame",)}
+    keep = {k: v for k, v in ds.coords.variables.items() if v.dims == ("frame",)}
     return da.assign_coords(keep)
 
 
