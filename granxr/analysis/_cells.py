@@ -211,8 +211,10 @@ def c_available() -> bool:
     return _pairs_c.load() is not None
 
 
-# Below this many points one thread scans all cells (a thread hand-off costs more than the
-# scan it would halve); from it on the cells are split among ``parse_threads`` threads.
+# Below this many points one thread scans all cells; from it on the cells are split among
+# ``parse_threads`` threads. A guess on the safe side: each hand-off costs ~0.1 ms, and on the
+# shared 2-core machine of these measurements (no free core) 2 threads were 0.9-1.1x one thread
+# from 5,000 to 100,000 points, so the crossover on an idle machine is not measured.
 _C_THREAD_MIN_POINTS = 20_000
 
 # pairs found / pairs expected in the previous C search (sizes the next buffer)
