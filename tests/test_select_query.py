@@ -154,8 +154,9 @@ def _assert_same_selection(out, ref):
 
 @pytest.mark.parametrize("seed", range(2))
 def test_masking_on_variables_equals_the_dataarray_path(seed, monkeypatch):
-    # the fast path (the mask shares the Dataset's coordinates: Variables masked by numpy's
-    # where, one update) gives what masking each DataArray gives, whatever the input's shape
+    # the fast path (the mask shares the Dataset's coordinates: the copy's Variables masked
+    # by numpy's where, no alignment or merge) gives what masking each DataArray gives,
+    # whatever the input's shape
     import granxr.analysis.select as sel
 
     base = make_trajectory(n_particles=80, n_frames=3, seed=seed, boundary="pp ff pp")
@@ -174,7 +175,9 @@ def test_masking_on_variables_equals_the_dataarray_path(seed, monkeypatch):
         for selection in (query, region, data["y"] < 0):
             drop = k == 0 and isinstance(selection, str)
             assert sel._shares_coords(sel._mask_for(data, selection), data)
+            before = data.copy(deep=True)
             out = select(data, selection, drop=drop)
+            _assert_same_selection(data, before)  # the Dataset selected from is untouched
             with monkeypatch.context() as m:
                 m.setattr(sel, "_shares_coords", lambda mask, ds: False)
                 ref = select(data, selection, drop=drop)

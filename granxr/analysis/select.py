@@ -342,18 +342,26 @@ def select(
     True
     """
     mask = _mask_for(ds, selection)
-    present = ds["x"].notnull() if "x" in ds else True
-    mask = mask & present
+    if "x" in ds and _shares_coords(mask, ds):  # mask & present without aligning
+        x = ds.variables["x"]
+        coords = {
+            k: var
+            for k, var in ds.coords.variables.items()
+            if k in mask.coords or set(var.dims) <= set(x.dims)
+        }
+        mask = xr.DataArray(mask.variable & x.notnull(), coords=coords)
+    else:
+        present = ds["x"].notnull() if "x" in ds else True
+        mask = mask & present
     out = ds.copy()
-    if _shares_coords(mask, ds):  # no alignment to do: mask the Variables, one update
+    if _shares_coords(mask, ds):  # no alignment to do: mask the Variables of the copy
         cond = mask.variable
-        out.update(
-            {
-                name: _masked_variable(var, cond)
-                for name, var in ((n, ds.variables[n]) for n in ds.data_vars)
-                if "particle" in var.dims and set(cond.dims) <= set(var.dims)
-            }
-        )
+        for name in ds.data_vars:
+            var = out.variables[name]  # the copy's own Variable (its data shared with ds)
+            if "particle" in var.dims and set(cond.dims) <= set(var.dims):
+                masked = _masked_variable(var, cond)
+                if masked is not var:
+                    var.data, var.attrs, var.encoding = masked.data, masked.attrs, masked.encoding
     else:
         for name, var in ds.data_vars.items():
             if "particle" in var.dims and set(mask.dims) <= set(var.dims):
