@@ -1,11 +1,13 @@
 """The thread pools of granxr: one small pool per role and process.
 
-Two roles use them, each with its own pool so that work in one never waits for
-a worker of the other: ``"frames"`` (:mod:`granxr.io.backend`: the frames of
-one read parsed side by side) and ``"rows"`` (:mod:`granxr.io.dump.text`: the
-rows of one large frame split into chunks). A task on the ``"rows"`` pool never
-waits for anything, so a frame task may wait for row tasks without deadlock.
-Both are sized by the option ``parse_threads``.
+Three roles use them, each with its own pool so that work in one never waits for
+a worker of another: ``"frames"`` (:mod:`granxr.io.backend`: the frames of
+one read parsed side by side), ``"rows"`` (:mod:`granxr.io.dump.text`: the
+rows of one large frame split into chunks) and ``"pairs"``
+(:mod:`granxr.analysis._cells`: the cells of one large pair search, and its sort,
+split into runs). A task on the ``"rows"`` or ``"pairs"`` pool never waits for
+anything, so a frame task may wait for them without deadlock. All are sized by the
+option ``parse_threads``.
 
 Examples
 --------
