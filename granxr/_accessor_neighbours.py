@@ -63,7 +63,7 @@ class _NeighbourMethods:
         *,
         cutoff: float | None = None,
         skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
+        backend: Literal["auto", "c", "numpy", "numba"] = "auto",
         progress: bool | None = None,
         among: xr.Dataset | Literal["all", "selection"] = "all",
         body: str | None = None,
@@ -87,7 +87,7 @@ class _NeighbourMethods:
         self,
         *,
         skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
+        backend: Literal["auto", "c", "numpy", "numba"] = "auto",
         progress: bool | None = None,
         among: xr.Dataset | Literal["all", "selection"] = "all",
         body: str | None = None,
@@ -104,7 +104,7 @@ class _NeighbourMethods:
         *,
         cutoff: float | None = None,
         skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
+        backend: Literal["auto", "c", "numpy", "numba"] = "auto",
         among: xr.Dataset | Literal["all", "selection"] = "all",
         body: str | None = None,
         by_type: bool = False,
@@ -130,7 +130,7 @@ class _NeighbourMethods:
         body: str = "mol",
         cutoff: float | None = None,
         skin: float = 0.0,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
+        backend: Literal["auto", "c", "numpy", "numba"] = "auto",
     ) -> xr.DataArray:
         """Bodies (clumps) or free spheres touching each body; see
         :func:`granxr.analysis.neighbors.body_coordination`."""
@@ -142,7 +142,7 @@ class _NeighbourMethods:
         self,
         fraction: float,
         *,
-        backend: Literal["auto", "numba", "numpy"] = "auto",
+        backend: Literal["auto", "c", "numpy", "numba"] = "auto",
         among: xr.Dataset | Literal["all", "selection"] = "all",
         body: str | None = None,
     ) -> xr.DataArray:

@@ -305,7 +305,7 @@ def contacts(
     *,
     cutoff: float | None = None,
     skin: float = 0.0,
-    backend: Literal["auto", "numba", "numpy"] = "auto",
+    backend: Literal["auto", "c", "numpy", "numba"] = "auto",
     progress: bool | None = None,
     among: xr.Dataset | Literal["all", "selection"] = "all",
     body: str | None = None,
@@ -326,8 +326,8 @@ def contacts(
         With the radius criterion, also keep pairs with ``overlap > -skin``
         (near contacts; ``skin=0`` keeps touching pairs only, so exactly
         touching spheres with ``overlap == 0`` are *not* contacts).
-    backend : {'auto', 'numba', 'numpy'}
-        Pair-search kernel; see :func:`find_pairs`.
+    backend : {'auto', 'c', 'numpy', 'numba'}
+        Pair-search kernel; see :func:`find_pairs` (``'numba'`` is an alias of ``'c'``).
     progress : bool, optional
         Progress bar over frames (numpy-backed input; default: the global option).
     among : {'all', 'selection'} or xarray.Dataset
@@ -484,7 +484,7 @@ def overlaps(
     ds: xr.Dataset,
     *,
     skin: float = 0.0,
-    backend: Literal["auto", "numba", "numpy"] = "auto",
+    backend: Literal["auto", "c", "numpy", "numba"] = "auto",
     progress: bool | None = None,
     among: xr.Dataset | Literal["all", "selection"] = "all",
     body: str | None = None,

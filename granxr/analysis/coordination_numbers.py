@@ -62,7 +62,7 @@ def coordination(
     *,
     cutoff: float | None = None,
     skin: float = 0.0,
-    backend: Literal["auto", "numba", "numpy"] = "auto",
+    backend: Literal["auto", "c", "numpy", "numba"] = "auto",
     among: xr.Dataset | Literal["all", "selection"] = "all",
     body: str | None = None,
     by_type: bool = False,
@@ -292,7 +292,7 @@ def body_coordination(
     body: str = "mol",
     cutoff: float | None = None,
     skin: float = 0.0,
-    backend: Literal["auto", "numba", "numpy"] = "auto",
+    backend: Literal["auto", "c", "numpy", "numba"] = "auto",
 ) -> xr.DataArray:
     """Number of other bodies (clumps, or single spheres) each body touches, per frame.
 

@@ -62,7 +62,7 @@ def overlap_filter(
     ds: xr.Dataset,
     fraction: float,
     *,
-    backend: Literal["auto", "numba", "numpy"] = "auto",
+    backend: Literal["auto", "c", "numpy", "numba"] = "auto",
     among: xr.Dataset | Literal["all", "selection"] = "all",
     body: str | None = None,
 ) -> xr.DataArray:
@@ -81,8 +81,9 @@ def overlap_filter(
         Largest overlap kept, relative to the reduced radius (``0.05`` = 5 %).
         ``0`` leaves out every particle that touches another (PyGran's ``filter(0)``
         returns every particle instead).
-    backend : {'auto', 'numba', 'numpy'}
-        Pair-search kernel.
+    backend : {'auto', 'c', 'numpy', 'numba'}
+        Pair-search kernel; see :func:`~granxr.analysis.pair_search.find_pairs` (``'numba'`` is
+        an alias of ``'c'``).
     among : {'all', 'selection'} or xarray.Dataset
         Whose overlaps count, as in :func:`~granxr.analysis.neighbors.contacts`: on a
         selection, ``'all'`` (default) also counts overlaps with particles outside it;
