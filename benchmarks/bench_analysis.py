@@ -225,7 +225,7 @@ TOOLS = {
     "freud AABBQuery": run_freud,
 }
 GRANXR = ("granxr find_pairs", "granxr ds.gran.contacts()")
-WARMUP = 4  # "auto" searches the first 300,000 points with numpy before loading numba
+WARMUP = 4  # the first call loads the C pair search; the rest settle allocator and caches
 
 
 def warm_worker(n: int, periodic: bool, rounds: int) -> dict:
@@ -345,9 +345,9 @@ def contacts_part(n: int, rounds: int, timeout: int) -> list[str]:
 FOUR = ["x", "y", "z", "radius"]
 
 NOTES = (
-    "Notes: a fresh process's first `contacts()` on one 100k frame runs the numpy kernel (`ba"
-    'ckend="auto"` loads the numba kernels only after 300,000 points of searches in a process'
-    "), so the fresh rows show imports plus that kernel, the warm rows the numba one. freud c"
+    "Notes: the pair search is the C kernel (`backend='auto'` when it is built), loaded "
+    "with ctypes in a few milliseconds at a process's first search, so the fresh rows show im"
+    "ports plus one search, the warm rows the same kernel again. freud c"
     "omputes in float32 (a few pairs at exactly touching distance may differ) and has no pair"
     " queries in non-periodic boxes; PyGran is no longer timed here (its pair loop is in Pyth"
     "on: seconds per 100k frame). In the dask rows each frame chunk has one read task that p"
@@ -362,7 +362,7 @@ def _warm_worker_kernels(path: str) -> None:
     import granxr
     from granxr.analysis.neighbors import find_pairs
 
-    find_pairs(np.random.default_rng(0).random((5000, 3)), None, 0.05, backend="numba")
+    find_pairs(np.random.default_rng(0).random((5000, 3)), None, 0.05, backend="c")
     granxr.open_trajectory(path)["x"].isel(frame=0).load()
     _clear_frames()
 
@@ -577,11 +577,11 @@ def small_peers(frame) -> dict:
 
 
 def small_worker(calls: int, rounds: int) -> dict:
-    """Warm per-call times on the small frames: granxr (numba kernels loaded; the numpy kernel
-    that serves a process's first 300,000 points of searches) and the peers, round-robin."""
+    """Warm per-call times on the small frames: granxr (the C pair search; the numpy kernel
+    beside it, the search without a compiler) and the peers, round-robin."""
     from granxr.analysis import _cells
 
-    _cells.compile_kernels()  # load the numba kernels (a long session has them)
+    _cells.compile_kernels()  # load the C pair search kernels
     out = {}
     for label, (path, k) in SMALL_FRAMES.items():
         frame = small_frame(path, k)
@@ -613,7 +613,7 @@ def small_worker(calls: int, rounds: int) -> dict:
                 times[key].append((time.perf_counter() - t0) / calls)
         res["times"] = {f"{tool}|{name}": t for (tool, name), t in times.items()}
         out[label] = res
-    out["numba"] = "granxr.analysis._cells_numba" in sys.modules
+    out["c_pairs"] = _cells.c_available()
     return out
 
 
@@ -633,9 +633,9 @@ def small_part(calls: int, rounds: int, timeout: int) -> list[str]:
         f"{', '.join(str(res[f]['n']) for f in frames)} particles), warm, in one process on "
         f"one core: medians of {rounds} interleaved rounds of {calls} calls each (min-max "
         f"over the rounds); load average {min(load):.1f}-{max(load):.1f} (2 cores, shared). "
-        "'granxr' is `frame.gran.<call>` with the numba kernels loaded (a session after its "
-        "first 300,000 points of searches); 'numpy kernel' is the search a process starts "
-        'with (`backend="numpy"`, the same results). Peers search the same frame\'s touching '
+        "'granxr' is `frame.gran.<call>` with the C pair search; 'numpy kernel' is the "
+        'search of an install without a C compiler (`backend="numpy"`, the same results). '
+        "Peers search the same frame's touching "
         "pairs (a cell says so when they differ from granxr's).",
         "",
         "| call | tool | " + " | ".join(f"{f}, ms" for f in frames) + " |",
