@@ -262,6 +262,25 @@ def convert_peak_memory(path: Path) -> tuple[float, float]:
     return peak, base
 
 
+def heavy_imports(path: Path, mid: int) -> dict[str, list[str]]:
+    """Which of the heavy modules a fresh process has imported after open and after a frame.
+
+    Measured, not assumed: xarray imports some of them by itself (e.g. ``dask.array`` when a
+    scalar ``isel`` indexes a dimension coordinate).
+    """
+    mods = ("pandas", "dask", "dask.array", "scipy", "numba")
+    code = (
+        "import sys, granxr\n"
+        f"mods = {mods!r}\n"
+        "have = lambda: ','.join(m for m in mods if m in sys.modules)\n"
+        f"ds = granxr.open_trajectory({str(path)!r}); a = have()\n"
+        f"ds.isel(frame={mid}).load(); print(a, '|', have())\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    opened, frame = (part.strip() for part in res.stdout.strip().splitlines()[-1].split("|"))
+    return {"open": opened.split(",") if opened else [], "frame": frame.split(",") if frame else []}
+
+
 # ---------------------------------------------------------------------------
 # the table
 
@@ -288,7 +307,7 @@ def _fraction(mb: float, t, cores: int) -> str:
     return f"{mb / t.median / (PARSER_LIMIT_MB_S * cores):.2f}"
 
 
-def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory) -> str:
+def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory, imports=None) -> str:
     size_mb, frames, n, rounds = meta["size_mb"], meta["frames"], meta["n"], meta["rounds"]
     ncols = meta["columns"]
     threads, ovito_name = meta["threads"], "OVITO import_file + compute per frame"
@@ -324,11 +343,11 @@ def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory) -> str:
         f"| `granxr convert` peak memory | {peak:.0f} MB | | | imports alone: {imports:.0f} MB; "
         f"one frame = {n * ncols * 8 / 1e6:.0f} MB of float64 | | | |"
     )
-    lines += ["", *notes(meta, fresh, warm, base)]
+    lines += ["", *notes(meta, fresh, warm, base, imports)]
     return "\n".join(lines)
 
 
-def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
+def notes(meta: dict, fresh: dict, warm: dict, base: dict, imports=None) -> list[str]:
     """What the figures say against the targets of issue 17, computed from this run."""
     out = []
     ov = fresh.get("OVITO import_file + compute per frame")
@@ -372,7 +391,7 @@ def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
         out.append(
             f"Before reading anything, `import granxr` + open (index on disk) took "
             f"{imp.median:.2f} s of the fresh full read's {full.median:.2f} s (mostly xarray "
-            f"and the pandas it imports; dask and scipy stay unimported); the read "
+            f"and what it imports{_imports_said(imports)}); the read "
             f"itself, {full.median - imp.median:.2f} s, is "
             f"{_ratio_of(ov.median, full.median - imp.median)} OVITO's whole fresh process."
         )
@@ -389,6 +408,17 @@ def notes(meta: dict, fresh: dict, warm: dict, base: dict) -> list[str]:
             "not absolute MB/s between runs."
         )
     return out
+
+
+def _imports_said(imports) -> str:
+    if not imports:
+        return ""
+    said = "; of pandas, dask, dask.array, scipy and numba, opening imported "
+    said += f"{', '.join(imports['open']) or 'none'}, one frame (`isel(frame=k).load()`) "
+    said += f"{', '.join(imports['frame']) or 'none'}"
+    if "dask.array" in imports["frame"] and "dask.array" not in imports["open"]:
+        said += " (xarray's scalar `isel` of the `frame` index imports dask.array itself)"
+    return said
 
 
 def _ratio_of(ref: float, t: float) -> str:
@@ -437,6 +467,7 @@ def main() -> None:
                 pass
     warm = run_rounds(warm_cases, args.rounds, fresh=False)
     memory = convert_peak_memory(path)
+    imports = heavy_imports(path, mid)
     load1 = os.getloadavg()[0]
     meta = {
         "n": n,
@@ -447,7 +478,7 @@ def main() -> None:
         "threads": granxr.get_options()["parse_threads"],
         "load": f"1-minute load average {load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores",
     }
-    table = build_table(meta, fresh, warm, base, memory)
+    table = build_table(meta, fresh, warm, base, memory, imports)
     (DATA / "bench_read.md").write_text(table + "\n")
     print(table)
     if args.update_readme:
