@@ -338,9 +338,9 @@ def build_table(meta: dict, fresh: dict, warm: dict, base: dict, memory, imports
         )
     for name, t in base.items():
         lines.append(f"| {name} (no read) | {_s(t)} | | | | | | |")
-    peak, imports = memory
+    peak, base_mb = memory
     lines.append(
-        f"| `granxr convert` peak memory | {peak:.0f} MB | | | imports alone: {imports:.0f} MB; "
+        f"| `granxr convert` peak memory | {peak:.0f} MB | | | imports alone: {base_mb:.0f} MB; "
         f"one frame = {n * ncols * 8 / 1e6:.0f} MB of float64 | | | |"
     )
     lines += ["", *notes(meta, fresh, warm, base, imports)]
