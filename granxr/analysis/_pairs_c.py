@@ -13,9 +13,10 @@ argument is checked here (dtype, contiguity, shape, bounds) before its pointer r
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 
 import numpy as np
+
+from granxr._clib import open_extension
 
 __all__ = ["bin_points", "check_grid", "gather", "load", "pair_scan"]
 
@@ -37,15 +38,8 @@ def load():
 
 
 def _open():
-    try:
-        spec = importlib.util.find_spec("granxr.analysis._pairs")
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.origin or not spec.origin.endswith((".so", ".pyd", ".dylib")):
-        return None
-    try:
-        lib = ctypes.CDLL(spec.origin)
-    except OSError:
+    lib = open_extension("granxr.analysis._pairs")
+    if lib is None:
         return None
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
     lib.granxr_bin_points.restype = None

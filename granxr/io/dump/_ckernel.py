@@ -20,9 +20,10 @@ pointer reaches C, and the C code checks again that it never writes outside
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 
 import numpy as np
+
+from granxr._clib import open_extension
 
 __all__ = ["count_lines", "load", "parse_block", "token_spans"]
 
@@ -44,15 +45,8 @@ def load():
 
 
 def _open():
-    try:
-        spec = importlib.util.find_spec("granxr.io.dump._rows")
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.origin or not spec.origin.endswith((".so", ".pyd", ".dylib")):
-        return None
-    try:
-        lib = ctypes.CDLL(spec.origin)
-    except OSError:
+    lib = open_extension("granxr.io.dump._rows")
+    if lib is None:
         return None
     i64, ptr = ctypes.c_int64, ctypes.c_void_p
     lib.granxr_parse_block.restype = i64
