@@ -388,3 +388,22 @@ def test_the_c_functions_check_their_arguments():
         _pairs_c.gather(np.array([0, 7]), np.array([1, 8]), np.zeros((2, 3)), [3], 2, 9, True)
     with pytest.raises(ValueError, match="ncell"):
         _pairs_c.bin_points(points, np.zeros(3), np.ones(3), [0, 1, 1], np.zeros(3), np.eye(3))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_reused_scan_buffers_leave_earlier_results_intact(seed):
+    """The scan buffers a thread reuses never back a returned array: an earlier search's
+    pairs stay what they were after later (smaller and larger) searches."""
+    if not _cells.c_available():
+        pytest.skip("the C pair search is not built")
+    rng = np.random.default_rng(seed)
+    first = rng.random((3000, 3))
+    got = find_pairs(first, None, 0.05, backend="c", return_vectors=True)
+    kept = [a.copy() for a in got]
+    for n in (500, 6000):
+        find_pairs(rng.random((n, 3)), None, 0.05, backend="c", return_vectors=True)
+    for a, b in zip(got, kept, strict=True):
+        np.testing.assert_array_equal(a, b)
+    oracle = find_pairs(first, None, 0.05, backend="numpy", return_vectors=True)
+    for a, b in zip(got, oracle, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -19,6 +19,7 @@ when a dimension has only one or two cells.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -276,9 +277,7 @@ def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None):
     # structured packings beat the uniform-density estimate; learn from the last search
     cap = int(max(1.25, 1.1 * _LAST_RATIO) * expected / nch) + 256
     for _ in range(2):  # a second pass only when the estimate was low, then with exact sizes
-        out_i = np.empty(nch * cap, dtype=np.int64)
-        out_j = np.empty(nch * cap, dtype=np.int64)
-        out_dr = np.empty((nch * cap, 3), dtype=np.float64)
+        out_i, out_j, out_dr = _scan_buffers(nch * cap)
 
         def scan(ch, cap=cap, out_i=out_i, out_j=out_j, out_dr=out_dr):
             part = slice(ch * cap, (ch + 1) * cap)
@@ -298,6 +297,34 @@ def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None):
         cap = max(used)
     _LAST_RATIO = float(sum(used)) / expected
     return _pairs_c.gather(out_i, out_j, out_dr, used, cap, n, sort, threads=nch)
+
+
+_SCRATCH = threading.local()  # this thread's scan buffers, reused by its next search
+_SCRATCH_MAX_BYTES = 64 * 2**20
+
+
+def _scan_buffers(size: int):
+    """Scan output buffers for ``size`` pairs (``i``, ``j``, ``dr``), reused by this thread.
+
+    Fresh buffers cost a page fault per page on first write (~14 MB for a 100k-particle
+    search), and two scan threads faulting at once ran no faster than one. The gather
+    copies the pairs out, so nothing returned shares these buffers. Up to
+    ``_SCRATCH_MAX_BYTES`` are kept per thread.
+
+    Examples
+    --------
+    >>> a = _scan_buffers(10)
+    >>> b = _scan_buffers(4)
+    >>> bool(np.shares_memory(a[0], b[0])), b[2].shape
+    (True, (4, 3))
+    """
+    held = getattr(_SCRATCH, "buffers", None)
+    if held is not None and len(held[0]) >= size:
+        return held[0][:size], held[1][:size], held[2][:size]
+    out = np.empty(size, np.int64), np.empty(size, np.int64), np.empty((size, 3))
+    if size * 40 <= _SCRATCH_MAX_BYTES:  # 8 + 8 + 24 bytes a pair
+        _SCRATCH.buffers = out
+    return out
 
 
 def numba_available() -> bool:
