@@ -400,9 +400,6 @@ def dask_part(frames: int, rounds: int) -> list[str]:
     path = big_dump()
     granxr.open_trajectory(path)  # the frame index on disk before anything is timed
     os.environ.update(ONE_CORE_ENV)  # one thread per task, inherited by the workers
-    import numba
-
-    numba.set_num_threads(1)
 
     def analysis(columns, nframes=frames):
         ds = granxr.open_trajectory(path, chunks={"frame": 1}, columns=columns)
