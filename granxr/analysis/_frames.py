@@ -203,7 +203,8 @@ def per_frame(
 
     numpy-backed inputs take a plain loop over frames (xarray's apply_ufunc
     costs more than the work on small frames); dask-backed inputs go through
-    :func:`xarray.apply_ufunc` with one task per chunk of frames.
+    :func:`xarray.apply_ufunc`, fused into one task per chunk of frames that also
+    reads them (:mod:`granxr.analysis._fused`).
 
     Examples
     --------
@@ -249,7 +250,18 @@ def per_frame(
         first = next(a for a, f in zip(arrays, framed, strict=True) if f)
         coords = {k: c for k, c in first.coords.items() if set(c.dims) <= {"frame"}}
         return xr.DataArray(out, dims=["frame", *output_core_dims], coords=coords)
-    return xr.apply_ufunc(
+    from granxr.analysis._fused import fuse_dataarray
+
+    chunked = [a for a in arrays if _is_lazy(a.variable) and "frame" in a.dims]
+    if chunked:  # every input gets the frame chunks of the first: one task per chunk
+        frames = chunked[0].chunksizes["frame"]
+        arrays = [
+            a.chunk({d: (frames if d == "frame" else -1) for d in a.dims})
+            if "frame" in a.dims
+            else a
+            for a in arrays
+        ]
+    out = xr.apply_ufunc(
         func,
         *arrays,
         input_core_dims=[list(c) for c in core_dims],
@@ -261,6 +273,7 @@ def per_frame(
         kwargs=kwargs,
         keep_attrs=False,
     )
+    return fuse_dataarray(out)  # one task per frame chunk: it reads and analyses its frames
 
 
 def coordinates(ds: xr.Dataset, what: str = "this analysis") -> list[xr.DataArray]:

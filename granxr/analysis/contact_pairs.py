@@ -397,8 +397,10 @@ def contacts(
     if lazy:
         import dask
 
-        tasks = [dask.delayed(_frame_pairs)(*a, *common) for a in args]
-        results = list(dask.compute(*tasks))
+        from granxr.analysis._fused import compute_fused
+
+        # one task per frame that reads and searches it (not a dozen small ones)
+        results = compute_fused([dask.delayed(_frame_pairs)(*a, *common) for a in args])
     else:
         if progress_enabled(progress) and len(args) > 1:
             from granxr.options import progress_bar as tqdm

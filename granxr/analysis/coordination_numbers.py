@@ -23,6 +23,7 @@ from granxr.analysis._bodies import (
     _check_body,
     _contact_frame_positions,
 )
+from granxr.analysis._fused import fuse_dataarray
 from granxr.analysis.contact_pairs import (
     _check_inputs,
     _frame_search,
@@ -217,7 +218,7 @@ def coordination(
         output_dtypes=[np.float64],
         dask_gufunc_kwargs={"allow_rechunk": False},
     )
-    out = out.transpose(*ds["x"].dims).rename("coordination")
+    out = fuse_dataarray(out.transpose(*ds["x"].dims)).rename("coordination")
     out.attrs = {"units": "1", "long_name": "contacts per particle"}
     return out
 
