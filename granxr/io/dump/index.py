@@ -160,18 +160,18 @@ def read_piece(
     if index.compression == "bin":
         return binary.read_bin_frame(index, frame, names)
     start, stop = int(index.offsets[frame]), int(index.ends[frame])
-    data = scan.read_range(index, start, stop) if stop > start else b""
-    return text.parse_rows(
-        data,
-        int(index.counts[frame]),
-        index.columns,
-        names,
-        path=index.path,
-        frame=frame,
-        line=int(index.first_lines[frame]),
-        validate=False,  # row lengths were checked when the index was built
-        threads=threads,
-    )
+    with scan.frame_bytes(index, start, max(start, stop)) as data:  # parsed values are copies
+        return text.parse_rows(
+            data,
+            int(index.counts[frame]),
+            index.columns,
+            names,
+            path=index.path,
+            frame=frame,
+            line=int(index.first_lines[frame]),
+            validate=False,  # row lengths were checked when the index was built
+            threads=threads,
+        )
 
 
 # ----------------------------------------------------------------------------

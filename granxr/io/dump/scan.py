@@ -4,8 +4,8 @@ The file is read in blocks (not memory-mapped), so a file that shrinks while it 
 gives a ``DumpFormatError``, not a crash; compressed files are decompressed once per process
 (one file kept). :func:`scan_file` finds, per frame, the byte range of its rows, the number
 of rows, the timestep, the box, and (with an ``id`` column) the running union of atom ids; a
-truncated last frame is marked (``truncated``) and left out. :func:`read_range` gives the
-bytes of one frame back to the row parser.
+truncated last frame is marked (``truncated``) and left out. :func:`frame_bytes` gives the
+bytes of one frame back to the row parser, in a buffer each thread reuses.
 
 Examples
 --------
@@ -20,6 +20,7 @@ Examples
 from __future__ import annotations
 
 import bz2
+import contextlib
 import dataclasses
 import gzip
 import os
@@ -32,7 +33,7 @@ from granxr.errors import DumpFormatError
 from granxr.io.dump import text as dump_text
 from granxr.io.dump.model import FileIndex, RunningUnion, frame_arrays
 
-__all__ = ["NoFrameYet", "compression_of", "read_range", "scan_file"]
+__all__ = ["NoFrameYet", "compression_of", "frame_bytes", "scan_file"]
 
 _DECOMPRESSED: dict[tuple, bytes] = {}
 _DECOMPRESSED_LOCK = threading.Lock()
@@ -66,17 +67,69 @@ def _decompress(path: str, kind: str) -> bytes:
     return data
 
 
-def read_range(index: FileIndex, start: int, stop: int) -> bytes:
+# a thread keeps the buffer it reads frames into up to this size, so that a frame's bytes
+# land in pages already mapped: fresh pages cost ~1-4 us each to fault in, ~10 ms for a 16 MB
+# frame, and where the allocator hands every large block back (dask workers set
+# MALLOC_TRIM_THRESHOLD_) each read faults in all of them again
+_KEEP_BYTES = 32 << 20
+_BUFFERS = threading.local()
+
+
+@contextlib.contextmanager
+def frame_bytes(index: FileIndex, start: int, stop: int):
+    """The bytes ``[start, stop)`` of the indexed file, valid inside the ``with`` block only.
+
+    Plain files are read into a buffer the calling thread reuses for its next read (up to
+    32 MiB; larger ranges get their own); compressed files give a view of the file
+    decompressed once per process.
+
+    Examples
+    --------
+    >>> import granxr, tempfile, os
+    >>> ds = granxr.testing.make_trajectory(n_particles=2, n_frames=1, seed=0)
+    >>> path = granxr.testing.write_dump(ds, os.path.join(tempfile.mkdtemp(), "t.dump"))
+    >>> with frame_bytes(scan_file(path, None, os.stat(path)), 6, 14) as data:
+    ...     bytes(data)
+    b'TIMESTEP'
+    """
+    n = stop - start
     if index.compression in ("gz", "bz2"):
-        return _decompress(index.path, index.compression)[start:stop]
+        data = _decompress(index.path, index.compression)
+        if len(data) < stop:
+            raise DumpFormatError(
+                "file is shorter than its index (changed while open?)", path=index.path
+            )
+        yield memoryview(data)[start:stop]
+        return
+    held = getattr(_BUFFERS, "buffer", None)
+    own = n > _KEEP_BYTES or getattr(_BUFFERS, "busy", False)  # nested: a buffer of its own
+    if own:
+        buffer = bytearray(n)
+    elif held is None or len(held) < n:  # headroom: the next frame is often a little longer
+        buffer = _BUFFERS.buffer = bytearray(min(_KEEP_BYTES, n + n // 8 + 4096))
+    else:
+        buffer = held
+    view = memoryview(buffer)[:n]
+    got = 0
     with open(index.path, "rb") as fh:
         fh.seek(start)
-        data = fh.read(stop - start)
-    if len(data) != stop - start:
+        while got < n:  # readinto may return less than asked
+            k = fh.readinto(view[got:])
+            if not k:
+                break
+            got += k
+    if got != n:
         raise DumpFormatError(
             "file is shorter than its index (changed while open?)", path=index.path
         )
-    return data
+    if own:
+        yield view
+        return
+    _BUFFERS.busy = True
+    try:
+        yield view
+    finally:
+        _BUFFERS.busy = False
 
 
 # ----------------------------------------------------------------------------
