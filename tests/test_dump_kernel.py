@@ -247,3 +247,15 @@ def test_token_spans_and_count_lines_match_bytes_split():
         for stop in range(start, len(raw) + 1, 3):
             expected = sum(1 for ln in raw[start:stop].split(b"\n") if ln.strip(b" \t\r"))
             assert _ckernel.count_lines(buf, start, stop) == expected
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_count_newlines_equals_bytes_count(seed):
+    _needs_kernel()
+    rng = np.random.default_rng(seed)
+    raw = bytes(rng.choice(np.frombuffer(b"\n\n 1.5e-3\t\r", np.uint8), size=5000))
+    buf = np.frombuffer(raw, np.uint8)
+    for start, stop in [(0, len(raw)), (0, 0), (7, 8), *rng.integers(0, len(raw), (50, 2))]:
+        start, stop = int(min(start, stop)), int(max(start, stop))
+        assert _ckernel.count_newlines(buf, start, stop) == raw[start:stop].count(b"\n")
+    assert _ckernel.count_newlines(buf, -5, len(raw) + 9) == raw.count(b"\n")  # clipped

@@ -25,7 +25,7 @@ import numpy as np
 
 from granxr._clib import open_extension
 
-__all__ = ["count_lines", "load", "parse_block", "token_spans"]
+__all__ = ["count_lines", "count_newlines", "load", "parse_block", "token_spans"]
 
 _LIB: list = []  # [CDLL or None] once load() has run
 
@@ -55,6 +55,8 @@ def _open():
     lib.granxr_token_spans.argtypes = [ptr, i64, ptr, ptr, i64, ptr, ptr]
     lib.granxr_count_lines.restype = i64
     lib.granxr_count_lines.argtypes = [ptr, i64, i64]
+    lib.granxr_count_newlines.restype = i64
+    lib.granxr_count_newlines.argtypes = [ptr, i64, i64]
     return lib
 
 
@@ -182,3 +184,25 @@ def count_lines(buf, start, stop):
     if stop <= start:
         return 0
     return int(lib.granxr_count_lines(buf.ctypes.data, start, stop))
+
+
+def count_newlines(buf, start, stop):
+    """Number of ``\\n`` bytes in ``buf[start:stop]`` (blank lines count too).
+
+    Equals ``np.count_nonzero(buf[start:stop] == 10)`` without its temporary
+    array, and runs without the GIL.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> if load() is not None:
+    ...     assert count_newlines(np.frombuffer(b"1 2\\n\\n3\\n", np.uint8), 0, 7) == 3
+    """
+    lib = load()
+    if lib is None:
+        raise RuntimeError("the C row parser granxr.io.dump._rows is not built")
+    buf = _bytes(buf)
+    start, stop = max(0, int(start)), min(len(buf), int(stop))
+    if stop <= start:
+        return 0
+    return int(lib.granxr_count_newlines(buf.ctypes.data, start, stop))

@@ -348,6 +348,16 @@ int64_t granxr_count_lines(const uint8_t *buf, int64_t start, int64_t stop) {
     return n + !blank;
 }
 
+/* Number of '\n' bytes in buf[start:stop]: a plain loop the compiler vectorises (a frame's
+ * chunks are counted before they are parsed side by side, so this pass is not threaded). */
+int64_t granxr_count_newlines(const uint8_t *buf, int64_t start, int64_t stop) {
+    int64_t n = 0;
+    for (int64_t i = start; i < stop; i++) {
+        n += buf[i] == '\n';
+    }
+    return n;
+}
+
 /* An empty module, so that setuptools builds this file as granxr.io.dump._rows; granxr
  * loads the functions above with ctypes (which releases the GIL around each call). */
 

@@ -434,13 +434,15 @@ def _parse_chunks(kernel, buf, chunks, nrows, colmap, out, stop) -> bool:
         rest = [pool.submit(task, k) for k in range(1, len(chunks))]
         return [task(0), *(f.result() for f in rest)]
 
+    from granxr.io.dump._ckernel import count_newlines  # the kernel is built: no GIL, no temporary
+
     def count(k):
         start, end = chunks[k]
         if k == len(chunks) - 1:  # trailing blanks are not rows; a last line without \\n is
             while end > start and buf[end - 1] in _BLANK_BYTES:
                 end -= 1  # one byte per pass, down to start at most
-            return int(np.count_nonzero(buf[start:end] == 10)) + (end > start)
-        return int(np.count_nonzero(buf[start:end] == 10))  # ends with \\n
+            return count_newlines(buf, start, end) + (end > start)
+        return count_newlines(buf, start, end)  # ends with \\n
 
     counts = side_by_side(count)
     if sum(counts) != nrows:
