@@ -407,3 +407,57 @@ def test_reused_scan_buffers_leave_earlier_results_intact(seed):
     oracle = find_pairs(first, None, 0.05, backend="numpy", return_vectors=True)
     for a, b in zip(got, oracle, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+# ---- fractional coordinates without BLAS --------------------------------------
+
+
+def _fractional_cases(seed):
+    rng = np.random.default_rng(seed)
+    orthogonal = np.diag(rng.uniform(0.5, 3.0, 3))
+    triclinic = orthogonal + np.triu(rng.uniform(-0.4, 0.4, (3, 3)), 1)
+    origin = rng.uniform(-1, 1, 3)
+    pts = origin + rng.uniform(-0.2, 1.2, (400, 3)) @ triclinic
+    pts[:3] = origin  # on the origin: the wrap of exact zeros
+    pts[3] = origin + triclinic.sum(axis=0)  # the far corner: fractional 1.0
+    pts[4] = origin - 1e-17  # wraps to 1.0 in floating point, then to 0.0
+    return pts, origin, orthogonal, triclinic
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_fractional_equals_the_matmul_bit_for_bit_in_orthogonal_boxes(seed):
+    pts, origin, orthogonal, _ = _fractional_cases(seed)
+    expected = (pts - origin) @ np.linalg.inv(orthogonal)
+    assert np.array_equal(_cells.fractional(pts, origin, orthogonal), expected)
+
+
+@pytest.mark.skipif(not _cells.c_available(), reason="the C pair search is not built")
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("periodic", [(True,) * 3, (False,) * 3, (True, False, True)])
+def test_the_c_layout_equals_the_numpy_layout_bit_for_bit(seed, periodic):
+    pts, origin, orthogonal, triclinic = _fractional_cases(seed)
+    periodic = np.array(periodic)
+    for vectors in (orthogonal, triclinic):
+        widths = np.abs(np.diag(vectors))
+        ref = _cells._layout(pts, origin, vectors, periodic, 0.3, widths, use_c=False)
+        got = _cells._layout(pts, origin, vectors, periodic, 0.3, widths, use_c=True)
+        for a, b in zip(got, ref, strict=True):
+            assert np.array_equal(a, b)
+        assert (ref[0][:, periodic] < 1.0).all() and (ref[0][:, periodic] >= 0.0).all()
+
+
+@pytest.mark.skipif(not _cells.c_available(), reason="the C pair search is not built")
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("sort", [True, False])
+def test_pairs_without_vectors_are_the_pairs_with_them(seed, sort):
+    pts = np.random.default_rng(seed).random((3000, 3))
+    box = SimulationBox.from_lohi([0, 0, 0], [1, 1, 1], None, (True, True, False))
+    with_v = find_pairs(pts, box, 0.05, backend="c", sort=sort, return_vectors=True)
+    without = find_pairs(pts, box, 0.05, backend="c", sort=sort)
+    assert len(without) == 3 and len(with_v[0]) > 1000
+    for a, b in zip(without, with_v[:3], strict=True):
+        assert np.array_equal(a, b)
+    ref = find_pairs(pts, box, 0.05, backend="numpy", sort=True, return_vectors=True)
+    if sort:
+        for a, b in zip(with_v, ref, strict=True):
+            assert np.array_equal(a, b)

@@ -51,21 +51,59 @@ class Grid:
     radii: np.ndarray | None = None  # (N,) sorted like points: also require d < r_a + r_b
 
 
-def _layout(points, origin, vectors, periodic, cutoff, widths):
-    """Fractional coordinates (wrapped along periodic dims), their range and the cells per dim."""
+def fractional(points, origin, vectors) -> np.ndarray:
+    """``(points - origin) @ inv(vectors)``, summed term by term in a fixed order: no BLAS call.
+
+    A BLAS product of this size runs on BLAS's own threads, which keep spinning on the cores
+    for a while after it returns: the pair scan's threads that follow then ran no faster on
+    2 threads than on 1. The BLAS kernel (with FMA or not) also depends on the CPU; this sum
+    does not. For an orthogonal box (a diagonal ``vectors``) the values equal the BLAS
+    product's bit for bit.
+
+    Examples
+    --------
+    >>> fractional(np.array([[1.0, 2.0, 3.0]]), np.zeros(3), np.diag([2.0, 4.0, 6.0])).tolist()
+    [[0.5, 0.5, 0.5]]
+    """
+    inv = np.linalg.inv(vectors)
+    rel = np.asarray(points, dtype=np.float64) - origin
+    x, y, z = rel[:, 0], rel[:, 1], rel[:, 2]
+    frac = np.empty_like(rel)
+    for d in range(3):
+        frac[:, d] = x * inv[0, d] + y * inv[1, d] + z * inv[2, d]
+    return frac
+
+
+def _layout(points, origin, vectors, periodic, cutoff, widths, use_c=False):
+    """Fractional coordinates (wrapped along periodic dims), their range and the cells per dim.
+
+    ``use_c``: the C kernel computes them in one pass into this thread's scratch buffer (the
+    caller only bins them), with the same bits as the numpy steps.
+    """
     n = len(points)
-    frac = (points - origin) @ np.linalg.inv(vectors)
+    if use_c:
+        from granxr.analysis import _pairs_c
+
+        frac = _frac_buffer(n)
+        fmin, fmax = _pairs_c.fractional(
+            points, origin, np.linalg.inv(vectors), np.asarray(periodic, dtype=np.uint8), frac
+        )
+    else:
+        frac = fractional(points, origin, vectors)
+        for d in range(3):
+            if periodic[d]:
+                f = frac[:, d] - np.floor(frac[:, d])
+                f[f >= 1.0] = 0.0  # -1e-17 wraps to 1.0 in floating point
+                frac[:, d] = f
+        if n:
+            fmin, fmax = frac.min(axis=0), frac.max(axis=0)
     ncell = np.ones(3, dtype=np.int64)
     lo = np.zeros(3)
     span = np.ones(3)
     for d in range(3):
-        if periodic[d]:
-            f = frac[:, d] - np.floor(frac[:, d])
-            f[f >= 1.0] = 0.0  # -1e-17 wraps to 1.0 in floating point
-            frac[:, d] = f
-        elif n:
-            lo[d] = frac[:, d].min()
-            span[d] = max(frac[:, d].max() - lo[d], 0.0)
+        if n and not periodic[d]:
+            lo[d] = fmin[d]
+            span[d] = max(fmax[d] - lo[d], 0.0)
     # keep the grid near N cells: a tiny cutoff must not allocate billions of empty cells
     limit = max(27, 2 * n)
     for d in range(3):
@@ -90,7 +128,7 @@ def prepare_grid(
     """Wrap, bin and sort points for the pair kernels (numpy, or the C counting sort)."""
     vectors = np.array(vectors, dtype=np.float64, order="C")
     periodic = np.array(periodic, dtype=np.bool_)
-    frac, lo, span, ncell = _layout(points, origin, vectors, periodic, cutoff, widths)
+    frac, lo, span, ncell = _layout(points, origin, vectors, periodic, cutoff, widths, use_c)
     if use_c:
         from granxr.analysis import _pairs_c
 
@@ -242,8 +280,10 @@ def chunk_bounds(start: np.ndarray, nchunks: int) -> np.ndarray:
     return np.concatenate([[0], np.minimum(inner, ncells), [ncells]]).astype(np.int64)
 
 
-def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None):
+def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None, vectors: bool = True):
     """Pairs within the cutoff from the C kernels: ``(i, j, distance, dr)``.
+
+    ``vectors=False``: ``dr`` is None (not copied out: 24 bytes a pair less to write).
 
     The same pairs and bits as :func:`numpy_pairs` (sorted by ``(i, j)`` when ``sort``;
     unsorted, cell by cell). The cells are cut into ``threads`` runs of about as many points
@@ -296,7 +336,10 @@ def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None):
             break
         cap = max(used)
     _LAST_RATIO = float(sum(used)) / expected
-    return _pairs_c.gather(out_i, out_j, out_dr, used, cap, n, sort, threads=nch)
+    src = _index_buffer(int(sum(used)))
+    return _pairs_c.gather(
+        out_i, out_j, out_dr, used, cap, n, sort, threads=nch, vectors=vectors, scratch=src
+    )
 
 
 _SCRATCH = threading.local()  # this thread's scan buffers, reused by its next search
@@ -324,6 +367,43 @@ def _scan_buffers(size: int):
     out = np.empty(size, np.int64), np.empty(size, np.int64), np.empty((size, 3))
     if size * 40 <= _SCRATCH_MAX_BYTES:  # 8 + 8 + 24 bytes a pair
         _SCRATCH.buffers = out
+    return out
+
+
+def _index_buffer(n: int) -> np.ndarray:
+    """An int64 scratch array of ``n`` elements (the gather's source rows), reused by this thread.
+
+    Examples
+    --------
+    >>> _index_buffer(4).shape, bool(np.shares_memory(_index_buffer(4), _index_buffer(2)))
+    ((4,), True)
+    """
+    held = getattr(_SCRATCH, "index", None)
+    if held is not None and len(held) >= n:
+        return held[:n]
+    out = np.empty(n, np.int64)
+    if out.nbytes <= _SCRATCH_MAX_BYTES:
+        _SCRATCH.index = out
+    return out
+
+
+def _frac_buffer(n: int) -> np.ndarray:
+    """An (n, 3) float64 scratch array for fractional coordinates, reused by this thread.
+
+    Only the binning reads it (the grid keeps none of it), so the next search may overwrite
+    it. Up to ``_SCRATCH_MAX_BYTES`` are kept per thread.
+
+    Examples
+    --------
+    >>> _frac_buffer(5).shape, bool(np.shares_memory(_frac_buffer(5), _frac_buffer(3)))
+    ((5, 3), True)
+    """
+    held = getattr(_SCRATCH, "frac", None)
+    if held is not None and len(held) >= n:
+        return held[:n]
+    out = np.empty((n, 3))
+    if out.nbytes <= _SCRATCH_MAX_BYTES:
+        _SCRATCH.frac = out
     return out
 
 

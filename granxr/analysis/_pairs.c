@@ -18,6 +18,40 @@
 #include <stdint.h>
 #include <string.h>
 
+/* Fractional coordinates of n points: frac = (points - origin) @ inv, summed term by term as
+ * the numpy oracle does (granxr/analysis/_cells.py, fractional): rel = p - origin, then
+ * (rel_x * inv[0][d] + rel_y * inv[1][d]) + rel_z * inv[2][d]. Periodic dims are wrapped as
+ * _layout wraps them (f - floor(f); a value that rounds to 1.0 becomes 0.0). lohi (6) gets
+ * the minimum and the maximum of each dim, lohi[2d] and lohi[2d + 1]. */
+void granxr_fractional(int64_t n, const double *points, const double *origin, const double *inv,
+                       const uint8_t *periodic, double *frac, double *lohi) {
+    for (int d = 0; d < 3; d++) {
+        lohi[2 * d] = INFINITY;
+        lohi[2 * d + 1] = -INFINITY;
+    }
+    for (int64_t p = 0; p < n; p++) {
+        const double x = points[3 * p] - origin[0];
+        const double y = points[3 * p + 1] - origin[1];
+        const double z = points[3 * p + 2] - origin[2];
+        for (int d = 0; d < 3; d++) {
+            double f = x * inv[d] + y * inv[3 + d] + z * inv[6 + d];
+            if (periodic[d]) {
+                f = f - floor(f);
+                if (f >= 1.0) {
+                    f = 0.0;
+                }
+            }
+            frac[3 * p + d] = f;
+            if (f < lohi[2 * d]) {
+                lohi[2 * d] = f;
+            }
+            if (f > lohi[2 * d + 1]) {
+                lohi[2 * d + 1] = f;
+            }
+        }
+    }
+}
+
 /* Counting sort of n points by cell. frac (n, 3) fractional coordinates; lo, span (3); ncell
  * (3); origin (3); vectors (3, 3) rows. Writes cell (n, scratch), start (ncells + 1), order
  * (n: original row of each sorted point) and wrapped (n, 3: Cartesian, sorted by cell). */
@@ -153,7 +187,7 @@ int64_t granxr_pair_scan(const double *points, const double *radii, int64_t nrad
 }
 
 /* The gather: the chunk slices (chunk ch: rows ch*cap .. ch*cap + used[ch] - 1 of i, j, dr)
- * joined into oi, oj, dist, odr, in chunk order or, when sorted, ordered by (i, j): a stable
+ * joined into oi, oj, dist, odr (odr NULL: not written), in chunk order or, when sorted, ordered by (i, j): a stable
  * counting sort on i, then an insertion sort on j inside each run of equal i. The sorted
  * gather is split by ranges v0 <= i < v1 of i values, each done by two calls (so that the
  * ranges can run side by side): granxr_count_range, then, once every range's count is known
@@ -168,9 +202,11 @@ static void write_rows(const int64_t *i, const int64_t *j, const double *dr, con
         const double x = dr[3 * k], y = dr[3 * k + 1], z = dr[3 * k + 2];
         oi[m] = i[k];
         oj[m] = j[k];
-        odr[3 * m] = x;
-        odr[3 * m + 1] = y;
-        odr[3 * m + 2] = z;
+        if (odr) { /* NULL: the caller does not want the vectors */
+            odr[3 * m] = x;
+            odr[3 * m + 1] = y;
+            odr[3 * m + 2] = z;
+        }
         dist[m] = sqrt(x * x + y * y + z * z);
     }
 }

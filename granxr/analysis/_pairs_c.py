@@ -18,7 +18,7 @@ import numpy as np
 
 from granxr._clib import open_extension
 
-__all__ = ["bin_points", "check_grid", "gather", "load", "pair_scan"]
+__all__ = ["bin_points", "check_grid", "fractional", "gather", "load", "pair_scan"]
 
 _LIB: list = []  # [CDLL or None] once load() has run
 
@@ -42,6 +42,8 @@ def _open():
     if lib is None:
         return None
     i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+    lib.granxr_fractional.restype = None
+    lib.granxr_fractional.argtypes = [i64] + [ptr] * 6
     lib.granxr_bin_points.restype = None
     lib.granxr_bin_points.argtypes = [i64] + [ptr] * 10
     lib.granxr_pair_scan.restype = i64
@@ -77,6 +79,44 @@ def _check(name, arr, dtype, shape):
             f"got {got[0]} with shape {got[1]}"
         )
     return arr
+
+
+def fractional(points, origin, inv, periodic, out):
+    """Fractional coordinates into ``out`` (N, 3), periodic dims wrapped; returns ``(lo, hi)``.
+
+    The same values, bit for bit, as ``granxr.analysis._cells.fractional`` followed by the
+    periodic wrap of ``_cells._layout``; ``lo`` and ``hi`` (3,) are each dim's minimum and
+    maximum.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> if load() is not None:
+    ...     out = np.empty((2, 3))
+    ...     lo, hi = fractional(np.array([[1.0, 2, 3], [5, 2, 1]]), np.zeros(3),
+    ...                         np.diag([0.25, 0.5, 0.5]), np.array([True, False, False]), out)
+    ...     assert out.tolist() == [[0.25, 1.0, 1.5], [0.25, 1.0, 0.5]]
+    ...     assert lo.tolist() == [0.25, 1.0, 0.5] and hi.tolist() == [0.25, 1.0, 1.5]
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {points.shape}")
+    origin = _check("origin", np.ascontiguousarray(origin, dtype=np.float64), np.float64, (3,))
+    inv = _check("inv", np.ascontiguousarray(inv, dtype=np.float64), np.float64, (3, 3))
+    periodic = np.ascontiguousarray(periodic, dtype=np.uint8)
+    _check("periodic", periodic, np.uint8, (3,))
+    _check("out", out, np.float64, points.shape)
+    lohi = np.empty(6)
+    _lib().granxr_fractional(
+        len(points),
+        points.ctypes.data,
+        origin.ctypes.data,
+        inv.ctypes.data,
+        periodic.ctypes.data,
+        out.ctypes.data,
+        lohi.ctypes.data,
+    )
+    return lohi[0::2].copy(), lohi[1::2].copy()
 
 
 def bin_points(frac, lo, span, ncell, origin, vectors):
@@ -224,13 +264,15 @@ def _scan(grid, periodic, radii, stencil, c0, c1, out_i, out_j, out_dr):
     )
 
 
-def gather(i, j, dr, used, cap, n, sort, threads=1):
+def gather(i, j, dr, used, cap, n, sort, threads=1, *, vectors=True, scratch=None):
     """Compact chunk slices into ``(i, j, distance, dr)``, ordered by ``(i, j)`` when ``sort``.
 
     Chunk ``ch`` holds ``used[ch]`` pairs in rows ``ch * cap ...`` of ``i``, ``j``, ``dr``;
     the ``i`` values must be below ``n``. Unsorted, the pairs keep chunk order. With
     ``threads > 1`` the work is split (sorted: by ranges of ``i``; unsorted: by chunk) and
-    done on that many threads; the result is the same.
+    done on that many threads; the result is the same. ``vectors=False``: ``dr`` is not
+    copied out (None is returned in its place). ``scratch``: an int64 array of at least
+    ``sum(used)`` elements the gather may overwrite (else one is allocated).
 
     Examples
     --------
@@ -252,12 +294,22 @@ def gather(i, j, dr, used, cap, n, sort, threads=1):
     if nch and (used.min() < 0 or used.max() > cap):
         raise ValueError(f"used must be within 0..{cap} (cap)")
     total = int(used.sum())
-    src = np.empty(total, dtype=np.int64)
+    if scratch is None:
+        src = np.empty(total, dtype=np.int64)
+    else:
+        src = scratch[:total]
+        _check("scratch", src, np.int64, (total,))
     oi = np.empty(total, dtype=np.int64)
     oj = np.empty(total, dtype=np.int64)
     dist = np.empty(total, dtype=np.float64)
-    odr = np.empty((total, 3), dtype=np.float64)
-    outs = (src.ctypes.data, oi.ctypes.data, oj.ctypes.data, dist.ctypes.data, odr.ctypes.data)
+    odr = np.empty((total, 3), dtype=np.float64) if vectors else None
+    outs = (
+        src.ctypes.data,
+        oi.ctypes.data,
+        oj.ctypes.data,
+        dist.ctypes.data,
+        None if odr is None else odr.ctypes.data,
+    )
     ins = (i.ctypes.data, j.ctypes.data, dr.ctypes.data)
 
     def run(tasks, jobs):

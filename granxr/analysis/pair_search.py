@@ -129,7 +129,7 @@ def find_pairs(
             raise ValueError(f"radii must have shape ({n},), got {radii.shape}")
         grid.radii = np.take(radii, grid.order)  # np.take: a fresh contiguous array
     if use_c:
-        i, j, distance, dr = _cells.c_pairs(grid, sort=sort)
+        i, j, distance, dr = _cells.c_pairs(grid, sort=sort, vectors=return_vectors)
     else:
         i, j, dr = _cells.numpy_pairs(grid)
         if sort and len(i):
