@@ -340,20 +340,110 @@ def contacts_part(n: int, rounds: int, timeout: int) -> list[str]:
     return rows
 
 
+# -------------------------------------------------------------- threads ----
+
+
+def threads_worker(n: int, rounds: int, peer: bool) -> dict:
+    """Warm, unpinned, the environment as a user has it: granxr on 1 and 2 threads, or OVITO.
+
+    OVITO runs in a process of its own (``peer``): its worker threads keep spinning for a
+    while after each call, which slowed the granxr calls after it by up to 20% when both ran
+    in one process.
+    """
+    import granxr
+
+    out = {}
+    for periodic in (False, True):
+        pos, rad, length = packing(n)
+        if peer:
+            name = "OVITO CutoffNeighborFinder"
+            try:
+                runs = {(name, 0): TOOLS[name](pos, rad, length, periodic)}
+            except Exception as err:  # not installed: say so
+                out[f"{periodic}|{name}|0"] = {"error": f"{type(err).__name__}: {err}"[:100]}
+                continue
+        else:
+            runs = {
+                (tool, threads): TOOLS[tool](pos, rad, length, periodic)
+                for tool in GRANXR
+                for threads in (1, 2)
+            }
+        times = {key: [] for key in runs}
+        digests = {}
+        for key, go in runs.items():
+            with granxr.set_options(parse_threads=max(key[1], 1)):
+                for _ in range(WARMUP):
+                    found = go()
+            digests[key] = digest(*found)
+        for _ in range(rounds):
+            for key, go in runs.items():
+                with granxr.set_options(parse_threads=max(key[1], 1)):
+                    t0 = time.perf_counter()
+                    go()
+                    times[key].append(time.perf_counter() - t0)
+        for (tool, threads), t in times.items():
+            out[f"{periodic}|{tool}|{threads}"] = {"times": t, "digest": digests[(tool, threads)]}
+    return out
+
+
+def threads_part(n: int, rounds: int, timeout: int) -> list[str]:
+    """Part 1b: the same searches on 1 and 2 threads (warm, not pinned), OVITO beside them."""
+    load = [os.getloadavg()[0]]
+    res = {}
+    for peer in (False, True):
+        cmd = [sys.executable, __file__, "--threads-worker", json.dumps([n, rounds, peer])]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        if done.returncode != 0:
+            raise RuntimeError(f"threads worker failed: {done.stderr.strip()[-2000:]}")
+        res.update(json.loads(done.stdout.strip().splitlines()[-1]))
+        load.append(os.getloadavg()[0])
+    rows = [
+        f"The same searches on 1 and 2 threads (option `parse_threads`), warm, in one process "
+        "that is not pinned to a core and keeps the environment as a user has it (OpenBLAS "
+        f"on its default threads); OVITO on its default threads in a process of its own; "
+        f"{rounds} interleaved rounds; load average {min(load):.1f}-{max(load):.1f} (2 cores, "
+        "shared).",
+        "",
+        "| box | tool | 1 thread ms | 2 threads ms | speed-up | same pairs on 1 and 2 |",
+        "|---|---|---|---|---|---|",
+    ]
+    ms = lambda t: f"{t.median * 1e3:.1f} ({t.low * 1e3:.1f}-{t.high * 1e3:.1f})"  # noqa: E731
+    for periodic in (False, True):
+        box = "periodic" if periodic else "walls"
+        for tool in GRANXR:
+            one = res[f"{periodic}|{tool}|1"]
+            two = res[f"{periodic}|{tool}|2"]
+            a, b = _harness.spread(one["times"]), _harness.spread(two["times"])
+            same = "yes" if one["digest"] == two["digest"] else "NO"
+            rows.append(
+                f"| {box} | {tool} | {ms(a)} | {ms(b)} | {a.median / b.median:.2f} | {same} |"
+            )
+        ovito = res.get(f"{periodic}|OVITO CutoffNeighborFinder|0", {})
+        if "times" in ovito:
+            rows.append(
+                f"| {box} | OVITO CutoffNeighborFinder (its default threads) | | "
+                f"{ms(_harness.spread(ovito['times']))} | | |"
+            )
+        elif ovito:
+            rows.append(f"| {box} | OVITO CutoffNeighborFinder | not run: {ovito['error']} | |||")
+    return rows
+
+
 # ----------------------------------------------------------------- dask ----
 
 FOUR = ["x", "y", "z", "radius"]
 
 NOTES = (
     "Notes: the pair search is the C kernel (`backend='auto'` when it is built), loaded "
-    "with ctypes in a few milliseconds at a process's first search, so the fresh rows show im"
-    "ports plus one search, the warm rows the same kernel again. freud c"
-    "omputes in float32 (a few pairs at exactly touching distance may differ) and has no pair"
-    " queries in non-periodic boxes; PyGran is no longer timed here (its pair loop is in Pyth"
-    "on: seconds per 100k frame). In the dask rows each frame chunk has one read task that p"
-    "arses the frame once for all the variables opened, and each variable's chunk takes its c"
-    "olumn from it, so a frame is parsed on one worker ('frames parsed' = 50). The 1-process "
-    "row already parses a frame's rows on 2 threads (`parse_threads`), so it uses both cores too."
+    "with ctypes in a few milliseconds at a process's first search, so the fresh rows show "
+    "imports plus one search, the warm rows the same kernel again. freud computes in float32 "
+    "(a few pairs at exactly touching distance may differ) and has no pair queries in "
+    "non-periodic boxes; PyGran is no longer timed here (its pair loop is in Python: seconds "
+    "per 100k frame). In the dask rows each frame chunk is one task that reads the frame "
+    "(parsed once for all the variables opened) and analyses it "
+    "(`granxr.analysis._fused`), so a frame is parsed on one worker ('frames parsed' = 50). "
+    "The 1-process row already parses a frame's rows and searches its pairs on 2 threads "
+    "(`parse_threads`), so it uses both cores too."
 )
 
 
@@ -407,12 +497,18 @@ def dask_part(frames: int, rounds: int) -> list[str]:
 
     results, times, parsed = {}, {}, {}
     load = [os.getloadavg()[0]]
-    clusters = {
-        k: distributed.LocalCluster(
-            n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        for k in (1, 2)
-    }
+    clusters = {}
+    for k in (1, 2):
+        for trim in (True, False):
+            # dask's default worker environment sets MALLOC_TRIM_THRESHOLD_, which also fixes
+            # glibc's mmap threshold: every large array then comes in fresh pages
+            unset = (
+                {} if trim else {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+            )
+            with dask.config.set(unset):
+                clusters[(k, trim)] = distributed.LocalCluster(
+                    n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None
+                )
     clients = {k: distributed.Client(c, set_as_default=False) for k, c in clusters.items()}
     try:
         for client in clients.values():
@@ -421,7 +517,14 @@ def dask_part(frames: int, rounds: int) -> list[str]:
         with dask.config.set(scheduler="synchronous"):
             _warm_worker_kernels(str(path))
             analysis(FOUR, 2).compute()
-        configs = ["1 process (synchronous)", "LocalCluster 1 worker", "LocalCluster 2 workers"]
+        names = {
+            (1, True): "LocalCluster 1 worker",
+            (2, True): "LocalCluster 2 workers",
+            (1, False): "LocalCluster 1 worker, MALLOC_TRIM_THRESHOLD_ unset",
+            (2, False): "LocalCluster 2 workers, MALLOC_TRIM_THRESHOLD_ unset",
+        }
+        by_name = {v: k for k, v in names.items()}
+        configs = ["1 process (synchronous)", *names.values()]
         for _ in range(rounds):
             for label, columns in (("all 19 columns", None), ("4 columns", FOUR)):
                 for config in configs:
@@ -434,7 +537,7 @@ def dask_part(frames: int, rounds: int) -> list[str]:
                         times.setdefault(key, []).append(time.perf_counter() - t0)
                         _clear_frames()
                     else:
-                        client = clients[1 if "1 worker" in config else 2]
+                        client = clients[by_name[config]]
                         client.run(_clear_frames)
                         t0 = time.perf_counter()
                         z = analysis(columns).compute(scheduler=client)
@@ -454,8 +557,12 @@ def dask_part(frames: int, rounds: int) -> list[str]:
         "(100,000 particles x 19 columns, `chunks={'frame': 1}`: each task parses its frame "
         f"from the file on its worker); {rounds} interleaved rounds; load average "
         f"{min(load):.1f}-{max(load):.1f} during the run (2 cores, shared). 'frames parsed' "
-        "counts the frames in the workers' caches after the run (one read task per frame "
-        "chunk: each frame is parsed on one worker).",
+        "counts the frames in the workers' caches after the run (one task per frame chunk "
+        "reads and analyses it: each frame is parsed on one worker). The clusters' workers "
+        "have dask's default environment (`distributed.nanny.pre-spawn-environ`: "
+        "`MALLOC_TRIM_THRESHOLD_=65536`, one BLAS thread) or that environment without "
+        "`MALLOC_TRIM_THRESHOLD_` (`dask.config.set({'distributed.nanny.pre-spawn-environ."
+        "MALLOC_TRIM_THRESHOLD_': None})` before the cluster starts).",
         "",
         "| columns opened | scheduler | s, median (min-max) | speed-up vs 1 process | "
         "frames parsed |",
@@ -692,7 +799,11 @@ def main() -> None:
     ap.add_argument("--update-readme", action="store_true")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--small-worker", help=argparse.SUPPRESS)
+    ap.add_argument("--threads-worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.threads_worker:
+        print(json.dumps(threads_worker(*json.loads(args.threads_worker))))
+        return
     if args.worker:
         n, periodic, rounds = json.loads(args.worker)
         print(json.dumps(warm_worker(n, periodic, rounds)))
@@ -701,6 +812,8 @@ def main() -> None:
         print(json.dumps(small_worker(*json.loads(args.small_worker))))
         return
     rows = [] if args.no_contacts else contacts_part(args.particles, args.rounds, args.timeout)
+    if not args.no_contacts:
+        rows += ["", *threads_part(args.particles, args.rounds, args.timeout)]
     if args.dask_frames:
         rows += ["", *dask_part(args.dask_frames, args.dask_rounds)]
     if args.small_rounds:
