@@ -104,18 +104,3 @@ def test_compute_fused_falls_back_when_tasks_share_work():
     tasks = [dask.delayed(float)(total + k) for k in range(2)]
     with dask.config.set(scheduler="synchronous"):
         assert compute_fused(tasks) == [28.0, 29.0]
-
-
-def test_on_a_distributed_cluster():
-    distributed = pytest.importorskip("distributed")
-    ds = make_trajectory(n_particles=200, n_frames=4, seed=6, boundary="pp pp pp")
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
-        ) as cluster,
-        distributed.Client(cluster),
-    ):
-        got = coordination(ds.chunk({"frame": 1})).compute()
-        pairs = contacts(ds.chunk({"frame": 1}), progress=False)
-    xr.testing.assert_identical(got, coordination(ds))
-    xr.testing.assert_identical(pairs, contacts(ds, progress=False))

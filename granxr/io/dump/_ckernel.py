@@ -176,14 +176,7 @@ def count_lines(buf, start, stop):
     >>> if load() is not None:
     ...     assert count_lines(np.frombuffer(b"1 2\\n \\t\\n3", np.uint8), 0, 9) == 2
     """
-    lib = load()
-    if lib is None:
-        raise RuntimeError("the C row parser granxr.io.dump._rows is not built")
-    buf = _bytes(buf)
-    start, stop = max(0, int(start)), min(len(buf), int(stop))
-    if stop <= start:
-        return 0
-    return int(lib.granxr_count_lines(buf.ctypes.data, start, stop))
+    return _count("granxr_count_lines", buf, start, stop)
 
 
 def count_newlines(buf, start, stop):
@@ -198,6 +191,11 @@ def count_newlines(buf, start, stop):
     >>> if load() is not None:
     ...     assert count_newlines(np.frombuffer(b"1 2\\n\\n3\\n", np.uint8), 0, 7) == 3
     """
+    return _count("granxr_count_newlines", buf, start, stop)
+
+
+def _count(name, buf, start, stop) -> int:
+    """Call the C counter ``name`` on ``buf[start:stop]`` (clipped to ``buf``)."""
     lib = load()
     if lib is None:
         raise RuntimeError("the C row parser granxr.io.dump._rows is not built")
@@ -205,4 +203,4 @@ def count_newlines(buf, start, stop):
     start, stop = max(0, int(start)), min(len(buf), int(stop))
     if stop <= start:
         return 0
-    return int(lib.granxr_count_newlines(buf.ctypes.data, start, stop))
+    return int(getattr(lib, name)(buf.ctypes.data, start, stop))
