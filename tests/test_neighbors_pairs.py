@@ -391,20 +391,26 @@ def test_the_c_functions_check_their_arguments():
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_reused_scan_buffers_leave_earlier_results_intact(seed):
-    """The scan buffers a thread reuses never back a returned array: an earlier search's
-    pairs stay what they were after later (smaller and larger) searches."""
+@pytest.mark.parametrize("with_radii", [False, True])
+def test_reused_scan_buffers_leave_earlier_results_intact(seed, with_radii):
+    """The buffers a thread reuses (scan, grid, radii, gather rows) never back a returned
+    array: an earlier search's pairs stay what they were after later (smaller and larger)
+    searches."""
     if not _cells.c_available():
         pytest.skip("the C pair search is not built")
     rng = np.random.default_rng(seed)
     first = rng.random((3000, 3))
-    got = find_pairs(first, None, 0.05, backend="c", return_vectors=True)
+    radii = rng.uniform(0.01, 0.025, 3000) if with_radii else None
+    box = SimulationBox.from_lohi([0, 0, 0], [1, 1, 1], None, (True, False, True))
+    got = find_pairs(first, box, 0.05, backend="c", return_vectors=True, radii=radii)
     kept = [a.copy() for a in got]
     for n in (500, 6000):
-        find_pairs(rng.random((n, 3)), None, 0.05, backend="c", return_vectors=True)
+        more = rng.random((n, 3))
+        find_pairs(more, box, 0.05, backend="c", radii=rng.uniform(0.01, 0.025, n))
+        find_pairs(more, None, 0.05, backend="c", return_vectors=True)
     for a, b in zip(got, kept, strict=True):
         np.testing.assert_array_equal(a, b)
-    oracle = find_pairs(first, None, 0.05, backend="numpy", return_vectors=True)
+    oracle = find_pairs(first, box, 0.05, backend="numpy", return_vectors=True, radii=radii)
     for a, b in zip(got, oracle, strict=True):
         np.testing.assert_array_equal(a, b)
 

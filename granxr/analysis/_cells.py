@@ -84,7 +84,7 @@ def _layout(points, origin, vectors, periodic, cutoff, widths, use_c=False):
     if use_c:
         from granxr.analysis import _pairs_c
 
-        frac = _frac_buffer(n)
+        frac = _scratch("frac", n, 3)
         fmin, fmax = _pairs_c.fractional(
             points, origin, np.linalg.inv(vectors), np.asarray(periodic, dtype=np.uint8), frac
         )
@@ -124,15 +124,30 @@ def prepare_grid(
     widths: np.ndarray,
     *,
     use_c: bool = False,
+    scratch: bool = False,
 ) -> Grid:
-    """Wrap, bin and sort points for the pair kernels (numpy, or the C counting sort)."""
+    """Wrap, bin and sort points for the pair kernels (numpy, or the C counting sort).
+
+    ``scratch`` (C only): the grid's arrays are this thread's scratch buffers, valid until
+    the thread's next search (for a caller that drops the grid when its search is done: fresh
+    pages cost a fault each, ~10 MB for 100,000 points).
+    """
     vectors = np.array(vectors, dtype=np.float64, order="C")
     periodic = np.array(periodic, dtype=np.bool_)
     frac, lo, span, ncell = _layout(points, origin, vectors, periodic, cutoff, widths, use_c)
     if use_c:
         from granxr.analysis import _pairs_c
 
-        order, start, wrapped = _pairs_c.bin_points(frac, lo, span, ncell, origin, vectors)
+        out = None
+        if scratch:
+            n, ncells = len(frac), int(np.prod(ncell))
+            out = (
+                _scratch("cell", n, dtype=np.int64),
+                _scratch("start", ncells + 1, dtype=np.int64),
+                _scratch("order", n, dtype=np.int64),
+                _scratch("wrapped", n, 3),
+            )
+        order, start, wrapped = _pairs_c.bin_points(frac, lo, span, ncell, origin, vectors, out=out)
         return Grid(wrapped, order, start, ncell, periodic, vectors, float(cutoff))
     idx = np.clip(np.floor((frac - lo) / span * ncell).astype(np.int64), 0, ncell - 1)
     cell = (idx[:, 0] * ncell[1] + idx[:, 1]) * ncell[2] + idx[:, 2]
@@ -336,7 +351,7 @@ def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None, vector
             break
         cap = max(used)
     _LAST_RATIO = float(sum(used)) / expected
-    src = _index_buffer(int(sum(used)))
+    src = _scratch("src", int(sum(used)), dtype=np.int64)
     return _pairs_c.gather(
         out_i, out_j, out_dr, used, cap, n, sort, threads=nch, vectors=vectors, scratch=src
     )
@@ -370,40 +385,26 @@ def _scan_buffers(size: int):
     return out
 
 
-def _index_buffer(n: int) -> np.ndarray:
-    """An int64 scratch array of ``n`` elements (the gather's source rows), reused by this thread.
+def _scratch(name: str, n: int, width: int = 0, dtype=np.float64) -> np.ndarray:
+    """A scratch array of ``n`` rows (``(n, width)`` when ``width``), reused by this thread.
+
+    For the arrays one search needs only while it runs (the fractional coordinates, the
+    binned grid, the gather's source rows): the next search on the thread overwrites them.
+    Up to ``_SCRATCH_MAX_BYTES`` are kept per name and thread.
 
     Examples
     --------
-    >>> _index_buffer(4).shape, bool(np.shares_memory(_index_buffer(4), _index_buffer(2)))
-    ((4,), True)
+    >>> a, b = _scratch("doc", 5, 3), _scratch("doc", 3, 3)
+    >>> a.shape, b.shape, bool(np.shares_memory(a, b))
+    ((5, 3), (3, 3), True)
     """
-    held = getattr(_SCRATCH, "index", None)
-    if held is not None and len(held) >= n:
+    held = getattr(_SCRATCH, name, None)
+    shape = (n, width) if width else (n,)
+    if held is not None and held.dtype == dtype and held.shape[1:] == shape[1:] and len(held) >= n:
         return held[:n]
-    out = np.empty(n, np.int64)
+    out = np.empty(shape, dtype)
     if out.nbytes <= _SCRATCH_MAX_BYTES:
-        _SCRATCH.index = out
-    return out
-
-
-def _frac_buffer(n: int) -> np.ndarray:
-    """An (n, 3) float64 scratch array for fractional coordinates, reused by this thread.
-
-    Only the binning reads it (the grid keeps none of it), so the next search may overwrite
-    it. Up to ``_SCRATCH_MAX_BYTES`` are kept per thread.
-
-    Examples
-    --------
-    >>> _frac_buffer(5).shape, bool(np.shares_memory(_frac_buffer(5), _frac_buffer(3)))
-    ((5, 3), True)
-    """
-    held = getattr(_SCRATCH, "frac", None)
-    if held is not None and len(held) >= n:
-        return held[:n]
-    out = np.empty((n, 3))
-    if out.nbytes <= _SCRATCH_MAX_BYTES:
-        _SCRATCH.frac = out
+        setattr(_SCRATCH, name, out)
     return out
 
 

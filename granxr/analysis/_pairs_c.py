@@ -119,11 +119,13 @@ def fractional(points, origin, inv, periodic, out):
     return lohi[0::2].copy(), lohi[1::2].copy()
 
 
-def bin_points(frac, lo, span, ncell, origin, vectors):
+def bin_points(frac, lo, span, ncell, origin, vectors, *, out=None):
     """Counting sort of points by cell: ``(order, start, wrapped)``, as the numpy oracle bins.
 
     ``frac`` (N, 3) fractional coordinates, ``lo`` and ``span`` (3,) their range, ``ncell``
     (3,) cells per dimension (each >= 1), ``origin`` (3,) and ``vectors`` (3, 3) the box.
+    ``out``: the arrays to write, ``(cell, start, order, wrapped)`` of shapes (N,),
+    (cells + 1,), (N,) and (N, 3) (int64, int64, int64, float64); else they are allocated.
 
     Examples
     --------
@@ -147,10 +149,17 @@ def bin_points(frac, lo, span, ncell, origin, vectors):
     vectors = np.ascontiguousarray(vectors, dtype=np.float64)
     _check("vectors", vectors, np.float64, (3, 3))
     ncells = int(ncell[0]) * int(ncell[1]) * int(ncell[2])
-    cell = np.empty(n, dtype=np.int64)
-    start = np.empty(ncells + 1, dtype=np.int64)
-    order = np.empty(n, dtype=np.int64)
-    wrapped = np.empty((n, 3), dtype=np.float64)
+    if out is None:
+        cell = np.empty(n, dtype=np.int64)
+        start = np.empty(ncells + 1, dtype=np.int64)
+        order = np.empty(n, dtype=np.int64)
+        wrapped = np.empty((n, 3), dtype=np.float64)
+    else:
+        cell, start, order, wrapped = out
+        _check("cell", cell, np.int64, (n,))
+        _check("start", start, np.int64, (ncells + 1,))
+        _check("order", order, np.int64, (n,))
+        _check("wrapped", wrapped, np.float64, (n, 3))
     _lib().granxr_bin_points(
         n,
         frac.ctypes.data,

@@ -120,14 +120,16 @@ def find_pairs(
                 f"cutoff {cutoff:g} exceeds half the periodic box width along "
                 f"{'xyz'[d]} ({widths[d] / 2:g}); the minimum-image convention needs it smaller"
             )
+    # the grid lives only during this search: its arrays are the thread's scratch (C)
     grid = _cells.prepare_grid(
-        pts, box.origin, box.vectors, box.periodic, cutoff, widths, use_c=use_c
+        pts, box.origin, box.vectors, box.periodic, cutoff, widths, use_c=use_c, scratch=use_c
     )
     if radii is not None:
         radii = np.asarray(radii, dtype=np.float64)
         if radii.shape != (n,):
             raise ValueError(f"radii must have shape ({n},), got {radii.shape}")
-        grid.radii = np.take(radii, grid.order)  # np.take: a fresh contiguous array
+        sorted_radii = _cells._scratch("radii", n) if use_c else None
+        grid.radii = np.take(radii, grid.order, out=sorted_radii)  # contiguous
     if use_c:
         i, j, distance, dr = _cells.c_pairs(grid, sort=sort, vectors=return_vectors)
     else:
