@@ -498,18 +498,29 @@ def dask_part(frames: int, rounds: int) -> list[str]:
     results, times, parsed = {}, {}, {}
     load = [os.getloadavg()[0]]
     clusters = {}
-    for k in (1, 2):
-        for trim in (True, False):
-            # dask's default worker environment sets MALLOC_TRIM_THRESHOLD_, which also fixes
-            # glibc's mmap threshold: every large array then comes in fresh pages
-            unset = (
-                {} if trim else {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
-            )
-            with dask.config.set(unset):
-                clusters[(k, trim)] = distributed.LocalCluster(
-                    n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None
-                )
+    trim_env = "MALLOC_TRIM_THRESHOLD_"
+    had = os.environ.get(trim_env)
+    try:
+        for trim in (False, True):
+            for k in (1, 2):
+                # dask's default worker environment sets MALLOC_TRIM_THRESHOLD_, which also
+                # fixes glibc's mmap threshold: every large array then comes in fresh pages.
+                # The nanny writes it into this process's os.environ too, and children
+                # inherit it: so the clusters without it start first, and it is removed after
+                key = "distributed.nanny.pre-spawn-environ." + trim_env
+                with dask.config.set({} if trim else {key: None}):
+                    clusters[(k, trim)] = distributed.LocalCluster(
+                        n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None
+                    )
+    finally:
+        if had is None:
+            os.environ.pop(trim_env, None)  # later parts' processes must not inherit it
+        else:
+            os.environ[trim_env] = had
     clients = {k: distributed.Client(c, set_as_default=False) for k, c in clusters.items()}
+    for (k, trim), client in clients.items():  # the workers have the environment the row says
+        seen = set(client.run(os.environ.get, trim_env).values())
+        assert (None in seen) != trim and len(seen) == 1, (k, trim, seen)
     try:
         for client in clients.values():
             client.run(_warm_worker_kernels, str(path))
