@@ -457,6 +457,12 @@ def _warm_worker_kernels(path: str) -> None:
     _clear_frames()
 
 
+def _started_with(name: str) -> bool:
+    """Whether this process started with environment variable ``name`` (what glibc read)."""
+    with open("/proc/self/environ", "rb") as fh:
+        return any(v.split(b"=", 1)[0] == name.encode() for v in fh.read().split(b"\0"))
+
+
 def _clear_frames() -> None:
     from granxr import _cache
 
@@ -518,9 +524,9 @@ def dask_part(frames: int, rounds: int) -> list[str]:
         else:
             os.environ[trim_env] = had
     clients = {k: distributed.Client(c, set_as_default=False) for k, c in clusters.items()}
-    for (k, trim), client in clients.items():  # the workers have the environment the row says
-        seen = set(client.run(os.environ.get, trim_env).values())
-        assert (None in seen) != trim and len(seen) == 1, (k, trim, seen)
+    for (k, trim), client in clients.items():  # the workers started as the row says
+        seen = set(client.run(_started_with, trim_env).values())
+        assert seen == {trim}, (k, trim, seen)
     try:
         for client in clients.values():
             client.run(_warm_worker_kernels, str(path))
