@@ -15,12 +15,18 @@ Every tool returns its touching pairs (``r_i + r_j - d > 0``) as ``i < j``; the 
 set is compared with the numpy oracle (``find_pairs(..., backend="numpy")``) and the run
 stops (AssertionError) if a granxr pair set differs.
 
+Part 1b, the same two granxr calls on 1 and 2 threads (option ``parse_threads``), warm, in
+one process that is neither pinned nor given the one-thread environment (as a user runs it),
+with OVITO on its default threads in a process of its own; pair sets checked equal.
+
 Part 2, ``coordination()`` over the frames of a large dump (bench_read.py's full size:
 100,000 particles x 50 frames x 19 columns, ~800 MB, generated once in ``benchmarks/_data``)
 opened with ``chunks={"frame": 1}``, so that every task parses its frame from the file on the
 worker: one process (dask's synchronous scheduler) against ``dask.distributed.LocalCluster``
-with 1 and 2 worker processes of one thread, all columns and the 4 it needs (``columns=``),
-rounds interleaved, results checked equal. The machine's load average is printed with it.
+with 1 and 2 worker processes of one thread, started with dask's default worker environment
+and without its ``MALLOC_TRIM_THRESHOLD_`` (checked in each worker's start environment), all
+columns and the 4 it needs (``columns=``), rounds interleaved, results checked equal. The
+machine's load average is printed with it.
 
 Part 3, per-call time of the per-frame analyses a user calls most (``contacts()``,
 ``overlaps()``, ``coordination()``, ``kinetic_energy()``, ``granular_temperature()``,
