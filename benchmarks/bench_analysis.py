@@ -509,50 +509,52 @@ def dask_part(frames: int, rounds: int) -> list[str]:
 
     results, times, parsed = {}, {}, {}
     load = [os.getloadavg()[0]]
-    clusters = {}
     trim_env = "MALLOC_TRIM_THRESHOLD_"
-    had = os.environ.get(trim_env)
-    try:
-        for trim in (False, True):
-            for k in (1, 2):
-                # dask's default worker environment sets MALLOC_TRIM_THRESHOLD_, which also
-                # fixes glibc's mmap threshold: every large array then comes in fresh pages.
-                # The nanny writes it into this process's os.environ too, and children
-                # inherit it: so the clusters without it start first, and it is removed after
-                key = "distributed.nanny.pre-spawn-environ." + trim_env
-                with dask.config.set({} if trim else {key: None}):
-                    clusters[(k, trim)] = distributed.LocalCluster(
-                        n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None
-                    )
-    finally:
-        if had is None:
-            os.environ.pop(trim_env, None)  # later parts' processes must not inherit it
-        else:
-            os.environ[trim_env] = had
-    clients = {k: distributed.Client(c, set_as_default=False) for k, c in clusters.items()}
-    for (k, trim), client in clients.items():  # the workers started as the row says
-        seen = set(client.run(_started_with, trim_env).values())
+    names = {
+        (1, True): "LocalCluster 1 worker",
+        (2, True): "LocalCluster 2 workers",
+        (1, False): "LocalCluster 1 worker, MALLOC_TRIM_THRESHOLD_ unset",
+        (2, False): "LocalCluster 2 workers, MALLOC_TRIM_THRESHOLD_ unset",
+    }
+    configs = ["1 process (synchronous)", *names.values()]
+
+    def start(k: int, trim: bool):
+        """A cluster of ``k`` workers, with dask's default worker environment or without its
+        MALLOC_TRIM_THRESHOLD_ (which also fixes glibc's mmap threshold: every large array
+        then comes in fresh pages). The nanny writes the variable into this process's
+        os.environ too, so it is removed again: children must not inherit it."""
+        had = os.environ.pop(trim_env, None)
+        key = "distributed.nanny.pre-spawn-environ." + trim_env
+        try:
+            with dask.config.set({} if trim else {key: None}):
+                cluster = distributed.LocalCluster(
+                    n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None
+                )
+        finally:
+            os.environ.pop(trim_env, None)
+            if had is not None:
+                os.environ[trim_env] = had
+        client = distributed.Client(cluster, set_as_default=False)
+        seen = set(client.run(_started_with, trim_env).values())  # as the row says
         assert seen == {trim}, (k, trim, seen)
-    try:
-        for client in clients.values():
-            client.run(_warm_worker_kernels, str(path))
-            analysis(FOUR, 2).compute(scheduler=client)
-        with dask.config.set(scheduler="synchronous"):
-            _warm_worker_kernels(str(path))
-            analysis(FOUR, 2).compute()
-        names = {
-            (1, True): "LocalCluster 1 worker",
-            (2, True): "LocalCluster 2 workers",
-            (1, False): "LocalCluster 1 worker, MALLOC_TRIM_THRESHOLD_ unset",
-            (2, False): "LocalCluster 2 workers, MALLOC_TRIM_THRESHOLD_ unset",
-        }
-        by_name = {v: k for k, v in names.items()}
-        configs = ["1 process (synchronous)", *names.values()]
-        for _ in range(rounds):
-            for label, columns in (("all 19 columns", None), ("4 columns", FOUR)):
-                for config in configs:
+        client.run(_warm_worker_kernels, str(path))
+        analysis(FOUR, 2).compute(scheduler=client)
+        return cluster, client
+
+    with dask.config.set(scheduler="synchronous"):
+        _warm_worker_kernels(str(path))
+        analysis(FOUR, 2).compute()
+    # one cluster alive at a time, started afresh each round: idle clusters beside the one
+    # timed slowed it by ~20% (their schedulers and nannies share this process)
+    for _ in range(rounds):
+        for config in configs:
+            cluster = client = None
+            if not config.startswith("1 process"):
+                cluster, client = start(*{v: k for k, v in names.items()}[config])
+            try:
+                for label, columns in (("all 19 columns", None), ("4 columns", FOUR)):
                     key = (label, config)
-                    if config.startswith("1 process"):
+                    if client is None:
                         _clear_frames()
                         t0 = time.perf_counter()
                         with dask.config.set(scheduler="synchronous"):
@@ -560,7 +562,6 @@ def dask_part(frames: int, rounds: int) -> list[str]:
                         times.setdefault(key, []).append(time.perf_counter() - t0)
                         _clear_frames()
                     else:
-                        client = clients[by_name[config]]
                         client.run(_clear_frames)
                         t0 = time.perf_counter()
                         z = analysis(columns).compute(scheduler=client)
@@ -570,15 +571,15 @@ def dask_part(frames: int, rounds: int) -> list[str]:
                     ref = results.setdefault(label, z.values)
                     assert np.array_equal(ref, z.values, equal_nan=True), key
                     load.append(os.getloadavg()[0])
-    finally:
-        for client in clients.values():
-            client.close()
-        for cluster in clusters.values():
-            cluster.close()
+            finally:
+                if client is not None:
+                    client.close()
+                    cluster.close()
     rows = [
         f"coordination() over {frames} frames of a {path.stat().st_size / 1e6:.0f} MB dump "
         "(100,000 particles x 19 columns, `chunks={'frame': 1}`: each task parses its frame "
-        f"from the file on its worker); {rounds} interleaved rounds; load average "
+        f"from the file on its worker); {rounds} interleaved rounds, each cluster started "
+        "afresh in each round and alone (warmed up first); load average "
         f"{min(load):.1f}-{max(load):.1f} during the run (2 cores, shared). 'frames parsed' "
         "counts the frames in the workers' caches after the run (one task per frame chunk "
         "reads and analyses it: each frame is parsed on one worker). The clusters' workers "
