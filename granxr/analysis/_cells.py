@@ -366,8 +366,7 @@ def _scan_buffers(size: int):
 
     Fresh buffers cost a page fault per page on first write (~14 MB for a 100k-particle
     search), and two scan threads faulting at once ran no faster than one. The gather
-    copies the pairs out, so nothing returned shares these buffers. Up to
-    ``_SCRATCH_MAX_BYTES`` are kept per thread.
+    copies the pairs out, so nothing returned shares these buffers (:func:`_scratch`).
 
     Examples
     --------
@@ -376,13 +375,11 @@ def _scan_buffers(size: int):
     >>> bool(np.shares_memory(a[0], b[0])), b[2].shape
     (True, (4, 3))
     """
-    held = getattr(_SCRATCH, "buffers", None)
-    if held is not None and len(held[0]) >= size:
-        return held[0][:size], held[1][:size], held[2][:size]
-    out = np.empty(size, np.int64), np.empty(size, np.int64), np.empty((size, 3))
-    if size * 40 <= _SCRATCH_MAX_BYTES:  # 8 + 8 + 24 bytes a pair
-        _SCRATCH.buffers = out
-    return out
+    return (
+        _scratch("scan_i", size, dtype=np.int64),
+        _scratch("scan_j", size, dtype=np.int64),
+        _scratch("scan_dr", size, 3),
+    )
 
 
 def _scratch(name: str, n: int, width: int = 0, dtype=np.float64) -> np.ndarray:

@@ -38,6 +38,7 @@ __all__ = [
     "first_box_params",
     "make_box",
     "per_frame",
+    "same_frame_chunks",
     "coordinates",
     "particle_weights",
     "particle_mass",
@@ -252,18 +253,9 @@ def per_frame(
         return xr.DataArray(out, dims=["frame", *output_core_dims], coords=coords)
     from granxr.analysis._fused import fuse_dataarray
 
-    chunked = [a for a in arrays if _is_lazy(a.variable) and "frame" in a.dims]
-    if chunked:  # every input gets the frame chunks of the first: one task per chunk
-        frames = chunked[0].chunksizes["frame"]
-        arrays = [
-            a.chunk({d: (frames if d == "frame" else -1) for d in a.dims})
-            if "frame" in a.dims
-            else a
-            for a in arrays
-        ]
     out = xr.apply_ufunc(
         func,
-        *arrays,
+        *same_frame_chunks(arrays),
         input_core_dims=[list(c) for c in core_dims],
         output_core_dims=[list(output_core_dims)],
         vectorize=True,
@@ -274,6 +266,32 @@ def per_frame(
         keep_attrs=False,
     )
     return fuse_dataarray(out)  # one task per frame chunk: it reads and analyses its frames
+
+
+def same_frame_chunks(arrays: Sequence[xr.DataArray]) -> list[xr.DataArray]:
+    """The arrays with a ``frame`` dim chunked along it as the first dask-backed one is
+    (and whole along their other dims); the others as they are.
+
+    :func:`xarray.apply_ufunc` then makes one task per frame chunk, each on inputs of its
+    own, which :mod:`granxr.analysis._fused` can fuse with the reads (with finer chunks in
+    one input, two tasks would share a read).
+
+    Examples
+    --------
+    >>> import xarray as xr, numpy as np
+    >>> x = xr.DataArray(np.zeros((4, 2)), dims=("frame", "particle")).chunk({"frame": 2})
+    >>> box = xr.DataArray(np.zeros((4, 3)), dims=("frame", "spatial")).chunk({"frame": 1})
+    >>> [a.chunksizes["frame"] for a in same_frame_chunks([x, box])]
+    [(2, 2), (2, 2)]
+    """
+    chunked = [a for a in arrays if _is_lazy(a.variable) and "frame" in a.dims]
+    if not chunked:
+        return list(arrays)
+    frames = chunked[0].chunksizes["frame"]
+    return [
+        a.chunk({d: (frames if d == "frame" else -1) for d in a.dims}) if "frame" in a.dims else a
+        for a in arrays
+    ]
 
 
 def coordinates(ds: xr.Dataset, what: str = "this analysis") -> list[xr.DataArray]:

@@ -23,6 +23,7 @@ from granxr.analysis._bodies import (
     _check_body,
     _contact_frame_positions,
 )
+from granxr.analysis._frames import same_frame_chunks
 from granxr.analysis._fused import fuse_dataarray
 from granxr.analysis.contact_pairs import (
     _check_inputs,
@@ -202,16 +203,9 @@ def coordination(
             coords=ds["x"].coords,
             name="coordination",
         )
-    inputs = [ds[n] for n in use]
-    chunked = [v for v in inputs if _is_dask(v) and "frame" in v.dims]
-    if chunked:  # one task per frame chunk of x: every input gets the same frame chunks
-        frame_chunks = chunked[0].chunksizes["frame"]
-        inputs = [
-            v.chunk({d: (frame_chunks if d == "frame" else -1) for d in v.dims}) for v in inputs
-        ]
     out = xr.apply_ufunc(
         block,
-        *inputs,
+        *same_frame_chunks([ds[n] for n in use]),  # one task per frame chunk of x
         input_core_dims=[core[n] for n in use],
         output_core_dims=[["particle"]],
         dask="parallelized",
