@@ -23,6 +23,12 @@ class RaiseIfComputes:
         raise AssertionError("dask computed although the result should stay lazy")
 
 
+def _c_built() -> bool:
+    from granxr.analysis import _cells
+
+    return _cells.c_available()
+
+
 def brute_contacts(ds, frame, skin=0.0, cutoff=None):
     """{(i_id, j_id): (distance, overlap)} by an O(N^2) search over all 27 images."""
     one = ds.isel(frame=frame)
@@ -283,10 +289,11 @@ def test_wall_contacts_against_direct_computation():
 
 @pytest.mark.parametrize("seed", range(8))
 def test_periodic_flag_shortcut_equals_the_full_test(seed):
-    # _spans_periodic tests |vec - (x_j - x_i)| > tol only where it can pass; the flags
-    # must equal that test on every pair: triclinic boxes, points outside the box (unwrapped
-    # by whole box vectors or a little) and points at the faces
-    from granxr.analysis.contact_pairs import _spans_periodic
+    # _spans_periodic (numpy path) tests |vec - (x_j - x_i)| > tol only where it can pass, the
+    # C pass on every pair; both must equal that test on every pair: triclinic boxes, points
+    # outside the box (unwrapped by whole box vectors or a little) and points at the faces
+    from granxr.analysis import _cells, _pairs_c
+    from granxr.analysis.contact_pairs import _periodic_tol, _spans_periodic
     from granxr.analysis.geometry import SimulationBox
     from granxr.analysis.neighbors import find_pairs
 
@@ -303,9 +310,46 @@ def test_periodic_flag_shortcut_equals_the_full_test(seed):
     a, b, dist, vec = find_pairs(points, box, 0.1, return_vectors=True, backend="numpy")
     shift = vec - (points[b] - points[a])
     tol = 1e-9 * max(float(np.abs(points).max()), 1.0)
+    assert tol == _periodic_tol(points, box)
     full = np.einsum("ij,ij->i", shift, shift) > tol * tol
     assert 0 < full.sum() < len(a)
-    np.testing.assert_array_equal(_spans_periodic(points, box, a, b, vec, dist), full)
+    np.testing.assert_array_equal(_spans_periodic(points, box, a, b, vec, dist, tol), full)
+    if _cells.c_available():
+        normals = vec.copy()
+        _, flags = _pairs_c.contact_rows(a, b, dist, normals, None, points, tol, threads=3)
+        np.testing.assert_array_equal(flags, full.astype(np.int64))
+        with np.errstate(invalid="ignore"):
+            expected = vec / dist[:, None]
+        expected[dist == 0] = (0.0, 0.0, 1.0)  # coincident centres
+        np.testing.assert_array_equal(normals, expected)
+
+
+@pytest.mark.skipif(not _c_built(), reason="the C pair search is not built")
+@pytest.mark.parametrize("seed", range(8))
+def test_c_and_numpy_paths_give_identical_contacts(seed, monkeypatch):
+    # the C pass (overlap, periodic flag, normals, on 1-3 threads) against the numpy oracle,
+    # bit for bit: periodic, walled and triclinic boxes, absent particles, coincident centres,
+    # ids out of row order, a skin and a plain cutoff
+    from granxr.analysis import _cells
+    from granxr.options import set_options
+
+    monkeypatch.setattr(_cells, "_C_THREAD_MIN_POINTS", 2)  # small frames on threads too
+
+    ds = case(seed)
+    if seed % 2 == 0:  # two coincident centres in every frame
+        for v in ("x", "y", "z"):
+            ds[v][:, 1] = ds[v][:, 0]
+    if seed % 4 == 1:
+        ds = ds.isel(particle=np.random.default_rng(seed).permutation(ds.sizes["particle"]))
+    kw = [{}, {"skin": 2e-4}, {"cutoff": 2.2e-3}][seed % 3]
+    ref = contacts(ds, backend="numpy", progress=False, **kw)
+    assert ref.sizes["contact"] > 0
+    for threads in (1, 2, 3):
+        with set_options(parse_threads=threads):
+            got = contacts(ds, backend="c", progress=False, **kw)
+            zc = coordination(ds, backend="c", **kw)
+        xr.testing.assert_identical(got, ref)
+        xr.testing.assert_identical(zc, coordination(ds, backend="numpy", **kw))
 
 
 def _general_path(obj):

@@ -271,6 +271,46 @@ def c_available() -> bool:
 # from 5,000 to 100,000 points, so the crossover on an idle machine is not measured.
 _C_THREAD_MIN_POINTS = 20_000
 
+
+def uses_c(backend: str) -> bool:
+    """Whether ``backend`` (a ``find_pairs`` backend name) runs the C kernels; checks it.
+
+    Raises ValueError for an unknown name and RuntimeError for ``'c'`` (or its alias
+    ``'numba'``) when the extension was not built.
+
+    Examples
+    --------
+    >>> uses_c("numpy")
+    False
+    >>> uses_c("auto") == c_available()
+    True
+    """
+    if backend not in ("auto", "c", "numpy", "numba"):
+        raise ValueError(f"backend must be 'auto', 'c' or 'numpy', got {backend!r}")
+    if backend in ("c", "numba") and not c_available():
+        raise RuntimeError(
+            f"backend={backend!r}: the C pair search granxr.analysis._pairs is not built (no C "
+            "compiler at install time); use backend='numpy' or 'auto'"
+        )
+    return backend in ("c", "numba") or (backend == "auto" and c_available())
+
+
+def c_threads(size: int) -> int:
+    """Threads for C work on ``size`` points or pairs: ``parse_threads`` from
+    ``_C_THREAD_MIN_POINTS`` on, else 1.
+
+    Examples
+    --------
+    >>> c_threads(10)
+    1
+    """
+    if size < _C_THREAD_MIN_POINTS:
+        return 1
+    from granxr.options import get_options
+
+    return int(get_options()["parse_threads"])
+
+
 # pairs found / pairs expected in the previous C search (sizes the next buffer)
 _LAST_RATIO = 1.0
 
@@ -320,11 +360,7 @@ def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None, vector
 
     global _LAST_RATIO
     n = len(grid.points)
-    if threads is None:
-        from granxr.options import get_options
-
-        threads = get_options()["parse_threads"] if n >= _C_THREAD_MIN_POINTS else 1
-    threads = max(1, int(threads))
+    threads = max(1, int(c_threads(n) if threads is None else threads))
     periodic, radii = _pairs_c.check_grid(grid)
     bounds = chunk_bounds(grid.start, threads)
     nch = len(bounds) - 1

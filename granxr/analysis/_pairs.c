@@ -282,6 +282,42 @@ void granxr_copy_chunk(const int64_t *i, const int64_t *j, const double *dr, int
     write_rows(i, j, dr, src, base, base + used, oi, oj, dist, odr);
 }
 
+/* Rows m0 .. m1 - 1 of a frame's contacts from its pairs (i, j: rows of pts; dist; vec: the
+ * shortest-image vectors pts[j] - pts[i]), as granxr/analysis/contact_pairs.py's numpy path
+ * computes them:
+ * - radii given: overlap[m] = (radii[i] + radii[j]) - dist[m];
+ * - vec given: periodic[m] = 1 when |vec - (pts[j] - pts[i])|^2 > tol2 (the pair's shortest
+ *   image is not the plain difference of the centres), then vec[m] becomes the unit normal
+ *   vec / dist (0, 0, 1 for coincident centres). */
+void granxr_contact_rows(const int64_t *i, const int64_t *j, const double *dist, double *vec,
+                         const double *radii, const double *pts, double tol2, int64_t m0,
+                         int64_t m1, double *overlap, int64_t *periodic) {
+    for (int64_t m = m0; m < m1; m++) {
+        const int64_t a = i[m], b = j[m];
+        const double d = dist[m];
+        if (radii) {
+            overlap[m] = (radii[a] + radii[b]) - d;
+        }
+        if (!vec) {
+            continue;
+        }
+        double *v = vec + 3 * m;
+        const double sx = v[0] - (pts[3 * b] - pts[3 * a]);
+        const double sy = v[1] - (pts[3 * b + 1] - pts[3 * a + 1]);
+        const double sz = v[2] - (pts[3 * b + 2] - pts[3 * a + 2]);
+        periodic[m] = (sx * sx + sy * sy + sz * sz) > tol2;
+        if (d == 0.0) {
+            v[0] = 0.0;
+            v[1] = 0.0;
+            v[2] = 1.0;
+        } else {
+            v[0] = v[0] / d;
+            v[1] = v[1] / d;
+            v[2] = v[2] / d;
+        }
+    }
+}
+
 /* An empty module, so that setuptools builds this file as granxr.analysis._pairs; granxr
  * loads the functions above with ctypes (which releases the GIL around each call). */
 

@@ -18,7 +18,15 @@ import numpy as np
 
 from granxr._clib import open_extension
 
-__all__ = ["bin_points", "check_grid", "fractional", "gather", "load", "pair_scan"]
+__all__ = [
+    "bin_points",
+    "check_grid",
+    "contact_rows",
+    "fractional",
+    "gather",
+    "load",
+    "pair_scan",
+]
 
 _LIB: list = []  # [CDLL or None] once load() has run
 
@@ -55,6 +63,8 @@ def _open():
     lib.granxr_place_range.argtypes = [ptr] * 4 + [i64] * 4 + [ptr, i64] + [ptr] * 5
     lib.granxr_copy_chunk.restype = None
     lib.granxr_copy_chunk.argtypes = [ptr, ptr, ptr, i64, i64, i64, i64] + [ptr] * 5
+    lib.granxr_contact_rows.restype = None
+    lib.granxr_contact_rows.argtypes = [ptr] * 6 + [f64, i64, i64, ptr, ptr]
     return lib
 
 
@@ -359,3 +369,71 @@ def gather(i, j, dr, used, cap, n, sort, threads=1, *, vectors=True, scratch=Non
 
     run(place, range(threads))
     return oi, oj, dist, odr
+
+
+def contact_rows(i, j, dist, vec, radii, points, tol, threads=1):
+    """Overlaps, periodic flags and unit normals of a frame's pairs, in one pass.
+
+    ``i``, ``j`` (int64, M) are rows of ``points`` (N, 3) and of ``radii`` (N,); ``dist`` (M,)
+    and ``vec`` (M, 3) are the pairs' distances and shortest-image vectors. Returns
+    ``(overlap, periodic)``: ``overlap = radii[i] + radii[j] - dist`` (None when ``radii`` is
+    None) and, when ``vec`` is given, ``periodic`` (int64, 1 where
+    ``|vec - (points[j] - points[i])| > tol``); ``vec`` is then overwritten with the unit
+    normals ``vec / dist`` (``(0, 0, 1)`` where ``dist == 0``). Without ``vec``, ``periodic``
+    is None. The same values as the numpy path of :mod:`granxr.analysis.contact_pairs`; the
+    rows are split over ``threads`` threads (the result does not depend on it).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> if load() is not None:
+    ...     pts = np.array([[0.0, 0, 0], [0.9, 0, 0]])
+    ...     vec = np.array([[-0.1, 0.0, 0.0]])  # the image across a periodic face
+    ...     ov, per = contact_rows(np.array([0]), np.array([1]), np.array([0.1]), vec,
+    ...                            np.array([0.1, 0.1]), pts, 1e-9)
+    ...     assert np.allclose(ov, [0.1]) and per.tolist() == [1]
+    ...     assert vec.tolist() == [[-1.0, 0.0, 0.0]]
+    """
+    if radii is None and vec is None:
+        return None, None
+    m = len(i)
+    _check("i", i, np.int64, (m,))
+    _check("j", j, np.int64, (m,))
+    _check("dist", dist, np.float64, (m,))
+    if vec is not None:
+        _check("vec", vec, np.float64, (m, 3))
+        _check("points", points, np.float64, (len(points), 3))
+    n = len(points) if points is not None else len(radii)
+    if radii is not None:  # a frame's radii may be a strided view of the frames' array
+        radii = _check("radii", np.ascontiguousarray(radii, dtype=np.float64), np.float64, (n,))
+    if m and (min(int(i.min()), int(j.min())) < 0 or max(int(i.max()), int(j.max())) >= n):
+        raise ValueError(f"the pairs' rows must be within 0..{n - 1}")
+    overlap = None if radii is None else np.empty(m)
+    periodic = None if vec is None else np.empty(m, dtype=np.int64)
+    lib = _lib()
+
+    def rows(span):
+        m0, m1 = span
+        lib.granxr_contact_rows(
+            i.ctypes.data,
+            j.ctypes.data,
+            dist.ctypes.data,
+            None if vec is None else vec.ctypes.data,
+            None if radii is None else radii.ctypes.data,
+            None if vec is None else points.ctypes.data,
+            float(tol) * float(tol),
+            m0,
+            m1,
+            None if overlap is None else overlap.ctypes.data,
+            None if periodic is None else periodic.ctypes.data,
+        )
+
+    threads = max(1, min(int(threads), m))
+    spans = [(m * t // threads, m * (t + 1) // threads) for t in range(threads)]
+    if threads == 1:
+        rows(spans[0])
+    else:
+        from granxr._threads import thread_pool
+
+        list(thread_pool("pairs", threads).map(rows, spans))
+    return overlap, periodic

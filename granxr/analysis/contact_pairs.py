@@ -13,11 +13,12 @@ True
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import xarray as xr
 
+from granxr.analysis import _cells, _pairs_c
 from granxr.analysis._bodies import _check_body, _drop_intra_body
 from granxr.analysis._frames import require_variables
 from granxr.analysis.geometry import SimulationBox, periodic_flags
@@ -123,6 +124,20 @@ def _search_cutoff(radius: np.ndarray | None, cutoff: float | None, skin: float)
     return float(2.0 * np.max(radius) + skin)
 
 
+class _FrameSearch(NamedTuple):
+    """One frame's pairs (row positions ``a < b`` into the present rows ``rows``)."""
+
+    pts: np.ndarray  # present points (N, 3)
+    rows: np.ndarray  # their rows in the frame
+    box: SimulationBox | None
+    a: np.ndarray
+    b: np.ndarray
+    dist: np.ndarray
+    normal: np.ndarray | None  # unit normals (with ``vectors``)
+    overlap: np.ndarray | None  # r_a + r_b - dist (with radii)
+    periodic: np.ndarray | None  # int64, 1 where the pair spans a periodic face (with vectors)
+
+
 def _frame_search(
     x,
     y,
@@ -138,8 +153,13 @@ def _frame_search(
     *,
     vectors: bool,
     sort: bool = True,
-):
-    """One frame's pair search: present rows, and pairs (row positions) meeting the criterion."""
+) -> _FrameSearch:
+    """One frame's pair search: present rows, and pairs (row positions) meeting the criterion.
+
+    With ``vectors``, the pairs' unit normals and periodic flags too. The per-pair rows
+    (overlap, flags, normals) come from one threaded C pass (``_pairs_c.contact_rows``) or,
+    with ``backend="numpy"``, from :func:`_contact_rows_numpy`: the same values.
+    """
     x, y, z = (np.asarray(v, float) for v in (x, y, z))
     present = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
     if radius is not None:
@@ -170,20 +190,52 @@ def _frame_search(
     )
     a, b, dist = found[:3]
     vec = found[3] if vectors else None
-    overlap = None if rad is None else np.take(rad, a) + np.take(rad, b) - dist
+    tol = _periodic_tol(pts, box)
+    if _cells.uses_c(backend):
+        threads = _cells.c_threads(len(a))
+        overlap, periodic = _pairs_c.contact_rows(a, b, dist, vec, rad, pts, tol, threads)
+    else:
+        overlap, periodic = _contact_rows_numpy(a, b, dist, vec, rad, pts, box, tol)
     if touch is not None:
         keep = overlap > -skin  # d^2 < R^2 and d < R can differ in the last bit
         if not keep.all():
             a, b, dist, overlap = a[keep], b[keep], dist[keep], overlap[keep]
             vec = None if vec is None else vec[keep]
-    return pts, rows, box, a, b, dist, vec, overlap
+            periodic = None if periodic is None else periodic[keep]
+    return _FrameSearch(pts, rows, box, a, b, dist, vec, overlap, periodic)
+
+
+def _periodic_tol(pts: np.ndarray, box: SimulationBox | None) -> float:
+    """How far a pair's shortest image may be from the plain difference of centres and still
+    be the plain one (rounding); inf without periodic dims (no pair spans a face)."""
+    if box is None or not any(box.periodic) or not len(pts):
+        return np.inf
+    # max |p| without an |p| array: max(max p, -min p), the same value
+    return 1e-9 * max(float(pts.max()), -float(pts.min()), 1.0)
+
+
+def _contact_rows_numpy(a, b, dist, vec, rad, pts, box, tol):
+    """The numpy oracle of ``_pairs_c.contact_rows``: overlap, periodic flags, normals in vec."""
+    overlap = None if rad is None else np.take(rad, a) + np.take(rad, b) - dist
+    if vec is None:
+        return overlap, None
+    if np.isfinite(tol) and len(a):
+        periodic = _spans_periodic(pts, box, a, b, vec, dist, tol).astype(np.int64)
+    else:
+        periodic = np.zeros(len(a), dtype=np.int64)
+    with np.errstate(invalid="ignore", divide="ignore"):  # vec is the search's own array
+        np.divide(vec, dist[:, None], out=vec)
+    coincident = dist == 0
+    if coincident.any():
+        vec[coincident] = COINCIDENT_NORMAL
+    return overlap, periodic
 
 
 # fractional margin for the rounding of the kernel's wrap (~1e-16): far above it, far below a cell
 _WRAP_EPS = 1e-6
 
 
-def _spans_periodic(pts, box, a, b, vec, dist) -> np.ndarray:
+def _spans_periodic(pts, box, a, b, vec, dist, tol) -> np.ndarray:
     """Per pair: its shortest image is not the plain difference of centres (``periodic``).
 
     The test is ``|vec - (pts[b] - pts[a])| > tol``. It runs only on the pairs that can
@@ -192,7 +244,6 @@ def _spans_periodic(pts, box, a, b, vec, dist) -> np.ndarray:
     difference (the kernel's wrap changes no coordinate beyond rounding, far below
     ``tol``), so the test would give False.
     """
-    tol = 1e-9 * max(float(np.abs(pts).max()), 1.0)
     inv = np.linalg.inv(box.vectors)
     reach = float(dist.max())
     widths = box.widths
@@ -221,18 +272,11 @@ def _spans_periodic(pts, box, a, b, vec, dist) -> np.ndarray:
 
 def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, backend):
     """Contacts of one frame as plain arrays (row filters, pair search, overlap test)."""
-    pts, rows, box, a, b, dist, vec, overlap = _frame_search(
+    found = _frame_search(
         x, y, z, radius, lo, hi, tilt, boundary, cutoff, skin, backend, vectors=True
     )
-    if box is not None and any(box.periodic) and len(a):
-        periodic = _spans_periodic(pts, box, a, b, vec, dist)
-    else:
-        periodic = np.zeros(len(a), dtype=bool)
-    with np.errstate(invalid="ignore", divide="ignore"):  # vec is the search's own array
-        normal = np.divide(vec, dist[:, None], out=vec)
-    coincident = dist == 0
-    if coincident.any():
-        normal[coincident] = COINCIDENT_NORMAL
+    a, b, dist, normal = found.a, found.b, found.dist, found.normal
+    overlap, periodic, rows = found.overlap, found.periodic, found.rows
     row_ids = np.asarray(ids)
     if len(rows) != len(row_ids):
         row_ids = row_ids[rows]
@@ -240,7 +284,8 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
     rising = len(row_ids) < 2 or bool((row_ids[1:] > row_ids[:-1]).all())
     if rising and len(row_ids) and row_ids[-1] - row_ids[0] == len(row_ids) - 1:
         first = int(row_ids[0])  # a Python int: the sum keeps int64
-        i_id, j_id = a + first, b + first  # consecutive ids: no gather
+        # consecutive ids: no gather (from 0: the rows are the ids)
+        i_id, j_id = (a, b) if first == 0 else (a + first, b + first)
     else:
         i_id, j_id = np.take(row_ids, a), np.take(row_ids, b)
     swap = None if rising else i_id > j_id  # ids need not be in row order (align="row")
@@ -256,7 +301,7 @@ def _frame_pairs(x, y, z, radius, ids, lo, hi, tilt, boundary, cutoff, skin, bac
         "distance": dist,
         "overlap": overlap,
         "normal": normal,
-        "periodic": periodic.astype(np.int64),
+        "periodic": periodic,
     }
 
 
@@ -464,8 +509,8 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
             {"units": length_units, "long_name": "overlap r_i + r_j - distance"},
         )
     coords = {
-        "frame": ("contact", np.repeat(np.asarray(frame_values), counts)),
-        "timestep": ("contact", np.repeat(steps, counts)),
+        "frame": ("contact", _per_contact(np.asarray(frame_values), counts)),
+        "timestep": ("contact", _per_contact(np.asarray(steps), counts)),
         "step": ("step", steps),
         "spatial": ("spatial", np.array(["x", "y", "z"])),
     }
@@ -480,6 +525,13 @@ def _assemble(ds, frames, results, has_radius, cutoff, skin) -> xr.Dataset:
         "frames": np.asarray(frame_values, dtype=np.int64),
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _per_contact(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Each frame's value once per contact: ``np.repeat(values, counts)``, one frame filled."""
+    if len(values) == 1:
+        return np.full(int(counts[0]), values[0], dtype=values.dtype)
+    return np.repeat(values, counts)
 
 
 def overlaps(

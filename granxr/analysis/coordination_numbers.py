@@ -48,9 +48,10 @@ def _coordination_block(x, y, z, radius, lo, hi, tilt, *, boundary, cutoff, skin
     out = np.full((nframes, n), np.nan)
     for f in range(nframes):
         xf, yf, zf, rf, lof, hif, tf = (None if v is None else v[f] for v in flat)
-        _, rows, _, a, b, _, _, _ = _frame_search(
+        found = _frame_search(
             xf, yf, zf, rf, lof, hif, tf, boundary, cutoff, skin, backend, vectors=False, sort=False
         )
+        rows, a, b = found.rows, found.a, found.b
         counts = np.zeros(n)
         counts[rows] = np.bincount(a, minlength=len(rows)) + np.bincount(b, minlength=len(rows))
         present = np.zeros(n, dtype=bool)

@@ -96,14 +96,7 @@ def find_pairs(
         raise ValueError(f"cutoff must be a finite number >= 0, got {cutoff}")
     if not np.all(np.isfinite(pts)):
         raise ValueError("positions contain NaN or inf; drop absent particles before the search")
-    if backend not in ("auto", "c", "numpy", "numba"):
-        raise ValueError(f"backend must be 'auto', 'c' or 'numpy', got {backend!r}")
-    if backend in ("c", "numba") and not _cells.c_available():
-        raise RuntimeError(
-            f"backend={backend!r}: the C pair search granxr.analysis._pairs is not built (no C "
-            "compiler at install time); use backend='numpy' or 'auto'"
-        )
-    use_c = backend in ("c", "numba") or (backend == "auto" and _cells.c_available())
+    use_c = _cells.uses_c(backend)
     n = len(pts)
     empty = (np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0))
     if n < 2 or cutoff == 0:
