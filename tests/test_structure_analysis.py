@@ -172,6 +172,48 @@ def test_packing_fraction_regions_cut_spheres_exactly():
     assert float(packing_fraction(ds, slab)[0]) == pytest.approx(target, rel=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("boundary", ["pp pp fm", "pp ff pp", "fm pp ff", "pp pp pp"])
+def test_whole_periods_equal_the_images_cut_at_the_faces(seed, boundary):
+    # along a periodic dim the simulation box (or a slab) spans whole, a sphere counts uncut
+    # and gets no images: the same solid as imaging it and cutting the images at the faces
+    # (the general path, which a Box region of the same extent takes), to the integral's
+    # ~1e-14, and in closed form when at most one dim is cut
+    from granxr.analysis._frames import periodic_images
+    from granxr.analysis.geometry import SimulationBox, periodic_flags
+
+    rng = np.random.default_rng(seed)
+    lengths = rng.uniform(0.8, 1.5, 3)
+    box = SimulationBox.from_lohi(np.zeros(3), lengths, None, periodic_flags(boundary))
+    n = 300
+    pos = rng.uniform(-0.1, 1.1, (n, 3)) * lengths  # some outside the box: unwrapped images
+    pos[:40] = np.where(rng.random((40, 3)) < 0.5, 0.0, lengths) + rng.normal(0, 0.02, (40, 3))
+    rad = rng.uniform(0.02, 0.09, n)
+    lo, hi = box.origin, box.origin + box.lengths
+
+    def general(lo, hi):
+        p, r = periodic_images(pos, rad, box, lo, hi)
+        return float(volumes.sphere_box_volume(p, r, lo, hi).sum())
+
+    solid, volume = volumes.region_solid_volume(pos, rad, "simulation_box", {}, box)
+    assert volume == pytest.approx(float(np.prod(lengths)), rel=1e-15)
+    assert solid == pytest.approx(general(lo, hi), rel=2e-14)
+    cut = [d for d in range(3) if not box.periodic[d]]
+    if len(cut) == 1:  # one dim cut: the slab closed form per sphere
+        k = cut[0]
+        exact = volumes.sphere_slab_volume(pos[:, k], rad, lo[k], hi[k]).sum()
+        assert solid == pytest.approx(float(exact), rel=1e-15)
+    for axis in range(3):  # slabs along each axis, periodic or not
+        a, b = sorted(rng.uniform(0.1, 0.9, 2) * lengths[axis])
+        slo, shi = lo.copy(), hi.copy()
+        slo[axis], shi[axis] = a, b
+        got, vol = volumes.region_solid_volume(
+            pos, rad, "slab", {"axis": axis, "lo": a, "hi": b}, box
+        )
+        assert got == pytest.approx(general(slo, shi), rel=2e-14)
+        assert vol == pytest.approx(float(np.prod(shi - slo)), rel=1e-15)
+
+
 def test_packing_fraction_cylinder_and_sphere_regions():
     # one unit sphere: exact inside volumes over known region volumes
     ds = cubic_lattice("sc", cells=1, spacing=10.0, radius=1.0, boundary="ff ff ff")

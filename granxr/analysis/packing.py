@@ -42,8 +42,11 @@ def packing_fraction(ds: xr.Dataset, region: Any = None) -> xr.DataArray:
     volume of its inside part (closed form for slabs and spheres, a
     breakpoint-split Gauss–Legendre integral of closed-form slice areas for
     boxes and cylinders, accurate to ~1e-14 relative). Periodic images are
-    included along periodic dimensions. Overlaps between particles are not
-    subtracted (each sphere counts its own volume).
+    included along periodic dimensions; along a periodic dimension the region
+    spans whole (the simulation box; a slab's two other dimensions) a sphere
+    counts uncut, which is what it and its images add up to, so a box periodic
+    in two dimensions is a slab in closed form. Overlaps between particles are
+    not subtracted (each sphere counts its own volume).
 
     Parameters
     ----------

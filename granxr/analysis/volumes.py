@@ -495,12 +495,15 @@ def region_solid_volume(
                 "is not supported; give a Box region"
             )
         kind, par = "box", {"lo": box.origin, "hi": box.origin + box.lengths}
+        return _box_over_whole_periods(pos, rad, box, par["lo"], par["hi"], ())
     if kind == "slab":
         if box is None:
             raise ValueError("a Slab region needs box_lo/box_hi for its extent")
         lo = box.origin.copy()
         hi = box.origin + box.lengths
         lo[par["axis"]], hi[par["axis"]] = par["lo"], par["hi"]
+        if not box.is_triclinic:
+            return _box_over_whole_periods(pos, rad, box, lo, hi, (par["axis"],))
         kind, par = "box", {"lo": lo, "hi": hi}
     if kind == "cylinder" and not np.isfinite(par["hi"] - par["lo"]):
         if box is None:
@@ -527,6 +530,33 @@ def region_solid_volume(
         vol = sphere_sphere_volume(pos, rad, par["center"], par["radius"])
         return float(vol.sum()), float(sphere_volume(par["radius"]))
     raise AssertionError(kind)
+
+
+def _box_over_whole_periods(pos, rad, box, lo, hi, cut) -> tuple[float, float]:
+    """Solid in the box region [lo, hi] of an orthogonal ``box`` whose extent is the box's own
+    along every dim but those in ``cut``, and the region's volume.
+
+    Along a periodic dim not in ``cut`` the region spans one whole period, so a sphere's
+    images there fill exactly what the region's faces cut off (the region's translates by
+    the period tile the line): the sphere counts uncut along it and has no images made
+    there. A frame periodic in x and y (``pp pp fm``) is then a slab along z, in closed form,
+    with no integral over spheres cut at the x and y faces (the same volume; the integral
+    agrees to ~1e-14 relative).
+    """
+    volume = float(np.prod(hi - lo))
+    whole = [d for d in range(3) if box.periodic[d] and d not in cut]
+    if not len(rad) or not whole:
+        pos, rad = periodic_images(pos, rad, box, lo, hi)
+        return float(sphere_box_volume(pos, rad, lo, hi).sum()), volume
+    rest = SimulationBox(
+        box.origin, box.vectors, tuple(p and d not in whole for d, p in enumerate(box.periodic))
+    )
+    pos, rad = periodic_images(pos, rad, rest, lo, hi)
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    for d in whole:  # faces no sphere reaches: nothing is cut along d
+        bottom, top = float(np.min(pos[:, d] - rad)), float(np.max(pos[:, d] + rad))
+        lo[d], hi[d] = bottom - (abs(bottom) + 1.0), top + (abs(top) + 1.0)
+    return float(sphere_box_volume(pos, rad, lo, hi).sum()), volume
 
 
 def sphere_slab_split(c: np.ndarray, r: np.ndarray, edges: np.ndarray) -> np.ndarray:
