@@ -352,6 +352,30 @@ def test_c_and_numpy_paths_give_identical_contacts(seed, monkeypatch):
         xr.testing.assert_identical(zc, coordination(ds, backend="numpy", **kw))
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_earlier_contacts_stay_intact_after_later_searches(seed, monkeypatch):
+    # the frame's points and the gather's rows live in buffers the thread reuses: no
+    # returned array may share them (sorted gather on 2 threads, larger and smaller frames)
+    from granxr.analysis import _cells
+    from granxr.options import set_options
+
+    monkeypatch.setattr(_cells, "_C_THREAD_MIN_POINTS", 2)
+
+    def one_frame(k):  # one frame, ids 0..n-1: the outputs are the search's own arrays
+        ds = case(k).isel(frame=[1])
+        return ds.assign_coords(particle=np.arange(ds.sizes["particle"]))
+
+    with set_options(parse_threads=2):
+        first = contacts(one_frame(seed), progress=False)
+        kept = first.copy(deep=True)
+        for k in (1, 2, 3):
+            contacts(one_frame(seed + 4 * k), progress=False)
+            coordination(case(seed + 4 * k + 1))
+    xr.testing.assert_identical(first, kept)
+    ref = contacts(one_frame(seed), backend="numpy", progress=False)
+    xr.testing.assert_identical(first, ref)
+
+
 def _general_path(obj):
     """The same object built by xarray's general constructors from plain values."""
     if isinstance(obj, xr.DataArray):

@@ -387,10 +387,14 @@ def c_pairs(grid: Grid, *, sort: bool = True, threads: int | None = None, vector
             break
         cap = max(used)
     _LAST_RATIO = float(sum(used)) / expected
-    src = _scratch("src", int(sum(used)), dtype=np.int64)
     return _pairs_c.gather(
-        out_i, out_j, out_dr, used, cap, n, sort, threads=nch, vectors=vectors, scratch=src
+        out_i, out_j, out_dr, used, cap, n, sort, threads=nch, vectors=vectors, scratch=_gather_rows
     )
+
+
+def _gather_rows(name: str, size: int) -> np.ndarray:
+    """The gather's int64 work rows (source rows, counts per particle): this thread's."""
+    return _scratch("gather_" + name, size, dtype=np.int64)
 
 
 _SCRATCH = threading.local()  # this thread's scan buffers, reused by its next search

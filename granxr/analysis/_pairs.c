@@ -187,12 +187,14 @@ int64_t granxr_pair_scan(const double *points, const double *radii, int64_t nrad
 }
 
 /* The gather: the chunk slices (chunk ch: rows ch*cap .. ch*cap + used[ch] - 1 of i, j, dr)
- * joined into oi, oj, dist, odr (odr NULL: not written), in chunk order or, when sorted, ordered by (i, j): a stable
- * counting sort on i, then an insertion sort on j inside each run of equal i. The sorted
- * gather is split by ranges v0 <= i < v1 of i values, each done by two calls (so that the
- * ranges can run side by side): granxr_count_range, then, once every range's count is known
- * (base: the pairs of the ranges before), granxr_place_range. dist = sqrt(dx*dx + dy*dy +
- * dz*dz). */
+ * joined into oi, oj, dist, odr (odr NULL: not written), in chunk order or, when sorted, ordered
+ * by (i, j): a counting sort on i, then an insertion sort on j inside each run of equal i
+ * (the pairs are distinct, so the order is the same whoever placed them). The sorted gather is
+ * four steps, each but the second split into parts that run side by side: every part counts
+ * its chunks' pairs per i (granxr_count_chunks); one call turns the counts into each part's
+ * first slot per i (granxr_count_offsets); every part places its chunks' pairs
+ * (granxr_place_chunks); every range of i sorts its runs on j and writes its rows
+ * (granxr_sort_runs). Each part reads only its own chunks. dist = sqrt(dx*dx + dy*dy + dz*dz). */
 
 static void write_rows(const int64_t *i, const int64_t *j, const double *dr, const int64_t *src,
                        int64_t m0, int64_t m1, int64_t *oi, int64_t *oj, double *dist,
@@ -211,52 +213,57 @@ static void write_rows(const int64_t *i, const int64_t *j, const double *dr, con
     }
 }
 
-/* Count the pairs with v0 <= i < v1 into counts[v - v0 + 1] (counts: v1 - v0 + 1, zeroed
- * here). Returns their number, or -1 when an i is not within 0..n-1. */
-int64_t granxr_count_range(const int64_t *i, const int64_t *used, int64_t nch, int64_t cap,
-                           int64_t n, int64_t v0, int64_t v1, int64_t *counts) {
-    int64_t total = 0;
-    memset(counts, 0, (size_t)(v1 - v0 + 1) * sizeof(int64_t));
-    for (int64_t ch = 0; ch < nch; ch++) {
+/* Step 1: counts[v] (n slots, zeroed here) = the pairs with i == v in chunks ch0 <= ch < ch1.
+ * Returns -1 when an i is not within 0..n-1 (nothing else is then valid), else 0. */
+int64_t granxr_count_chunks(const int64_t *i, const int64_t *used, int64_t ch0, int64_t ch1,
+                            int64_t cap, int64_t n, int64_t *counts) {
+    memset(counts, 0, (size_t)n * sizeof(int64_t));
+    for (int64_t ch = ch0; ch < ch1; ch++) {
         for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
             const int64_t v = i[k];
             if (v < 0 || v >= n) {
                 return -1;
             }
-            if (v >= v0 && v < v1) {
-                counts[v - v0 + 1] += 1;
-                total++;
-            }
+            counts[v] += 1;
         }
     }
-    return total;
+    return 0;
 }
 
-/* Sorted rows base .. base + (pairs of the range) - 1 of the outputs: the pairs with
- * v0 <= i < v1, counted by granxr_count_range into counts (overwritten here). src: the
- * output's source rows (all ranges' rows; this range writes only its own). */
-void granxr_place_range(const int64_t *i, const int64_t *j, const double *dr,
-                        const int64_t *used, int64_t nch, int64_t cap, int64_t v0, int64_t v1,
-                        int64_t *counts, int64_t base, int64_t *src, int64_t *oi, int64_t *oj,
-                        double *dist, double *odr) {
-    const int64_t nv = v1 - v0;
-    counts[0] = base;
-    for (int64_t v = 0; v < nv; v++) {
-        counts[v + 1] += counts[v];
-    }
-    const int64_t end = counts[nv];
-    /* counts[v]: next slot of the run of i == v0 + v; afterwards the first slot of the next */
-    for (int64_t ch = 0; ch < nch; ch++) {
-        for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
-            const int64_t v = i[k];
-            if (v >= v0 && v < v1) {
-                src[counts[v - v0]++] = k;
-            }
+/* Step 2: the nparts rows of counts (row t: part t's counts, n slots) become each part's
+ * first output slot per v (part t's pairs with i == v follow those of the parts before it);
+ * starts (n + 1) gets the first slot of each v's run, starts[n] the number of pairs. */
+void granxr_count_offsets(int64_t *counts, int64_t nparts, int64_t n, int64_t *starts) {
+    int64_t run = 0;
+    for (int64_t v = 0; v < n; v++) {
+        starts[v] = run;
+        for (int64_t t = 0; t < nparts; t++) {
+            const int64_t c = counts[t * n + v];
+            counts[t * n + v] = run;
+            run += c;
         }
     }
-    int64_t first = base;
-    for (int64_t v = 0; v < nv; v++) {
-        const int64_t stop = counts[v];
+    starts[n] = run;
+}
+
+/* Step 3: src[slot] = k for the pairs k of chunks ch0 <= ch < ch1, the slots taken from the
+ * part's offsets (its row of step 2, advanced here). */
+void granxr_place_chunks(const int64_t *i, const int64_t *used, int64_t ch0, int64_t ch1,
+                         int64_t cap, int64_t *offsets, int64_t *src) {
+    for (int64_t ch = ch0; ch < ch1; ch++) {
+        for (int64_t k = ch * cap; k < ch * cap + used[ch]; k++) {
+            src[offsets[i[k]]++] = k;
+        }
+    }
+}
+
+/* Step 4: the runs of v0 <= v < v1 (rows starts[v] .. starts[v + 1] - 1 of src) sorted on j
+ * (insertion sort: a run holds one particle's few neighbours), then those rows written. */
+void granxr_sort_runs(const int64_t *i, const int64_t *j, const double *dr, const int64_t *starts,
+                      int64_t v0, int64_t v1, int64_t *src, int64_t *oi, int64_t *oj,
+                      double *dist, double *odr) {
+    for (int64_t v = v0; v < v1; v++) {
+        const int64_t first = starts[v], stop = starts[v + 1];
         for (int64_t p = first + 1; p < stop; p++) {
             const int64_t item = src[p];
             int64_t q = p - 1;
@@ -266,9 +273,8 @@ void granxr_place_range(const int64_t *i, const int64_t *j, const double *dr,
             }
             src[q + 1] = item;
         }
-        first = stop;
     }
-    write_rows(i, j, dr, src, base, end, oi, oj, dist, odr);
+    write_rows(i, j, dr, src, starts[v0], starts[v1], oi, oj, dist, odr);
 }
 
 /* Unsorted: the used[ch] rows of chunk ch to output rows base .. (chunk order). src: scratch

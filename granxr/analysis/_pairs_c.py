@@ -57,10 +57,14 @@ def _open():
     lib.granxr_pair_scan.restype = i64
     lib.granxr_pair_scan.argtypes = [ptr, ptr, i64, ptr, ptr, ptr, ptr, ptr, f64, ptr, i64]
     lib.granxr_pair_scan.argtypes += [i64, i64, i64, ptr, ptr, ptr]
-    lib.granxr_count_range.restype = i64
-    lib.granxr_count_range.argtypes = [ptr, ptr, i64, i64, i64, i64, i64, ptr]
-    lib.granxr_place_range.restype = None
-    lib.granxr_place_range.argtypes = [ptr] * 4 + [i64] * 4 + [ptr, i64] + [ptr] * 5
+    lib.granxr_count_chunks.restype = i64
+    lib.granxr_count_chunks.argtypes = [ptr, ptr, i64, i64, i64, i64, ptr]
+    lib.granxr_count_offsets.restype = None
+    lib.granxr_count_offsets.argtypes = [ptr, i64, i64, ptr]
+    lib.granxr_place_chunks.restype = None
+    lib.granxr_place_chunks.argtypes = [ptr, ptr, i64, i64, i64, ptr, ptr]
+    lib.granxr_sort_runs.restype = None
+    lib.granxr_sort_runs.argtypes = [ptr] * 4 + [i64, i64] + [ptr] * 5
     lib.granxr_copy_chunk.restype = None
     lib.granxr_copy_chunk.argtypes = [ptr, ptr, ptr, i64, i64, i64, i64] + [ptr] * 5
     lib.granxr_contact_rows.restype = None
@@ -288,10 +292,12 @@ def gather(i, j, dr, used, cap, n, sort, threads=1, *, vectors=True, scratch=Non
 
     Chunk ``ch`` holds ``used[ch]`` pairs in rows ``ch * cap ...`` of ``i``, ``j``, ``dr``;
     the ``i`` values must be below ``n``. Unsorted, the pairs keep chunk order. With
-    ``threads > 1`` the work is split (sorted: by ranges of ``i``; unsorted: by chunk) and
-    done on that many threads; the result is the same. ``vectors=False``: ``dr`` is not
-    copied out (None is returned in its place). ``scratch``: an int64 array of at least
-    ``sum(used)`` elements the gather may overwrite (else one is allocated).
+    ``threads > 1`` the work is split (by chunk; the sorted order's runs of equal ``i`` by
+    ranges of ``i``) and done on that many threads; the result is the same.
+    ``vectors=False``: ``dr`` is not copied out (None is returned in its place).
+    ``scratch``: a function ``(name, size)`` giving an int64 array of ``size`` elements the
+    gather may overwrite, named ``"src"``, ``"counts"`` and ``"starts"`` (e.g. buffers the
+    thread reuses; default: new arrays).
 
     Examples
     --------
@@ -314,10 +320,11 @@ def gather(i, j, dr, used, cap, n, sort, threads=1, *, vectors=True, scratch=Non
         raise ValueError(f"used must be within 0..{cap} (cap)")
     total = int(used.sum())
     if scratch is None:
-        src = np.empty(total, dtype=np.int64)
-    else:
-        src = scratch[:total]
-        _check("scratch", src, np.int64, (total,))
+
+        def scratch(name, size):
+            return np.empty(size, dtype=np.int64)
+
+    src = _check("scratch src", scratch("src", total), np.int64, (total,))
     oi = np.empty(total, dtype=np.int64)
     oj = np.empty(total, dtype=np.int64)
     dist = np.empty(total, dtype=np.float64)
@@ -346,28 +353,48 @@ def gather(i, j, dr, used, cap, n, sort, threads=1, *, vectors=True, scratch=Non
 
         run(copy, range(nch))
         return oi, oj, dist, odr
-    edges = [n * t // threads for t in range(threads + 1)]
-    ranges = [(edges[t], edges[t + 1]) for t in range(threads)]
-    counts = [np.empty(v1 - v0 + 1, dtype=np.int64) for v0, v1 in ranges]
+    # counting sort on i: each part counts and places its own chunks (side by side), one
+    # call turns the counts into the parts' slots, then ranges of i sort their runs on j
+    parts = max(1, min(threads, nch))
+    chunk_edges = [nch * t // parts for t in range(parts + 1)]
+    counts = _check("scratch counts", scratch("counts", parts * n), np.int64, (parts * n,))
+    starts = _check("scratch starts", scratch("starts", n + 1), np.int64, (n + 1,))
 
     def count(t):
-        v0, v1 = ranges[t]
-        return lib.granxr_count_range(
-            i.ctypes.data, used.ctypes.data, nch, cap, n, v0, v1, counts[t].ctypes.data
+        return lib.granxr_count_chunks(
+            i.ctypes.data,
+            used.ctypes.data,
+            chunk_edges[t],
+            chunk_edges[t + 1],
+            cap,
+            n,
+            counts.ctypes.data + 8 * t * n,
         )
 
-    found = run(count, range(threads))
-    if min(found) < 0:
+    if min(run(count, range(parts))) < 0:
         raise ValueError(f"the pairs' i must be within 0..{n - 1} to sort them")
-    bases = np.concatenate([[0], np.cumsum(found)[:-1]]).astype(np.int64)
+    lib.granxr_count_offsets(counts.ctypes.data, parts, n, starts.ctypes.data)
 
     def place(t):
-        v0, v1 = ranges[t]
-        lib.granxr_place_range(
-            *ins, used.ctypes.data, nch, cap, v0, v1, counts[t].ctypes.data, int(bases[t]), *outs
+        lib.granxr_place_chunks(
+            i.ctypes.data,
+            used.ctypes.data,
+            chunk_edges[t],
+            chunk_edges[t + 1],
+            cap,
+            counts.ctypes.data + 8 * t * n,
+            src.ctypes.data,
         )
 
-    run(place, range(threads))
+    run(place, range(parts))
+    # ranges of i holding about as many pairs each
+    cuts = np.searchsorted(starts, [total * t // threads for t in range(1, threads)], "left")
+    v_edges = [0, *(min(int(c), n) for c in cuts), n]
+
+    def sort_runs(t):
+        lib.granxr_sort_runs(*ins, starts.ctypes.data, v_edges[t], v_edges[t + 1], *outs)
+
+    run(sort_runs, range(threads))
     return oi, oj, dist, odr
 
 

@@ -127,7 +127,7 @@ def _search_cutoff(radius: np.ndarray | None, cutoff: float | None, skin: float)
 class _FrameSearch(NamedTuple):
     """One frame's pairs (row positions ``a < b`` into the present rows ``rows``)."""
 
-    pts: np.ndarray  # present points (N, 3)
+    pts: np.ndarray  # present points (N, 3); this thread's buffer until its next search
     rows: np.ndarray  # their rows in the frame
     box: SimulationBox | None
     a: np.ndarray
@@ -165,7 +165,9 @@ def _frame_search(
     if radius is not None:
         radius = np.asarray(radius, float)
         present &= np.isfinite(radius)
-    pts = np.empty((len(x), 3))  # column by column: ~7x faster than np.stack at 100k points
+    # column by column: ~7x faster than np.stack at 100k points; into this thread's buffer
+    # (fresh pages cost a fault each): the points live only during this frame's search
+    pts = _cells._scratch("frame_points", len(x), 3)
     pts[:, 0], pts[:, 1], pts[:, 2] = x, y, z
     rad = radius
     if present.all():  # the usual frame: no copies of the points and radii
