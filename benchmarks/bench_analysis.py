@@ -17,7 +17,9 @@ stops (AssertionError) if a granxr pair set differs.
 
 Part 1b, the same two granxr calls on 1 and 2 threads (option ``parse_threads``), warm, in
 one process that is neither pinned nor given the one-thread environment (as a user runs it),
-with OVITO on its default threads in a process of its own; pair sets checked equal.
+with OVITO on its default threads in a process of its own; pair sets checked equal. Again in
+a process where glibc keeps the memory it frees (``MALLOC_MMAP_THRESHOLD_`` and
+``MALLOC_TRIM_THRESHOLD_``), with the page faults per call beside each row.
 
 Part 2, ``coordination()`` over the frames of a large dump (bench_read.py's full size:
 100,000 particles x 50 frames x 19 columns, ~800 MB, generated once in ``benchmarks/_data``)
@@ -48,6 +50,7 @@ import argparse
 import hashlib
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -375,6 +378,7 @@ def threads_worker(n: int, rounds: int, peer: bool) -> dict:
                 for threads in (1, 2)
             }
         times = {key: [] for key in runs}
+        faults = {key: [] for key in runs}
         digests = {}
         for key, go in runs.items():
             with granxr.set_options(parse_threads=max(key[1], 1)):
@@ -384,54 +388,73 @@ def threads_worker(n: int, rounds: int, peer: bool) -> dict:
         for _ in range(rounds):
             for key, go in runs.items():
                 with granxr.set_options(parse_threads=max(key[1], 1)):
+                    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
                     t0 = time.perf_counter()
                     go()
                     times[key].append(time.perf_counter() - t0)
+                    faults[key].append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
         for (tool, threads), t in times.items():
-            out[f"{periodic}|{tool}|{threads}"] = {"times": t, "digest": digests[(tool, threads)]}
+            out[f"{periodic}|{tool}|{threads}"] = {
+                "times": t,
+                "faults": faults[(tool, threads)],
+                "digest": digests[(tool, threads)],
+            }
     return out
+
+
+# glibc keeps the memory a process frees (no block served from fresh mmap pages, no trim)
+KEEP_MEMORY_ENV = {"MALLOC_MMAP_THRESHOLD_": str(2**30), "MALLOC_TRIM_THRESHOLD_": str(2**30)}
 
 
 def threads_part(n: int, rounds: int, timeout: int) -> list[str]:
     """Part 1b: the same searches on 1 and 2 threads (warm, not pinned), OVITO beside them."""
     load = [os.getloadavg()[0]]
-    res = {}
-    for peer in (False, True):
+    res: dict[str, dict] = {"user": {}, "keep": {}}
+    for peer, env in ((False, "user"), (False, "keep"), (True, "user")):
         cmd = [sys.executable, __file__, "--threads-worker", json.dumps([n, rounds, peer])]
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        environ = dict(os.environ, **KEEP_MEMORY_ENV) if env == "keep" else None
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=environ)
         if done.returncode != 0:
             raise RuntimeError(f"threads worker failed: {done.stderr.strip()[-2000:]}")
-        res.update(json.loads(done.stdout.strip().splitlines()[-1]))
+        res[env].update(json.loads(done.stdout.strip().splitlines()[-1]))
         load.append(os.getloadavg()[0])
     rows = [
         f"The same searches on 1 and 2 threads (option `parse_threads`), warm, in one process "
         "that is not pinned to a core and keeps the environment as a user has it (OpenBLAS "
         f"on its default threads); OVITO on its default threads in a process of its own; "
         f"{rounds} interleaved rounds; load average {min(load):.1f}-{max(load):.1f} (2 cores, "
-        "shared).",
+        "shared). The rows 'glibc keeps freed memory' are the same calls in a process started "
+        "with `MALLOC_MMAP_THRESHOLD_` and `MALLOC_TRIM_THRESHOLD_` at 1 GiB: on this virtual "
+        "machine the first touch of a fresh page costs ~5 us, and with glibc's defaults the "
+        "arrays a call returns come in fresh pages every call (page faults per call, median).",
         "",
-        "| box | tool | 1 thread ms | 2 threads ms | speed-up | same pairs on 1 and 2 |",
-        "|---|---|---|---|---|---|",
+        "| box | tool | 1 thread ms | 2 threads ms | speed-up | same pairs on 1 and 2 "
+        "| page faults per call, 1 / 2 threads |",
+        "|---|---|---|---|---|---|---|",
     ]
     ms = lambda t: f"{t.median * 1e3:.1f} ({t.low * 1e3:.1f}-{t.high * 1e3:.1f})"  # noqa: E731
     for periodic in (False, True):
         box = "periodic" if periodic else "walls"
-        for tool in GRANXR:
-            one = res[f"{periodic}|{tool}|1"]
-            two = res[f"{periodic}|{tool}|2"]
-            a, b = _harness.spread(one["times"]), _harness.spread(two["times"])
-            same = "yes" if one["digest"] == two["digest"] else "NO"
-            rows.append(
-                f"| {box} | {tool} | {ms(a)} | {ms(b)} | {a.median / b.median:.2f} | {same} |"
-            )
-        ovito = res.get(f"{periodic}|OVITO CutoffNeighborFinder|0", {})
+        for env, label in (("user", ""), ("keep", ", glibc keeps freed memory")):
+            for tool in GRANXR:
+                one = res[env][f"{periodic}|{tool}|1"]
+                two = res[env][f"{periodic}|{tool}|2"]
+                a, b = _harness.spread(one["times"]), _harness.spread(two["times"])
+                same = "yes" if one["digest"] == two["digest"] else "NO"
+                pf = f"{np.median(one['faults']):.0f} / {np.median(two['faults']):.0f}"
+                rows.append(
+                    f"| {box} | {tool}{label} | {ms(a)} | {ms(b)} | {a.median / b.median:.2f} "
+                    f"| {same} | {pf} |"
+                )
+        res_ovito = res["user"]
+        ovito = res_ovito.get(f"{periodic}|OVITO CutoffNeighborFinder|0", {})
         if "times" in ovito:
             rows.append(
                 f"| {box} | OVITO CutoffNeighborFinder (its default threads) | | "
-                f"{ms(_harness.spread(ovito['times']))} | | |"
+                f"{ms(_harness.spread(ovito['times']))} | | | |"
             )
         elif ovito:
-            rows.append(f"| {box} | OVITO CutoffNeighborFinder | not run: {ovito['error']} | |||")
+            rows.append(f"| {box} | OVITO CutoffNeighborFinder | not run: {ovito['error']} | ||||")
     return rows
 
 
