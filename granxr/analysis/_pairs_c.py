@@ -360,31 +360,21 @@ def gather(i, j, dr, used, cap, n, sort, threads=1, *, vectors=True, scratch=Non
     counts = _check("scratch counts", scratch("counts", parts * n), np.int64, (parts * n,))
     starts = _check("scratch starts", scratch("starts", n + 1), np.int64, (n + 1,))
 
+    def part(t):  # part t's chunks and its row of counts
+        chunks = (i.ctypes.data, used.ctypes.data, chunk_edges[t], chunk_edges[t + 1], cap)
+        return chunks, counts.ctypes.data + 8 * t * n
+
     def count(t):
-        return lib.granxr_count_chunks(
-            i.ctypes.data,
-            used.ctypes.data,
-            chunk_edges[t],
-            chunk_edges[t + 1],
-            cap,
-            n,
-            counts.ctypes.data + 8 * t * n,
-        )
+        chunks, row = part(t)
+        return lib.granxr_count_chunks(*chunks, n, row)
 
     if min(run(count, range(parts))) < 0:
         raise ValueError(f"the pairs' i must be within 0..{n - 1} to sort them")
     lib.granxr_count_offsets(counts.ctypes.data, parts, n, starts.ctypes.data)
 
     def place(t):
-        lib.granxr_place_chunks(
-            i.ctypes.data,
-            used.ctypes.data,
-            chunk_edges[t],
-            chunk_edges[t + 1],
-            cap,
-            counts.ctypes.data + 8 * t * n,
-            src.ctypes.data,
-        )
+        chunks, row = part(t)
+        lib.granxr_place_chunks(*chunks, row, src.ctypes.data)
 
     run(place, range(parts))
     # ranges of i holding about as many pairs each
