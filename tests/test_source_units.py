@@ -310,3 +310,39 @@ def test_a_real_cgs_run_equals_the_si_run(real_runs):
     # fz is gravity on each grain: m g in N from the cgs run (6 digits in the dump)
     last = opened.isel(frame=-1)
     np.testing.assert_allclose(last.fz.values, -last.mass.values * 9.81, rtol=1e-5)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_opening_reads_each_candidate_log_once(tmp_path, seed, monkeypatch):
+    # the units and the timestep come from the same search: a run logged to run.txt (found by
+    # content among other files, in any listing order) is read for both, each file checked once
+    from granxr.io import sniff
+
+    rng = np.random.default_rng(seed)
+    ds, path = _run_folder(tmp_path, None, seed=seed)
+    folder = path.parent.parent
+    names = [f"note{k}.txt" for k in range(int(rng.integers(3, 9)))]
+    for name in names:
+        (folder / name).write_text("not a log\n")
+    dt = float(rng.choice([1e-5, 2.5e-6]))
+    (folder / "run.txt").write_text(LOG_HEAD + f"units cgs\ntimestep {dt!r}\n")
+    checked: list[str] = []
+    real = sniff.is_log
+    monkeypatch.setattr(sniff, "is_log", lambda p: checked.append(str(p)) or real(p))
+    got = granxr.open_trajectory(path)
+    assert (
+        got.attrs["source_units_from"].startswith("log ")
+        and "run.txt" in got.attrs["source_units_from"]
+    )
+    np.testing.assert_allclose(got.time.values, ds.timestep.values * dt)
+    assert checked and len(checked) == len(set(checked))  # no file checked twice
+    assert str(folder / "run.txt") in checked
+
+
+def test_a_log_search_replays_and_ends():
+    from granxr.io.run_logs import LogSearch
+
+    search = LogSearch([__file__])
+    first = list(search)
+    assert list(search) == first  # replayed, not searched again
+    assert all(os.path.isfile(p) for p in first)

@@ -40,6 +40,7 @@ from xarray.core import indexing
 
 from granxr.conventions import INT_FILL, variable_attrs
 from granxr.io.run_logs import (  # re-exported: the readers' one rule for the run's files
+    LogSearch,
     in_run_units,
     source_units_near,
     timestep_near,
@@ -375,8 +376,9 @@ def particle_dataset(
     extra_attrs = extra_attrs or {}
     fills = fills or {}
     style = origin = None
+    logs = LogSearch(files) if log else None  # units and timestep: each candidate read once
     if log:  # a run's own files: the system LIGGGHTS wrote them in
-        style, origin = source_units_near(files, source_units)
+        style, origin = source_units_near(files, source_units, logs=logs)
     elif source_units is not None:
         from granxr.errors import UnitsError
 
@@ -443,7 +445,7 @@ def particle_dataset(
         )
     dt_units = "s"  # dt= is in seconds; the log's timestep in the run's time unit
     if dt is None and time is None and log:
-        dt = timestep_near(files)
+        dt = timestep_near(files, logs=logs)
         dt_units = conversion("s", source)[1]
     if dt is not None:
         time_factor, time_units = conversion(dt_units, units) if units else (1.0, dt_units)

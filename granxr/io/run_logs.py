@@ -16,11 +16,17 @@ True
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 
 import xarray as xr
 
-__all__ = ["LOG_SEARCH_FILES", "in_run_units", "source_units_near", "timestep_near"]
+__all__ = [
+    "LOG_SEARCH_FILES",
+    "LogSearch",
+    "in_run_units",
+    "source_units_near",
+    "timestep_near",
+]
 
 
 def _logs_near(files: Sequence[str]) -> Iterator[str]:
@@ -48,7 +54,41 @@ def _logs_near(files: Sequence[str]) -> Iterator[str]:
                 yield path
 
 
-def timestep_near(files: Sequence[str]) -> float | None:
+class LogSearch:
+    """The run logs near ``files`` (:func:`_logs_near`), searched lazily and once.
+
+    Iterating again replays the logs found so far and goes on where the search stopped, so
+    a reader that asks for the timestep and the units reads each candidate file once.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> logs = LogSearch([tempfile.mkdtemp() + "/dump.x"])
+    >>> list(logs), list(logs)
+    ([], [])
+    """
+
+    def __init__(self, files: Sequence[str]) -> None:
+        self._search = _logs_near(files)
+        self._found: list[str] = []
+        self._done = False
+
+    def __iter__(self) -> Iterator[str]:
+        k = 0
+        while True:  # each pass yields a found log, finds one more, or ends the search
+            if k < len(self._found):
+                yield self._found[k]
+                k += 1
+            elif self._done:
+                return
+            else:
+                try:
+                    self._found.append(next(self._search))
+                except StopIteration:
+                    self._done = True
+
+
+def timestep_near(files: Sequence[str], *, logs: Iterable[str] | None = None) -> float | None:
     """The timestep size from the run's log beside the files or one folder up.
 
     ``log.liggghts`` and ``log.lammps`` are looked for first; otherwise the log is found by
@@ -57,6 +97,8 @@ def timestep_near(files: Sequence[str]) -> float | None:
     logged with ``-log run.txt`` (or its screen saved as ``liggghts.out``) still gives time.
     A log that cannot be read gives no time (None), as a missing one does. The value is in
     the time unit of the run's ``units`` style (:func:`source_units_near`).
+    ``logs``: the candidates in that order, when the caller has them (a :class:`LogSearch`
+    of ``files``); by default they are searched here.
 
     Examples
     --------
@@ -66,7 +108,7 @@ def timestep_near(files: Sequence[str]) -> float | None:
     """
     from granxr.io.log import timestep_from_log
 
-    for log in _logs_near(files):
+    for log in _logs_near(files) if logs is None else logs:
         try:
             dt = timestep_from_log(log)
         except Exception:  # a log we cannot read just gives no time
@@ -76,7 +118,9 @@ def timestep_near(files: Sequence[str]) -> float | None:
     return None
 
 
-def source_units_near(files: Sequence[str], source_units: str | None = None) -> tuple[str, str]:
+def source_units_near(
+    files: Sequence[str], source_units: str | None = None, *, logs: Iterable[str] | None = None
+) -> tuple[str, str]:
     """The LIGGGHTS ``units`` style the files were written in, and where it comes from.
 
     The run's log (found as for :func:`timestep_near`) echoes the deck's ``units``
@@ -93,6 +137,9 @@ def source_units_near(files: Sequence[str], source_units: str | None = None) -> 
         The files read.
     source_units : {"si", "cgs", "micro", "nano"}, optional
         The style the caller says the files are in.
+    logs : iterable of str, optional
+        The candidate logs in search order (a :class:`LogSearch` of ``files``); by default
+        they are searched here.
 
     Returns
     -------
@@ -125,7 +172,7 @@ def source_units_near(files: Sequence[str], source_units: str | None = None) -> 
     from granxr.units import LIGGGHTS_UNITS
 
     said: tuple[str, str] | None = None
-    for log in _logs_near(files):
+    for log in _logs_near(files) if logs is None else logs:
         try:
             found = units_from_log(log)
         except UnitsError:
