@@ -368,28 +368,36 @@ def _loose_files(root: Path) -> list[str]:
 
 @pytest.mark.liggghts
 def test_a_partition_error_is_the_runs_own_error_line(tmp_path):
-    # LIGGGHTS refuses `thermo 1000000000000` in the second partition
-    tree = sweep(example_scene(), {"thermo_every": [100, 10**12]}, partition=True, workers=2,
-                 root=tmp_path, progress=False)  # fmt: skip
+    # LIGGGHTS refuses `thermo 1000000000000` in the second partition. The first runs long
+    # enough (~1.5 s) that Open MPI's abort nearly always reaches it before its last step;
+    # with the example's 3000 steps (~0.1 s) it once finished first in CI, and was rightly
+    # "ok": either outcome must be reported as it happened
+    steps = {"stages[0].steps": [40_000]}
+    tree = sweep(example_scene(), {"thermo_every": [100, 10**12], **steps}, partition=True,
+                 workers=2, root=tmp_path, progress=False)  # fmt: skip
     ds = tree.ds
     good, bad = (tmp_path / n for n in ds.name.values)
-    assert list(ds.status.values) == ["failed", "failed"]
+    assert ds.status.values[1] == "failed"
     refused = "ERROR: Illegal thermo command (./src/output.cpp:705)"
     assert ds.error.values[1] == f"LIGGGHTS failed in {bad}: {refused}"
-    # the other partition was stopped by Open MPI's abort before its last step: it says why
-    assert ds.error.values[0].startswith(
-        f"the partition job was aborted by run {bad.name!r}: ERROR: Illegal thermo command"
-    )
+    assert ds.returncode.values[1] != 0 and not (bad / MARKER).exists()
+    if ds.status.values[0] == "failed":
+        # the other partition was stopped by Open MPI's abort before its last step: it says why
+        assert ds.error.values[0].startswith(
+            f"the partition job was aborted by run {bad.name!r}: ERROR: Illegal thermo command"
+        )
+        assert ds.returncode.values[0] != 0 and not (good / MARKER).exists()
+    else:  # it finished before the abort reached it (rare with these steps): a complete run
+        assert ds.status.values[0] == "ok" and ds.error.values[0] == ""
+        assert (good / MARKER).exists()
     assert all("exit status" not in e for e in ds.error.values)
-    assert all(code != 0 for code in ds.returncode.values)
     # each partition's screen is its run's liggghts.out; nothing else is left in the root
     assert refused in (bad / "liggghts.out").read_text(errors="replace")  # LIGGGHTS adds junk
     assert "Processor partition = 0" in (good / "liggghts.out").read_text(errors="replace")
-    assert not (good / MARKER).exists() and not (bad / MARKER).exists()
     assert _loose_files(tmp_path) == []
     # fixed, the resumed sweep reruns both
-    tree = sweep(example_scene(), {"thermo_every": [100, 200]}, partition=True, workers=2,
-                 root=tmp_path, progress=False)  # fmt: skip
+    tree = sweep(example_scene(), {"thermo_every": [100, 200], **steps}, partition=True,
+                 workers=2, root=tmp_path, progress=False)  # fmt: skip
     assert list(tree.ds.status.values) == ["ok", "ok"]
     assert _loose_files(tmp_path) == []
 
