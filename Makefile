@@ -23,19 +23,21 @@ SUDO := $(shell if [ "$$(id -u)" = 0 ]; then echo; elif command -v sudo >/dev/nu
 .PHONY: system-deps liggghts venv install install-demo demo test test-fast notebooks bench docs lint clean-venv
 
 # Installs only what is missing, and only where apt is there (elsewhere the tests that need
-# LIGGGHTS skip, unless CI is set).
+# LIGGGHTS skip, unless CI is set). Without recommended packages: Debian's liggghts recommends
+# ParaView, about 220 more packages (Qt, GDAL, FFmpeg, a second Python stack) that nothing here
+# uses.
 define apt_install
 	@if command -v apt-get >/dev/null 2>&1 && command -v dpkg >/dev/null 2>&1; then \
 	  missing=""; for p in $(1); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	  if [ -n "$$missing" ]; then \
 	    if [ "$(SUDO)" = NONE ]; then \
 	      echo "granxr: cannot install system packages (not root, no password-less sudo). Run:"; \
-	      echo "  sudo apt-get update && sudo apt-get install -y$$missing"; \
+	      echo "  sudo apt-get update && sudo apt-get install -y --no-install-recommends$$missing"; \
 	      echo "granxr: going on without them (tests that need them skip outside CI)"; \
 	    else \
 	      echo "installing:$$missing"; \
 	      ($(SUDO) apt-get update -qq || true) && \
-	      DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing \
+	      DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing \
 	        || echo "granxr: apt-get could not install$$missing; going on without them"; \
 	    fi; \
 	  fi; \
