@@ -266,9 +266,10 @@ def c_available() -> bool:
 
 
 # Below this many points one thread scans all cells; from it on the cells are split among
-# ``parse_threads`` threads. A guess on the safe side: each hand-off costs ~0.1 ms, and on the
-# shared 2-core machine of these measurements (no free core) 2 threads were 0.9-1.1x one thread
-# from 5,000 to 100,000 points, so the crossover on an idle machine is not measured.
+# ``parse_threads`` threads. A guess on the safe side: each hand-off costs ~0.1 ms. At 100,000
+# points 2 threads give ~1.4-1.5x one thread (benchmarks/README.md, "Neighbours"); the
+# crossover below that is not measured (the 0.9-1.1x once measured from 5,000 to 100,000
+# points was BLAS's threads holding the cores, since removed).
 _C_THREAD_MIN_POINTS = 20_000
 
 
